@@ -1,0 +1,30 @@
+"""The core of crocas: states, action models, residuals, activations, costs, problem and solvers.
+
+Depends on CasADi and NumPy only (nothing that needs Pinocchio lives here).
+"""
+
+from .actions import (
+    LQ,
+    ActionData,
+    ActionModel,
+    ActionModelAbstract,
+    DifferentialActionModel,
+    Dynamics,
+    IntegratedActionModel,
+    SymbolicActionModel,
+)
+from .activations import ActivationAbstract, Quadratic, QuadraticBarrier, Smooth1Norm, WeightedQuadratic
+from .callbacks import CallbackLogger, CallbackVerbose
+from .costs import CostItem, Costs
+from .problem import ShootingProblem
+from .residuals import ControlResidual, ExpressionResidual, ResidualAbstract, StateResidual
+from .solvers import SolveResult, SolverDDP, SolverFDDP, SolverOptions, SolverStatus
+from .states import StateAbstract, StateVector
+
+__all__ = [
+    "LQ", "ActionData", "ActionModel", "ActionModelAbstract", "ActivationAbstract", "CallbackLogger",
+    "CallbackVerbose", "ControlResidual", "CostItem", "Costs", "DifferentialActionModel", "Dynamics",
+    "ExpressionResidual", "IntegratedActionModel", "Quadratic", "QuadraticBarrier", "ResidualAbstract",
+    "ShootingProblem", "Smooth1Norm", "SolveResult", "SolverDDP", "SolverFDDP", "SolverOptions",
+    "SolverStatus", "StateAbstract", "StateResidual", "StateVector", "SymbolicActionModel", "WeightedQuadratic",
+]

@@ -1,0 +1,85 @@
+"""Argument checks shared by the declarations: every failure is a ``ValueError`` that names the
+argument, what was expected and what was given."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+
+def as_vector(value: Any, name: str, size: int | None = None, finite: bool = True) -> np.ndarray:
+    """Return ``value`` as a 1-D float array, checking its size and finiteness."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name}: expected a vector of numbers, got {value!r}") from exc
+    if arr.ndim == 2 and 1 in arr.shape:
+        arr = arr.reshape(-1)
+    if arr.ndim == 0:
+        arr = arr.reshape(1)
+    if arr.ndim != 1:
+        raise ValueError(f"{name}: expected a vector, got an array of shape {arr.shape}")
+    if size is not None and arr.size != size:
+        raise ValueError(f"{name}: expected a vector of size {size}, got size {arr.size}")
+    if finite and not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: expected finite values, got {arr.tolist()}")
+    return arr
+
+
+def as_matrix(value: Any, name: str, shape: tuple[int, int]) -> np.ndarray:
+    """Return ``value`` as a finite 2-D float array of the given shape."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 1 and shape[1] == 1:
+        arr = arr.reshape(-1, 1)
+    if arr.shape != tuple(shape):
+        raise ValueError(f"{name}: expected a matrix of shape {tuple(shape)}, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: expected finite values, got non-finite entries")
+    return arr
+
+
+def positive(value: Any, name: str, strict: bool = True) -> float:
+    """Return ``value`` as a float that is > 0 (``strict``) or >= 0."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name}: expected a number, got {value!r}") from exc
+    if not np.isfinite(v) or (v <= 0 if strict else v < 0):
+        raise ValueError(f"{name}: expected a finite number {'>' if strict else '>='} 0, got {v}")
+    return v
+
+
+def column(expr: Any, name: str) -> ca.SX:
+    """Return a CasADi expression as an SX column vector."""
+    if isinstance(expr, (int, float, np.ndarray, list, tuple, ca.DM)):
+        expr = ca.SX(ca.DM(np.asarray(expr, dtype=float)))
+    if not isinstance(expr, ca.SX):
+        raise ValueError(f"{name}: expected a casadi.SX expression, got {type(expr).__name__}")
+    if expr.size2() != 1:
+        if expr.size1() == 1:
+            expr = expr.T
+        else:
+            raise ValueError(f"{name}: expected a column vector, got shape {expr.shape}")
+    return expr
+
+
+def symbol(expr: Any, name: str) -> ca.SX:
+    """Check that ``expr`` is a purely symbolic SX column vector (or empty)."""
+    if not isinstance(expr, ca.SX):
+        raise ValueError(f"{name}: expected a casadi.SX symbol, got {type(expr).__name__}")
+    if expr.size2() != 1 and expr.numel() > 0:
+        raise ValueError(f"{name}: expected a column vector symbol, got shape {expr.shape}")
+    if expr.numel() > 0 and not expr.is_valid_input():
+        raise ValueError(f"{name}: expected purely symbolic entries (casadi.SX.sym), got {expr}")
+    return expr
+
+
+def depends_only_on(expr: ca.SX, allowed: list[ca.SX], name: str) -> None:
+    """Raise if ``expr`` contains symbols other than those in ``allowed``."""
+    f = ca.Function("check", [ca.vertcat(*[a for a in allowed if a.numel() > 0]) if allowed else ca.SX()], [expr])
+    if f.has_free():
+        free = ", ".join(str(s) for s in f.free_sx())
+        allowed_names = ", ".join(str(a) for a in allowed)
+        raise ValueError(f"{name}: expression depends on symbols other than ({allowed_names}): {free}")

@@ -1,0 +1,18 @@
+"""Action models."""
+
+from .base import ActionData, ActionModelAbstract
+from .differential import DifferentialActionModel, Dynamics
+from .integrated import IntegratedActionModel
+from .lq import LQ
+from .symbolic import ActionModel, SymbolicActionModel
+
+__all__ = [
+    "LQ",
+    "ActionData",
+    "ActionModel",
+    "ActionModelAbstract",
+    "DifferentialActionModel",
+    "Dynamics",
+    "IntegratedActionModel",
+    "SymbolicActionModel",
+]

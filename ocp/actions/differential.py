@@ -1,0 +1,88 @@
+r"""Continuous-time models: dynamics ``ẋ = f(x, u)`` (a tangent vector, size ndx) plus a cost rate."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from .._validation import column, depends_only_on, symbol
+from ..costs import Costs
+from ..states import StateAbstract, StateVector
+from .base import ActionData, ActionModelAbstract
+from .lq import LQ, costs_lq, tangent_jacobian
+from .symbolic import DIFF_OUTPUTS, check_costs_dims
+
+
+class Dynamics:
+    r"""Continuous dynamics ``ẋ = f(x, u)`` with ``ẋ`` in the tangent space (size ndx).
+
+    Built from raw expressions (``Dynamics(x, u, xdot)``), or subclassed with :meth:`xdot`
+    overridden (``state`` and ``nu`` set by the subclass), as robot dynamics do.
+    """
+
+    state: StateAbstract
+    nu: int
+
+    def __init__(self, x: ca.SX, u: ca.SX, xdot: ca.SX, state: StateAbstract | None = None):
+        x, u = symbol(x, "x"), symbol(u, "u")
+        self.state = StateVector(x.size1()) if state is None else state
+        if self.state.nx != x.size1():
+            raise ValueError(f"x: expected size nx = {self.state.nx} of the given state, got size {x.size1()}")
+        xdot = column(xdot, "xdot")
+        if xdot.size1() != self.state.ndx:
+            raise ValueError(f"xdot: expected size ndx = {self.state.ndx}, got size {xdot.size1()}")
+        depends_only_on(xdot, [x, u], "xdot")
+        self.nu = u.size1()
+        self._fn = ca.Function("xdot", [x, u], [xdot], ["x", "u"], ["xdot"])
+
+    def xdot(self, x: ca.SX, u: ca.SX) -> ca.SX:
+        """``f(x, u)`` (ndx,) as an expression of the given symbols."""
+        return self._fn(x, u)
+
+
+class DifferentialActionModel(ActionModelAbstract):
+    r"""Dynamics plus a running cost rate ``ℓ(x, u)``: the continuous model that
+    :class:`~crocas.ocp.IntegratedActionModel` discretises.
+
+    Its numeric protocol reports ``xnext`` as ``ẋ`` (Crocoddyl's ``xout``) and ``Fx, Fu`` as
+    ``∂ẋ/∂x`` (tangent) and ``∂ẋ/∂u``.
+    """
+
+    def __init__(self, dynamics: Dynamics, costs: Costs | None = None, name: str = "differential"):
+        if not isinstance(dynamics, Dynamics):
+            raise ValueError(f"dynamics: expected an ocp.Dynamics, got {type(dynamics).__name__}")
+        self.dynamics = dynamics
+        self.state = dynamics.state
+        self.nu = dynamics.nu
+        self.name = name
+        costs = Costs() if costs is None else costs
+        check_costs_dims(costs, self.state.nx, self.nu)
+        self.costs = costs.snapshot()
+        x, u = ca.SX.sym("x", self.state.nx), ca.SX.sym("u", self.nu)
+        xdot = dynamics.xdot(x, u)
+        lq = self.cost_lq(x, u)
+        Fx, Fu = tangent_jacobian(xdot, self.state, x), ca.jacobian(xdot, u)
+        self.diff_fn = ca.Function(
+            f"{name}_diff", [x, u], [xdot, lq.l, Fx, Fu, lq.Lx, lq.Lu, lq.Lxx, lq.Lxu, lq.Luu], ["x", "u"], list(DIFF_OUTPUTS)
+        )
+
+    def cost_lq(self, x: ca.SX, u: ca.SX) -> LQ:
+        """Gauss-Newton LQ of the cost rate at symbolic ``(x, u)``."""
+        return costs_lq(self.costs, self.state, x, u)
+
+    def calc(self, x, u=None, data: ActionData | None = None):
+        d = self.calc_diff(x, u, data)
+        return d.xnext.copy(), d.cost
+
+    def calc_diff(self, x, u=None, data: ActionData | None = None) -> ActionData:
+        x, u = self._check_xu(x, u)
+        data = ActionData(self.ndx, self.ndx, self.nu) if data is None else data
+        for key, val in zip(DIFF_OUTPUTS, self.diff_fn(x, u)):
+            arr = np.asarray(val)
+            if key == "cost":
+                data.cost = float(arr)
+            elif getattr(data, key).ndim == 1:
+                getattr(data, key)[:] = arr.reshape(-1)
+            else:
+                getattr(data, key)[:, :] = arr
+        return data

@@ -1,0 +1,66 @@
+"""Discretisation of a continuous model by Euler or RK4 (dt = 0 gives a terminal model)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import casadi as ca
+
+from ..costs import Costs
+from ..integrators import INTEGRATORS
+from .differential import DifferentialActionModel, Dynamics
+from .lq import LQ, point_jacobians
+from .symbolic import SymbolicActionModel
+
+
+class IntegratedActionModel(SymbolicActionModel):
+    r"""``x' = Φ_dt(x, u)`` and ``ℓ_dt(x, u) = Σᵢ cᵢ ℓ(yᵢ, u)`` for an integrator's stage points ``yᵢ``.
+
+    ``IntegratedActionModel(dynamics, costs, dt=0.03, integrator="rk4")`` or
+    ``IntegratedActionModel(differential_model, dt=...)``. With ``dt = 0`` the model is terminal:
+    ``x' = x`` and the cost is ``ℓ(x, u)`` itself (as in Crocoddyl).
+
+    The cost Hessian is Gauss-Newton through the stages: ``Lxx = Σ cᵢ Yᵢᵀ ℓ''(yᵢ) Yᵢ`` with the
+    stage Jacobians ``Yᵢ = ∂yᵢ/∂(x, u)``.
+    """
+
+    def __init__(
+        self,
+        dynamics: Dynamics | DifferentialActionModel,
+        costs: Costs | None = None,
+        dt: float = 0.01,
+        integrator: Literal["euler", "rk4"] = "euler",
+        name: str = "integrated",
+    ):
+        if isinstance(dynamics, DifferentialActionModel):
+            if costs is not None:
+                raise ValueError("costs: already part of the DifferentialActionModel, expected None")
+            differential = dynamics
+        else:
+            differential = DifferentialActionModel(dynamics, costs)
+        try:
+            dt = float(dt)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"dt: expected a number >= 0, got {dt!r}") from exc
+        if not dt >= 0 or dt == float("inf"):
+            raise ValueError(f"dt: expected a finite time step >= 0, got {dt}")
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"integrator: expected one of {sorted(INTEGRATORS)}, got {integrator!r}")
+        self.differential, self.dt, self.integrator = differential, dt, integrator
+        state, nu = differential.state, differential.nu
+        x, u = ca.SX.sym("x", state.nx), ca.SX.sym("u", nu)
+        if dt == 0:
+            xnext, lq = x, differential.cost_lq(x, u)
+        else:
+            xnext, stages = INTEGRATORS[integrator](state, differential.dynamics.xdot, x, u, dt)
+            lq = LQ.zero(state.ndx, nu)
+            for c, y in stages:
+                if y is x:
+                    lq_y = differential.cost_lq(x, u)
+                else:
+                    ys = ca.SX.sym("y", state.nx)
+                    at_y = differential.cost_lq(ys, u)
+                    lq_y = LQ(*[ca.substitute(e, ys, y) for e in at_y])
+                    lq_y = lq_y.pull_back(*point_jacobians(state, y, x, u))
+                lq = lq + lq_y.scale(c)
+        super().__init__(state, x, u, xnext, lq, name=name)

@@ -1,0 +1,136 @@
+r"""Symbolic local quadratic models of costs, in tangent coordinates.
+
+An :class:`LQ` holds CasADi expressions of the cost and its derivatives with respect to a tangent
+perturbation ``(δx, δu)`` of ``(x, u)``::
+
+    ℓ(x ⊕ δx, u + δu) ≈ l + Lxᵀδx + Luᵀδu + ½ δxᵀLxx δx + δxᵀLxu δu + ½ δuᵀLuu δu
+
+For a residual cost ``w · a(r(x, u))`` the Hessian is Gauss-Newton,
+``[Lxx Lxu; Lux Luu] = w Jᵀ Arr J`` with ``J = [Rx Ru]``; an explicit scalar cost gets its exact
+Hessian. Stages of an integrator pull an LQ back through ``δy = Yx δx + Yu δu`` keeping first-order
+terms of the map (Crocoddyl's Gauss-Newton treatment of RK4 costs).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import casadi as ca
+
+from ..activations import ActivationAbstract
+from ..costs import Costs
+from ..states import StateAbstract
+
+
+class LQ(NamedTuple):
+    """Cost value and tangent-space derivatives (shapes: (), (ndx,), (nu,), (ndx,ndx), (ndx,nu), (nu,nu))."""
+
+    l: ca.SX
+    Lx: ca.SX
+    Lu: ca.SX
+    Lxx: ca.SX
+    Lxu: ca.SX
+    Luu: ca.SX
+
+    @staticmethod
+    def zero(ndx: int, nu: int) -> "LQ":
+        return LQ(ca.SX(1, 1), ca.SX(ndx, 1), ca.SX(nu, 1), ca.SX(ndx, ndx), ca.SX(ndx, nu), ca.SX(nu, nu))
+
+    def __add__(self, other: "LQ") -> "LQ":  # type: ignore[override]
+        return LQ(*[a + b for a, b in zip(self, other)])
+
+    def scale(self, c: float) -> "LQ":
+        return LQ(*[c * a for a in self])
+
+    def pull_back(self, Yx: ca.SX, Yu: ca.SX) -> "LQ":
+        """The LQ of ``(δx, δu) ↦ self(Yx δx + Yu δu, δu)`` (self's x-derivatives are in δy)."""
+        ly, lu, lyy, lyu, luu = self.Lx, self.Lu, self.Lxx, self.Lxu, self.Luu
+        YuT_lyu = ca.mtimes(Yu.T, lyu)
+        return LQ(
+            self.l,
+            ca.mtimes(Yx.T, ly),
+            ca.mtimes(Yu.T, ly) + lu,
+            ca.mtimes([Yx.T, lyy, Yx]),
+            ca.mtimes([Yx.T, lyy, Yu]) + ca.mtimes(Yx.T, lyu),
+            ca.mtimes([Yu.T, lyy, Yu]) + YuT_lyu + YuT_lyu.T + luu,
+        )
+
+
+def integrate_jacobian(state: StateAbstract, x: ca.SX) -> ca.SX | None:
+    """``∂ integrate(x, δ) / ∂δ`` at ``δ = 0`` (nx × ndx); None for vector states (identity)."""
+    if state.is_vector:
+        return None
+    d = ca.SX.sym("d", state.ndx)
+    J = ca.jacobian(state.integrate(x, d), d)
+    return ca.substitute(J, d, ca.DM.zeros(state.ndx))
+
+
+def difference_jacobian(state: StateAbstract, y: ca.SX) -> ca.SX | None:
+    """``∂ difference(y, z) / ∂z`` at ``z = y`` (ndx × nx); None for vector states (identity)."""
+    if state.is_vector:
+        return None
+    y0 = ca.SX.sym("y0", state.nx)
+    z = ca.SX.sym("z", state.nx)
+    J = ca.jacobian(state.difference(y0, z), z)
+    return ca.Function("Jdiff", [y0, z], [J])(y, y)
+
+
+def tangent_jacobian(expr: ca.SX, state: StateAbstract, x: ca.SX) -> ca.SX:
+    """Derivative of ``expr(x)`` with respect to a tangent perturbation of ``x``."""
+    J = ca.jacobian(expr, x)
+    Dint = integrate_jacobian(state, x)
+    return J if Dint is None else ca.mtimes(J, Dint)
+
+
+def point_jacobians(state: StateAbstract, y: ca.SX, x: ca.SX, u: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """Tangent Jacobians ``(Yx, Yu)`` of a point ``y(x, u)`` of ``state``: ``δy ≈ Yx δx + Yu δu``."""
+    Yx = tangent_jacobian(y, state, x)
+    Yu = ca.jacobian(y, u)
+    Ddiff = difference_jacobian(state, y)
+    if Ddiff is not None:
+        Yx, Yu = ca.mtimes(Ddiff, Yx), ca.mtimes(Ddiff, Yu)
+    return Yx, Yu
+
+
+def residual_lq(
+    state: StateAbstract, x: ca.SX, u: ca.SX, r: ca.SX, activation: ActivationAbstract, weight: float
+) -> LQ:
+    """Gauss-Newton LQ of ``weight · activation(r(x, u))``."""
+    Rx = tangent_jacobian(r, state, x)
+    Ru = ca.jacobian(r, u)
+    a, Ar, Arr = activation.derivatives(r)
+    ArrRx, ArrRu = ca.mtimes(Arr, Rx), ca.mtimes(Arr, Ru)
+    return LQ(
+        weight * a,
+        weight * ca.mtimes(Rx.T, Ar),
+        weight * ca.mtimes(Ru.T, Ar),
+        weight * ca.mtimes(Rx.T, ArrRx),
+        weight * ca.mtimes(Rx.T, ArrRu),
+        weight * ca.mtimes(Ru.T, ArrRu),
+    )
+
+
+def exact_lq(state: StateAbstract, x: ca.SX, u: ca.SX, cost: ca.SX) -> LQ:
+    """LQ of an explicit scalar cost with its exact Hessian in tangent coordinates."""
+    if state.is_vector:
+        z = ca.vertcat(x, u)
+        H, g = ca.hessian(cost, z)
+    else:
+        d = ca.SX.sym("d", state.ndx)
+        du = ca.SX.sym("du", u.size1())
+        z = ca.vertcat(d, du)
+        c = ca.substitute(cost, ca.vertcat(x, u), ca.vertcat(state.integrate(x, d), u + du))
+        H, g = ca.hessian(c, z)
+        zero = ca.DM.zeros(z.size1())
+        H, g = ca.substitute(H, z, zero), ca.substitute(g, z, zero)
+    n = state.ndx
+    return LQ(cost, g[:n], g[n:], H[:n, :n], H[:n, n:], H[n:, n:])
+
+
+def costs_lq(costs: Costs, state: StateAbstract, x: ca.SX, u: ca.SX) -> LQ:
+    """Sum of the Gauss-Newton LQs of the active items of ``costs``."""
+    total = LQ.zero(state.ndx, u.size1())
+    for item in costs.active_items:
+        r = item.residual.expr(x, u)
+        total = total + residual_lq(state, x, u, r, item.activation, item.weight)
+    return total

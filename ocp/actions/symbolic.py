@@ -1,0 +1,166 @@
+"""Action models built from CasADi expressions, compiled into ``casadi.Function``s."""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+from .._validation import as_vector, column, depends_only_on, symbol
+from ..activations import WeightedQuadratic
+from ..costs import Costs
+from ..states import StateAbstract, StateVector
+from .base import ActionData, ActionModelAbstract
+from .lq import LQ, costs_lq, exact_lq, point_jacobians, residual_lq
+
+DIFF_OUTPUTS = ("xnext", "cost", "Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu")
+
+
+def check_costs_dims(costs: Costs, nx: int, nu: int) -> None:
+    """Raise if the residuals of ``costs`` were declared for other sizes than ``(nx, nu)``."""
+    if not isinstance(costs, Costs):
+        raise ValueError(f"costs: expected an ocp.Costs, got {type(costs).__name__}")
+    if costs.nx is not None and costs.nx != nx:
+        raise ValueError(f"costs: expected residuals of a state of size nx = {nx}, got nx = {costs.nx}")
+    if costs.nu is not None and costs.nu != nu:
+        raise ValueError(f"costs: expected residuals of a control of size nu = {nu}, got nu = {costs.nu}")
+
+
+def cost_lq(
+    state: StateAbstract,
+    x: ca.SX,
+    u: ca.SX,
+    cost: ca.SX | None = None,
+    residual: ca.SX | None = None,
+    weights: Sequence[float] | np.ndarray | None = None,
+    costs: Costs | None = None,
+) -> LQ:
+    """The LQ of one of: an explicit ``cost`` (exact Hessian), a ``residual`` with optional
+    diagonal ``weights`` (``½ rᵀ diag(w) r``, Gauss-Newton) or a :class:`Costs` sum."""
+    given = [n for n, v in (("cost", cost), ("residual", residual), ("costs", costs)) if v is not None]
+    if len(given) > 1:
+        raise ValueError(f"cost, residual, costs: expected at most one of them, got {given}")
+    if weights is not None and residual is None:
+        raise ValueError("weights: only meaningful together with residual=")
+    if cost is not None:
+        cost = column(cost, "cost")
+        if cost.shape != (1, 1):
+            raise ValueError(f"cost: expected a scalar expression, got shape {cost.shape}")
+        depends_only_on(cost, [x, u], "cost")
+        return exact_lq(state, x, u, cost)
+    if residual is not None:
+        r = column(residual, "residual")
+        depends_only_on(r, [x, u], "residual")
+        w = np.ones(r.size1()) if weights is None else as_vector(weights, "weights")
+        if w.size != r.size1():
+            raise ValueError(f"weights: expected size {r.size1()} (the residual's), got size {w.size}")
+        return residual_lq(state, x, u, r, WeightedQuadratic(w), 1.0)
+    if costs is not None:
+        check_costs_dims(costs, state.nx, u.size1())
+        return costs_lq(costs.snapshot(), state, x, u)
+    return LQ.zero(state.ndx, u.size1())
+
+
+class SymbolicActionModel(ActionModelAbstract):
+    """An action model whose transition and LQ are CasADi expressions of symbols ``x``, ``u``.
+
+    It compiles two Functions with named inputs ``(x, u)``:
+
+    - ``calc_fn  -> (xnext, cost)``
+    - ``diff_fn  -> (xnext, cost, Fx, Fu, Lx, Lu, Lxx, Lxu, Luu)``
+
+    which solvers map over the horizon and code-generate; both are checked free of free symbols.
+    """
+
+    def __init__(self, state: StateAbstract, x: ca.SX, u: ca.SX, xnext: ca.SX, lq: LQ, name: str = "action"):
+        self.state = state
+        self.nu = u.size1()
+        self.name = name
+        Fx, Fu = point_jacobians(state, xnext, x, u)
+        names_in = ["x", "u"]
+        self.calc_fn = ca.Function(f"{name}_calc", [x, u], [xnext, lq.l], names_in, ["xnext", "cost"])
+        self.diff_fn = ca.Function(
+            f"{name}_diff", [x, u], [xnext, lq.l, Fx, Fu, lq.Lx, lq.Lu, lq.Lxx, lq.Lxu, lq.Luu], names_in, list(DIFF_OUTPUTS)
+        )
+        for f in (self.calc_fn, self.diff_fn):
+            assert not f.has_free(), f"{f.name()} has free symbols {f.free_sx()}"
+
+    def calc(self, x, u=None, data: ActionData | None = None):
+        x, u = self._check_xu(x, u)
+        xnext, cost = self.calc_fn(x, u)
+        xnext, cost = np.asarray(xnext).reshape(-1), float(cost)
+        if data is not None:
+            data.xnext[:] = xnext
+            data.cost = cost
+        return xnext, cost
+
+    def calc_diff(self, x, u=None, data: ActionData | None = None) -> ActionData:
+        x, u = self._check_xu(x, u)
+        data = self.create_data() if data is None else data
+        out = self.diff_fn(x, u)
+        for key, val in zip(DIFF_OUTPUTS, out):
+            arr = np.asarray(val)
+            if key == "cost":
+                data.cost = float(arr)
+            elif getattr(data, key).ndim == 1:
+                getattr(data, key)[:] = arr.reshape(-1)
+            else:
+                getattr(data, key)[:, :] = arr
+        return data
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(name={self.name!r}, nx={self.nx}, ndx={self.ndx}, nu={self.nu})"
+
+
+class ActionModel(SymbolicActionModel):
+    """A discrete-time action model from raw CasADi expressions.
+
+    Parameters
+    ----------
+    x, u : casadi.SX
+        Symbols of the state (nx,) and control (nu,); ``u`` may be empty (``SX.sym("u", 0)``)
+        for a terminal model.
+    next_state : casadi.SX
+        ``f(x, u)``, an expression of size nx.
+    cost, residual, weights, costs
+        At most one cost description: an explicit scalar ``cost`` (exact Hessian), a
+        ``residual`` r with optional diagonal ``weights`` (cost ``½ rᵀ diag(w) r``, Gauss-Newton
+        Hessian ``Rᵀ W R``), or an :class:`~crocas.ocp.Costs` sum. None of them: zero cost.
+    state : StateAbstract, optional
+        Defaults to ``StateVector(nx)``.
+
+    Examples
+    --------
+    >>> x, u = ca.SX.sym("x", 3), ca.SX.sym("u", 2)
+    >>> dt = 0.1
+    >>> m = ActionModel(x, u, next_state=x + dt * ca.vertcat(ca.cos(x[2]) * u[0], ca.sin(x[2]) * u[0], u[1]),
+    ...                 residual=ca.vertcat(10 * x, u))
+    >>> m.calc([1.0, 0.0, 0.0], [0.0, 0.0])[1]
+    50.0
+    """
+
+    def __init__(
+        self,
+        x: ca.SX,
+        u: ca.SX,
+        next_state: ca.SX,
+        cost: ca.SX | None = None,
+        residual: ca.SX | None = None,
+        weights: Sequence[float] | np.ndarray | None = None,
+        costs: Costs | None = None,
+        state: StateAbstract | None = None,
+        name: str = "action",
+    ):
+        x, u = symbol(x, "x"), symbol(u, "u")
+        if x.numel() == 0:
+            raise ValueError("x: expected a state symbol of size >= 1, got size 0")
+        state = StateVector(x.size1()) if state is None else state
+        if state.nx != x.size1():
+            raise ValueError(f"x: expected size nx = {state.nx} of the given state, got size {x.size1()}")
+        xnext = column(next_state, "next_state")
+        if xnext.size1() != state.nx:
+            raise ValueError(f"next_state: expected size nx = {state.nx}, got size {xnext.size1()}")
+        depends_only_on(xnext, [x, u], "next_state")
+        lq = cost_lq(state, x, u, cost=cost, residual=residual, weights=weights, costs=costs)
+        super().__init__(state, x, u, xnext, lq, name=name)

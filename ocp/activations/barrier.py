@@ -1,0 +1,38 @@
+"""Quadratic barrier on bounds: penalises only the part of ``r`` outside ``[lb, ub]``."""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+from .._validation import as_vector
+from .base import ActivationAbstract
+
+
+class QuadraticBarrier(ActivationAbstract):
+    r"""``a(r) = ½ Σᵢ (rᵢ − clamp(rᵢ, lbᵢ, ubᵢ))²`` (Crocoddyl's ``ActivationModelQuadraticBarrier``).
+
+    Zero inside the box, quadratic outside it; ``Arr`` is the indicator of the violated entries.
+    Infinite bounds are allowed (no limit on that entry); ``lb ≤ ub`` is required.
+    """
+
+    def __init__(self, lb: Sequence[float] | np.ndarray, ub: Sequence[float] | np.ndarray):
+        lb = as_vector(lb, "lb", finite=False)
+        ub = as_vector(ub, "ub", size=lb.size, finite=False)
+        if np.any(np.isnan(lb)) or np.any(np.isnan(ub)):
+            raise ValueError("lb, ub: expected numbers or ±inf, got NaN")
+        if np.any(lb > ub):
+            bad = np.nonzero(lb > ub)[0].tolist()
+            raise ValueError(f"lb, ub: expected lb <= ub, got lb > ub at indices {bad}")
+        self.lb, self.ub = lb, ub
+        self.nr = lb.size
+
+    def value(self, r: ca.SX) -> ca.SX:
+        lb = ca.DM(np.where(np.isfinite(self.lb), self.lb, -1e300))
+        ub = ca.DM(np.where(np.isfinite(self.ub), self.ub, 1e300))
+        return 0.5 * ca.sumsqr(r - ca.fmin(ca.fmax(r, lb), ub))
+
+    def __repr__(self) -> str:
+        return f"QuadraticBarrier(lb={self.lb.tolist()}, ub={self.ub.tolist()})"

@@ -1,0 +1,5 @@
+"""Weighted sums of activated residuals."""
+
+from .costs import CostItem, Costs
+
+__all__ = ["CostItem", "Costs"]

@@ -1,0 +1,28 @@
+"""Control residual ``r = u − uref``."""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+from .._validation import as_vector
+from .base import ResidualAbstract
+
+
+class ControlResidual(ResidualAbstract):
+    r"""``r(x, u) = u − uref`` (size ``nu``); ``uref`` defaults to zero."""
+
+    def __init__(self, nu: int, uref: Sequence[float] | np.ndarray | None = None):
+        if not isinstance(nu, int) or isinstance(nu, bool) or nu < 1:
+            raise ValueError(f"nu: expected a positive integer, got {nu!r}")
+        self.nu = nu
+        self.nr = nu
+        self.uref = np.zeros(nu) if uref is None else as_vector(uref, "uref", size=nu)
+
+    def expr(self, x: ca.SX, u: ca.SX) -> ca.SX:
+        return u - ca.DM(self.uref)
+
+    def __repr__(self) -> str:
+        return f"ControlResidual({self.nu}, uref={self.uref.tolist()})"

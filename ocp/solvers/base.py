@@ -1,0 +1,91 @@
+"""Solver options, status and result types shared by the DDP family."""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+class SolverStatus(enum.Enum):
+    """Why a solve stopped."""
+
+    CONVERGED = "converged: feasible and the expected improvement is below th_stop"
+    MAX_ITER = "maximum number of iterations reached"
+    REG_MAX = "regularisation reached reg_max without finding a descent step"
+    NON_FINITE = "non-finite cost or derivatives (NaN/inf) at the current iterate"
+
+
+@dataclass
+class SolverOptions:
+    """Hyper-parameters of DDP/FDDP; defaults are Crocoddyl 3.2's.
+
+    Attributes:
+        th_stop: stop when feasible and ``|d₀ + ½d₁| < th_stop`` (expected improvement).
+        th_grad: an expected gradient ``d₀`` below this accepts any step.
+        th_acceptstep: Armijo-like acceptance ``dV > th_acceptstep · dV_exp``.
+        th_acceptnegstep: FDDP accepts a cost increase while closing gaps if
+            ``dV > th_acceptnegstep · dV_exp`` (``dV_exp < 0``).
+        th_stepdec: a step length above it decreases the regularisation.
+        th_stepinc: a step length at or below it increases the regularisation.
+        reg_incfactor, reg_decfactor: multiplicative regularisation updates.
+        reg_min, reg_max: bounds of the regularisation ``μ`` (``Quu + μI``, ``Vxx + μI``).
+        alphas: step lengths tried by the line search, in order (each in (0, 1]).
+        codegen: compile the solver kernels to C (gcc) and cache the libraries on disk.
+    """
+
+    th_stop: float = 1e-9
+    th_grad: float = 1e-12
+    th_acceptstep: float = 0.1
+    th_acceptnegstep: float = 2.0
+    th_stepdec: float = 0.5
+    th_stepinc: float = 0.01
+    reg_incfactor: float = 10.0
+    reg_decfactor: float = 10.0
+    reg_min: float = 1e-9
+    reg_max: float = 1e9
+    alphas: tuple[float, ...] = field(default_factory=lambda: tuple(2.0**-n for n in range(10)))
+    codegen: bool = False
+
+    def __post_init__(self) -> None:
+        for name in ("th_stop", "th_grad", "reg_incfactor", "reg_decfactor", "reg_min", "reg_max"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: expected a finite number > 0, got {v!r}")
+        if not 0 < self.th_acceptstep <= 1:
+            raise ValueError(f"th_acceptstep: expected a number in (0, 1], got {self.th_acceptstep!r}")
+        if not self.th_acceptnegstep >= 0:
+            raise ValueError(f"th_acceptnegstep: expected a number >= 0, got {self.th_acceptnegstep!r}")
+        if self.reg_min > self.reg_max:
+            raise ValueError(f"reg_min, reg_max: expected reg_min <= reg_max, got {self.reg_min} > {self.reg_max}")
+        self.alphas = tuple(float(a) for a in self.alphas)
+        if not self.alphas or any(not 0 < a <= 1 for a in self.alphas):
+            raise ValueError(f"alphas: expected a non-empty sequence of step lengths in (0, 1], got {self.alphas}")
+        if self.reg_incfactor <= 1 or self.reg_decfactor <= 1:
+            raise ValueError(
+                f"reg_incfactor, reg_decfactor: expected factors > 1, got {self.reg_incfactor}, {self.reg_decfactor}"
+            )
+
+
+@dataclass
+class SolveResult:
+    """What ``solve()`` returns: the status and the final iterate.
+
+    ``xs`` has shape (T+1, nx), ``us`` (T, nu). ``converged`` is ``status is CONVERGED``.
+    """
+
+    status: SolverStatus
+    iterations: int
+    cost: float
+    stop: float
+    xs: np.ndarray
+    us: np.ndarray
+    is_feasible: bool
+
+    @property
+    def converged(self) -> bool:
+        return self.status is SolverStatus.CONVERGED
+
+    def __bool__(self) -> bool:
+        return self.converged

@@ -1,0 +1,222 @@
+"""Differential Dynamic Programming with Crocoddyl 3.2's semantics (``SolverDDP``)."""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+from ..problem import ShootingProblem
+from .base import SolveResult, SolverOptions, SolverStatus
+from ..codegen import compiled
+from .kernels import BACKWARD_OUTPUTS, backward_function, derivatives_function, forward_function
+
+
+class SolverDDP:
+    r"""DDP on a :class:`~crocas.ocp.ShootingProblem`.
+
+    Each iteration: node derivatives (one batched call), the Riccati backward pass (one folded
+    call, retried with more regularisation while some ``Quu`` is not positive definite), then a
+    backtracking line search over ``alphas`` (one folded rollout per trial). The iterate and all
+    per-iteration data stay in ``casadi.DM``; the NumPy views (``xs, us, K, k, Vx, Vxx, fs, Qx,
+    Qu, Qxx, Qxu, Quu``) are made on access.
+
+    Attributes follow Crocoddyl: ``cost, stop, iter, preg, steplength, d`` (expected improvement
+    ``[d₀, d₁]``, ``ΔV_exp(α) = α(d₀ + ½αd₁)``), ``dV, dVexp, ffeas, is_feasible``.
+    """
+
+    def __init__(self, problem: ShootingProblem, callbacks: Sequence = (), options: SolverOptions | None = None, **kwargs):
+        if not isinstance(problem, ShootingProblem):
+            raise ValueError(f"problem: expected an ocp.ShootingProblem, got {type(problem).__name__}")
+        if options is not None and kwargs:
+            raise ValueError(f"options, {sorted(kwargs)}: give either an options object or keyword options, not both")
+        self.problem = problem
+        self.options = options if options is not None else SolverOptions(**kwargs)
+        self.callbacks = list(callbacks)
+        codegen = self.options.codegen
+        self._f_diff = compiled(derivatives_function(problem), codegen)
+        self._f_back = compiled(backward_function(problem), codegen)
+        self._f_fwd = compiled(forward_function(problem), codegen)
+        self._x0 = ca.DM(problem.x0)
+        T, nx, nu = problem.T, problem.nx, problem.nu
+        self._xs, self._us = ca.DM.zeros(nx, T + 1), ca.DM.zeros(nu, T)
+        self._deriv: dict[str, ca.DM] = {}
+        self._back: dict[str, ca.DM] = {}
+        self._fs = ca.DM.zeros(problem.ndx, T + 1)
+        self.cost = self.stop = self.dV = self.dVexp = self.ffeas = 0.0
+        self.d = np.zeros(2)
+        self.iter = 0
+        self.preg = self.options.reg_min
+        self.steplength = 1.0
+        self.is_feasible = self.was_feasible = False
+        self.status: SolverStatus | None = None
+
+    # ---- NumPy views --------------------------------------------------------------------------
+    @property
+    def xs(self) -> list[np.ndarray]:
+        return list(np.asarray(self._xs).T.copy())
+
+    @property
+    def us(self) -> list[np.ndarray]:
+        return list(np.asarray(self._us).T.copy())
+
+    @property
+    def fs(self) -> list[np.ndarray]:
+        return list(np.asarray(self._fs).T.copy())
+
+    def _blocks(self, key: str, width: int) -> list[np.ndarray]:
+        if key not in self._back:
+            raise AttributeError(f"{key} is available after the first backward pass")
+        M = np.asarray(self._back[key])
+        if width == 1:
+            return list(M.T.copy())
+        n = M.shape[1] // width if width else self.problem.T
+        return [M[:, i * width : (i + 1) * width].copy() for i in range(n)]
+
+    Vx = property(lambda self: self._blocks("Vx", 1), doc="Value gradients, T+1 vectors (ndx,).")
+    Vxx = property(lambda self: self._blocks("Vxx", self.problem.ndx), doc="Value Hessians, T+1 (ndx, ndx).")
+    K = property(lambda self: self._blocks("K", self.problem.ndx), doc="Feedback gains, T matrices (nu, ndx).")
+    k = property(lambda self: self._blocks("k", 1), doc="Feed-forward terms, T vectors (nu,).")
+    Qx = property(lambda self: self._blocks("Qx", 1))
+    Qu = property(lambda self: self._blocks("Qu", 1))
+    Qxx = property(lambda self: self._blocks("Qxx", self.problem.ndx))
+    Qxu = property(lambda self: self._blocks("Qxu", self.problem.nu))
+    Quu = property(lambda self: self._blocks("Quu", self.problem.nu))
+
+    # ---- setup ----------------------------------------------------------------------------------
+    def _set_candidate_arrays(self, xs, us) -> None:
+        p = self.problem
+        X = np.tile(p.state.zero(), (p.T + 1, 1)) if xs is None or len(xs) == 0 else xs
+        U = np.zeros((p.T, p.nu)) if us is None or len(us) == 0 else us
+        X, U = p.stack(X, U)
+        for name, arr in (("xs_init", X), ("us_init", U)):
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"{name}: expected finite values, got NaN or inf entries")
+        self._xs, self._us = ca.DM(X), ca.DM(U)
+
+    # ---- phases ---------------------------------------------------------------------------------
+    def _calc_diff(self) -> bool:
+        out = self._f_diff(self._xs, self._us, self._x0)
+        self.cost, self.ffeas = float(out[0]), float(out[2])
+        self._fs = out[1]
+        names = ("Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu", "Lx_T", "Lxx_T")
+        self._deriv = dict(zip(names, out[4:]))
+        return bool(float(out[3]))
+
+    def _backward_pass(self) -> bool:
+        d = self._deriv
+        out = self._f_back(
+            d["Fx"], d["Fu"], d["Lx"], d["Lu"], d["Lxx"], d["Lxu"], d["Luu"], d["Lx_T"], d["Lxx_T"],
+            self._fs, self.preg, 0.0 if self.is_feasible else 1.0,
+        )
+        back = dict(zip(BACKWARD_OUTPUTS, out))
+        if not float(back["ok"]):
+            return False
+        self._back = back
+        return True
+
+    def _forward_pass(self, alpha: float) -> bool:
+        """Roll out with step ``alpha``; sets ``cost_try`` and returns False if it is not finite."""
+        c = 0.0 if self._rollout_from_x0(alpha) else 1.0
+        infeas = 0.0 if self.is_feasible else 1.0
+        b = self._back
+        out = self._f_fwd(self._xs, self._us, b["K"], b["k"], self._fs, b["Vxx"], self._x0, alpha, c, infeas)
+        self._xs_try, self._us_try = out[0], out[1]
+        self.cost_try, self._dv = float(out[2]), float(out[4])
+        return bool(float(out[3]))
+
+    def _increase_regularization(self) -> None:
+        self.preg = min(self.preg * self.options.reg_incfactor, self.options.reg_max)
+
+    def _decrease_regularization(self) -> None:
+        self.preg = max(self.preg / self.options.reg_decfactor, self.options.reg_min)
+
+    # ---- algorithm-specific hooks (DDP) ---------------------------------------------------------
+    def _rollout_from_x0(self, alpha: float) -> bool:
+        """DDP always rolls out the true dynamics from x0."""
+        return True
+
+    def _update_expected_improvement(self) -> None:
+        self.d = np.array([float(self._back["dg_u"]), float(self._back["dq_u"])])
+
+    def _expected_improvement(self) -> None:
+        """DDP's expectation does not depend on the trial (computed once per iteration)."""
+
+    def _accept(self, alpha: float) -> bool:
+        o = self.options
+        self.dVexp = alpha * (self.d[0] + 0.5 * alpha * self.d[1])
+        return self.dVexp >= 0 and (abs(self.d[0]) < o.th_grad or not self.is_feasible or self.dV > o.th_acceptstep * self.dVexp)
+
+    def _feasible_after_step(self, alpha: float) -> bool:
+        return True
+
+    # ---- main loop ------------------------------------------------------------------------------
+    def solve(
+        self,
+        xs_init: Sequence[np.ndarray] | np.ndarray | None = None,
+        us_init: Sequence[np.ndarray] | np.ndarray | None = None,
+        maxiter: int = 100,
+        is_feasible: bool = False,
+        init_reg: float | None = None,
+    ) -> SolveResult:
+        """Solve from the warm start ``(xs_init, us_init)`` (defaults: ``state.zero()`` and zeros).
+
+        ``is_feasible=True`` declares that ``xs_init`` is the rollout of ``us_init`` from x0.
+        Returns a :class:`SolveResult`; the solver's attributes hold the final iterate.
+        """
+        if not isinstance(maxiter, int) or maxiter < 0:
+            raise ValueError(f"maxiter: expected an integer >= 0, got {maxiter!r}")
+        o = self.options
+        self._set_candidate_arrays(xs_init, us_init)
+        self.is_feasible = bool(is_feasible)
+        self.preg = o.reg_min if init_reg is None else float(init_reg)
+        self.was_feasible = False
+        self._back = {}
+        recalc = True
+        self.iter = 0
+        while self.iter < maxiter:
+            while True:
+                if recalc and not self._calc_diff():
+                    return self._finish(SolverStatus.NON_FINITE)
+                if self._backward_pass():
+                    break
+                recalc = False
+                self._increase_regularization()
+                if self.preg == o.reg_max:
+                    return self._finish(SolverStatus.REG_MAX)
+            self._update_expected_improvement()
+            recalc = False
+            for alpha in o.alphas:
+                self.steplength = alpha
+                if not self._forward_pass(alpha):
+                    continue
+                self.dV = self.cost - self.cost_try
+                self._expected_improvement()
+                if self._accept(alpha):
+                    self.was_feasible = self.is_feasible
+                    self.is_feasible = self._feasible_after_step(alpha)
+                    self._xs, self._us = self._xs_try, self._us_try
+                    self.cost = self.cost_try
+                    recalc = True
+                    break
+            if self.steplength > o.th_stepdec:
+                self._decrease_regularization()
+            if self.steplength <= o.th_stepinc:
+                self._increase_regularization()
+                if self.preg == o.reg_max:
+                    return self._finish(SolverStatus.REG_MAX)
+            self.stop = abs(self.d[0] + 0.5 * self.d[1])
+            for cb in self.callbacks:
+                cb(self)
+            if self.was_feasible and self.stop < o.th_stop:
+                return self._finish(SolverStatus.CONVERGED)
+            self.iter += 1
+        return self._finish(SolverStatus.MAX_ITER)
+
+    def _finish(self, status: SolverStatus) -> SolveResult:
+        self.status = status
+        return SolveResult(
+            status=status, iterations=self.iter, cost=self.cost, stop=self.stop,
+            xs=np.asarray(self._xs).T.copy(), us=np.asarray(self._us).T.copy(), is_feasible=self.is_feasible,
+        )

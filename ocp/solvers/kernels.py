@@ -1,0 +1,257 @@
+r"""Compiled kernels of the DDP family: one CasADi Function per phase, each covering the horizon.
+
+- :func:`derivatives_function`: every node's derivatives (batched ``map`` per node group) plus the
+  gaps ``fs₀ = x0 ⊖ xs₀``, ``fsₜ₊₁ = f(xsₜ, usₜ) ⊖ xsₜ₊₁`` and their ∞-norm.
+- :func:`backward_function`: the Riccati recursion folded over the horizon with ``mapaccum`` on
+  reversed inputs; it reports a positive-definiteness/finiteness flag instead of raising.
+- :func:`forward_function`: the (gap-closing) nonlinear rollout folded with ``mapaccum`` per node
+  group, for one step length.
+
+The solver keeps all per-iteration data as ``casadi.DM`` between these calls. Gains follow
+Crocoddyl's sign convention: ``uₜ ← usₜ − α kₜ − Kₜ (xsₜ ⊖ xₜ)`` with ``k = Quu⁻¹Qu``, ``K = Quu⁻¹Qux``.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from ..problem import ShootingProblem
+from ..states import StateAbstract
+
+
+def chol_solve(A: ca.SX, B: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """Solve ``A X = B`` for symmetric ``A`` by a Cholesky factorisation written out in SX.
+
+    Returns ``(X, min_pivot)``; ``A`` is positive definite iff ``min_pivot > 0`` (otherwise the
+    result contains NaNs, which the caller's flag catches).
+    """
+    n = A.size1()
+    L = [[ca.SX(0) for _ in range(n)] for _ in range(n)]
+    pivots = []
+    for j in range(n):
+        d = A[j, j] - sum((L[j][k] ** 2 for k in range(j)), ca.SX(0))
+        pivots.append(d)
+        L[j][j] = ca.sqrt(d)
+        for i in range(j + 1, n):
+            L[i][j] = (A[i, j] - sum((L[i][k] * L[j][k] for k in range(j)), ca.SX(0))) / L[j][j]
+    Lm = ca.SX(n, n)
+    for i in range(n):
+        for j in range(i + 1):
+            Lm[i, j] = L[i][j]
+    Y = _forward_sub(Lm, B)
+    X = _backward_sub(Lm.T, Y)
+    return X, ca.mmin(ca.vertcat(*pivots))
+
+
+def _forward_sub(L: ca.SX, B: ca.SX) -> ca.SX:
+    n = L.size1()
+    rows = []
+    for i in range(n):
+        acc = B[i, :]
+        for k in range(i):
+            acc = acc - L[i, k] * rows[k]
+        rows.append(acc / L[i, i])
+    return ca.vertcat(*rows)
+
+
+def _backward_sub(U: ca.SX, B: ca.SX) -> ca.SX:
+    n = U.size1()
+    rows: list[ca.SX] = [ca.SX() for _ in range(n)]
+    for i in reversed(range(n)):
+        acc = B[i, :]
+        for k in range(i + 1, n):
+            acc = acc - U[i, k] * rows[k]
+        rows[i] = acc / U[i, i]
+    return ca.vertcat(*rows)
+
+
+def riccati_step(ndx: int, nu: int) -> ca.Function:
+    r"""One node of the backward pass (Crocoddyl's ``SolverDDP::backwardPass`` body).
+
+    ``Qx = Lx + FxᵀV'x``, ``Qu = Lu + FuᵀV'x``, ``Qxx = Lxx + FxᵀV'xxFx``, ``Qxu = Lxu + FxᵀV'xxFu``,
+    ``Quu = Luu + FuᵀV'xxFu + μI``; ``K = Quu⁻¹Qxuᵀ``, ``k = Quu⁻¹Qu``; ``Vx = Qx − KᵀQu``,
+    ``Vxx = sym(Qxx − QxuK) + μI`` and, on an infeasible trajectory, ``Vx += Vxx fs``.
+    """
+    S = ca.SX.sym
+    Vx_p, Vxx_p = S("Vx_p", ndx), S("Vxx_p", ndx, ndx)
+    Fx, Fu = S("Fx", ndx, ndx), S("Fu", ndx, nu)
+    Lx, Lu, Lxx, Lxu, Luu = S("Lx", ndx), S("Lu", nu), S("Lxx", ndx, ndx), S("Lxu", ndx, nu), S("Luu", nu, nu)
+    fs, preg, infeas = S("fs", ndx), S("preg"), S("infeas")
+    FxTVxx = ca.mtimes(Fx.T, Vxx_p)
+    Qx = Lx + ca.mtimes(Fx.T, Vx_p)
+    Qxx = Lxx + ca.mtimes(FxTVxx, Fx)
+    if nu > 0:
+        FuTVxx = ca.mtimes(Fu.T, Vxx_p)
+        Qu = Lu + ca.mtimes(Fu.T, Vx_p)
+        Quu = Luu + ca.mtimes(FuTVxx, Fu) + preg * ca.SX.eye(nu)
+        Qxu = Lxu + ca.mtimes(FxTVxx, Fu)
+        Kk, min_pivot = chol_solve(Quu, ca.horzcat(Qxu.T, Qu))
+        K, k = Kk[:, :ndx], Kk[:, ndx]
+        Quuk = ca.mtimes(Quu, k)
+        Vx = Qx - ca.mtimes(K.T, Qu)
+        Vxx = Qxx - ca.mtimes(Qxu, K)
+    else:
+        Qu, Quu, Qxu, K, k, Quuk = ca.SX(0, 1), ca.SX(0, 0), ca.SX(ndx, 0), ca.SX(0, ndx), ca.SX(0, 1), ca.SX(0, 1)
+        min_pivot = ca.SX(1.0)
+        Vx, Vxx = Qx, Qxx
+    Vxx = 0.5 * (Vxx + Vxx.T) + preg * ca.SX.eye(ndx)
+    Vx = Vx + infeas * ca.mtimes(Vxx, fs)
+    dg_u, dq_u = ca.dot(Qu, k), -ca.dot(k, Quuk)
+    dg_f, dq_f = -ca.dot(Vx, fs), ca.dot(fs, ca.mtimes(Vxx, fs))
+    return ca.Function(
+        "riccati_step",
+        [Vx_p, Vxx_p, Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, preg, infeas],
+        [Vx, Vxx, K, k, Qx, Qu, Qxx, Qxu, Quu, Quuk, min_pivot, dg_u, dq_u, dg_f, dq_f],
+        ["Vx_p", "Vxx_p", "Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu", "fs", "preg", "infeas"],
+        ["Vx", "Vxx", "K", "k", "Qx", "Qu", "Qxx", "Qxu", "Quu", "Quuk", "min_pivot", "dg_u", "dq_u", "dg_f", "dq_f"],
+    )
+
+
+def _reverse_blocks(M: ca.MX, T: int, width: int) -> ca.MX:
+    """Reverse the order of the ``T`` column blocks (each ``width`` wide) of ``M``."""
+    if width == 0 or T <= 1:
+        return M
+    idx = [(T - 1 - t) * width + j for t in range(T) for j in range(width)]
+    return M[:, idx]
+
+
+def _all_finite(*exprs: ca.MX) -> ca.MX:
+    flag = ca.MX(1)
+    for e in exprs:
+        if e.numel() > 0:
+            flag = ca.logic_and(flag, ca.mmax(ca.fabs(e)) < ca.inf)
+    return flag
+
+
+def state_functions(state: StateAbstract) -> tuple[ca.Function, ca.Function]:
+    """``integrate(x, dx)`` and ``difference(x0, x1)`` as Functions."""
+    x, dx, x1 = ca.SX.sym("x", state.nx), ca.SX.sym("dx", state.ndx), ca.SX.sym("x1", state.nx)
+    integrate = ca.Function("integrate", [x, dx], [state.integrate(x, dx)], ["x", "dx"], ["x_next"])
+    difference = ca.Function("difference", [x, x1], [state.difference(x, x1)], ["x0", "x1"], ["dx"])
+    return integrate, difference
+
+
+def derivatives_function(problem: ShootingProblem) -> ca.Function:
+    """``(xs, us, x0) -> (cost, fs, ffeas, finite, Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, Lx_T, Lxx_T)``."""
+    T = problem.T
+    xs, us, x0 = ca.MX.sym("xs", problem.nx, T + 1), ca.MX.sym("us", problem.nu, T), ca.MX.sym("x0", problem.nx)
+    d = problem.diff_fn(xs=xs, us=us)
+    _, difference = state_functions(problem.state)
+    fs = ca.horzcat(difference(xs[:, 0], x0), difference.map(T)(xs[:, 1:], d["xnext"]))
+    cost = ca.sum2(d["costs"]) + d["cost_T"]
+    names = ["Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu", "Lx_T", "Lxx_T"]
+    derivs = [d[n] for n in names]
+    finite = _all_finite(cost, fs, *derivs)
+    return ca.Function(
+        "ddp_derivatives",
+        [xs, us, x0],
+        [cost, fs, ca.mmax(ca.fabs(fs)), finite] + derivs,
+        ["xs", "us", "x0"],
+        ["cost", "fs", "ffeas", "finite"] + names,
+    )
+
+
+BACKWARD_OUTPUTS = ("Vx", "Vxx", "K", "k", "Qx", "Qu", "Qxx", "Qxu", "Quu", "Quuk", "ok", "dg_u", "dq_u", "dg_f", "dq_f")
+
+
+def backward_function(problem: ShootingProblem) -> ca.Function:
+    """The whole backward pass: ``(Fx, …, Luu, Lx_T, Lxx_T, fs, preg, infeas) -> BACKWARD_OUTPUTS``.
+
+    Layout: ``Vx`` (ndx, T+1), ``Vxx`` (ndx, (T+1)·ndx), ``K`` (nu, T·ndx), ``k`` (nu, T), ``Q*`` stacked
+    per node; ``ok`` is 1 when every ``Quu`` was positive definite and ``Vx, Vxx`` are finite.
+    """
+    T, ndx, nu = problem.T, problem.ndx, problem.nu
+    S = ca.MX.sym
+    Fx, Fu = S("Fx", ndx, T * ndx), S("Fu", ndx, T * nu)
+    Lx, Lu, Lxx, Lxu, Luu = S("Lx", ndx, T), S("Lu", nu, T), S("Lxx", ndx, T * ndx), S("Lxu", ndx, T * nu), S("Luu", nu, T * nu)
+    Lx_T, Lxx_T, fs, preg, infeas = S("Lx_T", ndx), S("Lxx_T", ndx, ndx), S("fs", ndx, T + 1), S("preg"), S("infeas")
+    Vxx_T = Lxx_T + preg * ca.MX.eye(ndx)
+    fs_T = fs[:, T]
+    Vx_T = Lx_T + infeas * ca.mtimes(Vxx_T, fs_T)
+    rev = _reverse_blocks
+    fold = riccati_step(ndx, nu).mapaccum("riccati", T, 2)
+    out = fold(
+        Vx_T, Vxx_T, rev(Fx, T, ndx), rev(Fu, T, nu), rev(Lx, T, 1), rev(Lu, T, 1), rev(Lxx, T, ndx),
+        rev(Lxu, T, nu), rev(Luu, T, nu), rev(fs[:, :T], T, 1), preg, infeas,
+    )
+    Vx_r, Vxx_r, K_r, k_r, Qx_r, Qu_r, Qxx_r, Qxu_r, Quu_r, Quuk_r, piv, dgu, dqu, dgf, dqf = out
+    Vx = ca.horzcat(rev(Vx_r, T, 1), Vx_T)
+    Vxx = ca.horzcat(rev(Vxx_r, T, ndx), Vxx_T)
+    ok = ca.logic_and(ca.mmin(piv) > 0, _all_finite(Vx, Vxx))
+    outputs = [
+        Vx, Vxx, rev(K_r, T, ndx), rev(k_r, T, 1), rev(Qx_r, T, 1), rev(Qu_r, T, 1), rev(Qxx_r, T, ndx),
+        rev(Qxu_r, T, nu), rev(Quu_r, T, nu), rev(Quuk_r, T, 1), ok,
+        ca.sum2(dgu), ca.sum2(dqu),
+        ca.sum2(dgf) - ca.dot(Vx_T, fs_T), ca.sum2(dqf) + ca.dot(fs_T, ca.mtimes(Vxx_T, fs_T)),
+    ]
+    return ca.Function(
+        "ddp_backward",
+        [Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, Lx_T, Lxx_T, fs, preg, infeas],
+        outputs,
+        ["Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu", "Lx_T", "Lxx_T", "fs", "preg", "infeas"],
+        list(BACKWARD_OUTPUTS),
+    )
+
+
+def rollout_step(model, integrate: ca.Function, difference: ca.Function) -> ca.Function:
+    r"""One node of the forward pass (Crocoddyl's ``SolverFDDP::forwardPass`` body).
+
+    ``x̂ = x ⊕ (α−1)c·fs`` (c = 1 while closing gaps), ``û = us − αk − K(xs ⊖ x̂)``,
+    ``x' = f(x̂, û)``; also ``dv = −infeas · fsᵀ Vxx (xs ⊖ x̂)`` (``xs ⊖ x̂`` is
+    ``difference(x̂, xs)``) for FDDP's expected improvement.
+    """
+    nx, ndx, nu = model.nx, model.ndx, model.nu
+    S = ca.SX.sym
+    x, xs, us, k, K = S("x", nx), S("xs", nx), S("us", nu), S("k", nu), S("K", nu, ndx)
+    fs, Vxx, alpha, c, infeas = S("fs", ndx), S("Vxx", ndx, ndx), S("alpha"), S("c"), S("infeas")
+    x_try = integrate(x, (alpha - 1) * c * fs)
+    u_try = us - alpha * k - ca.mtimes(K, difference(xs, x_try))
+    xnext, cost = model.calc_fn(x_try, u_try)
+    dv = -infeas * ca.dot(fs, ca.mtimes(Vxx, difference(x_try, xs)))
+    return ca.Function(
+        f"{model.name}_rollout",
+        [x, xs, us, k, K, fs, Vxx, alpha, c, infeas],
+        [xnext, x_try, u_try, cost, dv],
+        ["x", "xs", "us", "k", "K", "fs", "Vxx", "alpha", "c", "infeas"],
+        ["xnext", "x_try", "u_try", "cost", "dv"],
+    )
+
+
+def forward_function(problem: ShootingProblem) -> ca.Function:
+    """The whole forward pass: ``(xs, us, K, k, fs, Vxx, x0, alpha, c, infeas) ->
+    (xs_try, us_try, cost, finite, dv)``, with ``dv = −Σ fsᵀ Vxx (xs ⊖ x̂)`` over all nodes."""
+    T, nx, ndx, nu = problem.T, problem.nx, problem.ndx, problem.nu
+    S = ca.MX.sym
+    xs, us, K, k = S("xs", nx, T + 1), S("us", nu, T), S("K", nu, T * ndx), S("k", nu, T)
+    fs, Vxx, x0 = S("fs", ndx, T + 1), S("Vxx", ndx, (T + 1) * ndx), S("x0", nx)
+    alpha, c, infeas = S("alpha"), S("c"), S("infeas")
+    integrate, difference = state_functions(problem.state)
+    carry = x0
+    xs_try, us_try, costs, dvs = [], [], [], []
+    for g in problem.groups:
+        a, b = g.start, g.stop
+        fold = rollout_step(g.model, integrate, difference).mapaccum(g.model.name + "_fold", g.size, 1)
+        xn, xt, ut, ct, dv = fold(
+            carry, xs[:, a:b], us[:, a:b], k[:, a:b], K[:, a * ndx : b * ndx], fs[:, a:b],
+            Vxx[:, a * ndx : b * ndx], alpha, c, infeas,
+        )
+        carry = xn[:, -1]
+        xs_try.append(xt)
+        us_try.append(ut)
+        costs.append(ct)
+        dvs.append(dv)
+    x_T = integrate(carry, (alpha - 1) * c * fs[:, T])
+    terminal = problem.terminal_model
+    _, cost_T = terminal.calc_fn(x_T, ca.DM.zeros(terminal.nu))
+    Vxx_T = Vxx[:, T * ndx :]
+    dv_T = -infeas * ca.dot(fs[:, T], ca.mtimes(Vxx_T, difference(x_T, xs[:, T])))
+    X, U = ca.horzcat(*xs_try, x_T), ca.horzcat(*us_try)
+    cost = ca.sum2(ca.horzcat(*costs)) + cost_T
+    dv = ca.sum2(ca.horzcat(*dvs)) + dv_T
+    return ca.Function(
+        "ddp_forward",
+        [xs, us, K, k, fs, Vxx, x0, alpha, c, infeas],
+        [X, U, cost, _all_finite(cost, X), dv],
+        ["xs", "us", "K", "k", "fs", "Vxx", "x0", "alpha", "c", "infeas"],
+        ["xs_try", "us_try", "cost", "finite", "dv"],
+    )

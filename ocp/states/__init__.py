@@ -1,0 +1,6 @@
+"""State spaces."""
+
+from .base import StateAbstract
+from .vector import StateVector
+
+__all__ = ["StateAbstract", "StateVector"]
