@@ -3,14 +3,13 @@ r"""Continuous-time models: dynamics ``ẋ = f(x, u)`` (a tangent vector, size n
 from __future__ import annotations
 
 import casadi as ca
-import numpy as np
 
 from .._validation import column, depends_only_on, symbol
 from ..costs import Costs
 from ..states import StateAbstract, StateVector
 from .base import ActionData, ActionModelAbstract
 from .lq import LQ, costs_lq, tangent_jacobian
-from .symbolic import DIFF_OUTPUTS, check_costs_dims
+from .symbolic import DIFF_OUTPUTS, check_costs_dims, write_outputs
 
 
 class Dynamics:
@@ -77,12 +76,4 @@ class DifferentialActionModel(ActionModelAbstract):
     def calc_diff(self, x, u=None, data: ActionData | None = None) -> ActionData:
         x, u = self._check_xu(x, u)
         data = ActionData(self.ndx, self.ndx, self.nu) if data is None else data
-        for key, val in zip(DIFF_OUTPUTS, self.diff_fn(x, u)):
-            arr = np.asarray(val)
-            if key == "cost":
-                data.cost = float(arr)
-            elif getattr(data, key).ndim == 1:
-                getattr(data, key)[:] = arr.reshape(-1)
-            else:
-                getattr(data, key)[:, :] = arr
-        return data
+        return write_outputs(data, self.diff_fn(x, u))

@@ -17,6 +17,19 @@ from .lq import LQ, costs_lq, exact_lq, point_jacobians, residual_lq
 DIFF_OUTPUTS = ("xnext", "cost", "Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu")
 
 
+def write_outputs(data: ActionData, outputs: Sequence[ca.DM]) -> ActionData:
+    """Copy the outputs of a ``diff_fn`` (in ``DIFF_OUTPUTS`` order) into ``data`` in place."""
+    for key, val in zip(DIFF_OUTPUTS, outputs):
+        arr = np.asarray(val)
+        if key == "cost":
+            data.cost = arr.item()
+        elif getattr(data, key).ndim == 1:
+            getattr(data, key)[:] = arr.reshape(-1)
+        else:
+            getattr(data, key)[:, :] = arr
+    return data
+
+
 def check_costs_dims(costs: Costs, nx: int, nu: int) -> None:
     """Raise if the residuals of ``costs`` were declared for other sizes than ``(nx, nu)``."""
     if not isinstance(costs, Costs):
@@ -98,16 +111,7 @@ class SymbolicActionModel(ActionModelAbstract):
     def calc_diff(self, x, u=None, data: ActionData | None = None) -> ActionData:
         x, u = self._check_xu(x, u)
         data = self.create_data() if data is None else data
-        out = self.diff_fn(x, u)
-        for key, val in zip(DIFF_OUTPUTS, out):
-            arr = np.asarray(val)
-            if key == "cost":
-                data.cost = float(arr)
-            elif getattr(data, key).ndim == 1:
-                getattr(data, key)[:] = arr.reshape(-1)
-            else:
-                getattr(data, key)[:, :] = arr
-        return data
+        return write_outputs(data, self.diff_fn(x, u))
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r}, nx={self.nx}, ndx={self.ndx}, nu={self.nu})"
