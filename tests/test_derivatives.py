@@ -1,0 +1,166 @@
+"""Exact derivatives: every model, residual and activation against central finite differences."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+from factories import FACTORIES
+
+from crocas import ocp
+
+H = 1e-6
+
+
+def fd_jacobian(f, z, h=H):
+    f0 = np.atleast_1d(f(z))
+    J = np.zeros((f0.size, z.size))
+    for i in range(z.size):
+        e = np.zeros_like(z)
+        e[i] = h
+        J[:, i] = (np.atleast_1d(f(z + e)) - np.atleast_1d(f(z - e))) / (2 * h)
+    return J
+
+
+def sample_point(model, rng):
+    return rng.uniform(-0.8, 0.8, model.nx), rng.uniform(-0.8, 0.8, model.nu)
+
+
+@pytest.mark.parametrize("name", sorted(FACTORIES))
+def test_action_model_derivatives_match_finite_differences(name):
+    model = FACTORIES[name]()
+    rng = np.random.default_rng(42)
+    for _ in range(3):
+        x, u = sample_point(model, rng)
+        d = model.calc_diff(x, u)
+        xnext, cost = model.calc(x, u)
+        np.testing.assert_allclose(d.xnext, xnext, atol=1e-14)
+        assert d.cost == pytest.approx(cost, abs=1e-14)
+        tol = dict(rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(d.Fx, fd_jacobian(lambda z: model.calc(z, u)[0], x), **tol)
+        np.testing.assert_allclose(d.Lx, fd_jacobian(lambda z: model.calc(z, u)[1], x).ravel(), **tol)
+        if model.nu:
+            np.testing.assert_allclose(d.Fu, fd_jacobian(lambda z: model.calc(x, z)[0], u), **tol)
+            np.testing.assert_allclose(d.Lu, fd_jacobian(lambda z: model.calc(x, z)[1], u).ravel(), **tol)
+        for M in (d.Lxx, d.Luu):
+            np.testing.assert_allclose(M, M.T, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["raw_exact_cost", "lqr", "lqr_terminal"])
+def test_exact_cost_hessians_match_finite_differences_of_gradients(name):
+    model = FACTORIES[name]()
+    x, u = sample_point(model, np.random.default_rng(1))
+    d = model.calc_diff(x, u)
+    z = np.concatenate([x, u])
+    nx = model.nx
+
+    def grad(zz):
+        dd = model.calc_diff(zz[:nx], zz[nx:])
+        return np.concatenate([dd.Lx, dd.Lu])
+
+    Hfd = fd_jacobian(grad, z)
+    Hm = np.block([[d.Lxx, d.Lxu], [d.Lxu.T, d.Luu]])
+    np.testing.assert_allclose(Hm, Hfd, rtol=1e-5, atol=1e-6)
+
+
+def test_gauss_newton_hessian_is_RT_W_R():
+    model = FACTORIES["raw_residual_weights"]()
+    x, u = np.array([0.3, -0.4]), np.array([0.2, 0.7])
+    d = model.calc_diff(x, u)
+
+    def r(z):
+        return np.array([np.sin(z[0]) * z[3], z[1] ** 2 - z[2], z[0] * z[1]])
+
+    R = fd_jacobian(r, np.concatenate([x, u]))
+    W = np.diag([1.0, 2.0, 0.5])
+    GN = R.T @ W @ R
+    np.testing.assert_allclose(d.Lxx, GN[:2, :2], rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(d.Lxu, GN[:2, 2:], rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(d.Luu, GN[2:, 2:], rtol=1e-6, atol=1e-8)
+    assert d.cost == pytest.approx(0.5 * r(np.concatenate([x, u])) @ W @ r(np.concatenate([x, u])))
+
+
+ACTIVATIONS = {
+    "quadratic": ocp.Quadratic(),
+    "weighted": ocp.WeightedQuadratic([1.0, 2.0, 0.1]),
+    "barrier": ocp.QuadraticBarrier([-0.5, -np.inf, 0.0], [0.5, 0.2, np.inf]),
+    "smooth1norm": ocp.Smooth1Norm(eps=0.3),
+}
+
+
+@pytest.mark.parametrize("name", sorted(ACTIVATIONS))
+def test_activation_derivatives_match_finite_differences(name):
+    act = ACTIVATIONS[name]
+    rs = ca.SX.sym("r", 3)
+    f = ca.Function("a", [rs], list(act.derivatives(rs)))
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        r = rng.uniform(-1, 1, 3)
+        a, Ar, Arr = (np.asarray(v) for v in f(r))
+        val = lambda z: float(f(z)[0])  # noqa: E731
+        np.testing.assert_allclose(Ar.ravel(), fd_jacobian(val, r).ravel(), rtol=1e-6, atol=1e-8)
+        np.testing.assert_allclose(Arr, fd_jacobian(lambda z: np.asarray(f(z)[1]).ravel(), r), rtol=1e-5, atol=1e-6)
+
+
+def test_activation_values():
+    r = np.array([0.7, -0.3, 0.4])
+    rs = ca.SX.sym("r", 3)
+    val = lambda act: float(ca.Function("a", [rs], [act.value(rs)])(r))  # noqa: E731
+    assert val(ocp.Quadratic()) == pytest.approx(0.5 * r @ r)
+    assert val(ocp.WeightedQuadratic([1.0, 2.0, 0.1])) == pytest.approx(0.5 * (r**2 @ [1.0, 2.0, 0.1]))
+    # only entry 0 leaves its box ([-0.5, 0.5]), by 0.2
+    assert val(ACTIVATIONS["barrier"]) == pytest.approx(0.5 * 0.2**2)
+    assert val(ocp.Smooth1Norm(eps=0.3)) == pytest.approx(np.sum(np.sqrt(0.3 + r**2)))
+
+
+@pytest.mark.parametrize("residual_name", ["state", "control", "expression"])
+def test_residual_jacobians_match_finite_differences(residual_name):
+    st = ocp.StateVector(3)
+    x, u = ca.SX.sym("x", 3), ca.SX.sym("u", 2)
+    residual = {
+        "state": ocp.StateResidual(st, [0.1, -0.2, 0.3]),
+        "control": ocp.ControlResidual(2, [0.4, 0.1]),
+        "expression": ocp.ExpressionResidual(x, u, ca.vertcat(ca.sin(x[0] * u[1]), x[1] + x[2] ** 3)),
+    }[residual_name]
+    r = residual.expr(x, u)
+    f = ca.Function("r", [x, u], [r, ca.jacobian(r, x), ca.jacobian(r, u)])
+    xv, uv = np.array([0.3, -0.1, 0.5]), np.array([0.2, -0.6])
+    _, Rx, Ru = (np.asarray(v) for v in f(xv, uv))
+    np.testing.assert_allclose(Rx, fd_jacobian(lambda z: np.asarray(f(z, uv)[0]).ravel(), xv), rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(Ru, fd_jacobian(lambda z: np.asarray(f(xv, z)[0]).ravel(), uv), rtol=1e-6, atol=1e-9)
+    if residual_name == "state":
+        np.testing.assert_allclose(np.asarray(f(xv, uv)[0]).ravel(), xv - [0.1, -0.2, 0.3])
+
+
+def test_rk4_gauss_newton_is_exact_for_linear_dynamics_and_quadratic_costs():
+    """With ẋ = Ax + Bu and quadratic residuals, the stage chain is linear: GN Hessian = true Hessian."""
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
+    A, B = ca.DM([[0.0, 1.0], [-2.0, -0.3]]), ca.DM([[0.0], [1.0]])
+    dyn = ocp.Dynamics(x, u, ca.mtimes(A, x) + ca.mtimes(B, u))
+    costs = ocp.Costs().add("x", ocp.StateResidual(dyn.state, [1.0, 0.0]), 2.0).add("u", ocp.ControlResidual(1), 0.5)
+    model = ocp.IntegratedActionModel(dyn, costs, dt=0.1, integrator="rk4")
+    xv, uv = np.array([0.2, -0.4]), np.array([0.3])
+    d = model.calc_diff(xv, uv)
+    z = np.concatenate([xv, uv])
+    grad = lambda zz: np.concatenate([model.calc_diff(zz[:2], zz[2:]).Lx, model.calc_diff(zz[:2], zz[2:]).Lu])  # noqa: E731
+    Hfd = fd_jacobian(grad, z)
+    np.testing.assert_allclose(np.block([[d.Lxx, d.Lxu], [d.Lxu.T, d.Luu]]), Hfd, rtol=1e-6, atol=1e-8)
+
+
+@pytest.mark.parametrize("integrator,order", [("euler", 1), ("rk4", 4)])
+def test_integrator_convergence_order(integrator, order):
+    """Error of x(t=0.8) vs a fine RK4 reference shrinks like dtᵒʳᵈᵉʳ when dt halves."""
+    dyn = FACTORIES["pendulum_rk4"]().differential.dynamics
+    x0, u = np.array([0.5, 0.0]), np.array([0.3])
+
+    def simulate(dt, scheme):
+        m = ocp.IntegratedActionModel(dyn, dt=dt, integrator=scheme)
+        x = x0
+        for _ in range(int(round(0.8 / dt))):
+            x = m.calc(x, u)[0]
+        return x
+
+    ref = simulate(0.8 / 4096, "rk4")
+    errs = [np.linalg.norm(simulate(0.8 / n, integrator) - ref) for n in (16, 32, 64)]
+    rates = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all(np.abs(rates - order) < 0.25), rates
