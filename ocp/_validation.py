@@ -78,7 +78,8 @@ def symbol(expr: Any, name: str) -> ca.SX:
 
 def depends_only_on(expr: ca.SX, allowed: list[ca.SX], name: str) -> None:
     """Raise if ``expr`` contains symbols other than those in ``allowed``."""
-    f = ca.Function("check", [ca.vertcat(*[a for a in allowed if a.numel() > 0]) if allowed else ca.SX()], [expr])
+    inputs = [a for a in allowed if a.numel() > 0]
+    f = ca.Function("check", inputs, [expr], {"allow_free": True})
     if f.has_free():
         free = ", ".join(str(s) for s in f.free_sx())
         allowed_names = ", ".join(str(a) for a in allowed)

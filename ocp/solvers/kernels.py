@@ -116,11 +116,12 @@ def _reverse_blocks(M: ca.MX, T: int, width: int) -> ca.MX:
 
 
 def _all_finite(*exprs: ca.MX) -> ca.MX:
-    flag = ca.MX(1)
+    """1 when every entry is finite. Sums propagate NaN and inf (``fmax``/``mmax`` would drop NaN)."""
+    total = ca.MX(0)
     for e in exprs:
         if e.numel() > 0:
-            flag = ca.logic_and(flag, ca.mmax(ca.fabs(e)) < ca.inf)
-    return flag
+            total = total + ca.sum1(ca.sum2(ca.fabs(e)))
+    return total < ca.inf
 
 
 def state_functions(state: StateAbstract) -> tuple[ca.Function, ca.Function]:

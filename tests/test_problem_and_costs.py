@@ -1,0 +1,111 @@
+"""Problem-level batching, cost switching, callbacks, warm starts and code generation."""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import pytest
+
+from crocas import models, ocp
+
+
+def mixed_problem():
+    return models.nlink_swingup_problem(2, T=12, final_steps=5, torque_limits=[25.0, 10.0])
+
+
+def test_groups_follow_consecutive_shared_models():
+    p = mixed_problem()
+    assert [(g.start, g.stop) for g in p.groups] == [(0, 7), (7, 12)]
+    assert p.groups[0].model is p.running_models[0] and p.groups[1].model is p.running_models[-1]
+
+
+def test_batched_calc_diff_equals_node_by_node_protocol():
+    p = mixed_problem()
+    rng = np.random.default_rng(0)
+    xs, us = rng.uniform(-1, 1, (p.T + 1, p.nx)), rng.uniform(-1, 1, (p.T, p.nu))
+    batched = p.calc_diff(xs, us)
+    total = 0.0
+    for t, m in enumerate(p.running_models):
+        d = m.calc_diff(xs[t], us[t])
+        total += d.cost
+        np.testing.assert_allclose(batched["Fx"][:, t * p.ndx : (t + 1) * p.ndx], d.Fx, atol=1e-13)
+        np.testing.assert_allclose(batched["Fu"][:, t * p.nu : (t + 1) * p.nu], d.Fu, atol=1e-13)
+        np.testing.assert_allclose(batched["Lx"][:, t], d.Lx, atol=1e-13)
+        np.testing.assert_allclose(batched["Luu"][:, t * p.nu : (t + 1) * p.nu], d.Luu, atol=1e-13)
+        np.testing.assert_allclose(batched["xnext"][:, t], d.xnext, atol=1e-13)
+    dT = p.terminal_model.calc_diff(xs[-1])
+    np.testing.assert_allclose(batched["Lxx_T"], dT.Lxx, atol=1e-13)
+    assert p.calc(xs, us) == pytest.approx(total + dT.cost, rel=1e-13)
+
+
+def test_switching_costs_off_and_on():
+    st = ocp.StateVector(2)
+    costs = ocp.Costs().add("x", ocp.StateResidual(st, [1.0, 0.0]), 2.0).add("u", ocp.ControlResidual(1), 0.5)
+    dyn = models.PendulumDynamics()
+    x, u = np.array([0.3, -0.2]), np.array([0.7])
+    both = ocp.IntegratedActionModel(dyn, costs, dt=0.0).calc(x, u)[1]
+    costs.set_active("u", False)
+    only_x = ocp.IntegratedActionModel(dyn, costs, dt=0.0)
+    costs.set_active("u", True)
+    assert only_x.calc(x, u)[1] == pytest.approx(2.0 * 0.5 * ((0.3 - 1.0) ** 2 + 0.2**2))
+    assert both == pytest.approx(only_x.calc(x, u)[1] + 0.5 * 0.5 * 0.7**2)
+    # a model keeps the snapshot it was built from
+    assert ocp.IntegratedActionModel(dyn, costs, dt=0.0).calc(x, u)[1] == pytest.approx(both)
+    assert only_x.calc(x, u)[1] < both
+    costs.remove("u")
+    assert "u" not in costs and len(costs) == 1
+
+
+def test_callbacks_print_a_table_and_log_history():
+    p = ocp.ShootingProblem(np.array([-1.0, -1.0, 1.0]), [models.unicycle()] * 20, models.unicycle(terminal=True))
+    buf, log = io.StringIO(), ocp.CallbackLogger()
+    res = ocp.SolverFDDP(p, callbacks=[ocp.CallbackVerbose(buf), log]).solve(maxiter=50)
+    assert res.converged
+    lines = buf.getvalue().splitlines()
+    assert lines[0].split()[:4] == ["iter", "cost", "stop", "grad"]
+    rows = [ln for ln in lines if not ln.startswith("iter")]
+    assert len(rows) == res.iterations + 1 == len(log.costs)
+    assert float(rows[-1].split()[1]) == pytest.approx(res.cost, rel=1e-5)
+    assert log.costs[-1] == pytest.approx(res.cost) and log.stops[-1] < 1e-9
+    assert all(a >= b - 1e-12 for a, b in zip(log.costs, log.costs[1:]))  # feasible DDP descends
+
+
+def test_warm_start_is_used():
+    """Warm-starting from the solution must converge immediately; ignoring it would not."""
+    p = ocp.ShootingProblem(np.array([-1.0, -1.0, 1.0]), [models.unicycle()] * 50, models.unicycle(terminal=True))
+    solver = ocp.SolverFDDP(p)
+    cold = solver.solve(maxiter=100)
+    warm = solver.solve(cold.xs, cold.us, maxiter=100, is_feasible=True)
+    assert cold.iterations >= 4 and warm.iterations <= 1
+    # th_stop bounds the expected improvement (1e-9), not the distance to the optimum
+    assert warm.cost == pytest.approx(cold.cost, rel=1e-9)
+    np.testing.assert_allclose(warm.xs, cold.xs, atol=1e-5)
+
+
+def test_codegen_gives_the_same_iterates(tmp_path, monkeypatch):
+    monkeypatch.setenv("CROCAS_CACHE", str(tmp_path))
+    p = ocp.ShootingProblem(np.array([-1.0, -1.0, 1.0]), [models.unicycle()] * 30, models.unicycle(terminal=True))
+    a = ocp.SolverFDDP(p).solve(maxiter=100)
+    b = ocp.SolverFDDP(p, codegen=True).solve(maxiter=100)
+    libs = sorted((tmp_path / "codegen").glob("*.so"))
+    assert len(libs) == 3
+    c = ocp.SolverFDDP(p, codegen=True).solve(maxiter=100)  # second build reuses the cache
+    assert sorted((tmp_path / "codegen").glob("*.so")) == libs
+    assert a.iterations == b.iterations == c.iterations
+    np.testing.assert_allclose(b.xs, a.xs, atol=1e-12)
+    np.testing.assert_allclose(c.us, a.us, atol=1e-12)
+
+
+@pytest.mark.parametrize("factory", ["pendulum", "cartpole", "double_pendulum"])
+def test_classical_models_swing_up(factory):
+    if factory == "pendulum":
+        p, target = models.pendulum_problem(T=100), np.array([np.pi, 0.0])
+    elif factory == "cartpole":
+        p, target = models.cartpole_problem(), np.zeros(4)
+    else:
+        p, target = models.nlink_swingup_problem(2, T=100, torque_limits=[25.0, 10.0]), np.array([np.pi, 0, 0, 0])
+    us = [np.zeros(p.nu)] * p.T
+    res = ocp.SolverFDDP(p).solve(p.rollout(us), us, maxiter=400, is_feasible=True)
+    assert res.converged
+    assert np.abs(res.xs[-1] - target).max() < 0.05
