@@ -9,11 +9,11 @@ from typing import TextIO
 class CallbackVerbose:
     """Writes one line per iteration (a header every 10 lines), like Crocoddyl's ``CallbackVerbose``.
 
-    Columns: iter, cost, stop (expected improvement), grad (``d₀``), preg, step, ||ffeas|| (gaps),
+    Columns: iter, cost, stop (expected improvement), |grad| (``|d₀|``), preg, step, ||ffeas|| (gaps),
     dV-exp and dV of the accepted (or last tried) step.
     """
 
-    HEADER = "iter     cost         stop         grad         preg       step    ||ffeas||    dV-exp        dV"
+    HEADER = "iter     cost         stop        |grad|        preg       step    ||ffeas||    dV-exp        dV"
 
     def __init__(self, stream: TextIO | None = None, header_every: int = 10):
         self.stream = stream
@@ -24,7 +24,7 @@ class CallbackVerbose:
         if solver.iter % self.header_every == 0:
             out.write(self.HEADER + "\n")
         out.write(
-            f"{solver.iter:4d}  {solver.cost:.5e}  {solver.stop:.5e}  {solver.d[0]:.5e}  {solver.preg:.3e}"
+            f"{solver.iter:4d}  {solver.cost:.5e}  {solver.stop:.5e}  {abs(solver.d[0]):.5e}  {solver.preg:.3e}"
             f"  {solver.steplength:.4f}  {solver.ffeas:.5e}  {solver.dVexp:.5e}  {solver.dV:.5e}\n"
         )
         out.flush()

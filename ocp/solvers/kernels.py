@@ -23,10 +23,10 @@ def chol_solve(A: ca.SX, B: ca.SX) -> tuple[ca.SX, ca.SX]:
     """Solve ``A X = B`` for symmetric ``A`` by a Cholesky factorisation written out in SX.
 
     Returns ``(X, min_pivot)``; ``A`` is positive definite iff ``min_pivot > 0`` (otherwise the
-    result contains NaNs, which the caller's flag catches).
+    result contains NaNs, which the caller's finiteness flag catches).
     """
     n = A.size1()
-    L = [[ca.SX(0) for _ in range(n)] for _ in range(n)]
+    L = [[ca.SX(0)] * n for _ in range(n)]
     pivots = []
     for j in range(n):
         d = A[j, j] - sum((L[j][k] ** 2 for k in range(j)), ca.SX(0))
@@ -34,45 +34,33 @@ def chol_solve(A: ca.SX, B: ca.SX) -> tuple[ca.SX, ca.SX]:
         L[j][j] = ca.sqrt(d)
         for i in range(j + 1, n):
             L[i][j] = (A[i, j] - sum((L[i][k] * L[j][k] for k in range(j)), ca.SX(0))) / L[j][j]
-    Lm = ca.SX(n, n)
+    Y: list[ca.SX] = []  # forward substitution L Y = B
     for i in range(n):
-        for j in range(i + 1):
-            Lm[i, j] = L[i][j]
-    Y = _forward_sub(Lm, B)
-    X = _backward_sub(Lm.T, Y)
-    return X, ca.mmin(ca.vertcat(*pivots))
-
-
-def _forward_sub(L: ca.SX, B: ca.SX) -> ca.SX:
-    n = L.size1()
-    rows = []
-    for i in range(n):
-        acc = B[i, :]
-        for k in range(i):
-            acc = acc - L[i, k] * rows[k]
-        rows.append(acc / L[i, i])
-    return ca.vertcat(*rows)
-
-
-def _backward_sub(U: ca.SX, B: ca.SX) -> ca.SX:
-    n = U.size1()
-    rows: list[ca.SX] = [ca.SX() for _ in range(n)]
+        Y.append((B[i, :] - sum((L[i][k] * Y[k] for k in range(i)), ca.SX.zeros(1, B.size2()))) / L[i][i])
+    X: list[ca.SX] = [ca.SX()] * n  # backward substitution Lᵀ X = Y
     for i in reversed(range(n)):
-        acc = B[i, :]
-        for k in range(i + 1, n):
-            acc = acc - U[i, k] * rows[k]
-        rows[i] = acc / U[i, i]
-    return ca.vertcat(*rows)
+        X[i] = (Y[i] - sum((L[k][i] * X[k] for k in range(i + 1, n)), ca.SX.zeros(1, B.size2()))) / L[i][i]
+    return ca.vertcat(*X), ca.mmin(ca.vertcat(*pivots))
 
 
-def riccati_step(ndx: int, nu: int) -> ca.Function:
+#: Above this tangent size the Riccati step uses dense MX matrix products (loops) instead of
+#: scalar-expanded SX, whose instruction count grows like ndx³ (344k for ndx = 37, nu = 12).
+DENSE_NDX = 12
+
+
+def riccati_step(ndx: int, nu: int, dense: bool | None = None) -> ca.Function:
     r"""One node of the backward pass (Crocoddyl's ``SolverDDP::backwardPass`` body).
 
     ``Qx = Lx + FxᵀV'x``, ``Qu = Lu + FuᵀV'x``, ``Qxx = Lxx + FxᵀV'xxFx``, ``Qxu = Lxu + FxᵀV'xxFu``,
     ``Quu = Luu + FuᵀV'xxFu + μI``; ``K = Quu⁻¹Qxuᵀ``, ``k = Quu⁻¹Qu``; ``Vx = Qx − KᵀQu``,
     ``Vxx = sym(Qxx − QxuK) + μI`` and, on an infeasible trajectory, ``Vx += Vxx fs``.
+
+    ``dense`` (default: ``ndx > DENSE_NDX``) builds it from MX matrix products; the Cholesky
+    solve of the small ``Quu`` is scalar-expanded SX in both cases.
     """
-    S = ca.SX.sym
+    dense = ndx > DENSE_NDX if dense is None else dense
+    Sym = ca.MX if dense else ca.SX
+    S = Sym.sym
     Vx_p, Vxx_p = S("Vx_p", ndx), S("Vxx_p", ndx, ndx)
     Fx, Fu = S("Fx", ndx, ndx), S("Fu", ndx, nu)
     Lx, Lu, Lxx, Lxu, Luu = S("Lx", ndx), S("Lu", nu), S("Lxx", ndx, ndx), S("Lxu", ndx, nu), S("Luu", nu, nu)
@@ -83,18 +71,20 @@ def riccati_step(ndx: int, nu: int) -> ca.Function:
     if nu > 0:
         FuTVxx = ca.mtimes(Fu.T, Vxx_p)
         Qu = Lu + ca.mtimes(Fu.T, Vx_p)
-        Quu = Luu + ca.mtimes(FuTVxx, Fu) + preg * ca.SX.eye(nu)
+        Quu = Luu + ca.mtimes(FuTVxx, Fu) + preg * Sym.eye(nu)
         Qxu = Lxu + ca.mtimes(FxTVxx, Fu)
-        Kk, min_pivot = chol_solve(Quu, ca.horzcat(Qxu.T, Qu))
+        A, B = ca.SX.sym("A", nu, nu), ca.SX.sym("B", nu, ndx + 1)
+        solve = ca.Function("chol_solve", [A, B], list(chol_solve(A, B)))
+        Kk, min_pivot = solve(Quu, ca.horzcat(Qxu.T, Qu))
         K, k = Kk[:, :ndx], Kk[:, ndx]
         Quuk = ca.mtimes(Quu, k)
         Vx = Qx - ca.mtimes(K.T, Qu)
         Vxx = Qxx - ca.mtimes(Qxu, K)
     else:
-        Qu, Quu, Qxu, K, k, Quuk = ca.SX(0, 1), ca.SX(0, 0), ca.SX(ndx, 0), ca.SX(0, ndx), ca.SX(0, 1), ca.SX(0, 1)
-        min_pivot = ca.SX(1.0)
+        Qu, Quu, Qxu, K, k, Quuk = Sym(0, 1), Sym(0, 0), Sym(ndx, 0), Sym(0, ndx), Sym(0, 1), Sym(0, 1)
+        min_pivot = Sym(1.0)
         Vx, Vxx = Qx, Qxx
-    Vxx = 0.5 * (Vxx + Vxx.T) + preg * ca.SX.eye(ndx)
+    Vxx = 0.5 * (Vxx + Vxx.T) + preg * Sym.eye(ndx)
     Vx = Vx + infeas * ca.mtimes(Vxx, fs)
     dg_u, dq_u = ca.dot(Qu, k), -ca.dot(k, Quuk)
     dg_f, dq_f = -ca.dot(Vx, fs), ca.dot(fs, ca.mtimes(Vxx, fs))
