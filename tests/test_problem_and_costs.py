@@ -63,7 +63,7 @@ def test_callbacks_print_a_table_and_log_history():
     res = ocp.SolverFDDP(p, callbacks=[ocp.CallbackVerbose(buf), log]).solve(maxiter=50)
     assert res.converged
     lines = buf.getvalue().splitlines()
-    assert lines[0].split()[:4] == ["iter", "cost", "stop", "grad"]
+    assert lines[0].split()[:4] == ["iter", "cost", "stop", "|grad|"]
     rows = [ln for ln in lines if not ln.startswith("iter")]
     assert len(rows) == res.iterations + 1 == len(log.costs)
     assert float(rows[-1].split()[1]) == pytest.approx(res.cost, rel=1e-5)
