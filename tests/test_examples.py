@@ -1,0 +1,32 @@
+"""The examples run end to end, converge, and write their plots."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+
+
+def load(name):
+    spec = importlib.util.spec_from_file_location(name, EXAMPLES / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.parametrize("name,args,png,target", [
+    ("unicycle", ["--T", "60"], "unicycle.png", np.zeros(3)),
+    ("cartpole_swingup", [], "cartpole.png", np.zeros(4)),
+])
+def test_example_runs_and_plots(tmp_path, monkeypatch, capsys, name, args, png, target):
+    monkeypatch.setenv("CROCAS_CACHE", str(tmp_path / "cache"))
+    res = load(name).main(args + ["--out", str(tmp_path)])
+    assert res.converged
+    assert np.abs(res.xs[-1] - target).max() < 0.05
+    out = capsys.readouterr().out
+    assert "CONVERGED" in out and "iter" in out
+    assert (tmp_path / png).stat().st_size > 10_000
