@@ -79,3 +79,47 @@ def test_value_gradient_equals_sensitivity_of_optimal_cost():
     solver.solve(maxiter=10)
     grad = np.array([(optimal_cost(x0 + e) - optimal_cost(x0 - e)) / 2e-6 for e in 1e-6 * np.eye(3)])
     np.testing.assert_allclose(solver.Vx[0], grad, rtol=1e-5, atol=1e-6)
+
+
+def numpy_riccati(d, T):
+    """Finite-horizon discrete Riccati recursion with cross term N and affine terms (f, q, r):
+    returns the gains of u = −(K x + k) and the value V(x) = ½xᵀPx + pᵀx + const at each node."""
+    P, p = d.Q.copy(), d.q.copy()
+    Ks, ks, Ps, ps = [], [], [P], [p]
+    for _ in range(T):
+        Qxx = d.Q + d.A.T @ P @ d.A
+        Quu = d.R + d.B.T @ P @ d.B
+        Qxu = d.N + d.A.T @ P @ d.B
+        Qx = d.q + d.A.T @ (P @ d.f + p)
+        Qu = d.r + d.B.T @ (P @ d.f + p)
+        K = np.linalg.solve(Quu, Qxu.T)
+        k = np.linalg.solve(Quu, Qu)
+        P = Qxx - Qxu @ K
+        P = 0.5 * (P + P.T)
+        p = Qx - K.T @ Qu
+        Ks.insert(0, K)
+        ks.insert(0, k)
+        Ps.insert(0, P)
+        ps.insert(0, p)
+    return Ks, ks, Ps, ps
+
+
+def test_feedback_gains_and_value_match_numpy_riccati():
+    rng = np.random.default_rng(11)
+    d = models.random_lqr(4, 2, rng)
+    x0, T = rng.standard_normal(4), 20
+    problem = ocp.ShootingProblem(x0, [models.lqr(d)] * T, models.lqr(d, terminal=True))
+    solver = ocp.SolverDDP(problem)
+    res = solver.solve(maxiter=10)
+    assert res.converged
+    Ks, ks, Ps, ps = numpy_riccati(d, T)
+    # crocas' K is the gain of the deviation from the current iterate (Crocoddyl's convention)
+    np.testing.assert_allclose(np.array(solver.K), np.array(Ks), atol=1e-6)
+    # at the optimum the feed-forward step vanishes and Vx(xs) = P xs + p
+    np.testing.assert_allclose(np.array(solver.k), 0.0, atol=1e-8)
+    for t in range(T + 1):
+        np.testing.assert_allclose(solver.Vx[t], Ps[t] @ res.xs[t] + ps[t], rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(solver.Vxx[t], Ps[t], rtol=1e-6, atol=1e-6)
+    # and the optimal controls are the Riccati feedback law
+    for t in range(T):
+        np.testing.assert_allclose(res.us[t], -(Ks[t] @ res.xs[t] + ks[t]), atol=1e-7)
