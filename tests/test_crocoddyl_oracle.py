@@ -39,6 +39,8 @@ def compare(problem, cproblem, solver, warm, maxiter=200, rng_seed=0):
     np.testing.assert_allclose(np.array(ours.K), np.array(theirs.K), atol=1e-7)
     np.testing.assert_allclose(np.array(ours.Vx), np.array(theirs.Vx), atol=1e-7)
     np.testing.assert_allclose(np.array(ours.Vxx), np.array(theirs.Vxx), atol=1e-7)
+    for q in ("Qx", "Qu", "Qxx", "Qxu", "Quu"):
+        np.testing.assert_allclose(np.array(getattr(ours, q)), np.array(getattr(theirs, q)), atol=1e-7, err_msg=q)
     assert ours.stop == pytest.approx(theirs.stop, rel=1e-6, abs=1e-12)
     return res
 

@@ -65,24 +65,24 @@ class SolverDDP:
     def fs(self) -> list[np.ndarray]:
         return list(np.asarray(self._fs).T.copy())
 
-    def _blocks(self, key: str, width: int) -> list[np.ndarray]:
+    def _blocks(self, key: str, width: int, vectors: bool = False) -> list[np.ndarray]:
+        """Split a stacked backward-pass output into per-node blocks of ``width`` columns."""
         if key not in self._back:
             raise AttributeError(f"{key} is available after the first backward pass")
         M = np.asarray(self._back[key])
-        if width == 1:
-            return list(M.T.copy())
-        n = M.shape[1] // width if width else self.problem.T
-        return [M[:, i * width : (i + 1) * width].copy() for i in range(n)]
+        n = self.problem.T + 1 if key in ("Vx", "Vxx") else self.problem.T
+        blocks = [M[:, i * width : (i + 1) * width].copy() for i in range(n)]
+        return [b.reshape(-1) for b in blocks] if vectors else blocks
 
-    Vx = property(lambda self: self._blocks("Vx", 1), doc="Value gradients, T+1 vectors (ndx,).")
+    Vx = property(lambda self: self._blocks("Vx", 1, True), doc="Value gradients, T+1 vectors (ndx,).")
     Vxx = property(lambda self: self._blocks("Vxx", self.problem.ndx), doc="Value Hessians, T+1 (ndx, ndx).")
     K = property(lambda self: self._blocks("K", self.problem.ndx), doc="Feedback gains, T matrices (nu, ndx).")
-    k = property(lambda self: self._blocks("k", 1), doc="Feed-forward terms, T vectors (nu,).")
-    Qx = property(lambda self: self._blocks("Qx", 1))
-    Qu = property(lambda self: self._blocks("Qu", 1))
-    Qxx = property(lambda self: self._blocks("Qxx", self.problem.ndx))
-    Qxu = property(lambda self: self._blocks("Qxu", self.problem.nu))
-    Quu = property(lambda self: self._blocks("Quu", self.problem.nu))
+    k = property(lambda self: self._blocks("k", 1, True), doc="Feed-forward terms, T vectors (nu,).")
+    Qx = property(lambda self: self._blocks("Qx", 1, True), doc="T vectors (ndx,).")
+    Qu = property(lambda self: self._blocks("Qu", 1, True), doc="T vectors (nu,).")
+    Qxx = property(lambda self: self._blocks("Qxx", self.problem.ndx), doc="T matrices (ndx, ndx).")
+    Qxu = property(lambda self: self._blocks("Qxu", self.problem.nu), doc="T matrices (ndx, nu).")
+    Quu = property(lambda self: self._blocks("Quu", self.problem.nu), doc="T matrices (nu, nu).")
 
     # ---- setup ----------------------------------------------------------------------------------
     def _set_candidate_arrays(self, xs, us) -> None:
