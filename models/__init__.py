@@ -1,12 +1,25 @@
-"""Ready-made models, all declared through the public ``ocp`` API."""
+"""Ready-made models, all declared through the public ``ocp`` API; everything that needs Pinocchio.
 
+Classical systems: unicycle, LQR, pendulum, cart-pole, n-link pendulum. Robots: :func:`load`
+(example-robot-data) and :func:`from_urdf` give a :class:`Robot` whose algorithms are CasADi
+Functions from the Pinocchio–CasADi bridge; :class:`StateMultibody`, :class:`FreeFwdDynamics`,
+frame residuals and :class:`ControlGravity` build OCPs on it.
+"""
+
+from .arm import PANDA_ARMATURE, PANDA_LOCKED, gravity_compensation, reaching_costs, reaching_problem
 from .cartpole import CartPoleDynamics, cartpole_problem
+from .dynamics import FreeFwdDynamics
 from .lqr import LQRData, lqr, lqr_data, random_lqr
 from .nlink_pendulum import NLinkPendulumDynamics, nlink_swingup_problem
 from .pendulum import PendulumDynamics, pendulum_problem
+from .residuals import ControlGravity, FramePlacement, FrameRotation, FrameTranslation, FrameVelocity
+from .robot import Robot, from_urdf, load
+from .state import StateMultibody
 from .unicycle import unicycle
 
 __all__ = [
-    "CartPoleDynamics", "LQRData", "NLinkPendulumDynamics", "PendulumDynamics", "cartpole_problem", "lqr",
-    "lqr_data", "nlink_swingup_problem", "pendulum_problem", "random_lqr", "unicycle",
+    "PANDA_ARMATURE", "PANDA_LOCKED", "CartPoleDynamics", "ControlGravity", "FramePlacement", "FrameRotation",
+    "FrameTranslation", "FrameVelocity", "FreeFwdDynamics", "LQRData", "NLinkPendulumDynamics", "PendulumDynamics",
+    "Robot", "StateMultibody", "cartpole_problem", "from_urdf", "gravity_compensation", "load", "lqr", "lqr_data",
+    "nlink_swingup_problem", "pendulum_problem", "random_lqr", "reaching_costs", "reaching_problem", "unicycle",
 ]

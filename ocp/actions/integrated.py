@@ -20,7 +20,9 @@ class IntegratedActionModel(SymbolicActionModel):
     ``IntegratedActionModel(differential_model, dt=...)``. With ``dt = 0`` the model is terminal:
     ``x' = x`` and the cost is ``ℓ(x, u)`` itself (as in Crocoddyl).
 
-    The cost Hessian is Gauss-Newton through the stages: ``Lxx = Σ cᵢ Yᵢᵀ ℓ''(yᵢ) Yᵢ`` with the
+    ``integrator``: ``"euler"`` (explicit, ``x ⊕ dt ẋ``), ``"semi_implicit_euler"`` (for
+    ``x = (q, v)``: ``v' = v + dt a``, ``q' = q ⊕ dt v'`` — what Crocoddyl's Euler does) or
+    ``"rk4"``. The cost Hessian is Gauss-Newton through the stages: ``Lxx = Σ cᵢ Yᵢᵀ ℓ''(yᵢ) Yᵢ`` with the
     stage Jacobians ``Yᵢ = ∂yᵢ/∂(x, u)``.
     """
 
@@ -29,7 +31,7 @@ class IntegratedActionModel(SymbolicActionModel):
         dynamics: Dynamics | DifferentialActionModel,
         costs: Costs | None = None,
         dt: float = 0.01,
-        integrator: Literal["euler", "rk4"] = "euler",
+        integrator: Literal["euler", "semi_implicit_euler", "rk4"] = "euler",
         name: str = "integrated",
     ):
         if isinstance(dynamics, DifferentialActionModel):

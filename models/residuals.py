@@ -1,0 +1,93 @@
+"""Multibody residuals: frame translation / rotation / placement / velocity, control − gravity."""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+from .. import ocp
+from ..ocp._validation import as_matrix, as_vector
+from .robot import Robot
+from .se3 import log3, log6
+
+
+class _FrameResidual(ocp.ResidualAbstract):
+    def __init__(self, robot: Robot, frame: str, nr: int):
+        if not isinstance(robot, Robot):
+            raise ValueError(f"robot: expected a crocas.models.Robot, got {type(robot).__name__}")
+        self.robot, self.frame, self.frame_index = robot, frame, robot.frame_id(frame)
+        self.nr, self.nx = nr, robot.nq + robot.nv
+        self._placement = robot.frame_placement(frame)
+
+    def _q(self, x: ca.SX) -> ca.SX:
+        return x[: self.robot.nq]
+
+
+class FrameTranslation(_FrameResidual):
+    r"""``r = p_f(q) − p*`` (3,): position of ``frame`` in the world minus the target."""
+
+    def __init__(self, robot: Robot, frame: str, target: Sequence[float] | np.ndarray):
+        super().__init__(robot, frame, 3)
+        self.target = as_vector(target, "target", size=3)
+
+    def expr(self, x, u):
+        return self._placement(self._q(x))[0] - ca.DM(self.target)
+
+
+class FrameRotation(_FrameResidual):
+    r"""``r = log₃(R*ᵀ R_f(q))`` (3,): rotation error of ``frame`` w.r.t. the target rotation."""
+
+    def __init__(self, robot: Robot, frame: str, target: np.ndarray):
+        super().__init__(robot, frame, 3)
+        self.target = as_matrix(target, "target", (3, 3))
+
+    def expr(self, x, u):
+        R = self._placement(self._q(x))[1]
+        return log3(ca.mtimes(ca.DM(self.target).T, R))
+
+
+class FramePlacement(_FrameResidual):
+    r"""``r = log₆(M*⁻¹ M_f(q))`` (6, linear then angular) for a target placement ``M* = (R*, p*)``
+    (a ``pinocchio.SE3`` or a ``(rotation, translation)`` pair)."""
+
+    def __init__(self, robot: Robot, frame: str, target):
+        super().__init__(robot, frame, 6)
+        R, p = (target.rotation, target.translation) if hasattr(target, "rotation") else target
+        self.target_rotation, self.target_translation = as_matrix(R, "target rotation", (3, 3)), as_vector(p, "target translation", 3)
+
+    def expr(self, x, u):
+        p, R = self._placement(self._q(x))
+        Rt = ca.DM(self.target_rotation).T
+        return log6(ca.mtimes(Rt, R), ca.mtimes(Rt, p - ca.DM(self.target_translation)))
+
+
+class FrameVelocity(_FrameResidual):
+    r"""``r = v_f(q, v) − v*`` (6, linear then angular), in ``reference`` (``"local"`` as Crocoddyl's
+    default, or ``"local_world_aligned"``)."""
+
+    def __init__(self, robot: Robot, frame: str, target: Sequence[float] | np.ndarray = (0,) * 6, reference: str = "local"):
+        super().__init__(robot, frame, 6)
+        self.target = as_vector(target, "target", size=6)
+        self._velocity = robot.frame_velocity(frame, reference)
+
+    def expr(self, x, u):
+        nq = self.robot.nq
+        return self._velocity(x[:nq], x[nq:]) - ca.DM(self.target)
+
+
+class ControlGravity(ocp.ResidualAbstract):
+    r"""``r = u − g(q)`` (nv,): torques minus the generalized gravity (full actuation)."""
+
+    def __init__(self, robot: Robot):
+        if not isinstance(robot, Robot):
+            raise ValueError(f"robot: expected a crocas.models.Robot, got {type(robot).__name__}")
+        if robot.has_free_flyer:
+            raise ValueError(f"robot: ControlGravity needs full actuation, robot {robot.name!r} has a free-flyer root")
+        self.robot = robot
+        self.nr = self.nu = robot.nv
+        self.nx = robot.nq + robot.nv
+
+    def expr(self, x, u):
+        return u - self.robot.gravity(x[: self.robot.nq])

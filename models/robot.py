@@ -1,0 +1,177 @@
+"""Robots: a ``pinocchio.Model`` plus its CasADi Functions from the bridge."""
+
+from __future__ import annotations
+
+import difflib
+from functools import cached_property
+from pathlib import Path
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+import pinocchio as pin
+
+from ..ocp._validation import as_vector
+from . import bridge
+
+REFERENCE_FRAMES = ("local", "local_world_aligned")
+
+
+def _close(name: str, options: Sequence[str]) -> str:
+    close = difflib.get_close_matches(name, list(options), n=3, cutoff=0.5)
+    return f"; close matches: {close}" if close else ""
+
+
+class Robot:
+    r"""A kinematic tree with CasADi Functions of its algorithms.
+
+    Attributes: ``model`` (``pinocchio.Model``), ``visual_model`` / ``collision_model``
+    (``pinocchio.GeometryModel`` or None), ``q0`` (reference configuration), ``name``; and
+    Functions ``aba(q, v, tau) -> a``, ``rnea(q, v, a) -> tau``, ``crba(q) -> M`` (symmetric),
+    ``gravity(q) -> g``, ``aba_derivatives(q, v, tau) -> (a, da_dq, da_dv, da_dtau)``,
+    ``rnea_derivatives(q, v, a) -> (tau, dtau_dq, dtau_dv, M)`` (tangent-space derivatives),
+    ``integrate(q, dq)``, ``difference(q0, q1)``, and per frame :meth:`frame_placement`,
+    :meth:`frame_velocity`, :meth:`frame_jacobian`.
+    """
+
+    def __init__(self, model: pin.Model, visual_model=None, collision_model=None, q0=None, name: str = "robot"):
+        self.model = model
+        self.visual_model, self.collision_model = visual_model, collision_model
+        self.name = name
+        self.q0 = pin.neutral(model) if q0 is None else as_vector(q0, "q0", size=model.nq)
+        fns = bridge.functions(model)
+        self.aba, self.rnea, self.crba, self.gravity = fns["aba"], fns["rnea"], fns["crba"], fns["gravity"]
+        self.aba_derivatives, self.rnea_derivatives = fns["aba_derivatives"], fns["rnea_derivatives"]
+        self.joint_kinematics = fns["joint_kinematics"]
+        self.integrate, self.difference = fns["integrate"], fns["difference"]
+
+    @property
+    def nq(self) -> int:
+        return self.model.nq
+
+    @property
+    def nv(self) -> int:
+        return self.model.nv
+
+    @cached_property
+    def has_free_flyer(self) -> bool:
+        return self.model.njoints > 1 and self.model.joints[1].shortname() == "JointModelFreeFlyer"
+
+    def with_armature(self, armature: Sequence[float] | np.ndarray) -> "Robot":
+        """A copy whose model carries ``armature`` (nv,) — added to the joint-space inertia by ABA/CRBA."""
+        arm = as_vector(armature, "armature", size=self.nv)
+        if np.any(arm < 0):
+            raise ValueError(f"armature: expected non-negative values, got {arm.tolist()}")
+        model = self.model.copy()
+        model.armature = arm
+        return Robot(model, self.visual_model, self.collision_model, self.q0, self.name)
+
+    # ---- frames -------------------------------------------------------------------------------
+    def frame_id(self, frame: str) -> int:
+        """Index of the frame ``frame``; the error lists close matches."""
+        if not isinstance(frame, str) or not self.model.existFrame(frame):
+            names = [f.name for f in self.model.frames]
+            raise ValueError(f"frame: no frame called {frame!r} in robot {self.name!r}{_close(str(frame), names)}")
+        return self.model.getFrameId(frame)
+
+    def _frame_kinematics(self, frame: str, q: ca.SX, v: ca.SX):
+        f = self.model.frames[self.frame_id(frame)]
+        j = f.parentJoint
+        pos, rot, vel = self.joint_kinematics(q, v)
+        p_j, R_j = pos[:, j], ca.reshape(rot[:, j], 3, 3)
+        v_j, w_j = vel[:3, j], vel[3:, j]
+        R_jf, p_jf = ca.DM(f.placement.rotation), ca.DM(f.placement.translation)
+        return p_j + ca.mtimes(R_j, p_jf), ca.mtimes(R_j, R_jf), v_j, w_j, R_j, R_jf, p_jf
+
+    def frame_placement(self, frame: str) -> ca.Function:
+        """``q -> (translation (3,), rotation (3, 3))`` of ``frame`` in the world."""
+        q = ca.SX.sym("q", self.nq)
+        p, R, *_ = self._frame_kinematics(frame, q, ca.SX.zeros(self.nv))
+        return ca.Function(f"placement_{frame}", [q], [p, R], ["q"], ["translation", "rotation"])
+
+    def frame_velocity(self, frame: str, reference: str = "local") -> ca.Function:
+        """``(q, v) -> (linear (3,), angular (3,))`` spatial velocity of ``frame``, expressed in the
+        frame (``"local"``) or in a frame at its origin aligned with the world (``"local_world_aligned"``)."""
+        if reference not in REFERENCE_FRAMES:
+            raise ValueError(f"reference: expected one of {REFERENCE_FRAMES}, got {reference!r}")
+        q, v = ca.SX.sym("q", self.nq), ca.SX.sym("v", self.nv)
+        _, _, v_j, w_j, R_j, R_jf, p_jf = self._frame_kinematics(frame, q, v)
+        lin_j = v_j + ca.cross(w_j, p_jf)  # velocity of the frame origin, joint axes
+        if reference == "local":
+            lin, ang = ca.mtimes(R_jf.T, lin_j), ca.mtimes(R_jf.T, w_j)
+        else:
+            lin, ang = ca.mtimes(R_j, lin_j), ca.mtimes(R_j, w_j)
+        return ca.Function(f"velocity_{frame}_{reference}", [q, v], [ca.vertcat(lin, ang)], ["q", "v"], ["velocity"])
+
+    def frame_jacobian(self, frame: str, reference: str = "local_world_aligned") -> ca.Function:
+        """``q -> J (6, nv)`` with ``frame_velocity(q, v) = J v``."""
+        q, v = ca.SX.sym("q", self.nq), ca.SX.sym("v", self.nv)
+        J = ca.jacobian(self.frame_velocity(frame, reference)(q, v), v)
+        J = ca.substitute(J, v, ca.DM.zeros(self.nv))
+        return ca.Function(f"jacobian_{frame}_{reference}", [q], [J], ["q"], ["J"])
+
+    def __repr__(self) -> str:
+        return f"Robot({self.name!r}, nq={self.nq}, nv={self.nv})"
+
+
+def _check_locked(model: pin.Model, locked: Sequence[str], robot_name: str) -> list[int]:
+    if isinstance(locked, str):
+        raise ValueError(f"locked: expected a list of joint names, got the string {locked!r}")
+    ids = []
+    names = list(model.names)
+    for name in locked:
+        if not isinstance(name, str) or not model.existJointName(name) or name == "universe":
+            raise ValueError(f"locked: robot {robot_name!r} has no joint called {name!r}{_close(str(name), names[1:])}")
+        ids.append(model.getJointId(name))
+    return ids
+
+
+def _reduce(model, geoms, q_ref, locked_ids):
+    reduced, reduced_geoms = pin.buildReducedModel(model, [g for g in geoms if g is not None] or [pin.GeometryModel()], locked_ids, q_ref)
+    q = np.zeros(reduced.nq)
+    for j in range(1, reduced.njoints):
+        full = model.joints[model.getJointId(reduced.names[j])]
+        mine = reduced.joints[j]
+        q[mine.idx_q : mine.idx_q + mine.nq] = q_ref[full.idx_q : full.idx_q + full.nq]
+    it = iter(reduced_geoms)
+    out = [next(it) if g is not None else None for g in geoms]
+    return reduced, out, q
+
+
+def load(name: str, locked: Sequence[str] = ()) -> Robot:
+    """A robot from example-robot-data, optionally with joints ``locked`` at its reference posture."""
+    import example_robot_data as erd
+
+    if not isinstance(name, str) or name not in erd.ROBOTS:
+        raise ValueError(f"name: example-robot-data has no robot called {name!r}{_close(str(name), list(erd.ROBOTS))}")
+    wrapper = erd.load(name)
+    model, geoms = wrapper.model, [wrapper.visual_model, wrapper.collision_model]
+    q0 = np.asarray(wrapper.q0, dtype=float)
+    ids = _check_locked(model, locked, name)
+    if ids:
+        model, geoms, q0 = _reduce(model, geoms, q0, ids)
+    return Robot(model, geoms[0], geoms[1], q0, name)
+
+
+def from_urdf(
+    path: str | Path, package_dirs: Sequence[str | Path] = (), floating_base: bool = False, locked: Sequence[str] = (),
+) -> Robot:
+    """A robot from a URDF file (with a free-flyer root if ``floating_base``)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"path: expected an existing URDF file, got {str(path)!r}")
+    dirs = [str(d) for d in package_dirs] or [str(path.parent)]
+    try:
+        model = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer()) if floating_base else pin.buildModelFromUrdf(str(path))
+    except (ValueError, RuntimeError) as exc:
+        raise ValueError(f"path: could not parse the URDF {str(path)!r}: {exc}") from exc
+    try:
+        visual = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.VISUAL, dirs)
+    except (ValueError, RuntimeError):
+        visual = None  # meshes not found: the robot still works, the viewer has nothing to draw
+    q0 = pin.neutral(model)
+    ids = _check_locked(model, locked, path.stem)
+    geoms = [visual, None]
+    if ids:
+        model, geoms, q0 = _reduce(model, geoms, q0, ids)
+    return Robot(model, geoms[0], geoms[1], q0, path.stem)
