@@ -45,7 +45,7 @@ def chol_solve(A: ca.SX, B: ca.SX) -> tuple[ca.SX, ca.SX]:
 
 #: Above this tangent size the Riccati step uses dense MX matrix products (loops) instead of
 #: scalar-expanded SX, whose instruction count grows like ndx³ (344k for ndx = 37, nu = 12).
-DENSE_NDX = 12
+DENSE_NDX = 16
 
 
 def riccati_step(ndx: int, nu: int, dense: bool | None = None) -> ca.Function:
