@@ -1,11 +1,12 @@
 # Set-up lives here: `make demo` and `make test` each create .venv and install into it.
-# A stamp file keyed on the dependency files keeps a second run fast (no re-install).
+# Stamp files keyed on the dependency files keep a second run fast (no re-install, no rebuild).
 PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+BRIDGE := $(VENV)/.bridge
 
-.PHONY: demo test bench clean
+.PHONY: demo test bench browser clean
 
 $(STAMP): setup.cfg pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -13,14 +14,27 @@ $(STAMP): setup.cfg pyproject.toml constraints.txt
 	$(PY) -m pip install -c constraints.txt -e ".[test]"
 	touch $(STAMP)
 
-demo: $(STAMP)
-	MPLBACKEND=Agg $(PY) examples/cartpole_swingup.py --out out/cartpole
+# The Pinocchio-CasADi bridge is compiled once per (casadi, pin, source) into ~/.cache/crocas
+# (a few minutes the first time); later runs find it cached.
+$(BRIDGE): $(STAMP) $(wildcard models/bridge/*.cpp models/bridge/*.hpp)
+	$(PY) -m crocas.models.bridge
+	touch $(BRIDGE)
 
-test: $(STAMP)
+# Headless Chromium for the viewer test (Debian packages; needs root or sudo the first time).
+browser:
+	@command -v chromium >/dev/null && command -v chromedriver >/dev/null || \
+	  { SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); $$SUDO apt-get update -qq && \
+	    $$SUDO apt-get install -y -qq chromium chromium-driver; }
+
+demo: $(BRIDGE)
+	MPLBACKEND=Agg $(PY) examples/arm_reaching.py --out out/arm --no-viewer
+
+test: $(BRIDGE) browser
 	MPLBACKEND=Agg $(PY) -m pytest -q tests
 
-bench: $(STAMP)
+bench: $(BRIDGE)
 	MPLBACKEND=Agg $(PY) benchmarks/small_problems.py
+	MPLBACKEND=Agg $(PY) benchmarks/arm_vs_crocoddyl.py
 
 clean:
 	rm -rf $(VENV) out

@@ -166,7 +166,7 @@ def from_urdf(
     except (ValueError, RuntimeError) as exc:
         raise ValueError(f"path: could not parse the URDF {str(path)!r}: {exc}") from exc
     try:
-        visual = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.VISUAL, dirs)
+        visual = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.VISUAL, package_dirs=dirs)
     except (ValueError, RuntimeError):
         visual = None  # meshes not found: the robot still works, the viewer has nothing to draw
     q0 = pin.neutral(model)

@@ -21,12 +21,17 @@ def load(name):
 @pytest.mark.parametrize("name,args,png,target", [
     ("unicycle", ["--T", "60"], "unicycle.png", np.zeros(3)),
     ("cartpole_swingup", [], "cartpole.png", np.zeros(4)),
+    ("arm_reaching", ["--T", "60", "--no-viewer"], "panda_reaching.png", None),
 ])
 def test_example_runs_and_plots(tmp_path, monkeypatch, capsys, name, args, png, target):
     monkeypatch.setenv("CROCAS_CACHE", str(tmp_path / "cache"))
     res = load(name).main(args + ["--out", str(tmp_path)])
     assert res.converged
-    assert np.abs(res.xs[-1] - target).max() < 0.05
+    if target is not None:
+        assert np.abs(res.xs[-1] - target).max() < 0.05
     out = capsys.readouterr().out
     assert "CONVERGED" in out and "iter" in out
+    if name == "arm_reaching":
+        error = float(out.split("error ")[1].split(" m")[0])
+        assert error < 1e-3
     assert (tmp_path / png).stat().st_size > 10_000

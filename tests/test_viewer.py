@@ -1,0 +1,76 @@
+"""The meshcat viewer in a real browser: headless Chromium loads the page and the robot is in the scene."""
+
+from __future__ import annotations
+
+import shutil
+import socket
+import time
+
+import numpy as np
+
+from crocas import models
+
+CHROMIUM_ARGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--no-first-run",
+                 "--window-size=800,600")
+SCENE_JS = """
+if (typeof viewer === 'undefined') { return null; }
+const meshes = [];
+viewer.scene.traverse(o => { if (o.isMesh) { meshes.push(o.parent ? o.parent.name : o.name); } });
+return meshes;
+"""
+
+
+def chrome():
+    from selenium import webdriver
+    from selenium.webdriver.chrome.options import Options
+    from selenium.webdriver.chrome.service import Service
+
+    binary, driver = shutil.which("chromium"), shutil.which("chromedriver")
+    assert binary and driver, "Chromium and ChromeDriver are installed by `make test` (apt packages chromium, chromium-driver)"
+    opts = Options()
+    opts.binary_location = binary
+    for a in CHROMIUM_ARGS:
+        opts.add_argument(a)
+    return webdriver.Chrome(service=Service(driver), options=opts)
+
+
+def test_robot_geometry_is_in_the_browser_scene(tmp_path):
+    robot = models.load("panda", locked=list(models.PANDA_LOCKED))
+    geoms = {g.name for g in robot.visual_model.geometryObjects}
+    with models.Viewer(robot) as viewer:
+        assert viewer.url.startswith("http://127.0.0.1:")
+        drv = chrome()
+        try:
+            drv.get(viewer.url)
+            meshes = None
+            for _ in range(80):
+                meshes = drv.execute_script(SCENE_JS)
+                if meshes:
+                    break
+                time.sleep(0.25)
+            assert meshes, "no mesh arrived in the browser's scene"
+            assert geoms <= set(meshes), f"missing in the scene: {sorted(geoms - set(meshes))[:5]}"
+            viewer.play(np.tile(np.concatenate([robot.q0, np.zeros(7)]), (3, 1)), dt=0.01)
+            png = tmp_path / "viewer.png"
+            drv.save_screenshot(str(png))
+            from PIL import Image
+
+            pixels = np.asarray(Image.open(png).convert("RGB")).reshape(-1, 3)
+            assert len(np.unique(pixels, axis=0)) > 50  # a rendered scene, not a blank page
+        finally:
+            drv.quit()
+        port = int(viewer.url.split(":")[2].split("/")[0])
+    # the server is gone after close(): the port no longer accepts connections
+    with socket.socket() as s:
+        assert s.connect_ex(("127.0.0.1", port)) != 0
+
+
+def test_viewer_servers_listen_on_loopback_only():
+    robot = models.load("panda", locked=list(models.PANDA_LOCKED))
+    with models.Viewer(robot) as viewer:
+        port = int(viewer.url.split(":")[2].split("/")[0])
+        with open("/proc/net/tcp") as f:
+            rows = [ln.split() for ln in f.readlines()[1:]]
+        listening = [r[1] for r in rows if r[3] == "0A"]  # state LISTEN
+        mine = [a for a in listening if int(a.split(":")[1], 16) == port]
+        assert mine and all(a.split(":")[0] == "0100007F" for a in mine)  # 127.0.0.1
