@@ -1,8 +1,9 @@
 """Code generation of CasADi Functions to C, compiled with gcc and cached on disk.
 
 The cache key is the SHA-256 of the serialised Function plus the compiler flags and the CasADi
-version, so a library is rebuilt only when the expression graph (or toolchain) changes. The cache
-lives in ``$CROCAS_CACHE`` or ``~/.cache/crocas``.
+version, so a library is rebuilt only when the expression graph (or toolchain) changes. The
+libraries live in ``$CROCAS_CODEGEN_CACHE`` if set, else in ``codegen/`` under :func:`cache_root`
+(``$CROCAS_CACHE`` or ``~/.cache/crocas``), which other crocas caches share.
 """
 
 from __future__ import annotations
@@ -21,11 +22,16 @@ log = logging.getLogger(__name__)
 CFLAGS = ("-O3", "-march=native", "-fPIC", "-shared")
 
 
+def cache_root() -> Path:
+    """Root of crocas' on-disk caches: ``$CROCAS_CACHE`` or ``~/.cache/crocas``."""
+    return Path(os.environ.get("CROCAS_CACHE", Path.home() / ".cache" / "crocas"))
+
+
 def cache_dir() -> Path:
     """Folder of the compiled libraries (created on demand)."""
-    root = Path(os.environ.get("CROCAS_CACHE", Path.home() / ".cache" / "crocas")) / "codegen"
-    root.mkdir(parents=True, exist_ok=True)
-    return root
+    folder = Path(os.environ.get("CROCAS_CODEGEN_CACHE", cache_root() / "codegen"))
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder
 
 
 def compile_function(fn: ca.Function, flags: tuple[str, ...] = CFLAGS) -> ca.Function:

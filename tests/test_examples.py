@@ -23,8 +23,7 @@ def load(name):
     ("cartpole_swingup", [], "cartpole.png", np.zeros(4)),
     ("arm_reaching", ["--T", "60", "--no-viewer"], "panda_reaching.png", None),
 ])
-def test_example_runs_and_plots(tmp_path, monkeypatch, capsys, name, args, png, target):
-    monkeypatch.setenv("CROCAS_CACHE", str(tmp_path / "cache"))
+def test_example_runs_and_plots(tmp_path, capsys, name, args, png, target):
     res = load(name).main(args + ["--out", str(tmp_path)])
     assert res.converged
     if target is not None:

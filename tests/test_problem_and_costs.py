@@ -84,7 +84,7 @@ def test_warm_start_is_used():
 
 
 def test_codegen_gives_the_same_iterates(tmp_path, monkeypatch):
-    monkeypatch.setenv("CROCAS_CACHE", str(tmp_path))
+    monkeypatch.setenv("CROCAS_CODEGEN_CACHE", str(tmp_path / "codegen"))
     p = ocp.ShootingProblem(np.array([-1.0, -1.0, 1.0]), [models.unicycle()] * 30, models.unicycle(terminal=True))
     a = ocp.SolverFDDP(p).solve(maxiter=100)
     b = ocp.SolverFDDP(p, codegen=True).solve(maxiter=100)

@@ -10,8 +10,7 @@ import numpy as np
 README = Path(__file__).resolve().parent.parent / "README.md"
 
 
-def test_readme_walkthrough_runs(tmp_path, monkeypatch, capsys):
-    monkeypatch.setenv("CROCAS_CACHE", str(tmp_path))
+def test_readme_walkthrough_runs(capsys):
     code = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)[0]
     scope: dict = {}
     exec(compile(code, str(README), "exec"), scope)

@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import fcntl
 import hashlib
+import json
 import logging
-import os
 import subprocess
 import sys
 import sysconfig
@@ -32,6 +32,8 @@ from pathlib import Path
 
 import casadi as ca
 import numpy as np
+
+from ...ocp.codegen import cache_root
 
 log = logging.getLogger(__name__)
 
@@ -52,10 +54,6 @@ JOINT_CODES = {
     "JointModelPrismaticUnaligned": "PUA", "JointModelFreeFlyer": "FF", "JointModelSpherical": "SPH",
     "JointModelPlanar": "PLANAR",
 }
-
-
-def cache_root() -> Path:
-    return Path(os.environ.get("CROCAS_CACHE", Path.home() / ".cache" / "crocas"))
 
 
 def _pin_version() -> str:
@@ -128,7 +126,9 @@ def build_executable(jobs: int = 2) -> Path:
             if res.returncode != 0:
                 raise RuntimeError(f"bridge build: linking failed:\n{res.stderr[-4000:]}")
             part.replace(exe)
-        log.warning("crocas: bridge built in %.0f s", time.perf_counter() - t0)
+        seconds = time.perf_counter() - t0
+        (exe.parent / "build.json").write_text(json.dumps({"seconds": seconds, "jobs": jobs, "cxxflags": CXXFLAGS}))
+        log.warning("crocas: bridge built in %.0f s", seconds)
     return exe
 
 
