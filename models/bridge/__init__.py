@@ -23,7 +23,6 @@ import hashlib
 import json
 import logging
 import subprocess
-import sys
 import sysconfig
 import tempfile
 import time
@@ -168,8 +167,3 @@ def functions(model) -> dict[str, ca.Function]:
             for n in FUNCTIONS:
                 (Path(tmp) / f"{n}.casadi").replace(folder / f"{n}.casadi")
     return {n: ca.Function.load(str(folder / f"{n}.casadi")) for n in FUNCTIONS}
-
-
-if __name__ == "__main__":  # `python -m crocas.models.bridge`: build the program now
-    logging.basicConfig(level=logging.INFO)
-    print(build_executable(), file=sys.stdout)
