@@ -32,17 +32,10 @@ from crocas.models import bridge
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 from arm_oracle import crocoddyl_reaching  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import median_time  # noqa: E402
+
 TARGET, FRAME, T, DT = (0.4, 0.2, 0.5), "panda_hand_tcp", 200, 0.03
-
-
-def median_time(fn, repeats):
-    fn()
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts))
 
 
 def main(argv=None):
@@ -81,9 +74,9 @@ def main(argv=None):
         t_ours = median_time(lambda: ours.solve(xs, us, maxiter=200, is_feasible=True), args.repeats)
         t_theirs = median_time(lambda: theirs.solve(xs, us, 200, True), args.repeats)
         phases = {
-            "calc_diff": (median_time(ours._calc_diff, args.repeats), median_time(theirs.calcDiff, args.repeats)),
-            "backward": (median_time(ours._backward_pass, args.repeats), median_time(theirs.backwardPass, args.repeats)),
-            "forward": (median_time(lambda: ours._forward_pass(1.0), args.repeats), median_time(lambda: theirs.forwardPass(1.0), args.repeats)),
+            "calc_diff": (median_time(ours.calc_diff, args.repeats), median_time(theirs.calcDiff, args.repeats)),
+            "backward": (median_time(ours.backward_pass, args.repeats), median_time(theirs.backwardPass, args.repeats)),
+            "forward": (median_time(lambda: ours.forward_pass(1.0), args.repeats), median_time(lambda: theirs.forwardPass(1.0), args.repeats)),
         }
         rows.append({
             "start": i, "iterations": res.iterations, "crocoddyl_iterations": theirs.iter, "converged": res.converged,

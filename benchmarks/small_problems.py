@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import sys
 import time
 from pathlib import Path
 
@@ -23,15 +24,8 @@ import numpy as np
 
 from crocas import models, ocp
 
-
-def median_time(fn, repeats: int) -> float:
-    fn()  # warm-up
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import median_time  # noqa: E402
 
 
 def unicycle_case(T=200):
@@ -67,9 +61,9 @@ def measure(name, problem, cproblem, solver: str, repeats: int) -> dict:
     ours.solve(maxiter=200)
     theirs.solve([], [], 200)
     phases = {
-        "calc_diff": (median_time(ours._calc_diff, repeats), median_time(theirs.calcDiff, repeats)),
-        "backward": (median_time(ours._backward_pass, repeats), median_time(theirs.backwardPass, repeats)),
-        "forward": (median_time(lambda: ours._forward_pass(1.0), repeats), median_time(lambda: theirs.forwardPass(1.0), repeats)),
+        "calc_diff": (median_time(ours.calc_diff, repeats), median_time(theirs.calcDiff, repeats)),
+        "backward": (median_time(ours.backward_pass, repeats), median_time(theirs.backwardPass, repeats)),
+        "forward": (median_time(lambda: ours.forward_pass(1.0), repeats), median_time(lambda: theirs.forwardPass(1.0), repeats)),
     }
     return {
         "problem": name, "solver": solver, "T": problem.T, "nx": problem.nx, "nu": problem.nu,

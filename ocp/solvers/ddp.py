@@ -95,8 +95,10 @@ class SolverDDP:
                 raise ValueError(f"{name}: expected finite values, got NaN or inf entries")
         self._xs, self._us = ca.DM(X), ca.DM(U)
 
-    # ---- phases ---------------------------------------------------------------------------------
-    def _calc_diff(self) -> bool:
+    # ---- phases (public like Crocoddyl's calcDiff / backwardPass / forwardPass) -----------------
+    def calc_diff(self) -> bool:
+        """Derivatives of every node at the current iterate and the gaps ``fs`` (one batched call);
+        sets ``cost`` and ``ffeas``. Returns False if anything is not finite."""
         out = self._f_diff(self._xs, self._us, self._x0)
         self.cost, self.ffeas = float(out[0]), float(out[2])
         self._fs = out[1]
@@ -104,7 +106,9 @@ class SolverDDP:
         self._deriv = dict(zip(names, out[4:]))
         return bool(float(out[3]))
 
-    def _backward_pass(self) -> bool:
+    def backward_pass(self) -> bool:
+        """The Riccati recursion at regularisation ``preg`` (one folded call). Returns False, and
+        keeps the previous gains, when some ``Quu`` is not positive definite or a value is not finite."""
         d = self._deriv
         out = self._f_back(
             d["Fx"], d["Fu"], d["Lx"], d["Lu"], d["Lxx"], d["Lxu"], d["Luu"], d["Lx_T"], d["Lxx_T"],
@@ -116,7 +120,7 @@ class SolverDDP:
         self._back = back
         return True
 
-    def _forward_pass(self, alpha: float) -> bool:
+    def forward_pass(self, alpha: float) -> bool:
         """Roll out with step ``alpha``; sets ``cost_try`` and returns False if it is not finite."""
         c = 0.0 if self._rollout_from_x0(alpha) else 1.0
         infeas = 0.0 if self.is_feasible else 1.0
@@ -177,9 +181,9 @@ class SolverDDP:
         self.iter = 0
         while self.iter < maxiter:
             while True:
-                if recalc and not self._calc_diff():
+                if recalc and not self.calc_diff():
                     return self._finish(SolverStatus.NON_FINITE)
-                if self._backward_pass():
+                if self.backward_pass():
                     break
                 recalc = False
                 self._increase_regularization()
@@ -189,7 +193,7 @@ class SolverDDP:
             recalc = False
             for alpha in o.alphas:
                 self.steplength = alpha
-                if not self._forward_pass(alpha):
+                if not self.forward_pass(alpha):
                     continue
                 self.dV = self.cost - self.cost_try
                 self._expected_improvement()
