@@ -22,6 +22,7 @@ def load(name):
     ("unicycle", ["--T", "60"], "unicycle.png", np.zeros(3)),
     ("cartpole_swingup", [], "cartpole.png", np.zeros(4)),
     ("arm_reaching", ["--T", "60", "--no-viewer"], "panda_reaching.png", None),
+    ("arm_reaching", ["--robot", "talos_arm", "--no-viewer"], "talos_arm_reaching.png", None),
 ])
 def test_example_runs_and_plots(tmp_path, capsys, name, args, png, target):
     res = load(name).main(args + ["--out", str(tmp_path)])
