@@ -44,11 +44,16 @@ def reaching_problem(
     robot: Robot, frame: str, target: Sequence[float], x0: Sequence[float] | np.ndarray | None = None,
     T: int = 200, dt: float = 0.03, integrator: str = "semi_implicit_euler",
     armature: Sequence[float] | None = None, weights: dict[str, float] | None = None,
+    u_bounds: tuple | None = None, constraints: ocp.Constraints | None = None,
 ) -> ocp.ShootingProblem:
-    """Reach ``target`` with ``frame`` in ``T`` nodes of ``dt`` from ``x0`` (default ``(q0, 0)``)."""
+    """Reach ``target`` with ``frame`` in ``T`` nodes of ``dt`` from ``x0`` (default ``(q0, 0)``).
+
+    ``u_bounds`` (torque limits) and ``constraints`` (path constraints) go on the running nodes.
+    """
     dyn = FreeFwdDynamics(robot, armature=armature)
     running = ocp.IntegratedActionModel(dyn, reaching_costs(dyn, frame, target, False, weights), dt=dt,
-                                        integrator=integrator, name=f"{robot.name}_reach")
+                                        integrator=integrator, name=f"{robot.name}_reach",
+                                        u_bounds=u_bounds, constraints=constraints)
     terminal = ocp.IntegratedActionModel(dyn, reaching_costs(dyn, frame, target, True, weights), dt=0.0,
                                          name=f"{robot.name}_reach_terminal")
     x0 = np.concatenate([dyn.robot.q0, np.zeros(robot.nv)]) if x0 is None else x0

@@ -15,16 +15,17 @@ from .actions import (
 )
 from .activations import ActivationAbstract, Quadratic, QuadraticBarrier, Smooth1Norm, WeightedQuadratic
 from .callbacks import CallbackLogger, CallbackVerbose
+from .constraints import ConstraintItem, Constraints
 from .costs import CostItem, Costs
 from .problem import ShootingProblem
 from .residuals import ControlResidual, ExpressionResidual, ResidualAbstract, StateResidual
-from .solvers import SolveResult, SolverDDP, SolverFDDP, SolverOptions, SolverStatus
+from .solvers import SolveResult, SolverBoxDDP, SolverBoxFDDP, SolverDDP, SolverFDDP, SolverOptions, SolverStatus
 from .states import StateAbstract, StateVector
 
 __all__ = [
     "LQ", "ActionData", "ActionModel", "ActionModelAbstract", "ActivationAbstract", "CallbackLogger",
-    "CallbackVerbose", "ControlResidual", "CostItem", "Costs", "DifferentialActionModel", "Dynamics",
+    "CallbackVerbose", "ConstraintItem", "Constraints", "ControlResidual", "CostItem", "Costs", "DifferentialActionModel", "Dynamics",
     "ExpressionResidual", "IntegratedActionModel", "Quadratic", "QuadraticBarrier", "ResidualAbstract",
-    "ShootingProblem", "Smooth1Norm", "SolveResult", "SolverDDP", "SolverFDDP", "SolverOptions",
+    "ShootingProblem", "Smooth1Norm", "SolveResult", "SolverBoxDDP", "SolverBoxFDDP", "SolverDDP", "SolverFDDP", "SolverOptions",
     "SolverStatus", "StateAbstract", "StateResidual", "StateVector", "SymbolicActionModel", "WeightedQuadratic",
 ]

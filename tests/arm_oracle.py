@@ -8,7 +8,7 @@ import numpy as np
 from crocas import models
 
 
-def crocoddyl_reaching(robot: models.Robot, frame: str, target, x0, T, dt, armature, weights=None):
+def crocoddyl_reaching(robot: models.Robot, frame: str, target, x0, T, dt, armature, weights=None, u_bounds=None):
     w = {"reach": 1.0, "x_reg": 1e-2, "u_grav": 1e-3, "x_lim": 10.0, "t_reach": 1e3, "t_x_reg": 1e-2}
     w.update(weights or {})
     state = crocoddyl.StateMultibody(robot.model)
@@ -37,5 +37,7 @@ def crocoddyl_reaching(robot: models.Robot, frame: str, target, x0, T, dt, armat
         return d
 
     running = crocoddyl.IntegratedActionModelEuler(dam(False), dt)
+    if u_bounds is not None:  # (Crocoddyl otherwise takes ± the URDF effort limits)
+        running.u_lb, running.u_ub = np.asarray(u_bounds[0], float), np.asarray(u_bounds[1], float)
     terminal = crocoddyl.IntegratedActionModelEuler(dam(True), 0.0)
     return crocoddyl.ShootingProblem(np.asarray(x0, float), [running] * T, terminal)

@@ -6,6 +6,7 @@ from typing import Literal
 
 import casadi as ca
 
+from ..constraints import Constraints
 from ..costs import Costs
 from ..integrators import INTEGRATORS
 from .differential import DifferentialActionModel, Dynamics
@@ -23,7 +24,8 @@ class IntegratedActionModel(SymbolicActionModel):
     ``integrator``: ``"euler"`` (explicit, ``x ⊕ dt ẋ``), ``"semi_implicit_euler"`` (for
     ``x = (q, v)``: ``v' = v + dt a``, ``q' = q ⊕ dt v'`` — what Crocoddyl's Euler does) or
     ``"rk4"``. The cost Hessian is Gauss-Newton through the stages: ``Lxx = Σ cᵢ Yᵢᵀ ℓ''(yᵢ) Yᵢ`` with the
-    stage Jacobians ``Yᵢ = ∂yᵢ/∂(x, u)``.
+    stage Jacobians ``Yᵢ = ∂yᵢ/∂(x, u)``. ``u_bounds`` and ``constraints`` declare a control box
+    and path constraints (see :class:`~crocas.ocp.ActionModel`).
     """
 
     def __init__(
@@ -33,6 +35,8 @@ class IntegratedActionModel(SymbolicActionModel):
         dt: float = 0.01,
         integrator: Literal["euler", "semi_implicit_euler", "rk4"] = "euler",
         name: str = "integrated",
+        u_bounds: tuple | None = None,
+        constraints: Constraints | None = None,
     ):
         if isinstance(dynamics, DifferentialActionModel):
             if costs is not None:
@@ -65,4 +69,4 @@ class IntegratedActionModel(SymbolicActionModel):
                     lq_y = LQ(*[ca.substitute(e, ys, y) for e in at_y])
                     lq_y = lq_y.pull_back(*point_jacobians(state, y, x, u))
                 lq = lq + lq_y.scale(c)
-        super().__init__(state, x, u, xnext, lq, name=name)
+        super().__init__(state, x, u, xnext, lq, name=name, u_bounds=u_bounds, constraints=constraints)

@@ -9,6 +9,7 @@ import numpy as np
 
 from .._validation import as_vector, column, depends_only_on, symbol
 from ..activations import WeightedQuadratic
+from ..constraints import Constraints, check_bounds
 from ..costs import Costs
 from ..states import StateAbstract, StateVector
 from .base import ActionData, ActionModelAbstract
@@ -86,10 +87,14 @@ class SymbolicActionModel(ActionModelAbstract):
     which solvers map over the horizon and code-generate; both are checked free of free symbols.
     """
 
-    def __init__(self, state: StateAbstract, x: ca.SX, u: ca.SX, xnext: ca.SX, lq: LQ, name: str = "action"):
+    def __init__(
+        self, state: StateAbstract, x: ca.SX, u: ca.SX, xnext: ca.SX, lq: LQ, name: str = "action",
+        u_bounds: tuple | None = None, constraints: Constraints | None = None,
+    ):
         self.state = state
         self.nu = u.size1()
         self.name = name
+        self._declare_constraints(x, u, u_bounds, constraints)
         Fx, Fu = point_jacobians(state, xnext, x, u)
         names_in = ["x", "u"]
         self.calc_fn = ca.Function(f"{name}_calc", [x, u], [xnext, lq.l], names_in, ["xnext", "cost"])
@@ -98,6 +103,34 @@ class SymbolicActionModel(ActionModelAbstract):
         )
         for f in (self.calc_fn, self.diff_fn):
             assert not f.has_free(), f"{f.name()} has free symbols {f.free_sx()}"
+
+    def _declare_constraints(self, x: ca.SX, u: ca.SX, u_bounds: tuple | None, constraints: Constraints | None) -> None:
+        """Control box ``u_lb ≤ u ≤ u_ub`` (``has_control_limits``) and path constraints
+        ``g_lb ≤ g(x, u) ≤ g_ub`` (``constraint_fn``, ``ng``)."""
+        if u_bounds is None:
+            self.u_lb, self.u_ub = np.full(self.nu, -np.inf), np.full(self.nu, np.inf)
+        else:
+            if not isinstance(u_bounds, (tuple, list)) or len(u_bounds) != 2:
+                raise ValueError(f"u_bounds: expected a pair (lb, ub), got {u_bounds!r}")
+            self.u_lb, self.u_ub = check_bounds(u_bounds[0], u_bounds[1], self.nu, "u_bounds")
+        self.has_control_limits = bool(np.any(np.isfinite(self.u_lb)) or np.any(np.isfinite(self.u_ub)))
+        if constraints is not None and not isinstance(constraints, Constraints):
+            raise ValueError(f"constraints: expected an ocp.Constraints, got {type(constraints).__name__}")
+        self.constraints = Constraints() if constraints is None else constraints.snapshot()
+        parts, lbs, ubs = [], [], []
+        for item in self.constraints.items:
+            for dim, have in (("nx", self.state.nx), ("nu", self.nu)):
+                want = getattr(item.residual, dim)
+                if want is not None and want != have:
+                    raise ValueError(f"constraint {item.name!r}: its residual expects {dim} = {want}, the model has {have}")
+            parts.append(item.residual.expr(x, u))
+            lbs.append(item.lb)
+            ubs.append(item.ub)
+        g = ca.vertcat(*parts) if parts else ca.SX(0, 1)
+        self.ng = g.size1()
+        self.g_lb = np.concatenate(lbs) if lbs else np.zeros(0)
+        self.g_ub = np.concatenate(ubs) if ubs else np.zeros(0)
+        self.constraint_fn = ca.Function(f"{self.name}_constraints", [x, u], [g], ["x", "u"], ["g"])
 
     def calc(self, x, u=None, data: ActionData | None = None):
         x, u = self._check_xu(x, u)
@@ -133,6 +166,10 @@ class ActionModel(SymbolicActionModel):
         Hessian ``Rᵀ W R``), or an :class:`~crocas.ocp.Costs` sum. None of them: zero cost.
     state : StateAbstract, optional
         Defaults to ``StateVector(nx)``.
+    u_bounds : (lb, ub), optional
+        Control box, enforced by the box solvers (clamping) and by ``SolverIpopt``.
+    constraints : Constraints, optional
+        Path constraints ``lb ≤ r(x, u) ≤ ub``, enforced by ``SolverIpopt``.
 
     Examples
     --------
@@ -155,6 +192,8 @@ class ActionModel(SymbolicActionModel):
         costs: Costs | None = None,
         state: StateAbstract | None = None,
         name: str = "action",
+        u_bounds: tuple | None = None,
+        constraints: Constraints | None = None,
     ):
         x, u = symbol(x, "x"), symbol(u, "u")
         if x.numel() == 0:
@@ -167,4 +206,4 @@ class ActionModel(SymbolicActionModel):
             raise ValueError(f"next_state: expected size nx = {state.nx}, got size {xnext.size1()}")
         depends_only_on(xnext, [x, u], "next_state")
         lq = cost_lq(state, x, u, cost=cost, residual=residual, weights=weights, costs=costs)
-        super().__init__(state, x, u, xnext, lq, name=name)
+        super().__init__(state, x, u, xnext, lq, name=name, u_bounds=u_bounds, constraints=constraints)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from typing import Sequence
 
 import casadi as ca
@@ -26,18 +27,24 @@ class SolverDDP:
     ``[d₀, d₁]``, ``ΔV_exp(α) = α(d₀ + ½αd₁)``), ``dV, dVexp, ffeas, is_feasible``.
     """
 
+    #: What this solver enforces: "control_limits" (box on u) and/or "path_constraints".
+    ENFORCES: tuple[str, ...] = ()
+    #: Option defaults that differ from :class:`SolverOptions`' (Crocoddyl's per-solver defaults).
+    DEFAULTS: dict = {}
+
     def __init__(self, problem: ShootingProblem, callbacks: Sequence = (), options: SolverOptions | None = None, **kwargs):
         if not isinstance(problem, ShootingProblem):
             raise ValueError(f"problem: expected an ocp.ShootingProblem, got {type(problem).__name__}")
         if options is not None and kwargs:
             raise ValueError(f"options, {sorted(kwargs)}: give either an options object or keyword options, not both")
         self.problem = problem
-        self.options = options if options is not None else SolverOptions(**kwargs)
+        self.options = options if options is not None else SolverOptions(**{**self.DEFAULTS, **kwargs})
         self.callbacks = list(callbacks)
+        self._warn_unenforced()
         codegen = self.options.codegen
         self._f_diff = compiled(derivatives_function(problem), codegen)
         self._f_back = compiled(backward_function(problem), codegen)
-        self._f_fwd = compiled(forward_function(problem), codegen)
+        self._f_fwd = compiled(forward_function(problem, clamp="control_limits" in self.ENFORCES), codegen)
         self._x0 = ca.DM(problem.x0)
         T, nx, nu = problem.T, problem.nx, problem.nu
         self._xs, self._us = ca.DM.zeros(nx, T + 1), ca.DM.zeros(nu, T)
@@ -51,6 +58,21 @@ class SolverDDP:
         self.steplength = 1.0
         self.is_feasible = self.was_feasible = False
         self.status: SolverStatus | None = None
+
+    def _warn_unenforced(self) -> None:
+        models = self.problem.running_models + [self.problem.terminal_model]
+        ignored = []
+        if "control_limits" not in self.ENFORCES and any(m.has_control_limits for m in self.problem.running_models):
+            ignored.append("control limits (u_bounds)")
+        if "path_constraints" not in self.ENFORCES and any(m.ng for m in models):
+            names = sorted({it.name for m in models for it in m.constraints.items})
+            ignored.append(f"path constraints {names}")
+        if ignored:
+            warnings.warn(
+                f"{type(self).__name__} does not enforce the {' and '.join(ignored)} of this problem: they are ignored "
+                "(SolverBoxFDDP/SolverBoxDDP enforce control limits, SolverIpopt every constraint)",
+                UserWarning, stacklevel=3,
+            )
 
     # ---- NumPy views --------------------------------------------------------------------------
     @property

@@ -15,7 +15,7 @@ class SolverFDDP(SolverDDP):
     trajectory is infeasible (a full step α = 1 closes all gaps). The expected improvement adds
     the gap terms ``dg = Σ Quᵀk − Vxᵀfs``, ``dq = Σ −kᵀQuuk + fsᵀVxx fs`` and, per trial,
     ``dv = −Σ fsᵀVxx (xs ⊖ x̂)``: ``d = [dg + dv, dq − 2dv]``. A step that increases the cost
-    is accepted while reducing the gaps if ``dV > th_acceptnegstep · ΔV_exp``.
+    is accepted while reducing the gaps (infeasible iterate) if ``dV > th_acceptnegstep · ΔV_exp``.
     """
 
     def _rollout_from_x0(self, alpha: float) -> bool:
@@ -35,7 +35,8 @@ class SolverFDDP(SolverDDP):
         self.dVexp = alpha * (self.d[0] + 0.5 * alpha * self.d[1])
         if self.dVexp >= 0:
             return self.d[0] < o.th_grad or self.dV > o.th_acceptstep * self.dVexp
-        return self.dV > o.th_acceptnegstep * self.dVexp
+        # a cost increase is accepted only while it closes gaps (never on a feasible iterate)
+        return not self.is_feasible and self.dV > o.th_acceptnegstep * self.dVexp
 
     def _feasible_after_step(self, alpha: float) -> bool:
         return self.was_feasible or alpha == 1.0

@@ -184,12 +184,13 @@ def backward_function(problem: ShootingProblem) -> ca.Function:
     )
 
 
-def rollout_step(model, integrate: ca.Function, difference: ca.Function) -> ca.Function:
+def rollout_step(model, integrate: ca.Function, difference: ca.Function, clamp: bool = False) -> ca.Function:
     r"""One node of the forward pass (Crocoddyl's ``SolverFDDP::forwardPass`` body).
 
     ``x̂ = x ⊕ (α−1)c·fs`` (c = 1 while closing gaps), ``û = us − αk − K(xs ⊖ x̂)``,
     ``x' = f(x̂, û)``; also ``dv = −infeas · fsᵀ Vxx (xs ⊖ x̂)`` (``xs ⊖ x̂`` is
-    ``difference(x̂, xs)``) for FDDP's expected improvement.
+    ``difference(x̂, xs)``) for FDDP's expected improvement. With ``clamp`` (box solvers) the
+    control is projected on the model's box ``[u_lb, u_ub]``.
     """
     nx, ndx, nu = model.nx, model.ndx, model.nu
     S = ca.SX.sym
@@ -197,6 +198,8 @@ def rollout_step(model, integrate: ca.Function, difference: ca.Function) -> ca.F
     fs, Vxx, alpha, c, infeas = S("fs", ndx), S("Vxx", ndx, ndx), S("alpha"), S("c"), S("infeas")
     x_try = integrate(x, (alpha - 1) * c * fs)
     u_try = us - alpha * k - ca.mtimes(K, difference(xs, x_try))
+    if clamp and model.has_control_limits:
+        u_try = ca.fmin(ca.fmax(u_try, ca.DM(model.u_lb)), ca.DM(model.u_ub))
     xnext, cost = model.calc_fn(x_try, u_try)
     dv = -infeas * ca.dot(fs, ca.mtimes(Vxx, difference(x_try, xs)))
     return ca.Function(
@@ -208,7 +211,7 @@ def rollout_step(model, integrate: ca.Function, difference: ca.Function) -> ca.F
     )
 
 
-def forward_function(problem: ShootingProblem) -> ca.Function:
+def forward_function(problem: ShootingProblem, clamp: bool = False) -> ca.Function:
     """The whole forward pass: ``(xs, us, K, k, fs, Vxx, x0, alpha, c, infeas) ->
     (xs_try, us_try, cost, finite, dv)``, with ``dv = −Σ fsᵀ Vxx (xs ⊖ x̂)`` over all nodes."""
     T, nx, ndx, nu = problem.T, problem.nx, problem.ndx, problem.nu
@@ -221,7 +224,7 @@ def forward_function(problem: ShootingProblem) -> ca.Function:
     xs_try, us_try, costs, dvs = [], [], [], []
     for g in problem.groups:
         a, b = g.start, g.stop
-        fold = rollout_step(g.model, integrate, difference).mapaccum(g.model.name + "_fold", g.size, 1)
+        fold = rollout_step(g.model, integrate, difference, clamp).mapaccum(g.model.name + "_fold", g.size, 1)
         xn, xt, ut, ct, dv = fold(
             carry, xs[:, a:b], us[:, a:b], k[:, a:b], K[:, a * ndx : b * ndx], fs[:, a:b],
             Vxx[:, a * ndx : b * ndx], alpha, c, infeas,

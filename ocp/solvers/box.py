@@ -1,0 +1,113 @@
+"""Box-constrained DDP/FDDP (Crocoddyl 3.2's ``SolverBoxDDP`` / ``SolverBoxFDDP``)."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from .boxqp import box_qp
+from .ddp import SolverDDP
+from .fddp import SolverFDDP
+
+
+def _blocks(M: np.ndarray, T: int, width: int) -> np.ndarray:
+    """(rows, T·width) column blocks → (T, rows, width)."""
+    return M.reshape(M.shape[0], T, width).transpose(1, 0, 2)
+
+
+def _stack(A: np.ndarray) -> ca.DM:
+    """(T, rows, width) → (rows, T·width) as a DM (inverse of :func:`_blocks`)."""
+    T, rows, width = A.shape
+    return ca.DM(A.transpose(1, 0, 2).reshape(rows, T * width))
+
+
+class _BoxBackwardPass:
+    r"""Control limits ``u_lb ≤ u ≤ u_ub`` in the backward pass (Tassa et al. 2014, as Crocoddyl).
+
+    While the trajectory is feasible, the gains of every node with limits come from the box QP
+    ``min_δu ½δuᵀQuuδu + Quᵀδu`` s.t. ``u_lb − us ≤ δu ≤ u_ub − us`` (warm-started with the
+    previous ``k``): ``k = −δu*``, ``K = Quu_ff⁻¹ Qux`` on the free controls (zero rows for the
+    clamped ones), and the clamped entries of ``Qu`` are zeroed before ``Vx`` and the expected
+    improvement. Infeasible iterates use the unconstrained gains. The rollout clamps the controls.
+    This pass runs node by node in NumPy (the box QP's active set is data dependent); the
+    derivatives and the rollout stay compiled.
+    """
+
+    ENFORCES = ("control_limits",)
+    DEFAULTS = {"th_stop": 5e-5}
+
+    def __init__(self, problem, *args, **kwargs):
+        super().__init__(problem, *args, **kwargs)
+        T, nu = problem.T, problem.nu
+        self._limited = [m.has_control_limits for m in problem.running_models]
+        self._u_lb = np.array([m.u_lb for m in problem.running_models]).reshape(T, nu)
+        self._u_ub = np.array([m.u_ub for m in problem.running_models]).reshape(T, nu)
+        self._k_prev = np.zeros((T, nu))  # Crocoddyl keeps k between iterations and solves
+
+    def backward_pass(self) -> bool:
+        if not self.is_feasible or not any(self._limited):
+            ok = super().backward_pass()
+            if ok:
+                self._k_prev = np.asarray(self._back["k"]).T.reshape(self.problem.T, self.problem.nu).copy()
+            return ok
+        return self._box_backward_pass()
+
+    def _box_backward_pass(self) -> bool:
+        p, preg = self.problem, self.preg
+        T, ndx, nu = p.T, p.ndx, p.nu
+        d = {k: np.asarray(v) for k, v in self._deriv.items()}
+        Fx, Fu, Lxx, Lxu, Luu = (_blocks(d[n], T, w) for n, w in (("Fx", ndx), ("Fu", nu), ("Lxx", ndx), ("Lxu", nu), ("Luu", nu)))
+        Lx, Lu = d["Lx"].T, d["Lu"].T
+        us = np.asarray(self._us).T.reshape(T, nu)
+        Vx, Vxx = np.zeros((T + 1, ndx)), np.zeros((T + 1, ndx, ndx))
+        K, k, Quuk = np.zeros((T, nu, ndx)), np.zeros((T, nu)), np.zeros((T, nu))
+        Qx, Qu, Qxx, Qxu, Quu = np.zeros((T, ndx)), np.zeros((T, nu)), np.zeros((T, ndx, ndx)), np.zeros((T, ndx, nu)), np.zeros((T, nu, nu))
+        Vxx[T] = d["Lxx_T"] + preg * np.eye(ndx)
+        Vx[T] = d["Lx_T"].ravel()
+        I_nu, I_nx = np.eye(nu), np.eye(ndx)
+        for t in reversed(range(T)):
+            FxTV = Fx[t].T @ Vxx[t + 1]
+            Qx[t] = Lx[t] + Fx[t].T @ Vx[t + 1]
+            Qxx[t] = Lxx[t] + FxTV @ Fx[t]
+            Qu[t] = Lu[t] + Fu[t].T @ Vx[t + 1]
+            Quu[t] = Luu[t] + Fu[t].T @ Vxx[t + 1] @ Fu[t] + preg * I_nu
+            Qxu[t] = Lxu[t] + FxTV @ Fu[t]
+            try:
+                if self._limited[t]:
+                    sol = box_qp(Quu[t], Qu[t], self._u_lb[t] - us[t], self._u_ub[t] - us[t], self._k_prev[t])
+                    # As Crocoddyl: the free block of the last Newton step, indexed by the final
+                    # free set (they differ only when the last iteration changed the active set).
+                    Quu_inv = np.zeros((nu, nu))
+                    nf = min(len(sol.free), sol.Hff_inv.shape[0])
+                    Quu_inv[np.ix_(sol.free[:nf], sol.free[:nf])] = sol.Hff_inv[:nf, :nf]
+                    K[t] = Quu_inv @ Qxu[t].T
+                    k[t] = -sol.x
+                    Qu[t, sol.clamped] = 0.0
+                else:
+                    L = np.linalg.cholesky(Quu[t])
+                    Kk = np.linalg.solve(L.T, np.linalg.solve(L, np.column_stack([Qxu[t].T, Qu[t]])))
+                    K[t], k[t] = Kk[:, :ndx], Kk[:, ndx]
+            except np.linalg.LinAlgError:
+                return False
+            self._k_prev[t] = k[t]
+            Quuk[t] = Quu[t] @ k[t]
+            Vx[t] = Qx[t] - K[t].T @ Qu[t]
+            V = Qxx[t] - Qxu[t] @ K[t]
+            Vxx[t] = 0.5 * (V + V.T) + preg * I_nx
+            if not (np.all(np.isfinite(Vx[t])) and np.all(np.isfinite(Vxx[t]))):
+                return False
+        self._back = {
+            "Vx": ca.DM(Vx.T), "Vxx": _stack(Vxx), "K": _stack(K), "k": ca.DM(k.T), "Qx": ca.DM(Qx.T),
+            "Qu": ca.DM(Qu.T), "Qxx": _stack(Qxx), "Qxu": _stack(Qxu), "Quu": _stack(Quu), "Quuk": ca.DM(Quuk.T),
+            "ok": ca.DM(1.0), "dg_u": ca.DM(float(np.sum(Qu * k))), "dq_u": ca.DM(-float(np.sum(k * Quuk))),
+            "dg_f": ca.DM(0.0), "dq_f": ca.DM(0.0),
+        }
+        return True
+
+
+class SolverBoxDDP(_BoxBackwardPass, SolverDDP):
+    """DDP with control limits (Crocoddyl's ``SolverBoxDDP``); ``th_stop`` defaults to 5e-5."""
+
+
+class SolverBoxFDDP(_BoxBackwardPass, SolverFDDP):
+    """FDDP with control limits (Crocoddyl's ``SolverBoxFDDP``); ``th_stop`` defaults to 5e-5."""
