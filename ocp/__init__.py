@@ -19,13 +19,23 @@ from .constraints import ConstraintItem, Constraints
 from .costs import CostItem, Costs
 from .problem import ShootingProblem
 from .residuals import ControlResidual, ExpressionResidual, ResidualAbstract, StateResidual
-from .solvers import SolveResult, SolverBoxDDP, SolverBoxFDDP, SolverDDP, SolverFDDP, SolverOptions, SolverStatus
+from .solvers import (
+    IpoptOptions,
+    SolveResult,
+    SolverBoxDDP,
+    SolverBoxFDDP,
+    SolverDDP,
+    SolverFDDP,
+    SolverIpopt,
+    SolverOptions,
+    SolverStatus,
+)
 from .states import StateAbstract, StateVector
 
 __all__ = [
     "LQ", "ActionData", "ActionModel", "ActionModelAbstract", "ActivationAbstract", "CallbackLogger",
     "CallbackVerbose", "ConstraintItem", "Constraints", "ControlResidual", "CostItem", "Costs", "DifferentialActionModel", "Dynamics",
-    "ExpressionResidual", "IntegratedActionModel", "Quadratic", "QuadraticBarrier", "ResidualAbstract",
-    "ShootingProblem", "Smooth1Norm", "SolveResult", "SolverBoxDDP", "SolverBoxFDDP", "SolverDDP", "SolverFDDP", "SolverOptions",
+    "ExpressionResidual", "IntegratedActionModel", "IpoptOptions", "Quadratic", "QuadraticBarrier", "ResidualAbstract",
+    "ShootingProblem", "Smooth1Norm", "SolveResult", "SolverBoxDDP", "SolverBoxFDDP", "SolverDDP", "SolverFDDP", "SolverIpopt", "SolverOptions",
     "SolverStatus", "StateAbstract", "StateResidual", "StateVector", "SymbolicActionModel", "WeightedQuadratic",
 ]

@@ -15,6 +15,8 @@ class SolverStatus(enum.Enum):
     MAX_ITER = "maximum number of iterations reached"
     REG_MAX = "regularisation reached reg_max without finding a descent step"
     NON_FINITE = "non-finite cost or derivatives (NaN/inf) at the current iterate"
+    INFEASIBLE = "the constraints cannot be satisfied (the NLP solver detected an infeasible problem)"
+    FAILED = "the NLP solver stopped without a solution (see the result's message)"
 
 
 @dataclass
@@ -73,6 +75,8 @@ class SolveResult:
     """What ``solve()`` returns: the status and the final iterate.
 
     ``xs`` has shape (T+1, nx), ``us`` (T, nu). ``converged`` is ``status is CONVERGED``.
+    ``message`` carries the NLP solver's own status text; ``constraint_violation`` is the largest
+    violation of the dynamics, bounds and path constraints (computed where a solver enforces them).
     """
 
     status: SolverStatus
@@ -82,6 +86,8 @@ class SolveResult:
     xs: np.ndarray
     us: np.ndarray
     is_feasible: bool
+    message: str = ""
+    constraint_violation: float = 0.0
 
     @property
     def converged(self) -> bool:

@@ -1,0 +1,150 @@
+"""Direct multiple shooting of a ShootingProblem, solved by IPOPT through ``casadi.nlpsol``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal, Sequence
+
+import casadi as ca
+import numpy as np
+
+from ..problem import ShootingProblem
+from .base import SolveResult, SolverStatus
+from .kernels import state_functions
+
+_STATUS = {
+    "Solve_Succeeded": SolverStatus.CONVERGED,
+    "Solved_To_Acceptable_Level": SolverStatus.CONVERGED,
+    "Infeasible_Problem_Detected": SolverStatus.INFEASIBLE,
+    "Maximum_Iterations_Exceeded": SolverStatus.MAX_ITER,
+}
+
+
+@dataclass
+class IpoptOptions:
+    """Options of :class:`SolverIpopt`.
+
+    Attributes:
+        tol: IPOPT's convergence tolerance (``ipopt.tol``).
+        constr_viol_tol: tolerance on the constraint violation (``ipopt.constr_viol_tol``).
+        max_iter: iteration limit.
+        hessian: ``"exact"`` (CasADi's exact Hessian of the Lagrangian) or ``"limited-memory"`` (L-BFGS).
+        print_level: IPOPT's verbosity (0 silent … 5 one line per iteration).
+        extra: further ``nlpsol`` options, passed through unchanged.
+    """
+
+    tol: float = 1e-10
+    constr_viol_tol: float = 1e-10
+    max_iter: int = 1000
+    hessian: Literal["exact", "limited-memory"] = "exact"
+    print_level: int = 0
+    extra: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for name in ("tol", "constr_viol_tol"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name}: expected a tolerance > 0, got {getattr(self, name)!r}")
+        if not isinstance(self.max_iter, int) or self.max_iter < 1:
+            raise ValueError(f"max_iter: expected a positive integer, got {self.max_iter!r}")
+        if self.hessian not in ("exact", "limited-memory"):
+            raise ValueError(f"hessian: expected 'exact' or 'limited-memory', got {self.hessian!r}")
+
+
+class SolverIpopt:
+    r"""The same :class:`~crocas.ocp.ShootingProblem` as a multiple-shooting NLP::
+
+        min_{X, U}  Σₜ ℓₜ(xₜ, uₜ) + ℓ_T(x_T)
+        s.t.        x0 ⊖ x₀ = 0,   fₜ(xₜ, uₜ) ⊖ xₜ₊₁ = 0            (defects, on the manifold)
+                    u_lb ≤ uₜ ≤ u_ub                                  (the models' control boxes)
+                    g_lb ≤ gₜ(xₜ, uₜ) ≤ g_ub,  g_lb ≤ g_T(x_T) ≤ g_ub  (the models' path constraints)
+
+    Every constraint the models declare is a hard constraint here. Node groups are evaluated
+    with ``Function.map`` as in the problem. Results mirror the DDP solvers': ``xs, us, cost,
+    iter, status`` and a :class:`SolveResult` from :meth:`solve`.
+    """
+
+    def __init__(self, problem: ShootingProblem, options: IpoptOptions | None = None, **kwargs):
+        if not isinstance(problem, ShootingProblem):
+            raise ValueError(f"problem: expected an ocp.ShootingProblem, got {type(problem).__name__}")
+        if options is not None and kwargs:
+            raise ValueError(f"options, {sorted(kwargs)}: give either an options object or keyword options, not both")
+        self.problem = problem
+        self.options = options if options is not None else IpoptOptions(**kwargs)
+        T, nx, nu = problem.T, problem.nx, problem.nu
+        X, U = ca.MX.sym("X", nx, T + 1), ca.MX.sym("U", nu, T)
+        calc = problem.calc_fn(xs=X, us=U)
+        _, difference = state_functions(problem.state)
+        defects = ca.horzcat(difference(X[:, 0], ca.DM(problem.x0)), difference.map(T)(X[:, 1:], calc["xnext"]))
+        g, lbg, ubg = [ca.vec(defects)], [np.zeros(defects.numel())], [np.zeros(defects.numel())]
+        for grp in problem.groups:
+            m = grp.model
+            if m.ng:
+                fn = m.constraint_fn if grp.size == 1 else m.constraint_fn.map(grp.size)
+                g.append(ca.vec(fn(X[:, grp.start : grp.stop], U[:, grp.start : grp.stop])))
+                lbg.append(np.tile(m.g_lb, grp.size))
+                ubg.append(np.tile(m.g_ub, grp.size))
+        term = problem.terminal_model
+        if term.ng:
+            g.append(term.constraint_fn(X[:, T], ca.DM.zeros(term.nu)))
+            lbg.append(term.g_lb)
+            ubg.append(term.g_ub)
+        self._lbg, self._ubg = np.concatenate(lbg), np.concatenate(ubg)
+        u_lb = np.concatenate([m.u_lb for m in problem.running_models])
+        u_ub = np.concatenate([m.u_ub for m in problem.running_models])
+        self._lbw = np.concatenate([np.full(nx * (T + 1), -np.inf), u_lb])
+        self._ubw = np.concatenate([np.full(nx * (T + 1), np.inf), u_ub])
+        w = ca.vertcat(ca.vec(X), ca.vec(U))
+        o = self.options
+        opts = {
+            "print_time": False,
+            "ipopt.print_level": o.print_level,
+            "ipopt.sb": "yes",
+            "ipopt.tol": o.tol,
+            "ipopt.constr_viol_tol": o.constr_viol_tol,
+            "ipopt.max_iter": o.max_iter,
+            "ipopt.hessian_approximation": o.hessian,
+            **o.extra,
+        }
+        self._nlp = ca.nlpsol("ocp_ipopt", "ipopt", {"x": w, "f": calc["cost"], "g": ca.vertcat(*g)}, opts)
+        self._g_fn = ca.Function("ocp_constraints", [w], [ca.vertcat(*g)])
+        self.xs: list[np.ndarray] = []
+        self.us: list[np.ndarray] = []
+        self.cost, self.iter, self.status, self.stats = float("nan"), 0, None, {}
+
+    def constraint_violation(self, xs: np.ndarray, us: np.ndarray) -> float:
+        """Largest violation of the defects, control bounds and path constraints at ``(xs, us)``."""
+        X, U = self.problem.stack(xs, us)
+        w = np.concatenate([X.ravel(order="F"), U.ravel(order="F")])
+        gv = np.asarray(self._g_fn(w)).ravel()
+        viol = np.concatenate([self._lbg - gv, gv - self._ubg, self._lbw - w, w - self._ubw])
+        return float(max(0.0, np.max(viol))) if viol.size else 0.0
+
+    def solve(
+        self, xs_init: Sequence[np.ndarray] | np.ndarray | None = None, us_init: Sequence[np.ndarray] | np.ndarray | None = None,
+    ) -> SolveResult:
+        """Solve from the warm start (defaults: ``x0`` at every node, zero controls)."""
+        p = self.problem
+        xs0 = np.tile(p.x0, (p.T + 1, 1)) if xs_init is None else xs_init
+        us0 = np.zeros((p.T, p.nu)) if us_init is None else us_init
+        X0, U0 = p.stack(xs0, us0)
+        w0 = np.concatenate([X0.ravel(order="F"), U0.ravel(order="F")])
+        w0 = np.clip(w0, self._lbw, self._ubw)
+        sol = self._nlp(x0=w0, lbx=self._lbw, ubx=self._ubw, lbg=self._lbg, ubg=self._ubg)
+        self.stats = self._nlp.stats()
+        w = np.asarray(sol["x"]).ravel()
+        n = p.nx * (p.T + 1)
+        xs = w[:n].reshape(p.T + 1, p.nx)
+        us = w[n:].reshape(p.T, p.nu)
+        self.xs, self.us = list(xs), list(us)
+        self.cost, self.iter = float(sol["f"]), int(self.stats.get("iter_count", 0))
+        message = str(self.stats.get("return_status", "unknown"))
+        self.status = _STATUS.get(message, SolverStatus.FAILED)
+        if self.status is SolverStatus.CONVERGED and not np.all(np.isfinite(w)):
+            self.status = SolverStatus.NON_FINITE
+        iterations = self.stats.get("iterations", {})
+        stop = float(iterations["inf_du"][-1]) if iterations and iterations.get("inf_du") else float("nan")
+        return SolveResult(
+            status=self.status, iterations=self.iter, cost=self.cost, stop=stop, xs=xs, us=us,
+            is_feasible=self.status is SolverStatus.CONVERGED, message=message,
+            constraint_violation=self.constraint_violation(xs, us),
+        )
