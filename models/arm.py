@@ -48,14 +48,15 @@ def reaching_problem(
 ) -> ocp.ShootingProblem:
     """Reach ``target`` with ``frame`` in ``T`` nodes of ``dt`` from ``x0`` (default ``(q0, 0)``).
 
-    ``u_bounds`` (torque limits) and ``constraints`` (path constraints) go on the running nodes.
+    ``u_bounds`` (torque limits) go on the running nodes, ``constraints`` (path constraints) on
+    every node including the terminal one.
     """
     dyn = FreeFwdDynamics(robot, armature=armature)
     running = ocp.IntegratedActionModel(dyn, reaching_costs(dyn, frame, target, False, weights), dt=dt,
                                         integrator=integrator, name=f"{robot.name}_reach",
                                         u_bounds=u_bounds, constraints=constraints)
     terminal = ocp.IntegratedActionModel(dyn, reaching_costs(dyn, frame, target, True, weights), dt=0.0,
-                                         name=f"{robot.name}_reach_terminal")
+                                         name=f"{robot.name}_reach_terminal", constraints=constraints)
     x0 = np.concatenate([dyn.robot.q0, np.zeros(robot.nv)]) if x0 is None else x0
     return ocp.ShootingProblem(x0, [running] * T, terminal)
 

@@ -23,9 +23,19 @@ def load(name):
     ("cartpole_swingup", [], "cartpole.png", np.zeros(4)),
     ("arm_reaching", ["--T", "60", "--no-viewer"], "panda_reaching.png", None),
     ("arm_reaching", ["--robot", "talos_arm", "--no-viewer"], "talos_arm_reaching.png", None),
+    ("arm_constrained", ["--T", "60", "--no-viewer"], "arm_constrained.png", None),
 ])
 def test_example_runs_and_plots(tmp_path, capsys, name, args, png, target):
     res = load(name).main(args + ["--out", str(tmp_path)])
+    if name == "arm_constrained":  # BoxFDDP (torque limits) then IPOPT (torque limits + obstacle)
+        box, ipopt = res["box_fddp"], res["ipopt"]
+        assert box.converged and ipopt.converged and ipopt.constraint_violation < 1e-7
+        assert np.abs(ipopt.us[:, 1]).max() <= 8.0 + 1e-7
+        out = capsys.readouterr().out
+        ipopt_row = next(line for line in out.splitlines() if line.startswith("IPOPT"))
+        assert float(ipopt_row.split()[-1]) >= -1e-6  # clearance column: outside the obstacle
+        assert (tmp_path / png).stat().st_size > 10_000
+        return
     assert res.converged
     if target is not None:
         assert np.abs(res.xs[-1] - target).max() < 0.05
