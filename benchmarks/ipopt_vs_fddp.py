@@ -1,8 +1,8 @@
-"""Panda reaching T = 200: FDDP, BoxFDDP, Crocoddyl's BoxFDDP and IPOPT (multiple shooting) in one run.
+"""Panda reaching T = 200: FDDP, BoxFDDP, Crocoddyl's BoxFDDP, IPOPT and fatrop (multiple shooting) in one run.
 
 Two OCPs: unconstrained, and with a torque limit on joint 2 (|τ₂| ≤ 8 N·m). Each solver starts
-from gravity compensation; IPOPT solves the same ShootingProblem transcribed by SolverIpopt (exact
-Hessian). Reported per solver: solve time (median of repeats; code generation excluded, it is
+from gravity compensation; IPOPT and fatrop solve the same ShootingProblem transcribed by
+SolverIpopt (exact Hessian; fatrop on the stage-wise ordering). Reported per solver: solve time (median of repeats; code generation excluded, it is
 cached), iterations, final cost and constraint violation (dynamics defects, torque limits).
 
 Run:  python benchmarks/ipopt_vs_fddp.py [--T 200] [--repeats 3] [--out benchmarks/results]
@@ -67,10 +67,13 @@ def run_case(name, robot, T, u_bounds, repeats):
         croc = crocoddyl.SolverBoxFDDP(cp)
         record("crocoddyl BoxFDDP", lambda: croc.solve(xs0, us0, 300, True),
                lambda: (croc.iter, croc.cost, np.array(croc.xs), np.array(croc.us), True))
-    nlp = ocp.SolverIpopt(p)
-    out_ip = {}
-    record("crocas IPOPT", lambda: out_ip.update(r=nlp.solve(xs0, us0)),
-           lambda: (out_ip["r"].iterations, out_ip["r"].cost, out_ip["r"].xs, out_ip["r"].us, out_ip["r"].converged))
+    for label, solver in (("crocas IPOPT", "ipopt"), ("crocas fatrop", "fatrop")):
+        if solver == "fatrop" and not ca.has_nlpsol("fatrop"):
+            continue
+        nlp, out_nlp = ocp.SolverIpopt(p, solver=solver), {}
+        record(label, lambda nlp=nlp, out_nlp=out_nlp: out_nlp.update(r=nlp.solve(xs0, us0)),
+               lambda out_nlp=out_nlp: (out_nlp["r"].iterations, out_nlp["r"].cost, out_nlp["r"].xs, out_nlp["r"].us,
+                                        out_nlp["r"].converged))
     return rows
 
 

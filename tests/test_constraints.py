@@ -188,3 +188,16 @@ def test_bad_constraint_declarations():
     cons = ocp.Constraints().add("c", ocp.StateResidual(ocp.StateVector(4)), -1.0, 1.0)
     with pytest.raises(ValueError, match=r"constraint 'c': its residual expects nx = 4, the model has 3"):
         unicycle(constraints=cons)
+
+
+def test_fatrop_option_reaches_the_same_optima():
+    if not ca.has_nlpsol("fatrop"):
+        pytest.fail("this CasADi build has no fatrop plugin (casadi 3.8.2 wheels ship it)")
+    problem = ocp.ShootingProblem(X0, [models.unicycle()] * 50, models.unicycle(terminal=True))
+    fddp = ocp.SolverFDDP(problem, th_stop=1e-12).solve(maxiter=200)
+    res = ocp.SolverIpopt(problem, solver="fatrop").solve()
+    assert res.converged and res.cost == pytest.approx(fddp.cost, rel=1e-6)
+    bounded = ocp.ShootingProblem(X0, [unicycle((U_LB, U_UB))] * 50, models.unicycle(terminal=True))
+    ip, fa = ocp.SolverIpopt(bounded).solve(), ocp.SolverIpopt(bounded, solver="fatrop").solve()
+    assert fa.converged and fa.cost == pytest.approx(ip.cost, rel=1e-6)
+    assert fa.constraint_violation < 1e-7

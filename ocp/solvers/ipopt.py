@@ -1,4 +1,4 @@
-"""Direct multiple shooting of a ShootingProblem, solved by IPOPT through ``casadi.nlpsol``."""
+"""Direct multiple shooting of a ShootingProblem, solved by IPOPT (or fatrop) through ``casadi.nlpsol``."""
 
 from __future__ import annotations
 
@@ -30,6 +30,9 @@ class IpoptOptions:
         max_iter: iteration limit.
         hessian: ``"exact"`` (CasADi's exact Hessian of the Lagrangian) or ``"limited-memory"`` (L-BFGS).
         print_level: IPOPT's verbosity (0 silent … 5 one line per iteration).
+        solver: ``"ipopt"``, or ``"fatrop"`` (structure-exploiting interior point, when CasADi
+            provides it): the NLP is then written stage-wise and expanded to SX for fatrop's
+            structure detection.
         extra: further ``nlpsol`` options, passed through unchanged.
     """
 
@@ -38,6 +41,7 @@ class IpoptOptions:
     max_iter: int = 1000
     hessian: Literal["exact", "limited-memory"] = "exact"
     print_level: int = 0
+    solver: Literal["ipopt", "fatrop"] = "ipopt"
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -48,6 +52,10 @@ class IpoptOptions:
             raise ValueError(f"max_iter: expected a positive integer, got {self.max_iter!r}")
         if self.hessian not in ("exact", "limited-memory"):
             raise ValueError(f"hessian: expected 'exact' or 'limited-memory', got {self.hessian!r}")
+        if self.solver not in ("ipopt", "fatrop"):
+            raise ValueError(f"solver: expected 'ipopt' or 'fatrop', got {self.solver!r}")
+        if self.solver == "fatrop" and not ca.has_nlpsol("fatrop"):
+            raise ValueError("solver: 'fatrop' is not available in this CasADi build")
 
 
 class SolverIpopt:
@@ -105,11 +113,48 @@ class SolverIpopt:
             "ipopt.hessian_approximation": o.hessian,
             **o.extra,
         }
-        self._nlp = ca.nlpsol("ocp_ipopt", "ipopt", {"x": w, "f": calc["cost"], "g": ca.vertcat(*g)}, opts)
         self._g_fn = ca.Function("ocp_constraints", [w], [ca.vertcat(*g)])
+        if o.solver == "fatrop":
+            self._nlp = self._stagewise_fatrop(difference)
+        else:
+            self._nlp = ca.nlpsol("ocp_ipopt", "ipopt", {"x": w, "f": calc["cost"], "g": ca.vertcat(*g)}, opts)
         self.xs: list[np.ndarray] = []
         self.us: list[np.ndarray] = []
         self.cost, self.iter, self.status, self.stats = float("nan"), 0, None, {}
+
+    def _stagewise_fatrop(self, difference: ca.Function) -> ca.Function:
+        """The same NLP ordered stage by stage — w = (x₀, u₀, x₁, …, x_T) with the control boxes as
+        variable bounds, per stage its path constraints then the dynamics ``x_{t+1} ⊖ f(x_t, u_t) = 0``
+        — for fatrop's structure detection."""
+        p, o = self.problem, self.options
+        X = [ca.MX.sym(f"x{t}", p.nx) for t in range(p.T + 1)]
+        U = [ca.MX.sym(f"u{t}", p.nu) for t in range(p.T)]
+        w, g, lbg, ubg, eq, cost = [], [], [], [], [], 0
+        for t, m in enumerate(p.running_models):
+            w += [X[t], U[t]]
+            if t == 0:
+                g.append(difference(ca.DM(p.x0), X[0]))
+                lbg.append(np.zeros(p.ndx)), ubg.append(np.zeros(p.ndx)), eq.append(np.ones(p.ndx, bool))
+            if m.ng:
+                g.append(m.constraint_fn(X[t], U[t]))
+                lbg.append(m.g_lb), ubg.append(m.g_ub), eq.append(m.g_lb == m.g_ub)
+            xnext, c = m.calc_fn(X[t], U[t])
+            cost = cost + c
+            g.append(difference(xnext, X[t + 1]))
+            lbg.append(np.zeros(p.ndx)), ubg.append(np.zeros(p.ndx)), eq.append(np.ones(p.ndx, bool))
+        w.append(X[p.T])
+        term = p.terminal_model
+        cost = cost + term.calc_fn(X[p.T], ca.DM.zeros(term.nu))[1]
+        if term.ng:
+            g.append(term.constraint_fn(X[p.T], ca.DM.zeros(term.nu)))
+            lbg.append(term.g_lb), ubg.append(term.g_ub), eq.append(term.g_lb == term.g_ub)
+        inf = np.full(p.nx, np.inf)
+        lbx = np.concatenate([np.concatenate([-inf, m.u_lb]) for m in p.running_models] + [-inf])
+        ubx = np.concatenate([np.concatenate([inf, m.u_ub]) for m in p.running_models] + [inf])
+        self._fatrop_bounds = (np.concatenate(lbg), np.concatenate(ubg), lbx, ubx)
+        opts = {"structure_detection": "auto", "expand": True, "print_time": False, "equality": np.concatenate(eq).tolist(),
+                "fatrop.print_level": o.print_level, "fatrop.tol": o.tol, "fatrop.max_iter": o.max_iter, **o.extra}
+        return ca.nlpsol("ocp_fatrop", "fatrop", {"x": ca.vertcat(*w), "f": cost, "g": ca.vertcat(*g)}, opts)
 
     def constraint_violation(self, xs: np.ndarray, us: np.ndarray) -> float:
         """Largest violation of the defects, control bounds and path constraints at ``(xs, us)``."""
@@ -129,16 +174,30 @@ class SolverIpopt:
         X0, U0 = p.stack(xs0, us0)
         w0 = np.concatenate([X0.ravel(order="F"), U0.ravel(order="F")])
         w0 = np.clip(w0, self._lbw, self._ubw)
-        sol = self._nlp(x0=w0, lbx=self._lbw, ubx=self._ubw, lbg=self._lbg, ubg=self._ubg)
-        self.stats = self._nlp.stats()
-        w = np.asarray(sol["x"]).ravel()
         n = p.nx * (p.T + 1)
-        xs = w[:n].reshape(p.T + 1, p.nx)
-        us = w[n:].reshape(p.T, p.nu)
+        if self.options.solver == "fatrop":
+            stages = [np.concatenate([X0[:, t], np.clip(U0[:, t], m.u_lb, m.u_ub)]) for t, m in enumerate(p.running_models)]
+            lbg, ubg, lbx, ubx = self._fatrop_bounds
+            sol = self._nlp(x0=np.concatenate(stages + [X0[:, p.T]]), lbg=lbg, ubg=ubg, lbx=lbx, ubx=ubx)
+            z = np.asarray(sol["x"]).ravel()
+            blocks = z[: p.T * (p.nx + p.nu)].reshape(p.T, p.nx + p.nu)
+            xs = np.vstack([blocks[:, : p.nx], z[p.T * (p.nx + p.nu) :]])
+            us = blocks[:, p.nx :]
+            w = np.concatenate([xs.T.ravel(order="F"), us.T.ravel(order="F")])
+        else:
+            sol = self._nlp(x0=w0, lbx=self._lbw, ubx=self._ubw, lbg=self._lbg, ubg=self._ubg)
+            w = np.asarray(sol["x"]).ravel()
+            xs = w[:n].reshape(p.T + 1, p.nx)
+            us = w[n:].reshape(p.T, p.nu)
+        self.stats = self._nlp.stats()
         self.xs, self.us = list(xs), list(us)
         self.cost, self.iter = float(sol["f"]), int(self.stats.get("iter_count", 0))
-        message = str(self.stats.get("return_status", "unknown"))
-        self.status = _STATUS.get(message, SolverStatus.FAILED)
+        if self.options.solver == "fatrop":
+            message = str(self.stats.get("unified_return_status", "unknown"))
+            self.status = SolverStatus.CONVERGED if self.stats.get("success") else SolverStatus.FAILED
+        else:
+            message = str(self.stats.get("return_status", "unknown"))
+            self.status = _STATUS.get(message, SolverStatus.FAILED)
         if self.status is SolverStatus.CONVERGED and not np.all(np.isfinite(w)):
             self.status = SolverStatus.NON_FINITE
         iterations = self.stats.get("iterations", {})
