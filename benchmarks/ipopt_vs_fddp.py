@@ -15,7 +15,6 @@ import argparse
 import json
 import platform
 import sys
-import warnings
 from pathlib import Path
 
 import casadi as ca
@@ -32,48 +31,42 @@ from arm_oracle import crocoddyl_reaching  # noqa: E402
 FRAME, TARGET, DT = "panda_hand_tcp", (0.4, 0.2, 0.5), 0.03
 
 
-def violation(problem, xs, us) -> float:
-    """Largest defect or bound violation of (xs, us) for ``problem`` (as SolverIpopt measures it)."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return ocp.SolverIpopt(problem, max_iter=1).constraint_violation(xs, us)
-
-
 def run_case(name, robot, T, u_bounds, repeats):
     p = models.reaching_problem(robot, FRAME, TARGET, T=T, dt=DT, armature=models.PANDA_ARMATURE, u_bounds=u_bounds)
     cp = crocoddyl_reaching(robot, FRAME, TARGET, p.x0, T, DT, models.PANDA_ARMATURE, u_bounds=u_bounds)
     xs0, us0 = models.gravity_compensation(p)
+    checker = ocp.SolverIpopt(p)  # its constraint_violation(xs, us) measures every solution alike
     rows = []
 
-    def record(solver, fn, res_of):
-        t = median_time(fn, repeats)
-        res = res_of()
-        rows.append({"case": name, "solver": solver, "time_s": t, "iterations": res[0], "cost": res[1],
-                     "violation": violation(p, res[2], res[3]), "converged": res[4]})
+    def record(label, run):
+        """Time ``run`` (median of repeats); it returns (iterations, cost, xs, us, converged)."""
+        results = []
+        t = median_time(lambda: results.append(run()), repeats)
+        it, cost, xs, us, converged = results[-1]
+        rows.append({"case": name, "solver": label, "time_s": t, "iterations": it, "cost": cost,
+                     "violation": checker.constraint_violation(xs, us), "converged": converged})
+
+    def ours(solver, **kw):
+        def run():
+            r = solver.solve(xs0, us0, **kw)
+            return r.iterations, r.cost, r.xs, r.us, r.converged
+        return run
+
+    def theirs(solver):
+        def run():
+            ok = solver.solve(xs0, us0, 300, True)
+            return solver.iter, solver.cost, np.array(solver.xs), np.array(solver.us), ok
+        return run
 
     if u_bounds is None:
-        fddp = ocp.SolverFDDP(p, codegen=True)
-        out = {}
-        record("crocas FDDP", lambda: out.update(r=fddp.solve(xs0, us0, maxiter=300, is_feasible=True)),
-               lambda: (out["r"].iterations, out["r"].cost, out["r"].xs, out["r"].us, out["r"].converged))
-        croc = crocoddyl.SolverFDDP(cp)
-        record("crocoddyl FDDP", lambda: croc.solve(xs0, us0, 300, True),
-               lambda: (croc.iter, croc.cost, np.array(croc.xs), np.array(croc.us), True))
+        record("crocas FDDP", ours(ocp.SolverFDDP(p, codegen=True), maxiter=300, is_feasible=True))
+        record("crocoddyl FDDP", theirs(crocoddyl.SolverFDDP(cp)))
     else:
-        box = ocp.SolverBoxFDDP(p, codegen=True)
-        out = {}
-        record("crocas BoxFDDP", lambda: out.update(r=box.solve(xs0, us0, maxiter=300, is_feasible=True)),
-               lambda: (out["r"].iterations, out["r"].cost, out["r"].xs, out["r"].us, out["r"].converged))
-        croc = crocoddyl.SolverBoxFDDP(cp)
-        record("crocoddyl BoxFDDP", lambda: croc.solve(xs0, us0, 300, True),
-               lambda: (croc.iter, croc.cost, np.array(croc.xs), np.array(croc.us), True))
-    for label, solver in (("crocas IPOPT", "ipopt"), ("crocas fatrop", "fatrop")):
-        if solver == "fatrop" and not ca.has_nlpsol("fatrop"):
-            continue
-        nlp, out_nlp = ocp.SolverIpopt(p, solver=solver), {}
-        record(label, lambda nlp=nlp, out_nlp=out_nlp: out_nlp.update(r=nlp.solve(xs0, us0)),
-               lambda out_nlp=out_nlp: (out_nlp["r"].iterations, out_nlp["r"].cost, out_nlp["r"].xs, out_nlp["r"].us,
-                                        out_nlp["r"].converged))
+        record("crocas BoxFDDP", ours(ocp.SolverBoxFDDP(p, codegen=True), maxiter=300, is_feasible=True))
+        record("crocoddyl BoxFDDP", theirs(crocoddyl.SolverBoxFDDP(cp)))
+    record("crocas IPOPT", ours(ocp.SolverIpopt(p)))
+    if ca.has_nlpsol("fatrop"):
+        record("crocas fatrop", ours(ocp.SolverIpopt(p, solver="fatrop")))
     return rows
 
 
