@@ -48,7 +48,6 @@ class NLinkPendulumDynamics(ocp.Dynamics):
         omega = ca.cumsum(qd)
         for i in range(n):
             m, l = self.masses[i], self.lengths[i]
-            cx = base_x + 0.5 * l * ca.sin(phi[i])
             cy = base_y - 0.5 * l * ca.cos(phi[i])
             cvx = base_vx + 0.5 * l * ca.cos(phi[i]) * omega[i]
             cvy = base_vy + 0.5 * l * ca.sin(phi[i]) * omega[i]
