@@ -26,11 +26,12 @@ import subprocess
 import sysconfig
 import tempfile
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
+from tqdm.auto import tqdm
 
 from ...ocp.codegen import cache_root
 
@@ -116,8 +117,12 @@ def build_executable(jobs: int = 2) -> Path:
                     raise RuntimeError(f"bridge build: compiling {src} failed:\n{res.stderr[-4000:]}")
                 return obj
 
-            with ThreadPoolExecutor(max_workers=jobs) as pool:
-                objs = list(pool.map(compile_one, SOURCES))
+            with ThreadPoolExecutor(max_workers=jobs) as pool, tqdm(total=len(SOURCES), desc="crocas bridge", unit="file") as bar:
+                futures = {pool.submit(compile_one, src): src for src in SOURCES}
+                for fut in as_completed(futures):
+                    bar.set_postfix_str(futures[fut])
+                    bar.update()
+                objs = [fut.result() for fut in futures]
             soname = sorted(p.name for p in casadi_dir.glob("libcasadi.so.*"))[0]
             part = Path(tmp) / "crocas_bridge"
             cmd = ["g++", *map(str, objs), "-o", str(part), f"-L{casadi_dir}", f"-l:{soname}", f"-Wl,-rpath,{casadi_dir}"]
