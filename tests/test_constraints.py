@@ -201,3 +201,23 @@ def test_fatrop_option_reaches_the_same_optima():
     ip, fa = ocp.SolverIpopt(bounded).solve(), ocp.SolverIpopt(bounded, solver="fatrop").solve()
     assert fa.converged and fa.cost == pytest.approx(ip.cost, rel=1e-6)
     assert fa.constraint_violation < 1e-7
+
+
+def test_ipopt_enforces_state_limits_from_the_robot_model():
+    """Panda reaching with the model's position limits and velocity limits (scaled to 0.1 so
+    that they bind) as hard constraints on x = (q, v)."""
+    robot = models.load("panda", locked=list(models.PANDA_LOCKED))
+    state = models.StateMultibody(robot)
+    lb, ub = state.limits()
+    lb[7:], ub[7:] = 0.1 * lb[7:], 0.1 * ub[7:]
+    cons = ocp.Constraints().add("x_limits", ocp.StateResidual(state), lb, ub)
+    p = models.reaching_problem(robot, "panda_hand_tcp", [0.4, 0.2, 0.5], T=30, armature=models.PANDA_ARMATURE,
+                                constraints=cons)
+    xs, us = models.gravity_compensation(p)
+    with pytest.warns(UserWarning, match="path constraints"):
+        free = ocp.SolverFDDP(p).solve(xs, us, maxiter=200, is_feasible=True)
+    assert np.any(np.abs(free.xs[:, 7:]) > 0.1 * robot.model.velocityLimit + 1e-3)  # would be violated
+    res = ocp.SolverIpopt(p).solve(xs, us)
+    assert res.converged and res.constraint_violation < 1e-7
+    assert np.all(res.xs[:, :7] >= lb[:7] - 1e-7) and np.all(res.xs[:, :7] <= ub[:7] + 1e-7)
+    assert np.all(np.abs(res.xs[:, 7:]) <= 0.1 * robot.model.velocityLimit + 1e-7)
