@@ -5,7 +5,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .boxqp import box_qp
+from .boxqp import box_qp, cholesky_solve
 from .ddp import SolverDDP
 from .fddp import SolverFDDP
 
@@ -84,8 +84,7 @@ class _BoxBackwardPass:
                     k[t] = -sol.x
                     Qu[t, sol.clamped] = 0.0
                 else:
-                    L = np.linalg.cholesky(Quu[t])
-                    Kk = np.linalg.solve(L.T, np.linalg.solve(L, np.column_stack([Qxu[t].T, Qu[t]])))
+                    Kk = cholesky_solve(np.linalg.cholesky(Quu[t]), np.column_stack([Qxu[t].T, Qu[t]]))
                     K[t], k[t] = Kk[:, :ndx], Kk[:, ndx]
             except np.linalg.LinAlgError:
                 return False

@@ -45,17 +45,17 @@ def box_qp(
             if k == 0:
                 Hff = H[np.ix_(free, free)] + reg * np.eye(len(free))
                 L = np.linalg.cholesky(Hff)
-                sol.Hff_inv = _chol_inverse(L)
+                sol.Hff_inv = cholesky_inverse(L)
             sol.x = x
             return sol
         Hff = H[np.ix_(free, free)] + reg * np.eye(len(free))
         L = np.linalg.cholesky(Hff)
-        sol.Hff_inv = _chol_inverse(L)
+        sol.Hff_inv = cholesky_inverse(L)
         rhs = -q[free]
         if clamped:
             rhs = rhs - H[np.ix_(free, clamped)] @ x[clamped]
         dx = np.zeros(n)
-        dx[free] = _chol_solve(L, rhs) - x[free]
+        dx[free] = cholesky_solve(L, rhs) - x[free]
         if np.max(np.abs(dx)) < th_grad:  # no more improvement
             sol.x = x
             return sol
@@ -70,11 +70,12 @@ def box_qp(
     return sol
 
 
-def _chol_solve(L: np.ndarray, b: np.ndarray) -> np.ndarray:
+def cholesky_solve(L: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``A⁻¹ b`` from the lower Cholesky factor ``L`` of ``A`` (two triangular solves)."""
     from scipy.linalg import solve_triangular
 
     return solve_triangular(L.T, solve_triangular(L, b, lower=True), lower=False)
 
 
-def _chol_inverse(L: np.ndarray) -> np.ndarray:
-    return _chol_solve(L, np.eye(L.shape[0]))
+def cholesky_inverse(L: np.ndarray) -> np.ndarray:
+    return cholesky_solve(L, np.eye(L.shape[0]))

@@ -102,21 +102,21 @@ class SolverIpopt:
         self._lbw = np.concatenate([np.full(nx * (T + 1), -np.inf), u_lb])
         self._ubw = np.concatenate([np.full(nx * (T + 1), np.inf), u_ub])
         w = ca.vertcat(ca.vec(X), ca.vec(U))
-        o = self.options
-        opts = {
-            "print_time": False,
-            "ipopt.print_level": o.print_level,
-            "ipopt.sb": "yes",
-            "ipopt.tol": o.tol,
-            "ipopt.constr_viol_tol": o.constr_viol_tol,
-            "ipopt.max_iter": o.max_iter,
-            "ipopt.hessian_approximation": o.hessian,
-            **o.extra,
-        }
         self._g_fn = ca.Function("ocp_constraints", [w], [ca.vertcat(*g)])
+        o = self.options
         if o.solver == "fatrop":
             self._nlp = self._stagewise_fatrop(difference)
         else:
+            opts = {
+                "print_time": False,
+                "ipopt.print_level": o.print_level,
+                "ipopt.sb": "yes",
+                "ipopt.tol": o.tol,
+                "ipopt.constr_viol_tol": o.constr_viol_tol,
+                "ipopt.max_iter": o.max_iter,
+                "ipopt.hessian_approximation": o.hessian,
+                **o.extra,
+            }
             self._nlp = ca.nlpsol("ocp_ipopt", "ipopt", {"x": w, "f": calc["cost"], "g": ca.vertcat(*g)}, opts)
         self.xs: list[np.ndarray] = []
         self.us: list[np.ndarray] = []
@@ -156,10 +156,14 @@ class SolverIpopt:
                 "fatrop.print_level": o.print_level, "fatrop.tol": o.tol, "fatrop.max_iter": o.max_iter, **o.extra}
         return ca.nlpsol("ocp_fatrop", "fatrop", {"x": ca.vertcat(*w), "f": cost, "g": ca.vertcat(*g)}, opts)
 
+    @staticmethod
+    def _pack(X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """Stacked ``(nx, T+1)`` states and ``(nu, T)`` controls as the IPOPT layout ``w = (vec X, vec U)``."""
+        return np.concatenate([X.ravel(order="F"), U.ravel(order="F")])
+
     def constraint_violation(self, xs: np.ndarray, us: np.ndarray) -> float:
         """Largest violation of the defects, control bounds and path constraints at ``(xs, us)``."""
-        X, U = self.problem.stack(xs, us)
-        w = np.concatenate([X.ravel(order="F"), U.ravel(order="F")])
+        w = self._pack(*self.problem.stack(xs, us))
         gv = np.asarray(self._g_fn(w)).ravel()
         viol = np.concatenate([self._lbg - gv, gv - self._ubg, self._lbw - w, w - self._ubw])
         return float(max(0.0, np.max(viol))) if viol.size else 0.0
@@ -172,8 +176,6 @@ class SolverIpopt:
         xs0 = np.tile(p.x0, (p.T + 1, 1)) if xs_init is None else xs_init
         us0 = np.zeros((p.T, p.nu)) if us_init is None else us_init
         X0, U0 = p.stack(xs0, us0)
-        w0 = np.concatenate([X0.ravel(order="F"), U0.ravel(order="F")])
-        w0 = np.clip(w0, self._lbw, self._ubw)
         n = p.nx * (p.T + 1)
         if self.options.solver == "fatrop":
             stages = [np.concatenate([X0[:, t], np.clip(U0[:, t], m.u_lb, m.u_ub)]) for t, m in enumerate(p.running_models)]
@@ -183,8 +185,9 @@ class SolverIpopt:
             blocks = z[: p.T * (p.nx + p.nu)].reshape(p.T, p.nx + p.nu)
             xs = np.vstack([blocks[:, : p.nx], z[p.T * (p.nx + p.nu) :]])
             us = blocks[:, p.nx :]
-            w = np.concatenate([xs.T.ravel(order="F"), us.T.ravel(order="F")])
+            w = self._pack(xs.T, us.T)
         else:
+            w0 = np.clip(self._pack(X0, U0), self._lbw, self._ubw)
             sol = self._nlp(x0=w0, lbx=self._lbw, ubx=self._ubw, lbg=self._lbg, ubg=self._ubg)
             w = np.asarray(sol["x"]).ravel()
             xs = w[:n].reshape(p.T + 1, p.nx)
