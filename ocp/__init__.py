@@ -11,6 +11,7 @@ from .actions import (
     DifferentialActionModel,
     Dynamics,
     IntegratedActionModel,
+    NumericActionModel,
     SymbolicActionModel,
 )
 from .activations import ActivationAbstract, Quadratic, QuadraticBarrier, Smooth1Norm, WeightedQuadratic
@@ -35,7 +36,7 @@ from .states import StateAbstract, StateVector
 __all__ = [
     "LQ", "ActionData", "ActionModel", "ActionModelAbstract", "ActivationAbstract", "CallbackLogger",
     "CallbackVerbose", "ConstraintItem", "Constraints", "ControlResidual", "CostItem", "Costs", "DifferentialActionModel", "Dynamics",
-    "ExpressionResidual", "IntegratedActionModel", "IpoptOptions", "Quadratic", "QuadraticBarrier", "ResidualAbstract",
+    "ExpressionResidual", "IntegratedActionModel", "IpoptOptions", "NumericActionModel", "Quadratic", "QuadraticBarrier", "ResidualAbstract",
     "ShootingProblem", "Smooth1Norm", "SolveResult", "SolverBoxDDP", "SolverBoxFDDP", "SolverDDP", "SolverFDDP", "SolverIpopt", "SolverOptions",
     "SolverStatus", "StateAbstract", "StateResidual", "StateVector", "SymbolicActionModel", "WeightedQuadratic",
 ]

@@ -9,7 +9,7 @@ import casadi as ca
 import numpy as np
 
 from ._validation import as_vector
-from .actions import ActionModelAbstract, SymbolicActionModel
+from .actions import ActionModelAbstract, NumericActionModel, SymbolicActionModel
 from .actions.symbolic import DIFF_OUTPUTS
 
 
@@ -17,7 +17,7 @@ from .actions.symbolic import DIFF_OUTPUTS
 class NodeGroup:
     """Consecutive running nodes ``start <= t < stop`` that share one model."""
 
-    model: SymbolicActionModel
+    model: SymbolicActionModel | NumericActionModel
     start: int
     stop: int
 
@@ -45,9 +45,9 @@ class ShootingProblem:
             raise ValueError("running_models: expected at least one running model, got an empty list")
         for t, m in enumerate(running_models + [terminal_model]):
             where = "terminal_model" if t == len(running_models) else f"running_models[{t}]"
-            if not isinstance(m, SymbolicActionModel):
+            if not isinstance(m, (SymbolicActionModel, NumericActionModel)):
                 raise ValueError(
-                    f"{where}: expected a symbolic (CasADi) action model, got {type(m).__name__}"
+                    f"{where}: expected a symbolic (CasADi) or numeric (callback) action model, got {type(m).__name__}"
                 )
         m0 = running_models[0]
         self.nx, self.ndx, self.nu = m0.nx, m0.ndx, m0.nu
@@ -62,7 +62,7 @@ class ShootingProblem:
             raise ValueError(
                 f"terminal_model: expected state sizes (nx, ndx) = {(self.nx, self.ndx)}, got {(terminal_model.nx, terminal_model.ndx)}"
             )
-        self.x0 = as_vector(x0, "x0", size=self.nx)
+        self._x0 = as_vector(x0, "x0", size=self.nx)
         self.running_models = running_models
         self.terminal_model = terminal_model
         self.T = len(running_models)
@@ -73,8 +73,20 @@ class ShootingProblem:
             if t == self.T or running_models[t] is not running_models[start]:
                 self.groups.append(NodeGroup(running_models[start], start, t))
                 start = t
+        #: True when some node is a NumericActionModel (Python callbacks: no code generation).
+        self.has_callbacks = any(isinstance(m, NumericActionModel) for m in running_models + [terminal_model])
         self._diff_fn: ca.Function | None = None
         self._calc_fn: ca.Function | None = None
+
+    @property
+    def x0(self) -> np.ndarray:
+        """The initial state (nx,). Assignable (as in Crocoddyl): DDP-family solvers built on this
+        problem read it at every iteration, so one solver serves many initial states."""
+        return self._x0
+
+    @x0.setter
+    def x0(self, value: Sequence[float] | np.ndarray) -> None:
+        self._x0 = as_vector(value, "x0", size=self.nx)
 
     # ---- batched CasADi functions ---------------------------------------------------------------
     def _symbols(self) -> tuple[ca.MX, ca.MX]:

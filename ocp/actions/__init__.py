@@ -4,6 +4,7 @@ from .base import ActionData, ActionModelAbstract
 from .differential import DifferentialActionModel, Dynamics
 from .integrated import IntegratedActionModel
 from .lq import LQ
+from .numeric import NumericActionModel
 from .symbolic import ActionModel, SymbolicActionModel
 
 __all__ = [
@@ -14,5 +15,6 @@ __all__ = [
     "DifferentialActionModel",
     "Dynamics",
     "IntegratedActionModel",
+    "NumericActionModel",
     "SymbolicActionModel",
 ]

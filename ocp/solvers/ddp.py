@@ -42,10 +42,11 @@ class SolverDDP:
         self.callbacks = list(callbacks)
         self._warn_unenforced()
         codegen = self.options.codegen
+        if codegen and problem.has_callbacks:
+            raise ValueError("codegen: expected False for a problem with numeric (callback) action models, got True")
         self._f_diff = compiled(derivatives_function(problem), codegen)
         self._f_back = compiled(backward_function(problem), codegen)
         self._f_fwd = compiled(forward_function(problem, clamp="control_limits" in self.ENFORCES), codegen)
-        self._x0 = ca.DM(problem.x0)
         T, nx, nu = problem.T, problem.nx, problem.nu
         self._xs, self._us = ca.DM.zeros(nx, T + 1), ca.DM.zeros(nu, T)
         self._deriv: dict[str, ca.DM] = {}
@@ -121,7 +122,7 @@ class SolverDDP:
     def calc_diff(self) -> bool:
         """Derivatives of every node at the current iterate and the gaps ``fs`` (one batched call);
         sets ``cost`` and ``ffeas``. Returns False if anything is not finite."""
-        out = self._f_diff(self._xs, self._us, self._x0)
+        out = self._f_diff(self._xs, self._us, ca.DM(self.problem.x0))
         self.cost, self.ffeas = float(out[0]), float(out[2])
         self._fs = out[1]
         names = ("Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu", "Lx_T", "Lxx_T")
@@ -147,7 +148,7 @@ class SolverDDP:
         c = 0.0 if self._rollout_from_x0(alpha) else 1.0
         infeas = 0.0 if self.is_feasible else 1.0
         b = self._back
-        out = self._f_fwd(self._xs, self._us, b["K"], b["k"], self._fs, b["Vxx"], self._x0, alpha, c, infeas)
+        out = self._f_fwd(self._xs, self._us, b["K"], b["k"], self._fs, b["Vxx"], ca.DM(self.problem.x0), alpha, c, infeas)
         self._xs_try, self._us_try = out[0], out[1]
         self.cost_try, self._dv = float(out[2]), float(out[4])
         return bool(float(out[3]))

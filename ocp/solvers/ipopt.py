@@ -79,6 +79,7 @@ class SolverIpopt:
         self.problem = problem
         self.options = options if options is not None else IpoptOptions(**kwargs)
         T, nx, nu = problem.T, problem.nx, problem.nu
+        self._x0 = problem.x0.copy()  # part of the NLP's constraints (see solve)
         X, U = ca.MX.sym("X", nx, T + 1), ca.MX.sym("U", nu, T)
         calc = problem.calc_fn(xs=X, us=U)
         _, difference = state_functions(problem.state)
@@ -173,6 +174,9 @@ class SolverIpopt:
     ) -> SolveResult:
         """Solve from the warm start (defaults: ``x0`` at every node, zero controls)."""
         p = self.problem
+        if not np.array_equal(p.x0, self._x0):
+            raise ValueError(f"problem.x0: the NLP was transcribed for x0 = {self._x0.tolist()}, the problem now has "
+                             f"{p.x0.tolist()}; build a new SolverIpopt after changing x0")
         xs0 = np.tile(p.x0, (p.T + 1, 1)) if xs_init is None else xs_init
         us0 = np.zeros((p.T, p.nu)) if us_init is None else us_init
         X0, U0 = p.stack(xs0, us0)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import casadi as ca
 
+from ..actions import NumericActionModel
 from ..problem import ShootingProblem
 from ..states import StateAbstract
 
@@ -193,7 +194,7 @@ def rollout_step(model, integrate: ca.Function, difference: ca.Function, clamp: 
     control is projected on the model's box ``[u_lb, u_ub]``.
     """
     nx, ndx, nu = model.nx, model.ndx, model.nu
-    S = ca.SX.sym
+    S = ca.MX.sym if isinstance(model, NumericActionModel) else ca.SX.sym  # callbacks take MX only
     x, xs, us, k, K = S("x", nx), S("xs", nx), S("us", nu), S("k", nu), S("K", nu, ndx)
     fs, Vxx, alpha, c, infeas = S("fs", ndx), S("Vxx", ndx, ndx), S("alpha"), S("c"), S("infeas")
     x_try = integrate(x, (alpha - 1) * c * fs)

@@ -1,0 +1,22 @@
+"""∂PVP (Parag & Mansard 2022): Sobolev-trained value and trajectory networks as DDP's terminal cost
+and warm start. The only crocas package that imports torch.
+
+- :class:`ResidualValueNet` ``V(x) = ‖R(x)‖²`` and :class:`TrajectoryNet` ``x0 ↦ X or U``;
+- :func:`sobolev_fit`, :func:`fit_trajectory` with :class:`TrainOptions`;
+- :class:`GaussNewtonTerminal` (CasADi export) and :class:`TorchTerminal` (numeric protocol);
+- :class:`DPVP`, the loop, and ready-made tasks (:mod:`.tasks`).
+"""
+
+from .checkpoint import FORMAT, VERSION
+from .export import residual_expression, to_function
+from .loop import DPVP
+from .networks import ResidualValueNet, TrajectoryNet, mlp
+from .tasks import TASKS, DPVPTask, cartpole_task, panda_task, pendulum_task, unicycle_task
+from .terminal import GaussNewtonTerminal, TorchTerminal, zero_terminal
+from .training import TrainOptions, TrainReport, fit_trajectory, sobolev_fit
+
+__all__ = [
+    "DPVP", "FORMAT", "TASKS", "VERSION", "DPVPTask", "GaussNewtonTerminal", "ResidualValueNet", "TorchTerminal",
+    "TrainOptions", "TrainReport", "TrajectoryNet", "cartpole_task", "fit_trajectory", "mlp", "panda_task",
+    "pendulum_task", "residual_expression", "sobolev_fit", "to_function", "unicycle_task", "zero_terminal",
+]

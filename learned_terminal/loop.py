@@ -1,0 +1,328 @@
+r"""The ∂PVP loop (Parag & Mansard 2022, §3): solve OCPs, learn the value, extend the horizon.
+
+Iteration 1 solves ``N`` OCPs of horizon ``T`` from sampled initial states with *no* terminal cost
+(``make_problem(x0, None)``) and trains the value network ``V¹`` on ``(x0, cost, Vx[0])`` (Sobolev)
+and the trajectory networks on ``(x0, xs[1:], us)``. Iteration ``n`` solves the OCPs with ``Vⁿ⁻¹`` as
+Gauss-Newton terminal cost, warm-started from the trajectory networks, and retrains ``Vⁿ``; by
+induction ``Vⁿ`` approximates the value of horizon ``n·T``. The trajectory networks are trained at
+the first iteration and again at the last iteration of each :meth:`DPVP.run` (as in the paper;
+``retrain_trajectory="every"`` retrains them every iteration).
+
+Per iteration the loop records the mean/median solver iterations, the number of failed solves, the
+Bellman residual ``mean|Vⁿ − Vⁿ⁻¹| / mean|Vⁿ|`` on fixed validation states, training losses and wall
+times. OCPs are solved in a process pool (``fork``: the solver, built once per iteration, is
+inherited by the workers, so nothing is re-compiled) with a tqdm progress bar. After solving, the
+dataset is checkpointed (``data_NNN.pt``); after training, networks + history (``iter_NNN.pt``).
+``run`` resumes from the last files found, so an interruption loses at most the OCPs in flight.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing as mp
+import os
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from .. import ocp
+from . import checkpoint
+from .networks import ResidualValueNet, TrajectoryNet
+from .terminal import GaussNewtonTerminal
+from .training import TrainOptions, fit_trajectory, sobolev_fit
+
+log = logging.getLogger(__name__)
+
+SOLVERS = {"ddp": ocp.SolverDDP, "fddp": ocp.SolverFDDP}
+
+#: What a forked worker inherits: the solver built for the current iteration and its settings.
+_WORKER: dict = {}
+
+
+def _solve_one(task: tuple[int, np.ndarray, np.ndarray | None, np.ndarray | None]) -> dict:
+    """Solve the OCP from ``x0`` with the inherited solver; the value gradient ``Vx[0]`` is
+    recomputed at the returned iterate (one more derivative + backward pass)."""
+    i, x0, xs0, us0 = task
+    solver, maxiter, default_ws = _WORKER["solver"], _WORKER["maxiter"], _WORKER["default_warm_start"]
+    problem = solver.problem
+    problem.x0 = x0
+    if xs0 is None:
+        xs0, us0 = default_ws(problem) if default_ws is not None else ([x0] * (problem.T + 1), np.zeros((problem.T, problem.nu)))
+        xs0, us0 = np.asarray(xs0, dtype=float), np.asarray(us0, dtype=float)
+        xs0[0] = x0
+    res = solver.solve(list(xs0), list(us0), maxiter=maxiter)
+    ok = res.status in (ocp.SolverStatus.CONVERGED, ocp.SolverStatus.MAX_ITER) and np.isfinite(res.cost)
+    Vx0 = np.full(problem.ndx, np.nan)
+    if ok:
+        ok = solver.calc_diff() and solver.backward_pass()
+        Vx0 = np.asarray(solver.Vx[0], dtype=float).copy() if ok else Vx0
+        ok = ok and bool(np.all(np.isfinite(Vx0)))
+    return {"index": i, "ok": bool(ok), "status": res.status.name, "iterations": res.iterations, "cost": float(res.cost),
+            "Vx0": Vx0, "xs": np.asarray(res.xs), "us": np.asarray(res.us)}
+
+
+def _init_worker() -> None:
+    torch.set_num_threads(1)
+
+
+class DPVP:
+    r"""∂PVP on a family of OCPs ``make_problem(x0, terminal_model) -> ShootingProblem``.
+
+    Parameters
+    ----------
+    make_problem : callable
+        ``(x0, terminal) -> ShootingProblem`` of horizon ``horizon``; ``terminal`` is ``None`` (no
+        terminal cost, iteration 1) or the learned terminal model to use.
+    sample_x0 : callable
+        ``(rng: numpy.random.Generator, n) -> (n, nx)`` initial states.
+    horizon, samples_per_iter : int
+        ``T`` and ``N``.
+    checkpoint_dir : path
+        Where the versioned files go; an existing folder of the same task is resumed.
+    task_name : str
+        Stored in and checked against the checkpoints.
+    solver : "ddp" or "fddp"; maxiter; solver_options (``SolverOptions`` keywords, e.g. th_stop).
+    default_warm_start : callable, optional
+        ``problem -> (xs, us)`` for iteration 1 (default: ``x0`` everywhere, zero controls).
+    value_net, state_net, control_net : dict
+        Keyword arguments of :class:`ResidualValueNet` / :class:`TrajectoryNet` (sizes, activations).
+    value_training, trajectory_training : TrainOptions
+    n_validation : int
+        Fixed validation states (for the Bellman residual), drawn with ``sample_x0``.
+    workers : int
+        Processes solving OCPs (default: the machine's cores; 1 solves in-process).
+    seed : int
+        Seeds the samples of every iteration (``rng([seed, n])``) and the training.
+    """
+
+    def __init__(
+        self,
+        make_problem: Callable[[np.ndarray, ocp.ActionModelAbstract | None], ocp.ShootingProblem],
+        sample_x0: Callable[[np.random.Generator, int], np.ndarray],
+        horizon: int,
+        samples_per_iter: int,
+        checkpoint_dir: str | os.PathLike,
+        task_name: str = "task",
+        solver: str = "fddp",
+        maxiter: int = 200,
+        solver_options: dict | None = None,
+        default_warm_start: Callable | None = None,
+        value_net: dict | None = None,
+        state_net: dict | None = None,
+        control_net: dict | None = None,
+        value_training: TrainOptions | None = None,
+        trajectory_training: TrainOptions | None = None,
+        n_validation: int = 64,
+        workers: int | None = None,
+        seed: int = 0,
+        retrain_trajectory: str = "start_end",
+        progress: bool = True,
+    ):
+        for name, v, lo in (("horizon", horizon, 1), ("samples_per_iter", samples_per_iter, 2), ("maxiter", maxiter, 1),
+                            ("n_validation", n_validation, 1)):
+            if not isinstance(v, int) or isinstance(v, bool) or v < lo:
+                raise ValueError(f"{name}: expected an integer >= {lo}, got {v!r}")
+        if solver not in SOLVERS:
+            raise ValueError(f"solver: expected one of {sorted(SOLVERS)}, got {solver!r}")
+        if retrain_trajectory not in ("start_end", "every"):
+            raise ValueError(f"retrain_trajectory: expected 'start_end' or 'every', got {retrain_trajectory!r}")
+        if not callable(make_problem) or not callable(sample_x0):
+            raise ValueError("make_problem, sample_x0: expected callables")
+        self.make_problem, self.sample_x0 = make_problem, sample_x0
+        self.T, self.N, self.seed = horizon, samples_per_iter, seed
+        self.task_name, self.solver_name, self.maxiter = task_name, solver, maxiter
+        self.solver_options = ocp.SolverOptions(**(solver_options or {}))
+        self.default_warm_start = default_warm_start
+        self.value_kwargs, self.state_kwargs, self.control_kwargs = dict(value_net or {}), dict(state_net or {}), dict(control_net or {})
+        self.value_training = value_training or TrainOptions()
+        self.trajectory_training = trajectory_training or TrainOptions(epochs=1000, patience=100)
+        self.workers = max(1, os.cpu_count() or 1) if workers is None else int(workers)
+        self.retrain_trajectory, self.progress = retrain_trajectory, progress
+        self.folder = Path(checkpoint_dir)
+        self.nx = None
+        self.validation_x0 = self._samples(np.random.default_rng([seed, 10**6]), n_validation, "n_validation")
+        try:
+            probe = make_problem(self.validation_x0[0], None)
+        except ValueError as e:
+            raise ValueError(f"make_problem, sample_x0: building the OCP from a sampled x0 of shape "
+                             f"{self.validation_x0[0].shape} failed: {e}") from e
+        if not isinstance(probe, ocp.ShootingProblem):
+            raise ValueError(f"make_problem: expected it to return an ocp.ShootingProblem, got {type(probe).__name__}")
+        if probe.T != horizon:
+            raise ValueError(f"make_problem: expected problems of horizon T = {horizon}, got T = {probe.T}")
+        self.state, self.nx, self.nu = probe.state, probe.nx, probe.nu
+        self._samples(np.random.default_rng([seed, 10**6]), n_validation, "n_validation")  # now checks nx
+        self._header = checkpoint.header(task_name, self.nx, self.nu, horizon)
+        self.value_net: ResidualValueNet | None = None
+        self.state_net: TrajectoryNet | None = None
+        self.control_net: TrajectoryNet | None = None
+        self.history: list[dict] = []
+        self.iteration = 0
+        self._resume()
+
+    # ---- public API ---------------------------------------------------------------------------
+    def terminal(self) -> GaussNewtonTerminal | None:
+        """The current learned terminal model (``None`` before the first iteration)."""
+        return None if self.value_net is None else GaussNewtonTerminal(self.value_net, self.state)
+
+    def value(self, X: np.ndarray) -> np.ndarray:
+        """``Vⁿ(x)`` (M,) of the current network at states ``X`` (M, nx)."""
+        if self.value_net is None:
+            raise ValueError("value: no value network yet; call run() first")
+        with torch.no_grad():
+            return self.value_net(torch.as_tensor(np.atleast_2d(X), dtype=torch.float64)).numpy()
+
+    def warm_start(self, x0: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """``(xs, us)`` predicted by the trajectory networks for ``x0`` (xs[0] = x0)."""
+        xs, us = self._predict(np.atleast_2d(np.asarray(x0, dtype=float)))
+        return list(xs[0]), list(us[0])
+
+    def run(self, iterations: int) -> list[dict]:
+        """Run until ``iterations`` iterations are complete (resuming); returns the history."""
+        if not isinstance(iterations, int) or iterations < 1:
+            raise ValueError(f"iterations: expected an integer >= 1, got {iterations!r}")
+        while self.iteration < iterations:
+            n = self.iteration + 1
+            data = self._data(n)
+            self._train(n, data, last=n == iterations)
+        return self.history
+
+    # ---- internals ----------------------------------------------------------------------------
+    def _samples(self, rng: np.random.Generator, n: int, what: str) -> np.ndarray:
+        X = np.asarray(self.sample_x0(rng, n), dtype=float)
+        nx = "nx" if self.nx is None else self.nx
+        if X.ndim != 2 or X.shape[0] != n or (self.nx is not None and X.shape[1] != self.nx) or not np.all(np.isfinite(X)):
+            raise ValueError(f"sample_x0: expected a finite array of shape ({n}, {nx}) for {what}, got shape {X.shape}"
+                             f"{'' if np.all(np.isfinite(X)) else ' with non-finite entries'}")
+        return X
+
+    def _predict(self, X0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if self.state_net is None or self.control_net is None:
+            raise ValueError("warm_start: no trajectory networks yet; call run() first")
+        with torch.no_grad():
+            t = torch.as_tensor(X0, dtype=torch.float64)
+            X, U = self.state_net(t).numpy(), self.control_net(t).numpy()
+        if not (np.all(np.isfinite(X)) and np.all(np.isfinite(U))):
+            raise ValueError("warm_start: the trajectory networks predicted non-finite states or controls")
+        xs = np.concatenate([X0[:, None, :], X], axis=1)
+        return xs, U
+
+    def _resume(self) -> None:
+        done = checkpoint.iteration_files(self.folder, "iter")
+        if not done:
+            return
+        n = max(done)
+        ck = checkpoint.load(done[n], self._header)
+        self._load_networks(ck)
+        self.history = list(ck["history"])
+        self.iteration = n
+        log.info("resumed %s at iteration %d from %s", self.task_name, n, done[n])
+
+    def _make_nets(self) -> tuple[ResidualValueNet, TrajectoryNet, TrajectoryNet]:
+        return (ResidualValueNet(self.nx, **self.value_kwargs), TrajectoryNet(self.nx, self.T, self.nx, **self.state_kwargs),
+                TrajectoryNet(self.nx, self.T, self.nu, **self.control_kwargs))
+
+    def _load_networks(self, ck: dict) -> None:
+        nets = self._make_nets()
+        for net, key in zip(nets, ("value_net", "state_net", "control_net")):
+            try:
+                net.load_state_dict(ck[key])
+            except RuntimeError as e:
+                raise ValueError(f"checkpoint: {key} does not match this loop's network sizes ({e})") from None
+        self.value_net, self.state_net, self.control_net = nets
+
+    def _data(self, n: int) -> dict:
+        """The solved OCPs of iteration ``n`` (loaded if already checkpointed)."""
+        path = self.folder / f"data_{n:03d}.pt"
+        if path.exists():
+            return checkpoint.load(path, self._header)["data"]
+        x0s = self._samples(np.random.default_rng([self.seed, n]), self.N, f"iteration {n}")
+        terminal = self.terminal()
+        problem = self.make_problem(x0s[0], terminal)
+        solver = SOLVERS[self.solver_name](problem, options=self.solver_options)
+        if terminal is None:
+            tasks = [(i, x0, None, None) for i, x0 in enumerate(x0s)]
+        else:
+            XS, US = self._predict(x0s)
+            tasks = [(i, x0, XS[i], US[i]) for i, x0 in enumerate(x0s)]
+        t0 = time.perf_counter()
+        results = self._solve_all(solver, tasks, f"∂PVP iteration {n}: solving {self.N} OCPs")
+        solve_time = time.perf_counter() - t0
+        results.sort(key=lambda r: r["index"])
+        data = {
+            "x0": torch.as_tensor(x0s),
+            "ok": torch.as_tensor([r["ok"] for r in results]),
+            "iterations": torch.as_tensor([r["iterations"] for r in results]),
+            "cost": torch.as_tensor([r["cost"] for r in results], dtype=torch.float64),
+            "Vx0": torch.as_tensor(np.stack([r["Vx0"] for r in results])),
+            "xs": torch.as_tensor(np.stack([r["xs"] for r in results])),
+            "us": torch.as_tensor(np.stack([r["us"] for r in results])),
+            "status": [r["status"] for r in results],
+            "solve_time": solve_time,
+        }
+        checkpoint.save({**self._header, "iteration": n, "data": data}, path)
+        return data
+
+    def _solve_all(self, solver, tasks: list, desc: str) -> list[dict]:
+        _WORKER.update(solver=solver, maxiter=self.maxiter, default_warm_start=self.default_warm_start)
+        bar = dict(total=len(tasks), desc=desc, disable=not self.progress, leave=False)
+        try:
+            if self.workers == 1:
+                return [_solve_one(t) for t in tqdm(tasks, **bar)]
+            with mp.get_context("fork").Pool(self.workers, initializer=_init_worker) as pool:
+                return list(tqdm(pool.imap_unordered(_solve_one, tasks, chunksize=1), **bar))
+        finally:
+            _WORKER.clear()
+
+    def _train(self, n: int, data: dict, last: bool) -> None:
+        ok = data["ok"].bool()
+        if int(ok.sum()) < 2:
+            raise RuntimeError(f"∂PVP iteration {n}: only {int(ok.sum())} of {len(ok)} OCPs solved ({set(data['status'])})")
+        X0, V, dV = data["x0"][ok], data["cost"][ok], data["Vx0"][ok]
+        t0 = time.perf_counter()
+        torch.manual_seed(self.seed * 1000 + n)  # initial weights: reproducible across resumes
+        value_net, state_net, control_net = self._make_nets()
+        vopt = TrainOptions(**{**asdict(self.value_training), "seed": self.value_training.seed + n})
+        vrep = sobolev_fit(value_net, X0, V, dV, vopt)
+        retrain = self.state_net is None or last or self.retrain_trajectory == "every"
+        srep = crep = None
+        if retrain:
+            topt = TrainOptions(**{**asdict(self.trajectory_training), "seed": self.trajectory_training.seed + n})
+            srep = fit_trajectory(state_net, X0, data["xs"][ok][:, 1:], topt)
+            crep = fit_trajectory(control_net, X0, data["us"][ok], topt)
+        else:
+            state_net, control_net = self.state_net, self.control_net
+        train_time = time.perf_counter() - t0
+        with torch.no_grad():
+            Xv = torch.as_tensor(self.validation_x0)
+            v_new = value_net(Xv)
+            bellman = None if self.value_net is None else float(
+                (v_new - self.value_net(Xv)).abs().mean() / v_new.abs().mean().clamp(min=1e-12))
+        its = data["iterations"][ok].double()
+        self.history.append({
+            "iteration": n,
+            "ddp_iterations_mean": float(its.mean()),
+            "ddp_iterations_median": float(its.median()),
+            "failed": int((~ok).sum()),
+            "cost_mean": float(V.mean()),
+            "bellman_residual": bellman,
+            "value_train_loss": vrep.train_loss[vrep.best_epoch],
+            "value_val_loss": vrep.best_val,
+            "state_val_loss": srep.best_val if srep else None,  # None: not retrained this iteration
+            "control_val_loss": crep.best_val if crep else None,
+            "trajectory_retrained": bool(retrain),
+            "solve_time": float(data["solve_time"]),
+            "train_time": train_time,
+        })
+        self.value_net, self.state_net, self.control_net = value_net, state_net, control_net
+        self.iteration = n
+        checkpoint.save({
+            **self._header, "iteration": n, "history": self.history, "value_net": value_net.state_dict(),
+            "state_net": state_net.state_dict(), "control_net": control_net.state_dict(),
+        }, self.folder / f"iter_{n:03d}.pt")
+        log.info("∂PVP iteration %d: %s", n, self.history[-1])

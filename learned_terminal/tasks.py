@@ -1,0 +1,99 @@
+"""Ready-made ∂PVP tasks: the OCP family, the initial-state distribution and sensible loop settings.
+
+Each task is a :class:`DPVPTask` whose ``make_problem(x0, terminal)`` and ``sample_x0(rng, n)`` plug
+into :class:`~.loop.DPVP` (``task.loop(checkpoint_dir, ...)``). ``terminal=None`` is the OCP without a
+terminal cost; ``reference_problem(x0, T)`` is the same running cost over another horizon with the
+task's own terminal cost (zero for the classical systems), used to compute long-horizon values.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .. import models, ocp
+from .loop import DPVP
+from .terminal import zero_terminal
+
+
+@dataclass
+class DPVPTask:
+    name: str
+    horizon: int
+    running: Callable[[int], list]  # T -> running models
+    default_terminal: ocp.ActionModelAbstract
+    sampler: Callable[[np.random.Generator, int], np.ndarray]
+    default_warm_start: Callable | None = None
+    loop_defaults: dict = field(default_factory=dict)
+
+    def make_problem(self, x0: np.ndarray, terminal: ocp.ActionModelAbstract | None) -> ocp.ShootingProblem:
+        state = self.default_terminal.state
+        return ocp.ShootingProblem(x0, self.running(self.horizon), zero_terminal(state) if terminal is None else terminal)
+
+    def reference_problem(self, x0: np.ndarray, T: int) -> ocp.ShootingProblem:
+        """Running cost over ``T`` nodes with the task's own terminal model."""
+        return ocp.ShootingProblem(x0, self.running(T), self.default_terminal)
+
+    def sample_x0(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        return self.sampler(rng, n)
+
+    def loop(self, checkpoint_dir, **kwargs) -> DPVP:
+        """A :class:`DPVP` loop on this task (``kwargs`` override :attr:`loop_defaults`)."""
+        opts = {"default_warm_start": self.default_warm_start, **self.loop_defaults, **kwargs}
+        return DPVP(self.make_problem, self.sample_x0, self.horizon, checkpoint_dir=checkpoint_dir, task_name=self.name, **opts)
+
+
+def _box(low, high):
+    low, high = np.asarray(low, dtype=float), np.asarray(high, dtype=float)
+    return lambda rng, n: rng.uniform(low, high, size=(n, low.size))
+
+
+def unicycle_task(horizon: int = 30, dt: float = 0.1) -> DPVPTask:
+    """Unicycle (Crocoddyl's ``ActionModelUnicycle`` costs), ``x0 ∈ [−2, 2]² × [−π/2, π/2]``."""
+    run = models.unicycle(dt=dt)
+    x = ocp.StateVector(3)
+    return DPVPTask("unicycle", horizon, lambda T: [run] * T, zero_terminal(x), _box([-2, -2, -np.pi / 2], [2, 2, np.pi / 2]),
+                    loop_defaults={"samples_per_iter": 200})
+
+
+def pendulum_task(horizon: int = 50, dt: float = 0.05) -> DPVPTask:
+    """Inverted pendulum swing-up (running costs of :func:`~crocas.models.pendulum_problem`),
+    ``θ ∈ [π − 1.5, π + 1.5]``, ``θ̇ ∈ [−2, 2]`` (the upright half, where the value is smooth)."""
+    ref = models.pendulum_problem(T=1, dt=dt)
+    run = ref.running_models[0]
+    return DPVPTask("pendulum", horizon, lambda T: [run] * T, zero_terminal(run.state),
+                    _box([np.pi - 1.5, -2.0], [np.pi + 1.5, 2.0]), loop_defaults={"samples_per_iter": 200})
+
+
+def cartpole_task(horizon: int = 50, dt: float = 0.03) -> DPVPTask:
+    """Cart-pole balancing/recovery (running costs of :func:`~crocas.models.cartpole_problem`),
+    cart ``∈ [−0.5, 0.5]``, pole ``θ ∈ [−0.6, 0.6]`` around upright, velocities ``∈ [−0.5, 0.5]``."""
+    ref = models.cartpole_problem(T=1, dt=dt)
+    run = ref.running_models[0]
+    return DPVPTask("cartpole", horizon, lambda T: [run] * T, zero_terminal(run.state),
+                    _box([-0.5, -0.6, -0.5, -0.5], [0.5, 0.6, 0.5, 0.5]), loop_defaults={"samples_per_iter": 200})
+
+
+def panda_task(horizon: int = 100, dt: float = 0.03, target=(0.4, 0.0, 0.4), margin: float = 0.2,
+               weights: dict | None = None) -> DPVPTask:
+    """Panda reaching (:func:`~crocas.models.reaching_problem`'s costs, armature
+    :data:`~crocas.models.PANDA_ARMATURE`): ``q`` uniform within the joint limits shrunk by
+    ``margin`` (a fraction of each range), ``v = 0``; warm start of iteration 1: gravity compensation."""
+    robot = models.load("panda", locked=models.PANDA_LOCKED)
+    w = {"reach": 10.0, **(weights or {})}
+    proto = models.reaching_problem(robot, "panda_hand", target, T=1, dt=dt, armature=models.PANDA_ARMATURE, weights=w)
+    run, term = proto.running_models[0], proto.terminal_model
+    lo, hi = robot.model.lowerPositionLimit.copy(), robot.model.upperPositionLimit.copy()
+    span = hi - lo
+    qlo, qhi = lo + margin * span, hi - margin * span
+
+    def sample(rng: np.random.Generator, n: int) -> np.ndarray:
+        return np.hstack([rng.uniform(qlo, qhi, size=(n, robot.nq)), np.zeros((n, robot.nv))])
+
+    return DPVPTask("panda_reach", horizon, lambda T: [run] * T, term, sample, models.gravity_compensation,
+                    loop_defaults={"samples_per_iter": 150, "solver_options": {"codegen": True}})
+
+
+TASKS = {"unicycle": unicycle_task, "pendulum": pendulum_task, "cartpole": cartpole_task, "panda": panda_task}

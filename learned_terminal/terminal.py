@@ -1,0 +1,123 @@
+r"""Terminal action models from a residual value network ``V(x) = ‖R(x)‖²``, with Gauss-Newton
+derivatives
+
+.. math::  V_x = 2 R_x^\top R, \qquad V_{xx} \approx 2 R_x^\top R_x \qquad (R_x = \partial R / \partial x).
+
+Two adapters that agree to round-off:
+
+- :class:`GaussNewtonTerminal` exports the network's layers into a CasADi expression; the model is
+  an ordinary symbolic action model (residual ``√2 R``), so the OCP stays one CasADi graph and can be
+  code-generated.
+- :class:`TorchTerminal` keeps any ``torch.nn.Module`` computing ``R(x)`` and evaluates it through
+  the numeric protocol (torch autograd for ``R_x``); solvers reach it through CasADi callbacks.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import casadi as ca
+import numpy as np
+import torch
+from torch import nn
+
+from .. import ocp
+from ..ocp._validation import as_vector
+from .export import residual_expression
+from .networks import ResidualValueNet
+
+
+def _input_size(module: nn.Module) -> int | None:
+    if isinstance(module, ResidualValueNet):
+        return module.nx
+    for layer in module.modules():
+        if isinstance(layer, nn.Linear):
+            return layer.in_features
+    return None
+
+
+def _check_network(module: nn.Module, state: ocp.StateAbstract) -> None:
+    if not isinstance(module, nn.Module):
+        raise ValueError(f"value_net: expected a torch.nn.Module, got {type(module).__name__}")
+    if not isinstance(state, ocp.StateAbstract):
+        raise ValueError(f"state: expected an ocp.StateAbstract, got {type(state).__name__}")
+    n_in = _input_size(module)
+    if n_in is not None and n_in != state.nx:
+        raise ValueError(f"value_net: expected a network taking states of size nx = {state.nx}, got input size {n_in}")
+    for name, p in list(module.named_parameters()) + list(module.named_buffers()):
+        if p.is_floating_point() and not torch.isfinite(p).all():
+            raise ValueError(f"value_net: parameter {name!r} holds non-finite values")
+
+
+class GaussNewtonTerminal(ocp.ActionModel):
+    """Terminal model (``nu = 0``, ``x' = x``) with cost ``V(x) = ‖R(x)‖² = ½‖√2 R(x)‖²``, ``R``
+    the CasADi export of ``value_net`` (a :class:`ResidualValueNet` or a ``Sequential`` of supported
+    layers giving ``R``); Gauss-Newton ``Lxx = 2 RₓᵀRₓ``. ``weight`` scales the cost."""
+
+    def __init__(self, value_net: nn.Module, state: ocp.StateAbstract, weight: float = 1.0, name: str = "learned_terminal"):
+        _check_network(value_net, state)
+        if not (np.isfinite(weight) and weight > 0):
+            raise ValueError(f"weight: expected a finite weight > 0, got {weight!r}")
+        x, u = ca.SX.sym("x", state.nx), ca.SX.sym("u", 0)
+        R = residual_expression(value_net, x)
+        self.residual_dim = R.size1()
+        super().__init__(x, u, next_state=x, residual=np.sqrt(2.0 * weight) * R, state=state, name=name)
+
+
+class TorchTerminal(ocp.NumericActionModel):
+    """Terminal model from any ``torch.nn.Module`` ``R: (B, nx) -> (B, nr)`` through the numeric
+    protocol: ``cost = w‖R(x)‖²``, ``Lx = 2w RₓᵀR``, ``Lxx = 2w RₓᵀRₓ`` with ``Rₓ`` by torch
+    autograd (float64). The module is deep-copied at construction (the model is immutable); for a
+    :class:`ResidualValueNet` its ``residual`` method is used."""
+
+    def __init__(self, value_net: nn.Module, state: ocp.StateAbstract, weight: float = 1.0, name: str = "torch_terminal"):
+        _check_network(value_net, state)
+        if not (np.isfinite(weight) and weight > 0):
+            raise ValueError(f"weight: expected a finite weight > 0, got {weight!r}")
+        net = copy.deepcopy(value_net).double().eval()
+        for p in net.parameters():
+            p.requires_grad_(False)
+        self._net, self.weight = net, float(weight)
+        self._R = net.residual if isinstance(net, ResidualValueNet) else net
+        super().__init__(state, 0, name)
+        with torch.no_grad():
+            probe = self._R(torch.zeros(1, state.nx, dtype=torch.float64))
+        if probe.ndim != 2 or probe.shape[0] != 1:
+            raise ValueError(f"value_net: expected an output of shape (B, nr) for input (B, nx), got {tuple(probe.shape)}")
+        self.residual_dim = probe.shape[1]
+
+    def _residual(self, x: np.ndarray) -> torch.Tensor:
+        r = self._R(torch.as_tensor(x, dtype=torch.float64).reshape(1, -1))[0]
+        if not torch.isfinite(r).all():
+            raise ValueError(f"value_net: non-finite residual {r.tolist()} at x = {np.asarray(x).tolist()}")
+        return r
+
+    def calc(self, x, u=None, data: ocp.ActionData | None = None):
+        x = as_vector(x, "x", size=self.nx, finite=False)
+        with torch.no_grad():
+            r = self._residual(x).numpy()
+        cost = self.weight * float(r @ r)
+        if data is not None:
+            data.xnext[:] = x
+            data.cost = cost
+        return x.copy(), cost
+
+    def calc_diff(self, x, u=None, data: ocp.ActionData | None = None) -> ocp.ActionData:
+        x = as_vector(x, "x", size=self.nx, finite=False)
+        data = self.create_data() if data is None else data
+        xt = torch.as_tensor(x, dtype=torch.float64)
+        J = torch.autograd.functional.jacobian(lambda z: self._residual(z), xt).numpy()
+        with torch.no_grad():
+            r = self._residual(x).numpy()
+        data.xnext[:] = x
+        data.cost = self.weight * float(r @ r)
+        data.Fx[:, :] = np.eye(self.ndx)
+        data.Lx[:] = 2.0 * self.weight * J.T @ r
+        data.Lxx[:, :] = 2.0 * self.weight * J.T @ J
+        return data
+
+
+def zero_terminal(state: ocp.StateAbstract, name: str = "zero_terminal") -> ocp.ActionModel:
+    """Terminal model with zero cost (∂PVP's first iteration: no terminal cost)."""
+    x, u = ca.SX.sym("x", state.nx), ca.SX.sym("u", 0)
+    return ocp.ActionModel(x, u, next_state=x, state=state, name=name)

@@ -1,0 +1,98 @@
+"""Action models known only through the numeric protocol, exposed to solvers as CasADi callbacks.
+
+A simulator, a torch network or any Python code that implements ``calc`` and ``calc_diff`` on NumPy
+arrays becomes a node of a :class:`~crocas.ocp.ShootingProblem`: :class:`NumericActionModel` wraps
+both methods in ``casadi.Callback`` objects, so that ``calc_fn`` / ``diff_fn`` have the same
+signatures as a :class:`~crocas.ocp.SymbolicActionModel`'s and can be mapped over the horizon. The
+price: such nodes are evaluated by Python (node by node inside the map) and cannot be code-generated.
+"""
+
+from __future__ import annotations
+
+from abc import abstractmethod
+
+import casadi as ca
+import numpy as np
+
+from ..states import StateAbstract
+from .base import ActionData, ActionModelAbstract
+from .symbolic import DIFF_OUTPUTS
+
+
+class _ProtocolCallback(ca.Callback):
+    """``(x, u) -> outputs`` of ``model.calc`` (``which="calc"``) or ``model.calc_diff`` (``"diff"``)."""
+
+    def __init__(self, model: "NumericActionModel", which: str):
+        ca.Callback.__init__(self)
+        self.model, self.which = model, which
+        nx, ndx, nu = model.nx, model.ndx, model.nu
+        shapes = {"xnext": (nx, 1), "cost": (1, 1), "Fx": (ndx, ndx), "Fu": (ndx, nu), "Lx": (ndx, 1),
+                  "Lu": (nu, 1), "Lxx": (ndx, ndx), "Lxu": (ndx, nu), "Luu": (nu, nu)}
+        self.names_out = ("xnext", "cost") if which == "calc" else DIFF_OUTPUTS
+        self.shapes_out = [shapes[n] for n in self.names_out]
+        self.shapes_in = [(nx, 1), (nu, 1)]
+        self.construct(f"{model.name}_{which}_callback", {})
+
+    def get_n_in(self) -> int:
+        return 2
+
+    def get_n_out(self) -> int:
+        return len(self.names_out)
+
+    def get_name_in(self, i: int) -> str:
+        return ("x", "u")[i]
+
+    def get_name_out(self, i: int) -> str:
+        return self.names_out[i]
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(*self.shapes_in[i])
+
+    def get_sparsity_out(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(*self.shapes_out[i])
+
+    def eval(self, arg):
+        x, u = (np.asarray(a, dtype=float).reshape(-1) for a in arg)
+        if self.which == "calc":
+            xnext, cost = self.model.calc(x, u)
+            return [ca.DM(np.asarray(xnext, dtype=float)), ca.DM(float(cost))]
+        data = self.model.calc_diff(x, u)
+        return [ca.DM(np.atleast_1d(np.asarray(getattr(data, n), dtype=float)).reshape(s)) for n, s in
+                zip(self.names_out, self.shapes_out)]
+
+
+class NumericActionModel(ActionModelAbstract):
+    """Base class of action models implemented numerically (subclasses write ``calc``/``calc_diff``).
+
+    ``calc_fn`` and ``diff_fn`` are CasADi Functions around callbacks into those methods, with the
+    named inputs/outputs of :class:`~crocas.ocp.SymbolicActionModel`, so the model can be used in
+    a :class:`~crocas.ocp.ShootingProblem` and by the DDP/FDDP solvers (with ``codegen=False``).
+    Such models declare no control bounds and no path constraints.
+    """
+
+    def __init__(self, state: StateAbstract, nu: int, name: str = "numeric"):
+        if not isinstance(state, StateAbstract):
+            raise ValueError(f"state: expected an ocp.StateAbstract, got {type(state).__name__}")
+        if not isinstance(nu, int) or nu < 0:
+            raise ValueError(f"nu: expected an integer >= 0, got {nu!r}")
+        self.state, self.nu, self.name = state, nu, name
+        self.u_lb, self.u_ub = np.full(nu, -np.inf), np.full(nu, np.inf)
+        self.has_control_limits = False
+        self.constraints = None
+        self.ng, self.g_lb, self.g_ub = 0, np.zeros(0), np.zeros(0)
+        x, u = ca.MX.sym("x", state.nx), ca.MX.sym("u", nu)
+        self._callbacks = (_ProtocolCallback(self, "calc"), _ProtocolCallback(self, "diff"))  # keep alive
+        self.calc_fn = ca.Function(f"{name}_calc", [x, u], self._callbacks[0](x, u), ["x", "u"], ["xnext", "cost"])
+        self.diff_fn = ca.Function(f"{name}_diff", [x, u], self._callbacks[1](x, u), ["x", "u"], list(DIFF_OUTPUTS))
+        self.constraint_fn = ca.Function(f"{name}_constraints", [x, u], [ca.MX(0, 1)], ["x", "u"], ["g"])
+
+    @abstractmethod
+    def calc(self, x: np.ndarray, u: np.ndarray | None = None, data: ActionData | None = None) -> tuple[np.ndarray, float]:
+        """Next state (nx,) and cost at ``(x, u)``."""
+
+    @abstractmethod
+    def calc_diff(self, x: np.ndarray, u: np.ndarray | None = None, data: ActionData | None = None) -> ActionData:
+        """All of ``xnext, cost, Fx, Fu, Lx, Lu, Lxx, Lxu, Luu`` at ``(x, u)``."""
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(name={self.name!r}, nx={self.nx}, ndx={self.ndx}, nu={self.nu})"

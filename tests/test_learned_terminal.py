@@ -1,0 +1,228 @@
+"""learned_terminal (∂PVP): export vs autograd, adapters, Sobolev training, the loop, resume, errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from crocas import learned_terminal as lt
+from crocas import models, ocp
+
+
+def _random_value_net(nx: int, seed: int = 0, **kw) -> lt.ResidualValueNet:
+    torch.manual_seed(seed)
+    net = lt.ResidualValueNet(nx, **kw)
+    X = torch.randn(50, nx, dtype=torch.float64) * 2 + 1
+    net.fit_normalisation(X, (X**2).sum(1) * 5)
+    return net
+
+
+def _fd_gradient(f, x, h=1e-6):
+    return np.array([(f(x + h * e) - f(x - h * e)) / (2 * h) for e in np.eye(x.size)])
+
+
+def test_casadi_export_matches_torch_autograd_and_finite_differences():
+    net = _random_value_net(3, hidden=(16, 16, 16))
+    state = ocp.StateVector(3)
+    gn, tt = lt.GaussNewtonTerminal(net, state), lt.TorchTerminal(net, state)
+    rng = np.random.default_rng(1)
+    for x in rng.normal(size=(5, 3)):
+        d1, d2 = gn.calc_diff(x), tt.calc_diff(x)
+        with torch.no_grad():
+            v = float(net(torch.as_tensor(x)[None])[0])
+            R = net.residual(torch.as_tensor(x)[None])[0].numpy()
+        J = torch.autograd.functional.jacobian(lambda z: net.residual(z[None])[0], torch.as_tensor(x)).numpy()
+        assert d1.cost == pytest.approx(v, rel=1e-12) and d2.cost == pytest.approx(v, rel=1e-12)
+        np.testing.assert_allclose(d1.Lx, 2 * J.T @ R, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(d1.Lxx, 2 * J.T @ J, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(d2.Lx, d1.Lx, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(d2.Lxx, d1.Lxx, rtol=1e-10, atol=1e-12)
+        fd = _fd_gradient(lambda z: gn.calc(z)[1], x)
+        np.testing.assert_allclose(d1.Lx, fd, rtol=1e-6, atol=1e-6 * max(1.0, abs(v)))
+
+
+@pytest.mark.parametrize("layer", [nn.Tanh(), nn.ReLU(), nn.ELU(alpha=0.7), nn.Softplus(beta=2.0), nn.Sigmoid(),
+                                   nn.LeakyReLU(0.1), nn.Identity()])
+def test_every_supported_layer_exports_exactly(layer):
+    torch.manual_seed(3)
+    seq = nn.Sequential(nn.Linear(4, 8), layer, nn.Sequential(nn.Linear(8, 5), nn.Tanh()), nn.Linear(5, 2)).double()
+    f = lt.to_function(seq, 4)
+    X = torch.randn(20, 4, dtype=torch.float64) * 3
+    with torch.no_grad():
+        ref = seq(X).numpy()
+    got = np.asarray(f.map(20)(X.numpy().T)).T
+    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12)
+
+
+def test_trajectory_net_export_matches_forward():
+    torch.manual_seed(0)
+    net = lt.TrajectoryNet(3, horizon=4, out_dim=2, hidden=(8,) * 6)
+    net.fit_normalisation(torch.randn(10, 3, dtype=torch.float64), torch.randn(10, 4, 2, dtype=torch.float64) * 4)
+    x = torch.randn(3, dtype=torch.float64)
+    with torch.no_grad():
+        ref = net(x).numpy().ravel()
+    np.testing.assert_allclose(np.asarray(lt.to_function(net, 3)(x.numpy())).ravel(), ref, rtol=1e-12, atol=1e-12)
+
+
+def test_both_adapters_give_the_same_ddp_iterates():
+    net = _random_value_net(3, seed=2, hidden=(16, 16, 16))
+    state = ocp.StateVector(3)
+    run = models.unicycle()
+    results = []
+    for term in (lt.GaussNewtonTerminal(net, state), lt.TorchTerminal(net, state)):
+        solver = ocp.SolverFDDP(ocp.ShootingProblem([1.0, -0.5, 0.3], [run] * 15, term))
+        log = ocp.CallbackLogger()
+        solver.callbacks.append(log)
+        results.append((solver.solve(maxiter=50), log))
+    (r1, l1), (r2, l2) = results
+    assert r1.iterations == r2.iterations and r1.iterations > 1
+    np.testing.assert_allclose(r1.xs, r2.xs, rtol=1e-9, atol=1e-10)
+    np.testing.assert_allclose(r1.us, r2.us, rtol=1e-9, atol=1e-10)
+    np.testing.assert_allclose(l1.costs, l2.costs, rtol=1e-10)
+
+
+def test_codegen_is_refused_for_callback_models():
+    net = _random_value_net(3)
+    problem = ocp.ShootingProblem([1.0, 0, 0], [models.unicycle()] * 5, lt.TorchTerminal(net, ocp.StateVector(3)))
+    with pytest.raises(ValueError, match="codegen"):
+        ocp.SolverDDP(problem, codegen=True)
+
+
+def test_sobolev_training_recovers_a_known_quadratic_value():
+    rng = np.random.default_rng(0)
+    A = rng.normal(size=(3, 3))
+    P = A @ A.T + np.eye(3)
+    X = rng.uniform(-2, 2, size=(400, 3))
+    V, dV = np.einsum("ni,ij,nj->n", X, P, X), 2 * X @ P
+    net = lt.ResidualValueNet(3, hidden=(32, 32, 32))
+    report = lt.sobolev_fit(net, X, V, dV, lt.TrainOptions(epochs=3000, lr=3e-3, patience=300, seed=0))
+    assert report.val_loss and report.best_val < 1e-2
+    Xt = rng.uniform(-1.8, 1.8, size=(200, 3))
+    v, g = net.value_and_gradient(torch.as_tensor(Xt))
+    Vt, dVt = np.einsum("ni,ij,nj->n", Xt, P, Xt), 2 * Xt @ P
+    rel_v = np.linalg.norm(v.detach().numpy() - Vt) / np.linalg.norm(Vt)
+    rel_g = np.linalg.norm(g.detach().numpy() - dVt) / np.linalg.norm(dVt)
+    assert rel_v < 0.03 and rel_g < 0.06, (rel_v, rel_g)
+    # the gradient term matters: value-only training on the same budget fits the gradient worse
+    net0 = lt.ResidualValueNet(3, hidden=(32, 32, 32))
+    lt.sobolev_fit(net0, X, V, dV, lt.TrainOptions(epochs=3000, lr=3e-3, patience=300, seed=0, gradient_weight=0.0))
+    g0 = net0.value_and_gradient(torch.as_tensor(Xt))[1].detach().numpy()
+    assert np.linalg.norm(g0 - dVt) / np.linalg.norm(dVt) > rel_g
+
+
+def _long_horizon_values(task, X, T=1000):
+    vals = []
+    for x0 in X:
+        solver = ocp.SolverFDDP(task.reference_problem(x0, T))
+        res = solver.solve(maxiter=500)
+        assert res.status == ocp.SolverStatus.CONVERGED
+        vals.append(res.cost)
+    return np.array(vals)
+
+
+SMALL = dict(samples_per_iter=120, n_validation=24, workers=2, progress=False,
+             value_net={"hidden": (32, 32, 32)}, state_net={"hidden": (32,) * 6}, control_net={"hidden": (32,) * 6},
+             value_training=lt.TrainOptions(epochs=1500, lr=3e-3, patience=200),
+             trajectory_training=lt.TrainOptions(epochs=200, patience=50, lr=3e-3))
+
+
+def test_two_dpvp_iterations_reduce_the_value_error_and_resume_exactly(tmp_path):
+    task = lt.unicycle_task(horizon=3)
+    loop = task.loop(tmp_path / "a", **SMALL)
+    X = loop.validation_x0
+    V_long = _long_horizon_values(task, X)
+    loop.run(1)
+    err1 = np.mean(np.abs(loop.value(X) - V_long)) / np.mean(V_long)
+    V1_short = _long_horizon_values(task, X, T=3)
+    history = loop.run(2)
+    err2 = np.mean(np.abs(loop.value(X) - V_long)) / np.mean(V_long)
+    assert [h["iteration"] for h in history] == [1, 2]
+    assert history[0]["bellman_residual"] is None and history[1]["bellman_residual"] > 0
+    # iteration 1 learns V_T (T = 3), iteration 2 approaches V_2T: closer to V_1000
+    assert np.mean(np.abs(loop.value(X) - V1_short)) > 0 and err2 < 0.7 * err1, (err1, err2)
+
+    # interrupted after iteration 1 (fresh object = new process), and once more after iteration 2's
+    # OCPs were solved but before its training: both resume to the same networks and history
+    b = task.loop(tmp_path / "b", **SMALL)
+    b.run(1)
+    del b
+    c = task.loop(tmp_path / "b", **SMALL)
+    assert c.iteration == 1
+    c._data(2)  # solve iteration 2 and checkpoint its dataset, then "crash"
+    del c
+    d = task.loop(tmp_path / "b", **SMALL)
+    d.run(2)
+    for key in loop.value_net.state_dict():
+        torch.testing.assert_close(d.value_net.state_dict()[key], loop.value_net.state_dict()[key], rtol=0, atol=0)
+    assert [{k: v for k, v in h.items() if not k.endswith("_time")} for h in d.history] == \
+        [{k: v for k, v in h.items() if not k.endswith("_time")} for h in history]
+    xs, us = d.warm_start(X[0])
+    assert len(xs) == 4 and len(us) == 3 and np.allclose(xs[0], X[0])
+    # checkpoints are plain weights-only files
+    ck = torch.load(tmp_path / "b" / "iter_002.pt", weights_only=True)
+    assert ck["format"] == lt.FORMAT and ck["version"] == lt.VERSION
+
+
+def test_checkpoint_of_another_task_or_version_is_refused(tmp_path):
+    task = lt.unicycle_task(horizon=3)
+    opts = {**SMALL, "samples_per_iter": 20, "workers": 1,
+            "value_training": lt.TrainOptions(epochs=5), "trajectory_training": lt.TrainOptions(epochs=5)}
+    loop = task.loop(tmp_path, **opts)
+    loop.run(1)
+    with pytest.raises(ValueError, match="task"):
+        lt.DPVP(task.make_problem, task.sample_x0, 3, 20, tmp_path, task_name="other", progress=False)
+    ck = torch.load(tmp_path / "iter_001.pt", weights_only=True)
+    ck["version"] = lt.VERSION + 1
+    torch.save(ck, tmp_path / "iter_001.pt")
+    with pytest.raises(ValueError, match="version"):
+        task.loop(tmp_path, **opts)
+
+
+def test_bad_input_is_refused():
+    state = ocp.StateVector(3)
+    with pytest.raises(ValueError, match="nx = 3"):
+        lt.GaussNewtonTerminal(lt.ResidualValueNet(4), state)
+    with pytest.raises(ValueError, match="nx = 3"):
+        lt.TorchTerminal(nn.Sequential(nn.Linear(5, 2)), state)
+    bad = lt.ResidualValueNet(3)
+    with torch.no_grad():
+        bad.body[0].weight[0, 0] = float("nan")
+    with pytest.raises(ValueError, match="non-finite"):
+        lt.GaussNewtonTerminal(bad, state)
+    with pytest.raises(ValueError, match="cannot export layer"):
+        lt.GaussNewtonTerminal(nn.Sequential(nn.Linear(3, 3), nn.GELU()), state)
+
+    class Blowup(nn.Module):
+        def forward(self, x):
+            return torch.log(x[:, :1] - 10.0)  # NaN for x < 10
+
+    tt = lt.TorchTerminal(nn.Sequential(nn.Linear(3, 3), Blowup()), state)
+    with pytest.raises(ValueError, match="non-finite residual"):
+        tt.calc(np.zeros(3))
+    with pytest.raises(ValueError, match="X"):
+        lt.sobolev_fit(lt.ResidualValueNet(3), np.zeros((10, 2)), np.zeros(10), np.zeros((10, 3)))
+    with pytest.raises(ValueError, match="V"):
+        lt.sobolev_fit(lt.ResidualValueNet(3), np.zeros((10, 3)), np.full(10, np.nan), np.zeros((10, 3)))
+    with pytest.raises(ValueError, match="epochs"):
+        lt.TrainOptions(epochs=0)
+    with pytest.raises(ValueError, match="nx = 3"):
+        lt.ResidualValueNet(3)(torch.zeros(2, 4, dtype=torch.float64))
+    task = lt.unicycle_task(horizon=3)
+    with pytest.raises(ValueError, match="sample_x0"):
+        lt.DPVP(task.make_problem, lambda rng, n: np.zeros((n, 2)), 3, 10, "/tmp/unused-dpvp", progress=False)
+    with pytest.raises(ValueError, match="horizon"):
+        lt.DPVP(task.make_problem, task.sample_x0, 5, 10, "/tmp/unused-dpvp", progress=False)
+
+
+def test_non_finite_warm_start_prediction_is_refused(tmp_path):
+    task = lt.unicycle_task(horizon=3)
+    opts = {**SMALL, "samples_per_iter": 20, "workers": 1,
+            "value_training": lt.TrainOptions(epochs=5), "trajectory_training": lt.TrainOptions(epochs=5)}
+    loop = task.loop(tmp_path, **opts)
+    loop.run(1)
+    with torch.no_grad():
+        loop.control_net.y_scale.fill_(float("inf"))
+    with pytest.raises(ValueError, match="non-finite"):
+        loop.warm_start(np.zeros(3))
