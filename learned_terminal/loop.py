@@ -92,6 +92,8 @@ class DPVP:
     value_net, state_net, control_net : dict
         Keyword arguments of :class:`ResidualValueNet` / :class:`TrajectoryNet` (sizes, activations).
     value_training, trajectory_training : TrainOptions
+    retrain_trajectory : "start_end" (the paper: first and last iteration of a run) or "every".
+    trajectory_data : "all" (the solutions of every iteration so far) or "last" (this iteration's).
     n_validation : int
         Fixed validation states (for the Bellman residual), drawn with ``sample_x0``.
     workers : int
@@ -121,6 +123,7 @@ class DPVP:
         workers: int | None = None,
         seed: int = 0,
         retrain_trajectory: str = "start_end",
+        trajectory_data: str = "all",
         progress: bool = True,
     ):
         for name, v, lo in (("horizon", horizon, 1), ("samples_per_iter", samples_per_iter, 2), ("maxiter", maxiter, 1),
@@ -131,6 +134,9 @@ class DPVP:
             raise ValueError(f"solver: expected one of {sorted(SOLVERS)}, got {solver!r}")
         if retrain_trajectory not in ("start_end", "every"):
             raise ValueError(f"retrain_trajectory: expected 'start_end' or 'every', got {retrain_trajectory!r}")
+        if trajectory_data not in ("all", "last"):
+            raise ValueError(f"trajectory_data: expected 'all' or 'last', got {trajectory_data!r}")
+        self.trajectory_data = trajectory_data
         if not callable(make_problem) or not callable(sample_x0):
             raise ValueError("make_problem, sample_x0: expected callables")
         self.make_problem, self.sample_x0 = make_problem, sample_x0
@@ -182,6 +188,13 @@ class DPVP:
         xs, us = self._predict(np.atleast_2d(np.asarray(x0, dtype=float)))
         return list(xs[0]), list(us[0])
 
+    def networks_at(self, n: int) -> tuple[ResidualValueNet, TrajectoryNet, TrajectoryNet]:
+        """The (value, state, control) networks after iteration ``n``, from its checkpoint."""
+        files = checkpoint.iteration_files(self.folder, "iter")
+        if n not in files:
+            raise ValueError(f"n: expected a completed iteration in {sorted(files)}, got {n!r}")
+        return self._load_networks(checkpoint.load(files[n], self._header))
+
     def run(self, iterations: int) -> list[dict]:
         """Run until ``iterations`` iterations are complete (resuming); returns the history."""
         if not isinstance(iterations, int) or iterations < 1:
@@ -218,7 +231,7 @@ class DPVP:
             return
         n = max(done)
         ck = checkpoint.load(done[n], self._header)
-        self._load_networks(ck)
+        self.value_net, self.state_net, self.control_net = self._load_networks(ck)
         self.history = list(ck["history"])
         self.iteration = n
         log.info("resumed %s at iteration %d from %s", self.task_name, n, done[n])
@@ -227,14 +240,14 @@ class DPVP:
         return (ResidualValueNet(self.nx, **self.value_kwargs), TrajectoryNet(self.nx, self.T, self.nx, **self.state_kwargs),
                 TrajectoryNet(self.nx, self.T, self.nu, **self.control_kwargs))
 
-    def _load_networks(self, ck: dict) -> None:
+    def _load_networks(self, ck: dict) -> tuple[ResidualValueNet, TrajectoryNet, TrajectoryNet]:
         nets = self._make_nets()
         for net, key in zip(nets, ("value_net", "state_net", "control_net")):
             try:
                 net.load_state_dict(ck[key])
             except RuntimeError as e:
                 raise ValueError(f"checkpoint: {key} does not match this loop's network sizes ({e})") from None
-        self.value_net, self.state_net, self.control_net = nets
+        return nets
 
     def _data(self, n: int) -> dict:
         """The solved OCPs of iteration ``n`` (loaded if already checkpointed)."""
@@ -242,6 +255,7 @@ class DPVP:
         if path.exists():
             return checkpoint.load(path, self._header)["data"]
         x0s = self._samples(np.random.default_rng([self.seed, n]), self.N, f"iteration {n}")
+        t0 = time.perf_counter()  # solve time includes building (and code-generating) the solver
         terminal = self.terminal()
         problem = self.make_problem(x0s[0], terminal)
         solver = SOLVERS[self.solver_name](problem, options=self.solver_options)
@@ -250,7 +264,6 @@ class DPVP:
         else:
             XS, US = self._predict(x0s)
             tasks = [(i, x0, XS[i], US[i]) for i, x0 in enumerate(x0s)]
-        t0 = time.perf_counter()
         results = self._solve_all(solver, tasks, f"∂PVP iteration {n}: solving {self.N} OCPs")
         solve_time = time.perf_counter() - t0
         results.sort(key=lambda r: r["index"])
@@ -279,6 +292,15 @@ class DPVP:
         finally:
             _WORKER.clear()
 
+    def _trajectory_dataset(self, n: int, data: dict) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(x0, xs, us)`` of the solved OCPs the trajectory networks learn from: this iteration's
+        (``trajectory_data="last"``) or those of iterations 1..n (``"all"``, default: the warm start
+        generalises better from more solutions; all are near-optimal for horizon T)."""
+        parts = [data] if self.trajectory_data == "last" else [
+            data if m == n else checkpoint.load(self.folder / f"data_{m:03d}.pt", self._header)["data"] for m in range(1, n + 1)]
+        sel = [p["ok"].bool() for p in parts]
+        return tuple(torch.cat([p[key][s] for p, s in zip(parts, sel)]) for key in ("x0", "xs", "us"))
+
     def _train(self, n: int, data: dict, last: bool) -> None:
         ok = data["ok"].bool()
         if int(ok.sum()) < 2:
@@ -293,8 +315,9 @@ class DPVP:
         srep = crep = None
         if retrain:
             topt = TrainOptions(**{**asdict(self.trajectory_training), "seed": self.trajectory_training.seed + n})
-            srep = fit_trajectory(state_net, X0, data["xs"][ok][:, 1:], topt)
-            crep = fit_trajectory(control_net, X0, data["us"][ok], topt)
+            TX0, TXS, TUS = self._trajectory_dataset(n, data)
+            srep = fit_trajectory(state_net, TX0, TXS[:, 1:], topt)
+            crep = fit_trajectory(control_net, TX0, TUS, topt)
         else:
             state_net, control_net = self.state_net, self.control_net
         train_time = time.perf_counter() - t0

@@ -76,14 +76,14 @@ def cartpole_task(horizon: int = 50, dt: float = 0.03) -> DPVPTask:
                     _box([-0.5, -0.6, -0.5, -0.5], [0.5, 0.6, 0.5, 0.5]), loop_defaults={"samples_per_iter": 200})
 
 
-def panda_task(horizon: int = 100, dt: float = 0.03, target=(0.4, 0.0, 0.4), margin: float = 0.2,
+def panda_task(horizon: int = 100, dt: float = 0.03, target=(0.4, 0.2, 0.5), margin: float = 0.2,
                weights: dict | None = None) -> DPVPTask:
     """Panda reaching (:func:`~crocas.models.reaching_problem`'s costs, armature
     :data:`~crocas.models.PANDA_ARMATURE`): ``q`` uniform within the joint limits shrunk by
     ``margin`` (a fraction of each range), ``v = 0``; warm start of iteration 1: gravity compensation."""
     robot = models.load("panda", locked=models.PANDA_LOCKED)
     w = {"reach": 10.0, **(weights or {})}
-    proto = models.reaching_problem(robot, "panda_hand", target, T=1, dt=dt, armature=models.PANDA_ARMATURE, weights=w)
+    proto = models.reaching_problem(robot, "panda_hand_tcp", target, T=1, dt=dt, armature=models.PANDA_ARMATURE, weights=w)
     run, term = proto.running_models[0], proto.terminal_model
     lo, hi = robot.model.lowerPositionLimit.copy(), robot.model.upperPositionLimit.copy()
     span = hi - lo
@@ -92,8 +92,10 @@ def panda_task(horizon: int = 100, dt: float = 0.03, target=(0.4, 0.0, 0.4), mar
     def sample(rng: np.random.Generator, n: int) -> np.ndarray:
         return np.hstack([rng.uniform(qlo, qhi, size=(n, robot.nq)), np.zeros((n, robot.nv))])
 
+    # data generation without code generation: the learned terminal changes every iteration and
+    # compiling the network-in-the-loop kernels (~80 s) costs more than interpreting them
     return DPVPTask("panda_reach", horizon, lambda T: [run] * T, term, sample, models.gravity_compensation,
-                    loop_defaults={"samples_per_iter": 150, "solver_options": {"codegen": True}})
+                    loop_defaults={"samples_per_iter": 150})
 
 
 TASKS = {"unicycle": unicycle_task, "pendulum": pendulum_task, "cartpole": cartpole_task, "panda": panda_task}

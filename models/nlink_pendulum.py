@@ -19,6 +19,10 @@ class NLinkPendulumDynamics(ocp.Dynamics):
     (``τ_eff = clamp(u, −lim, lim)``) — the limits of the MOTO swing-up tasks. The equations
     ``M(q) q̈ = τ_eff − b q̇ − (∂(Mq̇)/∂q) q̇ + ∂T/∂q − ∂V/∂q`` are derived symbolically from the
     kinetic energy ``T`` and potential ``V``.
+
+    Soft joint limits (the quad-link task of MOTO): for the joints in ``limited_joints``, beyond
+    ``|qᵢ| > joint_limit`` the commanded torque is replaced by the feedback
+    ``τᵢ = −kp (qᵢ − sign(qᵢ)·joint_limit) − kd q̇ᵢ`` pushing the joint back (then saturated too).
     """
 
     def __init__(
@@ -29,6 +33,9 @@ class NLinkPendulumDynamics(ocp.Dynamics):
         torque_limits: Sequence[float] | None = None,
         damping: float = 0.0,
         gravity: float = 9.81,
+        joint_limit: float | None = None,
+        limited_joints: Sequence[int] = (),
+        limit_gains: tuple[float, float] = (50.0, 5.0),
     ):
         if not isinstance(n, int) or n < 1:
             raise ValueError(f"n: expected a positive integer number of links, got {n!r}")
@@ -57,7 +64,19 @@ class NLinkPendulumDynamics(ocp.Dynamics):
             base_vx, base_vy = base_vx + l * ca.cos(phi[i]) * omega[i], base_vy + l * ca.sin(phi[i]) * omega[i]
         M = ca.hessian(Tkin, qd)[0]
         p = ca.mtimes(M, qd)
-        tau = ca.fmin(ca.fmax(u, ca.DM(-lim)), ca.DM(lim)) if np.all(np.isfinite(lim)) else u
+        limited = [int(j) for j in limited_joints]
+        if any(j < 0 or j >= n for j in limited):
+            raise ValueError(f"limited_joints: expected joint indices in [0, {n}), got {list(limited_joints)}")
+        if limited and not (joint_limit is not None and np.isfinite(joint_limit) and joint_limit > 0):
+            raise ValueError(f"joint_limit: expected a finite angle > 0 with limited_joints, got {joint_limit!r}")
+        self.joint_limit, self.limited_joints = joint_limit, tuple(limited)
+        cmd = [u[i] for i in range(n)]
+        kp, kd = limit_gains
+        for j in limited:
+            push = -kp * (q[j] - ca.sign(q[j]) * joint_limit) - kd * qd[j]
+            cmd[j] = ca.if_else(ca.fabs(q[j]) > joint_limit, push, u[j])
+        cmd = ca.vertcat(*cmd)
+        tau = ca.fmin(ca.fmax(cmd, ca.DM(-lim)), ca.DM(lim)) if np.any(np.isfinite(lim)) else cmd
         rhs = tau - damping * qd - ca.mtimes(ca.jacobian(p, q), qd) + ca.gradient(Tkin, q) - ca.gradient(V, q)
         qdd = ca.solve(M, rhs)
         self.mass_matrix = ca.Function("M", [q], [M])
@@ -75,10 +94,12 @@ class NLinkPendulumDynamics(ocp.Dynamics):
 def nlink_swingup_problem(
     n: int = 2, T: int = 100, dt: float = 0.05, torque_limits: Sequence[float] | None = None,
     final_steps: int = 20, action_weight: float = 1e-3, state_weight: float = 1.0, integrator: str = "rk4",
+    joint_limit: float | None = None, limited_joints: Sequence[int] = (),
 ) -> ocp.ShootingProblem:
     """The MOTO swing-up task: from hanging to upright ``(π, 0, …, 0)``; action cost at every step,
-    quadratic state cost only over the last ``final_steps`` nodes (and at the terminal node)."""
-    dyn = NLinkPendulumDynamics(n, torque_limits=torque_limits)
+    quadratic state cost only over the last ``final_steps`` nodes (and at the terminal node).
+    ``joint_limit``/``limited_joints``: soft joint limits (see :class:`NLinkPendulumDynamics`)."""
+    dyn = NLinkPendulumDynamics(n, torque_limits=torque_limits, joint_limit=joint_limit, limited_joints=limited_joints)
     target = np.zeros(2 * n)
     target[0] = np.pi
     xres, ures = ocp.StateResidual(dyn.state, target), ocp.ControlResidual(n)

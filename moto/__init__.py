@@ -1,0 +1,22 @@
+"""MOTO (Akrour et al., ICML 2016): model-free trajectory optimisation of time-dependent
+linear-Gaussian policies from black-box rollouts, and a GPS-style baseline (Levine & Abbeel 2014).
+
+- :class:`Task` (``step(t, X, U) -> (X', c)`` batched; :meth:`Task.from_problem` for crocas OCPs,
+  :meth:`Task.from_function` for plain Python step functions);
+- :class:`LinearGaussianPolicy`; :class:`MOTO` (+ :class:`MOTOOptions`); :class:`GPS`;
+- the paper's swing-up tasks (:func:`double_link_swingup`, :func:`quad_link_swingup`).
+"""
+
+from .algorithm import MOTO, MOTOOptions
+from .dual import DualProblem, DualSolution, solve_dual
+from .estimation import Quadratic, fit_quadratic, importance_weights
+from .gps import GPS
+from .policy import LinearGaussianPolicy, gaussian_kl
+from .task import Rollouts, Task
+from .tasks import SwingUp, double_link_swingup, quad_link_swingup
+
+__all__ = [
+    "GPS", "MOTO", "DualProblem", "DualSolution", "LinearGaussianPolicy", "MOTOOptions", "Quadratic", "Rollouts",
+    "SwingUp", "Task", "double_link_swingup", "fit_quadratic", "gaussian_kl", "importance_weights",
+    "quad_link_swingup", "solve_dual",
+]

@@ -1,0 +1,56 @@
+"""The paper's tasks: double- and quad-link swing-up, declared as crocas action models.
+
+Each :class:`SwingUp` bundles the crocas :class:`~crocas.ocp.ShootingProblem` (what DDP solves for
+the reference optimum), the black-box :class:`~.task.Task` built from it (what MOTO and GPS see),
+the dynamics (for the viewer) and the success test.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import models, ocp
+from .task import Task
+
+
+@dataclass
+class SwingUp:
+    name: str
+    problem: ocp.ShootingProblem
+    task: Task
+    dynamics: models.NLinkPendulumDynamics
+    init_std: float
+
+    def success(self, final_states: np.ndarray, angle_tol: float = 0.3, velocity_tol: float = 1.0) -> np.ndarray:
+        """Per episode: every link within ``angle_tol`` rad of upright (``q₁ ≡ π``, relative
+        ``qᵢ ≡ 0``, angles wrapped) and every joint velocity below ``velocity_tol`` rad/s."""
+        X = np.atleast_2d(final_states)
+        n = self.dynamics.n
+        err = X[:, :n].copy()
+        err[:, 0] -= np.pi
+        err = (err + np.pi) % (2 * np.pi) - np.pi
+        ok = np.all(np.abs(err) < angle_tol, axis=1) & np.all(np.abs(X[:, n:]) < velocity_tol, axis=1)
+        return ok & np.all(np.isfinite(X), axis=1)
+
+
+def _swingup(name, n, torque_limit, T, dt, x0_std, init_std, **kw) -> SwingUp:
+    problem = models.nlink_swingup_problem(n, T=T, dt=dt, torque_limits=[torque_limit] * n, **kw)
+    dyn = problem.running_models[0].differential.dynamics
+    task = Task.from_problem(problem, (x0_std**2) * np.eye(2 * n), name=name)
+    return SwingUp(name, problem, task, dyn, init_std)
+
+
+def double_link_swingup(torque_limit: float = 10.0, T: int = 100, dt: float = 0.05, x0_std: float = 0.05) -> SwingUp:
+    """Double link (unit rods) from hanging to upright, torques saturated at ``±torque_limit``
+    (the paper uses 25 and 10); action cost 1e-3‖u‖² at every step, state cost over the last 20."""
+    return _swingup(f"double_link_{torque_limit:g}", 2, torque_limit, T, dt, x0_std, init_std=torque_limit / 2)
+
+
+def quad_link_swingup(torque_limit: float = 25.0, T: int = 100, dt: float = 0.05, x0_std: float = 0.05,
+                      joint_limit: float = 2 * np.pi / 3) -> SwingUp:
+    """Quad link with soft joint limits on the last three joints (beyond ``|q| > joint_limit`` the
+    torque is a feedback pushing the joint back)."""
+    return _swingup(f"quad_link_{torque_limit:g}", 4, torque_limit, T, dt, x0_std, init_std=torque_limit / 2,
+                    joint_limit=joint_limit, limited_joints=(1, 2, 3))

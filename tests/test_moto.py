@@ -1,0 +1,239 @@
+"""MOTO and the GPS baseline against closed-form references on a linear-quadratic system."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from crocas import models, moto, ocp
+
+DT = 0.1
+A = np.array([[1.0, DT], [0.0, 1.0]])
+B = np.array([[0.0], [DT]])
+Q, R, QF = np.diag([1.0, 0.1]), np.array([[0.01]]), np.diag([10.0, 1.0])
+
+
+def lq_problem(T: int, x0=(1.0, 0.0)) -> ocp.ShootingProblem:
+    run = models.lqr(models.lqr_data(A, B, Q, R))
+    term = models.lqr(models.lqr_data(A, B, QF, R), terminal=True)
+    return ocp.ShootingProblem(x0, [run] * T, term)
+
+
+def lqr_gains(T: int) -> tuple[list[np.ndarray], np.ndarray]:
+    """Finite-horizon Riccati: ``u = −K_t x``; returns (K_t, P_0)."""
+    P, Ks = QF, [None] * T
+    for t in range(T - 1, -1, -1):
+        K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+        Ks[t] = K
+        P = Q + A.T @ P @ (A - B @ K)
+    return Ks, P
+
+
+def analytic_q(policy: moto.LinearGaussianPolicy, T: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``Q_t`` (reward = −cost) of a linear-Gaussian policy, by the Riccati-style recursion
+    ``Q_t = r + V_{t+1}∘f``, ``V_t = E_{π_t} Q_t``; returns ``(H, g)`` per step (z = (x, u))."""
+    HV, gV = -QF, np.zeros(2)
+    AB = np.hstack([A, B])
+    out = [None] * T
+    for t in range(T - 1, -1, -1):
+        H = -np.block([[Q, np.zeros((2, 1))], [np.zeros((1, 2)), R]]) + AB.T @ HV @ AB
+        g = AB.T @ gV
+        out[t] = (H, g)
+        K, k = policy.K[t], policy.k[t]
+        Hss, Has, Haa, gs, ga = H[:2, :2], H[2:, :2], H[2:, 2:], g[:2], g[2:]
+        HV = Hss + K.T @ Has + Has.T @ K + K.T @ Haa @ K
+        gV = gs + K.T @ ga + Has.T @ k + K.T @ Haa @ k
+    return out
+
+
+def _q_error(fitted: moto.Quadratic, ref) -> float:
+    """Relative error of the parts of Q the update uses: Q_aa, Q_as (rows of H for a) and q_a."""
+    H, g = ref
+    got = np.concatenate([fitted.H[2:].ravel(), fitted.g[2:]])
+    want = np.concatenate([H[2:].ravel(), g[2:]])
+    return float(np.linalg.norm(got - want) / np.linalg.norm(want))
+
+
+def _random_policy(T: int, seed: int = 1) -> moto.LinearGaussianPolicy:
+    rng = np.random.default_rng(seed)
+    return moto.LinearGaussianPolicy(rng.normal(size=(T, 1, 2)) * 0.5, rng.normal(size=(T, 1)) * 0.3,
+                                     np.tile(0.5 * np.eye(1), (T, 1, 1)))
+
+
+def test_fitted_q_of_a_given_policy_matches_the_analytic_one():
+    T = 10
+    task = moto.Task.from_problem(lq_problem(T), 0.04 * np.eye(2))
+    pol = _random_policy(T)
+    ref = analytic_q(pol, T)
+    # dynamic programming: targets r + V(s') are exactly quadratic here → exact up to the ridge
+    algo = moto.MOTO(task, rollouts_per_iter=60, seed=0, policy=pol, reuse_iterations=1)
+    algo.collect()
+    assert max(_q_error(q, r) for q, r in zip(algo.fit_q_functions(), ref)) < 1e-3
+    # Monte-Carlo targets carry the sampling noise of future actions: the error shrinks with M
+    errs = []
+    for M in (100, 3000):
+        algo = moto.MOTO(task, rollouts_per_iter=M, seed=0, policy=pol, reuse_iterations=1, dynamic_programming=False)
+        algo.collect()
+        errs.append(np.mean([_q_error(q, r) for q, r in zip(algo.fit_q_functions(), ref)]))
+    assert errs[1] < 0.3 * errs[0] and errs[1] < 0.2, errs  # ~1/√M: √(3000/100) ≈ 5.5
+
+
+def test_dual_gradient_matches_finite_differences():
+    rng = np.random.default_rng(3)
+    for beta in (None, 0.5):
+        G = rng.normal(size=(2, 2))
+        d = moto.DualProblem(rng.normal(size=3), np.eye(3) * 0.2, rng.normal(size=(2, 3)), rng.normal(size=2),
+                             G @ G.T + 0.5 * np.eye(2), -(np.eye(2) * 2 + 0.1 * G @ G.T), rng.normal(size=(2, 3)),
+                             rng.normal(size=2), 0.1, beta)
+        for eta, omega in ((0.3, 0.0), (1.7, 0.4), (8.0, 2.0)):
+            omega = 0.0 if beta is None else omega
+            h = 1e-6
+            fd_eta = (d.value(eta + h, omega) - d.value(eta - h, omega)) / (2 * h)
+            g = d.gradient(eta, omega)
+            assert g[0] == pytest.approx(fd_eta, rel=1e-6, abs=1e-8)
+            if beta is not None:
+                fd_omega = (d.value(eta, omega + h) - d.value(eta, omega - h)) / (2 * h)
+                assert g[1] == pytest.approx(fd_omega, rel=1e-6, abs=1e-8)
+
+
+def test_update_meets_the_kl_and_entropy_bounds():
+    T = 10
+    task = moto.Task.from_problem(lq_problem(T), 0.04 * np.eye(2))
+    eps = 0.05
+    active = {"kl": 0, "entropy": 0}
+    for beta0 in (0.3, 0.005):  # large β₀: the KL bound binds; small β₀: the entropy bound binds too
+        algo = moto.MOTO(task, rollouts_per_iter=30, kl_bound=eps, entropy_reduction=beta0, seed=0, init_std=1.0)
+        for _ in range(6):
+            old = algo.policy
+            algo.iterate()
+            new = algo.policy
+            for t, rec in enumerate(algo.last_update):
+                mu, cov = rec["rho"]
+                kl = moto.gaussian_kl(mu, cov, (new.K[t], new.k[t], new.Sigma[t]), (old.K[t], old.k[t], old.Sigma[t]))
+                assert kl <= eps * (1 + 1e-6)
+                assert new.entropy(t) >= old.entropy(t) - beta0 - 1e-6
+                if rec["eta"] > 1e-6:  # KL multiplier away from zero ⇒ the bound is active ⇒ equality
+                    assert kl == pytest.approx(eps, rel=1e-6)
+                    active["kl"] += 1
+                if rec["omega"] > 0:
+                    assert new.entropy(t) == pytest.approx(old.entropy(t) - beta0, abs=1e-6)
+                    active["entropy"] += 1
+                assert np.all(np.linalg.eigvalsh(new.Sigma[t]) > 0)
+    assert active["kl"] > 0 and active["entropy"] > 0, active
+
+
+def test_moto_converges_to_the_lqr_gains():
+    T = 20
+    problem = lq_problem(T)
+    task = moto.Task.from_problem(problem, 0.01 * np.eye(2))
+    Ks, P0 = lqr_gains(T)
+    algo = moto.MOTO(task, rollouts_per_iter=20, kl_bound=0.1, entropy_reduction=0.05, seed=0, init_std=1.0)
+    for _ in range(30):
+        info = algo.iterate()
+    assert info["rollouts"] == 600 and info["fallbacks"] == 0
+    err = max(np.linalg.norm(algo.policy.K[t] + Ks[t]) / np.linalg.norm(Ks[t]) for t in range(T))
+    assert err < 0.03, err
+    assert np.max(np.abs(algo.policy.k)) < 0.05
+    ev = algo.evaluate(50)
+    x0s = ev["states"][:, 0]
+    optimal = 0.5 * np.einsum("ni,ij,nj->n", x0s, P0, x0s)
+    assert np.mean(ev["costs"]) == pytest.approx(np.mean(optimal), rel=0.01)
+
+
+def test_gps_baseline_converges_to_the_lqr_gains():
+    T = 20
+    task = moto.Task.from_problem(lq_problem(T), 0.01 * np.eye(2))
+    Ks, _ = lqr_gains(T)
+    gps = moto.GPS(task, rollouts_per_iter=10, kl_bound=0.5, seed=0, init_std=1.0)
+    for _ in range(10):
+        info = gps.iterate()
+        assert info["trajectory_kl"] <= 0.5 * T * (1 + 1e-9)
+    err = max(np.linalg.norm(gps.policy.K[t] + Ks[t]) / np.linalg.norm(Ks[t]) for t in range(T))
+    assert err < 0.05, err
+
+
+def test_importance_weights_are_uniform_on_policy_and_not_otherwise():
+    T = 10
+    task = moto.Task.from_problem(lq_problem(T), 0.04 * np.eye(2))
+    on = moto.MOTO(task, rollouts_per_iter=20, seed=0, reuse_iterations=1, time_window=0)
+    on.collect()
+    for t in range(T):
+        np.testing.assert_array_equal(on.importance_weights(t), np.ones(20))
+    # pooled over 3 iterations and neighbouring steps: genuinely re-weighted, mean 1
+    pooled = moto.MOTO(task, rollouts_per_iter=20, seed=0, reuse_iterations=3, time_window=2)
+    for _ in range(3):
+        pooled.iterate()
+    w = pooled.importance_weights(5)
+    assert w.size == 20 * 3 * 5 and w.mean() == pytest.approx(1.0) and w.std() > 0.1
+    # the policy-independent part: p = q gives weights 1
+    lp = np.random.default_rng(0).normal(size=7)
+    np.testing.assert_allclose(moto.importance_weights(lp, lp), np.ones(7))
+
+
+def test_plain_python_step_function_gives_the_same_rollouts():
+    T = 10
+    problem = lq_problem(T)
+    a = moto.Task.from_problem(problem, 0.04 * np.eye(2))
+    run, term = problem.running_models[0], problem.terminal_model
+    b = moto.Task.from_function(lambda x, u: run.calc(x, u), problem.x0, 0.04 * np.eye(2), T, 1,
+                                final_cost=lambda x: term.calc(x)[1])
+    pol = _random_policy(T)
+    ra, rb = (task.rollout(pol, 5, np.random.default_rng(4)) for task in (a, b))
+    np.testing.assert_allclose(ra.X, rb.X, rtol=1e-12)
+    np.testing.assert_allclose(ra.C, rb.C, rtol=1e-12)
+
+
+def test_bad_input_is_refused():
+    T = 5
+    task = moto.Task.from_problem(lq_problem(T), 0.04 * np.eye(2))
+    with pytest.raises(ValueError, match="kl_bound"):
+        moto.MOTO(task, kl_bound=0.0)
+    with pytest.raises(ValueError, match="entropy_reduction"):
+        moto.MOTO(task, entropy_reduction=-0.1)
+    with pytest.raises(ValueError, match="rollouts_per_iter"):
+        moto.MOTO(task, rollouts_per_iter=0)
+    with pytest.raises(ValueError, match="X_next of shape"):
+        moto.Task(lambda t, X, U: (X[:, :1], X[:, 0]), [0.0, 0.0], np.eye(2), T, 1)
+    with pytest.raises(ValueError, match="costs of shape"):
+        moto.Task(lambda t, X, U: (X, X), [0.0, 0.0], np.eye(2), T, 1)
+    with pytest.raises(ValueError, match="non-finite"):
+        moto.Task(lambda t, X, U: (X * np.nan, X[:, 0]), [0.0, 0.0], np.eye(2), T, 1)
+    with pytest.raises(ValueError, match="x0_cov"):
+        moto.Task(lambda t, X, U: (X, X[:, 0]), [0.0, 0.0], -np.eye(2), T, 1)
+    with pytest.raises(ValueError, match="Sigma"):
+        moto.LinearGaussianPolicy(np.zeros((T, 1, 2)), np.zeros((T, 1)), np.zeros((T, 1, 1)))
+
+
+def test_diverged_rollouts_are_reported_and_excluded(caplog):
+    T = 10
+
+    def step(t, X, U):  # a system that blows up when the state leaves |x₀| < 1.5
+        Xn = X @ A.T + U @ B.T
+        Xn[np.abs(Xn[:, 0]) > 1.5] = np.nan
+        return Xn, 0.5 * np.einsum("ni,ij,nj->n", X, Q, X) + 0.5 * R[0, 0] * U[:, 0] ** 2
+
+    task = moto.Task(step, [1.0, 0.0], 0.04 * np.eye(2), T, 1, stages=[0] * T)
+    algo = moto.MOTO(task, rollouts_per_iter=20, seed=0, init_std=3.0)
+    info = algo.iterate()
+    assert info["diverged"] > 0 and "diverged" in caplog.text
+    assert np.isfinite(info["mean_cost"]) and np.all(np.isfinite(algo.policy.K)) and np.all(np.isfinite(algo.policy.k))
+    ro = algo.memory[-1][0]
+    assert np.all(np.isnan(ro.C[ro.diverged, -1])) and np.all(np.isfinite(ro.C[ro.valid]))
+
+
+def test_swingup_tasks_and_soft_joint_limits():
+    su = moto.double_link_swingup(10.0)
+    assert su.task.nx == 4 and su.task.nu == 2 and su.task.T == 100
+    up = np.array([[np.pi, 0.0, 0.0, 0.0], [np.pi + 0.2, -0.25, 0.5, -0.5], [0.0, 0.0, 0.0, 0.0]])
+    np.testing.assert_array_equal(su.success(up), [True, True, False])
+    quad = moto.quad_link_swingup()
+    dyn = quad.dynamics
+    assert dyn.limited_joints == (1, 2, 3)
+    ref = models.NLinkPendulumDynamics(4, torque_limits=[25.0] * 4)
+    x = np.array([0.3, 2.5, -0.2, 0.1, 0.5, 1.0, 0.0, 0.0])  # joint 1 beyond 2π/3
+    u = np.array([1.0, 5.0, 2.0, -3.0])
+    push = -50.0 * (2.5 - 2 * np.pi / 3) - 5.0 * 1.0
+    f = lambda d, uu: np.asarray(d.xdot(x, uu)).ravel()  # noqa: E731
+    np.testing.assert_allclose(f(dyn, u), f(ref, np.array([1.0, push, 2.0, -3.0])), rtol=1e-12)
+    x[1] = 1.0  # inside the limit: the command passes through
+    np.testing.assert_allclose(f(dyn, u), f(ref, u), rtol=1e-12)
