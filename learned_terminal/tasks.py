@@ -27,6 +27,8 @@ class DPVPTask:
     sampler: Callable[[np.random.Generator, int], np.ndarray]
     default_warm_start: Callable | None = None
     loop_defaults: dict = field(default_factory=dict)
+    #: constant controls whose rollouts warm-start :meth:`reference_values` (best one kept)
+    reference_controls: tuple = ()
 
     def make_problem(self, x0: np.ndarray, terminal: ocp.ActionModelAbstract | None) -> ocp.ShootingProblem:
         state = self.default_terminal.state
@@ -35,6 +37,24 @@ class DPVPTask:
     def reference_problem(self, x0: np.ndarray, T: int) -> ocp.ShootingProblem:
         """Running cost over ``T`` nodes with the task's own terminal model."""
         return ocp.ShootingProblem(x0, self.running(T), self.default_terminal)
+
+    def reference_values(self, X: np.ndarray, T: int, maxiter: int = 500) -> np.ndarray:
+        """``V(x, T)`` (M,) by FDDP on :meth:`reference_problem` from each row of ``X`` — one
+        solver, ``x0`` reassigned; the best over the ``reference_controls`` warm starts."""
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        problem = self.reference_problem(X[0], T)
+        solver = ocp.SolverFDDP(problem)
+        inits = [np.asarray(u, dtype=float) for u in self.reference_controls] or [np.zeros(problem.nu)]
+        out = []
+        for x0 in X:
+            problem.x0 = x0
+            costs = []
+            for u in inits:
+                us = [u] * T
+                res = solver.solve(problem.rollout(us), us, maxiter=maxiter, is_feasible=True)
+                costs.append(res.cost if res.status in (ocp.SolverStatus.CONVERGED, ocp.SolverStatus.MAX_ITER) else np.inf)
+            out.append(min(costs))
+        return np.array(out)
 
     def sample_x0(self, rng: np.random.Generator, n: int) -> np.ndarray:
         return self.sampler(rng, n)
@@ -54,8 +74,10 @@ def unicycle_task(horizon: int = 30, dt: float = 0.1) -> DPVPTask:
     """Unicycle (Crocoddyl's ``ActionModelUnicycle`` costs), ``x0 ∈ [−2, 2]² × [−π/2, π/2]``."""
     run = models.unicycle(dt=dt)
     x = ocp.StateVector(3)
+    # zero controls are a stationary point when the target lies straight sideways (no sliding):
+    # reference values start from turning either way
     return DPVPTask("unicycle", horizon, lambda T: [run] * T, zero_terminal(x), _box([-2, -2, -np.pi / 2], [2, 2, np.pi / 2]),
-                    loop_defaults={"samples_per_iter": 200})
+                    loop_defaults={"samples_per_iter": 200}, reference_controls=((0.0, 0.3), (0.0, -0.3)))
 
 
 def pendulum_task(horizon: int = 50, dt: float = 0.05) -> DPVPTask:

@@ -14,13 +14,13 @@ from .nlink_pendulum import NLinkPendulumDynamics, nlink_swingup_problem
 from .pendulum import PendulumDynamics, pendulum_problem
 from .residuals import ControlGravity, FramePlacement, FrameRotation, FrameTranslation, FrameVelocity
 from .robot import Robot, from_urdf, load
-from .viewer import Viewer
+from .viewer import PendulumViewer, Viewer
 from .state import StateMultibody
 from .unicycle import unicycle
 
 __all__ = [
     "PANDA_ARMATURE", "PANDA_LOCKED", "CartPoleDynamics", "ControlGravity", "FramePlacement", "FrameRotation",
     "FrameTranslation", "FrameVelocity", "FreeFwdDynamics", "LQRData", "NLinkPendulumDynamics", "PendulumDynamics",
-    "Robot", "StateMultibody", "Viewer", "cartpole_problem", "from_urdf", "gravity_compensation", "load", "lqr", "lqr_data",
+    "PendulumViewer", "Robot", "StateMultibody", "Viewer", "cartpole_problem", "from_urdf", "gravity_compensation", "load", "lqr", "lqr_data",
     "nlink_swingup_problem", "pendulum_problem", "random_lqr", "reaching_costs", "reaching_problem", "unicycle",
 ]

@@ -1,4 +1,5 @@
-"""Watch multibody motions in the browser: meshcat through Pinocchio's MeshcatVisualizer."""
+"""Watch motions in the browser: robots through Pinocchio's MeshcatVisualizer, the planar n-link
+pendulum as meshcat cylinders. Both run crocas' loopback-only meshcat server."""
 
 from __future__ import annotations
 
@@ -11,27 +12,17 @@ from typing import Sequence
 
 import numpy as np
 
+from .nlink_pendulum import NLinkPendulumDynamics
 from .robot import Robot
 
 
-class Viewer:
-    """A meshcat scene showing ``robot``; the server listens on 127.0.0.1 only.
+class MeshcatScene:
+    """A meshcat server on 127.0.0.1 (a child process) and a connected ``meshcat.Visualizer``
+    (``self.meshcat``); ``url`` is the page to open. Subclasses draw and ``display`` states."""
 
-    >>> viewer = Viewer(robot)          # doctest: +SKIP
-    >>> print(viewer.url)               # open it in a browser
-    >>> viewer.play(result.xs, dt=0.03)
-    >>> viewer.close()
-    """
-
-    def __init__(self, robot: Robot, timeout: float = 20.0):
+    def _start(self, timeout: float) -> None:
         import meshcat
-        from pinocchio.visualize import MeshcatVisualizer
 
-        if not isinstance(robot, Robot):
-            raise ValueError(f"robot: expected a crocas.models.Robot, got {type(robot).__name__}")
-        if robot.visual_model is None:
-            raise ValueError(f"robot: {robot.name!r} has no visual model (meshes) to show")
-        self.robot = robot
         self._proc = subprocess.Popen(
             [sys.executable, "-u", "-m", "crocas.models.meshcat_server"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
@@ -49,17 +40,12 @@ class Viewer:
         self.zmq_url, self.url = urls["zmq_url"], urls["web_url"]
         with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL itself
             self.meshcat = meshcat.Visualizer(zmq_url=self.zmq_url)
-        self._viz = MeshcatVisualizer(robot.model, robot.collision_model, robot.visual_model)
-        self._viz.initViewer(viewer=self.meshcat, open=False)
-        self._viz.loadViewerModel(rootNodeName=robot.name)
-        self.display(robot.q0)
 
-    def display(self, q: np.ndarray) -> None:
-        """Show configuration ``q`` (nq,)."""
-        self._viz.display(np.asarray(q, dtype=float)[: self.robot.nq])
+    def display(self, x: np.ndarray) -> None:
+        raise NotImplementedError
 
     def play(self, xs: Sequence[np.ndarray] | np.ndarray, dt: float, speed: float = 1.0) -> None:
-        """Animate the states ``xs`` (their first nq entries) at ``speed`` × real time."""
+        """Animate the states ``xs`` at ``speed`` × real time."""
         for x in np.asarray(xs, dtype=float):
             t0 = time.perf_counter()
             self.display(x)
@@ -74,8 +60,71 @@ class Viewer:
             if stream:
                 stream.close()
 
-    def __enter__(self) -> "Viewer":
+    def __enter__(self):
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+class Viewer(MeshcatScene):
+    """A meshcat scene showing ``robot``; the server listens on 127.0.0.1 only.
+
+    >>> viewer = Viewer(robot)          # doctest: +SKIP
+    >>> print(viewer.url)               # open it in a browser
+    >>> viewer.play(result.xs, dt=0.03)
+    >>> viewer.close()
+    """
+
+    def __init__(self, robot: Robot, timeout: float = 20.0):
+        from pinocchio.visualize import MeshcatVisualizer
+
+        if not isinstance(robot, Robot):
+            raise ValueError(f"robot: expected a crocas.models.Robot, got {type(robot).__name__}")
+        if robot.visual_model is None:
+            raise ValueError(f"robot: {robot.name!r} has no visual model (meshes) to show")
+        self.robot = robot
+        self._start(timeout)
+        self._viz = MeshcatVisualizer(robot.model, robot.collision_model, robot.visual_model)
+        self._viz.initViewer(viewer=self.meshcat, open=False)
+        self._viz.loadViewerModel(rootNodeName=robot.name)
+        self.display(robot.q0)
+
+    def display(self, q: np.ndarray) -> None:
+        """Show configuration ``q`` (nq,)."""
+        self._viz.display(np.asarray(q, dtype=float)[: self.robot.nq])
+
+
+class PendulumViewer(MeshcatScene):
+    """The planar n-link pendulum of :class:`NLinkPendulumDynamics` in meshcat: one cylinder per
+    link in the x–z plane, spheres at the joints; ``display(x)`` takes the state ``(q, q̇)``."""
+
+    def __init__(self, dynamics: NLinkPendulumDynamics, timeout: float = 20.0, radius: float = 0.04):
+        import meshcat.geometry as g
+
+        if not isinstance(dynamics, NLinkPendulumDynamics):
+            raise ValueError(f"dynamics: expected a crocas.models.NLinkPendulumDynamics, got {type(dynamics).__name__}")
+        self.dynamics = dynamics
+        self._start(timeout)
+        colours = [0x3060C0, 0xC04030, 0x30A050, 0xD0A020, 0x8040B0, 0x40A0A0]
+        for i, length in enumerate(dynamics.lengths):
+            self.meshcat[f"pendulum/link{i}"].set_object(
+                g.Cylinder(float(length), radius), g.MeshLambertMaterial(color=colours[i % len(colours)]))
+            self.meshcat[f"pendulum/joint{i}"].set_object(g.Sphere(1.6 * radius), g.MeshLambertMaterial(color=0x333333))
+        self.display(np.zeros(2 * dynamics.n))
+
+    def display(self, x: np.ndarray) -> None:
+        """Show the configuration ``q = x[:n]``."""
+        import meshcat.transformations as tf
+
+        n = self.dynamics.n
+        q = np.asarray(x, dtype=float)[:n]
+        pts = self.dynamics.tip_positions(q)  # (n+1, 2) in the plane: (horizontal, vertical)
+        phi = np.cumsum(q)
+        for i in range(n):
+            mid = 0.5 * (pts[i] + pts[i + 1])
+            # meshcat's cylinder axis is y; rotate it about x into the link direction in the x–z plane
+            T = tf.translation_matrix([mid[0], 0.0, mid[1]]) @ tf.rotation_matrix(-phi[i], [0, 1, 0]) @ \
+                tf.rotation_matrix(np.pi / 2, [1, 0, 0])
+            self.meshcat[f"pendulum/link{i}"].set_transform(T)
+            self.meshcat[f"pendulum/joint{i}"].set_transform(tf.translation_matrix([pts[i][0], 0.0, pts[i][1]]))

@@ -135,7 +135,7 @@ def solve_dual(d: DualProblem, tol: float = 1e-9, start: tuple[float, float] | N
     p0 = np.array([np.log(eta0 - d.eta_min), omega0 if use_omega else 0.0])
     bounds = [(-40.0, 40.0), (0.0, 1e8 if use_omega else 0.0)]
     res = optimize.minimize(fun, p0, jac=True, method="L-BFGS-B", bounds=bounds,
-                            options={"maxiter": 2000, "ftol": 1e-15, "gtol": 1e-12})
+                            options={"maxiter": 200, "ftol": 1e-13, "gtol": 1e-10})  # the polish makes it exact
     eta, omega = unpack(res.x)
     eta, omega = _polish(d, eta, omega, tol)
     return _safe(d, eta, omega, tol)

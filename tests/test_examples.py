@@ -45,3 +45,27 @@ def test_example_runs_and_plots(tmp_path, capsys, name, args, png, target):
         error = float(out.split("error ")[1].split(" m")[0])
         assert error < 1e-3
     assert (tmp_path / png).stat().st_size > 10_000
+
+
+def test_moto_swingup_example_runs_and_plots(tmp_path):
+    res = load("moto_swingup").main(["--rollouts", "40", "--M", "10", "--eval-every", "20", "--no-viewer",
+                                     "--out", str(tmp_path)])
+    assert [c[0] for c in res["curve"]] == [10, 30, 40] and np.all(np.isfinite(res["final_costs"]))
+    assert res["ddp_cost"] < min(c[1] for c in res["curve"])  # the optimum is below what 40 rollouts learn
+    assert (tmp_path / "moto_double_link_10.png").stat().st_size > 10_000
+
+
+def test_dpvp_unicycle_example_learns_a_longer_horizon_value(tmp_path):
+    res = load("dpvp_unicycle").main(["--iterations", "2", "--T", "3", "--samples", "120", "--grid", "5",
+                                      "--out", str(tmp_path)])
+    assert res["result"].converged
+    assert res["error_learned"] < res["error_T"]  # V² ≈ V(x, 6) is closer to V(x, 1000) than V(x, 3)
+    assert (tmp_path / "dpvp_unicycle.png").stat().st_size > 10_000
+
+
+def test_dpvp_arm_example_runs(tmp_path, capsys):
+    res = load("dpvp_arm").main(["--iterations", "1", "--samples", "8", "--starts", "2", "--T", "30", "--no-viewer",
+                                 "--out", str(tmp_path)])
+    assert len(res["history"]) == 1 and len(res["rows"]) == 2
+    assert all(r[4].converged for r in res["rows"])
+    assert "mean iterations" in capsys.readouterr().out

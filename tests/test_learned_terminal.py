@@ -112,16 +112,6 @@ def test_sobolev_training_recovers_a_known_quadratic_value():
     assert np.linalg.norm(g0 - dVt) / np.linalg.norm(dVt) > rel_g
 
 
-def _long_horizon_values(task, X, T=1000):
-    vals = []
-    for x0 in X:
-        solver = ocp.SolverFDDP(task.reference_problem(x0, T))
-        res = solver.solve(maxiter=500)
-        assert res.status == ocp.SolverStatus.CONVERGED
-        vals.append(res.cost)
-    return np.array(vals)
-
-
 SMALL = dict(samples_per_iter=120, n_validation=24, workers=2, progress=False,
              value_net={"hidden": (32, 32, 32)}, state_net={"hidden": (32,) * 6}, control_net={"hidden": (32,) * 6},
              value_training=lt.TrainOptions(epochs=1500, lr=3e-3, patience=200),
@@ -132,10 +122,10 @@ def test_two_dpvp_iterations_reduce_the_value_error_and_resume_exactly(tmp_path)
     task = lt.unicycle_task(horizon=3)
     loop = task.loop(tmp_path / "a", **SMALL)
     X = loop.validation_x0
-    V_long = _long_horizon_values(task, X)
+    V_long = task.reference_values(X, 1000)
     loop.run(1)
     err1 = np.mean(np.abs(loop.value(X) - V_long)) / np.mean(V_long)
-    V1_short = _long_horizon_values(task, X, T=3)
+    V1_short = task.reference_values(X, 3)
     history = loop.run(2)
     err2 = np.mean(np.abs(loop.value(X) - V_long)) / np.mean(V_long)
     assert [h["iteration"] for h in history] == [1, 2]

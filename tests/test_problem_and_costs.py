@@ -109,3 +109,21 @@ def test_classical_models_swing_up(factory):
     res = ocp.SolverFDDP(p).solve(p.rollout(us), us, maxiter=400, is_feasible=True)
     assert res.converged
     assert np.abs(res.xs[-1] - target).max() < 0.05
+
+
+def test_assigning_x0_is_seen_by_ddp_solvers_and_refused_by_ipopt():
+    run, term = models.unicycle(), models.unicycle(terminal=True)
+    problem = ocp.ShootingProblem([1.0, 1.0, 0.5], [run] * 20, term)
+    solver = ocp.SolverFDDP(problem)
+    ipopt = ocp.SolverIpopt(problem)
+    solver.solve(maxiter=200)
+    problem.x0 = [0.3, -1.0, 0.2]
+    reused = solver.solve(maxiter=200)
+    fresh = ocp.SolverFDDP(ocp.ShootingProblem([0.3, -1.0, 0.2], [run] * 20, term)).solve(maxiter=200)
+    assert reused.iterations == fresh.iterations
+    np.testing.assert_allclose(reused.xs, fresh.xs, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(reused.xs[0], [0.3, -1.0, 0.2])
+    with pytest.raises(ValueError, match="x0"):
+        problem.x0 = [1.0, 2.0]
+    with pytest.raises(ValueError, match="problem.x0"):
+        ipopt.solve()

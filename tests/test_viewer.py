@@ -74,3 +74,35 @@ def test_viewer_servers_listen_on_loopback_only():
         listening = [r[1] for r in rows if r[3] == "0A"]  # state LISTEN
         mine = [a for a in listening if int(a.split(":")[1], 16) == port]
         assert mine and all(a.split(":")[0] == "0100007F" for a in mine)  # 127.0.0.1
+
+
+def test_pendulum_viewer_draws_every_link_where_the_kinematics_put_it():
+    dyn = models.NLinkPendulumDynamics(3, lengths=[1.0, 0.8, 0.6])
+    with models.PendulumViewer(dyn) as viewer:
+        drv = chrome()
+        try:
+            drv.get(viewer.url)
+            meshes = None
+            for _ in range(80):
+                meshes = drv.execute_script(SCENE_JS)
+                if meshes and len(set(meshes)) >= 6:
+                    break
+                time.sleep(0.25)
+            assert {f"link{i}" for i in range(3)} | {f"joint{i}" for i in range(3)} <= set(meshes or [])
+            q = np.array([np.pi / 2, -0.3, 0.4])
+            viewer.display(np.concatenate([q, np.zeros(3)]))
+            tip = dyn.tip_positions(q)
+            js = ("let p = null; viewer.scene.traverse(o => { if (o.name === 'joint2') { const v = new o.position.constructor();"
+                  " o.getWorldPosition(v); p = [v.x, v.y, v.z]; } }); return p;")
+            pos = None
+            for _ in range(40):
+                pos = drv.execute_script(js)
+                if pos and abs(pos[0] - tip[2][0]) < 1e-3:
+                    break
+                time.sleep(0.25)
+            # the viewer maps the pendulum plane (horizontal, vertical) to meshcat's (x, z); three.js is
+            # y-up (meshcat rotates its z-up world), so in the browser that is (x, y) with z = 0
+            assert pos is not None
+            np.testing.assert_allclose(pos, [tip[2][0], tip[2][1], 0.0], atol=1e-3)
+        finally:
+            drv.quit()

@@ -1,0 +1,187 @@
+"""MOTO vs the GPS baseline on the double-link (and quad-link) swing-up, with the paper's ablations.
+
+For every (task, method, M, seed) run: learn until ``--rollouts`` learning rollouts; every
+``--eval-every`` rollouts evaluate the policy's mean on ``--eval`` episodes (fixed evaluation
+stream): mean cost and *success* (all episodes end within 0.3 rad of upright, |q̇| < 1 rad/s).
+The reference is the DDP optimum of the same OCP (FDDP, best of several random warm starts, from
+the mean initial state). Ablations on the double link with M = 20: −EC (no entropy constraint),
+−IS (no importance sampling: only the current samples of step t), −DP (Monte-Carlo Q targets).
+
+Each finished run is saved in ``--runs`` (JSON) and skipped when the script is re-run, so an
+interrupted benchmark resumes. Runs go to a process pool (``--workers``).
+
+Run:  python benchmarks/moto_swingup.py [--seeds 5] [--rollouts 1000] [--quad] [--ablations] [--extra-seeds 3]
+Writes moto_swingup.json and moto_swingup.png and prints a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from crocas import moto, ocp
+
+RESULTS = Path(__file__).resolve().parent / "results"
+TASKS = {"double": lambda: moto.double_link_swingup(10.0), "quad": lambda: moto.quad_link_swingup(25.0)}
+VARIANTS = {"MOTO": {}, "MOTO -EC": {"entropy_constraint": False}, "MOTO -IS": {"importance_sampling": False},
+            "MOTO -DP": {"dynamic_programming": False}}
+
+
+def ddp_reference(su: moto.SwingUp, starts: int = 8, seed: int = 0) -> dict:
+    """Best FDDP solution over random-control warm starts (the OCP is non-convex)."""
+    p = su.problem
+    rng = np.random.default_rng(seed)
+    best = None
+    for i in range(starts):
+        us = [rng.normal(0.0, su.init_std / 2, p.nu) for _ in range(p.T)]
+        res = ocp.SolverFDDP(p).solve(p.rollout(us), us, maxiter=1000, is_feasible=True)
+        if res.status == ocp.SolverStatus.CONVERGED or res.status == ocp.SolverStatus.MAX_ITER:
+            ok = bool(su.success(res.xs[-1:])[0])
+            if best is None or res.cost < best["cost"]:
+                best = {"cost": float(res.cost), "success": ok, "iterations": res.iterations, "start": i}
+    return best
+
+
+def one_run(spec: dict) -> dict:
+    su = TASKS[spec["task"]]()
+    M, seed = spec["M"], spec["seed"]
+    if spec["method"] == "GPS":
+        algo = moto.GPS(su.task, rollouts_per_iter=M, kl_bound=spec["kl"], seed=seed, init_std=su.init_std)
+    else:
+        algo = moto.MOTO(su.task, rollouts_per_iter=M, kl_bound=spec["kl"], entropy_reduction=spec["beta0"], seed=seed,
+                         init_std=su.init_std, **VARIANTS[spec["method"]])
+    curve, t0, next_eval = [], time.perf_counter(), 0
+    while algo.rollouts < spec["rollouts"]:
+        info = algo.iterate()
+        if algo.rollouts >= next_eval or algo.rollouts >= spec["rollouts"]:
+            ev = algo.evaluate(spec["eval"], seed=12345)
+            succ = su.success(ev["final_states"])
+            curve.append({"rollouts": algo.rollouts, "mean_cost": float(np.nanmean(ev["costs"])),
+                          "success": bool(np.all(succ)), "success_fraction": float(np.mean(succ)),
+                          "sample_cost": info["mean_cost"], "diverged": info["diverged"]})
+            next_eval = algo.rollouts + spec["eval_every"]
+    return {**spec, "curve": curve, "time_s": time.perf_counter() - t0}
+
+
+def run_key(spec: dict) -> str:
+    return f"{spec['task']}_{spec['method'].replace(' ', '')}_M{spec['M']}_s{spec['seed']}"
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--M", type=int, nargs="+", default=[10, 20])
+    parser.add_argument("--rollouts", type=int, default=1000)
+    parser.add_argument("--eval", type=int, default=10)
+    parser.add_argument("--eval-every", type=int, default=100)
+    parser.add_argument("--kl", type=float, default=0.1)
+    parser.add_argument("--beta0", type=float, default=0.1)
+    parser.add_argument("--gps-kl", type=float, default=0.1)
+    parser.add_argument("--quad", action="store_true", help="also the quad-link (M = 20)")
+    parser.add_argument("--ablations", action="store_true", help="−EC, −IS, −DP on the double link, M = 20")
+    parser.add_argument("--extra-seeds", type=int, default=3, help="seeds of the quad-link runs and the ablations")
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--runs", type=Path, default=RESULTS / "moto_runs")
+    parser.add_argument("--out", type=Path, default=RESULTS)
+    args = parser.parse_args(argv)
+    args.runs.mkdir(parents=True, exist_ok=True)
+    args.out.mkdir(parents=True, exist_ok=True)
+
+    base = {"rollouts": args.rollouts, "eval": args.eval, "eval_every": args.eval_every, "beta0": args.beta0}
+    specs = []
+    for task, Ms, seeds in [("double", args.M, args.seeds)] + ([("quad", [20], args.extra_seeds)] if args.quad else []):
+        for M in Ms:
+            for seed in range(seeds):
+                specs.append({**base, "task": task, "method": "MOTO", "M": M, "seed": seed, "kl": args.kl})
+                specs.append({**base, "task": task, "method": "GPS", "M": M, "seed": seed, "kl": args.gps_kl})
+    if args.ablations:
+        for method in ("MOTO -EC", "MOTO -IS", "MOTO -DP"):
+            for seed in range(args.extra_seeds):
+                specs.append({**base, "task": "double", "method": method, "M": 20, "seed": seed, "kl": args.kl})
+    todo = [s for s in specs if not (args.runs / f"{run_key(s)}.json").exists()]
+    with mp.get_context("fork").Pool(args.workers) as pool:
+        for res in tqdm(pool.imap_unordered(one_run, todo), total=len(todo), desc="runs"):
+            (args.runs / f"{run_key(res)}.json").write_text(json.dumps(res))
+    runs = [json.loads((args.runs / f"{run_key(s)}.json").read_text()) for s in specs]
+
+    refs = {task: ddp_reference(TASKS[task]()) for task in {s["task"] for s in specs}}
+    summary = {}
+    for r in runs:
+        key = f"{r['task']} {r['method']} M={r['M']}"
+        summary.setdefault(key, {"runs": []})["runs"].append(r)
+    table = {}
+    for key, entry in summary.items():
+        rs = entry["runs"]
+        first = [next((c["rollouts"] for c in r["curve"] if c["success"]), None) for r in rs]
+        final = [r["curve"][-1]["mean_cost"] for r in rs]
+        ref = refs[rs[0]["task"]]["cost"]
+        table[key] = {"seeds": len(rs), "final_cost_median": float(np.median(final)),
+                      "final_cost_over_ddp_median": float(np.median(final) / ref),
+                      "final_success_rate": float(np.mean([r["curve"][-1]["success"] for r in rs])),
+                      "first_success_rollouts": first,
+                      "median_first_success": float(np.median([f for f in first if f is not None])) if any(
+                          f is not None for f in first) else None,
+                      "time_s_median": float(np.median([r["time_s"] for r in rs]))}
+    report = {"benchmark": "moto_swingup", "settings": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
+              "ddp_reference": refs, "summary": table,
+              "curves": {k: [r["curve"] for r in v["runs"]] for k, v in summary.items()}}
+    (args.out / "moto_swingup.json").write_text(json.dumps(report, indent=1))
+    print(f"\nswing-up, {args.rollouts} learning rollouts per run, evaluation on {args.eval} noise-free episodes")
+    print("DDP optimum: " + ", ".join(f"{t}: {r['cost']:.4f} (success {r['success']})" for t, r in refs.items()))
+    print(f"{'task method M':<26}{'seeds':>6}{'final cost':>12}{'/DDP':>9}{'success':>9}{'1st success (median)':>22}")
+    for key, s in table.items():
+        fs = "never" if s["median_first_success"] is None else f"{s['median_first_success']:.0f}"
+        print(f"{key:<26}{s['seeds']:>6}{s['final_cost_median']:>12.4f}{s['final_cost_over_ddp_median']:>9.1f}"
+              f"{100 * s['final_success_rate']:>8.0f}%{fs:>22}")
+    _plot(args.out / "moto_swingup.png", summary, refs)
+
+
+def _plot(path: Path, summary: dict, refs: dict) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = [("double", "double link: MOTO vs GPS"), ("double_abl", "double link M=20: ablations"), ("quad", "quad link")]
+    fig, ax = plt.subplots(2, 3, figsize=(16, 8))
+    for col, (name, title) in enumerate(panels):
+        for key, entry in summary.items():
+            task, method = key.split()[0], " ".join(key.split()[1:-1])
+            if name == "double" and not (task == "double" and method in ("MOTO", "GPS")):
+                continue
+            if name == "double_abl" and not (task == "double" and method.startswith("MOTO") and key.endswith("M=20")):
+                continue
+            if name == "quad" and task != "quad":
+                continue
+            curves = entry["runs"]
+            n = min(len(r["curve"]) for r in curves)
+            x = [c["rollouts"] for c in curves[0]["curve"][:n]]
+            cost = np.array([[c["mean_cost"] for c in r["curve"][:n]] for r in curves])
+            succ = np.array([[c["success"] for c in r["curve"][:n]] for r in curves], dtype=float)
+            med = np.median(cost, axis=0)
+            line, = ax[0, col].semilogy(x, med, label=key)
+            ax[0, col].fill_between(x, np.percentile(cost, 25, axis=0), np.percentile(cost, 75, axis=0),
+                                    color=line.get_color(), alpha=0.2)
+            ax[1, col].plot(x, succ.mean(axis=0), color=line.get_color(), label=key)
+        t = "quad" if name == "quad" else "double"
+        if t in refs:
+            ax[0, col].axhline(refs[t]["cost"], color="k", ls="--", label="DDP optimum")
+        ax[0, col].set_title(title)
+        ax[0, col].set_ylabel("evaluation cost (median, IQR)")
+        ax[1, col].set_ylabel("fraction of seeds with full success")
+        ax[1, col].set_xlabel("learning rollouts")
+        ax[0, col].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
