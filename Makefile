@@ -6,7 +6,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 BRIDGE := $(VENV)/.bridge
 
-.PHONY: demo test bench browser clean
+.PHONY: demo test bench bench-learning browser clean
 
 $(STAMP): setup.cfg pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -35,6 +35,12 @@ test: $(BRIDGE) browser
 bench: $(BRIDGE)
 	MPLBACKEND=Agg $(PY) benchmarks/small_problems.py
 	MPLBACKEND=Agg $(PY) benchmarks/arm_vs_crocoddyl.py
+
+# The learning benchmarks take about an hour each on 2 cores; they checkpoint and resume.
+bench-learning: $(BRIDGE)
+	MPLBACKEND=Agg $(PY) benchmarks/dpvp_unicycle.py
+	MPLBACKEND=Agg $(PY) benchmarks/dpvp_arm.py --iterations 12
+	MPLBACKEND=Agg $(PY) benchmarks/moto_swingup.py --quad --ablations
 
 clean:
 	rm -rf $(VENV) out

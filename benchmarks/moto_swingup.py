@@ -10,7 +10,8 @@ the mean initial state). Ablations on the double link with M = 20: −EC (no ent
 Each finished run is saved in ``--runs`` (JSON) and skipped when the script is re-run, so an
 interrupted benchmark resumes. Runs go to a process pool (``--workers``).
 
-Run:  python benchmarks/moto_swingup.py [--seeds 5] [--rollouts 1000] [--quad] [--ablations] [--extra-seeds 3]
+Run:  python benchmarks/moto_swingup.py [--seeds 5] [--rollouts 1000] [--quad] [--ablations] [--extra-seeds 2]
+      [--extra-rollouts 500]
 Writes moto_swingup.json and moto_swingup.png and prints a table.
 """
 
@@ -71,7 +72,7 @@ def one_run(spec: dict) -> dict:
 
 
 def run_key(spec: dict) -> str:
-    return f"{spec['task']}_{spec['method'].replace(' ', '')}_M{spec['M']}_s{spec['seed']}"
+    return f"{spec['task']}_{spec['method'].replace(' ', '')}_M{spec['M']}_s{spec['seed']}_r{spec['rollouts']}"
 
 
 def main(argv=None):
@@ -86,7 +87,8 @@ def main(argv=None):
     parser.add_argument("--gps-kl", type=float, default=0.1)
     parser.add_argument("--quad", action="store_true", help="also the quad-link (M = 20)")
     parser.add_argument("--ablations", action="store_true", help="−EC, −IS, −DP on the double link, M = 20")
-    parser.add_argument("--extra-seeds", type=int, default=3, help="seeds of the quad-link runs and the ablations")
+    parser.add_argument("--extra-seeds", type=int, default=2, help="seeds of the quad-link runs and the ablations")
+    parser.add_argument("--extra-rollouts", type=int, default=500, help="budget of the quad-link runs and the ablations")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--runs", type=Path, default=RESULTS / "moto_runs")
     parser.add_argument("--out", type=Path, default=RESULTS)
@@ -96,15 +98,16 @@ def main(argv=None):
 
     base = {"rollouts": args.rollouts, "eval": args.eval, "eval_every": args.eval_every, "beta0": args.beta0}
     specs = []
-    for task, Ms, seeds in [("double", args.M, args.seeds)] + ([("quad", [20], args.extra_seeds)] if args.quad else []):
+    extra = {**base, "rollouts": args.extra_rollouts}
+    for task, Ms, seeds, b in [("double", args.M, args.seeds, base)] + ([("quad", [20], args.extra_seeds, extra)] if args.quad else []):
         for M in Ms:
             for seed in range(seeds):
-                specs.append({**base, "task": task, "method": "MOTO", "M": M, "seed": seed, "kl": args.kl})
-                specs.append({**base, "task": task, "method": "GPS", "M": M, "seed": seed, "kl": args.gps_kl})
-    if args.ablations:
+                specs.append({**b, "task": task, "method": "MOTO", "M": M, "seed": seed, "kl": args.kl})
+                specs.append({**b, "task": task, "method": "GPS", "M": M, "seed": seed, "kl": args.gps_kl})
+    if args.ablations:  # compared with the full MOTO M = 20 runs over the same first rollouts
         for method in ("MOTO -EC", "MOTO -IS", "MOTO -DP"):
             for seed in range(args.extra_seeds):
-                specs.append({**base, "task": "double", "method": method, "M": 20, "seed": seed, "kl": args.kl})
+                specs.append({**extra, "task": "double", "method": method, "M": 20, "seed": seed, "kl": args.kl})
     todo = [s for s in specs if not (args.runs / f"{run_key(s)}.json").exists()]
     with mp.get_context("fork").Pool(args.workers) as pool:
         for res in tqdm(pool.imap_unordered(one_run, todo), total=len(todo), desc="runs"):
@@ -121,8 +124,11 @@ def main(argv=None):
         rs = entry["runs"]
         first = [next((c["rollouts"] for c in r["curve"] if c["success"]), None) for r in rs]
         final = [r["curve"][-1]["mean_cost"] for r in rs]
+        at_extra = [max((c for c in r["curve"] if c["rollouts"] <= args.extra_rollouts), key=lambda c: c["rollouts"])["mean_cost"]
+                    for r in rs]
         ref = refs[rs[0]["task"]]["cost"]
-        table[key] = {"seeds": len(rs), "final_cost_median": float(np.median(final)),
+        table[key] = {"seeds": len(rs), "rollouts": rs[0]["rollouts"], "final_cost_median": float(np.median(final)),
+                      f"cost_at_{args.extra_rollouts}_median": float(np.median(at_extra)),
                       "final_cost_over_ddp_median": float(np.median(final) / ref),
                       "final_success_rate": float(np.mean([r["curve"][-1]["success"] for r in rs])),
                       "first_success_rollouts": first,
@@ -135,10 +141,13 @@ def main(argv=None):
     (args.out / "moto_swingup.json").write_text(json.dumps(report, indent=1))
     print(f"\nswing-up, {args.rollouts} learning rollouts per run, evaluation on {args.eval} noise-free episodes")
     print("DDP optimum: " + ", ".join(f"{t}: {r['cost']:.4f} (success {r['success']})" for t, r in refs.items()))
-    print(f"{'task method M':<26}{'seeds':>6}{'final cost':>12}{'/DDP':>9}{'success':>9}{'1st success (median)':>22}")
+    at = f"cost@{args.extra_rollouts}"
+    print(f"{'task method M':<26}{'seeds':>6}{'rollouts':>9}{at:>11}{'final cost':>12}{'/DDP':>9}{'success':>9}"
+          f"{'1st success (median)':>22}")
     for key, s in table.items():
         fs = "never" if s["median_first_success"] is None else f"{s['median_first_success']:.0f}"
-        print(f"{key:<26}{s['seeds']:>6}{s['final_cost_median']:>12.4f}{s['final_cost_over_ddp_median']:>9.1f}"
+        print(f"{key:<26}{s['seeds']:>6}{s['rollouts']:>9}{s[f'cost_at_{args.extra_rollouts}_median']:>11.3f}"
+              f"{s['final_cost_median']:>12.4f}{s['final_cost_over_ddp_median']:>9.1f}"
               f"{100 * s['final_success_rate']:>8.0f}%{fs:>22}")
     _plot(args.out / "moto_swingup.png", summary, refs)
 

@@ -98,6 +98,9 @@ class DPVP:
         Fixed validation states (for the Bellman residual), drawn with ``sample_x0``.
     workers : int
         Processes solving OCPs (default: the machine's cores; 1 solves in-process).
+    torch_threads : int
+        Threads torch trains with (default 1: these networks are small, and OpenMP threads that
+        spin on a busy machine cost more than they give).
     seed : int
         Seeds the samples of every iteration (``rng([seed, n])``) and the training.
     """
@@ -125,6 +128,7 @@ class DPVP:
         retrain_trajectory: str = "start_end",
         trajectory_data: str = "all",
         progress: bool = True,
+        torch_threads: int = 1,
     ):
         for name, v, lo in (("horizon", horizon, 1), ("samples_per_iter", samples_per_iter, 2), ("maxiter", maxiter, 1),
                             ("n_validation", n_validation, 1)):
@@ -149,6 +153,7 @@ class DPVP:
         self.trajectory_training = trajectory_training or TrainOptions(epochs=1000, patience=100)
         self.workers = max(1, os.cpu_count() or 1) if workers is None else int(workers)
         self.retrain_trajectory, self.progress = retrain_trajectory, progress
+        self.torch_threads = int(torch_threads)
         self.folder = Path(checkpoint_dir)
         self.nx = None
         self.validation_x0 = self._samples(np.random.default_rng([seed, 10**6]), n_validation, "n_validation")
@@ -302,6 +307,14 @@ class DPVP:
         return tuple(torch.cat([p[key][s] for p, s in zip(parts, sel)]) for key in ("x0", "xs", "us"))
 
     def _train(self, n: int, data: dict, last: bool) -> None:
+        threads = torch.get_num_threads()
+        torch.set_num_threads(self.torch_threads)
+        try:
+            self._train_networks(n, data, last)
+        finally:
+            torch.set_num_threads(threads)
+
+    def _train_networks(self, n: int, data: dict, last: bool) -> None:
         ok = data["ok"].bool()
         if int(ok.sum()) < 2:
             raise RuntimeError(f"∂PVP iteration {n}: only {int(ok.sum())} of {len(ok)} OCPs solved ({set(data['status'])})")

@@ -116,6 +116,11 @@ def solve_dual(d: DualProblem, tol: float = 1e-9, start: tuple[float, float] | N
     ``F ≻ 0``; a non-PD covariance is never returned. ``start``: initial ``(η, ω)`` (e.g. the
     previous iteration's at this step).
     """
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # trial points may overflow
+        return _solve_dual(d, tol, start)
+
+
+def _solve_dual(d: DualProblem, tol: float, start: tuple[float, float] | None) -> DualSolution:
     use_omega = d.beta is not None
 
     def unpack(p):

@@ -118,6 +118,11 @@ SMALL = dict(samples_per_iter=120, n_validation=24, workers=2, progress=False,
              trajectory_training=lt.TrainOptions(epochs=200, patience=50, lr=3e-3))
 
 
+#: a one-iteration loop that only has to produce files and networks, not good ones
+TINY = {**SMALL, "samples_per_iter": 20, "workers": 1,
+        "value_training": lt.TrainOptions(epochs=5), "trajectory_training": lt.TrainOptions(epochs=5)}
+
+
 def test_two_dpvp_iterations_reduce_the_value_error_and_resume_exactly(tmp_path):
     task = lt.unicycle_task(horizon=3)
     loop = task.loop(tmp_path / "a", **SMALL)
@@ -157,8 +162,7 @@ def test_two_dpvp_iterations_reduce_the_value_error_and_resume_exactly(tmp_path)
 
 def test_checkpoint_of_another_task_or_version_is_refused(tmp_path):
     task = lt.unicycle_task(horizon=3)
-    opts = {**SMALL, "samples_per_iter": 20, "workers": 1,
-            "value_training": lt.TrainOptions(epochs=5), "trajectory_training": lt.TrainOptions(epochs=5)}
+    opts = TINY
     loop = task.loop(tmp_path, **opts)
     loop.run(1)
     with pytest.raises(ValueError, match="task"):
@@ -208,11 +212,21 @@ def test_bad_input_is_refused():
 
 def test_non_finite_warm_start_prediction_is_refused(tmp_path):
     task = lt.unicycle_task(horizon=3)
-    opts = {**SMALL, "samples_per_iter": 20, "workers": 1,
-            "value_training": lt.TrainOptions(epochs=5), "trajectory_training": lt.TrainOptions(epochs=5)}
+    opts = TINY
     loop = task.loop(tmp_path, **opts)
     loop.run(1)
     with torch.no_grad():
         loop.control_net.y_scale.fill_(float("inf"))
     with pytest.raises(ValueError, match="non-finite"):
         loop.warm_start(np.zeros(3))
+
+
+@pytest.mark.parametrize("make", [lt.pendulum_task, lt.cartpole_task])
+def test_classical_tasks_run_an_iteration_and_use_the_learned_terminal(tmp_path, make):
+    task = make(horizon=10)
+    loop = task.loop(tmp_path, **{**TINY, "samples_per_iter": 12})
+    history = loop.run(1)
+    assert history[0]["failed"] < 12
+    x0 = task.sample_x0(np.random.default_rng(5), 1)[0]
+    res = ocp.SolverFDDP(task.make_problem(x0, loop.terminal())).solve(*loop.warm_start(x0), maxiter=300)
+    assert res.status in (ocp.SolverStatus.CONVERGED, ocp.SolverStatus.MAX_ITER) and np.isfinite(res.cost)

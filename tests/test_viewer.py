@@ -34,6 +34,17 @@ def chrome():
     return webdriver.Chrome(service=Service(driver), options=opts)
 
 
+def scene_meshes(drv, at_least: int = 1) -> list[str]:
+    """Names of the meshes' parents in the browser's three.js scene, once ``at_least`` arrived."""
+    meshes = None
+    for _ in range(80):
+        meshes = drv.execute_script(SCENE_JS)
+        if meshes and len(set(meshes)) >= at_least:
+            break
+        time.sleep(0.25)
+    return meshes or []
+
+
 def test_robot_geometry_is_in_the_browser_scene(tmp_path):
     robot = models.load("panda", locked=list(models.PANDA_LOCKED))
     geoms = {g.name for g in robot.visual_model.geometryObjects}
@@ -42,12 +53,7 @@ def test_robot_geometry_is_in_the_browser_scene(tmp_path):
         drv = chrome()
         try:
             drv.get(viewer.url)
-            meshes = None
-            for _ in range(80):
-                meshes = drv.execute_script(SCENE_JS)
-                if meshes:
-                    break
-                time.sleep(0.25)
+            meshes = scene_meshes(drv)
             assert meshes, "no mesh arrived in the browser's scene"
             assert geoms <= set(meshes), f"missing in the scene: {sorted(geoms - set(meshes))[:5]}"
             viewer.play(np.tile(np.concatenate([robot.q0, np.zeros(7)]), (3, 1)), dt=0.01)
@@ -82,13 +88,8 @@ def test_pendulum_viewer_draws_every_link_where_the_kinematics_put_it():
         drv = chrome()
         try:
             drv.get(viewer.url)
-            meshes = None
-            for _ in range(80):
-                meshes = drv.execute_script(SCENE_JS)
-                if meshes and len(set(meshes)) >= 6:
-                    break
-                time.sleep(0.25)
-            assert {f"link{i}" for i in range(3)} | {f"joint{i}" for i in range(3)} <= set(meshes or [])
+            meshes = scene_meshes(drv, at_least=6)
+            assert {f"link{i}" for i in range(3)} | {f"joint{i}" for i in range(3)} <= set(meshes)
             q = np.array([np.pi / 2, -0.3, 0.4])
             viewer.display(np.concatenate([q, np.zeros(3)]))
             tip = dyn.tip_positions(q)
