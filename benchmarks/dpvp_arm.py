@@ -11,9 +11,10 @@ same solver (FDDP), same maxiter, at Crocoddyl's default threshold th_stop = 1e-
 - ``learned+gravity``: the learned terminal, gravity-compensation warm start;
 - ``dpvp``: the learned terminal, warm start from the trajectory networks.
 
-Long-horizon cost of the 1e-9 solutions: the running cost of the T-node prefix plus the optimal cost
-of continuing from its final state to ``--long`` nodes (DDP on the remaining nodes, the task's
-terminal cost at the end) — both methods measured the same way.
+Long-horizon cost of the 1e-9 solutions: the running cost of the T-node prefix plus the optimal
+running cost of continuing from its final state to ``--long`` nodes (DDP on the remaining nodes,
+no terminal cost: the infinite-horizon criterion that ∂PVP's value approximates) — both methods
+measured the same way.
 
 Run:  python benchmarks/dpvp_arm.py [--iterations 20] [--samples 150] [--eval 200]
 Writes dpvp_arm.json and dpvp_arm.png (iteration histograms, paper Fig. 3) and prints a table.
@@ -67,7 +68,7 @@ def main(argv=None):
     T = args.horizon
     p_ddp = task.reference_problem(starts[0], T)
     p_lt = task.make_problem(starts[0], terminal)
-    p_tail = task.reference_problem(starts[0], args.long - T)
+    p_tail = task.reference_problem(starts[0], args.long - T, lt.zero_terminal(p_ddp.state))
     tail = ocp.SolverFDDP(p_tail, codegen=True)
     rows = {f"{m}@{th:g}": [] for m in ("ddp", "learned+gravity", "dpvp") for th in (1e-9, 1e-5)}
     long_cost = {"ddp": [], "dpvp": []}

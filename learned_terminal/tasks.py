@@ -34,9 +34,9 @@ class DPVPTask:
         state = self.default_terminal.state
         return ocp.ShootingProblem(x0, self.running(self.horizon), zero_terminal(state) if terminal is None else terminal)
 
-    def reference_problem(self, x0: np.ndarray, T: int) -> ocp.ShootingProblem:
-        """Running cost over ``T`` nodes with the task's own terminal model."""
-        return ocp.ShootingProblem(x0, self.running(T), self.default_terminal)
+    def reference_problem(self, x0: np.ndarray, T: int, terminal: ocp.ActionModelAbstract | None = None) -> ocp.ShootingProblem:
+        """Running cost over ``T`` nodes with ``terminal`` (default: the task's own terminal model)."""
+        return ocp.ShootingProblem(x0, self.running(T), self.default_terminal if terminal is None else terminal)
 
     def reference_values(self, X: np.ndarray, T: int, maxiter: int = 500) -> np.ndarray:
         """``V(x, T)`` (M,) by FDDP on :meth:`reference_problem` from each row of ``X`` — one
