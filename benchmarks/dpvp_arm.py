@@ -1,10 +1,10 @@
 """∂PVP on Panda reaching: DDP iterations with the learned terminal + warm start vs DDP alone.
 
 Training: ``--iterations`` ∂PVP iterations of ``--samples`` OCPs (horizon ``--horizon``, dt 0.03,
-q uniform within the joint limits shrunk by 20 %, v = 0), checkpointed in ``--ckpt`` (a re-run
+q uniform within the joint limits shrunk by 20 %, v uniform in ±0.5 rad/s), checkpointed in ``--ckpt`` (a re-run
 resumes; delete the folder to retrain). Training wall time = Σ (solve + train) over the iterations.
 
-Evaluation on ``--eval`` fresh uniformly sampled starts (another random stream, never trained on),
+Evaluation on ``--eval`` fresh uniformly sampled configurations at rest (another random stream),
 same solver (FDDP), same maxiter, at Crocoddyl's default threshold th_stop = 1e-9 and at 1e-5:
 
 - ``ddp``: the task's OCP with its own terminal cost (reach 1e3), gravity-compensation warm start;
@@ -65,6 +65,7 @@ def main(argv=None):
     terminal = loop.terminal()
 
     starts = task.sample_x0(np.random.default_rng([args.seed, 424242]), args.eval)
+    starts[:, models.load("panda", locked=models.PANDA_LOCKED).nq:] = 0.0  # evaluation: configurations at rest
     T = args.horizon
     p_ddp = task.reference_problem(starts[0], T)
     p_lt = task.make_problem(starts[0], terminal)

@@ -99,10 +99,12 @@ def cartpole_task(horizon: int = 50, dt: float = 0.03) -> DPVPTask:
 
 
 def panda_task(horizon: int = 100, dt: float = 0.03, target=(0.4, 0.2, 0.5), margin: float = 0.2,
-               weights: dict | None = None) -> DPVPTask:
+               weights: dict | None = None, velocity: float = 0.5) -> DPVPTask:
     """Panda reaching (:func:`~crocas.models.reaching_problem`'s costs, armature
     :data:`~crocas.models.PANDA_ARMATURE`): ``q`` uniform within the joint limits shrunk by
-    ``margin`` (a fraction of each range), ``v = 0``; warm start of iteration 1: gravity compensation."""
+    ``margin`` (a fraction of each range), ``v`` uniform in ``±velocity`` rad/s — the learned value
+    is used at the horizon's end, where the arm moves, so it must be trained on moving states too;
+    warm start of iteration 1: gravity compensation."""
     robot = models.load("panda", locked=models.PANDA_LOCKED)
     w = {"reach": 10.0, **(weights or {})}
     proto = models.reaching_problem(robot, "panda_hand_tcp", target, T=1, dt=dt, armature=models.PANDA_ARMATURE, weights=w)
@@ -112,7 +114,7 @@ def panda_task(horizon: int = 100, dt: float = 0.03, target=(0.4, 0.2, 0.5), mar
     qlo, qhi = lo + margin * span, hi - margin * span
 
     def sample(rng: np.random.Generator, n: int) -> np.ndarray:
-        return np.hstack([rng.uniform(qlo, qhi, size=(n, robot.nq)), np.zeros((n, robot.nv))])
+        return np.hstack([rng.uniform(qlo, qhi, size=(n, robot.nq)), rng.uniform(-velocity, velocity, size=(n, robot.nv))])
 
     # data generation without code generation: the learned terminal changes every iteration and
     # compiling the network-in-the-loop kernels (~80 s) costs more than interpreting them
