@@ -39,7 +39,7 @@ bench: $(BRIDGE)
 # The learning benchmarks take about an hour each on 2 cores; they checkpoint and resume.
 bench-learning: $(BRIDGE)
 	MPLBACKEND=Agg $(PY) benchmarks/dpvp_unicycle.py
-	MPLBACKEND=Agg $(PY) benchmarks/dpvp_arm.py --iterations 12
+	MPLBACKEND=Agg $(PY) benchmarks/dpvp_arm.py --iterations 8
 	MPLBACKEND=Agg $(PY) benchmarks/moto_swingup.py --quad --ablations
 
 clean:
