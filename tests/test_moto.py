@@ -145,6 +145,8 @@ def test_gps_baseline_converges_to_the_lqr_gains():
     task = moto.Task.from_problem(lq_problem(T), 0.01 * np.eye(2))
     Ks, _ = lqr_gains(T)
     gps = moto.GPS(task, rollouts_per_iter=10, kl_bound=0.5, seed=0, init_std=1.0)
+    # GPS gets within ~2 % of the LQR gains in about 10 iterations; run longer, its max-entropy
+    # covariance shrinks every iteration and the gains drift slowly away again (~9 % after 60)
     for _ in range(10):
         info = gps.iterate()
         assert info["trajectory_kl"] <= 0.5 * T * (1 + 1e-9)
