@@ -65,7 +65,7 @@ def main(argv=None):
     terminal = loop.terminal()
 
     starts = task.sample_x0(np.random.default_rng([args.seed, 424242]), args.eval)
-    starts[:, models.load("panda", locked=models.PANDA_LOCKED).nq:] = 0.0  # evaluation: configurations at rest
+    starts[:, task.default_terminal.state.nq:] = 0.0  # evaluation: configurations at rest
     T = args.horizon
     p_ddp = task.reference_problem(starts[0], T)
     p_lt = task.make_problem(starts[0], terminal)

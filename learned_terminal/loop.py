@@ -167,7 +167,9 @@ class DPVP:
         if probe.T != horizon:
             raise ValueError(f"make_problem: expected problems of horizon T = {horizon}, got T = {probe.T}")
         self.state, self.nx, self.nu = probe.state, probe.nx, probe.nu
-        self._samples(np.random.default_rng([seed, 10**6]), n_validation, "n_validation")  # now checks nx
+        if self.validation_x0.shape[1] != self.nx:
+            raise ValueError(f"sample_x0: expected states of size nx = {self.nx} (the problem's), "
+                             f"got shape {self.validation_x0.shape}")
         self._header = checkpoint.header(task_name, self.nx, self.nu, horizon)
         self.value_net: ResidualValueNet | None = None
         self.state_net: TrajectoryNet | None = None

@@ -106,7 +106,6 @@ class MOTO:
 
     # ---- public -------------------------------------------------------------------------------
     def iterate(self) -> dict:
-        o, task = self.options, self.task
         t0 = time.perf_counter()
         ro = self.collect()
         n_valid = int(ro.valid.sum())
@@ -202,7 +201,7 @@ class MOTO:
 
     def _update(self, improve: bool = True) -> tuple[LinearGaussianPolicy, dict, list[Quadratic]]:
         o, task = self.options, self.task
-        T, nx, nu = task.T, task.nx, task.nu
+        T, nx = task.T, task.nx
         rho = self.state_distributions()
         old = self.policy
         K, k, Sigma = old.K.copy(), old.k.copy(), old.Sigma.copy()

@@ -58,27 +58,39 @@ class DualProblem:
         v = M @ self.mu_s + m
         return float(v @ W @ v + np.trace(M.T @ W @ M @ self.Sigma_s))
 
-    def update(self, eta: float, omega: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(F, K_new, k_new, Σ_new)``; raises ``np.linalg.LinAlgError`` if ``F`` is not PD."""
+    def _parts(self, eta: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(F, L, f)``; raises ``np.linalg.LinAlgError`` if ``F`` is not PD."""
         Fi = eta * self.P - self.Q_aa
         Lc = np.linalg.cholesky(0.5 * (Fi + Fi.T))  # raises when not PD
         F = np.linalg.inv(Lc.T) @ np.linalg.inv(Lc)
-        F = 0.5 * (F + F.T)
-        L = eta * self.P @ self.K + self.Q_as
-        f = eta * self.P @ self.k + self.q_a
+        return 0.5 * (F + F.T), eta * self.P @ self.K + self.Q_as, eta * self.P @ self.k + self.q_a
+
+    def update(self, eta: float, omega: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(F, K_new, k_new, Σ_new)``; raises ``np.linalg.LinAlgError`` if ``F`` is not PD."""
+        F, L, f = self._parts(eta)
         return F, F @ L, F @ f, (eta + omega) * F
+
+    def value_and_gradient(self, eta: float, omega: float) -> tuple[float, np.ndarray]:
+        """``g(η, ω)`` and its analytic gradient ``(ε − E_ρ KL, E_ρ H − β)`` from one factorisation."""
+        F, L, f = self._parts(eta)
+        lam, n = eta + omega, self.n
+        beta = 0.0 if self.beta is None else self.beta
+        logdet_F = np.linalg.slogdet(F)[1]
+        g = (eta * self.epsilon - omega * beta + 0.5 * self._expect_quad(L, f, F)
+             - 0.5 * eta * self._expect_quad(self.K, self.k, self.P)
+             - 0.5 * eta * (n * LOG2PI + np.linalg.slogdet(self.Sigma)[1])
+             + 0.5 * lam * n * LOG2PI + 0.5 * lam * logdet_F + 0.5 * lam * n * np.log(lam))
+        kl = gaussian_kl(self.mu_s, self.Sigma_s, (F @ L, F @ f, lam * F), (self.K, self.k, self.Sigma))
+        g_omega = 0.0 if self.beta is None else 0.5 * (n * (LOG2PI + 1 + np.log(lam)) + logdet_F) - self.beta
+        return float(g), np.array([self.epsilon - kl, g_omega])
 
     def value(self, eta: float, omega: float) -> float:
         """``g(η, ω)``."""
-        F, _, _, _ = self.update(eta, omega)
-        lam, n = eta + omega, self.n
-        L = eta * self.P @ self.K + self.Q_as
-        f = eta * self.P @ self.k + self.q_a
-        beta = 0.0 if self.beta is None else self.beta
-        return (eta * self.epsilon - omega * beta + 0.5 * self._expect_quad(L, f, F)
-                - 0.5 * eta * self._expect_quad(self.K, self.k, self.P)
-                - 0.5 * eta * (n * LOG2PI + np.linalg.slogdet(self.Sigma)[1])
-                + 0.5 * lam * n * LOG2PI + 0.5 * lam * np.linalg.slogdet(F)[1] + 0.5 * lam * n * np.log(lam))
+        return self.value_and_gradient(eta, omega)[0]
+
+    def gradient(self, eta: float, omega: float) -> np.ndarray:
+        """Analytic ``(∂g/∂η, ∂g/∂ω)``."""
+        return self.value_and_gradient(eta, omega)[1]
 
     def kl(self, eta: float, omega: float) -> float:
         """``E_ρ KL(π_new ‖ π_old)``."""
@@ -86,13 +98,9 @@ class DualProblem:
         return gaussian_kl(self.mu_s, self.Sigma_s, (Kn, kn, Sn), (self.K, self.k, self.Sigma))
 
     def entropy(self, eta: float, omega: float) -> float:
+        """``E_ρ H(π_new) = ½ log|2πe λF|``."""
         _, _, _, Sn = self.update(eta, omega)
         return 0.5 * (self.n * (LOG2PI + 1) + np.linalg.slogdet(Sn)[1])
-
-    def gradient(self, eta: float, omega: float) -> np.ndarray:
-        """Analytic ``(∂g/∂η, ∂g/∂ω)``."""
-        g_omega = 0.0 if self.beta is None else self.entropy(eta, omega) - self.beta
-        return np.array([self.epsilon - self.kl(eta, omega), g_omega])
 
 
 @dataclass
@@ -129,8 +137,7 @@ def _solve_dual(d: DualProblem, tol: float, start: tuple[float, float] | None) -
     def fun(p):
         eta, omega = unpack(p)
         try:
-            val = d.value(eta, omega)
-            gr = d.gradient(eta, omega)
+            val, gr = d.value_and_gradient(eta, omega)
         except np.linalg.LinAlgError:
             return 1e300, np.zeros(2)
         return val, np.array([gr[0] * (eta - d.eta_min), gr[1] if use_omega else 0.0])

@@ -95,7 +95,7 @@ class GPS:
     def _cost_expansion(self, ro: Rollouts) -> list[tuple[np.ndarray, np.ndarray]]:
         """Global quadratic ``½zᵀCz + zᵀc`` of each step's cost (z = (x, u); terminal: x only)
         from the derivatives at the sample mean ``z̄``."""
-        task, nx = self.task, self.task.nx
+        task = self.task
         Xm, Um = np.nanmean(ro.X[ro.valid], axis=0), np.nanmean(ro.U[ro.valid], axis=0)
         out = []
         for t in range(task.T + 1):
