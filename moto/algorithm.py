@@ -20,7 +20,8 @@ One :meth:`MOTO.iterate`:
 
 Ablation switches: ``entropy_constraint``, ``importance_sampling`` (off: only the current iteration's
 samples of step t, uniform weights), ``dynamic_programming``. Not in the paper: ``concave_q``
-(update with the concave part of the fitted ``Q_aa``; see :class:`MOTOOptions`).
+(update with the concave part of the fitted ``Q_aa``) and ``min_std`` (an entropy floor); see
+:class:`MOTOOptions`.
 """
 
 from __future__ import annotations
@@ -60,6 +61,12 @@ class MOTOOptions:
     #: saturation makes the fit convex in some action direction, the KL-optimal update inflates the
     #: variance there without bound (measured on the double link, β₀ = 0.01: std → 19 N·m, whirl)
     concave_q: bool = False
+    #: entropy floor (not in the paper): the entropy bound stops at ``H(N(·, min_std²·I))``, so the
+    #: exploration stops shrinking there (it is never forced to grow). Without it, the entropy falls
+    #: by β₀ every iteration for ever: the KL-bounded step of the mean shrinks with the std, progress
+    #: stalls and, once the action spread is small next to the Q fit's error, the mean wanders off
+    #: (measured on the double link, β₀ = 0.01: plateau near 8000 rollouts, collapse at std ≈ 0.02 N·m)
+    min_std: float | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.rollouts_per_iter, int) or self.rollouts_per_iter < 1:
@@ -76,6 +83,8 @@ class MOTOOptions:
             raise ValueError(f"time_window: expected an integer >= 0, got {self.time_window!r}")
         if not self.ridge >= 0:
             raise ValueError(f"ridge: expected >= 0, got {self.ridge!r}")
+        if self.min_std is not None and not (np.isfinite(self.min_std) and self.min_std > 0):
+            raise ValueError(f"min_std: expected a positive exploration floor (or None), got {self.min_std!r}")
         if not np.all(np.asarray(self.init_std, dtype=float) > 0):
             raise ValueError(f"init_std: expected positive exploration noise, got {self.init_std!r}")
 
@@ -203,6 +212,14 @@ class MOTO:
         """The (mean-1) importance weights of the transitions pooled for step ``t``."""
         return self._pooled(t, self.state_distributions(), None)[3]
 
+    def _entropy_bound(self, entropy: float) -> float:
+        """``β = H(π_t) − β₀``, not below the floor of ``min_std`` unless ``H(π_t)`` already is."""
+        o = self.options
+        beta = entropy - o.entropy_reduction
+        if o.min_std is None:
+            return beta
+        return max(beta, min(entropy, _gaussian_entropy(self.task.nu, o.min_std)))
+
     def _update(self, improve: bool = True) -> tuple[LinearGaussianPolicy, dict, list[Quadratic]]:
         o, task = self.options, self.task
         T, nx = task.T, task.nx
@@ -229,7 +246,7 @@ class MOTO:
             Q_aa, Q_as, q_a = H[nx:, nx:], H[nx:, :nx], g[nx:]
             if o.concave_q:
                 Q_aa = concave_part(Q_aa)
-            beta = old.entropy(t) - o.entropy_reduction if o.entropy_constraint else None
+            beta = self._entropy_bound(old.entropy(t)) if o.entropy_constraint else None
             d = DualProblem(rho[t][0], rho[t][1], K[t], k[t], Sigma[t], Q_aa, Q_as, q_a, o.kl_bound, beta)
             try:
                 sol = solve_dual(d, start=self._duals[t])
@@ -250,6 +267,11 @@ class MOTO:
                  "mean_entropy": float(np.mean(ents)) if ents else float("nan"),
                  "fallbacks": fallbacks, "mean_effective_samples": float(np.mean(n_eff))}
         return LinearGaussianPolicy(K, k, Sigma), stats, Qs
+
+
+def _gaussian_entropy(nu: int, std: float) -> float:
+    """``H(N(·, std²·I_nu))``."""
+    return 0.5 * nu * np.log(2 * np.pi * np.e * std**2)
 
 
 def _expected_q(Q: Quadratic, K: np.ndarray, k: np.ndarray, Sigma: np.ndarray, nx: int) -> Quadratic:

@@ -189,6 +189,24 @@ def test_update_meets_the_kl_and_entropy_bounds():
     assert active["kl"] > 0 and active["entropy"] > 0, active
 
 
+def test_entropy_floor_stops_the_exploration_shrinking_at_min_std():
+    """With a large β₀ the entropy bound binds every iteration; ``min_std`` stops it at the entropy
+    of N(·, min_std²·I), which the updates then reach and hold (to 1e-6), while without the floor
+    the entropy goes below it."""
+    T, nu, floor = 10, 1, 0.5
+    task = moto.Task.from_problem(lq_problem(T), 0.04 * np.eye(2))
+    h_floor = 0.5 * nu * np.log(2 * np.pi * np.e * floor**2)
+    runs = {m: moto.MOTO(task, rollouts_per_iter=30, kl_bound=0.2, entropy_reduction=0.3, seed=0, init_std=1.0,
+                         min_std=m) for m in (None, floor)}
+    for _ in range(14):  # the KL bound binds early on at the first steps; all reach the floor by 12
+        for algo in runs.values():
+            algo.iterate()
+        assert all(runs[floor].policy.entropy(t) >= h_floor - 1e-6 for t in range(T))
+    assert all(runs[floor].policy.entropy(t) == pytest.approx(h_floor, abs=1e-6) for t in range(T))
+    assert all(np.sqrt(runs[floor].policy.Sigma[t, 0, 0]) == pytest.approx(floor, rel=1e-6) for t in range(T))
+    assert all(runs[None].policy.entropy(t) < h_floor - 0.5 for t in range(2, T))  # std < 0.3
+
+
 def test_moto_converges_to_the_lqr_gains():
     T = 20
     problem = lq_problem(T)
@@ -261,6 +279,8 @@ def test_bad_input_is_refused():
         moto.MOTO(task, entropy_reduction=-0.1)
     with pytest.raises(ValueError, match="rollouts_per_iter"):
         moto.MOTO(task, rollouts_per_iter=0)
+    with pytest.raises(ValueError, match="min_std"):
+        moto.MOTO(task, min_std=0.0)
     with pytest.raises(ValueError, match="X_next of shape"):
         moto.Task(lambda t, X, U: (X[:, :1], X[:, 0]), [0.0, 0.0], np.eye(2), T, 1)
     with pytest.raises(ValueError, match="costs of shape"):
