@@ -7,7 +7,10 @@ The reference is the DDP optimum of the same OCP (FDDP, best of several random w
 the mean initial state), also evaluated as a feedback policy (its Riccati gains) on the same
 evaluation episodes. Ablations on the double link with M = 20: −EC (no entropy constraint),
 −IS (no importance sampling: only the current samples of step t), −DP (Monte-Carlo Q targets).
-"MOTO concave" (not in the paper) updates with the concave part of the fitted Q_aa and β₀ = 0.01.
+"MOTO concave" (not in the paper) updates with the concave part of the fitted Q_aa, β₀ = 0.01 and
+an exploration floor of 0.1 N·m. The OCP has many local optima, and the learners only improve
+locally: each run also reports FDDP warm-started from its final policy's mean controls (the optimum
+of the basin it ended in), and the DDP reference the spread over its random starts.
 
 Initial exploration per method (``--moto-std``, ``--gps-std``): each method's own setting on the
 task (:class:`~crocas.moto.SwingUp`: MOTO 1 N·m, GPS half the torque limit); MOTO diverges at
@@ -46,34 +49,56 @@ TASKS = {"double": lambda: moto.double_link_swingup(10.0), "quad": lambda: moto.
 #: MOTO's options per method on top of the command line's; "MOTO concave": the concave part of Q_aa
 #: (MOTOOptions.concave_q), which makes a small entropy reduction β₀ = 0.01 usable (without it the
 #: variance blows up on some seeds)
-VARIANTS = {"MOTO": {}, "MOTO concave": {"concave_q": True, "entropy_reduction": 0.01},
+#: and an exploration floor of 0.1 N·m (MOTOOptions.min_std; it only binds after ~5000 rollouts)
+VARIANTS = {"MOTO": {}, "MOTO concave": {"concave_q": True, "entropy_reduction": 0.01, "min_std": 0.1},
             "MOTO -EC": {"entropy_constraint": False}, "MOTO -IS": {"importance_sampling": False},
             "MOTO -DP": {"dynamic_programming": False}}
 
 
-def ddp_reference(su: moto.SwingUp, n_eval: int, starts: int = 8, seed: int = 0) -> dict:
+def ddp_reference(su: moto.SwingUp, n_eval: int, starts: int = 32, seed: int = 0) -> dict:
     """Best FDDP solution over random-control warm starts (the OCP is non-convex), from the mean
     initial state (``cost``), and the same solution as a feedback policy ``u = ū_t − K_t (x − x̄_t)``
     (its Riccati gains) on the learners' evaluation episodes, which start from the initial-state
     distribution (``policy_cost``: what a linear policy around the optimum achieves there)."""
     p = su.problem
     rng = np.random.default_rng(seed)
-    best = None
+    best, start_costs = None, []
     for i in range(starts):
         us = [rng.normal(0.0, su.init_std / 2, p.nu) for _ in range(p.T)]
-        solver = ocp.SolverFDDP(p)
-        res = solver.solve(p.rollout(us), us, maxiter=1000, is_feasible=True)
-        if res.status == ocp.SolverStatus.CONVERGED or res.status == ocp.SolverStatus.MAX_ITER:
-            if best is None or res.cost < best[0].cost:
-                best = (res, np.array(solver.K), i)
+        res, K = _fddp(p, us)
+        start_costs.append(float(res.cost))
+        if res.status in (ocp.SolverStatus.CONVERGED, ocp.SolverStatus.MAX_ITER) and (best is None or res.cost < best[0].cost):
+            best = (res, K, i)
     res, K, i = best
     gains = -K  # π_t(x) = ū_t − K_t (x − x̄_t) as a linear-Gaussian policy's mean
     offsets = res.us - np.einsum("tij,tj->ti", gains, res.xs[:-1])
     policy = moto.LinearGaussianPolicy(gains, offsets, np.tile(np.eye(p.nu), (p.T, 1, 1)))
     ev = su.task.evaluate(policy, n_eval, np.random.default_rng(EVAL_SEED))
     return {"cost": float(res.cost), "success": bool(su.success(res.xs[-1:])[0]), "iterations": res.iterations,
-            "start": i, "policy_cost": float(np.nanmean(ev["costs"])),
+            "start": i, "start_costs": start_costs, "start_cost_median": float(np.median(start_costs)),
+            "policy_cost": float(np.nanmean(ev["costs"])),
             "policy_success": bool(np.all(su.success(ev["final_states"])))}
+
+
+def _fddp(problem: ocp.ShootingProblem, us: list) -> tuple:
+    """FDDP (at most 1000 iterations) from the rollout of ``us``: the result and its feedback gains."""
+    solver = ocp.SolverFDDP(problem)
+    res = solver.solve(problem.rollout(us), us, maxiter=1000, is_feasible=True)
+    return res, np.array(solver.K)
+
+
+def local_reference(su: moto.SwingUp, policy: moto.LinearGaussianPolicy) -> dict:
+    """The local optimum in the learned policy's basin: FDDP warm-started from the controls of the
+    policy's mean rollout from the mean initial state (``start_cost``: that rollout's cost; ``cost``:
+    the optimum FDDP reaches from it). The OCP has many local optima (FDDP from random controls
+    ends anywhere between 1x and 2x the best), and MOTO and GPS only improve locally."""
+    p = su.problem
+    ro = su.task.rollout(policy, 1, np.random.default_rng(0), noise=False, X0=p.x0[None])
+    if ro.diverged[0]:
+        return {"start_cost": float("nan"), "cost": float("nan"), "success": False}
+    res, _ = _fddp(p, list(ro.U[0]))
+    return {"start_cost": float(ro.returns()[0]), "cost": float(res.cost), "success": bool(su.success(res.xs[-1:])[0]),
+            "iterations": res.iterations, "status": res.status.name}
 
 
 def one_run(spec: dict) -> dict:
@@ -82,7 +107,7 @@ def one_run(spec: dict) -> dict:
     if spec["method"] == "GPS":
         algo = moto.GPS(su.task, rollouts_per_iter=M, kl_bound=spec["kl"], seed=seed, init_std=spec["std"])
     else:
-        options = {**VARIANTS[spec["method"]], "entropy_reduction": spec["beta0"]}
+        options = {**spec["options"], "entropy_reduction": spec["beta0"]}
         algo = moto.MOTO(su.task, rollouts_per_iter=M, kl_bound=spec["kl"], seed=seed, init_std=spec["std"], **options)
     curve, t0, next_eval = [], time.perf_counter(), 0
     while algo.rollouts < spec["rollouts"]:
@@ -94,7 +119,8 @@ def one_run(spec: dict) -> dict:
                           "success": bool(np.all(succ)), "success_fraction": float(np.mean(succ)),
                           "sample_cost": info["mean_cost"], "diverged": info["diverged"]})
             next_eval = algo.rollouts + spec["eval_every"]
-    return {**spec, "curve": curve, "time_s": time.perf_counter() - t0}
+    elapsed = time.perf_counter() - t0
+    return {**spec, "curve": curve, "time_s": elapsed, "local_ddp": local_reference(su, algo.policy)}
 
 
 def _beta0(method: str, default: float) -> float:
@@ -123,6 +149,7 @@ def main(argv=None):
     parser.add_argument("--ablations", action="store_true", help="−EC, −IS, −DP on the double link, M = 20")
     parser.add_argument("--extra-seeds", type=int, default=2, help="seeds of the quad-link runs and the ablations")
     parser.add_argument("--extra-rollouts", type=int, default=1000, help="budget of the quad-link runs and the ablations")
+    parser.add_argument("--ddp-starts", type=int, default=32, help="random warm starts of the DDP reference")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--runs", type=Path, default=RESULTS / "moto_runs")
     parser.add_argument("--out", type=Path, default=RESULTS)
@@ -140,20 +167,23 @@ def main(argv=None):
             for seed in range(seeds):
                 for method in ("MOTO", "MOTO concave"):
                     specs.append({**b, "task": task, "method": method, "M": M, "seed": seed, "kl": args.kl,
-                                  "std": stds[task][0], "beta0": _beta0(method, args.beta0)})
+                                  "std": stds[task][0], "beta0": _beta0(method, args.beta0), "options": VARIANTS[method]})
                 specs.append({**b, "task": task, "method": "GPS", "M": M, "seed": seed, "kl": args.gps_kl, "std": stds[task][1]})
     if args.ablations:  # compared with the full MOTO M = 20 runs over the same first rollouts
         for method in ("MOTO -EC", "MOTO -IS", "MOTO -DP"):
             for seed in range(args.extra_seeds):
                 specs.append({**extra, "task": "double", "method": method, "M": 20, "seed": seed, "kl": args.kl,
-                              "std": stds["double"][0], "beta0": _beta0(method, args.beta0)})
-    todo = [s for s in specs if not (args.runs / f"{run_key(s)}.json").exists()]
+                              "std": stds["double"][0], "beta0": _beta0(method, args.beta0), "options": VARIANTS[method]})
+    todo = [s for s in specs if not _finished(args.runs / f"{run_key(s)}.json", s)]
     with mp.get_context("fork").Pool(args.workers) as pool:
         for res in tqdm(pool.imap_unordered(one_run, todo), total=len(todo), desc="runs"):
             (args.runs / f"{run_key(res)}.json").write_text(json.dumps(res))
     runs = [json.loads((args.runs / f"{run_key(s)}.json").read_text()) for s in specs]
 
-    refs = {task: ddp_reference(TASKS[task](), args.eval) for task in {s["task"] for s in specs}}
+    refs = {task: ddp_reference(TASKS[task](), args.eval, args.ddp_starts) for task in {s["task"] for s in specs}}
+    for task, ref in refs.items():  # FDDP from the learners' final controls sometimes finds a better optimum
+        local = [r["local_ddp"]["cost"] for r in runs if r["task"] == task and np.isfinite(r["local_ddp"]["cost"])]
+        ref["lowest_local_optimum"] = float(min(local)) if local else None
     summary = {}
     for r in runs:
         key = f"{r['task']} {r['method']} M={r['M']}"
@@ -174,6 +204,11 @@ def main(argv=None):
                       # over all seeds, a seed that never swings up counting as ∞ (None: most never do)
                       "median_first_success": _median_or_none([np.inf if f is None else f for f in first]),
                       "seeds_swung_up": sum(f is not None for f in first),
+                      # the final policy's mean rollout from the mean initial state over the optimum
+                      # FDDP reaches from its controls (convergence within the policy's own basin)
+                      "final_over_local_ddp_median": float(np.median([r["local_ddp"]["start_cost"] / r["local_ddp"]["cost"]
+                                                                      for r in rs])),
+                      "local_ddp_over_ddp_median": float(np.median([r["local_ddp"]["cost"] for r in rs]) / ref),
                       "time_s_median": float(np.median([r["time_s"] for r in rs]))}
     report = {"benchmark": "moto_swingup", "settings": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
               "ddp_reference": refs, "summary": table,
@@ -181,17 +216,31 @@ def main(argv=None):
     (args.out / "moto_swingup.json").write_text(json.dumps(report, indent=1))
     print(f"\nswing-up, {args.rollouts} learning rollouts per run, evaluation on {args.eval} noise-free episodes")
     print("DDP optimum: " + ", ".join(f"{t}: {r['cost']:.4f} (success {r['success']}); as a feedback policy on the "
-                                      f"evaluation episodes {r['policy_cost']:.4f} (success {r['policy_success']})"
+                                      f"evaluation episodes {r['policy_cost']:.4f} (success {r['policy_success']}); "
+                                      f"median over its {len(r['start_costs'])} random starts {r['start_cost_median']:.4f}"
                                       for t, r in refs.items()))
+    print("lowest optimum FDDP found from the learners' final controls: " + ", ".join(
+        f"{t}: {r['lowest_local_optimum']:.4f}" for t, r in refs.items() if r["lowest_local_optimum"] is not None))
+    print("/local: the final policy from the mean start over the optimum FDDP reaches from its controls; "
+          "local/DDP: that local optimum over the DDP optimum (medians over seeds)")
     at = f"cost@{args.extra_rollouts}"
     print(f"{'task method M':<26}{'seeds':>6}{'rollouts':>9}{at:>11}{'final cost':>12}{'/DDP':>9}{'success':>9}"
-          f"{'swung up':>10}{'1st success (median)':>22}")
+          f"{'swung up':>10}{'1st success (median)':>22}{'/local':>8}{'local/DDP':>10}")
     for key, s in table.items():
         fs = "never" if s["median_first_success"] is None else f"{s['median_first_success']:.0f}"
         print(f"{key:<26}{s['seeds']:>6}{s['rollouts']:>9}{s[f'cost_at_{args.extra_rollouts}_median']:>11.3f}"
               f"{s['final_cost_median']:>12.4f}{s['final_cost_over_ddp_median']:>9.1f}"
-              f"{100 * s['final_success_rate']:>8.0f}%{s['seeds_swung_up']:>7}/{s['seeds']:<2}{fs:>22}")
+              f"{100 * s['final_success_rate']:>8.0f}%{s['seeds_swung_up']:>7}/{s['seeds']:<2}{fs:>22}"
+              f"{s['final_over_local_ddp_median']:>8.2f}{s['local_ddp_over_ddp_median']:>10.2f}")
     _plot(args.out / "moto_swingup.png", summary, refs)
+
+
+def _finished(path: Path, spec: dict) -> bool:
+    """A run saved with this spec's options and everything the table needs (older files are re-run)."""
+    if not path.exists():
+        return False
+    saved = json.loads(path.read_text())
+    return "local_ddp" in saved and saved.get("options") == spec.get("options")
 
 
 def _median_or_none(values: list[float]) -> float | None:
