@@ -5,7 +5,7 @@ through ``calc`` (next state, cost) of its nodes, batched over the M rollouts of
 Progress bar over the learning rollouts; a learning curve (evaluation cost vs rollouts, with the
 DDP optimum of the same OCP for reference) is written to PNG; the final motion plays in meshcat.
 
-Run:  python examples/moto_swingup.py [--task double|quad] [--rollouts 1500] [--M 20] [--concave --beta0 0.01]
+Run:  python examples/moto_swingup.py [--task double|quad] [--rollouts 1500] [--M 20] [--concave --beta0 0.01 --min-std 0.1]
       [--no-viewer]
 """
 
@@ -31,6 +31,8 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--beta0", type=float, default=0.1, help="entropy reduction β₀ per iteration")
     parser.add_argument("--concave", action="store_true",
                         help="update with the concave part of the fitted Q_aa (MOTOOptions.concave_q); use with --beta0 0.01")
+    parser.add_argument("--min-std", type=float, default=None,
+                        help="exploration floor in N·m (MOTOOptions.min_std): the entropy stops shrinking there")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--eval-every", type=int, default=100)
     parser.add_argument("--out", type=Path, default=Path("out/moto"))
@@ -46,7 +48,8 @@ def main(argv: list[str] | None = None) -> dict:
 
     # MOTO from a zero-mean policy with the task's exploration noise for MOTO (1 N·m).
     algo = moto.MOTO(su.task, rollouts_per_iter=args.M, kl_bound=args.kl, entropy_reduction=args.beta0,
-                     seed=args.seed, init_std=su.moto_init_std, concave_q=args.concave)
+                     seed=args.seed, init_std=su.moto_init_std, concave_q=args.concave,
+                     min_std=args.min_std)
     curve, next_eval = [], 0
     with tqdm(total=args.rollouts, desc=f"MOTO {su.name}", unit="rollout") as bar:
         while algo.rollouts < args.rollouts:
