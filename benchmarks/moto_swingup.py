@@ -88,10 +88,11 @@ def _fddp(problem: ocp.ShootingProblem, us: list) -> tuple:
 
 
 def local_reference(su: moto.SwingUp, policy: moto.LinearGaussianPolicy) -> dict:
-    """The local optimum in the learned policy's basin: FDDP warm-started from the controls of the
-    policy's mean rollout from the mean initial state (``start_cost``: that rollout's cost; ``cost``:
-    the optimum FDDP reaches from it). The OCP has many local optima (FDDP from random controls
-    ends anywhere between 1x and 2x the best), and MOTO and GPS only improve locally."""
+    """FDDP warm-started from the controls of the policy's mean rollout from the mean initial state:
+    ``start_cost`` that rollout's cost, ``cost`` the local optimum FDDP reaches from it (a proxy for
+    the optimum of the basin the learner ended in; FDDP's first steps may still leave it). The OCP
+    has many local optima — FDDP from 32 random controls ends at a median 1.6x the best — and MOTO
+    and GPS only improve locally."""
     p = su.problem
     ro = su.task.rollout(policy, 1, np.random.default_rng(0), noise=False, X0=p.x0[None])
     if ro.diverged[0]:
@@ -149,11 +150,16 @@ def main(argv=None):
     parser.add_argument("--ablations", action="store_true", help="−EC, −IS, −DP on the double link, M = 20")
     parser.add_argument("--extra-seeds", type=int, default=2, help="seeds of the quad-link runs and the ablations")
     parser.add_argument("--extra-rollouts", type=int, default=1000, help="budget of the quad-link runs and the ablations")
+    parser.add_argument("--methods", nargs="+", default=["MOTO", "MOTO concave", "GPS"],
+                        help="methods of the MOTO-vs-GPS runs (the ablations are always MOTO -EC/-IS/-DP)")
     parser.add_argument("--ddp-starts", type=int, default=32, help="random warm starts of the DDP reference")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--runs", type=Path, default=RESULTS / "moto_runs")
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
+    unknown = sorted(set(args.methods) - set(VARIANTS) - {"GPS"})
+    if unknown:
+        parser.error(f"--methods: expected some of {sorted(VARIANTS) + ['GPS']}, got {unknown}")
     args.runs.mkdir(parents=True, exist_ok=True)
     args.out.mkdir(parents=True, exist_ok=True)
 
@@ -165,10 +171,13 @@ def main(argv=None):
     for task, Ms, seeds, b in [("double", args.M, args.seeds, base)] + ([("quad", [20], args.extra_seeds, extra)] if args.quad else []):
         for M in Ms:
             for seed in range(seeds):
-                for method in ("MOTO", "MOTO concave"):
-                    specs.append({**b, "task": task, "method": method, "M": M, "seed": seed, "kl": args.kl,
-                                  "std": stds[task][0], "beta0": _beta0(method, args.beta0), "options": VARIANTS[method]})
-                specs.append({**b, "task": task, "method": "GPS", "M": M, "seed": seed, "kl": args.gps_kl, "std": stds[task][1]})
+                for method in args.methods:
+                    if method == "GPS":
+                        specs.append({**b, "task": task, "method": "GPS", "M": M, "seed": seed, "kl": args.gps_kl,
+                                      "std": stds[task][1]})
+                    else:
+                        specs.append({**b, "task": task, "method": method, "M": M, "seed": seed, "kl": args.kl,
+                                      "std": stds[task][0], "beta0": _beta0(method, args.beta0), "options": VARIANTS[method]})
     if args.ablations:  # compared with the full MOTO M = 20 runs over the same first rollouts
         for method in ("MOTO -EC", "MOTO -IS", "MOTO -DP"):
             for seed in range(args.extra_seeds):
