@@ -263,17 +263,21 @@ def _plot(path: Path, summary: dict, refs: dict) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    def in_panel(name: str, key: str) -> bool:
+        task, method = key.split()[0], " ".join(key.split()[1:-1])
+        if name == "double":
+            return task == "double" and method in ("MOTO", "MOTO concave", "GPS")
+        if name == "double_abl":
+            return task == "double" and method in ("MOTO", "MOTO -EC", "MOTO -IS", "MOTO -DP") and key.endswith("M=20")
+        return task == "quad"
+
     panels = [("double", "double link: MOTO vs GPS"), ("double_abl", "double link M=20: ablations"), ("quad", "quad link")]
-    fig, ax = plt.subplots(2, 3, figsize=(16, 8))
+    panels = [(n, t) for n, t in panels if any(in_panel(n, k) for k in summary)  # only panels with runs; the
+              and (n != "double_abl" or any(" -" in k for k in summary))]          # ablations' only with ablations
+    fig, ax = plt.subplots(2, len(panels), figsize=(16 * len(panels) / 3 + 1, 8), squeeze=False)
     for col, (name, title) in enumerate(panels):
         for key, entry in summary.items():
-            task, method = key.split()[0], " ".join(key.split()[1:-1])
-            if name == "double" and not (task == "double" and method in ("MOTO", "MOTO concave", "GPS")):
-                continue
-            if name == "double_abl" and not (task == "double" and method in ("MOTO", "MOTO -EC", "MOTO -IS", "MOTO -DP")
-                                             and key.endswith("M=20")):
-                continue
-            if name == "quad" and task != "quad":
+            if not in_panel(name, key):
                 continue
             curves = entry["runs"]
             n = min(len(r["curve"]) for r in curves)
