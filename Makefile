@@ -36,7 +36,7 @@ bench: $(BRIDGE)
 	MPLBACKEND=Agg $(PY) benchmarks/small_problems.py
 	MPLBACKEND=Agg $(PY) benchmarks/arm_vs_crocoddyl.py
 
-# The learning benchmarks take up to about an hour each on 2 cores (moto_swingup ~27 min); they
+# The learning benchmarks take up to about an hour each on 2 cores (moto_swingup ~30 min); they
 # checkpoint and resume.
 bench-learning: $(BRIDGE)
 	MPLBACKEND=Agg $(PY) benchmarks/dpvp_unicycle.py
