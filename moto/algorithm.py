@@ -34,7 +34,7 @@ import numpy as np
 
 from .dual import DualProblem, concave_part, solve_dual
 from .estimation import Quadratic, fit_quadratic, gaussian_logpdf, importance_weights, log_mixture, weighted_gaussian
-from .policy import LinearGaussianPolicy
+from .policy import LinearGaussianPolicy, gaussian_entropy
 from .task import Rollouts, Task
 
 log = logging.getLogger(__name__)
@@ -218,7 +218,7 @@ class MOTO:
         beta = entropy - o.entropy_reduction
         if o.min_std is None:
             return beta
-        return max(beta, min(entropy, _gaussian_entropy(self.task.nu, o.min_std)))
+        return max(beta, min(entropy, gaussian_entropy(o.min_std**2 * np.eye(self.task.nu))))
 
     def _update(self, improve: bool = True) -> tuple[LinearGaussianPolicy, dict, list[Quadratic]]:
         o, task = self.options, self.task
@@ -267,11 +267,6 @@ class MOTO:
                  "mean_entropy": float(np.mean(ents)) if ents else float("nan"),
                  "fallbacks": fallbacks, "mean_effective_samples": float(np.mean(n_eff))}
         return LinearGaussianPolicy(K, k, Sigma), stats, Qs
-
-
-def _gaussian_entropy(nu: int, std: float) -> float:
-    """``H(N(·, std²·I_nu))``."""
-    return 0.5 * nu * np.log(2 * np.pi * np.e * std**2)
 
 
 def _expected_q(Q: Quadratic, K: np.ndarray, k: np.ndarray, Sigma: np.ndarray, nx: int) -> Quadratic:

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import optimize
 
-from .policy import gaussian_kl
+from .policy import gaussian_entropy, gaussian_kl
 
 LOG2PI = np.log(2 * np.pi)
 
@@ -110,7 +110,7 @@ class DualProblem:
         return gaussian_kl(self.mu_s, self.Sigma_s, (Kn, kn, Sn), (self.K, self.k, self.Sigma))
 
     def _entropy(self, Sn: np.ndarray) -> float:
-        return 0.5 * (self.n * (LOG2PI + 1) + np.linalg.slogdet(Sn)[1])
+        return gaussian_entropy(Sn)
 
 
 def concave_part(Q_aa: np.ndarray) -> np.ndarray:

@@ -54,7 +54,12 @@ class LinearGaussianPolicy:
 
     def entropy(self, t: int) -> float:
         """``H(π_t) = ½ log|2πe Σ_t|`` (independent of the state)."""
-        return 0.5 * (self.nu * np.log(2 * np.pi * np.e) + np.linalg.slogdet(self.Sigma[t])[1])
+        return gaussian_entropy(self.Sigma[t])
+
+
+def gaussian_entropy(Sigma: np.ndarray) -> float:
+    """``H(N(·, Σ)) = ½ log|2πe Σ|`` for a PD covariance ``Σ (n, n)``."""
+    return 0.5 * (Sigma.shape[0] * np.log(2 * np.pi * np.e) + np.linalg.slogdet(Sigma)[1])
 
 
 def gaussian_kl(mu_s: np.ndarray, Sigma_s: np.ndarray, new: tuple, old: tuple) -> float:
