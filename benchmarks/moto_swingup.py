@@ -166,30 +166,28 @@ def main(argv=None):
     base = {"rollouts": args.rollouts, "eval": args.eval, "eval_every": args.eval_every, "beta0": args.beta0}
     specs = []
     extra = {**base, "rollouts": args.extra_rollouts}
-    stds = {t: (TASKS[t]().moto_init_std if args.moto_std is None else args.moto_std,
-                TASKS[t]().init_std if args.gps_std is None else args.gps_std) for t in TASKS}
+    sus = {t: make() for t, make in TASKS.items()}
+    stds = {t: (su.moto_init_std if args.moto_std is None else args.moto_std,
+                su.init_std if args.gps_std is None else args.gps_std) for t, su in sus.items()}
+
+    def spec(b: dict, task: str, method: str, M: int, seed: int) -> dict:
+        if method == "GPS":
+            return {**b, "task": task, "method": "GPS", "M": M, "seed": seed, "kl": args.gps_kl, "std": stds[task][1]}
+        return {**b, "task": task, "method": method, "M": M, "seed": seed, "kl": args.kl, "std": stds[task][0],
+                "beta0": _beta0(method, args.beta0), "options": VARIANTS[method]}
+
     for task, Ms, seeds, b in [("double", args.M, args.seeds, base)] + ([("quad", [20], args.extra_seeds, extra)] if args.quad else []):
-        for M in Ms:
-            for seed in range(seeds):
-                for method in args.methods:
-                    if method == "GPS":
-                        specs.append({**b, "task": task, "method": "GPS", "M": M, "seed": seed, "kl": args.gps_kl,
-                                      "std": stds[task][1]})
-                    else:
-                        specs.append({**b, "task": task, "method": method, "M": M, "seed": seed, "kl": args.kl,
-                                      "std": stds[task][0], "beta0": _beta0(method, args.beta0), "options": VARIANTS[method]})
+        specs += [spec(b, task, method, M, seed) for M in Ms for seed in range(seeds) for method in args.methods]
     if args.ablations:  # compared with the full MOTO M = 20 runs over the same first rollouts
-        for method in ("MOTO -EC", "MOTO -IS", "MOTO -DP"):
-            for seed in range(args.extra_seeds):
-                specs.append({**extra, "task": "double", "method": method, "M": 20, "seed": seed, "kl": args.kl,
-                              "std": stds["double"][0], "beta0": _beta0(method, args.beta0), "options": VARIANTS[method]})
+        specs += [spec(extra, "double", method, 20, seed) for method in ("MOTO -EC", "MOTO -IS", "MOTO -DP")
+                  for seed in range(args.extra_seeds)]
     todo = [s for s in specs if not _finished(args.runs / f"{run_key(s)}.json", s)]
     with mp.get_context("fork").Pool(args.workers) as pool:
         for res in tqdm(pool.imap_unordered(one_run, todo), total=len(todo), desc="runs"):
             (args.runs / f"{run_key(res)}.json").write_text(json.dumps(res))
     runs = [json.loads((args.runs / f"{run_key(s)}.json").read_text()) for s in specs]
 
-    refs = {task: ddp_reference(TASKS[task](), args.eval, args.ddp_starts) for task in {s["task"] for s in specs}}
+    refs = {task: ddp_reference(sus[task], args.eval, args.ddp_starts) for task in {s["task"] for s in specs}}
     for task, ref in refs.items():  # FDDP from the learners' final controls sometimes finds a better optimum
         local = [r["local_ddp"]["cost"] for r in runs if r["task"] == task and np.isfinite(r["local_ddp"]["cost"])]
         ref["lowest_local_optimum"] = float(min(local)) if local else None
