@@ -31,6 +31,7 @@ import torch
 from tqdm.auto import tqdm
 
 from .. import ocp
+from ..ocp._validation import integer
 from . import checkpoint
 from .networks import ResidualValueNet, TrajectoryNet
 from .terminal import GaussNewtonTerminal
@@ -130,10 +131,8 @@ class DPVP:
         progress: bool = True,
         torch_threads: int = 1,
     ):
-        for name, v, lo in (("horizon", horizon, 1), ("samples_per_iter", samples_per_iter, 2), ("maxiter", maxiter, 1),
-                            ("n_validation", n_validation, 1)):
-            if not isinstance(v, int) or isinstance(v, bool) or v < lo:
-                raise ValueError(f"{name}: expected an integer >= {lo}, got {v!r}")
+        horizon, samples_per_iter = integer(horizon, "horizon", 1), integer(samples_per_iter, "samples_per_iter", 2)
+        maxiter, n_validation = integer(maxiter, "maxiter", 1), integer(n_validation, "n_validation", 1)
         if solver not in SOLVERS:
             raise ValueError(f"solver: expected one of {sorted(SOLVERS)}, got {solver!r}")
         if retrain_trajectory not in ("start_end", "every"):
@@ -204,8 +203,7 @@ class DPVP:
 
     def run(self, iterations: int) -> list[dict]:
         """Run until ``iterations`` iterations are complete (resuming); returns the history."""
-        if not isinstance(iterations, int) or iterations < 1:
-            raise ValueError(f"iterations: expected an integer >= 1, got {iterations!r}")
+        iterations = integer(iterations, "iterations", 1)
         while self.iteration < iterations:
             n = self.iteration + 1
             data = self._data(n)

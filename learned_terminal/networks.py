@@ -13,12 +13,13 @@ from typing import Sequence
 import torch
 from torch import nn
 
+from ..ocp._validation import integer
+
 ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "softplus": nn.Softplus, "sigmoid": nn.Sigmoid}
 
 
 def _check_sizes(name: str, value, minimum: int = 1) -> None:
-    if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
-        raise ValueError(f"{name}: expected an integer >= {minimum}, got {value!r}")
+    integer(value, name, minimum)
 
 
 def mlp(n_in: int, hidden: Sequence[int], n_out: int, activations: Sequence[str]) -> nn.Sequential:

@@ -23,6 +23,7 @@ from torch import nn
 
 from .. import ocp
 from ..ocp._validation import as_vector
+from ..ocp.actions.lq import integrate_jacobian
 from .export import residual_expression
 from .networks import ResidualValueNet
 
@@ -67,7 +68,7 @@ class GaussNewtonTerminal(ocp.ActionModel):
 class TorchTerminal(ocp.NumericActionModel):
     """Terminal model from any ``torch.nn.Module`` ``R: (B, nx) -> (B, nr)`` through the numeric
     protocol: ``cost = w‖R(x)‖²``, ``Lx = 2w RₓᵀR``, ``Lxx = 2w RₓᵀRₓ`` with ``Rₓ`` by torch
-    autograd (float64). The module is deep-copied at construction (the model is immutable); for a
+    autograd (float64), taken in the tangent space (``Rₓ = ∂R/∂x · ∂(x ⊕ δx)/∂δx``) on manifolds. The module is deep-copied at construction (the model is immutable); for a
     :class:`ResidualValueNet` its ``residual`` method is used."""
 
     def __init__(self, value_net: nn.Module, state: ocp.StateAbstract, weight: float = 1.0, name: str = "torch_terminal"):
@@ -80,16 +81,20 @@ class TorchTerminal(ocp.NumericActionModel):
         self._net, self.weight = net, float(weight)
         self._R = net.residual if isinstance(net, ResidualValueNet) else net
         super().__init__(state, 0, name)
+        xs = ca.SX.sym("x", state.nx)
+        Dint = integrate_jacobian(state, xs)
+        self._Dint = None if Dint is None else ca.Function("Dint", [xs], [Dint])
         with torch.no_grad():
             probe = self._R(torch.zeros(1, state.nx, dtype=torch.float64))
         if probe.ndim != 2 or probe.shape[0] != 1:
             raise ValueError(f"value_net: expected an output of shape (B, nr) for input (B, nx), got {tuple(probe.shape)}")
         self.residual_dim = probe.shape[1]
 
-    def _residual(self, x: np.ndarray) -> torch.Tensor:
+    def _residual(self, x: np.ndarray | torch.Tensor) -> torch.Tensor:
         r = self._R(torch.as_tensor(x, dtype=torch.float64).reshape(1, -1))[0]
         if not torch.isfinite(r).all():
-            raise ValueError(f"value_net: non-finite residual {r.tolist()} at x = {np.asarray(x).tolist()}")
+            x_val = x.detach().numpy() if isinstance(x, torch.Tensor) else np.asarray(x)
+            raise ValueError(f"value_net: non-finite residual {r.detach().tolist()} at x = {x_val.tolist()}")
         return r
 
     def calc(self, x, u=None, data: ocp.ActionData | None = None):
@@ -106,7 +111,9 @@ class TorchTerminal(ocp.NumericActionModel):
         x = as_vector(x, "x", size=self.nx, finite=False)
         data = self.create_data() if data is None else data
         xt = torch.as_tensor(x, dtype=torch.float64)
-        J = torch.autograd.functional.jacobian(lambda z: self._residual(z), xt).numpy()
+        J = torch.autograd.functional.jacobian(lambda z: self._residual(z), xt).numpy()   # ∂R/∂x (nr, nx)
+        if self._Dint is not None:  # tangent space: ∂R(x ⊕ δx)/∂δx = ∂R/∂x · ∂(x ⊕ δx)/∂δx (nr, ndx)
+            J = J @ np.asarray(self._Dint(x), dtype=float)
         with torch.no_grad():
             r = self._residual(x).numpy()
         data.xnext[:] = x

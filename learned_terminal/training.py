@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import torch
 
+from ..ocp._validation import integer
 from .networks import ResidualValueNet, TrajectoryNet, default_scale
 
 
@@ -41,10 +42,9 @@ class TrainOptions:
     def __post_init__(self) -> None:
         for name in ("epochs", "patience"):
             v = getattr(self, name)
-            if not isinstance(v, int) or v < 1:
-                raise ValueError(f"{name}: expected an integer >= 1, got {v!r}")
-        if self.batch_size is not None and (not isinstance(self.batch_size, int) or self.batch_size < 1):
-            raise ValueError(f"batch_size: expected None or an integer >= 1, got {self.batch_size!r}")
+            setattr(self, name, integer(v, name, 1))
+        if self.batch_size is not None:
+            self.batch_size = integer(self.batch_size, "batch_size", 1, "None or an integer")
         if not self.lr > 0:
             raise ValueError(f"lr: expected > 0, got {self.lr!r}")
         if not 0.0 <= self.validation < 1.0:

@@ -8,7 +8,7 @@ import casadi as ca
 import numpy as np
 
 from .. import ocp
-from ..ocp._validation import as_vector
+from ..ocp._validation import as_vector, integer
 
 
 class NLinkPendulumDynamics(ocp.Dynamics):
@@ -37,8 +37,7 @@ class NLinkPendulumDynamics(ocp.Dynamics):
         limited_joints: Sequence[int] = (),
         limit_gains: tuple[float, float] = (50.0, 5.0),
     ):
-        if not isinstance(n, int) or n < 1:
-            raise ValueError(f"n: expected a positive integer number of links, got {n!r}")
+        n = integer(n, "n", 1, "an integer number of links")
         self.n = n
         self.masses = np.ones(n) if masses is None else as_vector(masses, "masses", n)
         self.lengths = np.ones(n) if lengths is None else as_vector(lengths, "lengths", n)

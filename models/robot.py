@@ -13,6 +13,7 @@ import pinocchio as pin
 
 from ..ocp._validation import as_vector
 from . import bridge
+from .liegroups import configuration_functions
 
 REFERENCE_FRAMES = ("local", "local_world_aligned")
 
@@ -43,7 +44,8 @@ class Robot:
         self.aba, self.rnea, self.crba, self.gravity = fns["aba"], fns["rnea"], fns["crba"], fns["gravity"]
         self.aba_derivatives, self.rnea_derivatives = fns["aba_derivatives"], fns["rnea_derivatives"]
         self.joint_kinematics = fns["joint_kinematics"]
-        self.integrate, self.difference = fns["integrate"], fns["difference"]
+        # Lie-group operations with exact derivatives (see liegroups.py for why not the bridge's)
+        self.integrate, self.difference = configuration_functions(model)
 
     @property
     def nq(self) -> int:

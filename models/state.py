@@ -7,13 +7,9 @@ import numpy as np
 import pinocchio as pin
 
 from .. import ocp
+from .liegroups import VECTOR_JOINTS
 from .robot import Robot
 
-#: Joints whose configuration space is ℝ (integrate is q + v).
-VECTOR_JOINTS = {
-    "JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned",
-    "JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned",
-}
 
 
 class StateMultibody(ocp.StateAbstract):

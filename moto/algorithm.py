@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..ocp._validation import integer
 from .dual import DualProblem, concave_part, solve_dual
 from .estimation import Quadratic, fit_quadratic, gaussian_logpdf, importance_weights, log_mixture, weighted_gaussian
 from .policy import LinearGaussianPolicy, gaussian_entropy
@@ -69,18 +70,15 @@ class MOTOOptions:
     min_std: float | None = None
 
     def __post_init__(self) -> None:
-        if not isinstance(self.rollouts_per_iter, int) or self.rollouts_per_iter < 1:
-            raise ValueError(f"rollouts_per_iter: expected an integer M >= 1, got {self.rollouts_per_iter!r}")
+        self.rollouts_per_iter = integer(self.rollouts_per_iter, "rollouts_per_iter", 1, "an integer M")
         if not (np.isfinite(self.kl_bound) and self.kl_bound > 0):
             raise ValueError(f"kl_bound: expected ε > 0, got {self.kl_bound!r}")
         if not (np.isfinite(self.entropy_reduction) and self.entropy_reduction >= 0):
             raise ValueError(f"entropy_reduction: expected β₀ >= 0, got {self.entropy_reduction!r}")
-        if not isinstance(self.reuse_iterations, int) or self.reuse_iterations < 1:
-            raise ValueError(f"reuse_iterations: expected an integer K >= 1, got {self.reuse_iterations!r}")
+        self.reuse_iterations = integer(self.reuse_iterations, "reuse_iterations", 1, "an integer K")
         if not 0 < self.decay <= 1:
             raise ValueError(f"decay: expected γ in (0, 1], got {self.decay!r}")
-        if not isinstance(self.time_window, int) or self.time_window < 0:
-            raise ValueError(f"time_window: expected an integer >= 0, got {self.time_window!r}")
+        self.time_window = integer(self.time_window, "time_window", 0)
         if not self.ridge >= 0:
             raise ValueError(f"ridge: expected >= 0, got {self.ridge!r}")
         if self.min_std is not None and not (np.isfinite(self.min_std) and self.min_std > 0):

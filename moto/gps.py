@@ -22,6 +22,7 @@ import time
 
 import numpy as np
 
+from ..ocp._validation import integer
 from .policy import LinearGaussianPolicy, gaussian_kl
 from .task import Rollouts, Task
 
@@ -37,12 +38,10 @@ class GPS:
             raise ValueError(f"task: expected a moto.Task, got {type(task).__name__}")
         if task.cost_derivatives is None:
             raise ValueError("task: GPS needs the cost derivatives (task.cost_derivatives); build it with Task.from_problem")
-        if not isinstance(rollouts_per_iter, int) or rollouts_per_iter < 2:
-            raise ValueError(f"rollouts_per_iter: expected an integer M >= 2, got {rollouts_per_iter!r}")
+        rollouts_per_iter = integer(rollouts_per_iter, "rollouts_per_iter", 2, "an integer M")
         if not (np.isfinite(kl_bound) and kl_bound > 0):
             raise ValueError(f"kl_bound: expected ε > 0, got {kl_bound!r}")
-        if not isinstance(reuse_iterations, int) or reuse_iterations < 1:
-            raise ValueError(f"reuse_iterations: expected an integer >= 1, got {reuse_iterations!r}")
+        reuse_iterations = integer(reuse_iterations, "reuse_iterations", 1)
         self.task, self.M, self.epsilon = task, rollouts_per_iter, kl_bound
         self.reuse, self.ridge = reuse_iterations, ridge
         self.seed, self.rng = seed, np.random.default_rng(seed)

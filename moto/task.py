@@ -18,7 +18,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from ..ocp import ShootingProblem
-from ..ocp._validation import as_vector
+from ..ocp._validation import as_vector, integer
 
 
 @dataclass
@@ -76,10 +76,7 @@ class Task:
     ):
         if not callable(step):
             raise ValueError(f"step: expected a callable step(t, X, U) -> (X_next, costs), got {type(step).__name__}")
-        if not isinstance(horizon, int) or isinstance(horizon, bool) or horizon < 1:
-            raise ValueError(f"horizon: expected an integer >= 1, got {horizon!r}")
-        if not isinstance(nu, int) or isinstance(nu, bool) or nu < 1:
-            raise ValueError(f"nu: expected an integer >= 1, got {nu!r}")
+        horizon, nu = integer(horizon, "horizon", 1), integer(nu, "nu", 1)
         self.x0_mean = as_vector(x0_mean, "x0_mean")
         self.nx, self.nu, self.T, self.name = self.x0_mean.size, nu, horizon, name
         cov = np.asarray(x0_cov, dtype=float)

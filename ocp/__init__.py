@@ -11,6 +11,7 @@ from .actions import (
     DifferentialActionModel,
     Dynamics,
     IntegratedActionModel,
+    ModelEvaluationError,
     NumericActionModel,
     SymbolicActionModel,
 )
@@ -36,7 +37,7 @@ from .states import StateAbstract, StateVector
 __all__ = [
     "LQ", "ActionData", "ActionModel", "ActionModelAbstract", "ActivationAbstract", "CallbackLogger",
     "CallbackVerbose", "ConstraintItem", "Constraints", "ControlResidual", "CostItem", "Costs", "DifferentialActionModel", "Dynamics",
-    "ExpressionResidual", "IntegratedActionModel", "IpoptOptions", "NumericActionModel", "Quadratic", "QuadraticBarrier", "ResidualAbstract",
+    "ExpressionResidual", "IntegratedActionModel", "IpoptOptions", "ModelEvaluationError", "NumericActionModel", "Quadratic", "QuadraticBarrier", "ResidualAbstract",
     "ShootingProblem", "Smooth1Norm", "SolveResult", "SolverBoxDDP", "SolverBoxFDDP", "SolverDDP", "SolverFDDP", "SolverIpopt", "SolverOptions",
     "SolverStatus", "StateAbstract", "StateResidual", "StateVector", "SymbolicActionModel", "WeightedQuadratic",
 ]

@@ -3,10 +3,29 @@ argument, what was expected and what was given."""
 
 from __future__ import annotations
 
+import numbers
 from typing import Any
 
 import casadi as ca
 import numpy as np
+
+
+def integer(value: Any, name: str, minimum: int | None = None, what: str = "an integer") -> int:
+    """Return ``value`` as a Python ``int`` (any integral number, NumPy's included; not a bool)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        bound = f" >= {minimum}" if minimum is not None else ""
+        raise ValueError(f"{name}: expected {what}{bound}, got {value!r} ({type(value).__name__})")
+    v = int(value)
+    if minimum is not None and v < minimum:
+        raise ValueError(f"{name}: expected {what} >= {minimum}, got {v}")
+    return v
+
+
+def real(value: Any, name: str) -> float:
+    """Return ``value`` as a Python float (any real number, NumPy's included; not a bool)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name}: expected a number, got {value!r} ({type(value).__name__})")
+    return float(value)
 
 
 def as_vector(value: Any, name: str, size: int | None = None, finite: bool = True) -> np.ndarray:
@@ -84,3 +103,14 @@ def depends_only_on(expr: ca.SX, allowed: list[ca.SX], name: str) -> None:
         free = ", ".join(str(s) for s in f.free_sx())
         allowed_names = ", ".join(str(a) for a in allowed)
         raise ValueError(f"{name}: expression depends on symbols other than ({allowed_names}): {free}")
+
+
+def distinct_symbols(x: ca.SX, u: ca.SX) -> None:
+    """Raise if the symbols ``x`` and ``u`` share an entry (each must be its own ``SX.sym``)."""
+    both = ca.vertcat(x, u)
+    if both.numel() and len(ca.symvar(both)) < both.numel():
+        shared = sorted({str(s) for s in ca.symvar(x)} & {str(s) for s in ca.symvar(u)})
+        raise ValueError(
+            f"x, u: expected distinct symbols for the state and the control, got entries used in both"
+            f"{f' ({shared})' if shared else ''} (declare them as ca.SX.sym('x', nx), ca.SX.sym('u', nu))"
+        )

@@ -9,7 +9,8 @@ import casadi as ca
 import numpy as np
 
 from ._validation import as_vector
-from .actions import ActionModelAbstract, NumericActionModel, SymbolicActionModel
+from .actions import ActionModelAbstract, IntegratedActionModel, NumericActionModel, SymbolicActionModel
+from .actions.numeric import numeric_errors
 from .actions.symbolic import DIFF_OUTPUTS
 
 
@@ -28,6 +29,11 @@ class NodeGroup:
 
 class ShootingProblem:
     r"""``min Σₜ ℓₜ(xₜ, uₜ) + ℓ_T(x_T)`` s.t. ``x₀ = x0``, ``xₜ₊₁ = fₜ(xₜ, uₜ)``.
+
+    The terminal node contributes ``ℓ_T(x_T)`` only: as in Crocoddyl, an
+    :class:`~crocas.ocp.IntegratedActionModel` given as ``terminal_model`` has its ``dt`` ignored
+    (its cost is the differential cost at ``x_T``, unscaled; ``terminal_model`` is then its
+    ``dt = 0`` counterpart). A running :class:`~crocas.ocp.IntegratedActionModel` must have ``dt > 0``.
 
     Consecutive nodes that share a model form a :class:`NodeGroup`; each group is evaluated with
     one ``Function.map`` call, so evaluating the horizon costs one CasADi call, not T Python calls.
@@ -58,12 +64,19 @@ class ShootingProblem:
                 )
             if m.nu != self.nu:
                 raise ValueError(f"running_models[{t}]: expected nu = {self.nu} like node 0, got nu = {m.nu}")
+            if isinstance(m, IntegratedActionModel) and m.dt == 0:
+                raise ValueError(
+                    f"running_models[{t}]: expected an integrated model with dt > 0, got dt = 0 "
+                    "(a dt = 0 model is a terminal model: its state never moves)"
+                )
         if (terminal_model.nx, terminal_model.ndx) != (self.nx, self.ndx):
             raise ValueError(
                 f"terminal_model: expected state sizes (nx, ndx) = {(self.nx, self.ndx)}, got {(terminal_model.nx, terminal_model.ndx)}"
             )
         self._x0 = as_vector(x0, "x0", size=self.nx)
         self.running_models = running_models
+        if isinstance(terminal_model, IntegratedActionModel):
+            terminal_model = terminal_model.as_terminal()
         self.terminal_model = terminal_model
         self.T = len(running_models)
         self.state = m0.state
@@ -143,12 +156,14 @@ class ShootingProblem:
     def calc(self, xs, us) -> float:
         """Total cost of the trajectory ``(xs, us)`` (the given ``xs``, not a rollout)."""
         X, U = self.stack(xs, us)
-        return float(self.calc_fn(X, U)[3])
+        with numeric_errors(self, X):
+            return float(self.calc_fn(X, U)[3])
 
     def calc_diff(self, xs, us) -> dict[str, np.ndarray]:
         """All node derivatives in the stacked layout (see the class docstring), as NumPy arrays."""
         X, U = self.stack(xs, us)
-        out = self.diff_fn.call({"xs": X, "us": U})
+        with numeric_errors(self, X):
+            out = self.diff_fn.call({"xs": X, "us": U})
         return {k: np.asarray(v) for k, v in out.items()}
 
     def rollout(self, us: Sequence[np.ndarray] | np.ndarray) -> list[np.ndarray]:

@@ -4,7 +4,7 @@ from .base import ActionData, ActionModelAbstract
 from .differential import DifferentialActionModel, Dynamics
 from .integrated import IntegratedActionModel
 from .lq import LQ
-from .numeric import NumericActionModel
+from .numeric import ModelEvaluationError, NumericActionModel
 from .symbolic import ActionModel, SymbolicActionModel
 
 __all__ = [
@@ -15,6 +15,7 @@ __all__ = [
     "DifferentialActionModel",
     "Dynamics",
     "IntegratedActionModel",
+    "ModelEvaluationError",
     "NumericActionModel",
     "SymbolicActionModel",
 ]

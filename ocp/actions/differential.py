@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from .._validation import column, depends_only_on, symbol
+from .._validation import column, depends_only_on, distinct_symbols, symbol
 from ..costs import Costs
 from ..states import StateAbstract, StateVector
 from .base import ActionData, ActionModelAbstract
@@ -24,6 +24,7 @@ class Dynamics:
 
     def __init__(self, x: ca.SX, u: ca.SX, xdot: ca.SX, state: StateAbstract | None = None):
         x, u = symbol(x, "x"), symbol(u, "u")
+        distinct_symbols(x, u)
         self.state = StateVector(x.size1()) if state is None else state
         if self.state.nx != x.size1():
             raise ValueError(f"x: expected size nx = {self.state.nx} of the given state, got size {x.size1()}")
@@ -69,11 +70,15 @@ class DifferentialActionModel(ActionModelAbstract):
         """Gauss-Newton LQ of the cost rate at symbolic ``(x, u)``."""
         return costs_lq(self.costs, self.state, x, u)
 
+    def create_data(self) -> ActionData:
+        """Buffers of this model: ``xnext`` holds ``ẋ``, a tangent vector of size ndx (not nx)."""
+        return ActionData(self.ndx, self.ndx, self.nu)
+
     def calc(self, x, u=None, data: ActionData | None = None):
         d = self.calc_diff(x, u, data)
         return d.xnext.copy(), d.cost
 
     def calc_diff(self, x, u=None, data: ActionData | None = None) -> ActionData:
         x, u = self._check_xu(x, u)
-        data = ActionData(self.ndx, self.ndx, self.nu) if data is None else data
+        data = self.create_data() if data is None else data
         return write_outputs(data, self.diff_fn(x, u))

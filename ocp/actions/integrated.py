@@ -19,7 +19,9 @@ class IntegratedActionModel(SymbolicActionModel):
 
     ``IntegratedActionModel(dynamics, costs, dt=0.03, integrator="rk4")`` or
     ``IntegratedActionModel(differential_model, dt=...)``. With ``dt = 0`` the model is terminal:
-    ``x' = x`` and the cost is ``ℓ(x, u)`` itself (as in Crocoddyl).
+    ``x' = x`` and the cost is ``ℓ(x, u)`` itself (as in Crocoddyl). Given as a problem's terminal
+    model, a model with ``dt > 0`` counts as its ``dt = 0`` counterpart (Crocoddyl ignores ``dt`` on
+    the terminal node); a running node needs ``dt > 0``.
 
     ``integrator``: ``"euler"`` (explicit, ``x ⊕ dt ẋ``), ``"semi_implicit_euler"`` (for
     ``x = (q, v)``: ``v' = v + dt a``, ``q' = q ⊕ dt v'`` — what Crocoddyl's Euler does) or
@@ -53,6 +55,8 @@ class IntegratedActionModel(SymbolicActionModel):
         if integrator not in INTEGRATORS:
             raise ValueError(f"integrator: expected one of {sorted(INTEGRATORS)}, got {integrator!r}")
         self.differential, self.dt, self.integrator = differential, dt, integrator
+        self._terminal: IntegratedActionModel | None = None
+        self._declaration = dict(name=name, u_bounds=u_bounds, constraints=constraints)
         state, nu = differential.state, differential.nu
         x, u = ca.SX.sym("x", state.nx), ca.SX.sym("u", nu)
         if dt == 0:
@@ -70,3 +74,14 @@ class IntegratedActionModel(SymbolicActionModel):
                     lq_y = lq_y.pull_back(*point_jacobians(state, y, x, u))
                 lq = lq + lq_y.scale(c)
         super().__init__(state, x, u, xnext, lq, name=name, u_bounds=u_bounds, constraints=constraints)
+
+    def as_terminal(self) -> "IntegratedActionModel":
+        """This model as a terminal node: itself when ``dt = 0``, else its ``dt = 0`` counterpart
+        (``x' = x``, cost ``ℓ(x, u)`` unscaled) — Crocoddyl ignores ``dt`` on the terminal node."""
+        if self.dt == 0:
+            return self
+        if self._terminal is None:
+            d = self._declaration
+            self._terminal = IntegratedActionModel(self.differential, dt=0.0, integrator=self.integrator, name=d["name"],
+                                                   u_bounds=d["u_bounds"], constraints=d["constraints"])
+        return self._terminal

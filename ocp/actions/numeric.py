@@ -10,13 +10,28 @@ price: such nodes are evaluated by Python (node by node inside the map) and cann
 from __future__ import annotations
 
 from abc import abstractmethod
+from contextlib import contextmanager
+from typing import Iterator
 
 import casadi as ca
 import numpy as np
 
+from .._validation import integer
 from ..states import StateAbstract
 from .base import ActionData, ActionModelAbstract
 from .symbolic import DIFF_OUTPUTS
+
+
+class ModelEvaluationError(RuntimeError):
+    """A numeric action model raised while a problem or a solver evaluated it.
+
+    ``model`` is the model's name, ``node`` the node index where it could be located (None when
+    it could not, e.g. inside a line-search trial), ``x`` the state it was evaluated at and
+    ``__cause__`` the model's own exception."""
+
+    def __init__(self, message: str, model: str, node: int | None, x: np.ndarray):
+        super().__init__(message)
+        self.model, self.node, self.x = model, node, x
 
 
 class _ProtocolCallback(ca.Callback):
@@ -53,6 +68,13 @@ class _ProtocolCallback(ca.Callback):
 
     def eval(self, arg):
         x, u = (np.asarray(a, dtype=float).reshape(-1) for a in arg)
+        try:
+            return self._eval(x, u)
+        except Exception as exc:  # handed to numeric_errors(); CasADi only sees a RuntimeError
+            self.model._last_error = (exc, x.copy())
+            raise
+
+    def _eval(self, x: np.ndarray, u: np.ndarray) -> list[ca.DM]:
         if self.which == "calc":
             xnext, cost = self.model.calc(x, u)
             return [ca.DM(np.asarray(xnext, dtype=float)), ca.DM(float(cost))]
@@ -73,9 +95,9 @@ class NumericActionModel(ActionModelAbstract):
     def __init__(self, state: StateAbstract, nu: int, name: str = "numeric"):
         if not isinstance(state, StateAbstract):
             raise ValueError(f"state: expected an ocp.StateAbstract, got {type(state).__name__}")
-        if not isinstance(nu, int) or nu < 0:
-            raise ValueError(f"nu: expected an integer >= 0, got {nu!r}")
+        nu = integer(nu, "nu", 0)
         self.state, self.nu, self.name = state, nu, name
+        self._last_error: tuple[BaseException, np.ndarray] | None = None
         self.u_lb, self.u_ub = np.full(nu, -np.inf), np.full(nu, np.inf)
         self.has_control_limits = False
         self.constraints = None
@@ -96,3 +118,34 @@ class NumericActionModel(ActionModelAbstract):
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r}, nx={self.nx}, ndx={self.ndx}, nu={self.nu})"
+
+
+@contextmanager
+def numeric_errors(problem, xs: ca.DM | np.ndarray | None = None) -> Iterator[None]:
+    """Turn an exception raised by a numeric model inside a CasADi call over ``problem`` into one
+    short :class:`ModelEvaluationError` naming the model and, when ``xs`` (nx, T+1) locates the
+    state it failed at, the node; CasADi's multi-screen trace is dropped (the model's exception
+    is the ``__cause__``)."""
+    numeric = [m for m in {id(m): m for m in problem.running_models + [problem.terminal_model]}.values()
+               if isinstance(m, NumericActionModel)]
+    for m in numeric:
+        m._last_error = None
+    try:
+        yield
+    except RuntimeError as err:
+        failed = [m for m in numeric if m._last_error is not None]
+        if not failed:
+            raise
+        model = failed[0]
+        exc, x = model._last_error
+        model._last_error = None
+        node = None
+        if xs is not None:
+            X = np.asarray(xs, dtype=float)
+            nodes = [t for t, m in enumerate(problem.running_models + [problem.terminal_model]) if m is model]
+            node = next((t for t in nodes if np.array_equal(X[:, t], x)), None)
+        where = "the terminal node" if node == problem.T else (f"node {node}" if node is not None else "a node")
+        raise ModelEvaluationError(
+            f"numeric model {model.name!r} raised at {where} (x = {np.array2string(x, precision=4, threshold=12)}): "
+            f"{type(exc).__name__}: {exc}", model.name, node, x,
+        ) from exc

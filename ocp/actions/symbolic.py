@@ -7,7 +7,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from .._validation import as_vector, column, depends_only_on, symbol
+from .._validation import as_vector, column, depends_only_on, distinct_symbols, symbol
 from ..activations import WeightedQuadratic
 from ..constraints import Constraints, check_bounds
 from ..costs import Costs
@@ -102,7 +102,8 @@ class SymbolicActionModel(ActionModelAbstract):
             f"{name}_diff", [x, u], [xnext, lq.l, Fx, Fu, lq.Lx, lq.Lu, lq.Lxx, lq.Lxu, lq.Luu], names_in, list(DIFF_OUTPUTS)
         )
         for f in (self.calc_fn, self.diff_fn):
-            assert not f.has_free(), f"{f.name()} has free symbols {f.free_sx()}"
+            if f.has_free():
+                raise ValueError(f"{name}: the model's expressions depend on symbols other than (x, u): {f.free_sx()}")
 
     def _declare_constraints(self, x: ca.SX, u: ca.SX, u_bounds: tuple | None, constraints: Constraints | None) -> None:
         """Control box ``u_lb ≤ u ≤ u_ub`` (``has_control_limits``) and path constraints
@@ -196,6 +197,7 @@ class ActionModel(SymbolicActionModel):
         constraints: Constraints | None = None,
     ):
         x, u = symbol(x, "x"), symbol(u, "u")
+        distinct_symbols(x, u)
         if x.numel() == 0:
             raise ValueError("x: expected a state symbol of size >= 1, got size 0")
         state = StateVector(x.size1()) if state is None else state

@@ -6,7 +6,7 @@ from abc import ABC, abstractmethod
 
 import casadi as ca
 
-from .._validation import column, depends_only_on, symbol
+from .._validation import column, depends_only_on, distinct_symbols, symbol
 
 
 class ResidualAbstract(ABC):
@@ -37,6 +37,7 @@ class ExpressionResidual(ResidualAbstract):
     def __init__(self, x: ca.SX, u: ca.SX, r: ca.SX, name: str = "residual"):
         self._x = symbol(x, "x")
         self._u = symbol(u, "u")
+        distinct_symbols(self._x, self._u)
         r = column(r, name)
         depends_only_on(r, [self._x, self._u], name)
         self._r = r

@@ -7,7 +7,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from .._validation import as_vector
+from .._validation import as_vector, integer
 from .base import ResidualAbstract
 
 
@@ -15,8 +15,7 @@ class ControlResidual(ResidualAbstract):
     r"""``r(x, u) = u − uref`` (size ``nu``); ``uref`` defaults to zero."""
 
     def __init__(self, nu: int, uref: Sequence[float] | np.ndarray | None = None):
-        if not isinstance(nu, int) or isinstance(nu, bool) or nu < 1:
-            raise ValueError(f"nu: expected a positive integer, got {nu!r}")
+        nu = integer(nu, "nu", 1)
         self.nu = nu
         self.nr = nu
         self.uref = np.zeros(nu) if uref is None else as_vector(uref, "uref", size=nu)

@@ -19,6 +19,18 @@ class SolverStatus(enum.Enum):
     FAILED = "the NLP solver stopped without a solution (see the result's message)"
 
 
+def check_callbacks(callbacks) -> list:
+    """``callbacks`` as a list of callables ``cb(solver)`` (a list or tuple of them)."""
+    if callable(callbacks) or not isinstance(callbacks, (list, tuple)):
+        raise ValueError(
+            f"callbacks: expected a list of callables cb(solver), e.g. [ocp.CallbackVerbose()], got {type(callbacks).__name__}"
+        )
+    for i, cb in enumerate(callbacks):
+        if not callable(cb):
+            raise ValueError(f"callbacks[{i}]: expected a callable cb(solver), got {type(cb).__name__}")
+    return list(callbacks)
+
+
 @dataclass
 class SolverOptions:
     """Hyper-parameters of DDP/FDDP; defaults are Crocoddyl 3.2's.

@@ -8,9 +8,11 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from ..problem import ShootingProblem
-from .base import SolveResult, SolverOptions, SolverStatus
+from .._validation import integer, real
+from ..actions.numeric import numeric_errors
 from ..codegen import compiled
+from ..problem import ShootingProblem
+from .base import SolveResult, SolverOptions, SolverStatus, check_callbacks
 from .kernels import BACKWARD_OUTPUTS, backward_function, derivatives_function, forward_function
 
 
@@ -39,7 +41,7 @@ class SolverDDP:
             raise ValueError(f"options, {sorted(kwargs)}: give either an options object or keyword options, not both")
         self.problem = problem
         self.options = options if options is not None else SolverOptions(**{**self.DEFAULTS, **kwargs})
-        self.callbacks = list(callbacks)
+        self.callbacks = check_callbacks(callbacks)
         self._warn_unenforced()
         codegen = self.options.codegen
         if codegen and problem.has_callbacks:
@@ -122,7 +124,8 @@ class SolverDDP:
     def calc_diff(self) -> bool:
         """Derivatives of every node at the current iterate and the gaps ``fs`` (one batched call);
         sets ``cost`` and ``ffeas``. Returns False if anything is not finite."""
-        out = self._f_diff(self._xs, self._us, ca.DM(self.problem.x0))
+        with numeric_errors(self.problem, self._xs):
+            out = self._f_diff(self._xs, self._us, ca.DM(self.problem.x0))
         self.cost, self.ffeas = float(out[0]), float(out[2])
         self._fs = out[1]
         names = ("Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu", "Lx_T", "Lxx_T")
@@ -148,7 +151,8 @@ class SolverDDP:
         c = 0.0 if self._rollout_from_x0(alpha) else 1.0
         infeas = 0.0 if self.is_feasible else 1.0
         b = self._back
-        out = self._f_fwd(self._xs, self._us, b["K"], b["k"], self._fs, b["Vxx"], ca.DM(self.problem.x0), alpha, c, infeas)
+        with numeric_errors(self.problem):
+            out = self._f_fwd(self._xs, self._us, b["K"], b["k"], self._fs, b["Vxx"], ca.DM(self.problem.x0), alpha, c, infeas)
         self._xs_try, self._us_try = out[0], out[1]
         self.cost_try, self._dv = float(out[2]), float(out[4])
         return bool(float(out[3]))
@@ -190,18 +194,35 @@ class SolverDDP:
         """Solve from the warm start ``(xs_init, us_init)`` (defaults: ``state.zero()`` and zeros).
 
         ``is_feasible=True`` declares that ``xs_init`` is the rollout of ``us_init`` from x0.
-        Returns a :class:`SolveResult`; the solver's attributes hold the final iterate.
+        ``init_reg`` is the initial regularisation (``None`` or NaN: ``reg_min``, as Crocoddyl).
+        Returns a :class:`SolveResult`; the solver's attributes hold the final iterate. With
+        ``maxiter=0`` the result is the warm start with its own cost and gaps (``stop`` is NaN:
+        no backward pass was made).
+
+        A numeric model (or a callback) that raises inside the solve ends it with a
+        :class:`~crocas.ocp.ModelEvaluationError` naming the model and the node; the solver
+        stays usable for the next ``solve``.
         """
-        if not isinstance(maxiter, int) or maxiter < 0:
-            raise ValueError(f"maxiter: expected an integer >= 0, got {maxiter!r}")
+        maxiter = integer(maxiter, "maxiter", 0)
         o = self.options
+        preg = o.reg_min if init_reg is None else real(init_reg, "init_reg")
+        if np.isnan(preg):
+            preg = o.reg_min
+        if not (np.isfinite(preg) and 0 < preg <= o.reg_max):
+            raise ValueError(f"init_reg: expected None, NaN or a number in (0, reg_max = {o.reg_max:g}], got {init_reg!r}")
         self._set_candidate_arrays(xs_init, us_init)
         self.is_feasible = bool(is_feasible)
-        self.preg = o.reg_min if init_reg is None else float(init_reg)
+        self.preg = preg
         self.was_feasible = False
         self._back = {}
+        self.cost, self.stop, self.dV, self.dVexp, self.steplength = np.nan, np.nan, 0.0, 0.0, 1.0
+        self.d = np.zeros(2)
         recalc = True
         self.iter = 0
+        if maxiter == 0:
+            if not self.calc_diff():
+                return self._finish(SolverStatus.NON_FINITE)
+            return self._finish(SolverStatus.MAX_ITER)
         while self.iter < maxiter:
             while True:
                 if recalc and not self.calc_diff():

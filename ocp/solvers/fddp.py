@@ -34,7 +34,8 @@ class SolverFDDP(SolverDDP):
         o = self.options
         self.dVexp = alpha * (self.d[0] + 0.5 * alpha * self.d[1])
         if self.dVexp >= 0:
-            return self.d[0] < o.th_grad or self.dV > o.th_acceptstep * self.dVexp
+            # |d₀| as Crocoddyl: a hugely negative d₀ (a step that explodes the cost) is no small gradient
+            return abs(self.d[0]) < o.th_grad or self.dV > o.th_acceptstep * self.dVexp
         # a cost increase is accepted only while it closes gaps (never on a feasible iterate)
         return not self.is_feasible and self.dV > o.th_acceptnegstep * self.dVexp
 
