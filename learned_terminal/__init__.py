@@ -7,7 +7,7 @@ and warm start. The only crocas package that imports torch.
 - :class:`DPVP`, the loop, and ready-made tasks (:mod:`.tasks`).
 """
 
-from .checkpoint import FORMAT, VERSION
+from .checkpoint import FORMAT, VERSION, CheckpointMismatch, DamagedCheckpoint
 from .export import residual_expression, to_function
 from .loop import DPVP
 from .networks import ResidualValueNet, TrajectoryNet, mlp
@@ -16,7 +16,7 @@ from .terminal import GaussNewtonTerminal, TorchTerminal, zero_terminal
 from .training import TrainOptions, TrainReport, fit_trajectory, sobolev_fit
 
 __all__ = [
-    "DPVP", "FORMAT", "TASKS", "VERSION", "DPVPTask", "GaussNewtonTerminal", "ResidualValueNet", "TorchTerminal",
+    "CheckpointMismatch", "DPVP", "DamagedCheckpoint", "FORMAT", "TASKS", "VERSION", "DPVPTask", "GaussNewtonTerminal", "ResidualValueNet", "TorchTerminal",
     "TrainOptions", "TrainReport", "TrajectoryNet", "cartpole_task", "fit_trajectory", "mlp", "panda_task",
     "pendulum_task", "residual_expression", "sobolev_fit", "to_function", "unicycle_task", "zero_terminal",
 ]

@@ -18,10 +18,12 @@ dataset is checkpointed (``data_NNN.pt``); after training, networks + history (`
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import multiprocessing as mp
 import os
 import time
+import warnings
 from dataclasses import asdict
 from pathlib import Path
 from typing import Callable
@@ -65,6 +67,12 @@ def _solve_one(task: tuple[int, np.ndarray, np.ndarray | None, np.ndarray | None
         ok = ok and bool(np.all(np.isfinite(Vx0)))
     return {"index": i, "ok": bool(ok), "status": res.status.name, "iterations": res.iterations, "cost": float(res.cost),
             "Vx0": Vx0, "xs": np.asarray(res.xs), "us": np.asarray(res.us)}
+
+
+def _set_aside(path: Path, exc: Exception, then: str) -> None:
+    damaged = path.with_suffix(path.suffix + ".damaged")
+    path.replace(damaged)
+    warnings.warn(f"{exc}; moved to {damaged.name}, {then}", RuntimeWarning, stacklevel=3)
 
 
 def _init_worker() -> None:
@@ -169,7 +177,7 @@ class DPVP:
         if self.validation_x0.shape[1] != self.nx:
             raise ValueError(f"sample_x0: expected states of size nx = {self.nx} (the problem's), "
                              f"got shape {self.validation_x0.shape}")
-        self._header = checkpoint.header(task_name, self.nx, self.nu, horizon)
+        self._header = checkpoint.header(task_name, self.nx, self.nu, horizon, self._fingerprint(probe))
         self.value_net: ResidualValueNet | None = None
         self.state_net: TrajectoryNet | None = None
         self.control_net: TrajectoryNet | None = None
@@ -230,16 +238,40 @@ class DPVP:
         xs = np.concatenate([X0[:, None, :], X], axis=1)
         return xs, U
 
+    def _fingerprint(self, probe: ocp.ShootingProblem) -> dict[str, str]:
+        """Every part of the task definition a checkpoint depends on, as strings (digests for models)."""
+        h = hashlib.sha256()
+        unique = {id(m): m for m in probe.running_models + [probe.terminal_model]}
+        for m in unique.values():
+            if isinstance(m, ocp.SymbolicActionModel):
+                h.update(m.calc_fn.serialize().encode() + m.diff_fn.serialize().encode())
+            else:
+                h.update(f"{type(m).__module__}.{type(m).__qualname__}:{m.name}:{m.nx}:{m.nu}".encode())
+        dts = sorted({float(m.dt) for m in probe.running_models if hasattr(m, "dt")})
+        return {
+            "models": h.hexdigest()[:16], "dt": repr(dts), "seed": repr(self.seed), "samples_per_iter": repr(self.N),
+            "n_validation": repr(len(self.validation_x0)), "solver": f"{self.solver_name} maxiter={self.maxiter}",
+            "solver_options": repr(asdict(self.solver_options)), "value_net": repr(sorted(self.value_kwargs.items())),
+            "state_net": repr(sorted(self.state_kwargs.items())), "control_net": repr(sorted(self.control_kwargs.items())),
+            "value_training": repr(asdict(self.value_training)), "trajectory_training": repr(asdict(self.trajectory_training)),
+            "retrain_trajectory": self.retrain_trajectory, "trajectory_data": self.trajectory_data,
+        }
+
     def _resume(self) -> None:
+        """Resume from the newest readable ``iter_NNN.pt``; a damaged one is set aside (renamed
+        ``*.damaged``) with a warning and the previous iteration is used (its work is redone)."""
         done = checkpoint.iteration_files(self.folder, "iter")
-        if not done:
+        for n in sorted(done, reverse=True):
+            try:
+                ck = checkpoint.load(done[n], self._header)
+            except checkpoint.DamagedCheckpoint as exc:
+                _set_aside(done[n], exc, f"falling back to iteration {n - 1}" if n > 1 else "starting afresh")
+                continue
+            self.value_net, self.state_net, self.control_net = self._load_networks(ck)
+            self.history = list(ck["history"])
+            self.iteration = n
+            log.info("resumed %s at iteration %d from %s", self.task_name, n, done[n])
             return
-        n = max(done)
-        ck = checkpoint.load(done[n], self._header)
-        self.value_net, self.state_net, self.control_net = self._load_networks(ck)
-        self.history = list(ck["history"])
-        self.iteration = n
-        log.info("resumed %s at iteration %d from %s", self.task_name, n, done[n])
 
     def _make_nets(self) -> tuple[ResidualValueNet, TrajectoryNet, TrajectoryNet]:
         return (ResidualValueNet(self.nx, **self.value_kwargs), TrajectoryNet(self.nx, self.T, self.nx, **self.state_kwargs),
@@ -258,7 +290,10 @@ class DPVP:
         """The solved OCPs of iteration ``n`` (loaded if already checkpointed)."""
         path = self.folder / f"data_{n:03d}.pt"
         if path.exists():
-            return checkpoint.load(path, self._header)["data"]
+            try:
+                return checkpoint.load(path, self._header)["data"]
+            except checkpoint.DamagedCheckpoint as exc:
+                _set_aside(path, exc, "solving its OCPs again")
         x0s = self._samples(np.random.default_rng([self.seed, n]), self.N, f"iteration {n}")
         t0 = time.perf_counter()  # solve time includes building (and code-generating) the solver
         terminal = self.terminal()

@@ -2,17 +2,21 @@
 
 from __future__ import annotations
 
+import difflib
 from typing import Sequence
 
 import numpy as np
 
 from .. import ocp
+from ..ocp._validation import positive
 from .dynamics import FreeFwdDynamics
 from .residuals import ControlGravity, FrameTranslation
 from .robot import Robot
 
 PANDA_LOCKED = ("panda_finger_joint1", "panda_finger_joint2")
 PANDA_ARMATURE = (0.1,) * 6 + (0.01,)
+#: Cost weights of :func:`reaching_costs` (``t_*``: the terminal node's).
+DEFAULT_WEIGHTS = {"reach": 1.0, "x_reg": 1e-2, "u_grav": 1e-3, "x_lim": 10.0, "t_reach": 1e3, "t_x_reg": 1e-2}
 
 
 def reaching_costs(
@@ -26,8 +30,16 @@ def reaching_costs(
     ``reach 1e3, x_reg 1e-2, x_lim 10`` (override any through ``weights``; ``t_reach`` and
     ``t_x_reg`` are the terminal ones).
     """
-    w = {"reach": 1.0, "x_reg": 1e-2, "u_grav": 1e-3, "x_lim": 10.0, "t_reach": 1e3, "t_x_reg": 1e-2}
-    w.update(weights or {})
+    w = dict(DEFAULT_WEIGHTS)
+    if weights is not None:
+        if not isinstance(weights, dict):
+            raise ValueError(f"weights: expected a dict {{name: weight}}, got {type(weights).__name__}")
+        for key, value in weights.items():
+            if key not in w:
+                close = difflib.get_close_matches(str(key), list(w), n=2)
+                raise ValueError(f"weights: no weight called {key!r}, expected one of {sorted(w)}"
+                                 + (f"; did you mean {close}?" if close else ""))
+            w[key] = positive(value, f"weights[{key!r}]", strict=False)
     robot, state = dynamics.robot, dynamics.state
     xref = np.concatenate([robot.q0, np.zeros(robot.nv)])
     lb, ub = state.limits()

@@ -11,7 +11,7 @@ conventions (its ``integrate`` / ``difference`` values, to round-off):
 - SE(2) (planar, ``(x, y, cos θ, sin θ)``) and SE(3) (free-flyer, ``(p, quaternion)``):
   ``M ⊗ exp(v)`` and ``log(M₀⁻¹ M₁)`` with the groups' exponential coordinates (``V(ω)`` coupling).
 
-Why not the bridge's own SX instantiation of Pinocchio's Lie groups: their guarded branches are
+The series that replace closed forms near 0 follow :mod:`.se3` (switch at θ = 0.1). Why not the bridge's own SX instantiation of Pinocchio's Lie groups: their guarded branches are
 right for values but not for derivatives — e.g. Pinocchio's SO(2) ``log`` returns the *constant* 0
 when ``c² + s²`` rounds to ``1 + 2⁻⁵²``, so CasADi's derivative of ``difference`` there was ``0``
 instead of ``[−s, c]`` (wrong ``Fx`` and state-residual Jacobians on continuous joints). Here every
@@ -25,6 +25,8 @@ from __future__ import annotations
 import casadi as ca
 import pinocchio as pin
 
+from .se3 import SERIES_BELOW, log_alpha, safe_norm, series, skew
+
 #: Joint families by Pinocchio's ``shortname()``.
 SO2_JOINTS = ("JointModelRUBX", "JointModelRUBY", "JointModelRUBZ", "JointModelRevoluteUnboundedUnaligned")
 SO3_JOINTS = ("JointModelSpherical",)
@@ -34,24 +36,6 @@ VECTOR_JOINTS = (
     "JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned",
     "JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned",
 )
-
-#: Squared angle below which series replace the closed forms. The series run to the t⁶ (or t⁸)
-#: term, so at the switch (t = 0.1) their truncation error is below 1e-16 relative, while the
-#: closed forms that cancel (1 − (t/2)cot(t/2), t − sin t) have lost at most ~1e-12 there; their
-#: derivatives stay accurate to ~1e-10 where a switch at 1e-4 lost 1e-7.
-_TAYLOR = 1e-2
-
-
-def _series(t2: ca.SX, closed: ca.SX, coeffs: tuple[float, ...]) -> ca.SX:
-    """``closed`` when ``t2 ≥ _TAYLOR``, else the series ``Σ cₖ t2ᵏ`` (both branches are built; an
-    SX ``if_else`` does not propagate a NaN of the branch not taken, nor of its derivative)."""
-    series = sum((c * t2**k for k, c in enumerate(coeffs)), ca.SX(0))
-    return ca.if_else(t2 < _TAYLOR, series, closed)
-
-
-def _norm(t2: ca.SX) -> ca.SX:
-    return ca.sqrt(t2 + 1e-300)
-
 
 # ---- SO(2) --------------------------------------------------------------------------------------
 def _so2_log(c: ca.SX, s: ca.SX) -> ca.SX:
@@ -88,9 +72,9 @@ def _qrotate(q: ca.SX, p: ca.SX) -> ca.SX:
 def _exp3(w: ca.SX) -> ca.SX:
     """Unit quaternion of the rotation vector ``w``."""
     t2 = ca.sumsqr(w)
-    t = _norm(t2)
-    sin_by_t = _series(t2, ca.sin(t / 2) / t, (0.5, -1.0 / 48, 1.0 / 3840, -1.0 / 645120))
-    cos_half = _series(t2, ca.cos(t / 2), (1.0, -1.0 / 8, 1.0 / 384, -1.0 / 46080))
+    t = safe_norm(t2)
+    sin_by_t = series(t2, ca.sin(t / 2) / t, (0.5, -1.0 / 48, 1.0 / 3840, -1.0 / 645120))
+    cos_half = series(t2, ca.cos(t / 2), (1.0, -1.0 / 8, 1.0 / 384, -1.0 / 46080))
     return ca.vertcat(sin_by_t * w, cos_half)
 
 
@@ -101,13 +85,9 @@ def _log3(q: ca.SX) -> ca.SX:
     n2 = ca.sumsqr(v)
     r2 = n2 / (w * w + 1e-300)
     # 2 atan2(n, w) / n, and its series (2/w) Σ (−r²)ᵏ/(2k+1) for r = n/w → 0 (to r¹⁴: < 1e-16 at r = 0.1)
-    series = 2.0 / w * sum(((-r2) ** k / (2 * k + 1) for k in range(8)), ca.SX(0))
-    factor = ca.if_else(r2 < _TAYLOR, series, 2.0 * ca.atan2(_norm(n2), w) / _norm(n2))
+    series_r = 2.0 / w * sum(((-r2) ** k / (2 * k + 1) for k in range(8)), ca.SX(0))
+    factor = ca.if_else(r2 < SERIES_BELOW, series_r, 2.0 * ca.atan2(safe_norm(n2), w) / safe_norm(n2))
     return factor * v
-
-
-def _skew(w: ca.SX) -> ca.SX:
-    return ca.vertcat(ca.horzcat(0, -w[2], w[1]), ca.horzcat(w[2], 0, -w[0]), ca.horzcat(-w[1], w[0], 0))
 
 
 def _so3_integrate(q: ca.SX, v: ca.SX) -> ca.SX:
@@ -123,10 +103,10 @@ def _so3_difference(q0: ca.SX, q1: ca.SX) -> ca.SX:
 def _se3_integrate(q: ca.SX, v: ca.SX) -> ca.SX:
     p, quat, lin, w = q[:3], q[3:], v[:3], v[3:]
     t2 = ca.sumsqr(w)
-    t = _norm(t2)
-    beta = _series(t2, 2.0 * ca.sin(t / 2) ** 2 / t2, (0.5, -1.0 / 24, 1.0 / 720, -1.0 / 40320))   # (1 − cos t)/t²
-    gamma = _series(t2, (t - ca.sin(t)) / (t2 * t), (1.0 / 6, -1.0 / 120, 1.0 / 5040, -1.0 / 362880, 1.0 / 39916800))
-    W = _skew(w)
+    t = safe_norm(t2)
+    beta = series(t2, 2.0 * ca.sin(t / 2) ** 2 / t2, (0.5, -1.0 / 24, 1.0 / 720, -1.0 / 40320))   # (1 − cos t)/t²
+    gamma = series(t2, (t - ca.sin(t)) / (t2 * t), (1.0 / 6, -1.0 / 120, 1.0 / 5040, -1.0 / 362880, 1.0 / 39916800))
+    W = skew(w)
     dp = lin + beta * ca.mtimes(W, lin) + gamma * ca.mtimes(W, ca.mtimes(W, lin))   # V(ω) v
     quat1 = _qmul(quat, _exp3(w))
     quat1 = ca.if_else(ca.dot(quat1, quat) < 0, -quat1, quat1)   # as Pinocchio: stay in q's hemisphere
@@ -138,13 +118,8 @@ def _se3_difference(q0: ca.SX, q1: ca.SX) -> ca.SX:
     inv0 = _qconj(q0[3:])
     dp = _qrotate(inv0, q1[:3] - q0[:3])
     w = _log3(_qmul(inv0, q1[3:]))
-    t2 = ca.sumsqr(w)
-    t = _norm(t2)
-    # α = (1 − (t/2) cot(t/2)) / t²
-    alpha = _series(t2, (1.0 - t / 2 * ca.cos(t / 2) / ca.sin(t / 2)) / t2,
-                    (1.0 / 12, 1.0 / 720, 1.0 / 30240, 1.0 / 1209600, 1.0 / 47900160))
-    W = _skew(w)
-    lin = dp - 0.5 * ca.mtimes(W, dp) + alpha * ca.mtimes(W, ca.mtimes(W, dp))   # V(ω)⁻¹ p
+    W = skew(w)
+    lin = dp - 0.5 * ca.mtimes(W, dp) + log_alpha(ca.sumsqr(w)) * ca.mtimes(W, ca.mtimes(W, dp))   # V(ω)⁻¹ p
     return ca.vertcat(lin, w)
 
 
@@ -157,8 +132,8 @@ def _se2_integrate(q: ca.SX, v: ca.SX) -> ca.SX:
     th = v[2]
     t2 = th * th
     c, s = ca.cos(th), ca.sin(th)
-    sinc = _series(t2, s / th, (1.0, -1.0 / 6, 1.0 / 120, -1.0 / 5040))
-    cosc = th * _series(t2, 2.0 * ca.sin(th / 2) ** 2 / t2, (0.5, -1.0 / 24, 1.0 / 720, -1.0 / 40320))   # (1 − cos θ)/θ
+    sinc = series(t2, s / th, (1.0, -1.0 / 6, 1.0 / 120, -1.0 / 5040))
+    cosc = th * series(t2, 2.0 * ca.sin(th / 2) ** 2 / t2, (0.5, -1.0 / 24, 1.0 / 720, -1.0 / 40320))   # (1 − cos θ)/θ
     t = ca.vertcat(sinc * v[0] - cosc * v[1], cosc * v[0] + sinc * v[1])
     c0, s0 = q[2], q[3]
     return ca.vertcat(q[:2] + _rot2(c0, s0, t), c0 * c - s0 * s, s0 * c + c0 * s)
@@ -170,7 +145,7 @@ def _se2_difference(q0: ca.SX, q1: ca.SX) -> ca.SX:
     t = _rot2(c0, -s0, q1[:2] - q0[:2])
     t2 = th * th
     # α = θ sin θ / (2 (1 − cos θ)) = (θ/2) cot(θ/2)
-    alpha = _series(t2, th / 2 * ca.cos(th / 2) / ca.sin(th / 2), (1.0, -1.0 / 12, -1.0 / 720, -1.0 / 30240))
+    alpha = series(t2, th / 2 * ca.cos(th / 2) / ca.sin(th / 2), (1.0, -1.0 / 12, -1.0 / 720, -1.0 / 30240))
     return ca.vertcat(alpha * t[0] + th / 2 * t[1], alpha * t[1] - th / 2 * t[0], th)
 
 

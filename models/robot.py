@@ -40,6 +40,7 @@ class Robot:
         self.visual_model, self.collision_model = visual_model, collision_model
         self.name = name
         self.q0 = pin.neutral(model) if q0 is None else as_vector(q0, "q0", size=model.nq)
+        _check_inertia(model, name)
         fns = bridge.functions(model)
         self.aba, self.rnea, self.crba, self.gravity = fns["aba"], fns["rnea"], fns["crba"], fns["gravity"]
         self.aba_derivatives, self.rnea_derivatives = fns["aba_derivatives"], fns["rnea_derivatives"]
@@ -116,12 +117,39 @@ class Robot:
         return f"Robot({self.name!r}, nq={self.nq}, nv={self.nv})"
 
 
+def _check_inertia(model: pin.Model, robot_name: str) -> None:
+    """Raise if the joint-space inertia ``M(q0) + diag(armature)`` is singular (a joint that moves no
+    mass: ABA would return inf/NaN), naming the joints and the massless bodies they carry."""
+    if model.nv == 0:
+        return
+    data = model.createData()
+    M = pin.crba(model, data, pin.neutral(model))
+    M = np.triu(M) + np.triu(M, 1).T
+    scale = max(1.0, float(np.max(np.abs(np.diag(M)))))
+    eig = np.linalg.eigvalsh(M)
+    if eig[0] > 1e-12 * scale:
+        return
+    weak = [j for j in range(1, model.njoints)
+            if np.min(np.diag(M)[model.joints[j].idx_v : model.joints[j].idx_v + model.joints[j].nv]) <= 1e-12 * scale]
+    massless = [model.names[j] for j in range(1, model.njoints) if model.inertias[j].mass <= 0 and
+                np.allclose(model.inertias[j].inertia, 0)]
+    raise ValueError(
+        f"model: robot {robot_name!r} has a singular joint-space inertia (smallest eigenvalue {eig[0]:.3g}): "
+        f"joints {[model.names[j] for j in weak] or '(a combination)'} move no mass; bodies with zero mass and "
+        f"inertia on joints {massless}. Give the links inertia, add armature, or lock those joints"
+    )
+
+
 def _check_locked(model: pin.Model, locked: Sequence[str], robot_name: str) -> list[int]:
     if isinstance(locked, str):
         raise ValueError(f"locked: expected a list of joint names, got the string {locked!r}")
     ids = []
     names = list(model.names)
+    seen = set()
     for name in locked:
+        if name in seen:
+            raise ValueError(f"locked: joint {name!r} is named twice, expected each joint once, got {list(locked)}")
+        seen.add(name)
         if not isinstance(name, str) or not model.existJointName(name) or name == "universe":
             raise ValueError(f"locked: robot {robot_name!r} has no joint called {name!r}{_close(str(name), names[1:])}")
         ids.append(model.getJointId(name))
@@ -138,6 +166,17 @@ def _reduce(model, geoms, q_ref, locked_ids):
     it = iter(reduced_geoms)
     out = [next(it) if g is not None else None for g in geoms]
     return reduced, out, q
+
+
+def _mimic_joints(path: Path) -> dict[str, str]:
+    """``{joint: mimicked joint}`` of the ``<mimic>`` tags of a URDF file."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise ValueError(f"path: could not parse the URDF {str(path)!r}: {exc}") from exc
+    return {j.get("name"): m.get("joint") for j in root.iter("joint") for m in j.iter("mimic")}
 
 
 def load(name: str, locked: Sequence[str] = ()) -> Robot:
@@ -163,6 +202,14 @@ def from_urdf(
     if not path.is_file():
         raise ValueError(f"path: expected an existing URDF file, got {str(path)!r}")
     dirs = [str(d) for d in package_dirs] or [str(path.parent)]
+    mimics = _mimic_joints(path)
+    unlocked = sorted(set(mimics) - set(locked if not isinstance(locked, str) else ()))
+    if unlocked:
+        pairs = ", ".join(f"{j!r} mimics {mimics[j]!r}" for j in unlocked)
+        raise ValueError(
+            f"path: the URDF {str(path)!r} has mimic joints ({pairs}); crocas would load them as independent "
+            f"joints, which is not the robot. Lock them: locked={unlocked}"
+        )
     try:
         model = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer()) if floating_base else pin.buildModelFromUrdf(str(path))
     except (ValueError, RuntimeError) as exc:

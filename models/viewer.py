@@ -3,11 +3,14 @@ pendulum as meshcat cylinders. Both run crocas' loopback-only meshcat server."""
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import io
+import os
 import subprocess
 import sys
 import time
+import weakref
 from typing import Sequence
 
 import numpy as np
@@ -16,15 +19,25 @@ from .nlink_pendulum import NLinkPendulumDynamics
 from .robot import Robot
 
 
+def _close_at_exit(ref: "weakref.ref[MeshcatScene]") -> None:
+    scene = ref()
+    if scene is not None:
+        scene.close()
+
+
 class MeshcatScene:
     """A meshcat server on 127.0.0.1 (a child process) and a connected ``meshcat.Visualizer``
     (``self.meshcat``); ``url`` is the page to open. Subclasses draw and ``display`` states."""
 
+    _proc: subprocess.Popen | None = None
+
     def _start(self, timeout: float) -> None:
         import meshcat
 
+        # the server exits by itself when this process ends: close() at interpreter exit, and the
+        # server watches its parent pid (covers a killed interpreter too)
         self._proc = subprocess.Popen(
-            [sys.executable, "-u", "-m", "crocas.models.meshcat_server"],
+            [sys.executable, "-u", "-m", "crocas.models.meshcat_server", "--parent", str(os.getpid())],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
         )
         urls = {}
@@ -38,21 +51,34 @@ class MeshcatScene:
                 self.close()
                 raise RuntimeError(f"the meshcat server did not start: {self._proc.stderr.read()[-2000:]}")
         self.zmq_url, self.url = urls["zmq_url"], urls["web_url"]
+        atexit.register(_close_at_exit, weakref.ref(self))
         with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL itself
             self.meshcat = meshcat.Visualizer(zmq_url=self.zmq_url)
+
+    @property
+    def closed(self) -> bool:
+        """True once :meth:`close` was called (or the server died)."""
+        return self._proc is None or self._proc.poll() is not None
+
+    def _check_open(self) -> None:
+        if self.closed:
+            raise RuntimeError(f"{type(self).__name__}: the viewer is closed (its meshcat server stopped); create a new one")
 
     def display(self, x: np.ndarray) -> None:
         raise NotImplementedError
 
     def play(self, xs: Sequence[np.ndarray] | np.ndarray, dt: float, speed: float = 1.0) -> None:
         """Animate the states ``xs`` at ``speed`` × real time."""
+        self._check_open()
         for x in np.asarray(xs, dtype=float):
             t0 = time.perf_counter()
             self.display(x)
             time.sleep(max(0.0, dt / speed - (time.perf_counter() - t0)))
 
     def close(self) -> None:
-        """Stop the server."""
+        """Stop the server (idempotent); later ``display``/``play`` calls raise."""
+        if self._proc is None:
+            return
         if self._proc.poll() is None:
             self._proc.kill()
             self._proc.wait()
@@ -92,6 +118,7 @@ class Viewer(MeshcatScene):
 
     def display(self, q: np.ndarray) -> None:
         """Show configuration ``q`` (nq,)."""
+        self._check_open()
         self._viz.display(np.asarray(q, dtype=float)[: self.robot.nq])
 
 
@@ -117,6 +144,7 @@ class PendulumViewer(MeshcatScene):
         """Show the configuration ``q = x[:n]``."""
         import meshcat.transformations as tf
 
+        self._check_open()
         n = self.dynamics.n
         q = np.asarray(x, dtype=float)[:n]
         pts = self.dynamics.tip_positions(q)  # (n+1, 2) in the plane: (horizontal, vertical)

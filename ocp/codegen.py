@@ -1,7 +1,8 @@
 """Code generation of CasADi Functions to C, compiled with gcc and cached on disk.
 
 The cache key is the SHA-256 of the serialised Function plus the compiler flags and the CasADi
-version, so a library is rebuilt only when the expression graph (or toolchain) changes. The
+version, so a library is rebuilt only when the expression graph (or toolchain) changes. Every cached
+file carries the SHA-256 of its bytes (``<file>.sha256``), checked before it is loaded. The
 libraries live in ``$CROCAS_CODEGEN_CACHE`` if set, else in ``codegen/`` under :func:`cache_root`
 (``$CROCAS_CACHE`` or ``~/.cache/crocas``), which other crocas caches share.
 """
@@ -34,12 +35,58 @@ def cache_dir() -> Path:
     return folder
 
 
+def file_digest(path: Path) -> str:
+    """SHA-256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def record_digest(path: Path) -> None:
+    """Write ``path``'s digest beside it (``<path>.sha256``), atomically."""
+    side = Path(str(path) + ".sha256")
+    part = side.with_suffix(f".sha256.{os.getpid()}.part")
+    part.write_text(file_digest(path))
+    part.replace(side)
+
+
+def verified(path: Path, what: str, adopt=None, warn: bool = True) -> bool:
+    """True when ``path`` exists and matches the digest recorded at write time. A file that is
+    missing its record or does not match it (truncated, overwritten, damaged) is removed with a
+    one-line warning, so that the caller rebuilds it instead of loading it. ``adopt(path) -> bool``
+    may vouch for a file written before digests were recorded (its digest is then recorded)."""
+    path = Path(path)
+    side = Path(str(path) + ".sha256")
+    if not path.exists():
+        return False
+    if not side.exists() and adopt is not None and adopt(path):
+        record_digest(path)
+        return True
+    try:
+        ok = side.read_text().strip() == file_digest(path)
+    except OSError:
+        ok = False
+    if not ok:
+        if warn:
+            log.warning("crocas: cached %s %s does not match the digest recorded when it was written "
+                        "(damaged or incomplete); rebuilding it", what, path)
+        for p in (path, side):
+            p.unlink(missing_ok=True)
+    return ok
+
+
 def compile_function(fn: ca.Function, flags: tuple[str, ...] = CFLAGS) -> ca.Function:
-    """Return ``fn`` as an external Function backed by generated, compiled C (cached)."""
+    """Return ``fn`` as an external Function backed by generated, compiled C (cached).
+
+    The library is verified against the SHA-256 recorded when it was written before it is loaded
+    (a truncated ``.so`` would otherwise kill the process with SIGBUS); a damaged one is rebuilt.
+    """
     key = hashlib.sha256(fn.serialize().encode() + " ".join(flags).encode() + ca.__version__.encode()).hexdigest()[:24]
     name = fn.name()
     lib = cache_dir() / f"{name}_{key}.so"
-    if not lib.exists():
+    if not verified(lib, "kernel"):
         log.info("compiling %s to C (%s)", name, lib.name)
         with tempfile.TemporaryDirectory() as tmp:
             cgen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
@@ -50,6 +97,8 @@ def compile_function(fn: ca.Function, flags: tuple[str, ...] = CFLAGS) -> ca.Fun
             res = subprocess.run(cmd, capture_output=True, text=True)
             if res.returncode != 0:
                 raise RuntimeError(f"gcc failed compiling {name}: {res.stderr[-2000:]}")
+            record_digest(part)
+            Path(str(part) + ".sha256").replace(Path(str(lib) + ".sha256"))
             part.replace(lib)  # atomic: concurrent processes never load a half-written library
     return ca.external(name, str(lib))
 

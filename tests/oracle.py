@@ -10,9 +10,19 @@ import crocoddyl
 import numpy as np
 
 
+def crocoddyl_state(state):
+    """Crocoddyl's state for a crocas state: ``StateMultibody`` on the same Pinocchio model for a
+    multibody state (so Crocoddyl's solver integrates and differences on the manifold), else a vector."""
+    from crocas import models
+
+    if isinstance(state, models.StateMultibody):
+        return crocoddyl.StateMultibody(state.robot.model)
+    return crocoddyl.StateVector(state.nx)
+
+
 class CrocoddylAction(crocoddyl.ActionModelAbstract):
     def __init__(self, model):
-        crocoddyl.ActionModelAbstract.__init__(self, crocoddyl.StateVector(model.nx), model.nu, 1)
+        crocoddyl.ActionModelAbstract.__init__(self, crocoddyl_state(model.state), model.nu, 1)
         self.model = model
 
     def calc(self, data, x, u=None):

@@ -114,22 +114,31 @@ def test_activation_values():
 
 
 @pytest.mark.parametrize("residual_name", ["state", "control", "expression"])
-def test_residual_jacobians_match_finite_differences(residual_name):
+def test_residual_jacobians_reach_the_model_exactly(residual_name):
+    """Each residual through a cost of an action model: ``Lx = Rxᵀr``, ``Lu = Ruᵀr``, ``Lxx = RxᵀRx``,
+    ``Luu = RuᵀRu`` against hand-derived r, Rx, Ru (not CasADi's own Jacobian of the same expression)."""
     st = ocp.StateVector(3)
     x, u = ca.SX.sym("x", 3), ca.SX.sym("u", 2)
-    residual = {
-        "state": ocp.StateResidual(st, [0.1, -0.2, 0.3]),
-        "control": ocp.ControlResidual(2, [0.4, 0.1]),
-        "expression": ocp.ExpressionResidual(x, u, ca.vertcat(ca.sin(x[0] * u[1]), x[1] + x[2] ** 3)),
-    }[residual_name]
-    r = residual.expr(x, u)
-    f = ca.Function("r", [x, u], [r, ca.jacobian(r, x), ca.jacobian(r, u)])
     xv, uv = np.array([0.3, -0.1, 0.5]), np.array([0.2, -0.6])
-    _, Rx, Ru = (np.asarray(v) for v in f(xv, uv))
-    np.testing.assert_allclose(Rx, fd_jacobian(lambda z: np.asarray(f(z, uv)[0]).ravel(), xv), rtol=1e-6, atol=1e-9)
-    np.testing.assert_allclose(Ru, fd_jacobian(lambda z: np.asarray(f(xv, z)[0]).ravel(), uv), rtol=1e-6, atol=1e-9)
-    if residual_name == "state":
-        np.testing.assert_allclose(np.asarray(f(xv, uv)[0]).ravel(), xv - [0.1, -0.2, 0.3])
+    xref, uref = np.array([0.1, -0.2, 0.3]), np.array([0.4, 0.1])
+    residual, r, Rx, Ru = {
+        "state": (ocp.StateResidual(st, xref), xv - xref, np.eye(3), np.zeros((3, 2))),
+        "control": (ocp.ControlResidual(2, uref), uv - uref, np.zeros((2, 3)), np.eye(2)),
+        "expression": (
+            ocp.ExpressionResidual(x, u, ca.vertcat(ca.sin(x[0] * u[1]), x[1] + x[2] ** 3)),
+            np.array([np.sin(xv[0] * uv[1]), xv[1] + xv[2] ** 3]),
+            np.array([[uv[1] * np.cos(xv[0] * uv[1]), 0, 0], [0, 1, 3 * xv[2] ** 2]]),
+            np.array([[0, xv[0] * np.cos(xv[0] * uv[1])], [0, 0]]),
+        ),
+    }[residual_name]
+    model = ocp.ActionModel(x, u, next_state=x, costs=ocp.Costs().add("r", residual, 1.0))
+    d = model.calc_diff(xv, uv)
+    assert d.cost == pytest.approx(0.5 * r @ r, rel=1e-14)
+    np.testing.assert_allclose(d.Lx, Rx.T @ r, atol=1e-14)
+    np.testing.assert_allclose(d.Lu, Ru.T @ r, atol=1e-14)
+    np.testing.assert_allclose(d.Lxx, Rx.T @ Rx, atol=1e-14)
+    np.testing.assert_allclose(d.Lxu, Rx.T @ Ru, atol=1e-14)
+    np.testing.assert_allclose(d.Luu, Ru.T @ Ru, atol=1e-14)
 
 
 def test_rk4_gauss_newton_is_exact_for_linear_dynamics_and_quadratic_costs():

@@ -123,12 +123,20 @@ def test_solve_that_produces_nan_stops_with_a_status():
 
 
 def test_line_search_rejects_non_finite_trials():
-    """sqrt(2 - x) blows up when a full step overshoots: trials with NaN cost are skipped, the solve
-    still converges to a finite solution."""
+    """A log barrier on x < 2.5 and a warm start whose first full steps overshoot it: those trials
+    have NaN costs and are skipped (counted here), and the solve still converges to the interior
+    optimum, finite."""
     x, u = syms(1, 1)
-    model = ocp.ActionModel(x, u, next_state=x + u, cost=(u[0] - 3.0) ** 2 + ca.sqrt(2.5 - x[0]))
-    terminal = ocp.ActionModel(x, ca.SX.sym("u", 0), next_state=x, cost=ca.sqrt(2.5 - x[0]))
+    model = ocp.ActionModel(x, u, next_state=x + u, cost=(u[0] - 1.0) ** 2 - 0.1 * ca.log(2.5 - x[0]))
+    terminal = ocp.ActionModel(x, ca.SX.sym("u", 0), next_state=x, cost=-0.1 * ca.log(2.5 - x[0]))
     problem = ocp.ShootingProblem([0.0], [model] * 3, terminal)
-    res = ocp.SolverDDP(problem).solve(maxiter=100)
-    assert np.all(np.isfinite(res.xs)) and np.isfinite(res.cost)
-    assert res.status in (ocp.SolverStatus.CONVERGED, ocp.SolverStatus.REG_MAX, ocp.SolverStatus.MAX_ITER)
+    solver = ocp.SolverDDP(problem)
+    trials = []
+    forward = solver.forward_pass
+    solver.forward_pass = lambda alpha: trials.append(forward(alpha)) or trials[-1]
+    res = solver.solve([np.zeros(1)] * 4, [np.array([2.0])] * 3, maxiter=100)
+    assert res.converged
+    assert trials.count(False) >= 1                        # some trials were non-finite and skipped
+    assert np.all(np.isfinite(res.xs)) and np.isfinite(res.cost) and res.xs[-1, 0] < 2.5
+    # the optimum: stationarity of the barrier problem, checked on the solution itself
+    assert np.max(np.abs(np.asarray(solver.Qu))) < 1e-4

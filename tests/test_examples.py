@@ -64,8 +64,19 @@ def test_dpvp_unicycle_example_learns_a_longer_horizon_value(tmp_path):
 
 
 def test_dpvp_arm_example_runs(tmp_path, capsys):
+    """The example's learned-terminal solves are true solutions of the learned OCP: feasible (the
+    rollout of their controls), with the cost the OCP gives them, and converged like DDP alone."""
+    from crocas import learned_terminal as lt
+
     res = load("dpvp_arm").main(["--iterations", "1", "--samples", "8", "--starts", "2", "--T", "30", "--no-viewer",
                                  "--out", str(tmp_path)])
-    assert len(res["history"]) == 1 and len(res["rows"]) == 2
-    assert all(r[4].converged for r in res["rows"])
+    assert len(res["history"]) == 1 and res["history"][0]["failed"] == 0
+    task = lt.panda_task(horizon=30)
+    loop = task.loop(tmp_path / "ckpt", samples_per_iter=8)          # resumes the example's checkpoint
+    assert loop.iteration == 1
+    for its_ddp, its_learned, cost_ddp, cost_learned, r1 in res["rows"]:
+        assert r1.converged and its_ddp > 0 and np.isfinite(cost_ddp)
+        problem = task.make_problem(r1.xs[0], loop.terminal())
+        np.testing.assert_allclose(problem.rollout(r1.us), r1.xs, atol=1e-8)
+        assert problem.calc(r1.xs, r1.us) == pytest.approx(cost_learned, rel=1e-10)
     assert "mean iterations" in capsys.readouterr().out

@@ -226,7 +226,51 @@ def test_classical_tasks_run_an_iteration_and_use_the_learned_terminal(tmp_path,
     task = make(horizon=10)
     loop = task.loop(tmp_path, **{**TINY, "samples_per_iter": 12})
     history = loop.run(1)
-    assert history[0]["failed"] < 12
+    assert history[0]["failed"] == 0
     x0 = task.sample_x0(np.random.default_rng(5), 1)[0]
     res = ocp.SolverFDDP(task.make_problem(x0, loop.terminal())).solve(*loop.warm_start(x0), maxiter=300)
-    assert res.status in (ocp.SolverStatus.CONVERGED, ocp.SolverStatus.MAX_ITER) and np.isfinite(res.cost)
+    assert res.converged and np.isfinite(res.cost)
+    # the solution is one of the OCP with the learned terminal: its cost includes V(x_T)
+    problem = task.make_problem(x0, loop.terminal())
+    assert problem.calc(res.xs, res.us) == pytest.approx(res.cost, rel=1e-10)
+    assert loop.value(res.xs[-1:])[0] == pytest.approx(problem.terminal_model.calc(res.xs[-1])[1], rel=1e-9)
+
+
+def test_resuming_with_another_task_definition_is_refused_naming_what_differs(tmp_path):
+    """Same task name and folder, another dt, seed or sample count: refused, and the message says
+    which part of the definition differs (it used to resume silently)."""
+    lt.pendulum_task(horizon=3).loop(tmp_path, **TINY).run(1)
+    with pytest.raises(lt.CheckpointMismatch, match=r"dt: \[0\.05\] \(this loop: \[0\.04\]\)") as info:
+        lt.pendulum_task(horizon=3, dt=0.04).loop(tmp_path, **TINY)
+    assert "models:" in str(info.value)
+    with pytest.raises(lt.CheckpointMismatch, match=r"seed: 0 \(this loop: 1\)"):
+        lt.pendulum_task(horizon=3).loop(tmp_path, **{**TINY, "seed": 1})
+    with pytest.raises(lt.CheckpointMismatch, match=r"samples_per_iter: 20 \(this loop: 21\)"):
+        lt.pendulum_task(horizon=3).loop(tmp_path, **{**TINY, "samples_per_iter": 21})
+    with pytest.raises(lt.CheckpointMismatch, match=r"value_net:"):
+        lt.pendulum_task(horizon=3).loop(tmp_path, **{**TINY, "value_net": {"hidden": (8, 8, 8)}})
+    assert lt.pendulum_task(horizon=3).loop(tmp_path, **TINY).iteration == 1      # the same definition resumes
+
+
+def test_damaged_latest_iteration_falls_back_to_the_previous_one(tmp_path):
+    task = lt.pendulum_task(horizon=3)
+    loop = task.loop(tmp_path, **TINY)
+    loop.run(2)
+    reference = {k: v.clone() for k, v in loop.value_net.state_dict().items()}
+    data = (tmp_path / "iter_002.pt").read_bytes()
+    (tmp_path / "iter_002.pt").write_bytes(data[: len(data) // 2])              # truncated
+    with pytest.warns(RuntimeWarning, match=r"iter_002\.pt: cannot be read.*falling back to iteration 1"):
+        again = task.loop(tmp_path, **TINY)
+    assert again.iteration == 1 and (tmp_path / "iter_002.pt.damaged").exists()
+    again.run(2)                                                                  # redoes iteration 2 from data_002
+    for key, value in again.value_net.state_dict().items():
+        torch.testing.assert_close(value, reference[key], rtol=0, atol=0)
+
+
+def test_unreadable_checkpoint_is_a_clear_error(tmp_path):
+    from crocas.learned_terminal import checkpoint
+
+    path = tmp_path / "iter_001.pt"
+    path.write_bytes(b"not a checkpoint")
+    with pytest.raises(lt.DamagedCheckpoint, match=r"iter_001\.pt: cannot be read"):
+        checkpoint.load(path, checkpoint.header("t", 1, 1, 1))

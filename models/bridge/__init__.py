@@ -33,7 +33,7 @@ import casadi as ca
 import numpy as np
 from tqdm.auto import tqdm
 
-from ...ocp.codegen import cache_root
+from ...ocp.codegen import cache_root, record_digest, verified
 
 log = logging.getLogger(__name__)
 
@@ -85,18 +85,35 @@ def executable_path() -> Path:
     return cache_root() / "bridge" / f"casadi{ca.__version__}-pin{_pin_version()}-{key}" / "crocas_bridge"
 
 
+def _loads(path: Path) -> bool:
+    """The file deserialises as a CasADi Function (how files written before digests were recorded are vouched for)."""
+    try:
+        ca.Function.load(str(path))
+        return True
+    except RuntimeError:
+        return False
+
+
+def _runs(exe: Path) -> bool:
+    """The program answers ``--version`` (how a bridge built before digests were recorded is vouched for)."""
+    try:
+        return subprocess.run([str(exe), "--version"], capture_output=True, timeout=30).returncode == 0
+    except (OSError, subprocess.SubprocessError):
+        return False
+
+
 def build_executable(jobs: int = 2) -> Path:
     """Compile the bridge program if it is not cached yet; return its path.
 
     Safe against concurrent callers (a file lock serialises builds of the same key).
     """
     exe = executable_path()
-    if exe.exists():
+    if exe.exists() and verified(exe, "bridge program", adopt=_runs):
         return exe
     exe.parent.mkdir(parents=True, exist_ok=True)
     with open(exe.parent / ".lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        if exe.exists():
+        if verified(exe, "bridge program", adopt=_runs):
             return exe
         casadi_dir = Path(ca.__file__).resolve().parent
         missing = [str(d) for d in _include_dirs() if not d.is_dir()]
@@ -129,6 +146,8 @@ def build_executable(jobs: int = 2) -> Path:
             res = subprocess.run(cmd, capture_output=True, text=True)
             if res.returncode != 0:
                 raise RuntimeError(f"bridge build: linking failed:\n{res.stderr[-4000:]}")
+            record_digest(part)
+            Path(str(part) + ".sha256").replace(Path(str(exe) + ".sha256"))
             part.replace(exe)
         seconds = time.perf_counter() - t0
         (exe.parent / "build.json").write_text(json.dumps({"seconds": seconds, "jobs": jobs, "cxxflags": CXXFLAGS}))
@@ -162,7 +181,14 @@ def functions(model) -> dict[str, ca.Function]:
     exe = build_executable()
     key = hashlib.sha256((text + str(exe)).encode()).hexdigest()[:24]
     folder = cache_root() / "robots" / key
-    if not all((folder / f"{n}.casadi").exists() for n in FUNCTIONS):
+    # every file is checked against the digest recorded when it was written (a damaged or
+    # truncated one is removed with a warning by verified()) and the set is rebuilt if any fails
+    present = [n for n in FUNCTIONS if (folder / f"{n}.casadi").exists()]
+    checks = {n: verified(folder / f"{n}.casadi", "robot expression", adopt=_loads, warn=False) for n in FUNCTIONS}
+    if not all(checks.values()):
+        damaged = [n for n in present if not checks[n]]
+        if damaged:
+            log.warning("crocas: cached robot expressions %s in %s are damaged or incomplete; rebuilding them", damaged, folder)
         folder.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(dir=folder.parent) as tmp:
             (Path(tmp) / "model.txt").write_text(text)
@@ -170,5 +196,7 @@ def functions(model) -> dict[str, ca.Function]:
             if res.returncode != 0:
                 raise RuntimeError(f"bridge: building the expressions failed: {res.stderr.strip()}")
             for n in FUNCTIONS:
+                record_digest(Path(tmp) / f"{n}.casadi")
+                Path(tmp, f"{n}.casadi.sha256").replace(folder / f"{n}.casadi.sha256")
                 (Path(tmp) / f"{n}.casadi").replace(folder / f"{n}.casadi")
     return {n: ca.Function.load(str(folder / f"{n}.casadi")) for n in FUNCTIONS}

@@ -97,13 +97,15 @@ class SymbolicActionModel(ActionModelAbstract):
         self._declare_constraints(x, u, u_bounds, constraints)
         Fx, Fu = point_jacobians(state, xnext, x, u)
         names_in = ["x", "u"]
-        self.calc_fn = ca.Function(f"{name}_calc", [x, u], [xnext, lq.l], names_in, ["xnext", "cost"])
+        opts = {"allow_free": True}  # checked below, with a message that says what is wrong
+        self.calc_fn = ca.Function(f"{name}_calc", [x, u], [xnext, lq.l], names_in, ["xnext", "cost"], opts)
         self.diff_fn = ca.Function(
-            f"{name}_diff", [x, u], [xnext, lq.l, Fx, Fu, lq.Lx, lq.Lu, lq.Lxx, lq.Lxu, lq.Luu], names_in, list(DIFF_OUTPUTS)
+            f"{name}_diff", [x, u], [xnext, lq.l, Fx, Fu, lq.Lx, lq.Lu, lq.Lxx, lq.Lxu, lq.Luu], names_in, list(DIFF_OUTPUTS), opts
         )
         for f in (self.calc_fn, self.diff_fn):
             if f.has_free():
-                raise ValueError(f"{name}: the model's expressions depend on symbols other than (x, u): {f.free_sx()}")
+                free = ", ".join(str(v) for v in f.free_sx())
+                raise ValueError(f"{name}: the model's expressions depend on symbols other than (x, u): {free}")
 
     def _declare_constraints(self, x: ca.SX, u: ca.SX, u_bounds: tuple | None, constraints: Constraints | None) -> None:
         """Control box ``u_lb ≤ u ≤ u_ub`` (``has_control_limits``) and path constraints

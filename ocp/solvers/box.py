@@ -8,6 +8,7 @@ import numpy as np
 from .boxqp import box_qp, cholesky_solve
 from .ddp import SolverDDP
 from .fddp import SolverFDDP
+from .kernels import BLOWUP
 
 
 def _blocks(M: np.ndarray, T: int, width: int) -> np.ndarray:
@@ -93,7 +94,7 @@ class _BoxBackwardPass:
             Vx[t] = Qx[t] - K[t].T @ Qu[t]
             V = Qxx[t] - Qxu[t] @ K[t]
             Vxx[t] = 0.5 * (V + V.T) + preg * I_nx
-            if not (np.all(np.isfinite(Vx[t])) and np.all(np.isfinite(Vxx[t]))):
+            if not (np.max(np.abs(Vx[t])) < BLOWUP and np.max(np.abs(Vxx[t])) < BLOWUP):   # NaN compares false
                 return False
         self._back = {
             "Vx": ca.DM(Vx.T), "Vxx": _stack(Vxx), "K": _stack(K), "k": ca.DM(k.T), "Qx": ca.DM(Qx.T),

@@ -219,6 +219,7 @@ class SolverDDP:
         self.d = np.zeros(2)
         recalc = True
         self.iter = 0
+        self._best = None  # (cost, xs, us, is_feasible, iteration) of the lowest-cost iterate visited
         if maxiter == 0:
             if not self.calc_diff():
                 return self._finish(SolverStatus.NON_FINITE)
@@ -227,6 +228,8 @@ class SolverDDP:
             while True:
                 if recalc and not self.calc_diff():
                     return self._finish(SolverStatus.NON_FINITE)
+                if recalc:
+                    self._remember()
                 if self.backward_pass():
                     break
                 recalc = False
@@ -262,9 +265,30 @@ class SolverDDP:
             self.iter += 1
         return self._finish(SolverStatus.MAX_ITER)
 
+    #: A failed or unfinished solve whose last iterate costs more than this many times the best
+    #: iterate it visited (or is not finite) has diverged: it returns the best one instead.
+    DIVERGENCE_RATIO = 1e6
+
+    def _remember(self) -> None:
+        """Keep the current iterate if it is the cheapest visited (references to immutable DMs)."""
+        if np.isfinite(self.cost) and (self._best is None or self.cost < self._best[0]):
+            self._best = (self.cost, self._xs, self._us, self.is_feasible, self.iter)
+
     def _finish(self, status: SolverStatus) -> SolveResult:
+        """The result. A solve that did not converge and whose last iterate diverged (cost above
+        ``DIVERGENCE_RATIO`` × the best visited, or not finite) never hands the exploded trajectory
+        back as its answer: the solver and the result hold the best iterate visited instead, and
+        ``message`` says so (the status is unchanged, as Crocoddyl's)."""
         self.status = status
+        message = ""
+        best = self._best
+        if status is not SolverStatus.CONVERGED and best is not None and \
+                not (np.isfinite(self.cost) and self.cost <= self.DIVERGENCE_RATIO * max(best[0], 1e-300)):
+            message = (f"diverged: the last iterate's cost {self.cost:.3e} is over {self.DIVERGENCE_RATIO:.0e} x the best "
+                       f"visited; returned the best iterate (iteration {best[4]}, cost {best[0]:.6g})")
+            self.cost, self._xs, self._us, self.is_feasible = best[0], best[1], best[2], best[3]
         return SolveResult(
             status=status, iterations=self.iter, cost=self.cost, stop=self.stop,
             xs=np.asarray(self._xs).T.copy(), us=np.asarray(self._us).T.copy(), is_feasible=self.is_feasible,
+            message=message,
         )

@@ -4,6 +4,9 @@ r"""Compiled kernels of the DDP family: one CasADi Function per phase, each cove
   gaps ``fs₀ = x0 ⊖ xs₀``, ``fsₜ₊₁ = f(xsₜ, usₜ) ⊖ xsₜ₊₁`` and their ∞-norm.
 - :func:`backward_function`: the Riccati recursion folded over the horizon with ``mapaccum`` on
   reversed inputs; it reports a positive-definiteness/finiteness flag instead of raising.
+
+Like Crocoddyl's ``raiseIfNaN``, a pass fails when a value reaches :data:`BLOWUP` (1e30), not only
+when it is NaN or inf: an exploding rollout is a failed trial, never an accepted step.
 - :func:`forward_function`: the (gap-closing) nonlinear rollout folded with ``mapaccum`` per node
   group, for one step length.
 
@@ -106,13 +109,22 @@ def _reverse_blocks(M: ca.MX, T: int, width: int) -> ca.MX:
     return M[:, idx]
 
 
+#: Crocoddyl's ``raiseIfNaN``: a trial cost, state or value derivative of this size or larger (or
+#: NaN/inf) fails the forward or backward pass like a non-finite one.
+BLOWUP = 1e30
+
+
+def _all_below(bound: float, *exprs: ca.MX) -> ca.MX:
+    """1 when every entry satisfies ``|e| < bound`` (0 for NaN, whose comparisons are false): the
+    smallest of the elementwise flags. (A sum of ``|e|`` overflowed on large finite values; ``e − e``
+    would be simplified to 0 by CasADi.)"""
+    flags = [ca.mmin(ca.fabs(e) < bound) for e in exprs if e.numel() > 0]
+    return ca.mmin(ca.vertcat(*flags)) if flags else ca.MX(1)
+
+
 def _all_finite(*exprs: ca.MX) -> ca.MX:
-    """1 when every entry is finite. Sums propagate NaN and inf (``fmax``/``mmax`` would drop NaN)."""
-    total = ca.MX(0)
-    for e in exprs:
-        if e.numel() > 0:
-            total = total + ca.sum1(ca.sum2(ca.fabs(e)))
-    return total < ca.inf
+    """1 when every entry is finite."""
+    return _all_below(ca.inf, *exprs)
 
 
 def state_functions(state: StateAbstract) -> tuple[ca.Function, ca.Function]:
@@ -169,7 +181,7 @@ def backward_function(problem: ShootingProblem) -> ca.Function:
     Vx_r, Vxx_r, K_r, k_r, Qx_r, Qu_r, Qxx_r, Qxu_r, Quu_r, Quuk_r, piv, dgu, dqu, dgf, dqf = out
     Vx = ca.horzcat(rev(Vx_r, T, 1), Vx_T)
     Vxx = ca.horzcat(rev(Vxx_r, T, ndx), Vxx_T)
-    ok = ca.logic_and(ca.mmin(piv) > 0, _all_finite(Vx, Vxx))
+    ok = ca.logic_and(ca.mmin(piv) > 0, _all_below(BLOWUP, Vx, Vxx))
     outputs = [
         Vx, Vxx, rev(K_r, T, ndx), rev(k_r, T, 1), rev(Qx_r, T, 1), rev(Qu_r, T, 1), rev(Qxx_r, T, ndx),
         rev(Qxu_r, T, nu), rev(Quu_r, T, nu), rev(Quuk_r, T, 1), ok,
@@ -246,7 +258,7 @@ def forward_function(problem: ShootingProblem, clamp: bool = False) -> ca.Functi
     return ca.Function(
         "ddp_forward",
         [xs, us, K, k, fs, Vxx, x0, alpha, c, infeas],
-        [X, U, cost, _all_finite(cost, X), dv],
+        [X, U, cost, _all_below(BLOWUP, cost, X), dv],
         ["xs", "us", "K", "k", "fs", "Vxx", "x0", "alpha", "c", "infeas"],
         ["xs_try", "us_try", "cost", "finite", "dv"],
     )

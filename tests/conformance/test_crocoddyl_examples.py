@@ -1,0 +1,236 @@
+"""Crocoddyl's own example OCPs (shipped in the crocoddyl wheel), re-declared through crocas' public
+API and compared iteration by iteration with Crocoddyl running the example file itself.
+
+- ``arm_manipulation_fwddyn.py``: the kinova (three continuous joints) reaching a placement, FDDP.
+- Floating-base robots (solo12, Talos legs) under free dynamics with floating-base actuation, short
+  horizon, FDDP and DDP — crocas' manifold states (free-flyer) against Crocoddyl's own models.
+
+``boxfddp_vs_boxddp.py`` (ANYmal jumping) needs contact and impulse dynamics, which crocas does not
+have yet (issue 15); it is not re-declared here.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import runpy
+import sys
+from pathlib import Path
+
+import casadi as ca
+import crocoddyl
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from crocas import models, ocp
+from crocas.ocp.actions.lq import tangent_jacobian
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from oracle import crocoddyl_problem  # noqa: E402
+
+EXAMPLES = Path(crocoddyl.__file__).resolve().parent / "examples"
+
+
+def run_crocoddyl_example(name: str) -> dict:
+    """Run ``crocoddyl/examples/<name>`` as Crocoddyl ships it (no display, no plot); its globals."""
+    argv = sys.argv
+    sys.argv = [name]
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            return runpy.run_path(str(EXAMPLES / name), run_name="crocoddyl_example")
+    finally:
+        sys.argv = argv
+
+
+def crocoddyl_history(solver, *solve_args) -> list[float]:
+    log = crocoddyl.CallbackLogger()
+    solver.setCallbacks([log])
+    solver.solve(*solve_args)
+    return list(log.costs)
+
+
+def kinova_problem() -> ocp.ShootingProblem:
+    """``arm_manipulation_fwddyn.py`` declared through crocas' public API."""
+    robot = models.load("kinova")
+    q0 = np.asarray(robot.model.referenceConfigurations["arm_up"], dtype=float)
+    x0 = np.concatenate([q0, np.zeros(robot.nv)])
+    dyn = models.FreeFwdDynamics(robot)
+    goal = models.FramePlacement(robot, "j2s6s200_end_effector", pin.SE3(np.eye(3), np.array([0.6, 0.2, 0.5])))
+    running = ocp.Costs().add("gripperPose", goal, 1.0)
+    running.add("xReg", ocp.StateResidual(dyn.state, x0), 1e-1).add("uReg", ocp.ControlResidual(robot.nv), 1e-1)
+    terminal = ocp.Costs().add("gripperPose", goal, 1e3)
+    return ocp.ShootingProblem(
+        x0, [ocp.IntegratedActionModel(dyn, running, dt=1e-2, integrator="semi_implicit_euler")] * 100,
+        ocp.IntegratedActionModel(dyn, terminal, dt=0.0),
+    )
+
+
+def roundoff_floor(problem: ocp.ShootingProblem, solver=ocp.SolverFDDP, maxiter: int = 100, **solve) -> tuple[float, float]:
+    """How far crocas drifts from *itself* on this OCP when only the round-off changes: the same
+    solver with compiled kernels (gcc -O3) and interpreted (CasADi's VM). Returns the largest
+    relative difference of the per-iteration costs and the largest difference of the final iterates.
+    On a sensitive OCP this is far above 1e-8, and no independent implementation can agree more
+    closely than it; it must also show the same iteration count, which the caller checks."""
+    runs = []
+    for codegen in (True, False):
+        log = ocp.CallbackLogger()
+        res = solver(problem, callbacks=[log], codegen=codegen).solve(maxiter=maxiter, **solve)
+        runs.append((res, np.array(log.costs)))
+    (a, ca_), (b, cb) = runs
+    assert a.iterations == b.iterations
+    return float(np.max(np.abs(ca_ / cb - 1))), float(max(np.abs(a.xs - b.xs).max(), np.abs(a.us - b.us).max()))
+
+
+def test_arm_manipulation_fwddyn_same_iterations_as_the_crocoddyl_example():
+    """Crocoddyl running its own example file vs crocas' declaration: the same 72 FDDP iterations,
+    the same optimum to 1e-8. The per-iteration costs agree to ~2e-6 after iteration 3, not 1e-8,
+    because this OCP amplifies round-off: crocas compiled vs crocas interpreted differ by as much
+    (``roundoff_floor``, measured here: 1.8e-6), so the bound is 10 × that floor. (Crocoddyl also
+    carries Pinocchio's Jlog6 error on this example, see the next test.)"""
+    problem = kinova_problem()
+    floor, _ = roundoff_floor(problem)
+    assert 1e-8 < floor < 1e-4                                   # the OCP really is that sensitive
+    theirs = run_crocoddyl_example("arm_manipulation_fwddyn.py")["solver"]
+    their_costs = crocoddyl_history(theirs)                      # solve() again, logged, same defaults
+    log = ocp.CallbackLogger()
+    res = ocp.SolverFDDP(problem, callbacks=[log], codegen=True).solve()   # Crocoddyl's defaults
+    assert res.converged and theirs.isFeasible and res.iterations == theirs.iter == 72
+    np.testing.assert_allclose(log.costs[:3], their_costs[:3], rtol=1e-8)   # before round-off has grown
+    np.testing.assert_allclose(log.costs, their_costs, rtol=10 * floor)
+    assert res.cost == pytest.approx(theirs.cost, rel=1e-8)
+    np.testing.assert_allclose(res.xs[-1], np.array(theirs.xs[-1]), atol=1e-8)
+
+
+def test_pinocchio_jlog6_is_what_differs_on_the_kinova_example():
+    """At the example's first node, the frame-placement residual's Jacobian: crocas' agrees with
+    central finite differences of Crocoddyl's own residual to 1e-9, Crocoddyl's (Pinocchio's Jlog6)
+    is 1e-6 away. If a Pinocchio release fixes Jlog6, this fails: then tighten the test above."""
+    g = run_crocoddyl_example("arm_manipulation_fwddyn.py")
+    cproblem = g["problem"]
+    model = cproblem.runningModels[0]
+    x, u = np.array(cproblem.x0), np.zeros(model.nu)
+    cstate = crocoddyl.StateMultibody(g["robot_model"])
+
+    def their_residual(xx):
+        data = model.createData()
+        model.calc(data, xx, u)
+        model.calcDiff(data, xx, u)
+        res = data.differential.costs.costs["gripperPose"].residual
+        return np.array(res.r), np.array(res.Rx)
+
+    r, Rx_theirs = their_residual(x)
+    h, fd = 1e-6, np.zeros((6, cstate.ndx))
+    for i in range(cstate.ndx):
+        e = np.zeros(cstate.ndx)
+        e[i] = h
+        fd[:, i] = (their_residual(cstate.integrate(x, e))[0] - their_residual(cstate.integrate(x, -e))[0]) / (2 * h)
+    problem = kinova_problem()
+    goal = problem.running_models[0].differential.costs.items[0].residual
+    X = ca.SX.sym("x", problem.nx)
+    Rx_ours = np.asarray(ca.Function("Rx", [X], [tangent_jacobian(goal.expr(X, ca.SX(0, 1)), problem.state, X)])(x))
+    assert np.linalg.norm(r[3:]) < 1e-3                                  # a small rotation error
+    assert np.abs(Rx_ours - fd).max() < 1e-9
+    assert np.abs(Rx_theirs - fd).max() > 1e-7
+
+
+def test_arm_manipulation_fwddyn_matches_crocoddyl_solver():
+    """Crocoddyl's C++ FDDP on crocas' kinova models (manifold state: Crocoddyl's StateMultibody
+    integrates and differences) vs crocas' FDDP: the same iterations and optimum, per-iteration
+    costs within 10 × the OCP's round-off floor (above)."""
+    problem = kinova_problem()
+    floor, _ = roundoff_floor(problem)
+    theirs = crocoddyl.SolverFDDP(crocoddyl_problem(problem))
+    their_costs = crocoddyl_history(theirs)
+    log = ocp.CallbackLogger()
+    res = ocp.SolverFDDP(problem, callbacks=[log], codegen=True).solve()
+    assert res.converged and theirs.isFeasible and res.iterations == theirs.iter
+    np.testing.assert_allclose(log.costs, their_costs, rtol=max(1e-8, 10 * floor))
+    assert res.cost == pytest.approx(theirs.cost, rel=1e-8)
+    np.testing.assert_allclose(res.xs[-1], np.array(theirs.xs[-1]), atol=1e-8)
+
+
+def _floating_base_pair(name: str, T: int = 10, dt: float = 0.01):
+    """Free dynamics of a floating-base robot (no contacts: it falls) with state and control
+    regularisation and a foot translation target, in crocas and in Crocoddyl's own models.
+    (A translation target: Crocoddyl's placement residual carries Pinocchio's Jlog6 error, above.)"""
+    robot = models.load(name)
+    x0 = np.concatenate([robot.q0, np.zeros(robot.nv)])
+    frame = FEET[name]
+    target = np.array([0.2, 0.1, 0.0])
+    weights = {"x": 1.0, "u": 1e-2, "foot": 10.0}
+
+    dyn = models.FreeFwdDynamics(robot, actuation="floating_base")
+
+    def costs(terminal):
+        c = ocp.Costs().add("x", ocp.StateResidual(dyn.state, x0), weights["x"])
+        c.add("foot", models.FrameTranslation(robot, frame, target), weights["foot"])
+        if not terminal:
+            c.add("u", ocp.ControlResidual(dyn.nu), weights["u"])
+        return c
+    problem = ocp.ShootingProblem(x0, [ocp.IntegratedActionModel(dyn, costs(False), dt=dt, integrator="semi_implicit_euler")] * T,
+                                  ocp.IntegratedActionModel(dyn, costs(True), dt=0.0))
+
+    state = crocoddyl.StateMultibody(robot.model)
+    act = crocoddyl.ActuationModelFloatingBase(state)
+
+    def ccosts(terminal):
+        c = crocoddyl.CostModelSum(state, act.nu)
+        c.addCost("x", crocoddyl.CostModelResidual(state, crocoddyl.ResidualModelState(state, x0, act.nu)), weights["x"])
+        foot = crocoddyl.ResidualModelFrameTranslation(state, robot.model.getFrameId(frame), target, act.nu)
+        c.addCost("foot", crocoddyl.CostModelResidual(state, foot), weights["foot"])
+        if not terminal:
+            c.addCost("u", crocoddyl.CostModelResidual(state, crocoddyl.ResidualModelControl(state, act.nu)), weights["u"])
+        return c
+
+    def cmodel(terminal):
+        return crocoddyl.IntegratedActionModelEuler(
+            crocoddyl.DifferentialActionModelFreeFwdDynamics(state, act, ccosts(terminal)), 0.0 if terminal else dt)
+    cproblem = crocoddyl.ShootingProblem(x0, [cmodel(False)] * T, cmodel(True))
+    return problem, cproblem
+
+
+FEET = {"solo12": "FL_FOOT", "talos_legs": "left_sole_link"}
+SOLVERS = {"fddp": (ocp.SolverFDDP, crocoddyl.SolverFDDP), "ddp": (ocp.SolverDDP, crocoddyl.SolverDDP)}
+
+
+def compare_iterates(problem, solver: str, cproblem, maxiter: int = 50):
+    """Same iterations; per-iteration costs to 1e-8 (or 10 × the round-off floor when the OCP is
+    more sensitive than that); iterates to 1e-8 (or 10 × the floor of the iterates)."""
+    ours_cls, theirs_cls = SOLVERS[solver]
+    floor_cost, floor_x = roundoff_floor(problem, ours_cls, maxiter)
+    log = ocp.CallbackLogger()
+    res = ours_cls(problem, callbacks=[log]).solve(maxiter=maxiter)
+    theirs = theirs_cls(cproblem)
+    their_costs = crocoddyl_history(theirs, [], [], maxiter)
+    assert res.converged and theirs.isFeasible and res.iterations == theirs.iter
+    np.testing.assert_allclose(log.costs, their_costs, rtol=max(1e-8, 10 * floor_cost))
+    atol = max(1e-8, 10 * floor_x)
+    np.testing.assert_allclose(res.xs, np.array(theirs.xs), atol=atol)
+    np.testing.assert_allclose(res.us, np.array(theirs.us), atol=atol)
+
+
+@pytest.mark.parametrize("solver", ["fddp", "ddp"])
+@pytest.mark.parametrize("name", ["solo12", "talos_legs"])
+def test_floating_base_free_dynamics_match_crocoddyl_models(name, solver):
+    """Independent dynamics and residuals (Crocoddyl's own) on free-flyer states."""
+    problem, cproblem = _floating_base_pair(name)
+    compare_iterates(problem, solver, cproblem)
+
+
+@pytest.mark.parametrize("solver", ["fddp", "ddp"])
+@pytest.mark.parametrize("name", ["solo12", "talos_legs"])
+def test_floating_base_placement_ocp_matches_crocoddyl_solver(name, solver):
+    """Crocoddyl's solvers on crocas' models with a foot *placement* target (free-flyer manifold
+    state through the oracle wrapper): the solvers' Lie-group handling agrees to 1e-8."""
+    robot = models.load(name)
+    x0 = np.concatenate([robot.q0, np.zeros(robot.nv)])
+    dyn = models.FreeFwdDynamics(robot, actuation="floating_base")
+    foot = models.FramePlacement(robot, FEET[name], pin.SE3(pin.exp3(np.array([0.0, 0.0, 0.3])), np.array([0.2, 0.1, 0.0])))
+
+    def costs(terminal):
+        c = ocp.Costs().add("x", ocp.StateResidual(dyn.state, x0), 1.0).add("foot", foot, 10.0)
+        return c if terminal else c.add("u", ocp.ControlResidual(dyn.nu), 1e-2)
+    problem = ocp.ShootingProblem(x0, [ocp.IntegratedActionModel(dyn, costs(False), dt=0.01, integrator="semi_implicit_euler")] * 10,
+                                  ocp.IntegratedActionModel(dyn, costs(True), dt=0.0))
+    compare_iterates(problem, solver, crocoddyl_problem(problem))
