@@ -6,7 +6,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 BRIDGE := $(VENV)/.bridge
 
-.PHONY: demo test bench bench-learning browser clean
+.PHONY: demo test conformance bench bench-learning browser clean
 
 $(STAMP): setup.cfg pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -31,6 +31,13 @@ demo: $(BRIDGE)
 
 test: $(BRIDGE) browser
 	MPLBACKEND=Agg $(PY) -m pytest -q tests
+
+# The whole conformance sweep against Crocoddyl (make test runs a seeded subset of it): 100 Panda
+# starts and 50 for each other arm in pytest, then the table of benchmarks/robustness.py (T = 200).
+# About 15 + 20 min on 2 cores.
+conformance: $(BRIDGE)
+	CROCAS_CONFORMANCE=full MPLBACKEND=Agg $(PY) -m pytest -q tests/conformance
+	MPLBACKEND=Agg $(PY) benchmarks/robustness.py
 
 bench: $(BRIDGE)
 	MPLBACKEND=Agg $(PY) benchmarks/small_problems.py

@@ -120,9 +120,10 @@ def plot(summary: dict, path: Path) -> None:
             ax.bar(np.arange(len(keys)) + (j - 0.5) * w, vals, w, bottom=bottom, color=colours[k],
                    label=k if j == 0 else None, edgecolor="white", hatch="" if who == "crocas" else "//")
             bottom += vals
-    ax.set_xticks(np.arange(len(keys)), [f"{k}\nagree {100 * summary[k]['status_agreement']:.0f}%" for k in keys], fontsize=8)
+    ax.set_xticks(np.arange(len(keys)), [f"{k}\nagree {100 * summary[k]['status_agreement']:.0f}%\nabsurd "
+                                         f"{summary[k]['crocas']['absurd']} | {summary[k]['crocoddyl']['absurd']}" for k in keys], fontsize=8)
     ax.set_ylabel("fraction of starts")
-    ax.set_title("Random starts over the joint range: crocas (plain) vs Crocoddyl (hatched)")
+    ax.set_title("Random starts over the joint range: crocas (plain) vs Crocoddyl (hatched); absurd results crocas | Crocoddyl")
     ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)

@@ -1,4 +1,5 @@
-"""Regressions of the trust review (issue 13): each test failed on the version before the fix.
+"""Regressions of the trust review (issue 13): each test failed (or hung) on the version before the
+fix, except the one whose docstring says otherwise.
 
 Wrong answers under an ordinary status, hangs, crashes on damaged caches, silently accepted bad
 declarations and unclear errors — one test per case, asserting the behaviour a user relies on.
@@ -63,6 +64,9 @@ def test_state_residual_jacobian_on_continuous_joints_at_its_reference():
 
 
 def test_dynamics_jacobian_on_continuous_joints_matches_finite_differences():
+    """Fx through the Lie groups on the kinova (a check beside the regression above; it also passed
+    before, since the defect needed the *next* state's unit complex to round above 1 — the kinova
+    example test in tests/conformance is where it showed: 40 iterations to 13.24 instead of 72 to 8.125)."""
     robot = models.load("kinova")
     state = models.StateMultibody(robot)
     model = ocp.IntegratedActionModel(models.FreeFwdDynamics(robot), ocp.Costs(), dt=0.01, integrator="semi_implicit_euler")
@@ -224,6 +228,19 @@ def test_damaged_bridge_program_is_detected_and_rebuilt(tmp_path, monkeypatch):
 
 
 # ---- viewer --------------------------------------------------------------------------------------------
+def assert_process_ends(pid: int, message: str, seconds: float = 10.0) -> None:
+    """Wait for ``pid`` to be gone; kill it and fail with ``message`` if it is still there."""
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.2)
+    os.kill(pid, 9)
+    pytest.fail(message)
+
+
 def test_viewer_refuses_display_after_close_and_its_server_dies_with_the_interpreter():
     script = textwrap.dedent("""
         from crocas import models
@@ -241,17 +258,7 @@ def test_viewer_refuses_display_after_close_and_its_server_dies_with_the_interpr
     assert out.returncode == 0, out.stderr[-2000:]
     lines = out.stdout.split("\n")
     assert lines[1].startswith("refused:") and "closed" in lines[1]
-    server = int(lines[2])
-    deadline = time.monotonic() + 10
-    while time.monotonic() < deadline:
-        try:
-            os.kill(server, 0)
-        except ProcessLookupError:
-            break
-        time.sleep(0.2)
-    else:
-        os.kill(server, 9)
-        pytest.fail("the meshcat server of a viewer never closed outlived its interpreter")
+    assert_process_ends(int(lines[2]), "the meshcat server of a viewer never closed outlived its interpreter")
 
 
 def test_viewer_server_dies_when_its_interpreter_is_killed():
@@ -261,15 +268,7 @@ def test_viewer_server_dies_when_its_interpreter_is_killed():
     server = int(proc.stdout.readline())
     proc.kill()
     proc.wait()
-    deadline = time.monotonic() + 10
-    while time.monotonic() < deadline:
-        try:
-            os.kill(server, 0)
-        except ProcessLookupError:
-            return
-        time.sleep(0.2)
-    os.kill(server, 9)
-    pytest.fail("the meshcat server outlived its killed interpreter")
+    assert_process_ends(server, "the meshcat server outlived its killed interpreter")
 
 
 # ---- silently accepted declarations -------------------------------------------------------------------
@@ -319,6 +318,12 @@ def test_numpy_integers_are_accepted_where_python_integers_are():
     problem = ocp.ShootingProblem([1.0, -1.0, 0.5], [models.unicycle()] * 5, models.unicycle(terminal=True))
     assert ocp.SolverFDDP(problem).solve(maxiter=np.int64(50)).converged
     assert ocp.ControlResidual(np.int32(2)).nr == 2
+
+    class Numeric(ocp.NumericActionModel):
+        calc = calc_diff = None
+
+    assert Numeric(ocp.StateVector(2), np.int64(1)).nu == 1
+    assert ocp.IpoptOptions(max_iter=np.int64(5)).max_iter == 5
     with pytest.raises(ValueError, match=r"maxiter: expected an integer >= 0, got 2.5"):
         ocp.SolverFDDP(problem).solve(maxiter=2.5)
 

@@ -266,7 +266,8 @@ class SolverDDP:
         return self._finish(SolverStatus.MAX_ITER)
 
     #: A failed or unfinished solve whose last iterate costs more than this many times the best
-    #: iterate it visited (or is not finite) has diverged: it returns the best one instead.
+    #: iterate it visited (at least this much in absolute terms: ``max(|best|, 1)``), or is not
+    #: finite, has diverged: it returns the best one instead.
     DIVERGENCE_RATIO = 1e6
 
     def _remember(self) -> None:
@@ -276,14 +277,14 @@ class SolverDDP:
 
     def _finish(self, status: SolverStatus) -> SolveResult:
         """The result. A solve that did not converge and whose last iterate diverged (cost above
-        ``DIVERGENCE_RATIO`` × the best visited, or not finite) never hands the exploded trajectory
+        ``DIVERGENCE_RATIO`` × max(|best visited|, 1), or not finite) never hands the exploded trajectory
         back as its answer: the solver and the result hold the best iterate visited instead, and
         ``message`` says so (the status is unchanged, as Crocoddyl's)."""
         self.status = status
         message = ""
         best = self._best
         if status is not SolverStatus.CONVERGED and best is not None and \
-                not (np.isfinite(self.cost) and self.cost <= self.DIVERGENCE_RATIO * max(best[0], 1e-300)):
+                not (np.isfinite(self.cost) and self.cost <= self.DIVERGENCE_RATIO * max(abs(best[0]), 1.0)):
             message = (f"diverged: the last iterate's cost {self.cost:.3e} is over {self.DIVERGENCE_RATIO:.0e} x the best "
                        f"visited; returned the best iterate (iteration {best[4]}, cost {best[0]:.6g})")
             self.cost, self._xs, self._us, self.is_feasible = best[0], best[1], best[2], best[3]

@@ -8,6 +8,7 @@ from typing import Literal, Sequence
 import casadi as ca
 import numpy as np
 
+from .._validation import integer
 from ..problem import ShootingProblem
 from .base import SolveResult, SolverStatus
 from .kernels import state_functions
@@ -48,8 +49,7 @@ class IpoptOptions:
         for name in ("tol", "constr_viol_tol"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: expected a tolerance > 0, got {getattr(self, name)!r}")
-        if not isinstance(self.max_iter, int) or self.max_iter < 1:
-            raise ValueError(f"max_iter: expected a positive integer, got {self.max_iter!r}")
+        self.max_iter = integer(self.max_iter, "max_iter", 1)
         if self.hessian not in ("exact", "limited-memory"):
             raise ValueError(f"hessian: expected 'exact' or 'limited-memory', got {self.hessian!r}")
         if self.solver not in ("ipopt", "fatrop"):

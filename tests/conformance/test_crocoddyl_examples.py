@@ -194,9 +194,10 @@ FEET = {"solo12": "FL_FOOT", "talos_legs": "left_sole_link"}
 SOLVERS = {"fddp": (ocp.SolverFDDP, crocoddyl.SolverFDDP), "ddp": (ocp.SolverDDP, crocoddyl.SolverDDP)}
 
 
-def compare_iterates(problem, solver: str, cproblem, maxiter: int = 50):
+def compare_iterates(problem, solver: str, cproblem, maxiter: int = 50, last_control_atol: float | None = None):
     """Same iterations; per-iteration costs to 1e-8 (or 10 × the round-off floor when the OCP is
-    more sensitive than that); iterates to 1e-8 (or 10 × the floor of the iterates)."""
+    more sensitive than that); iterates to 1e-8 (or 10 × the floor of the iterates); the last
+    node's control to ``last_control_atol`` when given (see the Talos test)."""
     ours_cls, theirs_cls = SOLVERS[solver]
     floor_cost, floor_x = roundoff_floor(problem, ours_cls, maxiter)
     log = ocp.CallbackLogger()
@@ -207,15 +208,24 @@ def compare_iterates(problem, solver: str, cproblem, maxiter: int = 50):
     np.testing.assert_allclose(log.costs, their_costs, rtol=max(1e-8, 10 * floor_cost))
     atol = max(1e-8, 10 * floor_x)
     np.testing.assert_allclose(res.xs, np.array(theirs.xs), atol=atol)
-    np.testing.assert_allclose(res.us, np.array(theirs.us), atol=atol)
+    their_us = np.array(theirs.us)
+    last = len(their_us) - 1 if last_control_atol is not None else len(their_us)
+    np.testing.assert_allclose(res.us[:last], their_us[:last], atol=atol)
+    if last_control_atol is not None:
+        np.testing.assert_allclose(res.us[last], their_us[last], atol=last_control_atol)
 
 
 @pytest.mark.parametrize("solver", ["fddp", "ddp"])
 @pytest.mark.parametrize("name", ["solo12", "talos_legs"])
 def test_floating_base_free_dynamics_match_crocoddyl_models(name, solver):
-    """Independent dynamics and residuals (Crocoddyl's own) on free-flyer states."""
+    """Independent dynamics and residuals (Crocoddyl's own) on free-flyer states. On the Talos legs
+    the last node's control agrees to 1e-7, not 1e-8: crocas' and Crocoddyl's Fx differ by 4e-10
+    there (both within the 3.5e-9 of a finite difference of Crocoddyl's own dynamics; Crocoddyl's
+    goes through Pinocchio's small-angle Jexp6/Jlog6, the base has turned by 3e-3 rad), and Quu⁻¹
+    (smallest eigenvalue of Quu 1.2e-4: control weight 1e-2 × dt) amplifies it to 7e-8 in that
+    control. Every state, every other control and every cost agree to 1e-8."""
     problem, cproblem = _floating_base_pair(name)
-    compare_iterates(problem, solver, cproblem)
+    compare_iterates(problem, solver, cproblem, last_control_atol=1e-7 if name == "talos_legs" else None)
 
 
 @pytest.mark.parametrize("solver", ["fddp", "ddp"])
