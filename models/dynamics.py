@@ -8,7 +8,7 @@ import casadi as ca
 import numpy as np
 
 from .. import ocp
-from .robot import Robot
+from .robot import Robot, check_inertia
 from .state import StateMultibody
 
 
@@ -34,6 +34,7 @@ class FreeFwdDynamics(ocp.Dynamics):
         if actuation == "floating_base" and not robot.has_free_flyer:
             raise ValueError(f"actuation: 'floating_base' needs a free-flyer root, robot {robot.name!r} has none")
         self.robot = robot if armature is None else robot.with_armature(armature)
+        check_inertia(self.robot.model, self.robot.name)   # ABA would return inf/NaN
         self.armature = np.asarray(self.robot.model.armature, dtype=float).copy()
         self.actuation = actuation
         self.state = StateMultibody(self.robot)

@@ -40,7 +40,6 @@ class Robot:
         self.visual_model, self.collision_model = visual_model, collision_model
         self.name = name
         self.q0 = pin.neutral(model) if q0 is None else as_vector(q0, "q0", size=model.nq)
-        _check_inertia(model, name)
         fns = bridge.functions(model)
         self.aba, self.rnea, self.crba, self.gravity = fns["aba"], fns["rnea"], fns["crba"], fns["gravity"]
         self.aba_derivatives, self.rnea_derivatives = fns["aba_derivatives"], fns["rnea_derivatives"]
@@ -117,7 +116,7 @@ class Robot:
         return f"Robot({self.name!r}, nq={self.nq}, nv={self.nv})"
 
 
-def _check_inertia(model: pin.Model, robot_name: str) -> None:
+def check_inertia(model: pin.Model, robot_name: str) -> None:
     """Raise if the joint-space inertia ``M(q0) + diag(armature)`` is singular (a joint that moves no
     mass: ABA would return inf/NaN), naming the joints and the massless bodies they carry."""
     if model.nv == 0:

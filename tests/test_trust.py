@@ -298,14 +298,17 @@ def test_typo_in_reaching_weights_is_refused():
         models.reaching_problem(robot, "panda_hand_tcp", [0.4, 0.2, 0.5], T=3, weights={"reahc": 2.0})
 
 
-def test_zero_mass_link_is_named_at_load():
+def test_zero_mass_link_is_named_when_the_dynamics_are_declared():
     m = pin.Model()
     j1 = m.addJoint(0, pin.JointModelRZ(), pin.SE3.Identity(), "shoulder")
     m.appendBodyToJoint(j1, pin.Inertia.FromBox(1.0, 0.1, 0.1, 0.5), pin.SE3.Identity())
     j2 = m.addJoint(j1, pin.JointModelRY(), pin.SE3(np.eye(3), np.array([0, 0, 0.5])), "elbow")
     m.appendBodyToJoint(j2, pin.Inertia.Zero(), pin.SE3.Identity())
+    robot = models.Robot(m, name="floppy")                 # kinematics alone are fine
+    assert robot.frame_placement("elbow")(np.zeros(2))[0].shape == (3, 1)
     with pytest.raises(ValueError, match=r"singular joint-space inertia.*'elbow'"):
-        models.Robot(m, name="floppy")
+        models.FreeFwdDynamics(robot)
+    assert models.FreeFwdDynamics(robot, armature=[0.0, 0.1]).nu == 2      # armature gives it inertia
 
 
 def test_locked_joint_named_twice():
