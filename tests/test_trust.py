@@ -305,7 +305,7 @@ def test_zero_mass_link_is_named_when_the_dynamics_are_declared():
     j2 = m.addJoint(j1, pin.JointModelRY(), pin.SE3(np.eye(3), np.array([0, 0, 0.5])), "elbow")
     m.appendBodyToJoint(j2, pin.Inertia.Zero(), pin.SE3.Identity())
     robot = models.Robot(m, name="floppy")                 # kinematics alone are fine
-    assert robot.frame_placement("elbow")(np.zeros(2))[0].shape == (3, 1)
+    assert np.asarray(robot.crba(np.zeros(2))).shape == (2, 2)   # its kinematics and inertia still compute
     with pytest.raises(ValueError, match=r"singular joint-space inertia.*'elbow'"):
         models.FreeFwdDynamics(robot)
     assert models.FreeFwdDynamics(robot, armature=[0.0, 0.1]).nu == 2      # armature gives it inertia
