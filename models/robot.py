@@ -11,7 +11,7 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
-from ..ocp._validation import as_vector
+from ..ocp._validation import as_vector, casadi_name
 from . import bridge
 from .liegroups import configuration_functions
 
@@ -89,7 +89,7 @@ class Robot:
         """``q -> (translation (3,), rotation (3, 3))`` of ``frame`` in the world."""
         q = ca.SX.sym("q", self.nq)
         p, R, *_ = self._frame_kinematics(frame, q, ca.SX.zeros(self.nv))
-        return ca.Function(f"placement_{frame}", [q], [p, R], ["q"], ["translation", "rotation"])
+        return ca.Function(casadi_name(f"placement_{frame}"), [q], [p, R], ["q"], ["translation", "rotation"])
 
     def frame_velocity(self, frame: str, reference: str = "local") -> ca.Function:
         """``(q, v) -> (linear (3,), angular (3,))`` spatial velocity of ``frame``, expressed in the
@@ -103,14 +103,14 @@ class Robot:
             lin, ang = ca.mtimes(R_jf.T, lin_j), ca.mtimes(R_jf.T, w_j)
         else:
             lin, ang = ca.mtimes(R_j, lin_j), ca.mtimes(R_j, w_j)
-        return ca.Function(f"velocity_{frame}_{reference}", [q, v], [ca.vertcat(lin, ang)], ["q", "v"], ["velocity"])
+        return ca.Function(casadi_name(f"velocity_{frame}_{reference}"), [q, v], [ca.vertcat(lin, ang)], ["q", "v"], ["velocity"])
 
     def frame_jacobian(self, frame: str, reference: str = "local_world_aligned") -> ca.Function:
         """``q -> J (6, nv)`` with ``frame_velocity(q, v) = J v``."""
         q, v = ca.SX.sym("q", self.nq), ca.SX.sym("v", self.nv)
         J = ca.jacobian(self.frame_velocity(frame, reference)(q, v), v)
         J = ca.substitute(J, v, ca.DM.zeros(self.nv))
-        return ca.Function(f"jacobian_{frame}_{reference}", [q], [J], ["q"], ["J"])
+        return ca.Function(casadi_name(f"jacobian_{frame}_{reference}"), [q], [J], ["q"], ["J"])
 
     def __repr__(self) -> str:
         return f"Robot({self.name!r}, nq={self.nq}, nv={self.nv})"

@@ -114,3 +114,14 @@ def distinct_symbols(x: ca.SX, u: ca.SX) -> None:
             f"x, u: expected distinct symbols for the state and the control, got entries used in both"
             f"{f' ({shared})' if shared else ''} (declare them as ca.SX.sym('x', nx), ca.SX.sym('u', nu))"
         )
+
+
+def casadi_name(text: str) -> str:
+    """``text`` as a valid CasADi Function name: letters, digits and single underscores, starting
+    with a letter (frame and robot names such as ``link_11.0_tip`` or ``iris__rotor_3`` are not)."""
+    import re
+
+    name = re.sub(r"_+", "_", re.sub(r"[^0-9A-Za-z_]", "_", str(text))).strip("_")
+    if not name or not name[0].isalpha():
+        name = "f_" + name
+    return "f_" + name if name in ("null", "jac", "hess") else name

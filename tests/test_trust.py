@@ -411,3 +411,19 @@ def test_free_symbols_are_an_error_not_an_assert():
     """)
     out = subprocess.run([sys.executable, "-O", "-c", script], capture_output=True, text=True, timeout=120)
     assert "refused: action: the model's expressions depend on symbols other than (x, u): z" in out.stdout, out.stderr
+
+
+def test_frame_and_model_names_that_are_not_casadi_identifiers():
+    """Found by the example-robot-data sweep: frames such as ``link_11.0_tip`` (Allegro hand) or
+    ``iris__rotor_3`` made CasADi refuse the Function name (a raw RuntimeError); names are sanitised."""
+    robot = models.load("allegro_right_hand")
+    res = models.FrameTranslation(robot, "link_11.0_tip", [0.0, 0.0, 0.1])
+    dyn = models.FreeFwdDynamics(robot)
+    model = ocp.IntegratedActionModel(dyn, ocp.Costs().add("tip", res, 1.0), dt=0.01, name="allegro-hand v2.0")
+    x = np.concatenate([robot.q0, np.zeros(robot.nv)])
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, robot.q0)
+    p = data.oMf[robot.model.getFrameId("link_11.0_tip")].translation
+    assert model.calc(x, np.zeros(robot.nv))[1] == pytest.approx(0.5 * np.sum((p - [0.0, 0.0, 0.1]) ** 2) * 0.01, rel=1e-12)
+    problem = ocp.ShootingProblem(x, [model] * 3, model)
+    assert ocp.SolverFDDP(problem).solve(maxiter=20).converged         # the kernels build and run too

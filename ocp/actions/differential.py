@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from .._validation import column, depends_only_on, distinct_symbols, symbol
+from .._validation import casadi_name, column, depends_only_on, distinct_symbols, symbol
 from ..costs import Costs
 from ..states import StateAbstract, StateVector
 from .base import ActionData, ActionModelAbstract
@@ -63,7 +63,7 @@ class DifferentialActionModel(ActionModelAbstract):
         lq = self.cost_lq(x, u)
         Fx, Fu = tangent_jacobian(xdot, self.state, x), ca.jacobian(xdot, u)
         self.diff_fn = ca.Function(
-            f"{name}_diff", [x, u], [xdot, lq.l, Fx, Fu, lq.Lx, lq.Lu, lq.Lxx, lq.Lxu, lq.Luu], ["x", "u"], list(DIFF_OUTPUTS)
+            casadi_name(f"{name}_diff"), [x, u], [xdot, lq.l, Fx, Fu, lq.Lx, lq.Lu, lq.Lxx, lq.Lxu, lq.Luu], ["x", "u"], list(DIFF_OUTPUTS)
         )
 
     def cost_lq(self, x: ca.SX, u: ca.SX) -> LQ:

@@ -16,7 +16,7 @@ from typing import Iterator
 import casadi as ca
 import numpy as np
 
-from .._validation import integer
+from .._validation import casadi_name, integer
 from ..states import StateAbstract
 from .base import ActionData, ActionModelAbstract
 from .symbolic import DIFF_OUTPUTS
@@ -46,7 +46,7 @@ class _ProtocolCallback(ca.Callback):
         self.names_out = ("xnext", "cost") if which == "calc" else DIFF_OUTPUTS
         self.shapes_out = [shapes[n] for n in self.names_out]
         self.shapes_in = [(nx, 1), (nu, 1)]
-        self.construct(f"{model.name}_{which}_callback", {})
+        self.construct(casadi_name(f"{model.name}_{which}_callback"), {})
 
     def get_n_in(self) -> int:
         return 2
@@ -104,9 +104,9 @@ class NumericActionModel(ActionModelAbstract):
         self.ng, self.g_lb, self.g_ub = 0, np.zeros(0), np.zeros(0)
         x, u = ca.MX.sym("x", state.nx), ca.MX.sym("u", nu)
         self._callbacks = (_ProtocolCallback(self, "calc"), _ProtocolCallback(self, "diff"))  # keep alive
-        self.calc_fn = ca.Function(f"{name}_calc", [x, u], self._callbacks[0](x, u), ["x", "u"], ["xnext", "cost"])
-        self.diff_fn = ca.Function(f"{name}_diff", [x, u], self._callbacks[1](x, u), ["x", "u"], list(DIFF_OUTPUTS))
-        self.constraint_fn = ca.Function(f"{name}_constraints", [x, u], [ca.MX(0, 1)], ["x", "u"], ["g"])
+        self.calc_fn = ca.Function(casadi_name(f"{name}_calc"), [x, u], self._callbacks[0](x, u), ["x", "u"], ["xnext", "cost"])
+        self.diff_fn = ca.Function(casadi_name(f"{name}_diff"), [x, u], self._callbacks[1](x, u), ["x", "u"], list(DIFF_OUTPUTS))
+        self.constraint_fn = ca.Function(casadi_name(f"{name}_constraints"), [x, u], [ca.MX(0, 1)], ["x", "u"], ["g"])
 
     @abstractmethod
     def calc(self, x: np.ndarray, u: np.ndarray | None = None, data: ActionData | None = None) -> tuple[np.ndarray, float]:

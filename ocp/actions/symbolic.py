@@ -7,7 +7,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from .._validation import as_vector, column, depends_only_on, distinct_symbols, symbol
+from .._validation import as_vector, casadi_name, column, depends_only_on, distinct_symbols, symbol
 from ..activations import WeightedQuadratic
 from ..constraints import Constraints, check_bounds
 from ..costs import Costs
@@ -98,9 +98,9 @@ class SymbolicActionModel(ActionModelAbstract):
         Fx, Fu = point_jacobians(state, xnext, x, u)
         names_in = ["x", "u"]
         opts = {"allow_free": True}  # checked below, with a message that says what is wrong
-        self.calc_fn = ca.Function(f"{name}_calc", [x, u], [xnext, lq.l], names_in, ["xnext", "cost"], opts)
+        self.calc_fn = ca.Function(casadi_name(f"{name}_calc"), [x, u], [xnext, lq.l], names_in, ["xnext", "cost"], opts)
         self.diff_fn = ca.Function(
-            f"{name}_diff", [x, u], [xnext, lq.l, Fx, Fu, lq.Lx, lq.Lu, lq.Lxx, lq.Lxu, lq.Luu], names_in, list(DIFF_OUTPUTS), opts
+            casadi_name(f"{name}_diff"), [x, u], [xnext, lq.l, Fx, Fu, lq.Lx, lq.Lu, lq.Lxx, lq.Lxu, lq.Luu], names_in, list(DIFF_OUTPUTS), opts
         )
         for f in (self.calc_fn, self.diff_fn):
             if f.has_free():
@@ -133,7 +133,7 @@ class SymbolicActionModel(ActionModelAbstract):
         self.ng = g.size1()
         self.g_lb = np.concatenate(lbs) if lbs else np.zeros(0)
         self.g_ub = np.concatenate(ubs) if ubs else np.zeros(0)
-        self.constraint_fn = ca.Function(f"{self.name}_constraints", [x, u], [g], ["x", "u"], ["g"])
+        self.constraint_fn = ca.Function(casadi_name(f"{self.name}_constraints"), [x, u], [g], ["x", "u"], ["g"])
 
     def calc(self, x, u=None, data: ActionData | None = None):
         x, u = self._check_xu(x, u)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import casadi as ca
 
+from .._validation import casadi_name
 from ..actions import NumericActionModel
 from ..problem import ShootingProblem
 from ..states import StateAbstract
@@ -216,7 +217,7 @@ def rollout_step(model, integrate: ca.Function, difference: ca.Function, clamp: 
     xnext, cost = model.calc_fn(x_try, u_try)
     dv = -infeas * ca.dot(fs, ca.mtimes(Vxx, difference(x_try, xs)))
     return ca.Function(
-        f"{model.name}_rollout",
+        casadi_name(f"{model.name}_rollout"),
         [x, xs, us, k, K, fs, Vxx, alpha, c, infeas],
         [xnext, x_try, u_try, cost, dv],
         ["x", "xs", "us", "k", "K", "fs", "Vxx", "alpha", "c", "infeas"],
@@ -237,7 +238,7 @@ def forward_function(problem: ShootingProblem, clamp: bool = False) -> ca.Functi
     xs_try, us_try, costs, dvs = [], [], [], []
     for g in problem.groups:
         a, b = g.start, g.stop
-        fold = rollout_step(g.model, integrate, difference, clamp).mapaccum(g.model.name + "_fold", g.size, 1)
+        fold = rollout_step(g.model, integrate, difference, clamp).mapaccum(casadi_name(g.model.name + "_fold"), g.size, 1)
         xn, xt, ut, ct, dv = fold(
             carry, xs[:, a:b], us[:, a:b], k[:, a:b], K[:, a * ndx : b * ndx], fs[:, a:b],
             Vxx[:, a * ndx : b * ndx], alpha, c, infeas,
