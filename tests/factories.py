@@ -49,6 +49,8 @@ FACTORIES = {
     "costs_barrier": lambda: _costs_model(ocp.QuadraticBarrier([-0.2, -0.1, -0.05], [0.1, 0.2, 0.05])),
     "costs_smooth1norm": lambda: _costs_model(ocp.Smooth1Norm(eps=0.5)),
     "pendulum_euler": lambda: _integrated("euler"),
+    "pendulum_rk2": lambda: _integrated("rk2"),
+    "pendulum_rk3": lambda: _integrated("rk3"),
     "pendulum_rk4": lambda: _integrated("rk4"),
     "pendulum_terminal": lambda: _integrated("rk4", dt=0.0),
     "cartpole_rk4": lambda: models.cartpole_problem(T=2).running_models[0],

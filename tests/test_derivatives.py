@@ -156,7 +156,7 @@ def test_rk4_gauss_newton_is_exact_for_linear_dynamics_and_quadratic_costs():
     np.testing.assert_allclose(np.block([[d.Lxx, d.Lxu], [d.Lxu.T, d.Luu]]), Hfd, rtol=1e-6, atol=1e-8)
 
 
-@pytest.mark.parametrize("integrator,order", [("euler", 1), ("rk4", 4)])
+@pytest.mark.parametrize("integrator,order", [("euler", 1), ("rk2", 2), ("rk3", 3), ("rk4", 4)])
 def test_integrator_convergence_order(integrator, order):
     """Error of x(t=0.8) vs a fine RK4 reference shrinks like dtᵒʳᵈᵉʳ when dt halves."""
     dyn = FACTORIES["pendulum_rk4"]().differential.dynamics

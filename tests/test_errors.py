@@ -76,7 +76,7 @@ def test_bad_time_step(dt):
 
 
 def test_unknown_integrator():
-    with pytest.raises(ValueError, match=r"integrator: expected one of \['euler', 'rk4', 'semi_implicit_euler'\], got 'rk45'"):
+    with pytest.raises(ValueError, match=r"integrator: expected one of \['euler', 'rk2', 'rk3', 'rk4', 'semi_implicit_euler'\], got 'rk45'"):
         ocp.IntegratedActionModel(models.PendulumDynamics(), ocp.Costs(), dt=0.1, integrator="rk45")
 
 

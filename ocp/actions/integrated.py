@@ -1,4 +1,4 @@
-"""Discretisation of a continuous model by Euler or RK4 (dt = 0 gives a terminal model)."""
+"""Discretisation of a continuous model by Euler, semi-implicit Euler or RK2/3/4 (dt = 0 gives a terminal model)."""
 
 from __future__ import annotations
 
@@ -25,7 +25,8 @@ class IntegratedActionModel(SymbolicActionModel):
 
     ``integrator``: ``"euler"`` (explicit, ``x ⊕ dt ẋ``), ``"semi_implicit_euler"`` (for
     ``x = (q, v)``: ``v' = v + dt a``, ``q' = q ⊕ dt v'`` — what Crocoddyl's Euler does) or
-    ``"rk4"``. The cost Hessian is Gauss-Newton through the stages: ``Lxx = Σ cᵢ Yᵢᵀ ℓ''(yᵢ) Yᵢ`` with the
+    ``"rk2"`` / ``"rk3"`` / ``"rk4"`` (Crocoddyl's ``IntegratedActionModelRK`` tableaus, see
+    :mod:`~crocas.ocp.integrators.rk`). The cost Hessian is Gauss-Newton through the stages: ``Lxx = Σ cᵢ Yᵢᵀ ℓ''(yᵢ) Yᵢ`` with the
     stage Jacobians ``Yᵢ = ∂yᵢ/∂(x, u)``. ``u_bounds`` and ``constraints`` declare a control box
     and path constraints (see :class:`~crocas.ocp.ActionModel`).
     """
@@ -35,7 +36,7 @@ class IntegratedActionModel(SymbolicActionModel):
         dynamics: Dynamics | DifferentialActionModel,
         costs: Costs | None = None,
         dt: float = 0.01,
-        integrator: Literal["euler", "semi_implicit_euler", "rk4"] = "euler",
+        integrator: Literal["euler", "semi_implicit_euler", "rk2", "rk3", "rk4"] = "euler",
         name: str = "integrated",
         u_bounds: tuple | None = None,
         constraints: Constraints | None = None,
