@@ -70,8 +70,9 @@ def verified(path: Path, what: str, adopt=None, warn: bool = True) -> bool:
         ok = False
     if not ok:
         if warn:
-            log.warning("crocas: cached %s %s does not match the digest recorded when it was written "
-                        "(damaged or incomplete); rebuilding it", what, path)
+            why = ("does not match the digest recorded when it was written (damaged or incomplete)" if side.exists()
+                   else "has no recorded digest (written by an older crocas, or interrupted)")
+            log.warning("crocas: cached %s %s %s; rebuilding it", what, path, why)
         for p in (path, side):
             p.unlink(missing_ok=True)
     return ok
