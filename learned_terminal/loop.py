@@ -241,8 +241,7 @@ class DPVP:
     def _fingerprint(self, probe: ocp.ShootingProblem) -> dict[str, str]:
         """Every part of the task definition a checkpoint depends on, as strings (digests for models)."""
         h = hashlib.sha256()
-        unique = {id(m): m for m in probe.running_models + [probe.terminal_model]}
-        for m in unique.values():
+        for m in probe.distinct_models:
             if isinstance(m, ocp.SymbolicActionModel):
                 h.update(m.calc_fn.serialize().encode() + m.diff_fn.serialize().encode())
             else:

@@ -86,8 +86,11 @@ class ShootingProblem:
             if t == self.T or running_models[t] is not running_models[start]:
                 self.groups.append(NodeGroup(running_models[start], start, t))
                 start = t
-        #: True when some node is a NumericActionModel (Python callbacks: no code generation).
-        self.has_callbacks = any(isinstance(m, NumericActionModel) for m in running_models + [terminal_model])
+        #: Each distinct model of the problem once (running models in node order, then the terminal one).
+        self.distinct_models: tuple[ActionModelAbstract, ...] = tuple({id(m): m for m in running_models + [terminal_model]}.values())
+        #: The NumericActionModels among them (Python callbacks: no code generation).
+        self.numeric_models = tuple(m for m in self.distinct_models if isinstance(m, NumericActionModel))
+        self.has_callbacks = bool(self.numeric_models)
         self._diff_fn: ca.Function | None = None
         self._calc_fn: ca.Function | None = None
 

@@ -126,8 +126,10 @@ def numeric_errors(problem, xs: ca.DM | np.ndarray | None = None) -> Iterator[No
     short :class:`ModelEvaluationError` naming the model and, when ``xs`` (nx, T+1) locates the
     state it failed at, the node; CasADi's multi-screen trace is dropped (the model's exception
     is the ``__cause__``)."""
-    numeric = [m for m in {id(m): m for m in problem.running_models + [problem.terminal_model]}.values()
-               if isinstance(m, NumericActionModel)]
+    numeric = problem.numeric_models
+    if not numeric:  # symbolic problems (the usual case): nothing to translate, no work on the hot path
+        yield
+        return
     for m in numeric:
         m._last_error = None
     try:
