@@ -44,7 +44,7 @@ RESULTS = Path(__file__).resolve().parent / "results"
 
 def _prefix_cost(problem: ocp.ShootingProblem, xs, us) -> float:
     X, U = problem.stack(xs, us)
-    return float(np.sum(np.asarray(problem.calc_fn(X, U)[1])))
+    return float(np.sum(np.asarray(problem.calc_fn(X, U, problem.ps)[1])))
 
 
 def main(argv=None):

@@ -246,6 +246,7 @@ class DPVP:
                 h.update(m.calc_fn.serialize().encode() + m.diff_fn.serialize().encode())
             else:
                 h.update(f"{type(m).__module__}.{type(m).__qualname__}:{m.name}:{m.nx}:{m.nu}".encode())
+        h.update(repr(probe.parameter_names).encode() + probe.ps.tobytes())   # targets, weights: not in the Functions
         dts = sorted({float(m.dt) for m in probe.running_models if hasattr(m, "dt")})
         return {
             "models": h.hexdigest()[:16], "dt": repr(dts), "seed": repr(self.seed), "samples_per_iter": repr(self.N),

@@ -21,14 +21,16 @@ DEFAULT_WEIGHTS = {"reach": 1.0, "x_reg": 1e-2, "u_grav": 1e-3, "x_lim": 10.0, "
 
 def reaching_costs(
     dynamics: FreeFwdDynamics, frame: str, target: Sequence[float], terminal: bool,
-    weights: dict[str, float] | None = None,
+    weights: dict[str, float | ocp.Parameter] | None = None,
 ) -> ocp.Costs:
     r"""The costs of a reaching node: end-effector translation, state regularisation around
     ``(q0, 0)``, torque minus gravity (running nodes), and a quadratic barrier on the state limits.
 
     Default weights: running ``reach 1, x_reg 1e-2, u_grav 1e-3, x_lim 10``; terminal
-    ``reach 1e3, x_reg 1e-2, x_lim 10`` (override any through ``weights``; ``t_reach`` and
-    ``t_x_reg`` are the terminal ones).
+    ``reach 1e3, x_reg 1e-2, x_lim 10`` (override any through ``weights``, by a number or a scalar
+    :class:`~crocas.ocp.Parameter` to change it at run time; ``t_reach`` and ``t_x_reg`` are the
+    terminal ones). The target is the run-time parameter ``"reach.target"``, the regularisation
+    reference ``"x_reg.xref"``.
     """
     w = dict(DEFAULT_WEIGHTS)
     if weights is not None:
@@ -39,7 +41,7 @@ def reaching_costs(
                 close = difflib.get_close_matches(str(key), list(w), n=2)
                 raise ValueError(f"weights: no weight called {key!r}, expected one of {sorted(w)}"
                                  + (f"; did you mean {close}?" if close else ""))
-            w[key] = positive(value, f"weights[{key!r}]", strict=False)
+            w[key] = value if isinstance(value, ocp.Parameter) else positive(value, f"weights[{key!r}]", strict=False)
     robot, state = dynamics.robot, dynamics.state
     xref = np.concatenate([robot.q0, np.zeros(robot.nv)])
     lb, ub = state.limits()

@@ -1,4 +1,10 @@
-"""Multibody residuals: frame translation / rotation / placement / velocity, control − gravity."""
+"""Multibody residuals: frame translation / rotation / placement / velocity, control − gravity.
+
+The targets of the frame residuals are run-time :class:`~crocas.ocp.Parameter` objects: the one
+given, or one made from the given numbers and named after the cost it is added to (``"<cost>.target"``,
+or ``"<cost>.rotation"`` / ``"<cost>.translation"`` for a placement), so a problem changes them with
+``problem.set_parameter`` without rebuilding anything.
+"""
 
 from __future__ import annotations
 
@@ -8,7 +14,7 @@ import casadi as ca
 import numpy as np
 
 from .. import ocp
-from ..ocp._validation import as_matrix, as_vector
+from ..ocp.parameters import Parameter, constant
 from .robot import Robot
 from .se3 import log3, log6
 
@@ -24,57 +30,70 @@ class _FrameResidual(ocp.ResidualAbstract):
     def _q(self, x: ca.SX) -> ca.SX:
         return x[: self.robot.nq]
 
+    @staticmethod
+    def _parameter(value, name: str, shape: tuple[int, int]) -> Parameter:
+        """A target as a Parameter: the given one (shape checked) or an ``auto`` one of the numbers."""
+        size = shape[0] if shape[1] == 1 else None
+        value = constant(value, name, size=size, shape=None if size else shape)
+        return value if isinstance(value, Parameter) else Parameter(name.split()[-1], shape, value, auto=True)
+
 
 class FrameTranslation(_FrameResidual):
     r"""``r = p_f(q) − p*`` (3,): position of ``frame`` in the world minus the target."""
 
-    def __init__(self, robot: Robot, frame: str, target: Sequence[float] | np.ndarray):
+    def __init__(self, robot: Robot, frame: str, target: Sequence[float] | np.ndarray | Parameter):
         super().__init__(robot, frame, 3)
-        self.target = as_vector(target, "target", size=3)
+        self.target = self._parameter(target, "target", (3, 1))
+        self.parameters = (self.target,)
 
     def expr(self, x, u):
-        return self._placement(self._q(x))[0] - ca.DM(self.target)
+        return self._placement(self._q(x))[0] - self.target.sym
 
 
 class FrameRotation(_FrameResidual):
     r"""``r = log₃(R*ᵀ R_f(q))`` (3,): rotation error of ``frame`` w.r.t. the target rotation."""
 
-    def __init__(self, robot: Robot, frame: str, target: np.ndarray):
+    def __init__(self, robot: Robot, frame: str, target: np.ndarray | Parameter):
         super().__init__(robot, frame, 3)
-        self.target = as_matrix(target, "target", (3, 3))
+        self.target = self._parameter(target, "target", (3, 3))
+        self.parameters = (self.target,)
 
     def expr(self, x, u):
         R = self._placement(self._q(x))[1]
-        return log3(ca.mtimes(ca.DM(self.target).T, R))
+        return log3(ca.mtimes(self.target.sym.T, R))
 
 
 class FramePlacement(_FrameResidual):
     r"""``r = log₆(M*⁻¹ M_f(q))`` (6, linear then angular) for a target placement ``M* = (R*, p*)``
-    (a ``pinocchio.SE3`` or a ``(rotation, translation)`` pair)."""
+    (a ``pinocchio.SE3`` or a ``(rotation, translation)`` pair, either of them may be a Parameter)."""
 
     def __init__(self, robot: Robot, frame: str, target):
         super().__init__(robot, frame, 6)
         R, p = (target.rotation, target.translation) if hasattr(target, "rotation") else target
-        self.target_rotation, self.target_translation = as_matrix(R, "target rotation", (3, 3)), as_vector(p, "target translation", 3)
+        self.target_rotation = self._parameter(R, "target rotation", (3, 3))
+        self.target_translation = self._parameter(p, "target translation", (3, 1))
+        self.parameters = (self.target_rotation, self.target_translation)
 
     def expr(self, x, u):
         p, R = self._placement(self._q(x))
-        Rt = ca.DM(self.target_rotation).T
-        return log6(ca.mtimes(Rt, R), ca.mtimes(Rt, p - ca.DM(self.target_translation)))
+        Rt = self.target_rotation.sym.T
+        return log6(ca.mtimes(Rt, R), ca.mtimes(Rt, p - self.target_translation.sym))
 
 
 class FrameVelocity(_FrameResidual):
     r"""``r = v_f(q, v) − v*`` (6, linear then angular), in ``reference`` (``"local"`` as Crocoddyl's
     default, or ``"local_world_aligned"``)."""
 
-    def __init__(self, robot: Robot, frame: str, target: Sequence[float] | np.ndarray = (0,) * 6, reference: str = "local"):
+    def __init__(self, robot: Robot, frame: str, target: Sequence[float] | np.ndarray | Parameter = (0,) * 6,
+                 reference: str = "local"):
         super().__init__(robot, frame, 6)
-        self.target = as_vector(target, "target", size=6)
+        self.target = self._parameter(target, "target", (6, 1))
+        self.parameters = (self.target,)
         self._velocity = robot.frame_velocity(frame, reference)
 
     def expr(self, x, u):
         nq = self.robot.nq
-        return self._velocity(x[:nq], x[nq:]) - ca.DM(self.target)
+        return self._velocity(x[:nq], x[nq:]) - self.target.sym
 
 
 class ControlGravity(ocp.ResidualAbstract):

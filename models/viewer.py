@@ -67,13 +67,64 @@ class MeshcatScene:
     def display(self, x: np.ndarray) -> None:
         raise NotImplementedError
 
-    def play(self, xs: Sequence[np.ndarray] | np.ndarray, dt: float, speed: float = 1.0) -> None:
-        """Animate the states ``xs`` at ``speed`` × real time."""
+    def play(self, xs: Sequence[np.ndarray] | np.ndarray, dt: float, speed: float = 1.0,
+             markers: dict[str, np.ndarray] | None = None) -> None:
+        """Animate the states ``xs`` at ``speed`` × real time; ``markers`` maps a marker's name (see
+        :meth:`add_marker`) to its positions (len(xs), 3), moved along with the states."""
         self._check_open()
-        for x in np.asarray(xs, dtype=float):
+        xs = np.asarray(xs, dtype=float)
+        tracks = {}
+        for name, pts in (markers or {}).items():
+            pts = np.asarray(pts, dtype=float)
+            if pts.shape != (len(xs), 3):
+                raise ValueError(f"markers[{name!r}]: expected positions of shape {(len(xs), 3)}, got {pts.shape}")
+            tracks[name] = pts
+        for i, x in enumerate(xs):
             t0 = time.perf_counter()
             self.display(x)
+            for name, pts in tracks.items():
+                self.move_marker(name, pts[i])
             time.sleep(max(0.0, dt / speed - (time.perf_counter() - t0)))
+
+    # ---- what examples draw besides the robot ----------------------------------------------------------
+    def add_marker(self, name: str, position: Sequence[float], radius: float = 0.02, color: int = 0xE03020,
+                   opacity: float = 0.9) -> None:
+        """A sphere called ``name`` at ``position`` (a target, a contact point, ...)."""
+        import meshcat.geometry as g
+
+        self._check_open()
+        self.meshcat[f"markers/{name}"].set_object(g.Sphere(float(radius)),
+                                                   g.MeshLambertMaterial(color=color, opacity=opacity, transparent=opacity < 1))
+        self.move_marker(name, position)
+
+    def move_marker(self, name: str, position: Sequence[float]) -> None:
+        """Move the marker ``name`` to ``position`` (3,)."""
+        import meshcat.transformations as tf
+
+        self._check_open()
+        self.meshcat[f"markers/{name}"].set_transform(tf.translation_matrix(np.asarray(position, dtype=float).reshape(3)))
+
+    def add_path(self, name: str, points: Sequence[Sequence[float]] | np.ndarray, color: int = 0x2060D0, width: float = 2.0) -> None:
+        """A polyline called ``name`` through ``points`` (N, 3), e.g. an end-effector path."""
+        import meshcat.geometry as g
+
+        self._check_open()
+        pts = np.asarray(points, dtype=float)
+        if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 2:
+            raise ValueError(f"points: expected an array of shape (N >= 2, 3), got {pts.shape}")
+        self.meshcat[f"paths/{name}"].set_object(g.Line(g.PointsGeometry(pts.T.astype(np.float32)),
+                                                        g.LineBasicMaterial(color=color, linewidth=float(width))))
+
+    def frame_camera(self, target: Sequence[float], position: Sequence[float]) -> None:
+        """Point meshcat's camera at ``target`` from ``position`` (world coordinates, z up)."""
+        import meshcat.transformations as tf
+
+        self._check_open()
+        target, position = np.asarray(target, dtype=float).reshape(3), np.asarray(position, dtype=float).reshape(3)
+        rel = position - target
+        self.meshcat["/Cameras/default"].set_transform(tf.translation_matrix(target))
+        # the camera sits in meshcat's y-up "rotated" frame: world (x, y, z) is (x, z, -y) there
+        self.meshcat["/Cameras/default/rotated/<object>"].set_property("position", [float(rel[0]), float(rel[2]), float(-rel[1])])
 
     def close(self) -> None:
         """Stop the server (idempotent); later ``display``/``play`` calls raise."""
@@ -115,6 +166,20 @@ class Viewer(MeshcatScene):
         self._viz.initViewer(viewer=self.meshcat, open=False)
         self._viz.loadViewerModel(rootNodeName=robot.name)
         self.display(robot.q0)
+        self.frame_robot()
+
+    def frame_robot(self, q: np.ndarray | None = None, distance: float = 2.2) -> None:
+        """Frame the robot at ``q`` (default ``q0``): the camera looks at the middle of its frames
+        from ``distance`` × their extent (meshcat's default view shows a 7-DoF arm small)."""
+        import pinocchio as pin
+
+        q = self.robot.q0 if q is None else np.asarray(q, dtype=float)[: self.robot.nq]
+        data = self.robot.model.createData()
+        pin.framesForwardKinematics(self.robot.model, data, q)
+        pts = np.array([f.translation for f in data.oMf])
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        centre, extent = 0.5 * (lo + hi), max(float(np.linalg.norm(hi - lo)), 0.3)
+        self.frame_camera(centre, centre + distance * extent * np.array([0.75, 0.55, 0.35]))
 
     def display(self, q: np.ndarray) -> None:
         """Show configuration ``q`` (nq,)."""

@@ -103,7 +103,8 @@ class Task:
         """The task of a crocas :class:`~crocas.ocp.ShootingProblem`: node t's ``calc_fn`` (mapped
         over the M samples, one CasADi call per step), x0 mean ``problem.x0``, the terminal
         model's cost as final cost; nodes sharing a model form one stage. No derivatives are used
-        by MOTO; ``cost_derivatives`` (for GPS) come from the models' ``diff_fn``."""
+        by MOTO; ``cost_derivatives`` (for GPS) come from the models' ``diff_fn``. Each node is
+        evaluated with the problem's current parameter values (``problem.set_parameter``)."""
         if not isinstance(problem, ShootingProblem):
             raise ValueError(f"problem: expected an ocp.ShootingProblem, got {type(problem).__name__}")
         models = problem.running_models
@@ -116,20 +117,20 @@ class Task:
             return maps[key]
 
         def step(t, X, U):
-            xn, c = mapped(models[t], X.shape[0])(X.T, U.T)
+            xn, c = mapped(models[t], X.shape[0])(X.T, U.T, problem.node_parameters(t))
             return np.asarray(xn).T, np.asarray(c).ravel()
 
         term = problem.terminal_model
 
         def final_cost(X):
-            _, c = mapped(term, X.shape[0])(X.T, np.zeros((term.nu, X.shape[0])))
+            _, c = mapped(term, X.shape[0])(X.T, np.zeros((term.nu, X.shape[0])), problem.node_parameters(problem.T))
             return np.asarray(c).ravel()
 
         def cost_derivatives(t, x, u):
             m = term if t == problem.T else models[t]
             uu = np.zeros(m.nu) if u is None else u
-            out = m.diff_fn(x, uu)
-            c, Lx, Lu, Lxx, Lxu, Luu = (np.asarray(out[i]) for i in (1, 4, 5, 6, 7, 8))
+            out = m.diff_fn.call({"x": x, "u": uu, "p": problem.node_parameters(t)})
+            c, Lx, Lu, Lxx, Lxu, Luu = (np.asarray(out[k]) for k in ("cost", "Lx", "Lu", "Lxx", "Lxu", "Luu"))
             return c.item(), Lx.ravel(), Lu.ravel(), Lxx, Lxu, Luu
 
         return cls(step, problem.x0, x0_cov, problem.T, problem.nu, final_cost, stages=[id(m) for m in models],

@@ -19,6 +19,8 @@ from .activations import ActivationAbstract, Quadratic, QuadraticBarrier, Smooth
 from .callbacks import CallbackLogger, CallbackVerbose
 from .constraints import ConstraintItem, Constraints
 from .costs import CostItem, Costs
+from .mpc import MPC
+from .parameters import Parameter
 from .problem import ShootingProblem
 from .residuals import ControlResidual, ExpressionResidual, ResidualAbstract, StateResidual
 from .solvers import (
@@ -37,7 +39,7 @@ from .states import StateAbstract, StateVector
 __all__ = [
     "LQ", "ActionData", "ActionModel", "ActionModelAbstract", "ActivationAbstract", "CallbackLogger",
     "CallbackVerbose", "ConstraintItem", "Constraints", "ControlResidual", "CostItem", "Costs", "DifferentialActionModel", "Dynamics",
-    "ExpressionResidual", "IntegratedActionModel", "IpoptOptions", "ModelEvaluationError", "NumericActionModel", "Quadratic", "QuadraticBarrier", "ResidualAbstract",
+    "ExpressionResidual", "IntegratedActionModel", "IpoptOptions", "MPC", "ModelEvaluationError", "NumericActionModel", "Parameter", "Quadratic", "QuadraticBarrier", "ResidualAbstract",
     "ShootingProblem", "Smooth1Norm", "SolveResult", "SolverBoxDDP", "SolverBoxFDDP", "SolverDDP", "SolverFDDP", "SolverIpopt", "SolverOptions",
     "SolverStatus", "StateAbstract", "StateResidual", "StateVector", "SymbolicActionModel", "WeightedQuadratic",
 ]

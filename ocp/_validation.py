@@ -96,13 +96,11 @@ def symbol(expr: Any, name: str) -> ca.SX:
 
 
 def depends_only_on(expr: ca.SX, allowed: list[ca.SX], name: str) -> None:
-    """Raise if ``expr`` contains symbols other than those in ``allowed``."""
-    inputs = [a for a in allowed if a.numel() > 0]
-    f = ca.Function("check", inputs, [expr], {"allow_free": True})
-    if f.has_free():
-        free = ", ".join(str(s) for s in f.free_sx())
-        allowed_names = ", ".join(str(a) for a in allowed)
-        raise ValueError(f"{name}: expression depends on symbols other than ({allowed_names}): {free}")
+    """Raise if ``expr`` contains symbols other than those in ``allowed`` and
+    :class:`~crocas.ocp.Parameter` symbols."""
+    from .parameters import parameters_in
+
+    parameters_in([expr], allowed, name)
 
 
 def distinct_symbols(x: ca.SX, u: ca.SX) -> None:

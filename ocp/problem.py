@@ -8,10 +8,11 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from ._validation import as_vector
+from ._validation import as_vector, integer
 from .actions import ActionModelAbstract, IntegratedActionModel, NumericActionModel, SymbolicActionModel
+from .actions.base import DIFF_OUTPUTS
 from .actions.numeric import numeric_errors
-from .actions.symbolic import DIFF_OUTPUTS
+from .parameters import Parameter
 
 
 @dataclass(frozen=True)
@@ -43,6 +44,14 @@ class ShootingProblem:
     Stacked layout (column blocks per node): ``xs`` (nx, T+1), ``us`` (nu, T), ``Fx`` (ndx, T·ndx),
     ``Fu`` (ndx, T·nu), ``Lx`` (ndx, T), ``Lu`` (nu, T), ``Lxx`` (ndx, T·ndx), ``Lxu`` (ndx, T·nu),
     ``Luu`` (nu, T·nu).
+
+    **Run-time parameters.** The problem holds one value of every :class:`~crocas.ocp.Parameter`
+    of every node (initially the parameter's default), stacked node after node into ``ps``
+    (node t's slice is its model's ``p``). :meth:`set_parameter` changes them — one value for all
+    nodes, or one per node (a reference moving along the horizon) — and the batched Functions take
+    ``ps`` as an input, so a new value reaches solvers built on this problem at their next call
+    without rebuilding or recompiling anything (like ``x0``). Parameters are known by name; models
+    of different nodes that declare the same name share it, with the same shape.
     """
 
     def __init__(self, x0: Sequence[float] | np.ndarray, running_models: Sequence[ActionModelAbstract], terminal_model: ActionModelAbstract):
@@ -91,8 +100,105 @@ class ShootingProblem:
         #: The NumericActionModels among them (Python callbacks: no code generation).
         self.numeric_models = tuple(m for m in self.distinct_models if isinstance(m, NumericActionModel))
         self.has_callbacks = bool(self.numeric_models)
+        self._declare_parameters()
         self._diff_fn: ca.Function | None = None
         self._calc_fn: ca.Function | None = None
+
+    # ---- run-time parameters ----------------------------------------------------------------------
+    def _declare_parameters(self) -> None:
+        """Node offsets into ``ps`` and, per parameter name, its shape and the node slices holding it."""
+        nodes = self.running_models + [self.terminal_model]
+        self._p_offset = np.cumsum([0] + [m.nparam for m in nodes])
+        self._ps = np.concatenate([m.p_default for m in nodes]) if nodes else np.zeros(0)
+        self._params: dict[str, Parameter] = {}
+        self._slots: dict[str, dict[int, slice]] = {}
+        for m in self.distinct_models:
+            where = [t for t, n in enumerate(nodes) if n is m]
+            start = 0
+            for q in m.parameters:
+                known = self._params.get(q.name)
+                if known is not None and known.shape != q.shape:
+                    raise ValueError(
+                        f"parameter {q.name!r}: model {m.name!r} declares it with shape {q._shape_text()}, another "
+                        f"model of the problem with shape {known._shape_text()} (give one of them another name)"
+                    )
+                self._params.setdefault(q.name, q)
+                slots = self._slots.setdefault(q.name, {})
+                for t in where:
+                    off = int(self._p_offset[t]) + start
+                    slots[t] = slice(off, off + q.size)
+                start += q.size
+        self._slots = {k: dict(sorted(v.items())) for k, v in self._slots.items()}
+
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        """Names of the run-time parameters of the problem's models."""
+        return tuple(self._params)
+
+    @property
+    def ps(self) -> np.ndarray:
+        """Every node's parameter vector, stacked node after node (a copy; size ``Σₜ nparamₜ``)."""
+        return self._ps.copy()
+
+    def node_parameters(self, t: int) -> np.ndarray:
+        """Node ``t``'s parameter vector ``p`` (``t = T``: the terminal node)."""
+        t = self._node(t, "t")
+        return self._ps[self._p_offset[t] : self._p_offset[t + 1]].copy()
+
+    def _node(self, t, name: str) -> int:
+        t = integer(t, name)
+        if not -(self.T + 1) <= t <= self.T:
+            raise ValueError(f"{name}: expected a node index in [0, T = {self.T}] (or negative from the end), got {t}")
+        return t % (self.T + 1)
+
+    def _parameter_slots(self, name: str, nodes) -> tuple[Parameter, list[int]]:
+        if name not in self._params:
+            import difflib
+
+            close = difflib.get_close_matches(str(name), list(self._params), n=3)
+            raise ValueError(f"name: the problem has no parameter {name!r} (its parameters: {list(self._params)})"
+                             + (f"; did you mean {close}?" if close else ""))
+        slots = self._slots[name]
+        if nodes is None:
+            return self._params[name], list(slots)
+        if isinstance(nodes, (int, np.integer)):
+            nodes = [nodes]
+        elif isinstance(nodes, slice):
+            nodes = range(self.T + 1)[nodes]
+        ts = [self._node(t, "nodes") for t in nodes]
+        missing = [t for t in ts if t not in slots]
+        if missing:
+            raise ValueError(f"nodes: parameter {name!r} is not used at node(s) {missing} (it is at {list(slots)})")
+        return self._params[name], ts
+
+    def set_parameter(self, name: str, value, nodes=None) -> None:
+        """Set the parameter ``name`` at ``nodes`` (default: every node whose model has it; an int,
+        a slice or a sequence of node indices, ``T`` or ``-1`` for the terminal node).
+
+        ``value`` is one value of the parameter's shape (the same at every node) or one per node
+        (leading dimension ``len(nodes)``), e.g. a target moving along the horizon. Nothing is
+        rebuilt or recompiled: solvers on this problem use it from their next call.
+        """
+        q, ts = self._parameter_slots(name, nodes)
+        arr = np.asarray(value, dtype=float)
+        per_node = arr.ndim == (2 if q.shape[1] == 1 else 3)
+        if per_node:
+            if arr.shape[0] != len(ts):
+                raise ValueError(f"value: expected {len(ts)} values of parameter {name!r} (one per node), got {arr.shape[0]}")
+            values = [q.flat(q.check_value(v, f"value[{i}] of parameter {name!r}")) for i, v in enumerate(arr)]
+        else:
+            values = [q.flat(q.check_value(arr, f"value of parameter {name!r}"))] * len(ts)
+        slots = self._slots[name]
+        for t, v in zip(ts, values):
+            self._ps[slots[t]] = v
+
+    def get_parameter(self, name: str, nodes=None) -> np.ndarray:
+        """The values of parameter ``name`` at ``nodes`` (default: every node that has it), stacked
+        along a leading node axis; an int ``nodes`` gives one value."""
+        q, ts = self._parameter_slots(name, nodes)
+        slots = self._slots[name]
+        values = np.array([q.unflat(self._ps[slots[t]]) for t in ts])
+        return values[0] if isinstance(nodes, (int, np.integer)) else values
 
     @property
     def x0(self) -> np.ndarray:
@@ -105,44 +211,57 @@ class ShootingProblem:
         self._x0 = as_vector(value, "x0", size=self.nx)
 
     # ---- batched CasADi functions ---------------------------------------------------------------
-    def _symbols(self) -> tuple[ca.MX, ca.MX]:
-        return ca.MX.sym("xs", self.nx, self.T + 1), ca.MX.sym("us", self.nu, self.T)
+    def _symbols(self) -> tuple[ca.MX, ca.MX, ca.MX]:
+        return (ca.MX.sym("xs", self.nx, self.T + 1), ca.MX.sym("us", self.nu, self.T),
+                ca.MX.sym("ps", int(self._p_offset[-1])))
+
+    def group_parameters(self, ps: ca.MX, g: NodeGroup) -> ca.MX:
+        """The parameters of the nodes of group ``g`` as a (nparam, size) block of ``ps``."""
+        a, b = int(self._p_offset[g.start]), int(self._p_offset[g.stop])
+        return ca.reshape(ps[a:b], g.model.nparam, g.size)
+
+    def terminal_parameters(self, ps: ca.MX) -> ca.MX:
+        """The terminal node's slice of ``ps``."""
+        return ps[int(self._p_offset[self.T]) :]
 
     @property
     def calc_fn(self) -> ca.Function:
-        """``(xs, us) -> (xnext (nx, T), costs (1, T), cost_T, total)``: every node in batched calls."""
+        """``(xs, us, ps) -> (xnext (nx, T), costs (1, T), cost_T, total)``: every node in batched calls."""
         if self._calc_fn is None:
-            xs, us = self._symbols()
+            xs, us, ps = self._symbols()
             xn, cs = [], []
             for g in self.groups:
                 fn = g.model.calc_fn if g.size == 1 else g.model.calc_fn.map(g.size)
-                a, b = fn(xs[:, g.start : g.stop], us[:, g.start : g.stop])
-                xn.append(a)
-                cs.append(b)
-            _, cT = self.terminal_model.calc_fn(xs[:, self.T], ca.DM.zeros(self.terminal_model.nu))
+                out = fn(x=xs[:, g.start : g.stop], u=us[:, g.start : g.stop], p=self.group_parameters(ps, g))
+                xn.append(out["xnext"])
+                cs.append(out["cost"])
+            term = self.terminal_model
+            cT = term.calc_fn(x=xs[:, self.T], u=ca.DM.zeros(term.nu), p=self.terminal_parameters(ps))["cost"]
             costs = ca.horzcat(*cs)
             self._calc_fn = ca.Function(
-                "problem_calc", [xs, us], [ca.horzcat(*xn), costs, cT, ca.sum2(costs) + cT],
-                ["xs", "us"], ["xnext", "costs", "cost_T", "cost"],
+                "problem_calc", [xs, us, ps], [ca.horzcat(*xn), costs, cT, ca.sum2(costs) + cT],
+                ["xs", "us", "ps"], ["xnext", "costs", "cost_T", "cost"],
             )
         return self._calc_fn
 
     @property
     def diff_fn(self) -> ca.Function:
-        """``(xs, us) -> (xnext, costs, Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, cost_T, Lx_T, Lxx_T)`` stacked."""
+        """``(xs, us, ps) -> (xnext, costs, Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, cost_T, Lx_T, Lxx_T)`` stacked
+        (the running nodes' ``cost`` output is called ``costs`` here)."""
         if self._diff_fn is None:
-            xs, us = self._symbols()
-            parts: list[list[ca.MX]] = [[] for _ in DIFF_OUTPUTS]
+            xs, us, ps = self._symbols()
+            parts: dict[str, list[ca.MX]] = {k: [] for k in DIFF_OUTPUTS}
             for g in self.groups:
                 fn = g.model.diff_fn if g.size == 1 else g.model.diff_fn.map(g.size)
-                for acc, val in zip(parts, fn(xs[:, g.start : g.stop], us[:, g.start : g.stop])):
-                    acc.append(val)
-            term = self.terminal_model.diff_fn(xs[:, self.T], ca.DM.zeros(self.terminal_model.nu))
-            out = [ca.horzcat(*p) for p in parts]
-            names = ["xnext", "costs", "Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu", "cost_T", "Lx_T", "Lxx_T"]
-            self._diff_fn = ca.Function(
-                "problem_diff", [xs, us], out + [term[1], term[4], term[6]], ["xs", "us"], names
-            )
+                out = fn(x=xs[:, g.start : g.stop], u=us[:, g.start : g.stop], p=self.group_parameters(ps, g))
+                for k in DIFF_OUTPUTS:
+                    parts[k].append(out[k])
+            term = self.terminal_model
+            t_out = term.diff_fn(x=xs[:, self.T], u=ca.DM.zeros(term.nu), p=self.terminal_parameters(ps))
+            stacked = {("costs" if k == "cost" else k): ca.horzcat(*v) for k, v in parts.items()}
+            stacked.update(cost_T=t_out["cost"], Lx_T=t_out["Lx"], Lxx_T=t_out["Lxx"])
+            self._diff_fn = ca.Function("problem_diff", {"xs": xs, "us": us, "ps": ps, **stacked},
+                                        ["xs", "us", "ps"], list(stacked))
         return self._diff_fn
 
     # ---- NumPy protocol ---------------------------------------------------------------------------
@@ -160,13 +279,13 @@ class ShootingProblem:
         """Total cost of the trajectory ``(xs, us)`` (the given ``xs``, not a rollout)."""
         X, U = self.stack(xs, us)
         with numeric_errors(self, X):
-            return float(self.calc_fn(X, U)[3])
+            return float(self.calc_fn(xs=X, us=U, ps=self._ps)["cost"])
 
     def calc_diff(self, xs, us) -> dict[str, np.ndarray]:
         """All node derivatives in the stacked layout (see the class docstring), as NumPy arrays."""
         X, U = self.stack(xs, us)
         with numeric_errors(self, X):
-            out = self.diff_fn.call({"xs": X, "us": U})
+            out = self.diff_fn.call({"xs": X, "us": U, "ps": self._ps})
         return {k: np.asarray(v) for k, v in out.items()}
 
     def rollout(self, us: Sequence[np.ndarray] | np.ndarray) -> list[np.ndarray]:
@@ -174,7 +293,7 @@ class ShootingProblem:
         U = np.asarray(us, dtype=float).reshape(self.T, self.nu)
         xs = [self.x0.copy()]
         for t, m in enumerate(self.running_models):
-            xs.append(m.calc(xs[-1], U[t])[0])
+            xs.append(m.calc(xs[-1], U[t], p=self.node_parameters(t))[0] if m.nparam else m.calc(xs[-1], U[t])[0])
         return xs
 
     def __repr__(self) -> str:

@@ -111,12 +111,13 @@ def test_classical_models_swing_up(factory):
     assert np.abs(res.xs[-1] - target).max() < 0.05
 
 
-def test_assigning_x0_is_seen_by_ddp_solvers_and_refused_by_ipopt():
+def test_assigning_x0_is_seen_by_ddp_solvers_and_by_ipopt():
     run, term = models.unicycle(), models.unicycle(terminal=True)
     problem = ocp.ShootingProblem([1.0, 1.0, 0.5], [run] * 20, term)
     solver = ocp.SolverFDDP(problem)
     ipopt = ocp.SolverIpopt(problem)
     solver.solve(maxiter=200)
+    ipopt.solve()
     problem.x0 = [0.3, -1.0, 0.2]
     reused = solver.solve(maxiter=200)
     fresh = ocp.SolverFDDP(ocp.ShootingProblem([0.3, -1.0, 0.2], [run] * 20, term)).solve(maxiter=200)
@@ -125,5 +126,9 @@ def test_assigning_x0_is_seen_by_ddp_solvers_and_refused_by_ipopt():
     np.testing.assert_allclose(reused.xs[0], [0.3, -1.0, 0.2])
     with pytest.raises(ValueError, match="x0"):
         problem.x0 = [1.0, 2.0]
-    with pytest.raises(ValueError, match="problem.x0"):
-        ipopt.solve()
+    # x0 is a parameter of the NLP: the same transcription solves the new OCP
+    reused_ipopt = ipopt.solve()
+    fresh_ipopt = ocp.SolverIpopt(ocp.ShootingProblem([0.3, -1.0, 0.2], [run] * 20, term)).solve()
+    assert reused_ipopt.converged and reused_ipopt.iterations == fresh_ipopt.iterations
+    np.testing.assert_allclose(reused_ipopt.xs, fresh_ipopt.xs, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(reused_ipopt.xs, fresh.xs, rtol=0, atol=1e-5)

@@ -410,7 +410,7 @@ def test_free_symbols_are_an_error_not_an_assert():
             print("refused:", e)
     """)
     out = subprocess.run([sys.executable, "-O", "-c", script], capture_output=True, text=True, timeout=120)
-    assert "refused: action: the model's expressions depend on symbols other than (x, u): z" in out.stdout, out.stderr
+    assert "refused: action: expression depends on symbols other than (x, u) and ocp.Parameters: z" in out.stdout, out.stderr
 
 
 def test_frame_and_model_names_that_are_not_casadi_identifiers():

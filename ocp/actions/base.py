@@ -21,19 +21,75 @@ integrated model with ``dt = 0`` evaluated at ``u = 0``; solvers use only ``cost
 
 Numeric protocol (every model, symbolic or not): ``calc(x, u) -> (xnext, cost)`` and
 ``calc_diff(x, u) -> ActionData`` on NumPy arrays. Both accept an optional ``data`` created by
-:meth:`create_data`, into which the results are written in place; ``calc_diff`` computes everything
-from ``(x, u)`` itself and never relies on state left elsewhere.
+:meth:`create_data`, into which the results are written in place, and the node's parameter vector
+``p`` (default: the model's ``p_default``); ``calc_diff`` computes everything from ``(x, u, p)``
+itself and never relies on state left elsewhere.
+
+Solver protocol (the node contract): what a solver, MOTO or ∂PVP may use of a model is declared by
+:class:`ActionModelAbstract` — the CasADi Functions ``calc_fn(x, u, p) -> (xnext, cost)``,
+``diff_fn(x, u, p) -> DIFF_OUTPUTS`` and ``constraint_fn(x, u, p) -> g``, the sizes ``nx, ndx, nu,
+nparam, ng``, the control box ``u_lb, u_ub`` (``has_control_limits``), the path-constraint bounds
+``g_lb, g_ub`` and the run-time ``parameters`` (:class:`~crocas.ocp.Parameter`, stacked in that
+order into ``p``). Outputs are read by name (:data:`DIFF_OUTPUTS`, :class:`NodeDerivatives`),
+never by position.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
+from typing import Any, Mapping, NamedTuple, Sequence
 
+import casadi as ca
 import numpy as np
 
 from .._validation import as_vector
+from ..parameters import Parameter
 from ..states import StateAbstract
+
+#: Inputs of every node Function.
+NODE_INPUTS = ("x", "u", "p")
+#: Outputs of ``calc_fn``.
+CALC_OUTPUTS = ("xnext", "cost")
+#: Outputs of ``diff_fn`` (the fields of :class:`NodeDerivatives`).
+DIFF_OUTPUTS = ("xnext", "cost", "Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu")
+
+
+class NodeDerivatives(NamedTuple):
+    """The named outputs of a node's ``diff_fn`` (shapes: (nx,), (), (ndx, ndx), (ndx, nu), (ndx,),
+    (nu,), (ndx, ndx), (ndx, nu), (nu, nu)); ``NodeDerivatives.of(fn(...))`` reads a call's outputs
+    by name, so solvers never depend on their order."""
+
+    xnext: Any
+    cost: Any
+    Fx: Any
+    Fu: Any
+    Lx: Any
+    Lu: Any
+    Lxx: Any
+    Lxu: Any
+    Luu: Any
+
+    @classmethod
+    def of(cls, outputs: Mapping[str, Any]) -> "NodeDerivatives":
+        return cls(**{k: outputs[k] for k in cls._fields})
+
+
+def write_outputs(data: "ActionData", outputs: Mapping[str, Any] | Sequence[Any]) -> "ActionData":
+    """Copy the outputs of a ``diff_fn`` (a dict by name, or a list in ``DIFF_OUTPUTS`` order) into
+    ``data`` in place."""
+    items = outputs.items() if isinstance(outputs, Mapping) else zip(DIFF_OUTPUTS, outputs)
+    for key, val in items:
+        if key not in DIFF_OUTPUTS:
+            continue
+        arr = np.asarray(val)
+        if key == "cost":
+            data.cost = arr.item()
+        elif getattr(data, key).ndim == 1:
+            getattr(data, key)[:] = arr.reshape(-1)
+        else:
+            getattr(data, key)[:, :] = arr
+    return data
 
 
 @dataclass
@@ -62,11 +118,34 @@ class ActionData:
 
 
 class ActionModelAbstract(ABC):
-    """Base class of action models: a state space, a control size and the numeric protocol."""
+    """Base class of action models: a state space, a control size, the numeric protocol and the
+    solver protocol (see the module docstring). Every concrete model sets all of the attributes
+    declared here."""
 
     state: StateAbstract
     nu: int
     name: str = "action"
+    #: ``(x, u, p) -> (xnext, cost)``
+    calc_fn: ca.Function
+    #: ``(x, u, p) -> DIFF_OUTPUTS``
+    diff_fn: ca.Function
+    #: ``(x, u, p) -> g`` (size ``ng``; path constraints ``g_lb ≤ g ≤ g_ub``)
+    constraint_fn: ca.Function
+    ng: int = 0
+    g_lb: np.ndarray
+    g_ub: np.ndarray
+    #: Control box ``u_lb ≤ u ≤ u_ub`` (±inf: no limit) and whether any entry is finite.
+    u_lb: np.ndarray
+    u_ub: np.ndarray
+    has_control_limits: bool = False
+    #: Run-time parameters, stacked in this order into ``p``; their stacked default values.
+    parameters: tuple[Parameter, ...] = ()
+    p_default: np.ndarray = np.zeros(0)
+
+    @property
+    def nparam(self) -> int:
+        """Size of the stacked parameter vector ``p``."""
+        return int(self.p_default.size)
 
     @property
     def nx(self) -> int:
@@ -85,14 +164,18 @@ class ActionModelAbstract(ABC):
         u = np.zeros(self.nu) if u is None else as_vector(u, "u", size=self.nu, finite=False)
         return x, u
 
+    def _check_p(self, p: np.ndarray | None) -> np.ndarray:
+        """The node parameter vector: ``p_default`` when None, else checked against ``np``."""
+        return self.p_default if p is None else as_vector(p, "p", size=self.nparam)
+
     @abstractmethod
     def calc(
-        self, x: np.ndarray, u: np.ndarray | None = None, data: ActionData | None = None
+        self, x: np.ndarray, u: np.ndarray | None = None, data: ActionData | None = None, p: np.ndarray | None = None
     ) -> tuple[np.ndarray, float]:
         """Next state (nx,) and cost at ``(x, u)``; ``u=None`` means zero control (terminal use)."""
 
     @abstractmethod
     def calc_diff(
-        self, x: np.ndarray, u: np.ndarray | None = None, data: ActionData | None = None
+        self, x: np.ndarray, u: np.ndarray | None = None, data: ActionData | None = None, p: np.ndarray | None = None
     ) -> ActionData:
         """All of ``xnext, cost, Fx, Fu, Lx, Lu, Lxx, Lxu, Luu`` at ``(x, u)``."""

@@ -4,19 +4,21 @@ from __future__ import annotations
 
 import casadi as ca
 
-from .._validation import casadi_name, column, depends_only_on, distinct_symbols, symbol
+from .._validation import column, depends_only_on, distinct_symbols, symbol
 from ..costs import Costs
+from ..parameters import stacked_default
 from ..states import StateAbstract, StateVector
-from .base import ActionData, ActionModelAbstract
+from .base import ActionData, ActionModelAbstract, write_outputs
 from .lq import LQ, costs_lq, tangent_jacobian
-from .symbolic import DIFF_OUTPUTS, check_costs_dims, write_outputs
+from .symbolic import check_costs_dims, node_functions
 
 
 class Dynamics:
     r"""Continuous dynamics ``ẋ = f(x, u)`` with ``ẋ`` in the tangent space (size ndx).
 
-    Built from raw expressions (``Dynamics(x, u, xdot)``), or subclassed with :meth:`xdot`
-    overridden (``state`` and ``nu`` set by the subclass), as robot dynamics do.
+    Built from raw expressions (``Dynamics(x, u, xdot)``, which may contain
+    :class:`~crocas.ocp.Parameter` objects, e.g. a mass known only at run time), or subclassed with
+    :meth:`xdot` overridden (``state`` and ``nu`` set by the subclass), as robot dynamics do.
     """
 
     state: StateAbstract
@@ -33,7 +35,7 @@ class Dynamics:
             raise ValueError(f"xdot: expected size ndx = {self.state.ndx}, got size {xdot.size1()}")
         depends_only_on(xdot, [x, u], "xdot")
         self.nu = u.size1()
-        self._fn = ca.Function("xdot", [x, u], [xdot], ["x", "u"], ["xdot"])
+        self._fn = ca.Function("xdot", [x, u], [xdot], ["x", "u"], ["xdot"], {"allow_free": True})  # parameters stay symbols
 
     def xdot(self, x: ca.SX, u: ca.SX) -> ca.SX:
         """``f(x, u)`` (ndx,) as an expression of the given symbols."""
@@ -45,7 +47,8 @@ class DifferentialActionModel(ActionModelAbstract):
     :class:`~crocas.ocp.IntegratedActionModel` discretises.
 
     Its numeric protocol reports ``xnext`` as ``ẋ`` (Crocoddyl's ``xout``) and ``Fx, Fu`` as
-    ``∂ẋ/∂x`` (tangent) and ``∂ẋ/∂u``.
+    ``∂ẋ/∂x`` (tangent) and ``∂ẋ/∂u``; ``diff_fn(x, u, p)`` takes its run-time ``parameters``
+    like an action model's.
     """
 
     def __init__(self, dynamics: Dynamics, costs: Costs | None = None, name: str = "differential"):
@@ -62,9 +65,9 @@ class DifferentialActionModel(ActionModelAbstract):
         xdot = dynamics.xdot(x, u)
         lq = self.cost_lq(x, u)
         Fx, Fu = tangent_jacobian(xdot, self.state, x), ca.jacobian(xdot, u)
-        self.diff_fn = ca.Function(
-            casadi_name(f"{name}_diff"), [x, u], [xdot, lq.l, Fx, Fu, lq.Lx, lq.Lu, lq.Lxx, lq.Lxu, lq.Luu], ["x", "u"], list(DIFF_OUTPUTS)
-        )
+        outputs = dict(xnext=xdot, cost=lq.l, Fx=Fx, Fu=Fu, Lx=lq.Lx, Lu=lq.Lu, Lxx=lq.Lxx, Lxu=lq.Lxu, Luu=lq.Luu)
+        self.parameters, self.calc_fn, self.diff_fn = node_functions(name, x, u, outputs)
+        self.p_default = stacked_default(self.parameters)
 
     def cost_lq(self, x: ca.SX, u: ca.SX) -> LQ:
         """Gauss-Newton LQ of the cost rate at symbolic ``(x, u)``."""
@@ -74,11 +77,11 @@ class DifferentialActionModel(ActionModelAbstract):
         """Buffers of this model: ``xnext`` holds ``ẋ``, a tangent vector of size ndx (not nx)."""
         return ActionData(self.ndx, self.ndx, self.nu)
 
-    def calc(self, x, u=None, data: ActionData | None = None):
-        d = self.calc_diff(x, u, data)
+    def calc(self, x, u=None, data: ActionData | None = None, p=None):
+        d = self.calc_diff(x, u, data, p)
         return d.xnext.copy(), d.cost
 
-    def calc_diff(self, x, u=None, data: ActionData | None = None) -> ActionData:
+    def calc_diff(self, x, u=None, data: ActionData | None = None, p=None) -> ActionData:
         x, u = self._check_xu(x, u)
         data = self.create_data() if data is None else data
-        return write_outputs(data, self.diff_fn(x, u))
+        return write_outputs(data, self.diff_fn(x, u, self._check_p(p)))

@@ -19,6 +19,7 @@ import casadi as ca
 
 from ..activations import ActivationAbstract
 from ..costs import Costs
+from ..parameters import Parameter
 from ..states import StateAbstract
 
 
@@ -93,7 +94,7 @@ def point_jacobians(state: StateAbstract, y: ca.SX, x: ca.SX, u: ca.SX) -> tuple
 
 
 def residual_lq(
-    state: StateAbstract, x: ca.SX, u: ca.SX, r: ca.SX, activation: ActivationAbstract, weight: float
+    state: StateAbstract, x: ca.SX, u: ca.SX, r: ca.SX, activation: ActivationAbstract, weight: float | ca.SX
 ) -> LQ:
     """Gauss-Newton LQ of ``weight · activation(r(x, u))``."""
     Rx = tangent_jacobian(r, state, x)
@@ -132,5 +133,6 @@ def costs_lq(costs: Costs, state: StateAbstract, x: ca.SX, u: ca.SX) -> LQ:
     total = LQ.zero(state.ndx, u.size1())
     for item in costs.active_items:
         r = item.residual.expr(x, u)
-        total = total + residual_lq(state, x, u, r, item.activation, item.weight)
+        w = item.weight.sym if isinstance(item.weight, Parameter) else item.weight
+        total = total + residual_lq(state, x, u, r, item.activation, w)
     return total

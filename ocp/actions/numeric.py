@@ -18,8 +18,7 @@ import numpy as np
 
 from .._validation import casadi_name, integer
 from ..states import StateAbstract
-from .base import ActionData, ActionModelAbstract
-from .symbolic import DIFF_OUTPUTS
+from .base import CALC_OUTPUTS, DIFF_OUTPUTS, NODE_INPUTS, ActionData, ActionModelAbstract
 
 
 class ModelEvaluationError(RuntimeError):
@@ -43,7 +42,7 @@ class _ProtocolCallback(ca.Callback):
         nx, ndx, nu = model.nx, model.ndx, model.nu
         shapes = {"xnext": (nx, 1), "cost": (1, 1), "Fx": (ndx, ndx), "Fu": (ndx, nu), "Lx": (ndx, 1),
                   "Lu": (nu, 1), "Lxx": (ndx, ndx), "Lxu": (ndx, nu), "Luu": (nu, nu)}
-        self.names_out = ("xnext", "cost") if which == "calc" else DIFF_OUTPUTS
+        self.names_out = CALC_OUTPUTS if which == "calc" else DIFF_OUTPUTS
         self.shapes_out = [shapes[n] for n in self.names_out]
         self.shapes_in = [(nx, 1), (nu, 1)]
         self.construct(casadi_name(f"{model.name}_{which}_callback"), {})
@@ -89,7 +88,8 @@ class NumericActionModel(ActionModelAbstract):
     ``calc_fn`` and ``diff_fn`` are CasADi Functions around callbacks into those methods, with the
     named inputs/outputs of :class:`~crocas.ocp.SymbolicActionModel`, so the model can be used in
     a :class:`~crocas.ocp.ShootingProblem` and by the DDP/FDDP solvers (with ``codegen=False``).
-    Such models declare no control bounds and no path constraints.
+    Such models declare no control bounds, no path constraints and no run-time parameters (their
+    Functions take an empty ``p``).
     """
 
     def __init__(self, state: StateAbstract, nu: int, name: str = "numeric"):
@@ -102,11 +102,13 @@ class NumericActionModel(ActionModelAbstract):
         self.has_control_limits = False
         self.constraints = None
         self.ng, self.g_lb, self.g_ub = 0, np.zeros(0), np.zeros(0)
-        x, u = ca.MX.sym("x", state.nx), ca.MX.sym("u", nu)
+        self.parameters, self.p_default = (), np.zeros(0)
+        x, u, p = ca.MX.sym("x", state.nx), ca.MX.sym("u", nu), ca.MX.sym("p", 0)
         self._callbacks = (_ProtocolCallback(self, "calc"), _ProtocolCallback(self, "diff"))  # keep alive
-        self.calc_fn = ca.Function(casadi_name(f"{name}_calc"), [x, u], self._callbacks[0](x, u), ["x", "u"], ["xnext", "cost"])
-        self.diff_fn = ca.Function(casadi_name(f"{name}_diff"), [x, u], self._callbacks[1](x, u), ["x", "u"], list(DIFF_OUTPUTS))
-        self.constraint_fn = ca.Function(casadi_name(f"{name}_constraints"), [x, u], [ca.MX(0, 1)], ["x", "u"], ["g"])
+        names_in = list(NODE_INPUTS)
+        self.calc_fn = ca.Function(casadi_name(f"{name}_calc"), [x, u, p], self._callbacks[0](x, u), names_in, list(CALC_OUTPUTS))
+        self.diff_fn = ca.Function(casadi_name(f"{name}_diff"), [x, u, p], self._callbacks[1](x, u), names_in, list(DIFF_OUTPUTS))
+        self.constraint_fn = ca.Function(casadi_name(f"{name}_constraints"), [x, u, p], [ca.MX(0, 1)], names_in, ["g"])
 
     @abstractmethod
     def calc(self, x: np.ndarray, u: np.ndarray | None = None, data: ActionData | None = None) -> tuple[np.ndarray, float]:

@@ -7,28 +7,36 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from .._validation import as_vector, casadi_name, column, depends_only_on, distinct_symbols, symbol
+from .._validation import casadi_name, column, depends_only_on, distinct_symbols, symbol
 from ..activations import WeightedQuadratic
 from ..constraints import Constraints, check_bounds
 from ..costs import Costs
+from ..parameters import Parameter, constant, parameters_in, stacked_default, stacked_symbol
 from ..states import StateAbstract, StateVector
-from .base import ActionData, ActionModelAbstract
+from .base import CALC_OUTPUTS, DIFF_OUTPUTS, NODE_INPUTS, ActionData, ActionModelAbstract, write_outputs
 from .lq import LQ, costs_lq, exact_lq, point_jacobians, residual_lq
 
-DIFF_OUTPUTS = ("xnext", "cost", "Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu")
 
-
-def write_outputs(data: ActionData, outputs: Sequence[ca.DM]) -> ActionData:
-    """Copy the outputs of a ``diff_fn`` (in ``DIFF_OUTPUTS`` order) into ``data`` in place."""
-    for key, val in zip(DIFF_OUTPUTS, outputs):
-        arr = np.asarray(val)
-        if key == "cost":
-            data.cost = arr.item()
-        elif getattr(data, key).ndim == 1:
-            getattr(data, key)[:] = arr.reshape(-1)
-        else:
-            getattr(data, key)[:, :] = arr
-    return data
+def node_functions(
+    name: str, x: ca.SX, u: ca.SX, outputs: dict[str, ca.SX], extra: Sequence[ca.SX] = ()
+) -> tuple[tuple[Parameter, ...], ca.Function, ca.Function]:
+    """The run-time parameters of a node's expressions and its ``calc_fn(x, u, p)`` /
+    ``diff_fn(x, u, p)`` (``outputs`` holds every name of ``DIFF_OUTPUTS``). ``extra`` are further
+    expressions of the node (e.g. its path constraints) whose parameters belong to it too. Raises
+    ValueError if anything depends on a symbol that is neither ``x``, ``u`` nor a Parameter."""
+    exprs = [outputs[k] for k in DIFF_OUTPUTS] + list(extra)
+    params = parameters_in(exprs, [x, u], name)
+    p = stacked_symbol(params)
+    opts = {"allow_free": True}  # checked below, with a message that says what is wrong
+    calc = ca.Function(casadi_name(f"{name}_calc"), [x, u, p], [outputs[k] for k in CALC_OUTPUTS],
+                       list(NODE_INPUTS), list(CALC_OUTPUTS), opts)
+    diff = ca.Function(casadi_name(f"{name}_diff"), [x, u, p], [outputs[k] for k in DIFF_OUTPUTS],
+                       list(NODE_INPUTS), list(DIFF_OUTPUTS), opts)
+    for f in (calc, diff):
+        if f.has_free():
+            free = ", ".join(str(v) for v in f.free_sx())
+            raise ValueError(f"{name}: the model's expressions depend on symbols other than (x, u): {free}")
+    return params, calc, diff
 
 
 def check_costs_dims(costs: Costs, nx: int, nu: int) -> None:
@@ -66,9 +74,10 @@ def cost_lq(
     if residual is not None:
         r = column(residual, "residual")
         depends_only_on(r, [x, u], "residual")
-        w = np.ones(r.size1()) if weights is None else as_vector(weights, "weights")
-        if w.size != r.size1():
-            raise ValueError(f"weights: expected size {r.size1()} (the residual's), got size {w.size}")
+        w = np.ones(r.size1()) if weights is None else constant(weights, "weights")
+        n = w.size if isinstance(w, Parameter) else np.size(w)
+        if n != r.size1():
+            raise ValueError(f"weights: expected size {r.size1()} (the residual's), got size {n}")
         return residual_lq(state, x, u, r, WeightedQuadratic(w), 1.0)
     if costs is not None:
         check_costs_dims(costs, state.nx, u.size1())
@@ -79,12 +88,14 @@ def cost_lq(
 class SymbolicActionModel(ActionModelAbstract):
     """An action model whose transition and LQ are CasADi expressions of symbols ``x``, ``u``.
 
-    It compiles two Functions with named inputs ``(x, u)``:
+    It compiles two Functions with named inputs ``(x, u, p)``:
 
     - ``calc_fn  -> (xnext, cost)``
     - ``diff_fn  -> (xnext, cost, Fx, Fu, Lx, Lu, Lxx, Lxu, Luu)``
 
-    which solvers map over the horizon and code-generate; both are checked free of free symbols.
+    which solvers map over the horizon and code-generate. ``p`` stacks the run-time
+    :class:`~crocas.ocp.Parameter` objects found in the expressions (``parameters``, defaults
+    ``p_default``); any other free symbol is refused.
     """
 
     def __init__(
@@ -94,22 +105,17 @@ class SymbolicActionModel(ActionModelAbstract):
         self.state = state
         self.nu = u.size1()
         self.name = name
-        self._declare_constraints(x, u, u_bounds, constraints)
+        g = self._declare_constraints(x, u, u_bounds, constraints)
         Fx, Fu = point_jacobians(state, xnext, x, u)
-        names_in = ["x", "u"]
-        opts = {"allow_free": True}  # checked below, with a message that says what is wrong
-        self.calc_fn = ca.Function(casadi_name(f"{name}_calc"), [x, u], [xnext, lq.l], names_in, ["xnext", "cost"], opts)
-        self.diff_fn = ca.Function(
-            casadi_name(f"{name}_diff"), [x, u], [xnext, lq.l, Fx, Fu, lq.Lx, lq.Lu, lq.Lxx, lq.Lxu, lq.Luu], names_in, list(DIFF_OUTPUTS), opts
-        )
-        for f in (self.calc_fn, self.diff_fn):
-            if f.has_free():
-                free = ", ".join(str(v) for v in f.free_sx())
-                raise ValueError(f"{name}: the model's expressions depend on symbols other than (x, u): {free}")
+        outputs = dict(xnext=xnext, cost=lq.l, Fx=Fx, Fu=Fu, Lx=lq.Lx, Lu=lq.Lu, Lxx=lq.Lxx, Lxu=lq.Lxu, Luu=lq.Luu)
+        self.parameters, self.calc_fn, self.diff_fn = node_functions(name, x, u, outputs, extra=[g])
+        self.p_default = stacked_default(self.parameters)
+        p = stacked_symbol(self.parameters)
+        self.constraint_fn = ca.Function(casadi_name(f"{self.name}_constraints"), [x, u, p], [g], list(NODE_INPUTS), ["g"])
 
-    def _declare_constraints(self, x: ca.SX, u: ca.SX, u_bounds: tuple | None, constraints: Constraints | None) -> None:
+    def _declare_constraints(self, x: ca.SX, u: ca.SX, u_bounds: tuple | None, constraints: Constraints | None) -> ca.SX:
         """Control box ``u_lb ≤ u ≤ u_ub`` (``has_control_limits``) and path constraints
-        ``g_lb ≤ g(x, u) ≤ g_ub`` (``constraint_fn``, ``ng``)."""
+        ``g_lb ≤ g(x, u) ≤ g_ub`` (``ng``); returns ``g``."""
         if u_bounds is None:
             self.u_lb, self.u_ub = np.full(self.nu, -np.inf), np.full(self.nu, np.inf)
         else:
@@ -133,24 +139,25 @@ class SymbolicActionModel(ActionModelAbstract):
         self.ng = g.size1()
         self.g_lb = np.concatenate(lbs) if lbs else np.zeros(0)
         self.g_ub = np.concatenate(ubs) if ubs else np.zeros(0)
-        self.constraint_fn = ca.Function(casadi_name(f"{self.name}_constraints"), [x, u], [g], ["x", "u"], ["g"])
+        return g
 
-    def calc(self, x, u=None, data: ActionData | None = None):
+    def calc(self, x, u=None, data: ActionData | None = None, p=None):
         x, u = self._check_xu(x, u)
-        xnext, cost = self.calc_fn(x, u)
+        xnext, cost = self.calc_fn(x, u, self._check_p(p))
         xnext, cost = np.asarray(xnext).reshape(-1), float(cost)
         if data is not None:
             data.xnext[:] = xnext
             data.cost = cost
         return xnext, cost
 
-    def calc_diff(self, x, u=None, data: ActionData | None = None) -> ActionData:
+    def calc_diff(self, x, u=None, data: ActionData | None = None, p=None) -> ActionData:
         x, u = self._check_xu(x, u)
         data = self.create_data() if data is None else data
-        return write_outputs(data, self.diff_fn(x, u))
+        return write_outputs(data, self.diff_fn(x, u, self._check_p(p)))
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}(name={self.name!r}, nx={self.nx}, ndx={self.ndx}, nu={self.nu})"
+        extra = f", parameters={[q.name for q in self.parameters]}" if self.parameters else ""
+        return f"{type(self).__name__}(name={self.name!r}, nx={self.nx}, ndx={self.ndx}, nu={self.nu}{extra})"
 
 
 class ActionModel(SymbolicActionModel):
@@ -167,6 +174,7 @@ class ActionModel(SymbolicActionModel):
         At most one cost description: an explicit scalar ``cost`` (exact Hessian), a
         ``residual`` r with optional diagonal ``weights`` (cost ``½ rᵀ diag(w) r``, Gauss-Newton
         Hessian ``Rᵀ W R``), or an :class:`~crocas.ocp.Costs` sum. None of them: zero cost.
+        Any of them may contain :class:`~crocas.ocp.Parameter` objects (``weights`` may be one).
     state : StateAbstract, optional
         Defaults to ``StateVector(nx)``.
     u_bounds : (lb, ub), optional

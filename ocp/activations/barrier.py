@@ -8,6 +8,7 @@ import casadi as ca
 import numpy as np
 
 from .._validation import as_vector
+from ..parameters import Parameter, default_value
 from .base import ActivationAbstract
 
 
@@ -15,12 +16,15 @@ class QuadraticBarrier(ActivationAbstract):
     r"""``a(r) = ½ Σᵢ (rᵢ − clamp(rᵢ, lbᵢ, ubᵢ))²`` (Crocoddyl's ``ActivationModelQuadraticBarrier``).
 
     Zero inside the box, quadratic outside it; ``Arr`` is the indicator of the violated entries.
-    Infinite bounds are allowed (no limit on that entry); ``lb ≤ ub`` is required.
+    Infinite bounds are allowed (no limit on that entry); ``lb ≤ ub`` is required. Either bound may
+    be an :class:`~crocas.ocp.Parameter` (finite values, changeable at run time).
     """
 
-    def __init__(self, lb: Sequence[float] | np.ndarray, ub: Sequence[float] | np.ndarray):
-        lb = as_vector(lb, "lb", finite=False)
-        ub = as_vector(ub, "ub", size=lb.size, finite=False)
+    def __init__(self, lb: Sequence[float] | np.ndarray | Parameter, ub: Sequence[float] | np.ndarray | Parameter):
+        self._lb_param = lb if isinstance(lb, Parameter) else None
+        self._ub_param = ub if isinstance(ub, Parameter) else None
+        lb = as_vector(default_value(lb), "lb", finite=False)
+        ub = as_vector(default_value(ub), "ub", size=lb.size, finite=False)
         if np.any(np.isnan(lb)) or np.any(np.isnan(ub)):
             raise ValueError("lb, ub: expected numbers or ±inf, got NaN")
         if np.any(lb > ub):
@@ -30,8 +34,8 @@ class QuadraticBarrier(ActivationAbstract):
         self.nr = lb.size
 
     def value(self, r: ca.SX) -> ca.SX:
-        lb = ca.DM(np.where(np.isfinite(self.lb), self.lb, -1e300))
-        ub = ca.DM(np.where(np.isfinite(self.ub), self.ub, 1e300))
+        lb = self._lb_param.sym if self._lb_param is not None else ca.DM(np.where(np.isfinite(self.lb), self.lb, -1e300))
+        ub = self._ub_param.sym if self._ub_param is not None else ca.DM(np.where(np.isfinite(self.ub), self.ub, 1e300))
         return 0.5 * ca.sumsqr(r - ca.fmin(ca.fmax(r, lb), ub))
 
     def __repr__(self) -> str:

@@ -7,7 +7,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from .._validation import as_vector
+from ..parameters import Parameter, constant, default_value, expression
 from .base import ActivationAbstract
 
 
@@ -25,17 +25,19 @@ class Quadratic(ActivationAbstract):
 
 
 class WeightedQuadratic(ActivationAbstract):
-    r"""``a(r) = ½ rᵀ diag(w) r`` with non-negative weights ``w`` (nr,)."""
+    r"""``a(r) = ½ rᵀ diag(w) r`` with non-negative weights ``w`` (nr,), numbers or an
+    :class:`~crocas.ocp.Parameter` (then changeable at run time; its default is checked)."""
 
-    def __init__(self, weights: Sequence[float] | np.ndarray):
-        w = as_vector(weights, "weights")
-        if np.any(w < 0):
-            raise ValueError(f"weights: expected non-negative values, got {w.tolist()}")
+    def __init__(self, weights: Sequence[float] | np.ndarray | Parameter):
+        w = constant(weights, "weights", size=weights.size if isinstance(weights, Parameter) else None)
+        if np.any(default_value(w) < 0):
+            raise ValueError(f"weights: expected non-negative values, got {default_value(w).tolist()}")
         self.weights = w
-        self.nr = w.size
+        self.nr = default_value(w).size
 
     def value(self, r: ca.SX) -> ca.SX:
-        return 0.5 * ca.dot(r, ca.DM(self.weights) * r)
+        return 0.5 * ca.dot(r, expression(self.weights) * r)
 
     def __repr__(self) -> str:
-        return f"WeightedQuadratic({self.weights.tolist()})"
+        w = self.weights if isinstance(self.weights, Parameter) else self.weights.tolist()
+        return f"WeightedQuadratic({w})"

@@ -8,6 +8,7 @@ from typing import Sequence
 import numpy as np
 
 from .._validation import as_vector
+from ..parameters import name_auto
 from ..residuals import ResidualAbstract
 
 
@@ -55,6 +56,7 @@ class Constraints:
         if not isinstance(residual, ResidualAbstract):
             raise ValueError(f"residual: expected a ResidualAbstract, got {type(residual).__name__}")
         lb, ub = check_bounds(lb, ub, residual.nr, f"constraint {name!r}")
+        name_auto(residual.parameters, name)
         self._items[name] = ConstraintItem(name, residual, lb, ub)
         return self
 

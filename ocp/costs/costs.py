@@ -7,17 +7,19 @@ from dataclasses import dataclass
 
 from .._validation import positive
 from ..activations import ActivationAbstract, Quadratic
+from ..parameters import Parameter, name_auto
 from ..residuals import ResidualAbstract
 
 
 @dataclass(frozen=True)
 class CostItem:
-    """One term ``weight · activation(residual(x, u))`` of a :class:`Costs` sum."""
+    """One term ``weight · activation(residual(x, u))`` of a :class:`Costs` sum (``weight``: a number
+    or a scalar :class:`~crocas.ocp.Parameter`)."""
 
     name: str
     residual: ResidualAbstract
     activation: ActivationAbstract
-    weight: float
+    weight: float | Parameter
     active: bool = True
 
 
@@ -46,7 +48,12 @@ class Costs:
         activation: ActivationAbstract | None = None,
         active: bool = True,
     ) -> "Costs":
-        """Add ``weight · activation(residual)`` under ``name`` (activation default: ½‖r‖²)."""
+        """Add ``weight · activation(residual)`` under ``name`` (activation default: ½‖r‖²).
+
+        ``weight`` may be a scalar :class:`~crocas.ocp.Parameter` (changeable at run time). The
+        residual's own parameters that were not named by the user (its targets) are named
+        ``"<name>.<role>"`` here, e.g. ``"reach.target"``, unless an earlier item named them.
+        """
         if not isinstance(name, str) or not name:
             raise ValueError(f"name: expected a non-empty string, got {name!r}")
         if name in self._items:
@@ -57,7 +64,11 @@ class Costs:
         if not isinstance(activation, ActivationAbstract):
             raise ValueError(f"activation: expected an ActivationAbstract, got {type(activation).__name__}")
         activation.check_size(residual.nr, f"activation of cost {name!r}")
-        weight = positive(weight, f"weight of cost {name!r}", strict=False)
+        if isinstance(weight, Parameter):
+            if weight.size != 1 or float(weight.value.reshape(-1)[0]) < 0:
+                raise ValueError(f"weight of cost {name!r}: expected a scalar Parameter with a value >= 0, got {weight!r}")
+        else:
+            weight = positive(weight, f"weight of cost {name!r}", strict=False)
         for dim in ("nx", "nu"):
             have, new = getattr(self, dim), getattr(residual, dim)
             if new is not None:
@@ -66,6 +77,7 @@ class Costs:
                         f"residual of cost {name!r}: expected {dim} = {have} like the other costs, got {new}"
                     )
                 setattr(self, dim, new)
+        name_auto(residual.parameters, name)
         self._items[name] = CostItem(name, residual, activation, weight, bool(active))
         return self
 

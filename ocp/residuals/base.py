@@ -20,6 +20,9 @@ class ResidualAbstract(ABC):
     nr: int
     nx: int | None = None
     nu: int | None = None
+    #: The run-time parameters the residual owns (its targets); ``auto`` ones are named after the
+    #: cost or constraint item the residual is first added to.
+    parameters: tuple = ()
 
     @abstractmethod
     def expr(self, x: ca.SX, u: ca.SX) -> ca.SX:
@@ -27,7 +30,8 @@ class ResidualAbstract(ABC):
 
 
 class ExpressionResidual(ResidualAbstract):
-    """A residual given as a raw CasADi expression of the symbols ``x`` and ``u``.
+    """A residual given as a raw CasADi expression of the symbols ``x`` and ``u`` (and of any
+    :class:`~crocas.ocp.Parameter`).
 
     >>> x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
     >>> ExpressionResidual(x, u, ca.vertcat(x[0] * u, x[1])).nr
@@ -44,7 +48,7 @@ class ExpressionResidual(ResidualAbstract):
         self.nr = r.size1()
         self.nx = self._x.size1()
         self.nu = self._u.size1()
-        self._fn = ca.Function(name, [self._x, self._u], [r])
+        self._fn = ca.Function(name, [self._x, self._u], [r], {"allow_free": True})  # parameters stay symbols
 
     def expr(self, x: ca.SX, u: ca.SX) -> ca.SX:
         return self._fn(x, u)

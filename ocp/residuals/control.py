@@ -7,21 +7,28 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from .._validation import as_vector, integer
+from .._validation import integer
+from ..parameters import Parameter, constant
 from .base import ResidualAbstract
 
 
 class ControlResidual(ResidualAbstract):
-    r"""``r(x, u) = u − uref`` (size ``nu``); ``uref`` defaults to zero."""
+    r"""``r(x, u) = u − uref`` (size ``nu``); ``uref`` defaults to zero.
 
-    def __init__(self, nu: int, uref: Sequence[float] | np.ndarray | None = None):
+    ``uref`` is a run-time :class:`~crocas.ocp.Parameter` (``self.uref``): the one given, or one
+    made from the given numbers and named ``"<cost>.uref"`` after the cost it is added to.
+    """
+
+    def __init__(self, nu: int, uref: Sequence[float] | np.ndarray | Parameter | None = None):
         nu = integer(nu, "nu", 1)
         self.nu = nu
         self.nr = nu
-        self.uref = np.zeros(nu) if uref is None else as_vector(uref, "uref", size=nu)
+        uref = constant(np.zeros(nu) if uref is None else uref, "uref", size=nu)
+        self.uref = uref if isinstance(uref, Parameter) else Parameter("uref", nu, uref, auto=True)
+        self.parameters = (self.uref,)
 
     def expr(self, x: ca.SX, u: ca.SX) -> ca.SX:
-        return u - ca.DM(self.uref)
+        return u - self.uref.sym
 
     def __repr__(self) -> str:
-        return f"ControlResidual({self.nu}, uref={self.uref.tolist()})"
+        return f"ControlResidual({self.nu}, uref={self.uref!r})"

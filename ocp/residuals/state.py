@@ -7,24 +7,30 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from .._validation import as_vector
+from ..parameters import Parameter, constant
 from ..states import StateAbstract
 from .base import ResidualAbstract
 
 
 class StateResidual(ResidualAbstract):
-    r"""``r(x, u) = difference(xref, x) = x ⊖ xref`` (size ``ndx``); ``xref`` defaults to ``state.zero()``."""
+    r"""``r(x, u) = difference(xref, x) = x ⊖ xref`` (size ``ndx``); ``xref`` defaults to ``state.zero()``.
 
-    def __init__(self, state: StateAbstract, xref: Sequence[float] | np.ndarray | None = None):
+    ``xref`` is a run-time :class:`~crocas.ocp.Parameter` (``self.xref``): the one given, or one
+    made from the given numbers and named ``"<cost>.xref"`` after the cost it is added to.
+    """
+
+    def __init__(self, state: StateAbstract, xref: Sequence[float] | np.ndarray | Parameter | None = None):
         if not isinstance(state, StateAbstract):
             raise ValueError(f"state: expected a StateAbstract, got {type(state).__name__}")
         self.state = state
-        self.xref = state.zero() if xref is None else as_vector(xref, "xref", size=state.nx)
+        xref = constant(state.zero() if xref is None else xref, "xref", size=state.nx)
+        self.xref = xref if isinstance(xref, Parameter) else Parameter("xref", state.nx, xref, auto=True)
+        self.parameters = (self.xref,)
         self.nr = state.ndx
         self.nx = state.nx
 
     def expr(self, x: ca.SX, u: ca.SX) -> ca.SX:
-        return self.state.difference(ca.DM(self.xref), x)
+        return self.state.difference(self.xref.sym, x)
 
     def __repr__(self) -> str:
-        return f"StateResidual({self.state!r}, xref={self.xref.tolist()})"
+        return f"StateResidual({self.state!r}, xref={self.xref!r})"

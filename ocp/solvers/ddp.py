@@ -13,7 +13,7 @@ from ..actions.numeric import numeric_errors
 from ..codegen import compiled
 from ..problem import ShootingProblem
 from .base import SolveResult, SolverOptions, SolverStatus, check_callbacks
-from .kernels import BACKWARD_OUTPUTS, backward_function, derivatives_function, forward_function
+from .kernels import DERIVATIVE_OUTPUTS, backward_function, derivatives_function, forward_function
 
 
 class SolverDDP:
@@ -124,23 +124,18 @@ class SolverDDP:
     def calc_diff(self) -> bool:
         """Derivatives of every node at the current iterate and the gaps ``fs`` (one batched call);
         sets ``cost`` and ``ffeas``. Returns False if anything is not finite."""
-        with numeric_errors(self.problem, self._xs):
-            out = self._f_diff(self._xs, self._us, ca.DM(self.problem.x0))
-        self.cost, self.ffeas = float(out[0]), float(out[2])
-        self._fs = out[1]
-        names = ("Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu", "Lx_T", "Lxx_T")
-        self._deriv = dict(zip(names, out[4:]))
-        return bool(float(out[3]))
+        p = self.problem
+        with numeric_errors(p, self._xs):
+            out = self._f_diff.call({"xs": self._xs, "us": self._us, "x0": p.x0, "ps": p._ps})
+        self.cost, self.ffeas = float(out["cost"]), float(out["ffeas"])
+        self._fs = out["fs"]
+        self._deriv = {k: out[k] for k in DERIVATIVE_OUTPUTS}
+        return bool(float(out["finite"]))
 
     def backward_pass(self) -> bool:
         """The Riccati recursion at regularisation ``preg`` (one folded call). Returns False, and
         keeps the previous gains, when some ``Quu`` is not positive definite or a value is not finite."""
-        d = self._deriv
-        out = self._f_back(
-            d["Fx"], d["Fu"], d["Lx"], d["Lu"], d["Lxx"], d["Lxu"], d["Luu"], d["Lx_T"], d["Lxx_T"],
-            self._fs, self.preg, 0.0 if self.is_feasible else 1.0,
-        )
-        back = dict(zip(BACKWARD_OUTPUTS, out))
+        back = self._f_back.call({**self._deriv, "fs": self._fs, "preg": self.preg, "infeas": 0.0 if self.is_feasible else 1.0})
         if not float(back["ok"]):
             return False
         self._back = back
@@ -150,12 +145,13 @@ class SolverDDP:
         """Roll out with step ``alpha``; sets ``cost_try`` and returns False if it is not finite."""
         c = 0.0 if self._rollout_from_x0(alpha) else 1.0
         infeas = 0.0 if self.is_feasible else 1.0
-        b = self._back
-        with numeric_errors(self.problem):
-            out = self._f_fwd(self._xs, self._us, b["K"], b["k"], self._fs, b["Vxx"], ca.DM(self.problem.x0), alpha, c, infeas)
-        self._xs_try, self._us_try = out[0], out[1]
-        self.cost_try, self._dv = float(out[2]), float(out[4])
-        return bool(float(out[3]))
+        b, p = self._back, self.problem
+        with numeric_errors(p):
+            out = self._f_fwd.call({"xs": self._xs, "us": self._us, "K": b["K"], "k": b["k"], "fs": self._fs, "Vxx": b["Vxx"],
+                                    "x0": p.x0, "alpha": alpha, "c": c, "infeas": infeas, "ps": p._ps})
+        self._xs_try, self._us_try = out["xs_try"], out["us_try"]
+        self.cost_try, self._dv = float(out["cost"]), float(out["dv"])
+        return bool(float(out["finite"]))
 
     def _increase_regularization(self) -> None:
         self.preg = min(self.preg * self.options.reg_incfactor, self.options.reg_max)

@@ -67,7 +67,9 @@ class SolverIpopt:
                     g_lb ≤ gₜ(xₜ, uₜ) ≤ g_ub,  g_lb ≤ g_T(x_T) ≤ g_ub  (the models' path constraints)
 
     Every constraint the models declare is a hard constraint here. Node groups are evaluated
-    with ``Function.map`` as in the problem. Results mirror the DDP solvers': ``xs, us, cost,
+    with ``Function.map`` as in the problem. ``x0`` and the problem's run-time parameters are
+    parameters of the NLP: changing them (``problem.x0 = …``, ``problem.set_parameter``) and
+    solving again reuses the transcription. Results mirror the DDP solvers': ``xs, us, cost,
     iter, status`` and a :class:`SolveResult` from :meth:`solve`.
     """
 
@@ -79,22 +81,23 @@ class SolverIpopt:
         self.problem = problem
         self.options = options if options is not None else IpoptOptions(**kwargs)
         T, nx, nu = problem.T, problem.nx, problem.nu
-        self._x0 = problem.x0.copy()  # part of the NLP's constraints (see solve)
         X, U = ca.MX.sym("X", nx, T + 1), ca.MX.sym("U", nu, T)
-        calc = problem.calc_fn(xs=X, us=U)
+        P = ca.MX.sym("P", nx + problem.ps.size)  # (x0, ps): the NLP's parameters
+        x0, ps = P[:nx], P[nx:]
+        calc = problem.calc_fn(xs=X, us=U, ps=ps)
         _, difference = state_functions(problem.state)
-        defects = ca.horzcat(difference(X[:, 0], ca.DM(problem.x0)), difference.map(T)(X[:, 1:], calc["xnext"]))
+        defects = ca.horzcat(difference(X[:, 0], x0), difference.map(T)(X[:, 1:], calc["xnext"]))
         g, lbg, ubg = [ca.vec(defects)], [np.zeros(defects.numel())], [np.zeros(defects.numel())]
         for grp in problem.groups:
             m = grp.model
             if m.ng:
                 fn = m.constraint_fn if grp.size == 1 else m.constraint_fn.map(grp.size)
-                g.append(ca.vec(fn(X[:, grp.start : grp.stop], U[:, grp.start : grp.stop])))
+                g.append(ca.vec(fn(X[:, grp.start : grp.stop], U[:, grp.start : grp.stop], problem.group_parameters(ps, grp))))
                 lbg.append(np.tile(m.g_lb, grp.size))
                 ubg.append(np.tile(m.g_ub, grp.size))
         term = problem.terminal_model
         if term.ng:
-            g.append(term.constraint_fn(X[:, T], ca.DM.zeros(term.nu)))
+            g.append(term.constraint_fn(X[:, T], ca.DM.zeros(term.nu), problem.terminal_parameters(ps)))
             lbg.append(term.g_lb)
             ubg.append(term.g_ub)
         self._lbg, self._ubg = np.concatenate(lbg), np.concatenate(ubg)
@@ -103,7 +106,7 @@ class SolverIpopt:
         self._lbw = np.concatenate([np.full(nx * (T + 1), -np.inf), u_lb])
         self._ubw = np.concatenate([np.full(nx * (T + 1), np.inf), u_ub])
         w = ca.vertcat(ca.vec(X), ca.vec(U))
-        self._g_fn = ca.Function("ocp_constraints", [w], [ca.vertcat(*g)])
+        self._g_fn = ca.Function("ocp_constraints", [w, P], [ca.vertcat(*g)])
         o = self.options
         if o.solver == "fatrop":
             self._nlp = self._stagewise_fatrop(difference)
@@ -118,7 +121,7 @@ class SolverIpopt:
                 "ipopt.hessian_approximation": o.hessian,
                 **o.extra,
             }
-            self._nlp = ca.nlpsol("ocp_ipopt", "ipopt", {"x": w, "f": calc["cost"], "g": ca.vertcat(*g)}, opts)
+            self._nlp = ca.nlpsol("ocp_ipopt", "ipopt", {"x": w, "p": P, "f": calc["cost"], "g": ca.vertcat(*g)}, opts)
         self.xs: list[np.ndarray] = []
         self.us: list[np.ndarray] = []
         self.cost, self.iter, self.status, self.stats = float("nan"), 0, None, {}
@@ -130,24 +133,28 @@ class SolverIpopt:
         p, o = self.problem, self.options
         X = [ca.MX.sym(f"x{t}", p.nx) for t in range(p.T + 1)]
         U = [ca.MX.sym(f"u{t}", p.nu) for t in range(p.T)]
+        P = ca.MX.sym("P", p.nx + p.ps.size)
+        off = p.nx + p._p_offset
         w, g, lbg, ubg, eq, cost = [], [], [], [], [], 0
         for t, m in enumerate(p.running_models):
             w += [X[t], U[t]]
+            pt = P[int(off[t]) : int(off[t + 1])]
             if t == 0:
-                g.append(difference(ca.DM(p.x0), X[0]))
+                g.append(difference(P[: p.nx], X[0]))
                 lbg.append(np.zeros(p.ndx)), ubg.append(np.zeros(p.ndx)), eq.append(np.ones(p.ndx, bool))
             if m.ng:
-                g.append(m.constraint_fn(X[t], U[t]))
+                g.append(m.constraint_fn(X[t], U[t], pt))
                 lbg.append(m.g_lb), ubg.append(m.g_ub), eq.append(m.g_lb == m.g_ub)
-            xnext, c = m.calc_fn(X[t], U[t])
+            xnext, c = m.calc_fn(X[t], U[t], pt)
             cost = cost + c
             g.append(difference(xnext, X[t + 1]))
             lbg.append(np.zeros(p.ndx)), ubg.append(np.zeros(p.ndx)), eq.append(np.ones(p.ndx, bool))
         w.append(X[p.T])
         term = p.terminal_model
-        cost = cost + term.calc_fn(X[p.T], ca.DM.zeros(term.nu))[1]
+        pT = P[int(off[p.T]) :]
+        cost = cost + term.calc_fn(X[p.T], ca.DM.zeros(term.nu), pT)[1]
         if term.ng:
-            g.append(term.constraint_fn(X[p.T], ca.DM.zeros(term.nu)))
+            g.append(term.constraint_fn(X[p.T], ca.DM.zeros(term.nu), pT))
             lbg.append(term.g_lb), ubg.append(term.g_ub), eq.append(term.g_lb == term.g_ub)
         inf = np.full(p.nx, np.inf)
         lbx = np.concatenate([np.concatenate([-inf, m.u_lb]) for m in p.running_models] + [-inf])
@@ -155,7 +162,11 @@ class SolverIpopt:
         self._fatrop_bounds = (np.concatenate(lbg), np.concatenate(ubg), lbx, ubx)
         opts = {"structure_detection": "auto", "expand": True, "print_time": False, "equality": np.concatenate(eq).tolist(),
                 "fatrop.print_level": o.print_level, "fatrop.tol": o.tol, "fatrop.max_iter": o.max_iter, **o.extra}
-        return ca.nlpsol("ocp_fatrop", "fatrop", {"x": ca.vertcat(*w), "f": cost, "g": ca.vertcat(*g)}, opts)
+        return ca.nlpsol("ocp_fatrop", "fatrop", {"x": ca.vertcat(*w), "p": P, "f": cost, "g": ca.vertcat(*g)}, opts)
+
+    def _parameters(self) -> np.ndarray:
+        """The NLP's parameter vector: the problem's current ``x0`` and node parameters."""
+        return np.concatenate([self.problem.x0, self.problem.ps])
 
     @staticmethod
     def _pack(X: np.ndarray, U: np.ndarray) -> np.ndarray:
@@ -165,7 +176,7 @@ class SolverIpopt:
     def constraint_violation(self, xs: np.ndarray, us: np.ndarray) -> float:
         """Largest violation of the defects, control bounds and path constraints at ``(xs, us)``."""
         w = self._pack(*self.problem.stack(xs, us))
-        gv = np.asarray(self._g_fn(w)).ravel()
+        gv = np.asarray(self._g_fn(w, self._parameters())).ravel()
         viol = np.concatenate([self._lbg - gv, gv - self._ubg, self._lbw - w, w - self._ubw])
         return float(max(0.0, np.max(viol))) if viol.size else 0.0
 
@@ -174,9 +185,7 @@ class SolverIpopt:
     ) -> SolveResult:
         """Solve from the warm start (defaults: ``x0`` at every node, zero controls)."""
         p = self.problem
-        if not np.array_equal(p.x0, self._x0):
-            raise ValueError(f"problem.x0: the NLP was transcribed for x0 = {self._x0.tolist()}, the problem now has "
-                             f"{p.x0.tolist()}; build a new SolverIpopt after changing x0")
+        P = self._parameters()
         xs0 = np.tile(p.x0, (p.T + 1, 1)) if xs_init is None else xs_init
         us0 = np.zeros((p.T, p.nu)) if us_init is None else us_init
         X0, U0 = p.stack(xs0, us0)
@@ -184,7 +193,7 @@ class SolverIpopt:
         if self.options.solver == "fatrop":
             stages = [np.concatenate([X0[:, t], np.clip(U0[:, t], m.u_lb, m.u_ub)]) for t, m in enumerate(p.running_models)]
             lbg, ubg, lbx, ubx = self._fatrop_bounds
-            sol = self._nlp(x0=np.concatenate(stages + [X0[:, p.T]]), lbg=lbg, ubg=ubg, lbx=lbx, ubx=ubx)
+            sol = self._nlp(x0=np.concatenate(stages + [X0[:, p.T]]), p=P, lbg=lbg, ubg=ubg, lbx=lbx, ubx=ubx)
             z = np.asarray(sol["x"]).ravel()
             blocks = z[: p.T * (p.nx + p.nu)].reshape(p.T, p.nx + p.nu)
             xs = np.vstack([blocks[:, : p.nx], z[p.T * (p.nx + p.nu) :]])
@@ -192,7 +201,7 @@ class SolverIpopt:
             w = self._pack(xs.T, us.T)
         else:
             w0 = np.clip(self._pack(X0, U0), self._lbw, self._ubw)
-            sol = self._nlp(x0=w0, lbx=self._lbw, ubx=self._ubw, lbg=self._lbg, ubg=self._ubg)
+            sol = self._nlp(x0=w0, p=P, lbx=self._lbw, ubx=self._ubw, lbg=self._lbg, ubg=self._ubg)
             w = np.asarray(sol["x"]).ravel()
             xs = w[:n].reshape(p.T + 1, p.nx)
             us = w[n:].reshape(p.T, p.nu)

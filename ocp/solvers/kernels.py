@@ -136,22 +136,28 @@ def state_functions(state: StateAbstract) -> tuple[ca.Function, ca.Function]:
     return integrate, difference
 
 
+#: Node derivatives as the derivative kernel returns them (besides ``cost, fs, ffeas, finite``).
+DERIVATIVE_OUTPUTS = ("Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu", "Lx_T", "Lxx_T")
+
+
 def derivatives_function(problem: ShootingProblem) -> ca.Function:
-    """``(xs, us, x0) -> (cost, fs, ffeas, finite, Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, Lx_T, Lxx_T)``."""
+    """``(xs, us, x0, ps) -> (cost, fs, ffeas, finite, *DERIVATIVE_OUTPUTS)``; ``ps`` are the stacked
+    node parameters (see :class:`~crocas.ocp.ShootingProblem`)."""
     T = problem.T
-    xs, us, x0 = ca.MX.sym("xs", problem.nx, T + 1), ca.MX.sym("us", problem.nu, T), ca.MX.sym("x0", problem.nx)
-    d = problem.diff_fn(xs=xs, us=us)
+    xs, us, ps = problem._symbols()
+    x0 = ca.MX.sym("x0", problem.nx)
+    d = problem.diff_fn(xs=xs, us=us, ps=ps)
     _, difference = state_functions(problem.state)
     fs = ca.horzcat(difference(xs[:, 0], x0), difference.map(T)(xs[:, 1:], d["xnext"]))
     cost = ca.sum2(d["costs"]) + d["cost_T"]
-    names = ["Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu", "Lx_T", "Lxx_T"]
+    names = list(DERIVATIVE_OUTPUTS)
     derivs = [d[n] for n in names]
     finite = _all_finite(cost, fs, *derivs)
     return ca.Function(
         "ddp_derivatives",
-        [xs, us, x0],
+        [xs, us, x0, ps],
         [cost, fs, ca.mmax(ca.fabs(fs)), finite] + derivs,
-        ["xs", "us", "x0"],
+        ["xs", "us", "x0", "ps"],
         ["cost", "fs", "ffeas", "finite"] + names,
     )
 
@@ -208,29 +214,30 @@ def rollout_step(model, integrate: ca.Function, difference: ca.Function, clamp: 
     """
     nx, ndx, nu = model.nx, model.ndx, model.nu
     S = ca.MX.sym if isinstance(model, NumericActionModel) else ca.SX.sym  # callbacks take MX only
-    x, xs, us, k, K = S("x", nx), S("xs", nx), S("us", nu), S("k", nu), S("K", nu, ndx)
+    x, xs, us, k, K, p = S("x", nx), S("xs", nx), S("us", nu), S("k", nu), S("K", nu, ndx), S("p", model.nparam)
     fs, Vxx, alpha, c, infeas = S("fs", ndx), S("Vxx", ndx, ndx), S("alpha"), S("c"), S("infeas")
     x_try = integrate(x, (alpha - 1) * c * fs)
     u_try = us - alpha * k - ca.mtimes(K, difference(xs, x_try))
     if clamp and model.has_control_limits:
         u_try = ca.fmin(ca.fmax(u_try, ca.DM(model.u_lb)), ca.DM(model.u_ub))
-    xnext, cost = model.calc_fn(x_try, u_try)
+    out = model.calc_fn(x=x_try, u=u_try, p=p)
     dv = -infeas * ca.dot(fs, ca.mtimes(Vxx, difference(x_try, xs)))
     return ca.Function(
         casadi_name(f"{model.name}_rollout"),
-        [x, xs, us, k, K, fs, Vxx, alpha, c, infeas],
-        [xnext, x_try, u_try, cost, dv],
-        ["x", "xs", "us", "k", "K", "fs", "Vxx", "alpha", "c", "infeas"],
+        [x, xs, us, k, K, fs, Vxx, alpha, c, infeas, p],
+        [out["xnext"], x_try, u_try, out["cost"], dv],
+        ["x", "xs", "us", "k", "K", "fs", "Vxx", "alpha", "c", "infeas", "p"],
         ["xnext", "x_try", "u_try", "cost", "dv"],
     )
 
 
 def forward_function(problem: ShootingProblem, clamp: bool = False) -> ca.Function:
-    """The whole forward pass: ``(xs, us, K, k, fs, Vxx, x0, alpha, c, infeas) ->
+    """The whole forward pass: ``(xs, us, K, k, fs, Vxx, x0, alpha, c, infeas, ps) ->
     (xs_try, us_try, cost, finite, dv)``, with ``dv = −Σ fsᵀ Vxx (xs ⊖ x̂)`` over all nodes."""
     T, nx, ndx, nu = problem.T, problem.nx, problem.ndx, problem.nu
     S = ca.MX.sym
-    xs, us, K, k = S("xs", nx, T + 1), S("us", nu, T), S("K", nu, T * ndx), S("k", nu, T)
+    xs, us, ps = problem._symbols()
+    K, k = S("K", nu, T * ndx), S("k", nu, T)
     fs, Vxx, x0 = S("fs", ndx, T + 1), S("Vxx", ndx, (T + 1) * ndx), S("x0", nx)
     alpha, c, infeas = S("alpha"), S("c"), S("infeas")
     integrate, difference = state_functions(problem.state)
@@ -241,7 +248,7 @@ def forward_function(problem: ShootingProblem, clamp: bool = False) -> ca.Functi
         fold = rollout_step(g.model, integrate, difference, clamp).mapaccum(casadi_name(g.model.name + "_fold"), g.size, 1)
         xn, xt, ut, ct, dv = fold(
             carry, xs[:, a:b], us[:, a:b], k[:, a:b], K[:, a * ndx : b * ndx], fs[:, a:b],
-            Vxx[:, a * ndx : b * ndx], alpha, c, infeas,
+            Vxx[:, a * ndx : b * ndx], alpha, c, infeas, problem.group_parameters(ps, g),
         )
         carry = xn[:, -1]
         xs_try.append(xt)
@@ -250,7 +257,7 @@ def forward_function(problem: ShootingProblem, clamp: bool = False) -> ca.Functi
         dvs.append(dv)
     x_T = integrate(carry, (alpha - 1) * c * fs[:, T])
     terminal = problem.terminal_model
-    _, cost_T = terminal.calc_fn(x_T, ca.DM.zeros(terminal.nu))
+    cost_T = terminal.calc_fn(x=x_T, u=ca.DM.zeros(terminal.nu), p=problem.terminal_parameters(ps))["cost"]
     Vxx_T = Vxx[:, T * ndx :]
     dv_T = -infeas * ca.dot(fs[:, T], ca.mtimes(Vxx_T, difference(x_T, xs[:, T])))
     X, U = ca.horzcat(*xs_try, x_T), ca.horzcat(*us_try)
@@ -258,8 +265,8 @@ def forward_function(problem: ShootingProblem, clamp: bool = False) -> ca.Functi
     dv = ca.sum2(ca.horzcat(*dvs)) + dv_T
     return ca.Function(
         "ddp_forward",
-        [xs, us, K, k, fs, Vxx, x0, alpha, c, infeas],
+        [xs, us, K, k, fs, Vxx, x0, alpha, c, infeas, ps],
         [X, U, cost, _all_below(BLOWUP, cost, X), dv],
-        ["xs", "us", "K", "k", "fs", "Vxx", "x0", "alpha", "c", "infeas"],
+        ["xs", "us", "K", "k", "fs", "Vxx", "x0", "alpha", "c", "infeas", "ps"],
         ["xs_try", "us_try", "cost", "finite", "dv"],
     )

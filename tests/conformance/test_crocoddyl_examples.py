@@ -128,7 +128,9 @@ def test_pinocchio_jlog6_is_what_differs_on_the_kinova_example():
     problem = kinova_problem()
     goal = problem.running_models[0].differential.costs.items[0].residual
     X = ca.SX.sym("x", problem.nx)
-    Rx_ours = np.asarray(ca.Function("Rx", [X], [tangent_jacobian(goal.expr(X, ca.SX(0, 1)), problem.state, X)])(x))
+    targets = [q.sym for q in goal.parameters]  # the placement target: run-time parameters at their defaults
+    Rx_fn = ca.Function("Rx", [X, *targets], [tangent_jacobian(goal.expr(X, ca.SX(0, 1)), problem.state, X)])
+    Rx_ours = np.asarray(Rx_fn(x, *[q.value for q in goal.parameters]))
     assert np.linalg.norm(r[3:]) < 1e-3                                  # a small rotation error
     assert np.abs(Rx_ours - fd).max() < 1e-9
     assert np.abs(Rx_theirs - fd).max() > 1e-7

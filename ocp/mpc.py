@@ -1,0 +1,115 @@
+r"""Receding-horizon control (MPC) with the DDP-family solvers.
+
+At every control step: the measured state becomes ``x0``, the references of the nodes ahead are set
+(:meth:`~crocas.ocp.ShootingProblem.set_parameter`), the previous solution shifted by one node is the
+warm start, and the solver runs a bounded number of iterations. Nothing is rebuilt or recompiled from
+one step to the next: the problem's compiled kernels take x0 and the parameters as data.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from ._validation import as_vector, integer
+from .problem import ShootingProblem
+from .solvers import SolveResult, SolverDDP, SolverFDDP
+from .solvers.kernels import state_functions
+
+
+class MPC:
+    r"""A receding-horizon controller on ``problem``.
+
+    Parameters
+    ----------
+    problem : ShootingProblem
+        The OCP solved at every step (its horizon is the preview horizon).
+    solver : a DDP-family solver class or instance
+        Default :class:`~crocas.ocp.SolverFDDP`; a class is built on ``problem`` with ``options``.
+    maxiter : int
+        Iteration budget per control step (Crocoddyl users typically take 1–10).
+    xs_init, us_init : optional
+        Warm start of the first step (default: the solver's, ``state.zero()`` and zero controls).
+
+    ``step(x, parameters)`` returns the first control ``u₀`` of the new solution; ``feedback(x)``
+    evaluates the Riccati policy ``u₀ − K₀ (x ⊖ xs₀)`` of the last solve at a state measured later
+    (e.g. between two control steps). ``results`` and ``solve_times`` record every step.
+
+    >>> mpc = MPC(problem, maxiter=2)                               # doctest: +SKIP
+    >>> u = mpc.step(x_measured, {"reach.target": target_ahead})   # doctest: +SKIP
+    """
+
+    def __init__(
+        self,
+        problem: ShootingProblem,
+        solver: type | SolverDDP = SolverFDDP,
+        maxiter: int = 1,
+        xs_init: Sequence[np.ndarray] | np.ndarray | None = None,
+        us_init: Sequence[np.ndarray] | np.ndarray | None = None,
+        **options: Any,
+    ):
+        if not isinstance(problem, ShootingProblem):
+            raise ValueError(f"problem: expected an ocp.ShootingProblem, got {type(problem).__name__}")
+        if isinstance(solver, type) and issubclass(solver, SolverDDP):
+            self.solver = solver(problem, **options)
+        elif isinstance(solver, SolverDDP):
+            if options:
+                raise ValueError(f"options {sorted(options)}: only meaningful with a solver class, got a solver instance")
+            if solver.problem is not problem:
+                raise ValueError("solver: expected a solver built on this problem, got one built on another problem")
+            self.solver = solver
+        else:
+            raise ValueError(f"solver: expected a DDP-family solver class or instance (SolverFDDP, SolverBoxFDDP, ...), got {solver!r}")
+        self.problem = problem
+        self.maxiter = integer(maxiter, "maxiter", 1)
+        if xs_init is not None or us_init is not None:
+            self._xs, self._us = problem.stack(
+                np.tile(problem.x0, (problem.T + 1, 1)) if xs_init is None else xs_init,
+                np.zeros((problem.T, problem.nu)) if us_init is None else us_init,
+            )
+            self._xs, self._us = self._xs.T, self._us.T
+        else:
+            self._xs = self._us = None
+        self.results: list[SolveResult] = []
+        self.solve_times: list[float] = []
+        self._difference = state_functions(problem.state)[1]
+
+    def step(self, x: Sequence[float] | np.ndarray, parameters: Mapping[str, Any] | None = None) -> np.ndarray:
+        """One control step from the measured state ``x``: set ``x0`` and ``parameters`` (name →
+        value, one for all nodes using it or one per such node), solve from the shifted previous
+        solution for at most ``maxiter`` iterations, and return the first control ``u₀`` (nu,)."""
+        p = self.problem
+        x = as_vector(x, "x", size=p.nx)
+        if parameters is not None:
+            if not isinstance(parameters, Mapping):
+                raise ValueError(f"parameters: expected a mapping name -> value, got {type(parameters).__name__}")
+            for name, value in parameters.items():
+                p.set_parameter(name, value)
+        p.x0 = x
+        xs, us = self._warm_start(x)
+        t0 = time.perf_counter()
+        res = self.solver.solve(xs, us, maxiter=self.maxiter, is_feasible=False)
+        self.solve_times.append(time.perf_counter() - t0)
+        self.results.append(res)
+        self._xs, self._us = res.xs, res.us
+        return res.us[0].copy()
+
+    def _warm_start(self, x: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """The previous solution shifted by one node (the last node repeated), starting at ``x``."""
+        if self._xs is None:
+            return None, None
+        xs = np.vstack([self._xs[1:], self._xs[-1:]]) if self.results else self._xs.copy()
+        us = np.vstack([self._us[1:], self._us[-1:]]) if self.results else self._us.copy()
+        xs[0] = x
+        return xs, us
+
+    def feedback(self, x: Sequence[float] | np.ndarray) -> np.ndarray:
+        """``u₀ − K₀ (x ⊖ xs₀)``: the last solve's first control corrected by its Riccati gain for
+        a state ``x`` measured after the solve."""
+        if not self.results:
+            raise RuntimeError("feedback: no step has been solved yet")
+        x = as_vector(x, "x", size=self.problem.nx)
+        dx = np.asarray(self._difference(self._xs[0], x)).reshape(-1)
+        return self._us[0] - self.solver.K[0] @ dx
