@@ -11,9 +11,10 @@ from __future__ import annotations
 import time
 from typing import Any, Mapping, Sequence
 
+import casadi as ca
 import numpy as np
 
-from ._validation import as_vector, integer
+from ._validation import as_vector, dense_dm, integer
 from .problem import ShootingProblem
 from .solvers import SolveResult, SolverDDP, SolverFDDP
 from .solvers.kernels import state_functions
@@ -64,14 +65,13 @@ class MPC:
             raise ValueError(f"solver: expected a DDP-family solver class or instance (SolverFDDP, SolverBoxFDDP, ...), got {solver!r}")
         self.problem = problem
         self.maxiter = integer(maxiter, "maxiter", 1)
+        self._xs = self._us = None   # the last solution (or the first warm start), stacked DMs
         if xs_init is not None or us_init is not None:
-            self._xs, self._us = problem.stack(
+            X, U = problem.stack(
                 np.tile(problem.x0, (problem.T + 1, 1)) if xs_init is None else xs_init,
                 np.zeros((problem.T, problem.nu)) if us_init is None else us_init,
             )
-            self._xs, self._us = self._xs.T, self._us.T
-        else:
-            self._xs = self._us = None
+            self._xs, self._us = dense_dm(X), dense_dm(U)
         self.results: list[SolveResult] = []
         self.solve_times: list[float] = []
         self._difference = state_functions(problem.state)[1]
@@ -88,21 +88,26 @@ class MPC:
             for name, value in parameters.items():
                 p.set_parameter(name, value)
         p.x0 = x
-        xs, us = self._warm_start(x)
+        xs, us = self._warm_start()
         t0 = time.perf_counter()
         res = self.solver.solve(xs, us, maxiter=self.maxiter, is_feasible=False)
         self.solve_times.append(time.perf_counter() - t0)
         self.results.append(res)
-        self._xs, self._us = res.xs, res.us
+        self._xs, self._us = self.solver._xs, self.solver._us
         return res.us[0].copy()
 
-    def _warm_start(self, x: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
-        """The previous solution shifted by one node (the last node repeated), starting at ``x``."""
+    def _warm_start(self) -> tuple[ca.DM | None, ca.DM | None]:
+        """The previous solution shifted by one node (the last node repeated), starting at the new
+        ``x0`` — in DM, so that nothing is converted from NumPy on the way (the first step: the
+        given warm start)."""
         if self._xs is None:
             return None, None
-        xs = np.vstack([self._xs[1:], self._xs[-1:]]) if self.results else self._xs.copy()
-        us = np.vstack([self._us[1:], self._us[-1:]]) if self.results else self._us.copy()
-        xs[0] = x
+        x0 = self.problem.x0_dm
+        if not self.results:
+            return ca.horzcat(x0, self._xs[:, 1:]), self._us
+        T = self.problem.T
+        xs = ca.horzcat(x0, self._xs[:, 2:], self._xs[:, T]) if T > 1 else ca.horzcat(x0, self._xs[:, T])
+        us = ca.horzcat(self._us[:, 1:], self._us[:, T - 1]) if T > 1 else self._us
         return xs, us
 
     def feedback(self, x: Sequence[float] | np.ndarray) -> np.ndarray:
@@ -111,5 +116,6 @@ class MPC:
         if not self.results:
             raise RuntimeError("feedback: no step has been solved yet")
         x = as_vector(x, "x", size=self.problem.nx)
-        dx = np.asarray(self._difference(self._xs[0], x)).reshape(-1)
-        return self._us[0] - self.solver.K[0] @ dx
+        res = self.results[-1]
+        dx = np.asarray(self._difference(res.xs[0], x)).reshape(-1)
+        return res.us[0] - self.solver.K[0] @ dx

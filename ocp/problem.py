@@ -8,7 +8,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from ._validation import as_vector, integer
+from ._validation import as_vector, dense_dm, integer
 from .actions import ActionModelAbstract, IntegratedActionModel, NumericActionModel, SymbolicActionModel
 from .actions.base import DIFF_OUTPUTS
 from .actions.numeric import numeric_errors
@@ -82,7 +82,7 @@ class ShootingProblem:
             raise ValueError(
                 f"terminal_model: expected state sizes (nx, ndx) = {(self.nx, self.ndx)}, got {(terminal_model.nx, terminal_model.ndx)}"
             )
-        self._x0 = as_vector(x0, "x0", size=self.nx)
+        self.x0 = x0
         self.running_models = running_models
         if isinstance(terminal_model, IntegratedActionModel):
             terminal_model = terminal_model.as_terminal()
@@ -110,6 +110,7 @@ class ShootingProblem:
         nodes = self.running_models + [self.terminal_model]
         self._p_offset = np.cumsum([0] + [m.nparam for m in nodes])
         self._ps = np.concatenate([m.p_default for m in nodes]) if nodes else np.zeros(0)
+        self._ps_dm: ca.DM | None = None
         self._params: dict[str, Parameter] = {}
         self._slots: dict[str, dict[int, slice]] = {}
         for m in self.distinct_models:
@@ -129,6 +130,9 @@ class ShootingProblem:
                     slots[t] = slice(off, off + q.size)
                 start += q.size
         self._slots = {k: dict(sorted(v.items())) for k, v in self._slots.items()}
+        #: per name: positions in ``ps`` of its entries, one row per node that has it (node order)
+        self._index = {k: np.array([np.arange(sl.start, sl.stop) for sl in v.values()]) for k, v in self._slots.items()}
+        self._row = {k: {t: i for i, t in enumerate(v)} for k, v in self._slots.items()}
 
     @property
     def parameter_names(self) -> tuple[str, ...]:
@@ -139,6 +143,13 @@ class ShootingProblem:
     def ps(self) -> np.ndarray:
         """Every node's parameter vector, stacked node after node (a copy; size ``Σₜ nparamₜ``)."""
         return self._ps.copy()
+
+    @property
+    def ps_dm(self) -> ca.DM:
+        """``ps`` as a DM, converted once per change (what solvers pass to their kernels)."""
+        if self._ps_dm is None:
+            self._ps_dm = dense_dm(self._ps)
+        return self._ps_dm
 
     def node_parameters(self, t: int) -> np.ndarray:
         """Node ``t``'s parameter vector ``p`` (``t = T``: the terminal node)."""
@@ -180,17 +191,26 @@ class ShootingProblem:
         rebuilt or recompiled: solvers on this problem use it from their next call.
         """
         q, ts = self._parameter_slots(name, nodes)
-        arr = np.asarray(value, dtype=float)
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"value of parameter {name!r}: expected numbers of shape {q._shape_text()}, got {value!r}") from exc
         per_node = arr.ndim == (2 if q.shape[1] == 1 else 3)
-        if per_node:
+        if per_node:   # one value per node, checked and flattened at once (an MPC sets T+1 of them per step)
+            want = (len(ts),) + ((q.size,) if q.shape[1] == 1 else q.shape)
             if arr.shape[0] != len(ts):
                 raise ValueError(f"value: expected {len(ts)} values of parameter {name!r} (one per node), got {arr.shape[0]}")
-            values = [q.flat(q.check_value(v, f"value[{i}] of parameter {name!r}")) for i, v in enumerate(arr)]
+            if arr.shape != want:
+                raise ValueError(f"value of parameter {name!r}: expected shape {want} (nodes first), got shape {arr.shape}")
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"value of parameter {name!r}: expected finite values, got NaN or inf entries")
+            flat = arr.reshape(len(ts), -1) if q.shape[1] == 1 else arr.transpose(0, 2, 1).reshape(len(ts), -1)
         else:
-            values = [q.flat(q.check_value(arr, f"value of parameter {name!r}"))] * len(ts)
-        slots = self._slots[name]
-        for t, v in zip(ts, values):
-            self._ps[slots[t]] = v
+            flat = q.flat(q.check_value(arr, f"value of parameter {name!r}"))[None, :]
+        rows = self._row[name]
+        index = self._index[name] if len(ts) == len(rows) and nodes is None else self._index[name][[rows[t] for t in ts]]
+        self._ps[index] = flat
+        self._ps_dm = None
 
     def get_parameter(self, name: str, nodes=None) -> np.ndarray:
         """The values of parameter ``name`` at ``nodes`` (default: every node that has it), stacked
@@ -202,13 +222,22 @@ class ShootingProblem:
 
     @property
     def x0(self) -> np.ndarray:
-        """The initial state (nx,). Assignable (as in Crocoddyl): DDP-family solvers built on this
-        problem read it at every iteration, so one solver serves many initial states."""
+        """The initial state (nx,), read-only. Assignable (as in Crocoddyl): DDP-family solvers built
+        on this problem read it at every iteration, so one solver serves many initial states."""
         return self._x0
 
     @x0.setter
     def x0(self, value: Sequence[float] | np.ndarray) -> None:
-        self._x0 = as_vector(value, "x0", size=self.nx)
+        x0 = as_vector(value, "x0", size=self.nx).copy()
+        x0.flags.writeable = False   # assign a new x0 instead: solvers hold its DM
+        self._x0, self._x0_dm = x0, None
+
+    @property
+    def x0_dm(self) -> ca.DM:
+        """``x0`` as a DM, converted once per change."""
+        if self._x0_dm is None:
+            self._x0_dm = dense_dm(self._x0)
+        return self._x0_dm
 
     # ---- batched CasADi functions ---------------------------------------------------------------
     def _symbols(self) -> tuple[ca.MX, ca.MX, ca.MX]:
@@ -279,13 +308,13 @@ class ShootingProblem:
         """Total cost of the trajectory ``(xs, us)`` (the given ``xs``, not a rollout)."""
         X, U = self.stack(xs, us)
         with numeric_errors(self, X):
-            return float(self.calc_fn(xs=X, us=U, ps=self._ps)["cost"])
+            return float(self.calc_fn(xs=X, us=U, ps=self.ps_dm)["cost"])
 
     def calc_diff(self, xs, us) -> dict[str, np.ndarray]:
         """All node derivatives in the stacked layout (see the class docstring), as NumPy arrays."""
         X, U = self.stack(xs, us)
         with numeric_errors(self, X):
-            out = self.diff_fn.call({"xs": X, "us": U, "ps": self._ps})
+            out = self.diff_fn.call({"xs": X, "us": U, "ps": self.ps_dm})
         return {k: np.asarray(v) for k, v in out.items()}
 
     def rollout(self, us: Sequence[np.ndarray] | np.ndarray) -> list[np.ndarray]:

@@ -8,7 +8,14 @@ import numpy as np
 from crocas import models
 
 
-def crocoddyl_reaching(robot: models.Robot, frame: str, target, x0, T, dt, armature, weights=None, u_bounds=None):
+def crocoddyl_reaching(robot: models.Robot, frame: str, target, x0, T, dt, armature, weights=None, u_bounds=None,
+                       distinct_nodes: bool = False):
+    """``distinct_nodes``: one running model per node (so that each node's reference can be set on
+    its own, as an MPC loop does), instead of one model shared by all nodes. ``robot.model`` must not
+    carry an armature: Crocoddyl adds ``armature`` to Pinocchio's mass matrix, which (Pinocchio 3+)
+    already holds the model's — it would count twice."""
+    if np.any(np.asarray(robot.model.armature) != 0):
+        raise ValueError("robot: its Pinocchio model carries an armature; pass a bare robot and armature= instead")
     w = {"reach": 1.0, "x_reg": 1e-2, "u_grav": 1e-3, "x_lim": 10.0, "t_reach": 1e3, "t_x_reg": 1e-2}
     w.update(weights or {})
     state = crocoddyl.StateMultibody(robot.model)
@@ -36,8 +43,51 @@ def crocoddyl_reaching(robot: models.Robot, frame: str, target, x0, T, dt, armat
         d.armature = np.asarray(armature, float)
         return d
 
-    running = crocoddyl.IntegratedActionModelEuler(dam(False), dt)
-    if u_bounds is not None:  # (Crocoddyl otherwise takes ± the URDF effort limits)
-        running.u_lb, running.u_ub = np.asarray(u_bounds[0], float), np.asarray(u_bounds[1], float)
+    def running_model():
+        running = crocoddyl.IntegratedActionModelEuler(dam(False), dt)
+        if u_bounds is not None:  # (Crocoddyl otherwise takes ± the URDF effort limits)
+            running.u_lb, running.u_ub = np.asarray(u_bounds[0], float), np.asarray(u_bounds[1], float)
+        return running
+
+    runs = [running_model() for _ in range(T)] if distinct_nodes else [running_model()] * T
     terminal = crocoddyl.IntegratedActionModelEuler(dam(True), 0.0)
-    return crocoddyl.ShootingProblem(np.asarray(x0, float), [running] * T, terminal)
+    return crocoddyl.ShootingProblem(np.asarray(x0, float), runs, terminal)
+
+
+class CrocoddylMPC:
+    """Receding-horizon FDDP written with Crocoddyl's own API, for the reaching OCP above with one
+    running model per node: at every call the reach reference of each node is set through
+    ``costs.costs["reach"].cost.residual.reference``, ``problem.x0`` to the measured state, and the
+    previous solution shifted by one node (last node repeated) warm-starts ``maxiter`` iterations.
+    ``scenario`` gives ``horizon``, ``dt``, ``weights`` and ``targets_ahead(t)`` (horizon + 1, 3)."""
+
+    def __init__(self, robot: models.Robot, frame: str, scenario, maxiter: int, x0, xs0, us0, armature):
+        import time
+
+        self._clock = time.perf_counter
+        self.scenario, self.maxiter = scenario, maxiter
+        self.problem = crocoddyl_reaching(robot, frame, scenario.targets_ahead(0.0)[0], x0, scenario.horizon, scenario.dt,
+                                          armature, weights=dict(scenario.weights), distinct_nodes=True)
+        self.solver = crocoddyl.SolverFDDP(self.problem)
+        self.reach = [m.differential.costs.costs["reach"].cost.residual for m in self.problem.runningModels]
+        self.reach.append(self.problem.terminalModel.differential.costs.costs["reach"].cost.residual)
+        self.xs, self.us = [np.array(v) for v in xs0], [np.array(v) for v in us0]
+        self.first = True
+        self.solve_times: list[float] = []
+        self.iterations: list[int] = []
+
+    def __call__(self, x: np.ndarray, t: float) -> np.ndarray:
+        for residual, target in zip(self.reach, self.scenario.targets_ahead(t)):
+            residual.reference = target
+        self.problem.x0 = x
+        if self.first:
+            xs, us = list(self.xs), list(self.us)
+            self.first = False
+        else:
+            xs, us = list(self.solver.xs[1:]) + [self.solver.xs[-1]], list(self.solver.us[1:]) + [self.solver.us[-1]]
+        xs[0] = x
+        t0 = self._clock()
+        self.solver.solve(xs, us, self.maxiter, False)
+        self.solve_times.append(self._clock() - t0)
+        self.iterations.append(int(self.solver.iter))
+        return np.array(self.solver.us[0])

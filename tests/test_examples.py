@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,7 @@ EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 def load(name):
     spec = importlib.util.spec_from_file_location(name, EXAMPLES / f"{name}.py")
     mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod   # dataclasses look their module up there
     spec.loader.exec_module(mod)
     return mod
 
@@ -80,3 +82,19 @@ def test_dpvp_arm_example_runs(tmp_path, capsys):
         np.testing.assert_allclose(problem.rollout(r1.us), r1.xs, atol=1e-8)
         assert problem.calc(r1.xs, r1.us) == pytest.approx(cost_learned, rel=1e-10)
     assert "mean iterations" in capsys.readouterr().out
+
+
+def test_mpc_reaching_example_tracks_the_circle_and_rejects_the_push(tmp_path):
+    """3 s of closed-loop MPC (code-generated kernels): after the initial transient the end effector
+    follows the moving target within a few millimetres, the push at 2.5 s is rejected, every step's
+    solve ends with a regular status, and the plot is written."""
+    mod = load("mpc_reaching")
+    res = mod.main(["--duration", "3.2", "--no-viewer", "--out", str(tmp_path)])
+    err, dt = res["error"], mod.Scenario().dt
+    assert err[0] > 0.1                                   # it starts ~19 cm from the target
+    assert np.median(err[int(1.0 / dt):int(2.5 / dt)]) < 2e-3
+    peak = err[int(2.5 / dt):int(3.0 / dt)].max()
+    assert 5e-3 < peak < 0.05                             # the push shows, and is bounded
+    assert err[-1] < 3e-3                                  # and is rejected
+    assert set(res["statuses"]) <= {"CONVERGED", "MAX_ITER"}
+    assert (tmp_path / "panda_mpc.png").stat().st_size > 10_000

@@ -160,8 +160,10 @@ def test_numeric_protocol_takes_a_node_parameter_vector():
     run = problem.running_models[0]
     x, u = np.array([0.1, 0.2, 0.3, -0.1]), np.array([1.0, -2.0])
     fresh = point_mass_problem(mass=0.5, params=False).running_models[0]
-    p = run.p_default.copy()
-    p[0] = 0.5  # mass comes first
+    p = run.stack_parameters({"mass": 0.5})
+    assert p[0] == 0.5 and np.array_equal(p[1:], run.p_default[1:])   # mass comes first
+    with pytest.raises(ValueError, match=r"model 'pm' has no parameter\(s\) \['mas'\]"):
+        run.stack_parameters({"mas": 0.5})
     np.testing.assert_allclose(run.calc(x, u, p=p)[0], fresh.calc(x, u)[0], rtol=0, atol=1e-15)
     np.testing.assert_allclose(run.calc_diff(x, u, p=p).Fu, fresh.calc_diff(x, u).Fu, rtol=0, atol=1e-15)
     with pytest.raises(ValueError, match=r"p: expected a vector of size 5, got size 3"):

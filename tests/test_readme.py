@@ -11,9 +11,24 @@ README = Path(__file__).resolve().parent.parent / "README.md"
 
 
 def test_readme_walkthrough_runs(capsys):
-    code = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)[0]
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)
     scope: dict = {}
-    exec(compile(code, str(README), "exec"), scope)
+    exec(compile(blocks[0], str(README), "exec"), scope)
     assert scope["result"].converged
     np.testing.assert_allclose(scope["result"].xs[-1], [np.pi, 0.0], atol=0.01)
     assert "CONVERGED" in capsys.readouterr().out
+    # run-time parameters: a new target and x0 on the same solver
+    exec(compile(blocks[1], str(README), "exec"), scope)
+    assert scope["result"].converged
+    np.testing.assert_allclose(scope["result"].xs[-1], [0.9 * np.pi, 0.0], atol=0.02)
+    exec(compile(blocks[2], str(README), "exec"), scope)   # declaring parameters
+    ocp = scope["ocp"]
+    model = ocp.IntegratedActionModel(scope["dyn"], scope["running"], dt=0.1, integrator="euler")
+    names = [q.name for q in model.parameters]
+    assert "damping" in names
+    p = model.stack_parameters({"damping": 0.3})
+    x, u = np.array([0.4, 2.0]), np.array([1.0])
+    np.testing.assert_allclose(model.calc(x, u, p=p)[0], x + 0.1 * np.array([2.0, 1.0 - 0.3 * 2.0 - 9.81 * np.sin(0.4)]),
+                               rtol=0, atol=1e-14)
+    assert [q.name for q in ocp.IntegratedActionModel(scope["dyn"], scope["terminal"], dt=0.0).parameters] == \
+        ["x.xref", "w_final"]

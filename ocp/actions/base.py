@@ -164,6 +164,18 @@ class ActionModelAbstract(ABC):
         u = np.zeros(self.nu) if u is None else as_vector(u, "u", size=self.nu, finite=False)
         return x, u
 
+    def stack_parameters(self, values: Mapping[str, Any] | None = None) -> np.ndarray:
+        """The vector ``p`` of this model with the given parameters (name → value) and the others at
+        their defaults, e.g. ``model.calc(x, u, p=model.stack_parameters({"damping": 0.3}))``."""
+        values = dict(values or {})
+        known = {q.name for q in self.parameters}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"values: model {self.name!r} has no parameter(s) {unknown} (its parameters: {sorted(known)})")
+        parts = [q.flat(q.check_value(values[q.name], f"value of parameter {q.name!r}") if q.name in values else q.value)
+                 for q in self.parameters]
+        return np.concatenate(parts) if parts else np.zeros(0)
+
     def _check_p(self, p: np.ndarray | None) -> np.ndarray:
         """The node parameter vector: ``p_default`` when None, else checked against ``np``."""
         return self.p_default if p is None else as_vector(p, "p", size=self.nparam)

@@ -8,7 +8,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from .._validation import integer, real
+from .._validation import dense_dm, integer, real
 from ..actions.numeric import numeric_errors
 from ..codegen import compiled
 from ..problem import ShootingProblem
@@ -112,13 +112,21 @@ class SolverDDP:
     # ---- setup ----------------------------------------------------------------------------------
     def _set_candidate_arrays(self, xs, us) -> None:
         p = self.problem
+        if isinstance(xs, ca.DM) and isinstance(us, ca.DM):   # stacked (nx, T+1), (nu, T): e.g. an MPC's shifted solution
+            if xs.shape != (p.nx, p.T + 1) or us.shape != (p.nu, p.T):
+                raise ValueError(f"xs_init, us_init: expected DMs of shapes {(p.nx, p.T + 1)} and {(p.nu, p.T)}, "
+                                 f"got {xs.shape} and {us.shape}")
+            if not (xs.is_regular() and us.is_regular()):
+                raise ValueError("xs_init, us_init: expected finite values, got NaN or inf entries")
+            self._xs, self._us = xs, us
+            return
         X = np.tile(p.state.zero(), (p.T + 1, 1)) if xs is None or len(xs) == 0 else xs
         U = np.zeros((p.T, p.nu)) if us is None or len(us) == 0 else us
         X, U = p.stack(X, U)
         for name, arr in (("xs_init", X), ("us_init", U)):
             if not np.all(np.isfinite(arr)):
                 raise ValueError(f"{name}: expected finite values, got NaN or inf entries")
-        self._xs, self._us = ca.DM(X), ca.DM(U)
+        self._xs, self._us = dense_dm(X), dense_dm(U)
 
     # ---- phases (public like Crocoddyl's calcDiff / backwardPass / forwardPass) -----------------
     def calc_diff(self) -> bool:
@@ -126,7 +134,7 @@ class SolverDDP:
         sets ``cost`` and ``ffeas``. Returns False if anything is not finite."""
         p = self.problem
         with numeric_errors(p, self._xs):
-            out = self._f_diff.call({"xs": self._xs, "us": self._us, "x0": p.x0, "ps": p._ps})
+            out = self._f_diff.call({"xs": self._xs, "us": self._us, "x0": p.x0_dm, "ps": p.ps_dm})
         self.cost, self.ffeas = float(out["cost"]), float(out["ffeas"])
         self._fs = out["fs"]
         self._deriv = {k: out[k] for k in DERIVATIVE_OUTPUTS}
@@ -148,7 +156,7 @@ class SolverDDP:
         b, p = self._back, self.problem
         with numeric_errors(p):
             out = self._f_fwd.call({"xs": self._xs, "us": self._us, "K": b["K"], "k": b["k"], "fs": self._fs, "Vxx": b["Vxx"],
-                                    "x0": p.x0, "alpha": alpha, "c": c, "infeas": infeas, "ps": p._ps})
+                                    "x0": p.x0_dm, "alpha": alpha, "c": c, "infeas": infeas, "ps": p.ps_dm})
         self._xs_try, self._us_try = out["xs_try"], out["us_try"]
         self.cost_try, self._dv = float(out["cost"]), float(out["dv"])
         return bool(float(out["finite"]))
@@ -187,7 +195,8 @@ class SolverDDP:
         is_feasible: bool = False,
         init_reg: float | None = None,
     ) -> SolveResult:
-        """Solve from the warm start ``(xs_init, us_init)`` (defaults: ``state.zero()`` and zeros).
+        """Solve from the warm start ``(xs_init, us_init)`` (defaults: ``state.zero()`` and zeros):
+        sequences or arrays of shapes (T+1, nx) and (T, nu), or DMs already stacked (nx, T+1), (nu, T).
 
         ``is_feasible=True`` declares that ``xs_init`` is the rollout of ``us_init`` from x0.
         ``init_reg`` is the initial regularisation (``None`` or NaN: ``reg_min``, as Crocoddyl).

@@ -1,0 +1,171 @@
+"""Closed-loop MPC on the Panda, crocas vs Crocoddyl, side by side in one run.
+
+The scenario of ``examples/mpc_reaching.py``: the end effector tracks a target moving on a circle and a
+push hits the arm at t = 2.5 s; the plant is numeric Pinocchio (RK4 at 1 ms), the controller re-solves
+a 50-node reaching OCP (dt = 10 ms) every 10 ms with the same FDDP iteration budget per step, warm-started
+from the previous solution shifted by one node. crocas updates the target of every node through
+``problem.set_parameter`` (via ``ocp.MPC``); Crocoddyl through its own API (one running model per node,
+``costs.costs["reach"].cost.residual.reference = ...``), in the same loop.
+
+Reported per controller: the time of a whole control step (references + warm start + solve: measured
+state in, control out) and of the solve alone — median and p99 over the steps, medians over the
+repeats — their ratio crocas / Crocoddyl, and the closed-loop tracking error of both (and how far
+apart the two closed loops end up).
+
+Run:  python benchmarks/mpc_vs_crocoddyl.py [--steps 1000] [--maxiter 1] [--repeats 3] [--out benchmarks/results]
+Writes mpc_vs_crocoddyl.json and mpc_vs_crocoddyl.png and prints a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import crocoddyl
+import numpy as np
+
+from crocas import models, ocp
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(ROOT / "examples"))
+from arm_oracle import CrocoddylMPC  # noqa: E402
+from mpc_reaching import FRAME, Plant, Scenario, mpc_problem, panda  # noqa: E402
+
+
+class CrocasController:
+    def __init__(self, robot, scenario: Scenario, maxiter: int):
+        self.scenario = scenario
+        problem = mpc_problem(robot, scenario)
+        xs0, us0 = models.gravity_compensation(problem)
+        self.mpc = ocp.MPC(problem, ocp.SolverFDDP, maxiter=maxiter, xs_init=xs0, us_init=us0, codegen=True)
+        self.x0 = problem.x0.copy()
+
+    def __call__(self, x: np.ndarray, t: float) -> np.ndarray:
+        return self.mpc.step(x, {"reach.target": self.scenario.targets_ahead(t)})
+
+    @property
+    def solve_times(self) -> list[float]:
+        return self.mpc.solve_times
+
+    @property
+    def iterations(self) -> list[int]:
+        return [r.iterations for r in self.mpc.results]
+
+
+def closed_loop(controller, plant: Plant, robot, x0: np.ndarray, steps: int, scenario: Scenario) -> dict:
+    ee = robot.frame_placement(FRAME)
+    x, step_times, errors, ees = x0.copy(), [], [], []
+    for i in range(steps):
+        t = i * scenario.dt
+        t0 = time.perf_counter()
+        u = controller(x, t)
+        step_times.append(time.perf_counter() - t0)
+        x = plant.advance(x, u, t)
+        p = np.asarray(ee(x[: robot.nq])[0]).ravel()
+        ees.append(p)
+        errors.append(float(np.linalg.norm(p - scenario.target(t + scenario.dt))))
+    return {"step_time": np.array(step_times), "solve_time": np.array(controller.solve_times), "error": np.array(errors),
+            "ee": np.array(ees), "iterations": np.array(controller.iterations)}
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--steps", type=int, default=1000)
+    parser.add_argument("--maxiter", type=int, default=1, help="FDDP iterations per control step (both)")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
+    args = parser.parse_args(argv)
+    if args.steps < 10 or args.repeats < 1 or args.maxiter < 1:
+        parser.error("--steps >= 10, --repeats >= 1 and --maxiter >= 1 expected")
+    scenario, robot = Scenario(), panda()
+    plant = Plant(robot, scenario)
+    runs: dict[str, list[dict]] = {"crocas": [], "crocoddyl": []}
+    for rep in range(args.repeats):
+        for name in (("crocas", "crocoddyl") if rep % 2 == 0 else ("crocoddyl", "crocas")):   # alternate the order
+            ours = CrocasController(robot, scenario, args.maxiter)
+            if name == "crocas":
+                ctrl = ours
+            else:
+                xs0, us0 = models.gravity_compensation(ours.mpc.problem)
+                ctrl = CrocoddylMPC(models.load("panda", locked=list(models.PANDA_LOCKED)), FRAME, scenario, args.maxiter,
+                                    ours.x0, xs0, us0, np.asarray(robot.model.armature))
+            runs[name].append(closed_loop(ctrl, plant, robot, ours.x0, args.steps, scenario))
+            r = runs[name][-1]
+            print(f"repeat {rep + 1}/{args.repeats} {name:9s}: step median {1e3 * np.median(r['step_time']):.3f} ms, "
+                  f"tracking error median {1e3 * np.median(r['error']):.2f} mm", flush=True)
+
+    def stat(name: str, key: str, q: float) -> float:
+        return float(np.median([np.percentile(r[key], q) for r in runs[name]]))
+
+    settle = min(int(1.0 / scenario.dt), args.steps // 2)   # the initial transient is left out of the error stats
+    summary = {}
+    for name in runs:
+        last = runs[name][-1]
+        summary[name] = {
+            "step_ms_median": 1e3 * stat(name, "step_time", 50), "step_ms_p99": 1e3 * stat(name, "step_time", 99),
+            "solve_ms_median": 1e3 * stat(name, "solve_time", 50), "solve_ms_p99": 1e3 * stat(name, "solve_time", 99),
+            "error_mm_median_after_1s": 1e3 * float(np.median(last["error"][settle:])),
+            "error_mm_max_after_1s": 1e3 * float(np.max(last["error"][settle:])),
+            "error_mm_rms": 1e3 * float(np.sqrt(np.mean(last["error"] ** 2))),
+            "iterations_per_step": float(np.mean(last["iterations"])),
+        }
+    a, b = summary["crocas"], summary["crocoddyl"]
+    ratios = {k: a[k] / b[k] for k in ("step_ms_median", "step_ms_p99", "solve_ms_median", "solve_ms_p99")}
+    gap = float(np.max(np.linalg.norm(runs["crocas"][-1]["ee"] - runs["crocoddyl"][-1]["ee"], axis=1)))
+    print()
+    print(f"Panda MPC, {args.steps} steps of {scenario.dt * 1e3:.0f} ms, T = {scenario.horizon}, FDDP x{args.maxiter} per step, "
+          f"{args.repeats} repeats (medians)")
+    print(f"{'':24s}{'crocas':>12s}{'Crocoddyl':>12s}{'ratio':>9s}")
+    for k, label in (("step_ms_median", "step time median [ms]"), ("step_ms_p99", "step time p99 [ms]"),
+                     ("solve_ms_median", "solve time median [ms]"), ("solve_ms_p99", "solve time p99 [ms]")):
+        print(f"{label:24s}{a[k]:12.3f}{b[k]:12.3f}{ratios[k]:9.2f}")
+    for k, label in (("error_mm_median_after_1s", "error median >1 s [mm]"), ("error_mm_max_after_1s", "error max >1 s [mm]"),
+                     ("error_mm_rms", "error rms [mm]")):
+        print(f"{label:24s}{a[k]:12.3f}{b[k]:12.3f}")
+    print(f"largest distance between the two closed-loop end-effector paths: {1e3 * gap:.2e} mm")
+
+    result = {
+        "benchmark": "mpc_vs_crocoddyl", "steps": args.steps, "maxiter": args.maxiter, "repeats": args.repeats,
+        "horizon": scenario.horizon, "dt": scenario.dt, "summary": summary, "ratio_crocas_over_crocoddyl": ratios,
+        "closed_loop_gap_mm": 1e3 * gap, "machine": platform.platform(), "python": platform.python_version(),
+        "crocoddyl": crocoddyl.__version__,
+    }
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "mpc_vs_crocoddyl.json").write_text(json.dumps(result, indent=2))
+    plot(args.out / "mpc_vs_crocoddyl.png", runs, scenario, args)
+    print(f"wrote {args.out / 'mpc_vs_crocoddyl.json'} and .png")
+    return result
+
+
+def plot(path: Path, runs: dict, scenario: Scenario, args) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+    t = scenario.dt * np.arange(1, args.steps + 1)
+    for name, style in (("crocas", "-"), ("crocoddyl", "--")):
+        r = runs[name][-1]
+        ax[0].plot(t, 1e3 * r["error"], style, label=name)
+        ax[1].plot(t, 1e3 * r["step_time"], style, label=name, alpha=0.8)
+    ax[0].set_ylabel("tracking error [mm]")
+    ax[0].set_yscale("log")
+    ax[1].set_ylabel("control step time [ms]")
+    ax[1].set_xlabel("time [s]")
+    for a in ax:
+        a.axvspan(scenario.push_time, scenario.push_time + scenario.push_duration, color="tab:red", alpha=0.3)
+        a.legend()
+    fig.suptitle(f"Panda MPC (T = {scenario.horizon}, FDDP x{args.maxiter}/step): crocas vs Crocoddyl")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()

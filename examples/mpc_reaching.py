@@ -1,0 +1,186 @@
+"""Model predictive control: the Panda's end effector tracks a target moving on a circle and rejects a
+push, with FDDP re-solving a 50-node reaching OCP at every 10 ms control step.
+
+The OCP is built once (``models.reaching_problem``); at every step ``ocp.MPC`` sets the measured
+state as x0 and the target of each node ahead (``reach.target``, one value per node: where the
+target will be at that node's time), warm-starts from the previous solution shifted by one node and
+runs a fixed number of FDDP iterations. Nothing is rebuilt or recompiled between steps.
+
+The plant is simulated independently of the OCP's model: numeric Pinocchio (``pin.aba``, the same
+armature), RK4 at 1 ms, the control held for the 10 ms of a step. At t = 2.5 s a push — an external
+joint-torque impulse — hits the shoulder and elbow.
+
+Run:  python examples/mpc_reaching.py [--duration 6] [--maxiter 1] [--no-viewer] [--no-plot]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from crocas import models, ocp
+
+FRAME = "panda_hand_tcp"
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """The tracking task shared by this example and ``benchmarks/mpc_vs_crocoddyl.py``."""
+
+    horizon: int = 50                     # OCP nodes
+    dt: float = 0.01                      # OCP node = control period [s]
+    plant_dt: float = 1e-3                # plant RK4 step [s]
+    centre: tuple = (0.45, 0.0, 0.45)     # circle centre [m]
+    radius: float = 0.12                  # [m], in the y-z plane
+    period: float = 4.0                   # [s] per turn
+    push_time: float = 2.5                # [s]
+    push_duration: float = 0.05           # [s]
+    push_torque: tuple = (0.0, 30.0, 0.0, 20.0, 0.0, 0.0, 0.0)   # [N m] during the push
+    weights: tuple = (("reach", 100.0), ("t_reach", 1000.0))
+
+    def target(self, t: np.ndarray | float) -> np.ndarray:
+        """Target position(s) at time(s) ``t``: shape (3,) or (len(t), 3)."""
+        t = np.asarray(t, dtype=float)
+        phase = 2 * np.pi * t / self.period
+        c = np.asarray(self.centre)
+        pts = c + self.radius * np.stack([np.zeros_like(phase), np.cos(phase), np.sin(phase)], axis=-1)
+        return pts
+
+    def targets_ahead(self, t: float) -> np.ndarray:
+        """The target of every node of the OCP solved at time ``t`` (horizon + 1, 3)."""
+        return self.target(t + self.dt * np.arange(self.horizon + 1))
+
+    def external_torque(self, t: float) -> np.ndarray:
+        return np.asarray(self.push_torque) if self.push_time <= t < self.push_time + self.push_duration else np.zeros(7)
+
+
+def panda() -> models.Robot:
+    return models.load("panda", locked=list(models.PANDA_LOCKED)).with_armature(models.PANDA_ARMATURE)
+
+
+class Plant:
+    """The simulated arm: ``q̈ = ABA(q, v, τ + τ_ext)`` by numeric Pinocchio, RK4 at ``plant_dt``."""
+
+    def __init__(self, robot: models.Robot, scenario: Scenario):
+        self.model, self.data = robot.model, robot.model.createData()
+        self.nq, self.scenario = robot.nq, scenario
+
+    def _f(self, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        q, v = x[: self.nq], x[self.nq :]
+        return np.concatenate([v, pin.aba(self.model, self.data, q, v, tau)])
+
+    def advance(self, x: np.ndarray, u: np.ndarray, t: float) -> np.ndarray:
+        """The state one control period after ``x`` under the held control ``u``."""
+        s, h = self.scenario, self.scenario.plant_dt
+        for i in range(int(round(s.dt / h))):
+            tau = u + s.external_torque(t + i * h)
+            k1 = self._f(x, tau)
+            k2 = self._f(x + 0.5 * h * k1, tau)
+            k3 = self._f(x + 0.5 * h * k2, tau)
+            k4 = self._f(x + h * k3, tau)
+            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return x
+
+
+def mpc_problem(robot: models.Robot, scenario: Scenario) -> ocp.ShootingProblem:
+    """The reaching OCP re-solved at every step (armature already in ``robot``)."""
+    return models.reaching_problem(robot, FRAME, scenario.target(0.0), T=scenario.horizon, dt=scenario.dt,
+                                   weights=dict(scenario.weights))
+
+
+def run(steps: int, maxiter: int = 1, scenario: Scenario = Scenario(), codegen: bool = True, progress: bool = True) -> dict:
+    """Closed-loop MPC for ``steps`` control steps; states, controls, targets, tracking errors, solve times."""
+    from tqdm import tqdm
+
+    robot = panda()
+    problem = mpc_problem(robot, scenario)
+    xs0, us0 = models.gravity_compensation(problem)
+    mpc = ocp.MPC(problem, ocp.SolverFDDP, maxiter=maxiter, xs_init=xs0, us_init=us0, codegen=codegen)
+    plant = Plant(robot, scenario)
+    ee = robot.frame_placement(FRAME)
+    x = problem.x0.copy()
+    X, U, P, E, tgt = [x], [], [], [], []
+    for i in tqdm(range(steps), desc="mpc", unit="step", disable=not progress):
+        t = i * scenario.dt
+        u = mpc.step(x, {"reach.target": scenario.targets_ahead(t)})
+        x = plant.advance(x, u, t)
+        p = np.asarray(ee(x[: robot.nq])[0]).ravel()
+        X.append(x), U.append(u), P.append(p), tgt.append(scenario.target(t + scenario.dt))
+        E.append(float(np.linalg.norm(p - tgt[-1])))
+    statuses = [r.status.name for r in mpc.results]
+    return {"xs": np.array(X), "us": np.array(U), "ee": np.array(P), "targets": np.array(tgt), "error": np.array(E),
+            "solve_time": np.array(mpc.solve_times), "iterations": np.array([r.iterations for r in mpc.results]),
+            "statuses": statuses, "robot": robot}
+
+
+def plot(out: Path, res: dict, scenario: Scenario) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = scenario.dt * np.arange(1, len(res["error"]) + 1)
+    fig, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    ax[0].plot(t, 1e3 * res["error"])
+    ax[0].axvspan(scenario.push_time, scenario.push_time + scenario.push_duration, color="tab:red", alpha=0.3, label="push")
+    ax[0].set_ylabel("tracking error [mm]")
+    ax[0].legend()
+    for k, name in enumerate("xyz"):
+        ax[1].plot(t, res["ee"][:, k], label=f"ee {name}")
+        ax[1].plot(t, res["targets"][:, k], "--", color=f"C{k}", alpha=0.6)
+    ax[1].set_ylabel("position [m] (dashed: target)")
+    ax[1].legend(ncol=3)
+    ax[2].plot(t, 1e3 * res["solve_time"])
+    ax[2].set_ylabel("solve time [ms]")
+    ax[2].set_xlabel("time [s]")
+    fig.suptitle(f"Panda MPC: FDDP, T = {scenario.horizon}, dt = {scenario.dt} s")
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--duration", type=float, default=6.0, help="simulated time [s]")
+    parser.add_argument("--maxiter", type=int, default=1, help="FDDP iterations per control step")
+    parser.add_argument("--out", type=Path, default=Path("out/mpc"), help="folder for the plot")
+    parser.add_argument("--no-plot", action="store_true")
+    parser.add_argument("--no-viewer", action="store_true", help="do not start meshcat (headless runs)")
+    parser.add_argument("--loops", type=int, default=2, help="how many times the viewer replays the motion")
+    args = parser.parse_args(argv)
+    scenario = Scenario()
+    steps = int(round(args.duration / scenario.dt))
+    res = run(steps, args.maxiter, scenario)
+    err = res["error"]
+    settled = err[int(1.0 / scenario.dt):]   # after the first second (the initial transient)
+    after_push = err[int((scenario.push_time + 0.5) / scenario.dt):]
+    st = 1e3 * res["solve_time"]
+    print(f"{steps} steps of {scenario.dt * 1e3:.0f} ms, FDDP x{args.maxiter} per step: tracking error after 1 s "
+          f"median {1e3 * np.median(settled):.1f} mm, max {1e3 * settled.max():.1f} mm (push at {scenario.push_time} s: "
+          f"peak {1e3 * err[int(scenario.push_time / scenario.dt):int((scenario.push_time + 0.5) / scenario.dt)].max():.1f} mm, "
+          f"back to {1e3 * np.median(after_push):.1f} mm); solve time median {np.median(st):.2f} ms, p99 {np.percentile(st, 99):.2f} ms")
+    failed = [s for s in res["statuses"] if s not in ("CONVERGED", "MAX_ITER")]
+    if failed:
+        print(f"warning: {len(failed)} steps ended {sorted(set(failed))}")
+    if not args.no_plot:
+        print(f"plot: {plot(args.out / 'panda_mpc.png', res, scenario)}")
+    if not args.no_viewer:
+        with models.Viewer(res["robot"]) as viewer:
+            print(f"meshcat: open {viewer.url} (served on 127.0.0.1 only)")
+            viewer.add_path("target_circle", scenario.target(np.linspace(0, scenario.period, 100)), color=0xE03020)
+            viewer.add_path("end_effector", res["ee"], color=0x2060D0)
+            viewer.add_marker("target", res["targets"][0])
+            for _ in range(args.loops):
+                viewer.play(res["xs"][1:], scenario.dt, markers={"target": res["targets"]})
+    return res
+
+
+if __name__ == "__main__":
+    sys.exit(0 if main() is not None else 1)

@@ -1,0 +1,82 @@
+"""Receding-horizon control (``ocp.MPC``): the closed-form receding-horizon LQR law, and the Panda's
+closed loop step for step against the same MPC written with Crocoddyl's API."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from crocas import models, ocp
+
+from arm_oracle import CrocoddylMPC
+from test_lqr import qp_solution
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "examples"))
+from mpc_reaching import FRAME, Plant, Scenario, mpc_problem, panda  # noqa: E402
+
+
+def lq_setup(T=15, seed=5):
+    d = models.random_lqr(4, 2, np.random.default_rng(seed))
+    return d, ocp.ShootingProblem(np.ones(4), [models.lqr(d)] * T, models.lqr(d, terminal=True))
+
+
+@pytest.mark.parametrize("solver", [ocp.SolverDDP, ocp.SolverFDDP])
+def test_receding_horizon_lqr_law(solver):
+    """On an LQR one iteration is exact: every MPC control is the first control of the T-step optimum
+    from the measured state (KKT solve), and ``feedback`` is the exact affine policy at other states."""
+    T = 15
+    d, problem = lq_setup(T)
+    mpc = ocp.MPC(problem, solver, maxiter=1)
+    rng = np.random.default_rng(0)
+    x = np.array([1.0, -0.5, 0.3, 2.0])
+    for _ in range(12):
+        u = mpc.step(x)
+        np.testing.assert_allclose(u, qp_solution(d, x, T)[1][0], rtol=0, atol=1e-9)
+        other = x + rng.normal(0, 0.3, 4)
+        np.testing.assert_allclose(mpc.feedback(other), qp_solution(d, other, T)[1][0], rtol=0, atol=1e-9)
+        x = d.A @ x + d.B @ u + d.f + rng.normal(0, 0.05, 4)   # the plant, with a disturbance
+    assert len(mpc.results) == 12 and len(mpc.solve_times) == 12
+
+
+def test_mpc_arguments_are_checked():
+    _, problem = lq_setup()
+    with pytest.raises(ValueError, match="solver: expected a DDP-family solver class or instance"):
+        ocp.MPC(problem, solver="fddp")
+    with pytest.raises(ValueError, match="maxiter: expected an integer >= 1, got 0"):
+        ocp.MPC(problem, maxiter=0)
+    other = lq_setup(seed=6)[1]
+    with pytest.raises(ValueError, match="solver: expected a solver built on this problem"):
+        ocp.MPC(problem, ocp.SolverFDDP(other))
+    mpc = ocp.MPC(problem)
+    with pytest.raises(RuntimeError, match="feedback: no step has been solved yet"):
+        mpc.feedback(np.zeros(4))
+    with pytest.raises(ValueError, match="x: expected a vector of size 4, got size 3"):
+        mpc.step(np.zeros(3))
+    with pytest.raises(ValueError, match="parameters: expected a mapping"):
+        mpc.step(np.zeros(4), [("reach.target", 1.0)])
+
+
+def test_panda_closed_loop_equals_crocoddyl_step_for_step():
+    """The Panda tracking a moving target (examples/mpc_reaching.py's scenario, horizon 20, two FDDP
+    iterations per step, push included) closed around the same simulated plant: crocas (references
+    through ``set_parameter``) and Crocoddyl (references through its residuals' ``reference``) give
+    the same controls at every step."""
+    scenario = Scenario(horizon=20, push_time=0.1)
+    robot = panda()
+    problem = mpc_problem(robot, scenario)
+    xs0, us0 = models.gravity_compensation(problem)
+    ours = ocp.MPC(problem, ocp.SolverFDDP, maxiter=2, xs_init=xs0, us_init=us0)
+    theirs = CrocoddylMPC(models.load("panda", locked=list(models.PANDA_LOCKED)), FRAME, scenario, 2, problem.x0, xs0, us0,
+                          np.asarray(robot.model.armature))
+    plant = Plant(robot, scenario)
+    x = problem.x0.copy()
+    for i in range(25):
+        t = i * scenario.dt
+        u = ours.step(x, {"reach.target": scenario.targets_ahead(t)})
+        u_ref = theirs(x, t)
+        np.testing.assert_allclose(u, u_ref, rtol=1e-9, atol=1e-9)
+        x = plant.advance(x, u, t)
+    assert [r.iterations for r in ours.results] == theirs.iterations
