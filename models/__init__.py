@@ -2,10 +2,13 @@
 
 Classical systems: unicycle, LQR, pendulum, cart-pole, n-link pendulum. Robots: :func:`load`
 (example-robot-data) and :func:`from_urdf` give a :class:`Robot` whose algorithms are CasADi
-Functions from the Pinocchio–CasADi bridge; :class:`StateMultibody`, :class:`FreeFwdDynamics`,
-frame residuals and :class:`ControlGravity` build OCPs on it.
+Functions from the Pinocchio–CasADi bridge; :class:`StateMultibody`, :class:`FreeFwdDynamics` (with an
+actuation model, :mod:`~crocas.models.actuation`), frame residuals and :class:`ControlGravity` build OCPs on it.
 """
 
+from .actuation import (
+    ActuationAbstract, ActuationExpression, ActuationFloatingBase, ActuationFull, ActuationJoints, ActuationThrusters, Thruster,
+)
 from .arm import PANDA_ARMATURE, PANDA_LOCKED, gravity_compensation, reaching_costs, reaching_problem
 from .cartpole import CartPoleDynamics, cartpole_problem
 from .dynamics import FreeFwdDynamics
@@ -19,7 +22,8 @@ from .state import StateMultibody
 from .unicycle import unicycle
 
 __all__ = [
-    "PANDA_ARMATURE", "PANDA_LOCKED", "CartPoleDynamics", "ControlGravity", "FramePlacement", "FrameRotation",
+    "ActuationAbstract", "ActuationExpression", "ActuationFloatingBase", "ActuationFull", "ActuationJoints", "ActuationThrusters",
+    "Thruster", "PANDA_ARMATURE", "PANDA_LOCKED", "CartPoleDynamics", "ControlGravity", "FramePlacement", "FrameRotation",
     "FrameTranslation", "FrameVelocity", "FreeFwdDynamics", "LQRData", "NLinkPendulumDynamics", "PendulumDynamics",
     "PendulumViewer", "Robot", "StateMultibody", "Viewer", "cartpole_problem", "from_urdf", "gravity_compensation", "load", "lqr", "lqr_data",
     "nlink_swingup_problem", "pendulum_problem", "random_lqr", "reaching_costs", "reaching_problem", "unicycle",

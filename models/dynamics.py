@@ -1,4 +1,4 @@
-"""Free forward dynamics of a multibody system, with full or floating-base actuation."""
+"""Free forward dynamics of a multibody system, driven through an actuation model."""
 
 from __future__ import annotations
 
@@ -8,44 +8,40 @@ import casadi as ca
 import numpy as np
 
 from .. import ocp
+from .actuation import ActuationAbstract, actuation_of
 from .robot import Robot, check_inertia
 from .state import StateMultibody
 
 
 class FreeFwdDynamics(ocp.Dynamics):
-    r"""``ẋ = (v, a)`` with ``a = ABA(q, v, τ)`` (``= (M + diag(armature))⁻¹ (τ − b(q, v))``).
+    r"""``ẋ = (v, a)`` with ``a = ABA(q, v, τ(x, u))`` (``= (M + diag(armature))⁻¹ (τ − b(q, v))``).
 
-    ``actuation``: ``"full"`` (``τ = u``, ``nu = nv``) or ``"floating_base"`` (``τ = (0₆, u)``,
-    ``nu = nv − 6``; the robot must have a free-flyer root). Crocoddyl's
-    ``DifferentialActionModelFreeFwdDynamics`` with ``ActuationModelFull`` /
-    ``ActuationModelFloatingBase``.
+    ``actuation``: an actuation model (:mod:`crocas.models.actuation`: ``ActuationFull``,
+    ``ActuationFloatingBase``, ``ActuationJoints``, ``ActuationThrusters``, ``ActuationExpression``)
+    or the names ``"full"`` / ``"floating_base"``; ``nu`` is its. Crocoddyl's
+    ``DifferentialActionModelFreeFwdDynamics`` with the corresponding ``ActuationModel*``.
     """
 
     def __init__(
         self,
         robot: Robot,
         armature: Sequence[float] | np.ndarray | None = None,
-        actuation: Literal["full", "floating_base"] = "full",
+        actuation: Literal["full", "floating_base"] | ActuationAbstract = "full",
     ):
         if not isinstance(robot, Robot):
             raise ValueError(f"robot: expected a crocas.models.Robot, got {type(robot).__name__}")
-        if actuation not in ("full", "floating_base"):
-            raise ValueError(f"actuation: expected 'full' or 'floating_base', got {actuation!r}")
-        if actuation == "floating_base" and not robot.has_free_flyer:
-            raise ValueError(f"actuation: 'floating_base' needs a free-flyer root, robot {robot.name!r} has none")
+        self.actuation = actuation_of(robot, actuation)
         self.robot = robot if armature is None else robot.with_armature(armature)
         check_inertia(self.robot.model, self.robot.name)   # ABA would return inf/NaN
         self.armature = np.asarray(self.robot.model.armature, dtype=float).copy()
-        self.actuation = actuation
         self.state = StateMultibody(self.robot)
-        nv = self.robot.nv
-        self.nu = nv if actuation == "full" else nv - 6
+        self.nu = self.actuation.nu
 
-    def tau(self, u: ca.SX) -> ca.SX:
-        """Joint torques of the control ``u``."""
-        return u if self.actuation == "full" else ca.vertcat(ca.SX.zeros(6), u)
+    def tau(self, x: ca.SX, u: ca.SX) -> ca.SX:
+        """Generalized torques of the control ``u`` at the state ``x``."""
+        return self.actuation.tau(x, u)
 
     def xdot(self, x: ca.SX, u: ca.SX) -> ca.SX:
         nq = self.robot.nq
         q, v = x[:nq], x[nq:]
-        return ca.vertcat(v, self.robot.aba(q, v, self.tau(u)))
+        return ca.vertcat(v, self.robot.aba(q, v, self.tau(x, u)))

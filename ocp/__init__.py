@@ -18,7 +18,7 @@ from .actions import (
 from .activations import ActivationAbstract, Quadratic, QuadraticBarrier, Smooth1Norm, WeightedQuadratic
 from .callbacks import CallbackLogger, CallbackVerbose
 from .constraints import ConstraintItem, Constraints
-from .costs import CostItem, Costs
+from .costs import CostItem, Costs, ScalarCost
 from .mpc import MPC
 from .parameters import Parameter
 from .problem import ShootingProblem
@@ -39,7 +39,7 @@ from .states import StateAbstract, StateVector
 __all__ = [
     "LQ", "ActionData", "ActionModel", "ActionModelAbstract", "ActivationAbstract", "CallbackLogger",
     "CallbackVerbose", "ConstraintItem", "Constraints", "ControlResidual", "CostItem", "Costs", "DifferentialActionModel", "Dynamics",
-    "ExpressionResidual", "IntegratedActionModel", "IpoptOptions", "MPC", "ModelEvaluationError", "NumericActionModel", "Parameter", "Quadratic", "QuadraticBarrier", "ResidualAbstract",
+    "ExpressionResidual", "IntegratedActionModel", "IpoptOptions", "MPC", "ModelEvaluationError", "NumericActionModel", "Parameter", "Quadratic", "QuadraticBarrier", "ResidualAbstract", "ScalarCost",
     "ShootingProblem", "Smooth1Norm", "SolveResult", "SolverBoxDDP", "SolverBoxFDDP", "SolverDDP", "SolverFDDP", "SolverIpopt", "SolverOptions",
     "SolverStatus", "StateAbstract", "StateResidual", "StateVector", "SymbolicActionModel", "WeightedQuadratic",
 ]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -132,3 +133,28 @@ def test_assigning_x0_is_seen_by_ddp_solvers_and_by_ipopt():
     assert reused_ipopt.converged and reused_ipopt.iterations == fresh_ipopt.iterations
     np.testing.assert_allclose(reused_ipopt.xs, fresh_ipopt.xs, rtol=0, atol=1e-9)
     np.testing.assert_allclose(reused_ipopt.xs, fresh.xs, rtol=0, atol=1e-5)
+
+
+def test_scalar_cost_has_its_exact_hessian_and_given_blocks_replace_it():
+    """``ScalarCost``: Lx and Lxx against closed-form derivatives of ℓ = (1 − cos θ) + ½ θ̇² u² (the
+    Gauss-Newton Hessian of a residual form would differ); Hessian blocks given explicitly replace them."""
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
+    cost = (1 - ca.cos(x[0])) + 0.5 * x[1] ** 2 * u[0] ** 2
+    model = ocp.ActionModel(x, u, next_state=x, costs=ocp.Costs().add("c", ocp.ScalarCost(x, u, cost), 2.0))
+    th, w, uu = 0.7, -0.4, 1.5
+    d = model.calc_diff([th, w], [uu])
+    np.testing.assert_allclose(d.Lx, 2.0 * np.array([np.sin(th), w * uu**2]), rtol=1e-14)
+    np.testing.assert_allclose(d.Lxx, 2.0 * np.array([[np.cos(th), 0.0], [0.0, uu**2]]), rtol=1e-14)
+    np.testing.assert_allclose(d.Lxu, 2.0 * np.array([[0.0], [2 * w * uu]]), rtol=1e-14)
+    np.testing.assert_allclose(d.Luu, 2.0 * np.array([[w**2]]), rtol=1e-14)
+    given = ocp.ScalarCost(x, u, cost, Lxx=ca.diag(ca.vertcat(1.0, u[0] ** 2)), Luu=ca.DM([[0.0]]))
+    d2 = ocp.ActionModel(x, u, next_state=x, costs=ocp.Costs().add("c", given)).calc_diff([th, w], [uu])
+    np.testing.assert_allclose(d2.Lxx, np.diag([1.0, uu**2]), rtol=1e-14)
+    np.testing.assert_allclose(d2.Luu, [[0.0]], atol=0)
+    np.testing.assert_allclose(d2.Lxu, [[0.0], [2 * w * uu]], rtol=1e-14)   # not given: exact
+    with pytest.raises(ValueError, match="activation of cost 'c': expected None for a ScalarCost"):
+        ocp.Costs().add("c", ocp.ScalarCost(x, u, cost), 1.0, ocp.Quadratic())
+    with pytest.raises(ValueError, match=r"cost: expected a scalar expression, got shape \(2, 1\)"):
+        ocp.ScalarCost(x, u, x)
+    with pytest.raises(ValueError, match=r"Lxx of cost 'bad': expected shape \(2, 2\), got \(1, 1\)"):
+        ocp.ActionModel(x, u, next_state=x, costs=ocp.Costs().add("c", ocp.ScalarCost(x, u, cost, Lxx=ca.DM(1.0), name="bad")))

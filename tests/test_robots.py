@@ -228,3 +228,35 @@ def test_urdf_robot_with_floating_base(tmp_path):
     q = pin.randomConfiguration(r.model, -np.ones(8), np.ones(8))
     v, tau = np.ones(7), np.linspace(-1, 1, 7)
     np.testing.assert_allclose(arr(r.aba(q, v, tau)).ravel(), pin.aba(r.model, r.model.createData(), q, v, tau), atol=1e-10)
+
+
+def test_actuation_models_give_the_torques_they_declare():
+    """Full, joint selection and expression actuation: τ(x, u) against the matrices they stand for,
+    and the dynamics they drive against numeric Pinocchio's ABA with that τ."""
+    robot = models.load("double_pendulum")
+    x, u1, u2 = ca.SX.sym("x", 4), ca.SX.sym("u", 1), ca.SX.sym("u", 2)
+    sel = models.ActuationJoints(robot, ["joint2"])
+    np.testing.assert_array_equal(sel.selection, [[0.0], [1.0]])
+    expr = models.ActuationExpression(robot, x, u2, ca.vertcat(2.0 * u2[0], u2[1] - 0.5 * x[3]))
+    xv, uv = np.array([0.3, -0.2, 0.5, 1.0]), np.array([0.7, -1.2])
+    for act, u, tau in ((models.ActuationFull(robot), uv, uv), (sel, uv[:1], np.array([0.0, uv[0]])),
+                        (expr, uv, np.array([1.4, -1.2 - 0.5]))):
+        dyn = models.FreeFwdDynamics(robot, actuation=act)
+        assert dyn.nu == u.size
+        xs, us = ca.SX.sym("xs", 4), ca.SX.sym("us", dyn.nu)
+        xdot = np.asarray(ca.Function("f", [xs, us], [dyn.xdot(xs, us)])(xv, u)).ravel()
+        a = pin.aba(robot.model, robot.model.createData(), xv[:2], xv[2:], tau)
+        np.testing.assert_allclose(xdot, np.concatenate([xv[2:], a]), rtol=1e-13, atol=1e-12)
+    with pytest.raises(ValueError, match=r"joints: robot 'double_pendulum' has no joint 'joint3'"):
+        models.ActuationJoints(robot, ["joint3"])
+    with pytest.raises(ValueError, match="joints: expected each joint once"):
+        models.ActuationJoints(robot, ["joint1", "joint1"])
+    with pytest.raises(ValueError, match=r"tau: expected size nv = 2, got size 1"):
+        models.ActuationExpression(robot, x, u1, u1)
+    with pytest.raises(ValueError, match=r"actuation: expected 'full', 'floating_base' or a models.Actuation\* object"):
+        models.FreeFwdDynamics(robot, actuation="thrusters")
+    hector = models.load("hector")
+    with pytest.raises(ValueError, match="has no joint besides its free flyer.*ActuationThrusters"):
+        models.FreeFwdDynamics(hector, actuation="floating_base")
+    with pytest.raises(ValueError, match=r"actuation: declared for a robot with \(nq, nv\) = \(2, 2\)"):
+        models.FreeFwdDynamics(hector, actuation=sel)

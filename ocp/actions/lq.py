@@ -18,7 +18,7 @@ from typing import NamedTuple
 import casadi as ca
 
 from ..activations import ActivationAbstract
-from ..costs import Costs
+from ..costs import Costs, ScalarCost
 from ..parameters import Parameter
 from ..states import StateAbstract
 
@@ -128,11 +128,22 @@ def exact_lq(state: StateAbstract, x: ca.SX, u: ca.SX, cost: ca.SX) -> LQ:
     return LQ(cost, g[:n], g[n:], H[:n, :n], H[:n, n:], H[n:, n:])
 
 
+def scalar_cost_lq(state: StateAbstract, x: ca.SX, u: ca.SX, term: ScalarCost) -> LQ:
+    """LQ of a :class:`~crocas.ocp.ScalarCost`: exact, with the Hessian blocks it gives replaced."""
+    term.check_hessian_shapes(state.ndx, u.size1())
+    cost, blocks = term.expressions(x, u)
+    lq = exact_lq(state, x, u, cost)
+    return lq._replace(**blocks)
+
+
 def costs_lq(costs: Costs, state: StateAbstract, x: ca.SX, u: ca.SX) -> LQ:
-    """Sum of the Gauss-Newton LQs of the active items of ``costs``."""
+    """Sum of the LQs of the active items of ``costs``: Gauss-Newton for residual terms, exact (or
+    as given) for :class:`~crocas.ocp.ScalarCost` terms."""
     total = LQ.zero(state.ndx, u.size1())
     for item in costs.active_items:
-        r = item.residual.expr(x, u)
         w = item.weight.sym if isinstance(item.weight, Parameter) else item.weight
-        total = total + residual_lq(state, x, u, r, item.activation, w)
+        if isinstance(item.residual, ScalarCost):
+            total = total + scalar_cost_lq(state, x, u, item.residual).scale(w)
+        else:
+            total = total + residual_lq(state, x, u, item.residual.expr(x, u), item.activation, w)
     return total

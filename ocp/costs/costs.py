@@ -9,16 +9,18 @@ from .._validation import positive
 from ..activations import ActivationAbstract, Quadratic
 from ..parameters import Parameter, name_auto
 from ..residuals import ResidualAbstract
+from .scalar import ScalarCost
 
 
 @dataclass(frozen=True)
 class CostItem:
     """One term ``weight · activation(residual(x, u))`` of a :class:`Costs` sum (``weight``: a number
-    or a scalar :class:`~crocas.ocp.Parameter`)."""
+    or a scalar :class:`~crocas.ocp.Parameter`), or ``weight · ℓ(x, u)`` for a :class:`ScalarCost`
+    (``activation`` is then None)."""
 
     name: str
-    residual: ResidualAbstract
-    activation: ActivationAbstract
+    residual: ResidualAbstract | ScalarCost
+    activation: ActivationAbstract | None
     weight: float | Parameter
     active: bool = True
 
@@ -43,14 +45,15 @@ class Costs:
     def add(
         self,
         name: str,
-        residual: ResidualAbstract,
+        residual: ResidualAbstract | ScalarCost,
         weight: float = 1.0,
         activation: ActivationAbstract | None = None,
         active: bool = True,
     ) -> "Costs":
         """Add ``weight · activation(residual)`` under ``name`` (activation default: ½‖r‖²).
 
-        ``weight`` may be a scalar :class:`~crocas.ocp.Parameter` (changeable at run time). The
+        ``residual`` may also be a :class:`ScalarCost` (a scalar expression with its exact Hessian; no
+        activation). ``weight`` may be a scalar :class:`~crocas.ocp.Parameter` (changeable at run time). The
         residual's own parameters that were not named by the user (its targets) are named
         ``"<name>.<role>"`` here, e.g. ``"reach.target"``, unless an earlier item named them.
         """
@@ -58,12 +61,17 @@ class Costs:
             raise ValueError(f"name: expected a non-empty string, got {name!r}")
         if name in self._items:
             raise ValueError(f"name: a cost called {name!r} already exists")
-        if not isinstance(residual, ResidualAbstract):
-            raise ValueError(f"residual: expected a ResidualAbstract, got {type(residual).__name__}")
-        activation = Quadratic() if activation is None else activation
-        if not isinstance(activation, ActivationAbstract):
-            raise ValueError(f"activation: expected an ActivationAbstract, got {type(activation).__name__}")
-        activation.check_size(residual.nr, f"activation of cost {name!r}")
+        if isinstance(residual, ScalarCost):
+            if activation is not None:
+                raise ValueError(f"activation of cost {name!r}: expected None for a ScalarCost (it is its own value), "
+                                 f"got {type(activation).__name__}")
+        elif not isinstance(residual, ResidualAbstract):
+            raise ValueError(f"residual: expected a ResidualAbstract or an ocp.ScalarCost, got {type(residual).__name__}")
+        else:
+            activation = Quadratic() if activation is None else activation
+            if not isinstance(activation, ActivationAbstract):
+                raise ValueError(f"activation: expected an ActivationAbstract, got {type(activation).__name__}")
+            activation.check_size(residual.nr, f"activation of cost {name!r}")
         if isinstance(weight, Parameter):
             if weight.size != 1 or float(weight.value.reshape(-1)[0]) < 0:
                 raise ValueError(f"weight of cost {name!r}: expected a scalar Parameter with a value >= 0, got {weight!r}")
