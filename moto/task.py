@@ -107,6 +107,9 @@ class Task:
         evaluated with the problem's current parameter values (``problem.set_parameter``)."""
         if not isinstance(problem, ShootingProblem):
             raise ValueError(f"problem: expected an ocp.ShootingProblem, got {type(problem).__name__}")
+        if not problem.uniform_nu:
+            raise ValueError(f"problem: MOTO's linear-Gaussian policies need the same nu at every node, got nus from "
+                             f"{min(problem.nus)} to {problem.nu}")
         models = problem.running_models
         maps: dict = {}
 

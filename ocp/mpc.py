@@ -63,6 +63,9 @@ class MPC:
             self.solver = solver
         else:
             raise ValueError(f"solver: expected a DDP-family solver class or instance (SolverFDDP, SolverBoxFDDP, ...), got {solver!r}")
+        if not problem.uniform_nu:
+            raise ValueError(f"problem: the MPC shifts the solution by one node, which needs the same nu at every node; "
+                             f"got nus from {min(problem.nus)} to {problem.nu}")
         self.problem = problem
         self.maxiter = integer(maxiter, "maxiter", 1)
         self._xs = self._us = None   # the last solution (or the first warm start), stacked DMs

@@ -10,18 +10,64 @@ import numpy as np
 
 from ._validation import as_vector, dense_dm, integer
 from .actions import ActionModelAbstract, IntegratedActionModel, NumericActionModel, SymbolicActionModel
-from .actions.base import DIFF_OUTPUTS
+from .actions.base import CALC_OUTPUTS, DIFF_OUTPUTS, NODE_INPUTS, ActionData, write_outputs
 from .actions.numeric import numeric_errors
 from .parameters import Parameter
 
 
+class PaddedNode(ActionModelAbstract):
+    r"""A running model seen through the problem's stacked control layout of width ``nu_max``: its
+    Functions take ``u ∈ ℝⁿᵘ_ᵐᵃˣ`` and use the first ``model.nu`` entries. The padding is inert in
+    the solvers: ``Fu, Lu, Lxu`` get zero columns and ``Luu`` an identity block, so that the padded
+    entries of ``k, K`` are exactly zero and the others are those of the unpadded node (the Riccati
+    step's Cholesky factor is block diagonal). A problem whose running models all have the same nu
+    uses the models themselves."""
+
+    def __init__(self, model: ActionModelAbstract, nu_max: int):
+        self.model, self.state, self.nu, self.name = model, model.state, nu_max, f"{model.name}_pad{nu_max}"
+        self.parameters, self.p_default = model.parameters, model.p_default
+        pad = nu_max - model.nu
+        self.u_lb = np.concatenate([model.u_lb, np.full(pad, -np.inf)])
+        self.u_ub = np.concatenate([model.u_ub, np.full(pad, np.inf)])
+        self.has_control_limits, self.ng, self.g_lb, self.g_ub = model.has_control_limits, model.ng, model.g_lb, model.g_ub
+        self.is_numeric = isinstance(model, NumericActionModel)
+        S = ca.MX if self.is_numeric else ca.SX   # callbacks take MX only; SX inlines the model
+        x, u, p = S.sym("x", model.nx), S.sym("u", nu_max), S.sym("p", model.nparam)
+        ui = u[: model.nu]
+        c = model.calc_fn(x=x, u=ui, p=p)
+        d = model.diff_fn(x=x, u=ui, p=p)
+        ndx = model.ndx
+        d["Fu"] = ca.horzcat(d["Fu"], S.zeros(ndx, pad))
+        d["Lu"] = ca.vertcat(d["Lu"], S.zeros(pad, 1))
+        d["Lxu"] = ca.horzcat(d["Lxu"], S.zeros(ndx, pad))
+        d["Luu"] = ca.diagcat(d["Luu"], S.eye(pad))
+        names = list(NODE_INPUTS)
+        self.calc_fn = ca.Function(f"{self.name}_calc", [x, u, p], [c[k] for k in CALC_OUTPUTS], names, list(CALC_OUTPUTS))
+        self.diff_fn = ca.Function(f"{self.name}_diff", [x, u, p], [d[k] for k in DIFF_OUTPUTS], names, list(DIFF_OUTPUTS))
+        g = model.constraint_fn(x=x, u=ui, p=p)["g"]
+        self.constraint_fn = ca.Function(f"{self.name}_constraints", [x, u, p], [g], names, ["g"])
+
+    def calc(self, x, u=None, data: ActionData | None = None, p=None):
+        x, u = self._check_xu(x, u)
+        xnext, cost = self.calc_fn(x, u, self._check_p(p))
+        return np.asarray(xnext).reshape(-1), float(cost)
+
+    def calc_diff(self, x, u=None, data: ActionData | None = None, p=None) -> ActionData:
+        x, u = self._check_xu(x, u)
+        data = self.create_data() if data is None else data
+        return write_outputs(data, self.diff_fn(x, u, self._check_p(p)))
+
+
 @dataclass(frozen=True)
 class NodeGroup:
-    """Consecutive running nodes ``start <= t < stop`` that share one model."""
+    """Consecutive running nodes ``start <= t < stop`` that share one model; ``node`` is what the
+    batched Functions evaluate: the model itself, or a :class:`PaddedNode` of it when the problem's
+    running models have different control sizes."""
 
     model: SymbolicActionModel | NumericActionModel
     start: int
     stop: int
+    node: ActionModelAbstract
 
     @property
     def size(self) -> int:
@@ -45,6 +91,11 @@ class ShootingProblem:
     ``Fu`` (ndx, T·nu), ``Lx`` (ndx, T), ``Lu`` (nu, T), ``Lxx`` (ndx, T·ndx), ``Lxu`` (ndx, T·nu),
     ``Luu`` (nu, T·nu).
 
+    **Per-node control sizes.** Running models may have different ``nu`` (``nus``; e.g. nu = 0 at an
+    impulse node mid-horizon). The stacked layout is then ``nu = max(nus)`` wide and each node is
+    evaluated through a :class:`PaddedNode` (inert padding, see there); solvers return each node's
+    own controls (``SolveResult.us`` is then a list of vectors of sizes ``nus``).
+
     **Run-time parameters.** The problem holds one value of every :class:`~crocas.ocp.Parameter`
     of every node (initially the parameter's default), stacked node after node into ``ps``
     (node t's slice is its model's ``p``). :meth:`set_parameter` changes them — one value for all
@@ -65,14 +116,16 @@ class ShootingProblem:
                     f"{where}: expected a symbolic (CasADi) or numeric (callback) action model, got {type(m).__name__}"
                 )
         m0 = running_models[0]
-        self.nx, self.ndx, self.nu = m0.nx, m0.ndx, m0.nu
+        self.nx, self.ndx = m0.nx, m0.ndx
+        #: Control size of every running node, and the width of the stacked control layout (their maximum).
+        self.nus: tuple[int, ...] = tuple(m.nu for m in running_models)
+        self.nu = max(self.nus)
+        self.uniform_nu = len(set(self.nus)) == 1
         for t, m in enumerate(running_models):
             if (m.nx, m.ndx) != (self.nx, self.ndx):
                 raise ValueError(
                     f"running_models[{t}]: expected state sizes (nx, ndx) = {(self.nx, self.ndx)} like node 0, got {(m.nx, m.ndx)}"
                 )
-            if m.nu != self.nu:
-                raise ValueError(f"running_models[{t}]: expected nu = {self.nu} like node 0, got nu = {m.nu}")
             if isinstance(m, IntegratedActionModel) and m.dt == 0:
                 raise ValueError(
                     f"running_models[{t}]: expected an integrated model with dt > 0, got dt = 0 "
@@ -90,10 +143,14 @@ class ShootingProblem:
         self.T = len(running_models)
         self.state = m0.state
         self.groups: list[NodeGroup] = []
+        padded: dict[int, ActionModelAbstract] = {}
         start = 0
         for t in range(1, self.T + 1):
             if t == self.T or running_models[t] is not running_models[start]:
-                self.groups.append(NodeGroup(running_models[start], start, t))
+                m = running_models[start]
+                if id(m) not in padded:
+                    padded[id(m)] = m if m.nu == self.nu else PaddedNode(m, self.nu)
+                self.groups.append(NodeGroup(m, start, t, padded[id(m)]))
                 start = t
         #: Each distinct model of the problem once (running models in node order, then the terminal one).
         self.distinct_models: tuple[ActionModelAbstract, ...] = tuple({id(m): m for m in running_models + [terminal_model]}.values())
@@ -260,7 +317,7 @@ class ShootingProblem:
             xs, us, ps = self._symbols()
             xn, cs = [], []
             for g in self.groups:
-                fn = g.model.calc_fn if g.size == 1 else g.model.calc_fn.map(g.size)
+                fn = g.node.calc_fn if g.size == 1 else g.node.calc_fn.map(g.size)
                 out = fn(x=xs[:, g.start : g.stop], u=us[:, g.start : g.stop], p=self.group_parameters(ps, g))
                 xn.append(out["xnext"])
                 cs.append(out["cost"])
@@ -281,7 +338,7 @@ class ShootingProblem:
             xs, us, ps = self._symbols()
             parts: dict[str, list[ca.MX]] = {k: [] for k in DIFF_OUTPUTS}
             for g in self.groups:
-                fn = g.model.diff_fn if g.size == 1 else g.model.diff_fn.map(g.size)
+                fn = g.node.diff_fn if g.size == 1 else g.node.diff_fn.map(g.size)
                 out = fn(x=xs[:, g.start : g.stop], u=us[:, g.start : g.stop], p=self.group_parameters(ps, g))
                 for k in DIFF_OUTPUTS:
                     parts[k].append(out[k])
@@ -295,14 +352,35 @@ class ShootingProblem:
 
     # ---- NumPy protocol ---------------------------------------------------------------------------
     def stack(self, xs: Sequence[np.ndarray] | np.ndarray, us: Sequence[np.ndarray] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Check and stack trajectories into ``(nx, T+1)`` and ``(nu, T)`` arrays."""
+        """Check and stack trajectories into ``(nx, T+1)`` and ``(nu, T)`` arrays. With per-node
+        control sizes, ``us`` is a sequence of T vectors of sizes ``nus`` (or already padded to
+        ``nu``); the padding is zero."""
         X = np.asarray(xs, dtype=float)
-        U = np.asarray(us, dtype=float).reshape(self.T, self.nu) if self.nu == 0 else np.asarray(us, dtype=float)
         if X.shape != (self.T + 1, self.nx):
             raise ValueError(f"xs: expected {self.T + 1} states of size {self.nx}, got an array of shape {X.shape}")
-        if U.shape != (self.T, self.nu):
-            raise ValueError(f"us: expected {self.T} controls of size {self.nu}, got an array of shape {U.shape}")
-        return X.T.copy(), U.T.copy()
+        if self.uniform_nu:
+            U = np.asarray(us, dtype=float).reshape(self.T, self.nu) if self.nu == 0 else np.asarray(us, dtype=float)
+            if U.shape != (self.T, self.nu):
+                raise ValueError(f"us: expected {self.T} controls of size {self.nu}, got an array of shape {U.shape}")
+            return X.T.copy(), U.T.copy()
+        us = list(us)
+        if len(us) != self.T:
+            raise ValueError(f"us: expected {self.T} controls (sizes {list(self.nus)}), got {len(us)}")
+        U = np.zeros((self.nu, self.T))
+        for t, (u, n) in enumerate(zip(us, self.nus)):
+            u = np.asarray(u, dtype=float).reshape(-1)
+            if u.size not in (n, self.nu):
+                raise ValueError(f"us[{t}]: expected a control of size {n} (node {t}'s), got size {u.size}")
+            U[:n, t] = u[:n]
+        return X.T.copy(), U
+
+    def controls(self, U: np.ndarray) -> np.ndarray | list[np.ndarray]:
+        """Stacked controls ``(nu, T)`` back to the user's layout: a ``(T, nu)`` array when every node
+        has the same nu, else a list of T vectors of sizes ``nus``."""
+        U = np.asarray(U, dtype=float)
+        if self.uniform_nu:
+            return U.T.copy()
+        return [U[:n, t].copy() for t, n in enumerate(self.nus)]
 
     def calc(self, xs, us) -> float:
         """Total cost of the trajectory ``(xs, us)`` (the given ``xs``, not a rollout)."""
@@ -319,11 +397,13 @@ class ShootingProblem:
 
     def rollout(self, us: Sequence[np.ndarray] | np.ndarray) -> list[np.ndarray]:
         """States obtained by applying ``us`` from ``x0`` (a Python loop; for warm starts and checks)."""
-        U = np.asarray(us, dtype=float).reshape(self.T, self.nu)
+        _, U = self.stack(np.zeros((self.T + 1, self.nx)), us)
         xs = [self.x0.copy()]
         for t, m in enumerate(self.running_models):
-            xs.append(m.calc(xs[-1], U[t], p=self.node_parameters(t))[0] if m.nparam else m.calc(xs[-1], U[t])[0])
+            u = U[: m.nu, t]
+            xs.append(m.calc(xs[-1], u, p=self.node_parameters(t))[0] if m.nparam else m.calc(xs[-1], u)[0])
         return xs
 
     def __repr__(self) -> str:
-        return f"ShootingProblem(T={self.T}, nx={self.nx}, ndx={self.ndx}, nu={self.nu}, groups={len(self.groups)})"
+        nu = self.nu if self.uniform_nu else f"{min(self.nus)}..{self.nu}"
+        return f"ShootingProblem(T={self.T}, nx={self.nx}, ndx={self.ndx}, nu={nu}, groups={len(self.groups)})"

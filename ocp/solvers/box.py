@@ -40,9 +40,10 @@ class _BoxBackwardPass:
     def __init__(self, problem, *args, **kwargs):
         super().__init__(problem, *args, **kwargs)
         T, nu = problem.T, problem.nu
-        self._limited = [m.has_control_limits for m in problem.running_models]
-        self._u_lb = np.array([m.u_lb for m in problem.running_models]).reshape(T, nu)
-        self._u_ub = np.array([m.u_ub for m in problem.running_models]).reshape(T, nu)
+        nodes = [g.node for g in problem.groups for _ in range(g.size)]   # padded to the stacked width
+        self._limited = [m.has_control_limits for m in nodes]
+        self._u_lb = np.array([m.u_lb for m in nodes]).reshape(T, nu)
+        self._u_ub = np.array([m.u_ub for m in nodes]).reshape(T, nu)
         self._k_prev = np.zeros((T, nu))  # Crocoddyl keeps k between iterations and solves
 
     def backward_pass(self) -> bool:

@@ -84,7 +84,8 @@ class SolverDDP:
 
     @property
     def us(self) -> list[np.ndarray]:
-        return list(np.asarray(self._us).T.copy())
+        """Controls, T vectors (each node's own size)."""
+        return list(self.problem.controls(np.asarray(self._us)))
 
     @property
     def fs(self) -> list[np.ndarray]:
@@ -95,8 +96,14 @@ class SolverDDP:
         if key not in self._back:
             raise AttributeError(f"{key} is available after the first backward pass")
         M = np.asarray(self._back[key])
-        n = self.problem.T + 1 if key in ("Vx", "Vxx") else self.problem.T
+        p = self.problem
+        n = p.T + 1 if key in ("Vx", "Vxx") else p.T
         blocks = [M[:, i * width : (i + 1) * width].copy() for i in range(n)]
+        if not p.uniform_nu:   # the stacked layout is padded: each node's own controls
+            rows = key in ("K", "k", "Qu", "Quu")
+            cols = key in ("Qxu", "Quu")
+            blocks = [b[: p.nus[i]] if rows else b for i, b in enumerate(blocks)]
+            blocks = [b[:, : p.nus[i]] if cols else b for i, b in enumerate(blocks)]
         return [b.reshape(-1) for b in blocks] if vectors else blocks
 
     Vx = property(lambda self: self._blocks("Vx", 1, True), doc="Value gradients, T+1 vectors (ndx,).")
@@ -295,6 +302,6 @@ class SolverDDP:
             self.cost, self._xs, self._us, self.is_feasible = best[0], best[1], best[2], best[3]
         return SolveResult(
             status=status, iterations=self.iter, cost=self.cost, stop=self.stop,
-            xs=np.asarray(self._xs).T.copy(), us=np.asarray(self._us).T.copy(), is_feasible=self.is_feasible,
+            xs=np.asarray(self._xs).T.copy(), us=self.problem.controls(np.asarray(self._us)), is_feasible=self.is_feasible,
             message=message,
         )

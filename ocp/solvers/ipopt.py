@@ -89,7 +89,7 @@ class SolverIpopt:
         defects = ca.horzcat(difference(X[:, 0], x0), difference.map(T)(X[:, 1:], calc["xnext"]))
         g, lbg, ubg = [ca.vec(defects)], [np.zeros(defects.numel())], [np.zeros(defects.numel())]
         for grp in problem.groups:
-            m = grp.model
+            m = grp.node
             if m.ng:
                 fn = m.constraint_fn if grp.size == 1 else m.constraint_fn.map(grp.size)
                 g.append(ca.vec(fn(X[:, grp.start : grp.stop], U[:, grp.start : grp.stop], problem.group_parameters(ps, grp))))
@@ -101,8 +101,10 @@ class SolverIpopt:
             lbg.append(term.g_lb)
             ubg.append(term.g_ub)
         self._lbg, self._ubg = np.concatenate(lbg), np.concatenate(ubg)
-        u_lb = np.concatenate([m.u_lb for m in problem.running_models])
-        u_ub = np.concatenate([m.u_ub for m in problem.running_models])
+        # the padding of nodes with fewer controls than the stacked layout is fixed at 0
+        pad = [np.zeros(problem.nu - m.nu) for m in problem.running_models]
+        u_lb = np.concatenate([np.concatenate([m.u_lb, z]) for m, z in zip(problem.running_models, pad)])
+        u_ub = np.concatenate([np.concatenate([m.u_ub, z]) for m, z in zip(problem.running_models, pad)])
         self._lbw = np.concatenate([np.full(nx * (T + 1), -np.inf), u_lb])
         self._ubw = np.concatenate([np.full(nx * (T + 1), np.inf), u_ub])
         w = ca.vertcat(ca.vec(X), ca.vec(U))
@@ -132,7 +134,7 @@ class SolverIpopt:
         — for fatrop's structure detection."""
         p, o = self.problem, self.options
         X = [ca.MX.sym(f"x{t}", p.nx) for t in range(p.T + 1)]
-        U = [ca.MX.sym(f"u{t}", p.nu) for t in range(p.T)]
+        U = [ca.MX.sym(f"u{t}", m.nu) for t, m in enumerate(p.running_models)]
         P = ca.MX.sym("P", p.nx + p.ps.size)
         off = p.nx + p._p_offset
         w, g, lbg, ubg, eq, cost = [], [], [], [], [], 0
@@ -191,13 +193,15 @@ class SolverIpopt:
         X0, U0 = p.stack(xs0, us0)
         n = p.nx * (p.T + 1)
         if self.options.solver == "fatrop":
-            stages = [np.concatenate([X0[:, t], np.clip(U0[:, t], m.u_lb, m.u_ub)]) for t, m in enumerate(p.running_models)]
+            stages = [np.concatenate([X0[:, t], np.clip(U0[: m.nu, t], m.u_lb, m.u_ub)]) for t, m in enumerate(p.running_models)]
             lbg, ubg, lbx, ubx = self._fatrop_bounds
             sol = self._nlp(x0=np.concatenate(stages + [X0[:, p.T]]), p=P, lbg=lbg, ubg=ubg, lbx=lbx, ubx=ubx)
             z = np.asarray(sol["x"]).ravel()
-            blocks = z[: p.T * (p.nx + p.nu)].reshape(p.T, p.nx + p.nu)
-            xs = np.vstack([blocks[:, : p.nx], z[p.T * (p.nx + p.nu) :]])
-            us = blocks[:, p.nx :]
+            xs, us, i = np.zeros((p.T + 1, p.nx)), np.zeros((p.T, p.nu)), 0
+            for t, m in enumerate(p.running_models):   # stage t: (x_t, u_t) of its own sizes
+                xs[t], us[t, : m.nu] = z[i : i + p.nx], z[i + p.nx : i + p.nx + m.nu]
+                i += p.nx + m.nu
+            xs[p.T] = z[i:]
             w = self._pack(xs.T, us.T)
         else:
             w0 = np.clip(self._pack(X0, U0), self._lbw, self._ubw)
@@ -206,7 +210,7 @@ class SolverIpopt:
             xs = w[:n].reshape(p.T + 1, p.nx)
             us = w[n:].reshape(p.T, p.nu)
         self.stats = self._nlp.stats()
-        self.xs, self.us = list(xs), list(us)
+        self.xs = list(xs)
         self.cost, self.iter = float(sol["f"]), int(self.stats.get("iter_count", 0))
         if self.options.solver == "fatrop":
             message = str(self.stats.get("unified_return_status", "unknown"))
@@ -218,6 +222,8 @@ class SolverIpopt:
             self.status = SolverStatus.NON_FINITE
         iterations = self.stats.get("iterations", {})
         stop = float(iterations["inf_du"][-1]) if iterations and iterations.get("inf_du") else float("nan")
+        us = p.controls(us.T)
+        self.us = list(us)
         return SolveResult(
             status=self.status, iterations=self.iter, cost=self.cost, stop=stop, xs=xs, us=us,
             is_feasible=self.status is SolverStatus.CONVERGED, message=message,

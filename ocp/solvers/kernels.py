@@ -213,7 +213,8 @@ def rollout_step(model, integrate: ca.Function, difference: ca.Function, clamp: 
     control is projected on the model's box ``[u_lb, u_ub]``.
     """
     nx, ndx, nu = model.nx, model.ndx, model.nu
-    S = ca.MX.sym if isinstance(model, NumericActionModel) else ca.SX.sym  # callbacks take MX only
+    numeric = isinstance(model, NumericActionModel) or getattr(model, "is_numeric", False)
+    S = ca.MX.sym if numeric else ca.SX.sym  # callbacks take MX only
     x, xs, us, k, K, p = S("x", nx), S("xs", nx), S("us", nu), S("k", nu), S("K", nu, ndx), S("p", model.nparam)
     fs, Vxx, alpha, c, infeas = S("fs", ndx), S("Vxx", ndx, ndx), S("alpha"), S("c"), S("infeas")
     x_try = integrate(x, (alpha - 1) * c * fs)
@@ -245,7 +246,7 @@ def forward_function(problem: ShootingProblem, clamp: bool = False) -> ca.Functi
     xs_try, us_try, costs, dvs = [], [], [], []
     for g in problem.groups:
         a, b = g.start, g.stop
-        fold = rollout_step(g.model, integrate, difference, clamp).mapaccum(casadi_name(g.model.name + "_fold"), g.size, 1)
+        fold = rollout_step(g.node, integrate, difference, clamp).mapaccum(casadi_name(g.node.name + "_fold"), g.size, 1)
         xn, xt, ut, ct, dv = fold(
             carry, xs[:, a:b], us[:, a:b], k[:, a:b], K[:, a * ndx : b * ndx], fs[:, a:b],
             Vxx[:, a * ndx : b * ndx], alpha, c, infeas, problem.group_parameters(ps, g),
