@@ -13,7 +13,7 @@ from .robot import Robot, check_inertia
 from .state import StateMultibody
 
 
-class FreeFwdDynamics(ocp.Dynamics):
+class FreeFwdDynamics(ocp.DynamicsAbstract):
     r"""``ẋ = (v, a)`` with ``a = ABA(q, v, τ(x, u))`` (``= (M + diag(armature))⁻¹ (τ − b(q, v))``).
 
     ``actuation``: an actuation model (:mod:`crocas.models.actuation`: ``ActuationFull``,

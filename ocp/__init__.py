@@ -8,8 +8,10 @@ from .actions import (
     ActionData,
     ActionModel,
     ActionModelAbstract,
+    DifferentialActionData,
     DifferentialActionModel,
     Dynamics,
+    DynamicsAbstract,
     IntegratedActionModel,
     ModelEvaluationError,
     NumericActionModel,
@@ -38,7 +40,7 @@ from .states import StateAbstract, StateVector
 
 __all__ = [
     "LQ", "ActionData", "ActionModel", "ActionModelAbstract", "ActivationAbstract", "CallbackLogger",
-    "CallbackVerbose", "ConstraintItem", "Constraints", "ControlResidual", "CostItem", "Costs", "DifferentialActionModel", "Dynamics",
+    "CallbackVerbose", "ConstraintItem", "Constraints", "ControlResidual", "CostItem", "Costs", "DifferentialActionData", "DifferentialActionModel", "Dynamics", "DynamicsAbstract",
     "ExpressionResidual", "IntegratedActionModel", "IpoptOptions", "MPC", "ModelEvaluationError", "NumericActionModel", "Parameter", "Quadratic", "QuadraticBarrier", "ResidualAbstract", "ScalarCost",
     "ShootingProblem", "Smooth1Norm", "SolveResult", "SolverBoxDDP", "SolverBoxFDDP", "SolverDDP", "SolverFDDP", "SolverIpopt", "SolverOptions",
     "SolverStatus", "StateAbstract", "StateResidual", "StateVector", "SymbolicActionModel", "WeightedQuadratic",

@@ -11,11 +11,12 @@ from crocas import models
 def crocoddyl_reaching(robot: models.Robot, frame: str, target, x0, T, dt, armature, weights=None, u_bounds=None,
                        distinct_nodes: bool = False):
     """``distinct_nodes``: one running model per node (so that each node's reference can be set on
-    its own, as an MPC loop does), instead of one model shared by all nodes. ``robot.model`` must not
-    carry an armature: Crocoddyl adds ``armature`` to Pinocchio's mass matrix, which (Pinocchio 3+)
-    already holds the model's — it would count twice."""
-    if np.any(np.asarray(robot.model.armature) != 0):
-        raise ValueError("robot: its Pinocchio model carries an armature; pass a bare robot and armature= instead")
+    its own, as an MPC loop does), instead of one model shared by all nodes. A nonzero ``armature``
+    needs a ``robot.model`` without one: Crocoddyl adds ``armature`` to Pinocchio's mass matrix, which
+    (Pinocchio 3+) already holds the model's — it would count twice."""
+    if np.any(np.asarray(robot.model.armature) != 0) and np.any(np.asarray(armature) != 0):
+        raise ValueError("robot: its Pinocchio model carries an armature and armature= is given too (Crocoddyl would "
+                         "count both); pass a bare robot and armature=, or armature=0")
     w = {"reach": 1.0, "x_reg": 1e-2, "u_grav": 1e-3, "x_lim": 10.0, "t_reach": 1e3, "t_x_reg": 1e-2}
     w.update(weights or {})
     state = crocoddyl.StateMultibody(robot.model)

@@ -158,3 +158,24 @@ def test_scalar_cost_has_its_exact_hessian_and_given_blocks_replace_it():
         ocp.ScalarCost(x, u, x)
     with pytest.raises(ValueError, match=r"Lxx of cost 'bad': expected shape \(2, 2\), got \(1, 1\)"):
         ocp.ActionModel(x, u, next_state=x, costs=ocp.Costs().add("c", ocp.ScalarCost(x, u, cost, Lxx=ca.DM(1.0), name="bad")))
+
+
+def test_dynamics_contract_abstract_base_and_expression_class():
+    """A ``DynamicsAbstract`` subclass only writes ``xdot``; the differential model reports ẋ in
+    ``xout`` and refuses anything that is not dynamics."""
+
+    class Damped(ocp.DynamicsAbstract):
+        state, nu = ocp.StateVector(2), 1
+
+        def xdot(self, x, u):
+            return ca.vertcat(x[1], u[0] - 0.5 * x[1])
+
+    dam = ocp.DifferentialActionModel(Damped(), ocp.Costs().add("u", ocp.ControlResidual(1), 2.0))
+    d = dam.calc_diff([0.3, 1.0], [0.2])
+    np.testing.assert_allclose(d.xout, [1.0, 0.2 - 0.5], rtol=1e-15)
+    np.testing.assert_allclose(d.Fx, [[0.0, 1.0], [0.0, -0.5]], rtol=1e-15)
+    assert dam.calc([0.3, 1.0], [0.2])[1] == pytest.approx(0.5 * 2.0 * 0.2**2, rel=1e-15)
+    with pytest.raises(ValueError, match="dynamics: expected an ocp.DynamicsAbstract"):
+        ocp.DifferentialActionModel(lambda x, u: x)
+    with pytest.raises(TypeError):
+        ocp.DynamicsAbstract()

@@ -92,8 +92,8 @@ def test_differential_model_calc_diff_into_its_own_data_on_a_manifold():
     data = dam.create_data()
     x = np.concatenate([pin.neutral(robot.model), np.zeros(robot.nv)])
     out = dam.calc_diff(x, np.zeros(robot.nv), data)
-    assert out is data and data.xnext.shape == (dam.ndx,)        # ẋ is a tangent vector
-    np.testing.assert_allclose(data.xnext[robot.nv:], pin.aba(robot.model, robot.model.createData(), x[:robot.nq],
+    assert out is data and data.xout.shape == (dam.ndx,)         # ẋ is a tangent vector
+    np.testing.assert_allclose(data.xout[robot.nv:], pin.aba(robot.model, robot.model.createData(), x[:robot.nq],
                                                               np.zeros(robot.nv), np.zeros(robot.nv)), atol=1e-10)
 
 

@@ -1,7 +1,7 @@
 """Action models."""
 
 from .base import ActionData, ActionModelAbstract
-from .differential import DifferentialActionModel, Dynamics
+from .differential import DIFFERENTIAL_OUTPUTS, DifferentialActionData, DifferentialActionModel, Dynamics, DynamicsAbstract
 from .integrated import IntegratedActionModel
 from .lq import LQ
 from .numeric import ModelEvaluationError, NumericActionModel
@@ -12,8 +12,11 @@ __all__ = [
     "ActionData",
     "ActionModel",
     "ActionModelAbstract",
+    "DIFFERENTIAL_OUTPUTS",
+    "DifferentialActionData",
     "DifferentialActionModel",
     "Dynamics",
+    "DynamicsAbstract",
     "IntegratedActionModel",
     "ModelEvaluationError",
     "NumericActionModel",

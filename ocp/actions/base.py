@@ -75,12 +75,12 @@ class NodeDerivatives(NamedTuple):
         return cls(**{k: outputs[k] for k in cls._fields})
 
 
-def write_outputs(data: "ActionData", outputs: Mapping[str, Any] | Sequence[Any]) -> "ActionData":
-    """Copy the outputs of a ``diff_fn`` (a dict by name, or a list in ``DIFF_OUTPUTS`` order) into
-    ``data`` in place."""
-    items = outputs.items() if isinstance(outputs, Mapping) else zip(DIFF_OUTPUTS, outputs)
+def write_outputs(data: "ActionData", outputs: Mapping[str, Any] | Sequence[Any], names: Sequence[str] = DIFF_OUTPUTS) -> "ActionData":
+    """Copy the outputs of a ``diff_fn`` (a dict by name, or a list in the order of ``names``) into
+    the fields of ``data`` of the same names, in place."""
+    items = outputs.items() if isinstance(outputs, Mapping) else zip(names, outputs)
     for key, val in items:
-        if key not in DIFF_OUTPUTS:
+        if not hasattr(data, key):
             continue
         arr = np.asarray(val)
         if key == "cost":

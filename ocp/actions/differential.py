@@ -2,27 +2,41 @@ r"""Continuous-time models: dynamics ``ẋ = f(x, u)`` (a tangent vector, size n
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
 import casadi as ca
+import numpy as np
 
 from .._validation import column, depends_only_on, distinct_symbols, symbol
 from ..costs import Costs
 from ..parameters import stacked_default
 from ..states import StateAbstract, StateVector
-from .base import ActionData, ActionModelAbstract, write_outputs
+from .base import ActionModelAbstract, write_outputs
 from .lq import LQ, costs_lq, tangent_jacobian
 from .symbolic import check_costs_dims, node_functions
 
 
-class Dynamics:
-    r"""Continuous dynamics ``ẋ = f(x, u)`` with ``ẋ`` in the tangent space (size ndx).
+#: Outputs of a :class:`DifferentialActionModel`'s ``diff_fn`` (``calc_fn``: the first two).
+DIFFERENTIAL_OUTPUTS = ("xout", "cost", "Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu")
 
-    Built from raw expressions (``Dynamics(x, u, xdot)``, which may contain
-    :class:`~crocas.ocp.Parameter` objects, e.g. a mass known only at run time), or subclassed with
-    :meth:`xdot` overridden (``state`` and ``nu`` set by the subclass), as robot dynamics do.
-    """
+
+class DynamicsAbstract(ABC):
+    r"""Continuous dynamics ``ẋ = f(x, u)``, ``ẋ`` in the tangent space (size ndx): a ``state``, a
+    control size ``nu`` and :meth:`xdot` as a CasADi expression. Robot dynamics
+    (:class:`~crocas.models.FreeFwdDynamics`) and the classical systems subclass it."""
 
     state: StateAbstract
     nu: int
+
+    @abstractmethod
+    def xdot(self, x: ca.SX, u: ca.SX) -> ca.SX:
+        """``f(x, u)`` (ndx,) as an expression of the given symbols."""
+
+
+class Dynamics(DynamicsAbstract):
+    r"""Continuous dynamics from raw expressions: ``Dynamics(x, u, xdot)`` (which may contain
+    :class:`~crocas.ocp.Parameter` objects, e.g. a mass known only at run time)."""
 
     def __init__(self, x: ca.SX, u: ca.SX, xdot: ca.SX, state: StateAbstract | None = None):
         x, u = symbol(x, "x"), symbol(u, "u")
@@ -38,7 +52,6 @@ class Dynamics:
         self._fn = ca.Function("xdot", [x, u], [xdot], ["x", "u"], ["xdot"], {"allow_free": True})  # parameters stay symbols
 
     def xdot(self, x: ca.SX, u: ca.SX) -> ca.SX:
-        """``f(x, u)`` (ndx,) as an expression of the given symbols."""
         return self._fn(x, u)
 
 
@@ -46,14 +59,15 @@ class DifferentialActionModel(ActionModelAbstract):
     r"""Dynamics plus a running cost rate ``ℓ(x, u)``: the continuous model that
     :class:`~crocas.ocp.IntegratedActionModel` discretises.
 
-    Its numeric protocol reports ``xnext`` as ``ẋ`` (Crocoddyl's ``xout``) and ``Fx, Fu`` as
-    ``∂ẋ/∂x`` (tangent) and ``∂ẋ/∂u``; ``diff_fn(x, u, p)`` takes its run-time ``parameters``
-    like an action model's.
+    Its numeric protocol writes ``ẋ`` into ``xout`` (Crocoddyl's name; a tangent vector of size
+    ndx) and ``Fx, Fu`` as ``∂ẋ/∂x`` (tangent) and ``∂ẋ/∂u``; ``calc`` returns ``(xout, cost)``.
+    ``diff_fn(x, u, p) -> DIFFERENTIAL_OUTPUTS`` takes its run-time ``parameters`` like an action
+    model's.
     """
 
-    def __init__(self, dynamics: Dynamics, costs: Costs | None = None, name: str = "differential"):
-        if not isinstance(dynamics, Dynamics):
-            raise ValueError(f"dynamics: expected an ocp.Dynamics, got {type(dynamics).__name__}")
+    def __init__(self, dynamics: DynamicsAbstract, costs: Costs | None = None, name: str = "differential"):
+        if not isinstance(dynamics, DynamicsAbstract):
+            raise ValueError(f"dynamics: expected an ocp.DynamicsAbstract (e.g. ocp.Dynamics), got {type(dynamics).__name__}")
         self.dynamics = dynamics
         self.state = dynamics.state
         self.nu = dynamics.nu
@@ -65,23 +79,47 @@ class DifferentialActionModel(ActionModelAbstract):
         xdot = dynamics.xdot(x, u)
         lq = self.cost_lq(x, u)
         Fx, Fu = tangent_jacobian(xdot, self.state, x), ca.jacobian(xdot, u)
-        outputs = dict(xnext=xdot, cost=lq.l, Fx=Fx, Fu=Fu, Lx=lq.Lx, Lu=lq.Lu, Lxx=lq.Lxx, Lxu=lq.Lxu, Luu=lq.Luu)
-        self.parameters, self.calc_fn, self.diff_fn = node_functions(name, x, u, outputs)
+        outputs = dict(xout=xdot, cost=lq.l, Fx=Fx, Fu=Fu, Lx=lq.Lx, Lu=lq.Lu, Lxx=lq.Lxx, Lxu=lq.Lxu, Luu=lq.Luu)
+        self.parameters, self.calc_fn, self.diff_fn = node_functions(name, x, u, outputs, names=DIFFERENTIAL_OUTPUTS)
         self.p_default = stacked_default(self.parameters)
 
     def cost_lq(self, x: ca.SX, u: ca.SX) -> LQ:
         """Gauss-Newton LQ of the cost rate at symbolic ``(x, u)``."""
         return costs_lq(self.costs, self.state, x, u)
 
-    def create_data(self) -> ActionData:
-        """Buffers of this model: ``xnext`` holds ``ẋ``, a tangent vector of size ndx (not nx)."""
-        return ActionData(self.ndx, self.ndx, self.nu)
+    def create_data(self) -> "DifferentialActionData":
+        """Buffers of this model (``xout``: ``ẋ``, size ndx)."""
+        return DifferentialActionData(self.ndx, self.nu)
 
-    def calc(self, x, u=None, data: ActionData | None = None, p=None):
+    def calc(self, x, u=None, data: "DifferentialActionData | None" = None, p=None):
         d = self.calc_diff(x, u, data, p)
-        return d.xnext.copy(), d.cost
+        return d.xout.copy(), d.cost
 
-    def calc_diff(self, x, u=None, data: ActionData | None = None, p=None) -> ActionData:
+    def calc_diff(self, x, u=None, data: "DifferentialActionData | None" = None, p=None) -> "DifferentialActionData":
         x, u = self._check_xu(x, u)
         data = self.create_data() if data is None else data
-        return write_outputs(data, self.diff_fn(x, u, self._check_p(p)))
+        return write_outputs(data, self.diff_fn(x, u, self._check_p(p)), DIFFERENTIAL_OUTPUTS)
+
+
+@dataclass
+class DifferentialActionData:
+    """Buffers of a :class:`DifferentialActionModel`: ``xout`` = ẋ (ndx,), ``cost`` and the
+    derivatives with the shapes of :class:`~crocas.ocp.ActionData`'s (``Fx, Fu``: of ẋ)."""
+
+    ndx: int
+    nu: int
+    xout: np.ndarray = field(init=False)
+    cost: float = field(init=False, default=0.0)
+    Fx: np.ndarray = field(init=False)
+    Fu: np.ndarray = field(init=False)
+    Lx: np.ndarray = field(init=False)
+    Lu: np.ndarray = field(init=False)
+    Lxx: np.ndarray = field(init=False)
+    Lxu: np.ndarray = field(init=False)
+    Luu: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        ndx, nu = self.ndx, self.nu
+        self.xout, self.Fx, self.Fu = np.zeros(ndx), np.zeros((ndx, ndx)), np.zeros((ndx, nu))
+        self.Lx, self.Lu = np.zeros(ndx), np.zeros(nu)
+        self.Lxx, self.Lxu, self.Luu = np.zeros((ndx, ndx)), np.zeros((ndx, nu)), np.zeros((nu, nu))

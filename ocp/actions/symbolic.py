@@ -13,25 +13,27 @@ from ..constraints import Constraints, check_bounds
 from ..costs import Costs
 from ..parameters import Parameter, constant, parameters_in, stacked_default, stacked_symbol
 from ..states import StateAbstract, StateVector
-from .base import CALC_OUTPUTS, DIFF_OUTPUTS, NODE_INPUTS, ActionData, ActionModelAbstract, write_outputs
+from .base import DIFF_OUTPUTS, NODE_INPUTS, ActionData, ActionModelAbstract, write_outputs
 from .lq import LQ, costs_lq, exact_lq, point_jacobians, residual_lq
 
 
 def node_functions(
-    name: str, x: ca.SX, u: ca.SX, outputs: dict[str, ca.SX], extra: Sequence[ca.SX] = ()
+    name: str, x: ca.SX, u: ca.SX, outputs: dict[str, ca.SX], extra: Sequence[ca.SX] = (),
+    names: Sequence[str] = DIFF_OUTPUTS,
 ) -> tuple[tuple[Parameter, ...], ca.Function, ca.Function]:
     """The run-time parameters of a node's expressions and its ``calc_fn(x, u, p)`` /
-    ``diff_fn(x, u, p)`` (``outputs`` holds every name of ``DIFF_OUTPUTS``). ``extra`` are further
-    expressions of the node (e.g. its path constraints) whose parameters belong to it too. Raises
-    ValueError if anything depends on a symbol that is neither ``x``, ``u`` nor a Parameter."""
-    exprs = [outputs[k] for k in DIFF_OUTPUTS] + list(extra)
+    ``diff_fn(x, u, p)`` (``outputs`` holds every name of ``names``: ``DIFF_OUTPUTS``, or
+    ``DIFFERENTIAL_OUTPUTS`` for a continuous model; ``calc_fn`` returns the first two). ``extra``
+    are further expressions of the node (e.g. its path constraints) whose parameters belong to it
+    too. Raises ValueError if anything depends on a symbol that is neither ``x``, ``u`` nor a Parameter."""
+    exprs = [outputs[k] for k in names] + list(extra)
     params = parameters_in(exprs, [x, u], name)
     p = stacked_symbol(params)
     opts = {"allow_free": True}  # checked below, with a message that says what is wrong
-    calc = ca.Function(casadi_name(f"{name}_calc"), [x, u, p], [outputs[k] for k in CALC_OUTPUTS],
-                       list(NODE_INPUTS), list(CALC_OUTPUTS), opts)
-    diff = ca.Function(casadi_name(f"{name}_diff"), [x, u, p], [outputs[k] for k in DIFF_OUTPUTS],
-                       list(NODE_INPUTS), list(DIFF_OUTPUTS), opts)
+    calc = ca.Function(casadi_name(f"{name}_calc"), [x, u, p], [outputs[k] for k in names[:2]],
+                       list(NODE_INPUTS), list(names[:2]), opts)
+    diff = ca.Function(casadi_name(f"{name}_diff"), [x, u, p], [outputs[k] for k in names],
+                       list(NODE_INPUTS), list(names), opts)
     for f in (calc, diff):
         if f.has_free():
             free = ", ".join(str(v) for v in f.free_sx())
