@@ -84,15 +84,37 @@ def compile_function(fn: ca.Function, flags: tuple[str, ...] = CFLAGS) -> ca.Fun
     The library is verified against the SHA-256 recorded when it was written before it is loaded
     (a truncated ``.so`` would otherwise kill the process with SIGBUS); a damaged one is rebuilt.
     """
-    key = hashlib.sha256(fn.serialize().encode() + " ".join(flags).encode() + ca.__version__.encode()).hexdigest()[:24]
     name = fn.name()
+
+    def write(folder: str) -> Path:
+        cgen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+        cgen.add(fn)
+        return Path(cgen.generate(folder + os.sep))
+
+    return _compiled_library(name, fn.serialize(), write, flags)
+
+
+def compile_source(source: str, name: str, flags: tuple[str, ...] = CFLAGS) -> ca.Function:
+    """A hand-written C source implementing CasADi's external-function API for ``name`` (e.g.
+    :mod:`crocas.ocp.solvers.riccati_c`), compiled and cached like :func:`compile_function`."""
+
+    def write(folder: str) -> Path:
+        path = Path(folder) / f"{name}.c"
+        path.write_text(source)
+        return path
+
+    return _compiled_library(name, "source:" + source, write, flags)
+
+
+def _compiled_library(name: str, identity: str, write, flags: tuple[str, ...]) -> ca.Function:
+    """The cached library of ``name`` keyed by ``identity`` (what determines its code), written by
+    ``write(folder) -> source path`` and compiled with gcc when missing or damaged."""
+    key = hashlib.sha256(identity.encode() + " ".join(flags).encode() + ca.__version__.encode()).hexdigest()[:24]
     lib = cache_dir() / f"{name}_{key}.so"
     if not verified(lib, "kernel"):
         log.info("compiling %s to C (%s)", name, lib.name)
         with tempfile.TemporaryDirectory() as tmp:
-            cgen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-            cgen.add(fn)
-            src = Path(cgen.generate(tmp + os.sep))
+            src = write(tmp)
             part = lib.with_suffix(f".so.{os.getpid()}.part")
             cmd = ["gcc", *flags, str(src), "-o", str(part), "-lm"]
             res = subprocess.run(cmd, capture_output=True, text=True)

@@ -14,6 +14,7 @@ from ..codegen import compiled
 from ..problem import ShootingProblem
 from .base import SolveResult, SolverOptions, SolverStatus, check_callbacks
 from .kernels import DERIVATIVE_OUTPUTS, backward_function, derivatives_function, forward_function
+from .riccati_c import backward_external
 
 
 class SolverDDP:
@@ -47,7 +48,9 @@ class SolverDDP:
         if codegen and problem.has_callbacks:
             raise ValueError("codegen: expected False for a problem with numeric (callback) action models, got True")
         self._f_diff = compiled(derivatives_function(problem), codegen)
-        self._f_back = compiled(backward_function(problem), codegen)
+        # compiled: the hand-written C recursion (riccati_c), 2x faster than the code-generated fold and
+        # compiled in ~1 s instead of ~13 s; interpreted: the CasADi fold
+        self._f_back = backward_external(problem) if codegen else backward_function(problem)
         self._f_fwd = compiled(forward_function(problem, clamp="control_limits" in self.ENFORCES), codegen)
         T, nx, nu = problem.T, problem.nx, problem.nu
         self._xs, self._us = ca.DM.zeros(nx, T + 1), ca.DM.zeros(nu, T)
