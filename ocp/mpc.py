@@ -78,6 +78,7 @@ class MPC:
         self.results: list[SolveResult] = []
         self.solve_times: list[float] = []
         self._difference = state_functions(problem.state)[1]
+        self._shift = self._shift_function()
 
     def step(self, x: Sequence[float] | np.ndarray, parameters: Mapping[str, Any] | None = None) -> np.ndarray:
         """One control step from the measured state ``x``: set ``x0`` and ``parameters`` (name →
@@ -108,10 +109,16 @@ class MPC:
         x0 = self.problem.x0_dm
         if not self.results:
             return ca.horzcat(x0, self._xs[:, 1:]), self._us
-        T = self.problem.T
-        xs = ca.horzcat(x0, self._xs[:, 2:], self._xs[:, T]) if T > 1 else ca.horzcat(x0, self._xs[:, T])
-        us = ca.horzcat(self._us[:, 1:], self._us[:, T - 1]) if T > 1 else self._us
+        xs, us = self._shift(self._xs, self._us, x0)   # one call (slicing DMs from Python costs ~90 µs)
         return xs, us
+
+    def _shift_function(self) -> ca.Function:
+        """``(xs, us, x0) -> (xs', us')``: drop the first node, repeat the last, start at x0."""
+        T, nx, nu = self.problem.T, self.problem.nx, self.problem.nu
+        xs, us, x0 = ca.MX.sym("xs", nx, T + 1), ca.MX.sym("us", nu, T), ca.MX.sym("x0", nx)
+        xs_s = ca.horzcat(x0, xs[:, 2:], xs[:, T]) if T > 1 else ca.horzcat(x0, xs[:, T])
+        us_s = ca.horzcat(us[:, 1:], us[:, T - 1]) if T > 1 else us
+        return ca.Function("mpc_shift", [xs, us, x0], [xs_s, us_s], ["xs", "us", "x0"], ["xs_shifted", "us_shifted"])
 
     def feedback(self, x: Sequence[float] | np.ndarray) -> np.ndarray:
         """``u₀ − K₀ (x ⊖ xs₀)``: the last solve's first control corrected by its Riccati gain for
