@@ -7,6 +7,7 @@ import socket
 import time
 
 import numpy as np
+import pytest
 
 from crocas import models
 
@@ -105,5 +106,48 @@ def test_pendulum_viewer_draws_every_link_where_the_kinematics_put_it():
             # y-up (meshcat rotates its z-up world), so in the browser that is (x, y) with z = 0
             assert pos is not None
             np.testing.assert_allclose(pos, [tip[2][0], tip[2][1], 0.0], atol=1e-3)
+        finally:
+            drv.quit()
+
+
+def _world_position(drv, name: str, kind: str = "isMesh", want=None):
+    js = ("let p = null; viewer.scene.traverse(o => { if (o.name === '%s') { const c = o.children.find(k => k.%s) || o;"
+          " const v = new o.position.constructor(); c.getWorldPosition(v); p = [v.x, v.y, v.z]; } }); return p;") % (name, kind)
+    pos = None
+    for _ in range(40):
+        pos = drv.execute_script(js)
+        if pos is not None and (want is None or np.allclose(pos, want, atol=1e-3)):
+            break
+        time.sleep(0.25)
+    return pos
+
+
+def test_markers_paths_and_camera_reach_the_browser():
+    """``add_marker``/``move_marker`` put a sphere where asked, ``add_path`` a line, ``frame_camera``
+    moves meshcat's camera (meshcat's z-up world is three.js' (x, z, −y) in the browser)."""
+    robot = models.load("panda", locked=list(models.PANDA_LOCKED))
+    with models.Viewer(robot) as viewer:
+        drv = chrome()
+        try:
+            drv.get(viewer.url)
+            scene_meshes(drv)
+            to_browser = lambda p: [p[0], p[2], -p[1]]  # noqa: E731
+            viewer.add_marker("goal", [0.4, 0.2, 0.5])
+            assert _world_position(drv, "goal", want=to_browser([0.4, 0.2, 0.5])) == pytest.approx(to_browser([0.4, 0.2, 0.5]), abs=1e-3)
+            viewer.move_marker("goal", [0.1, -0.3, 0.7])
+            assert _world_position(drv, "goal", want=to_browser([0.1, -0.3, 0.7])) == pytest.approx(to_browser([0.1, -0.3, 0.7]), abs=1e-3)
+            viewer.add_path("ee_path", np.array([[0.0, 0.0, 0.0], [0.5, 0.5, 0.5], [1.0, 0.0, 0.0]]))
+            assert _world_position(drv, "ee_path", "isLine") is not None
+            viewer.frame_camera([0.2, 0.0, 0.4], [2.2, 1.0, 1.4])
+            js = "const v = new viewer.camera.position.constructor(); viewer.camera.getWorldPosition(v); return [v.x, v.y, v.z];"
+            cam = None
+            for _ in range(40):
+                cam = drv.execute_script(js)
+                if np.allclose(cam, to_browser([2.2, 1.0, 1.4]), atol=1e-3):
+                    break
+                time.sleep(0.25)
+            np.testing.assert_allclose(cam, to_browser([2.2, 1.0, 1.4]), atol=1e-3)
+            with pytest.raises(ValueError, match=r"markers\['goal'\]: expected positions of shape \(2, 3\)"):
+                viewer.play(np.zeros((2, 14)), 0.01, markers={"goal": np.zeros((3, 3))})
         finally:
             drv.quit()
