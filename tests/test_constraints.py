@@ -48,7 +48,8 @@ def test_box_qp_matches_a_generic_bounded_minimiser():
 
 @pytest.mark.parametrize("ours_cls,theirs_cls", [(ocp.SolverBoxFDDP, crocoddyl.SolverBoxFDDP), (ocp.SolverBoxDDP, crocoddyl.SolverBoxDDP)])
 @pytest.mark.parametrize("warm", ["default", "feasible_rollout"])
-def test_box_solvers_match_crocoddyl_on_the_unicycle(ours_cls, theirs_cls, warm):
+@pytest.mark.parametrize("codegen", [False, True])   # NumPy box pass / the C one (riccati_c)
+def test_box_solvers_match_crocoddyl_on_the_unicycle(ours_cls, theirs_cls, warm, codegen):
     T = 50
     problem = ocp.ShootingProblem(X0, [unicycle((U_LB, U_UB))] * T, models.unicycle(terminal=True))
     cm = crocoddyl.ActionModelUnicycle()
@@ -60,7 +61,7 @@ def test_box_solvers_match_crocoddyl_on_the_unicycle(ours_cls, theirs_cls, warm)
         xs = problem.rollout(us)
     feasible = warm == "feasible_rollout"
     for maxiter in (10, 200):  # bit-for-bit early; round-off grows in the slow tail (th_stop = 5e-5)
-        ours, theirs = ours_cls(problem), theirs_cls(cproblem)
+        ours, theirs = ours_cls(problem, codegen=codegen), theirs_cls(cproblem)
         res = ours.solve(xs, us, maxiter=maxiter, is_feasible=feasible)
         theirs.solve([] if xs is None else xs, [] if us is None else us, maxiter, feasible)
         assert res.iterations == theirs.iter
@@ -72,7 +73,8 @@ def test_box_solvers_match_crocoddyl_on_the_unicycle(ours_cls, theirs_cls, warm)
 
 
 @pytest.mark.parametrize("ours_cls,theirs_cls", [(ocp.SolverBoxFDDP, crocoddyl.SolverBoxFDDP), (ocp.SolverBoxDDP, crocoddyl.SolverBoxDDP)])
-def test_box_solvers_match_crocoddyl_on_the_panda_with_torque_limits(ours_cls, theirs_cls):
+@pytest.mark.parametrize("codegen", [False, True])
+def test_box_solvers_match_crocoddyl_on_the_panda_with_torque_limits(ours_cls, theirs_cls, codegen):
     """Torque limit 8 N·m on joint 2 (active). The torque regularisation is 0.1 so that Quu is
     well conditioned: with 1e-3 its smallest eigenvalue is ~4e-5 and the 1e-13 round-off between
     Pinocchio's ABA and Crocoddyl's Cholesky with armature grows to different active sets."""
@@ -87,7 +89,7 @@ def test_box_solvers_match_crocoddyl_on_the_panda_with_torque_limits(ours_cls, t
                                     weights=weights, u_bounds=(-lim, lim))
         cp = crocoddyl_reaching(robot, "panda_hand_tcp", [0.4, 0.2, 0.5], x0, T, 0.03, models.PANDA_ARMATURE, weights, (-lim, lim))
         xs, us = models.gravity_compensation(p)
-        res = ours_cls(p).solve(xs, us, maxiter=200, is_feasible=True)
+        res = ours_cls(p, codegen=codegen).solve(xs, us, maxiter=200, is_feasible=True)
         theirs = theirs_cls(cp)
         assert theirs.solve(xs, us, 200, True) == res.converged
         assert res.converged and res.iterations == theirs.iter

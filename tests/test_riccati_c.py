@@ -56,3 +56,32 @@ def test_c_backward_pass_fails_where_the_fold_fails():
     nan["Lx"][0, 3] = np.nan
     for args in (indefinite, huge, nan):
         assert float(c.call(args)["ok"]) == float(ref.call(args)["ok"]) == 0.0
+
+
+def test_c_box_backward_pass_equals_the_numpy_one():
+    """The box-constrained pass (box QP per limited node) in C against ``box.py``'s NumPy loop, on the
+    Panda with a torque limit at gravity compensation and along the first iterations of a solve."""
+    from crocas import models, ocp
+
+    robot = models.load("panda", locked=list(models.PANDA_LOCKED))
+    lim = np.array([87.0, 8.0, 87.0, 87.0, 12.0, 12.0, 12.0])
+    p = models.reaching_problem(robot, "panda_hand_tcp", [0.4, 0.2, 0.5], T=30, armature=models.PANDA_ARMATURE,
+                                weights={"u_grav": 0.1}, u_bounds=(-lim, lim))
+    xs, us = models.gravity_compensation(p)
+    compiled = ocp.SolverBoxFDDP(p, codegen=True)
+    compared = 0
+    for maxiter in (0, 1, 3, 6):
+        compiled.solve(xs, us, maxiter=maxiter, is_feasible=True)
+        compiled.calc_diff()
+        k_prev = compiled._k_prev.copy()
+        assert compiled._box_backward_pass()
+        c_out = {k: np.asarray(v) for k, v in compiled._back.items()}
+        f_box, compiled._f_box = compiled._f_box, None    # the NumPy pass on the same data
+        compiled._k_prev = k_prev
+        assert compiled._box_backward_pass()
+        np_out = {k: np.asarray(v) for k, v in compiled._back.items()}
+        compiled._f_box = f_box
+        for key in kernels.BACKWARD_OUTPUTS:
+            np.testing.assert_allclose(c_out[key], np_out[key], rtol=1e-9, atol=1e-9 * max(1.0, np.abs(np_out[key]).max()), err_msg=key)
+        compared += 1
+    assert compared == 4

@@ -5,10 +5,12 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from .._validation import dense_dm
 from .boxqp import box_qp, cholesky_solve
 from .ddp import SolverDDP
 from .fddp import SolverFDDP
 from .kernels import BLOWUP
+from .riccati_c import box_backward_external
 
 
 def _blocks(M: np.ndarray, T: int, width: int) -> np.ndarray:
@@ -30,8 +32,8 @@ class _BoxBackwardPass:
     previous ``k``): ``k = −δu*``, ``K = Quu_ff⁻¹ Qux`` on the free controls (zero rows for the
     clamped ones), and the clamped entries of ``Qu`` are zeroed before ``Vx`` and the expected
     improvement. Infeasible iterates use the unconstrained gains. The rollout clamps the controls.
-    This pass runs node by node in NumPy (the box QP's active set is data dependent); the
-    derivatives and the rollout stay compiled.
+    With ``codegen=True`` the pass is one call of hand-written C (:mod:`~crocas.ocp.solvers.riccati_c`,
+    the box QP included); interpreted, it runs node by node in NumPy (:mod:`~crocas.ocp.solvers.boxqp`).
     """
 
     ENFORCES = ("control_limits",)
@@ -45,6 +47,10 @@ class _BoxBackwardPass:
         self._u_lb = np.array([m.u_lb for m in nodes]).reshape(T, nu)
         self._u_ub = np.array([m.u_ub for m in nodes]).reshape(T, nu)
         self._k_prev = np.zeros((T, nu))  # Crocoddyl keeps k between iterations and solves
+        self._f_box = box_backward_external(problem) if self.options.codegen else None
+        if self._f_box is not None:
+            self._box_data = {"u_lb": dense_dm(self._u_lb.T), "u_ub": dense_dm(self._u_ub.T),
+                              "limited": dense_dm(np.array(self._limited, dtype=float).reshape(1, T))}
 
     def backward_pass(self) -> bool:
         if not self.is_feasible or not any(self._limited):
@@ -55,6 +61,14 @@ class _BoxBackwardPass:
         return self._box_backward_pass()
 
     def _box_backward_pass(self) -> bool:
+        if self._f_box is not None:
+            out = self._f_box.call({**{k: v for k, v in self._deriv.items()}, "preg": self.preg, "us": self._us,
+                                    "k_prev": dense_dm(self._k_prev.T), **self._box_data})
+            if not float(out["ok"]):
+                return False
+            self._back = out
+            self._k_prev = np.asarray(out["k"]).T.reshape(self.problem.T, self.problem.nu).copy()
+            return True
         p, preg = self.problem, self.preg
         T, ndx, nu = p.T, p.ndx, p.nu
         d = {k: np.asarray(v) for k, v in self._deriv.items()}
