@@ -4,8 +4,9 @@ The OCP of ``benchmarks/ipopt_vs_fddp.py`` (T = 200, dt = 0.03, gravity-compensa
 random starts (q0 + U(−0.4, 0.4) rad). On this OCP the two BoxFDDP implementations take different
 paths after a few iterations (its Quu is ill-conditioned, see the README), so the comparison is per
 iteration: both run the same number of iterations (``--iterations``) from the same warm start, and
-the time of the solve is divided by the iterations made. Also reported: per-phase medians of crocas'
-box backward pass with the C kernel (``codegen=True``) and the NumPy one (``codegen=False``).
+the time of the solve is divided by the iterations made. Also reported: crocas'
+solver with code generation (``codegen=True``: compiled kernels, the box pass in C) and without
+(``codegen=False``: interpreted CasADi kernels, the box pass in NumPy).
 
 Run:  python benchmarks/box_vs_crocoddyl.py [--starts 5] [--iterations 10] [--repeats 3] [--out benchmarks/results]
 Writes box_vs_crocoddyl.json and prints a table.
@@ -48,7 +49,7 @@ def main(argv: list[str] | None = None) -> dict:
     bounds = (-LIMIT, LIMIT)
     rows = []
     p = models.reaching_problem(robot, FRAME, TARGET, T=T, dt=DT, armature=models.PANDA_ARMATURE, u_bounds=bounds)
-    solvers = {"crocas C": ocp.SolverBoxFDDP(p, codegen=True), "crocas NumPy box pass": ocp.SolverBoxFDDP(p, codegen=False)}
+    solvers = {"crocas C": ocp.SolverBoxFDDP(p, codegen=True), "crocas codegen=False": ocp.SolverBoxFDDP(p, codegen=False)}
     for s in range(args.starts):
         x0 = np.concatenate([robot.q0 + rng.uniform(-0.4, 0.4, robot.nq), np.zeros(robot.nv)])
         p.x0 = x0
@@ -76,7 +77,7 @@ def main(argv: list[str] | None = None) -> dict:
         rows.append(row)
         print(f"start {s}: crocas {1e3 * row['crocas C']:.2f} ms/iter ({done['crocas C']} it), NumPy pass "
               f"{1e3 * row['crocas NumPy box pass']:.2f}, Crocoddyl {1e3 * row['crocoddyl']:.2f} ms/iter ({done['crocoddyl']} it)", flush=True)
-    med = {k: float(np.median([r[k] for r in rows])) for k in ("crocas C", "crocas NumPy box pass", "crocoddyl")}
+    med = {k: float(np.median([r[k] for r in rows])) for k in ("crocas C", "crocas codegen=False", "crocoddyl")}
     print()
     print(f"Panda BoxFDDP, |tau_2| <= 8 N m, T = {T}, {args.iterations} iterations from gravity compensation, "
           f"{args.starts} starts (medians)")

@@ -124,8 +124,3 @@ def _compiled_library(name: str, identity: str, write, flags: tuple[str, ...]) -
             Path(str(part) + ".sha256").replace(Path(str(lib) + ".sha256"))
             part.replace(lib)  # atomic: concurrent processes never load a half-written library
     return ca.external(name, str(lib))
-
-
-def compiled(fn: ca.Function, enabled: bool) -> ca.Function:
-    """``compile_function(fn)`` when ``enabled``, else ``fn`` itself."""
-    return compile_function(fn) if enabled else fn

@@ -10,7 +10,7 @@ import numpy as np
 
 from .._validation import dense_dm, integer, real
 from ..actions.numeric import numeric_errors
-from ..codegen import compiled
+from ..codegen import compile_function
 from ..problem import ShootingProblem
 from .base import SolveResult, SolverOptions, SolverStatus, check_callbacks
 from .kernels import DERIVATIVE_OUTPUTS, backward_function, derivatives_function, forward_function
@@ -47,11 +47,16 @@ class SolverDDP:
         codegen = self.options.codegen
         if codegen and problem.has_callbacks:
             raise ValueError("codegen: expected False for a problem with numeric (callback) action models, got True")
-        self._f_diff = compiled(derivatives_function(problem), codegen)
-        # compiled: the hand-written C recursion (riccati_c), 2x faster than the code-generated fold and
-        # compiled in ~1 s instead of ~13 s; interpreted: the CasADi fold
-        self._f_back = backward_external(problem) if codegen else backward_function(problem)
-        self._f_fwd = compiled(forward_function(problem, clamp="control_limits" in self.ENFORCES), codegen)
+        f_diff, f_fwd = derivatives_function(problem), forward_function(problem, clamp="control_limits" in self.ENFORCES)
+        if codegen:   # the kernels compile concurrently (one gcc per core); the backward pass is hand-written C
+            from concurrent.futures import ThreadPoolExecutor
+
+            with ThreadPoolExecutor(max_workers=3) as pool:
+                jobs = [pool.submit(compile_function, f_diff), pool.submit(backward_external, problem),
+                        pool.submit(compile_function, f_fwd)]
+                self._f_diff, self._f_back, self._f_fwd = (j.result() for j in jobs)
+        else:
+            self._f_diff, self._f_back, self._f_fwd = f_diff, backward_function(problem), f_fwd
         T, nx, nu = problem.T, problem.nx, problem.nu
         self._xs, self._us = ca.DM.zeros(nx, T + 1), ca.DM.zeros(nu, T)
         self._deriv: dict[str, ca.DM] = {}

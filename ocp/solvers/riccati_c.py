@@ -242,7 +242,7 @@ def backward_source(T: int, ndx: int, nu: int, name: str = "ddp_backward") -> st
 
 def backward_external(problem) -> ca.Function:
     """The compiled backward pass of ``problem`` (cached), a drop-in for
-    ``compiled(backward_function(problem), True)``."""
+    ``compile_function(backward_function(problem))``."""
     return compile_source(backward_source(problem.T, problem.ndx, problem.nu), "ddp_backward")
 
 
