@@ -20,7 +20,11 @@ import casadi as ca
 
 log = logging.getLogger(__name__)
 
-CFLAGS = ("-O3", "-march=native", "-fPIC", "-shared")
+#: gcc flags for CasADi-generated code (straight-line SX code: -O2 runs as fast as -O3 on the Panda's
+#: derivative kernel, 2.87 vs 2.96 ms, and compiles in 12.5 s instead of 17 s; -O1 is 34 % slower).
+CFLAGS = ("-O2", "-march=native", "-fPIC", "-shared")
+#: gcc flags for the hand-written C kernels (loops that -O3 unrolls and vectorises; they compile in ~1 s).
+CFLAGS_LOOPS = ("-O3", "-march=native", "-fPIC", "-shared")
 
 
 def cache_root() -> Path:
@@ -94,7 +98,7 @@ def compile_function(fn: ca.Function, flags: tuple[str, ...] = CFLAGS) -> ca.Fun
     return _compiled_library(name, fn.serialize(), write, flags)
 
 
-def compile_source(source: str, name: str, flags: tuple[str, ...] = CFLAGS) -> ca.Function:
+def compile_source(source: str, name: str, flags: tuple[str, ...] = CFLAGS_LOOPS) -> ca.Function:
     """A hand-written C source implementing CasADi's external-function API for ``name`` (e.g.
     :mod:`crocas.ocp.solvers.riccati_c`), compiled and cached like :func:`compile_function`."""
 
