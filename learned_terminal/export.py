@@ -1,4 +1,6 @@
-"""Translate torch MLPs into CasADi expressions, layer by layer (weights become ``DM`` constants).
+"""Translate torch MLPs into CasADi expressions, layer by layer: weights and normalisation buffers
+become ``DM`` constants, or run-time :class:`~crocas.ocp.Parameter` objects (``parameters=``) so that a
+compiled OCP takes new weights as data.
 
 Supported layers: ``Linear``, ``Tanh``, ``ReLU``, ``ELU``, ``Softplus``, ``Sigmoid``, ``LeakyReLU``,
 ``Identity``, nested ``Sequential``, and crocas' :class:`~.networks.ResidualValueNet` (its residual)
@@ -19,14 +21,33 @@ def _dm(t) -> ca.DM:
     return ca.DM(t.detach().cpu().double().numpy())
 
 
-def _layer(layer: nn.Module, z: ca.SX) -> ca.SX:
+class _Constants:
+    """Where an exported tensor goes: a DM (``parameters`` None) or a Parameter named
+    ``prefix + <the tensor's name in the module>``, recorded in ``parameters`` (name → Parameter)."""
+
+    def __init__(self, parameters: dict | None, prefix: str):
+        self.parameters, self.prefix = parameters, prefix
+
+    def __call__(self, tensor, name: str):
+        if self.parameters is None:
+            return _dm(tensor)
+        from ..ocp import Parameter
+
+        value = tensor.detach().cpu().double().numpy()
+        shape = value.shape if value.ndim == 2 else (max(value.size, 1), 1)
+        param = Parameter(self.prefix + name, shape, value.reshape(shape))
+        self.parameters[name] = param
+        return param.sym
+
+
+def _layer(layer: nn.Module, z: ca.SX, const: _Constants, path: str) -> ca.SX:
     if isinstance(layer, nn.Sequential):
-        for sub in layer:
-            z = _layer(sub, z)
+        for i, sub in enumerate(layer):
+            z = _layer(sub, z, const, f"{path}{i}.")
         return z
     if isinstance(layer, nn.Linear):
-        out = ca.mtimes(_dm(layer.weight), z)
-        return out + _dm(layer.bias) if layer.bias is not None else out
+        out = ca.mtimes(const(layer.weight, path + "weight"), z)
+        return out + const(layer.bias, path + "bias") if layer.bias is not None else out
     if isinstance(layer, nn.Tanh):
         return ca.tanh(z)
     if isinstance(layer, nn.ReLU):
@@ -48,17 +69,21 @@ def _layer(layer: nn.Module, z: ca.SX) -> ca.SX:
     )
 
 
-def residual_expression(module: nn.Module, x: ca.SX) -> ca.SX:
+def residual_expression(module: nn.Module, x: ca.SX, parameters: dict | None = None, prefix: str = "") -> ca.SX:
     """The CasADi expression of ``module``'s output at the symbol ``x``: ``R(x)`` of a
     :class:`ResidualValueNet`, the flattened prediction of a :class:`TrajectoryNet`, or a plain
-    ``Sequential``'s output."""
+    ``Sequential``'s output. With a dict ``parameters``, every weight, bias and normalisation buffer
+    is a run-time :class:`~crocas.ocp.Parameter` named ``prefix`` + its ``state_dict`` key (e.g.
+    ``"value.body.0.weight"``), recorded there under that key; otherwise they are constants."""
+    const = _Constants(parameters, prefix)
     if isinstance(module, ResidualValueNet):
-        z = (x - _dm(module.x_mean)) / _dm(module.x_scale)
-        return np.sqrt(float(module.v_scale)) * _layer(module.body, z)
+        z = (x - const(module.x_mean, "x_mean")) / const(module.x_scale, "x_scale")
+        scale = np.sqrt(float(module.v_scale)) if parameters is None else ca.sqrt(const(module.v_scale, "v_scale"))
+        return scale * _layer(module.body, z, const, "body.")
     if isinstance(module, TrajectoryNet):
-        z = (x - _dm(module.x_mean)) / _dm(module.x_scale)
-        return _dm(module.y_mean) + _dm(module.y_scale) * _layer(module.body, z)
-    return _layer(module, x)
+        z = (x - const(module.x_mean, "x_mean")) / const(module.x_scale, "x_scale")
+        return const(module.y_mean, "y_mean") + const(module.y_scale, "y_scale") * _layer(module.body, z, const, "body.")
+    return _layer(module, x, const, "")
 
 
 def to_function(module: nn.Module, nx: int, name: str = "net") -> ca.Function:

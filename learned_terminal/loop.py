@@ -296,10 +296,8 @@ class DPVP:
                 _set_aside(path, exc, "solving its OCPs again")
         x0s = self._samples(np.random.default_rng([self.seed, n]), self.N, f"iteration {n}")
         t0 = time.perf_counter()  # solve time includes building (and code-generating) the solver
-        terminal = self.terminal()
-        problem = self.make_problem(x0s[0], terminal)
-        solver = SOLVERS[self.solver_name](problem, options=self.solver_options)
-        if terminal is None:
+        solver = self._iteration_solver(x0s[0])
+        if self.value_net is None:   # iteration 1: no terminal cost, the default warm start
             tasks = [(i, x0, None, None) for i, x0 in enumerate(x0s)]
         else:
             XS, US = self._predict(x0s)
@@ -320,6 +318,27 @@ class DPVP:
         }
         checkpoint.save({**self._header, "iteration": n, "data": data}, path)
         return data
+
+    def _iteration_solver(self, x0: np.ndarray):
+        """The solver of this iteration's OCPs. Without a value network: a fresh one on
+        ``make_problem(x0, None)``. With one, the terminal is a *parametric* GaussNewtonTerminal
+        (weights as run-time parameters): the problem and solver are built once and each later
+        iteration only loads the new weights (no rebuild, no recompilation with ``codegen=True``) —
+        unless ``make_problem`` does not use the given terminal as the problem's terminal model,
+        in which case they are rebuilt every iteration."""
+        if self.value_net is None:
+            problem = self.make_problem(x0, None)
+            return SOLVERS[self.solver_name](problem, options=self.solver_options)
+        cached = getattr(self, "_learned", None)
+        if cached is None:
+            terminal = GaussNewtonTerminal(self.value_net, self.state, parametric=True)
+            problem = self.make_problem(x0, terminal)
+            cached = (terminal, SOLVERS[self.solver_name](problem, options=self.solver_options))
+            if problem.terminal_model is terminal:
+                self._learned = cached
+        terminal, solver = cached
+        terminal.load_weights(solver.problem, self.value_net)
+        return solver
 
     def _solve_all(self, solver, tasks: list, desc: str) -> list[dict]:
         _WORKER.update(solver=solver, maxiter=self.maxiter, default_warm_start=self.default_warm_start)

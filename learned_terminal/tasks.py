@@ -116,8 +116,9 @@ def panda_task(horizon: int = 100, dt: float = 0.03, target=(0.4, 0.2, 0.5), mar
     def sample(rng: np.random.Generator, n: int) -> np.ndarray:
         return np.hstack([rng.uniform(qlo, qhi, size=(n, robot.nq)), rng.uniform(-velocity, velocity, size=(n, robot.nv))])
 
-    # data generation without code generation: the learned terminal changes every iteration and
-    # compiling the network-in-the-loop kernels (~80 s) costs more than interpreting them
+    # data generation interpreted by default: compiling the network-in-the-loop kernels took ~80 s. The
+    # learned terminal's weights are now run-time parameters, so that compilation would happen once per
+    # run (at iteration 2), not per iteration; whether codegen=True then pays off is measured in issue 17
     return DPVPTask("panda_reach", horizon, lambda T: [run] * T, term, sample, models.gravity_compensation,
                     loop_defaults={"samples_per_iter": 150})
 

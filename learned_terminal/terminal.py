@@ -53,16 +53,48 @@ def _check_network(module: nn.Module, state: ocp.StateAbstract) -> None:
 class GaussNewtonTerminal(ocp.ActionModel):
     """Terminal model (``nu = 0``, ``x' = x``) with cost ``V(x) = ‖R(x)‖² = ½‖√2 R(x)‖²``, ``R``
     the CasADi export of ``value_net`` (a :class:`ResidualValueNet` or a ``Sequential`` of supported
-    layers giving ``R``); Gauss-Newton ``Lxx = 2 RₓᵀRₓ``. ``weight`` scales the cost."""
+    layers giving ``R``); Gauss-Newton ``Lxx = 2 RₓᵀRₓ``. ``weight`` scales the cost.
 
-    def __init__(self, value_net: nn.Module, state: ocp.StateAbstract, weight: float = 1.0, name: str = "learned_terminal"):
+    With ``parametric=True`` the network's weights, biases and normalisation buffers are run-time
+    :class:`~crocas.ocp.Parameter` objects named ``"<name>.<state_dict key>"`` (``weight_parameters``:
+    key → Parameter): :meth:`load_weights` puts another network of the same architecture into a
+    problem built on this model — compiled kernels included — without rebuilding anything.
+    """
+
+    def __init__(self, value_net: nn.Module, state: ocp.StateAbstract, weight: float = 1.0, name: str = "learned_terminal",
+                 parametric: bool = False):
         _check_network(value_net, state)
         if not (np.isfinite(weight) and weight > 0):
             raise ValueError(f"weight: expected a finite weight > 0, got {weight!r}")
         x, u = ca.SX.sym("x", state.nx), ca.SX.sym("u", 0)
-        R = residual_expression(value_net, x)
+        self.weight_parameters: dict[str, ocp.Parameter] = {}
+        R = residual_expression(value_net, x, self.weight_parameters if parametric else None, prefix=f"{name}.")
         self.residual_dim = R.size1()
         super().__init__(x, u, next_state=x, residual=np.sqrt(2.0 * weight) * R, state=state, name=name)
+
+    def weight_values(self, value_net: nn.Module) -> dict[str, np.ndarray]:
+        """Parameter name → value of ``value_net``'s tensors, for a parametric model (same architecture)."""
+        if not self.weight_parameters:
+            raise ValueError("value_net: this terminal was built with parametric=False; its weights are constants")
+        _check_network(value_net, self.state)
+        tensors = value_net.state_dict()
+        missing = sorted(set(self.weight_parameters) - set(tensors))
+        if missing:
+            raise ValueError(f"value_net: expected the architecture this terminal was built from; it lacks {missing[:4]}")
+        out = {}
+        for key, param in self.weight_parameters.items():
+            value = tensors[key].detach().cpu().double().numpy()
+            if value.size != param.size:
+                raise ValueError(f"value_net: {key!r} has {value.size} entries, the terminal's parameter {param.size}")
+            out[param.name] = value.reshape(-1) if param.shape[1] == 1 else value.reshape(param.shape)
+        return out
+
+    def load_weights(self, problem: ocp.ShootingProblem, value_net: nn.Module) -> None:
+        """Set ``value_net``'s weights in ``problem`` at its terminal node (this model must be it)."""
+        if problem.terminal_model is not self:
+            raise ValueError("problem: expected a problem whose terminal model is this GaussNewtonTerminal")
+        for name, value in self.weight_values(value_net).items():
+            problem.set_parameter(name, value, nodes=problem.T)
 
 
 class TorchTerminal(ocp.NumericActionModel):

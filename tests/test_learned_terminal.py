@@ -274,3 +274,31 @@ def test_unreadable_checkpoint_is_a_clear_error(tmp_path):
     path.write_bytes(b"not a checkpoint")
     with pytest.raises(lt.DamagedCheckpoint, match=r"iter_001\.pt: cannot be read"):
         checkpoint.load(path, checkpoint.header("t", 1, 1, 1))
+
+
+def test_dpvp_swaps_the_value_weights_into_one_solver(tmp_path, monkeypatch):
+    """From iteration 2 on the learned terminal is parametric: iteration 3 solves its OCPs with the
+    solver built at iteration 2 (no CasADi Function built, nothing compiled — the weights are data),
+    and its results equal solves on a freshly built, non-parametric terminal with the same network."""
+    import casadi as ca
+
+    task = lt.unicycle_task(horizon=3)
+    loop = task.loop(tmp_path, **{**SMALL, "workers": 1, "samples_per_iter": 40})
+    loop.run(2)
+    solver = loop._learned[1]
+    built = []
+    original = ca.Function.__init__
+    monkeypatch.setattr(ca.Function, "__init__", lambda f, *a, **k: (built.append(1), original(f, *a, **k))[1])
+    data = loop._data(3)
+    monkeypatch.undo()
+    assert not built and loop._learned[1] is solver
+    x0s = data["x0"].numpy()[:5]
+    XS, US = loop._predict(x0s)
+    for i, x0 in enumerate(x0s):
+        fresh = type(solver)(task.make_problem(x0, lt.GaussNewtonTerminal(loop.value_net, loop.state)), options=loop.solver_options)
+        res = fresh.solve(list(XS[i]), list(US[i]), maxiter=loop.maxiter)
+        assert res.cost == pytest.approx(float(data["cost"][i]), rel=1e-10)
+        np.testing.assert_allclose(res.xs, data["xs"][i].numpy(), rtol=0, atol=1e-10)
+    other = _random_value_net(3, seed=5, hidden=(32, 32))
+    with pytest.raises(ValueError, match="expected the architecture this terminal was built from|entries"):
+        loop._learned[0].load_weights(solver.problem, other)
