@@ -8,7 +8,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from ._validation import as_vector, dense_dm, integer
+from ._validation import as_vector, casadi_name, dense_dm, integer
 from .actions import ActionModelAbstract, IntegratedActionModel, NumericActionModel, SymbolicActionModel
 from .actions.base import CALC_OUTPUTS, DIFF_OUTPUTS, NODE_INPUTS, ActionData, write_outputs
 from .actions.numeric import numeric_errors
@@ -24,7 +24,7 @@ class PaddedNode(ActionModelAbstract):
     uses the models themselves."""
 
     def __init__(self, model: ActionModelAbstract, nu_max: int):
-        self.model, self.state, self.nu, self.name = model, model.state, nu_max, f"{model.name}_pad{nu_max}"
+        self.model, self.state, self.nu, self.name = model, model.state, nu_max, casadi_name(f"{model.name}_pad{nu_max}")
         self.parameters, self.p_default = model.parameters, model.p_default
         pad = nu_max - model.nu
         self.u_lb = np.concatenate([model.u_lb, np.full(pad, -np.inf)])
