@@ -75,8 +75,8 @@ def main(argv: list[str] | None = None) -> dict:
         row["crocoddyl"] = t / max(done["crocoddyl"], 1)
         row["iterations"] = dict(done)
         rows.append(row)
-        print(f"start {s}: crocas {1e3 * row['crocas C']:.2f} ms/iter ({done['crocas C']} it), NumPy pass "
-              f"{1e3 * row['crocas NumPy box pass']:.2f}, Crocoddyl {1e3 * row['crocoddyl']:.2f} ms/iter ({done['crocoddyl']} it)", flush=True)
+        print(f"start {s}: crocas {1e3 * row['crocas C']:.2f} ms/iter ({done['crocas C']} it), codegen=False "
+              f"{1e3 * row['crocas codegen=False']:.2f}, Crocoddyl {1e3 * row['crocoddyl']:.2f} ms/iter ({done['crocoddyl']} it)", flush=True)
     med = {k: float(np.median([r[k] for r in rows])) for k in ("crocas C", "crocas codegen=False", "crocoddyl")}
     print()
     print(f"Panda BoxFDDP, |tau_2| <= 8 N m, T = {T}, {args.iterations} iterations from gravity compensation, "
