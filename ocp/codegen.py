@@ -13,6 +13,7 @@ import hashlib
 import logging
 import os
 import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
@@ -116,7 +117,9 @@ def _compiled_library(name: str, identity: str, write, flags: tuple[str, ...]) -
     key = hashlib.sha256(identity.encode() + " ".join(flags).encode() + ca.__version__.encode()).hexdigest()[:24]
     lib = cache_dir() / f"{name}_{key}.so"
     if not verified(lib, "kernel"):
-        log.info("compiling %s to C (%s)", name, lib.name)
+        # one line while the first compilation of this kernel runs (later uses load it from the cache)
+        sys.stderr.write(f"crocas: compiling {name} to C, once for this OCP structure (cached in {lib.parent})\n")
+        sys.stderr.flush()
         with tempfile.TemporaryDirectory() as tmp:
             src = write(tmp)
             part = lib.with_suffix(f".so.{os.getpid()}.part")

@@ -176,9 +176,13 @@ def test_truncated_or_garbage_kernel_is_rebuilt_not_loaded(tmp_path):
         out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
         assert out.returncode == 0, (out.returncode, out.stderr[-2000:])
         assert f"value {np.sin(1.0) * 14.0}" in out.stdout
+        child.stderr = out.stderr
         return out.stdout
 
     assert "does not match" not in child()
+    assert child.stderr.count("crocas: compiling trust_kernel to C") == 1   # one line while it compiles
+    child()
+    assert "compiling" not in child.stderr                                   # loaded from the cache
     lib = next(p for p in tmp_path.iterdir() if p.name.endswith(".so"))
     data = lib.read_bytes()
     for damage in (data[: len(data) // 3], b"", b"garbage" * 100):
