@@ -93,13 +93,12 @@ def write_outputs(data: "ActionData", outputs: Mapping[str, Any] | Sequence[Any]
 
 
 @dataclass
-class ActionData:
-    """Mutable buffers of one node, sized from the model (see the module docstring for the maths)."""
+class DerivativeBuffers:
+    """The cost and derivative buffers every node's data holds: ``cost``, ``Fx`` (ndx, ndx), ``Fu``
+    (ndx, nu), ``Lx`` (ndx,), ``Lu`` (nu,), ``Lxx`` (ndx, ndx), ``Lxu`` (ndx, nu), ``Luu`` (nu, nu)."""
 
-    nx: int
     ndx: int
     nu: int
-    xnext: np.ndarray = field(init=False)
     cost: float = field(init=False, default=0.0)
     Fx: np.ndarray = field(init=False)
     Fu: np.ndarray = field(init=False)
@@ -110,11 +109,23 @@ class ActionData:
     Luu: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
-        nx, ndx, nu = self.nx, self.ndx, self.nu
-        self.xnext = np.zeros(nx)
+        ndx, nu = self.ndx, self.nu
         self.Fx, self.Fu = np.zeros((ndx, ndx)), np.zeros((ndx, nu))
         self.Lx, self.Lu = np.zeros(ndx), np.zeros(nu)
         self.Lxx, self.Lxu, self.Luu = np.zeros((ndx, ndx)), np.zeros((ndx, nu)), np.zeros((nu, nu))
+
+
+class ActionData(DerivativeBuffers):
+    """Mutable buffers of one node, sized from the model (see the module docstring for the maths):
+    ``xnext`` (nx,) and the :class:`DerivativeBuffers`."""
+
+    def __init__(self, nx: int, ndx: int, nu: int):
+        self.nx = nx
+        super().__init__(ndx, nu)
+        self.xnext = np.zeros(nx)
+
+    def __repr__(self) -> str:
+        return f"ActionData(nx={self.nx}, ndx={self.ndx}, nu={self.nu}, cost={self.cost})"
 
 
 class ActionModelAbstract(ABC):

@@ -3,7 +3,6 @@ r"""Continuous-time models: dynamics ``ẋ = f(x, u)`` (a tangent vector, size n
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -12,7 +11,7 @@ from .._validation import column, depends_only_on, distinct_symbols, symbol
 from ..costs import Costs
 from ..parameters import stacked_default
 from ..states import StateAbstract, StateVector
-from .base import ActionModelAbstract, write_outputs
+from .base import ActionModelAbstract, DerivativeBuffers, write_outputs
 from .lq import LQ, costs_lq, tangent_jacobian
 from .symbolic import check_costs_dims, node_functions
 
@@ -101,25 +100,13 @@ class DifferentialActionModel(ActionModelAbstract):
         return write_outputs(data, self.diff_fn(x, u, self._check_p(p)), DIFFERENTIAL_OUTPUTS)
 
 
-@dataclass
-class DifferentialActionData:
-    """Buffers of a :class:`DifferentialActionModel`: ``xout`` = ẋ (ndx,), ``cost`` and the
-    derivatives with the shapes of :class:`~crocas.ocp.ActionData`'s (``Fx, Fu``: of ẋ)."""
+class DifferentialActionData(DerivativeBuffers):
+    """Buffers of a :class:`DifferentialActionModel`: ``xout`` = ẋ (ndx,) and the
+    :class:`~crocas.ocp.actions.base.DerivativeBuffers` (``Fx, Fu``: of ẋ)."""
 
-    ndx: int
-    nu: int
-    xout: np.ndarray = field(init=False)
-    cost: float = field(init=False, default=0.0)
-    Fx: np.ndarray = field(init=False)
-    Fu: np.ndarray = field(init=False)
-    Lx: np.ndarray = field(init=False)
-    Lu: np.ndarray = field(init=False)
-    Lxx: np.ndarray = field(init=False)
-    Lxu: np.ndarray = field(init=False)
-    Luu: np.ndarray = field(init=False)
+    def __init__(self, ndx: int, nu: int):
+        super().__init__(ndx, nu)
+        self.xout = np.zeros(ndx)
 
-    def __post_init__(self) -> None:
-        ndx, nu = self.ndx, self.nu
-        self.xout, self.Fx, self.Fu = np.zeros(ndx), np.zeros((ndx, ndx)), np.zeros((ndx, nu))
-        self.Lx, self.Lu = np.zeros(ndx), np.zeros(nu)
-        self.Lxx, self.Lxu, self.Luu = np.zeros((ndx, ndx)), np.zeros((ndx, nu)), np.zeros((nu, nu))
+    def __repr__(self) -> str:
+        return f"DifferentialActionData(ndx={self.ndx}, nu={self.nu}, cost={self.cost})"
