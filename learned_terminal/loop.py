@@ -33,7 +33,7 @@ import torch
 from tqdm.auto import tqdm
 
 from .. import ocp
-from ..ocp._validation import integer
+from ..ocp._validation import as_vector, integer
 from . import checkpoint
 from .networks import ResidualValueNet, TrajectoryNet
 from .terminal import GaussNewtonTerminal
@@ -201,6 +201,21 @@ class DPVP:
         """``(xs, us)`` predicted by the trajectory networks for ``x0`` (xs[0] = x0)."""
         xs, us = self._predict(np.atleast_2d(np.asarray(x0, dtype=float)))
         return list(xs[0]), list(us[0])
+
+    def mpc(self, x0: np.ndarray, maxiter: int = 1, learned_terminal: bool = True, **options) -> ocp.MPC:
+        """A receding-horizon controller (:class:`~crocas.ocp.MPC`) on this loop's OCP of horizon T
+        from ``x0``: terminal = the learned value (Gauss-Newton; ``learned_terminal=False``: the OCP
+        without terminal cost, for comparison), first warm start from the trajectory networks at
+        ``x0``, then the shifted previous solution; ``maxiter`` iterations of this loop's solver per
+        step (``options``: solver options, default the loop's)."""
+        if self.value_net is None:
+            raise ValueError("mpc: no value network yet; call run() first")
+        x0 = as_vector(x0, "x0", size=self.nx)
+        terminal = GaussNewtonTerminal(self.value_net, self.state) if learned_terminal else None
+        problem = self.make_problem(x0, terminal)
+        xs, us = self.warm_start(x0)
+        opts = {**asdict(self.solver_options), **options}
+        return ocp.MPC(problem, SOLVERS[self.solver_name], maxiter=maxiter, xs_init=xs, us_init=us, **opts)
 
     def networks_at(self, n: int) -> tuple[ResidualValueNet, TrajectoryNet, TrajectoryNet]:
         """The (value, state, control) networks after iteration ``n``, from its checkpoint."""

@@ -302,3 +302,29 @@ def test_dpvp_swaps_the_value_weights_into_one_solver(tmp_path, monkeypatch):
     other = _random_value_net(3, seed=5, hidden=(32, 32))
     with pytest.raises(ValueError, match="expected the architecture this terminal was built from|entries"):
         loop._learned[0].load_weights(solver.problem, other)
+
+
+def test_mpc_with_the_learned_value_beats_the_same_horizon_without_it(tmp_path):
+    """The receding-horizon use of the learned value (paper App. A.3): unicycle, horizon 3, closed loop
+    for 40 steps from held-out starts with one DDP solve per step; the closed-loop cost (running costs
+    along the executed trajectory) with the learned terminal is below the one without terminal cost."""
+    task = lt.unicycle_task(horizon=3)
+    loop = task.loop(tmp_path, **SMALL)
+    loop.run(2)
+    run = task.running(1)[0]
+    costs = {True: [], False: []}
+    for x0 in loop.validation_x0[:6]:
+        for learned in (True, False):
+            mpc = loop.mpc(x0, maxiter=10, learned_terminal=learned)
+            x, total = x0.copy(), 0.0
+            for _ in range(40):
+                u = mpc.step(x)
+                x, c = run.calc(x, u)
+                total += c
+            costs[learned].append(total)
+            assert mpc.problem.terminal_model.nu == 0 and len(mpc.results) == 40
+    learned, plain = np.array(costs[True]), np.array(costs[False])
+    assert np.median(learned) < np.median(plain), (learned, plain)
+    assert np.mean(learned < plain) >= 0.5
+    with pytest.raises(ValueError, match="x0: expected a vector of size 3"):
+        loop.mpc(np.zeros(2))
