@@ -53,6 +53,10 @@ class MPC:
     ):
         if not isinstance(problem, ShootingProblem):
             raise ValueError(f"problem: expected an ocp.ShootingProblem, got {type(problem).__name__}")
+        if not problem.uniform_nu:
+            raise ValueError(f"problem: the MPC shifts the solution by one node, which needs the same nu at every node; "
+                             f"got nus from {min(problem.nus)} to {problem.nu}")
+        self.maxiter = integer(maxiter, "maxiter", 1)
         if isinstance(solver, type) and issubclass(solver, SolverDDP):
             self.solver = solver(problem, **options)
         elif isinstance(solver, SolverDDP):
@@ -63,11 +67,7 @@ class MPC:
             self.solver = solver
         else:
             raise ValueError(f"solver: expected a DDP-family solver class or instance (SolverFDDP, SolverBoxFDDP, ...), got {solver!r}")
-        if not problem.uniform_nu:
-            raise ValueError(f"problem: the MPC shifts the solution by one node, which needs the same nu at every node; "
-                             f"got nus from {min(problem.nus)} to {problem.nu}")
         self.problem = problem
-        self.maxiter = integer(maxiter, "maxiter", 1)
         self._xs = self._us = None   # the last solution (or the first warm start), stacked DMs
         if xs_init is not None or us_init is not None:
             X, U = problem.stack(
