@@ -183,6 +183,8 @@ class DPVP:
         self.control_net: TrajectoryNet | None = None
         self.history: list[dict] = []
         self.iteration = 0
+        #: (parametric learned terminal, solver) reused by every iteration from the second on
+        self._learned: tuple[GaussNewtonTerminal, ocp.SolverDDP] | None = None
         self._resume()
 
     # ---- public API ---------------------------------------------------------------------------
@@ -344,7 +346,7 @@ class DPVP:
         if self.value_net is None:
             problem = self.make_problem(x0, None)
             return SOLVERS[self.solver_name](problem, options=self.solver_options)
-        cached = getattr(self, "_learned", None)
+        cached = self._learned
         if cached is None:
             terminal = GaussNewtonTerminal(self.value_net, self.state, parametric=True)
             problem = self.make_problem(x0, terminal)
