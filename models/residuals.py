@@ -14,7 +14,7 @@ import casadi as ca
 import numpy as np
 
 from .. import ocp
-from ..ocp.parameters import Parameter, constant
+from ..ocp.parameters import Parameter, target_parameter
 from .robot import Robot
 from .se3 import log3, log6
 
@@ -30,20 +30,13 @@ class _FrameResidual(ocp.ResidualAbstract):
     def _q(self, x: ca.SX) -> ca.SX:
         return x[: self.robot.nq]
 
-    @staticmethod
-    def _parameter(value, name: str, shape: tuple[int, int]) -> Parameter:
-        """A target as a Parameter: the given one (shape checked) or an ``auto`` one of the numbers."""
-        size = shape[0] if shape[1] == 1 else None
-        value = constant(value, name, size=size, shape=None if size else shape)
-        return value if isinstance(value, Parameter) else Parameter(name.split()[-1], shape, value, auto=True)
-
 
 class FrameTranslation(_FrameResidual):
     r"""``r = p_f(q) − p*`` (3,): position of ``frame`` in the world minus the target."""
 
     def __init__(self, robot: Robot, frame: str, target: Sequence[float] | np.ndarray | Parameter):
         super().__init__(robot, frame, 3)
-        self.target = self._parameter(target, "target", (3, 1))
+        self.target = target_parameter(target, "target", (3, 1))
         self.parameters = (self.target,)
 
     def expr(self, x, u):
@@ -55,7 +48,7 @@ class FrameRotation(_FrameResidual):
 
     def __init__(self, robot: Robot, frame: str, target: np.ndarray | Parameter):
         super().__init__(robot, frame, 3)
-        self.target = self._parameter(target, "target", (3, 3))
+        self.target = target_parameter(target, "target", (3, 3))
         self.parameters = (self.target,)
 
     def expr(self, x, u):
@@ -70,8 +63,8 @@ class FramePlacement(_FrameResidual):
     def __init__(self, robot: Robot, frame: str, target):
         super().__init__(robot, frame, 6)
         R, p = (target.rotation, target.translation) if hasattr(target, "rotation") else target
-        self.target_rotation = self._parameter(R, "target rotation", (3, 3))
-        self.target_translation = self._parameter(p, "target translation", (3, 1))
+        self.target_rotation = target_parameter(R, "target rotation", (3, 3))
+        self.target_translation = target_parameter(p, "target translation", (3, 1))
         self.parameters = (self.target_rotation, self.target_translation)
 
     def expr(self, x, u):
@@ -87,7 +80,7 @@ class FrameVelocity(_FrameResidual):
     def __init__(self, robot: Robot, frame: str, target: Sequence[float] | np.ndarray | Parameter = (0,) * 6,
                  reference: str = "local"):
         super().__init__(robot, frame, 6)
-        self.target = self._parameter(target, "target", (6, 1))
+        self.target = target_parameter(target, "target", (6, 1))
         self.parameters = (self.target,)
         self._velocity = robot.frame_velocity(frame, reference)
 

@@ -147,6 +147,15 @@ def constant(value: Any, name: str, size: int | None = None, shape: tuple[int, i
     return as_vector(value, name, size=size, finite=finite)
 
 
+def target_parameter(value: Any, name: str, shape: tuple[int, int], role: str | None = None) -> Parameter:
+    """A residual's target as a Parameter: ``value`` itself when it is one (its shape checked), else
+    an ``auto`` Parameter holding those numbers, called ``role`` (default: ``name``'s last word) until
+    :func:`name_auto` names it after the item the residual is added to."""
+    size = shape[0] if shape[1] == 1 else None
+    value = constant(value, name, size=size, shape=None if size else shape)
+    return value if isinstance(value, Parameter) else Parameter(role or name.split()[-1], shape, value, auto=True)
+
+
 def expression(value: "np.ndarray | Parameter") -> ca.SX | ca.DM:
     """What goes into an expression for a :func:`constant`: the parameter's symbol or a DM."""
     return value.sym if isinstance(value, Parameter) else ca.DM(value)

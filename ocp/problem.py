@@ -10,12 +10,12 @@ import numpy as np
 
 from ._validation import as_vector, casadi_name, dense_dm, integer
 from .actions import ActionModelAbstract, IntegratedActionModel, NumericActionModel, SymbolicActionModel
-from .actions.base import CALC_OUTPUTS, DIFF_OUTPUTS, NODE_INPUTS, ActionData, write_outputs
+from .actions.base import CALC_OUTPUTS, DIFF_OUTPUTS, NODE_INPUTS, FunctionProtocol
 from .actions.numeric import numeric_errors
 from .parameters import Parameter
 
 
-class PaddedNode(ActionModelAbstract):
+class PaddedNode(FunctionProtocol, ActionModelAbstract):
     r"""A running model seen through the problem's stacked control layout of width ``nu_max``: its
     Functions take ``u ∈ ℝⁿᵘ_ᵐᵃˣ`` and use the first ``model.nu`` entries. The padding is inert in
     the solvers: ``Fu, Lu, Lxu`` get zero columns and ``Luu`` an identity block, so that the padded
@@ -30,7 +30,7 @@ class PaddedNode(ActionModelAbstract):
         self.u_lb = np.concatenate([model.u_lb, np.full(pad, -np.inf)])
         self.u_ub = np.concatenate([model.u_ub, np.full(pad, np.inf)])
         self.has_control_limits, self.ng, self.g_lb, self.g_ub = model.has_control_limits, model.ng, model.g_lb, model.g_ub
-        self.is_numeric = isinstance(model, NumericActionModel)
+        self.is_numeric = model.is_numeric
         S = ca.MX if self.is_numeric else ca.SX   # callbacks take MX only; SX inlines the model
         x, u, p = S.sym("x", model.nx), S.sym("u", nu_max), S.sym("p", model.nparam)
         ui = u[: model.nu]
@@ -46,16 +46,6 @@ class PaddedNode(ActionModelAbstract):
         self.diff_fn = ca.Function(f"{self.name}_diff", [x, u, p], [d[k] for k in DIFF_OUTPUTS], names, list(DIFF_OUTPUTS))
         g = model.constraint_fn(x=x, u=ui, p=p)["g"]
         self.constraint_fn = ca.Function(f"{self.name}_constraints", [x, u, p], [g], names, ["g"])
-
-    def calc(self, x, u=None, data: ActionData | None = None, p=None):
-        x, u = self._check_xu(x, u)
-        xnext, cost = self.calc_fn(x, u, self._check_p(p))
-        return np.asarray(xnext).reshape(-1), float(cost)
-
-    def calc_diff(self, x, u=None, data: ActionData | None = None, p=None) -> ActionData:
-        x, u = self._check_xu(x, u)
-        data = self.create_data() if data is None else data
-        return write_outputs(data, self.diff_fn(x, u, self._check_p(p)))
 
 
 @dataclass(frozen=True)
@@ -169,7 +159,7 @@ class ShootingProblem:
         self._ps = np.concatenate([m.p_default for m in nodes]) if nodes else np.zeros(0)
         self._ps_dm: ca.DM | None = None
         self._params: dict[str, Parameter] = {}
-        self._slots: dict[str, dict[int, slice]] = {}
+        offsets: dict[str, dict[int, int]] = {}   # name -> {node: offset of its value in ps}
         for m in self.distinct_models:
             where = [t for t, n in enumerate(nodes) if n is m]
             start = 0
@@ -181,15 +171,13 @@ class ShootingProblem:
                         f"model of the problem with shape {known._shape_text()} (give one of them another name)"
                     )
                 self._params.setdefault(q.name, q)
-                slots = self._slots.setdefault(q.name, {})
-                for t in where:
-                    off = int(self._p_offset[t]) + start
-                    slots[t] = slice(off, off + q.size)
+                offsets.setdefault(q.name, {}).update({t: int(self._p_offset[t]) + start for t in where})
                 start += q.size
-        self._slots = {k: dict(sorted(v.items())) for k, v in self._slots.items()}
-        #: per name: positions in ``ps`` of its entries, one row per node that has it (node order)
-        self._index = {k: np.array([np.arange(sl.start, sl.stop) for sl in v.values()]) for k, v in self._slots.items()}
-        self._row = {k: {t: i for i, t in enumerate(v)} for k, v in self._slots.items()}
+        #: per name: the nodes that have it (in order) -> row, and the positions in ``ps`` of its
+        #: entries, one row per such node
+        self._row = {k: {t: i for i, t in enumerate(sorted(v))} for k, v in offsets.items()}
+        self._index = {k: np.array([np.arange(v[t], v[t] + self._params[k].size) for t in sorted(v)])
+                       for k, v in offsets.items()}
 
     @property
     def parameter_names(self) -> tuple[str, ...]:
@@ -219,24 +207,24 @@ class ShootingProblem:
             raise ValueError(f"{name}: expected a node index in [0, T = {self.T}] (or negative from the end), got {t}")
         return t % (self.T + 1)
 
-    def _parameter_slots(self, name: str, nodes) -> tuple[Parameter, list[int]]:
+    def _parameter_nodes(self, name: str, nodes) -> tuple[Parameter, list[int]]:
         if name not in self._params:
             import difflib
 
             close = difflib.get_close_matches(str(name), list(self._params), n=3)
             raise ValueError(f"name: the problem has no parameter {name!r} (its parameters: {list(self._params)})"
                              + (f"; did you mean {close}?" if close else ""))
-        slots = self._slots[name]
+        rows = self._row[name]
         if nodes is None:
-            return self._params[name], list(slots)
+            return self._params[name], list(rows)
         if isinstance(nodes, (int, np.integer)):
             nodes = [nodes]
         elif isinstance(nodes, slice):
             nodes = range(self.T + 1)[nodes]
         ts = [self._node(t, "nodes") for t in nodes]
-        missing = [t for t in ts if t not in slots]
+        missing = [t for t in ts if t not in rows]
         if missing:
-            raise ValueError(f"nodes: parameter {name!r} is not used at node(s) {missing} (it is at {list(slots)})")
+            raise ValueError(f"nodes: parameter {name!r} is not used at node(s) {missing} (it is at {list(rows)})")
         return self._params[name], ts
 
     def set_parameter(self, name: str, value, nodes=None) -> None:
@@ -247,7 +235,7 @@ class ShootingProblem:
         (leading dimension ``len(nodes)``), e.g. a target moving along the horizon. Nothing is
         rebuilt or recompiled: solvers on this problem use it from their next call.
         """
-        q, ts = self._parameter_slots(name, nodes)
+        q, ts = self._parameter_nodes(name, nodes)
         try:
             arr = np.asarray(value, dtype=float)
         except (TypeError, ValueError) as exc:
@@ -264,17 +252,16 @@ class ShootingProblem:
             flat = arr.reshape(len(ts), -1) if q.shape[1] == 1 else arr.transpose(0, 2, 1).reshape(len(ts), -1)
         else:
             flat = q.flat(q.check_value(arr, f"value of parameter {name!r}"))[None, :]
-        rows = self._row[name]
-        index = self._index[name] if len(ts) == len(rows) and nodes is None else self._index[name][[rows[t] for t in ts]]
+        index = self._index[name] if nodes is None else self._index[name][[self._row[name][t] for t in ts]]
         self._ps[index] = flat
         self._ps_dm = None
 
     def get_parameter(self, name: str, nodes=None) -> np.ndarray:
         """The values of parameter ``name`` at ``nodes`` (default: every node that has it), stacked
         along a leading node axis; an int ``nodes`` gives one value."""
-        q, ts = self._parameter_slots(name, nodes)
-        slots = self._slots[name]
-        values = np.array([q.unflat(self._ps[slots[t]]) for t in ts])
+        q, ts = self._parameter_nodes(name, nodes)
+        index, rows = self._index[name], self._row[name]
+        values = np.array([q.unflat(self._ps[index[rows[t]]]) for t in ts])
         return values[0] if isinstance(nodes, (int, np.integer)) else values
 
     @property

@@ -128,6 +128,25 @@ class ActionData(DerivativeBuffers):
         return f"ActionData(nx={self.nx}, ndx={self.ndx}, nu={self.nu}, cost={self.cost})"
 
 
+class FunctionProtocol:
+    """The numeric protocol of a model whose ``calc_fn`` / ``diff_fn`` are its definition: ``calc``
+    and ``calc_diff`` evaluate them (mixed into :class:`ActionModelAbstract` subclasses)."""
+
+    def calc(self, x, u=None, data: "ActionData | None" = None, p=None):
+        x, u = self._check_xu(x, u)
+        xnext, cost = self.calc_fn(x, u, self._check_p(p))
+        xnext, cost = np.asarray(xnext).reshape(-1), float(cost)
+        if data is not None:
+            data.xnext[:] = xnext
+            data.cost = cost
+        return xnext, cost
+
+    def calc_diff(self, x, u=None, data: "ActionData | None" = None, p=None) -> "ActionData":
+        x, u = self._check_xu(x, u)
+        data = self.create_data() if data is None else data
+        return write_outputs(data, self.diff_fn(x, u, self._check_p(p)))
+
+
 class ActionModelAbstract(ABC):
     """Base class of action models: a state space, a control size, the numeric protocol and the
     solver protocol (see the module docstring). Every concrete model sets all of the attributes
@@ -149,6 +168,8 @@ class ActionModelAbstract(ABC):
     u_lb: np.ndarray
     u_ub: np.ndarray
     has_control_limits: bool = False
+    #: True when the Functions call back into Python (MX only, no code generation).
+    is_numeric: bool = False
     #: Run-time parameters, stacked in this order into ``p``; their stacked default values.
     parameters: tuple[Parameter, ...] = ()
     p_default: np.ndarray = np.zeros(0)

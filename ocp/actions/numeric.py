@@ -92,6 +92,8 @@ class NumericActionModel(ActionModelAbstract):
     Functions take an empty ``p``).
     """
 
+    is_numeric = True
+
     def __init__(self, state: StateAbstract, nu: int, name: str = "numeric"):
         if not isinstance(state, StateAbstract):
             raise ValueError(f"state: expected an ocp.StateAbstract, got {type(state).__name__}")

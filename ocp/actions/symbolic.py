@@ -13,7 +13,7 @@ from ..constraints import Constraints, check_bounds
 from ..costs import Costs
 from ..parameters import Parameter, constant, parameters_in, stacked_default, stacked_symbol
 from ..states import StateAbstract, StateVector
-from .base import DIFF_OUTPUTS, NODE_INPUTS, ActionData, ActionModelAbstract, write_outputs
+from .base import DIFF_OUTPUTS, NODE_INPUTS, ActionModelAbstract, FunctionProtocol
 from .lq import LQ, costs_lq, exact_lq, point_jacobians, residual_lq
 
 
@@ -27,17 +27,12 @@ def node_functions(
     are further expressions of the node (e.g. its path constraints) whose parameters belong to it
     too. Raises ValueError if anything depends on a symbol that is neither ``x``, ``u`` nor a Parameter."""
     exprs = [outputs[k] for k in names] + list(extra)
-    params = parameters_in(exprs, [x, u], name)
+    params = parameters_in(exprs, [x, u], name)   # refuses any other free symbol, with its name
     p = stacked_symbol(params)
-    opts = {"allow_free": True}  # checked below, with a message that says what is wrong
     calc = ca.Function(casadi_name(f"{name}_calc"), [x, u, p], [outputs[k] for k in names[:2]],
-                       list(NODE_INPUTS), list(names[:2]), opts)
+                       list(NODE_INPUTS), list(names[:2]))
     diff = ca.Function(casadi_name(f"{name}_diff"), [x, u, p], [outputs[k] for k in names],
-                       list(NODE_INPUTS), list(names), opts)
-    for f in (calc, diff):
-        if f.has_free():
-            free = ", ".join(str(v) for v in f.free_sx())
-            raise ValueError(f"{name}: the model's expressions depend on symbols other than (x, u): {free}")
+                       list(NODE_INPUTS), list(names))
     return params, calc, diff
 
 
@@ -87,7 +82,7 @@ def cost_lq(
     return LQ.zero(state.ndx, u.size1())
 
 
-class SymbolicActionModel(ActionModelAbstract):
+class SymbolicActionModel(FunctionProtocol, ActionModelAbstract):
     """An action model whose transition and LQ are CasADi expressions of symbols ``x``, ``u``.
 
     It compiles two Functions with named inputs ``(x, u, p)``:
@@ -142,20 +137,6 @@ class SymbolicActionModel(ActionModelAbstract):
         self.g_lb = np.concatenate(lbs) if lbs else np.zeros(0)
         self.g_ub = np.concatenate(ubs) if ubs else np.zeros(0)
         return g
-
-    def calc(self, x, u=None, data: ActionData | None = None, p=None):
-        x, u = self._check_xu(x, u)
-        xnext, cost = self.calc_fn(x, u, self._check_p(p))
-        xnext, cost = np.asarray(xnext).reshape(-1), float(cost)
-        if data is not None:
-            data.xnext[:] = xnext
-            data.cost = cost
-        return xnext, cost
-
-    def calc_diff(self, x, u=None, data: ActionData | None = None, p=None) -> ActionData:
-        x, u = self._check_xu(x, u)
-        data = self.create_data() if data is None else data
-        return write_outputs(data, self.diff_fn(x, u, self._check_p(p)))
 
     def __repr__(self) -> str:
         extra = f", parameters={[q.name for q in self.parameters]}" if self.parameters else ""

@@ -8,7 +8,7 @@ import casadi as ca
 import numpy as np
 
 from .._validation import integer
-from ..parameters import Parameter, constant
+from ..parameters import Parameter, target_parameter
 from .base import ResidualAbstract
 
 
@@ -23,8 +23,7 @@ class ControlResidual(ResidualAbstract):
         nu = integer(nu, "nu", 1)
         self.nu = nu
         self.nr = nu
-        uref = constant(np.zeros(nu) if uref is None else uref, "uref", size=nu)
-        self.uref = uref if isinstance(uref, Parameter) else Parameter("uref", nu, uref, auto=True)
+        self.uref = target_parameter(np.zeros(nu) if uref is None else uref, "uref", (nu, 1))
         self.parameters = (self.uref,)
 
     def expr(self, x: ca.SX, u: ca.SX) -> ca.SX:

@@ -7,7 +7,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from ..parameters import Parameter, constant
+from ..parameters import Parameter, target_parameter
 from ..states import StateAbstract
 from .base import ResidualAbstract
 
@@ -23,8 +23,7 @@ class StateResidual(ResidualAbstract):
         if not isinstance(state, StateAbstract):
             raise ValueError(f"state: expected a StateAbstract, got {type(state).__name__}")
         self.state = state
-        xref = constant(state.zero() if xref is None else xref, "xref", size=state.nx)
-        self.xref = xref if isinstance(xref, Parameter) else Parameter("xref", state.nx, xref, auto=True)
+        self.xref = target_parameter(state.zero() if xref is None else xref, "xref", (state.nx, 1))
         self.parameters = (self.xref,)
         self.nr = state.ndx
         self.nx = state.nx

@@ -62,7 +62,7 @@ class _BoxBackwardPass:
 
     def _box_backward_pass(self) -> bool:
         if self._f_box is not None:
-            out = self._f_box.call({**{k: v for k, v in self._deriv.items()}, "preg": self.preg, "us": self._us,
+            out = self._f_box.call({**self._deriv, "preg": self.preg, "us": self._us,
                                     "k_prev": dense_dm(self._k_prev.T), **self._box_data})
             if not float(out["ok"]):
                 return False

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from typing import Sequence
 
 import casadi as ca
@@ -49,8 +50,6 @@ class SolverDDP:
             raise ValueError("codegen: expected False for a problem with numeric (callback) action models, got True")
         f_diff, f_fwd = derivatives_function(problem), forward_function(problem, clamp="control_limits" in self.ENFORCES)
         if codegen:   # the kernels compile concurrently (one gcc per core); the backward pass is hand-written C
-            from concurrent.futures import ThreadPoolExecutor
-
             with ThreadPoolExecutor(max_workers=3) as pool:
                 jobs = [pool.submit(compile_function, f_diff), pool.submit(backward_external, problem),
                         pool.submit(compile_function, f_fwd)]

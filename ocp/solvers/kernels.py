@@ -19,7 +19,6 @@ from __future__ import annotations
 import casadi as ca
 
 from .._validation import casadi_name
-from ..actions import NumericActionModel
 from ..problem import ShootingProblem
 from ..states import StateAbstract
 
@@ -213,8 +212,7 @@ def rollout_step(model, integrate: ca.Function, difference: ca.Function, clamp: 
     control is projected on the model's box ``[u_lb, u_ub]``.
     """
     nx, ndx, nu = model.nx, model.ndx, model.nu
-    numeric = isinstance(model, NumericActionModel) or getattr(model, "is_numeric", False)
-    S = ca.MX.sym if numeric else ca.SX.sym  # callbacks take MX only
+    S = ca.MX.sym if model.is_numeric else ca.SX.sym  # callbacks take MX only
     x, xs, us, k, K, p = S("x", nx), S("xs", nx), S("us", nu), S("k", nu), S("K", nu, ndx), S("p", model.nparam)
     fs, Vxx, alpha, c, infeas = S("fs", ndx), S("Vxx", ndx, ndx), S("alpha"), S("c"), S("infeas")
     x_try = integrate(x, (alpha - 1) * c * fs)
