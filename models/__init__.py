@@ -10,12 +10,18 @@ from .actuation import (
     ActuationAbstract, ActuationExpression, ActuationFloatingBase, ActuationFull, ActuationJoints, ActuationThrusters, Thruster,
 )
 from .arm import PANDA_ARMATURE, PANDA_LOCKED, gravity_compensation, reaching_costs, reaching_problem
+from .cones import FrictionCone, WrenchCone
+from .contacts import Contact3D, Contact6D, ContactFwdDynamics
+from .impulses import Impulse3D, Impulse6D, ImpulseActionModel, ImpulseDynamics
 from .cartpole import CartPoleDynamics, cartpole_problem
 from .dynamics import FreeFwdDynamics
 from .lqr import LQRData, lqr, lqr_data, random_lqr
 from .nlink_pendulum import NLinkPendulumDynamics, nlink_swingup_problem
 from .pendulum import PendulumDynamics, pendulum_problem
-from .residuals import ControlGravity, FramePlacement, FrameRotation, FrameTranslation, FrameVelocity
+from .residuals import (
+    CoMPosition, CoMVelocity, ContactForce, ContactFrictionCone, ContactWrenchCone, ControlGravity, FramePlacement, FrameRotation,
+    FrameTranslation, FrameVelocity, ImpulseCoM, JointEffort,
+)
 from .robot import Robot, from_urdf, load
 from .viewer import PendulumViewer, Viewer
 from .state import StateMultibody
@@ -23,7 +29,8 @@ from .unicycle import unicycle
 
 __all__ = [
     "ActuationAbstract", "ActuationExpression", "ActuationFloatingBase", "ActuationFull", "ActuationJoints", "ActuationThrusters",
-    "Thruster", "PANDA_ARMATURE", "PANDA_LOCKED", "CartPoleDynamics", "ControlGravity", "FramePlacement", "FrameRotation",
+    "Thruster", "PANDA_ARMATURE", "PANDA_LOCKED", "CartPoleDynamics", "CoMPosition", "CoMVelocity", "ContactForce", "ContactFrictionCone", "ContactWrenchCone", "FrictionCone", "WrenchCone",
+    "Impulse3D", "Impulse6D", "ImpulseActionModel", "ImpulseCoM", "ImpulseDynamics", "JointEffort", "Contact3D", "Contact6D", "ContactFwdDynamics", "ControlGravity", "FramePlacement", "FrameRotation",
     "FrameTranslation", "FrameVelocity", "FreeFwdDynamics", "LQRData", "NLinkPendulumDynamics", "PendulumDynamics",
     "PendulumViewer", "Robot", "StateMultibody", "Viewer", "cartpole_problem", "from_urdf", "gravity_compensation", "load", "lqr", "lqr_data",
     "nlink_swingup_problem", "pendulum_problem", "random_lqr", "reaching_costs", "reaching_problem", "unicycle",

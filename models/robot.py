@@ -29,10 +29,13 @@ class Robot:
     Attributes: ``model`` (``pinocchio.Model``), ``visual_model`` / ``collision_model``
     (``pinocchio.GeometryModel`` or None), ``q0`` (reference configuration), ``name``; and
     Functions ``aba(q, v, tau) -> a``, ``rnea(q, v, a) -> tau``, ``crba(q) -> M`` (symmetric),
-    ``gravity(q) -> g``, ``aba_derivatives(q, v, tau) -> (a, da_dq, da_dv, da_dtau)``,
+    ``minverse(q) -> M⁻¹``, ``gravity(q) -> g``, ``aba_derivatives(q, v, tau) -> (a, da_dq, da_dv, da_dtau)``,
     ``rnea_derivatives(q, v, a) -> (tau, dtau_dq, dtau_dv, M)`` (tangent-space derivatives),
     ``integrate(q, dq)``, ``difference(q0, q1)``, and per frame :meth:`frame_placement`,
-    :meth:`frame_velocity`, :meth:`frame_jacobian`.
+    :meth:`frame_velocity`, :meth:`frame_acceleration`, :meth:`frame_classical_acceleration`,
+    :meth:`frame_jacobian`; the centre of mass :meth:`com` and its Jacobian :meth:`com_jacobian`.
+    ``joint_kinematics(q, v)`` / ``joint_acceleration(q, v, a)`` are the bridge's per-joint placements,
+    velocities and spatial accelerations (local frames) they are built from.
     """
 
     def __init__(self, model: pin.Model, visual_model=None, collision_model=None, q0=None, name: str = "robot"):
@@ -43,7 +46,8 @@ class Robot:
         fns = bridge.functions(model)
         self.aba, self.rnea, self.crba, self.gravity = fns["aba"], fns["rnea"], fns["crba"], fns["gravity"]
         self.aba_derivatives, self.rnea_derivatives = fns["aba_derivatives"], fns["rnea_derivatives"]
-        self.joint_kinematics = fns["joint_kinematics"]
+        self.joint_kinematics, self.joint_acceleration = fns["joint_kinematics"], fns["joint_acceleration"]
+        self.minverse = fns["minverse"]
         # Lie-group operations with exact derivatives (see liegroups.py for why not the bridge's)
         self.integrate, self.difference = configuration_functions(model)
 
@@ -104,6 +108,69 @@ class Robot:
         else:
             lin, ang = ca.mtimes(R_j, lin_j), ca.mtimes(R_j, w_j)
         return ca.Function(casadi_name(f"velocity_{frame}_{reference}"), [q, v], [ca.vertcat(lin, ang)], ["q", "v"], ["velocity"])
+
+    def _frame_motion(self, frame: str, q: ca.SX, v: ca.SX, a: ca.SX, reference: str):
+        """Spatial velocity and acceleration ``(lin, ang)`` of ``frame`` in ``reference``, and its rotation."""
+        if reference not in REFERENCE_FRAMES:
+            raise ValueError(f"reference: expected one of {REFERENCE_FRAMES}, got {reference!r}")
+        f = self.model.frames[self.frame_id(frame)]
+        j = f.parentJoint
+        _, R_f, v_j, w_j, R_j, R_jf, p_jf = self._frame_kinematics(frame, q, v)
+        acc = self.joint_acceleration(q, v, a)
+        al_j, aw_j = acc[:3, j], acc[3:, j]
+        # the motion transform fXj: (lin, ang) -> (R_jfᵀ (lin + ang × p_jf), R_jfᵀ ang)
+        vel = ca.mtimes(R_jf.T, v_j + ca.cross(w_j, p_jf)), ca.mtimes(R_jf.T, w_j)
+        accel = ca.mtimes(R_jf.T, al_j + ca.cross(aw_j, p_jf)), ca.mtimes(R_jf.T, aw_j)
+        if reference == "local_world_aligned":
+            vel = tuple(ca.mtimes(R_f, m) for m in vel)
+            accel = tuple(ca.mtimes(R_f, m) for m in accel)
+        return vel, accel, R_f
+
+    def frame_acceleration(self, frame: str, reference: str = "local") -> ca.Function:
+        """``(q, v, a) -> (6,)`` spatial acceleration (linear, angular) of ``frame`` in ``reference``
+        (Pinocchio's ``getFrameAcceleration``); with ``a = 0`` it is the drift ``J̇ v``."""
+        q, v, a = ca.SX.sym("q", self.nq), ca.SX.sym("v", self.nv), ca.SX.sym("a", self.nv)
+        _, (lin, ang), _ = self._frame_motion(frame, q, v, a, reference)
+        return ca.Function(casadi_name(f"acceleration_{frame}_{reference}"), [q, v, a], [ca.vertcat(lin, ang)],
+                           ["q", "v", "a"], ["acceleration"])
+
+    def frame_classical_acceleration(self, frame: str, reference: str = "local") -> ca.Function:
+        """``(q, v, a) -> (3,)`` acceleration of the origin of ``frame``, ``α + ω × ν`` from the spatial
+        acceleration ``(α, ·)`` and velocity ``(ν, ω)`` (Pinocchio's ``getFrameClassicalAcceleration``)."""
+        q, v, a = ca.SX.sym("q", self.nq), ca.SX.sym("v", self.nv), ca.SX.sym("a", self.nv)
+        (nu, om), (al, _), _ = self._frame_motion(frame, q, v, a, reference)
+        return ca.Function(casadi_name(f"classical_acceleration_{frame}_{reference}"), [q, v, a],
+                           [al + ca.cross(om, nu)], ["q", "v", "a"], ["acceleration"])
+
+    @cached_property
+    def mass(self) -> float:
+        """Total mass of the tree."""
+        return float(sum(self.model.inertias[i].mass for i in range(1, self.model.njoints)))
+
+    @cached_property
+    def com(self) -> ca.Function:
+        """``(q, v) -> (c (3,), ċ (3,))``: position and velocity of the centre of mass in the world
+        (Pinocchio's ``centerOfMass(model, data, q, v)``: ``c = Σ mᵢ (pᵢ + Rᵢ cᵢ) / m``)."""
+        if self.mass <= 0:
+            raise ValueError(f"robot: {self.name!r} has no mass, its centre of mass is undefined")
+        q, v = ca.SX.sym("q", self.nq), ca.SX.sym("v", self.nv)
+        pos, rot, vel = self.joint_kinematics(q, v)
+        c, cd = ca.SX.zeros(3), ca.SX.zeros(3)
+        for i in range(1, self.model.njoints):
+            Y = self.model.inertias[i]
+            if Y.mass == 0:
+                continue
+            R, lever = ca.reshape(rot[:, i], 3, 3), ca.DM(Y.lever)
+            c += Y.mass * (pos[:, i] + ca.mtimes(R, lever))
+            cd += Y.mass * ca.mtimes(R, vel[:3, i] + ca.cross(vel[3:, i], lever))
+        return ca.Function("com", [q, v], [c / self.mass, cd / self.mass], ["q", "v"], ["com", "vcom"])
+
+    @cached_property
+    def com_jacobian(self) -> ca.Function:
+        """``q -> Jc (3, nv)`` with ``ċ = Jc v`` (Pinocchio's ``jacobianCenterOfMass``)."""
+        q, v = ca.SX.sym("q", self.nq), ca.SX.sym("v", self.nv)
+        J = ca.substitute(ca.jacobian(self.com(q, v)[1], v), v, ca.DM.zeros(self.nv))
+        return ca.Function("com_jacobian", [q], [J], ["q"], ["J"])
 
     def frame_jacobian(self, frame: str, reference: str = "local_world_aligned") -> ca.Function:
         """``q -> J (6, nv)`` with ``frame_velocity(q, v) = J v``."""

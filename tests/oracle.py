@@ -6,6 +6,7 @@ C++ DDP/FDDP, so comparing iterates checks crocas' solvers against an independen
 
 from __future__ import annotations
 
+import casadi as ca
 import crocoddyl
 import numpy as np
 
@@ -43,3 +44,26 @@ def crocoddyl_problem(problem):
     cache = {}
     running = [cache.setdefault(id(m), CrocoddylAction(m)) for m in problem.running_models]
     return crocoddyl.ShootingProblem(np.array(problem.x0), running, CrocoddylAction(problem.terminal_model))
+
+
+def manifold_fd(model, x, u, h=1e-6):
+    """Fx, Fu by central differences on the manifold: (f(x⊕hε) ⊖ f(x⊕−hε)) / 2h."""
+    st = model.state
+    xs_, dx_, x1_ = ca.SX.sym("x", st.nx), ca.SX.sym("d", st.ndx), ca.SX.sym("y", st.nx)
+    integ = ca.Function("i", [xs_, dx_], [st.integrate(xs_, dx_)])
+    diff = ca.Function("d", [xs_, x1_], [st.difference(xs_, x1_)])
+    f0 = model.calc(x, u)[0]
+    Fx = np.zeros((st.ndx, st.ndx))
+    Lx = np.zeros(st.ndx)
+    for i in range(st.ndx):
+        e = np.zeros(st.ndx)
+        e[i] = h
+        xp, xm = np.asarray(integ(x, e)).ravel(), np.asarray(integ(x, -e)).ravel()
+        Fx[:, i] = (np.asarray(diff(f0, model.calc(xp, u)[0])).ravel() - np.asarray(diff(f0, model.calc(xm, u)[0])).ravel()) / (2 * h)
+        Lx[i] = (model.calc(xp, u)[1] - model.calc(xm, u)[1]) / (2 * h)
+    Fu = np.zeros((st.ndx, model.nu))
+    for i in range(model.nu):
+        e = np.zeros(model.nu)
+        e[i] = h
+        Fu[:, i] = (np.asarray(diff(f0, model.calc(x, u + e)[0])).ravel() - np.asarray(diff(f0, model.calc(x, u - e)[0])).ravel()) / (2 * h)
+    return Fx, Fu, Lx

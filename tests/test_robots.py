@@ -9,6 +9,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 from arm_oracle import crocoddyl_reaching
+from oracle import manifold_fd
 
 from crocas import models, ocp
 from crocas.models.se3 import log3, log6
@@ -51,6 +52,15 @@ def test_bridge_matches_numeric_pinocchio(name):
         M = pin.crba(m, d, q)
         np.testing.assert_allclose(arr(r.crba(q)), np.triu(M) + np.triu(M, 1).T, **tol)
         np.testing.assert_allclose(arr(r.gravity(q)).ravel(), pin.computeGeneralizedGravity(m, d, q), **tol)
+        Mi = pin.computeMinverse(m, d, q)
+        scale = np.abs(Mi).max()
+        np.testing.assert_allclose(arr(r.minverse(q)), np.triu(Mi) + np.triu(Mi, 1).T, atol=1e-12 * scale, rtol=1e-10)
+        # centre of mass and its Jacobian
+        c = pin.centerOfMass(m, d, q, v)
+        com, vcom = (arr(o).ravel() for o in r.com(q, v))
+        np.testing.assert_allclose(com, c, **tol)
+        np.testing.assert_allclose(vcom, d.vcom[0], **tol)
+        np.testing.assert_allclose(arr(r.com_jacobian(q)), pin.jacobianCenterOfMass(m, m.createData(), q), **tol)
         dq = rng.standard_normal(r.nv)
         q1 = pin.integrate(m, q, dq)
         np.testing.assert_allclose(arr(r.integrate(q, dq)).ravel(), q1, **tol)
@@ -68,7 +78,8 @@ def test_bridge_matches_numeric_pinocchio(name):
         np.testing.assert_allclose(dtau_dq, d.dtau_dq, atol=1e-9, rtol=1e-9)
         np.testing.assert_allclose(dtau_dv, d.dtau_dv, atol=1e-9, rtol=1e-9)
         # frames: placement, velocity (both references), Jacobian
-        pin.forwardKinematics(m, d, q, v)
+        acc = rng.standard_normal(r.nv)
+        pin.forwardKinematics(m, d, q, v, acc)
         pin.updateFramePlacements(m, d)
         for fid in np.linspace(1, len(m.frames) - 1, 5).astype(int):
             f = m.frames[int(fid)].name
@@ -78,6 +89,10 @@ def test_bridge_matches_numeric_pinocchio(name):
             for ref, pref in (("local", pin.LOCAL), ("local_world_aligned", pin.LOCAL_WORLD_ALIGNED)):
                 vf = arr(r.frame_velocity(f, ref)(q, v)).ravel()
                 np.testing.assert_allclose(vf, pin.getFrameVelocity(m, d, int(fid), pref).vector, **tol)
+                af = arr(r.frame_acceleration(f, ref)(q, v, acc)).ravel()
+                np.testing.assert_allclose(af, pin.getFrameAcceleration(m, d, int(fid), pref).vector, **tol)
+                ac = arr(r.frame_classical_acceleration(f, ref)(q, v, acc)).ravel()
+                np.testing.assert_allclose(ac, pin.getFrameClassicalAcceleration(m, d, int(fid), pref).linear, **tol)
             J = pin.computeFrameJacobian(m, m.createData(), q, int(fid), pin.LOCAL_WORLD_ALIGNED)
             np.testing.assert_allclose(arr(r.frame_jacobian(f)(q)), J, **tol)
 
@@ -93,29 +108,6 @@ def test_se3_logs_match_pinocchio():
         np.testing.assert_allclose(arr(f6(M.rotation, M.translation)).ravel(), pin.log6(M).vector, atol=1e-11)
     J = ca.Function("J", [Rs], [ca.jacobian(log3(Rs), Rs)])(np.eye(3))
     assert np.all(np.isfinite(arr(J)))  # finite derivatives at zero rotation error
-
-
-def manifold_fd(model, x, u, h=1e-6):
-    """Fx, Fu by central differences on the manifold: (f(x⊕hε) ⊖ f(x⊕−hε)) / 2h."""
-    st = model.state
-    xs_, dx_, x1_ = ca.SX.sym("x", st.nx), ca.SX.sym("d", st.ndx), ca.SX.sym("y", st.nx)
-    integ = ca.Function("i", [xs_, dx_], [st.integrate(xs_, dx_)])
-    diff = ca.Function("d", [xs_, x1_], [st.difference(xs_, x1_)])
-    f0 = model.calc(x, u)[0]
-    Fx = np.zeros((st.ndx, st.ndx))
-    Lx = np.zeros(st.ndx)
-    for i in range(st.ndx):
-        e = np.zeros(st.ndx)
-        e[i] = h
-        xp, xm = arr(integ(x, e)).ravel(), arr(integ(x, -e)).ravel()
-        Fx[:, i] = (arr(diff(f0, model.calc(xp, u)[0])).ravel() - arr(diff(f0, model.calc(xm, u)[0])).ravel()) / (2 * h)
-        Lx[i] = (model.calc(xp, u)[1] - model.calc(xm, u)[1]) / (2 * h)
-    Fu = np.zeros((st.ndx, model.nu))
-    for i in range(model.nu):
-        e = np.zeros(model.nu)
-        e[i] = h
-        Fu[:, i] = (arr(diff(f0, model.calc(x, u + e)[0])).ravel() - arr(diff(f0, model.calc(x, u - e)[0])).ravel()) / (2 * h)
-    return Fx, Fu, Lx
 
 
 @pytest.mark.parametrize("name,integrator", [("panda", "semi_implicit_euler"), ("solo12", "rk4"), ("solo12", "euler")])

@@ -41,7 +41,10 @@ SOURCES = ("main.cpp", "dynamics.cpp", "derivatives.cpp", "kinematics.cpp")
 HEADERS = ("bridge.hpp",)
 #: The Functions loaded from the program's output. It also writes ``integrate``/``difference``, which are
 #: not used: Pinocchio's SX Lie-group branches give wrong derivatives (see ``models/liegroups.py``).
-FUNCTIONS = ("aba", "rnea", "crba", "gravity", "aba_derivatives", "rnea_derivatives", "joint_kinematics")
+FUNCTIONS = (
+    "aba", "rnea", "crba", "minverse", "gravity", "aba_derivatives", "rnea_derivatives", "joint_kinematics",
+    "joint_acceleration",
+)
 DEFINES = (
     "-DBOOST_MPL_LIMIT_LIST_SIZE=30", "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30",
     "-DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", "-DBOOST_FUSION_INVOKE_MAX_ARITY=12",

@@ -36,8 +36,8 @@ inline MatrixAD symmetrize_upper(const MatrixAD& m) {
   return out;
 }
 
-std::vector<casadi::Function> dynamics_functions(const ADModel& model);     // aba, rnea, crba, gravity
+std::vector<casadi::Function> dynamics_functions(const ADModel& model);     // aba, rnea, crba, minverse, gravity
 std::vector<casadi::Function> derivative_functions(const ADModel& model);   // aba/rnea derivatives
-std::vector<casadi::Function> kinematics_functions(const ADModel& model);   // fk, integrate, difference
+std::vector<casadi::Function> kinematics_functions(const ADModel& model);   // joint kinematics and accelerations, integrate, difference
 
 }  // namespace crocas_bridge

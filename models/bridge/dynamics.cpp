@@ -17,6 +17,10 @@ std::vector<casadi::Function> dynamics_functions(const ADModel& model) {
   pinocchio::crba(model, data, to_eigen(q));
   MatrixAD M = symmetrize_upper(data.M);
   out.push_back(casadi::Function("crba", {q}, {to_sx(M)}, {"q"}, {"M"}));
+  // M^-1 (symmetric): the contact and impulse dynamics' Schur complements J M^-1 J^T.
+  pinocchio::computeMinverse(model, data, to_eigen(q));
+  MatrixAD Minv = symmetrize_upper(data.Minv);
+  out.push_back(casadi::Function("minverse", {q}, {to_sx(Minv)}, {"q"}, {"Minv"}));
   pinocchio::computeGeneralizedGravity(model, data, to_eigen(q));
   out.push_back(casadi::Function("gravity", {q}, {to_sx(data.g)}, {"q"}, {"g"}));
   return out;

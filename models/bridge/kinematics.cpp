@@ -22,6 +22,19 @@ std::vector<casadi::Function> kinematics_functions(const ADModel& model) {
     vel(casadi::Slice(3, 6), i) = to_sx(data.v[i].angular());
   }
   out.push_back(casadi::Function("joint_kinematics", {q, v}, {pos, rot, vel}, {"q", "v"}, {"translation", "rotation", "velocity"}));
+  // Spatial acceleration of every joint in its local frame (linear 3 + angular 3) for a given
+  // joint acceleration a: with a = 0 it is the drift J'v that contact models need.
+  {
+    ADData data_a(model);
+    SX a = SX::sym("a", model.nv);
+    pinocchio::forwardKinematics(model, data_a, to_eigen(q), to_eigen(v), to_eigen(a));
+    SX acc(6, nj);
+    for (int i = 0; i < nj; ++i) {
+      acc(casadi::Slice(0, 3), i) = to_sx(data_a.a[i].linear());
+      acc(casadi::Slice(3, 6), i) = to_sx(data_a.a[i].angular());
+    }
+    out.push_back(casadi::Function("joint_acceleration", {q, v, a}, {acc}, {"q", "v", "a"}, {"acceleration"}));
+  }
   VectorAD qn(model.nq), d(model.nv);
   pinocchio::integrate(model, to_eigen(q), to_eigen(dq), qn);
   out.push_back(casadi::Function("integrate", {q, dq}, {to_sx(qn)}, {"q", "dq"}, {"q_next"}));

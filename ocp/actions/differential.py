@@ -13,7 +13,7 @@ from ..parameters import stacked_default
 from ..states import StateAbstract, StateVector
 from .base import ActionModelAbstract, DerivativeBuffers, write_outputs
 from .lq import LQ, costs_lq, tangent_jacobian
-from .symbolic import check_costs_dims, node_functions
+from .symbolic import check_costs_dims, check_residual_dynamics, node_functions
 
 
 #: Outputs of a :class:`DifferentialActionModel`'s ``diff_fn`` (``calc_fn``: the first two).
@@ -73,6 +73,7 @@ class DifferentialActionModel(ActionModelAbstract):
         self.name = name
         costs = Costs() if costs is None else costs
         check_costs_dims(costs, self.state.nx, self.nu)
+        check_residual_dynamics(costs, dynamics)
         self.costs = costs.snapshot()
         x, u = ca.SX.sym("x", self.state.nx), ca.SX.sym("u", self.nu)
         xdot = dynamics.xdot(x, u)

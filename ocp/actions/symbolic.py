@@ -46,6 +46,18 @@ def check_costs_dims(costs: Costs, nx: int, nu: int) -> None:
         raise ValueError(f"costs: expected residuals of a control of size nu = {nu}, got nu = {costs.nu}")
 
 
+def check_residual_dynamics(costs: Costs, dynamics) -> None:
+    """Raise if a residual of ``costs`` reads the intermediate expressions (e.g. contact forces) of
+    other dynamics than the node's ``dynamics``: it would cost quantities of a different model."""
+    for item in costs.items:
+        own = getattr(item.residual, "dynamics", None)
+        if own is not None and own is not dynamics:
+            raise ValueError(
+                f"costs: item {item.name!r} reads the quantities of {own!r}, expected this node's dynamics {dynamics!r} "
+                "(build the residual from the same dynamics object as the node)"
+            )
+
+
 def cost_lq(
     state: StateAbstract,
     x: ca.SX,

@@ -23,6 +23,9 @@ class ResidualAbstract(ABC):
     #: The run-time parameters the residual owns (its targets); ``auto`` ones are named after the
     #: cost or constraint item the residual is first added to.
     parameters: tuple = ()
+    #: The dynamics whose named intermediate expressions (contact forces, constrained accelerations)
+    #: the residual reads, or None; an action model refuses a residual that reads another model's.
+    dynamics = None
 
     @abstractmethod
     def expr(self, x: ca.SX, u: ca.SX) -> ca.SX:

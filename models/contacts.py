@@ -1,0 +1,315 @@
+r"""Rigid contacts and the constrained forward dynamics they impose (Crocoddyl's ``ContactModel3D/6D``,
+``ContactModelMultiple`` and ``DifferentialActionModelContactFwdDynamics``).
+
+A contact on a frame constrains its acceleration, ``Jc(q) a + a₀(q, v) = 0``, where ``Jc`` (nc × nv) is
+the frame Jacobian's linear rows (3D: a point foot) or all six rows (6D: a flat foot) and ``a₀`` the
+acceleration drift plus the Baumgarte stabilisation ``a₀ += Kp e(q) + Kd vc(q, v)``. The dynamics solve
+
+.. math::
+    \begin{bmatrix} M & J_c^\top \\ J_c & 0 \end{bmatrix}
+    \begin{bmatrix} a \\ -\lambda \end{bmatrix} = \begin{bmatrix} \tau - b \\ -a_0 \end{bmatrix}
+
+through its Schur complement (Pinocchio's ``forwardDynamics``, with ``damping`` on the diagonal of
+``Jc M⁻¹ Jcᵀ``): ``λ = −(Jc M⁻¹ Jcᵀ + εI)⁻¹ (Jc a_free + a₀)``, ``a = a_free + M⁻¹ Jcᵀ λ`` with
+``a_free = M⁻¹ (τ − b)``. The forces ``λ`` of each contact are named expressions of the node's
+``(x, u)``: :meth:`ContactFwdDynamics.force` returns the very SX nodes the dynamics use, so a cost on a
+force shares the dynamics' subgraph and its derivatives are exact.
+
+``reference``: ``"local"`` (the frame's axes) or ``"local_world_aligned"`` (its origin, the world's
+axes; Crocoddyl's ``WORLD`` means the same for contacts). The forces are expressed in it.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+from ..ocp.parameters import Parameter, constant, expression, stacked_default, stacked_symbol
+from .actuation import ActuationAbstract
+from .dynamics import FreeFwdDynamics
+from .robot import REFERENCE_FRAMES, Robot
+from .se3 import log6
+
+
+def _reference(reference: str) -> str:
+    if reference == "world":
+        return "local_world_aligned"
+    if reference not in REFERENCE_FRAMES:
+        raise ValueError(f"reference: expected one of {REFERENCE_FRAMES + ('world',)}, got {reference!r}")
+    return reference
+
+
+def _gains(gains) -> np.ndarray:
+    g = np.asarray(gains, dtype=float).reshape(-1) if np.ndim(gains) else None
+    if g is None or g.size != 2 or not np.all(np.isfinite(g)):
+        raise ValueError(f"gains: expected two finite Baumgarte gains (Kp, Kd), got {gains!r}")
+    return g
+
+
+def rotation_blocks(R: ca.SX, m: ca.SX) -> ca.SX:
+    """``blockdiag(R, R) m`` for a (6, k) motion or force stacked (linear, angular)."""
+    return ca.vertcat(ca.mtimes(R, m[:3, :]), ca.mtimes(R, m[3:, :]))
+
+
+def cholesky_solve(A: ca.SX, B: ca.SX) -> ca.SX:
+    """``A⁻¹ B`` for a symmetric positive-definite ``A`` (n × n), by an unrolled Cholesky
+    factorisation ``A = L Lᵀ`` (n³/6 operations; CasADi's generic symbolic ``solve`` is a QR)."""
+    n = A.size1()
+    L = [[None] * n for _ in range(n)]
+    for j in range(n):
+        s = A[j, j] - sum((L[j][k] * L[j][k] for k in range(j)), ca.SX(0))
+        L[j][j] = ca.sqrt(s)
+        for i in range(j + 1, n):
+            L[i][j] = (A[i, j] - sum((L[i][k] * L[j][k] for k in range(j)), ca.SX(0))) / L[j][j]
+    cols = []
+    for c in range(B.size2()):
+        y = [None] * n
+        for i in range(n):
+            y[i] = (B[i, c] - sum((L[i][k] * y[k] for k in range(i)), ca.SX(0))) / L[i][i]
+        z = [None] * n
+        for i in reversed(range(n)):
+            z[i] = (y[i] - sum((L[k][i] * z[k] for k in range(i + 1, n)), ca.SX(0))) / L[i][i]
+        cols.append(ca.vertcat(*z))
+    return ca.horzcat(*cols)
+
+
+class RigidConstraint:
+    """A frame whose motion a contact or an impulse constrains: ``robot``, ``frame``, ``reference``,
+    ``nc`` constrained directions (3: the origin's linear motion, 6: the whole spatial motion),
+    ``name`` (default: the frame's) and the constraint Jacobian :meth:`jacobian`."""
+
+    nc: int
+
+    def __init__(self, robot: Robot, frame: str, reference: str, name: str | None):
+        if not isinstance(robot, Robot):
+            raise ValueError(f"robot: expected a crocas.models.Robot, got {type(robot).__name__}")
+        self.robot, self.frame, self.frame_index = robot, frame, robot.frame_id(frame)
+        self.reference = _reference(reference)
+        if name is not None and (not isinstance(name, str) or not name):
+            raise ValueError(f"name: expected a non-empty string, got {name!r}")
+        self.name = frame if name is None else name
+        self.parameters: tuple = ()
+
+    def jacobian(self, q: ca.SX) -> ca.SX:
+        """``Jc (nc, nv)`` in the constraint's reference: the frame Jacobian's linear rows (3D) or all
+        of it (6D), rotated to the world's axes for ``"local_world_aligned"``."""
+        J = self.robot.frame_jacobian(self.frame, "local")(q)
+        J = J if self.nc == 6 else J[:3, :]
+        if self.reference == "local":
+            return J
+        R = self.robot.frame_placement(self.frame)(q)[1]
+        return rotation_blocks(R, J) if self.nc == 6 else ca.mtimes(R, J)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.frame!r}, reference={self.reference!r})"
+
+
+class ContactAbstract(RigidConstraint):
+    """A rigid contact: its Jacobian ``Jc(q)`` and acceleration term ``a₀(q, v)`` (:meth:`kinematics`),
+    with Baumgarte ``gains`` (Kp, Kd)."""
+
+    def __init__(self, robot: Robot, frame: str, reference: str, gains, name: str | None):
+        super().__init__(robot, frame, reference, name)
+        self.gains = _gains(gains)
+
+    def kinematics(self, q: ca.SX, v: ca.SX) -> tuple[ca.SX, ca.SX]:
+        """``(Jc (nc, nv), a₀ (nc,))`` at ``(q, v)``, Baumgarte terms included."""
+        raise NotImplementedError
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.frame!r}, reference={self.reference!r}, gains={self.gains.tolist()})"
+
+
+class Contact3D(ContactAbstract):
+    r"""A point contact: the frame origin's acceleration is zero (3 directions).
+
+    ``a₀ = α_c + Kp Rᵀ (p − p*) + Kd ν`` in the frame (``α_c`` the classical acceleration drift,
+    ``ν`` the linear velocity, ``p*`` = ``target`` (3,), a Parameter ``"<name>.target"`` unless one
+    is given), rotated to the world's axes for ``"local_world_aligned"``. The force ``λ`` (3,) is the
+    linear force on the robot at the frame origin. Crocoddyl: ``ContactModel3D(state, id, xref, type,
+    nu, gains)``.
+    """
+
+    nc = 3
+
+    def __init__(self, robot: Robot, frame: str, reference: str = "local", gains: Sequence[float] = (0.0, 0.0),
+                 target: Sequence[float] | np.ndarray | Parameter = (0.0, 0.0, 0.0), name: str | None = None):
+        super().__init__(robot, frame, reference, gains, name)
+        target = constant(target, "target", size=3)
+        self.target = target if isinstance(target, Parameter) else Parameter(f"{self.name}.target", 3, target)
+        self.parameters = (self.target,)
+
+    def kinematics(self, q, v):
+        robot, kp, kd = self.robot, self.gains[0], self.gains[1]
+        zero = ca.SX.zeros(robot.nv)
+        a0 = robot.frame_classical_acceleration(self.frame, "local")(q, v, zero)
+        p, R = robot.frame_placement(self.frame)(q)
+        if kp != 0:
+            a0 += kp * ca.mtimes(R.T, p - expression(self.target))
+        if kd != 0:
+            a0 += kd * robot.frame_velocity(self.frame, "local")(q, v)[:3]
+        return self.jacobian(q), a0 if self.reference == "local" else ca.mtimes(R, a0)
+
+
+class Contact6D(ContactAbstract):
+    r"""A flat contact: the frame's spatial acceleration is zero (6 directions, linear then angular).
+
+    ``a₀ = a_f + Kp log₆(M*⁻¹ M_f) + Kd v_f`` in the frame (``a_f`` the spatial acceleration drift,
+    ``v_f`` the spatial velocity, ``M*`` = ``target`` placement: a ``pinocchio.SE3`` or a
+    ``(rotation, translation)`` pair; Parameters ``"<name>.rotation"`` / ``"<name>.translation"``
+    unless given), both halves rotated to the world's axes for ``"local_world_aligned"``. The force
+    ``λ`` (6,) is the wrench (force, torque) on the robot at the frame origin. Crocoddyl:
+    ``ContactModel6D(state, id, pref, type, nu, gains)``.
+    """
+
+    nc = 6
+
+    def __init__(self, robot: Robot, frame: str, reference: str = "local", gains: Sequence[float] = (0.0, 0.0),
+                 target=None, name: str | None = None):
+        super().__init__(robot, frame, reference, gains, name)
+        if target is None:
+            R, p = np.eye(3), np.zeros(3)
+        else:
+            R, p = (target.rotation, target.translation) if hasattr(target, "rotation") else target
+        R = constant(R, "target rotation", shape=(3, 3))
+        p = constant(p, "target translation", size=3)
+        self.target_rotation = R if isinstance(R, Parameter) else Parameter(f"{self.name}.rotation", (3, 3), R)
+        self.target_translation = p if isinstance(p, Parameter) else Parameter(f"{self.name}.translation", 3, p)
+        self.parameters = (self.target_rotation, self.target_translation)
+
+    def kinematics(self, q, v):
+        robot, kp, kd = self.robot, self.gains[0], self.gains[1]
+        a0 = robot.frame_acceleration(self.frame, "local")(q, v, ca.SX.zeros(robot.nv))
+        p, R = robot.frame_placement(self.frame)(q)
+        if kp != 0:
+            Rt = expression(self.target_rotation).T
+            a0 += kp * log6(ca.mtimes(Rt, R), ca.mtimes(Rt, p - expression(self.target_translation)))
+        if kd != 0:
+            a0 += kd * robot.frame_velocity(self.frame, "local")(q, v)
+        return self.jacobian(q), a0 if self.reference == "local" else rotation_blocks(R, a0)
+
+
+def check_constraints(robot: Robot, contacts, kind: type | tuple = ContactAbstract, what: str = "contacts") -> dict:
+    """``{name: constraint}`` from a list of ``kind`` objects on ``robot``'s frames, names unique."""
+    kinds = " / ".join(k.__name__ for k in (kind if isinstance(kind, tuple) else (kind,)))
+    if isinstance(contacts, RigidConstraint) or not isinstance(contacts, (list, tuple)):
+        raise ValueError(f"{what}: expected a list of {kinds} objects, got {type(contacts).__name__}")
+    out: dict = {}
+    for c in contacts:
+        if not isinstance(c, kind):
+            raise ValueError(f"{what}: expected {kinds} objects, got {type(c).__name__}")
+        if c.robot.model is not robot.model and list(c.robot.model.names) != list(robot.model.names):
+            raise ValueError(f"{what}: contact {c.name!r} is on robot {c.robot.name!r}, expected {robot.name!r}")
+        if c.name in out:
+            raise ValueError(f"{what}: two contacts are called {c.name!r}, expected unique names")
+        out[c.name] = c
+    return out
+
+
+class SymbolMemo:
+    """Expressions computed once per node: keyed by the element hashes of the node's symbols, so that
+    every caller (the dynamics, each residual) gets the same SX nodes."""
+
+    def __init__(self):
+        self._cache: dict = {}
+
+    def get(self, key_exprs: Sequence[ca.SX], build):
+        key = tuple(e.element_hash() for x in key_exprs for e in ca.vertsplit(x))
+        if key not in self._cache:
+            self._cache[key] = build()
+        return self._cache[key]
+
+
+class ForceSource:
+    """What contact and impulse dynamics share: named forces of their constraints (``constraints``:
+    ``{name: constraint}``) as expressions of a node's ``(x, u)``, and a numeric read-out of them."""
+
+    constraints: dict
+    state: object
+    nu: int
+
+    def force(self, x: ca.SX, u: ca.SX | None, contact: str) -> ca.SX:
+        """The force ``λ`` (nc,) of ``contact`` (by name) at the node's ``(x, u)``, in its reference."""
+        if contact not in self.constraints:
+            raise ValueError(f"contact: no contact called {contact!r} in {self!r}, expected one of {list(self.constraints)}")
+        return self._solve(x, u)[1][contact]
+
+    @property
+    def parameters(self) -> tuple[Parameter, ...]:
+        """The run-time parameters of the constraints (e.g. contact targets), in declaration order."""
+        return tuple(p for c in self.constraints.values() for p in c.parameters)
+
+    def forces_function(self) -> ca.Function:
+        """``(x, u, p) -> λ`` per constraint (outputs named after them); ``p`` stacks :attr:`parameters`."""
+        x, u = ca.SX.sym("x", self.state.nx), ca.SX.sym("u", self.nu)
+        p = stacked_symbol(self.parameters)
+        names = list(self.constraints)
+        return ca.Function("forces", [x, u, p], [self.force(x, u, n) for n in names], ["x", "u", "p"], names)
+
+    def forces(self, x, u=None, p=None) -> dict[str, np.ndarray]:
+        """Numeric forces ``{name: λ}`` at a state (and control), parameters at their defaults unless ``p``."""
+        u = np.zeros(self.nu) if u is None else u
+        p = stacked_default(self.parameters) if p is None else p
+        out = self.forces_function()(x=x, u=u, p=p)
+        return {n: np.asarray(out[n]).ravel() for n in self.constraints}
+
+
+class ContactFwdDynamics(ForceSource, FreeFwdDynamics):
+    r"""``ẋ = (v, a)`` of a multibody system under rigid ``contacts`` (see the module docstring).
+
+    ``contacts``: a list of :class:`Contact3D` / :class:`Contact6D` (names unique; the active set of
+    this model — a phase with other contacts is another model). ``actuation`` and ``armature`` as for
+    :class:`FreeFwdDynamics` (default: ``"floating_base"`` when the robot has a free-flyer root).
+    ``damping`` ε ≥ 0 regularises ``Jc M⁻¹ Jcᵀ`` (Crocoddyl's ``JMinvJt_damping``). Crocoddyl:
+    ``DifferentialActionModelContactFwdDynamics(state, actuation, contacts, costs, JMinvJt_damping)``.
+    """
+
+    def __init__(self, robot: Robot, contacts: Sequence[ContactAbstract], actuation: str | ActuationAbstract | None = None,
+                 armature: Sequence[float] | np.ndarray | None = None, damping: float = 0.0):
+        if actuation is None:
+            actuation = "floating_base" if isinstance(robot, Robot) and robot.has_free_flyer else "full"
+        super().__init__(robot, armature=armature, actuation=actuation)
+        self.contacts = self.constraints = check_constraints(self.robot, contacts)
+        try:
+            damping = float(damping)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"damping: expected a number >= 0, got {damping!r}") from exc
+        if not (damping >= 0 and np.isfinite(damping)):
+            raise ValueError(f"damping: expected a finite number >= 0, got {damping}")
+        self.damping = damping
+        self.nc = sum(c.nc for c in self.contacts.values())
+        self._memo = SymbolMemo()
+
+    def _solve(self, x: ca.SX, u: ca.SX) -> tuple[ca.SX, dict]:
+        return self._memo.get([x, u], lambda: self._kkt(x, u))
+
+    def _kkt(self, x, u):
+        robot = self.robot
+        q, v = x[: robot.nq], x[robot.nq :]
+        a_free = robot.aba(q, v, self.tau(x, u))
+        if not self.contacts:
+            return a_free, {}
+        parts = [c.kinematics(q, v) for c in self.contacts.values()]
+        Jc = ca.vertcat(*[J for J, _ in parts])
+        a0 = ca.vertcat(*[a for _, a in parts])
+        MinvJt = ca.mtimes(robot.minverse(q), Jc.T)
+        G = ca.mtimes(Jc, MinvJt) + self.damping * ca.SX.eye(self.nc)
+        lam = -cholesky_solve(G, ca.mtimes(Jc, a_free) + a0)
+        a = a_free + ca.mtimes(MinvJt, lam)
+        forces, k = {}, 0
+        for name, c in self.contacts.items():
+            forces[name] = lam[k : k + c.nc]
+            k += c.nc
+        return a, forces
+
+    def xdot(self, x: ca.SX, u: ca.SX) -> ca.SX:
+        return ca.vertcat(x[self.robot.nq :], self._solve(x, u)[0])
+
+    def acceleration(self, x: ca.SX, u: ca.SX) -> ca.SX:
+        """The constrained joint acceleration ``a`` (nv,) at the node's ``(x, u)``."""
+        return self._solve(x, u)[0]
+
+    def __repr__(self) -> str:
+        return f"ContactFwdDynamics({self.robot.name!r}, contacts={list(self.contacts)}, nu={self.nu})"

@@ -1,0 +1,127 @@
+r"""Impulses: the instantaneous velocity jump of a touch-down (Crocoddyl's ``ImpulseModel3D/6D``,
+``ImpulseModelMultiple`` and ``ActionModelImpulseFwdDynamics``).
+
+At a touch-down the frames in ``impulses`` stop (or bounce back with restitution ``r``): the
+configuration is unchanged and the velocity jumps to ``v⁺`` solving
+
+.. math::
+    \begin{bmatrix} M & J_c^\top \\ J_c & 0 \end{bmatrix}
+    \begin{bmatrix} v^+ \\ -\Lambda \end{bmatrix} = \begin{bmatrix} M v \\ -r J_c v \end{bmatrix},
+
+i.e. ``Λ = −(Jc M⁻¹ Jcᵀ + εI)⁻¹ (1 + r) Jc v`` and ``v⁺ = v + M⁻¹ Jcᵀ Λ`` (Pinocchio's
+``impulseDynamics``; ε = ``damping``). The node has no control (nu = 0); its impulses ``Λ`` are
+named expressions of the node's state (:meth:`ImpulseDynamics.force`), as contact forces are.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+from .. import ocp
+from ..ocp.actions.lq import costs_lq
+from ..ocp.actions.symbolic import SymbolicActionModel, check_costs_dims, check_residual_dynamics
+from .contacts import ForceSource, RigidConstraint, SymbolMemo, check_constraints, cholesky_solve
+from .robot import Robot, check_inertia
+from .state import StateMultibody
+
+
+class Impulse3D(RigidConstraint):
+    """An impulse on the origin of ``frame`` (3 directions; ``Λ`` a linear impulse). Crocoddyl:
+    ``ImpulseModel3D(state, id, type)``."""
+
+    nc = 3
+
+    def __init__(self, robot: Robot, frame: str, reference: str = "local", name: str | None = None):
+        super().__init__(robot, frame, reference, name)
+
+
+class Impulse6D(RigidConstraint):
+    """An impulse on the whole spatial motion of ``frame`` (6 directions; ``Λ`` linear then
+    angular). Crocoddyl: ``ImpulseModel6D(state, id, type)``."""
+
+    nc = 6
+
+    def __init__(self, robot: Robot, frame: str, reference: str = "local", name: str | None = None):
+        super().__init__(robot, frame, reference, name)
+
+
+def _nonnegative(value, name: str) -> float:
+    try:
+        value = float(value)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name}: expected a number >= 0, got {value!r}") from exc
+    if not (value >= 0 and np.isfinite(value)):
+        raise ValueError(f"{name}: expected a finite number >= 0, got {value}")
+    return value
+
+
+class ImpulseDynamics(ForceSource):
+    r"""The jump ``x = (q, v) → (q, v⁺)`` of a touch-down on ``impulses`` (see the module docstring).
+
+    ``r_coeff`` ≥ 0 is the restitution coefficient, ``damping`` ε ≥ 0 regularises ``Jc M⁻¹ Jcᵀ``
+    (Crocoddyl's ``r_coeff`` and ``JMinvJt_damping``); ``armature`` as for :class:`FreeFwdDynamics`.
+    """
+
+    nu = 0
+
+    def __init__(self, robot: Robot, impulses: Sequence[RigidConstraint], r_coeff: float = 0.0, damping: float = 0.0,
+                 armature: Sequence[float] | np.ndarray | None = None):
+        if not isinstance(robot, Robot):
+            raise ValueError(f"robot: expected a crocas.models.Robot, got {type(robot).__name__}")
+        self.robot = robot if armature is None else robot.with_armature(armature)
+        check_inertia(self.robot.model, self.robot.name)
+        self.impulses = self.constraints = check_constraints(self.robot, impulses, kind=(Impulse3D, Impulse6D), what="impulses")
+        if not self.impulses:
+            raise ValueError("impulses: expected at least one impulse, got an empty list")
+        self.r_coeff = _nonnegative(r_coeff, "r_coeff")
+        self.damping = _nonnegative(damping, "damping")
+        self.state = StateMultibody(self.robot)
+        self.nc = sum(c.nc for c in self.impulses.values())
+        self._memo = SymbolMemo()
+
+    def _solve(self, x: ca.SX, u: ca.SX | None = None) -> tuple[ca.SX, dict]:
+        return self._memo.get([x], lambda: self._jump(x))
+
+    def _jump(self, x):
+        robot = self.robot
+        q, v = x[: robot.nq], x[robot.nq :]
+        Jc = ca.vertcat(*[c.jacobian(q) for c in self.impulses.values()])
+        MinvJt = ca.mtimes(robot.minverse(q), Jc.T)
+        G = ca.mtimes(Jc, MinvJt) + self.damping * ca.SX.eye(self.nc)
+        lam = -cholesky_solve(G, (1.0 + self.r_coeff) * ca.mtimes(Jc, v))
+        forces, k = {}, 0
+        for name, c in self.impulses.items():
+            forces[name] = lam[k : k + c.nc]
+            k += c.nc
+        return v + ca.mtimes(MinvJt, lam), forces
+
+    def xnext(self, x: ca.SX) -> ca.SX:
+        """``(q, v⁺)`` (nx,) as an expression of the node's state."""
+        return ca.vertcat(x[: self.robot.nq], self._solve(x)[0])
+
+    def velocity(self, x: ca.SX, u: ca.SX | None = None) -> ca.SX:
+        """The velocity after the impulse ``v⁺`` (nv,)."""
+        return self._solve(x)[0]
+
+    def __repr__(self) -> str:
+        return f"ImpulseDynamics({self.robot.name!r}, impulses={list(self.impulses)})"
+
+
+class ImpulseActionModel(SymbolicActionModel):
+    """A touch-down node: ``xnext = (q, v⁺)`` of ``dynamics`` (an :class:`ImpulseDynamics`), nu = 0, and
+    the cost ``costs`` at ``x`` (undiscounted, as Crocoddyl's ``ActionModelImpulseFwdDynamics``; its
+    residuals may use the impulses through :meth:`ImpulseDynamics.force`)."""
+
+    def __init__(self, dynamics: ImpulseDynamics, costs: ocp.Costs | None = None, name: str = "impulse"):
+        if not isinstance(dynamics, ImpulseDynamics):
+            raise ValueError(f"dynamics: expected a crocas.models.ImpulseDynamics, got {type(dynamics).__name__}")
+        self.dynamics = dynamics
+        state = dynamics.state
+        costs = ocp.Costs() if costs is None else costs
+        check_costs_dims(costs, state.nx, 0)
+        check_residual_dynamics(costs, dynamics)
+        x, u = ca.SX.sym("x", state.nx), ca.SX.sym("u", 0)
+        super().__init__(state, x, u, dynamics.xnext(x), costs_lq(costs.snapshot(), state, x, u), name=name)
