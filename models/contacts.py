@@ -307,6 +307,9 @@ class ContactFwdDynamics(ForceSource, FreeFwdDynamics):
     def xdot(self, x: ca.SX, u: ca.SX) -> ca.SX:
         return ca.vertcat(x[self.robot.nq :], self._solve(x, u)[0])
 
+    def constraint_jacobians(self, q: ca.SX) -> list[ca.SX]:
+        return [c.jacobian(q) for c in self.contacts.values()]
+
     def acceleration(self, x: ca.SX, u: ca.SX) -> ca.SX:
         """The constrained joint acceleration ``a`` (nv,) at the node's ``(x, u)``."""
         return self._solve(x, u)[0]

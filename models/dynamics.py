@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from functools import cached_property
 from typing import Literal, Sequence
 
 import casadi as ca
@@ -36,6 +37,25 @@ class FreeFwdDynamics(ocp.DynamicsAbstract):
         self.armature = np.asarray(self.robot.model.armature, dtype=float).copy()
         self.state = StateMultibody(self.robot)
         self.nu = self.actuation.nu
+
+    def constraint_jacobians(self, q: ca.SX) -> list[ca.SX]:
+        """The Jacobians ``Jc (nc, nv)`` of the constraints on the motion (none for free dynamics)."""
+        return []
+
+    @cached_property
+    def _quasi_static_fn(self) -> ca.Function:
+        q, u = ca.SX.sym("q", self.robot.nq), ca.SX.sym("u", self.nu)
+        x = ca.vertcat(q, ca.SX.zeros(self.robot.nv))
+        S = ca.substitute(ca.jacobian(self.tau(x, u), u), u, ca.DM.zeros(self.nu))
+        A = ca.horzcat(S, *[J.T for J in self.constraint_jacobians(q)])
+        return ca.Function("quasi_static", [q], [A, self.robot.gravity(q)], ["q"], ["A", "g"])
+
+    def quasi_static(self, x: np.ndarray) -> np.ndarray:
+        r"""The control (nu,) that, with the constraint forces, balances gravity at ``q`` with ``v = 0``:
+        the first nu entries of ``[∂τ/∂u, Jcᵀ]⁺ g(q)`` (Crocoddyl's ``quasiStatic``, same pseudo-inverse
+        tolerance)."""
+        A, g = (np.asarray(o) for o in self._quasi_static_fn(x[: self.robot.nq]))
+        return (np.linalg.pinv(A, rcond=np.finfo(float).eps * max(A.shape)) @ g.ravel())[: self.nu]
 
     def tau(self, x: ca.SX, u: ca.SX) -> ca.SX:
         """Generalized torques of the control ``u`` at the state ``x``."""

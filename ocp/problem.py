@@ -382,6 +382,15 @@ class ShootingProblem:
             out = self.diff_fn.call({"xs": X, "us": U, "ps": self.ps_dm})
         return {k: np.asarray(v) for k, v in out.items()}
 
+    def quasi_static(self, xs: Sequence[np.ndarray] | np.ndarray) -> list[np.ndarray]:
+        """Each running node's quasi-static control at ``xs[t]`` (T states; Crocoddyl's
+        ``problem.quasiStatic``): the usual warm start of legged OCPs, ``solver.solve([x0] * (T + 1),
+        problem.quasi_static([x0] * T))``."""
+        xs = list(xs)
+        if len(xs) != self.T:
+            raise ValueError(f"xs: expected {self.T} states (one per running node), got {len(xs)}")
+        return [m.quasi_static(as_vector(x, f"xs[{t}]", size=self.nx)) for t, (m, x) in enumerate(zip(self.running_models, xs))]
+
     def rollout(self, us: Sequence[np.ndarray] | np.ndarray) -> list[np.ndarray]:
         """States obtained by applying ``us`` from ``x0`` (a Python loop; for warm starts and checks)."""
         _, U = self.stack(np.zeros((self.T + 1, self.nx)), us)

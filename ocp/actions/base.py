@@ -212,6 +212,14 @@ class ActionModelAbstract(ABC):
         """The node parameter vector: ``p_default`` when None, else checked against ``np``."""
         return self.p_default if p is None else as_vector(p, "p", size=self.nparam)
 
+    def quasi_static(self, x: np.ndarray) -> np.ndarray:
+        """A control (nu,) that holds the configuration of ``x`` at rest, where the model knows one
+        (Crocoddyl's ``quasiStatic``: the usual warm start of legged OCPs). Models without controls
+        return an empty vector; models that know no such control raise NotImplementedError."""
+        if self.nu == 0:
+            return np.zeros(0)
+        raise NotImplementedError(f"model {self.name!r} ({type(self).__name__}) knows no quasi-static control")
+
     @abstractmethod
     def calc(
         self, x: np.ndarray, u: np.ndarray | None = None, data: ActionData | None = None, p: np.ndarray | None = None

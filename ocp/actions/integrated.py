@@ -5,7 +5,9 @@ from __future__ import annotations
 from typing import Literal
 
 import casadi as ca
+import numpy as np
 
+from .._validation import as_vector
 from ..constraints import Constraints
 from ..costs import Costs
 from ..integrators import INTEGRATORS
@@ -75,6 +77,13 @@ class IntegratedActionModel(SymbolicActionModel):
                     lq_y = lq_y.pull_back(*point_jacobians(state, y, x, u))
                 lq = lq + lq_y.scale(c)
         super().__init__(state, x, u, xnext, lq, name=name, u_bounds=u_bounds, constraints=constraints)
+
+    def quasi_static(self, x: np.ndarray) -> np.ndarray:
+        """The dynamics' quasi-static control when they define ``quasi_static(x)`` (robot dynamics do)."""
+        dyn = self.differential.dynamics
+        if self.nu and hasattr(dyn, "quasi_static"):
+            return dyn.quasi_static(as_vector(x, "x", size=self.nx))
+        return super().quasi_static(x)
 
     def as_terminal(self) -> "IntegratedActionModel":
         """This model as a terminal node: itself when ``dt = 0``, else its ``dt = 0`` counterpart

@@ -1,0 +1,314 @@
+r"""Gait builders: multi-phase legged-locomotion OCPs (the problems Crocoddyl's
+``utils/quadruped.py`` and ``utils/biped.py`` build, declared through crocas).
+
+A gait is a sequence of phases; each node is one of
+
+- a **support node**: :class:`~crocas.models.ContactFwdDynamics` with the feet on the ground as contacts
+  (Baumgarte ``Kd`` = 50, forces in the world's axes), costs: state regularisation, control
+  regularisation, state bounds (quadratic barrier), one friction (3D feet) or wrench (6D feet) cone per
+  contact and, while a foot swings, the swing foot's and the centre of mass's tracking;
+- a **touch-down node** (:class:`~crocas.models.ImpulseActionModel`, nu = 0) on the landing feet.
+
+Nodes of the same structure (same feet in contact, same tracked quantities) share one action model:
+the tracked targets are run-time parameters (``"comTrack.target"``, ``"<foot>_footTrack.target"``) set per
+node on the problem, so a whole gait compiles a handful of node kernels, whatever its length.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from .. import ocp
+from ..ocp._validation import as_vector
+from .cones import FrictionCone
+from .contacts import Contact3D, Contact6D, ContactFwdDynamics
+from .dynamics import FreeFwdDynamics
+from .impulses import Impulse3D, Impulse6D, ImpulseActionModel, ImpulseDynamics
+from .residuals import CoMPosition, ContactFrictionCone, FrameTranslation
+from .robot import Robot
+
+
+@dataclass
+class Gait:
+    """A built gait: the ``problem`` and, per running node, the feet in contact (``supports``; at a
+    touch-down node, the landing feet) and whether the node is a touch-down (``impulses``)."""
+
+    problem: ocp.ShootingProblem
+    supports: list[tuple[str, ...]]
+    impulses: list[bool]
+
+
+@dataclass
+class _Node:
+    """One node of a gait plan: which model structure, and its tracked targets."""
+
+    kind: str                                    # "support" or "impulse"
+    feet: tuple[str, ...]                        # contacts (support) or landing feet (impulse)
+    com: np.ndarray | None = None                # CoM target
+    swing: dict = field(default_factory=dict)    # foot -> target translation (or SE3 for 6D feet)
+
+
+def _positive(value, name: str) -> float:
+    try:
+        value = float(value)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name}: expected a number > 0, got {value!r}") from exc
+    if not (value > 0 and np.isfinite(value)):
+        raise ValueError(f"{name}: expected a finite number > 0, got {value}")
+    return value
+
+
+def _knots(value, name: str, minimum: int = 1) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError(f"{name}: expected an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+class _GaitBuilder:
+    """What the quadruped and biped builders share: the node models (one per structure), the state
+    costs, and assembling a plan of nodes into a problem with per-node targets."""
+
+    six_d: bool
+
+    def __init__(self, robot: Robot, feet: Sequence[str], mu: float, surface, x_default, integrator: str):
+        if not isinstance(robot, Robot):
+            raise ValueError(f"robot: expected a crocas.models.Robot, got {type(robot).__name__}")
+        if not robot.has_free_flyer:
+            raise ValueError(f"robot: a gait needs a floating base, robot {robot.name!r} has none")
+        self.robot, self.feet = robot, tuple(feet)
+        for f in self.feet:
+            robot.frame_id(f)
+        self.mu = _positive(mu, "mu")
+        self.surface = np.asarray(surface, dtype=float)
+        if integrator not in ("semi_implicit_euler", "rk4", "rk3", "rk2", "euler"):
+            raise ValueError(f"integrator: expected 'semi_implicit_euler' (Crocoddyl's Euler), 'rk2', 'rk3' or 'rk4', got {integrator!r}")
+        self.integrator = integrator
+        m = robot.model
+        if x_default is None:
+            q = m.referenceConfigurations["standing"] if "standing" in m.referenceConfigurations else robot.q0
+            x_default = np.concatenate([q, np.zeros(m.nv)])
+        self.x_default = as_vector(x_default, "x_default", size=m.nq + m.nv)
+        self._data = m.createData()
+        self._models: dict = {}
+        self.first_step = True
+
+    # ---- geometry of the current state ------------------------------------------------------------------
+    def _feet_and_com(self, x0: np.ndarray):
+        m, d = self.robot.model, self._data
+        q0 = np.asarray(x0, dtype=float)[: m.nq]
+        pin.forwardKinematics(m, d, q0)
+        pin.updateFramePlacements(m, d)
+        feet = {f: d.oMf[m.getFrameId(f)].copy() for f in self.feet}
+        com = pin.centerOfMass(m, d, q0).copy()
+        return feet, com
+
+    # ---- node models (one per structure) ----------------------------------------------------------------
+    def _state_weights(self) -> np.ndarray:
+        nv = self.robot.nv
+        return np.array([0.0] * 3 + [500.0] * 3 + [0.01] * (nv - 6) + [10.0] * 6 + [1.0] * (nv - 6))
+
+    def _state_costs(self, costs: ocp.Costs, state) -> None:
+        costs.add("stateReg", ocp.StateResidual(state, self.x_default), 1e1,
+                  activation=ocp.WeightedQuadratic(self._state_weights() ** 2))
+        lb, ub = state.limits()
+        costs.add("stateBounds", ocp.StateResidual(state, state.zero()), 1e3, activation=ocp.QuadraticBarrier(lb, ub))
+
+    def _contact(self, foot: str):
+        if self.six_d:
+            return Contact6D(self.robot, foot, "local_world_aligned", (0.0, 50.0))
+        return Contact3D(self.robot, foot, "local_world_aligned", (0.0, 50.0))
+
+    def _cone_cost(self, costs: ocp.Costs, dyn, foot: str) -> None:
+        raise NotImplementedError
+
+    def _swing_residual(self, foot: str):
+        return FrameTranslation(self.robot, foot, np.zeros(3))
+
+    def _support_model(self, dt: float, feet: tuple, com: bool, swing: tuple, terminal: bool = False):
+        key = ("terminal" if terminal else "support", dt, feet, com, swing)
+        if key in self._models:
+            return self._models[key]
+        costs = ocp.Costs()
+        if terminal:   # what Crocoddyl's calc(x) of the last node counts: the terms that need no control
+            dyn = FreeFwdDynamics(self.robot, actuation="floating_base")
+        else:
+            dyn = ContactFwdDynamics(self.robot, [self._contact(f) for f in feet], actuation="floating_base")
+        if com:
+            costs.add("comTrack", CoMPosition(self.robot, np.zeros(3)), 1e6)
+        if not terminal:
+            for f in feet:
+                self._cone_cost(costs, dyn, f)
+        for f in swing:
+            costs.add(f"{f}_footTrack", self._swing_residual(f), 1e6)
+        self._state_costs(costs, dyn.state)
+        if not terminal:
+            costs.add("ctrlReg", ocp.ControlResidual(dyn.nu), 1e-1)
+        model = ocp.IntegratedActionModel(dyn, costs, dt=0.0 if terminal else dt, integrator=self.integrator,
+                                          name=f"{'terminal' if terminal else 'support'}_{len(feet)}")
+        self._models[key] = model
+        return model
+
+    def _impulse_model(self, feet: tuple, swing: tuple):
+        key = ("impulse", feet, swing)
+        if key in self._models:
+            return self._models[key]
+        kind = Impulse6D if self.six_d else Impulse3D
+        dyn = ImpulseDynamics(self.robot, [kind(self.robot, f, "local_world_aligned") for f in feet], r_coeff=0.0, damping=1e-12)
+        costs = ocp.Costs()
+        for f in swing:
+            costs.add(f"{f}_footTrack", self._swing_residual(f), 1e7)
+        nv = self.robot.nv
+        w = np.array([1.0] * 6 + [10.0] * (nv - 6) + [10.0] * nv)
+        costs.add("stateReg", ocp.StateResidual(dyn.state, self.x_default), 1e1, activation=ocp.WeightedQuadratic(w**2))
+        model = ImpulseActionModel(dyn, costs, name=f"impulse_{len(feet)}")
+        self._models[key] = model
+        return model
+
+    # ---- assembling a plan ------------------------------------------------------------------------------
+    def _problem(self, x0, plan: list[_Node], dt: float) -> Gait:
+        x0 = np.asarray(x0, dtype=float)
+        running = []
+        for node in plan:
+            if node.kind == "impulse":
+                running.append(self._impulse_model(node.feet, tuple(node.swing)))
+            else:
+                running.append(self._support_model(dt, node.feet, node.com is not None, tuple(node.swing)))
+        last = plan[-1]
+        terminal = self._support_model(dt, last.feet, last.com is not None, tuple(last.swing), terminal=True)
+        problem = ocp.ShootingProblem(x0, running[:-1], terminal)
+        for t, node in enumerate(plan):
+            if node.com is not None:
+                problem.set_parameter("comTrack.target", node.com, nodes=t if t < len(plan) - 1 else -1)
+            for f, target in node.swing.items():
+                self._set_swing_target(problem, f, target, t if t < len(plan) - 1 else -1)
+        supports = [n.feet for n in plan[:-1]]
+        return Gait(problem, supports, [n.kind == "impulse" for n in plan[:-1]])
+
+    def _set_swing_target(self, problem, foot: str, target, node: int) -> None:
+        problem.set_parameter(f"{foot}_footTrack.target", np.asarray(target, dtype=float), nodes=node)
+
+
+class QuadrupedGaits(_GaitBuilder):
+    r"""Walking, trotting, pacing, bounding and jumping OCPs for a quadruped with point feet
+    (Crocoddyl's ``SimpleQuadrupedalGaitProblem``; the same nodes, costs and weights).
+
+    ``feet``: the frames of the left-front, right-front, left-hind and right-hind feet. ``mu`` the
+    friction coefficient (4-facet outer cone), ``surface`` its rotation; ``x_default`` the posture the
+    state regularisation pulls to (default: the robot's ``"standing"`` configuration).
+    ``first_step`` (True after construction): the next walk/trot/pace starts with half steps, as in
+    Crocoddyl, and is then cleared.
+    """
+
+    six_d = False
+
+    def __init__(self, robot: Robot, feet: Sequence[str], mu: float = 0.7, surface=np.eye(3), x_default=None,
+                 integrator: str = "semi_implicit_euler"):
+        if isinstance(feet, str) or len(feet) != 4:
+            raise ValueError(f"feet: expected the four feet (lf, rf, lh, rh), got {feet!r}")
+        super().__init__(robot, feet, mu, surface, x_default, integrator)
+        self.lf, self.rf, self.lh, self.rh = self.feet
+
+    def _cone_cost(self, costs, dyn, foot):
+        cone = FrictionCone(self.surface, self.mu, 4, False)
+        costs.add(f"{foot}_frictionCone", ContactFrictionCone(dyn, foot, cone), 1e1,
+                  activation=ocp.QuadraticBarrier(cone.lb, cone.ub))
+
+    def _footsteps(self, com_ref, feet_pos: dict, swing: tuple, step_length, step_height, knots) -> list[_Node]:
+        """The swing knots of the feet ``swing`` and their touch-down; moves ``com_ref`` and ``feet_pos``."""
+        support = tuple(f for f in self.feet if f not in swing)
+        share = len(swing) / 4.0
+        half = knots / 2
+        nodes = []
+        for k in range(knots):
+            if k < half:
+                dz = step_height * k / half
+            elif k == half:
+                dz = step_height
+            else:
+                dz = step_height * (1 - float(k - half) / half)
+            dp = np.array([step_length * (k + 1) / knots, 0.0, dz])
+            targets = {f: feet_pos[f] + dp for f in swing}
+            com = np.array([step_length * (k + 1) / knots, 0.0, 0.0]) * share + com_ref
+            nodes.append(_Node("support", support, com, targets))
+        nodes.append(_Node("impulse", swing, None, dict(targets)))
+        com_ref += [step_length * share, 0.0, 0.0]
+        for f in swing:
+            feet_pos[f] = feet_pos[f] + [step_length, 0.0, 0.0]
+        return nodes
+
+    def _start(self, x0):
+        placements, com = self._feet_and_com(x0)
+        feet_pos = {f: M.translation.copy() for f, M in placements.items()}
+        com_ref = sum(feet_pos.values()) / 4
+        com_ref[2] = com[2]
+        return feet_pos, com_ref
+
+    def _two_phase(self, x0, first: tuple, second: tuple, step_length, step_height, dt, step_knots, support_knots,
+                   half_first: bool) -> Gait:
+        step_length = float(step_length)
+        step_height = float(step_height)
+        dt = _positive(dt, "dt")
+        step_knots, support_knots = _knots(step_knots, "step_knots", 2), _knots(support_knots, "support_knots")
+        feet_pos, com_ref = self._start(x0)
+        double = [_Node("support", self.feet) for _ in range(support_knots)]
+        plan = list(double)
+        for i, swing in enumerate(first):
+            length = 0.5 * step_length if (half_first and self.first_step) else step_length
+            plan += self._footsteps(com_ref, feet_pos, swing, length, step_height, step_knots)
+        if half_first:
+            self.first_step = False
+        plan += list(double)
+        for swing in second:
+            plan += self._footsteps(com_ref, feet_pos, swing, step_length, step_height, step_knots)
+        plan.append(_Node("support", self.feet))
+        return self._problem(x0, plan, dt)
+
+    def walking(self, x0, step_length: float, step_height: float, dt: float, step_knots: int, support_knots: int) -> Gait:
+        """One gait cycle of walking: right-hind, right-front, (support), left-hind, left-front steps."""
+        return self._two_phase(x0, ((self.rh,), (self.rf,)), ((self.lh,), (self.lf,)), step_length, step_height, dt,
+                               step_knots, support_knots, half_first=True)
+
+    def trotting(self, x0, step_length: float, step_height: float, dt: float, step_knots: int, support_knots: int) -> Gait:
+        """One trotting cycle: the right-front + left-hind pair, then the left-front + right-hind pair."""
+        return self._two_phase(x0, ((self.rf, self.lh),), ((self.lf, self.rh),), step_length, step_height, dt,
+                               step_knots, support_knots, half_first=True)
+
+    def pacing(self, x0, step_length: float, step_height: float, dt: float, step_knots: int, support_knots: int) -> Gait:
+        """One pacing cycle: both right feet, then both left feet."""
+        return self._two_phase(x0, ((self.rf, self.rh),), ((self.lf, self.lh),), step_length, step_height, dt,
+                               step_knots, support_knots, half_first=True)
+
+    def bounding(self, x0, step_length: float, step_height: float, dt: float, step_knots: int, support_knots: int) -> Gait:
+        """One bounding cycle: both front feet, then both hind feet (full steps from the start)."""
+        return self._two_phase(x0, ((self.lf, self.rf),), ((self.lh, self.rh),), step_length, step_height, dt,
+                               step_knots, support_knots, half_first=False)
+
+    def jumping(self, x0, jump_height: float, jump_length: Sequence[float], dt: float, ground_knots: int,
+                flying_knots: int) -> Gait:
+        """A jump of ``jump_length`` (3,) with apex ``jump_height`` above the straight line: take-off on
+        four feet, flight up (CoM tracked) and down, touch-down on four feet, landing on four feet."""
+        jump_height, dt = float(jump_height), _positive(dt, "dt")
+        jump = np.asarray(jump_length, dtype=float).reshape(-1)
+        if jump.size != 3 or not np.all(np.isfinite(jump)):
+            raise ValueError(f"jump_length: expected 3 finite numbers, got {jump_length!r}")
+        ground_knots, flying_knots = _knots(ground_knots, "ground_knots"), _knots(flying_knots, "flying_knots")
+        placements, com = self._feet_and_com(x0)
+        feet_pos = {f: M.translation.copy() for f, M in placements.items()}
+        dz = jump[2] - feet_pos[self.rf][2]
+        for p in feet_pos.values():
+            p[2] = 0.0
+        com_ref = sum(feet_pos.values()) / 4
+        com_ref[2] = com[2]
+        plan = [_Node("support", self.feet) for _ in range(ground_knots)]
+        up = np.array([jump[0] / 2.0, jump[1] / 2.0, jump[2] / 2.0 + jump_height])
+        plan += [_Node("support", (), up * (k + 1) / flying_knots + com_ref) for k in range(flying_knots)]
+        plan += [_Node("support", ()) for _ in range(flying_knots)]
+        plan.append(_Node("impulse", self.feet, None, {f: feet_pos[f] + jump for f in self.feet}))
+        landed = jump.copy()
+        landed[2] = dz
+        plan += [_Node("support", self.feet, com_ref + landed) for _ in range(ground_knots)]
+        return self._problem(x0, plan, dt)
