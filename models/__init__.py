@@ -12,7 +12,7 @@ from .actuation import (
 from .arm import PANDA_ARMATURE, PANDA_LOCKED, gravity_compensation, reaching_costs, reaching_problem
 from .cones import FrictionCone, WrenchCone
 from .contacts import Contact3D, Contact6D, ContactFwdDynamics
-from .gaits import Gait, QuadrupedGaits
+from .gaits import BipedGaits, Gait, QuadrupedGaits
 from .impulses import Impulse3D, Impulse6D, ImpulseActionModel, ImpulseDynamics
 from .cartpole import CartPoleDynamics, cartpole_problem
 from .dynamics import FreeFwdDynamics
@@ -31,7 +31,7 @@ from .unicycle import unicycle
 __all__ = [
     "ActuationAbstract", "ActuationExpression", "ActuationFloatingBase", "ActuationFull", "ActuationJoints", "ActuationThrusters",
     "Thruster", "PANDA_ARMATURE", "PANDA_LOCKED", "CartPoleDynamics", "CoMPosition", "CoMVelocity", "ContactForce", "ContactFrictionCone", "ContactWrenchCone", "FrictionCone", "WrenchCone",
-    "Gait", "QuadrupedGaits", "Impulse3D", "Impulse6D", "ImpulseActionModel", "ImpulseCoM", "ImpulseDynamics", "JointEffort", "Contact3D", "Contact6D", "ContactFwdDynamics", "ControlGravity", "FramePlacement", "FrameRotation",
+    "BipedGaits", "Gait", "QuadrupedGaits", "Impulse3D", "Impulse6D", "ImpulseActionModel", "ImpulseCoM", "ImpulseDynamics", "JointEffort", "Contact3D", "Contact6D", "ContactFwdDynamics", "ControlGravity", "FramePlacement", "FrameRotation",
     "FrameTranslation", "FrameVelocity", "FreeFwdDynamics", "LQRData", "NLinkPendulumDynamics", "PendulumDynamics",
     "PendulumViewer", "Robot", "StateMultibody", "Viewer", "cartpole_problem", "from_urdf", "gravity_compensation", "load", "lqr", "lqr_data",
     "nlink_swingup_problem", "pendulum_problem", "random_lqr", "reaching_costs", "reaching_problem", "unicycle",

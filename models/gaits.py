@@ -24,11 +24,11 @@ import pinocchio as pin
 
 from .. import ocp
 from ..ocp._validation import as_vector
-from .cones import FrictionCone
+from .cones import FrictionCone, WrenchCone
 from .contacts import Contact3D, Contact6D, ContactFwdDynamics
 from .dynamics import FreeFwdDynamics
 from .impulses import Impulse3D, Impulse6D, ImpulseActionModel, ImpulseDynamics
-from .residuals import CoMPosition, ContactFrictionCone, FrameTranslation
+from .residuals import CoMPosition, ContactFrictionCone, ContactWrenchCone, FramePlacement, FrameTranslation
 from .robot import Robot
 
 
@@ -73,6 +73,9 @@ class _GaitBuilder:
     costs, and assembling a plan of nodes into a problem with per-node targets."""
 
     six_d: bool
+    #: weight of a landing foot's tracking at its touch-down node; whether support nodes bound the state
+    impulse_foot_weight: float = 1e7
+    state_bounds: bool = True
 
     def __init__(self, robot: Robot, feet: Sequence[str], mu: float, surface, x_default, integrator: str):
         if not isinstance(robot, Robot):
@@ -111,11 +114,16 @@ class _GaitBuilder:
         nv = self.robot.nv
         return np.array([0.0] * 3 + [500.0] * 3 + [0.01] * (nv - 6) + [10.0] * 6 + [1.0] * (nv - 6))
 
+    def _impulse_state_weights(self) -> np.ndarray:
+        nv = self.robot.nv
+        return np.array([1.0] * 6 + [10.0] * (nv - 6) + [10.0] * nv)
+
     def _state_costs(self, costs: ocp.Costs, state) -> None:
         costs.add("stateReg", ocp.StateResidual(state, self.x_default), 1e1,
                   activation=ocp.WeightedQuadratic(self._state_weights() ** 2))
-        lb, ub = state.limits()
-        costs.add("stateBounds", ocp.StateResidual(state, state.zero()), 1e3, activation=ocp.QuadraticBarrier(lb, ub))
+        if self.state_bounds:
+            lb, ub = state.limits()
+            costs.add("stateBounds", ocp.StateResidual(state, state.zero()), 1e3, activation=ocp.QuadraticBarrier(lb, ub))
 
     def _contact(self, foot: str):
         if self.six_d:
@@ -160,13 +168,42 @@ class _GaitBuilder:
         dyn = ImpulseDynamics(self.robot, [kind(self.robot, f, "local_world_aligned") for f in feet], r_coeff=0.0, damping=1e-12)
         costs = ocp.Costs()
         for f in swing:
-            costs.add(f"{f}_footTrack", self._swing_residual(f), 1e7)
-        nv = self.robot.nv
-        w = np.array([1.0] * 6 + [10.0] * (nv - 6) + [10.0] * nv)
-        costs.add("stateReg", ocp.StateResidual(dyn.state, self.x_default), 1e1, activation=ocp.WeightedQuadratic(w**2))
+            costs.add(f"{f}_footTrack", self._swing_residual(f), self.impulse_foot_weight)
+        costs.add("stateReg", ocp.StateResidual(dyn.state, self.x_default), 1e1,
+                  activation=ocp.WeightedQuadratic(self._impulse_state_weights() ** 2))
         model = ImpulseActionModel(dyn, costs, name=f"impulse_{len(feet)}")
         self._models[key] = model
         return model
+
+    def _footsteps(self, com_ref, feet_pos: dict, swing: tuple, step_length, step_height, knots) -> list[_Node]:
+        """The swing knots of the feet ``swing`` and their touch-down; moves ``com_ref`` and ``feet_pos``."""
+        support = tuple(f for f in self.feet if f not in swing)
+        share = len(swing) / len(self.feet)
+        half = knots / 2
+        nodes = []
+        for k in range(knots):
+            if k < half:
+                dz = step_height * k / half
+            elif k == half:
+                dz = step_height
+            else:
+                dz = step_height * (1 - float(k - half) / half)
+            dp = np.array([step_length * (k + 1) / knots, 0.0, dz])
+            targets = {f: feet_pos[f] + dp for f in swing}
+            com = np.array([step_length * (k + 1) / knots, 0.0, 0.0]) * share + com_ref
+            nodes.append(_Node("support", support, com, targets))
+        nodes.append(_Node("impulse", swing, None, dict(targets)))
+        com_ref += [step_length * share, 0.0, 0.0]
+        for f in swing:
+            feet_pos[f] = feet_pos[f] + [step_length, 0.0, 0.0]
+        return nodes
+
+    def _start(self, x0):
+        placements, com = self._feet_and_com(x0)
+        feet_pos = {f: M.translation.copy() for f, M in placements.items()}
+        com_ref = sum(feet_pos.values()) / len(feet_pos)
+        com_ref[2] = com[2]
+        return feet_pos, com_ref
 
     # ---- assembling a plan ------------------------------------------------------------------------------
     def _problem(self, x0, plan: list[_Node], dt: float) -> Gait:
@@ -178,7 +215,10 @@ class _GaitBuilder:
             else:
                 running.append(self._support_model(dt, node.feet, node.com is not None, tuple(node.swing)))
         last = plan[-1]
-        terminal = self._support_model(dt, last.feet, last.com is not None, tuple(last.swing), terminal=True)
+        if last.kind == "impulse":   # a touch-down as the last node: only its state costs count
+            terminal = running[-1]
+        else:
+            terminal = self._support_model(dt, last.feet, last.com is not None, tuple(last.swing), terminal=True)
         problem = ocp.ShootingProblem(x0, running[:-1], terminal)
         for t, node in enumerate(plan):
             if node.com is not None:
@@ -189,7 +229,11 @@ class _GaitBuilder:
         return Gait(problem, supports, [n.kind == "impulse" for n in plan[:-1]])
 
     def _set_swing_target(self, problem, foot: str, target, node: int) -> None:
-        problem.set_parameter(f"{foot}_footTrack.target", np.asarray(target, dtype=float), nodes=node)
+        if self.six_d:   # a placement with the world's orientation
+            problem.set_parameter(f"{foot}_footTrack.rotation", np.eye(3), nodes=node)
+            problem.set_parameter(f"{foot}_footTrack.translation", np.asarray(target, dtype=float), nodes=node)
+        else:
+            problem.set_parameter(f"{foot}_footTrack.target", np.asarray(target, dtype=float), nodes=node)
 
 
 class QuadrupedGaits(_GaitBuilder):
@@ -216,36 +260,6 @@ class QuadrupedGaits(_GaitBuilder):
         cone = FrictionCone(self.surface, self.mu, 4, False)
         costs.add(f"{foot}_frictionCone", ContactFrictionCone(dyn, foot, cone), 1e1,
                   activation=ocp.QuadraticBarrier(cone.lb, cone.ub))
-
-    def _footsteps(self, com_ref, feet_pos: dict, swing: tuple, step_length, step_height, knots) -> list[_Node]:
-        """The swing knots of the feet ``swing`` and their touch-down; moves ``com_ref`` and ``feet_pos``."""
-        support = tuple(f for f in self.feet if f not in swing)
-        share = len(swing) / 4.0
-        half = knots / 2
-        nodes = []
-        for k in range(knots):
-            if k < half:
-                dz = step_height * k / half
-            elif k == half:
-                dz = step_height
-            else:
-                dz = step_height * (1 - float(k - half) / half)
-            dp = np.array([step_length * (k + 1) / knots, 0.0, dz])
-            targets = {f: feet_pos[f] + dp for f in swing}
-            com = np.array([step_length * (k + 1) / knots, 0.0, 0.0]) * share + com_ref
-            nodes.append(_Node("support", support, com, targets))
-        nodes.append(_Node("impulse", swing, None, dict(targets)))
-        com_ref += [step_length * share, 0.0, 0.0]
-        for f in swing:
-            feet_pos[f] = feet_pos[f] + [step_length, 0.0, 0.0]
-        return nodes
-
-    def _start(self, x0):
-        placements, com = self._feet_and_com(x0)
-        feet_pos = {f: M.translation.copy() for f, M in placements.items()}
-        com_ref = sum(feet_pos.values()) / 4
-        com_ref[2] = com[2]
-        return feet_pos, com_ref
 
     def _two_phase(self, x0, first: tuple, second: tuple, step_length, step_height, dt, step_knots, support_knots,
                    half_first: bool) -> Gait:
@@ -311,4 +325,59 @@ class QuadrupedGaits(_GaitBuilder):
         landed = jump.copy()
         landed[2] = dz
         plan += [_Node("support", self.feet, com_ref + landed) for _ in range(ground_knots)]
+        return self._problem(x0, plan, dt)
+
+
+class BipedGaits(_GaitBuilder):
+    r"""Walking OCPs for a biped with flat (6D) feet (Crocoddyl's ``SimpleBipedGaitProblem``: 6D contacts
+    with ``Kd`` = 30, a wrench cone per foot on a 0.1 × 0.05 m sole, swing feet tracked as placements,
+    no state bounds; the same weights).
+
+    ``right_foot`` / ``left_foot``: the sole frames; ``x_default`` defaults to the ``"half_sitting"``
+    configuration. ``first_step`` as for :class:`QuadrupedGaits`.
+    """
+
+    six_d = True
+    impulse_foot_weight = 1e8
+    state_bounds = False
+
+    def __init__(self, robot: Robot, right_foot: str, left_foot: str, mu: float = 0.7, surface=np.eye(3),
+                 sole: Sequence[float] = (0.1, 0.05), x_default=None, integrator: str = "semi_implicit_euler"):
+        if x_default is None and isinstance(robot, Robot) and "half_sitting" in robot.model.referenceConfigurations:
+            x_default = np.concatenate([robot.model.referenceConfigurations["half_sitting"], np.zeros(robot.nv)])
+        super().__init__(robot, (right_foot, left_foot), mu, surface, x_default, integrator)
+        self.right, self.left = self.feet
+        self.sole = as_vector(sole, "sole", size=2)
+
+    def _contact(self, foot):
+        return Contact6D(self.robot, foot, "local_world_aligned", (0.0, 30.0))
+
+    def _cone_cost(self, costs, dyn, foot):
+        cone = WrenchCone(self.surface, self.mu, self.sole)
+        costs.add(f"{foot}_wrenchCone", ContactWrenchCone(dyn, foot, cone), 1e1,
+                  activation=ocp.QuadraticBarrier(cone.lb, cone.ub))
+
+    def _swing_residual(self, foot):
+        return FramePlacement(self.robot, foot, (np.eye(3), np.zeros(3)))
+
+    def _state_weights(self) -> np.ndarray:
+        nv = self.robot.nv
+        return np.array([0.0] * 3 + [500.0] * 3 + [0.01] * (nv - 6) + [10.0] * nv)
+
+    def _impulse_state_weights(self) -> np.ndarray:
+        nv = self.robot.nv
+        return np.array([1.0] * 6 + [0.1] * (nv - 6) + [10.0] * nv)
+
+    def walking(self, x0, step_length: float, step_height: float, dt: float, step_knots: int, support_knots: int) -> Gait:
+        """Two steps: double support, the right foot (a half step the first time), double support, the
+        left foot; the last node is the left foot's touch-down."""
+        dt = _positive(dt, "dt")
+        step_length, step_height = float(step_length), float(step_height)
+        step_knots, support_knots = _knots(step_knots, "step_knots", 2), _knots(support_knots, "support_knots")
+        feet_pos, com_ref = self._start(x0)
+        double = [_Node("support", self.feet) for _ in range(support_knots)]
+        first = 0.5 * step_length if self.first_step else step_length
+        self.first_step = False
+        plan = list(double) + self._footsteps(com_ref, feet_pos, (self.right,), first, step_height, step_knots)
+        plan += list(double) + self._footsteps(com_ref, feet_pos, (self.left,), step_length, step_height, step_knots)
         return self._problem(x0, plan, dt)

@@ -1,0 +1,148 @@
+"""Crocoddyl's own legged-locomotion OCPs (``crocoddyl/utils/quadruped.py`` and ``biped.py`` from the
+crocoddyl wheel, the problems of its ``quadrupedal_gaits_fwddyn.py`` / ``bipedal_gaits_fwddyn.py``
+examples) built by crocas' gait builders: the same FDDP iterates from the same quasi-static warm start,
+and solutions that keep the feet where the contact sequence says and the forces inside their cones."""
+
+from __future__ import annotations
+
+import crocoddyl
+import example_robot_data as erd
+import numpy as np
+import pinocchio as pin
+import pytest
+from crocoddyl.utils.biped import SimpleBipedGaitProblem
+from crocoddyl.utils.quadruped import SimpleQuadrupedalGaitProblem
+
+from crocas import models, ocp
+
+ANYMAL_FEET = ("LF_FOOT", "RF_FOOT", "LH_FOOT", "RH_FOOT")
+_robots: dict = {}
+
+
+def robot(name):
+    if name not in _robots:
+        _robots[name] = models.load(name)
+    return _robots[name]
+
+
+def both(case: str):
+    """(crocas Gait, Crocoddyl problem, x0) for one of Crocoddyl's example phases."""
+    if case == "biped_walking":
+        m = erd.load("talos_legs").model
+        x0 = np.concatenate([m.referenceConfigurations["half_sitting"], np.zeros(m.nv)])
+        theirs = SimpleBipedGaitProblem(m, "right_sole_link", "left_sole_link").createWalkingProblem(x0, 0.6, 0.1, 0.03, 15, 4)
+        ours = models.BipedGaits(robot("talos_legs"), "right_sole_link", "left_sole_link").walking(x0, 0.6, 0.1, 0.03, 15, 4)
+        return ours, theirs, x0
+    m = erd.load("anymal").model
+    x0 = np.concatenate([m.referenceConfigurations["standing"], np.zeros(m.nv)])
+    cg, g = SimpleQuadrupedalGaitProblem(m, *ANYMAL_FEET), models.QuadrupedGaits(robot("anymal"), ANYMAL_FEET)
+    if case == "walking":
+        args = (x0, 0.25, 0.15, 1e-2, 25, 2)
+        return g.walking(*args), cg.createWalkingProblem(*args), x0
+    if case == "trotting":
+        args = (x0, 0.15, 0.1, 1e-2, 25, 2)
+        return g.trotting(*args), cg.createTrottingProblem(*args), x0
+    args = (x0, 0.15, [0.0, 0.3, 0.0], 1e-2, 10, 20)
+    return g.jumping(*args), cg.createJumpingProblem(*args), x0
+
+
+@pytest.mark.parametrize("case", ["walking", "trotting", "jumping", "biped_walking"])
+def test_gait_matches_crocoddyl_iterate_by_iterate(case):
+    gait, theirs, x0 = both(case)
+    P = gait.problem
+    assert P.T == theirs.T
+    xs = [x0] * (P.T + 1)
+    us_c = theirs.quasiStatic([x0] * theirs.T)
+    us = P.quasi_static([x0] * P.T)
+    for a, b in zip(us, us_c):
+        np.testing.assert_allclose(a, b, atol=1e-9)
+    np.testing.assert_allclose(P.calc(xs, us), theirs.calc(xs, us_c), rtol=1e-10)
+    cs = crocoddyl.SolverFDDP(theirs)
+    clog = crocoddyl.CallbackLogger()
+    cs.setCallbacks([clog])
+    cs.solve(xs, us_c, 100, False)
+    log = ocp.CallbackLogger()
+    res = ocp.SolverFDDP(P, callbacks=[log]).solve(xs, us, maxiter=100)
+    assert res.converged and res.iterations == cs.iter
+    np.testing.assert_allclose(log.costs, clog.costs, rtol=1e-6)
+    np.testing.assert_allclose(res.cost, cs.cost, rtol=1e-8)
+    check_contact_sequence(gait, res)
+
+
+def frame_positions(r: models.Robot, xs, frames):
+    m, d = r.model, r.model.createData()
+    out = {f: [] for f in frames}
+    for x in xs:
+        pin.framesForwardKinematics(m, d, x[: m.nq])
+        for f in frames:
+            out[f].append(d.oMf[m.getFrameId(f)].translation.copy())
+    return {f: np.array(v) for f, v in out.items()}
+
+
+def check_contact_sequence(gait: models.Gait, res) -> None:
+    """From the solution, not the cost: a foot in contact does not move while it stays in contact,
+    and every contact force is inside its (linearised) cone up to the barrier's slack."""
+    P = gait.problem
+    r = P.running_models[0].state.robot
+    feet = sorted({f for s in gait.supports for f in s})
+    pos = frame_positions(r, res.xs, feet)
+    for f in feet:
+        anchor = None
+        for t, support in enumerate(gait.supports):
+            in_contact = f in support and not gait.impulses[t]
+            if in_contact:
+                anchor = pos[f][t] if anchor is None else anchor
+                # the gaits stabilise contact velocities only (Baumgarte Kp = 0): a few mm of drift
+                assert np.linalg.norm(pos[f][t + 1] - anchor) < 5e-3, (f, t)
+            else:
+                anchor = None
+    worst = 0.0
+    for t, m in enumerate(P.running_models):
+        if gait.impulses[t] or not gait.supports[t]:
+            continue
+        dyn = m.differential.dynamics
+        forces = dyn.forces(res.xs[t], res.us[t])
+        for f in gait.supports[t]:
+            item = m.differential.costs[f"{f}_frictionCone" if f"{f}_frictionCone" in m.differential.costs else f"{f}_wrenchCone"]
+            cone = item.residual.cone
+            Af = cone.A @ forces[f]
+            worst = max(worst, float(np.max(np.maximum(Af - cone.ub, cone.lb - Af))))   # includes the unilateral row
+    weight = r.mass * 9.81
+    print(f"worst cone violation {worst:.3g} N (or N m), {worst / weight:.2%} of the robot's weight")
+    # the cones are soft (a quadratic barrier of weight 10, as in Crocoddyl's gaits): a small slack remains
+    assert worst < 0.03 * weight, worst
+
+
+def test_a_cone_violating_warm_start_ends_inside_the_cones():
+    """Warm-start the trot with controls that pull the feet sideways (forces far outside the cones):
+    FDDP must still end with every force inside its cone."""
+    gait, _, x0 = both("trotting")
+    P = gait.problem
+    rng = np.random.default_rng(0)
+    us = [u + 40.0 * rng.standard_normal(u.size) for u in P.quasi_static([x0] * P.T)]
+    first = P.running_models[0]
+    forces = first.differential.dynamics.forces(x0, us[0])
+    cone = first.differential.costs[f"{ANYMAL_FEET[0]}_frictionCone"].residual.cone
+    violation = max(float(np.max(cone.A @ forces[f] - cone.ub)) for f in ANYMAL_FEET)
+    assert violation > 20.0   # the warm start is far outside
+    res = ocp.SolverFDDP(P).solve([x0] * (P.T + 1), us, maxiter=200)
+    assert res.converged
+    check_contact_sequence(gait, res)
+
+
+def test_gait_builders_check_their_arguments():
+    r = robot("anymal")
+    with pytest.raises(ValueError, match="feet: expected the four feet"):
+        models.QuadrupedGaits(r, ANYMAL_FEET[:3])
+    with pytest.raises(ValueError, match="frame: no frame called 'LF_FOT'"):
+        models.QuadrupedGaits(r, ("LF_FOT",) + ANYMAL_FEET[1:])
+    g = models.QuadrupedGaits(r, ANYMAL_FEET)
+    x0 = np.concatenate([r.model.referenceConfigurations["standing"], np.zeros(r.nv)])
+    with pytest.raises(ValueError, match="step_knots: expected an integer >= 2"):
+        g.walking(x0, 0.25, 0.15, 1e-2, 0, 2)
+    with pytest.raises(ValueError, match="dt: expected a finite number > 0"):
+        g.trotting(x0, 0.25, 0.15, -1.0, 25, 2)
+    with pytest.raises(ValueError, match="jump_length: expected 3 finite numbers"):
+        g.jumping(x0, 0.1, [0.0, 0.3], 1e-2, 10, 20)
+    with pytest.raises(ValueError, match="robot: a gait needs a floating base"):
+        models.QuadrupedGaits(models.load("panda"), ANYMAL_FEET)
