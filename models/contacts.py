@@ -26,6 +26,8 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
+from ..ocp.actions.lq import integrate_jacobian
+from ..ocp.intermediates import Intermediate, resolve
 from ..ocp.parameters import Parameter, constant, expression, stacked_default, stacked_symbol
 from .actuation import ActuationAbstract
 from .dynamics import FreeFwdDynamics
@@ -53,9 +55,9 @@ def rotation_blocks(R: ca.SX, m: ca.SX) -> ca.SX:
     return ca.vertcat(ca.mtimes(R, m[:3, :]), ca.mtimes(R, m[3:, :]))
 
 
-def cholesky_solve(A: ca.SX, B: ca.SX) -> ca.SX:
-    """``A⁻¹ B`` for a symmetric positive-definite ``A`` (n × n), by an unrolled Cholesky
-    factorisation ``A = L Lᵀ`` (n³/6 operations; CasADi's generic symbolic ``solve`` is a QR)."""
+def cholesky_factor(A: ca.SX) -> list:
+    """The lower factor ``L`` (rows of SX scalars) of ``A = L Lᵀ``, ``A`` symmetric positive definite,
+    unrolled (n³/6 operations; CasADi's generic symbolic ``solve`` is a QR)."""
     n = A.size1()
     L = [[None] * n for _ in range(n)]
     for j in range(n):
@@ -63,6 +65,13 @@ def cholesky_solve(A: ca.SX, B: ca.SX) -> ca.SX:
         L[j][j] = ca.sqrt(s)
         for i in range(j + 1, n):
             L[i][j] = (A[i, j] - sum((L[i][k] * L[j][k] for k in range(j)), ca.SX(0))) / L[j][j]
+    return L
+
+
+def cholesky_solve(A: ca.SX | list, B: ca.SX) -> ca.SX:
+    """``A⁻¹ B`` for a symmetric positive-definite ``A`` (or its :func:`cholesky_factor`)."""
+    L = A if isinstance(A, list) else cholesky_factor(A)
+    n = len(L)
     cols = []
     for c in range(B.size2()):
         y = [None] * n
@@ -114,9 +123,14 @@ class ContactAbstract(RigidConstraint):
         super().__init__(robot, frame, reference, name)
         self.gains = _gains(gains)
 
+    def acceleration(self, q: ca.SX, v: ca.SX, a: ca.SX) -> ca.SX:
+        """``Jc a + a₀`` (nc,): the constrained directions' acceleration for the joint acceleration
+        ``a``, Baumgarte terms included (zero when the contact holds)."""
+        raise NotImplementedError
+
     def kinematics(self, q: ca.SX, v: ca.SX) -> tuple[ca.SX, ca.SX]:
         """``(Jc (nc, nv), a₀ (nc,))`` at ``(q, v)``, Baumgarte terms included."""
-        raise NotImplementedError
+        return self.jacobian(q), self.acceleration(q, v, ca.SX.zeros(self.robot.nv))
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.frame!r}, reference={self.reference!r}, gains={self.gains.tolist()})"
@@ -141,16 +155,15 @@ class Contact3D(ContactAbstract):
         self.target = target if isinstance(target, Parameter) else Parameter(f"{self.name}.target", 3, target)
         self.parameters = (self.target,)
 
-    def kinematics(self, q, v):
+    def acceleration(self, q, v, a):
         robot, kp, kd = self.robot, self.gains[0], self.gains[1]
-        zero = ca.SX.zeros(robot.nv)
-        a0 = robot.frame_classical_acceleration(self.frame, "local")(q, v, zero)
+        a0 = robot.frame_classical_acceleration(self.frame, "local")(q, v, a)
         p, R = robot.frame_placement(self.frame)(q)
         if kp != 0:
             a0 += kp * ca.mtimes(R.T, p - expression(self.target))
         if kd != 0:
             a0 += kd * robot.frame_velocity(self.frame, "local")(q, v)[:3]
-        return self.jacobian(q), a0 if self.reference == "local" else ca.mtimes(R, a0)
+        return a0 if self.reference == "local" else ca.mtimes(R, a0)
 
 
 class Contact6D(ContactAbstract):
@@ -179,16 +192,41 @@ class Contact6D(ContactAbstract):
         self.target_translation = p if isinstance(p, Parameter) else Parameter(f"{self.name}.translation", 3, p)
         self.parameters = (self.target_rotation, self.target_translation)
 
-    def kinematics(self, q, v):
+    def acceleration(self, q, v, a):
         robot, kp, kd = self.robot, self.gains[0], self.gains[1]
-        a0 = robot.frame_acceleration(self.frame, "local")(q, v, ca.SX.zeros(robot.nv))
+        a0 = robot.frame_acceleration(self.frame, "local")(q, v, a)
         p, R = robot.frame_placement(self.frame)(q)
         if kp != 0:
             Rt = expression(self.target_rotation).T
             a0 += kp * log6(ca.mtimes(Rt, R), ca.mtimes(Rt, p - expression(self.target_translation)))
         if kd != 0:
             a0 += kd * robot.frame_velocity(self.frame, "local")(q, v)
-        return self.jacobian(q), a0 if self.reference == "local" else rotation_blocks(R, a0)
+        return a0 if self.reference == "local" else rotation_blocks(R, a0)
+
+
+def tangent_jacobian_of(state, x: ca.SX):
+    """``e ↦ ∂e/∂δx``: the Jacobian with respect to a tangent perturbation of the state ``x``."""
+    D = integrate_jacobian(state, x)
+    return (lambda e: ca.mtimes(ca.jacobian(e, x), D)) if D is not None else (lambda e: ca.jacobian(e, x))
+
+
+def kkt_intermediates(primal, dual, x, u, Minv, MinvJt, L, R1x, R1u, R2x):
+    r"""The solution ``(z, λ)`` of a contact KKT system ``F₁ = M·z-term − Jcᵀλ − … = 0``, ``F₂ = Jc z + … = 0``
+    as :class:`~crocas.ocp.intermediates.Intermediate` symbols with implicit-function derivatives:
+    ``dλ = G⁻¹ (Jc M⁻¹ R₁ − R₂)``, ``dz = M⁻¹ (Jcᵀ dλ − R₁)``, where ``R₁, R₂`` are the partial
+    derivatives of ``F₁, F₂`` at fixed ``(z, λ)`` (tangent in x; ``∂F₂/∂u = 0``) and ``L`` the Cholesky
+    factor of ``G = Jc M⁻¹ Jcᵀ (+ εI)``. ``primal``/``dual``: ``(name, value, symbol used in R)``."""
+    JMinv = MinvJt.T
+    dlam_x = cholesky_solve(L, ca.mtimes(JMinv, R1x) - R2x)
+    dlam_u = cholesky_solve(L, ca.mtimes(JMinv, R1u)) if R1u.size2() else ca.SX(dlam_x.size1(), 0)
+    dz_x = ca.mtimes(MinvJt, dlam_x) - ca.mtimes(Minv, R1x)
+    dz_u = ca.mtimes(MinvJt, dlam_u) - ca.mtimes(Minv, R1u)
+    z = Intermediate(primal[0], primal[1], x, u, dz_x, dz_u)
+    lam = Intermediate(dual[0], dual[1], x, u, dlam_x, dlam_u)
+    # the Jacobians are written with the intermediates' own symbols
+    subs = [primal[2], dual[2]], [z.sym, lam.sym]
+    z.jac_x, z.jac_u, lam.jac_x, lam.jac_u = ca.substitute([z.jac_x, z.jac_u, lam.jac_x, lam.jac_u], *subs)
+    return z.sym, lam.sym
 
 
 def check_constraints(robot: Robot, contacts, kind: type | tuple = ContactAbstract, what: str = "contacts") -> dict:
@@ -246,7 +284,7 @@ class ForceSource:
         x, u = ca.SX.sym("x", self.state.nx), ca.SX.sym("u", self.nu)
         p = stacked_symbol(self.parameters)
         names = list(self.constraints)
-        return ca.Function("forces", [x, u, p], [self.force(x, u, n) for n in names], ["x", "u", "p"], names)
+        return ca.Function("forces", [x, u, p], resolve([self.force(x, u, n) for n in names]), ["x", "u", "p"], names)
 
     def forces(self, x, u=None, p=None) -> dict[str, np.ndarray]:
         """Numeric forces ``{name: λ}`` at a state (and control), parameters at their defaults unless ``p``."""
@@ -291,18 +329,38 @@ class ContactFwdDynamics(ForceSource, FreeFwdDynamics):
         a_free = robot.aba(q, v, self.tau(x, u))
         if not self.contacts:
             return a_free, {}
-        parts = [c.kinematics(q, v) for c in self.contacts.values()]
-        Jc = ca.vertcat(*[J for J, _ in parts])
-        a0 = ca.vertcat(*[a for _, a in parts])
-        MinvJt = ca.mtimes(robot.minverse(q), Jc.T)
-        G = ca.mtimes(Jc, MinvJt) + self.damping * ca.SX.eye(self.nc)
-        lam = -cholesky_solve(G, ca.mtimes(Jc, a_free) + a0)
+        Jc = ca.vertcat(*[c.jacobian(q) for c in self.contacts.values()])
+        zero = ca.SX.zeros(robot.nv)
+        a0 = ca.vertcat(*[c.acceleration(q, v, zero) for c in self.contacts.values()])
+        Minv = robot.minverse(q)
+        MinvJt = ca.mtimes(Minv, Jc.T)
+        L = cholesky_factor(ca.mtimes(Jc, MinvJt) + self.damping * ca.SX.eye(self.nc))
+        lam = -cholesky_solve(L, ca.mtimes(Jc, a_free) + a0)
         a = a_free + ca.mtimes(MinvJt, lam)
+        if x.is_valid_input() and u.is_valid_input():   # at the node's own symbols: closed-form derivatives
+            a, lam = self._intermediates(x, u, a, lam, Jc, Minv, MinvJt, L)
         forces, k = {}, 0
         for name, c in self.contacts.items():
             forces[name] = lam[k : k + c.nc]
             k += c.nc
         return a, forces
+
+    def _intermediates(self, x, u, a_val, lam_val, Jc, Minv, MinvJt, L):
+        r"""``a`` and ``λ`` as :class:`~crocas.ocp.intermediates.Intermediate` symbols with their
+        implicit-function derivatives. At the solution ``F₁ = rnea(q, v, a) − Jcᵀλ − τ(x, u) = 0`` and
+        ``F₂ = Jc a + a₀ = 0``, so ``dλ = G⁻¹ (Jc M⁻¹ R₁ − R₂)`` and ``da = M⁻¹ (Jcᵀ dλ − R₁)`` for the
+        partial derivatives ``R₁, R₂`` of ``F₁, F₂`` at fixed ``(a, λ)`` (``G = Jc M⁻¹ Jcᵀ + εI``);
+        ``∂rnea/∂(q, v)`` from the bridge's analytic RNEA derivatives (Crocoddyl's calcDiff)."""
+        robot, state = self.robot, self.state
+        a_s, lam_s = ca.SX.sym("a", robot.nv), ca.SX.sym("lambda", self.nc)
+        q, v = x[: robot.nq], x[robot.nq :]
+        tangent = tangent_jacobian_of(state, x)
+        _, dtau_dq, dtau_dv, _ = robot.rnea_derivatives(q, v, a_s)
+        tau = self.tau(x, u)
+        R1x = ca.horzcat(dtau_dq, dtau_dv) - tangent(ca.mtimes(Jc.T, lam_s)) - tangent(tau)
+        R1u = -ca.jacobian(tau, u)
+        R2x = tangent(ca.vertcat(*[c.acceleration(q, v, a_s) for c in self.contacts.values()]))
+        return kkt_intermediates(("a", a_val, a_s), ("lambda", lam_val, lam_s), x, u, Minv, MinvJt, L, R1x, R1u, R2x)
 
     def xdot(self, x: ca.SX, u: ca.SX) -> ca.SX:
         return ca.vertcat(x[self.robot.nq :], self._solve(x, u)[0])

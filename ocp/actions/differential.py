@@ -12,7 +12,8 @@ from ..costs import Costs
 from ..parameters import stacked_default
 from ..states import StateAbstract, StateVector
 from .base import ActionModelAbstract, DerivativeBuffers, write_outputs
-from .lq import LQ, costs_lq, tangent_jacobian
+from ..intermediates import jacobians
+from .lq import LQ, costs_lq, integrate_jacobian
 from .symbolic import check_costs_dims, check_residual_dynamics, node_functions
 
 
@@ -78,7 +79,7 @@ class DifferentialActionModel(ActionModelAbstract):
         x, u = ca.SX.sym("x", self.state.nx), ca.SX.sym("u", self.nu)
         xdot = dynamics.xdot(x, u)
         lq = self.cost_lq(x, u)
-        Fx, Fu = tangent_jacobian(xdot, self.state, x), ca.jacobian(xdot, u)
+        Fx, Fu = jacobians(xdot, x, u, integrate_jacobian(self.state, x))
         outputs = dict(xout=xdot, cost=lq.l, Fx=Fx, Fu=Fu, Lx=lq.Lx, Lu=lq.Lu, Lxx=lq.Lxx, Lxu=lq.Lxu, Luu=lq.Luu)
         self.parameters, self.calc_fn, self.diff_fn = node_functions(name, x, u, outputs, names=DIFFERENTIAL_OUTPUTS)
         self.p_default = stacked_default(self.parameters)

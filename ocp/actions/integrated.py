@@ -11,6 +11,7 @@ from .._validation import as_vector
 from ..constraints import Constraints
 from ..costs import Costs
 from ..integrators import INTEGRATORS
+from ..intermediates import resolve
 from .differential import DifferentialActionModel, Dynamics
 from .lq import LQ, point_jacobians
 from .symbolic import SymbolicActionModel
@@ -72,7 +73,7 @@ class IntegratedActionModel(SymbolicActionModel):
                     lq_y = differential.cost_lq(x, u)
                 else:
                     ys = ca.SX.sym("y", state.nx)
-                    at_y = differential.cost_lq(ys, u)
+                    at_y = LQ(*resolve(list(differential.cost_lq(ys, u))))   # its intermediates belong to ys
                     lq_y = LQ(*[ca.substitute(e, ys, y) for e in at_y])
                     lq_y = lq_y.pull_back(*point_jacobians(state, y, x, u))
                 lq = lq + lq_y.scale(c)

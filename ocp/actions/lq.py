@@ -19,6 +19,7 @@ import casadi as ca
 
 from ..activations import ActivationAbstract
 from ..costs import Costs, ScalarCost
+from ..intermediates import jacobians, resolve
 from ..parameters import Parameter
 from ..states import StateAbstract
 
@@ -76,17 +77,10 @@ def difference_jacobian(state: StateAbstract, y: ca.SX) -> ca.SX | None:
     return ca.Function("Jdiff", [y0, z], [J])(y, y)
 
 
-def tangent_jacobian(expr: ca.SX, state: StateAbstract, x: ca.SX) -> ca.SX:
-    """Derivative of ``expr(x)`` with respect to a tangent perturbation of ``x``."""
-    J = ca.jacobian(expr, x)
-    Dint = integrate_jacobian(state, x)
-    return J if Dint is None else ca.mtimes(J, Dint)
-
-
 def point_jacobians(state: StateAbstract, y: ca.SX, x: ca.SX, u: ca.SX) -> tuple[ca.SX, ca.SX]:
-    """Tangent Jacobians ``(Yx, Yu)`` of a point ``y(x, u)`` of ``state``: ``δy ≈ Yx δx + Yu δu``."""
-    Yx = tangent_jacobian(y, state, x)
-    Yu = ca.jacobian(y, u)
+    """Tangent Jacobians ``(Yx, Yu)`` of a point ``y(x, u)`` of ``state``: ``δy ≈ Yx δx + Yu δu``
+    (through the supplied derivatives of the intermediates defined at ``(x, u)``)."""
+    Yx, Yu = jacobians(y, x, u, integrate_jacobian(state, x))
     Ddiff = difference_jacobian(state, y)
     if Ddiff is not None:
         Yx, Yu = ca.mtimes(Ddiff, Yx), ca.mtimes(Ddiff, Yu)
@@ -97,8 +91,7 @@ def residual_lq(
     state: StateAbstract, x: ca.SX, u: ca.SX, r: ca.SX, activation: ActivationAbstract, weight: float | ca.SX
 ) -> LQ:
     """Gauss-Newton LQ of ``weight · activation(r(x, u))``."""
-    Rx = tangent_jacobian(r, state, x)
-    Ru = ca.jacobian(r, u)
+    Rx, Ru = jacobians(r, x, u, integrate_jacobian(state, x))
     a, Ar, Arr = activation.derivatives(r)
     ArrRx, ArrRu = ca.mtimes(Arr, Rx), ca.mtimes(Arr, Ru)
     return LQ(
@@ -112,7 +105,9 @@ def residual_lq(
 
 
 def exact_lq(state: StateAbstract, x: ca.SX, u: ca.SX, cost: ca.SX) -> LQ:
-    """LQ of an explicit scalar cost with its exact Hessian in tangent coordinates."""
+    """LQ of an explicit scalar cost with its exact Hessian in tangent coordinates (second order:
+    intermediates resolved first)."""
+    cost = resolve([cost])[0]
     if state.is_vector:
         z = ca.vertcat(x, u)
         H, g = ca.hessian(cost, z)

@@ -11,6 +11,7 @@ from .._validation import casadi_name, column, depends_only_on, distinct_symbols
 from ..activations import WeightedQuadratic
 from ..constraints import Constraints, check_bounds
 from ..costs import Costs
+from ..intermediates import resolve
 from ..parameters import Parameter, constant, parameters_in, stacked_default, stacked_symbol
 from ..states import StateAbstract, StateVector
 from .base import DIFF_OUTPUTS, NODE_INPUTS, ActionModelAbstract, FunctionProtocol
@@ -26,7 +27,8 @@ def node_functions(
     ``DIFFERENTIAL_OUTPUTS`` for a continuous model; ``calc_fn`` returns the first two). ``extra``
     are further expressions of the node (e.g. its path constraints) whose parameters belong to it
     too. Raises ValueError if anything depends on a symbol that is neither ``x``, ``u`` nor a Parameter."""
-    exprs = [outputs[k] for k in names] + list(extra)
+    exprs = resolve([outputs[k] for k in names] + list(extra))   # intermediates by their values, shared
+    outputs = dict(zip(names, exprs))
     params = parameters_in(exprs, [x, u], name)   # refuses any other free symbol, with its name
     p = stacked_symbol(params)
     calc = ca.Function(casadi_name(f"{name}_calc"), [x, u, p], [outputs[k] for k in names[:2]],
@@ -120,7 +122,7 @@ class SymbolicActionModel(FunctionProtocol, ActionModelAbstract):
         self.parameters, self.calc_fn, self.diff_fn = node_functions(name, x, u, outputs, extra=[g])
         self.p_default = stacked_default(self.parameters)
         p = stacked_symbol(self.parameters)
-        self.constraint_fn = ca.Function(casadi_name(f"{self.name}_constraints"), [x, u, p], [g], list(NODE_INPUTS), ["g"])
+        self.constraint_fn = ca.Function(casadi_name(f"{self.name}_constraints"), [x, u, p], resolve([g]), list(NODE_INPUTS), ["g"])
 
     def _declare_constraints(self, x: ca.SX, u: ca.SX, u_bounds: tuple | None, constraints: Constraints | None) -> ca.SX:
         """Control box ``u_lb ≤ u ≤ u_ub`` (``has_control_limits``) and path constraints

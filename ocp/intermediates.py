@@ -1,0 +1,89 @@
+r"""Named intermediate quantities with supplied derivatives: ``z = h(x, u)`` whose tangent Jacobians
+``(Zx, Zu)`` the model that defines it knows in closed form (the implicit-function derivatives of a
+constrained solve: contact accelerations and forces).
+
+An :class:`Intermediate` is a plain SX symbol standing for ``h(x, u)`` inside expressions. Derivatives
+are taken by the chain rule, ``dE/dx = ∂E/∂x + ∂E/∂z · Zx`` (:func:`jacobians`), so CasADi never
+differentiates through ``h``; before a Function is built, :func:`resolve` substitutes every intermediate
+by its value, once, so all outputs share one subgraph. Differentiating with respect to other symbols
+than the ``(x, u)`` an intermediate was defined at, or to second order, resolves it first (plain AD,
+always correct).
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import casadi as ca
+
+#: element hash of each scalar of each intermediate's symbol -> the intermediate. Strong references
+#: (an intermediate keeps its symbol alive, so a hash is never reused).
+_REGISTRY: dict[int, "Intermediate"] = {}
+
+
+def _hashes(x: ca.SX) -> tuple[int, ...]:
+    return tuple(x.nz[i].element_hash() for i in range(x.nnz()))
+
+
+class Intermediate:
+    """``z = value(x, u)`` (n,) with tangent Jacobians ``jac_x`` (n × ndx) and ``jac_u`` (n × nu) at the
+    pure symbols ``x``, ``u``; ``sym`` is the symbol that stands for it in expressions. The Jacobians
+    may contain intermediate symbols (they are resolved with everything else)."""
+
+    def __init__(self, name: str, value: ca.SX, x: ca.SX, u: ca.SX, jac_x: ca.SX, jac_u: ca.SX):
+        n = value.size1()
+        if value.size2() != 1 or jac_x.size1() != n or jac_u.size1() != n or jac_u.size2() != u.size1():
+            raise ValueError(f"{name}: expected a column value with Jacobians of {n} rows, got shapes "
+                             f"{value.shape}, {jac_x.shape}, {jac_u.shape}")
+        self.name, self.value, self.jac_x, self.jac_u = name, value, jac_x, jac_u
+        self.at = (_hashes(x), _hashes(u))
+        self.sym = ca.SX.sym(name, n)
+        for h in _hashes(self.sym):
+            _REGISTRY[h] = self
+
+    def __repr__(self) -> str:
+        return f"Intermediate({self.name!r}, n={self.sym.size1()})"
+
+
+def intermediates_in(exprs: Sequence[ca.SX]) -> list[Intermediate]:
+    """The intermediates whose symbols occur in ``exprs``, in first-seen order."""
+    seen: dict[int, Intermediate] = {}
+    for e in exprs:
+        for s in ca.symvar(e):
+            z = _REGISTRY.get(s.element_hash())
+            if z is not None:
+                seen.setdefault(id(z), z)
+    return list(seen.values())
+
+
+def resolve(exprs: Sequence[ca.SX]) -> list[ca.SX]:
+    """``exprs`` with every intermediate replaced by its value (in one substitution per level, so
+    the values are shared by all outputs)."""
+    exprs = list(exprs)
+    for _ in range(16):
+        found = intermediates_in(exprs)
+        if not found:
+            return exprs
+        exprs = ca.substitute(exprs, [z.sym for z in found], [z.value for z in found])
+    raise RuntimeError("intermediates: values refer to each other more than 16 levels deep")
+
+
+def jacobians(expr: ca.SX, x: ca.SX, u: ca.SX, tangent_map: ca.SX | None) -> tuple[ca.SX, ca.SX]:
+    """``(dE/dδx, dE/du)``: tangent-space Jacobians of ``expr`` (``tangent_map`` = ∂x/∂δx, None for
+    the identity), through the supplied Jacobians of the intermediates defined at ``(x, u)``."""
+    at = (_hashes(x), _hashes(u))
+    found = intermediates_in([expr])
+    foreign = [z for z in found if z.at != at]
+    if foreign:   # defined elsewhere (another point, a stage of an integrator): plain AD through them
+        expr = ca.substitute([expr], [z.sym for z in foreign], [z.value for z in foreign])[0]
+        return jacobians(expr, x, u, tangent_map)
+    Ex = ca.jacobian(expr, x)
+    if tangent_map is not None:
+        Ex = ca.mtimes(Ex, tangent_map)
+    Eu = ca.jacobian(expr, u)
+    for z in found:
+        Ez = ca.jacobian(expr, z.sym)
+        if Ez.nnz():
+            Ex = Ex + ca.mtimes(Ez, z.jac_x)
+            Eu = Eu + ca.mtimes(Ez, z.jac_u)
+    return Ex, Eu
