@@ -98,3 +98,22 @@ def test_mpc_reaching_example_tracks_the_circle_and_rejects_the_push(tmp_path):
     assert err[-1] < 3e-3                                  # and is rejected
     assert set(res["statuses"]) <= {"CONVERGED", "MAX_ITER"}
     assert (tmp_path / "panda_mpc.png").stat().st_size > 10_000
+
+
+def test_quadruped_gaits_example_runs_the_phases_in_sequence(tmp_path, capsys):
+    """Two phases, the second from the end of the first (feet moved on by the walk), both converge;
+    the plot (CoM, feet heights, forces with the cone margin) is written."""
+    res = load("quadruped_gaits").main(["--gaits", "trotting", "jumping", "--no-viewer", "--out", str(tmp_path)])
+    first, second = res["results"]
+    assert first.converged and second.converged
+    np.testing.assert_array_equal(second.xs[0], first.xs[-1])
+    assert second.xs[-1][1] - first.xs[0][1] > 0.2          # the jump moved the base 0.3 m sideways
+    assert "trotting: CONVERGED" in capsys.readouterr().out
+    assert (tmp_path / "anymal_gaits.png").stat().st_size > 10_000
+
+
+def test_biped_walk_example_walks_forward(tmp_path):
+    res = load("biped_walk").main(["--cycles", "1", "--no-viewer", "--out", str(tmp_path)])
+    (r,) = res["results"]
+    assert r.converged and r.xs[-1][0] - r.xs[0][0] > 0.3     # the base moved forward
+    assert (tmp_path / "talos_legs_walk.png").stat().st_size > 10_000

@@ -1,0 +1,88 @@
+"""Quadruped gaits on ANYmal or solo12: walking, trotting, pacing, bounding and jumping, each phase
+solved by FDDP from the end of the previous one (the problems of Crocoddyl's
+``quadrupedal_gaits_fwddyn.py``, built by :class:`crocas.models.QuadrupedGaits`), plotted and played
+back in meshcat.
+
+Every support node is the KKT contact dynamics of the feet on the ground (forces as named expressions,
+a friction cone per foot); every touch-down is an impulse node (nu = 0). Nodes of the same structure share
+one model, their swing-foot and CoM targets are per-node parameters.
+
+Run:  python examples/quadruped_gaits.py [--robot anymal|solo12] [--gaits walking trotting ...] [--no-viewer]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from crocas import models, ocp
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _plotting import plot_gait  # noqa: E402
+
+ROBOTS = {"anymal": ("LF_FOOT", "RF_FOOT", "LH_FOOT", "RH_FOOT"), "solo12": ("FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT")}
+#: Crocoddyl's phases for ANYmal (step length, step height, dt, step knots, support knots; jump: height,
+#: length, dt, ground knots, flying knots); solo12 (about a third of ANYmal's size) takes shorter steps.
+PHASES = {
+    "anymal": {
+        "walking": (0.25, 0.15, 1e-2, 25, 2), "trotting": (0.15, 0.1, 1e-2, 25, 2), "pacing": (0.15, 0.1, 1e-2, 25, 5),
+        "bounding": (0.15, 0.1, 1e-2, 25, 5), "jumping": (0.15, [0.0, 0.3, 0.0], 1e-2, 10, 20),
+    },
+    "solo12": {
+        "walking": (0.1, 0.05, 1e-2, 25, 2), "trotting": (0.08, 0.05, 1e-2, 25, 2), "pacing": (0.08, 0.05, 1e-2, 25, 5),
+        "bounding": (0.08, 0.05, 1e-2, 25, 5), "jumping": (0.08, [0.0, 0.1, 0.0], 1e-2, 10, 20),
+    },
+}
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--robot", choices=sorted(ROBOTS), default="anymal")
+    parser.add_argument("--gaits", nargs="+", choices=list(PHASES["anymal"]), default=list(PHASES["anymal"]))
+    parser.add_argument("--maxiter", type=int, default=100)
+    parser.add_argument("--codegen", action="store_true", help="compile the solver kernels (minutes once, faster solves)")
+    parser.add_argument("--out", type=Path, default=Path("out/gaits"), help="folder for the plot")
+    parser.add_argument("--no-plot", action="store_true")
+    parser.add_argument("--no-viewer", action="store_true", help="do not start meshcat (headless runs)")
+    args = parser.parse_args(argv)
+
+    robot = models.load(args.robot)
+    feet = ROBOTS[args.robot]
+    builder = models.QuadrupedGaits(robot, feet)
+    x0 = builder.x_default.copy()   # standing still
+    gaits, results, costs = [], [], []
+    for name in args.gaits:
+        gait = getattr(builder, name)(x0, *PHASES[args.robot][name])
+        P = gait.problem
+        print(f"*** {name}: {P} ***")
+        log = ocp.CallbackLogger()
+        solver = ocp.SolverFDDP(P, callbacks=[ocp.CallbackVerbose(), log], codegen=args.codegen)
+        # Crocoddyl's warm start: the initial state everywhere, quasi-static controls
+        res = solver.solve([x0] * (P.T + 1), P.quasi_static([x0] * P.T), maxiter=args.maxiter)
+        print(f"{name}: {res.status.name}, cost {res.cost:.6g} after {res.iterations} iterations")
+        gaits.append(gait)
+        results.append(res)
+        costs.append(log.costs)
+        x0 = res.xs[-1]   # the next phase starts where this one ended
+
+    out = {"gaits": gaits, "results": results}
+    if not args.no_plot:
+        png = plot_gait(args.out / f"{args.robot}_gaits.png", robot, gaits, results, costs, feet, builder.mu,
+                        f"{args.robot}: {', '.join(args.gaits)} (FDDP)")
+        print(f"plot: {png}")
+        out["png"] = png
+    if not args.no_viewer:
+        xs = np.concatenate([r.xs[:-1] for r in results] + [results[-1].xs[-1:]])
+        dt = PHASES[args.robot][args.gaits[0]][2]
+        with models.Viewer(robot) as viewer:
+            print(f"meshcat: open {viewer.url} (served on 127.0.0.1 only)")
+            viewer.frame_robot(xs[0][: robot.nq])
+            viewer.play(xs, dt)
+    return out
+
+
+if __name__ == "__main__":
+    main()
