@@ -7,7 +7,7 @@ final cost, median time per FDDP iteration and the split into derivatives (calcD
 backward and forward pass (1 thread; crocas with code generation), and the one-off cost of generating
 and compiling crocas' solver kernels for the gait into an empty cache.
 
-Run:  python benchmarks/locomotion_vs_crocoddyl.py [--gaits walk trot jump biped_walk] [--repeats 5]
+Run:  python benchmarks/locomotion_vs_crocoddyl.py [--gaits walk trot jump biped_walk] [--repeats 5] [--cached]
 Writes locomotion_vs_crocoddyl.json and .png into --out and prints a table.
 """
 
@@ -61,16 +61,17 @@ def build(gait: str):
     return ours.problem, theirs, x0
 
 
-def measure(gait: str, repeats: int) -> dict:
+def measure(gait: str, repeats: int, cached: bool = False) -> dict:
     t0 = time.perf_counter()
     P, cp, x0 = build(gait)
     build_s = time.perf_counter() - t0
-    with tempfile.TemporaryDirectory() as tmp:   # the one-off compile, into an empty cache
-        os.environ["CROCAS_CODEGEN_CACHE"] = tmp
+    with tempfile.TemporaryDirectory() as tmp:   # the one-off compile, into an empty cache (unless --cached)
+        if not cached:
+            os.environ["CROCAS_CODEGEN_CACHE"] = tmp
         t0 = time.perf_counter()
         ours = ocp.SolverFDDP(P, codegen=True)
-        compile_s = time.perf_counter() - t0
-        del os.environ["CROCAS_CODEGEN_CACHE"]
+        compile_s = None if cached else time.perf_counter() - t0
+        os.environ.pop("CROCAS_CODEGEN_CACHE", None)
         xs = [x0] * (P.T + 1)
         us = P.quasi_static([x0] * P.T)
         theirs = crocoddyl.SolverFDDP(cp)
@@ -94,7 +95,7 @@ def measure(gait: str, repeats: int) -> dict:
     }
     print(f"{gait:<11} T={P.T:3d}: {res.iterations} vs {theirs.iter} iterations, cost {res.cost:.6e} vs {theirs.cost:.6e}, "
           f"{1e3 * row['per_iter_s']:.2f} vs {1e3 * row['crocoddyl_per_iter_s']:.2f} ms/iter ({row['ratio_per_iter']:.2f}x), "
-          f"compile {compile_s:.0f} s", flush=True)
+          f"compile {'(cached)' if compile_s is None else '%.0f s' % compile_s}", flush=True)
     return row
 
 
@@ -102,10 +103,12 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--gaits", nargs="+", default=list(GAITS), choices=list(GAITS))
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--cached", action="store_true",
+                        help="use the kernels already in the user cache (no compile-time measurement)")
     parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results")
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    rows = [measure(g, args.repeats) for g in args.gaits]
+    rows = [measure(g, args.repeats, args.cached) for g in args.gaits]
 
     print()
     print(f"{'gait':<11}{'T':>5}{'iters':>8}{'crocas':>11}{'crocoddyl':>11}{'ratio':>7}   split crocas/crocoddyl (ms): "
@@ -114,7 +117,8 @@ def main(argv=None):
         ph = r["phases_s"]
         split = ", ".join(f"{1e3 * ph[k]['crocas']:.1f}/{1e3 * ph[k]['crocoddyl']:.1f}" for k in ("derivatives", "backward", "forward"))
         print(f"{r['gait']:<11}{r['T']:>5}{r['iterations']:>4}/{r['crocoddyl_iterations']:<3}{1e3 * r['per_iter_s']:>9.2f}ms"
-              f"{1e3 * r['crocoddyl_per_iter_s']:>9.2f}ms{r['ratio_per_iter']:>7.2f}   {split:<48}{r['compile_s']:>6.0f} s")
+              f"{1e3 * r['crocoddyl_per_iter_s']:>9.2f}ms{r['ratio_per_iter']:>7.2f}   {split:<48}"
+              f"{'cached' if r['compile_s'] is None else '%6.0f s' % r['compile_s']:>8}")
     meta = {"casadi": ca.__version__, "crocoddyl": crocoddyl.__version__, "python": platform.python_version(),
             "repeats": args.repeats, "statistic": "median", "threads": 1}
     (args.out / "locomotion_vs_crocoddyl.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2))

@@ -12,12 +12,10 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
-
-from crocas import models, ocp
+from crocas import models
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _plotting import plot_gait  # noqa: E402
+from _gaits import plot_gait, solve_phases, whole_motion  # noqa: E402
 
 FEET = ("right_sole_link", "left_sole_link")
 
@@ -40,19 +38,11 @@ def main(argv: list[str] | None = None) -> dict:
     robot = models.load("talos_legs")
     builder = models.BipedGaits(robot, *FEET)
     x0 = builder.x_default.copy()   # half sitting, at rest
-    gaits, results, costs = [], [], []
-    for cycle in range(args.cycles):
-        gait = builder.walking(x0, args.step_length, args.step_height, args.dt, args.step_knots, args.support_knots)
-        P = gait.problem
-        print(f"*** walking, cycle {cycle + 1}: {P} ***")
-        log = ocp.CallbackLogger()
-        solver = ocp.SolverFDDP(P, callbacks=[ocp.CallbackVerbose(), log], codegen=args.codegen)
-        res = solver.solve([x0] * (P.T + 1), P.quasi_static([x0] * P.T), maxiter=args.maxiter)
-        print(f"cycle {cycle + 1}: {res.status.name}, cost {res.cost:.6g} after {res.iterations} iterations")
-        gaits.append(gait)
-        results.append(res)
-        costs.append(log.costs)
-        x0 = res.xs[-1]
+    def walk(label: str, x):
+        return builder.walking(x, args.step_length, args.step_height, args.dt, args.step_knots, args.support_knots)
+
+    gaits, results, costs = solve_phases(walk, [f"walking cycle {i + 1}" for i in range(args.cycles)], x0,
+                                         args.codegen, args.maxiter)
 
     out = {"gaits": gaits, "results": results}
     if not args.no_plot:
@@ -61,7 +51,7 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"plot: {png}")
         out["png"] = png
     if not args.no_viewer:
-        xs = np.concatenate([r.xs[:-1] for r in results] + [results[-1].xs[-1:]])
+        xs = whole_motion(results)
         with models.Viewer(robot) as viewer:
             print(f"meshcat: open {viewer.url} (served on 127.0.0.1 only)")
             viewer.frame_robot(xs[0][: robot.nq])

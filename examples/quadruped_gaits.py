@@ -16,14 +16,13 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
-
-from crocas import models, ocp
+from crocas import models
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _plotting import plot_gait  # noqa: E402
+from _gaits import plot_gait, solve_phases, whole_motion  # noqa: E402
 
 ROBOTS = {"anymal": ("LF_FOOT", "RF_FOOT", "LH_FOOT", "RH_FOOT"), "solo12": ("FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT")}
+
 #: Crocoddyl's phases for ANYmal (step length, step height, dt, step knots, support knots; jump: height,
 #: length, dt, ground knots, flying knots); solo12 (about a third of ANYmal's size) takes shorter steps.
 PHASES = {
@@ -53,20 +52,10 @@ def main(argv: list[str] | None = None) -> dict:
     feet = ROBOTS[args.robot]
     builder = models.QuadrupedGaits(robot, feet)
     x0 = builder.x_default.copy()   # standing still
-    gaits, results, costs = [], [], []
-    for name in args.gaits:
-        gait = getattr(builder, name)(x0, *PHASES[args.robot][name])
-        P = gait.problem
-        print(f"*** {name}: {P} ***")
-        log = ocp.CallbackLogger()
-        solver = ocp.SolverFDDP(P, callbacks=[ocp.CallbackVerbose(), log], codegen=args.codegen)
-        # Crocoddyl's warm start: the initial state everywhere, quasi-static controls
-        res = solver.solve([x0] * (P.T + 1), P.quasi_static([x0] * P.T), maxiter=args.maxiter)
-        print(f"{name}: {res.status.name}, cost {res.cost:.6g} after {res.iterations} iterations")
-        gaits.append(gait)
-        results.append(res)
-        costs.append(log.costs)
-        x0 = res.xs[-1]   # the next phase starts where this one ended
+    # each phase by FDDP from Crocoddyl's warm start (x0 everywhere, quasi-static controls), the next
+    # phase starting where this one ended
+    gaits, results, costs = solve_phases(lambda name, x: getattr(builder, name)(x, *PHASES[args.robot][name]),
+                                         args.gaits, x0, args.codegen, args.maxiter)
 
     out = {"gaits": gaits, "results": results}
     if not args.no_plot:
@@ -75,7 +64,7 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"plot: {png}")
         out["png"] = png
     if not args.no_viewer:
-        xs = np.concatenate([r.xs[:-1] for r in results] + [results[-1].xs[-1:]])
+        xs = whole_motion(results)
         dt = PHASES[args.robot][args.gaits[0]][2]
         with models.Viewer(robot) as viewer:
             print(f"meshcat: open {viewer.url} (served on 127.0.0.1 only)")

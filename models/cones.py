@@ -13,19 +13,14 @@ from typing import Sequence
 
 import numpy as np
 
-from ..ocp._validation import as_matrix, as_vector
+from ..ocp._validation import as_matrix, as_vector, positive
 
 
 def _cone_arguments(rotation, mu, nf, min_nforce, max_nforce):
     R = as_matrix(rotation, "rotation", (3, 3))
     if not np.allclose(R.T @ R, np.eye(3), atol=1e-9) or np.linalg.det(R) <= 0:
         raise ValueError(f"rotation: expected a rotation matrix (RᵀR = I, det R = 1), got {R.tolist()}")
-    try:
-        mu = float(mu)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"mu: expected a friction coefficient > 0, got {mu!r}") from exc
-    if not (mu > 0 and np.isfinite(mu)):
-        raise ValueError(f"mu: expected a finite friction coefficient > 0, got {mu}")
+    mu = positive(mu, "mu")
     if isinstance(nf, bool) or not isinstance(nf, (int, np.integer)) or nf < 2 or nf % 2:
         raise ValueError(f"nf: expected an even number of facets >= 2, got {nf!r}")
     min_nforce, max_nforce = float(min_nforce), float(max_nforce)

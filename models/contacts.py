@@ -26,6 +26,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
+from ..ocp._validation import positive
 from ..ocp.actions.lq import integrate_jacobian
 from ..ocp.intermediates import Intermediate, resolve
 from ..ocp.parameters import Parameter, constant, expression, stacked_default, stacked_symbol
@@ -310,13 +311,7 @@ class ContactFwdDynamics(ForceSource, FreeFwdDynamics):
             actuation = "floating_base" if isinstance(robot, Robot) and robot.has_free_flyer else "full"
         super().__init__(robot, armature=armature, actuation=actuation)
         self.contacts = self.constraints = check_constraints(self.robot, contacts)
-        try:
-            damping = float(damping)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"damping: expected a number >= 0, got {damping!r}") from exc
-        if not (damping >= 0 and np.isfinite(damping)):
-            raise ValueError(f"damping: expected a finite number >= 0, got {damping}")
-        self.damping = damping
+        self.damping = positive(damping, "damping", strict=False)
         self.nc = sum(c.nc for c in self.contacts.values())
         self._memo = SymbolMemo()
 

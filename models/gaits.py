@@ -23,7 +23,7 @@ import numpy as np
 import pinocchio as pin
 
 from .. import ocp
-from ..ocp._validation import as_vector
+from ..ocp._validation import as_vector, integer, positive
 from .cones import FrictionCone, WrenchCone
 from .contacts import Contact3D, Contact6D, ContactFwdDynamics
 from .dynamics import FreeFwdDynamics
@@ -52,22 +52,6 @@ class _Node:
     swing: dict = field(default_factory=dict)    # foot -> target translation (or SE3 for 6D feet)
 
 
-def _positive(value, name: str) -> float:
-    try:
-        value = float(value)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name}: expected a number > 0, got {value!r}") from exc
-    if not (value > 0 and np.isfinite(value)):
-        raise ValueError(f"{name}: expected a finite number > 0, got {value}")
-    return value
-
-
-def _knots(value, name: str, minimum: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{name}: expected an integer >= {minimum}, got {value!r}")
-    return int(value)
-
-
 class _GaitBuilder:
     """What the quadruped and biped builders share: the node models (one per structure), the state
     costs, and assembling a plan of nodes into a problem with per-node targets."""
@@ -85,7 +69,7 @@ class _GaitBuilder:
         self.robot, self.feet = robot, tuple(feet)
         for f in self.feet:
             robot.frame_id(f)
-        self.mu = _positive(mu, "mu")
+        self.mu = positive(mu, "mu")
         self.surface = np.asarray(surface, dtype=float)
         if integrator not in ("semi_implicit_euler", "rk4", "rk3", "rk2", "euler"):
             raise ValueError(f"integrator: expected 'semi_implicit_euler' (Crocoddyl's Euler), 'rk2', 'rk3' or 'rk4', got {integrator!r}")
@@ -265,8 +249,8 @@ class QuadrupedGaits(_GaitBuilder):
                    half_first: bool) -> Gait:
         step_length = float(step_length)
         step_height = float(step_height)
-        dt = _positive(dt, "dt")
-        step_knots, support_knots = _knots(step_knots, "step_knots", 2), _knots(support_knots, "support_knots")
+        dt = positive(dt, "dt")
+        step_knots, support_knots = integer(step_knots, "step_knots", 2), integer(support_knots, "support_knots", 1)
         feet_pos, com_ref = self._start(x0)
         double = [_Node("support", self.feet) for _ in range(support_knots)]
         plan = list(double)
@@ -305,11 +289,11 @@ class QuadrupedGaits(_GaitBuilder):
                 flying_knots: int) -> Gait:
         """A jump of ``jump_length`` (3,) with apex ``jump_height`` above the straight line: take-off on
         four feet, flight up (CoM tracked) and down, touch-down on four feet, landing on four feet."""
-        jump_height, dt = float(jump_height), _positive(dt, "dt")
+        jump_height, dt = float(jump_height), positive(dt, "dt")
         jump = np.asarray(jump_length, dtype=float).reshape(-1)
         if jump.size != 3 or not np.all(np.isfinite(jump)):
             raise ValueError(f"jump_length: expected 3 finite numbers, got {jump_length!r}")
-        ground_knots, flying_knots = _knots(ground_knots, "ground_knots"), _knots(flying_knots, "flying_knots")
+        ground_knots, flying_knots = integer(ground_knots, "ground_knots", 1), integer(flying_knots, "flying_knots", 1)
         placements, com = self._feet_and_com(x0)
         feet_pos = {f: M.translation.copy() for f, M in placements.items()}
         dz = jump[2] - feet_pos[self.rf][2]
@@ -371,9 +355,9 @@ class BipedGaits(_GaitBuilder):
     def walking(self, x0, step_length: float, step_height: float, dt: float, step_knots: int, support_knots: int) -> Gait:
         """Two steps: double support, the right foot (a half step the first time), double support, the
         left foot; the last node is the left foot's touch-down."""
-        dt = _positive(dt, "dt")
+        dt = positive(dt, "dt")
         step_length, step_height = float(step_length), float(step_height)
-        step_knots, support_knots = _knots(step_knots, "step_knots", 2), _knots(support_knots, "support_knots")
+        step_knots, support_knots = integer(step_knots, "step_knots", 2), integer(support_knots, "support_knots", 1)
         feet_pos, com_ref = self._start(x0)
         double = [_Node("support", self.feet) for _ in range(support_knots)]
         first = 0.5 * step_length if self.first_step else step_length

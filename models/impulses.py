@@ -21,6 +21,7 @@ import casadi as ca
 import numpy as np
 
 from .. import ocp
+from ..ocp._validation import positive
 from ..ocp.actions.lq import costs_lq
 from ..ocp.actions.symbolic import SymbolicActionModel, check_costs_dims, check_residual_dynamics
 from .contacts import (
@@ -50,16 +51,6 @@ class Impulse6D(RigidConstraint):
         super().__init__(robot, frame, reference, name)
 
 
-def _nonnegative(value, name: str) -> float:
-    try:
-        value = float(value)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name}: expected a number >= 0, got {value!r}") from exc
-    if not (value >= 0 and np.isfinite(value)):
-        raise ValueError(f"{name}: expected a finite number >= 0, got {value}")
-    return value
-
-
 class ImpulseDynamics(ForceSource):
     r"""The jump ``x = (q, v) → (q, v⁺)`` of a touch-down on ``impulses`` (see the module docstring).
 
@@ -78,8 +69,8 @@ class ImpulseDynamics(ForceSource):
         self.impulses = self.constraints = check_constraints(self.robot, impulses, kind=(Impulse3D, Impulse6D), what="impulses")
         if not self.impulses:
             raise ValueError("impulses: expected at least one impulse, got an empty list")
-        self.r_coeff = _nonnegative(r_coeff, "r_coeff")
-        self.damping = _nonnegative(damping, "damping")
+        self.r_coeff = positive(r_coeff, "r_coeff", strict=False)
+        self.damping = positive(damping, "damping", strict=False)
         self.state = StateMultibody(self.robot)
         self.nc = sum(c.nc for c in self.impulses.values())
         self._memo = SymbolMemo()

@@ -32,3 +32,21 @@ def test_readme_walkthrough_runs(capsys):
                                rtol=0, atol=1e-14)
     assert [q.name for q in ocp.IntegratedActionModel(scope["dyn"], scope["terminal"], dt=0.0).parameters] == \
         ["x.xref", "w_final"]
+
+
+def test_readme_contacts_snippet_runs():
+    """The "Contacts and locomotion" snippet declares working models: a contact node whose friction-cone
+    cost reads the node's own force, and a touch-down node with no control."""
+    block = next(b for b in re.findall(r"```python\n(.*?)```", README.read_text(), re.S) if "ContactFwdDynamics" in b)
+    scope: dict = {}
+    exec(compile(block, str(README), "exec"), scope)
+    robot, running, touchdown, dyn = scope["robot"], scope["running"], scope["touchdown"], scope["dyn"]
+    x = np.concatenate([robot.model.referenceConfigurations["standing"], np.zeros(robot.nv)])
+    u = dyn.quasi_static(x)
+    forces = dyn.forces(x, u)
+    assert set(forces) == {"LF_FOOT", "RF_FOOT", "LH_FOOT"}
+    # three feet hold the robot up: the normal forces carry its weight (at rest, v = 0, quasi-static u)
+    assert abs(sum(f[2] for f in forces.values()) - robot.mass * 9.81) < 1e-6 * robot.mass * 9.81 + 1.0
+    xnext, cost = running.calc(x, u)
+    assert np.isfinite(cost) and touchdown.nu == 0
+    np.testing.assert_allclose(touchdown.calc(x)[0], x, atol=1e-12)   # at rest, the impulse changes nothing

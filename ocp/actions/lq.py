@@ -77,6 +77,14 @@ def difference_jacobian(state: StateAbstract, y: ca.SX) -> ca.SX | None:
     return ca.Function("Jdiff", [y0, z], [J])(y, y)
 
 
+def tangent_jacobian(expr: ca.SX, state: StateAbstract, x: ca.SX) -> ca.SX:
+    """Derivative of ``expr(x)`` with respect to a tangent perturbation of ``x`` (plain AD, any
+    intermediates resolved first)."""
+    J = ca.jacobian(resolve([expr])[0], x)
+    Dint = integrate_jacobian(state, x)
+    return J if Dint is None else ca.mtimes(J, Dint)
+
+
 def point_jacobians(state: StateAbstract, y: ca.SX, x: ca.SX, u: ca.SX) -> tuple[ca.SX, ca.SX]:
     """Tangent Jacobians ``(Yx, Yu)`` of a point ``y(x, u)`` of ``state``: ``δy ≈ Yx δx + Yu δu``
     (through the supplied derivatives of the intermediates defined at ``(x, u)``)."""
