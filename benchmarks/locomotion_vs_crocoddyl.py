@@ -14,6 +14,7 @@ Writes locomotion_vs_crocoddyl.json and .png into --out and prints a table.
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import os
 import platform
@@ -45,19 +46,21 @@ GAITS = {
 
 
 def build(gait: str):
-    """(crocas problem, Crocoddyl problem, x0)."""
+    """(crocas problem, Crocoddyl problem, x0). Each library gets its own copy of the arguments:
+    Crocoddyl's ``createJumpingProblem`` writes into the ``jumpLength`` list it is given."""
     robot_name, kind, args = GAITS[gait]
+    ours_args, args = copy.deepcopy(args), copy.deepcopy(args)
     m = erd.load(robot_name).model
     r = models.load(robot_name)
     if robot_name == "talos_legs":
         x0 = np.concatenate([m.referenceConfigurations["half_sitting"], np.zeros(m.nv)])
         theirs = SimpleBipedGaitProblem(m, "right_sole_link", "left_sole_link").createWalkingProblem(x0, *args)
-        ours = models.BipedGaits(r, "right_sole_link", "left_sole_link").walking(x0, *args)
+        ours = models.BipedGaits(r, "right_sole_link", "left_sole_link").walking(x0, *ours_args)
     else:
         x0 = np.concatenate([m.referenceConfigurations["standing"], np.zeros(m.nv)])
         cg = SimpleQuadrupedalGaitProblem(m, *ANYMAL_FEET)
         theirs = getattr(cg, f"create{kind.capitalize()}Problem")(x0, *args)
-        ours = getattr(models.QuadrupedGaits(r, ANYMAL_FEET), kind)(x0, *args)
+        ours = getattr(models.QuadrupedGaits(r, ANYMAL_FEET), kind)(x0, *ours_args)
     return ours.problem, theirs, x0
 
 

@@ -42,8 +42,8 @@ def both(case: str):
     if case == "trotting":
         args = (x0, 0.15, 0.1, 1e-2, 25, 2)
         return g.trotting(*args), cg.createTrottingProblem(*args), x0
-    args = (x0, 0.15, [0.0, 0.3, 0.0], 1e-2, 10, 20)
-    return g.jumping(*args), cg.createJumpingProblem(*args), x0
+    # each gets its own list: Crocoddyl's createJumpingProblem writes into the jumpLength it is given
+    return (g.jumping(x0, 0.15, [0.0, 0.3, 0.0], 1e-2, 10, 20), cg.createJumpingProblem(x0, 0.15, [0.0, 0.3, 0.0], 1e-2, 10, 20), x0)
 
 
 @pytest.mark.parametrize("case", ["walking", "trotting", "jumping", "biped_walking"])
