@@ -242,3 +242,23 @@ def test_contact_declarations_are_checked():
     costs = ocp.Costs().add("f", models.ContactForce(other, "FL_FOOT"))
     with pytest.raises(ValueError, match="costs: item 'f' reads the quantities of"):
         ocp.DifferentialActionModel(dyn, costs)
+
+
+def test_rk4_contact_node_matches_crocoddyl_values_and_finite_differences():
+    """RK4 evaluates the contact dynamics at stage points that are expressions of the node's state: the
+    closed-form derivatives of the first stage and plain AD through the others must combine exactly.
+    Values against Crocoddyl's IntegratedActionModelRK; Fx, Fu, Lx against central differences (Crocoddyl
+    3.2.1's RK4 Fx on contact dynamics is itself off by 5e-6 to 3e-5 from them, ours by ~1e-7)."""
+    rng = np.random.default_rng(5)
+    r, dam, cdam, _ = contact_case("solo12", "local", (3.0, 7.0), rng)
+    ours = ocp.IntegratedActionModel(dam, dt=1e-2, integrator="rk4")
+    theirs = crocoddyl.IntegratedActionModelRK(cdam, crocoddyl.RKType.four, 1e-2)
+    cd = theirs.createData()
+    x, u = random_state(r, rng), rng.standard_normal(ours.nu)
+    theirs.calc(cd, x, u)
+    d = ours.calc_diff(x, u)
+    np.testing.assert_allclose(d.cost, cd.cost, rtol=1e-9)
+    compare(d, cd, ["xnext"])
+    Fx, Fu, Lx = manifold_fd(ours, x, u)
+    for name, mine, fd in (("Fx", d.Fx, Fx), ("Fu", d.Fu, Fu), ("Lx", d.Lx, Lx)):
+        np.testing.assert_allclose(mine, fd, atol=1e-6 * max(1.0, np.abs(fd).max()), rtol=0, err_msg=name)

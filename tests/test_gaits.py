@@ -39,14 +39,14 @@ def both(case: str):
     if case == "walking":
         args = (x0, 0.25, 0.15, 1e-2, 25, 2)
         return g.walking(*args), cg.createWalkingProblem(*args), x0
-    if case == "trotting":
-        args = (x0, 0.15, 0.1, 1e-2, 25, 2)
-        return g.trotting(*args), cg.createTrottingProblem(*args), x0
+    if case in ("trotting", "pacing", "bounding"):
+        args = (x0, 0.15, 0.1, 1e-2, 25, 2 if case == "trotting" else 5)
+        return getattr(g, case)(*args), getattr(cg, f"create{case.capitalize()}Problem")(*args), x0
     # each gets its own list: Crocoddyl's createJumpingProblem writes into the jumpLength it is given
     return (g.jumping(x0, 0.15, [0.0, 0.3, 0.0], 1e-2, 10, 20), cg.createJumpingProblem(x0, 0.15, [0.0, 0.3, 0.0], 1e-2, 10, 20), x0)
 
 
-@pytest.mark.parametrize("case", ["walking", "trotting", "jumping", "biped_walking"])
+@pytest.mark.parametrize("case", ["walking", "trotting", "pacing", "bounding", "jumping", "biped_walking"])
 def test_gait_matches_crocoddyl_iterate_by_iterate(case):
     gait, theirs, x0 = both(case)
     P = gait.problem
