@@ -213,7 +213,7 @@ def tangent_jacobian_of(state, x: ca.SX):
 
 def kkt_intermediates(primal, dual, x, u, Minv, MinvJt, L, R1x, R1u, R2x):
     r"""The solution ``(z, λ)`` of a contact KKT system ``F₁ = M·z-term − Jcᵀλ − … = 0``, ``F₂ = Jc z + … = 0``
-    as :class:`~crocas.ocp.intermediates.Intermediate` symbols with implicit-function derivatives:
+    as two :class:`~crocas.ocp.intermediates.Intermediate` objects with implicit-function derivatives (the caller keeps them):
     ``dλ = G⁻¹ (Jc M⁻¹ R₁ − R₂)``, ``dz = M⁻¹ (Jcᵀ dλ − R₁)``, where ``R₁, R₂`` are the partial
     derivatives of ``F₁, F₂`` at fixed ``(z, λ)`` (tangent in x; ``∂F₂/∂u = 0``) and ``L`` the Cholesky
     factor of ``G = Jc M⁻¹ Jcᵀ (+ εI)``. ``primal``/``dual``: ``(name, value, symbol used in R)``."""
@@ -227,7 +227,7 @@ def kkt_intermediates(primal, dual, x, u, Minv, MinvJt, L, R1x, R1u, R2x):
     # the Jacobians are written with the intermediates' own symbols
     subs = [primal[2], dual[2]], [z.sym, lam.sym]
     z.jac_x, z.jac_u, lam.jac_x, lam.jac_u = ca.substitute([z.jac_x, z.jac_u, lam.jac_x, lam.jac_u], *subs)
-    return z.sym, lam.sym
+    return z, lam
 
 
 def check_constraints(robot: Robot, contacts, kind: type | tuple = ContactAbstract, what: str = "contacts") -> dict:
@@ -249,10 +249,17 @@ def check_constraints(robot: Robot, contacts, kind: type | tuple = ContactAbstra
 
 class SymbolMemo:
     """Expressions computed once per node: keyed by the element hashes of the node's symbols, so that
-    every caller (the dynamics, each residual) gets the same SX nodes."""
+    every caller (the dynamics, each residual) gets the same SX nodes. It also owns the node's
+    :class:`~crocas.ocp.intermediates.Intermediate` objects (:meth:`keep`)."""
 
     def __init__(self):
         self._cache: dict = {}
+        self._kept: list = []
+
+    def keep(self, intermediates) -> list[ca.SX]:
+        """Hold ``intermediates`` as long as the memo (the registry only refers to them weakly); their symbols."""
+        self._kept.extend(intermediates)
+        return [z.sym for z in intermediates]
 
     def get(self, key_exprs: Sequence[ca.SX], build):
         key = tuple(e.element_hash() for x in key_exprs for e in ca.vertsplit(x))
@@ -333,7 +340,7 @@ class ContactFwdDynamics(ForceSource, FreeFwdDynamics):
         lam = -cholesky_solve(L, ca.mtimes(Jc, a_free) + a0)
         a = a_free + ca.mtimes(MinvJt, lam)
         if x.is_valid_input() and u.is_valid_input():   # at the node's own symbols: closed-form derivatives
-            a, lam = self._intermediates(x, u, a, lam, Jc, Minv, MinvJt, L)
+            a, lam = self._memo.keep(self._intermediates(x, u, a, lam, Jc, Minv, MinvJt, L))
         forces, k = {}, 0
         for name, c in self.contacts.items():
             forces[name] = lam[k : k + c.nc]

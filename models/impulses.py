@@ -88,7 +88,7 @@ class ImpulseDynamics(ForceSource):
         lam = -cholesky_solve(L, (1.0 + self.r_coeff) * ca.mtimes(Jc, v))
         v_next = v + ca.mtimes(MinvJt, lam)
         if x.is_valid_input():   # at the node's own state symbol: closed-form derivatives
-            v_next, lam = self._intermediates(x, v_next, lam, Jc, Minv, MinvJt, L)
+            v_next, lam = self._memo.keep(self._intermediates(x, v_next, lam, Jc, Minv, MinvJt, L))
         forces, k = {}, 0
         for name, c in self.impulses.items():
             forces[name] = lam[k : k + c.nc]

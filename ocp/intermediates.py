@@ -12,13 +12,16 @@ always correct).
 
 from __future__ import annotations
 
+import weakref
 from typing import Sequence
 
 import casadi as ca
 
-#: element hash of each scalar of each intermediate's symbol -> the intermediate. Strong references
-#: (an intermediate keeps its symbol alive, so a hash is never reused).
-_REGISTRY: dict[int, "Intermediate"] = {}
+#: element hash of each scalar of each intermediate's symbol -> the intermediate, weakly: whoever
+#: defines an intermediate keeps it (a model's dynamics, as long as they live). While the intermediate
+#: lives its symbol does, so the hash (a node address) cannot be reused by another node; once it is
+#: collected its entries go, and an expression still holding its symbol is refused as having a free symbol.
+_REGISTRY: "weakref.WeakValueDictionary[int, Intermediate]" = weakref.WeakValueDictionary()
 
 
 def _hashes(x: ca.SX) -> tuple[int, ...]:
