@@ -277,7 +277,10 @@ class ForceSource:
     nu: int
 
     def force(self, x: ca.SX, u: ca.SX | None, contact: str) -> ca.SX:
-        """The force ``λ`` (nc,) of ``contact`` (by name) at the node's ``(x, u)``, in its reference."""
+        """The force ``λ`` (nc,) of ``contact`` (by name) at the node's ``(x, u)``, in its reference. At pure
+        symbols it is an :mod:`~crocas.ocp.intermediates` symbol (exact, cheap derivatives inside crocas'
+        models); to build a Function of your own from it, pass the outputs through
+        ``crocas.ocp.intermediates.resolve`` (or use :meth:`forces_function`)."""
         if contact not in self.constraints:
             raise ValueError(f"contact: no contact called {contact!r} in {self!r}, expected one of {list(self.constraints)}")
         return self._solve(x, u)[1][contact]
