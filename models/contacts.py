@@ -27,7 +27,7 @@ import casadi as ca
 import numpy as np
 
 from ..ocp._validation import positive
-from ..ocp.actions.lq import integrate_jacobian
+from ..ocp.actions.lq import tangent_jacobian
 from ..ocp.intermediates import Intermediate, resolve
 from ..ocp.parameters import Parameter, constant, expression, stacked_default, stacked_symbol
 from .actuation import ActuationAbstract
@@ -117,8 +117,8 @@ class RigidConstraint:
 
 
 class ContactAbstract(RigidConstraint):
-    """A rigid contact: its Jacobian ``Jc(q)`` and acceleration term ``a₀(q, v)`` (:meth:`kinematics`),
-    with Baumgarte ``gains`` (Kp, Kd)."""
+    """A rigid contact: its Jacobian ``Jc(q)`` (:meth:`jacobian`) and constrained acceleration
+    ``Jc a + a₀(q, v)`` (:meth:`acceleration`), with Baumgarte ``gains`` (Kp, Kd)."""
 
     def __init__(self, robot: Robot, frame: str, reference: str, gains, name: str | None):
         super().__init__(robot, frame, reference, name)
@@ -128,10 +128,6 @@ class ContactAbstract(RigidConstraint):
         """``Jc a + a₀`` (nc,): the constrained directions' acceleration for the joint acceleration
         ``a``, Baumgarte terms included (zero when the contact holds)."""
         raise NotImplementedError
-
-    def kinematics(self, q: ca.SX, v: ca.SX) -> tuple[ca.SX, ca.SX]:
-        """``(Jc (nc, nv), a₀ (nc,))`` at ``(q, v)``, Baumgarte terms included."""
-        return self.jacobian(q), self.acceleration(q, v, ca.SX.zeros(self.robot.nv))
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.frame!r}, reference={self.reference!r}, gains={self.gains.tolist()})"
@@ -205,12 +201,6 @@ class Contact6D(ContactAbstract):
         return a0 if self.reference == "local" else rotation_blocks(R, a0)
 
 
-def tangent_jacobian_of(state, x: ca.SX):
-    """``e ↦ ∂e/∂δx``: the Jacobian with respect to a tangent perturbation of the state ``x``."""
-    D = integrate_jacobian(state, x)
-    return (lambda e: ca.mtimes(ca.jacobian(e, x), D)) if D is not None else (lambda e: ca.jacobian(e, x))
-
-
 def kkt_intermediates(primal, dual, x, u, Minv, MinvJt, L, R1x, R1u, R2x):
     r"""The solution ``(z, λ)`` of a contact KKT system ``F₁ = M·z-term − Jcᵀλ − … = 0``, ``F₂ = Jc z + … = 0``
     as two :class:`~crocas.ocp.intermediates.Intermediate` objects with implicit-function derivatives (the caller keeps them):
@@ -275,6 +265,24 @@ class ForceSource:
     constraints: dict
     state: object
     nu: int
+    nc: int
+    damping: float
+
+    def _factor(self, q: ca.SX):
+        """``(Jc, M⁻¹, M⁻¹Jcᵀ, L)`` at ``q``: the stacked constraint Jacobian and the Cholesky factor ``L`` of
+        ``G = Jc M⁻¹ Jcᵀ + εI``, the pieces of the KKT Schur complement."""
+        Jc = ca.vertcat(*[c.jacobian(q) for c in self.constraints.values()])
+        Minv = self.robot.minverse(q)
+        MinvJt = ca.mtimes(Minv, Jc.T)
+        return Jc, Minv, MinvJt, cholesky_factor(ca.mtimes(Jc, MinvJt) + self.damping * ca.SX.eye(self.nc))
+
+    def _split(self, lam: ca.SX) -> dict:
+        """The stacked forces ``λ`` (nc,) as ``{name: λ_c}``."""
+        forces, k = {}, 0
+        for name, c in self.constraints.items():
+            forces[name] = lam[k : k + c.nc]
+            k += c.nc
+        return forces
 
     def force(self, x: ca.SX, u: ca.SX | None, contact: str) -> ca.SX:
         """The force ``λ`` (nc,) of ``contact`` (by name) at the node's ``(x, u)``, in its reference. At pure
@@ -291,11 +299,15 @@ class ForceSource:
         return tuple(p for c in self.constraints.values() for p in c.parameters)
 
     def forces_function(self) -> ca.Function:
-        """``(x, u, p) -> λ`` per constraint (outputs named after them); ``p`` stacks :attr:`parameters`."""
-        x, u = ca.SX.sym("x", self.state.nx), ca.SX.sym("u", self.nu)
-        p = stacked_symbol(self.parameters)
-        names = list(self.constraints)
-        return ca.Function("forces", [x, u, p], resolve([self.force(x, u, n) for n in names]), ["x", "u", "p"], names)
+        """``(x, u, p) -> λ`` per constraint (outputs named after them); ``p`` stacks :attr:`parameters`.
+        Built once per dynamics object."""
+        if getattr(self, "_forces_fn", None) is None:
+            x, u = ca.SX.sym("x", self.state.nx), ca.SX.sym("u", self.nu)
+            p = stacked_symbol(self.parameters)
+            names = list(self.constraints)
+            self._forces_fn = ca.Function("forces", [x, u, p], resolve([self.force(x, u, n) for n in names]),
+                                          ["x", "u", "p"], names)
+        return self._forces_fn
 
     def forces(self, x, u=None, p=None) -> dict[str, np.ndarray]:
         """Numeric forces ``{name: λ}`` at a state (and control), parameters at their defaults unless ``p``."""
@@ -334,21 +346,14 @@ class ContactFwdDynamics(ForceSource, FreeFwdDynamics):
         a_free = robot.aba(q, v, self.tau(x, u))
         if not self.contacts:
             return a_free, {}
-        Jc = ca.vertcat(*[c.jacobian(q) for c in self.contacts.values()])
+        Jc, Minv, MinvJt, L = self._factor(q)
         zero = ca.SX.zeros(robot.nv)
         a0 = ca.vertcat(*[c.acceleration(q, v, zero) for c in self.contacts.values()])
-        Minv = robot.minverse(q)
-        MinvJt = ca.mtimes(Minv, Jc.T)
-        L = cholesky_factor(ca.mtimes(Jc, MinvJt) + self.damping * ca.SX.eye(self.nc))
         lam = -cholesky_solve(L, ca.mtimes(Jc, a_free) + a0)
         a = a_free + ca.mtimes(MinvJt, lam)
         if x.is_valid_input() and u.is_valid_input():   # at the node's own symbols: closed-form derivatives
             a, lam = self._memo.keep(self._intermediates(x, u, a, lam, Jc, Minv, MinvJt, L))
-        forces, k = {}, 0
-        for name, c in self.contacts.items():
-            forces[name] = lam[k : k + c.nc]
-            k += c.nc
-        return a, forces
+        return a, self._split(lam)
 
     def _intermediates(self, x, u, a_val, lam_val, Jc, Minv, MinvJt, L):
         r"""``a`` and ``λ`` as :class:`~crocas.ocp.intermediates.Intermediate` symbols with their
@@ -359,7 +364,9 @@ class ContactFwdDynamics(ForceSource, FreeFwdDynamics):
         robot, state = self.robot, self.state
         a_s, lam_s = ca.SX.sym("a", robot.nv), ca.SX.sym("lambda", self.nc)
         q, v = x[: robot.nq], x[robot.nq :]
-        tangent = tangent_jacobian_of(state, x)
+        def tangent(e):
+            return tangent_jacobian(e, state, x)
+
         _, dtau_dq, dtau_dv, _ = robot.rnea_derivatives(q, v, a_s)
         tau = self.tau(x, u)
         R1x = ca.horzcat(dtau_dq, dtau_dv) - tangent(ca.mtimes(Jc.T, lam_s)) - tangent(tau)

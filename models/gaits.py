@@ -24,6 +24,7 @@ import pinocchio as pin
 
 from .. import ocp
 from ..ocp._validation import as_vector, integer, positive
+from ..ocp.integrators import INTEGRATORS
 from .cones import FrictionCone, WrenchCone
 from .contacts import Contact3D, Contact6D, ContactFwdDynamics
 from .dynamics import FreeFwdDynamics
@@ -71,8 +72,9 @@ class _GaitBuilder:
             robot.frame_id(f)
         self.mu = positive(mu, "mu")
         self.surface = np.asarray(surface, dtype=float)
-        if integrator not in ("semi_implicit_euler", "rk4", "rk3", "rk2", "euler"):
-            raise ValueError(f"integrator: expected 'semi_implicit_euler' (Crocoddyl's Euler), 'rk2', 'rk3' or 'rk4', got {integrator!r}")
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"integrator: expected one of {sorted(INTEGRATORS)} ('semi_implicit_euler' is Crocoddyl's "
+                             f"Euler), got {integrator!r}")
         self.integrator = integrator
         m = robot.model
         if x_default is None:
@@ -84,14 +86,14 @@ class _GaitBuilder:
         self.first_step = True
 
     # ---- geometry of the current state ------------------------------------------------------------------
-    def _feet_and_com(self, x0: np.ndarray):
+    def _feet_and_com(self, x0: np.ndarray) -> tuple[dict, np.ndarray]:
+        """The feet positions ``{foot: p}`` and the centre of mass at the configuration of ``x0``."""
         m, d = self.robot.model, self._data
         q0 = np.asarray(x0, dtype=float)[: m.nq]
         pin.forwardKinematics(m, d, q0)
         pin.updateFramePlacements(m, d)
-        feet = {f: d.oMf[m.getFrameId(f)].copy() for f in self.feet}
-        com = pin.centerOfMass(m, d, q0).copy()
-        return feet, com
+        feet = {f: d.oMf[m.getFrameId(f)].translation.copy() for f in self.feet}
+        return feet, pin.centerOfMass(m, d, q0).copy()
 
     # ---- node models (one per structure) ----------------------------------------------------------------
     def _state_weights(self) -> np.ndarray:
@@ -110,8 +112,6 @@ class _GaitBuilder:
             costs.add("stateBounds", ocp.StateResidual(state, state.zero()), 1e3, activation=ocp.QuadraticBarrier(lb, ub))
 
     def _contact(self, foot: str):
-        if self.six_d:
-            return Contact6D(self.robot, foot, "local_world_aligned", (0.0, 50.0))
         return Contact3D(self.robot, foot, "local_world_aligned", (0.0, 50.0))
 
     def _cone_cost(self, costs: ocp.Costs, dyn, foot: str) -> None:
@@ -183,8 +183,7 @@ class _GaitBuilder:
         return nodes
 
     def _start(self, x0):
-        placements, com = self._feet_and_com(x0)
-        feet_pos = {f: M.translation.copy() for f, M in placements.items()}
+        feet_pos, com = self._feet_and_com(x0)
         com_ref = sum(feet_pos.values()) / len(feet_pos)
         com_ref[2] = com[2]
         return feet_pos, com_ref
@@ -205,10 +204,11 @@ class _GaitBuilder:
             terminal = self._support_model(dt, last.feet, last.com is not None, tuple(last.swing), terminal=True)
         problem = ocp.ShootingProblem(x0, running[:-1], terminal)
         for t, node in enumerate(plan):
+            at = t if t < len(plan) - 1 else -1   # the last plan node is the terminal one
             if node.com is not None:
-                problem.set_parameter("comTrack.target", node.com, nodes=t if t < len(plan) - 1 else -1)
+                problem.set_parameter("comTrack.target", node.com, nodes=at)
             for f, target in node.swing.items():
-                self._set_swing_target(problem, f, target, t if t < len(plan) - 1 else -1)
+                self._set_swing_target(problem, f, target, at)
         supports = [n.feet for n in plan[:-1]]
         return Gait(problem, supports, [n.kind == "impulse" for n in plan[:-1]])
 
@@ -294,8 +294,7 @@ class QuadrupedGaits(_GaitBuilder):
         if jump.size != 3 or not np.all(np.isfinite(jump)):
             raise ValueError(f"jump_length: expected 3 finite numbers, got {jump_length!r}")
         ground_knots, flying_knots = integer(ground_knots, "ground_knots", 1), integer(flying_knots, "flying_knots", 1)
-        placements, com = self._feet_and_com(x0)
-        feet_pos = {f: M.translation.copy() for f, M in placements.items()}
+        feet_pos, com = self._feet_and_com(x0)
         dz = jump[2] - feet_pos[self.rf][2]
         for p in feet_pos.values():
             p[2] = 0.0

@@ -22,10 +22,10 @@ import numpy as np
 
 from .. import ocp
 from ..ocp._validation import positive
-from ..ocp.actions.lq import costs_lq
+from ..ocp.actions.lq import costs_lq, tangent_jacobian
 from ..ocp.actions.symbolic import SymbolicActionModel, check_costs_dims, check_residual_dynamics
 from .contacts import (
-    ForceSource, RigidConstraint, SymbolMemo, check_constraints, cholesky_factor, cholesky_solve, kkt_intermediates, tangent_jacobian_of,
+    ForceSource, RigidConstraint, SymbolMemo, check_constraints, cholesky_solve, kkt_intermediates,
 )
 from .robot import Robot, check_inertia
 from .state import StateMultibody
@@ -81,19 +81,12 @@ class ImpulseDynamics(ForceSource):
     def _jump(self, x):
         robot = self.robot
         q, v = x[: robot.nq], x[robot.nq :]
-        Jc = ca.vertcat(*[c.jacobian(q) for c in self.impulses.values()])
-        Minv = robot.minverse(q)
-        MinvJt = ca.mtimes(Minv, Jc.T)
-        L = cholesky_factor(ca.mtimes(Jc, MinvJt) + self.damping * ca.SX.eye(self.nc))
+        Jc, Minv, MinvJt, L = self._factor(q)
         lam = -cholesky_solve(L, (1.0 + self.r_coeff) * ca.mtimes(Jc, v))
         v_next = v + ca.mtimes(MinvJt, lam)
         if x.is_valid_input():   # at the node's own state symbol: closed-form derivatives
             v_next, lam = self._memo.keep(self._intermediates(x, v_next, lam, Jc, Minv, MinvJt, L))
-        forces, k = {}, 0
-        for name, c in self.impulses.items():
-            forces[name] = lam[k : k + c.nc]
-            k += c.nc
-        return v_next, forces
+        return v_next, self._split(lam)
 
     def _intermediates(self, x, v_val, lam_val, Jc, Minv, MinvJt, L):
         r"""``v⁺`` and ``Λ`` with implicit-function derivatives of ``F₁ = M(q)(v⁺ − v) − Jcᵀ Λ = 0``,
@@ -102,7 +95,9 @@ class ImpulseDynamics(ForceSource):
         robot, u = self.robot, ca.SX.sym("u", 0)
         vn_s, lam_s = ca.SX.sym("v_next", robot.nv), ca.SX.sym("impulse", self.nc)
         q, v = x[: robot.nq], x[robot.nq :]
-        tangent = tangent_jacobian_of(self.state, x)
+        def tangent(e):
+            return tangent_jacobian(e, self.state, x)
+
         zero = ca.SX.zeros(robot.nv)
         dMd_dq = robot.rnea_derivatives(q, zero, vn_s - v)[1] - robot.rnea_derivatives(q, zero, zero)[1]
         R1x = ca.horzcat(dMd_dq, -robot.crba(q)) - tangent(ca.mtimes(Jc.T, lam_s))

@@ -110,10 +110,8 @@ class ControlGravity(ocp.ResidualAbstract):
 
 def _force_source(dynamics, contact: str, what: str):
     """The contact (or impulse) called ``contact`` of ``dynamics`` (a ContactFwdDynamics or an ImpulseDynamics)."""
-    table = getattr(dynamics, "contacts", None)
-    if table is None:
-        table = getattr(dynamics, "impulses", None)
-    if table is None:
+    table = getattr(dynamics, "constraints", None)   # what ContactFwdDynamics and ImpulseDynamics share
+    if not isinstance(table, dict):
         raise ValueError(f"dynamics: expected a ContactFwdDynamics or an ImpulseDynamics for {what}, got {type(dynamics).__name__}")
     if contact not in table:
         raise ValueError(f"contact: {dynamics!r} has no contact called {contact!r}, expected one of {list(table)}")
