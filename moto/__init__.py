@@ -8,7 +8,7 @@ linear-Gaussian policies from black-box rollouts, and a GPS-style baseline (Levi
 """
 
 from .algorithm import MOTO, MOTOOptions
-from .dual import DualProblem, DualSolution, concave_part, solve_dual
+from .dual import DUAL_SOLVERS, DualBatch, DualProblem, DualSolution, DualSolutions, concave_part, solve_dual, solve_duals
 from .estimation import Quadratic, fit_quadratic, importance_weights
 from .gps import GPS
 from .policy import LinearGaussianPolicy, gaussian_kl
@@ -16,7 +16,7 @@ from .task import Rollouts, Task
 from .tasks import SwingUp, double_link_swingup, quad_link_swingup
 
 __all__ = [
-    "GPS", "MOTO", "DualProblem", "DualSolution", "LinearGaussianPolicy", "MOTOOptions", "Quadratic", "Rollouts",
-    "SwingUp", "Task", "double_link_swingup", "fit_quadratic", "gaussian_kl", "importance_weights",
-    "quad_link_swingup", "solve_dual", "concave_part",
+    "DUAL_SOLVERS", "GPS", "MOTO", "DualBatch", "DualProblem", "DualSolution", "DualSolutions", "LinearGaussianPolicy",
+    "MOTOOptions", "Quadratic", "Rollouts", "SwingUp", "Task", "concave_part", "double_link_swingup", "fit_quadratic",
+    "gaussian_kl", "importance_weights", "quad_link_swingup", "solve_dual", "solve_duals",
 ]

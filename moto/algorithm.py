@@ -33,12 +33,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..ocp._validation import integer
-from .dual import DualProblem, concave_part, solve_dual
-from .estimation import Quadratic, fit_quadratic, gaussian_logpdf, importance_weights, log_mixture, weighted_gaussian
+from .dual import DUAL_SOLVERS, DualBatch, concave_part, solve_duals
+from .estimation import Quadratic, fit_quadratic, importance_weights, log_mixture, upper_triangle
 from .policy import LinearGaussianPolicy, gaussian_entropy
 from .task import Rollouts, Task
 
 log = logging.getLogger(__name__)
+LOG2PI = np.log(2 * np.pi)
 
 
 @dataclass
@@ -68,6 +69,10 @@ class MOTOOptions:
     #: stalls and, once the action spread is small next to the Q fit's error, the mean wanders off
     #: (measured on the double link, β₀ = 0.01: plateau near 8000 rollouts, collapse at std ≈ 0.02 N·m)
     min_std: float | None = None
+    #: how the per-step duals are solved: ``"diagonal"`` (:func:`~.dual.solve_duals`, every step at
+    #: once, vectorised) or ``"active_set"`` (:func:`~.dual.solve_dual` step by step, root finding
+    #: with SciPy — the reference; same minimiser, ~100× slower)
+    dual_solver: str = "diagonal"
 
     def __post_init__(self) -> None:
         self.rollouts_per_iter = integer(self.rollouts_per_iter, "rollouts_per_iter", 1, "an integer M")
@@ -83,6 +88,8 @@ class MOTOOptions:
             raise ValueError(f"ridge: expected >= 0, got {self.ridge!r}")
         if self.min_std is not None and not (np.isfinite(self.min_std) and self.min_std > 0):
             raise ValueError(f"min_std: expected a positive exploration floor (or None), got {self.min_std!r}")
+        if self.dual_solver not in DUAL_SOLVERS:
+            raise ValueError(f"dual_solver: expected one of {DUAL_SOLVERS}, got {self.dual_solver!r}")
         if not np.all(np.asarray(self.init_std, dtype=float) > 0):
             raise ValueError(f"init_std: expected positive exploration noise, got {self.init_std!r}")
 
@@ -92,7 +99,9 @@ class MOTO:
 
     ``algo.iterate()`` returns a dict with at least ``iteration``, ``rollouts`` (cumulative learning
     rollouts), ``mean_cost`` (of this iteration's valid samples), ``diverged``, ``mean_kl``,
-    ``mean_entropy``, ``fallbacks``; ``algo.policy`` is the current :class:`LinearGaussianPolicy`.
+    ``mean_entropy``, ``fallbacks`` and wall times in seconds: ``time`` (the whole iteration) =
+    ``time_rollouts`` + ``time_evaluation`` (ρ_t, importance weights, Q fits) + ``time_update``
+    (the duals and the new policy); ``algo.policy`` is the current :class:`LinearGaussianPolicy`.
     """
 
     def __init__(self, task: Task, rollouts_per_iter: int = 10, kl_bound: float = 0.1, entropy_reduction: float = 0.1,
@@ -115,12 +124,15 @@ class MOTO:
         self.Q: list[Quadratic | None] = [None] * task.T
         #: per step, the last update's η, ω, KL, entropy, β and the ρ_t it used
         self.last_update: list[dict | None] = [None] * task.T
-        self._duals: list[tuple[float, float] | None] = [None] * task.T  # warm starts of the dual
+        #: warm starts of the dual: the last update's (η, ω) per step (NaN: none yet)
+        self._dual_start = (np.full(task.T, np.nan), np.full(task.T, np.nan))
+        self._timing: dict[str, float] = {}
 
     # ---- public -------------------------------------------------------------------------------
     def iterate(self) -> dict:
         t0 = time.perf_counter()
         ro = self.collect()
+        self._timing = {"time_rollouts": time.perf_counter() - t0}
         n_valid = int(ro.valid.sum())
         info = {"iteration": self.iteration + 1, "rollouts": self.rollouts, "diverged": int(ro.diverged.sum()),
                 "mean_cost": float(np.mean(ro.returns()[ro.valid])) if n_valid else float("nan")}
@@ -132,7 +144,7 @@ class MOTO:
         new, stats, _ = self._update()
         self.policy = new
         self.iteration += 1
-        info.update(stats, time=time.perf_counter() - t0)
+        info.update(stats, **self._timing, time=time.perf_counter() - t0)
         return info
 
     def evaluate(self, n: int = 10, noise: bool = False, seed: int | None = None) -> dict:
@@ -144,17 +156,8 @@ class MOTO:
     # ---- internals ----------------------------------------------------------------------------
     def state_distributions(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """``ρ_t`` for t = 0..T: weighted Gaussians over the stored iterations (weights γ^age)."""
-        o, T = self.options, self.task.T
-        out = []
-        ages = np.arange(len(self.memory))[::-1]
-        for t in range(T + 1):
-            S, w = [], []
-            for (ro, _), age in zip(self.memory, ages):
-                v = ro.valid
-                S.append(ro.X[v, t])
-                w.append(np.full(v.sum(), o.decay**age))
-            out.append(weighted_gaussian(np.vstack(S), np.concatenate(w), o.state_reg))
-        return out
+        pool = _Pool(self.memory, self.options, self.policy)
+        return list(zip(pool.rho_mu, pool.rho_cov))
 
     def _samples_for(self, t: int) -> list[tuple[int, int]]:
         """(memory index j, time step τ) sources of the transitions used to fit Q_t."""
@@ -180,35 +183,31 @@ class MOTO:
         self.memory = (self.memory + [(ro, self.policy)])[-o.reuse_iterations :]
         return ro
 
-    def _pooled(self, t: int, rho: list, V: Quadratic | None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
+    def _pooled(self, t: int, pool: "_Pool", V: Quadratic | None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
         """States, actions, Q targets (None without ``V`` under DP) and importance weights of the
         transitions used to fit ``Q_t`` (see :meth:`_samples_for`)."""
         o = self.options
         sources = self._samples_for(t)
-        S, A, Y, counts = [], [], [], []
-        for j, tau in sources:
-            ro = self.memory[j][0]
-            v = ro.valid
-            S.append(ro.X[v, tau])
-            A.append(ro.U[v, tau])
-            counts.append(int(v.sum()))
-            if not o.dynamic_programming:
-                Y.append(-np.sum(ro.C[v, tau:], axis=1))  # Monte-Carlo reward-to-go (incl. terminal)
-            elif V is not None:
-                Y.append(-ro.C[v, tau] + V(ro.X[v, tau + 1]))
-        S, A = np.vstack(S), np.vstack(A)
-        Y = np.concatenate(Y) if Y else None
+        S = np.vstack([pool.X[j][:, tau] for j, tau in sources])
+        A = np.vstack([pool.U[j][:, tau] for j, tau in sources])
+        if not o.dynamic_programming:  # Monte-Carlo reward-to-go (incl. terminal)
+            Y = np.concatenate([-np.sum(pool.C[j][:, tau:], axis=1) for j, tau in sources])
+        elif V is not None:
+            Y = (np.concatenate([-pool.C[j][:, tau] for j, tau in sources])
+                 + V(np.vstack([pool.X[j][:, tau + 1] for j, tau in sources])))
+        else:
+            Y = None
         if len(sources) == 1:
             return S, A, Y, np.ones(len(S))
-        log_rho = {tau: gaussian_logpdf(S, *rho[tau]) for tau in {tau for _, tau in sources}}
-        comps = np.array([log_rho[tau] + self.memory[j][1].log_prob(tau, S, A) for j, tau in sources])
-        logq = log_mixture(comps, np.array(counts, dtype=float))
-        logp = gaussian_logpdf(S, *rho[t]) + self.policy.log_prob(t, S, A)
-        return S, A, Y, importance_weights(logp, logq)
+        js, taus = (np.array(a) for a in zip(*sources))
+        counts = np.array([len(pool.X[j]) for j in js], dtype=float)
+        # log ρ_τ(s) + log π^{(j)}_τ(a|s) of every source (j, τ), and of the current policy at t (last row)
+        logd = pool.log_densities(np.append(js, pool.current), np.append(taus, t), t, S, A)
+        return S, A, Y, importance_weights(logd[-1], log_mixture(logd[:-1], counts))
 
     def importance_weights(self, t: int) -> np.ndarray:
         """The (mean-1) importance weights of the transitions pooled for step ``t``."""
-        return self._pooled(t, self.state_distributions(), None)[3]
+        return self._pooled(t, _Pool(self.memory, self.options, self.policy), None)[3]
 
     def _entropy_bound(self, entropy: float) -> float:
         """``β = H(π_t) − β₀``, not below the floor of ``min_std`` unless ``H(π_t)`` already is."""
@@ -219,52 +218,110 @@ class MOTO:
         return max(beta, min(entropy, gaussian_entropy(o.min_std**2 * np.eye(self.task.nu))))
 
     def _update(self, improve: bool = True) -> tuple[LinearGaussianPolicy, dict, list[Quadratic]]:
+        """Policy evaluation backwards over t (``Q_t`` fitted on targets built from ``V_{t+1}`` of the
+        sampling policy), then — the duals of different steps being independent given the fits —
+        one policy update of every step at once (:func:`~.dual.solve_duals`)."""
         o, task = self.options, self.task
-        T, nx = task.T, task.nx
-        rho = self.state_distributions()
+        T, nx, nu = task.T, task.nx, task.nu
+        t0 = time.perf_counter()
+        pool = _Pool(self.memory, o, self.policy)
         old = self.policy
-        K, k, Sigma = old.K.copy(), old.k.copy(), old.Sigma.copy()
-        kls, ents, fallbacks, n_eff, Qs = [], [], 0, [], [None] * T
-        record: list[dict | None] = [None] * T
+        n_eff, Qs = [], [None] * T
+        Q_aa, Q_as, q_a = np.zeros((T, nu, nu)), np.zeros((T, nu, nx)), np.zeros((T, nu))
         # V_T: quadratic fit of the terminal rewards (DP), as a function of the state
-        XT = np.vstack([ro.X[ro.valid, T] for ro, _ in self.memory])
-        rT = -np.concatenate([ro.C[ro.valid, T] for ro, _ in self.memory])
-        wT = np.concatenate([np.full(ro.valid.sum(), o.decay**a) for (ro, _), a in
-                             zip(self.memory, np.arange(len(self.memory))[::-1])])
-        V = fit_quadratic(XT, rT, wT, o.ridge)
+        V = fit_quadratic(np.vstack([X[:, T] for X in pool.X]), -np.concatenate([C[:, T] for C in pool.C]),
+                          pool.weights, o.ridge)
         for t in range(T - 1, -1, -1):
-            S, A, Y, w = self._pooled(t, rho, V)
+            S, A, Y, w = self._pooled(t, pool, V)
             n_eff.append(float(w.sum() ** 2 / np.sum(w**2)))
             Qt = fit_quadratic(np.hstack([S, A]), Y, w, o.ridge)
             Qs[t] = Qt
             V = _expected_q(Qt, old.K[t], old.k[t], old.Sigma[t], nx)  # V_t of the sampling policy
-            if not improve:
-                continue
-            H, g = Qt.H, Qt.g
-            Q_aa, Q_as, q_a = H[nx:, nx:], H[nx:, :nx], g[nx:]
-            if o.concave_q:
-                Q_aa = concave_part(Q_aa)
-            beta = self._entropy_bound(old.entropy(t)) if o.entropy_constraint else None
-            d = DualProblem(rho[t][0], rho[t][1], K[t], k[t], Sigma[t], Q_aa, Q_as, q_a, o.kl_bound, beta)
-            try:
-                sol = solve_dual(d, start=self._duals[t])
-                self._duals[t] = (sol.eta, sol.omega)
-                K[t], k[t], Sigma[t] = sol.K, sol.k, sol.Sigma
-                kls.append(sol.kl)
-                ents.append(sol.entropy)
-                record[t] = {"eta": sol.eta, "omega": sol.omega, "kl": sol.kl, "entropy": sol.entropy, "beta": beta,
-                             "fallback": sol.fallback, "rho": rho[t]}
-                fallbacks += int(sol.fallback)
-            except (np.linalg.LinAlgError, ValueError) as e:  # keep π_t; never accept a non-PD update
-                log.warning("MOTO: policy update at t = %d failed (%s); π_t kept", t, e)
-                fallbacks += 1
+            Q_aa[t], Q_as[t], q_a[t] = Qt.H[nx:, nx:], Qt.H[nx:, :nx], Qt.g[nx:]
         self.Q = Qs
-        if improve:
-            self.last_update = record
-        stats = {"mean_kl": float(np.mean(kls)) if kls else float("nan"),
-                 "mean_entropy": float(np.mean(ents)) if ents else float("nan"),
-                 "fallbacks": fallbacks, "mean_effective_samples": float(np.mean(n_eff))}
+        stats = {"mean_effective_samples": float(np.mean(n_eff))}
+        t1 = time.perf_counter()
+        self._timing["time_evaluation"] = t1 - t0
+        if not improve:
+            return old, stats, Qs
+        if o.concave_q:
+            Q_aa = concave_part(Q_aa)
+        beta = np.array([self._entropy_bound(old.entropy(t)) for t in range(T)]) if o.entropy_constraint else None
+        batch = DualBatch(pool.rho_mu[:T], pool.rho_cov[:T], old.K, old.k, old.Sigma, Q_aa, Q_as, q_a, o.kl_bound, beta)
+        sol = solve_duals(batch, start=self._dual_start, method=o.dual_solver)
+        ok = ~sol.failed
+        for t in np.flatnonzero(sol.failed):  # keep π_t; never accept a non-PD update
+            log.warning("MOTO: policy update at t = %d failed; π_t kept", t)
+        K, k, Sigma = (np.where(ok.reshape((T,) + (1,) * (a.ndim - 1)), new, a)
+                       for new, a in ((sol.K, old.K), (sol.k, old.k), (sol.Sigma, old.Sigma)))
+        self._dual_start = tuple(np.where(ok, new, prev) for new, prev in zip((sol.eta, sol.omega), self._dual_start))
+        self.last_update = [None if not ok[t] else
+                            {"eta": float(sol.eta[t]), "omega": float(sol.omega[t]), "kl": float(sol.kl[t]),
+                             "entropy": float(sol.entropy[t]), "beta": None if beta is None else float(beta[t]),
+                             "fallback": bool(sol.fallback[t]), "rho": (pool.rho_mu[t], pool.rho_cov[t])}
+                            for t in range(T)]
+        stats.update(mean_kl=float(np.mean(sol.kl[ok])) if ok.any() else float("nan"),
+                     mean_entropy=float(np.mean(sol.entropy[ok])) if ok.any() else float("nan"),
+                     fallbacks=int(np.sum(sol.fallback | sol.failed)))
+        self._timing["time_update"] = time.perf_counter() - t1
         return LinearGaussianPolicy(K, k, Sigma), stats, Qs
+
+
+class _Pool:
+    """The stored iterations as arrays, for one update: per iteration j the valid episodes'
+    ``X[j] (n_j, T+1, nx)``, ``U[j]``, ``C[j]``; ``weights`` γ^age per episode; ``ρ_t`` for
+    t = 0..T (``rho_mu (T+1, nx)``, ``rho_cov``); and the joint densities ``ρ_τ(s) π^{(j)}_τ(a|s)``
+    of the stored policies ``j`` (index ``current`` = the policy being improved)."""
+
+    def __init__(self, memory: list, o: MOTOOptions, current: LinearGaussianPolicy):
+        ages = np.arange(len(memory))[::-1]
+        self.X = [ro.X[ro.valid] for ro, _ in memory]
+        self.U = [ro.U[ro.valid] for ro, _ in memory]
+        self.C = [ro.C[ro.valid] for ro, _ in memory]
+        self.weights = np.concatenate([np.full(len(X), o.decay**a) for X, a in zip(self.X, ages)])
+        X = np.concatenate(self.X)  # (N, T+1, nx)
+        nx = X.shape[2]
+        wn = self.weights / self.weights.sum()
+        self.rho_mu = np.einsum("n,ntd->td", wn, X)
+        D = X - self.rho_mu
+        cov = np.einsum("n,ntd,nte->tde", wn, D, D)
+        self.rho_cov = 0.5 * (cov + np.swapaxes(cov, 1, 2)) + o.state_reg * np.eye(nx)
+        self._rho_P, self._rho_h = _precision(self.rho_cov)
+        policies = [pol for _, pol in memory] + [current]
+        self.current = len(policies) - 1
+        self._K, self._k = np.stack([p.K for p in policies]), np.stack([p.k for p in policies])  # (J, T, nu, nx)
+        self._pi_P, self._pi_h = _precision(np.stack([p.Sigma for p in policies]))
+        # Hessian of −log(ρ_τ(s) π^{(j)}_τ(a|s)) in y = (s, a): [[KᵀPK + P_ρ, −KᵀP], [−PK, P]]
+        PK = self._pi_P @ self._K
+        KtPK = np.swapaxes(self._K, -1, -2) @ PK + self._rho_P[None, : self._K.shape[1]]
+        self._H = np.block([[KtPK, -np.swapaxes(PK, -1, -2)], [-PK, self._pi_P]])  # (J, T, d, d)
+
+    def log_densities(self, js: np.ndarray, taus: np.ndarray, t: int, S: np.ndarray, A: np.ndarray) -> np.ndarray:
+        """``log ρ_τ(s) + log π^{(j)}_τ(a|s)`` for every pair of ``(js, taus)`` at the rows of
+        ``S, A``: (len(js), N). Evaluated as quadratics in ``z = y − y₀``, ``y₀ = (μ_t, mean of π_t
+        at μ_t)`` (exact value and gradient at y₀, so no cancellation of large terms), all pairs in
+        one product with the quadratic features of z."""
+        nx = S.shape[1]
+        s0 = self.rho_mu[t]
+        y0 = np.concatenate([s0, self._K[self.current, t] @ s0 + self._k[self.current, t]])
+        K, Pp = self._K[js, taus], self._pi_P[js, taus]
+        ds = s0 - self.rho_mu[taus]                                           # (P, nx)
+        r0 = y0[nx:] - np.einsum("pux,x->pu", K, s0) - self._k[js, taus]      # (P, nu)
+        Pr_ds, Pp_r0 = np.einsum("pab,pb->pa", self._rho_P[taus], ds), np.einsum("pab,pb->pa", Pp, r0)
+        grad = np.hstack([-Pr_ds + np.einsum("pux,pu->px", K, Pp_r0), -Pp_r0])  # of the log density at y₀
+        const = -0.5 * (np.sum(ds * Pr_ds, 1) + np.sum(r0 * Pp_r0, 1)) - self._rho_h[taus] - self._pi_h[js, taus]
+        Z = np.hstack([S, A]) - y0
+        i, j, half = upper_triangle(Z.shape[1])
+        quad = -half * self._H[js, taus][:, i, j]                              # (P, d(d+1)/2)
+        return ((Z[:, i] * Z[:, j]) @ quad.T + Z @ grad.T + const).T
+
+
+def _precision(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``Σ⁻¹`` and ``½ log|2πΣ|`` of a stack of PD covariances ``(..., n, n)`` (from a Cholesky factor)."""
+    L = np.linalg.cholesky(cov)
+    Linv = np.linalg.inv(L)
+    n = cov.shape[-1]
+    return np.swapaxes(Linv, -1, -2) @ Linv, np.sum(np.log(np.diagonal(L, axis1=-2, axis2=-1)), axis=-1) + 0.5 * n * LOG2PI
 
 
 def _expected_q(Q: Quadratic, K: np.ndarray, k: np.ndarray, Sigma: np.ndarray, nx: int) -> Quadratic:

@@ -16,6 +16,21 @@ and the dual (to minimise over ``η > η_min``, ``ω ≥ 0``; ``η_min`` makes `
            − ½η\log|2πΣ| + ½λ n\log 2π + ½λ\log|F| + ½λ n\log λ
 
 (``n = nu``), whose gradient is ``(ε − E_ρ KL(π‖π_old), E_ρ H(π) − β)`` (envelope theorem).
+
+Two solvers: :func:`solve_dual` (one step, active sets tried by root finding — the reference) and
+:func:`solve_duals` (every time step at once, vectorised). The latter works in the basis ``B = C V``
+that makes the problem diagonal (``Σ = CCᵀ``, ``CᵀQ_{aa}C = V diag(ν) Vᵀ``): with ``x_i = η − ν_i``,
+``λ = η + ω``, ``G = diag(ν)B^{-1}K + BᵀQ_{as}``, ``h = ν⊙B^{-1}k + Bᵀq_a`` and
+``c_i = (Gμ_s + h)_i² + (GΣ_sGᵀ)_{ii}``,
+
+.. math::  E_ρ KL = ½Σ_i\,[λ/x_i − 1 − \log(λ/x_i) + c_i/x_i²],\qquad
+           E_ρ H = ½[n\log 2πe + \log|Σ| + Σ_i \log(λ/x_i)],
+
+so the entropy bound gives the best ``ω`` for each ``η`` in closed form,
+``ω^*(η) = \max(0, λ_β(η) − η)`` with ``\log λ_β = (2β − n\log 2πe − \log|Σ| + Σ_i\log x_i)/n``, and
+the dual reduces to the convex ``ψ(η) = \min_{ω≥0} g(η, ω)`` whose derivative ``ε − E_ρ KL(η, ω^*(η))``
+increases with η: one monotone root per step (safeguarded Newton on ``\log KL`` in ``\log(η − η_{min})``),
+or ``η = η_{min}`` when the KL bound is slack there.
 """
 
 from __future__ import annotations
@@ -115,9 +130,9 @@ class DualProblem:
 
 def concave_part(Q_aa: np.ndarray) -> np.ndarray:
     """The negative semi-definite matrix nearest to the symmetric ``Q_aa`` in Frobenius norm:
-    ``V min(Λ, 0) Vᵀ`` for ``Q_aa = V Λ Vᵀ``."""
-    lam, V = np.linalg.eigh(0.5 * (Q_aa + Q_aa.T))
-    return (V * np.minimum(lam, 0.0)) @ V.T
+    ``V min(Λ, 0) Vᵀ`` for ``Q_aa = V Λ Vᵀ`` (of each matrix of a stack ``(..., n, n)``)."""
+    lam, V = np.linalg.eigh(0.5 * (Q_aa + np.swapaxes(Q_aa, -1, -2)))
+    return (V * np.minimum(lam, 0.0)[..., None, :]) @ np.swapaxes(V, -1, -2)
 
 
 @dataclass
@@ -303,3 +318,185 @@ def _safe(d: DualProblem, eta: float, omega: float, tol: float) -> DualSolution:
         fallback = True
         eta = 2.0 * eta + 1e-8  # towards π_old: KL → 0, F ≻ 0, entropy → H(π_old) > β
     raise np.linalg.LinAlgError("solve_dual: no admissible (η, ω) found")
+
+
+# ---- every time step at once -----------------------------------------------------------------
+LOG2PIE = np.log(2 * np.pi * np.e)
+DUAL_SOLVERS = ("diagonal", "active_set")
+_U_BOUNDS = (-40.0, 40.0)  # log(η − η_min): the range solve_dual's L-BFGS-B searches too
+
+
+@dataclass
+class DualBatch:
+    """The dual problems of ``T`` time steps stacked (fields as in :class:`DualProblem`):
+    ``mu_s (T, ns)``, ``Sigma_s (T, ns, ns)``, ``K (T, n, ns)``, ``k (T, n)``, ``Sigma (T, n, n)``,
+    ``Q_aa (T, n, n)``, ``Q_as (T, n, ns)``, ``q_a (T, n)``, ``epsilon`` (scalar) and ``beta (T,)``
+    (``None``: no entropy constraint)."""
+
+    mu_s: np.ndarray
+    Sigma_s: np.ndarray
+    K: np.ndarray
+    k: np.ndarray
+    Sigma: np.ndarray
+    Q_aa: np.ndarray
+    Q_as: np.ndarray
+    q_a: np.ndarray
+    epsilon: float
+    beta: np.ndarray | None
+
+    @classmethod
+    def from_problems(cls, problems: list[DualProblem]) -> "DualBatch":
+        """Stack per-step problems (all with the same ε and all with or all without β)."""
+        eps = {p.epsilon for p in problems}
+        if len(eps) != 1:
+            raise ValueError(f"problems: expected one KL bound ε for every step, got {sorted(eps)}")
+        if len({p.beta is None for p in problems}) != 1:
+            raise ValueError("problems: expected an entropy bound β at every step or at none")
+        st = {f: np.stack([getattr(p, f) for p in problems]) for f in
+              ("mu_s", "Sigma_s", "K", "k", "Sigma", "Q_aa", "Q_as", "q_a")}
+        beta = None if problems[0].beta is None else np.array([p.beta for p in problems], dtype=float)
+        return cls(**st, epsilon=float(eps.pop()), beta=beta)
+
+    def __len__(self) -> int:
+        return len(self.k)
+
+    def problem(self, t: int) -> DualProblem:
+        """The problem of step ``t`` alone (for :func:`solve_dual`)."""
+        return DualProblem(self.mu_s[t], self.Sigma_s[t], self.K[t], self.k[t], self.Sigma[t], self.Q_aa[t],
+                           self.Q_as[t], self.q_a[t], self.epsilon, None if self.beta is None else float(self.beta[t]))
+
+
+@dataclass
+class DualSolutions:
+    """:class:`DualSolution` of every step, stacked (``eta (T,)``, ``K (T, n, ns)``, …)."""
+
+    eta: np.ndarray
+    omega: np.ndarray
+    K: np.ndarray
+    k: np.ndarray
+    Sigma: np.ndarray
+    kl: np.ndarray
+    entropy: np.ndarray
+    fallback: np.ndarray
+    #: steps whose update failed (non-finite data, no admissible point): keep their old policy
+    failed: np.ndarray
+
+    def __getitem__(self, t: int) -> DualSolution:
+        return DualSolution(float(self.eta[t]), float(self.omega[t]), self.K[t], self.k[t], self.Sigma[t],
+                            float(self.kl[t]), float(self.entropy[t]), bool(self.fallback[t]))
+
+
+def _swap(A: np.ndarray) -> np.ndarray:
+    return np.swapaxes(A, -1, -2)
+
+
+def solve_duals(b: DualBatch, start: tuple[np.ndarray, np.ndarray] | None = None, method: str = "diagonal",
+                tol: float = 1e-12, maxiter: int = 200) -> DualSolutions:
+    r"""Minimise the dual of every step: ``method="diagonal"`` at once (the module docstring's
+    diagonal form), in one vectorised loop — the same minimiser as :func:`solve_dual` (the dual
+    is convex); ``method="active_set"``: :func:`solve_dual` step by step (the reference).
+
+    Per step, ``u = log(η − η_min)`` solves ``log E_ρ KL(η, ω^*(η)) = log ε`` by Newton steps
+    kept inside a bracket of ``[−40, 40]`` (bisection when a step leaves it) until
+    ``|log KL − log ε| ≤ tol``; where the KL bound is slack even at ``u = −40`` (entropy bound
+    active alone, possible only when ``Q_aa ≺ 0``), η stays there. ``start``: initial ``(η, ω)``
+    per step (e.g. the previous iteration's; NaN: none). Steps with non-finite data, or whose
+    result is not finite, are solved by :func:`solve_dual` (its η-increasing safeguard); if that
+    fails too they are marked ``failed``.
+    """
+    if method not in DUAL_SOLVERS:
+        raise ValueError(f"method: expected one of {DUAL_SOLVERS}, got {method!r}")
+    T, n = b.k.shape
+    if start is not None:
+        start = tuple(np.broadcast_to(np.asarray(a, dtype=float), (T,)) for a in start)
+    if method == "active_set":
+        out = DualSolutions(np.zeros(T), np.zeros(T), b.K.copy(), b.k.copy(), b.Sigma.copy(), np.zeros(T),
+                            np.zeros(T), np.zeros(T, bool), np.zeros(T, bool))
+        return _solve_each(b, out, range(T), start)
+    arrays = (b.mu_s, b.Sigma_s, b.K, b.k, b.Sigma, b.Q_aa, b.Q_as, b.q_a)
+    good = np.all(np.stack([np.isfinite(a.reshape(T, -1)).all(axis=1) for a in arrays]), axis=0)
+    if b.beta is not None:
+        good &= np.isfinite(b.beta)
+    sane = lambda a, fill: np.where(good.reshape((T,) + (1,) * (a.ndim - 1)), a, fill)  # noqa: E731
+    eye = np.eye(n)
+    Sigma = sane(b.Sigma, eye)
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        C = np.linalg.cholesky(0.5 * (Sigma + _swap(Sigma)))
+        Q = sane(b.Q_aa, 0.0)
+        nu, V = np.linalg.eigh(_swap(C) @ (0.5 * (Q + _swap(Q))) @ C)  # (T, n), ascending
+        B = C @ V
+        Binv = _swap(V) @ np.linalg.inv(C)
+        eta_min = np.maximum(nu[:, -1], 0.0) * (1 + 1e-9) + 1e-12  # as DualProblem
+        Kt, kt = Binv @ sane(b.K, 0.0), np.einsum("tij,tj->ti", Binv, sane(b.k, 0.0))
+        At, at = _swap(B) @ sane(b.Q_as, 0.0), np.einsum("tji,tj->ti", B, sane(b.q_a, 0.0))
+        G, h = nu[:, :, None] * Kt + At, nu * kt + at
+        m = np.einsum("tis,ts->ti", G, sane(b.mu_s, 0.0)) + h
+        c = m**2 + np.einsum("tis,tsr,tir->ti", G, sane(b.Sigma_s, 0.0), G)
+        logdet_S = 2 * np.sum(np.log(np.diagonal(C, axis1=1, axis2=2)), axis=1)
+        lb = None if b.beta is None else 2 * sane(b.beta, 0.0) - n * LOG2PIE - logdet_S
+        log_eps = np.log(b.epsilon)
+
+        def at_u(u):
+            """η, x, λ and (log KL − log ε, its u-derivative) at ``u``."""
+            eta = eta_min + np.exp(u)
+            x = eta[:, None] - nu
+            if lb is None:
+                lam, dlam = eta, np.ones(T)
+            else:
+                lam_b = np.exp((lb + np.sum(np.log(x), axis=1)) / n)
+                lam = np.maximum(lam_b, eta)
+                dlam = np.where(lam_b > eta, lam_b * np.mean(1 / x, axis=1), 1.0)
+            d = (lam - eta)[:, None] + nu  # λ/x − 1, without cancellation
+            d = d / x
+            kl = 0.5 * np.sum(d - np.log1p(d) + c / x**2, axis=1)
+            dkl = 0.5 * np.sum(dlam[:, None] / x - lam[:, None] / x**2 - (dlam / lam)[:, None] + 1 / x
+                               - 2 * c / x**3, axis=1)  # d E KL / dη along ω = ω*(η)
+            return eta, x, lam, np.log(kl) - log_eps, dkl * np.exp(u) / kl
+
+        lo, hi = np.full(T, _U_BOUNDS[0]), np.full(T, _U_BOUNDS[1])
+        f_lo = at_u(lo)[3]
+        slack = ~(f_lo > 0)  # KL ≤ ε already at the lower end (or NaN: handled below)
+        u = np.log(np.maximum(1.0, 10 * eta_min) - eta_min)
+        if start is not None:
+            u = np.where(np.isfinite(start[0]), np.log(np.maximum(start[0] - eta_min, 1e-300)), u)
+        u = np.where(np.isfinite(u) & (u > lo) & (u < hi), u, 0.5 * (lo + hi))
+        u = np.where(slack, lo, u)
+        done = slack.copy()
+        for _ in range(maxiter):
+            _, _, _, f, df = at_u(u)
+            done |= np.abs(f) <= tol
+            if done.all():
+                break
+            lo = np.where(~done & (f > 0), u, lo)
+            hi = np.where(~done & (f < 0), u, hi)
+            done |= hi - lo <= 1e-14
+            step = u - f / df
+            inside = np.isfinite(step) & (step > lo) & (step < hi)
+            u = np.where(done, u, np.where(inside, step, 0.5 * (lo + hi)))
+        eta, x, lam, f, _ = at_u(u)
+        D = 1 / x
+        Kn = B @ (D[:, :, None] * (eta[:, None, None] * Kt + At))
+        kn = np.einsum("tij,tj->ti", B, D * (eta[:, None] * kt + at))
+        Sn = lam[:, None, None] * (B * D[:, None, :]) @ _swap(B)
+        r = lam[:, None] * D
+        kl = 0.5 * np.sum(r - 1 - np.log(r) + c * D**2, axis=1)
+        ent = 0.5 * (n * LOG2PIE + logdet_S + np.sum(np.log(r), axis=1))
+    omega = lam - eta
+    finite = np.isfinite(f) & np.all(np.isfinite(Kn.reshape(T, -1)), axis=1) & np.isfinite(kn).all(axis=1) \
+        & np.all(np.isfinite(Sn.reshape(T, -1)), axis=1)
+    out = DualSolutions(eta, omega, Kn, kn, 0.5 * (Sn + _swap(Sn)), kl, ent, np.zeros(T, bool), np.zeros(T, bool))
+    return _solve_each(b, out, np.flatnonzero(~(good & finite & done)), start)  # rare: the per-step safeguard
+
+
+def _solve_each(b: DualBatch, out: DualSolutions, steps, start: tuple[np.ndarray, np.ndarray] | None) -> DualSolutions:
+    """:func:`solve_dual` at each of ``steps``, written into ``out``; a step it cannot solve is ``failed``."""
+    for t in steps:
+        s0 = None if start is None or not np.isfinite(start[0][t]) else (float(start[0][t]), float(start[1][t]))
+        try:
+            s = solve_dual(b.problem(t), start=s0)
+        except (np.linalg.LinAlgError, ValueError):
+            out.failed[t] = True
+            continue
+        out.eta[t], out.omega[t], out.K[t], out.k[t], out.Sigma[t] = s.eta, s.omega, s.K, s.k, s.Sigma
+        out.kl[t], out.entropy[t], out.fallback[t] = s.kl, s.entropy, s.fallback
+    return out

@@ -1,11 +1,12 @@
-r"""Estimation pieces of MOTO's policy evaluation: Gaussian state distributions, importance weights
-and the weighted ridge fit of a quadratic function.
+r"""Estimation pieces of MOTO's policy evaluation: importance weights and the weighted ridge fit of a
+quadratic function (the state distributions and densities are computed in :mod:`.algorithm`).
 
 A quadratic in ``z ∈ ℝᵈ`` is returned as ``(c, g, H)``: ``q(z) = c + gᵀz + ½ zᵀHz`` (H symmetric).
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,23 +25,6 @@ class Quadratic:
         return self.c + Z @ self.g + 0.5 * np.einsum("ni,ij,nj->n", Z, self.H, Z)
 
 
-def weighted_gaussian(S: np.ndarray, w: np.ndarray | None = None, reg: float = 1e-8) -> tuple[np.ndarray, np.ndarray]:
-    """Weighted mean (d,) and covariance (d, d) of the rows of ``S``, plus ``reg·I``."""
-    w = np.ones(len(S)) if w is None else np.asarray(w, dtype=float)
-    w = w / w.sum()
-    mu = w @ S
-    D = S - mu
-    cov = (D * w[:, None]).T @ D
-    return mu, 0.5 * (cov + cov.T) + reg * np.eye(S.shape[1])
-
-
-def gaussian_logpdf(S: np.ndarray, mu: np.ndarray, cov: np.ndarray) -> np.ndarray:
-    """``log N(s; μ, Σ)`` for the rows of ``S``."""
-    L = np.linalg.cholesky(cov)
-    z = np.linalg.solve(L, (S - mu).T)
-    return -0.5 * np.sum(z**2, axis=0) - np.sum(np.log(np.diag(L))) - 0.5 * S.shape[1] * np.log(2 * np.pi)
-
-
 def importance_weights(log_target: np.ndarray, log_proposal: np.ndarray) -> np.ndarray:
     """Self-normalised importance weights ``w ∝ p/q`` with mean 1 (computed in log space)."""
     lw = log_target - log_proposal
@@ -57,13 +41,22 @@ def log_mixture(log_components: np.ndarray, counts: np.ndarray) -> np.ndarray:
     return m + np.log(np.sum(np.exp(a - m), axis=0))
 
 
+@functools.lru_cache(maxsize=None)
+def upper_triangle(d: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Row and column indices of the upper triangle of a d×d matrix, and ½ on its diagonal, 1 off it."""
+    i, j = np.triu_indices(d)
+    return i, j, np.where(i == j, 0.5, 1.0)
+
+
 def quadratic_features(Z: np.ndarray) -> np.ndarray:
     """``[1, z, ½zᵢ², zᵢzⱼ (i<j)]`` per row: a linear model on these is ``c + gᵀz + ½zᵀHz``."""
     N, d = Z.shape
-    iu = np.triu_indices(d)
-    outer = Z[:, iu[0]] * Z[:, iu[1]]
-    outer = np.where(iu[0] == iu[1], 0.5, 1.0) * outer
-    return np.hstack([np.ones((N, 1)), Z, outer])
+    i, j, half = upper_triangle(d)
+    Phi = np.empty((N, 1 + d + len(i)))
+    Phi[:, 0] = 1.0
+    Phi[:, 1 : 1 + d] = Z
+    np.multiply(Z[:, i] * Z[:, j], half, out=Phi[:, 1 + d :])
+    return Phi
 
 
 def fit_quadratic(Z: np.ndarray, y: np.ndarray, w: np.ndarray | None = None, ridge: float = 1e-6) -> Quadratic:
@@ -83,13 +76,15 @@ def fit_quadratic(Z: np.ndarray, y: np.ndarray, w: np.ndarray | None = None, rid
     sy = np.sqrt(wn @ (y - my) ** 2)
     sy = sy if sy > 1e-12 else 1.0
     Phi = quadratic_features((Z - mu) / sd)
-    A = (Phi * w[:, None]).T @ Phi
-    reg = ridge * w.sum() * np.ones(Phi.shape[1])
-    reg[0] = 0.0
-    theta = np.linalg.solve(A + np.diag(reg) + 1e-12 * w.sum() * np.eye(len(reg)), (Phi * w[:, None]).T @ ((y - my) / sy))
+    PhiW = Phi.T * w
+    A = PhiW @ Phi
+    diag = np.full(Phi.shape[1], (ridge + 1e-12) * w.sum())
+    diag[0] = 1e-12 * w.sum()  # the bias is not penalised
+    A[np.diag_indices_from(A)] += diag
+    theta = np.linalg.solve(A, PhiW @ ((y - my) / sy))
     c_t, g_t = theta[0], theta[1 : 1 + d]
     H_t = np.zeros((d, d))
-    iu = np.triu_indices(d)
+    iu = upper_triangle(d)[:2]
     H_t[iu] = theta[1 + d :]
     H_t = H_t + np.triu(H_t, 1).T
     Dinv = 1.0 / sd

@@ -133,6 +133,104 @@ def test_solve_dual_finds_the_minimum_a_generic_optimiser_finds():
     assert cases["kl only"] > 0 and cases["both"] > 0, cases
 
 
+def _random_batch(rng: np.random.Generator, T: int, nu: int, curvature: str, epsilon: float,
+                  entropy_drop: float | None) -> moto.DualBatch:
+    """Random dual problems of T steps: ``Q_aa`` concave, indefinite or concave-part-of-random
+    (eigenvalues exactly 0), entropy bound ``H(π_old) − entropy_drop`` (None: no bound)."""
+    ns = 3
+    G = rng.normal(size=(T, nu, nu))
+    Sigma = G @ np.swapaxes(G, 1, 2) + 0.1 * np.eye(nu)
+    W = rng.normal(size=(T, nu, nu))
+    Q_aa = {"concave": -(W @ np.swapaxes(W, 1, 2)) - 0.1 * np.eye(nu),
+            "indefinite": W + np.swapaxes(W, 1, 2),
+            "concave part": moto.concave_part(W + np.swapaxes(W, 1, 2))}[curvature]
+    h_old = 0.5 * (nu * np.log(2 * np.pi * np.e) + np.linalg.slogdet(Sigma)[1])
+    return moto.DualBatch(rng.normal(size=(T, ns)), np.tile(0.2 * np.eye(ns), (T, 1, 1)), rng.normal(size=(T, nu, ns)),
+                          rng.normal(size=(T, nu)), Sigma, Q_aa, 0.3 * rng.normal(size=(T, nu, ns)),
+                          0.3 * rng.normal(size=(T, nu)), epsilon, None if entropy_drop is None else h_old - entropy_drop)
+
+
+def _assert_same_duals(batch: moto.DualBatch, tol: float = 1e-8) -> moto.DualSolutions:
+    """``solve_duals`` (vectorised) against ``solve_dual`` step by step: the same minimiser — (η, ω),
+    the new policy, its KL and entropy — to the per-step solver's tolerance (1e-9 on the constraints)."""
+    fast = moto.solve_duals(batch)
+    assert not fast.failed.any()
+    for t in range(len(batch)):
+        d = batch.problem(t)
+        ref = moto.solve_dual(d)
+        if ref.kl < batch.epsilon * (1 - 1e-6):
+            # KL bound slack: the minimum lies on η's lower end, which the reference's L-BFGS-B
+            # approaches only to its own tolerance: at least as low a dual value, nearly the same policy
+            assert fast.kl[t] < batch.epsilon and fast.eta[t] <= ref.eta
+            g_ref = d.value(ref.eta, ref.omega)
+            assert d.value(fast.eta[t], fast.omega[t]) <= g_ref + 1e-12 * (1 + abs(g_ref))
+            for a, b in ((fast.K[t], ref.K), (fast.k[t], ref.k), (fast.Sigma[t], ref.Sigma)):
+                np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-6 * np.abs(b).max())
+            continue
+        scale = 1 + abs(ref.eta)
+        assert abs(fast.eta[t] - ref.eta) <= tol * scale, (t, fast.eta[t], ref.eta)
+        assert abs(fast.omega[t] - ref.omega) <= tol * (1 + abs(ref.omega)), (t, fast.omega[t], ref.omega)
+        assert fast.kl[t] == pytest.approx(ref.kl, rel=tol, abs=tol * batch.epsilon)
+        assert fast.entropy[t] == pytest.approx(ref.entropy, abs=tol)
+        for a, b in ((fast.K[t], ref.K), (fast.k[t], ref.k), (fast.Sigma[t], ref.Sigma)):
+            np.testing.assert_allclose(a, b, rtol=tol, atol=tol * np.abs(b).max())
+        assert fast.kl[t] <= batch.epsilon * (1 + 1e-9)
+        if batch.beta is not None:
+            assert fast.entropy[t] >= batch.beta[t] - 1e-9
+    return fast
+
+
+def test_batched_duals_match_the_per_step_solver_on_random_problems():
+    """Every active set: KL only (ω = 0), KL and entropy (ω > 0), entropy only with the KL bound
+    slack (η at its lower end: ε large, Q_aa ≺ 0), with 1–3 actions and Q_aa with zero eigenvalues."""
+    rng = np.random.default_rng(5)
+    seen = {"kl only": 0, "both": 0, "slack kl": 0}
+    for nu, curvature, epsilon, drop in ((2, "indefinite", 0.1, None), (2, "indefinite", 0.1, 0.01),
+                                         (1, "concave part", 0.1, 0.1), (3, "concave part", 0.5, 0.05),
+                                         (2, "concave", 20.0, 0.5), (2, "indefinite", 1e-3, 1.0)):
+        batch = _random_batch(rng, 40, nu, curvature, epsilon, drop)
+        sol = _assert_same_duals(batch)
+        slack = sol.kl < 0.999 * epsilon
+        seen["slack kl"] += int(slack.sum())
+        seen["both"] += int(np.sum(~slack & (sol.omega > 0)))
+        seen["kl only"] += int(np.sum(~slack & (sol.omega == 0)))
+    assert min(seen.values()) > 0, seen
+
+
+def test_batched_duals_match_the_per_step_solver_on_recorded_moto_problems(monkeypatch):
+    """The dual problems MOTO actually poses on the double-link swing-up (paper settings and the
+    concave variant), recorded over several iterations, solved both ways."""
+    from crocas.moto import algorithm
+
+    recorded = []
+
+    def record(batch, **kw):
+        recorded.append(batch)
+        return moto.solve_duals(batch, **kw)
+
+    monkeypatch.setattr(algorithm, "solve_duals", record)
+    su = moto.double_link_swingup(10.0, T=40)
+    for kw in ({}, {"concave_q": True, "entropy_reduction": 0.01, "min_std": 0.1}):
+        algo = moto.MOTO(su.task, rollouts_per_iter=20, seed=1, init_std=su.moto_init_std, **kw)
+        for _ in range(6):
+            algo.iterate()
+    assert len(recorded) == 12
+    for batch in recorded[2::3]:
+        _assert_same_duals(batch)
+
+
+def test_dual_solvers_give_the_same_moto_iterates():
+    su = moto.double_link_swingup(10.0, T=30)
+    runs = {}
+    for solver in moto.DUAL_SOLVERS:
+        algo = moto.MOTO(su.task, rollouts_per_iter=15, seed=2, init_std=su.moto_init_std, dual_solver=solver)
+        runs[solver] = [(algo.iterate(), algo.policy) for _ in range(3)]
+    for (ia, pa), (ib, pb) in zip(*runs.values()):
+        assert ia["mean_cost"] == pytest.approx(ib["mean_cost"], rel=1e-7)
+        for a, b in ((pa.K, pb.K), (pa.k, pb.k), (pa.Sigma, pb.Sigma)):
+            np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7 * np.abs(b).max())
+
+
 def test_concave_part_is_the_nearest_negative_semidefinite_matrix():
     rng = np.random.default_rng(5)
     G = rng.normal(size=(3, 3))
@@ -252,6 +350,23 @@ def test_importance_weights_are_uniform_on_policy_and_not_otherwise():
         pooled.iterate()
     w = pooled.importance_weights(5)
     assert w.size == 20 * 3 * 5 and w.mean() == pytest.approx(1.0) and w.std() > 0.1
+    # the balance-heuristic weights from their definition, density by density
+    rho = pooled.state_distributions()
+    sources = [(j, tau) for j in range(3) for tau in range(3, 8)]
+    S = np.vstack([pooled.memory[j][0].X[:, tau] for j, tau in sources])
+    U = np.vstack([pooled.memory[j][0].U[:, tau] for j, tau in sources])
+
+    def log_normal(X, mu, cov):
+        D = X - mu
+        return -0.5 * (np.einsum("ni,ij,nj->n", D, np.linalg.inv(cov), D) + np.linalg.slogdet(2 * np.pi * cov)[1])
+
+    def log_joint(pol, tau):
+        return log_normal(S, *rho[tau]) + np.array([log_normal(u[None], pol.K[tau] @ s + pol.k[tau], pol.Sigma[tau])[0]
+                                                    for s, u in zip(S, U)])
+
+    q = np.mean([np.exp(log_joint(pooled.memory[j][1], tau)) for j, tau in sources], axis=0)
+    p = np.exp(log_joint(pooled.policy, 5))
+    np.testing.assert_allclose(w, p / q / np.mean(p / q), rtol=1e-9)
     # the policy-independent part: p = q gives weights 1
     lp = np.random.default_rng(0).normal(size=7)
     np.testing.assert_allclose(moto.importance_weights(lp, lp), np.ones(7))
