@@ -93,15 +93,34 @@ class NLinkPendulumDynamics(ocp.Dynamics):
 def nlink_swingup_problem(
     n: int = 2, T: int = 100, dt: float = 0.05, torque_limits: Sequence[float] | None = None,
     final_steps: int = 20, action_weight: float = 1e-3, state_weight: float = 1.0, integrator: str = "rk4",
-    joint_limit: float | None = None, limited_joints: Sequence[int] = (),
+    joint_limit: float | None = None, limited_joints: Sequence[int] = (), ramp: str = "step",
 ) -> ocp.ShootingProblem:
     """The MOTO swing-up task: from hanging to upright ``(π, 0, …, 0)``; action cost at every step,
-    quadratic state cost only over the last ``final_steps`` nodes (and at the terminal node).
-    ``joint_limit``/``limited_joints``: soft joint limits (see :class:`NLinkPendulumDynamics`)."""
+    quadratic state cost over the last ``final_steps`` nodes (and at the terminal node).
+    ``joint_limit``/``limited_joints``: soft joint limits (see :class:`NLinkPendulumDynamics`).
+
+    ``ramp``: ``"step"`` — state weight 0, then ``state_weight`` on the last ``final_steps`` nodes
+    (two running models); ``"sigmoid"`` — one running model whose state weight is the
+    :class:`~crocas.ocp.Parameter` ``"state_weight"``, set per node to
+    ``state_weight · σ((t − (T − final_steps/2)) / (final_steps/10))`` (change it with
+    ``problem.set_parameter("state_weight", values[:, None], nodes=range(T))``)."""
+    if ramp not in ("step", "sigmoid"):
+        raise ValueError(f"ramp: expected 'step' or 'sigmoid', got {ramp!r}")
+    T, final_steps = integer(T, "T", 1), integer(final_steps, "final_steps", 1)
     dyn = NLinkPendulumDynamics(n, torque_limits=torque_limits, joint_limit=joint_limit, limited_joints=limited_joints)
     target = np.zeros(2 * n)
     target[0] = np.pi
     xres, ures = ocp.StateResidual(dyn.state, target), ocp.ControlResidual(n)
+    if ramp == "sigmoid":
+        w = ocp.Parameter("state_weight", 1, 0.0)
+        costs = ocp.Costs().add("u", ures, action_weight).add("x", xres, w)
+        model = ocp.IntegratedActionModel(dyn, costs, dt=dt, integrator=integrator, name=f"pendulum{n}_ramped")
+        m_term = ocp.IntegratedActionModel(dyn, ocp.Costs().add("x", xres, state_weight), dt=0.0, name=f"pendulum{n}_terminal")
+        problem = ocp.ShootingProblem(np.zeros(2 * n), [model] * T, m_term)
+        t = np.arange(T)
+        ramp_weights = state_weight / (1 + np.exp(-(t - (T - final_steps / 2)) / (final_steps / 10)))
+        problem.set_parameter("state_weight", ramp_weights[:, None], nodes=range(T))
+        return problem
     early = ocp.Costs().add("u", ures, action_weight)
     late = ocp.Costs().add("u", ures, action_weight).add("x", xres, state_weight)
     m_early = ocp.IntegratedActionModel(dyn, early, dt=dt, integrator=integrator, name=f"pendulum{n}_early")

@@ -4,9 +4,11 @@ linear-Gaussian policies from black-box rollouts, and a GPS-style baseline (Levi
 - :class:`Task` (``step(t, X, U) -> (X', c)`` batched; :meth:`Task.from_problem` for crocas OCPs,
   :meth:`Task.from_function` for plain Python step functions);
 - :class:`LinearGaussianPolicy`; :class:`MOTO` (+ :class:`MOTOOptions`); :class:`GPS`;
-- the paper's swing-up tasks (:func:`double_link_swingup`, :func:`quad_link_swingup`).
+- the paper's swing-up tasks (:func:`double_link_swingup`, :func:`quad_link_swingup`);
+- :mod:`.oracle`: model-based replacements of MOTO's Q fit and state distributions, for diagnosis.
 """
 
+from . import oracle
 from .algorithm import MOTO, MOTOOptions
 from .dual import DUAL_SOLVERS, DualBatch, DualProblem, DualSolution, DualSolutions, concave_part, solve_dual, solve_duals
 from .estimation import Quadratic, fit_quadratic, importance_weights
@@ -18,5 +20,5 @@ from .tasks import SwingUp, double_link_swingup, quad_link_swingup
 __all__ = [
     "DUAL_SOLVERS", "GPS", "MOTO", "DualBatch", "DualProblem", "DualSolution", "DualSolutions", "LinearGaussianPolicy",
     "MOTOOptions", "Quadratic", "Rollouts", "SwingUp", "Task", "concave_part", "double_link_swingup", "fit_quadratic",
-    "gaussian_kl", "importance_weights", "quad_link_swingup", "solve_dual", "solve_duals",
+    "gaussian_kl", "importance_weights", "oracle", "quad_link_swingup", "solve_dual", "solve_duals",
 ]

@@ -33,8 +33,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..ocp._validation import integer
+from . import oracle
 from .dual import DUAL_SOLVERS, DualBatch, concave_part, solve_duals
-from .estimation import Quadratic, fit_quadratic, importance_weights, log_mixture, upper_triangle
+from .estimation import Quadratic, expected_q, fit_quadratic, importance_weights, log_mixture, upper_triangle
 from .policy import LinearGaussianPolicy, gaussian_entropy
 from .task import Rollouts, Task
 
@@ -73,6 +74,13 @@ class MOTOOptions:
     #: once, vectorised) or ``"active_set"`` (:func:`~.dual.solve_dual` step by step, root finding
     #: with SciPy — the reference; same minimiser, ~100× slower)
     dual_solver: str = "diagonal"
+    #: diagnostic oracle (not model-free): improve with the Q-functions of the sampling policy from
+    #: the task's known model (:func:`~.oracle.model_q_functions`) instead of the fitted ones
+    oracle_q: bool = False
+    #: diagnostic oracle: ``n > 0`` replaces the fitted ``ρ_t`` by each stored policy's own state
+    #: distribution from ``n`` extra rollouts (:func:`~.oracle.state_distributions`; not counted in
+    #: ``rollouts``), both in the dual and in the importance weights' densities
+    oracle_rho: int = 0
 
     def __post_init__(self) -> None:
         self.rollouts_per_iter = integer(self.rollouts_per_iter, "rollouts_per_iter", 1, "an integer M")
@@ -88,6 +96,9 @@ class MOTOOptions:
             raise ValueError(f"ridge: expected >= 0, got {self.ridge!r}")
         if self.min_std is not None and not (np.isfinite(self.min_std) and self.min_std > 0):
             raise ValueError(f"min_std: expected a positive exploration floor (or None), got {self.min_std!r}")
+        self.oracle_rho = integer(self.oracle_rho, "oracle_rho", 0, "a number of rollouts (0: off)")
+        if self.oracle_rho == 1:
+            raise ValueError("oracle_rho: expected 0 (off) or at least 2 rollouts, got 1")
         if self.dual_solver not in DUAL_SOLVERS:
             raise ValueError(f"dual_solver: expected one of {DUAL_SOLVERS}, got {self.dual_solver!r}")
         if not np.all(np.asarray(self.init_std, dtype=float) > 0):
@@ -118,7 +129,13 @@ class MOTO:
         elif (policy.T, policy.nx, policy.nu) != (task.T, task.nx, task.nu):
             raise ValueError(f"policy: expected (T, nx, nu) = {(task.T, task.nx, task.nu)}, got {(policy.T, policy.nx, policy.nu)}")
         self.policy = policy
+        if self.options.oracle_q and task.dynamics_derivatives is None:
+            raise ValueError(f"oracle_q: needs the task's model (dynamics_derivatives); task {task.name!r} has none "
+                             f"(build it with Task.from_problem on a vector state)")
         self.memory: list[tuple[Rollouts, LinearGaussianPolicy]] = []
+        #: with ``oracle_rho``: each stored policy's large-sample (μ_t, Σ_t), aligned with ``memory``
+        self._oracle_rho: list[tuple[np.ndarray, np.ndarray]] = []
+        self._oracle_rng = np.random.default_rng([seed, 9_000_011])
         self.iteration = 0
         self.rollouts = 0
         self.Q: list[Quadratic | None] = [None] * task.T
@@ -156,7 +173,7 @@ class MOTO:
     # ---- internals ----------------------------------------------------------------------------
     def state_distributions(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """``ρ_t`` for t = 0..T: weighted Gaussians over the stored iterations (weights γ^age)."""
-        pool = _Pool(self.memory, self.options, self.policy)
+        pool = _Pool(self.memory, self.options, self.policy, self._oracle_rho)
         return list(zip(pool.rho_mu, pool.rho_cov))
 
     def _samples_for(self, t: int) -> list[tuple[int, int]]:
@@ -181,6 +198,9 @@ class MOTO:
         ro = self.task.rollout(self.policy, o.rollouts_per_iter, self.rng, noise=True)
         self.rollouts += o.rollouts_per_iter
         self.memory = (self.memory + [(ro, self.policy)])[-o.reuse_iterations :]
+        if o.oracle_rho:
+            rho = oracle.state_distributions(self.task, self.policy, o.oracle_rho, self._oracle_rng, o.state_reg)
+            self._oracle_rho = (self._oracle_rho + [rho])[-o.reuse_iterations :]
         return ro
 
     def _pooled(self, t: int, pool: "_Pool", V: Quadratic | None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
@@ -207,7 +227,7 @@ class MOTO:
 
     def importance_weights(self, t: int) -> np.ndarray:
         """The (mean-1) importance weights of the transitions pooled for step ``t``."""
-        return self._pooled(t, _Pool(self.memory, self.options, self.policy), None)[3]
+        return self._pooled(t, _Pool(self.memory, self.options, self.policy, self._oracle_rho), None)[3]
 
     def _entropy_bound(self, entropy: float) -> float:
         """``β = H(π_t) − β₀``, not below the floor of ``min_std`` unless ``H(π_t)`` already is."""
@@ -224,22 +244,26 @@ class MOTO:
         o, task = self.options, self.task
         T, nx, nu = task.T, task.nx, task.nu
         t0 = time.perf_counter()
-        pool = _Pool(self.memory, o, self.policy)
+        pool = _Pool(self.memory, o, self.policy, self._oracle_rho)
         old = self.policy
         n_eff, Qs = [], [None] * T
         Q_aa, Q_as, q_a = np.zeros((T, nu, nu)), np.zeros((T, nu, nx)), np.zeros((T, nu))
         # V_T: quadratic fit of the terminal rewards (DP), as a function of the state
-        V = fit_quadratic(np.vstack([X[:, T] for X in pool.X]), -np.concatenate([C[:, T] for C in pool.C]),
+        V = None if o.oracle_q else fit_quadratic(np.vstack([X[:, T] for X in pool.X]), -np.concatenate([C[:, T] for C in pool.C]),
                           pool.weights, o.ridge)
         for t in range(T - 1, -1, -1):
+            if o.oracle_q:
+                break
             S, A, Y, w = self._pooled(t, pool, V)
             n_eff.append(float(w.sum() ** 2 / np.sum(w**2)))
-            Qt = fit_quadratic(np.hstack([S, A]), Y, w, o.ridge)
-            Qs[t] = Qt
-            V = _expected_q(Qt, old.K[t], old.k[t], old.Sigma[t], nx)  # V_t of the sampling policy
+            Qs[t] = fit_quadratic(np.hstack([S, A]), Y, w, o.ridge)
+            V = expected_q(Qs[t], old.K[t], old.k[t], old.Sigma[t], nx)  # V_t of the sampling policy
+        if o.oracle_q:
+            Qs = oracle.model_q_functions(task, old)
+        for t, Qt in enumerate(Qs):
             Q_aa[t], Q_as[t], q_a[t] = Qt.H[nx:, nx:], Qt.H[nx:, :nx], Qt.g[nx:]
         self.Q = Qs
-        stats = {"mean_effective_samples": float(np.mean(n_eff))}
+        stats = {"mean_effective_samples": float(np.mean(n_eff)) if n_eff else float("nan")}
         t1 = time.perf_counter()
         self._timing["time_evaluation"] = t1 - t0
         if not improve:
@@ -273,7 +297,7 @@ class _Pool:
     t = 0..T (``rho_mu (T+1, nx)``, ``rho_cov``); and the joint densities ``ρ_τ(s) π^{(j)}_τ(a|s)``
     of the stored policies ``j`` (index ``current`` = the policy being improved)."""
 
-    def __init__(self, memory: list, o: MOTOOptions, current: LinearGaussianPolicy):
+    def __init__(self, memory: list, o: MOTOOptions, current: LinearGaussianPolicy, oracle_rho: list | None = None):
         ages = np.arange(len(memory))[::-1]
         self.X = [ro.X[ro.valid] for ro, _ in memory]
         self.U = [ro.U[ro.valid] for ro, _ in memory]
@@ -286,14 +310,20 @@ class _Pool:
         D = X - self.rho_mu
         cov = np.einsum("n,ntd,nte->tde", wn, D, D)
         self.rho_cov = 0.5 * (cov + np.swapaxes(cov, 1, 2)) + o.state_reg * np.eye(nx)
-        self._rho_P, self._rho_h = _precision(self.rho_cov)
         policies = [pol for _, pol in memory] + [current]
         self.current = len(policies) - 1
+        if oracle_rho:  # each stored policy's own ρ; the target: the last stored (sampling) policy's
+            self.rho_mu, self.rho_cov = oracle_rho[-1]
+            mus, covs = np.stack([m for m, _ in oracle_rho] + [self.rho_mu]), np.stack([c for _, c in oracle_rho] + [self.rho_cov])
+        else:  # one fitted ρ for every policy
+            mus, covs = (np.broadcast_to(a, (len(policies),) + a.shape) for a in (self.rho_mu, self.rho_cov))
+        self._rho_mu = mus  # (J, T+1, nx)
+        self._rho_P, self._rho_h = _precision(covs)
         self._K, self._k = np.stack([p.K for p in policies]), np.stack([p.k for p in policies])  # (J, T, nu, nx)
         self._pi_P, self._pi_h = _precision(np.stack([p.Sigma for p in policies]))
         # Hessian of −log(ρ_τ(s) π^{(j)}_τ(a|s)) in y = (s, a): [[KᵀPK + P_ρ, −KᵀP], [−PK, P]]
         PK = self._pi_P @ self._K
-        KtPK = np.swapaxes(self._K, -1, -2) @ PK + self._rho_P[None, : self._K.shape[1]]
+        KtPK = np.swapaxes(self._K, -1, -2) @ PK + self._rho_P[:, : self._K.shape[1]]
         self._H = np.block([[KtPK, -np.swapaxes(PK, -1, -2)], [-PK, self._pi_P]])  # (J, T, d, d)
 
     def log_densities(self, js: np.ndarray, taus: np.ndarray, t: int, S: np.ndarray, A: np.ndarray) -> np.ndarray:
@@ -305,31 +335,47 @@ class _Pool:
         s0 = self.rho_mu[t]
         y0 = np.concatenate([s0, self._K[self.current, t] @ s0 + self._k[self.current, t]])
         K, Pp = self._K[js, taus], self._pi_P[js, taus]
-        ds = s0 - self.rho_mu[taus]                                           # (P, nx)
+        ds = s0 - self._rho_mu[js, taus]                                      # (P, nx)
         r0 = y0[nx:] - np.einsum("pux,x->pu", K, s0) - self._k[js, taus]      # (P, nu)
-        Pr_ds, Pp_r0 = np.einsum("pab,pb->pa", self._rho_P[taus], ds), np.einsum("pab,pb->pa", Pp, r0)
+        Pr_ds, Pp_r0 = np.einsum("pab,pb->pa", self._rho_P[js, taus], ds), np.einsum("pab,pb->pa", Pp, r0)
         grad = np.hstack([-Pr_ds + np.einsum("pux,pu->px", K, Pp_r0), -Pp_r0])  # of the log density at y₀
-        const = -0.5 * (np.sum(ds * Pr_ds, 1) + np.sum(r0 * Pp_r0, 1)) - self._rho_h[taus] - self._pi_h[js, taus]
+        const = -0.5 * (np.sum(ds * Pr_ds, 1) + np.sum(r0 * Pp_r0, 1)) - self._rho_h[js, taus] - self._pi_h[js, taus]
         Z = np.hstack([S, A]) - y0
         i, j, half = upper_triangle(Z.shape[1])
         quad = -half * self._H[js, taus][:, i, j]                              # (P, d(d+1)/2)
-        return ((Z[:, i] * Z[:, j]) @ quad.T + Z @ grad.T + const).T
+        return quad @ (Z[:, i] * Z[:, j]).T + grad @ Z.T + const[:, None]  # (P, N), C-contiguous
 
 
 def _precision(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``Σ⁻¹`` and ``½ log|2πΣ|`` of a stack of PD covariances ``(..., n, n)`` (from a Cholesky factor)."""
-    L = np.linalg.cholesky(cov)
+    """``Σ⁻¹`` and ``½ log|2πΣ|`` of a stack of PSD covariances ``(..., n, n)`` (from a Cholesky factor;
+    a matrix that round-off made indefinite — states of very different scales — gets the smallest
+    jitter ``10^k·ε·tr(Σ)/n·I`` that makes it factorisable)."""
+    if not np.all(np.isfinite(cov)):
+        bad = np.argwhere(~np.isfinite(cov).all(axis=(-2, -1)))[0]
+        raise FloatingPointError(f"MOTO: a state or action covariance is not finite (index {tuple(int(i) for i in bad)}): the sampled "
+                                 f"episodes reached states whose squares overflow; the policy has diverged")
+    try:
+        L = np.linalg.cholesky(cov)
+    except np.linalg.LinAlgError:
+        L = _jittered_cholesky(cov)
     Linv = np.linalg.inv(L)
     n = cov.shape[-1]
     return np.swapaxes(Linv, -1, -2) @ Linv, np.sum(np.log(np.diagonal(L, axis1=-2, axis2=-1)), axis=-1) + 0.5 * n * LOG2PI
 
 
-def _expected_q(Q: Quadratic, K: np.ndarray, k: np.ndarray, Sigma: np.ndarray, nx: int) -> Quadratic:
-    r"""``V(s) = E_{a∼N(Ks+k, Σ)}[Q(s, a)]``, a quadratic in s (closed form)."""
-    H, g, c = Q.H, Q.g, Q.c
-    Hss, Has, Haa = H[:nx, :nx], H[nx:, :nx], H[nx:, nx:]
-    gs, ga = g[:nx], g[nx:]
-    Hv = Hss + K.T @ Has + Has.T @ K + K.T @ Haa @ K
-    gv = gs + K.T @ ga + Has.T @ k + K.T @ Haa @ k
-    cv = c + ga @ k + 0.5 * k @ Haa @ k + 0.5 * np.trace(Haa @ Sigma)
-    return Quadratic(float(cv), gv, 0.5 * (Hv + Hv.T))
+def _jittered_cholesky(cov: np.ndarray) -> np.ndarray:
+    flat = cov.reshape((-1,) + cov.shape[-2:])
+    out = np.empty_like(flat)
+    n = cov.shape[-1]
+    for i, S in enumerate(flat):
+        scale = max(np.trace(S) / n, np.finfo(float).tiny)
+        for k in range(-1, 17):
+            try:
+                out[i] = np.linalg.cholesky(S + (0.0 if k < 0 else 10.0**k * np.finfo(float).eps * scale) * np.eye(n))
+                break
+            except np.linalg.LinAlgError:
+                continue
+        else:
+            raise np.linalg.LinAlgError(f"MOTO: covariance {np.unravel_index(i, cov.shape[:-2])} cannot be factorised "
+                                        f"even with jitter (eigenvalues {np.linalg.eigvalsh(S)})")
+    return out.reshape(cov.shape)

@@ -43,6 +43,7 @@ from scipy import optimize
 from .policy import gaussian_entropy, gaussian_kl
 
 LOG2PI = np.log(2 * np.pi)
+_U_BOUNDS = (-40.0, 40.0)  # the range of u = log(η − η_min) both solvers search
 
 
 @dataclass
@@ -198,7 +199,7 @@ def _minimise_dual(d: DualProblem, tol: float, eta0: float, omega0: float) -> Du
         return val, np.array([gr[0] * (eta - d.eta_min), gr[1] if use_omega else 0.0])
 
     p0 = np.array([np.log(eta0 - d.eta_min), omega0 if use_omega else 0.0])
-    bounds = [(-40.0, 40.0), (0.0, 1e8 if use_omega else 0.0)]
+    bounds = [_U_BOUNDS, (0.0, 1e8 if use_omega else 0.0)]
     res = optimize.minimize(fun, p0, jac=True, method="L-BFGS-B", bounds=bounds,
                             options={"maxiter": 200, "ftol": 1e-13, "gtol": 1e-10})  # the polish makes it exact
     eta, omega = unpack(res.x)
@@ -323,7 +324,6 @@ def _safe(d: DualProblem, eta: float, omega: float, tol: float) -> DualSolution:
 # ---- every time step at once -----------------------------------------------------------------
 LOG2PIE = np.log(2 * np.pi * np.e)
 DUAL_SOLVERS = ("diagonal", "active_set")
-_U_BOUNDS = (-40.0, 40.0)  # log(η − η_min): the range solve_dual's L-BFGS-B searches too
 
 
 @dataclass

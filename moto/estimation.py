@@ -38,7 +38,9 @@ def log_mixture(log_components: np.ndarray, counts: np.ndarray) -> np.ndarray:
     density of a dataset pooled from J sources (the balance-heuristic proposal)."""
     a = log_components + np.log(counts / counts.sum())[:, None]
     m = np.max(a, axis=0)
-    return m + np.log(np.sum(np.exp(a - m), axis=0))
+    np.subtract(a, m, out=a)
+    np.exp(a, out=a)
+    return m + np.log(np.sum(a, axis=0))
 
 
 @functools.lru_cache(maxsize=None)
@@ -92,3 +94,14 @@ def fit_quadratic(Z: np.ndarray, y: np.ndarray, w: np.ndarray | None = None, rid
     g = sy * Dinv * g_t - H @ mu
     c = sy * (c_t - g_t @ (Dinv * mu) + 0.5 * (Dinv * mu) @ H_t @ (Dinv * mu)) + my
     return Quadratic(float(c), g, 0.5 * (H + H.T))
+
+
+def expected_q(Q: Quadratic, K: np.ndarray, k: np.ndarray, Sigma: np.ndarray, nx: int) -> Quadratic:
+    r"""``V(s) = E_{a∼N(Ks+k, Σ)}[Q(s, a)]``, a quadratic in s (closed form)."""
+    H, g, c = Q.H, Q.g, Q.c
+    Hss, Has, Haa = H[:nx, :nx], H[nx:, :nx], H[nx:, nx:]
+    gs, ga = g[:nx], g[nx:]
+    Hv = Hss + K.T @ Has + Has.T @ K + K.T @ Haa @ K
+    gv = gs + K.T @ ga + Has.T @ k + K.T @ Haa @ k
+    cv = c + ga @ k + 0.5 * k @ Haa @ k + 0.5 * np.trace(Haa @ Sigma)
+    return Quadratic(float(cv), gv, 0.5 * (Hv + Hv.T))

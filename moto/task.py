@@ -15,9 +15,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
+import casadi as ca
 import numpy as np
 
-from ..ocp import ShootingProblem
+from ..ocp import ShootingProblem, StateVector
 from ..ocp._validation import as_vector, integer
 
 
@@ -60,6 +61,13 @@ class Task:
     cost_derivatives : callable, optional
         ``(t, x, u) -> (c, cx, cu, cxx, cxu, cuu)`` (and ``(T, x, None)`` for the terminal cost): the
         known cost derivatives that the GPS baseline uses. :meth:`from_problem` provides them.
+    process_noise : array, optional
+        ``(nx, nx)`` PSD covariance ``W`` of additive Gaussian process noise: rollouts step
+        ``x' = step(t, x, u) + w``, ``w ~ N(0, W)`` (drawn from the rollout's random stream).
+    dynamics_derivatives : callable, optional
+        ``(t, x, u) -> (x_next, Fx, Fu)`` for one sample, and ``dynamics_curvature``
+        ``(t, x, u, λ) -> Σᵢ λᵢ ∇²f_i`` (``(nx+nu, nx+nu)``, z = (x, u)): the known model, used only
+        by the diagnostic oracle (:mod:`.oracle`). :meth:`from_problem` provides both on vector states.
     """
 
     def __init__(
@@ -73,19 +81,19 @@ class Task:
         stages: Sequence | None = None,
         cost_derivatives: Callable | None = None,
         name: str = "task",
+        dynamics_derivatives: Callable | None = None,
+        dynamics_curvature: Callable | None = None,
+        process_noise: np.ndarray | None = None,
     ):
         if not callable(step):
             raise ValueError(f"step: expected a callable step(t, X, U) -> (X_next, costs), got {type(step).__name__}")
         horizon, nu = integer(horizon, "horizon", 1), integer(nu, "nu", 1)
         self.x0_mean = as_vector(x0_mean, "x0_mean")
         self.nx, self.nu, self.T, self.name = self.x0_mean.size, nu, horizon, name
-        cov = np.asarray(x0_cov, dtype=float)
-        if cov.shape != (self.nx, self.nx) or not np.all(np.isfinite(cov)) or not np.allclose(cov, cov.T):
-            raise ValueError(f"x0_cov: expected a finite symmetric ({self.nx}, {self.nx}) matrix, got shape {cov.shape}")
-        if np.min(np.linalg.eigvalsh(cov)) < -1e-12:
-            raise ValueError(f"x0_cov: expected a positive semi-definite matrix, got eigenvalues {np.linalg.eigvalsh(cov)}")
-        self.x0_cov = cov
-        self._x0_factor = _psd_factor(cov)
+        self.x0_cov = _covariance(x0_cov, self.nx, "x0_cov")
+        self._x0_factor = _psd_factor(self.x0_cov)
+        self.process_noise = None if process_noise is None else _covariance(process_noise, self.nx, "process_noise")
+        self._w_factor = None if process_noise is None else _psd_factor(self.process_noise)
         self._step, self._final = step, final_cost
         if stages is None:
             stages = list(range(horizon))
@@ -95,16 +103,21 @@ class Task:
         labels = {s: i for i, s in enumerate(dict.fromkeys(stages))}
         self.stages = np.array([labels[s] for s in stages])
         self.cost_derivatives = cost_derivatives
+        self.dynamics_derivatives, self.dynamics_curvature = dynamics_derivatives, dynamics_curvature
         self._check_step()
 
     # ---- constructors -------------------------------------------------------------------------
     @classmethod
-    def from_problem(cls, problem: ShootingProblem, x0_cov: np.ndarray, name: str = "problem") -> "Task":
+    def from_problem(cls, problem: ShootingProblem, x0_cov: np.ndarray, name: str = "problem",
+                     process_noise: np.ndarray | None = None) -> "Task":
         """The task of a crocas :class:`~crocas.ocp.ShootingProblem`: node t's ``calc_fn`` (mapped
         over the M samples, one CasADi call per step), x0 mean ``problem.x0``, the terminal
         model's cost as final cost; nodes sharing a model form one stage. No derivatives are used
         by MOTO; ``cost_derivatives`` (for GPS) come from the models' ``diff_fn``. Each node is
-        evaluated with the problem's current parameter values (``problem.set_parameter``)."""
+        evaluated with the problem's current parameter values (``problem.set_parameter``), so a
+        time-varying cost weight is one model with a :class:`~crocas.ocp.Parameter` weight set per
+        node — nodes that share a model but not their parameter values are separate stages.
+        ``process_noise``: see :class:`Task`."""
         if not isinstance(problem, ShootingProblem):
             raise ValueError(f"problem: expected an ocp.ShootingProblem, got {type(problem).__name__}")
         if not problem.uniform_nu:
@@ -136,8 +149,29 @@ class Task:
             c, Lx, Lu, Lxx, Lxu, Luu = (np.asarray(out[k]) for k in ("cost", "Lx", "Lu", "Lxx", "Lxu", "Luu"))
             return c.item(), Lx.ravel(), Lu.ravel(), Lxx, Lxu, Luu
 
-        return cls(step, problem.x0, x0_cov, problem.T, problem.nu, final_cost, stages=[id(m) for m in models],
-                   cost_derivatives=cost_derivatives, name=name)
+        def dynamics_derivatives(t, x, u):
+            out = models[t].diff_fn.call({"x": x, "u": u, "p": problem.node_parameters(t)})
+            return np.asarray(out["xnext"]).ravel(), np.asarray(out["Fx"]), np.asarray(out["Fu"])
+
+        curvatures: dict = {}
+
+        def dynamics_curvature(t, x, u, lam):
+            m = models[t]
+            if id(m) not in curvatures:  # ∇²_z (λᵀ f(z)), built once per model
+                xs, us, ps, ls = (ca.MX.sym(n, k) for n, k in (("x", m.nx), ("u", m.nu), ("p", m.calc_fn.size1_in(2)),
+                                                                ("lam", m.nx)))
+                z = ca.vertcat(xs, us)
+                xs2, us2 = z[: m.nx], z[m.nx :]
+                H = ca.hessian(ca.dot(ls, m.calc_fn(xs2, us2, ps)[0]), z)[0]
+                curvatures[id(m)] = ca.Function(f"{m.name}_curvature", [z, ps, ls], [H])
+            return np.asarray(curvatures[id(m)](np.concatenate([x, u]), problem.node_parameters(t), lam))
+
+        vector_state = isinstance(problem.state, StateVector)  # else Fx is in the tangent space, not dx'/dx
+        stages = [(id(m), problem.node_parameters(t).tobytes()) for t, m in enumerate(models)]
+        return cls(step, problem.x0, x0_cov, problem.T, problem.nu, final_cost, stages=stages, process_noise=process_noise,
+                   cost_derivatives=cost_derivatives, name=name,
+                   dynamics_derivatives=dynamics_derivatives if vector_state else None,
+                   dynamics_curvature=dynamics_curvature if vector_state else None)
 
     @classmethod
     def from_function(
@@ -172,6 +206,18 @@ class Task:
             if cf.shape != (2,) or not np.all(np.isfinite(cf)):
                 raise ValueError(f"final_cost: expected finite costs of shape (2,) for M = 2, got {cf}")
 
+    def step(self, t: int, X: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The noise-free step ``(X' (M, nx), costs (M,))`` of time step ``t`` for the rows of
+        ``X (M, nx)``, ``U (M, nu)``, all at once (what rollouts call, before process noise)."""
+        t = integer(t, "t", 0)
+        if t >= self.T:
+            raise ValueError(f"t: expected a time step in [0, {self.T}), got {t}")
+        X, U = np.atleast_2d(np.asarray(X, dtype=float)), np.atleast_2d(np.asarray(U, dtype=float))
+        if X.shape[1:] != (self.nx,) or U.shape != (len(X), self.nu):
+            raise ValueError(f"X, U: expected shapes (M, {self.nx}) and (M, {self.nu}), got {X.shape} and {U.shape}")
+        Xn, c = self._step(t, X, U)
+        return np.asarray(Xn, dtype=float).reshape(len(X), self.nx), np.asarray(c, dtype=float).reshape(len(X))
+
     def sample_x0(self, M: int, rng: np.random.Generator) -> np.ndarray:
         return self.x0_mean + rng.standard_normal((M, self.nx)) @ self._x0_factor.T
 
@@ -197,6 +243,8 @@ class Task:
             U[idx, t] = A
             Xn, c = self._step(t, X[idx, t], A)
             Xn, c = np.asarray(Xn, dtype=float).reshape(idx.size, self.nx), np.asarray(c, dtype=float).reshape(idx.size)
+            if self._w_factor is not None:
+                Xn = Xn + rng.standard_normal(Xn.shape) @ self._w_factor.T
             ok = np.all(np.isfinite(Xn), axis=1) & np.isfinite(c)
             X[idx[ok], t + 1], C[idx[ok], t] = Xn[ok], c[ok]
             alive[idx[~ok]] = False
@@ -207,6 +255,15 @@ class Task:
             C[idx[ok], T] = cf[ok]
             alive[idx[~ok]] = False
         return Rollouts(X, U, C, ~alive)
+
+
+def _covariance(cov, n: int, name: str) -> np.ndarray:
+    cov = np.asarray(cov, dtype=float)
+    if cov.shape != (n, n) or not np.all(np.isfinite(cov)) or not np.allclose(cov, cov.T):
+        raise ValueError(f"{name}: expected a finite symmetric ({n}, {n}) matrix, got shape {cov.shape}")
+    if np.min(np.linalg.eigvalsh(cov)) < -1e-12:
+        raise ValueError(f"{name}: expected a positive semi-definite matrix, got eigenvalues {np.linalg.eigvalsh(cov)}")
+    return cov
 
 
 def _psd_factor(cov: np.ndarray) -> np.ndarray:

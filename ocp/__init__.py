@@ -21,6 +21,7 @@ from .activations import ActivationAbstract, Quadratic, QuadraticBarrier, Smooth
 from .callbacks import CallbackLogger, CallbackVerbose
 from .constraints import ConstraintItem, Constraints
 from .costs import CostItem, Costs, ScalarCost
+from .integrators import INTEGRATORS, euler, rk2, rk3, rk4, semi_implicit_euler
 from .mpc import MPC
 from .parameters import Parameter
 from .problem import ShootingProblem
@@ -41,7 +42,8 @@ from .states import StateAbstract, StateVector
 __all__ = [
     "LQ", "ActionData", "ActionModel", "ActionModelAbstract", "ActivationAbstract", "CallbackLogger",
     "CallbackVerbose", "ConstraintItem", "Constraints", "ControlResidual", "CostItem", "Costs", "DifferentialActionData", "DifferentialActionModel", "Dynamics", "DynamicsAbstract",
-    "ExpressionResidual", "IntegratedActionModel", "IpoptOptions", "MPC", "ModelEvaluationError", "NumericActionModel", "Parameter", "Quadratic", "QuadraticBarrier", "ResidualAbstract", "ScalarCost",
+    "ExpressionResidual", "INTEGRATORS", "IntegratedActionModel", "IpoptOptions", "MPC", "ModelEvaluationError", "NumericActionModel", "Parameter", "Quadratic", "QuadraticBarrier", "ResidualAbstract", "ScalarCost",
     "ShootingProblem", "Smooth1Norm", "SolveResult", "SolverBoxDDP", "SolverBoxFDDP", "SolverDDP", "SolverFDDP", "SolverIpopt", "SolverOptions",
     "SolverStatus", "StateAbstract", "StateResidual", "StateVector", "SymbolicActionModel", "WeightedQuadratic",
+    "euler", "rk2", "rk3", "rk4", "semi_implicit_euler",
 ]

@@ -80,6 +80,55 @@ def test_fitted_q_of_a_given_policy_matches_the_analytic_one():
     assert errs[1] < 0.3 * errs[0] and errs[1] < 0.2, errs  # ~1/√M: √(3000/100) ≈ 5.5
 
 
+def test_model_oracle_q_is_the_analytic_q_on_the_lq_system():
+    T = 10
+    task = moto.Task.from_problem(lq_problem(T), 0.04 * np.eye(2))
+    pol = _random_policy(T)
+    for q, (H, g) in zip(moto.oracle.model_q_functions(task, pol), analytic_q(pol, T)):
+        np.testing.assert_allclose(q.H, H, rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(q.g, g, rtol=1e-10, atol=1e-10)
+
+
+def test_fitted_q_converges_to_the_model_oracle_on_the_pendulum():
+    """One pendulum swinging through its nonlinear range (torque 4 N·m plus feedback): MOTO's
+    quadratic fit (large M) approaches the oracle's second-order expansion as the initial-state and
+    exploration spread shrink — at the last step (one dynamics step to the quadratic terminal cost)
+    and at the first (value recursion through all ten); Gauss-Newton (no dynamics curvature) does not."""
+    T = 10
+    task_of = lambda scale: moto.Task.from_problem(  # noqa: E731
+        models.nlink_swingup_problem(1, T=T, final_steps=T, torque_limits=[10.0]), scale**2 * np.eye(2))
+    errors = {}
+    for scale in (0.2, 0.01):
+        task = task_of(scale)
+        pol = moto.LinearGaussianPolicy(np.tile([[[-1.0, -0.3]]], (T, 1, 1)), np.full((T, 1), 4.0),
+                                        np.tile(scale**2 * np.eye(1), (T, 1, 1)))
+        algo = moto.MOTO(task, rollouts_per_iter=4000, seed=0, policy=pol, reuse_iterations=1, time_window=0, ridge=1e-9)
+        algo.collect()
+        fitted = algo.fit_q_functions()
+        for order, oracle_q in (("exact", moto.oracle.model_q_functions(task, pol)),
+                                ("gauss-newton", moto.oracle.model_q_functions(task, pol, second_order=False))):
+            errors[scale, order] = [_q_error(fitted[t], (oracle_q[t].H, oracle_q[t].g)) for t in (T - 1, 0)]
+    last, first = zip(*(errors[0.01, "exact"], errors[0.2, "exact"]))
+    assert last[0] < 0.15 * last[1] and last[0] < 5e-3, errors
+    assert first[0] < 0.4 * first[1] and first[0] < 1e-2, errors
+    assert all(gn > 5 * ex for gn, ex in zip(errors[0.01, "gauss-newton"], errors[0.01, "exact"])), errors
+
+
+def test_oracle_options_run_and_are_refused_without_a_model():
+    su = moto.double_link_swingup(10.0, T=20)
+    algo = moto.MOTO(su.task, rollouts_per_iter=10, seed=0, init_std=1.0, oracle_q=True, oracle_rho=50)
+    infos = [algo.iterate() for _ in range(2)]
+    assert algo.rollouts == 20 and all(i["fallbacks"] == 0 for i in infos)
+    mu, cov = algo._oracle_rho[-1]
+    np.testing.assert_allclose(algo.last_update[3]["rho"][0], mu[3])
+    np.testing.assert_allclose(algo.Q[5].H, moto.oracle.model_q_functions(su.task, algo.memory[-1][1])[5].H)
+    plain = moto.Task(lambda t, X, U: (X + 0.1 * U, np.sum(U**2, 1)), [0.0], np.eye(1), 5, 1)
+    with pytest.raises(ValueError, match="oracle_q: needs the task's model"):
+        moto.MOTO(plain, oracle_q=True)
+    with pytest.raises(ValueError, match="oracle_rho: expected"):
+        moto.MOTO(plain, oracle_rho=-3)
+
+
 def _random_dual(rng: np.random.Generator, beta: float | None) -> moto.DualProblem:
     G = rng.normal(size=(2, 2))
     return moto.DualProblem(rng.normal(size=3), np.eye(3) * 0.2, rng.normal(size=(2, 3)), rng.normal(size=2),
@@ -385,6 +434,59 @@ def test_plain_python_step_function_gives_the_same_rollouts():
     np.testing.assert_allclose(ra.C, rb.C, rtol=1e-12)
 
 
+def test_task_from_problem_with_process_noise_and_its_public_step():
+    W = np.array([[0.04, 0.01], [0.01, 0.09]])
+    problem = lq_problem(3)
+    task = moto.Task.from_problem(problem, 0.01 * np.eye(2), process_noise=W)
+    X0 = np.tile([1.0, -0.5], (20000, 1))
+    pol = moto.LinearGaussianPolicy(np.zeros((3, 1, 2)), np.full((3, 1), 0.3), np.tile(0.25 * np.eye(1), (3, 1, 1)))
+    ro = task.rollout(pol, len(X0), np.random.default_rng(0), noise=False, X0=X0)
+    mean_next, cost = task.step(0, X0, ro.U[:, 0])
+    np.testing.assert_allclose(mean_next, X0 @ A.T + ro.U[:, 0] @ B.T, atol=1e-12)  # the noise-free x' = Ax + Bu
+    np.testing.assert_allclose(cost, ro.C[:, 0], atol=1e-12)
+    noise = ro.X[:, 1] - mean_next
+    np.testing.assert_allclose(noise.mean(axis=0), 0.0, atol=0.01)
+    np.testing.assert_allclose(np.cov(noise.T), W, atol=3e-3)
+    with pytest.raises(ValueError, match="process_noise: expected a positive semi-definite"):
+        moto.Task.from_problem(problem, 0.01 * np.eye(2), process_noise=-np.eye(2))
+    with pytest.raises(ValueError, match=r"t: expected a time step in \[0, 3\)"):
+        task.step(3, X0[:2], np.zeros((2, 1)))
+
+
+def test_sigmoid_state_ramp_is_one_model_with_a_weight_per_node():
+    """The ramped swing-up declares its time-varying state weight as a Parameter of one running
+    model; its episodes cost exactly what one model per node with that constant weight costs."""
+    T = 30
+    ramped = models.nlink_swingup_problem(2, T=T, final_steps=10, torque_limits=[10.0, 10.0], ramp="sigmoid")
+    assert len({id(m) for m in ramped.running_models}) == 1
+    weights = np.array([ramped.node_parameters(t)[-1] for t in range(T)])
+    assert weights[0] < 1e-6 and abs(weights[T - 5] - 0.5) < 1e-12 and weights[-1] == pytest.approx(1 / (1 + np.exp(-4)))
+    dyn = ramped.running_models[0].differential.dynamics
+    xres, ures = ocp.StateResidual(dyn.state, [np.pi, 0, 0, 0]), ocp.ControlResidual(2)
+    per_node = [ocp.IntegratedActionModel(dyn, ocp.Costs().add("u", ures, 1e-3).add("x", xres, float(w)), dt=0.05,
+                                          integrator="rk4")
+                for w in weights]
+    reference = ocp.ShootingProblem(np.zeros(4), per_node, ramped.terminal_model)
+    tasks = [moto.Task.from_problem(p, 0.01 * np.eye(4)) for p in (ramped, reference)]
+    assert len(set(tasks[0].stages)) == T  # different weights: no transitions shared across steps
+    pol = moto.LinearGaussianPolicy.zeros(T, 4, 2, std=2.0)
+    a, b = (t.rollout(pol, 5, np.random.default_rng(3)) for t in tasks)
+    np.testing.assert_allclose(a.C, b.C, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(a.X, b.X, rtol=1e-12, atol=1e-14)
+
+
+def test_rk4_from_the_public_namespace_is_fourth_order():
+    """``ocp.rk4`` on NumPy values for ẋ = Ax (closed form e^{A dt}x): local error ∝ dt⁵."""
+    from scipy.linalg import expm
+
+    Ac = np.array([[0.0, 1.0], [-4.0, -0.3]])
+    x, u = np.array([1.0, 0.5]), np.zeros(1)
+    errors = [np.linalg.norm(ocp.rk4(ocp.StateVector(2), lambda x, u: Ac @ x, x, u, dt)[0] - expm(Ac * dt) @ x)
+              for dt in (0.1, 0.05)]
+    assert 24 < errors[0] / errors[1] < 40  # 2⁵ = 32
+    assert set(ocp.INTEGRATORS) >= {"euler", "rk2", "rk3", "rk4"}
+
+
 def test_bad_input_is_refused():
     T = 5
     task = moto.Task.from_problem(lq_problem(T), 0.04 * np.eye(2))
@@ -448,14 +550,21 @@ def test_moto_improves_the_double_link_swingup_at_the_tasks_exploration():
     ≈ π² of the still pendulum) within 30 iterations of M = 20, without diverged episodes or
     fallback updates (the first iterations are worse than standing still; the benchmark records
     the long run; with half the torque limit as exploration the cost climbs into the hundreds,
-    see ``SwingUp.moto_init_std``)."""
+    see ``SwingUp.moto_init_std``). Over 5 seeds, medians: a single seed's cost after 30
+    iterations is not a property of the method — MOTO amplifies round-off (1e-10 after one
+    iteration, ×3 per iteration), so any change of summation order picks another sample path."""
     su = moto.double_link_swingup(10.0)
-    algo = moto.MOTO(su.task, rollouts_per_iter=20, kl_bound=0.1, entropy_reduction=0.1, seed=0, init_std=su.moto_init_std)
-    still = float(np.mean(algo.evaluate(10, seed=1)["costs"]))
-    np.testing.assert_allclose(still, np.pi**2, rtol=0.05)  # ½π² over the last 20 steps × dt = 1 s, ½π² terminal
-    costs = []
-    for _ in range(30):
-        info = algo.iterate()
-        assert info["diverged"] == 0 and info["fallbacks"] == 0
-        costs.append(float(np.mean(algo.evaluate(10, seed=1)["costs"])))
-    assert costs[-1] < 0.85 * still and costs[-1] < min(costs[:10])
+    finals, early_best = [], []
+    for seed in range(5):
+        algo = moto.MOTO(su.task, rollouts_per_iter=20, kl_bound=0.1, entropy_reduction=0.1, seed=seed,
+                         init_std=su.moto_init_std)
+        still = float(np.mean(algo.evaluate(10, seed=1)["costs"]))
+        np.testing.assert_allclose(still, np.pi**2, rtol=0.05)  # ½π² over the last 20 steps × dt = 1 s, ½π² terminal
+        costs = []
+        for _ in range(30):
+            info = algo.iterate()
+            assert info["diverged"] == 0 and info["fallbacks"] == 0
+            costs.append(float(np.mean(algo.evaluate(10, seed=1)["costs"])))
+        finals.append(costs[-1])
+        early_best.append(min(costs[:10]))
+    assert np.median(finals) < 0.85 * still and np.median(finals) < np.median(early_best), (finals, early_best)
