@@ -7,6 +7,9 @@ The reference is the DDP optimum of the same OCP (FDDP, best of several random w
 the mean initial state), also evaluated as a feedback policy (its Riccati gains) on the same
 evaluation episodes. Ablations on the double link with M = 20: −EC (no entropy constraint),
 −IS (no importance sampling: only the current samples of step t), −DP (Monte-Carlo Q targets).
+Diagnosis (``--methods MOTO "MOTO oracle-Q" "MOTO oracle-rho" "MOTO oracle-Q+rho" GPS``): MOTO with
+its fitted Q replaced by the model's second-order expansion around the policy's mean
+(:mod:`crocas.moto.oracle`) and/or its fitted state distributions by 500-rollout ones.
 "MOTO concave" (not in the paper) updates with the concave part of the fitted Q_aa, β₀ = 0.01 and
 an exploration floor of 0.1 N·m. The OCP has many local optima, and the learners only improve
 locally: each run also reports FDDP warm-started from its final policy's mean controls (the optimum
@@ -20,8 +23,8 @@ Each finished run is saved in ``--runs`` (JSON) and skipped when the script is r
 interrupted benchmark resumes. Runs go to a process pool (``--workers``).
 
 Run:  python benchmarks/moto_swingup.py [--seeds 5] [--rollouts 3000] [--quad] [--ablations] [--extra-seeds 2]
-      [--extra-rollouts 1000]
-Writes moto_swingup.json and moto_swingup.png and prints a table.
+      [--extra-rollouts 1000] [--methods ...] [--name moto_swingup]
+Writes <name>.json and <name>.png (default moto_swingup) and prints a table.
 """
 
 from __future__ import annotations
@@ -44,6 +47,7 @@ from tqdm.auto import tqdm  # noqa: E402
 from crocas import moto, ocp  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
+ORACLE_RHO = 500  # rollouts per policy of the large-sample state distributions (not counted as learning)
 EVAL_SEED = 12345  # every method's policy is evaluated on the same initial states
 TASKS = {"double": lambda: moto.double_link_swingup(10.0), "quad": lambda: moto.quad_link_swingup(25.0)}
 #: MOTO's options per method on top of the command line's; "MOTO concave": the concave part of Q_aa
@@ -52,7 +56,12 @@ TASKS = {"double": lambda: moto.double_link_swingup(10.0), "quad": lambda: moto.
 #: and an exploration floor of 0.1 N·m (MOTOOptions.min_std; it only binds after ~5000 rollouts)
 VARIANTS = {"MOTO": {}, "MOTO concave": {"concave_q": True, "entropy_reduction": 0.01, "min_std": 0.1},
             "MOTO -EC": {"entropy_constraint": False}, "MOTO -IS": {"importance_sampling": False},
-            "MOTO -DP": {"dynamic_programming": False}}
+            "MOTO -DP": {"dynamic_programming": False},
+            # diagnosis (moto.oracle): the fitted Q and/or ρ_t replaced by the model's / a large sample's
+            "MOTO oracle-Q": {"oracle_q": True}, "MOTO oracle-rho": {"oracle_rho": ORACLE_RHO},
+            "MOTO oracle-Q+rho": {"oracle_q": True, "oracle_rho": ORACLE_RHO},
+            # the paper's Fig. 1b/2b comparison: β₀ = 0.5 next to the default 0.1
+            "MOTO b0.5": {"entropy_reduction": 0.5}}
 
 
 def ddp_reference(su: moto.SwingUp, n_eval: int, starts: int = 32, seed: int = 0) -> dict:
@@ -110,9 +119,16 @@ def one_run(spec: dict) -> dict:
     else:
         options = {**spec["options"], "entropy_reduction": spec["beta0"]}
         algo = moto.MOTO(su.task, rollouts_per_iter=M, kl_bound=spec["kl"], seed=seed, init_std=spec["std"], **options)
-    curve, t0, next_eval = [], time.perf_counter(), 0
+    curve, t0, next_eval, error = [], time.perf_counter(), 0, None
     while algo.rollouts < spec["rollouts"]:
-        info = algo.iterate()
+        try:
+            info = algo.iterate()
+        except (FloatingPointError, RuntimeError, np.linalg.LinAlgError) as e:  # a diverged learner: say so, keep its curve
+            error = f"{type(e).__name__} after {algo.rollouts} rollouts: {e}"
+            if not curve:
+                curve.append({"rollouts": algo.rollouts, "mean_cost": float("inf"), "success": False,
+                              "success_fraction": 0.0, "sample_cost": float("nan"), "diverged": -1})
+            break
         if algo.rollouts >= next_eval or algo.rollouts >= spec["rollouts"]:
             ev = algo.evaluate(spec["eval"], seed=EVAL_SEED)
             succ = su.success(ev["final_states"])
@@ -121,7 +137,7 @@ def one_run(spec: dict) -> dict:
                           "sample_cost": info["mean_cost"], "diverged": info["diverged"]})
             next_eval = algo.rollouts + spec["eval_every"]
     elapsed = time.perf_counter() - t0
-    return {**spec, "curve": curve, "time_s": elapsed, "local_ddp": local_reference(su, algo.policy)}
+    return {**spec, "curve": curve, "time_s": elapsed, "local_ddp": local_reference(su, algo.policy), "error": error}
 
 
 def _beta0(method: str, default: float) -> float:
@@ -131,7 +147,8 @@ def _beta0(method: str, default: float) -> float:
 
 def run_key(spec: dict) -> str:
     return (f"{spec['task']}_{spec['method'].replace(' ', '')}_M{spec['M']}_s{spec['seed']}_r{spec['rollouts']}"
-            f"_std{spec['std']:g}_kl{spec['kl']:g}" + (f"_b{spec['beta0']:g}" if spec["method"] != "GPS" else ""))
+            f"_std{spec['std']:g}_kl{spec['kl']:g}" + (f"_b{spec['beta0']:g}" if spec["method"] != "GPS" else "")
+            + (f"_K{spec['options']['reuse_iterations']}" if "reuse_iterations" in spec.get("options", {}) else ""))
 
 
 def main(argv=None):
@@ -156,6 +173,13 @@ def main(argv=None):
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--runs", type=Path, default=RESULTS / "moto_runs")
     parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument("--name", default="moto_swingup", help="stem of the result files (JSON, PNG)")
+    parser.add_argument("--reuse", type=int, default=None,
+                        help="MOTO's reuse_iterations K (1: no sample reuse, the paper's M = 200/400 setting; "
+                             "default: MOTOOptions' 5). GPS always fits on the current iteration's samples")
+    parser.add_argument("--quad-limits", type=float, nargs="+", default=[25.0],
+                        help="torque limits of the quad-link runs (the paper also runs a reduced one)")
+    parser.add_argument("--quad-M", type=int, nargs="+", default=[20], help="rollouts per iteration on the quad link")
     args = parser.parse_args(argv)
     unknown = sorted(set(args.methods) - set(VARIANTS) - {"GPS"})
     if unknown:
@@ -173,10 +197,19 @@ def main(argv=None):
     def spec(b: dict, task: str, method: str, M: int, seed: int) -> dict:
         if method == "GPS":
             return {**b, "task": task, "method": "GPS", "M": M, "seed": seed, "kl": args.gps_kl, "std": stds[task][1]}
+        options = VARIANTS[method] if args.reuse is None else {**VARIANTS[method], "reuse_iterations": args.reuse}
         return {**b, "task": task, "method": method, "M": M, "seed": seed, "kl": args.kl, "std": stds[task][0],
-                "beta0": _beta0(method, args.beta0), "options": VARIANTS[method]}
+                "beta0": _beta0(method, args.beta0), "options": options}
 
-    for task, Ms, seeds, b in [("double", args.M, args.seeds, base)] + ([("quad", [20], args.extra_seeds, extra)] if args.quad else []):
+    quads = []
+    for limit in args.quad_limits if args.quad else []:
+        name = "quad" if limit == 25.0 else f"quad{limit:g}"
+        TASKS.setdefault(name, lambda limit=limit: moto.quad_link_swingup(limit))
+        quads.append((name, args.quad_M, args.extra_seeds, extra))
+    sus.update({t: TASKS[t]() for t, *_ in quads if t not in sus})
+    stds.update({t: (sus[t].moto_init_std if args.moto_std is None else args.moto_std,
+                     sus[t].init_std if args.gps_std is None else args.gps_std) for t, *_ in quads})
+    for task, Ms, seeds, b in [("double", args.M, args.seeds, base)] + quads:
         specs += [spec(b, task, method, M, seed) for M in Ms for seed in range(seeds) for method in args.methods]
     if args.ablations:  # compared with the full MOTO M = 20 runs over the same first rollouts
         specs += [spec(extra, "double", method, 20, seed) for method in ("MOTO -EC", "MOTO -IS", "MOTO -DP")
@@ -216,11 +249,12 @@ def main(argv=None):
                       "final_over_local_ddp_median": float(np.median([r["local_ddp"]["start_cost"] / r["local_ddp"]["cost"]
                                                                       for r in rs])),
                       "local_ddp_over_ddp_median": float(np.median([r["local_ddp"]["cost"] for r in rs]) / ref),
-                      "time_s_median": float(np.median([r["time_s"] for r in rs]))}
+                      "time_s_median": float(np.median([r["time_s"] for r in rs])),
+                      "errors": [r["error"] for r in rs if r.get("error")]}
     report = {"benchmark": "moto_swingup", "settings": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
               "ddp_reference": refs, "summary": table,
               "curves": {k: [r["curve"] for r in v["runs"]] for k, v in summary.items()}}
-    (args.out / "moto_swingup.json").write_text(json.dumps(report, indent=1))
+    (args.out / f"{args.name}.json").write_text(json.dumps(report, indent=1))
     print(f"\nswing-up, {args.rollouts} learning rollouts per run, evaluation on {args.eval} noise-free episodes")
     print("DDP optimum: " + ", ".join(f"{t}: {r['cost']:.4f} (success {r['success']}); as a feedback policy on the "
                                       f"evaluation episodes {r['policy_cost']:.4f} (success {r['policy_success']}); "
@@ -239,7 +273,7 @@ def main(argv=None):
               f"{s['final_cost_median']:>12.4f}{s['final_cost_over_ddp_median']:>9.1f}"
               f"{100 * s['final_success_rate']:>8.0f}%{s['seeds_swung_up']:>7}/{s['seeds']:<2}{fs:>22}"
               f"{s['final_over_local_ddp_median']:>8.2f}{s['local_ddp_over_ddp_median']:>10.2f}")
-    _plot(args.out / "moto_swingup.png", summary, refs)
+    _plot(args.out / f"{args.name}.png", summary, refs)
 
 
 def _finished(path: Path, spec: dict) -> bool:
@@ -265,13 +299,17 @@ def _plot(path: Path, summary: dict, refs: dict) -> None:
         task, method = key.split()[0], " ".join(key.split()[1:-1])
         if name == "double":
             return task == "double" and method in ("MOTO", "MOTO concave", "GPS")
+        if name == "double_oracle":
+            return task == "double" and (method in ("MOTO", "GPS") or "oracle" in method) and key.endswith("M=20")
         if name == "double_abl":
             return task == "double" and method in ("MOTO", "MOTO -EC", "MOTO -IS", "MOTO -DP") and key.endswith("M=20")
-        return task == "quad"
+        return task.startswith("quad")
 
-    panels = [("double", "double link: MOTO vs GPS"), ("double_abl", "double link M=20: ablations"), ("quad", "quad link")]
+    panels = [("double", "double link: MOTO vs GPS"), ("double_abl", "double link M=20: ablations"),
+              ("double_oracle", "double link M=20: oracle Q / ρ"), ("quad", "quad link")]
     panels = [(n, t) for n, t in panels if any(in_panel(n, k) for k in summary)  # only panels with runs; the
-              and (n != "double_abl" or any(" -" in k for k in summary))]          # ablations' only with ablations
+              and (n != "double_abl" or any(" -" in k for k in summary))          # ablations' only with ablations,
+              and (n != "double_oracle" or any("oracle" in k for k in summary))]  # the oracles' only with oracles
     fig, ax = plt.subplots(2, len(panels), figsize=(16 * len(panels) / 3 + 1, 8), squeeze=False)
     for col, (name, title) in enumerate(panels):
         for key, entry in summary.items():
@@ -287,9 +325,9 @@ def _plot(path: Path, summary: dict, refs: dict) -> None:
             ax[0, col].fill_between(x, np.percentile(cost, 25, axis=0), np.percentile(cost, 75, axis=0),
                                     color=line.get_color(), alpha=0.2)
             ax[1, col].plot(x, succ.mean(axis=0), color=line.get_color(), label=key)
-        t = "quad" if name == "quad" else "double"
-        if t in refs:
-            ax[0, col].axhline(refs[t]["cost"], color="k", ls="--", label="DDP optimum")
+        for t, ref in refs.items():
+            if t.startswith("quad") == (name == "quad"):
+                ax[0, col].axhline(ref["cost"], color="k", ls="--", lw=0.8, label=f"DDP optimum ({t})")
         ax[0, col].set_title(title)
         ax[0, col].set_ylabel("evaluation cost (median, IQR)")
         ax[1, col].set_ylabel("fraction of seeds with full success")
