@@ -482,9 +482,13 @@ def solve_duals(b: DualBatch, start: tuple[np.ndarray, np.ndarray] | None = None
         kl = 0.5 * np.sum(r - 1 - np.log(r) + c * D**2, axis=1)
         ent = 0.5 * (n * LOG2PIE + logdet_S + np.sum(np.log(r), axis=1))
     omega = lam - eta
+    Sn = 0.5 * (Sn + _swap(Sn))
     finite = np.isfinite(f) & np.all(np.isfinite(Kn.reshape(T, -1)), axis=1) & np.isfinite(kn).all(axis=1) \
         & np.all(np.isfinite(Sn.reshape(T, -1)), axis=1)
-    out = DualSolutions(eta, omega, Kn, kn, 0.5 * (Sn + _swap(Sn)), kl, ent, np.zeros(T, bool), np.zeros(T, bool))
+    # positive definite in floating point, as LinearGaussianPolicy requires (the diagonal form is
+    # PD exactly, but B D Bᵀ rounds to an indefinite matrix when D spans ~16 orders of magnitude)
+    finite[finite] = _admissible(Sn[finite])
+    out = DualSolutions(eta, omega, Kn, kn, Sn, kl, ent, np.zeros(T, bool), np.zeros(T, bool))
     return _solve_each(b, out, np.flatnonzero(~(good & finite & done)), start)  # rare: the per-step safeguard
 
 
@@ -494,9 +498,26 @@ def _solve_each(b: DualBatch, out: DualSolutions, steps, start: tuple[np.ndarray
         s0 = None if start is None or not np.isfinite(start[0][t]) else (float(start[0][t]), float(start[1][t]))
         try:
             s = solve_dual(b.problem(t), start=s0)
+            if not _admissible(s.Sigma[None])[0]:  # Cholesky passed, yet round-off left it indefinite
+                raise np.linalg.LinAlgError("indefinite covariance")
         except (np.linalg.LinAlgError, ValueError):
             out.failed[t] = True
             continue
         out.eta[t], out.omega[t], out.K[t], out.k[t], out.Sigma[t] = s.eta, s.omega, s.K, s.k, s.Sigma
         out.kl[t], out.entropy[t], out.fallback[t] = s.kl, s.entropy, s.fallback
     return out
+
+
+def _admissible(S: np.ndarray) -> np.ndarray:
+    """Which covariances of the stack ``S (T, n, n)`` a :class:`~.policy.LinearGaussianPolicy`
+    accepts: positive eigenvalues and a Cholesky factor, both in floating point."""
+    ok = np.linalg.eigvalsh(S)[:, 0] > 0
+    try:
+        np.linalg.cholesky(S[ok])
+    except np.linalg.LinAlgError:
+        for t in np.flatnonzero(ok):
+            try:
+                np.linalg.cholesky(S[t])
+            except np.linalg.LinAlgError:
+                ok[t] = False
+    return ok

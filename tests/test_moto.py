@@ -246,6 +246,37 @@ def test_batched_duals_match_the_per_step_solver_on_random_problems():
     assert min(seen.values()) > 0, seen
 
 
+def test_batched_duals_never_return_an_indefinite_covariance():
+    """Policy covariances of condition ~1e15–1e18 (plain MOTO inflates the variance where the fitted
+    Q is convex; measured at M = 5): the diagonal form's B·D·Bᵀ can round to an indefinite matrix.
+    Such a step goes to the per-step solver's safeguard or is reported ``failed`` (π_t kept) —
+    never returned as a policy covariance (LinearGaussianPolicy would refuse it)."""
+    rng = np.random.default_rng(0)
+    T, nu, ns = 200, 2, 3
+    rot = [np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]) for a in rng.uniform(0, np.pi, T)]
+    Sigma = np.stack([R @ np.diag([10 ** rng.uniform(0, 3), 10 ** rng.uniform(15, 18)]) @ R.T for R in rot])
+    Sigma = 0.5 * (Sigma + np.swapaxes(Sigma, 1, 2))
+
+    def admissible(S):  # what a LinearGaussianPolicy accepts
+        try:
+            np.linalg.cholesky(S)
+        except np.linalg.LinAlgError:
+            return False
+        return np.linalg.eigvalsh(S)[0] > 0
+
+    Sigma = Sigma[[admissible(S) for S in Sigma]]
+    T = len(Sigma)
+    W = rng.normal(size=(T, nu, nu))
+    batch = moto.DualBatch(rng.normal(size=(T, ns)), np.tile(0.2 * np.eye(ns), (T, 1, 1)), rng.normal(size=(T, nu, ns)),
+                           rng.normal(size=(T, nu)), Sigma, W + np.swapaxes(W, 1, 2), rng.normal(size=(T, nu, ns)),
+                           rng.normal(size=(T, nu)), 0.1, None)
+    sol = moto.solve_duals(batch)
+    assert T > 150 and sol.failed.sum() < 5
+    for t in np.flatnonzero(~sol.failed):
+        assert admissible(sol.Sigma[t]), t
+    moto.LinearGaussianPolicy(sol.K[~sol.failed], sol.k[~sol.failed], sol.Sigma[~sol.failed])
+
+
 def test_batched_duals_match_the_per_step_solver_on_recorded_moto_problems(monkeypatch):
     """The dual problems MOTO actually poses on the double-link swing-up (paper settings and the
     concave variant), recorded over several iterations, solved both ways."""
