@@ -45,6 +45,7 @@ import numpy as np  # noqa: E402
 from tqdm.auto import tqdm  # noqa: E402
 
 from crocas import moto, ocp  # noqa: E402
+from crocas.moto import MOTOOptions  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
 ORACLE_RHO = 500  # rollouts per policy of the large-sample state distributions (not counted as learning)
@@ -148,7 +149,8 @@ def _beta0(method: str, default: float) -> float:
 def run_key(spec: dict) -> str:
     return (f"{spec['task']}_{spec['method'].replace(' ', '')}_M{spec['M']}_s{spec['seed']}_r{spec['rollouts']}"
             f"_std{spec['std']:g}_kl{spec['kl']:g}" + (f"_b{spec['beta0']:g}" if spec["method"] != "GPS" else "")
-            + (f"_K{spec['options']['reuse_iterations']}" if "reuse_iterations" in spec.get("options", {}) else ""))
+            + (f"_K{spec['options']['reuse_iterations']}" if "reuse_iterations" in spec.get("options", {}) else "")
+            + (f"_g{spec['options']['decay']:.4g}" if "decay" in spec.get("options", {}) else ""))
 
 
 def main(argv=None):
@@ -180,6 +182,9 @@ def main(argv=None):
     parser.add_argument("--quad-limits", type=float, nargs="+", default=[25.0],
                         help="torque limits of the quad-link runs (the paper also runs a reduced one)")
     parser.add_argument("--quad-M", type=int, nargs="+", default=[20], help="rollouts per iteration on the quad link")
+    parser.add_argument("--schedule-from", type=int, default=None, metavar="M0",
+                        help="the paper's M sweep (Fig. 2c): at M rollouts per iteration MOTO runs with the decay "
+                             "γ^(M/M0) and the entropy reduction β₀·M/M0, the schedules of M0 per rollout")
     args = parser.parse_args(argv)
     unknown = sorted(set(args.methods) - set(VARIANTS) - {"GPS"})
     if unknown:
@@ -198,8 +203,13 @@ def main(argv=None):
         if method == "GPS":
             return {**b, "task": task, "method": "GPS", "M": M, "seed": seed, "kl": args.gps_kl, "std": stds[task][1]}
         options = VARIANTS[method] if args.reuse is None else {**VARIANTS[method], "reuse_iterations": args.reuse}
+        beta0 = _beta0(method, args.beta0)
+        if args.schedule_from is not None:
+            scale = M / args.schedule_from
+            options = {**options, "decay": MOTOOptions.decay**scale}
+            beta0 *= scale
         return {**b, "task": task, "method": method, "M": M, "seed": seed, "kl": args.kl, "std": stds[task][0],
-                "beta0": _beta0(method, args.beta0), "options": options}
+                "beta0": beta0, "options": options}
 
     quads = []
     for limit in args.quad_limits if args.quad else []:

@@ -256,7 +256,14 @@ class MOTO:
                 break
             S, A, Y, w = self._pooled(t, pool, V)
             n_eff.append(float(w.sum() ** 2 / np.sum(w**2)))
-            Qs[t] = fit_quadratic(np.hstack([S, A]), Y, w, o.ridge)
+            try:
+                Qs[t] = fit_quadratic(np.hstack([S, A]), Y, w, o.ridge)
+            except np.linalg.LinAlgError as e:
+                raise RuntimeError(
+                    f"MOTO iteration {self.iteration + 1}: the Q fit at t = {t} is singular ({e}): the importance "
+                    f"weights leave an effective {n_eff[-1]:.1f} of {len(w)} transitions (largest |state| "
+                    f"{np.max(np.abs(S)):.3g}); the learner has diverged — a smaller kl_bound or entropy_reduction, "
+                    f"or more rollouts_per_iter, keeps the policy near its samples") from e
             V = expected_q(Qs[t], old.K[t], old.k[t], old.Sigma[t], nx)  # V_t of the sampling policy
         if o.oracle_q:
             Qs = oracle.model_q_functions(task, old)

@@ -541,6 +541,28 @@ def test_bad_input_is_refused():
         moto.LinearGaussianPolicy(np.zeros((T, 1, 2)), np.zeros((T, 1)), np.zeros((T, 1, 1)))
 
 
+def test_a_singular_q_fit_is_reported_with_its_step_and_effective_samples(monkeypatch):
+    """Measured at M = 5 (double link, seed 1, iteration 7): the importance weights put all mass on one
+    of 120 transitions and the normal equations are singular. The learner says so, naming the step
+    and the effective sample size, instead of NumPy's bare 'Singular matrix'."""
+    from crocas.moto import algorithm
+
+    T = 6
+    algo = moto.MOTO(moto.Task.from_problem(lq_problem(T), 0.04 * np.eye(2)), rollouts_per_iter=10, seed=0)
+    fit = algorithm.fit_quadratic
+
+    def singular_at_3(Z, y, w, ridge):
+        if len(fit_calls) == 3:  # calls: V_T, then t = 5, 4, 3
+            raise np.linalg.LinAlgError("Singular matrix")
+        fit_calls.append(1)
+        return fit(Z, y, w, ridge)
+
+    fit_calls: list = []
+    monkeypatch.setattr(algorithm, "fit_quadratic", singular_at_3)
+    with pytest.raises(RuntimeError, match=r"iteration 1: the Q fit at t = 3 is singular .* effective \d+\.\d of \d+ transitions"):
+        algo.iterate()
+
+
 def test_diverged_rollouts_are_reported_and_excluded(caplog):
     T = 10
 
