@@ -172,7 +172,8 @@ class MOTO:
 
     # ---- internals ----------------------------------------------------------------------------
     def state_distributions(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        """``ρ_t`` for t = 0..T: weighted Gaussians over the stored iterations (weights γ^age)."""
+        """``ρ_t`` for t = 0..T: weighted Gaussians over the stored iterations (weights γ^age); with
+        ``oracle_rho``, the last stored (sampling) policy's large-sample ones."""
         pool = _Pool(self.memory, self.options, self.policy, self._oracle_rho)
         return list(zip(pool.rho_mu, pool.rho_cov))
 
