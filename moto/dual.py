@@ -417,7 +417,11 @@ def solve_duals(b: DualBatch, start: tuple[np.ndarray, np.ndarray] | None = None
     good = np.all(np.stack([np.isfinite(a.reshape(T, -1)).all(axis=1) for a in arrays]), axis=0)
     if b.beta is not None:
         good &= np.isfinite(b.beta)
-    sane = lambda a, fill: np.where(good.reshape((T,) + (1,) * (a.ndim - 1)), a, fill)  # noqa: E731
+
+    def sane(a: np.ndarray, fill) -> np.ndarray:
+        """``a`` where the step's data are finite, ``fill`` elsewhere (those steps go to the safeguard)."""
+        return np.where(good.reshape((T,) + (1,) * (a.ndim - 1)), a, fill)
+
     eye = np.eye(n)
     Sigma = sane(b.Sigma, eye)
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
