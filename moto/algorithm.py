@@ -238,23 +238,14 @@ class MOTO:
             return beta
         return max(beta, min(entropy, gaussian_entropy(o.min_std**2 * np.eye(self.task.nu))))
 
-    def _update(self, improve: bool = True) -> tuple[LinearGaussianPolicy, dict, list[Quadratic]]:
-        """Policy evaluation backwards over t (``Q_t`` fitted on targets built from ``V_{t+1}`` of the
-        sampling policy), then — the duals of different steps being independent given the fits —
-        one policy update of every step at once (:func:`~.dual.solve_duals`)."""
-        o, task = self.options, self.task
-        T, nx, nu = task.T, task.nx, task.nu
-        t0 = time.perf_counter()
-        pool = _Pool(self.memory, o, self.policy, self._oracle_rho)
-        old = self.policy
-        n_eff, Qs = [], [None] * T
-        Q_aa, Q_as, q_a = np.zeros((T, nu, nu)), np.zeros((T, nu, nx)), np.zeros((T, nu))
-        # V_T: quadratic fit of the terminal rewards (DP), as a function of the state
-        V = None if o.oracle_q else fit_quadratic(np.vstack([X[:, T] for X in pool.X]), -np.concatenate([C[:, T] for C in pool.C]),
+    def _fit_q_functions(self, pool: "_Pool", old: LinearGaussianPolicy, n_eff: list[float]) -> list[Quadratic]:
+        """``Q_t`` (t = T−1 … 0) of the sampling policy ``old``, each fitted on targets ``r + V_{t+1}(s')``
+        (``V_T``: a quadratic fit of the terminal rewards); appends each step's effective sample size."""
+        o, T, nx = self.options, self.task.T, self.task.nx
+        V = fit_quadratic(np.vstack([X[:, T] for X in pool.X]), -np.concatenate([C[:, T] for C in pool.C]),
                           pool.weights, o.ridge)
+        Qs: list[Quadratic] = [None] * T
         for t in range(T - 1, -1, -1):
-            if o.oracle_q:
-                break
             S, A, Y, w = self._pooled(t, pool, V)
             n_eff.append(float(w.sum() ** 2 / np.sum(w**2)))
             try:
@@ -266,8 +257,20 @@ class MOTO:
                     f"{np.max(np.abs(S)):.3g}); the learner has diverged — a smaller kl_bound or entropy_reduction, "
                     f"or more rollouts_per_iter, keeps the policy near its samples") from e
             V = expected_q(Qs[t], old.K[t], old.k[t], old.Sigma[t], nx)  # V_t of the sampling policy
-        if o.oracle_q:
-            Qs = oracle.model_q_functions(task, old)
+        return Qs
+
+    def _update(self, improve: bool = True) -> tuple[LinearGaussianPolicy, dict, list[Quadratic]]:
+        """Policy evaluation backwards over t (``Q_t`` fitted on targets built from ``V_{t+1}`` of the
+        sampling policy), then — the duals of different steps being independent given the fits —
+        one policy update of every step at once (:func:`~.dual.solve_duals`)."""
+        o, task = self.options, self.task
+        T, nx, nu = task.T, task.nx, task.nu
+        t0 = time.perf_counter()
+        pool = _Pool(self.memory, o, self.policy, self._oracle_rho)
+        old = self.policy
+        n_eff: list[float] = []
+        Qs = oracle.model_q_functions(task, old) if o.oracle_q else self._fit_q_functions(pool, old, n_eff)
+        Q_aa, Q_as, q_a = np.zeros((T, nu, nu)), np.zeros((T, nu, nx)), np.zeros((T, nu))
         for t, Qt in enumerate(Qs):
             Q_aa[t], Q_as[t], q_a[t] = Qt.H[nx:, nx:], Qt.H[nx:, :nx], Qt.g[nx:]
         self.Q = Qs
