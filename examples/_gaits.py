@@ -7,6 +7,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from _plotting import save_figure
 from crocas import ocp
 
 
@@ -95,9 +96,4 @@ def plot_gait(path: Path, robot, gaits, results, costs, feet: Sequence[str], mu:
     ax[4].legend(loc="best", fontsize=7)
     ax[4].set_xlabel("iteration")
     ax[4].set_ylabel("cost")
-    fig.suptitle(title)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, title)

@@ -32,10 +32,16 @@ def plot_solution(
     ax[2].semilogy(np.arange(len(costs)), costs, "o-")
     ax[2].set_xlabel("iteration")
     ax[2].set_ylabel("cost")
+    return save_figure(fig, path, title)
+
+
+def save_figure(fig, path: Path, title: str) -> Path:
+    """Title ``fig``, lay it out, write it to ``path`` (creating the folder) and close it."""
+    import matplotlib.pyplot as plt
+
     fig.suptitle(title)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
-

@@ -381,10 +381,6 @@ class DualSolutions:
     #: steps whose update failed (non-finite data, no admissible point): keep their old policy
     failed: np.ndarray
 
-    def __getitem__(self, t: int) -> DualSolution:
-        return DualSolution(float(self.eta[t]), float(self.omega[t]), self.K[t], self.k[t], self.Sigma[t],
-                            float(self.kl[t]), float(self.entropy[t]), bool(self.fallback[t]))
-
 
 def _swap(A: np.ndarray) -> np.ndarray:
     return np.swapaxes(A, -1, -2)

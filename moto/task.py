@@ -241,8 +241,7 @@ class Task:
                 break
             A = policy.act(t, X[idx, t], noise=noise, rng=rng)
             U[idx, t] = A
-            Xn, c = self._step(t, X[idx, t], A)
-            Xn, c = np.asarray(Xn, dtype=float).reshape(idx.size, self.nx), np.asarray(c, dtype=float).reshape(idx.size)
+            Xn, c = self.step(t, X[idx, t], A)
             if self._w_factor is not None:
                 Xn = Xn + rng.standard_normal(Xn.shape) @ self._w_factor.T
             ok = np.all(np.isfinite(Xn), axis=1) & np.isfinite(c)
