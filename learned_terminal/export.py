@@ -40,6 +40,17 @@ class _Constants:
         return param.sym
 
 
+class _Given:
+    """Where an exported tensor goes: the given CasADi matrix of its ``state_dict`` key (e.g. the
+    slices of an MX parameter vector)."""
+
+    def __init__(self, values: dict):
+        self.values = values
+
+    def __call__(self, tensor, name: str):
+        return self.values[name]
+
+
 def _layer(layer: nn.Module, z: ca.SX, const: _Constants, path: str) -> ca.SX:
     if isinstance(layer, nn.Sequential):
         for i, sub in enumerate(layer):
@@ -69,16 +80,20 @@ def _layer(layer: nn.Module, z: ca.SX, const: _Constants, path: str) -> ca.SX:
     )
 
 
-def residual_expression(module: nn.Module, x: ca.SX, parameters: dict | None = None, prefix: str = "") -> ca.SX:
-    """The CasADi expression of ``module``'s output at the symbol ``x``: ``R(x)`` of a
+def residual_expression(module: nn.Module, x: ca.SX, parameters: dict | None = None, prefix: str = "",
+                        values: dict | None = None) -> ca.SX:
+    """The CasADi expression of ``module``'s output at the symbol ``x`` (SX or MX): ``R(x)`` of a
     :class:`ResidualValueNet`, the flattened prediction of a :class:`TrajectoryNet`, or a plain
     ``Sequential``'s output. With a dict ``parameters``, every weight, bias and normalisation buffer
     is a run-time :class:`~crocas.ocp.Parameter` named ``prefix`` + its ``state_dict`` key (e.g.
-    ``"value.body.0.weight"``), recorded there under that key; otherwise they are constants."""
-    const = _Constants(parameters, prefix)
+    ``"value.body.0.weight"``), recorded there under that key; with ``values`` (``state_dict`` key →
+    CasADi matrix of the tensor's shape, column vectors for 1-D tensors) they are those matrices;
+    otherwise they are constants."""
+    const = _Given(values) if values is not None else _Constants(parameters, prefix)
+    symbolic = parameters is not None or values is not None
     if isinstance(module, ResidualValueNet):
         z = (x - const(module.x_mean, "x_mean")) / const(module.x_scale, "x_scale")
-        scale = np.sqrt(float(module.v_scale)) if parameters is None else ca.sqrt(const(module.v_scale, "v_scale"))
+        scale = ca.sqrt(const(module.v_scale, "v_scale")) if symbolic else np.sqrt(float(module.v_scale))
         return scale * _layer(module.body, z, const, "body.")
     if isinstance(module, TrajectoryNet):
         z = (x - const(module.x_mean, "x_mean")) / const(module.x_scale, "x_scale")

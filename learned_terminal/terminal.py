@@ -71,6 +71,37 @@ class GaussNewtonTerminal(ocp.ActionModel):
         R = residual_expression(value_net, x, self.weight_parameters if parametric else None, prefix=f"{name}.")
         self.residual_dim = R.size1()
         super().__init__(x, u, next_state=x, residual=np.sqrt(2.0 * weight) * R, state=state, name=name)
+        self.calc_fn, self.diff_fn = self._matrix_functions(value_net, weight)
+
+    def _matrix_functions(self, value_net: nn.Module, weight: float) -> tuple[ca.Function, ca.Function]:
+        """``calc_fn`` / ``diff_fn`` with the same inputs and outputs as the scalar (SX) ones the
+        base class builds, in MX: the layers stay matrix products, and ``Rₓ`` is MX's reverse/forward
+        mode through them. The SX graph of a 64×3 network and its Jacobian is ~85 k scalar
+        instructions, a 2 MB C file that gcc compiles in many minutes; the MX one is a few dozen
+        matrix operations (loops in C), and evaluates faster interpreted too.
+
+        ``cost = ½‖r‖²``, ``Lx = JᵀR``, ``Lxx = JᵀJ`` with ``r = √(2w) R(x)``, ``J = ∂r/∂x ·
+        ∂(x ⊕ δx)/∂δx`` (tangent space), ``Fx = I`` (``x' = x``), no control."""
+        state, nx, ndx = self.state, self.state.nx, self.state.ndx
+        x, u, p = ca.MX.sym("x", nx), ca.MX.sym("u", 0), ca.MX.sym("p", self.nparam)
+        slices, offset = {}, 0
+        for param in self.parameters:   # p stacks the parameters column-major in this order
+            slices[param.name] = ca.reshape(p[offset:offset + param.size], *param.shape)
+            offset += param.size
+        values = {key: slices[param.name] for key, param in self.weight_parameters.items()} or None
+        r = np.sqrt(2.0 * weight) * residual_expression(value_net, x, values=values)
+        J = ca.jacobian(r, x)
+        xs = ca.SX.sym("x", nx)
+        Dint = integrate_jacobian(state, xs)
+        if Dint is not None:
+            J = ca.mtimes(J, ca.Function("Dint", [xs], [Dint])(x))
+        out = {"xnext": x, "cost": 0.5 * ca.dot(r, r), "Fx": ca.MX.eye(ndx), "Fu": ca.MX(ndx, 0),
+               "Lx": ca.mtimes(J.T, r), "Lu": ca.MX(0, 1), "Lxx": ca.mtimes(J.T, J), "Lxu": ca.MX(ndx, 0), "Luu": ca.MX(0, 0)}
+        names = [self.diff_fn.name_out(i) for i in range(self.diff_fn.n_out())]
+        inputs = [self.diff_fn.name_in(i) for i in range(self.diff_fn.n_in())]
+        calc = ca.Function(self.calc_fn.name(), [x, u, p], [out["xnext"], out["cost"]], inputs, ["xnext", "cost"])
+        diff = ca.Function(self.diff_fn.name(), [x, u, p], [out[n] for n in names], inputs, names)
+        return calc, diff
 
     def weight_values(self, value_net: nn.Module) -> dict[str, np.ndarray]:
         """Parameter name → value of ``value_net``'s tensors, for a parametric model (same architecture)."""

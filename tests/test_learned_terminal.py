@@ -66,6 +66,39 @@ def test_trajectory_net_export_matches_forward():
     np.testing.assert_allclose(np.asarray(lt.to_function(net, 3)(x.numpy())).ravel(), ref, rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.parametrize("parametric", [False, True])
+def test_matrix_terminal_functions_equal_the_scalar_model(parametric):
+    """GaussNewtonTerminal evaluates the network as MX matrix products (compact C); every output of
+    its calc_fn/diff_fn equals the scalar SX action model built from the same residual, on a
+    manifold state (kinova, nx = 15, ndx = 12: Lx, Lxx in the tangent space)."""
+    import casadi as ca
+
+    from crocas.learned_terminal.export import residual_expression
+    from crocas.ocp.actions.base import DIFF_OUTPUTS
+
+    robot = models.load("kinova")
+    state = models.StateMultibody(robot)
+    net = _random_value_net(state.nx, seed=3, hidden=(16, 16))
+    term = lt.GaussNewtonTerminal(net, state, weight=2.5, parametric=parametric)
+    x, u = ca.SX.sym("x", state.nx), ca.SX.sym("u", 0)
+    params: dict = {}
+    R = residual_expression(net, x, params if parametric else None, prefix="learned_terminal.")
+    scalar = ocp.ActionModel(x, u, next_state=x, residual=np.sqrt(5.0) * R, state=state)
+    assert [q.name for q in scalar.parameters] == [q.name for q in term.parameters]
+    assert term.diff_fn.is_a("MXFunction") and term.diff_fn.n_instructions() < 0.05 * scalar.diff_fn.n_instructions()
+    dx, xx = ca.SX.sym("dx", state.ndx), ca.SX.sym("x", state.nx)
+    integrate = ca.Function("integrate", [xx, dx], [state.integrate(xx, dx)])
+    rng = np.random.default_rng(0)
+    for _ in range(3):   # whole turns of the continuous joints, arbitrary velocities
+        xr = np.asarray(integrate(state.zero(), rng.uniform(-np.pi, np.pi, state.ndx))).ravel()
+        a = term.diff_fn(xr, [], term.p_default)
+        b = scalar.diff_fn(xr, [], scalar.p_default)
+        for name, va, vb in zip(DIFF_OUTPUTS, a, b):
+            assert va.shape == vb.shape, name
+            np.testing.assert_allclose(np.asarray(va), np.asarray(vb), rtol=1e-12, atol=1e-12, err_msg=name)
+        np.testing.assert_allclose(np.asarray(term.calc_fn(xr, [], term.p_default)[1]), np.asarray(b[1]), rtol=1e-12)
+
+
 def test_both_adapters_give_the_same_ddp_iterates():
     net = _random_value_net(3, seed=2, hidden=(16, 16, 16))
     state = ocp.StateVector(3)
