@@ -4,10 +4,12 @@ and warm start. The only crocas package that imports torch.
 - :class:`ResidualValueNet` ``V(x) = ‖R(x)‖²`` and :class:`TrajectoryNet` ``x0 ↦ X or U``;
 - :func:`sobolev_fit`, :func:`fit_trajectory` with :class:`TrainOptions`;
 - :class:`GaussNewtonTerminal` (CasADi export) and :class:`TorchTerminal` (numeric protocol);
-- :class:`DPVP`, the loop, and ready-made tasks (:mod:`.tasks`).
+- :class:`DPVP`, the loop, its executors (:class:`LocalPool`, :class:`RayExecutor`) and ready-made
+  tasks (:mod:`.tasks`).
 """
 
 from .checkpoint import FORMAT, VERSION, CheckpointMismatch, DamagedCheckpoint
+from .executors import Executor, LocalPool, RayExecutor
 from .export import residual_expression, to_function
 from .loop import DPVP
 from .networks import ResidualValueNet, TrajectoryNet, mlp
@@ -16,7 +18,7 @@ from .terminal import GaussNewtonTerminal, TorchTerminal, zero_terminal
 from .training import TrainOptions, TrainReport, fit_trajectory, sobolev_fit
 
 __all__ = [
-    "CheckpointMismatch", "DPVP", "DamagedCheckpoint", "FORMAT", "TASKS", "VERSION", "DPVPTask", "GaussNewtonTerminal", "ResidualValueNet", "TorchTerminal",
+    "CheckpointMismatch", "DPVP", "DamagedCheckpoint", "Executor", "LocalPool", "RayExecutor", "FORMAT", "TASKS", "VERSION", "DPVPTask", "GaussNewtonTerminal", "ResidualValueNet", "TorchTerminal",
     "TrainOptions", "TrainReport", "TrajectoryNet", "cartpole_task", "fit_trajectory", "mlp", "panda_task",
     "pendulum_task", "residual_expression", "sobolev_fit", "to_function", "unicycle_task", "zero_terminal",
 ]

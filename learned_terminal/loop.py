@@ -10,8 +10,9 @@ the first iteration and again at the last iteration of each :meth:`DPVP.run` (as
 
 Per iteration the loop records the mean/median solver iterations, the number of failed solves, the
 Bellman residual ``mean|Vⁿ − Vⁿ⁻¹| / mean|Vⁿ|`` on fixed validation states, training losses and wall
-times. OCPs are solved in a process pool (``fork``: the solver, built once per iteration, is
-inherited by the workers, so nothing is re-compiled) with a tqdm progress bar. After solving, the
+times. OCPs are solved by an executor (:mod:`.executors`: a ``fork``-ed process pool inheriting the
+solver built once per iteration, so nothing is re-compiled — the default — or Ray tasks) with a tqdm
+progress bar; either gives the same dataset. After solving, the
 dataset is checkpointed (``data_NNN.pt``); after training, networks + history (``iter_NNN.pt``).
 ``run`` resumes from the last files found, so an interruption loses at most the OCPs in flight.
 """
@@ -20,7 +21,6 @@ from __future__ import annotations
 
 import hashlib
 import logging
-import multiprocessing as mp
 import os
 import time
 import warnings
@@ -30,53 +30,22 @@ from typing import Callable
 
 import numpy as np
 import torch
-from tqdm.auto import tqdm
 
 from .. import ocp
 from ..ocp._validation import as_vector, integer
 from . import checkpoint
+from .executors import SOLVERS, Executor, SolveJob, make_executor, run_tasks
 from .networks import ResidualValueNet, TrajectoryNet
 from .terminal import GaussNewtonTerminal
 from .training import TrainOptions, fit_trajectory, sobolev_fit
 
 log = logging.getLogger(__name__)
 
-SOLVERS = {"ddp": ocp.SolverDDP, "fddp": ocp.SolverFDDP}
-
-#: What a forked worker inherits: the solver built for the current iteration and its settings.
-_WORKER: dict = {}
-
-
-def _solve_one(task: tuple[int, np.ndarray, np.ndarray | None, np.ndarray | None]) -> dict:
-    """Solve the OCP from ``x0`` with the inherited solver; the value gradient ``Vx[0]`` is
-    recomputed at the returned iterate (one more derivative + backward pass)."""
-    i, x0, xs0, us0 = task
-    solver, maxiter, default_ws = _WORKER["solver"], _WORKER["maxiter"], _WORKER["default_warm_start"]
-    problem = solver.problem
-    problem.x0 = x0
-    if xs0 is None:
-        xs0, us0 = default_ws(problem) if default_ws is not None else ([x0] * (problem.T + 1), np.zeros((problem.T, problem.nu)))
-        xs0, us0 = np.asarray(xs0, dtype=float), np.asarray(us0, dtype=float)
-        xs0[0] = x0
-    res = solver.solve(list(xs0), list(us0), maxiter=maxiter)
-    ok = res.status in (ocp.SolverStatus.CONVERGED, ocp.SolverStatus.MAX_ITER) and np.isfinite(res.cost)
-    Vx0 = np.full(problem.ndx, np.nan)
-    if ok:
-        ok = solver.calc_diff() and solver.backward_pass()
-        Vx0 = np.asarray(solver.Vx[0], dtype=float).copy() if ok else Vx0
-        ok = ok and bool(np.all(np.isfinite(Vx0)))
-    return {"index": i, "ok": bool(ok), "status": res.status.name, "iterations": res.iterations, "cost": float(res.cost),
-            "Vx0": Vx0, "xs": np.asarray(res.xs), "us": np.asarray(res.us)}
-
 
 def _set_aside(path: Path, exc: Exception, then: str) -> None:
     damaged = path.with_suffix(path.suffix + ".damaged")
     path.replace(damaged)
     warnings.warn(f"{exc}; moved to {damaged.name}, {then}", RuntimeWarning, stacklevel=3)
-
-
-def _init_worker() -> None:
-    torch.set_num_threads(1)
 
 
 class DPVP:
@@ -106,7 +75,12 @@ class DPVP:
     n_validation : int
         Fixed validation states (for the Bellman residual), drawn with ``sample_x0``.
     workers : int
-        Processes solving OCPs (default: the machine's cores; 1 solves in-process).
+        Processes solving OCPs (default: the machine's cores; 1 solves in-process), or the CPUs of
+        the local Ray cluster started with ``executor="ray"``.
+    executor : "process" (default), "ray" or an :class:`~.executors.Executor`
+        Where the OCPs are solved: :class:`~.executors.LocalPool` or
+        :class:`~.executors.RayExecutor` (``RayExecutor(address=...)`` for an existing cluster;
+        needs ``pip install 'crocas[distributed]'``).
     torch_threads : int
         Threads torch trains with (default 1: these networks are small, and OpenMP threads that
         spin on a busy machine cost more than they give).
@@ -138,6 +112,7 @@ class DPVP:
         trajectory_data: str = "all",
         progress: bool = True,
         torch_threads: int = 1,
+        executor: str | Executor = "process",
     ):
         horizon, samples_per_iter = integer(horizon, "horizon", 1), integer(samples_per_iter, "samples_per_iter", 2)
         maxiter, n_validation = integer(maxiter, "maxiter", 1), integer(n_validation, "n_validation", 1)
@@ -158,7 +133,8 @@ class DPVP:
         self.value_kwargs, self.state_kwargs, self.control_kwargs = dict(value_net or {}), dict(state_net or {}), dict(control_net or {})
         self.value_training = value_training or TrainOptions()
         self.trajectory_training = trajectory_training or TrainOptions(epochs=1000, patience=100)
-        self.workers = max(1, os.cpu_count() or 1) if workers is None else int(workers)
+        self.workers = max(1, os.cpu_count() or 1) if workers is None else integer(workers, "workers", 1)
+        self.executor = make_executor(executor, self.workers)
         self.retrain_trajectory, self.progress = retrain_trajectory, progress
         self.torch_threads = int(torch_threads)
         self.folder = Path(checkpoint_dir)
@@ -229,10 +205,13 @@ class DPVP:
     def run(self, iterations: int) -> list[dict]:
         """Run until ``iterations`` iterations are complete (resuming); returns the history."""
         iterations = integer(iterations, "iterations", 1)
-        while self.iteration < iterations:
-            n = self.iteration + 1
-            data = self._data(n)
-            self._train(n, data, last=n == iterations)
+        if self.iteration >= iterations:
+            return self.history
+        with self.executor:
+            while self.iteration < iterations:
+                n = self.iteration + 1
+                data = self._data(n)
+                self._train(n, data, last=n == iterations)
         return self.history
 
     # ---- internals ----------------------------------------------------------------------------
@@ -314,12 +293,16 @@ class DPVP:
         x0s = self._samples(np.random.default_rng([self.seed, n]), self.N, f"iteration {n}")
         t0 = time.perf_counter()  # solve time includes building (and code-generating) the solver
         solver = self._iteration_solver(x0s[0])
+        build_time = time.perf_counter() - t0
         if self.value_net is None:   # iteration 1: no terminal cost, the default warm start
             tasks = [(i, x0, None, None) for i, x0 in enumerate(x0s)]
         else:
             XS, US = self._predict(x0s)
             tasks = [(i, x0, XS[i], US[i]) for i, x0 in enumerate(x0s)]
-        results = self._solve_all(solver, tasks, f"∂PVP iteration {n}: solving {self.N} OCPs")
+        job = SolveJob(solver, self.make_problem, x0s[0], None if self.value_net is None else self.value_kwargs,
+                       None if self.value_net is None else self.value_net.state_dict(), self.solver_name,
+                       self.solver_options, self.maxiter, self.default_warm_start)
+        results = run_tasks(self.executor, job, tasks, f"∂PVP iteration {n}: solving {self.N} OCPs", self.progress)
         solve_time = time.perf_counter() - t0
         results.sort(key=lambda r: r["index"])
         data = {
@@ -332,6 +315,7 @@ class DPVP:
             "us": torch.as_tensor(np.stack([r["us"] for r in results])),
             "status": [r["status"] for r in results],
             "solve_time": solve_time,
+            "build_time": build_time,
         }
         checkpoint.save({**self._header, "iteration": n, "data": data}, path)
         return data
@@ -354,19 +338,9 @@ class DPVP:
             if problem.terminal_model is terminal:
                 self._learned = cached
         terminal, solver = cached
-        terminal.load_weights(solver.problem, self.value_net)
+        if solver.problem.terminal_model is terminal:   # otherwise built with these weights just now
+            terminal.load_weights(solver.problem, self.value_net)
         return solver
-
-    def _solve_all(self, solver, tasks: list, desc: str) -> list[dict]:
-        _WORKER.update(solver=solver, maxiter=self.maxiter, default_warm_start=self.default_warm_start)
-        bar = dict(total=len(tasks), desc=desc, disable=not self.progress, leave=False)
-        try:
-            if self.workers == 1:
-                return [_solve_one(t) for t in tqdm(tasks, **bar)]
-            with mp.get_context("fork").Pool(self.workers, initializer=_init_worker) as pool:
-                return list(tqdm(pool.imap_unordered(_solve_one, tasks, chunksize=1), **bar))
-        finally:
-            _WORKER.clear()
 
     def _trajectory_dataset(self, n: int, data: dict) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """``(x0, xs, us)`` of the solved OCPs the trajectory networks learn from: this iteration's
@@ -424,6 +398,7 @@ class DPVP:
             "control_val_loss": crep.best_val if crep else None,
             "trajectory_retrained": bool(retrain),
             "solve_time": float(data["solve_time"]),
+            "build_time": float(data.get("build_time", float("nan"))),   # part of solve_time
             "train_time": train_time,
         })
         self.value_net, self.state_net, self.control_net = value_net, state_net, control_net

@@ -3,15 +3,20 @@
 Each task is a :class:`DPVPTask` whose ``make_problem(x0, terminal)`` and ``sample_x0(rng, n)`` plug
 into :class:`~.loop.DPVP` (``task.loop(checkpoint_dir, ...)``). ``terminal=None`` is the OCP without a
 terminal cost; ``reference_problem(x0, T)`` is the same running cost over another horizon with the
-task's own terminal cost (zero for the classical systems), used to compute long-horizon values.
+task's own terminal cost (zero for the classical systems), used to compute long-horizon values;
+``hand_terminal`` is the hand-made terminal cost a user of the system would write without ∂PVP (the
+classical examples' terminal weights; the Panda's reaching terminal), the baseline of the horizon study.
 """
 
 from __future__ import annotations
 
+import functools
+import inspect
 from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
+from tqdm.auto import tqdm
 
 from .. import models, ocp
 from .loop import DPVP
@@ -29,6 +34,17 @@ class DPVPTask:
     loop_defaults: dict = field(default_factory=dict)
     #: constant controls whose rollouts warm-start :meth:`reference_values` (best one kept)
     reference_controls: tuple = ()
+    #: the terminal cost written by hand for this system (``None``: the task has none)
+    hand_terminal: ocp.ActionModelAbstract | None = None
+    #: ``(factory, kwargs)`` that built this task: it pickles as that call (small, e.g. for Ray
+    #: workers) instead of as its CasADi graphs
+    recipe: tuple | None = field(default=None, repr=False, compare=False)
+
+    def __reduce_ex__(self, protocol):
+        if self.recipe is None:
+            return super().__reduce_ex__(protocol)
+        factory, kwargs = self.recipe
+        return _call, (factory, kwargs)
 
     def make_problem(self, x0: np.ndarray, terminal: ocp.ActionModelAbstract | None) -> ocp.ShootingProblem:
         state = self.default_terminal.state
@@ -38,19 +54,27 @@ class DPVPTask:
         """Running cost over ``T`` nodes with ``terminal`` (default: the task's own terminal model)."""
         return ocp.ShootingProblem(x0, self.running(T), self.default_terminal if terminal is None else terminal)
 
-    def reference_values(self, X: np.ndarray, T: int, maxiter: int = 500) -> np.ndarray:
+    def reference_controls_for(self, problem: ocp.ShootingProblem) -> list[list[np.ndarray]]:
+        """Control sequences whose rollouts warm-start long-horizon solves from ``problem.x0``: the
+        ``reference_controls`` held constant, else :attr:`default_warm_start`'s, else zeros."""
+        if self.reference_controls:
+            return [[np.asarray(u, dtype=float)] * problem.T for u in self.reference_controls]
+        if self.default_warm_start is not None:
+            return [[np.asarray(u, dtype=float) for u in self.default_warm_start(problem)[1]]]
+        return [[np.zeros(problem.nu)] * problem.T]
+
+    def reference_values(self, X: np.ndarray, T: int, maxiter: int = 500, codegen: bool = False,
+                         progress: bool = False) -> np.ndarray:
         """``V(x, T)`` (M,) by FDDP on :meth:`reference_problem` from each row of ``X`` — one
-        solver, ``x0`` reassigned; the best over the ``reference_controls`` warm starts."""
+        solver, ``x0`` reassigned; the best over the rollouts of :meth:`reference_controls_for`."""
         X = np.atleast_2d(np.asarray(X, dtype=float))
         problem = self.reference_problem(X[0], T)
-        solver = ocp.SolverFDDP(problem)
-        inits = [np.asarray(u, dtype=float) for u in self.reference_controls] or [np.zeros(problem.nu)]
+        solver = ocp.SolverFDDP(problem, codegen=codegen)
         out = []
-        for x0 in X:
+        for x0 in tqdm(X, desc=f"V(x, T = {T})", disable=not progress, leave=False):
             problem.x0 = x0
             costs = []
-            for u in inits:
-                us = [u] * T
+            for us in self.reference_controls_for(problem):
                 res = solver.solve(problem.rollout(us), us, maxiter=maxiter, is_feasible=True)
                 costs.append(res.cost if res.status in (ocp.SolverStatus.CONVERGED, ocp.SolverStatus.MAX_ITER) else np.inf)
             out.append(min(costs))
@@ -65,11 +89,30 @@ class DPVPTask:
         return DPVP(self.make_problem, self.sample_x0, self.horizon, checkpoint_dir=checkpoint_dir, task_name=self.name, **opts)
 
 
+def _call(factory: Callable, kwargs: dict) -> DPVPTask:
+    return factory(**kwargs)
+
+
+def _recorded(factory: Callable[..., DPVPTask]) -> Callable[..., DPVPTask]:
+    """Give the tasks ``factory`` builds their :attr:`DPVPTask.recipe` (the call, keywords bound)."""
+    signature = inspect.signature(factory)
+
+    @functools.wraps(factory)
+    def build(*args, **kwargs) -> DPVPTask:
+        bound = signature.bind(*args, **kwargs)
+        task = factory(*args, **kwargs)
+        task.recipe = (build, dict(bound.arguments))
+        return task
+
+    return build
+
+
 def _box(low, high):
     low, high = np.asarray(low, dtype=float), np.asarray(high, dtype=float)
     return lambda rng, n: rng.uniform(low, high, size=(n, low.size))
 
 
+@_recorded
 def unicycle_task(horizon: int = 30, dt: float = 0.1) -> DPVPTask:
     """Unicycle (Crocoddyl's ``ActionModelUnicycle`` costs), ``x0 ∈ [−2, 2]² × [−π/2, π/2]``."""
     run = models.unicycle(dt=dt)
@@ -77,27 +120,33 @@ def unicycle_task(horizon: int = 30, dt: float = 0.1) -> DPVPTask:
     # zero controls are a stationary point when the target lies straight sideways (no sliding):
     # reference values start from turning either way
     return DPVPTask("unicycle", horizon, lambda T: [run] * T, zero_terminal(x), _box([-2, -2, -np.pi / 2], [2, 2, np.pi / 2]),
-                    loop_defaults={"samples_per_iter": 200}, reference_controls=((0.0, 0.3), (0.0, -0.3)))
+                    loop_defaults={"samples_per_iter": 200}, reference_controls=((0.0, 0.3), (0.0, -0.3)),
+                    hand_terminal=models.unicycle(dt=dt, terminal=True))
 
 
+@_recorded
 def pendulum_task(horizon: int = 50, dt: float = 0.05) -> DPVPTask:
     """Inverted pendulum swing-up (running costs of :func:`~crocas.models.pendulum_problem`),
     ``θ ∈ [π − 1.5, π + 1.5]``, ``θ̇ ∈ [−2, 2]`` (the upright half, where the value is smooth)."""
     ref = models.pendulum_problem(T=1, dt=dt)
     run = ref.running_models[0]
     return DPVPTask("pendulum", horizon, lambda T: [run] * T, zero_terminal(run.state),
-                    _box([np.pi - 1.5, -2.0], [np.pi + 1.5, 2.0]), loop_defaults={"samples_per_iter": 200})
+                    _box([np.pi - 1.5, -2.0], [np.pi + 1.5, 2.0]), loop_defaults={"samples_per_iter": 200},
+                    hand_terminal=ref.terminal_model)
 
 
+@_recorded
 def cartpole_task(horizon: int = 50, dt: float = 0.03) -> DPVPTask:
     """Cart-pole balancing/recovery (running costs of :func:`~crocas.models.cartpole_problem`),
     cart ``∈ [−0.5, 0.5]``, pole ``θ ∈ [−0.6, 0.6]`` around upright, velocities ``∈ [−0.5, 0.5]``."""
     ref = models.cartpole_problem(T=1, dt=dt)
     run = ref.running_models[0]
     return DPVPTask("cartpole", horizon, lambda T: [run] * T, zero_terminal(run.state),
-                    _box([-0.5, -0.6, -0.5, -0.5], [0.5, 0.6, 0.5, 0.5]), loop_defaults={"samples_per_iter": 200})
+                    _box([-0.5, -0.6, -0.5, -0.5], [0.5, 0.6, 0.5, 0.5]), loop_defaults={"samples_per_iter": 200},
+                    hand_terminal=ref.terminal_model)
 
 
+@_recorded
 def panda_task(horizon: int = 100, dt: float = 0.03, target=(0.4, 0.2, 0.5), margin: float = 0.2,
                weights: dict | None = None, velocity: float = 0.5) -> DPVPTask:
     """Panda reaching (:func:`~crocas.models.reaching_problem`'s costs, armature
@@ -120,7 +169,7 @@ def panda_task(horizon: int = 100, dt: float = 0.03, target=(0.4, 0.2, 0.5), mar
     # learned terminal's weights are now run-time parameters, so that compilation would happen once per
     # run (at iteration 2), not per iteration; whether codegen=True then pays off is measured in issue 17
     return DPVPTask("panda_reach", horizon, lambda T: [run] * T, term, sample, models.gravity_compensation,
-                    loop_defaults={"samples_per_iter": 150})
+                    loop_defaults={"samples_per_iter": 150}, hand_terminal=term)
 
 
 TASKS = {"unicycle": unicycle_task, "pendulum": pendulum_task, "cartpole": cartpole_task, "panda": panda_task}
