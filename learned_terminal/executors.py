@@ -261,9 +261,9 @@ class RayExecutor(Executor):
 
         if not ray.is_initialized():
             os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
-            kwargs = {"include_dashboard": False, "log_to_driver": False, **self.init_kwargs}
-            if self.address is None:
-                kwargs["num_cpus"] = self.num_cpus
+            kwargs = {"log_to_driver": False, **self.init_kwargs}
+            if self.address is None:   # a new local cluster (connecting to one refuses these)
+                kwargs = {"include_dashboard": False, "num_cpus": self.num_cpus, **kwargs}
             ray.init(address=self.address, **kwargs)
             self._started = True
         return self

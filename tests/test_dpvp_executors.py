@@ -62,6 +62,44 @@ def test_ray_and_the_process_pool_give_the_same_dataset_even_when_a_worker_dies(
     assert not ray.is_initialized()   # the cluster started for the run is shut down after it
 
 
+def test_an_existing_ray_cluster_through_its_address(tmp_path):
+    """RayExecutor(address=...) connects to a running cluster (started here with `ray start
+    --block`), solves there, disconnects after the run and leaves the cluster up."""
+    import socket
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    import ray
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    ray_cli = Path(sys.executable).with_name("ray")
+    head = subprocess.Popen([str(ray_cli), "start", "--head", "--block", f"--port={port}", "--num-cpus=2",
+                             "--include-dashboard=false", "--disable-usage-stats"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        address = f"127.0.0.1:{port}"
+        for _ in range(60):   # the head is up when its GCS port accepts connections
+            with socket.socket() as sock:
+                if sock.connect_ex(("127.0.0.1", port)) == 0:
+                    break
+            time.sleep(0.5)
+        loop = lt.unicycle_task(horizon=3).loop(tmp_path / "cluster", executor=lt.RayExecutor(address=address),
+                                                default_warm_start=_warm_start(), **LOOP)
+        loop.run(1)
+        assert not ray.is_initialized() and head.poll() is None
+        reference = lt.unicycle_task(horizon=3).loop(tmp_path / "pool", default_warm_start=_warm_start(), **LOOP)
+        reference.run(1)
+        load = lambda folder: [torch.load(folder / "data_001.pt", weights_only=True)["data"]]  # noqa: E731
+        _assert_same(load(tmp_path / "cluster"), load(tmp_path / "pool"))
+    finally:
+        head.terminate()
+        head.wait(timeout=60)
+
+
 def test_ready_made_tasks_pickle_as_their_factory_call():
     """A Ray worker receives ``task.make_problem`` pickled: the call that built the task, not its graphs."""
     task = lt.cartpole_task(horizon=7, dt=0.02)
