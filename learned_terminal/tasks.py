@@ -54,19 +54,28 @@ class DPVPTask:
         """Running cost over ``T`` nodes with ``terminal`` (default: the task's own terminal model)."""
         return ocp.ShootingProblem(x0, self.running(T), self.default_terminal if terminal is None else terminal)
 
-    def reference_controls_for(self, problem: ocp.ShootingProblem) -> list[list[np.ndarray]]:
-        """Control sequences whose rollouts warm-start long-horizon solves from ``problem.x0``: the
-        ``reference_controls`` held constant, else :attr:`default_warm_start`'s, else zeros."""
+    def reference_warm_starts(self, problem: ocp.ShootingProblem) -> list[tuple[list, list]]:
+        """``(xs, us)`` warm starts of long-horizon solves from ``problem.x0``: rollouts of the
+        ``reference_controls`` held constant, else :attr:`default_warm_start`'s guess, else the
+        rollout of zero controls. A rollout that diverges (non-finite) is replaced by ``x0``
+        repeated with the same controls (an infeasible start FDDP can close)."""
         if self.reference_controls:
-            return [[np.asarray(u, dtype=float)] * problem.T for u in self.reference_controls]
-        if self.default_warm_start is not None:
-            return [[np.asarray(u, dtype=float) for u in self.default_warm_start(problem)[1]]]
-        return [[np.zeros(problem.nu)] * problem.T]
+            controls = [[np.asarray(u, dtype=float)] * problem.T for u in self.reference_controls]
+        elif self.default_warm_start is not None:
+            xs, us = self.default_warm_start(problem)
+            return [([np.asarray(x, dtype=float) for x in xs], [np.asarray(u, dtype=float) for u in us])]
+        else:
+            controls = [[np.zeros(problem.nu)] * problem.T]
+        out = []
+        for us in controls:
+            xs = problem.rollout(us)
+            out.append((xs if np.all(np.isfinite(xs)) else [problem.x0.copy() for _ in range(problem.T + 1)], us))
+        return out
 
     def reference_values(self, X: np.ndarray, T: int, maxiter: int = 500, codegen: bool = False,
                          progress: bool = False) -> np.ndarray:
         """``V(x, T)`` (M,) by FDDP on :meth:`reference_problem` from each row of ``X`` — one
-        solver, ``x0`` reassigned; the best over the rollouts of :meth:`reference_controls_for`."""
+        solver, ``x0`` reassigned; the best over the :meth:`reference_warm_starts`."""
         X = np.atleast_2d(np.asarray(X, dtype=float))
         problem = self.reference_problem(X[0], T)
         solver = ocp.SolverFDDP(problem, codegen=codegen)
@@ -74,8 +83,8 @@ class DPVPTask:
         for x0 in tqdm(X, desc=f"V(x, T = {T})", disable=not progress, leave=False):
             problem.x0 = x0
             costs = []
-            for us in self.reference_controls_for(problem):
-                res = solver.solve(problem.rollout(us), us, maxiter=maxiter, is_feasible=True)
+            for xs, us in self.reference_warm_starts(problem):
+                res = solver.solve(xs, us, maxiter=maxiter)
                 costs.append(res.cost if res.status in (ocp.SolverStatus.CONVERGED, ocp.SolverStatus.MAX_ITER) else np.inf)
             out.append(min(costs))
         return np.array(out)

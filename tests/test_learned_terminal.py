@@ -361,3 +361,21 @@ def test_mpc_with_the_learned_value_beats_the_same_horizon_without_it(tmp_path):
     assert np.mean(learned < plain) >= 0.5
     with pytest.raises(ValueError, match="x0: expected a vector of size 3"):
         loop.mpc(np.zeros(2))
+
+
+def test_reference_values_survive_a_diverging_warm_start_rollout():
+    """On unstable dynamics (x' = 10³x + u) the zero-control rollout overflows: the warm start falls
+    back to x0 repeated (FDDP closes the gaps) and the value is the LQ optimum, the same as FDDP from
+    another infeasible start."""
+    import casadi as ca
+
+    x, u = ca.SX.sym("x", 1), ca.SX.sym("u", 1)
+    run = ocp.ActionModel(x, u, next_state=1e3 * x + u, residual=ca.vertcat(x, u))
+    state = run.state
+    task = lt.DPVPTask("unstable", 3, lambda T: [run] * T, lt.zero_terminal(state), lambda rng, n: rng.normal(size=(n, 1)))
+    problem = task.reference_problem(np.array([1.0]), 200)
+    (xs, us), = task.reference_warm_starts(problem)
+    assert np.all(np.isfinite(xs)) and np.allclose(xs, 1.0) and not np.all(np.isfinite(problem.rollout(us)))
+    V = task.reference_values(np.array([[1.0]]), 200)[0]
+    res = ocp.SolverFDDP(problem).solve([np.zeros(1)] * 201, [np.zeros(1)] * 200, maxiter=100)
+    assert res.status == ocp.SolverStatus.CONVERGED and V == pytest.approx(res.cost, rel=1e-9)
