@@ -45,11 +45,13 @@ bench: $(BRIDGE)
 	MPLBACKEND=Agg $(PY) benchmarks/mpc_vs_crocoddyl.py
 	MPLBACKEND=Agg $(PY) benchmarks/box_vs_crocoddyl.py
 
-# The learning benchmarks take up to about an hour each on 2 cores (moto_swingup ~30 min); they
-# checkpoint and resume.
+# The learning benchmarks take up to about an hour each on 2 cores (moto_swingup ~30 min, dpvp_horizon
+# ~1.5 h); their training checkpoints and resumes.
 bench-learning: $(BRIDGE)
 	MPLBACKEND=Agg $(PY) benchmarks/dpvp_unicycle.py
 	MPLBACKEND=Agg $(PY) benchmarks/dpvp_arm.py --iterations 8
+	MPLBACKEND=Agg $(PY) benchmarks/dpvp_horizon.py
+	MPLBACKEND=Agg $(PY) benchmarks/dpvp_throughput.py
 	MPLBACKEND=Agg $(PY) benchmarks/moto_swingup.py --quad --ablations
 
 clean:

@@ -1,0 +1,331 @@
+"""∂PVP's learned value as a proxy for a longer preview horizon (paper App. A.3, made quantitative).
+
+Per system (unicycle, cart-pole, Panda reaching): ∂PVP learns Vⁿ from ``--iterations`` iterations of
+``--samples`` OCPs of horizon ``--train-T`` (checkpointed in ``--ckpt/<system>``, a re-run resumes).
+Then, from ``--starts`` held-out starts (another random stream of the task's sampler; the Panda's at
+rest), closed-loop MPC for ``--steps`` control steps at every preview horizon T of ``--horizons`` with
+three terminal costs:
+
+- ``none``: no terminal cost (the horizon alone);
+- ``hand``: the terminal cost a user writes by hand (the classical examples' terminal weights, the
+  Panda's reaching terminal: :attr:`~crocas.learned_terminal.DPVPTask.hand_terminal`);
+- ``learned``: the learned Vⁿ (Gauss-Newton terminal).
+
+The first OCP is solved to convergence (from the task's default warm start) before the loop starts;
+every MPC step then runs at most ``--maxiter`` FDDP iterations (default 3) from the previous solution
+shifted by one node. The plant is the OCP's own dynamics.
+
+Criterion (the same for every controller): the closed-loop running cost of the ``--steps`` steps
+plus the optimal cost-to-go of the reached state over the remaining ``--long − steps`` nodes (FDDP,
+the task's own terminal), against the open-loop optimum over ``--long`` nodes from the start —
+excess = closed-loop / optimum − 1 (median over the starts). The optimum is the best FDDP solution
+from the task's reference warm starts and from the best closed loop of that start followed by its
+cost-to-go solution, so no controller can beat it. ``--long``: 1000 nodes for the classical
+systems; for the Panda 400 (FDDP on 7 DoF × 400 nodes from 50 starts and 750 tails is what fits in the
+benchmark's time; its running cost does not vanish at rest — the state regularisation stays — so
+the optimum grows with ``--long`` and dilutes relative excesses; the table states the absolute ones
+too). Solve time per MPC step: median over every step of every start.
+
+Run:  python benchmarks/dpvp_horizon.py [--systems unicycle cartpole panda] [--starts 50]
+      python benchmarks/dpvp_horizon.py --merge a.json b.json --name dpvp_horizon   (one table and plot)
+Writes dpvp_horizon.json and dpvp_horizon.png (excess and time per step against T; closed-loop
+trajectories of one start, learned vs no terminal) and prints a table and the targets.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from crocas import learned_terminal as lt
+from crocas import ocp
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+#: per system: task keywords, ∂PVP iterations and OCPs per iteration, closed-loop steps, long horizon
+SYSTEMS = {
+    "unicycle": {"task": {"dt": 0.1}, "iterations": 5, "samples": 200, "steps": 60, "long": 1000, "codegen": False},
+    "cartpole": {"task": {"dt": 0.03}, "iterations": 5, "samples": 200, "steps": 100, "long": 1000, "codegen": False},
+    "panda": {"task": {"dt": 0.03}, "iterations": 8, "samples": 150, "steps": 100, "long": 400, "codegen": True},
+}
+TERMINALS = ("none", "hand", "learned")
+#: FDDP iterations of the full solves (first MPC step, costs-to-go, optima)
+FULL_SOLVE = 500
+#: th_stop of the costs-to-go and optima: the expected improvement left is below 1e-7 (absolute),
+#: negligible against the costs compared (the default 1e-9 costs hundreds of iterations on the
+#: unicycle's sideways offsets for nothing visible)
+REFERENCE_TH_STOP = 1e-7
+
+
+def _terminal(kind: str, task: lt.DPVPTask, loop: lt.DPVP) -> ocp.ActionModelAbstract:
+    state = task.default_terminal.state
+    if kind == "none":
+        return lt.zero_terminal(state)
+    if kind == "hand":
+        return task.hand_terminal
+    return loop.terminal()
+
+
+def closed_loop(task: lt.DPVPTask, solver: ocp.SolverDDP, x0: np.ndarray, steps: int, maxiter: int) -> dict:
+    """``steps`` MPC steps from ``x0`` on ``solver``'s problem, the plant being the running model.
+    The first OCP is solved to convergence before the loop starts (as a controller is started in
+    practice); every step then gets ``maxiter`` iterations from the shifted previous solution."""
+    problem = solver.problem
+    problem.x0 = x0
+    xs0, us0 = task.default_warm_start(problem) if task.default_warm_start else (None, None)
+    first = solver.solve(xs0, us0, maxiter=FULL_SOLVE)
+    mpc = ocp.MPC(problem, solver, maxiter=maxiter, xs_init=first.xs, us_init=first.us)
+    plant = ocp.ShootingProblem(x0, [problem.running_models[0]], lt.zero_terminal(problem.state))
+    xs, us = [np.asarray(x0, dtype=float)], []
+    for _ in range(steps):
+        u = mpc.step(xs[-1])
+        plant.x0 = xs[-1]
+        xs.append(np.asarray(plant.rollout([u])[1], dtype=float))
+        us.append(u)
+    return {"xs": np.array(xs), "us": np.array(us), "solve_times": np.array(mpc.solve_times),
+            "iterations": np.array([r.iterations for r in mpc.results]),
+            "failed_steps": int(sum(not _usable(r) for r in mpc.results))}
+
+
+RUN_FIELDS = ("xs", "us", "solve_times", "iterations", "failed_steps")
+
+
+def _save_runs(path: Path, runs: list[dict]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    part = path.with_name(path.name + ".part.npz")
+    np.savez(part, **{f: np.stack([np.asarray(r[f]) for r in runs]) for f in RUN_FIELDS})
+    os.replace(part, path)
+
+
+def _load_runs(path: Path) -> list[dict] | None:
+    """The closed loops saved at ``path``; ``None`` if absent or unreadable (then recomputed)."""
+    if not path.exists():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            arrays = {k: f[k] for k in RUN_FIELDS}
+    except (OSError, ValueError, KeyError) as e:
+        print(f"{path.name}: unreadable ({e}); recomputing it")
+        return None
+    return [{k: (int(arrays[k][i]) if k == "failed_steps" else arrays[k][i]) for k in RUN_FIELDS}
+            for i in range(len(arrays["xs"]))]
+
+
+def _usable(res: ocp.SolveResult) -> bool:
+    return res.status in (ocp.SolverStatus.CONVERGED, ocp.SolverStatus.MAX_ITER) and bool(np.isfinite(res.cost))
+
+
+def best_solve(task: lt.DPVPTask, solver: ocp.SolverDDP, x0: np.ndarray, warm: tuple = ()) -> ocp.SolveResult | None:
+    """The lowest-cost FDDP solution from ``x0`` over the task's reference warm starts (rollouts of
+    :meth:`~crocas.learned_terminal.DPVPTask.reference_warm_starts`; for the classical systems also
+    the infeasible guess jumping to their goal, the origin) and the ``(xs, us)`` in ``warm``."""
+    problem = solver.problem
+    problem.x0 = x0
+    inits = task.reference_warm_starts(problem) + list(warm)
+    if task.default_warm_start is None:   # the classical systems' goal is the origin: a guess going straight there
+        inits.append(([x0] + [problem.state.zero()] * problem.T, [np.zeros(problem.nu)] * problem.T))
+    best = None
+    for xs, us in inits:
+        res = solver.solve(list(xs), list(us), maxiter=FULL_SOLVE)
+        if _usable(res) and (best is None or res.cost < best.cost):
+            best = res
+    return best
+
+
+def study(name: str, args) -> dict:
+    cfg = SYSTEMS[name]
+    task = lt.TASKS[name](horizon=args.train_T, **cfg["task"])
+    loop = task.loop(args.ckpt / name, samples_per_iter=args.samples or cfg["samples"], seed=args.seed)
+    t0 = time.perf_counter()
+    history = loop.run(args.iterations or cfg["iterations"])
+    train_wall = sum(h["solve_time"] + h["train_time"] for h in history)
+    starts = task.sample_x0(np.random.default_rng([args.seed, 31337]), args.starts)
+    if name == "panda":
+        starts[:, task.default_terminal.state.nq:] = 0.0   # reaching starts at rest
+    steps, long = args.steps or cfg["steps"], args.long or cfg["long"]
+    codegen = cfg["codegen"]
+    runs = {}
+    for T in args.horizons:
+        for kind in TERMINALS:
+            # closed loops are kept per (system, T, terminal, settings): a re-run after an interruption
+            # only redoes what is missing
+            key = hashlib.sha256(json.dumps([starts.tolist(), steps, args.maxiter, len(history), args.seed]).encode()).hexdigest()[:12]
+            path = args.ckpt / name / f"closed_loop_T{T}_{kind}_{key}.npz"
+            runs[(T, kind)] = _load_runs(path)
+            if runs[(T, kind)] is None:
+                problem = task.reference_problem(starts[0], T, _terminal(kind, task, loop))
+                solver = ocp.SolverFDDP(problem, codegen=codegen)
+                runs[(T, kind)] = [closed_loop(task, solver, x0, steps, args.maxiter)
+                                   for x0 in tqdm(starts, desc=f"{name}: MPC T = {T}, {kind} terminal", leave=False)]
+                _save_runs(path, runs[(T, kind)])
+    # every controller's criterion: running cost of its closed loop (a problem without terminal cost)
+    # + the optimal cost-to-go of where it ended
+    prefix_problem = task.reference_problem(starts[0], steps, lt.zero_terminal(task.default_terminal.state))
+    tail_solver = ocp.SolverFDDP(task.reference_problem(starts[0], long - steps), codegen=codegen, th_stop=REFERENCE_TH_STOP)
+    totals, tails = {}, {}
+    for key, rs in tqdm(runs.items(), desc=f"{name}: costs-to-go over {long - steps} nodes", leave=False):
+        tails[key] = [best_solve(task, tail_solver, r["xs"][-1]) for r in rs]
+        totals[key] = np.array([prefix_problem.calc(r["xs"], r["us"]) + (t.cost if t is not None else np.inf)
+                                for r, t in zip(rs, tails[key])])
+    # the optimum over `long` nodes: FDDP from the reference warm starts and from the best closed loop + its tail
+    long_solver = ocp.SolverFDDP(task.reference_problem(starts[0], long), codegen=codegen, th_stop=REFERENCE_TH_STOP)
+    optimum, improved = np.empty(len(starts)), 0
+    for i, x0 in enumerate(tqdm(starts, desc=f"{name}: optima over {long} nodes", leave=False)):
+        cold = best_solve(task, long_solver, x0)
+        key = min(totals, key=lambda k: totals[k][i])
+        r, t = runs[key][i], tails[key][i]
+        warm = [] if t is None else [(np.vstack([r["xs"][:-1], t.xs]), np.vstack([r["us"], t.us]))]
+        best = best_solve(task, long_solver, x0, warm)
+        optimum[i] = best.cost
+        improved += bool(cold is None or best.cost < cold.cost - 1e-9 * abs(cold.cost))
+    rows = []
+    for key, rs in runs.items():
+        T, kind = key
+        excess = totals[key] / optimum - 1.0
+        times = np.concatenate([r["solve_times"] for r in rs])
+        its = np.concatenate([r["iterations"] for r in rs])
+        rows.append({"T": T, "terminal": kind, "excess_median": float(np.median(excess)),
+                     "excess_q25": float(np.quantile(excess, 0.25)), "excess_q75": float(np.quantile(excess, 0.75)),
+                     "excess_max": float(np.max(excess)), "absolute_excess_median": float(np.median(totals[key] - optimum)),
+                     "step_time_median_s": float(np.median(times)), "step_iterations_mean": float(its.mean()),
+                     "failed_steps": int(sum(r["failed_steps"] for r in rs)),
+                     "failed_tails": int(sum(t is None for t in tails[key])), "excess": excess.tolist()})
+    example = {kind: runs[(args.plot_T, kind)][0]["xs"].tolist() for kind in ("none", "learned") if (args.plot_T, kind) in runs}
+    return {"system": name, "train_T": args.train_T, "dpvp_iterations": len(history),
+            "samples_per_iteration": loop.N, "training_wall_s": train_wall,
+            "wall_s_this_run": time.perf_counter() - t0, "steps": steps, "long": long, "dt": cfg["task"]["dt"],
+            "optimum_median": float(np.median(optimum)), "optimum_from_closed_loop_warm_start": improved,
+            "rows": rows, "targets": targets(rows), "example_start": starts[0].tolist(), "example": example}
+
+
+def targets(rows: list[dict]) -> dict:
+    """The issue's targets from one system's rows (excesses are medians over the starts)."""
+    at = {(r["T"], r["terminal"]): r for r in rows}
+    out = {}
+    if (10, "learned") in at:
+        e = at[(10, "learned")]["excess_median"]
+        out["T10_learned_within_5pct"] = {"excess": e, "met": e <= 0.05}
+        if (10, "none") in at:
+            en = at[(10, "none")]["excess_median"]
+            out["T10_learned_at_most_half_of_none"] = {"learned": e, "none": en, "met": e <= 0.5 * en}
+    if (5, "learned") in at:
+        e = at[(5, "learned")]["excess_median"]
+        out["T5_learned_within_10pct"] = {"excess": e, "met": e <= 0.10}
+    if (10, "learned") in at:
+        base = [r for r in rows if r["terminal"] != "learned" and r["excess_median"] <= 0.05]
+        ref = at[(10, "learned")]["step_time_median_s"]
+        if base:
+            best = min(base, key=lambda r: (r["T"], r["step_time_median_s"]))
+            ratio = best["step_time_median_s"] / ref
+            out["shortest_T_within_5pct_without_learned"] = {"T": best["T"], "terminal": best["terminal"],
+                                                             "time_ratio_vs_T10_learned": ratio, "met": ratio >= 5.0}
+        else:
+            out["shortest_T_within_5pct_without_learned"] = {"T": None, "met": None,
+                                                             "note": "no horizon tried reaches 5 % without the learned value"}
+    return out
+
+
+def _plot(path: Path, results: list[dict], plot_T: int) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = len(results)
+    fig, axes = plt.subplots(3, n, figsize=(4.6 * n, 11), squeeze=False)
+    colours = {"none": "tab:red", "hand": "tab:orange", "learned": "tab:blue"}
+    for j, res in enumerate(results):
+        for kind in TERMINALS:
+            rs = [r for r in res["rows"] if r["terminal"] == kind]
+            Ts = [r["T"] for r in rs]
+            axes[0, j].plot(Ts, [100 * r["excess_median"] for r in rs], "o-", color=colours[kind], label=kind)
+            axes[0, j].fill_between(Ts, [100 * r["excess_q25"] for r in rs], [100 * r["excess_q75"] for r in rs],
+                                    color=colours[kind], alpha=0.15)
+            axes[1, j].plot(Ts, [1e3 * r["step_time_median_s"] for r in rs], "o-", color=colours[kind], label=kind)
+        horizons = sorted({r["T"] for r in res["rows"]})
+        for ax in axes[:2, j]:
+            ax.set_xscale("log")
+            ax.set_xticks(horizons, [str(T) for T in horizons])
+            ax.minorticks_off()
+        axes[0, j].axhline(5, color="k", lw=0.8, ls="--")
+        axes[0, j].set_ylim(bottom=0)   # excesses are >= 0: the optimum is at least as good as every closed loop
+        axes[0, j].set(yscale="symlog", title=f"{res['system']}: closed-loop excess",
+                       xlabel="MPC horizon T", ylabel="median excess over the optimum [%]")
+        axes[1, j].set(yscale="log", xlabel="MPC horizon T", ylabel="median solve time per step [ms]")
+        axes[0, j].legend()
+        ex = res["example"]
+        for kind, xs in ex.items():
+            xs = np.asarray(xs)
+            if res["system"] == "unicycle":
+                axes[2, j].plot(xs[:, 0], xs[:, 1], color=colours[kind], label=f"{kind}, T = {plot_T}")
+                axes[2, j].set(xlabel="x", ylabel="y")
+            else:
+                t = np.arange(len(xs)) * res["dt"]
+                axes[2, j].plot(t, xs[:, : xs.shape[1] // 2], color=colours[kind], lw=1)
+                axes[2, j].plot([], [], color=colours[kind], label=f"{kind}, T = {plot_T}")
+                axes[2, j].set(xlabel="t [s]", ylabel="configuration")
+        axes[2, j].set_title(f"{res['system']}: closed loop, one held-out start")
+        axes[2, j].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--systems", nargs="+", default=list(SYSTEMS), choices=list(SYSTEMS))
+    parser.add_argument("--horizons", nargs="+", type=int, default=[5, 10, 20, 50, 100])
+    parser.add_argument("--starts", type=int, default=50)
+    parser.add_argument("--train-T", type=int, default=10)
+    parser.add_argument("--iterations", type=int, default=None, help="∂PVP iterations (default: per system)")
+    parser.add_argument("--samples", type=int, default=None, help="OCPs per ∂PVP iteration (default: per system)")
+    parser.add_argument("--steps", type=int, default=None, help="closed-loop steps (default: per system)")
+    parser.add_argument("--long", type=int, default=None, help="nodes of the reference optimum (default: per system)")
+    parser.add_argument("--maxiter", type=int, default=3, help="FDDP iterations per MPC step")
+    parser.add_argument("--plot-T", type=int, default=10)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--ckpt", type=Path, default=RESULTS / "dpvp_horizon_ckpt")
+    parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument("--name", default="dpvp_horizon", help="stem of the JSON and PNG files")
+    parser.add_argument("--merge", nargs="+", type=Path, default=None,
+                        help="only combine the results of earlier runs (their JSON files) into one table and plot")
+    args = parser.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    results = []
+    if args.merge:
+        for path in args.merge:
+            results.extend(json.loads(path.read_text())["results"])
+    for name in [] if args.merge else args.systems:
+        results.append(study(name, args))
+        report = {"benchmark": "dpvp_horizon", "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
+                  "settings": vars(args) | {"ckpt": str(args.ckpt), "out": str(args.out)}, "results": results}
+        (args.out / f"{args.name}.json").write_text(json.dumps(report, indent=1))   # after every system
+    if args.merge:
+        (args.out / f"{args.name}.json").write_text(json.dumps(
+            {"benchmark": "dpvp_horizon", "merged_from": [str(p) for p in args.merge], "results": results}, indent=1))
+    for res in results:
+        print(f"\n{res['system']}: Vⁿ from {res['dpvp_iterations']} ∂PVP iterations × {res['samples_per_iteration']} OCPs "
+              f"(T = {res['train_T']}, training {res['training_wall_s'] / 60:.1f} min); {len(res['rows'][0]['excess'])} starts, "
+              f"{res['steps']} MPC steps, optimum over {res['long']} nodes (median {res['optimum_median']:.4g}; "
+              f"{res['optimum_from_closed_loop_warm_start']} of the optima improved by warm-starting from the best closed loop)")
+        print(f"{'T':>5} {'terminal':<9}{'excess med':>11}{'q25':>8}{'q75':>8}{'abs med':>10}{'ms/step':>9}{'it/step':>8}{'failed':>7}{'no tail':>8}")
+        for r in res["rows"]:
+            print(f"{r['T']:>5} {r['terminal']:<9}{100 * r['excess_median']:>10.2f}%{100 * r['excess_q25']:>7.1f}%"
+                  f"{100 * r['excess_q75']:>7.1f}%{r['absolute_excess_median']:>10.3g}{1e3 * r['step_time_median_s']:>9.2f}"
+                  f"{r['step_iterations_mean']:>8.2f}{r['failed_steps']:>7}{r['failed_tails']:>8}")
+        for key, t in res["targets"].items():
+            print(f"  target {key}: {'met' if t['met'] else 'NOT met' if t['met'] is not None else 'n/a'} "
+                  + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in t.items() if k != "met"))
+    _plot(args.out / f"{args.name}.png", results, args.plot_T)
+    print(f"wrote {args.out / (args.name + '.json')} and .png")
+
+
+if __name__ == "__main__":
+    main()
