@@ -264,7 +264,9 @@ class RayExecutor(Executor):
             kwargs = {"log_to_driver": False, **self.init_kwargs}
             if self.address is None:   # a new local cluster (connecting to one refuses these)
                 kwargs = {"include_dashboard": False, "num_cpus": self.num_cpus, **kwargs}
-            ray.init(address=self.address, **kwargs)
+            # "local": always a new instance — with address=None Ray would try the last cluster
+            # started on this machine (/tmp/ray/ray_current_cluster), even a dead one
+            ray.init(address="local" if self.address is None else self.address, **kwargs)
             self._started = True
         return self
 

@@ -64,7 +64,8 @@ def test_ray_and_the_process_pool_give_the_same_dataset_even_when_a_worker_dies(
 
 def test_an_existing_ray_cluster_through_its_address(tmp_path):
     """RayExecutor(address=...) connects to a running cluster (started here with `ray start
-    --block`), solves there, disconnects after the run and leaves the cluster up."""
+    --block`), solves there, disconnects after the run and leaves the cluster up; once that cluster
+    is gone, a local RayExecutor starts its own."""
     import socket
     import subprocess
     import sys
@@ -98,6 +99,11 @@ def test_an_existing_ray_cluster_through_its_address(tmp_path):
     finally:
         head.terminate()
         head.wait(timeout=60)
+    # the dead cluster is still "the last one started" in Ray's temp dir: a local executor must start
+    # its own instead of trying to connect to it
+    with lt.RayExecutor(num_cpus=1):
+        assert ray.is_initialized() and ray.cluster_resources().get("CPU") == 1
+    assert not ray.is_initialized()
 
 
 def test_ready_made_tasks_pickle_as_their_factory_call():
