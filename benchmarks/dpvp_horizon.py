@@ -26,6 +26,9 @@ benchmark's time; its running cost does not vanish at rest — the state regular
 the optimum grows with ``--long`` and dilutes relative excesses; the table states the absolute ones
 too). Solve time per MPC step: median over every step of every start.
 
+Closed loops, costs-to-go and optima are saved in ``--ckpt/<system>`` as they are computed (a
+re-run with the same settings reloads them).
+
 Run:  python benchmarks/dpvp_horizon.py [--systems unicycle cartpole panda] [--starts 50]
       python benchmarks/dpvp_horizon.py --merge a.json b.json --name dpvp_horizon   (one table and plot)
 Writes dpvp_horizon.json and dpvp_horizon.png (excess and time per step against T; closed-loop
@@ -40,6 +43,7 @@ import json
 import os
 import platform
 import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -96,27 +100,52 @@ def closed_loop(task: lt.DPVPTask, solver: ocp.SolverDDP, x0: np.ndarray, steps:
 
 
 RUN_FIELDS = ("xs", "us", "solve_times", "iterations", "failed_steps")
+TAIL_FIELDS = ("cost", "xs", "us")
 
 
-def _save_runs(path: Path, runs: list[dict]) -> None:
+def _save(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """Write ``arrays`` to ``path`` atomically (a re-run of the study reloads it)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     part = path.with_name(path.name + ".part.npz")
-    np.savez(part, **{f: np.stack([np.asarray(r[f]) for r in runs]) for f in RUN_FIELDS})
+    np.savez(part, **arrays)
     os.replace(part, path)
 
 
-def _load_runs(path: Path) -> list[dict] | None:
-    """The closed loops saved at ``path``; ``None`` if absent or unreadable (then recomputed)."""
+def _load(path: Path, fields: tuple[str, ...]) -> dict[str, np.ndarray] | None:
+    """The arrays saved at ``path``; ``None`` if absent or unreadable (then recomputed)."""
     if not path.exists():
         return None
     try:
         with np.load(path, allow_pickle=False) as f:
-            arrays = {k: f[k] for k in RUN_FIELDS}
-    except (OSError, ValueError, KeyError) as e:
-        print(f"{path.name}: unreadable ({e}); recomputing it")
+            return {k: f[k] for k in fields}
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as e:
+        print(f"{path.name}: unreadable ({type(e).__name__}: {e}); recomputing it")
         return None
-    return [{k: (int(arrays[k][i]) if k == "failed_steps" else arrays[k][i]) for k in RUN_FIELDS}
-            for i in range(len(arrays["xs"]))]
+
+
+def _cached_runs(path: Path, compute) -> list[dict]:
+    """Closed loops: loaded from ``path``, or ``compute()``-d and saved there."""
+    a = _load(path, RUN_FIELDS)
+    if a is not None:
+        return [{k: (int(a[k][i]) if k == "failed_steps" else a[k][i]) for k in RUN_FIELDS} for i in range(len(a["xs"]))]
+    runs = compute()
+    _save(path, {f: np.stack([np.asarray(r[f]) for r in runs]) for f in RUN_FIELDS})
+    return runs
+
+
+def _cached_tails(path: Path, compute) -> list[dict | None]:
+    """Costs-to-go (``{"cost", "xs", "us"}``, ``None`` where FDDP failed): loaded from ``path``, or
+    ``compute()``-d (a list of SolveResult | None) and saved there (NaN rows for the failed)."""
+    a = _load(path, TAIL_FIELDS)
+    if a is not None:
+        return [None if not np.isfinite(a["cost"][i]) else {k: a[k][i] for k in TAIL_FIELDS} for i in range(len(a["cost"]))]
+    results = compute()
+    shape = next(({"xs": np.shape(r.xs), "us": np.shape(r.us)} for r in results if r is not None), None)
+    tails = [None if r is None else {"cost": r.cost, "xs": np.asarray(r.xs), "us": np.asarray(r.us)} for r in results]
+    if shape is not None:
+        _save(path, {"cost": np.array([np.nan if t is None else t["cost"] for t in tails]),
+                     **{k: np.stack([np.full(shape[k], np.nan) if t is None else t[k] for t in tails]) for k in ("xs", "us")}})
+    return tails
 
 
 def _usable(res: ocp.SolveResult) -> bool:
@@ -152,40 +181,45 @@ def study(name: str, args) -> dict:
         starts[:, task.default_terminal.state.nq:] = 0.0   # reaching starts at rest
     steps, long = args.steps or cfg["steps"], args.long or cfg["long"]
     codegen = cfg["codegen"]
+    # closed loops and costs-to-go are kept per (system, T, terminal, settings): a re-run after an
+    # interruption only redoes what is missing
+    folder = args.ckpt / name
+    settings = hashlib.sha256(json.dumps([starts.tolist(), steps, args.maxiter, len(history), args.seed]).encode()).hexdigest()[:12]
     runs = {}
     for T in args.horizons:
         for kind in TERMINALS:
-            # closed loops are kept per (system, T, terminal, settings): a re-run after an interruption
-            # only redoes what is missing
-            key = hashlib.sha256(json.dumps([starts.tolist(), steps, args.maxiter, len(history), args.seed]).encode()).hexdigest()[:12]
-            path = args.ckpt / name / f"closed_loop_T{T}_{kind}_{key}.npz"
-            runs[(T, kind)] = _load_runs(path)
-            if runs[(T, kind)] is None:
-                problem = task.reference_problem(starts[0], T, _terminal(kind, task, loop))
-                solver = ocp.SolverFDDP(problem, codegen=codegen)
-                runs[(T, kind)] = [closed_loop(task, solver, x0, steps, args.maxiter)
-                                   for x0 in tqdm(starts, desc=f"{name}: MPC T = {T}, {kind} terminal", leave=False)]
-                _save_runs(path, runs[(T, kind)])
+            def compute(T=T, kind=kind) -> list[dict]:
+                solver = ocp.SolverFDDP(task.reference_problem(starts[0], T, _terminal(kind, task, loop)), codegen=codegen)
+                return [closed_loop(task, solver, x0, steps, args.maxiter)
+                        for x0 in tqdm(starts, desc=f"{name}: MPC T = {T}, {kind} terminal", leave=False)]
+
+            runs[(T, kind)] = _cached_runs(folder / f"closed_loop_T{T}_{kind}_{settings}.npz", compute)
     # every controller's criterion: running cost of its closed loop (a problem without terminal cost)
     # + the optimal cost-to-go of where it ended
     prefix_problem = task.reference_problem(starts[0], steps, lt.zero_terminal(task.default_terminal.state))
     tail_solver = ocp.SolverFDDP(task.reference_problem(starts[0], long - steps), codegen=codegen, th_stop=REFERENCE_TH_STOP)
     totals, tails = {}, {}
     for key, rs in tqdm(runs.items(), desc=f"{name}: costs-to-go over {long - steps} nodes", leave=False):
-        tails[key] = [best_solve(task, tail_solver, r["xs"][-1]) for r in rs]
-        totals[key] = np.array([prefix_problem.calc(r["xs"], r["us"]) + (t.cost if t is not None else np.inf)
+        tails[key] = _cached_tails(folder / f"tail_T{key[0]}_{key[1]}_{settings}_{long}.npz",
+                                   lambda rs=rs: [best_solve(task, tail_solver, r["xs"][-1]) for r in rs])
+        totals[key] = np.array([prefix_problem.calc(r["xs"], r["us"]) + (t["cost"] if t is not None else np.inf)
                                 for r, t in zip(rs, tails[key])])
     # the optimum over `long` nodes: FDDP from the reference warm starts and from the best closed loop + its tail
-    long_solver = ocp.SolverFDDP(task.reference_problem(starts[0], long), codegen=codegen, th_stop=REFERENCE_TH_STOP)
-    optimum, improved = np.empty(len(starts)), 0
-    for i, x0 in enumerate(tqdm(starts, desc=f"{name}: optima over {long} nodes", leave=False)):
-        cold = best_solve(task, long_solver, x0)
-        key = min(totals, key=lambda k: totals[k][i])
-        r, t = runs[key][i], tails[key][i]
-        warm = [] if t is None else [(np.vstack([r["xs"][:-1], t.xs]), np.vstack([r["us"], t.us]))]
-        best = best_solve(task, long_solver, x0, warm)
-        optimum[i] = best.cost
-        improved += bool(cold is None or best.cost < cold.cost - 1e-9 * abs(cold.cost))
+    path = folder / f"optimum_{settings}_{long}_{'_'.join(map(str, sorted(args.horizons)))}.npz"
+    cached = _load(path, ("optimum", "improved"))
+    if cached is None:
+        long_solver = ocp.SolverFDDP(task.reference_problem(starts[0], long), codegen=codegen, th_stop=REFERENCE_TH_STOP)
+        cached = {"optimum": np.empty(len(starts)), "improved": np.zeros(len(starts), dtype=bool)}
+        for i, x0 in enumerate(tqdm(starts, desc=f"{name}: optima over {long} nodes", leave=False)):
+            cold = best_solve(task, long_solver, x0)
+            key = min(totals, key=lambda k: totals[k][i])
+            r, t = runs[key][i], tails[key][i]
+            warm = [] if t is None else [(np.vstack([r["xs"][:-1], t["xs"]]), np.vstack([r["us"], t["us"]]))]
+            best = best_solve(task, long_solver, x0, warm)
+            cached["optimum"][i] = best.cost
+            cached["improved"][i] = cold is None or best.cost < cold.cost - 1e-9 * abs(cold.cost)
+        _save(path, cached)
+    optimum, improved = cached["optimum"], int(cached["improved"].sum())
     rows = []
     for key, rs in runs.items():
         T, kind = key
