@@ -83,7 +83,7 @@ def test_an_existing_ray_cluster_through_its_address(tmp_path):
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         address = f"127.0.0.1:{port}"
-        for _ in range(60):   # the head is up when its GCS port accepts connections
+        for _ in range(240):   # the head is up when its GCS port accepts connections (<= 2 min)
             with socket.socket() as sock:
                 if sock.connect_ex(("127.0.0.1", port)) == 0:
                     break
