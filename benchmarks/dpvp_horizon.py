@@ -153,20 +153,14 @@ def _usable(res: ocp.SolveResult) -> bool:
 
 
 def best_solve(task: lt.DPVPTask, solver: ocp.SolverDDP, x0: np.ndarray, warm: tuple = ()) -> ocp.SolveResult | None:
-    """The lowest-cost FDDP solution from ``x0`` over the task's reference warm starts (rollouts of
-    :meth:`~crocas.learned_terminal.DPVPTask.reference_warm_starts`; for the classical systems also
-    the infeasible guess jumping to their goal, the origin) and the ``(xs, us)`` in ``warm``."""
+    """:meth:`~crocas.learned_terminal.DPVPTask.best_solution` from ``x0`` over the task's reference
+    warm starts, the ``(xs, us)`` in ``warm`` and, for the classical systems, the infeasible guess
+    jumping to their goal, the origin."""
     problem = solver.problem
-    problem.x0 = x0
-    inits = task.reference_warm_starts(problem) + list(warm)
+    warm = list(warm)
     if task.default_warm_start is None:   # the classical systems' goal is the origin: a guess going straight there
-        inits.append(([x0] + [problem.state.zero()] * problem.T, [np.zeros(problem.nu)] * problem.T))
-    best = None
-    for xs, us in inits:
-        res = solver.solve(list(xs), list(us), maxiter=FULL_SOLVE)
-        if _usable(res) and (best is None or res.cost < best.cost):
-            best = res
-    return best
+        warm.append(([x0] + [problem.state.zero()] * problem.T, [np.zeros(problem.nu)] * problem.T))
+    return task.best_solution(solver, x0, warm, maxiter=FULL_SOLVE)
 
 
 def study(name: str, args) -> dict:

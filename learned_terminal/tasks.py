@@ -13,7 +13,7 @@ from __future__ import annotations
 import functools
 import inspect
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -72,21 +72,31 @@ class DPVPTask:
             out.append((xs if np.all(np.isfinite(xs)) else [problem.x0.copy() for _ in range(problem.T + 1)], us))
         return out
 
+    def best_solution(self, solver: ocp.SolverDDP, x0: np.ndarray, warm: Sequence[tuple] = (),
+                      maxiter: int = 500) -> ocp.SolveResult | None:
+        """The lowest-cost FDDP solution of ``solver``'s problem from ``x0`` over the
+        :meth:`reference_warm_starts` and the extra ``(xs, us)`` in ``warm``; only converged or
+        MAX_ITER solutions of finite cost count (``None`` if there is none)."""
+        problem = solver.problem
+        problem.x0 = x0
+        best = None
+        for xs, us in self.reference_warm_starts(problem) + list(warm):
+            res = solver.solve(list(xs), list(us), maxiter=maxiter)
+            if (res.status in (ocp.SolverStatus.CONVERGED, ocp.SolverStatus.MAX_ITER) and np.isfinite(res.cost)
+                    and (best is None or res.cost < best.cost)):
+                best = res
+        return best
+
     def reference_values(self, X: np.ndarray, T: int, maxiter: int = 500, codegen: bool = False,
                          progress: bool = False) -> np.ndarray:
         """``V(x, T)`` (M,) by FDDP on :meth:`reference_problem` from each row of ``X`` — one
-        solver, ``x0`` reassigned; the best over the :meth:`reference_warm_starts`."""
+        solver, ``x0`` reassigned; :meth:`best_solution`'s cost (inf where none)."""
         X = np.atleast_2d(np.asarray(X, dtype=float))
-        problem = self.reference_problem(X[0], T)
-        solver = ocp.SolverFDDP(problem, codegen=codegen)
+        solver = ocp.SolverFDDP(self.reference_problem(X[0], T), codegen=codegen)
         out = []
         for x0 in tqdm(X, desc=f"V(x, T = {T})", disable=not progress, leave=False):
-            problem.x0 = x0
-            costs = []
-            for xs, us in self.reference_warm_starts(problem):
-                res = solver.solve(xs, us, maxiter=maxiter)
-                costs.append(res.cost if res.status in (ocp.SolverStatus.CONVERGED, ocp.SolverStatus.MAX_ITER) else np.inf)
-            out.append(min(costs))
+            best = self.best_solution(solver, x0, maxiter=maxiter)
+            out.append(np.inf if best is None else best.cost)
         return np.array(out)
 
     def sample_x0(self, rng: np.random.Generator, n: int) -> np.ndarray:

@@ -23,6 +23,7 @@ from torch import nn
 
 from .. import ocp
 from ..ocp._validation import as_vector
+from ..ocp.actions.base import CALC_OUTPUTS, DIFF_OUTPUTS, NODE_INPUTS
 from ..ocp.actions.lq import integrate_jacobian
 from .export import residual_expression
 from .networks import ResidualValueNet
@@ -48,6 +49,13 @@ def _check_network(module: nn.Module, state: ocp.StateAbstract) -> None:
     for name, p in list(module.named_parameters()) + list(module.named_buffers()):
         if p.is_floating_point() and not torch.isfinite(p).all():
             raise ValueError(f"value_net: parameter {name!r} holds non-finite values")
+
+
+def _tangent_map(state: ocp.StateAbstract) -> ca.Function | None:
+    """``x -> ∂(x ⊕ δx)/∂δx`` (nx × ndx) at ``δx = 0``; None for vector states (identity)."""
+    xs = ca.SX.sym("x", state.nx)
+    Dint = integrate_jacobian(state, xs)
+    return None if Dint is None else ca.Function("Dint", [xs], [Dint])
 
 
 class GaussNewtonTerminal(ocp.ActionModel):
@@ -91,16 +99,13 @@ class GaussNewtonTerminal(ocp.ActionModel):
         values = {key: slices[param.name] for key, param in self.weight_parameters.items()} or None
         r = np.sqrt(2.0 * weight) * residual_expression(value_net, x, values=values)
         J = ca.jacobian(r, x)
-        xs = ca.SX.sym("x", nx)
-        Dint = integrate_jacobian(state, xs)
+        Dint = _tangent_map(state)
         if Dint is not None:
-            J = ca.mtimes(J, ca.Function("Dint", [xs], [Dint])(x))
+            J = ca.mtimes(J, Dint(x))
         out = {"xnext": x, "cost": 0.5 * ca.dot(r, r), "Fx": ca.MX.eye(ndx), "Fu": ca.MX(ndx, 0),
                "Lx": ca.mtimes(J.T, r), "Lu": ca.MX(0, 1), "Lxx": ca.mtimes(J.T, J), "Lxu": ca.MX(ndx, 0), "Luu": ca.MX(0, 0)}
-        names = [self.diff_fn.name_out(i) for i in range(self.diff_fn.n_out())]
-        inputs = [self.diff_fn.name_in(i) for i in range(self.diff_fn.n_in())]
-        calc = ca.Function(self.calc_fn.name(), [x, u, p], [out["xnext"], out["cost"]], inputs, ["xnext", "cost"])
-        diff = ca.Function(self.diff_fn.name(), [x, u, p], [out[n] for n in names], inputs, names)
+        calc = ca.Function(self.calc_fn.name(), [x, u, p], [out[n] for n in CALC_OUTPUTS], list(NODE_INPUTS), list(CALC_OUTPUTS))
+        diff = ca.Function(self.diff_fn.name(), [x, u, p], [out[n] for n in DIFF_OUTPUTS], list(NODE_INPUTS), list(DIFF_OUTPUTS))
         return calc, diff
 
     def weight_values(self, value_net: nn.Module) -> dict[str, np.ndarray]:
@@ -144,9 +149,7 @@ class TorchTerminal(ocp.NumericActionModel):
         self._net, self.weight = net, float(weight)
         self._R = net.residual if isinstance(net, ResidualValueNet) else net
         super().__init__(state, 0, name)
-        xs = ca.SX.sym("x", state.nx)
-        Dint = integrate_jacobian(state, xs)
-        self._Dint = None if Dint is None else ca.Function("Dint", [xs], [Dint])
+        self._Dint = _tangent_map(state)
         with torch.no_grad():
             probe = self._R(torch.zeros(1, state.nx, dtype=torch.float64))
         if probe.ndim != 2 or probe.shape[0] != 1:
