@@ -62,7 +62,8 @@ class _GaitBuilder:
     impulse_foot_weight: float = 1e7
     state_bounds: bool = True
 
-    def __init__(self, robot: Robot, feet: Sequence[str], mu: float, surface, x_default, integrator: str):
+    def __init__(self, robot: Robot, feet: Sequence[str], mu: float, surface, x_default, integrator: str,
+                 torque_limits: bool = False):
         if not isinstance(robot, Robot):
             raise ValueError(f"robot: expected a crocas.models.Robot, got {type(robot).__name__}")
         if not robot.has_free_flyer:
@@ -76,6 +77,9 @@ class _GaitBuilder:
             raise ValueError(f"integrator: expected one of {sorted(INTEGRATORS)} ('semi_implicit_euler' is Crocoddyl's "
                              f"Euler), got {integrator!r}")
         self.integrator = integrator
+        if not isinstance(torque_limits, (bool, np.bool_)):
+            raise ValueError(f"torque_limits: expected True or False, got {torque_limits!r}")
+        self.torque_limits = bool(torque_limits)
         m = robot.model
         if x_default is None:
             q = m.referenceConfigurations["standing"] if "standing" in m.referenceConfigurations else robot.q0
@@ -140,9 +144,19 @@ class _GaitBuilder:
         if not terminal:
             costs.add("ctrlReg", ocp.ControlResidual(dyn.nu), 1e-1)
         model = ocp.IntegratedActionModel(dyn, costs, dt=0.0 if terminal else dt, integrator=self.integrator,
-                                          name=f"{'terminal' if terminal else 'support'}_{len(feet)}")
+                                          name=f"{'terminal' if terminal else 'support'}_{len(feet)}",
+                                          u_bounds=self._u_bounds() if self.torque_limits and not terminal else None)
         self._models[key] = model
         return model
+
+    def _u_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``±effortLimit`` of the actuated joints (the last ``nv − 6`` entries), read when the node
+        model is first built — Crocoddyl's contact dynamics' ``u_lb``/``u_ub``."""
+        lim = np.asarray(self.robot.model.effortLimit, dtype=float)[6:].copy()
+        if np.any(~(lim > 0)):
+            raise ValueError(f"torque_limits: robot {self.robot.name!r} has non-positive effortLimit entries "
+                             f"{lim[~(lim > 0)].tolist()} on its actuated joints")
+        return -lim, lim
 
     def _impulse_model(self, feet: tuple, swing: tuple):
         key = ("impulse", feet, swing)
@@ -228,16 +242,20 @@ class QuadrupedGaits(_GaitBuilder):
     friction coefficient (4-facet outer cone), ``surface`` its rotation; ``x_default`` the posture the
     state regularisation pulls to (default: the robot's ``"standing"`` configuration).
     ``first_step`` (True after construction): the next walk/trot/pace starts with half steps, as in
-    Crocoddyl, and is then cleared.
+    Crocoddyl, and is then cleared. ``torque_limits``: bound the contact nodes' joint torques by
+    ``±robot.model.effortLimit[6:]`` (as read when a node model is first built), the control box
+    Crocoddyl's contact dynamics always carry; only the box solvers (``SolverBoxFDDP``/``SolverBoxDDP``)
+    enforce it, so it is off by default (FDDP/DDP would warn that they ignore it). The state bounds
+    read ``lowerPositionLimit``/``upperPositionLimit``/``velocityLimit`` the same way.
     """
 
     six_d = False
 
     def __init__(self, robot: Robot, feet: Sequence[str], mu: float = 0.7, surface=np.eye(3), x_default=None,
-                 integrator: str = "semi_implicit_euler"):
+                 integrator: str = "semi_implicit_euler", torque_limits: bool = False):
         if isinstance(feet, str) or len(feet) != 4:
             raise ValueError(f"feet: expected the four feet (lf, rf, lh, rh), got {feet!r}")
-        super().__init__(robot, feet, mu, surface, x_default, integrator)
+        super().__init__(robot, feet, mu, surface, x_default, integrator, torque_limits)
         self.lf, self.rf, self.lh, self.rh = self.feet
 
     def _cone_cost(self, costs, dyn, foot):
@@ -317,7 +335,7 @@ class BipedGaits(_GaitBuilder):
     no state bounds; the same weights).
 
     ``right_foot`` / ``left_foot``: the sole frames; ``x_default`` defaults to the ``"half_sitting"``
-    configuration. ``first_step`` as for :class:`QuadrupedGaits`.
+    configuration. ``first_step`` and ``torque_limits`` as for :class:`QuadrupedGaits`.
     """
 
     six_d = True
@@ -325,10 +343,11 @@ class BipedGaits(_GaitBuilder):
     state_bounds = False
 
     def __init__(self, robot: Robot, right_foot: str, left_foot: str, mu: float = 0.7, surface=np.eye(3),
-                 sole: Sequence[float] = (0.1, 0.05), x_default=None, integrator: str = "semi_implicit_euler"):
+                 sole: Sequence[float] = (0.1, 0.05), x_default=None, integrator: str = "semi_implicit_euler",
+                 torque_limits: bool = False):
         if x_default is None and isinstance(robot, Robot) and "half_sitting" in robot.model.referenceConfigurations:
             x_default = np.concatenate([robot.model.referenceConfigurations["half_sitting"], np.zeros(robot.nv)])
-        super().__init__(robot, (right_foot, left_foot), mu, surface, x_default, integrator)
+        super().__init__(robot, (right_foot, left_foot), mu, surface, x_default, integrator, torque_limits)
         self.right, self.left = self.feet
         self.sole = as_vector(sole, "sole", size=2)
 

@@ -13,7 +13,7 @@ from arm_oracle import crocoddyl_reaching
 from scipy.optimize import minimize
 
 from crocas import models, ocp
-from crocas.ocp.solvers.boxqp import box_qp
+from crocas.ocp.solvers.boxqp import box_qp, box_qp_crocoddyl
 
 U_LB, U_UB = np.array([-0.5, -0.6]), np.array([0.5, 0.6])
 X0 = np.array([-1.0, -1.0, 1.0])
@@ -27,23 +27,63 @@ def unicycle(u_bounds=None, constraints=None, dt=0.1):
 
 def test_box_qp_matches_a_generic_bounded_minimiser():
     rng = np.random.default_rng(0)
-    inverse_checked = 0
     for _ in range(20):
         n = int(rng.integers(1, 6))
         A = rng.standard_normal((n, n))
         H, q = A @ A.T + 0.1 * np.eye(n), 3 * rng.standard_normal(n)
         lb, ub = -rng.uniform(0.1, 1, n), rng.uniform(0.1, 1, n)
-        sol = box_qp(H, q, lb, ub, np.zeros(n), th_grad=1e-10)
+        sol = box_qp(H, q, lb, ub, np.zeros(n))
         ref = minimize(lambda z: 0.5 * z @ H @ z + q @ z, np.zeros(n), jac=lambda z: H @ z + q,
                        bounds=list(zip(lb, ub)), method="L-BFGS-B", options={"ftol": 1e-15, "gtol": 1e-12})
         np.testing.assert_allclose(sol.x, ref.x, atol=1e-6)
         assert sorted(sol.free + sol.clamped) == list(range(n))
-        # Hff_inv belongs to the last Newton step (Crocoddyl's semantics): when that step's free
-        # set is the final one, it is the inverse of the final free block
-        if sol.Hff_inv.shape[0] == len(sol.free):
-            np.testing.assert_allclose(sol.Hff_inv @ H[np.ix_(sol.free, sol.free)], np.eye(len(sol.free)), atol=1e-8)
-            inverse_checked += 1
-    assert inverse_checked >= 10
+        # the active set is exact: clamped entries on a bound, free ones with zero gradient
+        g = H @ sol.x + q
+        assert np.all((sol.x[sol.clamped] == lb[sol.clamped]) | (sol.x[sol.clamped] == ub[sol.clamped]))
+        np.testing.assert_allclose(g[sol.free], 0.0, atol=1e-9)
+        np.testing.assert_allclose(sol.Hff_inv @ H[np.ix_(sol.free, sol.free)], np.eye(len(sol.free)), atol=1e-8)
+
+
+def test_box_solvers_refuse_an_unknown_box_qp():
+    problem = ocp.ShootingProblem(X0, [unicycle((U_LB, U_UB))] * 5, models.unicycle(terminal=True))
+    with pytest.raises(ValueError, match=r"boxqp: expected one of \['active_set', 'crocoddyl'\], got 'tassa'"):
+        ocp.SolverBoxFDDP(problem, boxqp="tassa")
+
+
+def hard_box_qps(count: int, seed: int = 0):
+    """Box QPs with Hessian eigenvalues over five decades, large gradients and 40 % of the upper
+    bounds at the origin (the warm start): the family on which Crocoddyl 3.2's BoxQP cycles."""
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
+        n = int(rng.integers(2, 13))
+        Q = np.linalg.qr(rng.standard_normal((n, n)))[0]
+        H = Q @ np.diag(10.0 ** rng.uniform(-1, 4, n)) @ Q.T
+        lb, ub = -rng.uniform(0, 60, n), rng.uniform(0, 60, n)
+        ub[rng.random(n) < 0.4] = 0.0
+        yield H, 100 * rng.standard_normal(n), lb, ub
+
+
+def test_box_qp_variants_on_hard_qps():
+    """``box_qp_crocoddyl`` is Crocoddyl 3.2's ``BoxQP`` (the wheel's, called here): the same x, free
+    and clamped sets and Hff_inv on every QP. On some of these QPs that solver stops above the
+    minimum (it cycles between two active sets); the default active-set solver reaches the minimum
+    on all of them (checked against L-BFGS-B started from its answer; crocas' earlier projected
+    Newton stopped above it on 7 of these 150)."""
+    above = 0
+    for H, q, lb, ub in hard_box_qps(150):
+        n = q.size
+        theirs = crocoddyl.BoxQP(n, 100, 0.1, 1e-5, 0.0).solve(H, q, lb, ub, np.zeros(n))
+        replica = box_qp_crocoddyl(H, q, lb, ub, np.zeros(n))
+        np.testing.assert_allclose(replica.x, np.array(theirs.x), atol=1e-9 * max(1.0, np.abs(replica.x).max()))
+        assert replica.free == list(theirs.free_idx) and replica.clamped == list(theirs.clamped_idx)
+        np.testing.assert_allclose(replica.Hff_inv, np.array(theirs.Hff_inv), rtol=1e-9, atol=1e-12)
+        ours = box_qp(H, q, lb, ub, np.zeros(n))
+        f = lambda z: 0.5 * z @ H @ z + q @ z  # noqa: E731
+        ref = minimize(f, np.clip(ours.x, lb, ub), jac=lambda z: H @ z + q, bounds=list(zip(lb, ub)), method="L-BFGS-B",
+                       options={"ftol": 1e-15, "gtol": 1e-10, "maxiter": 10000})
+        assert f(ours.x) <= ref.fun + 1e-9 * max(1.0, abs(ref.fun))
+        above += f(replica.x) > ref.fun + 1e-6 * max(1.0, abs(ref.fun))
+    assert above >= 2, above
 
 
 @pytest.mark.parametrize("ours_cls,theirs_cls", [(ocp.SolverBoxFDDP, crocoddyl.SolverBoxFDDP), (ocp.SolverBoxDDP, crocoddyl.SolverBoxDDP)])

@@ -146,3 +146,26 @@ def test_gait_builders_check_their_arguments():
         g.jumping(x0, 0.1, [0.0, 0.3], 1e-2, 10, 20)
     with pytest.raises(ValueError, match="robot: a gait needs a floating base"):
         models.QuadrupedGaits(models.load("panda"), ANYMAL_FEET)
+    with pytest.raises(ValueError, match="torque_limits: expected True or False, got 'yes'"):
+        models.QuadrupedGaits(r, ANYMAL_FEET, torque_limits="yes")
+
+
+def test_torque_limits_are_the_effort_limits_and_only_box_solvers_enforce_them():
+    """``torque_limits=True``: every contact node's control box is ±effortLimit of the actuated
+    joints (as Crocoddyl's contact dynamics), touch-down nodes have no controls; FDDP says it
+    ignores them; a robot without finite positive limits is refused by name."""
+    r = models.load("anymal")
+    x0 = np.concatenate([r.model.referenceConfigurations["standing"], np.zeros(r.nv)])
+    gait = models.QuadrupedGaits(r, ANYMAL_FEET, torque_limits=True).jumping(x0, 0.15, [0.3, 0.0, 0.0], 1e-2, 3, 3)
+    lim = np.asarray(r.model.effortLimit)[6:]
+    for m, impulse in zip(gait.problem.running_models, gait.impulses):
+        if impulse:
+            assert m.nu == 0
+        else:
+            np.testing.assert_array_equal(m.u_ub, lim)
+            np.testing.assert_array_equal(m.u_lb, -lim)
+    with pytest.warns(UserWarning, match="does not enforce the control limits"):
+        ocp.SolverFDDP(gait.problem)
+    r.model.effortLimit = np.zeros(r.nv)
+    with pytest.raises(ValueError, match="torque_limits: robot 'anymal' has non-positive effortLimit entries"):
+        models.QuadrupedGaits(r, ANYMAL_FEET, torque_limits=True).jumping(x0, 0.15, [0.3, 0.0, 0.0], 1e-2, 3, 3)

@@ -85,3 +85,52 @@ def test_c_box_backward_pass_equals_the_numpy_one():
             np.testing.assert_allclose(c_out[key], np_out[key], rtol=1e-9, atol=1e-9 * max(1.0, np.abs(np_out[key]).max()), err_msg=key)
         compared += 1
     assert compared == 4
+
+
+def degenerate_box(T, nu, rng):
+    """Controls and bounds where many limits are active: 40 % of the entries sit exactly on their
+    upper bound (no room above), the rest have up to 60 units of room on each side."""
+    us = rng.normal(size=(nu, T))
+    room_lb, room_ub = rng.uniform(0.0, 60.0, (nu, T)), rng.uniform(0.0, 60.0, (nu, T))
+    room_ub[rng.random((nu, T)) < 0.4] = 0.0
+    return us, us - room_lb, us + room_ub
+
+
+@pytest.mark.parametrize("boxqp", ["active_set", "crocoddyl"])
+def test_c_box_backward_pass_equals_the_numpy_one_on_degenerate_boxes(boxqp):
+    """Both box-QP variants in C against the NumPy pass (``box.py`` + ``boxqp.py``), node by node, on
+    random data whose controls sit on their bounds at many nodes — where Crocoddyl's BoxQP and the
+    projected Newton differ, so the variant the C code runs is the one asked for."""
+    from crocas.ocp.solvers.box import _BoxBackwardPass
+
+    rng = np.random.default_rng(7)
+    T, ndx, nu = 30, 8, 6
+    f_c = riccati_c.box_backward_external(SimpleNamespace(T=T, ndx=ndx, nu=nu), boxqp)
+    differs = 0
+    for trial in range(6):
+        data = random_inputs(T, ndx, nu, rng)
+        # Quu ≈ Luu with eigenvalues over five decades and large gradients pushing against the bounds:
+        # the QPs on which Crocoddyl's BoxQP cycles (a few per cent of them)
+        Q = [np.linalg.qr(rng.normal(size=(nu, nu)))[0] for _ in range(T)]
+        data["Luu"] = np.hstack([q @ np.diag(10.0 ** rng.uniform(-1, 4, nu)) @ q.T for q in Q])
+        data["Fu"] *= 0.01
+        data["Lu"] *= 100.0
+        us, lb, ub = degenerate_box(T, nu, rng)
+        k_prev = np.zeros((T, nu))
+        limited = (rng.random(T) < 0.8).astype(float)
+        c_out = f_c.call({**{k: data[k] for k in kernels.DERIVATIVE_OUTPUTS}, "preg": 1e-6, "us": us, "u_lb": lb,
+                          "u_ub": ub, "limited": limited.reshape(1, T), "k_prev": k_prev.T})
+        fake = SimpleNamespace(_f_box=None, problem=SimpleNamespace(T=T, ndx=ndx, nu=nu), preg=1e-6,
+                               _deriv={k: ca.DM(data[k]) for k in kernels.DERIVATIVE_OUTPUTS}, _us=ca.DM(us),
+                               _limited=list(limited.astype(bool)), _u_lb=lb.T.copy(), _u_ub=ub.T.copy(),
+                               _k_prev=k_prev.copy(), boxqp=boxqp)
+        assert float(c_out["ok"]) == 1.0 and _BoxBackwardPass._box_backward_pass(fake)
+        for key in kernels.BACKWARD_OUTPUTS:
+            ref = np.asarray(fake._back[key])
+            np.testing.assert_allclose(np.asarray(c_out[key]), ref, rtol=1e-9, atol=1e-9 * max(1.0, np.abs(ref).max()),
+                                       err_msg=f"{boxqp} {key}")
+        other = "crocoddyl" if boxqp == "active_set" else "active_set"
+        fake_other = SimpleNamespace(**{**vars(fake), "boxqp": other, "_k_prev": k_prev.copy()})
+        assert _BoxBackwardPass._box_backward_pass(fake_other)
+        differs += not np.allclose(np.asarray(fake_other._back["k"]), np.asarray(fake._back["k"]), rtol=1e-6, atol=1e-6)
+    assert differs >= 2, "the data never separates the two box-QP variants: the test would not notice a swap"

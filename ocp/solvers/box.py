@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 
 from .._validation import dense_dm
-from .boxqp import box_qp, cholesky_solve
+from .boxqp import BOX_QPS, cholesky_solve
 from .ddp import SolverDDP
 from .fddp import SolverFDDP
 from .kernels import BLOWUP
@@ -32,14 +32,21 @@ class _BoxBackwardPass:
     previous ``k``): ``k = −δu*``, ``K = Quu_ff⁻¹ Qux`` on the free controls (zero rows for the
     clamped ones), and the clamped entries of ``Qu`` are zeroed before ``Vx`` and the expected
     improvement. Infeasible iterates use the unconstrained gains. The rollout clamps the controls.
-    With ``codegen=True`` the pass is one call of hand-written C (:mod:`~crocas.ocp.solvers.riccati_c`,
-    the box QP included); interpreted, it runs node by node in NumPy (:mod:`~crocas.ocp.solvers.boxqp`).
+
+    ``boxqp``: ``"active_set"`` (default) solves each node QP exactly; ``"crocoddyl"`` runs
+    Crocoddyl 3.2's ``BoxQP`` as written, which reproduces Crocoddyl's iterates but stops above the
+    minimum of some QPs (:mod:`~crocas.ocp.solvers.boxqp`). With ``codegen=True`` the pass is one
+    call of hand-written C (:mod:`~crocas.ocp.solvers.riccati_c`, the box QP included); interpreted,
+    it runs node by node in NumPy.
     """
 
     ENFORCES = ("control_limits",)
     DEFAULTS = {"th_stop": 5e-5}
 
-    def __init__(self, problem, *args, **kwargs):
+    def __init__(self, problem, *args, boxqp: str = "active_set", **kwargs):
+        if boxqp not in BOX_QPS:
+            raise ValueError(f"boxqp: expected one of {sorted(BOX_QPS)}, got {boxqp!r}")
+        self.boxqp = boxqp
         super().__init__(problem, *args, **kwargs)
         T, nu = problem.T, problem.nu
         nodes = [g.node for g in problem.groups for _ in range(g.size)]   # padded to the stacked width
@@ -47,7 +54,7 @@ class _BoxBackwardPass:
         self._u_lb = np.array([m.u_lb for m in nodes]).reshape(T, nu)
         self._u_ub = np.array([m.u_ub for m in nodes]).reshape(T, nu)
         self._k_prev = np.zeros((T, nu))  # Crocoddyl keeps k between iterations and solves
-        self._f_box = box_backward_external(problem) if self.options.codegen else None
+        self._f_box = box_backward_external(problem, boxqp) if self.options.codegen else None
         if self._f_box is not None:
             self._box_data = {"u_lb": dense_dm(self._u_lb.T), "u_ub": dense_dm(self._u_ub.T),
                               "limited": dense_dm(np.array(self._limited, dtype=float).reshape(1, T))}
@@ -90,9 +97,8 @@ class _BoxBackwardPass:
             Qxu[t] = Lxu[t] + FxTV @ Fu[t]
             try:
                 if self._limited[t]:
-                    sol = box_qp(Quu[t], Qu[t], self._u_lb[t] - us[t], self._u_ub[t] - us[t], self._k_prev[t])
-                    # As Crocoddyl: the free block of the last Newton step, indexed by the final
-                    # free set (they differ only when the last iteration changed the active set).
+                    sol = BOX_QPS[self.boxqp](Quu[t], Qu[t], self._u_lb[t] - us[t], self._u_ub[t] - us[t], self._k_prev[t])
+                    # the free block's inverse (for "crocoddyl": of its last iteration's free set)
                     Quu_inv = np.zeros((nu, nu))
                     nf = min(len(sol.free), sol.Hff_inv.shape[0])
                     Quu_inv[np.ix_(sol.free[:nf], sol.free[:nf])] = sol.Hff_inv[:nf, :nf]

@@ -217,8 +217,8 @@ EXPORT int @NAME@(const casadi_real** arg, casadi_real** res, casadi_int* iw, ca
 
 _BOX_BACKWARD = r"""
 /* The box-constrained DDP backward pass (crocas.ocp.solvers.riccati_c) for T = @T@, ndx = @N@, nu = @M@:
-   on the nodes with control limits, the gains come from Crocoddyl's BoxQP (projected Newton, Tassa
-   et al. 2014), as ocp/solvers/box.py and boxqp.py do in NumPy. Feasible iterates only: no gap terms. */
+   on the nodes with control limits, the gains come from a box QP (the exact active-set solver, or
+   Crocoddyl 3.2's BoxQP), as ocp/solvers/box.py and boxqp.py do in NumPy. Feasible iterates only: no gap terms. */
 #define QP_MAXITER 100
 #define QP_TH_ACCEPT 0.1
 #define QP_TH_GRAD 1e-5
@@ -241,48 +241,114 @@ static double qp_value(const double *H, const double *q, const double *x) {
   }
   return f;
 }
-/* min 1/2 x'Hx + q'x, lb <= x <= ub from xinit: x, the free set (free_[0..nf)), is_clamped and Hff_inv
-   (nf_inv x nf_inv, of the last Newton step); 0 when a free block is not positive definite. */
+/* min 1/2 x'Hx + q'x, lb <= x <= ub from xinit by the primal active-set method of boxqp.py box_qp: x, the
+   free set (free_[0..nf)), is_clamped (the working set) and Hff_inv (nf_inv = nf) of the final free
+   set; 0 when a free block is not positive definite. */
 static int box_qp(const double *H, const double *q, const double *lb, const double *ub, const double *xinit,
                   double *x, int *free_, int *nf_out, int *is_clamped, double *Hff_inv, int *nf_inv) {
-  double g[M1], dx[M1], xn[M1], Hff[M1 * M1], L[M1 * M1], rhs[M1];
+  double g[M1], Hff[M1 * M1], L[M1 * M1], xs[M1];
+  for (int i = 0; i < M; ++i) x[i] = fmin(fmax(xinit[i], lb[i]), ub[i]);
+  for (int i = 0; i < M; ++i) {
+    double s = q[i];
+    for (int k = 0; k < M; ++k) s += H[i + k * M] * x[k];
+    is_clamped[i] = (x[i] == lb[i] && s > 0.0) || (x[i] == ub[i] && s < 0.0);
+  }
+  int optimal_on_free = 0, nf = 0;
+  for (int it = 0; it < 10 * M + 10; ++it) {
+    nf = 0;
+    for (int j = 0; j < M; ++j) if (!is_clamped[j]) free_[nf++] = j;
+    if (optimal_on_free || nf == 0) {   /* release the bound with the most negative multiplier, or stop */
+      double gmax = 0.0, lam_min = INFINITY;
+      int release = -1;
+      for (int i = 0; i < M; ++i) {
+        double s = q[i];
+        for (int k = 0; k < M; ++k) s += H[i + k * M] * x[k];
+        g[i] = s;
+        if (fabs(s) > gmax) gmax = fabs(s);
+      }
+      for (int i = 0; i < M; ++i) {
+        if (!is_clamped[i]) continue;
+        const double lam = x[i] == lb[i] ? g[i] : -g[i];
+        if (lam < lam_min) { lam_min = lam; release = i; }
+      }
+      if (release < 0 || !(lam_min < -1e-12 * fmax(1.0, gmax))) break;
+      is_clamped[release] = 0;
+      optimal_on_free = 0;
+      continue;
+    }
+    for (int b = 0; b < nf; ++b) for (int a = 0; a < nf; ++a) Hff[a + b * nf] = H[free_[a] + free_[b] * M];
+    if (!cholesky(Hff, nf, L, nf)) return 0;
+    for (int a = 0; a < nf; ++a) {
+      double s = -q[free_[a]];
+      for (int c = 0; c < M; ++c) if (is_clamped[c]) s -= H[free_[a] + c * M] * x[c];
+      xs[a] = s;
+    }
+    chol_solve(L, nf, xs);
+    double step = 1.0;
+    int block = -1;
+    for (int a = 0; a < nf; ++a) {
+      const int i = free_[a];
+      const double p = xs[a] - x[i];
+      const double room = p < 0.0 ? (lb[i] - x[i]) / p : (p > 0.0 ? (ub[i] - x[i]) / p : INFINITY);
+      if (room < step) { step = room; block = a; }
+    }
+    if (block < 0) {
+      for (int a = 0; a < nf; ++a) x[free_[a]] = xs[a];
+      optimal_on_free = 1;
+    } else {
+      const int i = free_[block];
+      const int down = xs[block] - x[i] < 0.0;
+      for (int a = 0; a < nf; ++a) x[free_[a]] += step * (xs[a] - x[free_[a]]);
+      x[i] = down ? lb[i] : ub[i];
+      is_clamped[i] = 1;
+    }
+  }
+  nf = 0;
+  for (int j = 0; j < M; ++j) if (!is_clamped[j]) free_[nf++] = j;
+  *nf_out = nf;
+  for (int b = 0; b < nf; ++b) for (int a = 0; a < nf; ++a) Hff[a + b * nf] = H[free_[a] + free_[b] * M];
+  if (!cholesky(Hff, nf, L, nf)) return 0;
+  chol_inverse(L, nf, Hff_inv);
+  *nf_inv = nf;
+  return 1;
+}
+
+/* Crocoddyl 3.2's BoxQP::solve as written (ocp/solvers/boxqp.py box_qp_crocoddyl): a Newton step on the
+   free set of every iteration, the line search against the gradient with its free entries negated, and
+   a stop when the free gradient before the step was at most th_grad; free set and Hff_inv of the last
+   iteration. Same outputs as box_qp. */
+static int box_qp_crocoddyl(const double *H, const double *q, const double *lb, const double *ub, const double *xinit,
+                            double *x, int *free_, int *nf_out, int *is_clamped, double *Hff_inv, int *nf_inv) {
+  double g[M1], dx[M1], xn[M1], Hff[M1 * M1], L[M1 * M1], qf[M1];
   for (int i = 0; i < M; ++i) x[i] = fmin(fmax(xinit[i], lb[i]), ub[i]);
   *nf_inv = 0;
   for (int it = 0; it < QP_MAXITER; ++it) {
-    double gmax = 0.0;
-    int gnan = 0, nf = 0;
+    int nf = 0;
     for (int i = 0; i < M; ++i) {
       double s = q[i];
       for (int k = 0; k < M; ++k) s += H[i + k * M] * x[k];
       g[i] = s;
-      if (isnan(s)) gnan = 1; else if (fabs(s) > gmax) gmax = fabs(s);
     }
     for (int j = 0; j < M; ++j) {
       is_clamped[j] = (x[j] == lb[j] && g[j] > 0.0) || (x[j] == ub[j] && g[j] < 0.0);
       if (!is_clamped[j]) free_[nf++] = j;
     }
     *nf_out = nf;
-    const int done = (!gnan && gmax <= QP_TH_GRAD) || nf == 0;
-    if (done && it > 0) return 1;
     for (int b = 0; b < nf; ++b) for (int a = 0; a < nf; ++a) Hff[a + b * nf] = H[free_[a] + free_[b] * M];
     if (!cholesky(Hff, nf, L, nf)) return 0;
     chol_inverse(L, nf, Hff_inv);
     *nf_inv = nf;
-    if (done) return 1;
-    for (int a = 0; a < nf; ++a) {
-      double s = -q[free_[a]];
-      for (int c = 0; c < M; ++c) if (is_clamped[c]) s -= H[free_[a] + c * M] * x[c];
-      rhs[a] = s;
+    double qmax = 0.0;
+    int qnan = 0;
+    for (int a = 0; a < nf; ++a) {   /* the free gradient q_f + H_ff x_f + H_fc x_c = g on the free set */
+      qf[a] = g[free_[a]];
+      if (isnan(qf[a])) qnan = 1; else if (fabs(qf[a]) > qmax) qmax = fabs(qf[a]);
     }
-    chol_solve(L, nf, rhs);
-    double dmax = 0.0;
-    int dnan = 0;
     for (int i = 0; i < M; ++i) dx[i] = 0.0;
-    for (int a = 0; a < nf; ++a) {
-      dx[free_[a]] = rhs[a] - x[free_[a]];
-      if (isnan(dx[free_[a]])) dnan = 1; else if (fabs(dx[free_[a]]) > dmax) dmax = fabs(dx[free_[a]]);
-    }
-    if (!dnan && dmax < QP_TH_GRAD) return 1;
+    for (int a = 0; a < nf; ++a) dx[a] = -qf[a];
+    chol_solve(L, nf, dx);
+    for (int a = nf - 1; a >= 0; --a) { const double v = dx[a]; dx[a] = 0.0; dx[free_[a]] = v; }
+    for (int a = 0; a < nf; ++a) g[free_[a]] = -qf[a];
     const double f_old = qp_value(H, q, x);
     for (int ia = 0; ia < NALPHA; ++ia) {
       for (int i = 0; i < M; ++i) xn[i] = fmin(fmax(x[i] + alphas[ia] * dx[i], lb[i]), ub[i]);
@@ -291,6 +357,7 @@ static int box_qp(const double *H, const double *q, const double *lb, const doub
       for (int i = 0; i < M; ++i) gd += g[i] * (x[i] - xn[i]);
       if (f_old - f_new > QP_TH_ACCEPT * gd) { memcpy(x, xn, sizeof(double) * M); break; }
     }
+    if (nf == 0 || (!qnan && qmax <= QP_TH_GRAD)) return 1;
   }
   return 1;
 }
@@ -300,8 +367,8 @@ static int box_gains(Node *q, const double *us, const double *lb_, const double 
   double lb[M1], ub[M1], x[M1], Hinv[M1 * M1], Quu_inv[M1 * M1];
   int free_[M1], is_clamped[M1], nf = 0, nf_inv = 0;
   for (int i = 0; i < M; ++i) { lb[i] = lb_[i] - us[i]; ub[i] = ub_[i] - us[i]; }
-  if (!box_qp(q->Quu, q->Qu, lb, ub, k_prev, x, free_, &nf, is_clamped, Hinv, &nf_inv)) return 0;
-  /* as Crocoddyl: the free block of the last Newton step, indexed by the final free set */
+  if (!@BOXQP@(q->Quu, q->Qu, lb, ub, k_prev, x, free_, &nf, is_clamped, Hinv, &nf_inv)) return 0;
+  /* the free block's inverse (for Crocoddyl's BoxQP: of its last iteration's free set) */
   memset(Quu_inv, 0, sizeof(double) * M * M);
   const int nfi = nf < nf_inv ? nf : nf_inv;
   for (int b = 0; b < nfi; ++b) for (int a = 0; a < nfi; ++a) Quu_inv[free_[a] + free_[b] * M] = Hinv[a + b * nf_inv];
@@ -392,8 +459,8 @@ _SHAPES = {  # (rows, cols) of every input and output, as C expressions of T, N,
 }
 
 
-def _source(body: str, inputs: tuple[str, ...], T: int, ndx: int, nu: int, name: str) -> str:
-    values = {"T": T, "N": ndx, "M": nu, "BLOWUP": repr(float(BLOWUP)), "NAME": name,
+def _source(body: str, inputs: tuple[str, ...], T: int, ndx: int, nu: int, name: str, boxqp: str = "box_qp") -> str:
+    values = {"T": T, "N": ndx, "M": nu, "BLOWUP": repr(float(BLOWUP)), "NAME": name, "BOXQP": boxqp,
               "NALPHA": len(ALPHAS), "ALPHAS": ", ".join(repr(a) for a in ALPHAS)}
     src = _PRELUDE + body
     for key, value in values.items():
@@ -407,10 +474,15 @@ def backward_source(T: int, ndx: int, nu: int, name: str = "ddp_backward") -> st
     return _source(_BACKWARD, _INPUTS, T, ndx, nu, name)
 
 
-def box_backward_source(T: int, ndx: int, nu: int, name: str = "ddp_box_backward") -> str:
+#: ``boxqp=`` names (as :data:`~crocas.ocp.solvers.boxqp.BOX_QPS`) → the C box-QP functions.
+_BOX_QP_C = {"active_set": "box_qp", "crocoddyl": "box_qp_crocoddyl"}
+
+
+def box_backward_source(T: int, ndx: int, nu: int, name: str = "ddp_box_backward", boxqp: str = "active_set") -> str:
     """The C source of the box-constrained backward pass for these sizes (inputs ``_BOX_INPUTS``,
-    outputs ``BACKWARD_OUTPUTS``; the gap terms are zero: it runs on feasible iterates only)."""
-    return _source(_BOX_BACKWARD, _BOX_INPUTS, T, ndx, nu, name)
+    outputs ``BACKWARD_OUTPUTS``; the gap terms are zero: it runs on feasible iterates only), with
+    the box-QP variant ``boxqp``."""
+    return _source(_BOX_BACKWARD, _BOX_INPUTS, T, ndx, nu, name, _BOX_QP_C[boxqp])
 
 
 def backward_external(problem) -> ca.Function:
@@ -419,6 +491,6 @@ def backward_external(problem) -> ca.Function:
     return compile_source(backward_source(problem.T, problem.ndx, problem.nu), "ddp_backward")
 
 
-def box_backward_external(problem) -> ca.Function:
-    """The compiled box-constrained backward pass of ``problem`` (cached)."""
-    return compile_source(box_backward_source(problem.T, problem.ndx, problem.nu), "ddp_box_backward")
+def box_backward_external(problem, boxqp: str = "active_set") -> ca.Function:
+    """The compiled box-constrained backward pass of ``problem`` with the box QP ``boxqp`` (cached)."""
+    return compile_source(box_backward_source(problem.T, problem.ndx, problem.nu, boxqp=boxqp), "ddp_box_backward")

@@ -4,14 +4,14 @@ API and compared iteration by iteration with Crocoddyl running the example file 
 - ``arm_manipulation_fwddyn.py``: the kinova (three continuous joints) reaching a placement, FDDP.
 - Floating-base robots (solo12, Talos legs) under free dynamics with floating-base actuation, short
   horizon, FDDP and DDP — crocas' manifold states (free-flyer) against Crocoddyl's own models.
-
-``boxfddp_vs_boxddp.py`` (ANYmal jumping) needs contact and impulse dynamics, which crocas does not
-have yet (issue 15); it is not re-declared here.
+- ``boxfddp_vs_boxddp.py``: ANYmal's jump with torque limits (contact and impulse dynamics,
+  ``models.QuadrupedGaits(..., torque_limits=True)``), Box-FDDP and Box-DDP.
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
 import io
 import runpy
 import sys
@@ -246,3 +246,131 @@ def test_floating_base_placement_ocp_matches_crocoddyl_solver(name, solver):
     problem = ocp.ShootingProblem(x0, [ocp.IntegratedActionModel(dyn, costs(False), dt=0.01, integrator="semi_implicit_euler")] * 10,
                                   ocp.IntegratedActionModel(dyn, costs(True), dt=0.0))
     compare_iterates(problem, solver, crocoddyl_problem(problem))
+
+
+# ---- boxfddp_vs_boxddp.py: ANYmal's jump with torque limits ---------------------------------------------
+ANYMAL_FEET = ("LF_FOOT", "RF_FOOT", "LH_FOOT", "RH_FOOT")
+
+
+@functools.lru_cache(maxsize=1)
+def anymal_jump_problems() -> tuple[ocp.ShootingProblem, ocp.ShootingProblem]:
+    """``boxfddp_vs_boxddp.py`` declared through crocas: ANYmal with its effort limits × 0.4 (the
+    contact nodes' control box) and velocity limits × 0.5 (the state bounds), a 0.3 m jump of apex
+    0.15 m, dt 0.01, 20 ground and 20 flying knots — twice, as the example builds it: Crocoddyl's
+    ``createJumpingProblem`` writes into the ``jumpLength`` list it is given (``jumpLength[2] = −z``
+    of the right-front foot), so the Box-DDP problem, built second from the same list, jumps to a
+    height of −z (2 µm lower targets)."""
+    robot = models.load("anymal")
+    robot.model.effortLimit = robot.model.effortLimit * 0.4
+    robot.model.velocityLimit = robot.model.velocityLimit * 0.5
+    x0 = np.concatenate([robot.model.referenceConfigurations["standing"], np.zeros(robot.nv)])
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, x0[: robot.nq])
+    rf_z = data.oMf[robot.model.getFrameId("RF_FOOT")].translation[2]
+    gaits = models.QuadrupedGaits(robot, ANYMAL_FEET, torque_limits=True)
+    first = gaits.jumping(x0, 0.15, [0.3, 0.0, 0.0], 1e-2, 20, 20).problem
+    second = gaits.jumping(x0, 0.15, [0.3, 0.0, -rf_z], 1e-2, 20, 20).problem
+    return first, second
+
+
+@functools.lru_cache(maxsize=1)
+def box_example() -> dict:
+    """The globals of ``boxfddp_vs_boxddp.py`` run as shipped (its problems, warm start and solvers)."""
+    return run_crocoddyl_example("boxfddp_vs_boxddp.py")
+
+
+def _perturbed(us, seed: int, eps: float = 1e-15) -> list[np.ndarray]:
+    rng = np.random.default_rng(seed)
+    return [u * (1 + eps * rng.standard_normal(u.shape)) for u in us]
+
+
+def test_boxfddp_vs_boxddp_example_same_problem():
+    """The re-declared problems are the example's: the same control box at every node, the same
+    quasi-static warm start, and the same cost at the warm start and along Crocoddyl's Box-FDDP
+    solution (a trajectory through take-off, flight, touch-down and landing)."""
+    g = box_example()
+    ours = anymal_jump_problems()
+    for problem, solver in zip(ours, (g["boxfddp"], g["boxddp"])):
+        theirs = solver.problem
+        assert problem.T == theirs.T == 80
+        for t, (m, cm) in enumerate(zip(problem.running_models, theirs.runningModels)):
+            assert m.nu == cm.nu, t
+            if m.nu:
+                np.testing.assert_array_equal(m.u_lb, cm.u_lb)
+                np.testing.assert_array_equal(m.u_ub, cm.u_ub)
+        us = problem.quasi_static([theirs.x0] * problem.T)
+        for u, cu in zip(us, g["us"]):
+            np.testing.assert_allclose(u, cu, atol=1e-9)
+        for xs, us_ in ((g["xs"], g["us"]), (list(g["boxfddp"].xs), list(g["boxfddp"].us))):
+            assert problem.calc(xs, us_) == pytest.approx(theirs.calc(xs, us_), rel=1e-11)
+
+
+def test_boxfddp_vs_boxddp_example_box_fddp_iterates():
+    """Box-FDDP, 50 iterations from the example's warm start (it stops at the iteration limit):
+    crocas with ``boxqp="crocoddyl"`` (Crocoddyl 3.2's BoxQP, see ocp/solvers/boxqp.py) follows
+    Crocoddyl iterate by iterate — the same step lengths every iteration, costs within 10 × the
+    OCP's round-off floor, which is measured here on Crocoddyl itself: its own warm start
+    perturbed by 1e-15 (relative) moves its per-iteration costs by up to ~4e-6 (1e-8 is out of
+    anyone's reach on this OCP; agreement to 1e-8 holds for the first 12 iterations). With the
+    default exact box QP the iterates part from iteration 37 — the first feasible iterate, where the
+    box QPs start to matter and Crocoddyl's stops above the minimum of some node QPs."""
+    g = box_example()
+    theirs, xs, us = g["boxfddp"], g["xs"], g["us"]
+
+    def crocoddyl_run(us_init):
+        s = crocoddyl.SolverBoxFDDP(theirs.problem)
+        s.th_stop = 1e-7
+        log = crocoddyl.CallbackLogger()
+        s.setCallbacks([log])
+        s.solve(xs, us_init, 50, False)
+        return s, np.array(log.costs), np.array(log.steps)
+
+    ref, ref_costs, ref_steps = crocoddyl_run(us)
+    floor = max(float(np.max(np.abs(crocoddyl_run(_perturbed(us, seed))[1] / ref_costs - 1))) for seed in range(3))
+    assert 1e-8 < floor < 1e-4
+    problem, _ = anymal_jump_problems()
+    runs = {}
+    for boxqp in ("crocoddyl", "active_set"):
+        log = ocp.CallbackLogger()
+        res = ocp.SolverBoxFDDP(problem, callbacks=[log], th_stop=1e-7, boxqp=boxqp).solve(
+            xs, problem.quasi_static([problem.x0] * problem.T), maxiter=50, is_feasible=False)
+        runs[boxqp] = (res, np.array(log.costs), np.array(log.steps))
+    res, costs, steps = runs["crocoddyl"]
+    assert res.iterations == ref.iter == 50 and not res.converged
+    np.testing.assert_array_equal(steps, ref_steps)
+    np.testing.assert_allclose(costs[:12], ref_costs[:12], rtol=1e-8)
+    np.testing.assert_allclose(costs, ref_costs, rtol=10 * floor)
+    _, costs_exact, _ = runs["active_set"]
+    np.testing.assert_allclose(costs_exact[:37], ref_costs[:37], rtol=10 * floor)   # the infeasible phase
+    assert np.max(np.abs(costs_exact[37:] / ref_costs[37:] - 1)) > 1e-2
+
+
+def test_boxfddp_vs_boxddp_example_box_ddp_is_chaotic():
+    """Box-DDP on the example (30 iterations at most): from the infeasible warm start every step is
+    rejected for four iterations (crocas agrees to 1e-8 on costs and stopping criteria), then both
+    accept α = 1/32 — the only step length whose rollout does not blow up — and that rollout
+    amplifies round-off by ~1e13: Crocoddyl itself, from its warm start perturbed by 1e-15, lands
+    1–20 % away, so no implementation can be compared with it beyond that step."""
+    g = box_example()
+    theirs, xs, us = g["boxddp"], g["xs"], g["us"]
+
+    def crocoddyl_run(us_init, n=5):
+        s = crocoddyl.SolverBoxDDP(theirs.problem)
+        s.th_stop = 1e-7
+        log = crocoddyl.CallbackLogger()
+        s.setCallbacks([log])
+        s.solve(xs, us_init, n, False)
+        return np.array(log.costs), np.array(log.stops), np.array(log.steps)
+
+    ref_costs, ref_stops, ref_steps = crocoddyl_run(us)
+    spread = [abs(crocoddyl_run(_perturbed(us, seed))[0][4] / ref_costs[4] - 1) for seed in range(3)]
+    assert min(spread) > 1e-3
+    _, problem = anymal_jump_problems()
+    log = ocp.CallbackLogger()
+    ocp.SolverBoxDDP(problem, callbacks=[log], th_stop=1e-7, boxqp="crocoddyl").solve(
+        xs, problem.quasi_static([problem.x0] * problem.T), maxiter=5, is_feasible=False)
+    np.testing.assert_allclose(log.costs[:4], ref_costs[:4], rtol=1e-8)
+    np.testing.assert_allclose(log.stops[:4], ref_stops[:4], rtol=1e-8)
+    np.testing.assert_array_equal(log.steps, ref_steps)
+    assert ref_steps[4] == 1 / 32 and ref_costs[4] > 100 * ref_costs[0]   # the exploding accepted step
+    assert abs(log.costs[4] / ref_costs[4] - 1) < 1.0                     # same step, same order of magnitude
