@@ -114,14 +114,20 @@ def test_box_solvers_match_crocoddyl_on_the_unicycle(ours_cls, theirs_cls, warm,
 
 @pytest.mark.parametrize("ours_cls,theirs_cls", [(ocp.SolverBoxFDDP, crocoddyl.SolverBoxFDDP), (ocp.SolverBoxDDP, crocoddyl.SolverBoxDDP)])
 @pytest.mark.parametrize("codegen", [False, True])
-def test_box_solvers_match_crocoddyl_on_the_panda_with_torque_limits(ours_cls, theirs_cls, codegen):
-    """Torque limit 8 N·m on joint 2 (active). The torque regularisation is 0.1 so that Quu is
-    well conditioned: with 1e-3 its smallest eigenvalue is ~4e-5 and the 1e-13 round-off between
-    Pinocchio's ABA and Crocoddyl's Cholesky with armature grows to different active sets."""
+@pytest.mark.parametrize("u_grav", [0.1, 1e-3])
+def test_box_solvers_match_crocoddyl_on_the_panda_with_torque_limits(ours_cls, theirs_cls, codegen, u_grav):
+    """Torque limit 8 N·m on joint 2 (active), torque regularisation 0.1 and the default 1e-3 (Quu's
+    smallest eigenvalue ~4e-5: ill-conditioned node QPs). ``boxqp="crocoddyl"`` reproduces Crocoddyl
+    to 1e-9 on both. The default exact box QP does too with 0.1; with 1e-3 Crocoddyl's BoxQP stops
+    at a free gradient of 1e-5, which this conditioning turns into control errors of ~0.1, so on one
+    start of three the exact QP ends elsewhere — same iterations, a 2e-5 lower cost — and it is
+    never worse. (crocas' earlier projected-Newton QP stopped above the minimum and reported
+    convergence early: T = 200, 21 iterations at cost 0.107 where Crocoddyl takes 49 to 0.078,
+    benchmarks/ipopt_vs_fddp.py; it was blamed on round-off at the time.)"""
     robot = models.load("panda", locked=list(models.PANDA_LOCKED))
     lim = np.array([87.0, 8.0, 87.0, 87.0, 12.0, 12.0, 12.0])
     rng = np.random.default_rng(0)
-    weights, T = {"u_grav": 0.1}, 60
+    weights, T = {"u_grav": u_grav}, 60
     active = []
     for _ in range(3):
         x0 = np.concatenate([robot.q0 + rng.uniform(-0.4, 0.4, 7), np.zeros(7)])
@@ -129,13 +135,17 @@ def test_box_solvers_match_crocoddyl_on_the_panda_with_torque_limits(ours_cls, t
                                     weights=weights, u_bounds=(-lim, lim))
         cp = crocoddyl_reaching(robot, "panda_hand_tcp", [0.4, 0.2, 0.5], x0, T, 0.03, models.PANDA_ARMATURE, weights, (-lim, lim))
         xs, us = models.gravity_compensation(p)
-        res = ours_cls(p, codegen=codegen).solve(xs, us, maxiter=200, is_feasible=True)
         theirs = theirs_cls(cp)
-        assert theirs.solve(xs, us, 200, True) == res.converged
-        assert res.converged and res.iterations == theirs.iter
-        assert res.cost == pytest.approx(theirs.cost, rel=1e-9)
-        np.testing.assert_allclose(res.us, np.array(theirs.us), atol=1e-8)
-        assert np.all(np.abs(res.us) <= lim + 1e-12)
+        assert theirs.solve(xs, us, 200, True)
+        for boxqp in ("crocoddyl", "active_set"):
+            res = ours_cls(p, codegen=codegen, boxqp=boxqp).solve(xs, us, maxiter=200, is_feasible=True)
+            assert res.converged and res.iterations == theirs.iter
+            assert np.all(np.abs(res.us) <= lim + 1e-12)
+            if boxqp == "crocoddyl" or u_grav == 0.1:
+                assert res.cost == pytest.approx(theirs.cost, rel=1e-9)
+                np.testing.assert_allclose(res.us, np.array(theirs.us), atol=1e-8)
+            else:
+                assert res.cost <= theirs.cost * (1 + 1e-9)
         active.append(np.isclose(np.abs(res.us[:, 1]).max(), 8.0))
     assert sum(active) >= 2  # the limit binds on most starts
 
@@ -263,3 +273,22 @@ def test_ipopt_enforces_state_limits_from_the_robot_model():
     assert res.converged and res.constraint_violation < 1e-7
     assert np.all(res.xs[:, :7] >= lb[:7] - 1e-7) and np.all(res.xs[:, :7] <= ub[:7] + 1e-7)
     assert np.all(np.abs(res.xs[:, 7:]) <= 0.1 * robot.model.velocityLimit + 1e-7)
+
+
+def test_box_fddp_matches_crocoddyl_on_the_benchmark_torque_limit_case():
+    """benchmarks/ipopt_vs_fddp.py's constrained case (Panda, T = 200, default weights, |τ₂| ≤ 8 N·m,
+    from gravity compensation): the same 49 iterations and cost as Crocoddyl's BoxFDDP. With crocas'
+    earlier projected-Newton box QP this solve reported CONVERGED after 21 iterations at 0.107
+    (Crocoddyl: 0.078): some node QPs returned their warm start, k = 0, read as a zero expected
+    improvement."""
+    robot = models.load("panda", locked=list(models.PANDA_LOCKED))
+    lim = np.array([87.0, 8.0, 87.0, 87.0, 12.0, 12.0, 12.0])
+    p = models.reaching_problem(robot, "panda_hand_tcp", [0.4, 0.2, 0.5], T=200, armature=models.PANDA_ARMATURE,
+                                u_bounds=(-lim, lim))
+    cp = crocoddyl_reaching(robot, "panda_hand_tcp", [0.4, 0.2, 0.5], p.x0, 200, 0.03, models.PANDA_ARMATURE, None, (-lim, lim))
+    xs, us = models.gravity_compensation(p)
+    theirs = crocoddyl.SolverBoxFDDP(cp)
+    assert theirs.solve(xs, us, 300, True)
+    res = ocp.SolverBoxFDDP(p).solve(xs, us, maxiter=300, is_feasible=True)
+    assert res.converged and res.iterations == theirs.iter
+    assert res.cost == pytest.approx(theirs.cost, rel=1e-8)

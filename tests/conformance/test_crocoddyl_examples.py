@@ -102,6 +102,35 @@ def test_arm_manipulation_fwddyn_same_iterations_as_the_crocoddyl_example():
     np.testing.assert_allclose(res.xs[-1], np.array(theirs.xs[-1]), atol=1e-8)
 
 
+def test_kinova_example_is_round_off_sensitive_in_crocoddyl_itself():
+    """Crocoddyl against itself on ``arm_manipulation_fwddyn.py``: from its default warm start
+    (``state.zero()`` everywhere, zero controls) with the controls moved by 1e-15, the same 72
+    iterations and optimum, but per-iteration costs that differ by more than 1e-8 (measured:
+    4e-8 to 1e-6 over seeds, from iteration 5–10 on) — the 1e-8 per-iteration criterion is below
+    what the oracle reproduces of itself on this OCP."""
+    theirs = run_crocoddyl_example("arm_manipulation_fwddyn.py")["solver"]
+    problem = theirs.problem
+    zero = problem.runningModels[0].state.zero()
+    nu = problem.runningModels[0].nu
+
+    def run(us):
+        s = crocoddyl.SolverFDDP(problem)
+        log = crocoddyl.CallbackLogger()
+        s.setCallbacks([log])
+        s.solve([zero.copy() for _ in range(problem.T + 1)], us, 100, False)
+        return s, np.array(log.costs)
+
+    ref, ref_costs = run([np.zeros(nu)] * problem.T)
+    np.testing.assert_allclose(ref_costs, crocoddyl_history(crocoddyl.SolverFDDP(problem)), rtol=1e-14)   # = solve()
+    spread = []
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        s, costs = run([1e-15 * rng.standard_normal(nu) for _ in range(problem.T)])
+        assert s.iter == ref.iter == 72 and s.cost == pytest.approx(ref.cost, rel=1e-10)
+        spread.append(float(np.max(np.abs(costs / ref_costs - 1))))
+    assert max(spread) > 1e-8, spread
+
+
 def test_pinocchio_jlog6_is_what_differs_on_the_kinova_example():
     """At the example's first node, the frame-placement residual's Jacobian: crocas' agrees with
     central finite differences of Crocoddyl's own residual to 1e-9, Crocoddyl's (Pinocchio's Jlog6)
