@@ -98,7 +98,7 @@ class MPC:
         self.solve_times.append(time.perf_counter() - t0)
         self.results.append(res)
         self._xs, self._us = self.solver._xs, self.solver._us
-        return res.us[0].copy()
+        return np.array(self._us[:, 0].elements())   # u₀ alone (res.us converts the whole trajectory)
 
     def _warm_start(self) -> tuple[ca.DM | None, ca.DM | None]:
         """The previous solution shifted by one node (the last node repeated), starting at the new

@@ -41,6 +41,29 @@ def test_receding_horizon_lqr_law(solver):
     assert len(mpc.results) == 12 and len(mpc.solve_times) == 12
 
 
+def test_results_convert_their_trajectories_when_read_and_pickle():
+    """``SolveResult.xs/us`` are converted from the solver's DMs when first read: each result keeps
+    its own solve's trajectory (not the solver's later state), and pickles with its arrays."""
+    import pickle
+
+    T = 15
+    d, problem = lq_setup(T)
+    mpc = ocp.MPC(problem, ocp.SolverDDP, maxiter=1)
+    x = np.array([1.0, -0.5, 0.3, 2.0])
+    us0 = []
+    for _ in range(3):
+        us0.append(mpc.step(x))
+        x = d.A @ x + d.B @ us0[-1] + d.f
+    for res, u0 in zip(mpc.results, us0):        # read after later solves replaced the solver's iterate
+        np.testing.assert_array_equal(res.us[0], u0)
+        assert res.xs.shape == (T + 1, 4) and res.us.shape == (T, 2)
+    last = mpc.results[-1]
+    np.testing.assert_array_equal(last.xs, np.array(mpc.solver.xs))
+    back = pickle.loads(pickle.dumps(mpc.results[0]))
+    np.testing.assert_array_equal(back.xs, mpc.results[0].xs)
+    assert back.status is mpc.results[0].status and back.cost == mpc.results[0].cost
+
+
 def test_mpc_arguments_are_checked():
     _, problem = lq_setup()
     with pytest.raises(ValueError, match="solver: expected a DDP-family solver class or instance"):

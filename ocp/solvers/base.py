@@ -82,24 +82,35 @@ class SolverOptions:
             )
 
 
-@dataclass
 class SolveResult:
     """What ``solve()`` returns: the status and the final iterate.
 
     ``xs`` has shape (T+1, nx), ``us`` (T, nu). ``converged`` is ``status is CONVERGED``.
     ``message`` carries the NLP solver's own status text; ``constraint_violation`` is the largest
     violation of the dynamics, bounds and path constraints (computed where a solver enforces them).
+    ``xs``/``us`` may be given as zero-argument callables: they are then converted when first read
+    (an MPC step that only needs ``u₀`` never pays for the whole trajectory).
     """
 
-    status: SolverStatus
-    iterations: int
-    cost: float
-    stop: float
-    xs: np.ndarray
-    us: np.ndarray
-    is_feasible: bool
-    message: str = ""
-    constraint_violation: float = 0.0
+    __slots__ = ("status", "iterations", "cost", "stop", "_xs", "_us", "is_feasible", "message", "constraint_violation")
+
+    def __init__(self, status: SolverStatus, iterations: int, cost: float, stop: float, xs, us, is_feasible: bool,
+                 message: str = "", constraint_violation: float = 0.0):
+        self.status, self.iterations, self.cost, self.stop = status, iterations, cost, stop
+        self._xs, self._us = xs, us
+        self.is_feasible, self.message, self.constraint_violation = is_feasible, message, constraint_violation
+
+    @property
+    def xs(self) -> np.ndarray:
+        if callable(self._xs):
+            self._xs = self._xs()
+        return self._xs
+
+    @property
+    def us(self) -> np.ndarray:
+        if callable(self._us):
+            self._us = self._us()
+        return self._us
 
     @property
     def converged(self) -> bool:
@@ -107,3 +118,11 @@ class SolveResult:
 
     def __bool__(self) -> bool:
         return self.converged
+
+    def __reduce__(self):   # pickles with its arrays (the lazy conversions are closures)
+        return (SolveResult, (self.status, self.iterations, self.cost, self.stop, self.xs, self.us, self.is_feasible,
+                              self.message, self.constraint_violation))
+
+    def __repr__(self) -> str:
+        return (f"SolveResult(status={self.status}, iterations={self.iterations}, cost={self.cost!r}, stop={self.stop!r}, "
+                f"is_feasible={self.is_feasible}, message={self.message!r}, xs.shape={self.xs.shape}, us.shape={self.us.shape})")

@@ -307,8 +307,9 @@ class SolverDDP:
             message = (f"diverged: the last iterate's cost {self.cost:.3e} is over {self.DIVERGENCE_RATIO:.0e} x the best "
                        f"visited; returned the best iterate (iteration {best[4]}, cost {best[0]:.6g})")
             self.cost, self._xs, self._us, self.is_feasible = best[0], best[1], best[2], best[3]
+        X, U, controls = self._xs, self._us, self.problem.controls   # immutable DMs: converted when read
         return SolveResult(
             status=status, iterations=self.iter, cost=self.cost, stop=self.stop,
-            xs=np.asarray(self._xs).T.copy(), us=self.problem.controls(np.asarray(self._us)), is_feasible=self.is_feasible,
+            xs=lambda: np.asarray(X).T.copy(), us=lambda: controls(np.asarray(U)), is_feasible=self.is_feasible,
             message=message,
         )
