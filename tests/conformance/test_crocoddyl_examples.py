@@ -379,7 +379,7 @@ def test_boxfddp_vs_boxddp_example_box_ddp_is_chaotic():
     rejected for four iterations (crocas agrees to 1e-8 on costs and stopping criteria), then both
     accept α = 1/32 — the only step length whose rollout does not blow up — and that rollout
     amplifies round-off by ~1e13: Crocoddyl itself, from its warm start perturbed by 1e-15, lands
-    1–20 % away, so no implementation can be compared with it beyond that step."""
+    2–16 % away (8 seeds), so no implementation can be compared with it beyond that step."""
     g = box_example()
     theirs, xs, us = g["boxddp"], g["xs"], g["us"]
 
