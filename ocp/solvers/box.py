@@ -100,8 +100,7 @@ class _BoxBackwardPass:
                     sol = BOX_QPS[self.boxqp](Quu[t], Qu[t], self._u_lb[t] - us[t], self._u_ub[t] - us[t], self._k_prev[t])
                     # the free block's inverse (for "crocoddyl": of its last iteration's free set)
                     Quu_inv = np.zeros((nu, nu))
-                    nf = min(len(sol.free), sol.Hff_inv.shape[0])
-                    Quu_inv[np.ix_(sol.free[:nf], sol.free[:nf])] = sol.Hff_inv[:nf, :nf]
+                    Quu_inv[np.ix_(sol.free, sol.free)] = sol.Hff_inv
                     K[t] = Quu_inv @ Qxu[t].T
                     k[t] = -sol.x
                     Qu[t, sol.clamped] = 0.0

@@ -241,18 +241,25 @@ static double qp_value(const double *H, const double *q, const double *x) {
   }
   return f;
 }
-/* min 1/2 x'Hx + q'x, lb <= x <= ub from xinit by the primal active-set method of boxqp.py box_qp: x, the
-   free set (free_[0..nf)), is_clamped (the working set) and Hff_inv (nf_inv = nf) of the final free
-   set; 0 when a free block is not positive definite. */
-static int box_qp(const double *H, const double *q, const double *lb, const double *ub, const double *xinit,
-                  double *x, int *free_, int *nf_out, int *is_clamped, double *Hff_inv, int *nf_inv) {
-  double g[M1], Hff[M1 * M1], L[M1 * M1], xs[M1];
-  for (int i = 0; i < M; ++i) x[i] = fmin(fmax(xinit[i], lb[i]), ub[i]);
+static void qp_gradient(const double *H, const double *q, const double *x, double *g) {   /* g = q + H x */
   for (int i = 0; i < M; ++i) {
     double s = q[i];
     for (int k = 0; k < M; ++k) s += H[i + k * M] * x[k];
-    is_clamped[i] = (x[i] == lb[i] && s > 0.0) || (x[i] == ub[i] && s < 0.0);
+    g[i] = s;
   }
+}
+static void free_block(const double *H, const int *free_, int nf, double *Hff) {   /* Hff = H[free, free] */
+  for (int b = 0; b < nf; ++b) for (int a = 0; a < nf; ++a) Hff[a + b * nf] = H[free_[a] + free_[b] * M];
+}
+/* min 1/2 x'Hx + q'x, lb <= x <= ub from xinit by the primal active-set method of boxqp.py box_qp: x, the
+   free set (free_[0..nf)), is_clamped (the working set) and Hff_inv (nf x nf) of the final free
+   set; 0 when a free block is not positive definite. */
+static int box_qp(const double *H, const double *q, const double *lb, const double *ub, const double *xinit,
+                  double *x, int *free_, int *nf_out, int *is_clamped, double *Hff_inv) {
+  double g[M1], Hff[M1 * M1], L[M1 * M1], xs[M1];
+  for (int i = 0; i < M; ++i) x[i] = fmin(fmax(xinit[i], lb[i]), ub[i]);
+  qp_gradient(H, q, x, g);
+  for (int i = 0; i < M; ++i) is_clamped[i] = (x[i] == lb[i] && g[i] > 0.0) || (x[i] == ub[i] && g[i] < 0.0);
   int optimal_on_free = 0, nf = 0;
   for (int it = 0; it < 10 * M + 10; ++it) {
     nf = 0;
@@ -260,12 +267,8 @@ static int box_qp(const double *H, const double *q, const double *lb, const doub
     if (optimal_on_free || nf == 0) {   /* release the bound with the most negative multiplier, or stop */
       double gmax = 0.0, lam_min = INFINITY;
       int release = -1;
-      for (int i = 0; i < M; ++i) {
-        double s = q[i];
-        for (int k = 0; k < M; ++k) s += H[i + k * M] * x[k];
-        g[i] = s;
-        if (fabs(s) > gmax) gmax = fabs(s);
-      }
+      qp_gradient(H, q, x, g);
+      for (int i = 0; i < M; ++i) if (fabs(g[i]) > gmax) gmax = fabs(g[i]);
       for (int i = 0; i < M; ++i) {
         if (!is_clamped[i]) continue;
         const double lam = x[i] == lb[i] ? g[i] : -g[i];
@@ -276,7 +279,7 @@ static int box_qp(const double *H, const double *q, const double *lb, const doub
       optimal_on_free = 0;
       continue;
     }
-    for (int b = 0; b < nf; ++b) for (int a = 0; a < nf; ++a) Hff[a + b * nf] = H[free_[a] + free_[b] * M];
+    free_block(H, free_, nf, Hff);
     if (!cholesky(Hff, nf, L, nf)) return 0;
     for (int a = 0; a < nf; ++a) {
       double s = -q[free_[a]];
@@ -306,10 +309,9 @@ static int box_qp(const double *H, const double *q, const double *lb, const doub
   nf = 0;
   for (int j = 0; j < M; ++j) if (!is_clamped[j]) free_[nf++] = j;
   *nf_out = nf;
-  for (int b = 0; b < nf; ++b) for (int a = 0; a < nf; ++a) Hff[a + b * nf] = H[free_[a] + free_[b] * M];
+  free_block(H, free_, nf, Hff);
   if (!cholesky(Hff, nf, L, nf)) return 0;
   chol_inverse(L, nf, Hff_inv);
-  *nf_inv = nf;
   return 1;
 }
 
@@ -318,27 +320,21 @@ static int box_qp(const double *H, const double *q, const double *lb, const doub
    a stop when the free gradient before the step was at most th_grad; free set and Hff_inv of the last
    iteration. Same outputs as box_qp. */
 static int box_qp_crocoddyl(const double *H, const double *q, const double *lb, const double *ub, const double *xinit,
-                            double *x, int *free_, int *nf_out, int *is_clamped, double *Hff_inv, int *nf_inv) {
+                            double *x, int *free_, int *nf_out, int *is_clamped, double *Hff_inv) {
   double g[M1], dx[M1], xn[M1], Hff[M1 * M1], L[M1 * M1], qf[M1];
   for (int i = 0; i < M; ++i) x[i] = fmin(fmax(xinit[i], lb[i]), ub[i]);
-  *nf_inv = 0;
   for (int it = 0; it < QP_MAXITER; ++it) {
     int nf = 0;
-    for (int i = 0; i < M; ++i) {
-      double s = q[i];
-      for (int k = 0; k < M; ++k) s += H[i + k * M] * x[k];
-      g[i] = s;
-    }
+    qp_gradient(H, q, x, g);
     for (int j = 0; j < M; ++j) {
       is_clamped[j] = (x[j] == lb[j] && g[j] > 0.0) || (x[j] == ub[j] && g[j] < 0.0);
       if (!is_clamped[j]) free_[nf++] = j;
     }
     *nf_out = nf;
-    for (int b = 0; b < nf; ++b) for (int a = 0; a < nf; ++a) Hff[a + b * nf] = H[free_[a] + free_[b] * M];
+    free_block(H, free_, nf, Hff);
     if (!cholesky(Hff, nf, L, nf)) return 0;
     chol_inverse(L, nf, Hff_inv);
-    *nf_inv = nf;
-    double qmax = 0.0;
+      double qmax = 0.0;
     int qnan = 0;
     for (int a = 0; a < nf; ++a) {   /* the free gradient q_f + H_ff x_f + H_fc x_c = g on the free set */
       qf[a] = g[free_[a]];
@@ -365,13 +361,12 @@ static int box_qp_crocoddyl(const double *H, const double *q, const double *lb, 
 /* the box QP's gains at a limited node: K = Quu_ff^-1 Qux on the free controls, k = -x, clamped Qu zeroed */
 static int box_gains(Node *q, const double *us, const double *lb_, const double *ub_, const double *k_prev) {
   double lb[M1], ub[M1], x[M1], Hinv[M1 * M1], Quu_inv[M1 * M1];
-  int free_[M1], is_clamped[M1], nf = 0, nf_inv = 0;
+  int free_[M1], is_clamped[M1], nf = 0;
   for (int i = 0; i < M; ++i) { lb[i] = lb_[i] - us[i]; ub[i] = ub_[i] - us[i]; }
-  if (!@BOXQP@(q->Quu, q->Qu, lb, ub, k_prev, x, free_, &nf, is_clamped, Hinv, &nf_inv)) return 0;
+  if (!@BOXQP@(q->Quu, q->Qu, lb, ub, k_prev, x, free_, &nf, is_clamped, Hinv)) return 0;
   /* the free block's inverse (for Crocoddyl's BoxQP: of its last iteration's free set) */
   memset(Quu_inv, 0, sizeof(double) * M * M);
-  const int nfi = nf < nf_inv ? nf : nf_inv;
-  for (int b = 0; b < nfi; ++b) for (int a = 0; a < nfi; ++a) Quu_inv[free_[a] + free_[b] * M] = Hinv[a + b * nf_inv];
+  for (int b = 0; b < nf; ++b) for (int a = 0; a < nf; ++a) Quu_inv[free_[a] + free_[b] * M] = Hinv[a + b * nf];
   double *K = q->R, *k = q->R + N * M;
   memset(K, 0, sizeof(double) * M * N);
   for (int j = 0; j < N; ++j)

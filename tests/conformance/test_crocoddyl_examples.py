@@ -43,11 +43,16 @@ def run_crocoddyl_example(name: str) -> dict:
         sys.argv = argv
 
 
-def crocoddyl_history(solver, *solve_args) -> list[float]:
+def crocoddyl_logged(solver, *solve_args) -> crocoddyl.CallbackLogger:
+    """``solver.solve(*solve_args)`` with a logger as its only callback; the logger."""
     log = crocoddyl.CallbackLogger()
     solver.setCallbacks([log])
     solver.solve(*solve_args)
-    return list(log.costs)
+    return log
+
+
+def crocoddyl_history(solver, *solve_args) -> list[float]:
+    return list(crocoddyl_logged(solver, *solve_args).costs)
 
 
 def kinova_problem() -> ocp.ShootingProblem:
@@ -115,9 +120,7 @@ def test_kinova_example_is_round_off_sensitive_in_crocoddyl_itself():
 
     def run(us):
         s = crocoddyl.SolverFDDP(problem)
-        log = crocoddyl.CallbackLogger()
-        s.setCallbacks([log])
-        s.solve([zero.copy() for _ in range(problem.T + 1)], us, 100, False)
+        log = crocoddyl_logged(s, [zero.copy() for _ in range(problem.T + 1)], us, 100, False)
         return s, np.array(log.costs)
 
     ref, ref_costs = run([np.zeros(nu)] * problem.T)
@@ -349,9 +352,7 @@ def test_boxfddp_vs_boxddp_example_box_fddp_iterates():
     def crocoddyl_run(us_init):
         s = crocoddyl.SolverBoxFDDP(theirs.problem)
         s.th_stop = 1e-7
-        log = crocoddyl.CallbackLogger()
-        s.setCallbacks([log])
-        s.solve(xs, us_init, 50, False)
+        log = crocoddyl_logged(s, xs, us_init, 50, False)
         return s, np.array(log.costs), np.array(log.steps)
 
     ref, ref_costs, ref_steps = crocoddyl_run(us)
@@ -386,9 +387,7 @@ def test_boxfddp_vs_boxddp_example_box_ddp_is_chaotic():
     def crocoddyl_run(us_init, n=5):
         s = crocoddyl.SolverBoxDDP(theirs.problem)
         s.th_stop = 1e-7
-        log = crocoddyl.CallbackLogger()
-        s.setCallbacks([log])
-        s.solve(xs, us_init, n, False)
+        log = crocoddyl_logged(s, xs, us_init, n, False)
         return np.array(log.costs), np.array(log.stops), np.array(log.steps)
 
     ref_costs, ref_stops, ref_steps = crocoddyl_run(us)
