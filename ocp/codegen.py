@@ -9,21 +9,28 @@ libraries live in ``$CROCAS_CODEGEN_CACHE`` if set, else in ``codegen/`` under :
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import logging
 import os
 import subprocess
 import sys
 import tempfile
+import threading
 from pathlib import Path
+from typing import Sequence
 
 import casadi as ca
 
 log = logging.getLogger(__name__)
 
-#: gcc flags for CasADi-generated code (straight-line SX code: -O2 runs as fast as -O3 on the Panda's
-#: derivative kernel, 2.87 vs 2.96 ms, and compiles in 12.5 s instead of 17 s; -O1 is 34 % slower).
-CFLAGS = ("-O2", "-march=native", "-fPIC", "-shared")
+#: gcc flags for CasADi-generated code. Straight-line SX code of tens of thousands of statements:
+#: -O2 runs as fast as -O3 (and -O1 25–34 % slower), but 35 % of -O2's time on the Panda's derivative
+#: kernel (31.5 k instructions, 11.8 s) is partial redundancy elimination and code hoisting, which
+#: find nothing in CasADi's already common-subexpression-free code, and 25 % is the register
+#: allocator's regional algorithm. Without them it compiles in 5.2 s and runs as fast (1.15 ms per
+#: 200 nodes either way, measured side by side).
+CFLAGS = ("-O2", "-fno-tree-pre", "-fno-code-hoisting", "-fira-algorithm=priority", "-march=native", "-fPIC", "-shared")
 #: gcc flags for the hand-written C kernels (loops that -O3 unrolls and vectorises; they compile in ~1 s).
 CFLAGS_LOOPS = ("-O3", "-march=native", "-fPIC", "-shared")
 
@@ -96,29 +103,95 @@ def compile_function(fn: ca.Function, flags: tuple[str, ...] = CFLAGS) -> ca.Fun
         cgen.add(fn)
         return Path(cgen.generate(folder + os.sep))
 
-    return _compiled_library(name, fn.serialize(), write, flags)
+    return ca.external(name, str(compiled_library(name, fn.serialize(), write, flags)))
 
 
-def compile_source(source: str, name: str, flags: tuple[str, ...] = CFLAGS_LOOPS) -> ca.Function:
+def compile_source(source: str, name: str, flags: tuple[str, ...] = CFLAGS_LOOPS,
+                   shape: Sequence[int] | None = None) -> ca.Function:
     """A hand-written C source implementing CasADi's external-function API for ``name`` (e.g.
-    :mod:`crocas.ocp.solvers.riccati_c`), compiled and cached like :func:`compile_function`."""
+    :mod:`crocas.ocp.solvers.riccati_c`), compiled and cached like :func:`compile_function`.
+
+    ``shape``: for a source whose input and output sizes are only known when it is loaded (a
+    horizon length, say), the integers passed to its ``void <name>_set_shape(const long long *v,
+    int n)`` right before CasADi loads it and reads the sizes (CasADi keeps its own copy of them,
+    so one library serves Functions of different sizes)."""
 
     def write(folder: str) -> Path:
         path = Path(folder) / f"{name}.c"
         path.write_text(source)
         return path
 
-    return _compiled_library(name, "source:" + source, write, flags)
+    lib = compiled_library(name, "source:" + source, write, flags)
+    if shape is None:
+        return ca.external(name, str(lib))
+    values = [int(v) for v in shape]
+    with _LOADING:   # the sizes are process-wide state of the library until CasADi has read them
+        handle = ctypes.CDLL(str(lib))
+        setter = getattr(handle, f"{name}_set_shape")
+        setter.argtypes, setter.restype = [ctypes.POINTER(ctypes.c_longlong), ctypes.c_int], None
+        setter((ctypes.c_longlong * len(values))(*values), len(values))
+        return ca.external(name, str(lib))
 
 
-def _compiled_library(name: str, identity: str, write, flags: tuple[str, ...]) -> ca.Function:
+def external_api(name: str, inputs: Sequence[tuple[str, str, str]], outputs: Sequence[tuple[str, str, str]],
+                 shape: Sequence[str] = (), sz_w: str = "0", sz_iw: str = "0", sz_arg: str | None = None,
+                 sz_res: str | None = None) -> str:
+    """CasADi's external-function API (C) for a hand-written ``name``: ``(name, rows, cols)`` of every
+    dense input and output, the sizes being C expressions of the load-time ``shape`` variables
+    (``casadi_int``; set by ``<name>_set_shape(v, n)`` from :func:`compile_source`'s ``shape``, 1
+    until then) and of the source's own macros; ``sz_*`` are the work sizes (C expressions of the
+    same). Each Function loaded from the library keeps the sizes it read; the source's evaluation
+    must get the same values from its inputs."""
+    fill = lambda buf, rows: "\n".join(  # noqa: E731 (dense: {nrow, ncol, 1})
+        f"  {buf}[{i}][0] = {r}; {buf}[{i}][1] = {c}; {buf}[{i}][2] = 1;" for i, (_, r, c) in enumerate(rows))
+    names = lambda rows: ", ".join(f'"{n}"' for n, _, _ in rows)  # noqa: E731
+    ni, no = len(inputs), len(outputs)
+    declare = "".join(f"static casadi_int shape_{v} = 1;\n" for v in shape)
+    local = "".join(f"  const casadi_int {v} = shape_{v}; (void) {v};\n" for v in shape)
+    setter = "".join(f"  if (n > {i} && v[{i}] >= 0) shape_{v} = v[{i}];\n" for i, v in enumerate(shape))
+    return f"""
+{declare}static casadi_int sp_in[{ni}][3], sp_out[{no}][3];
+static const char* names_in[{ni}] = {{{names(inputs)}}};
+static const char* names_out[{no}] = {{{names(outputs)}}};
+static void fill_sparsity(void) {{
+{local}{fill("sp_in", inputs)}
+{fill("sp_out", outputs)}
+}}
+EXPORT void {name}_set_shape(const long long *v, int n) {{
+{setter}}}
+EXPORT int {name}_checkout(void) {{ return 0; }}
+EXPORT void {name}_release(int mem) {{}}
+EXPORT void {name}_incref(void) {{}}
+EXPORT void {name}_decref(void) {{}}
+EXPORT casadi_int {name}_n_in(void) {{ return {ni}; }}
+EXPORT casadi_int {name}_n_out(void) {{ return {no}; }}
+EXPORT casadi_real {name}_default_in(casadi_int i) {{ return 0; }}
+EXPORT const char* {name}_name_in(casadi_int i) {{ return (i >= 0 && i < {ni}) ? names_in[i] : 0; }}
+EXPORT const char* {name}_name_out(casadi_int i) {{ return (i >= 0 && i < {no}) ? names_out[i] : 0; }}
+EXPORT const casadi_int* {name}_sparsity_in(casadi_int i) {{ fill_sparsity(); return (i >= 0 && i < {ni}) ? sp_in[i] : 0; }}
+EXPORT const casadi_int* {name}_sparsity_out(casadi_int i) {{ fill_sparsity(); return (i >= 0 && i < {no}) ? sp_out[i] : 0; }}
+EXPORT int {name}_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {{
+{local}  if (sz_arg) *sz_arg = {sz_arg or ni};
+  if (sz_res) *sz_res = {sz_res or no};
+  if (sz_iw) *sz_iw = {sz_iw};
+  if (sz_w) *sz_w = {sz_w};
+  return 0;
+}}
+"""
+
+
+#: Serialises the loads of size-generic libraries (:func:`compile_source` with ``shape``).
+_LOADING = threading.Lock()
+
+
+def compiled_library(name: str, identity: str, write, flags: tuple[str, ...]) -> Path:
     """The cached library of ``name`` keyed by ``identity`` (what determines its code), written by
-    ``write(folder) -> source path`` and compiled with gcc when missing or damaged."""
+    ``write(folder) -> source path`` and compiled with gcc when missing or damaged; returns its path."""
     key = hashlib.sha256(identity.encode() + " ".join(flags).encode() + ca.__version__.encode()).hexdigest()[:24]
     lib = cache_dir() / f"{name}_{key}.so"
     if not verified(lib, "kernel"):
         # one line while the first compilation of this kernel runs (later uses load it from the cache)
-        sys.stderr.write(f"crocas: compiling {name} to C, once for this OCP structure (cached in {lib.parent})\n")
+        sys.stderr.write(f"crocas: compiling {name} to C once (cached in {lib.parent}; codegen=False skips it)\n")
         sys.stderr.flush()
         with tempfile.TemporaryDirectory() as tmp:
             src = write(tmp)
@@ -130,4 +203,5 @@ def _compiled_library(name: str, identity: str, write, flags: tuple[str, ...]) -
             record_digest(part)
             Path(str(part) + ".sha256").replace(Path(str(lib) + ".sha256"))
             part.replace(lib)  # atomic: concurrent processes never load a half-written library
-    return ca.external(name, str(lib))
+    return lib
+

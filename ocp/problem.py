@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Callable, Sequence
 
 import casadi as ca
 import numpy as np
@@ -322,20 +322,28 @@ class ShootingProblem:
         """``(xs, us, ps) -> (xnext, costs, Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, cost_T, Lx_T, Lxx_T)`` stacked
         (the running nodes' ``cost`` output is called ``costs`` here)."""
         if self._diff_fn is None:
-            xs, us, ps = self._symbols()
-            parts: dict[str, list[ca.MX]] = {k: [] for k in DIFF_OUTPUTS}
-            for g in self.groups:
-                fn = g.node.diff_fn if g.size == 1 else g.node.diff_fn.map(g.size)
-                out = fn(x=xs[:, g.start : g.stop], u=us[:, g.start : g.stop], p=self.group_parameters(ps, g))
-                for k in DIFF_OUTPUTS:
-                    parts[k].append(out[k])
-            term = self.terminal_model
-            t_out = term.diff_fn(x=xs[:, self.T], u=ca.DM.zeros(term.nu), p=self.terminal_parameters(ps))
-            stacked = {("costs" if k == "cost" else k): ca.horzcat(*v) for k, v in parts.items()}
-            stacked.update(cost_T=t_out["cost"], Lx_T=t_out["Lx"], Lxx_T=t_out["Lxx"])
-            self._diff_fn = ca.Function("problem_diff", {"xs": xs, "us": us, "ps": ps, **stacked},
-                                        ["xs", "us", "ps"], list(stacked))
+            self._diff_fn = self.diff_function()
         return self._diff_fn
+
+    def diff_function(self, kernel: Callable[[ActionModelAbstract], ca.Function] | None = None) -> ca.Function:
+        """:attr:`diff_fn` evaluating ``kernel(node)`` at each node instead of ``node.diff_fn`` (the
+        same inputs and outputs; e.g. a compiled copy of it: the horizon is then a few batched calls of
+        the per-model kernels, for any T). ``node`` is each group's :attr:`NodeGroup.node` and the
+        terminal model."""
+        kernel = (lambda node: node.diff_fn) if kernel is None else kernel
+        xs, us, ps = self._symbols()
+        parts: dict[str, list[ca.MX]] = {k: [] for k in DIFF_OUTPUTS}
+        for g in self.groups:
+            fn = kernel(g.node)
+            fn = fn if g.size == 1 else fn.map(g.size)
+            out = fn(x=xs[:, g.start : g.stop], u=us[:, g.start : g.stop], p=self.group_parameters(ps, g))
+            for k in DIFF_OUTPUTS:
+                parts[k].append(out[k])
+        term = self.terminal_model
+        t_out = kernel(term)(x=xs[:, self.T], u=ca.DM.zeros(term.nu), p=self.terminal_parameters(ps))
+        stacked = {("costs" if k == "cost" else k): ca.horzcat(*v) for k, v in parts.items()}
+        stacked.update(cost_T=t_out["cost"], Lx_T=t_out["Lx"], Lxx_T=t_out["Lxx"])
+        return ca.Function("problem_diff", {"xs": xs, "us": us, "ps": ps, **stacked}, ["xs", "us", "ps"], list(stacked))
 
     # ---- NumPy protocol ---------------------------------------------------------------------------
     def stack(self, xs: Sequence[np.ndarray] | np.ndarray, us: Sequence[np.ndarray] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:

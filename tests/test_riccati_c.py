@@ -134,3 +134,20 @@ def test_c_box_backward_pass_equals_the_numpy_one_on_degenerate_boxes(boxqp):
         assert _BoxBackwardPass._box_backward_pass(fake_other)
         differs += not np.allclose(np.asarray(fake_other._back["k"]), np.asarray(fake._back["k"]), rtol=1e-6, atol=1e-6)
     assert differs >= 2, "the data never separates the two box-QP variants: the test would not notice a swap"
+
+
+def test_one_compiled_library_serves_every_horizon(tmp_path, monkeypatch):
+    """The C passes are compiled per (ndx, nu) only: Functions for different T loaded from the same
+    library, and evaluated interleaved, each equal the CasADi fold of its own T; no second gcc run."""
+    monkeypatch.setenv("CROCAS_CODEGEN_CACHE", str(tmp_path))
+    ndx, nu = 5, 2
+    loaded = {T: riccati_c.backward_external(SimpleNamespace(T=T, ndx=ndx, nu=nu)) for T in (3, 40, 1, 17)}
+    assert len(list(tmp_path.glob("ddp_backward_*.so"))) == 1
+    rng = np.random.default_rng(3)
+    for T in (40, 3, 17, 1, 40):
+        args = random_inputs(T, ndx, nu, rng)
+        a, b = loaded[T].call(args), kernels.backward_function(SimpleNamespace(T=T, ndx=ndx, nu=nu)).call(args)
+        assert a["Vxx"].shape == (ndx, (T + 1) * ndx)
+        for key in kernels.BACKWARD_OUTPUTS:
+            y = np.asarray(b[key])
+            np.testing.assert_allclose(np.asarray(a[key]), y, rtol=1e-11, atol=1e-11 * max(1.0, np.abs(y).max(initial=0.0)), err_msg=key)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import enum
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -46,7 +47,12 @@ class SolverOptions:
         reg_incfactor, reg_decfactor: multiplicative regularisation updates.
         reg_min, reg_max: bounds of the regularisation ``μ`` (``Quu + μI``, ``Vxx + μI``).
         alphas: step lengths tried by the line search, in order (each in (0, 1]).
-        codegen: compile the solver kernels to C (gcc) and cache the libraries on disk.
+        codegen: compile the solver kernels to C (gcc) and cache the libraries on disk (one
+            line on stderr while a kernel compiles the first time; the libraries depend on the
+            node models only, not on T, x0 or parameter values). ``None`` (default): yes, unless
+            the problem has numeric (callback) models or the environment sets ``CROCAS_CODEGEN=0``;
+            ``False`` evaluates the kernels in CasADi's virtual machine (nothing to compile, 5–10×
+            slower per iteration on a 7-DoF arm).
     """
 
     th_stop: float = 1e-9
@@ -60,9 +66,11 @@ class SolverOptions:
     reg_min: float = 1e-9
     reg_max: float = 1e9
     alphas: tuple[float, ...] = field(default_factory=lambda: tuple(2.0**-n for n in range(10)))
-    codegen: bool = False
+    codegen: bool | None = None
 
     def __post_init__(self) -> None:
+        if self.codegen is not None and not isinstance(self.codegen, (bool, np.bool_)):
+            raise ValueError(f"codegen: expected True, False or None (compile unless the problem has callbacks), got {self.codegen!r}")
         for name in ("th_stop", "th_grad", "reg_incfactor", "reg_decfactor", "reg_min", "reg_max"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
@@ -80,6 +88,20 @@ class SolverOptions:
             raise ValueError(
                 f"reg_incfactor, reg_decfactor: expected factors > 1, got {self.reg_incfactor}, {self.reg_decfactor}"
             )
+
+
+def resolve_codegen(codegen: bool | None, problem) -> bool:
+    """Whether a solver of ``problem`` compiles its kernels: ``codegen`` if given (True is refused for
+    a problem with numeric callback models, which cannot be code-generated), else True unless the
+    problem has callbacks or ``$CROCAS_CODEGEN`` is ``0``."""
+    if codegen is None:
+        env = os.environ.get("CROCAS_CODEGEN", "1").strip().lower()
+        if env not in ("0", "1", "false", "true", "no", "yes", ""):
+            raise ValueError(f"CROCAS_CODEGEN: expected 0 or 1, got {env!r}")
+        return env not in ("0", "false", "no") and not problem.has_callbacks
+    if codegen and problem.has_callbacks:
+        raise ValueError("codegen: expected False for a problem with numeric (callback) action models, got True")
+    return bool(codegen)
 
 
 class SolveResult:

@@ -54,7 +54,7 @@ class _BoxBackwardPass:
         self._u_lb = np.array([m.u_lb for m in nodes]).reshape(T, nu)
         self._u_ub = np.array([m.u_ub for m in nodes]).reshape(T, nu)
         self._k_prev = np.zeros((T, nu))  # Crocoddyl keeps k between iterations and solves
-        self._f_box = box_backward_external(problem, boxqp) if self.options.codegen else None
+        self._f_box = box_backward_external(problem, boxqp) if self.codegen else None
         if self._f_box is not None:
             self._box_data = {"u_lb": dense_dm(self._u_lb.T), "u_ub": dense_dm(self._u_ub.T),
                               "limited": dense_dm(np.array(self._limited, dtype=float).reshape(1, T))}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import warnings
 from concurrent.futures import ThreadPoolExecutor
 from typing import Sequence
@@ -13,9 +14,26 @@ from .._validation import dense_dm, integer, real
 from ..actions.numeric import numeric_errors
 from ..codegen import compile_function
 from ..problem import ShootingProblem
-from .base import SolveResult, SolverOptions, SolverStatus, check_callbacks
+from .base import SolveResult, SolverOptions, SolverStatus, check_callbacks, resolve_codegen
 from .kernels import DERIVATIVE_OUTPUTS, backward_function, derivatives_function, forward_function
 from .riccati_c import backward_external
+from .rollout_c import forward_external
+
+
+def compiled_kernels(problem: ShootingProblem, clamp: bool = False) -> tuple[ca.Function, ca.Function, ca.Function]:
+    """The derivative, backward and forward kernels of ``problem`` from compiled C: each distinct node
+    model's ``diff_fn`` (batched over its nodes by ``map``), the hand-written backward pass
+    (:mod:`~crocas.ocp.solvers.riccati_c`, per ``(ndx, nu)``) and the forward pass of
+    :mod:`~crocas.ocp.solvers.rollout_c` (per set of models). No library depends on the horizon or on
+    the order of the nodes: another T, or the same models rearranged, compiles nothing. Missing
+    libraries compile concurrently, one gcc per core."""
+    nodes = list({id(n): n for n in [g.node for g in problem.groups] + [problem.terminal_model]}.values())
+    with ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2)) as pool:
+        diff = [pool.submit(compile_function, n.diff_fn) for n in nodes]   # the big ones first
+        back = pool.submit(backward_external, problem)
+        fwd = pool.submit(forward_external, problem, clamp)
+        kernel = {id(n): job.result() for n, job in zip(nodes, diff)}
+        return derivatives_function(problem, lambda n: kernel[id(n)]), back.result(), fwd.result()
 
 
 class SolverDDP:
@@ -45,17 +63,14 @@ class SolverDDP:
         self.options = options if options is not None else SolverOptions(**{**self.DEFAULTS, **kwargs})
         self.callbacks = check_callbacks(callbacks)
         self._warn_unenforced()
-        codegen = self.options.codegen
-        if codegen and problem.has_callbacks:
-            raise ValueError("codegen: expected False for a problem with numeric (callback) action models, got True")
-        f_diff, f_fwd = derivatives_function(problem), forward_function(problem, clamp="control_limits" in self.ENFORCES)
-        if codegen:   # the kernels compile concurrently (one gcc per core); the backward pass is hand-written C
-            with ThreadPoolExecutor(max_workers=3) as pool:
-                jobs = [pool.submit(compile_function, f_diff), pool.submit(backward_external, problem),
-                        pool.submit(compile_function, f_fwd)]
-                self._f_diff, self._f_back, self._f_fwd = (j.result() for j in jobs)
+        #: Whether the kernels are compiled C (``options.codegen`` resolved, see :class:`SolverOptions`).
+        self.codegen = resolve_codegen(self.options.codegen, problem)
+        clamp = "control_limits" in self.ENFORCES
+        if self.codegen:
+            self._f_diff, self._f_back, self._f_fwd = compiled_kernels(problem, clamp)
         else:
-            self._f_diff, self._f_back, self._f_fwd = f_diff, backward_function(problem), f_fwd
+            self._f_diff, self._f_back, self._f_fwd = (derivatives_function(problem), backward_function(problem),
+                                                       forward_function(problem, clamp))
         T, nx, nu = problem.T, problem.nx, problem.nu
         self._xs, self._us = ca.DM.zeros(nx, T + 1), ca.DM.zeros(nu, T)
         self._deriv: dict[str, ca.DM] = {}

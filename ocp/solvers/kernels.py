@@ -139,13 +139,14 @@ def state_functions(state: StateAbstract) -> tuple[ca.Function, ca.Function]:
 DERIVATIVE_OUTPUTS = ("Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu", "Lx_T", "Lxx_T")
 
 
-def derivatives_function(problem: ShootingProblem) -> ca.Function:
+def derivatives_function(problem: ShootingProblem, kernel=None) -> ca.Function:
     """``(xs, us, x0, ps) -> (cost, fs, ffeas, finite, *DERIVATIVE_OUTPUTS)``; ``ps`` are the stacked
-    node parameters (see :class:`~crocas.ocp.ShootingProblem`)."""
+    node parameters (see :class:`~crocas.ocp.ShootingProblem`). ``kernel(node)``, if given, is the
+    node Function evaluated instead of ``node.diff_fn`` (see ``ShootingProblem.diff_function``)."""
     T = problem.T
     xs, us, ps = problem._symbols()
     x0 = ca.MX.sym("x0", problem.nx)
-    d = problem.diff_fn(xs=xs, us=us, ps=ps)
+    d = (problem.diff_fn if kernel is None else problem.diff_function(kernel))(xs=xs, us=us, ps=ps)
     _, difference = state_functions(problem.state)
     fs = ca.horzcat(difference(xs[:, 0], x0), difference.map(T)(xs[:, 1:], d["xnext"]))
     cost = ca.sum2(d["costs"]) + d["cost_T"]
@@ -203,7 +204,8 @@ def backward_function(problem: ShootingProblem) -> ca.Function:
     )
 
 
-def rollout_step(model, integrate: ca.Function, difference: ca.Function, clamp: bool = False) -> ca.Function:
+def rollout_step(model, integrate: ca.Function, difference: ca.Function, clamp: bool = False,
+                 name: str | None = None) -> ca.Function:
     r"""One node of the forward pass (Crocoddyl's ``SolverFDDP::forwardPass`` body).
 
     ``x̂ = x ⊕ (α−1)c·fs`` (c = 1 while closing gaps), ``û = us − αk − K(xs ⊖ x̂)``,
@@ -222,11 +224,27 @@ def rollout_step(model, integrate: ca.Function, difference: ca.Function, clamp: 
     out = model.calc_fn(x=x_try, u=u_try, p=p)
     dv = -infeas * ca.dot(fs, ca.mtimes(Vxx, difference(x_try, xs)))
     return ca.Function(
-        casadi_name(f"{model.name}_rollout"),
+        name or casadi_name(f"{model.name}_rollout"),
         [x, xs, us, k, K, fs, Vxx, alpha, c, infeas, p],
         [out["xnext"], x_try, u_try, out["cost"], dv],
         ["x", "xs", "us", "k", "K", "fs", "Vxx", "alpha", "c", "infeas", "p"],
         ["xnext", "x_try", "u_try", "cost", "dv"],
+    )
+
+
+def terminal_step(model, integrate: ca.Function, difference: ca.Function, name: str | None = None) -> ca.Function:
+    r"""The terminal node of the forward pass: ``x_T = x ⊕ (α−1)c·fs_T`` from the last node's
+    ``x``, its cost and ``dv_T = −infeas · fs_Tᵀ Vxx_T (xs_T ⊖ x_T)``."""
+    nx, ndx = model.nx, model.ndx
+    S = ca.MX.sym if model.is_numeric else ca.SX.sym
+    x, xs, fs, Vxx, p = S("x", nx), S("xs", nx), S("fs", ndx), S("Vxx", ndx, ndx), S("p", model.nparam)
+    alpha, c, infeas = S("alpha"), S("c"), S("infeas")
+    x_T = integrate(x, (alpha - 1) * c * fs)
+    cost = model.calc_fn(x=x_T, u=ca.DM.zeros(model.nu), p=p)["cost"]
+    dv = -infeas * ca.dot(fs, ca.mtimes(Vxx, difference(x_T, xs)))
+    return ca.Function(
+        name or casadi_name(f"{model.name}_terminal_step"), [x, xs, fs, Vxx, alpha, c, infeas, p], [x_T, cost, dv],
+        ["x", "xs", "fs", "Vxx", "alpha", "c", "infeas", "p"], ["x_T", "cost", "dv"],
     )
 
 
@@ -254,11 +272,8 @@ def forward_function(problem: ShootingProblem, clamp: bool = False) -> ca.Functi
         us_try.append(ut)
         costs.append(ct)
         dvs.append(dv)
-    x_T = integrate(carry, (alpha - 1) * c * fs[:, T])
-    terminal = problem.terminal_model
-    cost_T = terminal.calc_fn(x=x_T, u=ca.DM.zeros(terminal.nu), p=problem.terminal_parameters(ps))["cost"]
-    Vxx_T = Vxx[:, T * ndx :]
-    dv_T = -infeas * ca.dot(fs[:, T], ca.mtimes(Vxx_T, difference(x_T, xs[:, T])))
+    x_T, cost_T, dv_T = terminal_step(problem.terminal_model, integrate, difference)(
+        carry, xs[:, T], fs[:, T], Vxx[:, T * ndx :], alpha, c, infeas, problem.terminal_parameters(ps))
     X, U = ca.horzcat(*xs_try, x_T), ca.horzcat(*us_try)
     cost = ca.sum2(ca.horzcat(*costs)) + cost_T
     dv = ca.sum2(ca.horzcat(*dvs)) + dv_T

@@ -24,12 +24,12 @@ from __future__ import annotations
 
 import casadi as ca
 
-from ..codegen import compile_source
+from ..codegen import compile_source, external_api
 from .boxqp import ALPHAS
 from .kernels import BACKWARD_OUTPUTS, BLOWUP
 
-_INPUTS = ("Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu", "Lx_T", "Lxx_T", "fs", "preg", "infeas")
-_BOX_INPUTS = ("Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu", "Lx_T", "Lxx_T", "preg", "us", "u_lb", "u_ub", "limited", "k_prev")
+_INPUTS = ("Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu", "Lx_T", "Lxx_T", "fs", "preg", "infeas", "T")
+_BOX_INPUTS = ("Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu", "Lx_T", "Lxx_T", "preg", "us", "u_lb", "u_ub", "limited", "k_prev", "T")
 
 #: Helpers and the per-node pieces both passes share (sizes are compile-time constants).
 _PRELUDE = r"""
@@ -37,7 +37,6 @@ _PRELUDE = r"""
 #include <string.h>
 #define casadi_real double
 #define casadi_int long long int
-#define T @T@
 #define N @N@
 #define M @M@
 #define M1 (M > 0 ? M : 1)
@@ -165,8 +164,9 @@ static void write_node(casadi_real **res, int t, const Node *q) {
 """
 
 _BACKWARD = r"""
-/* The DDP backward pass (crocas.ocp.solvers.riccati_c) for T = @T@, ndx = @N@, nu = @M@. */
+/* The DDP backward pass (crocas.ocp.solvers.riccati_c) for ndx = @N@, nu = @M@ and the horizon T of input 12. */
 EXPORT int @NAME@(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  const int T = (int) arg[12][0];
   const double *Fx = arg[0], *Fu = arg[1], *Lx = arg[2], *Lu = arg[3], *Lxx = arg[4], *Lxu = arg[5], *Luu = arg[6];
   const double *LxT = arg[7], *LxxT = arg[8], *fs = arg[9];
   const double preg = arg[10] ? arg[10][0] : 0.0, infeas = arg[11] ? arg[11][0] : 0.0;
@@ -216,7 +216,8 @@ EXPORT int @NAME@(const casadi_real** arg, casadi_real** res, casadi_int* iw, ca
 """
 
 _BOX_BACKWARD = r"""
-/* The box-constrained DDP backward pass (crocas.ocp.solvers.riccati_c) for T = @T@, ndx = @N@, nu = @M@:
+/* The box-constrained DDP backward pass (crocas.ocp.solvers.riccati_c) for ndx = @N@, nu = @M@ and the horizon T
+   of input 15:
    on the nodes with control limits, the gains come from a box QP (the exact active-set solver, or
    Crocoddyl 3.2's BoxQP), as ocp/solvers/box.py and boxqp.py do in NumPy. Feasible iterates only: no gap terms. */
 #define QP_MAXITER 100
@@ -380,6 +381,7 @@ static int box_gains(Node *q, const double *us, const double *lb_, const double 
 }
 
 EXPORT int @NAME@(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  const int T = (int) arg[15][0];
   const double *Fx = arg[0], *Fu = arg[1], *Lx = arg[2], *Lu = arg[3], *Lxx = arg[4], *Lxu = arg[5], *Luu = arg[6];
   const double *LxT = arg[7], *LxxT = arg[8];
   const double preg = arg[9] ? arg[9][0] : 0.0;
@@ -411,38 +413,6 @@ EXPORT int @NAME@(const casadi_real** arg, casadi_real** res, casadi_int* iw, ca
 """
 
 
-def _api(name: str, inputs: list[tuple[str, str, str]], outputs: list[tuple[str, str, str]]) -> str:
-    """CasADi's external-function API for ``name``: (name, rows, cols) of every dense input and output
-    (sizes as C expressions), and a work vector holding V, Vxx (when not requested) and one ``Node``."""
-    sp = lambda rows: ", ".join(f"{{{r}, {c}, 1}}" for _, r, c in rows)  # noqa: E731 (dense: {nrow, ncol, 1})
-    names = lambda rows: ", ".join(f'"{n}"' for n, _, _ in rows)  # noqa: E731
-    ni, no = len(inputs), len(outputs)
-    return f"""
-static const casadi_int sp_in[{ni}][3] = {{{sp(inputs)}}};
-static const casadi_int sp_out[{no}][3] = {{{sp(outputs)}}};
-static const char* names_in[{ni}] = {{{names(inputs)}}};
-static const char* names_out[{no}] = {{{names(outputs)}}};
-EXPORT int {name}_checkout(void) {{ return 0; }}
-EXPORT void {name}_release(int mem) {{}}
-EXPORT void {name}_incref(void) {{}}
-EXPORT void {name}_decref(void) {{}}
-EXPORT casadi_int {name}_n_in(void) {{ return {ni}; }}
-EXPORT casadi_int {name}_n_out(void) {{ return {no}; }}
-EXPORT casadi_real {name}_default_in(casadi_int i) {{ return 0; }}
-EXPORT const char* {name}_name_in(casadi_int i) {{ return (i >= 0 && i < {ni}) ? names_in[i] : 0; }}
-EXPORT const char* {name}_name_out(casadi_int i) {{ return (i >= 0 && i < {no}) ? names_out[i] : 0; }}
-EXPORT const casadi_int* {name}_sparsity_in(casadi_int i) {{ return (i >= 0 && i < {ni}) ? sp_in[i] : 0; }}
-EXPORT const casadi_int* {name}_sparsity_out(casadi_int i) {{ return (i >= 0 && i < {no}) ? sp_out[i] : 0; }}
-EXPORT int {name}_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {{
-  if (sz_arg) *sz_arg = {ni};
-  if (sz_res) *sz_res = {no};
-  if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = SZ_VX + SZ_VXX + (sizeof(Node) + sizeof(double) - 1) / sizeof(double);
-  return 0;
-}}
-"""
-
-
 _SHAPES = {  # (rows, cols) of every input and output, as C expressions of T, N, M
     "Fx": ("N", "T * N"), "Fu": ("N", "T * M"), "Lx": ("N", "T"), "Lu": ("M", "T"), "Lxx": ("N", "T * N"),
     "Lxu": ("N", "T * M"), "Luu": ("M", "T * M"), "Lx_T": ("N", "1"), "Lxx_T": ("N", "N"), "fs": ("N", "T + 1"),
@@ -450,42 +420,56 @@ _SHAPES = {  # (rows, cols) of every input and output, as C expressions of T, N,
     "limited": ("1", "T"), "k_prev": ("M", "T"),
     "Vx": ("N", "T + 1"), "Vxx": ("N", "(T + 1) * N"), "K": ("M", "T * N"), "k": ("M", "T"), "Qx": ("N", "T"),
     "Qu": ("M", "T"), "Qxx": ("N", "T * N"), "Qxu": ("N", "T * M"), "Quu": ("M", "T * M"), "Quuk": ("M", "T"),
-    "ok": ("1", "1"), "dg_u": ("1", "1"), "dq_u": ("1", "1"), "dg_f": ("1", "1"), "dq_f": ("1", "1"),
+    "ok": ("1", "1"), "dg_u": ("1", "1"), "dq_u": ("1", "1"), "dg_f": ("1", "1"), "dq_f": ("1", "1"), "T": ("1", "1"),
 }
 
 
-def _source(body: str, inputs: tuple[str, ...], T: int, ndx: int, nu: int, name: str, boxqp: str = "box_qp") -> str:
-    values = {"T": T, "N": ndx, "M": nu, "BLOWUP": repr(float(BLOWUP)), "NAME": name, "BOXQP": boxqp,
+def _source(body: str, inputs: tuple[str, ...], ndx: int, nu: int, name: str, boxqp: str = "box_qp") -> str:
+    values = {"N": ndx, "M": nu, "BLOWUP": repr(float(BLOWUP)), "NAME": name, "BOXQP": boxqp,
               "NALPHA": len(ALPHAS), "ALPHAS": ", ".join(repr(a) for a in ALPHAS)}
     src = _PRELUDE + body
     for key, value in values.items():
         src = src.replace(f"@{key}@", str(value))
     rows = lambda keys: [(k, *_SHAPES[k]) for k in keys]  # noqa: E731
-    return src + _api(name, rows(inputs), rows(BACKWARD_OUTPUTS))
+    work = "SZ_VX + SZ_VXX + (sizeof(Node) + sizeof(double) - 1) / sizeof(double)"   # V, Vxx when not requested, one Node
+    return src + external_api(name, rows(inputs), rows(BACKWARD_OUTPUTS), shape=("T",), sz_w=work)
 
 
-def backward_source(T: int, ndx: int, nu: int, name: str = "ddp_backward") -> str:
-    """The C source of the backward pass for these sizes (inputs ``_INPUTS``, outputs ``BACKWARD_OUTPUTS``)."""
-    return _source(_BACKWARD, _INPUTS, T, ndx, nu, name)
+def backward_source(ndx: int, nu: int, name: str = "ddp_backward") -> str:
+    """The C source of the backward pass for these sizes, any horizon (inputs ``_INPUTS``, outputs
+    ``BACKWARD_OUTPUTS``)."""
+    return _source(_BACKWARD, _INPUTS, ndx, nu, name)
 
 
 #: ``boxqp=`` names (as :data:`~crocas.ocp.solvers.boxqp.BOX_QPS`) → the C box-QP functions.
 _BOX_QP_C = {"active_set": "box_qp", "crocoddyl": "box_qp_crocoddyl"}
 
 
-def box_backward_source(T: int, ndx: int, nu: int, name: str = "ddp_box_backward", boxqp: str = "active_set") -> str:
-    """The C source of the box-constrained backward pass for these sizes (inputs ``_BOX_INPUTS``,
-    outputs ``BACKWARD_OUTPUTS``; the gap terms are zero: it runs on feasible iterates only), with
-    the box-QP variant ``boxqp``."""
-    return _source(_BOX_BACKWARD, _BOX_INPUTS, T, ndx, nu, name, _BOX_QP_C[boxqp])
+def box_backward_source(ndx: int, nu: int, name: str = "ddp_box_backward", boxqp: str = "active_set") -> str:
+    """The C source of the box-constrained backward pass for these sizes, any horizon (inputs
+    ``_BOX_INPUTS``, outputs ``BACKWARD_OUTPUTS``; the gap terms are zero: it runs on feasible
+    iterates only), with the box-QP variant ``boxqp``."""
+    return _source(_BOX_BACKWARD, _BOX_INPUTS, ndx, nu, name, _BOX_QP_C[boxqp])
+
+
+def _with_horizon(ext: ca.Function, T: int, name: str) -> ca.Function:
+    """``ext`` with its input ``T`` fixed: the same inputs as the CasADi pass it replaces."""
+    names = [ext.name_in(i) for i in range(ext.n_in()) if ext.name_in(i) != "T"]
+    ins = {n: ca.MX.sym(n, ext.sparsity_in(n)) for n in names}
+    out = ext.call({**ins, "T": T})
+    outs = [ext.name_out(i) for i in range(ext.n_out())]
+    return ca.Function(name, [ins[n] for n in names], [out[n] for n in outs], names, outs)
 
 
 def backward_external(problem) -> ca.Function:
-    """The compiled backward pass of ``problem`` (cached), a drop-in for
-    ``compile_function(backward_function(problem))``."""
-    return compile_source(backward_source(problem.T, problem.ndx, problem.nu), "ddp_backward")
+    """The compiled backward pass of ``problem`` (cached per ``(ndx, nu)``: one library for every
+    horizon), a drop-in for ``compile_function(backward_function(problem))``."""
+    ext = compile_source(backward_source(problem.ndx, problem.nu), "ddp_backward", shape=[problem.T])
+    return _with_horizon(ext, problem.T, "ddp_backward")
 
 
 def box_backward_external(problem, boxqp: str = "active_set") -> ca.Function:
-    """The compiled box-constrained backward pass of ``problem`` with the box QP ``boxqp`` (cached)."""
-    return compile_source(box_backward_source(problem.T, problem.ndx, problem.nu, boxqp=boxqp), "ddp_box_backward")
+    """The compiled box-constrained backward pass of ``problem`` with the box QP ``boxqp`` (cached
+    per ``(ndx, nu, boxqp)``)."""
+    ext = compile_source(box_backward_source(problem.ndx, problem.nu, boxqp=boxqp), "ddp_box_backward", shape=[problem.T])
+    return _with_horizon(ext, problem.T, "ddp_box_backward")

@@ -1,0 +1,151 @@
+"""The compiled solver kernels (``codegen=True``, the default): the C forward pass
+(``ocp/solvers/rollout_c.py``) against the CasADi fold it replaces, on a problem with several models,
+per-node control sizes, parameters and a control box; libraries that depend on the node models only
+(another horizon or arrangement of the same models compiles nothing); and the codegen default."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from crocas import models, ocp
+from crocas.ocp.solvers import kernels, rollout_c
+
+
+def node_models():
+    """Two running models — a nonlinear one with a parameter and a control box, and a coasting one
+    with nu = 0 — and a terminal model with its own parameter (x = (p, v) ∈ ℝ⁴)."""
+    x, u, u0 = ca.SX.sym("x", 4), ca.SX.sym("u", 2), ca.SX.sym("u", 0)
+    ref = ocp.Parameter("ref", 2, [0.3, -0.2])
+    w = ocp.Parameter("w", 1, 2.0)
+    dt = 0.1
+    acc = ca.vertcat(u[0] - ca.sin(x[0]), u[1] * ca.cos(x[1]) - 0.1 * x[3])
+    pushed = ocp.ActionModel(x, u, next_state=ca.vertcat(x[:2] + dt * x[2:], x[2:] + dt * acc),
+                             cost=w * ca.sumsqr(x[:2] - ref) + 0.5 * ca.sumsqr(u) + ca.sin(x[2]) ** 2,
+                             name="pushed", u_bounds=([-1.0, -0.5], [1.0, 0.5]))
+    coast = ocp.ActionModel(x, u0, next_state=ca.vertcat(x[:2] + dt * x[2:], 0.98 * x[2:]), cost=0.1 * ca.sumsqr(x[2:]),
+                            name="coast")
+    goal = ocp.Parameter("goal", 2, [1.0, 0.5])
+    terminal = ocp.ActionModel(x, u0, next_state=x, cost=10 * ca.sumsqr(x[:2] - goal) + ca.sumsqr(x[2:]), name="goal")
+    return pushed, coast, terminal
+
+
+def problem_of(arrangement: str, models_=None) -> ocp.ShootingProblem:
+    """``arrangement``: one letter per running node, ``p`` (pushed) or ``c`` (coast)."""
+    pushed, coast, terminal = models_ or node_models()
+    problem = ocp.ShootingProblem(np.array([0.2, -0.1, 0.0, 0.3]), [pushed if a == "p" else coast for a in arrangement], terminal)
+    rows = [t for t, a in enumerate(arrangement) if a == "p"]
+    problem.set_parameter("ref", np.stack([[np.sin(t), np.cos(t)] for t in rows]))   # a different value per node
+    return problem
+
+
+def random_forward_inputs(problem, rng):
+    T, nx, ndx, nu = problem.T, problem.nx, problem.ndx, problem.nu
+    return {"xs": rng.normal(size=(nx, T + 1)), "us": rng.normal(size=(nu, T)), "K": 0.3 * rng.normal(size=(nu, T * ndx)),
+            "k": rng.normal(size=(nu, T)), "fs": 0.1 * rng.normal(size=(ndx, T + 1)), "Vxx": rng.normal(size=(ndx, (T + 1) * ndx)),
+            "x0": problem.x0, "alpha": 0.5, "c": 1.0, "infeas": 1.0, "ps": problem.ps}
+
+
+@pytest.mark.parametrize("clamp", [False, True])
+@pytest.mark.parametrize("arrangement", ["ppcpccpp", "p", "cccp", "pcpcpcpcpcpcppppppcc"])
+def test_compiled_forward_pass_equals_the_casadi_fold(arrangement, clamp):
+    problem = problem_of(arrangement)
+    rng = np.random.default_rng(len(arrangement))
+    compiled, folded = rollout_c.forward_external(problem, clamp), kernels.forward_function(problem, clamp)
+    for alpha, c, infeas in [(0.5, 1.0, 1.0), (1.0, 0.0, 0.0), (0.25, 1.0, 0.0)]:
+        args = {**random_forward_inputs(problem, rng), "alpha": alpha, "c": c, "infeas": infeas}
+        a, b = compiled.call(args), folded.call(args)
+        assert float(a["finite"]) == float(b["finite"]) == 1.0
+        for key in ("xs_try", "us_try", "cost", "dv"):
+            y = np.asarray(b[key])
+            np.testing.assert_allclose(np.asarray(a[key]), y, rtol=1e-13, atol=1e-13 * max(1.0, np.abs(y).max()), err_msg=key)
+    if clamp:   # the box is applied on the pushed nodes
+        us = np.asarray(a["us_try"])
+        pushed = [t for t, ch in enumerate(arrangement) if ch == "p"]
+        assert np.all(np.abs(us[0, pushed]) <= 1.0) and np.all(np.abs(us[1, pushed]) <= 0.5)
+
+
+def test_compiled_forward_pass_reports_blowups_like_the_fold():
+    problem = problem_of("ppcp")
+    args = random_forward_inputs(problem, np.random.default_rng(0))
+    compiled, folded = rollout_c.forward_external(problem), kernels.forward_function(problem)
+    for bad in ("k", "xs"):
+        broken = dict(args)
+        broken[bad] = args[bad].copy()
+        broken[bad][0, 1] = 1e200 if bad == "k" else np.nan
+        assert float(compiled.call(broken)["finite"]) == float(folded.call(broken)["finite"]) == 0.0
+
+
+def test_kernels_are_compiled_once_for_every_horizon_and_arrangement(tmp_path, monkeypatch, capfd):
+    """The libraries depend on the node models only: a solver for another T or another arrangement of
+    the same models loads them (no gcc run, no new file), and solves as the interpreted solver does."""
+    monkeypatch.setenv("CROCAS_CODEGEN_CACHE", str(tmp_path))
+    m = node_models()
+    first = ocp.SolverFDDP(problem_of("ppcpccpp", m), codegen=True)
+    libs = sorted(tmp_path.glob("*.so"))
+    assert len(libs) == 5   # the diff kernels of pushed, coast and goal, the backward and the forward pass
+    assert capfd.readouterr().err.count("crocas: compiling") == 5
+    for arrangement in ("pc" * 20, "cpp", "ccccpppp" * 5):
+        problem = problem_of(arrangement, m)
+        compiled = ocp.SolverFDDP(problem, codegen=True)
+        assert capfd.readouterr().err.count("crocas: compiling") == 0
+        assert sorted(tmp_path.glob("*.so")) == libs
+        a = compiled.solve(maxiter=50)
+        b = ocp.SolverFDDP(problem, codegen=False).solve(maxiter=50)
+        assert a.converged and a.iterations == b.iterations
+        np.testing.assert_allclose(a.xs, b.xs, rtol=0, atol=1e-10)
+    assert first.solve(maxiter=50).converged
+    ocp.SolverFDDP(problem_of("ppp", m), codegen=True)   # a subset of the models: its own forward pass only
+    assert "compiling ddp_forward" in capfd.readouterr().err and len(list(tmp_path.glob("*.so"))) == len(libs) + 1
+
+
+def test_code_generation_is_the_default(tmp_path, monkeypatch):
+    monkeypatch.setenv("CROCAS_CODEGEN_CACHE", str(tmp_path))
+    monkeypatch.delenv("CROCAS_CODEGEN", raising=False)
+    problem = problem_of("pcp")
+    assert ocp.SolverFDDP(problem).codegen is True and len(list(tmp_path.glob("*.so"))) == 5
+    assert ocp.SolverFDDP(problem, codegen=False).codegen is False
+
+    class Drift(ocp.NumericActionModel):   # a Python callback model cannot be code-generated
+        def __init__(self):
+            super().__init__(ocp.StateVector(4), nu=0, name="drift")
+
+        def calc(self, x, u=None, data=None):
+            return np.asarray(x, dtype=float) * 0.99, 0.5 * float(np.dot(x, x))
+
+        def calc_diff(self, x, u=None, data=None):
+            x = np.asarray(x, dtype=float)
+            return dict(Fx=0.99 * np.eye(4), Fu=np.zeros((4, 0)), Lx=x, Lu=np.zeros(0), Lxx=np.eye(4),
+                        Lxu=np.zeros((4, 0)), Luu=np.zeros((0, 0)))
+
+    pushed, coast, terminal = node_models()
+    numeric = ocp.ShootingProblem(np.zeros(4), [pushed, Drift(), pushed], terminal)
+    assert ocp.SolverFDDP(numeric).codegen is False
+    with pytest.raises(ValueError, match="codegen: expected False for a problem with numeric"):
+        ocp.SolverFDDP(numeric, codegen=True)
+    monkeypatch.setenv("CROCAS_CODEGEN", "0")
+    assert ocp.SolverFDDP(problem).codegen is False
+    monkeypatch.setenv("CROCAS_CODEGEN", "sometimes")
+    with pytest.raises(ValueError, match="CROCAS_CODEGEN: expected 0 or 1, got 'sometimes'"):
+        ocp.SolverFDDP(problem)
+    with pytest.raises(ValueError, match="codegen: expected True, False or None"):
+        ocp.SolverFDDP(problem, codegen="yes")
+
+
+def test_a_reaching_problem_of_another_horizon_compiles_nothing(tmp_path, monkeypatch, capfd):
+    """The Panda's kernels for T = 200 serve T = 50 (the MPC's horizon)."""
+    monkeypatch.setenv("CROCAS_CODEGEN_CACHE", str(tmp_path))
+    robot = models.load("panda", locked=list(models.PANDA_LOCKED))
+    build = lambda T: models.reaching_problem(robot, "panda_hand_tcp", (0.4, 0.2, 0.5), T=T, dt=0.03,  # noqa: E731
+                                              armature=models.PANDA_ARMATURE)
+    ocp.SolverFDDP(build(200), codegen=True)
+    capfd.readouterr()
+    libs = sorted(tmp_path.glob("*.so"))
+    problem = build(50)
+    solver = ocp.SolverFDDP(problem, codegen=True)
+    assert capfd.readouterr().err.count("crocas: compiling") == 0 and sorted(tmp_path.glob("*.so")) == libs
+    xs, us = models.gravity_compensation(problem)
+    a, b = solver.solve(xs, us, maxiter=20), ocp.SolverFDDP(problem, codegen=False).solve(xs, us, maxiter=20)
+    assert a.converged and a.iterations == b.iterations
+    assert a.cost == pytest.approx(b.cost, rel=1e-12)
