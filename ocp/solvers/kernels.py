@@ -1,14 +1,19 @@
-r"""Compiled kernels of the DDP family: one CasADi Function per phase, each covering the horizon.
+r"""The kernels of the DDP family: one CasADi Function per phase, each covering the horizon.
 
 - :func:`derivatives_function`: every node's derivatives (batched ``map`` per node group) plus the
   gaps ``fs₀ = x0 ⊖ xs₀``, ``fsₜ₊₁ = f(xsₜ, usₜ) ⊖ xsₜ₊₁`` and their ∞-norm.
 - :func:`backward_function`: the Riccati recursion folded over the horizon with ``mapaccum`` on
   reversed inputs; it reports a positive-definiteness/finiteness flag instead of raising.
+- :func:`forward_function`: the (gap-closing) nonlinear rollout folded with ``mapaccum`` per node
+  group, for one step length.
 
 Like Crocoddyl's ``raiseIfNaN``, a pass fails when a value reaches :data:`BLOWUP` (1e30), not only
 when it is NaN or inf: an exploding rollout is a failed trial, never an accepted step.
-- :func:`forward_function`: the (gap-closing) nonlinear rollout folded with ``mapaccum`` per node
-  group, for one step length.
+
+With ``codegen`` the solvers evaluate the same passes from compiled C that does not depend on the
+horizon (``ddp.compiled_kernels``): :func:`derivatives_function` over each model's compiled
+``diff_fn`` (``ShootingProblem.diff_function``), :mod:`.riccati_c` for the backward pass and
+:mod:`.rollout_c` for the forward pass (built from :func:`rollout_step` and :func:`terminal_step`).
 
 The solver keeps all per-iteration data as ``casadi.DM`` between these calls. Gains follow
 Crocoddyl's sign convention: ``uₜ ← usₜ − α kₜ − Kₜ (xsₜ ⊖ xₜ)`` with ``k = Quu⁻¹Qu``, ``K = Quu⁻¹Qux``.

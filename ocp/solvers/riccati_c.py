@@ -54,6 +54,15 @@ static inline void gemm_acc(double *restrict C, const double *restrict A, const 
       for (int i = 0; i < r; ++i) C[i + j * r] += A[i + k * r] * b;
     }
 }
+/* the lower triangle (i >= j) of C (n x n) += A (n x k) B (k x n), mirrored into the upper one: for a symmetric product */
+static inline void gemm_acc_sym(double *restrict C, const double *restrict A, const double *restrict B, int n, int kk) {
+  for (int j = 0; j < n; ++j)
+    for (int k = 0; k < kk; ++k) {
+      const double b = B[k + j * kk];
+      for (int i = j; i < n; ++i) C[i + j * n] += A[i + k * n] * b;
+    }
+  for (int j = 0; j < n; ++j) for (int i = j + 1; i < n; ++i) C[j + i * n] = C[i + j * n];
+}
 static inline void transpose(double *restrict D, const double *restrict S, int r, int c) {
   for (int j = 0; j < c; ++j) for (int i = 0; i < r; ++i) D[j + i * c] = S[i + j * r];
 }
@@ -77,6 +86,28 @@ static int cholesky(const double *A, int lda, double *L, int n) {
   }
   return 1;
 }
+/* X <- A^-1 X for the nc right-hand sides stored as the rows of X (nc x n, column-major: X[c + i * nc]),
+   A = L L^T; each substitution step updates all right-hand sides at once (contiguous, vectorised) */
+static void chol_solve_rows(const double *L, int n, double *restrict X, int nc) {
+  for (int i = 0; i < n; ++i) {
+    double *xi = X + i * nc;
+    for (int k = 0; k < i; ++k) {
+      const double l = L[i + k * n], *xk = X + k * nc;
+      for (int c = 0; c < nc; ++c) xi[c] -= l * xk[c];
+    }
+    const double d = L[i + i * n];
+    for (int c = 0; c < nc; ++c) xi[c] /= d;
+  }
+  for (int i = n - 1; i >= 0; --i) {
+    double *xi = X + i * nc;
+    for (int k = i + 1; k < n; ++k) {
+      const double l = L[k + i * n], *xk = X + k * nc;
+      for (int c = 0; c < nc; ++c) xi[c] -= l * xk[c];
+    }
+    const double d = L[i + i * n];
+    for (int c = 0; c < nc; ++c) xi[c] /= d;
+  }
+}
 static void chol_solve(const double *L, int n, double *x) {   /* x <- A^-1 x */
   for (int i = 0; i < n; ++i) {
     double s = x[i];
@@ -91,7 +122,7 @@ static void chol_solve(const double *L, int n, double *x) {   /* x <- A^-1 x */
 }
 
 typedef struct {      /* one node's Q-function and gains */
-  double A[N * N], B[N * M1], FxT[N * N], FuT[M1 * N], L[M1 * M1], R[M1 * (N + 1)];
+  double A[N * N], B[N * M1], FxT[N * N], FuT[M1 * N], L[M1 * M1], R[M1 * (N + 1)], Rt[(N + 1) * M1];
   double Qx[N], Qu[M1], Qxx[N * N], Qxu[N * M1], Quu[M1 * M1], quuk[M1], V[N * N];
 } Node;
 
@@ -109,7 +140,7 @@ static void q_terms(Node *q, const double *Fx, const double *Fu, const double *L
   for (int i = 0; i < M; ++i) q->Qu[i] = Lu[i];
   gemm_acc(q->Qu, q->FuT, Vxp, M, N, 1);
   memcpy(q->Qxx, Lxx, sizeof(double) * N * N);
-  gemm_acc(q->Qxx, q->FxT, q->A, N, N, N);
+  gemm_acc_sym(q->Qxx, q->FxT, q->A, N, N);   /* Lxx + Fx^T V'xx Fx is symmetric */
   memcpy(q->Qxu, Lxu, sizeof(double) * N * M);
   gemm_acc(q->Qxu, q->FxT, q->B, N, N, M);
   memcpy(q->Quu, Luu, sizeof(double) * M * M);
@@ -120,9 +151,12 @@ static void q_terms(Node *q, const double *Fx, const double *Fu, const double *L
 /* [K k] = Quu^-1 [Qxu^T Qu] into q->R (K: M x N, then k); 0 if Quu is not positive definite */
 static int unconstrained_gains(Node *q) {
   if (!cholesky(q->Quu, M, q->L, M)) return 0;
-  for (int j = 0; j < N; ++j) for (int i = 0; i < M; ++i) q->R[i + j * M] = q->Qxu[j + i * N];
-  for (int i = 0; i < M; ++i) q->R[i + N * M] = q->Qu[i];
-  for (int c = 0; c < N + 1; ++c) chol_solve(q->L, M, q->R + c * M);
+  for (int i = 0; i < M; ++i) {   /* row i of [Qxu^T Qu] is column i of Qxu, then Qu[i] */
+    memcpy(q->Rt + i * (N + 1), q->Qxu + i * N, sizeof(double) * N);
+    q->Rt[N + i * (N + 1)] = q->Qu[i];
+  }
+  chol_solve_rows(q->L, M, q->Rt, N + 1);
+  transpose(q->R, q->Rt, N + 1, M);
   return 1;
 }
 
@@ -139,14 +173,18 @@ static void value_update(Node *q, double preg, double *Vx, double *Vxx, double *
     for (int j = 0; j < M; ++j) s -= K[j + i * M] * q->Qu[j];
     Vx[i] = s;
   }
+  /* Qxx - Qxu K = Qxx - Qxu Quu^-1 Qxu^T is symmetric: its lower triangle, mirrored (Crocoddyl
+     symmetrises the full product; the two differ by round-off) */
   memcpy(q->V, q->Qxx, sizeof(double) * N * N);
   for (int j = 0; j < N; ++j)
     for (int l = 0; l < M; ++l) {
       const double b = K[l + j * M];
-      for (int i = 0; i < N; ++i) q->V[i + j * N] -= q->Qxu[i + l * N] * b;
+      for (int i = j; i < N; ++i) q->V[i + j * N] -= q->Qxu[i + l * N] * b;
     }
-  for (int j = 0; j < N; ++j)
-    for (int i = 0; i < N; ++i) Vxx[i + j * N] = 0.5 * (q->V[i + j * N] + q->V[j + i * N]) + (i == j ? preg : 0.0);
+  for (int j = 0; j < N; ++j) {
+    Vxx[j + j * N] = q->V[j + j * N] + preg;
+    for (int i = j + 1; i < N; ++i) Vxx[i + j * N] = Vxx[j + i * N] = q->V[i + j * N];
+  }
   for (int i = 0; i < M; ++i) { *dg_u += q->Qu[i] * k[i]; *dq_u -= k[i] * q->quuk[i]; }
 }
 
