@@ -43,8 +43,13 @@ def main(argv=None):
     parser.add_argument("--starts", type=int, default=20)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=1,
+                        help="threads of both for the node derivatives (crocas nthreads, Crocoddyl problem.nthreads, "
+                             "whose PyPI wheel defaults to 2)")
     parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results")
     args = parser.parse_args(argv)
+    if args.threads < 1:
+        parser.error("--threads >= 1 expected")
     args.out.mkdir(parents=True, exist_ok=True)
 
     robot = models.load("panda", locked=list(models.PANDA_LOCKED))
@@ -65,8 +70,9 @@ def main(argv=None):
     rows = []
     for i, x0 in enumerate(starts):
         p = models.reaching_problem(robot, FRAME, TARGET, x0=x0, T=T, dt=DT, armature=models.PANDA_ARMATURE)
-        ours = ocp.SolverFDDP(p, codegen=True)
-        theirs = crocoddyl.SolverFDDP(crocoddyl_reaching(robot, FRAME, TARGET, x0, T, DT, models.PANDA_ARMATURE))
+        ours = ocp.SolverFDDP(p, codegen=True, nthreads=args.threads)
+        theirs = crocoddyl.SolverFDDP(crocoddyl_reaching(robot, FRAME, TARGET, x0, T, DT, models.PANDA_ARMATURE,
+                                                         nthreads=args.threads))
         xs, us = models.gravity_compensation(p)
         res = ours.solve(xs, us, maxiter=200, is_feasible=True)
         theirs.solve(xs, us, 200, True)
@@ -98,7 +104,7 @@ def main(argv=None):
         "phases_s": phase_med, "codegen_compile_s": codegen_s, "bridge_build": bridge_build,
     }
     print()
-    print(f"{'':<22}{'crocas':>12}{'crocoddyl':>12}{'ratio':>8}")
+    print(f"{'':<22}{'crocas':>12}{'crocoddyl':>12}{'ratio':>8}   ({args.threads} thread(s) each)")
     print(f"{'per FDDP iteration':<22}{1e3 * summary['median_per_iter_s']:>10.2f}ms{1e3 * summary['crocoddyl_median_per_iter_s']:>10.2f}ms{summary['ratio_per_iter']:>8.2f}")
     for k, v in phase_med.items():
         print(f"{k:<22}{1e3 * v['crocas']:>10.2f}ms{1e3 * v['crocoddyl']:>10.2f}ms{v['crocas'] / v['crocoddyl']:>8.2f}")
@@ -106,10 +112,11 @@ def main(argv=None):
     print(f"one-off: solver kernels code generation + gcc {codegen_s:.1f} s; bridge build "
           f"{'%.0f s' % bridge_build['seconds'] if bridge_build else 'not recorded (built before this was measured)'}")
     meta = {"casadi": ca.__version__, "crocoddyl": crocoddyl.__version__, "python": platform.python_version(),
-            "T": T, "dt": DT, "starts": args.starts, "repeats": args.repeats, "statistic": "median"}
-    (args.out / "arm_vs_crocoddyl.json").write_text(json.dumps({"meta": meta, "summary": summary, "rows": rows}, indent=2))
-    plot(rows, phase_med, args.out / "arm_vs_crocoddyl.png")
-    print(f"wrote {args.out / 'arm_vs_crocoddyl.json'} and {args.out / 'arm_vs_crocoddyl.png'}")
+            "T": T, "dt": DT, "starts": args.starts, "repeats": args.repeats, "statistic": "median", "threads": args.threads}
+    stem = "arm_vs_crocoddyl" + ("" if args.threads == 1 else f"_threads{args.threads}")
+    (args.out / f"{stem}.json").write_text(json.dumps({"meta": meta, "summary": summary, "rows": rows}, indent=2))
+    plot(rows, phase_med, args.out / f"{stem}.png")
+    print(f"wrote {args.out / stem}.json and .png")
     return summary
 
 

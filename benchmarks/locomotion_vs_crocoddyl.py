@@ -61,6 +61,7 @@ def build(gait: str):
         cg = SimpleQuadrupedalGaitProblem(m, *ANYMAL_FEET)
         theirs = getattr(cg, f"create{kind.capitalize()}Problem")(x0, *args)
         ours = getattr(models.QuadrupedGaits(r, ANYMAL_FEET), kind)(x0, *ours_args)
+    theirs.nthreads = 1   # the PyPI wheel runs calc/calcDiff on 2 OpenMP threads by default; crocas runs on one
     return ours.problem, theirs, x0
 
 

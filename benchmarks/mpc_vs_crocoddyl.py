@@ -38,11 +38,11 @@ from mpc_reaching import FRAME, Plant, Scenario, mpc_problem, panda  # noqa: E40
 
 
 class CrocasController:
-    def __init__(self, robot, scenario: Scenario, maxiter: int):
+    def __init__(self, robot, scenario: Scenario, maxiter: int, nthreads: int = 1):
         self.scenario = scenario
         problem = mpc_problem(robot, scenario)
         xs0, us0 = models.gravity_compensation(problem)
-        self.mpc = ocp.MPC(problem, ocp.SolverFDDP, maxiter=maxiter, xs_init=xs0, us_init=us0, codegen=True)
+        self.mpc = ocp.MPC(problem, ocp.SolverFDDP, maxiter=maxiter, xs_init=xs0, us_init=us0, codegen=True, nthreads=nthreads)
         self.x0 = problem.x0.copy()
 
     def __call__(self, x: np.ndarray, t: float) -> np.ndarray:
@@ -78,8 +78,13 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--maxiter", type=int, default=1, help="FDDP iterations per control step (both)")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--threads", type=int, default=1,
+                        help="threads of both for the node derivatives (crocas nthreads, Crocoddyl problem.nthreads, "
+                             "whose PyPI wheel defaults to 2)")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
     args = parser.parse_args(argv)
+    if args.threads < 1:
+        parser.error("--threads >= 1 expected")
     if args.steps < 10 or args.repeats < 1 or args.maxiter < 1:
         parser.error("--steps >= 10, --repeats >= 1 and --maxiter >= 1 expected")
     scenario, robot = Scenario(), panda()
@@ -87,13 +92,13 @@ def main(argv: list[str] | None = None) -> dict:
     runs: dict[str, list[dict]] = {"crocas": [], "crocoddyl": []}
     for rep in range(args.repeats):
         for name in (("crocas", "crocoddyl") if rep % 2 == 0 else ("crocoddyl", "crocas")):   # alternate the order
-            ours = CrocasController(robot, scenario, args.maxiter)
+            ours = CrocasController(robot, scenario, args.maxiter, args.threads)
             if name == "crocas":
                 ctrl = ours
             else:
                 xs0, us0 = models.gravity_compensation(ours.mpc.problem)
                 ctrl = CrocoddylMPC(models.load("panda", locked=list(models.PANDA_LOCKED)), FRAME, scenario, args.maxiter,
-                                    ours.x0, xs0, us0, np.asarray(robot.model.armature))
+                                    ours.x0, xs0, us0, np.asarray(robot.model.armature), nthreads=args.threads)
             runs[name].append(closed_loop(ctrl, plant, robot, ours.x0, args.steps, scenario))
             r = runs[name][-1]
             print(f"repeat {rep + 1}/{args.repeats} {name:9s}: step median {1e3 * np.median(r['step_time']):.3f} ms, "
@@ -119,7 +124,7 @@ def main(argv: list[str] | None = None) -> dict:
     gap = float(np.max(np.linalg.norm(runs["crocas"][-1]["ee"] - runs["crocoddyl"][-1]["ee"], axis=1)))
     print()
     print(f"Panda MPC, {args.steps} steps of {scenario.dt * 1e3:.0f} ms, T = {scenario.horizon}, FDDP x{args.maxiter} per step, "
-          f"{args.repeats} repeats (medians)")
+          f"{args.repeats} repeats (medians), {args.threads} thread(s) each")
     print(f"{'':24s}{'crocas':>12s}{'Crocoddyl':>12s}{'ratio':>9s}")
     for k, label in (("step_ms_median", "step time median [ms]"), ("step_ms_p99", "step time p99 [ms]"),
                      ("solve_ms_median", "solve time median [ms]"), ("solve_ms_p99", "solve time p99 [ms]")):
@@ -131,14 +136,15 @@ def main(argv: list[str] | None = None) -> dict:
 
     result = {
         "benchmark": "mpc_vs_crocoddyl", "steps": args.steps, "maxiter": args.maxiter, "repeats": args.repeats,
-        "horizon": scenario.horizon, "dt": scenario.dt, "summary": summary, "ratio_crocas_over_crocoddyl": ratios,
+        "horizon": scenario.horizon, "dt": scenario.dt, "threads": args.threads, "summary": summary, "ratio_crocas_over_crocoddyl": ratios,
         "closed_loop_gap_mm": 1e3 * gap, "machine": platform.platform(), "python": platform.python_version(),
         "crocoddyl": crocoddyl.__version__,
     }
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "mpc_vs_crocoddyl.json").write_text(json.dumps(result, indent=2))
-    plot(args.out / "mpc_vs_crocoddyl.png", runs, scenario, args)
-    print(f"wrote {args.out / 'mpc_vs_crocoddyl.json'} and .png")
+    stem = "mpc_vs_crocoddyl" + ("" if args.threads == 1 else f"_threads{args.threads}")
+    (args.out / f"{stem}.json").write_text(json.dumps(result, indent=2))
+    plot(args.out / f"{stem}.png", runs, scenario, args)
+    print(f"wrote {args.out / stem}.json and .png")
     return result
 
 

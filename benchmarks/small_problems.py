@@ -32,6 +32,7 @@ def unicycle_case(T=200):
     x0 = np.array([-1.0, -1.0, 1.0])
     ours = ocp.ShootingProblem(x0, [models.unicycle()] * T, models.unicycle(terminal=True))
     theirs = crocoddyl.ShootingProblem(x0, [crocoddyl.ActionModelUnicycle()] * T, crocoddyl.ActionModelUnicycle())
+    theirs.nthreads = 1   # the wheel's default is 2 OpenMP threads; crocas runs on one
     return ours, theirs
 
 
@@ -41,7 +42,9 @@ def lqr_case(nx=37, nu=12, T=100, seed=0):
     x0 = rng.standard_normal(nx)
     ours = ocp.ShootingProblem(x0, [models.lqr(d)] * T, models.lqr(d, terminal=True))
     c = crocoddyl.ActionModelLQR(d.A, d.B, d.Q, d.R, d.N, d.f, d.q, d.r)
-    return ours, crocoddyl.ShootingProblem(x0, [c] * T, c)
+    theirs = crocoddyl.ShootingProblem(x0, [c] * T, c)
+    theirs.nthreads = 1
+    return ours, theirs
 
 
 def measure(name, problem, cproblem, solver: str, repeats: int) -> dict:

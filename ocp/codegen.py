@@ -180,6 +180,16 @@ EXPORT int {name}_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw
 """
 
 
+def with_fixed_inputs(fn: ca.Function, fixed: dict, name: str | None = None) -> ca.Function:
+    """``fn`` with the inputs named in ``fixed`` set to those values: a Function of its other inputs,
+    with all of its outputs (names kept; e.g. a size-generic library's ``T``)."""
+    names = [fn.name_in(i) for i in range(fn.n_in()) if fn.name_in(i) not in fixed]
+    ins = {n: ca.MX.sym(n, fn.sparsity_in(n)) for n in names}
+    out = fn.call({**ins, **fixed})
+    outs = fn.name_out()
+    return ca.Function(name or fn.name(), [ins[n] for n in names], [out[n] for n in outs], names, outs)
+
+
 #: Serialises the loads of size-generic libraries (:func:`compile_source` with ``shape``).
 _LOADING = threading.Lock()
 

@@ -325,17 +325,19 @@ class ShootingProblem:
             self._diff_fn = self.diff_function()
         return self._diff_fn
 
-    def diff_function(self, kernel: Callable[[ActionModelAbstract], ca.Function] | None = None) -> ca.Function:
+    def diff_function(self, kernel: Callable[[ActionModelAbstract], ca.Function] | None = None,
+                      nthreads: int = 1) -> ca.Function:
         """:attr:`diff_fn` evaluating ``kernel(node)`` at each node instead of ``node.diff_fn`` (the
         same inputs and outputs; e.g. a compiled copy of it: the horizon is then a few batched calls of
         the per-model kernels, for any T). ``node`` is each group's :attr:`NodeGroup.node` and the
-        terminal model."""
+        terminal model. ``nthreads > 1`` splits each group's nodes between that many threads."""
         kernel = (lambda node: node.diff_fn) if kernel is None else kernel
         xs, us, ps = self._symbols()
         parts: dict[str, list[ca.MX]] = {k: [] for k in DIFF_OUTPUTS}
         for g in self.groups:
             fn = kernel(g.node)
-            fn = fn if g.size == 1 else fn.map(g.size)
+            if g.size > 1:
+                fn = fn.map(g.size, "thread", min(nthreads, g.size)) if nthreads > 1 else fn.map(g.size)
             out = fn(x=xs[:, g.start : g.stop], u=us[:, g.start : g.stop], p=self.group_parameters(ps, g))
             for k in DIFF_OUTPUTS:
                 parts[k].append(out[k])

@@ -9,8 +9,10 @@ from crocas import models
 
 
 def crocoddyl_reaching(robot: models.Robot, frame: str, target, x0, T, dt, armature, weights=None, u_bounds=None,
-                       distinct_nodes: bool = False):
-    """``distinct_nodes``: one running model per node (so that each node's reference can be set on
+                       distinct_nodes: bool = False, nthreads: int = 1):
+    """``nthreads``: the problem's OpenMP threads for calc/calcDiff over the nodes (the PyPI wheel is
+    built with multithreading and defaults to 2; crocas runs on one, so comparisons use one).
+    ``distinct_nodes``: one running model per node (so that each node's reference can be set on
     its own, as an MPC loop does), instead of one model shared by all nodes. A nonzero ``armature``
     needs a ``robot.model`` without one: Crocoddyl adds ``armature`` to Pinocchio's mass matrix, which
     (Pinocchio 3+) already holds the model's — it would count twice."""
@@ -52,7 +54,9 @@ def crocoddyl_reaching(robot: models.Robot, frame: str, target, x0, T, dt, armat
 
     runs = [running_model() for _ in range(T)] if distinct_nodes else [running_model()] * T
     terminal = crocoddyl.IntegratedActionModelEuler(dam(True), 0.0)
-    return crocoddyl.ShootingProblem(np.asarray(x0, float), runs, terminal)
+    problem = crocoddyl.ShootingProblem(np.asarray(x0, float), runs, terminal)
+    problem.nthreads = nthreads
+    return problem
 
 
 class CrocoddylMPC:
@@ -62,13 +66,13 @@ class CrocoddylMPC:
     previous solution shifted by one node (last node repeated) warm-starts ``maxiter`` iterations.
     ``scenario`` gives ``horizon``, ``dt``, ``weights`` and ``targets_ahead(t)`` (horizon + 1, 3)."""
 
-    def __init__(self, robot: models.Robot, frame: str, scenario, maxiter: int, x0, xs0, us0, armature):
+    def __init__(self, robot: models.Robot, frame: str, scenario, maxiter: int, x0, xs0, us0, armature, nthreads: int = 1):
         import time
 
         self._clock = time.perf_counter
         self.scenario, self.maxiter = scenario, maxiter
         self.problem = crocoddyl_reaching(robot, frame, scenario.targets_ahead(0.0)[0], x0, scenario.horizon, scenario.dt,
-                                          armature, weights=dict(scenario.weights), distinct_nodes=True)
+                                          armature, weights=dict(scenario.weights), distinct_nodes=True, nthreads=nthreads)
         self.solver = crocoddyl.SolverFDDP(self.problem)
         self.reach = [m.differential.costs.costs["reach"].cost.residual for m in self.problem.runningModels]
         self.reach.append(self.problem.terminalModel.differential.costs.costs["reach"].cost.residual)

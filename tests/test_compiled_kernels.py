@@ -149,3 +149,19 @@ def test_a_reaching_problem_of_another_horizon_compiles_nothing(tmp_path, monkey
     a, b = solver.solve(xs, us, maxiter=20), ocp.SolverFDDP(problem, codegen=False).solve(xs, us, maxiter=20)
     assert a.converged and a.iterations == b.iterations
     assert a.cost == pytest.approx(b.cost, rel=1e-12)
+
+
+@pytest.mark.parametrize("codegen", [False, True])
+def test_threaded_derivatives_give_the_same_iterates(codegen, tmp_path, monkeypatch):
+    """``nthreads=2`` splits each node group between two threads: the same per-node computations,
+    so the same iterates bit for bit."""
+    monkeypatch.setenv("CROCAS_CODEGEN_CACHE", str(tmp_path))
+    problem = problem_of("ppcpccpp" * 4)
+    a = ocp.SolverBoxFDDP(problem, codegen=codegen).solve(maxiter=30)
+    threaded = ocp.SolverBoxFDDP(problem, codegen=codegen, nthreads=2)
+    b = threaded.solve(maxiter=30)
+    assert a.iterations == b.iterations and a.cost == b.cost
+    np.testing.assert_array_equal(a.xs, b.xs)
+    for bad in (0, 1.5, True, "2"):
+        with pytest.raises(ValueError, match="nthreads: expected an integer in"):
+            ocp.SolverOptions(nthreads=bad)

@@ -53,6 +53,9 @@ class SolverOptions:
             the problem has numeric (callback) models or the environment sets ``CROCAS_CODEGEN=0``;
             ``False`` evaluates the kernels in CasADi's virtual machine (nothing to compile, 5–10×
             slower per iteration on a 7-DoF arm).
+        nthreads: threads that evaluate the node derivatives (the nodes of each group split between
+            them: CasADi's threaded ``map``), like Crocoddyl's ``problem.nthreads``; the backward
+            and forward passes are sequential by nature.
     """
 
     th_stop: float = 1e-9
@@ -67,8 +70,12 @@ class SolverOptions:
     reg_max: float = 1e9
     alphas: tuple[float, ...] = field(default_factory=lambda: tuple(2.0**-n for n in range(10)))
     codegen: bool | None = None
+    nthreads: int = 1
 
     def __post_init__(self) -> None:
+        if isinstance(self.nthreads, bool) or not isinstance(self.nthreads, (int, np.integer)) or not 1 <= self.nthreads <= 256:
+            raise ValueError(f"nthreads: expected an integer in [1, 256], got {self.nthreads!r}")
+        self.nthreads = int(self.nthreads)
         if self.codegen is not None and not isinstance(self.codegen, (bool, np.bool_)):
             raise ValueError(f"codegen: expected True, False or None (compile unless the problem has callbacks), got {self.codegen!r}")
         for name in ("th_stop", "th_grad", "reg_incfactor", "reg_decfactor", "reg_min", "reg_max"):

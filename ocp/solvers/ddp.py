@@ -20,7 +20,7 @@ from .riccati_c import backward_external
 from .rollout_c import forward_external
 
 
-def compiled_kernels(problem: ShootingProblem, clamp: bool = False) -> tuple[ca.Function, ca.Function, ca.Function]:
+def compiled_kernels(problem: ShootingProblem, clamp: bool = False, nthreads: int = 1) -> tuple[ca.Function, ca.Function, ca.Function]:
     """The derivative, backward and forward kernels of ``problem`` from compiled C: each distinct node
     model's ``diff_fn`` (batched over its nodes by ``map``), the hand-written backward pass
     (:mod:`~crocas.ocp.solvers.riccati_c`, per ``(ndx, nu)``) and the forward pass of
@@ -33,7 +33,7 @@ def compiled_kernels(problem: ShootingProblem, clamp: bool = False) -> tuple[ca.
         back = pool.submit(backward_external, problem)
         fwd = pool.submit(forward_external, problem, clamp)
         kernel = {id(n): job.result() for n, job in zip(nodes, diff)}
-        return derivatives_function(problem, lambda n: kernel[id(n)]), back.result(), fwd.result()
+        return derivatives_function(problem, lambda n: kernel[id(n)], nthreads), back.result(), fwd.result()
 
 
 class SolverDDP:
@@ -65,12 +65,15 @@ class SolverDDP:
         self._warn_unenforced()
         #: Whether the kernels are compiled C (``options.codegen`` resolved, see :class:`SolverOptions`).
         self.codegen = resolve_codegen(self.options.codegen, problem)
+        if self.options.nthreads > 1 and problem.has_callbacks:
+            raise ValueError(f"nthreads: expected 1 for a problem with numeric (callback) action models (Python "
+                             f"callbacks run under the interpreter lock), got {self.options.nthreads}")
         clamp = "control_limits" in self.ENFORCES
         if self.codegen:
-            self._f_diff, self._f_back, self._f_fwd = compiled_kernels(problem, clamp)
+            self._f_diff, self._f_back, self._f_fwd = compiled_kernels(problem, clamp, self.options.nthreads)
         else:
-            self._f_diff, self._f_back, self._f_fwd = (derivatives_function(problem), backward_function(problem),
-                                                       forward_function(problem, clamp))
+            self._f_diff = derivatives_function(problem, nthreads=self.options.nthreads)
+            self._f_back, self._f_fwd = backward_function(problem), forward_function(problem, clamp)
         T, nx, nu = problem.T, problem.nx, problem.nu
         self._xs, self._us = ca.DM.zeros(nx, T + 1), ca.DM.zeros(nu, T)
         self._deriv: dict[str, ca.DM] = {}

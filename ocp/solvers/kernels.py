@@ -144,14 +144,15 @@ def state_functions(state: StateAbstract) -> tuple[ca.Function, ca.Function]:
 DERIVATIVE_OUTPUTS = ("Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu", "Lx_T", "Lxx_T")
 
 
-def derivatives_function(problem: ShootingProblem, kernel=None) -> ca.Function:
+def derivatives_function(problem: ShootingProblem, kernel=None, nthreads: int = 1) -> ca.Function:
     """``(xs, us, x0, ps) -> (cost, fs, ffeas, finite, *DERIVATIVE_OUTPUTS)``; ``ps`` are the stacked
     node parameters (see :class:`~crocas.ocp.ShootingProblem`). ``kernel(node)``, if given, is the
-    node Function evaluated instead of ``node.diff_fn`` (see ``ShootingProblem.diff_function``)."""
+    node Function evaluated instead of ``node.diff_fn`` (see ``ShootingProblem.diff_function``);
+    ``nthreads`` threads evaluate the nodes of each group."""
     T = problem.T
     xs, us, ps = problem._symbols()
     x0 = ca.MX.sym("x0", problem.nx)
-    d = (problem.diff_fn if kernel is None else problem.diff_function(kernel))(xs=xs, us=us, ps=ps)
+    d = (problem.diff_fn if kernel is None and nthreads == 1 else problem.diff_function(kernel, nthreads))(xs=xs, us=us, ps=ps)
     _, difference = state_functions(problem.state)
     fs = ca.horzcat(difference(xs[:, 0], x0), difference.map(T)(xs[:, 1:], d["xnext"]))
     cost = ca.sum2(d["costs"]) + d["cost_T"]

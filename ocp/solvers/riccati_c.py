@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from ..codegen import compile_source, external_api
+from ..codegen import compile_source, external_api, with_fixed_inputs
 from .boxqp import ALPHAS
 from .kernels import BACKWARD_OUTPUTS, BLOWUP
 
@@ -490,24 +490,15 @@ def box_backward_source(ndx: int, nu: int, name: str = "ddp_box_backward", boxqp
     return _source(_BOX_BACKWARD, _BOX_INPUTS, ndx, nu, name, _BOX_QP_C[boxqp])
 
 
-def _with_horizon(ext: ca.Function, T: int, name: str) -> ca.Function:
-    """``ext`` with its input ``T`` fixed: the same inputs as the CasADi pass it replaces."""
-    names = [ext.name_in(i) for i in range(ext.n_in()) if ext.name_in(i) != "T"]
-    ins = {n: ca.MX.sym(n, ext.sparsity_in(n)) for n in names}
-    out = ext.call({**ins, "T": T})
-    outs = [ext.name_out(i) for i in range(ext.n_out())]
-    return ca.Function(name, [ins[n] for n in names], [out[n] for n in outs], names, outs)
-
-
 def backward_external(problem) -> ca.Function:
     """The compiled backward pass of ``problem`` (cached per ``(ndx, nu)``: one library for every
     horizon), a drop-in for ``compile_function(backward_function(problem))``."""
     ext = compile_source(backward_source(problem.ndx, problem.nu), "ddp_backward", shape=[problem.T])
-    return _with_horizon(ext, problem.T, "ddp_backward")
+    return with_fixed_inputs(ext, {"T": problem.T})
 
 
 def box_backward_external(problem, boxqp: str = "active_set") -> ca.Function:
     """The compiled box-constrained backward pass of ``problem`` with the box QP ``boxqp`` (cached
     per ``(ndx, nu, boxqp)``)."""
     ext = compile_source(box_backward_source(problem.ndx, problem.nu, boxqp=boxqp), "ddp_box_backward", shape=[problem.T])
-    return _with_horizon(ext, problem.T, "ddp_box_backward")
+    return with_fixed_inputs(ext, {"T": problem.T})

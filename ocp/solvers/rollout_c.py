@@ -19,7 +19,7 @@ import hashlib
 
 import casadi as ca
 
-from ..codegen import CFLAGS, compile_source, external_api
+from ..codegen import CFLAGS, compile_source, external_api, with_fixed_inputs
 from ..problem import ShootingProblem
 from .kernels import BLOWUP, rollout_step, state_functions, terminal_step
 
@@ -96,9 +96,9 @@ def forward_source(problem: ShootingProblem, clamp: bool = False) -> tuple[str, 
     integrate, difference = state_functions(problem.state)
     distinct = list({id(g.node): g.node for g in problem.groups}.values())
     # in an order of their own (their code's digest), not of first appearance: any arrangement of them is one library
-    steps = [rollout_step(n, integrate, difference, clamp, name="crocas_rollout") for n in distinct]
-    order = sorted(range(len(distinct)), key=lambda i: hashlib.sha256(steps[i].serialize().encode()).hexdigest())
-    distinct = [distinct[i] for i in order]
+    digest = {id(n): hashlib.sha256(rollout_step(n, integrate, difference, clamp, name="step").serialize().encode()).hexdigest()
+              for n in distinct}
+    distinct.sort(key=lambda n: digest[id(n)])
     fns = [rollout_step(n, integrate, difference, clamp, name=f"crocas_rollout_{i}") for i, n in enumerate(distinct)]
     fns.append(terminal_step(problem.terminal_model, integrate, difference, name="crocas_terminal_step"))
     gen = ca.CodeGenerator("ddp_forward.c", {"with_header": False})
@@ -125,8 +125,4 @@ def forward_external(problem: ShootingProblem, clamp: bool = False) -> ca.Functi
     index = {id(n): i for i, n in enumerate(distinct)}
     nodes = ca.DM([index[id(g.node)] for g in problem.groups for _ in range(g.size)]).T
     ext = compile_source(source, "ddp_forward", flags=CFLAGS, shape=[problem.T, problem.ps.size])
-    names = [n for n, _, _ in _INPUTS[:-2]]
-    ins = {n: ca.MX.sym(n, ext.sparsity_in(n)) for n in names}
-    out = ext.call({**ins, "nodes": nodes, "T": problem.T})
-    outs = [n for n, _, _ in _OUTPUTS]
-    return ca.Function("ddp_forward", [ins[n] for n in names], [out[n] for n in outs], names, outs)
+    return with_fixed_inputs(ext, {"nodes": nodes, "T": problem.T})
