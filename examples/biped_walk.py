@@ -29,7 +29,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--step-knots", type=int, default=15)
     parser.add_argument("--support-knots", type=int, default=4)
     parser.add_argument("--maxiter", type=int, default=100)
-    parser.add_argument("--codegen", action="store_true", help="compile the solver kernels (minutes once, faster solves)")
+    parser.add_argument("--codegen", action="store_true", help="compile the solver kernels to C (1–2 min of gcc once per gait, cached)")
     parser.add_argument("--out", type=Path, default=Path("out/gaits"))
     parser.add_argument("--no-plot", action="store_true")
     parser.add_argument("--no-viewer", action="store_true", help="do not start meshcat (headless runs)")

@@ -42,7 +42,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--robot", choices=sorted(ROBOTS), default="anymal")
     parser.add_argument("--gaits", nargs="+", choices=list(PHASES["anymal"]), default=list(PHASES["anymal"]))
     parser.add_argument("--maxiter", type=int, default=100)
-    parser.add_argument("--codegen", action="store_true", help="compile the solver kernels (minutes once, faster solves)")
+    parser.add_argument("--codegen", action="store_true", help="compile the solver kernels to C (1–2 min of gcc once per gait, cached)")
     parser.add_argument("--out", type=Path, default=Path("out/gaits"), help="folder for the plot")
     parser.add_argument("--no-plot", action="store_true")
     parser.add_argument("--no-viewer", action="store_true", help="do not start meshcat (headless runs)")

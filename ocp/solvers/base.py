@@ -55,7 +55,8 @@ class SolverOptions:
             slower per iteration on a 7-DoF arm).
         nthreads: threads that evaluate the node derivatives (the nodes of each group split between
             them: CasADi's threaded ``map``), like Crocoddyl's ``problem.nthreads``; the backward
-            and forward passes are sequential by nature.
+            and forward passes are sequential by nature. CasADi starts the threads at every call:
+            on the Panda 20 % faster derivatives at T = 200, slower at T = 50 (measured).
     """
 
     th_stop: float = 1e-9
