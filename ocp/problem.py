@@ -325,24 +325,28 @@ class ShootingProblem:
             self._diff_fn = self.diff_function()
         return self._diff_fn
 
-    def diff_function(self, kernel: Callable[[ActionModelAbstract], ca.Function] | None = None,
+    def diff_function(self, kernel: Callable[[ActionModelAbstract, int], ca.Function] | None = None,
                       nthreads: int = 1) -> ca.Function:
-        """:attr:`diff_fn` evaluating ``kernel(node)`` at each node instead of ``node.diff_fn`` (the
-        same inputs and outputs; e.g. a compiled copy of it: the horizon is then a few batched calls of
-        the per-model kernels, for any T). ``node`` is each group's :attr:`NodeGroup.node` and the
-        terminal model. ``nthreads > 1`` splits each group's nodes between that many threads."""
-        kernel = (lambda node: node.diff_fn) if kernel is None else kernel
+        """:attr:`diff_fn` evaluating ``kernel(node, n)`` — ``node.diff_fn`` over ``n`` nodes (column
+        blocks), as ``node.diff_fn.map(n)`` — for each group of ``n`` nodes instead of that ``map``
+        (e.g. a compiled copy: the horizon is then one batched call per group of the per-model
+        kernels, for any T). ``node`` is each group's :attr:`NodeGroup.node`, and the terminal model
+        with ``n = 1``. Without ``kernel``, ``nthreads > 1`` splits each group's nodes between that
+        many threads (CasADi's threaded ``map``)."""
+        if kernel is None:
+            def kernel(node, n):
+                if n == 1:
+                    return node.diff_fn
+                return node.diff_fn.map(n, "thread", min(nthreads, n)) if nthreads > 1 else node.diff_fn.map(n)
         xs, us, ps = self._symbols()
         parts: dict[str, list[ca.MX]] = {k: [] for k in DIFF_OUTPUTS}
         for g in self.groups:
-            fn = kernel(g.node)
-            if g.size > 1:
-                fn = fn.map(g.size, "thread", min(nthreads, g.size)) if nthreads > 1 else fn.map(g.size)
+            fn = kernel(g.node, g.size)
             out = fn(x=xs[:, g.start : g.stop], u=us[:, g.start : g.stop], p=self.group_parameters(ps, g))
             for k in DIFF_OUTPUTS:
                 parts[k].append(out[k])
         term = self.terminal_model
-        t_out = kernel(term)(x=xs[:, self.T], u=ca.DM.zeros(term.nu), p=self.terminal_parameters(ps))
+        t_out = kernel(term, 1)(x=xs[:, self.T], u=ca.DM.zeros(term.nu), p=self.terminal_parameters(ps))
         stacked = {("costs" if k == "cost" else k): ca.horzcat(*v) for k, v in parts.items()}
         stacked.update(cost_T=t_out["cost"], Lx_T=t_out["Lx"], Lxx_T=t_out["Lxx"])
         return ca.Function("problem_diff", {"xs": xs, "us": us, "ps": ps, **stacked}, ["xs", "us", "ps"], list(stacked))

@@ -165,3 +165,26 @@ def test_threaded_derivatives_give_the_same_iterates(codegen, tmp_path, monkeypa
     for bad in (0, 1.5, True, "2"):
         with pytest.raises(ValueError, match="nthreads: expected an integer in"):
             ocp.SolverOptions(nthreads=bad)
+
+
+def test_batched_kernel_equals_casadi_map(tmp_path, monkeypatch):
+    """``codegen.compile_batched``: one library, loaded for any number of nodes and threads, equals
+    ``fn.map(n)`` — dense and sparse (structurally zero) inputs and outputs, an empty input."""
+    from crocas.ocp import codegen
+
+    monkeypatch.setenv("CROCAS_CODEGEN_CACHE", str(tmp_path))
+    x, p, e = ca.SX.sym("x", 3), ca.SX.sym("p", ca.Sparsity.diag(2)), ca.SX.sym("e", 0)
+    fn = ca.Function("probe", [x, p, e], [ca.vertcat(ca.sin(x[0]) * p[0, 0], 0, x[1] * x[2]),
+                                          ca.diag(x) * p[1, 1], ca.SX(2, 0), ca.sumsqr(x)],
+                     ["x", "p", "e"], ["a", "D", "none", "s"])
+    batched = codegen.compile_batched(fn)
+    rng = np.random.default_rng(0)
+    for n, threads in ((1, 1), (3, 1), (7, 2), (2, 2)):
+        X = ca.DM(rng.normal(size=(3, n)))
+        P = ca.DM(ca.repmat(ca.Sparsity.diag(2), 1, n), rng.normal(size=2 * n))
+        ours, ref = batched(n, threads), fn.map(n)
+        a, b = ours(X, P, ca.DM(0, n)), ref(X, P, ca.DM(0, n))
+        for i, (u, v) in enumerate(zip(a, b)):
+            assert u.sparsity() == v.sparsity(), fn.name_out(i)
+            np.testing.assert_array_equal(np.asarray(u.nonzeros()), np.asarray(v.nonzeros()))
+    assert len(list(tmp_path.glob("probe_batch_*.so"))) == 1

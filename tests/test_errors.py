@@ -140,3 +140,22 @@ def test_line_search_rejects_non_finite_trials():
     assert np.all(np.isfinite(res.xs)) and np.isfinite(res.cost) and res.xs[-1, 0] < 2.5
     # the optimum: stationarity of the barrier problem, checked on the solution itself
     assert np.max(np.abs(np.asarray(solver.Qu))) < 1e-4
+
+
+@pytest.mark.parametrize("codegen", [False, True])
+def test_a_non_finite_derivative_alone_is_reported(codegen, tmp_path, monkeypatch):
+    """sqrt|x| is finite at x = 0 and its derivatives are not: the derivative pass reports it (status
+    NON_FINITE) though every cost is finite; derivatives of 1e200 are finite and pass."""
+    monkeypatch.setenv("CROCAS_CODEGEN_CACHE", str(tmp_path))
+    x, u = syms(1, 1)
+    model = ocp.ActionModel(x, u, next_state=x + 0.1 * u, cost=ca.sqrt(ca.fabs(x[0])) + 1e200 * u[0] ** 2)
+    terminal = ocp.ActionModel(x, ca.SX.sym("u", 0), next_state=x, cost=x[0] ** 2)
+    problem = ocp.ShootingProblem([1.0], [model] * 5, terminal)
+    solver = ocp.SolverFDDP(problem, codegen=codegen)
+    us = [np.full(1, 0.5)] * 5
+    xs = [np.array([1.0])] * 6
+    assert solver.solve(xs, us, maxiter=0).status is ocp.SolverStatus.MAX_ITER
+    assert np.isfinite(solver.cost) and solver.cost > 1e199
+    xs[2] = np.array([0.0])
+    res = solver.solve(xs, us, maxiter=0)
+    assert np.isfinite(solver.cost) and res.status is ocp.SolverStatus.NON_FINITE

@@ -54,9 +54,10 @@ class SolverOptions:
             ``False`` evaluates the kernels in CasADi's virtual machine (nothing to compile, 5–10×
             slower per iteration on a 7-DoF arm).
         nthreads: threads that evaluate the node derivatives (the nodes of each group split between
-            them: CasADi's threaded ``map``), like Crocoddyl's ``problem.nthreads``; the backward
-            and forward passes are sequential by nature. CasADi starts the threads at every call:
-            on the Panda 20 % faster derivatives at T = 200, slower at T = 50 (measured).
+            them), like Crocoddyl's ``problem.nthreads``; the backward and forward passes are
+            sequential by nature. Compiled: an OpenMP loop in each model's library (Panda, 2
+            threads: derivatives 1.60 → 1.07 ms at T = 200, 0.34 → 0.22 ms at T = 50); interpreted:
+            CasADi's threaded ``map``, which starts its threads at every call.
     """
 
     th_stop: float = 1e-9

@@ -12,7 +12,7 @@ import numpy as np
 
 from .._validation import dense_dm, integer, real
 from ..actions.numeric import numeric_errors
-from ..codegen import compile_function
+from ..codegen import compile_batched
 from ..problem import ShootingProblem
 from .base import SolveResult, SolverOptions, SolverStatus, check_callbacks, resolve_codegen
 from .kernels import DERIVATIVE_OUTPUTS, backward_function, derivatives_function, forward_function
@@ -22,18 +22,19 @@ from .rollout_c import forward_external
 
 def compiled_kernels(problem: ShootingProblem, clamp: bool = False, nthreads: int = 1) -> tuple[ca.Function, ca.Function, ca.Function]:
     """The derivative, backward and forward kernels of ``problem`` from compiled C: each distinct node
-    model's ``diff_fn`` (batched over its nodes by ``map``), the hand-written backward pass
+    model's ``diff_fn`` (with a loop over any number of nodes, on ``nthreads`` OpenMP threads), the hand-written backward pass
     (:mod:`~crocas.ocp.solvers.riccati_c`, per ``(ndx, nu)``) and the forward pass of
     :mod:`~crocas.ocp.solvers.rollout_c` (per set of models). No library depends on the horizon or on
     the order of the nodes: another T, or the same models rearranged, compiles nothing. Missing
     libraries compile concurrently, one gcc per core."""
     nodes = list({id(n): n for n in [g.node for g in problem.groups] + [problem.terminal_model]}.values())
     with ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2)) as pool:
-        diff = [pool.submit(compile_function, n.diff_fn) for n in nodes]   # the big ones first
+        diff = [pool.submit(compile_batched, n.diff_fn) for n in nodes]   # the big ones first
         back = pool.submit(backward_external, problem)
         fwd = pool.submit(forward_external, problem, clamp)
-        kernel = {id(n): job.result() for n, job in zip(nodes, diff)}
-        return derivatives_function(problem, lambda n: kernel[id(n)], nthreads), back.result(), fwd.result()
+        batched = {id(n): job.result() for n, job in zip(nodes, diff)}
+        kernel = lambda n, size: batched[id(n)](size, min(nthreads, size))  # noqa: E731
+        return derivatives_function(problem, kernel), back.result(), fwd.result()
 
 
 class SolverDDP:

@@ -128,8 +128,13 @@ def _all_below(bound: float, *exprs: ca.MX) -> ca.MX:
 
 
 def _all_finite(*exprs: ca.MX) -> ca.MX:
-    """1 when every entry is finite."""
-    return _all_below(ca.inf, *exprs)
+    """1 when every entry is finite, from the sum of all entries: a NaN or an infinity makes it NaN or
+    infinite, and finite entries only make it infinite when their sum leaves the double range (above
+    1e308 — far past :data:`BLOWUP`, and non-finite for any use). One pass over the data instead of
+    three with full-size temporaries: the derivatives' check took ~0.45 ms of the Panda's 2 ms
+    derivative pass at T = 200, this one ~0.1 ms."""
+    sums = [ca.sum1(ca.sum2(e)) for e in exprs if e.numel() > 0]
+    return ca.fabs(ca.sum1(ca.vertcat(*sums))) < ca.inf if sums else ca.MX(1)
 
 
 def state_functions(state: StateAbstract) -> tuple[ca.Function, ca.Function]:
@@ -146,9 +151,9 @@ DERIVATIVE_OUTPUTS = ("Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu", "Lx_T", "Lxx_
 
 def derivatives_function(problem: ShootingProblem, kernel=None, nthreads: int = 1) -> ca.Function:
     """``(xs, us, x0, ps) -> (cost, fs, ffeas, finite, *DERIVATIVE_OUTPUTS)``; ``ps`` are the stacked
-    node parameters (see :class:`~crocas.ocp.ShootingProblem`). ``kernel(node)``, if given, is the
-    node Function evaluated instead of ``node.diff_fn`` (see ``ShootingProblem.diff_function``);
-    ``nthreads`` threads evaluate the nodes of each group."""
+    node parameters (see :class:`~crocas.ocp.ShootingProblem`). ``kernel(node, n)``, if given,
+    evaluates ``node.diff_fn`` over a group of ``n`` nodes (see ``ShootingProblem.diff_function``);
+    without it ``nthreads`` threads evaluate the nodes of each group."""
     T = problem.T
     xs, us, ps = problem._symbols()
     x0 = ca.MX.sym("x0", problem.nx)
