@@ -28,8 +28,9 @@ def compiled_kernels(problem: ShootingProblem, clamp: bool = False, nthreads: in
     the order of the nodes: another T, or the same models rearranged, compiles nothing. Missing
     libraries compile concurrently, one gcc per core."""
     nodes = list({id(n): n for n in [g.node for g in problem.groups] + [problem.terminal_model]}.values())
+    nodes.sort(key=lambda n: -n.diff_fn.n_instructions())   # the longest gcc runs first
     with ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2)) as pool:
-        diff = [pool.submit(compile_batched, n.diff_fn) for n in nodes]   # the big ones first
+        diff = [pool.submit(compile_batched, n.diff_fn) for n in nodes]
         back = pool.submit(backward_external, problem)
         fwd = pool.submit(forward_external, problem, clamp)
         batched = {id(n): job.result() for n, job in zip(nodes, diff)}
