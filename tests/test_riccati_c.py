@@ -151,3 +151,20 @@ def test_one_compiled_library_serves_every_horizon(tmp_path, monkeypatch):
         for key in kernels.BACKWARD_OUTPUTS:
             y = np.asarray(b[key])
             np.testing.assert_allclose(np.asarray(a[key]), y, rtol=1e-11, atol=1e-11 * max(1.0, np.abs(y).max(initial=0.0)), err_msg=key)
+
+
+@pytest.mark.parametrize("infeas", [0.0, 1.0])
+def test_c_backward_pass_equals_the_fold_for_a_non_symmetric_cost_hessian(infeas):
+    """A node Lxx that is not symmetric (e.g. hand-given Hessian blocks): the C pass, which computes
+    the symmetric products on one triangle, still gives the fold's Qxx and its symmetrised Vxx."""
+    rng = np.random.default_rng(11)
+    T, ndx, nu = 6, 5, 2
+    c, ref = both(T, ndx, nu)
+    args = random_inputs(T, ndx, nu, rng)
+    args["Lxx"] = args["Lxx"] + 0.3 * rng.normal(size=args["Lxx"].shape)
+    args["infeas"] = infeas
+    a, b = c.call(args), ref.call(args)
+    assert float(a["ok"]) == float(b["ok"]) == 1.0
+    for key in kernels.BACKWARD_OUTPUTS:
+        y = np.asarray(b[key])
+        np.testing.assert_allclose(np.asarray(a[key]), y, rtol=1e-11, atol=1e-11 * max(1.0, np.abs(y).max(initial=0.0)), err_msg=key)

@@ -54,14 +54,21 @@ static inline void gemm_acc(double *restrict C, const double *restrict A, const 
       for (int i = 0; i < r; ++i) C[i + j * r] += A[i + k * r] * b;
     }
 }
-/* the lower triangle (i >= j) of C (n x n) += A (n x k) B (k x n), mirrored into the upper one: for a symmetric product */
-static inline void gemm_acc_sym(double *restrict C, const double *restrict A, const double *restrict B, int n, int kk) {
-  for (int j = 0; j < n; ++j)
+/* C (n x n) += P for a symmetric product P = A (n x k) B (k x n): P's lower triangle (i >= j) is
+   computed in S (n x n scratch) and added to both triangles of C (which need not be symmetric) */
+static inline void gemm_acc_sym(double *restrict C, const double *restrict A, const double *restrict B, int n, int kk,
+                                double *restrict S) {
+  for (int j = 0; j < n; ++j) {
+    for (int i = j; i < n; ++i) S[i + j * n] = 0.0;
     for (int k = 0; k < kk; ++k) {
       const double b = B[k + j * kk];
-      for (int i = j; i < n; ++i) C[i + j * n] += A[i + k * n] * b;
+      for (int i = j; i < n; ++i) S[i + j * n] += A[i + k * n] * b;
     }
-  for (int j = 0; j < n; ++j) for (int i = j + 1; i < n; ++i) C[j + i * n] = C[i + j * n];
+  }
+  for (int j = 0; j < n; ++j) {
+    C[j + j * n] += S[j + j * n];
+    for (int i = j + 1; i < n; ++i) { C[i + j * n] += S[i + j * n]; C[j + i * n] += S[i + j * n]; }
+  }
 }
 static inline void transpose(double *restrict D, const double *restrict S, int r, int c) {
   for (int j = 0; j < c; ++j) for (int i = 0; i < r; ++i) D[j + i * c] = S[i + j * r];
@@ -140,7 +147,7 @@ static void q_terms(Node *q, const double *Fx, const double *Fu, const double *L
   for (int i = 0; i < M; ++i) q->Qu[i] = Lu[i];
   gemm_acc(q->Qu, q->FuT, Vxp, M, N, 1);
   memcpy(q->Qxx, Lxx, sizeof(double) * N * N);
-  gemm_acc_sym(q->Qxx, q->FxT, q->A, N, N);   /* Lxx + Fx^T V'xx Fx is symmetric */
+  gemm_acc_sym(q->Qxx, q->FxT, q->A, N, N, q->V);   /* Fx^T V'xx Fx is symmetric (V: scratch until value_update) */
   memcpy(q->Qxu, Lxu, sizeof(double) * N * M);
   gemm_acc(q->Qxu, q->FxT, q->B, N, N, M);
   memcpy(q->Quu, Luu, sizeof(double) * M * M);
@@ -173,9 +180,10 @@ static void value_update(Node *q, double preg, double *Vx, double *Vxx, double *
     for (int j = 0; j < M; ++j) s -= K[j + i * M] * q->Qu[j];
     Vx[i] = s;
   }
-  /* Qxx - Qxu K = Qxx - Qxu Quu^-1 Qxu^T is symmetric: its lower triangle, mirrored (Crocoddyl
-     symmetrises the full product; the two differ by round-off) */
-  memcpy(q->V, q->Qxx, sizeof(double) * N * N);
+  /* sym(Qxx - Qxu K) = sym(Qxx) - Qxu Quu^-1 Qxu^T: the lower triangle, mirrored (Crocoddyl
+     symmetrises the full difference; the two differ by round-off) */
+  for (int j = 0; j < N; ++j)
+    for (int i = j; i < N; ++i) q->V[i + j * N] = 0.5 * (q->Qxx[i + j * N] + q->Qxx[j + i * N]);
   for (int j = 0; j < N; ++j)
     for (int l = 0; l < M; ++l) {
       const double b = K[l + j * M];
