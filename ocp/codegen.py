@@ -159,15 +159,7 @@ static void fill_sparsity(void) {{
 }}
 EXPORT void {name}_set_shape(const long long *v, int n) {{
 {setter}}}
-EXPORT int {name}_checkout(void) {{ return 0; }}
-EXPORT void {name}_release(int mem) {{}}
-EXPORT void {name}_incref(void) {{}}
-EXPORT void {name}_decref(void) {{}}
-EXPORT casadi_int {name}_n_in(void) {{ return {ni}; }}
-EXPORT casadi_int {name}_n_out(void) {{ return {no}; }}
-EXPORT casadi_real {name}_default_in(casadi_int i) {{ return 0; }}
-EXPORT const char* {name}_name_in(casadi_int i) {{ return (i >= 0 && i < {ni}) ? names_in[i] : 0; }}
-EXPORT const char* {name}_name_out(casadi_int i) {{ return (i >= 0 && i < {no}) ? names_out[i] : 0; }}
+{_api_stubs(name, ni, no)}
 EXPORT const casadi_int* {name}_sparsity_in(casadi_int i) {{ fill_sparsity(); return (i >= 0 && i < {ni}) ? sp_in[i] : 0; }}
 EXPORT const casadi_int* {name}_sparsity_out(casadi_int i) {{ fill_sparsity(); return (i >= 0 && i < {no}) ? sp_out[i] : 0; }}
 EXPORT int {name}_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {{
@@ -178,6 +170,20 @@ EXPORT int {name}_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw
   return 0;
 }}
 """
+
+
+def _api_stubs(name: str, ni: int, no: int) -> str:
+    """The memory, reference-count, count and name entries of CasADi's external-function API for a
+    source with ``ni`` inputs and ``no`` outputs named by its ``names_in`` / ``names_out`` arrays."""
+    return f"""EXPORT int {name}_checkout(void) {{ return 0; }}
+EXPORT void {name}_release(int mem) {{}}
+EXPORT void {name}_incref(void) {{}}
+EXPORT void {name}_decref(void) {{}}
+EXPORT casadi_int {name}_n_in(void) {{ return {ni}; }}
+EXPORT casadi_int {name}_n_out(void) {{ return {no}; }}
+EXPORT casadi_real {name}_default_in(casadi_int i) {{ return 0; }}
+EXPORT const char* {name}_name_in(casadi_int i) {{ return (i >= 0 && i < {ni}) ? names_in[i] : 0; }}
+EXPORT const char* {name}_name_out(casadi_int i) {{ return (i >= 0 && i < {no}) ? names_out[i] : 0; }}"""
 
 
 def with_fixed_inputs(fn: ca.Function, fixed: dict, name: str | None = None) -> ca.Function:
@@ -214,7 +220,6 @@ def compiled_library(name: str, identity: str, write, flags: tuple[str, ...]) ->
             Path(str(part) + ".sha256").replace(Path(str(lib) + ".sha256"))
             part.replace(lib)  # atomic: concurrent processes never load a half-written library
     return lib
-
 
 
 _BATCH = r"""
@@ -285,15 +290,7 @@ EXPORT int @NAME@(const casadi_real** arg, casadi_real** res, casadi_int* iw, ca
   }
   return failed;
 }
-EXPORT int @NAME@_checkout(void) { return 0; }
-EXPORT void @NAME@_release(int mem) {}
-EXPORT void @NAME@_incref(void) {}
-EXPORT void @NAME@_decref(void) {}
-EXPORT casadi_int @NAME@_n_in(void) { return NIN + 2; }
-EXPORT casadi_int @NAME@_n_out(void) { return NOUT; }
-EXPORT casadi_real @NAME@_default_in(casadi_int i) { return 0; }
-EXPORT const char* @NAME@_name_in(casadi_int i) { return (i >= 0 && i <= NIN + 1) ? names_in[i] : 0; }
-EXPORT const char* @NAME@_name_out(casadi_int i) { return (i >= 0 && i < NOUT) ? names_out[i] : 0; }
+@STUBS@
 EXPORT const casadi_int* @NAME@_sparsity_in(casadi_int i) { return (i >= 0 && i <= NIN + 1) ? sp_in[i] : 0; }
 EXPORT const casadi_int* @NAME@_sparsity_out(casadi_int i) { return (i >= 0 && i < NOUT) ? sp_out[i] : 0; }
 EXPORT int @NAME@_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
@@ -319,6 +316,7 @@ def compile_batched(fn: ca.Function, flags: tuple[str, ...] = CFLAGS):
               "NODE_RES": fn.sz_res(), "NODE_IW": max(fn.sz_iw(), 1), "NODE_W": max(fn.sz_w(), 1),
               "NAMES_IN": ", ".join(f'"{fn.name_in(i)}"' for i in range(fn.n_in())),
               "NAMES_OUT": ", ".join(f'"{fn.name_out(i)}"' for i in range(fn.n_out()))}
+    values["STUBS"] = _api_stubs(name, fn.n_in() + 2, fn.n_out())
     driver = _BATCH
     for key, value in values.items():
         driver = driver.replace(f"@{key}@", str(value))
