@@ -11,10 +11,9 @@ from __future__ import annotations
 import time
 from typing import Any, Mapping, Sequence
 
-import casadi as ca
 import numpy as np
 
-from ._validation import as_vector, dense_dm, integer
+from ._validation import as_vector, integer
 from .problem import ShootingProblem
 from .solvers import SolveResult, SolverDDP, SolverFDDP
 from .solvers.kernels import state_functions
@@ -68,17 +67,15 @@ class MPC:
         else:
             raise ValueError(f"solver: expected a DDP-family solver class or instance (SolverFDDP, SolverBoxFDDP, ...), got {solver!r}")
         self.problem = problem
-        self._xs = self._us = None   # the last solution (or the first warm start), stacked DMs
+        self._xs = self._us = None   # the last solution (or the first warm start), stacked (nx, T+1), (nu, T)
         if xs_init is not None or us_init is not None:
-            X, U = problem.stack(
+            self._xs, self._us = problem.stack(
                 np.tile(problem.x0, (problem.T + 1, 1)) if xs_init is None else xs_init,
                 np.zeros((problem.T, problem.nu)) if us_init is None else us_init,
             )
-            self._xs, self._us = dense_dm(X), dense_dm(U)
         self.results: list[SolveResult] = []
         self.solve_times: list[float] = []
         self._difference = state_functions(problem.state)[1]
-        self._shift = self._shift_function()
 
     def step(self, x: Sequence[float] | np.ndarray, parameters: Mapping[str, Any] | None = None) -> np.ndarray:
         """One control step from the measured state ``x``: set ``x0`` and ``parameters`` (name →
@@ -92,33 +89,26 @@ class MPC:
             for name, value in parameters.items():
                 p.set_parameter(name, value)
         p.x0 = x
-        xs, us = self._warm_start()
         t0 = time.perf_counter()
-        res = self.solver.solve(xs, us, maxiter=self.maxiter, is_feasible=False)
+        s = self.solver
+        if self._xs is None:
+            s._set_candidate_arrays(None, None)
+        else:
+            s._set_stacked(*self._warm_start())
+        res = s._solve(self.maxiter, s.options.reg_min, False)
         self.solve_times.append(time.perf_counter() - t0)
         self.results.append(res)
-        self._xs, self._us = self.solver._xs, self.solver._us
-        return np.array(self._us[:, 0].elements())   # u₀ alone (res.us converts the whole trajectory)
+        self._xs, self._us = s._xs, s._us
+        return self._us[:, 0].copy()   # u₀ alone (res.us converts the whole trajectory)
 
-    def _warm_start(self) -> tuple[ca.DM | None, ca.DM | None]:
+    def _warm_start(self) -> tuple[np.ndarray, np.ndarray]:
         """The previous solution shifted by one node (the last node repeated), starting at the new
-        ``x0`` — in DM, so that nothing is converted from NumPy on the way (the first step: the
-        given warm start)."""
-        if self._xs is None:
-            return None, None
-        x0 = self.problem.x0_dm
-        if not self.results:
-            return ca.horzcat(x0, self._xs[:, 1:]), self._us
-        xs, us = self._shift(self._xs, self._us, x0)   # one call (slicing DMs from Python costs ~90 µs)
+        ``x0`` (the first step: the given warm start, starting at x0)."""
+        xs, us = self._xs.copy(order="F"), self._us.copy(order="F")
+        if self.results:   # drop the first node, repeat the last
+            xs[:, 1:-1], us[:, :-1] = self._xs[:, 2:], self._us[:, 1:]
+        xs[:, 0] = self.problem.x0
         return xs, us
-
-    def _shift_function(self) -> ca.Function:
-        """``(xs, us, x0) -> (xs', us')``: drop the first node, repeat the last, start at x0."""
-        T, nx, nu = self.problem.T, self.problem.nx, self.problem.nu
-        xs, us, x0 = ca.MX.sym("xs", nx, T + 1), ca.MX.sym("us", nu, T), ca.MX.sym("x0", nx)
-        xs_s = ca.horzcat(x0, xs[:, 2:], xs[:, T]) if T > 1 else ca.horzcat(x0, xs[:, T])
-        us_s = ca.horzcat(us[:, 1:], us[:, T - 1]) if T > 1 else us
-        return ca.Function("mpc_shift", [xs, us, x0], [xs_s, us_s], ["xs", "us", "x0"], ["xs_shifted", "us_shifted"])
 
     def feedback(self, x: Sequence[float] | np.ndarray) -> np.ndarray:
         """``u₀ − K₀ (x ⊖ xs₀)``: the last solve's first control corrected by its Riccati gain for

@@ -190,6 +190,14 @@ class ShootingProblem:
         return self._ps.copy()
 
     @property
+    def ps_view(self) -> np.ndarray:
+        """``ps`` without a copy, read-only: the array solvers bind their kernels to (it follows
+        :meth:`set_parameter`)."""
+        view = self._ps.view()
+        view.flags.writeable = False
+        return view
+
+    @property
     def ps_dm(self) -> ca.DM:
         """``ps`` as a DM, converted once per change (what solvers pass to their kernels)."""
         if self._ps_dm is None:

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
-import casadi as ca
 import numpy as np
 import pytest
 
@@ -76,11 +75,11 @@ def test_c_box_backward_pass_equals_the_numpy_one():
         k_prev = compiled._k_prev.copy()
         assert compiled._box_backward_pass()
         c_out = {k: np.asarray(v) for k, v in compiled._back.items()}
-        f_box, compiled._f_box = compiled._f_box, None    # the NumPy pass on the same data
+        ev_box, compiled._ev_box = compiled._ev_box, None    # the NumPy pass on the same data
         compiled._k_prev = k_prev
         assert compiled._box_backward_pass()
         np_out = {k: np.asarray(v) for k, v in compiled._back.items()}
-        compiled._f_box = f_box
+        compiled._ev_box = ev_box
         for key in kernels.BACKWARD_OUTPUTS:
             np.testing.assert_allclose(c_out[key], np_out[key], rtol=1e-9, atol=1e-9 * max(1.0, np.abs(np_out[key]).max()), err_msg=key)
         compared += 1
@@ -120,8 +119,8 @@ def test_c_box_backward_pass_equals_the_numpy_one_on_degenerate_boxes(boxqp):
         limited = (rng.random(T) < 0.8).astype(float)
         c_out = f_c.call({**{k: data[k] for k in kernels.DERIVATIVE_OUTPUTS}, "preg": 1e-6, "us": us, "u_lb": lb,
                           "u_ub": ub, "limited": limited.reshape(1, T), "k_prev": k_prev.T})
-        fake = SimpleNamespace(_f_box=None, problem=SimpleNamespace(T=T, ndx=ndx, nu=nu), preg=1e-6,
-                               _deriv={k: ca.DM(data[k]) for k in kernels.DERIVATIVE_OUTPUTS}, _us=ca.DM(us),
+        fake = SimpleNamespace(_ev_box=None, problem=SimpleNamespace(T=T, ndx=ndx, nu=nu), preg=1e-6,
+                               _deriv={k: np.asfortranarray(data[k]) for k in kernels.DERIVATIVE_OUTPUTS}, _us=np.asfortranarray(us),
                                _limited=list(limited.astype(bool)), _u_lb=lb.T.copy(), _u_ub=ub.T.copy(),
                                _k_prev=k_prev.copy(), boxqp=boxqp)
         assert float(c_out["ok"]) == 1.0 and _BoxBackwardPass._box_backward_pass(fake)

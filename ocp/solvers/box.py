@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import casadi as ca
 import numpy as np
 
-from .._validation import dense_dm
 from .boxqp import BOX_QPS, cholesky_solve
+from .buffers import BufferedFunction
 from .ddp import SolverDDP
 from .fddp import SolverFDDP
 from .kernels import BLOWUP
@@ -18,10 +17,10 @@ def _blocks(M: np.ndarray, T: int, width: int) -> np.ndarray:
     return M.reshape(M.shape[0], T, width).transpose(1, 0, 2)
 
 
-def _stack(A: np.ndarray) -> ca.DM:
-    """(T, rows, width) → (rows, T·width) as a DM (inverse of :func:`_blocks`)."""
+def _stack(A: np.ndarray) -> np.ndarray:
+    """(T, rows, width) → (rows, T·width), column-major (inverse of :func:`_blocks`)."""
     T, rows, width = A.shape
-    return ca.DM(A.transpose(1, 0, 2).reshape(rows, T * width))
+    return np.asfortranarray(A.transpose(1, 0, 2).reshape(rows, T * width))
 
 
 class _BoxBackwardPass:
@@ -54,34 +53,41 @@ class _BoxBackwardPass:
         self._u_lb = np.array([m.u_lb for m in nodes]).reshape(T, nu)
         self._u_ub = np.array([m.u_ub for m in nodes]).reshape(T, nu)
         self._k_prev = np.zeros((T, nu))  # Crocoddyl keeps k between iterations and solves
-        self._f_box = box_backward_external(problem, boxqp) if self.codegen else None
-        if self._f_box is not None:
-            self._box_data = {"u_lb": dense_dm(self._u_lb.T), "u_ub": dense_dm(self._u_ub.T),
-                              "limited": dense_dm(np.array(self._limited, dtype=float).reshape(1, T))}
+        self._ev_box = BufferedFunction(box_backward_external(problem, boxqp)) if self.codegen else None
+        if self._ev_box is not None:   # the box pass in place, like the unconstrained one (two output sets)
+            ev = self._ev_box
+            for name in ("Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu", "Lx_T", "Lxx_T"):
+                ev.bind(name, self._ev_diff.outputs[name])
+            ev.inputs["u_lb"][:], ev.inputs["u_ub"][:] = self._u_lb.T, self._u_ub.T
+            ev.inputs["limited"][:] = np.array(self._limited, dtype=float).reshape(1, T)
+            self._box_sets = [ev.outputs, ev.allocate_outputs()]
 
     def backward_pass(self) -> bool:
         if not self.is_feasible or not any(self._limited):
             ok = super().backward_pass()
             if ok:
-                self._k_prev = np.asarray(self._back["k"]).T.reshape(self.problem.T, self.problem.nu).copy()
+                self._k_prev = self._back["k"].T.copy()
             return ok
         return self._box_backward_pass()
 
     def _box_backward_pass(self) -> bool:
-        if self._f_box is not None:
-            out = self._f_box.call({**self._deriv, "preg": self.preg, "us": self._us,
-                                    "k_prev": dense_dm(self._k_prev.T), **self._box_data})
-            if not float(out["ok"]):
+        if self._ev_box is not None:
+            ev = self._ev_box
+            ev.bind("us", self._us)
+            ev.inputs["k_prev"][:] = self._k_prev.T
+            ev.inputs["preg"][0, 0] = self.preg
+            out = ev.call(into=self._box_sets[1] if self._back is self._box_sets[0] else self._box_sets[0])
+            if not out["ok"].item():
                 return False
             self._back = out
-            self._k_prev = np.asarray(out["k"]).T.reshape(self.problem.T, self.problem.nu).copy()
+            self._k_prev = out["k"].T.copy()
             return True
         p, preg = self.problem, self.preg
         T, ndx, nu = p.T, p.ndx, p.nu
         d = {k: np.asarray(v) for k, v in self._deriv.items()}
         Fx, Fu, Lxx, Lxu, Luu = (_blocks(d[n], T, w) for n, w in (("Fx", ndx), ("Fu", nu), ("Lxx", ndx), ("Lxu", nu), ("Luu", nu)))
         Lx, Lu = d["Lx"].T, d["Lu"].T
-        us = np.asarray(self._us).T.reshape(T, nu)
+        us = self._us.T
         Vx, Vxx = np.zeros((T + 1, ndx)), np.zeros((T + 1, ndx, ndx))
         K, k, Quuk = np.zeros((T, nu, ndx)), np.zeros((T, nu)), np.zeros((T, nu))
         Qx, Qu, Qxx, Qxu, Quu = np.zeros((T, ndx)), np.zeros((T, nu)), np.zeros((T, ndx, ndx)), np.zeros((T, ndx, nu)), np.zeros((T, nu, nu))
@@ -116,11 +122,12 @@ class _BoxBackwardPass:
             Vxx[t] = 0.5 * (V + V.T) + preg * I_nx
             if not (np.max(np.abs(Vx[t])) < BLOWUP and np.max(np.abs(Vxx[t])) < BLOWUP):   # NaN compares false
                 return False
+        F, scalar = np.asfortranarray, lambda v: np.full((1, 1), float(v))  # noqa: E731
         self._back = {
-            "Vx": ca.DM(Vx.T), "Vxx": _stack(Vxx), "K": _stack(K), "k": ca.DM(k.T), "Qx": ca.DM(Qx.T),
-            "Qu": ca.DM(Qu.T), "Qxx": _stack(Qxx), "Qxu": _stack(Qxu), "Quu": _stack(Quu), "Quuk": ca.DM(Quuk.T),
-            "ok": ca.DM(1.0), "dg_u": ca.DM(float(np.sum(Qu * k))), "dq_u": ca.DM(-float(np.sum(k * Quuk))),
-            "dg_f": ca.DM(0.0), "dq_f": ca.DM(0.0),
+            "Vx": F(Vx.T), "Vxx": _stack(Vxx), "K": _stack(K), "k": F(k.T), "Qx": F(Qx.T),
+            "Qu": F(Qu.T), "Qxx": _stack(Qxx), "Qxu": _stack(Qxu), "Quu": _stack(Quu), "Quuk": F(Quuk.T),
+            "ok": scalar(1.0), "dg_u": scalar(np.sum(Qu * k)), "dq_u": scalar(-np.sum(k * Quuk)),
+            "dg_f": scalar(0.0), "dq_f": scalar(0.0),
         }
         return True
 

@@ -10,11 +10,12 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from .._validation import dense_dm, integer, real
+from .._validation import integer, real
 from ..actions.numeric import numeric_errors
 from ..codegen import compile_batched
 from ..problem import ShootingProblem
 from .base import SolveResult, SolverOptions, SolverStatus, check_callbacks, resolve_codegen
+from .buffers import BufferedFunction
 from .kernels import DERIVATIVE_OUTPUTS, backward_function, derivatives_function, forward_function
 from .riccati_c import backward_external
 from .rollout_c import forward_external
@@ -43,9 +44,10 @@ class SolverDDP:
 
     Each iteration: node derivatives (one batched call), the Riccati backward pass (one folded
     call, retried with more regularisation while some ``Quu`` is not positive definite), then a
-    backtracking line search over ``alphas`` (one folded rollout per trial). The iterate and all
-    per-iteration data stay in ``casadi.DM``; the NumPy views (``xs, us, K, k, Vx, Vxx, fs, Qx,
-    Qu, Qxx, Qxu, Quu``) are made on access.
+    backtracking line search over ``alphas`` (one folded rollout per trial). Each call evaluates in
+    place on persistent NumPy arrays (:mod:`~crocas.ocp.solvers.buffers`: nothing is converted or
+    allocated per call); the per-node lists (``xs, us, K, k, Vx, Vxx, fs, Qx, Qu, Qxx, Qxu, Quu``)
+    are copies made on access.
 
     Attributes follow Crocoddyl: ``cost, stop, iter, preg, steplength, d`` (expected improvement
     ``[d₀, d₁]``, ``ΔV_exp(α) = α(d₀ + ½αd₁)``), ``dV, dVexp, ffeas, is_feasible``.
@@ -77,10 +79,17 @@ class SolverDDP:
             self._f_diff = derivatives_function(problem, nthreads=self.options.nthreads)
             self._f_back, self._f_fwd = backward_function(problem), forward_function(problem, clamp)
         T, nx, nu = problem.T, problem.nx, problem.nu
-        self._xs, self._us = ca.DM.zeros(nx, T + 1), ca.DM.zeros(nu, T)
-        self._deriv: dict[str, ca.DM] = {}
-        self._back: dict[str, ca.DM] = {}
-        self._fs = ca.DM.zeros(problem.ndx, T + 1)
+        # the phases in place: the backward pass reads the derivative kernel's output arrays, and
+        # writes into one of two output sets (a failed pass keeps the previous gains)
+        self._ev_diff, self._ev_back, self._ev_fwd = (BufferedFunction(f) for f in (self._f_diff, self._f_back, self._f_fwd))
+        for name in DERIVATIVE_OUTPUTS:
+            self._ev_back.bind(name, self._ev_diff.outputs[name])
+        self._back_sets = [self._ev_back.outputs, self._ev_back.allocate_outputs()]
+        # the iterate: column-major (nx, T+1) and (nu, T) arrays, replaced (never written) by each step
+        self._xs, self._us = np.zeros((nx, T + 1), order="F"), np.zeros((nu, T), order="F")
+        self._deriv: dict[str, np.ndarray] = {}
+        self._back: dict[str, np.ndarray] = {}
+        self._fs = np.zeros((problem.ndx, T + 1), order="F")
         self.cost = self.stop = self.dV = self.dVexp = self.ffeas = 0.0
         self.d = np.zeros(2)
         self.iter = 0
@@ -146,39 +155,47 @@ class SolverDDP:
     # ---- setup ----------------------------------------------------------------------------------
     def _set_candidate_arrays(self, xs, us) -> None:
         p = self.problem
-        if isinstance(xs, ca.DM) and isinstance(us, ca.DM):   # stacked (nx, T+1), (nu, T): e.g. an MPC's shifted solution
+        if isinstance(xs, ca.DM) and isinstance(us, ca.DM):   # stacked (nx, T+1), (nu, T)
             if xs.shape != (p.nx, p.T + 1) or us.shape != (p.nu, p.T):
                 raise ValueError(f"xs_init, us_init: expected DMs of shapes {(p.nx, p.T + 1)} and {(p.nu, p.T)}, "
                                  f"got {xs.shape} and {us.shape}")
-            if not (xs.is_regular() and us.is_regular()):
-                raise ValueError("xs_init, us_init: expected finite values, got NaN or inf entries")
-            self._xs, self._us = xs, us
-            return
-        X = np.tile(p.state.zero(), (p.T + 1, 1)) if xs is None or len(xs) == 0 else xs
-        U = np.zeros((p.T, p.nu)) if us is None or len(us) == 0 else us
-        X, U = p.stack(X, U)
+            X, U = np.asarray(xs), np.asarray(us)
+        else:
+            X = np.tile(p.state.zero(), (p.T + 1, 1)) if xs is None or len(xs) == 0 else xs
+            U = np.zeros((p.T, p.nu)) if us is None or len(us) == 0 else us
+            X, U = p.stack(X, U)
+        self._set_stacked(X, U)
+
+    def _set_stacked(self, X: np.ndarray, U: np.ndarray) -> None:
+        """The warm start from stacked (nx, T+1) and (nu, T) arrays (copied)."""
         for name, arr in (("xs_init", X), ("us_init", U)):
             if not np.all(np.isfinite(arr)):
                 raise ValueError(f"{name}: expected finite values, got NaN or inf entries")
-        self._xs, self._us = dense_dm(X), dense_dm(U)
+        self._xs, self._us = np.array(X, dtype=float, order="F"), np.array(U, dtype=float, order="F")
 
     # ---- phases (public like Crocoddyl's calcDiff / backwardPass / forwardPass) -----------------
     def calc_diff(self) -> bool:
         """Derivatives of every node at the current iterate and the gaps ``fs`` (one batched call);
         sets ``cost`` and ``ffeas``. Returns False if anything is not finite."""
-        p = self.problem
+        p, ev = self.problem, self._ev_diff
+        for name, value in (("xs", self._xs), ("us", self._us), ("x0", p.x0), ("ps", p.ps_view)):
+            ev.bind(name, value)
         with numeric_errors(p, self._xs):
-            out = self._f_diff.call({"xs": self._xs, "us": self._us, "x0": p.x0_dm, "ps": p.ps_dm})
-        self.cost, self.ffeas = float(out["cost"]), float(out["ffeas"])
+            out = ev.call()
+        self.cost, self.ffeas = out["cost"].item(), out["ffeas"].item()
         self._fs = out["fs"]
         self._deriv = {k: out[k] for k in DERIVATIVE_OUTPUTS}
-        return bool(float(out["finite"]))
+        return bool(out["finite"].item())
 
     def backward_pass(self) -> bool:
         """The Riccati recursion at regularisation ``preg`` (one folded call). Returns False, and
         keeps the previous gains, when some ``Quu`` is not positive definite or a value is not finite."""
-        back = self._f_back.call({**self._deriv, "fs": self._fs, "preg": self.preg, "infeas": 0.0 if self.is_feasible else 1.0})
-        if not float(back["ok"]):
+        ev = self._ev_back
+        ev.bind("fs", self._fs)
+        ev.inputs["preg"][0, 0], ev.inputs["infeas"][0, 0] = self.preg, 0.0 if self.is_feasible else 1.0
+        spare = self._back_sets[1] if self._back is self._back_sets[0] else self._back_sets[0]
+        back = ev.call(into=spare)
+        if not back["ok"].item():
             return False
         self._back = back
         return True
@@ -187,13 +204,16 @@ class SolverDDP:
         """Roll out with step ``alpha``; sets ``cost_try`` and returns False if it is not finite."""
         c = 0.0 if self._rollout_from_x0(alpha) else 1.0
         infeas = 0.0 if self.is_feasible else 1.0
-        b, p = self._back, self.problem
+        b, p, ev = self._back, self.problem, self._ev_fwd
+        for name, value in (("xs", self._xs), ("us", self._us), ("K", b["K"]), ("k", b["k"]), ("fs", self._fs),
+                            ("Vxx", b["Vxx"]), ("x0", p.x0), ("ps", p.ps_view)):
+            ev.bind(name, value)
+        ev.inputs["alpha"][0, 0], ev.inputs["c"][0, 0], ev.inputs["infeas"][0, 0] = alpha, c, infeas
         with numeric_errors(p):
-            out = self._f_fwd.call({"xs": self._xs, "us": self._us, "K": b["K"], "k": b["k"], "fs": self._fs, "Vxx": b["Vxx"],
-                                    "x0": p.x0_dm, "alpha": alpha, "c": c, "infeas": infeas, "ps": p.ps_dm})
-        self._xs_try, self._us_try = out["xs_try"], out["us_try"]
-        self.cost_try, self._dv = float(out["cost"]), float(out["dv"])
-        return bool(float(out["finite"]))
+            out = ev.call()
+        self._xs_try, self._us_try = out["xs_try"].copy(order="F"), out["us_try"].copy(order="F")
+        self.cost_try, self._dv = out["cost"].item(), out["dv"].item()
+        return bool(out["finite"].item())
 
     def _increase_regularization(self) -> None:
         self.preg = min(self.preg * self.options.reg_incfactor, self.options.reg_max)
@@ -207,7 +227,7 @@ class SolverDDP:
         return True
 
     def _update_expected_improvement(self) -> None:
-        self.d = np.array([float(self._back["dg_u"]), float(self._back["dq_u"])])
+        self.d = np.array([self._back["dg_u"].item(), self._back["dq_u"].item()])
 
     def _expected_improvement(self) -> None:
         """DDP's expectation does not depend on the trial (computed once per iteration)."""
@@ -250,6 +270,11 @@ class SolverDDP:
         if not (np.isfinite(preg) and 0 < preg <= o.reg_max):
             raise ValueError(f"init_reg: expected None, NaN or a number in (0, reg_max = {o.reg_max:g}], got {init_reg!r}")
         self._set_candidate_arrays(xs_init, us_init)
+        return self._solve(maxiter, preg, is_feasible)
+
+    def _solve(self, maxiter: int, preg: float, is_feasible: bool) -> SolveResult:
+        """:meth:`solve` from the warm start already set (validated arguments)."""
+        o = self.options
         self.is_feasible = bool(is_feasible)
         self.preg = preg
         self.was_feasible = False
@@ -310,7 +335,7 @@ class SolverDDP:
     DIVERGENCE_RATIO = 1e6
 
     def _remember(self) -> None:
-        """Keep the current iterate if it is the cheapest visited (references to immutable DMs)."""
+        """Keep the current iterate if it is the cheapest visited (references: iterates are replaced, never written)."""
         if np.isfinite(self.cost) and (self._best is None or self.cost < self._best[0]):
             self._best = (self.cost, self._xs, self._us, self.is_feasible, self.iter)
 
@@ -327,9 +352,9 @@ class SolverDDP:
             message = (f"diverged: the last iterate's cost {self.cost:.3e} is over {self.DIVERGENCE_RATIO:.0e} x the best "
                        f"visited; returned the best iterate (iteration {best[4]}, cost {best[0]:.6g})")
             self.cost, self._xs, self._us, self.is_feasible = best[0], best[1], best[2], best[3]
-        X, U, controls = self._xs, self._us, self.problem.controls   # immutable DMs: converted when read
+        X, U, controls = self._xs, self._us, self.problem.controls   # never written: converted when read
         return SolveResult(
             status=status, iterations=self.iter, cost=self.cost, stop=self.stop,
-            xs=lambda: np.asarray(X).T.copy(), us=lambda: controls(np.asarray(U)), is_feasible=self.is_feasible,
+            xs=lambda: X.T.copy(), us=lambda: controls(U), is_feasible=self.is_feasible,
             message=message,
         )

@@ -24,8 +24,8 @@ class SolverFDDP(SolverDDP):
     def _update_expected_improvement(self) -> None:
         b = self._back
         infeas = 0.0 if self.is_feasible else 1.0
-        self._dg = float(b["dg_u"]) + infeas * float(b["dg_f"])
-        self._dq = float(b["dq_u"]) + infeas * float(b["dq_f"])
+        self._dg = b["dg_u"].item() + infeas * b["dg_f"].item()
+        self._dq = b["dq_u"].item() + infeas * b["dq_f"].item()
 
     def _expected_improvement(self) -> None:
         self.d = np.array([self._dg + self._dv, self._dq - 2.0 * self._dv])

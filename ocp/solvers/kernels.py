@@ -15,8 +15,9 @@ horizon (``ddp.compiled_kernels``): :func:`derivatives_function` over each model
 ``diff_fn`` (``ShootingProblem.diff_function``), :mod:`.riccati_c` for the backward pass and
 :mod:`.rollout_c` for the forward pass (built from :func:`rollout_step` and :func:`terminal_step`).
 
-The solver keeps all per-iteration data as ``casadi.DM`` between these calls. Gains follow
-Crocoddyl's sign convention: ``uₜ ← usₜ − α kₜ − Kₜ (xsₜ ⊖ xₜ)`` with ``k = Quu⁻¹Qu``, ``K = Quu⁻¹Qux``.
+The solvers evaluate them in place on NumPy arrays (:mod:`.buffers`), the backward pass reading
+the derivative kernel's outputs directly. Gains follow Crocoddyl's sign convention:
+``uₜ ← usₜ − α kₜ − Kₜ (xsₜ ⊖ xₜ)`` with ``k = Quu⁻¹Qu``, ``K = Quu⁻¹Qux``.
 """
 
 from __future__ import annotations
@@ -162,7 +163,7 @@ def derivatives_function(problem: ShootingProblem, kernel=None, nthreads: int = 
     fs = ca.horzcat(difference(xs[:, 0], x0), difference.map(T)(xs[:, 1:], d["xnext"]))
     cost = ca.sum2(d["costs"]) + d["cost_T"]
     names = list(DERIVATIVE_OUTPUTS)
-    derivs = [d[n] for n in names]
+    derivs = [ca.densify(d[n]) for n in names]   # dense: the solvers evaluate into dense arrays
     finite = _all_finite(cost, fs, *derivs)
     return ca.Function(
         "ddp_derivatives",

@@ -1,0 +1,81 @@
+r"""CasADi Functions evaluated in place, on persistent NumPy arrays (the solvers' hot path).
+
+``fn.call(...)`` builds a ``DM`` for every input and output on every call: converting NumPy to DM
+and back goes element by element through SWIG (~0.15 ms for a 37 × 109 trajectory), and fresh
+outputs of a few MB per call (the stacked ``Fx``, ``Vxx``, ``Qxx`` of a legged robot's horizon) cost
+as much as the backward pass itself (ANYmal walk, T = 108: 5.1 ms per compiled backward pass
+through ``call``, 2.0 ms evaluated in place). :class:`BufferedFunction` wraps CasADi's
+``Function.buffer()``: every input and output is a flat ``float64`` array of the Function's
+nonzeros (column-major), read and written by CasADi directly; one Function's output arrays can be
+another's inputs (the backward pass reads the derivative kernel's output arrays).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+
+class BufferedFunction:
+    """``fn`` (dense inputs and outputs) evaluated in place.
+
+    ``inputs[name]`` are arrays owned by this object, to be filled before a call (or replaced by
+    :meth:`bind`); ``outputs[name]`` the arrays of the last call, as ``(rows, cols)`` column-major
+    views. ``allocate_outputs()`` makes another set of output arrays and ``call(into=...)`` writes
+    into it, so that a caller can keep the previous results (double buffering).
+    """
+
+    def __init__(self, fn: ca.Function):
+        self.fn = fn
+        self.name_in, self.name_out = list(fn.name_in()), list(fn.name_out())
+        for kind, names, sparsity in (("input", self.name_in, fn.sparsity_in), ("output", self.name_out, fn.sparsity_out)):
+            for i, name in enumerate(names):
+                if not sparsity(i).is_dense():
+                    raise ValueError(f"fn: expected dense inputs and outputs, got a sparse {kind} {name!r} "
+                                     f"({sparsity(i).nnz()} of {sparsity(i).numel()} entries) in {fn.name()}")
+        self._shape_in = {n: fn.sparsity_in(i).shape for i, n in enumerate(self.name_in)}
+        self._shape_out = {n: fn.sparsity_out(i).shape for i, n in enumerate(self.name_out)}
+        self._buffer, self._evaluate = fn.buffer()
+        self._index_in = {n: i for i, n in enumerate(self.name_in)}
+        self._bound: dict[str, np.ndarray] = {}   # name -> the array CasADi reads (kept alive here)
+        self.inputs = {n: np.zeros(self._shape_in[n], order="F") for n in self.name_in}
+        for n, a in self.inputs.items():
+            self.bind(n, a)
+        self.outputs: dict[str, np.ndarray] = {}
+        self._use_outputs(self.allocate_outputs())
+
+    def allocate_outputs(self) -> dict[str, np.ndarray]:
+        """A fresh set of output arrays (zeros), ``name -> (rows, cols)`` column-major."""
+        return {n: np.zeros(self._shape_out[n], order="F") for n in self.name_out}
+
+    def _use_outputs(self, arrays: dict[str, np.ndarray]) -> None:
+        for i, n in enumerate(self.name_out):
+            a = arrays[n]
+            if a.size:
+                self._buffer.set_res(i, memoryview(a.reshape(-1, order="F")))
+        self.outputs = arrays
+
+    def bind(self, name: str, array: np.ndarray) -> None:
+        """Let input ``name`` read ``array`` (no copy; it must stay unchanged until the call):
+        float64, column-major contiguous, of the input's shape (or its number of entries, flat)."""
+        a = array
+        if self._bound.get(name) is a:
+            return
+        if not (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.f_contiguous):
+            raise ValueError(f"{name}: expected a column-major contiguous float64 array, got "
+                             f"{type(a).__name__} {getattr(a, 'dtype', '')}")
+        rows, cols = self._shape_in[name]
+        if a.shape not in ((rows, cols), (rows * cols,)) and not (cols == 1 and a.shape == (rows,)):
+            raise ValueError(f"{name}: expected an array of shape {(rows, cols)}, got {a.shape}")
+        if a.size:
+            self._buffer.set_arg(self._index_in[name], memoryview(a.reshape(-1, order="F")))
+        self._bound[name] = a
+
+    def call(self, into: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+        """Evaluate on the bound inputs; the outputs (``into``, if given, else the current set)."""
+        if into is not None and into is not self.outputs:
+            self._use_outputs(into)
+        self._evaluate()
+        if self._buffer.ret() != 0:
+            raise RuntimeError(f"{self.fn.name()}: evaluation failed (status {self._buffer.ret()})")
+        return self.outputs

@@ -1,0 +1,82 @@
+"""In-place evaluation (ocp/solvers/buffers.py) against CasADi's own ``Function.call``."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from crocas import models, ocp
+from crocas.ocp.solvers.buffers import BufferedFunction
+
+
+def example_function():
+    x, y, s = ca.SX.sym("x", 3, 4), ca.SX.sym("y", 4), ca.SX.sym("s")
+    return ca.Function("f", [x, y, s], [ca.mtimes(x, y) * s, ca.sin(x).T, ca.sumsqr(x) + s], ["x", "y", "s"], ["a", "b", "c"])
+
+
+def test_in_place_evaluation_equals_call_with_bound_and_owned_inputs_and_two_output_sets():
+    f = example_function()
+    ev = BufferedFunction(f)
+    rng = np.random.default_rng(0)
+    first = second = None
+    for trial in range(3):
+        X, Y, s = rng.normal(size=(3, 4)), rng.normal(size=4), rng.normal()
+        ref = f.call({"x": X, "y": Y, "s": s})
+        ev.bind("x", np.asfortranarray(X))
+        ev.inputs["y"][:, 0] = Y
+        ev.inputs["s"][0, 0] = s
+        into = None if trial == 0 else (second if trial == 2 else ev.allocate_outputs())
+        out = ev.call(into=into)
+        for k in ("a", "b", "c"):
+            assert out[k].shape == ref[k].shape
+            np.testing.assert_array_equal(out[k], np.asarray(ref[k]))
+        if trial == 0:
+            first = {k: v.copy() for k, v in out.items()}
+            first_arrays = out
+        elif trial == 1:
+            second = out
+            # the first set was not written by the second call
+            for k in first:
+                np.testing.assert_array_equal(first_arrays[k], first[k])
+
+
+def test_binding_refuses_arrays_casadi_would_misread():
+    ev = BufferedFunction(example_function())
+    with pytest.raises(ValueError, match="x: expected a column-major contiguous float64 array"):
+        ev.bind("x", np.zeros((3, 4)))          # row-major: CasADi would read it transposed
+    with pytest.raises(ValueError, match="x: expected a column-major"):
+        ev.bind("x", np.zeros((3, 4), dtype=np.float32, order="F"))
+    with pytest.raises(ValueError, match=r"x: expected an array of shape \(3, 4\), got \(4, 3\)"):
+        ev.bind("x", np.zeros((4, 3), order="F"))
+    with pytest.raises(ValueError, match=r"x: expected a column-major"):
+        ev.bind("x", np.zeros((3, 8), order="F")[:, ::2])   # strided view
+    ev.bind("y", np.ones(4))   # a flat vector for a column input is fine
+    assert ev.call()["a"].shape == (3, 1)
+
+
+def test_sparse_outputs_are_refused_by_name():
+    x = ca.SX.sym("x", 2)
+    f = ca.Function("g", [x], [ca.diag(x)], ["x"], ["D"])
+    with pytest.raises(ValueError, match="sparse output 'D'"):
+        BufferedFunction(f)
+
+
+@pytest.mark.parametrize("codegen", [False, True])
+def test_a_failed_backward_pass_keeps_the_previous_gains(codegen):
+    """``backward_pass`` returning False leaves K, k, Vx, Vxx of the last successful pass (the
+    pass writes into a second set of arrays; a negative regularisation makes every Quu indefinite)."""
+    rng = np.random.default_rng(1)
+    d = models.random_lqr(4, 2, rng)
+    problem = ocp.ShootingProblem(rng.standard_normal(4), [models.lqr(d)] * 12, models.lqr(d, terminal=True))
+    solver = ocp.SolverFDDP(problem, codegen=codegen)
+    solver.solve(maxiter=1)
+    solver.calc_diff()
+    assert solver.backward_pass()
+    before = {k: [a.copy() for a in getattr(solver, k)] for k in ("K", "k", "Vx", "Vxx", "Quu")}
+    solver.preg = -1e6
+    assert not solver.backward_pass()
+    for k, arrays in before.items():
+        for a, b in zip(getattr(solver, k), arrays):
+            np.testing.assert_array_equal(a, b, err_msg=k)
+    solver.preg = 1e-3   # and the next successful pass replaces them
+    assert solver.backward_pass()
+    assert not np.array_equal(solver.Vxx[-1], before["Vxx"][-1])
