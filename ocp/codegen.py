@@ -303,12 +303,22 @@ EXPORT int @NAME@_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw
 """
 
 
+def dense_outputs(fn: ca.Function) -> ca.Function:
+    """``fn`` with every output densified (``fn`` itself if they all are dense)."""
+    if all(fn.sparsity_out(i).is_dense() for i in range(fn.n_out())):
+        return fn
+    ins = fn.sx_in() if fn.is_a("SXFunction") else fn.mx_in()
+    return ca.Function(fn.name(), ins, [ca.densify(o) for o in fn.call(ins)], fn.name_in(), fn.name_out())
+
+
 def compile_batched(fn: ca.Function, flags: tuple[str, ...] = CFLAGS):
-    """``fn`` compiled (cached) with a loop over nodes: returns ``batched(n, threads=1)``, the
-    Function of ``n`` column blocks that ``fn.map(n)`` is, from one library for every ``n``. The loop
-    calls the generated code directly (CasADi's ``map`` of an external costs ~0.3 µs per node, more
-    than a small model's derivatives), on ``threads`` OpenMP threads if asked (a thread pool that
-    persists between calls)."""
+    """``fn`` compiled (cached) with a loop over nodes: returns ``batched(n, threads=1, raw=False)``,
+    the Function of ``n`` column blocks that ``fn.map(n)`` is (outputs densified), from one library
+    for every ``n``. The loop calls the generated code directly (CasADi's ``map`` of an external
+    costs ~0.3 µs per node, more than a small model's derivatives), on ``threads`` OpenMP threads if
+    asked (a thread pool that persists between calls). ``raw=True``: the library's own Function,
+    whose last two inputs ``n`` and ``threads`` the caller sets."""
+    fn = dense_outputs(fn)
     name = f"{fn.name()}_batch"
     gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
     gen.add(fn)
@@ -322,8 +332,8 @@ def compile_batched(fn: ca.Function, flags: tuple[str, ...] = CFLAGS):
         driver = driver.replace(f"@{key}@", str(value))
     source = gen.dump() + driver
 
-    def batched(n: int, threads: int = 1) -> ca.Function:
+    def batched(n: int, threads: int = 1, raw: bool = False) -> ca.Function:
         ext = compile_source(source, name, flags=flags + ("-fopenmp",), shape=[n, threads])
-        return with_fixed_inputs(ext, {"n": n, "threads": threads}, fn.name())
+        return ext if raw else with_fixed_inputs(ext, {"n": n, "threads": threads}, fn.name())
 
     return batched

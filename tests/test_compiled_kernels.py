@@ -84,8 +84,8 @@ def test_kernels_are_compiled_once_for_every_horizon_and_arrangement(tmp_path, m
     m = node_models()
     first = ocp.SolverFDDP(problem_of("ppcpccpp", m), codegen=True)
     libs = sorted(tmp_path.glob("*.so"))
-    assert len(libs) == 5   # the diff kernels of pushed, coast and goal, the backward and the forward pass
-    assert capfd.readouterr().err.count("crocas: compiling") == 5
+    assert len(libs) == 6   # the diff kernels of pushed, coast and goal, the gaps, the backward and the forward pass
+    assert capfd.readouterr().err.count("crocas: compiling") == 6
     for arrangement in ("pc" * 20, "cpp", "ccccpppp" * 5):
         problem = problem_of(arrangement, m)
         compiled = ocp.SolverFDDP(problem, codegen=True)
@@ -104,7 +104,7 @@ def test_code_generation_is_the_default(tmp_path, monkeypatch):
     monkeypatch.setenv("CROCAS_CODEGEN_CACHE", str(tmp_path))
     monkeypatch.delenv("CROCAS_CODEGEN", raising=False)
     problem = problem_of("pcp")
-    assert ocp.SolverFDDP(problem).codegen is True and len(list(tmp_path.glob("*.so"))) == 5
+    assert ocp.SolverFDDP(problem).codegen is True and len(list(tmp_path.glob("*.so"))) == 6
     assert ocp.SolverFDDP(problem, codegen=False).codegen is False
 
     class Drift(ocp.NumericActionModel):   # a Python callback model cannot be code-generated
@@ -169,7 +169,8 @@ def test_threaded_derivatives_give_the_same_iterates(codegen, tmp_path, monkeypa
 
 def test_batched_kernel_equals_casadi_map(tmp_path, monkeypatch):
     """``codegen.compile_batched``: one library, loaded for any number of nodes and threads, equals
-    ``fn.map(n)`` — dense and sparse (structurally zero) inputs and outputs, an empty input."""
+    ``fn.map(n)`` — dense and sparse (structurally zero) inputs, an empty input; every output dense
+    (the solvers evaluate into dense arrays), equal to the map's densified."""
     from crocas.ocp import codegen
 
     monkeypatch.setenv("CROCAS_CODEGEN_CACHE", str(tmp_path))
@@ -185,6 +186,71 @@ def test_batched_kernel_equals_casadi_map(tmp_path, monkeypatch):
         ours, ref = batched(n, threads), fn.map(n)
         a, b = ours(X, P, ca.DM(0, n)), ref(X, P, ca.DM(0, n))
         for i, (u, v) in enumerate(zip(a, b)):
-            assert u.sparsity() == v.sparsity(), fn.name_out(i)
-            np.testing.assert_array_equal(np.asarray(u.nonzeros()), np.asarray(v.nonzeros()))
+            assert u.sparsity() == ca.densify(v).sparsity() and u.is_dense(), fn.name_out(i)
+            np.testing.assert_array_equal(np.asarray(u), np.asarray(ca.densify(v)))
     assert len(list(tmp_path.glob("probe_batch_*.so"))) == 1
+
+
+class Circle(ocp.StateAbstract):
+    """x = (cos θ, sin θ, ω) ∈ S¹ × ℝ (nx = 3, ndx = 2): a manifold state for the gaps fs."""
+
+    nx, ndx = 3, 2
+
+    def integrate(self, x, dx):
+        th = ca.atan2(x[1], x[0]) + dx[0]
+        return ca.vertcat(ca.cos(th), ca.sin(th), x[2] + dx[1])
+
+    def difference(self, x0, x1):
+        return ca.vertcat(ca.atan2(x0[0] * x1[1] - x0[1] * x1[0], x0[0] * x1[0] + x0[1] * x1[1]), x1[2] - x0[2])
+
+    def zero(self):
+        return np.array([1.0, 0.0, 0.0])
+
+
+def pendulum_on_circle(T: int) -> ocp.ShootingProblem:
+    """A pendulum on the Circle state: a torque-driven model with a parameter, a coasting nu = 0 model
+    (per-node control sizes), a terminal parameter."""
+    x, u, u0 = ca.SX.sym("x", 3), ca.SX.sym("u", 1), ca.SX.sym("u", 0)
+    state, dt = Circle(), 0.05
+    th = ca.atan2(x[1], x[0])
+    step = lambda acc: state.integrate(x, dt * ca.vertcat(x[2], acc))  # noqa: E731
+    w = ocp.Parameter("w", 1, 0.5)
+    driven = ocp.ActionModel(x, u, next_state=step(u[0] - 9.81 * ca.sin(th)), cost=w * (1 - x[0]) ** 2 + 0.1 * ca.sumsqr(u),
+                             state=state, name="driven")
+    coast = ocp.ActionModel(x, u0, next_state=step(-9.81 * ca.sin(th)), cost=0.01 * x[2] ** 2, state=state, name="coasting")
+    goal = ocp.Parameter("goal", 1, -1.0)
+    terminal = ocp.ActionModel(x, u0, next_state=x, cost=10 * (x[0] - goal) ** 2 + x[2] ** 2, state=state, name="upright")
+    nodes = [coast if t % 5 == 4 else driven for t in range(T)]
+    problem = ocp.ShootingProblem(np.array([np.cos(0.3), np.sin(0.3), 0.0]), nodes, terminal)
+    problem.set_parameter("w", np.linspace(0.1, 2.0, sum(n is driven for n in nodes)).reshape(-1, 1))
+    return problem
+
+
+@pytest.mark.parametrize("nthreads", [1, 2])
+def test_compiled_derivative_pass_equals_the_casadi_composition(nthreads):
+    """``derivatives_c.CompiledDerivatives`` (each group's kernel writing into the stacked arrays, the
+    compiled gap loop, cost / ffeas / finite in NumPy) against ``kernels.derivatives_function`` (the
+    MX composition of ``diff_fn.map``), output for output, at random iterates of a manifold-state
+    problem with per-node control sizes and per-node parameters; then with a non-finite state."""
+    from crocas.ocp.solvers.ddp import compiled_kernels
+
+    problem = pendulum_on_circle(23)
+    ours = compiled_kernels(problem, nthreads=nthreads)[0]
+    ref = kernels.derivatives_function(problem)
+    rng = np.random.default_rng(nthreads)
+    for trial in range(3):
+        th = rng.uniform(-np.pi, np.pi, problem.T + 1)
+        xs = np.vstack([np.cos(th), np.sin(th), rng.normal(size=problem.T + 1)])
+        us = rng.normal(size=(problem.nu, problem.T))
+        x0 = np.array([np.cos(th[0] + 0.2), np.sin(th[0] + 0.2), 0.5])   # a gap at node 0 too
+        b = ref.call({"xs": xs, "us": us, "x0": x0, "ps": problem.ps})
+        ours.inputs["xs"][:], ours.inputs["us"][:], ours.inputs["x0"][:, 0], ours.inputs["ps"][:, 0] = xs, us, x0, problem.ps
+        a = ours.call()
+        assert set(a) == set(ref.name_out())
+        for key in ref.name_out():
+            y = np.asarray(b[key])
+            assert a[key].shape == y.shape, key
+            np.testing.assert_allclose(a[key], y, rtol=1e-13, atol=1e-13 * max(1.0, np.abs(y).max()), err_msg=key)
+        assert a["finite"][0, 0] == 1.0 and a["ffeas"][0, 0] > 0.1
+    ours.inputs["xs"][2, 7] = np.nan
+    assert ours.call()["finite"][0, 0] == 0.0

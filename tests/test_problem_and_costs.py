@@ -90,7 +90,7 @@ def test_codegen_gives_the_same_iterates(tmp_path, monkeypatch):
     a = ocp.SolverFDDP(p).solve(maxiter=100)
     b = ocp.SolverFDDP(p, codegen=True).solve(maxiter=100)
     libs = sorted((tmp_path / "codegen").glob("*.so"))
-    assert len(libs) == 4   # the running and terminal models' derivatives, the backward and the forward pass
+    assert len(libs) == 5   # the running and terminal models' derivatives, the gaps, the backward and the forward pass
     c = ocp.SolverFDDP(p, codegen=True).solve(maxiter=100)  # second build reuses the cache
     assert sorted((tmp_path / "codegen").glob("*.so")) == libs
     assert a.iterations == b.iterations == c.iterations

@@ -16,14 +16,17 @@ from ..codegen import compile_batched
 from ..problem import ShootingProblem
 from .base import SolveResult, SolverOptions, SolverStatus, check_callbacks, resolve_codegen
 from .buffers import BufferedFunction
-from .kernels import DERIVATIVE_OUTPUTS, backward_function, derivatives_function, forward_function
+from .derivatives_c import CompiledDerivatives
+from .kernels import DERIVATIVE_OUTPUTS, backward_function, derivatives_function, forward_function, state_functions
 from .riccati_c import backward_external
 from .rollout_c import forward_external
 
 
-def compiled_kernels(problem: ShootingProblem, clamp: bool = False, nthreads: int = 1) -> tuple[ca.Function, ca.Function, ca.Function]:
-    """The derivative, backward and forward kernels of ``problem`` from compiled C: each distinct node
-    model's ``diff_fn`` (with a loop over any number of nodes, on ``nthreads`` OpenMP threads), the hand-written backward pass
+def compiled_kernels(problem: ShootingProblem, clamp: bool = False,
+                     nthreads: int = 1) -> tuple[CompiledDerivatives, ca.Function, ca.Function]:
+    """The derivative pass, backward and forward kernels of ``problem`` from compiled C: each distinct node
+    model's ``diff_fn`` (with a loop over any number of nodes, on ``nthreads`` OpenMP threads, writing
+    into the stacked arrays: :mod:`~crocas.ocp.solvers.derivatives_c`), the hand-written backward pass
     (:mod:`~crocas.ocp.solvers.riccati_c`, per ``(ndx, nu)``) and the forward pass of
     :mod:`~crocas.ocp.solvers.rollout_c` (per set of models). No library depends on the horizon or on
     the order of the nodes: another T, or the same models rearranged, compiles nothing. Missing
@@ -32,11 +35,13 @@ def compiled_kernels(problem: ShootingProblem, clamp: bool = False, nthreads: in
     nodes.sort(key=lambda n: -n.diff_fn.n_instructions())   # the longest gcc runs first
     with ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2)) as pool:
         diff = [pool.submit(compile_batched, n.diff_fn) for n in nodes]
+        gaps = pool.submit(compile_batched, state_functions(problem.state)[1])
         back = pool.submit(backward_external, problem)
         fwd = pool.submit(forward_external, problem, clamp)
         batched = {id(n): job.result() for n, job in zip(nodes, diff)}
-        kernel = lambda n, size: batched[id(n)](size, min(nthreads, size))  # noqa: E731
-        return derivatives_function(problem, kernel), back.result(), fwd.result()
+        kernel = lambda n, size: batched[id(n)](size, min(nthreads, size), raw=True)  # noqa: E731
+        gap = lambda size: gaps.result()(size, raw=True)  # noqa: E731
+        return CompiledDerivatives(problem, kernel, gap, nthreads), back.result(), fwd.result()
 
 
 class SolverDDP:
@@ -73,15 +78,15 @@ class SolverDDP:
             raise ValueError(f"nthreads: expected 1 for a problem with numeric (callback) action models (Python "
                              f"callbacks run under the interpreter lock), got {self.options.nthreads}")
         clamp = "control_limits" in self.ENFORCES
+        # the phases, evaluated in place: the backward pass reads the derivative pass's output arrays
+        # and writes into one of two output sets (a failed pass keeps the previous gains)
         if self.codegen:
-            self._f_diff, self._f_back, self._f_fwd = compiled_kernels(problem, clamp, self.options.nthreads)
+            self._ev_diff, f_back, f_fwd = compiled_kernels(problem, clamp, self.options.nthreads)
         else:
-            self._f_diff = derivatives_function(problem, nthreads=self.options.nthreads)
-            self._f_back, self._f_fwd = backward_function(problem), forward_function(problem, clamp)
+            self._ev_diff = BufferedFunction(derivatives_function(problem, nthreads=self.options.nthreads))
+            f_back, f_fwd = backward_function(problem), forward_function(problem, clamp)
+        self._ev_back, self._ev_fwd = BufferedFunction(f_back), BufferedFunction(f_fwd)
         T, nx, nu = problem.T, problem.nx, problem.nu
-        # the phases in place: the backward pass reads the derivative kernel's output arrays, and
-        # writes into one of two output sets (a failed pass keeps the previous gains)
-        self._ev_diff, self._ev_back, self._ev_fwd = (BufferedFunction(f) for f in (self._f_diff, self._f_back, self._f_fwd))
         for name in DERIVATIVE_OUTPUTS:
             self._ev_back.bind(name, self._ev_diff.outputs[name])
         self._back_sets = [self._ev_back.outputs, self._ev_back.allocate_outputs()]
@@ -178,8 +183,7 @@ class SolverDDP:
         """Derivatives of every node at the current iterate and the gaps ``fs`` (one batched call);
         sets ``cost`` and ``ffeas``. Returns False if anything is not finite."""
         p, ev = self.problem, self._ev_diff
-        for name, value in (("xs", self._xs), ("us", self._us), ("x0", p.x0), ("ps", p.ps_view)):
-            ev.bind(name, value)
+        ev.inputs["xs"][:], ev.inputs["us"][:], ev.inputs["x0"][:, 0], ev.inputs["ps"][:, 0] = self._xs, self._us, p.x0, p.ps_view
         with numeric_errors(p, self._xs):
             out = ev.call()
         self.cost, self.ffeas = out["cost"].item(), out["ffeas"].item()

@@ -11,9 +11,9 @@ Like Crocoddyl's ``raiseIfNaN``, a pass fails when a value reaches :data:`BLOWUP
 when it is NaN or inf: an exploding rollout is a failed trial, never an accepted step.
 
 With ``codegen`` the solvers evaluate the same passes from compiled C that does not depend on the
-horizon (``ddp.compiled_kernels``): :func:`derivatives_function` over each model's compiled
-``diff_fn`` (``ShootingProblem.diff_function``), :mod:`.riccati_c` for the backward pass and
-:mod:`.rollout_c` for the forward pass (built from :func:`rollout_step` and :func:`terminal_step`).
+horizon (``ddp.compiled_kernels``): :mod:`.derivatives_c` (each model's compiled ``diff_fn`` writing
+into the stacked arrays), :mod:`.riccati_c` for the backward pass and :mod:`.rollout_c` for the
+forward pass (built from :func:`rollout_step` and :func:`terminal_step`).
 
 The solvers evaluate them in place on NumPy arrays (:mod:`.buffers`), the backward pass reading
 the derivative kernel's outputs directly. Gains follow Crocoddyl's sign convention:
