@@ -90,3 +90,24 @@ def jacobians(expr: ca.SX, x: ca.SX, u: ca.SX, tangent_map: ca.SX | None) -> tup
             Ex = Ex + ca.mtimes(Ez, z.jac_x)
             Eu = Eu + ca.mtimes(Ez, z.jac_u)
     return Ex, Eu
+
+
+def factored_jacobians(expr: ca.SX, x: ca.SX, u: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX] | None:
+    """``(Ez, Zx, Zu)`` with ``dE/dδx = Ez Zx`` and ``dE/du = Ez Zu`` when ``expr`` (m,) depends on ``(x, u)``
+    only through intermediates defined there, of which it reads fewer than m entries (``Ez``: m × k,
+    those k entries, e.g. a cone's m facets of a contact's k force components); else None.
+
+    A Gauss-Newton Hessian ``Jᵀ H J`` of such a residual is then ``Zᵀ (Ezᵀ H Ez) Z``: a k × k middle
+    instead of m × m, which matters in scalar SX code (a Talos foot's wrench cone: m = 17, k = 6)."""
+    at = (_hashes(x), _hashes(u))
+    found = intermediates_in([expr])
+    if not found or any(z.at != at for z in found):
+        return None
+    if ca.jacobian(expr, x).nnz() or ca.jacobian(expr, u).nnz():
+        return None
+    Ez = ca.jacobian(expr, ca.vertcat(*[z.sym for z in found]))
+    used = [j for j in range(Ez.size2()) if Ez[:, j].nnz()]
+    if len(used) >= expr.size1():
+        return None
+    Zx, Zu = ca.vertcat(*[z.jac_x for z in found]), ca.vertcat(*[z.jac_u for z in found])
+    return Ez[:, used], Zx[used, :], Zu[used, :]

@@ -66,6 +66,10 @@ def contact_case(name: str, reference: str, gains, rng):
     costs.add("force", models.ContactForce(dyn, feet[0], fref), 1e-3)
     cone_residual = models.ContactWrenchCone(dyn, feet[-1], cone) if six else models.ContactFrictionCone(dyn, feet[-1], cone)
     costs.add("cone", cone_residual, 10.0, activation=ocp.QuadraticBarrier(cone.lb, cone.ub))
+    # the same residual under a plain quadratic: curved at every state (the barrier is flat inside the
+    # cone), so the Gauss-Newton Hessian taken through the force's Jacobians
+    # (ocp.intermediates.factored_jacobians) is always part of what is compared
+    costs.add("cone_quad", cone_residual, 0.5)
     ours = ocp.DifferentialActionModel(dyn, costs)
 
     state = crocoddyl.StateMultibody(m)
@@ -95,6 +99,7 @@ def contact_case(name: str, reference: str, gains, rng):
     np.testing.assert_array_equal(cone.ub, ccone.ub)
     cs.addCost("cone", crocoddyl.CostModelResidual(
         state, crocoddyl.ActivationModelQuadraticBarrier(crocoddyl.ActivationBounds(ccone.lb, ccone.ub)), cres), 10.0)
+    cs.addCost("cone_quad", crocoddyl.CostModelResidual(state, cres), 0.5)
     theirs = crocoddyl.DifferentialActionModelContactFwdDynamics(state, act, cm, cs, 0.0, True)
     return r, ours, theirs, feet
 

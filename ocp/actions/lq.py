@@ -19,7 +19,7 @@ import casadi as ca
 
 from ..activations import ActivationAbstract
 from ..costs import Costs, ScalarCost
-from ..intermediates import jacobians, resolve
+from ..intermediates import factored_jacobians, jacobians, resolve
 from ..parameters import Parameter
 from ..states import StateAbstract
 
@@ -98,9 +98,16 @@ def point_jacobians(state: StateAbstract, y: ca.SX, x: ca.SX, u: ca.SX) -> tuple
 def residual_lq(
     state: StateAbstract, x: ca.SX, u: ca.SX, r: ca.SX, activation: ActivationAbstract, weight: float | ca.SX
 ) -> LQ:
-    """Gauss-Newton LQ of ``weight · activation(r(x, u))``."""
-    Rx, Ru = jacobians(r, x, u, integrate_jacobian(state, x))
+    """Gauss-Newton LQ of ``weight · activation(r(x, u))``. A residual of a few entries of
+    intermediates (``r = ρ(z)``, e.g. a cone on a contact force) goes through them:
+    ``Jᵀ Arr J = Zᵀ (Eᵀ Arr E) Z`` with ``E = ∂ρ/∂z`` (:func:`~crocas.ocp.intermediates.factored_jacobians`)."""
     a, Ar, Arr = activation.derivatives(r)
+    factored = factored_jacobians(r, x, u)
+    if factored is not None:
+        E, Rx, Ru = factored
+        Ar, Arr = ca.mtimes(E.T, Ar), ca.mtimes([E.T, Arr, E])
+    else:
+        Rx, Ru = jacobians(r, x, u, integrate_jacobian(state, x))
     ArrRx, ArrRu = ca.mtimes(Arr, Rx), ca.mtimes(Arr, Ru)
     return LQ(
         weight * a,
