@@ -95,6 +95,24 @@ def point_jacobians(state: StateAbstract, y: ca.SX, x: ca.SX, u: ca.SX) -> tuple
     return Yx, Yu
 
 
+def gram(A: ca.SX, HA: ca.SX) -> ca.SX:
+    """``Aᵀ H A`` (n × n) from ``A`` and ``HA = H A`` for a symmetric ``H``: the upper triangle computed,
+    the lower one the same expressions — half the products of ``mtimes(A.T, HA)``, which CasADi
+    computes entry by entry (a scalar SX kernel pays for every one of them)."""
+    n = A.size2()
+    rows, cols, values = [], [], []
+    for j in range(n):
+        col = ca.mtimes(A[:, : j + 1].T, HA[:, j])   # entries (0..j, j)
+        for k, i in enumerate(col.sparsity().row()):
+            v = col.nz[k]
+            rows.append(i), cols.append(j), values.append(v)
+            if i != j:
+                rows.append(j), cols.append(i), values.append(v)
+    if not values:
+        return ca.SX(n, n)
+    return ca.SX.triplet(rows, cols, ca.vertcat(*values), n, n)
+
+
 def residual_lq(
     state: StateAbstract, x: ca.SX, u: ca.SX, r: ca.SX, activation: ActivationAbstract, weight: float | ca.SX
 ) -> LQ:
@@ -113,9 +131,9 @@ def residual_lq(
         weight * a,
         weight * ca.mtimes(Rx.T, Ar),
         weight * ca.mtimes(Ru.T, Ar),
-        weight * ca.mtimes(Rx.T, ArrRx),
+        weight * gram(Rx, ArrRx),
         weight * ca.mtimes(Rx.T, ArrRu),
-        weight * ca.mtimes(Ru.T, ArrRu),
+        weight * gram(Ru, ArrRu),
     )
 
 
