@@ -51,6 +51,16 @@ def test_binding_refuses_arrays_casadi_would_misread():
         ev.bind("x", np.zeros((3, 8), order="F")[:, ::2])   # strided view
     ev.bind("y", np.ones(4))   # a flat vector for a column input is fine
     assert ev.call()["a"].shape == (3, 1)
+    outputs = ev.allocate_outputs()
+    with pytest.raises(ValueError, match=r"b: expected a column-major contiguous float64 array of shape \(4, 3\)"):
+        ev.bind_outputs({**outputs, "b": np.zeros((4, 3))})   # row-major
+    X = np.asfortranarray(np.random.default_rng(3).normal(size=(3, 4)))
+    ev.bind("x", X)
+    big = np.zeros((4, 10), order="F")
+    ev.bind_outputs({**outputs, "b": big[:, 2:5]})   # a column block of a larger array: written in place
+    ev.call()
+    np.testing.assert_array_equal(big[:, 2:5], np.sin(X).T)
+    assert not big[:, :2].any() and not big[:, 5:].any()
 
 
 def test_sparse_outputs_are_refused_by_name():

@@ -42,15 +42,21 @@ class BufferedFunction:
         for n, a in self.inputs.items():
             self.bind(n, a)
         self.outputs: dict[str, np.ndarray] = {}
-        self._use_outputs(self.allocate_outputs())
+        self.bind_outputs(self.allocate_outputs())
 
     def allocate_outputs(self) -> dict[str, np.ndarray]:
         """A fresh set of output arrays (zeros), ``name -> (rows, cols)`` column-major."""
         return {n: np.zeros(self._shape_out[n], order="F") for n in self.name_out}
 
-    def _use_outputs(self, arrays: dict[str, np.ndarray]) -> None:
+    def bind_outputs(self, arrays: dict[str, np.ndarray]) -> None:
+        """Write the outputs into ``arrays`` (every output name -> a column-major float64 array of
+        its shape, e.g. a column block of a larger array) from the next call on."""
         for i, n in enumerate(self.name_out):
             a = arrays[n]
+            if not (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.f_contiguous
+                    and a.shape == self._shape_out[n]):
+                raise ValueError(f"{n}: expected a column-major contiguous float64 array of shape {self._shape_out[n]}, "
+                                 f"got {type(a).__name__} {getattr(a, 'dtype', '')} {getattr(a, 'shape', '')}")
             if a.size:
                 self._buffer.set_res(i, memoryview(a.reshape(-1, order="F")))
         self.outputs = arrays
@@ -74,7 +80,7 @@ class BufferedFunction:
     def call(self, into: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
         """Evaluate on the bound inputs; the outputs (``into``, if given, else the current set)."""
         if into is not None and into is not self.outputs:
-            self._use_outputs(into)
+            self.bind_outputs(into)
         self._evaluate()
         if self._buffer.ret() != 0:
             raise RuntimeError(f"{self.fn.name()}: evaluation failed (status {self._buffer.ret()})")

@@ -60,19 +60,19 @@ class CompiledDerivatives:
             ev.bind("p", ps[p._p_offset[a] : p._p_offset[b]])
             into = {"xnext": self._next[:, a + 1 : b + 1], "cost": self._costs[:, a:b]}
             into.update({k: self.outputs[k][:, a * width[w] : b * width[w]] for k, w in _NODE_BLOCKS.items()})
-            ev.call(into=into)   # binds the outputs (and checks the kernel runs)
+            ev.bind_outputs(into)
             self._calls.append(ev)
         ev = BufferedFunction(kernel(p.terminal_model, 1))
         ev.inputs["n"][0, 0] = ev.inputs["threads"][0, 0] = 1
         ev.bind("x", xs[:, T : T + 1])
         ev.bind("p", ps[p._p_offset[T] :])
-        ev.call(into={**ev.allocate_outputs(), "cost": self._cost_T, "Lx": self.outputs["Lx_T"], "Lxx": self.outputs["Lxx_T"]})
+        ev.bind_outputs({**ev.allocate_outputs(), "cost": self._cost_T, "Lx": self.outputs["Lx_T"], "Lxx": self.outputs["Lxx_T"]})
         self._calls.append(ev)
         self._gaps = BufferedFunction(gaps(T + 1))
         self._gaps.inputs["n"][0, 0], self._gaps.inputs["threads"][0, 0] = T + 1, 1
         self._gaps.bind("x0", xs)
         self._gaps.bind("x1", self._next)
-        self._gaps.call(into={"dx": self.outputs["fs"]})
+        self._gaps.bind_outputs({"dx": self.outputs["fs"]})
         self._checked = [self.outputs[k] for k in ("fs", *DERIVATIVE_OUTPUTS)]
 
     def call(self) -> dict[str, np.ndarray]:
