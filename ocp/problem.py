@@ -199,7 +199,7 @@ class ShootingProblem:
 
     @property
     def ps_dm(self) -> ca.DM:
-        """``ps`` as a DM, converted once per change (what solvers pass to their kernels)."""
+        """``ps`` as a DM, converted once per change (for :meth:`calc` and :meth:`calc_diff`)."""
         if self._ps_dm is None:
             self._ps_dm = dense_dm(self._ps)
         return self._ps_dm
@@ -281,15 +281,8 @@ class ShootingProblem:
     @x0.setter
     def x0(self, value: Sequence[float] | np.ndarray) -> None:
         x0 = as_vector(value, "x0", size=self.nx).copy()
-        x0.flags.writeable = False   # assign a new x0 instead: solvers hold its DM
-        self._x0, self._x0_dm = x0, None
-
-    @property
-    def x0_dm(self) -> ca.DM:
-        """``x0`` as a DM, converted once per change."""
-        if self._x0_dm is None:
-            self._x0_dm = dense_dm(self._x0)
-        return self._x0_dm
+        x0.flags.writeable = False   # assign a new x0 instead: solvers read this array in place
+        self._x0 = x0
 
     # ---- batched CasADi functions ---------------------------------------------------------------
     def _symbols(self) -> tuple[ca.MX, ca.MX, ca.MX]:

@@ -8,7 +8,7 @@ from .boxqp import BOX_QPS, cholesky_solve
 from .buffers import BufferedFunction
 from .ddp import SolverDDP
 from .fddp import SolverFDDP
-from .kernels import BLOWUP
+from .kernels import BLOWUP, DERIVATIVE_OUTPUTS
 from .riccati_c import box_backward_external
 
 
@@ -56,7 +56,7 @@ class _BoxBackwardPass:
         self._ev_box = BufferedFunction(box_backward_external(problem, boxqp)) if self.codegen else None
         if self._ev_box is not None:   # the box pass in place, like the unconstrained one (two output sets)
             ev = self._ev_box
-            for name in ("Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu", "Lx_T", "Lxx_T"):
+            for name in DERIVATIVE_OUTPUTS:
                 ev.bind(name, self._ev_diff.outputs[name])
             ev.inputs["u_lb"][:], ev.inputs["u_ub"][:] = self._u_lb.T, self._u_ub.T
             ev.inputs["limited"][:] = np.array(self._limited, dtype=float).reshape(1, T)
@@ -76,7 +76,7 @@ class _BoxBackwardPass:
             ev.bind("us", self._us)
             ev.inputs["k_prev"][:] = self._k_prev.T
             ev.inputs["preg"][0, 0] = self.preg
-            out = ev.call(into=self._box_sets[1] if self._back is self._box_sets[0] else self._box_sets[0])
+            out = ev.call(into=self._spare(self._box_sets))
             if not out["ok"].item():
                 return False
             self._back = out

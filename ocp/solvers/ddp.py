@@ -191,14 +191,17 @@ class SolverDDP:
         self._deriv = {k: out[k] for k in DERIVATIVE_OUTPUTS}
         return bool(out["finite"].item())
 
+    def _spare(self, sets: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+        """Of two backward-pass output sets, the one the current gains (``_back``) are not in."""
+        return sets[1] if self._back is sets[0] else sets[0]
+
     def backward_pass(self) -> bool:
         """The Riccati recursion at regularisation ``preg`` (one folded call). Returns False, and
         keeps the previous gains, when some ``Quu`` is not positive definite or a value is not finite."""
         ev = self._ev_back
         ev.bind("fs", self._fs)
         ev.inputs["preg"][0, 0], ev.inputs["infeas"][0, 0] = self.preg, 0.0 if self.is_feasible else 1.0
-        spare = self._back_sets[1] if self._back is self._back_sets[0] else self._back_sets[0]
-        back = ev.call(into=spare)
+        back = ev.call(into=self._spare(self._back_sets))
         if not back["ok"].item():
             return False
         self._back = back

@@ -24,9 +24,6 @@ from ..problem import ShootingProblem
 from .buffers import BufferedFunction
 from .kernels import DERIVATIVE_OUTPUTS
 
-#: What a node kernel writes, by the stacked output it goes into (``xnext`` and ``cost`` aside).
-_NODE_BLOCKS = {"Fx": "ndx", "Fu": "nu", "Lx": 1, "Lu": 1, "Lxx": "ndx", "Lxu": "nu", "Luu": "nu"}
-
 
 class CompiledDerivatives:
     """``(xs, us, x0, ps) -> (cost, fs, ffeas, finite, *DERIVATIVE_OUTPUTS)`` in place: fill
@@ -48,7 +45,8 @@ class CompiledDerivatives:
                         "Lx_T": F(ndx, 1), "Lxx_T": F(ndx, ndx)}
         self._costs, self._cost_T = F(1, T), F(1, 1)
         self._next = F(nx, T + 1)   # (x0, f(xs_0, us_0), ..., f(xs_T-1, us_T-1)): the gap kernel's targets
-        width = {"ndx": ndx, "nu": nu, 1: 1}
+        # the columns per node of each stacked output a node kernel writes (xnext and cost aside)
+        width = {"Fx": ndx, "Fu": nu, "Lx": 1, "Lu": 1, "Lxx": ndx, "Lxu": nu, "Luu": nu}
         xs, us, ps = self.inputs["xs"], self.inputs["us"], self.inputs["ps"][:, 0]
         self._calls = []
         for g in p.groups:
@@ -59,7 +57,7 @@ class CompiledDerivatives:
             ev.bind("u", us[:, a:b])
             ev.bind("p", ps[p._p_offset[a] : p._p_offset[b]])
             into = {"xnext": self._next[:, a + 1 : b + 1], "cost": self._costs[:, a:b]}
-            into.update({k: self.outputs[k][:, a * width[w] : b * width[w]] for k, w in _NODE_BLOCKS.items()})
+            into.update({k: self.outputs[k][:, a * w : b * w] for k, w in width.items()})
             ev.bind_outputs(into)
             self._calls.append(ev)
         ev = BufferedFunction(kernel(p.terminal_model, 1))

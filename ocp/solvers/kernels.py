@@ -150,15 +150,14 @@ def state_functions(state: StateAbstract) -> tuple[ca.Function, ca.Function]:
 DERIVATIVE_OUTPUTS = ("Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu", "Lx_T", "Lxx_T")
 
 
-def derivatives_function(problem: ShootingProblem, kernel=None, nthreads: int = 1) -> ca.Function:
+def derivatives_function(problem: ShootingProblem, nthreads: int = 1) -> ca.Function:
     """``(xs, us, x0, ps) -> (cost, fs, ffeas, finite, *DERIVATIVE_OUTPUTS)``; ``ps`` are the stacked
-    node parameters (see :class:`~crocas.ocp.ShootingProblem`). ``kernel(node, n)``, if given,
-    evaluates ``node.diff_fn`` over a group of ``n`` nodes (see ``ShootingProblem.diff_function``);
-    without it ``nthreads`` threads evaluate the nodes of each group."""
+    node parameters (see :class:`~crocas.ocp.ShootingProblem`); ``nthreads`` threads evaluate the
+    nodes of each group. (Compiled, the same pass is :mod:`.derivatives_c`.)"""
     T = problem.T
     xs, us, ps = problem._symbols()
     x0 = ca.MX.sym("x0", problem.nx)
-    d = (problem.diff_fn if kernel is None and nthreads == 1 else problem.diff_function(kernel, nthreads))(xs=xs, us=us, ps=ps)
+    d = (problem.diff_fn if nthreads == 1 else problem.diff_function(nthreads=nthreads))(xs=xs, us=us, ps=ps)
     _, difference = state_functions(problem.state)
     fs = ca.horzcat(difference(xs[:, 0], x0), difference.map(T)(xs[:, 1:], d["xnext"]))
     cost = ca.sum2(d["costs"]) + d["cost_T"]
