@@ -56,10 +56,15 @@ def file_digest(path: Path) -> str:
     return h.hexdigest()
 
 
+def _writer() -> str:
+    """Process and thread of this writer, for temporary file names (threads compile concurrently)."""
+    return f"{os.getpid()}-{threading.get_ident()}"
+
+
 def record_digest(path: Path) -> None:
     """Write ``path``'s digest beside it (``<path>.sha256``), atomically."""
     side = Path(str(path) + ".sha256")
-    part = side.with_suffix(f".sha256.{os.getpid()}.part")
+    part = side.with_suffix(f".sha256.{_writer()}.part")
     part.write_text(file_digest(path))
     part.replace(side)
 
@@ -106,22 +111,48 @@ def compile_function(fn: ca.Function, flags: tuple[str, ...] = CFLAGS) -> ca.Fun
     return ca.external(name, str(compiled_library(name, fn.serialize(), write, flags)))
 
 
+def compile_object(fn: ca.Function, flags: tuple[str, ...] = CFLAGS) -> Path:
+    """The generated code of ``fn`` compiled (cached) to an object file exporting ``fn.name()`` (CasADi's
+    calling convention), for :func:`compile_source`'s ``objects``: a library made of several models'
+    code then compiles one object per model, concurrently, and reuses each in other libraries."""
+    name = fn.name()
+
+    def write(folder: str) -> Path:   # its helper symbols prefixed by its name: objects link side by side
+        cgen = ca.CodeGenerator(f"{name}.c", {"with_header": False, "prefix": f"{name}_"})
+        cgen.add(fn)
+        return Path(cgen.generate(folder + os.sep))
+
+    return compiled_library(name, fn.serialize(), write, tuple(f for f in flags if f != "-shared") + ("-c",))
+
+
 def compile_source(source: str, name: str, flags: tuple[str, ...] = CFLAGS_LOOPS,
-                   shape: Sequence[int] | None = None) -> ca.Function:
+                   shape: Sequence[int] | None = None, objects: Sequence[Path] = ()) -> ca.Function:
     """A hand-written C source implementing CasADi's external-function API for ``name`` (e.g.
     :mod:`crocas.ocp.solvers.riccati_c`), compiled and cached like :func:`compile_function`.
 
     ``shape``: for a source whose input and output sizes are only known when it is loaded (a
     horizon length, say), the integers passed to its ``void <name>_set_shape(const long long *v,
     int n)`` right before CasADi loads it and reads the sizes (CasADi keeps its own copy of them,
-    so one library serves Functions of different sizes)."""
+    so one library serves Functions of different sizes). ``objects``: object files of
+    :func:`compile_object` linked into the library (functions the source declares and calls)."""
+
+    return load_library(source_library(source, name, flags, objects), name, shape)
+
+
+def source_library(source: str, name: str, flags: tuple[str, ...] = CFLAGS_LOOPS, objects: Sequence[Path] = ()) -> Path:
+    """The cached library compiled from the C ``source`` of ``name`` (compiled now if missing or damaged)."""
 
     def write(folder: str) -> Path:
         path = Path(folder) / f"{name}.c"
         path.write_text(source)
         return path
 
-    lib = compiled_library(name, "source:" + source, write, flags)
+    return compiled_library(name, "source:" + source, write, flags, objects)
+
+
+def load_library(lib: Path, name: str, shape: Sequence[int] | None = None) -> ca.Function:
+    """The external Function ``name`` of the library ``lib``, its load-time sizes set to ``shape``
+    (see :func:`compile_source`)."""
     if shape is None:
         return ca.external(name, str(lib))
     values = [int(v) for v in shape]
@@ -200,19 +231,24 @@ def with_fixed_inputs(fn: ca.Function, fixed: dict, name: str | None = None) -> 
 _LOADING = threading.Lock()
 
 
-def compiled_library(name: str, identity: str, write, flags: tuple[str, ...]) -> Path:
+def compiled_library(name: str, identity: str, write, flags: tuple[str, ...], objects: Sequence[Path] = ()) -> Path:
     """The cached library of ``name`` keyed by ``identity`` (what determines its code), written by
-    ``write(folder) -> source path`` and compiled with gcc when missing or damaged; returns its path."""
+    ``write(folder) -> source path`` and compiled with gcc (linked with the cached ``objects``, whose
+    names carry their own keys) when missing or damaged; returns its path. With ``-c`` in ``flags``
+    the result is an object file (``.o``) for a later link instead."""
+    objects = [Path(o) for o in objects]
+    identity += "".join(f" object:{o.name}" for o in objects)
     key = hashlib.sha256(identity.encode() + " ".join(flags).encode() + ca.__version__.encode()).hexdigest()[:24]
-    lib = cache_dir() / f"{name}_{key}.so"
+    suffix = ".o" if "-c" in flags else ".so"
+    lib = cache_dir() / f"{name}_{key}{suffix}"
     if not verified(lib, "kernel"):
         # one line while the first compilation of this kernel runs (later uses load it from the cache)
         sys.stderr.write(f"crocas: compiling {name} to C once (cached in {lib.parent}; codegen=False skips it)\n")
         sys.stderr.flush()
         with tempfile.TemporaryDirectory() as tmp:
             src = write(tmp)
-            part = lib.with_suffix(f".so.{os.getpid()}.part")
-            cmd = ["gcc", *flags, str(src), "-o", str(part), "-lm"]
+            part = lib.with_suffix(f"{suffix}.{_writer()}.part")
+            cmd = ["gcc", *flags, str(src), *map(str, objects), "-o", str(part)] + ([] if suffix == ".o" else ["-lm"])
             res = subprocess.run(cmd, capture_output=True, text=True)
             if res.returncode != 0:
                 raise RuntimeError(f"gcc failed compiling {name}: {res.stderr[-2000:]}")
@@ -317,7 +353,8 @@ def compile_batched(fn: ca.Function, flags: tuple[str, ...] = CFLAGS):
     for every ``n``. The loop calls the generated code directly (CasADi's ``map`` of an external
     costs ~0.3 µs per node, more than a small model's derivatives), on ``threads`` OpenMP threads if
     asked (a thread pool that persists between calls). ``raw=True``: the library's own Function,
-    whose last two inputs ``n`` and ``threads`` the caller sets."""
+    whose last two inputs ``n`` and ``threads`` the caller sets. The library is compiled by this call
+    (several calls on a thread pool run one gcc each); ``batched`` only loads it."""
     fn = dense_outputs(fn)
     name = f"{fn.name()}_batch"
     gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
@@ -332,8 +369,10 @@ def compile_batched(fn: ca.Function, flags: tuple[str, ...] = CFLAGS):
         driver = driver.replace(f"@{key}@", str(value))
     source = gen.dump() + driver
 
+    lib = source_library(source, name, flags=flags + ("-fopenmp",))   # compiled here: callers run this in threads
+
     def batched(n: int, threads: int = 1, raw: bool = False) -> ca.Function:
-        ext = compile_source(source, name, flags=flags + ("-fopenmp",), shape=[n, threads])
+        ext = load_library(lib, name, shape=[n, threads])
         return ext if raw else with_fixed_inputs(ext, {"n": n, "threads": threads}, fn.name())
 
     return batched

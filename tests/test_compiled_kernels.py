@@ -5,6 +5,9 @@ per-node control sizes, parameters and a control box; libraries that depend on t
 
 from __future__ import annotations
 
+import re
+from pathlib import Path
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -83,21 +86,68 @@ def test_kernels_are_compiled_once_for_every_horizon_and_arrangement(tmp_path, m
     monkeypatch.setenv("CROCAS_CODEGEN_CACHE", str(tmp_path))
     m = node_models()
     first = ocp.SolverFDDP(problem_of("ppcpccpp", m), codegen=True)
-    libs = sorted(tmp_path.glob("*.so"))
+    libs, objects = sorted(tmp_path.glob("*.so")), sorted(tmp_path.glob("*.o"))
     assert len(libs) == 6   # the diff kernels of pushed, coast and goal, the gaps, the backward and the forward pass
-    assert capfd.readouterr().err.count("crocas: compiling") == 6
+    assert len(objects) == 3   # the rollout steps of pushed and coast and the terminal step, linked into the forward pass
+    assert capfd.readouterr().err.count("crocas: compiling") == 9
     for arrangement in ("pc" * 20, "cpp", "ccccpppp" * 5):
         problem = problem_of(arrangement, m)
         compiled = ocp.SolverFDDP(problem, codegen=True)
         assert capfd.readouterr().err.count("crocas: compiling") == 0
-        assert sorted(tmp_path.glob("*.so")) == libs
+        assert sorted(tmp_path.glob("*.so")) == libs and sorted(tmp_path.glob("*.o")) == objects
         a = compiled.solve(maxiter=50)
         b = ocp.SolverFDDP(problem, codegen=False).solve(maxiter=50)
         assert a.converged and a.iterations == b.iterations
         np.testing.assert_allclose(a.xs, b.xs, rtol=0, atol=1e-10)
     assert first.solve(maxiter=50).converged
-    ocp.SolverFDDP(problem_of("ppp", m), codegen=True)   # a subset of the models: its own forward pass only
-    assert "compiling ddp_forward" in capfd.readouterr().err and len(list(tmp_path.glob("*.so"))) == len(libs) + 1
+    ocp.SolverFDDP(problem_of("ppp", m), codegen=True)   # a subset of the models: its own forward pass, linked only
+    assert capfd.readouterr().err.count("crocas: compiling") == 1 and len(list(tmp_path.glob("*.so"))) == len(libs) + 1
+    assert sorted(tmp_path.glob("*.o")) == objects
+
+
+def test_missing_libraries_compile_concurrently_longest_first(tmp_path, monkeypatch):
+    """The solver's libraries compile on a pool, one gcc per core: the derivative kernels and the rollout
+    steps' objects overlap (they used to compile one after another in the calling thread, and the
+    forward pass of all models as one translation unit), the longest ones first, and a damaged
+    object is rebuilt before it is linked."""
+    import subprocess
+    import threading
+    import time
+
+    from crocas.ocp import codegen
+
+    monkeypatch.setenv("CROCAS_CODEGEN_CACHE", str(tmp_path))
+    monkeypatch.setattr(codegen.os, "cpu_count", lambda: 2)
+    real_run, lock, running, log = subprocess.run, threading.Lock(), set(), []
+
+    def run(cmd, **kwargs):   # log (what starts, what else runs meanwhile)
+        name = re.match(r"(.+)_[0-9a-f]{24}\.", Path(next(c for c in cmd if c.endswith(".part"))).name).group(1)
+        with lock:
+            log.append((name, sorted(running)))
+            running.add(name)
+        time.sleep(0.3)
+        try:
+            return real_run(cmd, **kwargs)
+        finally:
+            with lock:
+                running.discard(name)
+
+    monkeypatch.setattr(codegen.subprocess, "run", run)
+    m = node_models()
+    ocp.SolverFDDP(problem_of("ppcpccpp", m), codegen=True)
+    assert len(log) == 9 and max(len(others) for _, others in log) == 1   # two at a time
+    assert any(name.endswith("_diff_batch") and others[0].endswith("_diff_batch") for name, others in log if others)
+    two = problem_of("pc", m)
+    sizes = {f"{n.diff_fn.name()}_batch": n.diff_fn.n_instructions() for n in [g.node for g in two.groups] + [two.terminal_model]}
+    sizes.update({f.name(): f.n_instructions() for f in rollout_c.forward_steps(two)[0]})
+    assert [name for name, _ in log[:6]] == sorted(sizes, key=lambda k: -sizes[k])   # the longest first
+    assert log[-1][0] == "ddp_forward"   # linked once its objects are there
+    damaged = next(tmp_path.glob("crocas_terminal_*.o"))
+    damaged.write_bytes(damaged.read_bytes()[:100])
+    log.clear()
+    assert ocp.SolverFDDP(problem_of("ppp", m), codegen=True).solve(maxiter=50).converged
+    # the damaged object rebuilt, then the forward pass of this subset of the models linked
+    assert [name for name, _ in log] == [damaged.name[: -len("_0123456789abcdef01234567.o")], "ddp_forward"]
 
 
 def test_code_generation_is_the_default(tmp_path, monkeypatch):

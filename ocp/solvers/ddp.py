@@ -12,14 +12,14 @@ import numpy as np
 
 from .._validation import integer, real
 from ..actions.numeric import numeric_errors
-from ..codegen import compile_batched
+from ..codegen import compile_batched, compile_object
 from ..problem import ShootingProblem
 from .base import SolveResult, SolverOptions, SolverStatus, check_callbacks, resolve_codegen
 from .buffers import BufferedFunction
 from .derivatives_c import CompiledDerivatives
 from .kernels import DERIVATIVE_OUTPUTS, backward_function, derivatives_function, forward_function, state_functions
 from .riccati_c import backward_external
-from .rollout_c import forward_external
+from .rollout_c import forward_external, forward_steps
 
 
 def compiled_kernels(problem: ShootingProblem, clamp: bool = False,
@@ -30,15 +30,21 @@ def compiled_kernels(problem: ShootingProblem, clamp: bool = False,
     (:mod:`~crocas.ocp.solvers.riccati_c`, per ``(ndx, nu)``) and the forward pass of
     :mod:`~crocas.ocp.solvers.rollout_c` (per set of models). No library depends on the horizon or on
     the order of the nodes: another T, or the same models rearranged, compiles nothing. Missing
-    libraries compile concurrently, one gcc per core."""
+    libraries compile concurrently, one gcc per core, the longest first: the models' derivative kernels
+    and the objects of their rollout steps (each its own translation unit, so the forward pass of ten
+    contact models is not one 28 s gcc run), then the forward pass is linked from those objects."""
     nodes = list({id(n): n for n in [g.node for g in problem.groups] + [problem.terminal_model]}.values())
-    nodes.sort(key=lambda n: -n.diff_fn.n_instructions())   # the longest gcc runs first
+    steps, _ = forward_steps(problem, clamp)
+    jobs = [(n.diff_fn.n_instructions(), compile_batched, n.diff_fn) for n in nodes]
+    jobs += [(f.n_instructions(), compile_object, f) for f in steps]
+    jobs.sort(key=lambda job: -job[0])
     with ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2)) as pool:
-        diff = [pool.submit(compile_batched, n.diff_fn) for n in nodes]
+        done = [pool.submit(fn, arg) for _, fn, arg in jobs]
         gaps = pool.submit(compile_batched, state_functions(problem.state)[1])
         back = pool.submit(backward_external, problem)
-        fwd = pool.submit(forward_external, problem, clamp)
-        batched = {id(n): job.result() for n, job in zip(nodes, diff)}
+        built = {id(arg): job.result() for (_, _, arg), job in zip(jobs, done)}
+        fwd = pool.submit(forward_external, problem, clamp, [built[id(f)] for f in steps])
+        batched = {id(n): built[id(n.diff_fn)] for n in nodes}
         kernel = lambda n, size: batched[id(n)](size, min(nthreads, size), raw=True)  # noqa: E731
         gap = lambda size: gaps.result()(size, raw=True)  # noqa: E731
         return CompiledDerivatives(problem, kernel, gap, nthreads), back.result(), fwd.result()

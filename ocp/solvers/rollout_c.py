@@ -19,7 +19,7 @@ import hashlib
 
 import casadi as ca
 
-from ..codegen import CFLAGS, compile_source, external_api, with_fixed_inputs
+from ..codegen import CFLAGS, compile_object, compile_source, external_api, with_fixed_inputs
 from ..problem import ShootingProblem
 from .kernels import BLOWUP, rollout_step, state_functions, terminal_step
 
@@ -31,6 +31,9 @@ _INPUTS = (("xs", "NX", "T + 1"), ("us", "NU", "T"), ("K", "NU", "T * NDX"), ("k
 _OUTPUTS = (("xs_try", "NX", "T + 1"), ("us_try", "NU", "T"), ("cost", "1", "1"), ("finite", "1", "1"), ("dv", "1", "1"))
 
 _DRIVER = r"""
+#include <math.h>
+#define casadi_real double
+#define casadi_int long long int
 #define EXPORT __attribute__ ((visibility ("default")))
 #define NX @NX@
 #define NDX @NDX@
@@ -43,6 +46,7 @@ _DRIVER = r"""
 #define BLOWUP @BLOWUP@
 #define AT(p, off) ((p) ? (p) + (off) : 0)
 typedef int (*node_fn)(const casadi_real**, casadi_real**, casadi_int*, casadi_real*, int);
+@DECLARE@
 static const node_fn steps[NMODELS] = {@STEPS@};
 static const int nparam[NMODELS] = {@NPARAM@};
 
@@ -78,7 +82,7 @@ EXPORT int ddp_forward(const casadi_real** arg, casadi_real** res, casadi_int* i
   a[0] = carry; a[1] = AT(xs, T * NX); a[2] = AT(fs, T * NDX); a[3] = AT(Vxx, T * NDX * NDX);
   a[4] = arg[7]; a[5] = arg[8]; a[6] = arg[9]; a[7] = AT(ps, off);
   r[0] = X + T * NX; r[1] = &c_t; r[2] = &dv_t;
-  if (crocas_terminal_step(a, r, iw, w, 0)) return 1;
+  if (@TERMINAL@(a, r, iw, w, 0)) return 1;
   cost += c_t;
   dv += dv_t;
   if (res[2]) res[2][0] = cost;
@@ -89,40 +93,53 @@ EXPORT int ddp_forward(const casadi_real** arg, casadi_real** res, casadi_int* i
 """
 
 
-def forward_source(problem: ShootingProblem, clamp: bool = False) -> tuple[str, list]:
-    """The C source of ``problem``'s forward pass and its distinct running nodes (the index of node
-    t's is its ``nodes`` entry). The source depends on the set of those models and the terminal one,
-    not on T or on how the nodes are arranged."""
+def forward_steps(problem: ShootingProblem, clamp: bool = False) -> tuple[list[ca.Function], list]:
+    """The rollout step of each distinct running model of ``problem`` and the terminal step, each named
+    after its code's digest (so its compiled object serves every library that links it), and the
+    distinct running models (the index of node t's is its ``nodes`` entry). In an order of their
+    own (the digests), not of first appearance: any arrangement of the models is one library."""
     integrate, difference = state_functions(problem.state)
     distinct = list({id(g.node): g.node for g in problem.groups}.values())
-    # in an order of their own (their code's digest), not of first appearance: any arrangement of them is one library
-    digest = {id(n): hashlib.sha256(rollout_step(n, integrate, difference, clamp, name="step").serialize().encode()).hexdigest()
-              for n in distinct}
-    distinct.sort(key=lambda n: digest[id(n)])
-    fns = [rollout_step(n, integrate, difference, clamp, name=f"crocas_rollout_{i}") for i, n in enumerate(distinct)]
-    fns.append(terminal_step(problem.terminal_model, integrate, difference, name="crocas_terminal_step"))
-    gen = ca.CodeGenerator("ddp_forward.c", {"with_header": False})
-    for f in fns:
-        gen.add(f)
+    digest = lambda f: hashlib.sha256(f.serialize().encode()).hexdigest()[:16]  # noqa: E731
+    named = {id(n): digest(rollout_step(n, integrate, difference, clamp, name="step")) for n in distinct}
+    distinct.sort(key=lambda n: named[id(n)])
+    fns = [rollout_step(n, integrate, difference, clamp, name=f"crocas_rollout_{named[id(n)]}") for n in distinct]
+    terminal = digest(terminal_step(problem.terminal_model, integrate, difference, name="step"))
+    fns.append(terminal_step(problem.terminal_model, integrate, difference, name=f"crocas_terminal_{terminal}"))
+    return fns, distinct
+
+
+def forward_source(problem: ShootingProblem, fns: list[ca.Function], distinct: list) -> str:
+    """The C source of ``problem``'s forward pass over the compiled steps ``fns`` of :func:`forward_steps`
+    (declared here, linked from their objects). It depends on the set of node models, not on T or on
+    how the nodes are arranged."""
     values = {
         "NX": problem.nx, "NDX": problem.ndx, "NU": problem.nu, "NMODELS": len(distinct),
         "NODE_ARG": max(max(f.sz_arg() for f in fns), 11), "NODE_RES": max(max(f.sz_res() for f in fns), 5),
         "NODE_IW": max(f.sz_iw() for f in fns), "NODE_W": max(f.sz_w() for f in fns), "BLOWUP": repr(float(BLOWUP)),
         "STEPS": ", ".join(f.name() for f in fns[:-1]), "NPARAM": ", ".join(str(n.nparam) for n in distinct),
+        "TERMINAL": fns[-1].name(),
+        "DECLARE": "\n".join(f"int {f.name()}(const casadi_real**, casadi_real**, casadi_int*, casadi_real*, int);" for f in fns),
     }
     driver = _DRIVER
     for key, value in values.items():
         driver = driver.replace(f"@{key}@", str(value))
     work = "NODE_W + NX * (T + 1) + NU * T + 2 * NX"
     api = external_api("ddp_forward", _INPUTS, _OUTPUTS, shape=("T", "NP"), sz_w=work, sz_iw="NODE_IW")
-    return gen.dump() + driver + api, distinct
+    return driver + api
 
 
-def forward_external(problem: ShootingProblem, clamp: bool = False) -> ca.Function:
+def forward_external(problem: ShootingProblem, clamp: bool = False, objects: list | None = None) -> ca.Function:
     """The compiled forward pass of ``problem`` (cached per set of node models: one library for
-    every horizon and arrangement of them), a drop-in for ``compile_function(forward_function(problem, clamp))``."""
-    source, distinct = forward_source(problem, clamp)
+    every horizon and arrangement of them), a drop-in for ``compile_function(forward_function(problem, clamp))``.
+    ``objects``: the compiled objects of :func:`forward_steps`' functions, if the caller compiled them
+    (concurrently, say); else they are compiled here (each cached: a step shared with another set of
+    models is compiled once)."""
+    fns, distinct = forward_steps(problem, clamp)
+    if objects is None:
+        objects = [compile_object(f) for f in fns]
     index = {id(n): i for i, n in enumerate(distinct)}
     nodes = ca.DM([index[id(g.node)] for g in problem.groups for _ in range(g.size)]).T
-    ext = compile_source(source, "ddp_forward", flags=CFLAGS, shape=[problem.T, problem.ps.size])
+    ext = compile_source(forward_source(problem, fns, distinct), "ddp_forward", flags=CFLAGS,
+                         shape=[problem.T, problem.ps.size], objects=objects)
     return with_fixed_inputs(ext, {"nodes": nodes, "T": problem.T})
