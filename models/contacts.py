@@ -31,7 +31,7 @@ from ..ocp.actions.lq import tangent_jacobian
 from ..ocp.intermediates import Intermediate, resolve
 from ..ocp.parameters import Parameter, constant, expression, stacked_default, stacked_symbol
 from .actuation import ActuationAbstract
-from .dynamics import FreeFwdDynamics
+from .dynamics import FreeFwdDynamics, SymbolMemo
 from .robot import REFERENCE_FRAMES, Robot
 from .se3 import log6
 
@@ -237,27 +237,6 @@ def check_constraints(robot: Robot, contacts, kind: type | tuple = ContactAbstra
     return out
 
 
-class SymbolMemo:
-    """Expressions computed once per node: keyed by the element hashes of the node's symbols, so that
-    every caller (the dynamics, each residual) gets the same SX nodes. It also owns the node's
-    :class:`~crocas.ocp.intermediates.Intermediate` objects (:meth:`keep`)."""
-
-    def __init__(self):
-        self._cache: dict = {}
-        self._kept: list = []
-
-    def keep(self, intermediates) -> list[ca.SX]:
-        """Hold ``intermediates`` as long as the memo (the registry only refers to them weakly); their symbols."""
-        self._kept.extend(intermediates)
-        return [z.sym for z in intermediates]
-
-    def get(self, key_exprs: Sequence[ca.SX], build):
-        key = tuple(e.element_hash() for x in key_exprs for e in ca.vertsplit(x))
-        if key not in self._cache:
-            self._cache[key] = build()
-        return self._cache[key]
-
-
 class ForceSource:
     """What contact and impulse dynamics share: named forces of their constraints (``constraints``:
     ``{name: constraint}``) as expressions of a node's ``(x, u)``, and a numeric read-out of them."""
@@ -343,9 +322,9 @@ class ContactFwdDynamics(ForceSource, FreeFwdDynamics):
     def _kkt(self, x, u):
         robot = self.robot
         q, v = x[: robot.nq], x[robot.nq :]
+        if not self.contacts:   # a flight phase: free dynamics (with their closed-form derivatives)
+            return self.free_acceleration(x, u), {}
         a_free = robot.aba(q, v, self.tau(x, u))
-        if not self.contacts:
-            return a_free, {}
         Jc, Minv, MinvJt, L = self._factor(q)
         zero = ca.SX.zeros(robot.nv)
         a0 = ca.vertcat(*[c.acceleration(q, v, zero) for c in self.contacts.values()])
@@ -375,6 +354,9 @@ class ContactFwdDynamics(ForceSource, FreeFwdDynamics):
         return kkt_intermediates(("a", a_val, a_s), ("lambda", lam_val, lam_s), x, u, Minv, MinvJt, L, R1x, R1u, R2x)
 
     def xdot(self, x: ca.SX, u: ca.SX) -> ca.SX:
+        return resolve([self.node_xdot(x, u)])[0]
+
+    def node_xdot(self, x: ca.SX, u: ca.SX) -> ca.SX:
         return ca.vertcat(x[self.robot.nq :], self._solve(x, u)[0])
 
     def constraint_jacobians(self, q: ca.SX) -> list[ca.SX]:

@@ -9,9 +9,32 @@ import casadi as ca
 import numpy as np
 
 from .. import ocp
+from ..ocp.actions.lq import tangent_jacobian
+from ..ocp.intermediates import Intermediate
 from .actuation import ActuationAbstract, actuation_of
 from .robot import Robot, check_inertia
 from .state import StateMultibody
+
+
+class SymbolMemo:
+    """Expressions computed once per node: keyed by the element hashes of the node's symbols, so that
+    every caller (the dynamics, each residual) gets the same SX nodes. It also owns the node's
+    :class:`~crocas.ocp.intermediates.Intermediate` objects (:meth:`keep`)."""
+
+    def __init__(self):
+        self._cache: dict = {}
+        self._kept: list = []
+
+    def keep(self, intermediates) -> list[ca.SX]:
+        """Hold ``intermediates`` as long as the memo (the registry only refers to them weakly); their symbols."""
+        self._kept.extend(intermediates)
+        return [z.sym for z in intermediates]
+
+    def get(self, key_exprs: Sequence[ca.SX], build):
+        key = tuple(e.element_hash() for x in key_exprs for e in ca.vertsplit(x))
+        if key not in self._cache:
+            self._cache[key] = build()
+        return self._cache[key]
 
 
 class FreeFwdDynamics(ocp.DynamicsAbstract):
@@ -63,5 +86,30 @@ class FreeFwdDynamics(ocp.DynamicsAbstract):
 
     def xdot(self, x: ca.SX, u: ca.SX) -> ca.SX:
         nq = self.robot.nq
-        q, v = x[:nq], x[nq:]
-        return ca.vertcat(v, self.robot.aba(q, v, self.tau(x, u)))
+        return ca.vertcat(x[nq:], self.robot.aba(x[:nq], x[nq:], self.tau(x, u)))
+
+    def node_xdot(self, x: ca.SX, u: ca.SX) -> ca.SX:
+        return ca.vertcat(x[self.robot.nq :], self.free_acceleration(x, u))
+
+    def free_acceleration(self, x: ca.SX, u: ca.SX) -> ca.SX:
+        r"""``a = ABA(q, v, τ(x, u))`` (nv,) for :meth:`node_xdot`. At the node's own symbols it is an
+        :class:`~crocas.ocp.intermediates.Intermediate` whose Jacobians are the bridge's analytic ABA
+        derivatives (Crocoddyl's calcDiff): ``∂a/∂δx = [∂a/∂q, ∂a/∂v] + M⁻¹ ∂τ/∂δx``, ``∂a/∂u = M⁻¹ ∂τ/∂u``
+        — a third of the SX code CasADi's AD through ABA gives (Panda: 24.6 k → 8 k instructions for Fx)."""
+        return self._aba_memo.get([x, u], lambda: self._aba(x, u))
+
+    @cached_property
+    def _aba_memo(self) -> SymbolMemo:
+        return SymbolMemo()
+
+    def _aba(self, x: ca.SX, u: ca.SX) -> ca.SX:
+        robot = self.robot
+        q, v = x[: robot.nq], x[robot.nq :]
+        tau = self.tau(x, u)
+        if not (x.is_valid_input() and u.is_valid_input()):   # elsewhere (an integrator's stage): plain AD
+            return robot.aba(q, v, tau)
+        a, da_dq, da_dv, da_dtau = robot.aba_derivatives(q, v, tau)
+        tau_x = tangent_jacobian(tau, self.state, x) if ca.depends_on(tau, x) else ca.SX(robot.nv, self.state.ndx)
+        jac_x = ca.horzcat(da_dq, da_dv) + ca.mtimes(da_dtau, tau_x)
+        jac_u = ca.mtimes(da_dtau, ca.jacobian(tau, u))
+        return self._aba_memo.keep([Intermediate("a", a, x, u, jac_x, jac_u)])[0]

@@ -252,3 +252,41 @@ def test_actuation_models_give_the_torques_they_declare():
         models.FreeFwdDynamics(hector, actuation="floating_base")
     with pytest.raises(ValueError, match=r"actuation: declared for a robot with \(nq, nv\) = \(2, 2\)"):
         models.FreeFwdDynamics(hector, actuation=sel)
+
+
+class _PlainAD(models.FreeFwdDynamics):
+    """The same dynamics differentiated by CasADi's AD through ABA (no closed-form Jacobians)."""
+
+    def node_xdot(self, x, u):
+        return self.xdot(x, u)
+
+
+@pytest.mark.parametrize("case", ["solo12_floating_base", "double_pendulum_selection", "double_pendulum_expression"])
+def test_closed_form_aba_derivatives_equal_casadi_ad(case):
+    """Free dynamics differentiate through the bridge's analytic ABA derivatives (Crocoddyl's calcDiff)
+    instead of AD through ABA: Fx, Fu, Lx, Lxx of a node equal the plain-AD node's to 1e-9 on a free-flyer
+    (tangent Jacobians), with a joint selection and with a τ(x, u) that depends on the state."""
+    if case.startswith("solo12"):
+        r = robot("solo12")
+        actuation = "floating_base"
+    else:
+        r = models.load("double_pendulum")
+        x_, u_ = ca.SX.sym("x", 4), ca.SX.sym("u", 2)
+        actuation = (models.ActuationJoints(r, ["joint2"]) if case.endswith("selection") else
+                     models.ActuationExpression(r, x_, u_, ca.vertcat(2.0 * u_[0] * ca.cos(x_[0]), u_[1] - 0.5 * x_[3] ** 2)))
+    nodes = []
+    for kind in (models.FreeFwdDynamics, _PlainAD):
+        dyn = kind(r, actuation=actuation, armature=np.full(r.nv, 0.05))
+        costs = ocp.Costs()
+        costs.add("t", models.FrameTranslation(r, r.model.frames[-1].name, [0.3, 0.1, 0.4]), 1.0)
+        costs.add("x", ocp.StateResidual(dyn.state, dyn.state.zero()), 0.1)
+        nodes.append(ocp.IntegratedActionModel(dyn, costs, dt=0.01, integrator="semi_implicit_euler"))
+    closed, plain = nodes
+    assert closed.diff_fn.n_instructions() < plain.diff_fn.n_instructions()
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        q, v, _ = random_state(r, rng)
+        x, u = np.concatenate([q, v]), rng.standard_normal(closed.nu)
+        a, b = closed.calc_diff(x, u), plain.calc_diff(x, u)
+        for name in ("xnext", "Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu"):
+            np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=1e-9, atol=1e-9, err_msg=name)

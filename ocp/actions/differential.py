@@ -33,6 +33,13 @@ class DynamicsAbstract(ABC):
     def xdot(self, x: ca.SX, u: ca.SX) -> ca.SX:
         """``f(x, u)`` (ndx,) as an expression of the given symbols."""
 
+    def node_xdot(self, x: ca.SX, u: ca.SX) -> ca.SX:
+        """``f(x, u)`` as the action models take it: at a node's own symbols it may hold
+        :class:`~crocas.ocp.intermediates.Intermediate` symbols whose closed-form Jacobians replace
+        CasADi's AD (robot dynamics: the analytic ABA / KKT derivatives); :meth:`xdot` is the plain
+        expression. Default: :meth:`xdot`."""
+        return self.xdot(x, u)
+
 
 class Dynamics(DynamicsAbstract):
     r"""Continuous dynamics from raw expressions: ``Dynamics(x, u, xdot)`` (which may contain
@@ -77,7 +84,7 @@ class DifferentialActionModel(ActionModelAbstract):
         check_residual_dynamics(costs, dynamics)
         self.costs = costs.snapshot()
         x, u = ca.SX.sym("x", self.state.nx), ca.SX.sym("u", self.nu)
-        xdot = dynamics.xdot(x, u)
+        xdot = dynamics.node_xdot(x, u)
         lq = self.cost_lq(x, u)
         Fx, Fu = jacobians(xdot, x, u, integrate_jacobian(self.state, x))
         outputs = dict(xout=xdot, cost=lq.l, Fx=Fx, Fu=Fu, Lx=lq.Lx, Lu=lq.Lu, Lxx=lq.Lxx, Lxu=lq.Lxu, Luu=lq.Luu)

@@ -66,7 +66,7 @@ class IntegratedActionModel(SymbolicActionModel):
         if dt == 0:
             xnext, lq = x, differential.cost_lq(x, u)
         else:
-            xnext, stages = INTEGRATORS[integrator](state, differential.dynamics.xdot, x, u, dt)
+            xnext, stages = INTEGRATORS[integrator](state, differential.dynamics.node_xdot, x, u, dt)
             lq = LQ.zero(state.ndx, nu)
             for c, y in stages:
                 if y is x:
