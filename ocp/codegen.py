@@ -24,13 +24,16 @@ import casadi as ca
 
 log = logging.getLogger(__name__)
 
-#: gcc flags for CasADi-generated code. Straight-line SX code of tens of thousands of statements:
-#: -O2 runs as fast as -O3 (and -O1 25–34 % slower), but 35 % of -O2's time on the Panda's derivative
-#: kernel (31.5 k instructions, 11.8 s) is partial redundancy elimination and code hoisting, which
-#: find nothing in CasADi's already common-subexpression-free code, and 25 % is the register
-#: allocator's regional algorithm. Without them it compiles in 5.2 s and runs as fast (1.15 ms per
-#: 200 nodes either way, measured side by side).
-CFLAGS = ("-O2", "-fno-tree-pre", "-fno-code-hoisting", "-fira-algorithm=priority", "-march=native", "-fPIC", "-shared")
+#: gcc flags for CasADi-generated code (straight-line SX code of tens of thousands of statements): -O1
+#: plus the four -O2 options that matter for its run time. Full -O2 (tuned) ran 5–9 % faster but spent
+#: most of its time in register allocation: an ANYmal contact node's derivatives (128 k instructions)
+#: 13.7 s vs 7.7 s here, a flight node's (ABA derivatives, 55 k) 15.2 s vs 10.0 s (measured side by
+#: side, medians of repeated calls; -O1 alone runs 10–30 % slower than -O2).
+CFLAGS = ("-O1", "-fexpensive-optimizations", "-fstrict-aliasing", "-fpeephole2", "-fcaller-saves",
+          "-march=native", "-fPIC", "-shared")
+#: gcc flags for the kernels of models at a few nodes only (``solvers.ddp.RARE_NODES``): -O1 compiles an
+#: ANYmal touch-down node's derivatives in 2.9 s (8.3 s with -O2), and they run 45 % slower (11.9 vs 8.2 µs).
+CFLAGS_LIGHT = ("-O1", "-march=native", "-fPIC", "-shared")
 #: gcc flags for the hand-written C kernels (loops that -O3 unrolls and vectorises; they compile in ~1 s).
 CFLAGS_LOOPS = ("-O3", "-march=native", "-fPIC", "-shared")
 
@@ -95,6 +98,18 @@ def verified(path: Path, what: str, adopt=None, warn: bool = True) -> bool:
     return ok
 
 
+def common_subexpressions(fn: ca.Function) -> ca.Function:
+    """``fn`` with its common subexpressions merged (CasADi's ``cse``), when it is an SX Function: the
+    same values, bit for bit, from fewer instructions — expressions built term by term repeat
+    themselves (the lower triangle of a symmetric Hessian scaled and summed like the upper one):
+    an ANYmal contact node's derivative kernel goes from 145.5 k to 128.4 k instructions. Done when
+    a kernel is generated (a cached one skips it: ~1 s on such a kernel)."""
+    if not fn.is_a("SXFunction"):
+        return fn
+    ins = fn.sx_in()
+    return ca.Function(fn.name(), ins, fn.call(ins), fn.name_in(), fn.name_out(), {"cse": True})
+
+
 def compile_function(fn: ca.Function, flags: tuple[str, ...] = CFLAGS) -> ca.Function:
     """Return ``fn`` as an external Function backed by generated, compiled C (cached).
 
@@ -105,13 +120,13 @@ def compile_function(fn: ca.Function, flags: tuple[str, ...] = CFLAGS) -> ca.Fun
 
     def write(folder: str) -> Path:
         cgen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-        cgen.add(fn)
+        cgen.add(common_subexpressions(fn))
         return Path(cgen.generate(folder + os.sep))
 
     return ca.external(name, str(compiled_library(name, fn.serialize(), write, flags)))
 
 
-def compile_object(fn: ca.Function, flags: tuple[str, ...] = CFLAGS) -> Path:
+def compile_object(fn: ca.Function, flags: tuple[str, ...] = CFLAGS, or_flags: Sequence[tuple[str, ...]] = ()) -> Path:
     """The generated code of ``fn`` compiled (cached) to an object file exporting ``fn.name()`` (CasADi's
     calling convention), for :func:`compile_source`'s ``objects``: a library made of several models'
     code then compiles one object per model, concurrently, and reuses each in other libraries."""
@@ -119,10 +134,11 @@ def compile_object(fn: ca.Function, flags: tuple[str, ...] = CFLAGS) -> Path:
 
     def write(folder: str) -> Path:   # its helper symbols prefixed by its name: objects link side by side
         cgen = ca.CodeGenerator(f"{name}.c", {"with_header": False, "prefix": f"{name}_"})
-        cgen.add(fn)
+        cgen.add(common_subexpressions(fn))
         return Path(cgen.generate(folder + os.sep))
 
-    return compiled_library(name, fn.serialize(), write, tuple(f for f in flags if f != "-shared") + ("-c",))
+    as_object = lambda fl: tuple(f for f in fl if f != "-shared") + ("-c",)  # noqa: E731
+    return compiled_library(name, fn.serialize(), write, as_object(flags), or_flags=[as_object(o) for o in or_flags])
 
 
 def compile_source(source: str, name: str, flags: tuple[str, ...] = CFLAGS_LOOPS,
@@ -227,20 +243,33 @@ def with_fixed_inputs(fn: ca.Function, fixed: dict, name: str | None = None) -> 
     return ca.Function(name or fn.name(), [ins[n] for n in names], [out[n] for n in outs], names, outs)
 
 
+#: How crocas generates code from a Function (part of every cache key: a change here rebuilds the libraries).
+_GENERATION = "cse"
+
 #: Serialises the loads of size-generic libraries (:func:`compile_source` with ``shape``).
 _LOADING = threading.Lock()
 
 
-def compiled_library(name: str, identity: str, write, flags: tuple[str, ...], objects: Sequence[Path] = ()) -> Path:
+def _library_path(name: str, identity: str, flags: tuple[str, ...]) -> Path:
+    key = hashlib.sha256(identity.encode() + " ".join(flags).encode() + ca.__version__.encode()
+                         + _GENERATION.encode()).hexdigest()[:24]
+    return cache_dir() / f"{name}_{key}{'.o' if '-c' in flags else '.so'}"
+
+
+def compiled_library(name: str, identity: str, write, flags: tuple[str, ...], objects: Sequence[Path] = (),
+                     or_flags: Sequence[tuple[str, ...]] = ()) -> Path:
     """The cached library of ``name`` keyed by ``identity`` (what determines its code), written by
     ``write(folder) -> source path`` and compiled with gcc (linked with the cached ``objects``, whose
     names carry their own keys) when missing or damaged; returns its path. With ``-c`` in ``flags``
-    the result is an object file (``.o``) for a later link instead."""
+    the result is an object file (``.o``) for a later link instead. ``or_flags``: other flags whose
+    cached library serves as well (used rather than compiling anew)."""
     objects = [Path(o) for o in objects]
     identity += "".join(f" object:{o.name}" for o in objects)
-    key = hashlib.sha256(identity.encode() + " ".join(flags).encode() + ca.__version__.encode()).hexdigest()[:24]
-    suffix = ".o" if "-c" in flags else ".so"
-    lib = cache_dir() / f"{name}_{key}{suffix}"
+    lib = _library_path(name, identity, flags)
+    suffix = lib.suffix
+    for other in or_flags:
+        if not lib.exists() and verified(_library_path(name, identity, other), "kernel"):
+            return _library_path(name, identity, other)
     if not verified(lib, "kernel"):
         # one line while the first compilation of this kernel runs (later uses load it from the cache)
         sys.stderr.write(f"crocas: compiling {name} to C once (cached in {lib.parent}; codegen=False skips it)\n")
@@ -347,29 +376,37 @@ def dense_outputs(fn: ca.Function) -> ca.Function:
     return ca.Function(fn.name(), ins, [ca.densify(o) for o in fn.call(ins)], fn.name_in(), fn.name_out())
 
 
-def compile_batched(fn: ca.Function, flags: tuple[str, ...] = CFLAGS):
+def compile_batched(fn: ca.Function, flags: tuple[str, ...] = CFLAGS, or_flags: Sequence[tuple[str, ...]] = ()):
     """``fn`` compiled (cached) with a loop over nodes: returns ``batched(n, threads=1, raw=False)``,
     the Function of ``n`` column blocks that ``fn.map(n)`` is (outputs densified), from one library
     for every ``n``. The loop calls the generated code directly (CasADi's ``map`` of an external
     costs ~0.3 µs per node, more than a small model's derivatives), on ``threads`` OpenMP threads if
     asked (a thread pool that persists between calls). ``raw=True``: the library's own Function,
-    whose last two inputs ``n`` and ``threads`` the caller sets. The library is compiled by this call
+    whose last two inputs ``n`` and ``threads`` the caller sets; ``or_flags`` as for :func:`compiled_library`.
+    The library is compiled by this call
     (several calls on a thread pool run one gcc each); ``batched`` only loads it."""
     fn = dense_outputs(fn)
     name = f"{fn.name()}_batch"
-    gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-    gen.add(fn)
-    values = {"FN": fn.name(), "NAME": name, "NIN": fn.n_in(), "NOUT": fn.n_out(), "NODE_ARG": fn.sz_arg(),
-              "NODE_RES": fn.sz_res(), "NODE_IW": max(fn.sz_iw(), 1), "NODE_W": max(fn.sz_w(), 1),
-              "NAMES_IN": ", ".join(f'"{fn.name_in(i)}"' for i in range(fn.n_in())),
-              "NAMES_OUT": ", ".join(f'"{fn.name_out(i)}"' for i in range(fn.n_out()))}
-    values["STUBS"] = _api_stubs(name, fn.n_in() + 2, fn.n_out())
-    driver = _BATCH
-    for key, value in values.items():
-        driver = driver.replace(f"@{key}@", str(value))
-    source = gen.dump() + driver
 
-    lib = source_library(source, name, flags=flags + ("-fopenmp",))   # compiled here: callers run this in threads
+    def write(folder: str) -> Path:
+        node = common_subexpressions(fn)
+        gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+        gen.add(node)
+        values = {"FN": node.name(), "NAME": name, "NIN": node.n_in(), "NOUT": node.n_out(), "NODE_ARG": node.sz_arg(),
+                  "NODE_RES": node.sz_res(), "NODE_IW": max(node.sz_iw(), 1), "NODE_W": max(node.sz_w(), 1),
+                  "NAMES_IN": ", ".join(f'"{node.name_in(i)}"' for i in range(node.n_in())),
+                  "NAMES_OUT": ", ".join(f'"{node.name_out(i)}"' for i in range(node.n_out()))}
+        values["STUBS"] = _api_stubs(name, node.n_in() + 2, node.n_out())
+        driver = _BATCH
+        for key, value in values.items():
+            driver = driver.replace(f"@{key}@", str(value))
+        path = Path(folder) / f"{name}.c"
+        path.write_text(gen.dump() + driver)
+        return path
+
+    # compiled here (callers run this in threads); code generated only when it is not cached
+    lib = compiled_library(name, "batched:" + _BATCH + fn.serialize(), write, flags + ("-fopenmp",),
+                           or_flags=[o + ("-fopenmp",) for o in or_flags])
 
     def batched(n: int, threads: int = 1, raw: bool = False) -> ca.Function:
         ext = load_library(lib, name, shape=[n, threads])

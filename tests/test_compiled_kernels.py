@@ -140,7 +140,9 @@ def test_missing_libraries_compile_concurrently_longest_first(tmp_path, monkeypa
     two = problem_of("pc", m)
     sizes = {f"{n.diff_fn.name()}_batch": n.diff_fn.n_instructions() for n in [g.node for g in two.groups] + [two.terminal_model]}
     sizes.update({f.name(): f.n_instructions() for f in rollout_c.forward_steps(two)[0]})
-    assert [name for name, _ in log[:6]] == sorted(sizes, key=lambda k: -sizes[k])   # the longest first
+    planned = sorted(sizes, key=lambda k: -sizes[k])   # the longest first (two workers: starts may swap neighbours)
+    started = [name for name, _ in log[:6]]
+    assert sorted(started) == sorted(planned) and all(abs(started.index(k) - i) <= 1 for i, k in enumerate(planned))
     assert log[-1][0] == "ddp_forward"   # linked once its objects are there
     damaged = next(tmp_path.glob("crocas_terminal_*.o"))
     damaged.write_bytes(damaged.read_bytes()[:100])
@@ -149,6 +151,34 @@ def test_missing_libraries_compile_concurrently_longest_first(tmp_path, monkeypa
     # the damaged object rebuilt, then the forward pass of this subset of the models linked
     assert [name for name, _ in log] == [damaged.name[: -len("_0123456789abcdef01234567.o")], "ddp_forward"]
 
+
+
+def test_models_at_few_nodes_compile_with_light_flags(tmp_path, monkeypatch):
+    """A model at no more than 5 % of the nodes (here the coasting node, 1 of 41, and the terminal one)
+    gets -O1 (a third of the gcc time; at most that share of the run time), the others -O2; the
+    solver solves as the interpreted one does."""
+    import subprocess
+
+    from crocas.ocp import codegen
+
+    monkeypatch.setenv("CROCAS_CODEGEN_CACHE", str(tmp_path))
+    real_run, flags = subprocess.run, {}
+
+    def run(cmd, **kwargs):
+        out = Path(next(c for c in cmd if c.endswith(".part"))).name
+        flags[re.match(r"(.+)_[0-9a-f]{24}\.", out).group(1)] = [c for c in cmd if c.startswith("-O")]
+        return real_run(cmd, **kwargs)
+
+    monkeypatch.setattr(codegen.subprocess, "run", run)
+    problem = problem_of("p" * 20 + "c" + "p" * 19)
+    a = ocp.SolverFDDP(problem, codegen=True).solve(maxiter=50)
+    b = ocp.SolverFDDP(problem, codegen=False).solve(maxiter=50)
+    assert a.converged and a.iterations == b.iterations
+    np.testing.assert_allclose(a.xs, b.xs, rtol=0, atol=1e-10)
+    assert flags["pushed_diff_batch"] == ["-O2"] and flags["coast_pad2_diff_batch"] == flags["goal_diff_batch"] == ["-O1"]
+    fns, distinct = rollout_c.forward_steps(problem)
+    assert {n.name: flags[f.name()] for f, n in zip(fns, distinct)} == {"pushed": ["-O2"], "coast_pad2": ["-O1"]}
+    assert flags[fns[-1].name()] == ["-O1"]   # the terminal step
 
 def test_code_generation_is_the_default(tmp_path, monkeypatch):
     monkeypatch.setenv("CROCAS_CODEGEN_CACHE", str(tmp_path))

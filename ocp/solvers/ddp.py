@@ -12,7 +12,7 @@ import numpy as np
 
 from .._validation import integer, real
 from ..actions.numeric import numeric_errors
-from ..codegen import compile_batched, compile_object
+from ..codegen import CFLAGS, CFLAGS_LIGHT, compile_batched, compile_object
 from ..problem import ShootingProblem
 from .base import SolveResult, SolverOptions, SolverStatus, check_callbacks, resolve_codegen
 from .buffers import BufferedFunction
@@ -20,6 +20,10 @@ from .derivatives_c import CompiledDerivatives
 from .kernels import DERIVATIVE_OUTPUTS, backward_function, derivatives_function, forward_function, state_functions
 from .riccati_c import backward_external
 from .rollout_c import forward_external, forward_steps
+
+#: Share of a problem's nodes (running and terminal) at or below which a model's kernels are compiled
+#: with ``codegen.CFLAGS_LIGHT`` (e.g. the touch-down nodes of a gait: 1 node in 108 each).
+RARE_NODES = 0.05
 
 
 def compiled_kernels(problem: ShootingProblem, clamp: bool = False,
@@ -32,17 +36,27 @@ def compiled_kernels(problem: ShootingProblem, clamp: bool = False,
     the order of the nodes: another T, or the same models rearranged, compiles nothing. Missing
     libraries compile concurrently, one gcc per core, the longest first: the models' derivative kernels
     and the objects of their rollout steps (each its own translation unit, so the forward pass of ten
-    contact models is not one 28 s gcc run), then the forward pass is linked from those objects."""
+    contact models is not one 28 s gcc run), then the forward pass is linked from those objects. A model at
+    no more than ``RARE_NODES`` of the nodes (a touch-down, the terminal node) is compiled with
+    ``CFLAGS_LIGHT``: it takes that share of the run time at most, and a third of the gcc time (a
+    library already cached with the other flags is used as it is)."""
     nodes = list({id(n): n for n in [g.node for g in problem.groups] + [problem.terminal_model]}.values())
-    steps, _ = forward_steps(problem, clamp)
-    jobs = [(n.diff_fn.n_instructions(), compile_batched, n.diff_fn) for n in nodes]
-    jobs += [(f.n_instructions(), compile_object, f) for f in steps]
+    uses = {id(n): 0 for n in nodes}
+    for g in problem.groups:
+        uses[id(g.node)] += g.size
+    uses[id(problem.terminal_model)] += 1
+    # (preferred flags, the other ones, whose cached library serves as well: a model compiled once is not
+    # compiled again because another problem uses it at a larger or smaller share of its nodes)
+    flags = lambda n: (CFLAGS_LIGHT, [CFLAGS]) if uses[id(n)] <= RARE_NODES * (problem.T + 1) else (CFLAGS, [CFLAGS_LIGHT])  # noqa: E731
+    steps, distinct = forward_steps(problem, clamp)
+    jobs = [(n.diff_fn.n_instructions(), compile_batched, n.diff_fn, flags(n)) for n in nodes]
+    jobs += [(f.n_instructions(), compile_object, f, flags(n)) for f, n in zip(steps, distinct + [problem.terminal_model])]
     jobs.sort(key=lambda job: -job[0])
     with ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2)) as pool:
-        done = [pool.submit(fn, arg) for _, fn, arg in jobs]
+        done = [pool.submit(fn, arg, *fl) for _, fn, arg, fl in jobs]
         gaps = pool.submit(compile_batched, state_functions(problem.state)[1])
         back = pool.submit(backward_external, problem)
-        built = {id(arg): job.result() for (_, _, arg), job in zip(jobs, done)}
+        built = {id(arg): job.result() for (_, _, arg, _), job in zip(jobs, done)}
         fwd = pool.submit(forward_external, problem, clamp, [built[id(f)] for f in steps])
         batched = {id(n): built[id(n.diff_fn)] for n in nodes}
         kernel = lambda n, size: batched[id(n)](size, min(nthreads, size), raw=True)  # noqa: E731
