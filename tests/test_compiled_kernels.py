@@ -155,7 +155,8 @@ def test_missing_libraries_compile_concurrently_longest_first(tmp_path, monkeypa
 
 def test_models_at_few_nodes_compile_with_light_flags(tmp_path, monkeypatch):
     """A model at no more than 5 % of the nodes (here the coasting node, 1 of 41, and the terminal one)
-    gets -O1 (a third of the gcc time; at most that share of the run time), the others -O2; the
+    gets ``CFLAGS_LIGHT`` (-O1: a third of the gcc time; at most that share of the run time), the others
+    ``CFLAGS``; the
     solver solves as the interpreted one does."""
     import subprocess
 
@@ -166,7 +167,8 @@ def test_models_at_few_nodes_compile_with_light_flags(tmp_path, monkeypatch):
 
     def run(cmd, **kwargs):
         out = Path(next(c for c in cmd if c.endswith(".part"))).name
-        flags[re.match(r"(.+)_[0-9a-f]{24}\.", out).group(1)] = [c for c in cmd if c.startswith("-O")]
+        full = set(codegen.CFLAGS) - set(codegen.CFLAGS_LIGHT) <= set(cmd)   # the options light flags lack
+        flags[re.match(r"(.+)_[0-9a-f]{24}\.", out).group(1)] = "full" if full else "light"
         return real_run(cmd, **kwargs)
 
     monkeypatch.setattr(codegen.subprocess, "run", run)
@@ -175,10 +177,10 @@ def test_models_at_few_nodes_compile_with_light_flags(tmp_path, monkeypatch):
     b = ocp.SolverFDDP(problem, codegen=False).solve(maxiter=50)
     assert a.converged and a.iterations == b.iterations
     np.testing.assert_allclose(a.xs, b.xs, rtol=0, atol=1e-10)
-    assert flags["pushed_diff_batch"] == ["-O2"] and flags["coast_pad2_diff_batch"] == flags["goal_diff_batch"] == ["-O1"]
+    assert flags["pushed_diff_batch"] == "full" and flags["coast_pad2_diff_batch"] == flags["goal_diff_batch"] == "light"
     fns, distinct = rollout_c.forward_steps(problem)
-    assert {n.name: flags[f.name()] for f, n in zip(fns, distinct)} == {"pushed": ["-O2"], "coast_pad2": ["-O1"]}
-    assert flags[fns[-1].name()] == ["-O1"]   # the terminal step
+    assert {n.name: flags[f.name()] for f, n in zip(fns, distinct)} == {"pushed": "full", "coast_pad2": "light"}
+    assert flags[fns[-1].name()] == "light"   # the terminal step
 
 def test_code_generation_is_the_default(tmp_path, monkeypatch):
     monkeypatch.setenv("CROCAS_CODEGEN_CACHE", str(tmp_path))
