@@ -33,6 +33,10 @@ from .residuals import CoMPosition, ContactFrictionCone, ContactWrenchCone, Fram
 from .robot import Robot
 
 
+#: Weight of the CoM tracking cost (Crocoddyl's gaits: 1e6).
+COM_WEIGHT = 1e6
+
+
 @dataclass
 class Gait:
     """A built gait: the ``problem`` and, per running node, the feet in contact (``supports``; at a
@@ -124,7 +128,11 @@ class _GaitBuilder:
     def _swing_residual(self, foot: str):
         return FrameTranslation(self.robot, foot, np.zeros(3))
 
-    def _support_model(self, dt: float, feet: tuple, com: bool, swing: tuple, terminal: bool = False):
+    def _support_model(self, dt: float, feet: tuple, com: bool | None, swing: tuple, terminal: bool = False):
+        """The node model of a support phase on ``feet`` with the ``swing`` feet tracked; ``com``: the CoM
+        tracked (True), not (False), or at some of the nodes of this structure only (None: its weight
+        is the run-time parameter ``comTrack.weight``, 0 where it is not tracked — one model, one compiled
+        kernel, for both kinds of node)."""
         key = ("terminal" if terminal else "support", dt, feet, com, swing)
         if key in self._models:
             return self._models[key]
@@ -133,8 +141,9 @@ class _GaitBuilder:
             dyn = FreeFwdDynamics(self.robot, actuation="floating_base")
         else:
             dyn = ContactFwdDynamics(self.robot, [self._contact(f) for f in feet], actuation="floating_base")
-        if com:
-            costs.add("comTrack", CoMPosition(self.robot, np.zeros(3)), 1e6)
+        if com is not False:
+            weight = COM_WEIGHT if com else ocp.Parameter("comTrack.weight", 1, COM_WEIGHT)
+            costs.add("comTrack", CoMPosition(self.robot, np.zeros(3)), weight)
         if not terminal:
             for f in feet:
                 self._cone_cost(costs, dyn, f)
@@ -205,12 +214,17 @@ class _GaitBuilder:
     # ---- assembling a plan ------------------------------------------------------------------------------
     def _problem(self, x0, plan: list[_Node], dt: float) -> Gait:
         x0 = np.asarray(x0, dtype=float)
+        # support nodes of one structure (feet, swing feet) share one model, the CoM tracked at some of them
+        tracked: dict = {}
+        for node in plan:
+            tracked.setdefault((node.feet, tuple(node.swing)), set()).add(node.com is not None)
+        com_of = lambda node: None if len(tracked[(node.feet, tuple(node.swing))]) == 2 else node.com is not None  # noqa: E731
         running = []
         for node in plan:
             if node.kind == "impulse":
                 running.append(self._impulse_model(node.feet, tuple(node.swing)))
             else:
-                running.append(self._support_model(dt, node.feet, node.com is not None, tuple(node.swing)))
+                running.append(self._support_model(dt, node.feet, com_of(node), tuple(node.swing)))
         last = plan[-1]
         if last.kind == "impulse":   # a touch-down as the last node: only its state costs count
             terminal = running[-1]
@@ -221,6 +235,8 @@ class _GaitBuilder:
             at = t if t < len(plan) - 1 else -1   # the last plan node is the terminal one
             if node.com is not None:
                 problem.set_parameter("comTrack.target", node.com, nodes=at)
+            if node.kind == "support" and at != -1 and com_of(node) is None:
+                problem.set_parameter("comTrack.weight", COM_WEIGHT if node.com is not None else 0.0, nodes=at)
             for f, target in node.swing.items():
                 self._set_swing_target(problem, f, target, at)
         supports = [n.feet for n in plan[:-1]]

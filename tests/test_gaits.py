@@ -69,6 +69,20 @@ def test_gait_matches_crocoddyl_iterate_by_iterate(case):
     check_contact_sequence(gait, res)
 
 
+
+def test_support_nodes_with_and_without_com_tracking_share_one_model():
+    """The jump's ground and flight nodes, CoM-tracked at some of them only, are one model per structure
+    (one compiled kernel each) whose ``comTrack.weight`` is 1e6 where the CoM is tracked and 0 elsewhere."""
+    gait, theirs, _ = both("jumping")
+    P = gait.problem
+    assert sorted(m.name for m in P.distinct_models) == ["impulse_4", "support_0", "support_4", "terminal_4"]
+    weights = P.get_parameter("comTrack.weight").ravel()   # at every support node (not the touch-down)
+    costs = lambda d: (d.differential.costs if hasattr(d, "differential") else d.costs).costs.todict()  # noqa: E731
+    tracked = [t for t, d in enumerate(theirs.runningModels) if "comTrack" in costs(d)]
+    support = [t for t in range(P.T) if not gait.impulses[t]]
+    assert len(weights) == len(support) and [t for t, w in zip(support, weights) if w == 1e6] == tracked
+    assert sorted(set(weights)) == [0.0, 1e6]
+
 def frame_positions(r: models.Robot, xs, frames):
     m, d = r.model, r.model.createData()
     out = {f: [] for f in frames}
