@@ -52,8 +52,7 @@ def gait_trajectories(robot, gaits, results, feet):
             com.append(pin.centerOfMass(m, d, x[: m.nq]))
             for f in feet:
                 heights[f].append(d.oMf[m.getFrameId(f)].translation[2])
-            dyn = getattr(getattr(model, "differential", None), "dynamics", None)
-            lam = dyn.forces(x, u) if dyn is not None and getattr(dyn, "contacts", None) else {}
+            lam = gait.forces(k, x, u) if not gait.impulses[k] else {}
             for f in feet:
                 forces[f].append(lam[f][:3] if f in lam else np.full(3, np.nan))
             t.append(clock)

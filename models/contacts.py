@@ -247,13 +247,47 @@ class ForceSource:
     nc: int
     damping: float
 
+    def _switches(self, switchable) -> None:
+        """With ``switchable``, each constraint's status is the run-time parameter ``<name>.active`` (1: on,
+        0: off; Crocoddyl's ``changeContactStatus``): the rows of an inactive one are masked out of the KKT
+        system — its force is 0 and the others' dynamics those of the model without it, to round-off — so
+        one model (one compiled kernel) serves every subset of its constraints."""
+        if not isinstance(switchable, (bool, np.bool_)):
+            raise ValueError(f"switchable: expected True or False, got {switchable!r}")
+        self.switchable = bool(switchable)
+        self._active = {n: Parameter(f"{n}.active", 1, 1.0) for n in self.constraints} if switchable else {}
+
+    def _row_mask(self) -> ca.SX | None:
+        """The status of each constraint row (nc,) as parameter symbols, None if not switchable."""
+        if not self._active:
+            return None
+        return ca.vertcat(*[ca.repmat(self._active[n].sym, c.nc, 1) for n, c in self.constraints.items()])
+
+    def active_rows(self, values: dict | None) -> np.ndarray:
+        """Which constraint rows (nc,) are on for the parameter ``values`` ``{name: value}`` (all without them)."""
+        on = [float(np.ravel((values or {}).get(f"{n}.active", 1.0))[0]) != 0.0 if self._active else True
+              for n in self.constraints]
+        return np.repeat(on, [c.nc for c in self.constraints.values()]).astype(bool)
+
     def _factor(self, q: ca.SX):
-        """``(Jc, M⁻¹, M⁻¹Jcᵀ, L)`` at ``q``: the stacked constraint Jacobian and the Cholesky factor ``L`` of
-        ``G = Jc M⁻¹ Jcᵀ + εI``, the pieces of the KKT Schur complement."""
+        """``(Jc, M⁻¹, M⁻¹Jcᵀ, L)`` at ``q``: the stacked constraint Jacobian (inactive rows zero) and the
+        Cholesky factor ``L`` of ``G = Jc M⁻¹ Jcᵀ + εI`` (``+ I`` on inactive rows), the pieces of the KKT
+        Schur complement."""
         Jc = ca.vertcat(*[c.jacobian(q) for c in self.constraints.values()])
+        s = self._row_mask()
+        if s is not None:
+            Jc = Jc * ca.repmat(s, 1, Jc.size2())
         Minv = self.robot.minverse(q)
         MinvJt = ca.mtimes(Minv, Jc.T)
-        return Jc, Minv, MinvJt, cholesky_factor(ca.mtimes(Jc, MinvJt) + self.damping * ca.SX.eye(self.nc))
+        G = ca.mtimes(Jc, MinvJt) + self.damping * ca.SX.eye(self.nc)
+        if s is not None:
+            G = G + ca.diag(1.0 - s)
+        return Jc, Minv, MinvJt, cholesky_factor(G)
+
+    def _masked(self, rows: ca.SX) -> ca.SX:
+        """``rows`` (nc, ·) with the rows of inactive constraints zero."""
+        s = self._row_mask()
+        return rows if s is None else rows * ca.repmat(s, 1, rows.size2())
 
     def _split(self, lam: ca.SX) -> dict:
         """The stacked forces ``λ`` (nc,) as ``{name: λ_c}``."""
@@ -274,8 +308,9 @@ class ForceSource:
 
     @property
     def parameters(self) -> tuple[Parameter, ...]:
-        """The run-time parameters of the constraints (e.g. contact targets), in declaration order."""
-        return tuple(p for c in self.constraints.values() for p in c.parameters)
+        """The run-time parameters of the constraints (e.g. contact targets), in declaration order, then
+        their statuses if switchable."""
+        return tuple(p for c in self.constraints.values() for p in c.parameters) + tuple(self._active.values())
 
     def forces_function(self) -> ca.Function:
         """``(x, u, p) -> λ`` per constraint (outputs named after them); ``p`` stacks :attr:`parameters`.
@@ -288,10 +323,14 @@ class ForceSource:
                                           ["x", "u", "p"], names)
         return self._forces_fn
 
-    def forces(self, x, u=None, p=None) -> dict[str, np.ndarray]:
-        """Numeric forces ``{name: λ}`` at a state (and control), parameters at their defaults unless ``p``."""
+    def forces(self, x, u=None, p=None, values: dict | None = None) -> dict[str, np.ndarray]:
+        """Numeric forces ``{name: λ}`` at a state (and control), parameters at their defaults unless
+        ``p`` (stacked as :attr:`parameters`) or ``values`` (``{name: value}``, e.g. a node's, from
+        ``crocas.ocp.parameters.unstacked(model.parameters, problem.node_parameters(t))``) say otherwise."""
         u = np.zeros(self.nu) if u is None else u
-        p = stacked_default(self.parameters) if p is None else p
+        if p is None:
+            values = values or {}
+            p = np.concatenate([q.flat(values.get(q.name, q.value)) for q in self.parameters]) if self.parameters else np.zeros(0)
         out = self.forces_function()(x=x, u=u, p=p)
         return {n: np.asarray(out[n]).ravel() for n in self.constraints}
 
@@ -302,18 +341,22 @@ class ContactFwdDynamics(ForceSource, FreeFwdDynamics):
     ``contacts``: a list of :class:`Contact3D` / :class:`Contact6D` (names unique; the active set of
     this model — a phase with other contacts is another model). ``actuation`` and ``armature`` as for
     :class:`FreeFwdDynamics` (default: ``"floating_base"`` when the robot has a free-flyer root).
-    ``damping`` ε ≥ 0 regularises ``Jc M⁻¹ Jcᵀ`` (Crocoddyl's ``JMinvJt_damping``). Crocoddyl:
+    ``damping`` ε ≥ 0 regularises ``Jc M⁻¹ Jcᵀ`` (Crocoddyl's ``JMinvJt_damping``). ``switchable``: each
+    contact's status is the run-time parameter ``<contact>.active`` (Crocoddyl's ``changeContactStatus``;
+    see :meth:`ForceSource._switches`) — one compiled model for every subset of ``contacts``, at the cost
+    of the whole set's KKT system at every node. Crocoddyl:
     ``DifferentialActionModelContactFwdDynamics(state, actuation, contacts, costs, JMinvJt_damping)``.
     """
 
     def __init__(self, robot: Robot, contacts: Sequence[ContactAbstract], actuation: str | ActuationAbstract | None = None,
-                 armature: Sequence[float] | np.ndarray | None = None, damping: float = 0.0):
+                 armature: Sequence[float] | np.ndarray | None = None, damping: float = 0.0, switchable: bool = False):
         if actuation is None:
             actuation = "floating_base" if isinstance(robot, Robot) and robot.has_free_flyer else "full"
         super().__init__(robot, armature=armature, actuation=actuation)
         self.contacts = self.constraints = check_constraints(self.robot, contacts)
         self.damping = positive(damping, "damping", strict=False)
         self.nc = sum(c.nc for c in self.contacts.values())
+        self._switches(switchable)
         self._memo = SymbolMemo()
 
     def _solve(self, x: ca.SX, u: ca.SX) -> tuple[ca.SX, dict]:
@@ -327,7 +370,7 @@ class ContactFwdDynamics(ForceSource, FreeFwdDynamics):
         a_free = robot.aba(q, v, self.tau(x, u))
         Jc, Minv, MinvJt, L = self._factor(q)
         zero = ca.SX.zeros(robot.nv)
-        a0 = ca.vertcat(*[c.acceleration(q, v, zero) for c in self.contacts.values()])
+        a0 = self._masked(ca.vertcat(*[c.acceleration(q, v, zero) for c in self.contacts.values()]))
         lam = -cholesky_solve(L, ca.mtimes(Jc, a_free) + a0)
         a = a_free + ca.mtimes(MinvJt, lam)
         if x.is_valid_input() and u.is_valid_input():   # at the node's own symbols: closed-form derivatives
@@ -350,11 +393,14 @@ class ContactFwdDynamics(ForceSource, FreeFwdDynamics):
         tau = self.tau(x, u)
         R1x = ca.horzcat(dtau_dq, dtau_dv) - tangent(ca.mtimes(Jc.T, lam_s)) - tangent(tau)
         R1u = -ca.jacobian(tau, u)
-        R2x = tangent(ca.vertcat(*[c.acceleration(q, v, a_s) for c in self.contacts.values()]))
+        R2x = tangent(self._masked(ca.vertcat(*[c.acceleration(q, v, a_s) for c in self.contacts.values()])))
         return kkt_intermediates(("a", a_val, a_s), ("lambda", lam_val, lam_s), x, u, Minv, MinvJt, L, R1x, R1u, R2x)
 
     def xdot(self, x: ca.SX, u: ca.SX) -> ca.SX:
         return resolve([self.node_xdot(x, u)])[0]
+
+    def _quasi_static_columns(self, values: dict | None) -> np.ndarray:
+        return np.concatenate([np.ones(self.nu, dtype=bool), self.active_rows(values)])
 
     def node_xdot(self, x: ca.SX, u: ca.SX) -> ca.SX:
         return ca.vertcat(x[self.robot.nq :], self._solve(x, u)[0])

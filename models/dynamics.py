@@ -73,12 +73,17 @@ class FreeFwdDynamics(ocp.DynamicsAbstract):
         A = ca.horzcat(S, *[J.T for J in self.constraint_jacobians(q)])
         return ca.Function("quasi_static", [q], [A, self.robot.gravity(q)], ["q"], ["A", "g"])
 
-    def quasi_static(self, x: np.ndarray) -> np.ndarray:
+    def quasi_static(self, x: np.ndarray, values: dict | None = None) -> np.ndarray:
         r"""The control (nu,) that, with the constraint forces, balances gravity at ``q`` with ``v = 0``:
         the first nu entries of ``[∂τ/∂u, Jcᵀ]⁺ g(q)`` (Crocoddyl's ``quasiStatic``, same pseudo-inverse
-        tolerance)."""
+        tolerance) over the constraints that are on for the parameter ``values`` ``{name: value}``."""
         A, g = (np.asarray(o) for o in self._quasi_static_fn(x[: self.robot.nq]))
+        A = A[:, self._quasi_static_columns(values)]
         return (np.linalg.pinv(A, rcond=np.finfo(float).eps * max(A.shape)) @ g.ravel())[: self.nu]
+
+    def _quasi_static_columns(self, values: dict | None) -> np.ndarray:
+        """Which columns of ``[∂τ/∂u, Jcᵀ]`` take part (free dynamics: all of them)."""
+        return np.ones(self.nu, dtype=bool)
 
     def tau(self, x: ca.SX, u: ca.SX) -> ca.SX:
         """Generalized torques of the control ``u`` at the state ``x``."""

@@ -25,6 +25,7 @@ import pinocchio as pin
 from .. import ocp
 from ..ocp._validation import as_vector, integer, positive
 from ..ocp.integrators import INTEGRATORS
+from ..ocp.parameters import unstacked
 from .cones import FrictionCone, WrenchCone
 from .contacts import Contact3D, Contact6D, ContactFwdDynamics
 from .dynamics import FreeFwdDynamics
@@ -33,8 +34,8 @@ from .residuals import CoMPosition, ContactFrictionCone, ContactWrenchCone, Fram
 from .robot import Robot
 
 
-#: Weight of the CoM tracking cost (Crocoddyl's gaits: 1e6).
-COM_WEIGHT = 1e6
+#: Weights of the CoM tracking, the contact cones and the swing feet's tracking (Crocoddyl's gaits).
+COM_WEIGHT, CONE_WEIGHT, SWING_WEIGHT = 1e6, 1e1, 1e6
 
 
 @dataclass
@@ -45,6 +46,17 @@ class Gait:
     problem: ocp.ShootingProblem
     supports: list[tuple[str, ...]]
     impulses: list[bool]
+
+    def forces(self, t: int, x: np.ndarray, u: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """The contact forces ``{foot: λ}`` (impulses at a touch-down) of the feet in contact at running
+        node ``t``, at ``(x, u)`` and the node's parameters (which of a shared model's contacts are on)."""
+        m = self.problem.running_models[t]
+        dyn = m.differential.dynamics if hasattr(m, "differential") else m.dynamics
+        if not getattr(dyn, "constraints", None):
+            return {}
+        values = unstacked(m.parameters, self.problem.node_parameters(t))
+        lam = dyn.forces(x, u if m.nu else None, values=values)
+        return {f: lam[f] for f in self.supports[t]}
 
 
 @dataclass
@@ -67,7 +79,7 @@ class _GaitBuilder:
     state_bounds: bool = True
 
     def __init__(self, robot: Robot, feet: Sequence[str], mu: float, surface, x_default, integrator: str,
-                 torque_limits: bool = False):
+                 torque_limits: bool = False, merge_phases: bool = True):
         if not isinstance(robot, Robot):
             raise ValueError(f"robot: expected a crocas.models.Robot, got {type(robot).__name__}")
         if not robot.has_free_flyer:
@@ -84,6 +96,9 @@ class _GaitBuilder:
         if not isinstance(torque_limits, (bool, np.bool_)):
             raise ValueError(f"torque_limits: expected True or False, got {torque_limits!r}")
         self.torque_limits = bool(torque_limits)
+        if not isinstance(merge_phases, (bool, np.bool_)):
+            raise ValueError(f"merge_phases: expected True or False, got {merge_phases!r}")
+        self.merge_phases = bool(merge_phases)
         m = robot.model
         if x_default is None:
             q = m.referenceConfigurations["standing"] if "standing" in m.referenceConfigurations else robot.q0
@@ -122,33 +137,41 @@ class _GaitBuilder:
     def _contact(self, foot: str):
         return Contact3D(self.robot, foot, "local_world_aligned", (0.0, 50.0))
 
-    def _cone_cost(self, costs: ocp.Costs, dyn, foot: str) -> None:
+    def _cone_cost(self, costs: ocp.Costs, dyn, foot: str, weight) -> None:
         raise NotImplementedError
+
+    @staticmethod
+    def _weight(name: str, value: float, switched: bool):
+        """A cost weight: ``value``, or the run-time parameter ``<name>.weight`` of that default when the
+        term is on at some of the model's nodes only (0 where it is off)."""
+        return ocp.Parameter(f"{name}.weight", 1, value) if switched else value
 
     def _swing_residual(self, foot: str):
         return FrameTranslation(self.robot, foot, np.zeros(3))
 
-    def _support_model(self, dt: float, feet: tuple, com: bool | None, swing: tuple, terminal: bool = False):
+    def _support_model(self, dt: float, feet: tuple, com: bool | None, swing: tuple, terminal: bool = False,
+                       switched: bool = False):
         """The node model of a support phase on ``feet`` with the ``swing`` feet tracked; ``com``: the CoM
         tracked (True), not (False), or at some of the nodes of this structure only (None: its weight
         is the run-time parameter ``comTrack.weight``, 0 where it is not tracked — one model, one compiled
-        kernel, for both kinds of node)."""
-        key = ("terminal" if terminal else "support", dt, feet, com, swing)
+        kernel, for both kinds of node). ``switched``: the contacts are switchable (``<foot>.active``) and
+        the cones' and swing feet's weights parameters, for phases on subsets of ``feet`` (see ``_problem``)."""
+        key = ("terminal" if terminal else "support", dt, feet, com, swing, switched)
         if key in self._models:
             return self._models[key]
         costs = ocp.Costs()
         if terminal:   # what Crocoddyl's calc(x) of the last node counts: the terms that need no control
             dyn = FreeFwdDynamics(self.robot, actuation="floating_base")
         else:
-            dyn = ContactFwdDynamics(self.robot, [self._contact(f) for f in feet], actuation="floating_base")
+            dyn = ContactFwdDynamics(self.robot, [self._contact(f) for f in feet], actuation="floating_base",
+                                     switchable=switched)
         if com is not False:
-            weight = COM_WEIGHT if com else ocp.Parameter("comTrack.weight", 1, COM_WEIGHT)
-            costs.add("comTrack", CoMPosition(self.robot, np.zeros(3)), weight)
+            costs.add("comTrack", CoMPosition(self.robot, np.zeros(3)), self._weight("comTrack", COM_WEIGHT, not com))
         if not terminal:
             for f in feet:
-                self._cone_cost(costs, dyn, f)
+                self._cone_cost(costs, dyn, f, self._weight(f"{f}_{self.cone_name}", CONE_WEIGHT, switched))
         for f in swing:
-            costs.add(f"{f}_footTrack", self._swing_residual(f), 1e6)
+            costs.add(f"{f}_footTrack", self._swing_residual(f), self._weight(f"{f}_footTrack", SWING_WEIGHT, switched))
         self._state_costs(costs, dyn.state)
         if not terminal:
             costs.add("ctrlReg", ocp.ControlResidual(dyn.nu), 1e-1)
@@ -167,15 +190,16 @@ class _GaitBuilder:
                              f"{lim[~(lim > 0)].tolist()} on its actuated joints")
         return -lim, lim
 
-    def _impulse_model(self, feet: tuple, swing: tuple):
-        key = ("impulse", feet, swing)
+    def _impulse_model(self, feet: tuple, swing: tuple, switched: bool = False):
+        key = ("impulse", feet, swing, switched)
         if key in self._models:
             return self._models[key]
         kind = Impulse6D if self.six_d else Impulse3D
-        dyn = ImpulseDynamics(self.robot, [kind(self.robot, f, "local_world_aligned") for f in feet], r_coeff=0.0, damping=1e-12)
+        dyn = ImpulseDynamics(self.robot, [kind(self.robot, f, "local_world_aligned") for f in feet], r_coeff=0.0, damping=1e-12,
+                              switchable=switched)
         costs = ocp.Costs()
         for f in swing:
-            costs.add(f"{f}_footTrack", self._swing_residual(f), self.impulse_foot_weight)
+            costs.add(f"{f}_footTrack", self._swing_residual(f), self._weight(f"{f}_footTrack", self.impulse_foot_weight, switched))
         costs.add("stateReg", ocp.StateResidual(dyn.state, self.x_default), 1e1,
                   activation=ocp.WeightedQuadratic(self._impulse_state_weights() ** 2))
         model = ImpulseActionModel(dyn, costs, name=f"impulse_{len(feet)}")
@@ -212,33 +236,76 @@ class _GaitBuilder:
         return feet_pos, com_ref
 
     # ---- assembling a plan ------------------------------------------------------------------------------
+    def _hosts(self, plan: list[_Node]) -> dict:
+        """``{(kind, feet): feet of the model that runs them}``. With ``merge_phases``, a support phase on
+        a subset of another phase's feet with one point contact (3 rows) fewer runs on that phase's model
+        with the missing contact switched off (the quadruped walk's 3-foot phases on the 4-foot one:
+        +18 % of SX code at those nodes, four kernels fewer to compile), and the touch-downs (a node each)
+        share one model over all their landing feet. Without it every structure has its own model."""
+        kinds = {(n.kind, n.feet) for n in plan}
+        hosts = {k: k[1] for k in kinds}
+        if not self.merge_phases:
+            return hosts
+        rows = lambda feet: len(feet) * (6 if self.six_d else 3)  # noqa: E731
+        supports = [f for k, f in kinds if k == "support"]
+        for kind, feet in kinds:
+            if kind == "support":
+                bigger = [F for F in supports if set(feet) < set(F) and rows(F) - rows(feet) <= 3]
+                if bigger:
+                    hosts[(kind, feet)] = min(bigger, key=len)
+        touchdowns = [feet for k, feet in kinds if k == "impulse"]
+        if len(touchdowns) > 1:
+            landing = tuple(f for f in self.feet if any(f in feet for feet in touchdowns))
+            for feet in touchdowns:
+                hosts[("impulse", feet)] = landing
+        return hosts
+
     def _problem(self, x0, plan: list[_Node], dt: float) -> Gait:
         x0 = np.asarray(x0, dtype=float)
-        # support nodes of one structure (feet, swing feet) share one model, the CoM tracked at some of them
-        tracked: dict = {}
-        for node in plan:
-            tracked.setdefault((node.feet, tuple(node.swing)), set()).add(node.com is not None)
-        com_of = lambda node: None if len(tracked[(node.feet, tuple(node.swing))]) == 2 else node.com is not None  # noqa: E731
-        running = []
-        for node in plan:
-            if node.kind == "impulse":
-                running.append(self._impulse_model(node.feet, tuple(node.swing)))
-            else:
-                running.append(self._support_model(dt, node.feet, com_of(node), tuple(node.swing)))
         last = plan[-1]
+        runs = plan[:-1]   # the nodes of the running models (the last one is the terminal node)
+        hosts = self._hosts(runs)
+        groups: dict = {}
+        for node in runs:
+            groups.setdefault((node.kind, hosts[(node.kind, node.feet)]), []).append(node)
+        # a model is switched when its nodes differ in their feet or in the feet they track
+        switched = {k: any(n.feet != k[1] for n in nodes) or len({frozenset(n.swing) for n in nodes}) > 1
+                    for k, nodes in groups.items()}
+        swing = {k: tuple(f for f in self.feet if any(f in n.swing for n in nodes)) for k, nodes in groups.items()}
+        tracked = {k: {n.com is not None for n in nodes} for k, nodes in groups.items()}
+        key = lambda node: (node.kind, hosts[(node.kind, node.feet)])  # noqa: E731
+        com_of = lambda node: None if len(tracked[key(node)]) == 2 else node.com is not None  # noqa: E731
+        running = []
+        for node in runs:
+            k = key(node)
+            if node.kind == "impulse":
+                running.append(self._impulse_model(k[1], swing[k], switched[k]))
+            else:
+                running.append(self._support_model(dt, k[1], com_of(node), swing[k], switched=switched[k]))
         if last.kind == "impulse":   # a touch-down as the last node: only its state costs count
-            terminal = running[-1]
+            terminal = self._impulse_model(last.feet, tuple(last.swing))
         else:
             terminal = self._support_model(dt, last.feet, last.com is not None, tuple(last.swing), terminal=True)
-        problem = ocp.ShootingProblem(x0, running[:-1], terminal)
+        problem = ocp.ShootingProblem(x0, running, terminal)
         for t, node in enumerate(plan):
             at = t if t < len(plan) - 1 else -1   # the last plan node is the terminal one
             if node.com is not None:
                 problem.set_parameter("comTrack.target", node.com, nodes=at)
-            if node.kind == "support" and at != -1 and com_of(node) is None:
-                problem.set_parameter("comTrack.weight", COM_WEIGHT if node.com is not None else 0.0, nodes=at)
             for f, target in node.swing.items():
                 self._set_swing_target(problem, f, target, at)
+            if at == -1:   # the terminal model: not one of the running ones, nothing switched
+                continue
+            k = key(node)
+            if node.kind == "support" and com_of(node) is None:
+                problem.set_parameter("comTrack.weight", COM_WEIGHT if node.com is not None else 0.0, nodes=at)
+            if switched[k]:
+                for f in k[1]:
+                    problem.set_parameter(f"{f}.active", float(f in node.feet), nodes=at)
+                    if node.kind == "support":
+                        problem.set_parameter(f"{f}_{self.cone_name}.weight", CONE_WEIGHT * (f in node.feet), nodes=at)
+                full = SWING_WEIGHT if node.kind == "support" else self.impulse_foot_weight
+                for f in swing[k]:
+                    problem.set_parameter(f"{f}_footTrack.weight", full * (f in node.swing), nodes=at)
         supports = [n.feet for n in plan[:-1]]
         return Gait(problem, supports, [n.kind == "impulse" for n in plan[:-1]])
 
@@ -266,17 +333,18 @@ class QuadrupedGaits(_GaitBuilder):
     """
 
     six_d = False
+    cone_name = "frictionCone"
 
     def __init__(self, robot: Robot, feet: Sequence[str], mu: float = 0.7, surface=np.eye(3), x_default=None,
-                 integrator: str = "semi_implicit_euler", torque_limits: bool = False):
+                 integrator: str = "semi_implicit_euler", torque_limits: bool = False, merge_phases: bool = True):
         if isinstance(feet, str) or len(feet) != 4:
             raise ValueError(f"feet: expected the four feet (lf, rf, lh, rh), got {feet!r}")
-        super().__init__(robot, feet, mu, surface, x_default, integrator, torque_limits)
+        super().__init__(robot, feet, mu, surface, x_default, integrator, torque_limits, merge_phases)
         self.lf, self.rf, self.lh, self.rh = self.feet
 
-    def _cone_cost(self, costs, dyn, foot):
+    def _cone_cost(self, costs, dyn, foot, weight):
         cone = FrictionCone(self.surface, self.mu, 4, False)
-        costs.add(f"{foot}_frictionCone", ContactFrictionCone(dyn, foot, cone), 1e1,
+        costs.add(f"{foot}_frictionCone", ContactFrictionCone(dyn, foot, cone), weight,
                   activation=ocp.QuadraticBarrier(cone.lb, cone.ub))
 
     def _two_phase(self, x0, first: tuple, second: tuple, step_length, step_height, dt, step_knots, support_knots,
@@ -355,24 +423,25 @@ class BipedGaits(_GaitBuilder):
     """
 
     six_d = True
+    cone_name = "wrenchCone"
     impulse_foot_weight = 1e8
     state_bounds = False
 
     def __init__(self, robot: Robot, right_foot: str, left_foot: str, mu: float = 0.7, surface=np.eye(3),
                  sole: Sequence[float] = (0.1, 0.05), x_default=None, integrator: str = "semi_implicit_euler",
-                 torque_limits: bool = False):
+                 torque_limits: bool = False, merge_phases: bool = True):
         if x_default is None and isinstance(robot, Robot) and "half_sitting" in robot.model.referenceConfigurations:
             x_default = np.concatenate([robot.model.referenceConfigurations["half_sitting"], np.zeros(robot.nv)])
-        super().__init__(robot, (right_foot, left_foot), mu, surface, x_default, integrator, torque_limits)
+        super().__init__(robot, (right_foot, left_foot), mu, surface, x_default, integrator, torque_limits, merge_phases)
         self.right, self.left = self.feet
         self.sole = as_vector(sole, "sole", size=2)
 
     def _contact(self, foot):
         return Contact6D(self.robot, foot, "local_world_aligned", (0.0, 30.0))
 
-    def _cone_cost(self, costs, dyn, foot):
+    def _cone_cost(self, costs, dyn, foot, weight):
         cone = WrenchCone(self.surface, self.mu, self.sole)
-        costs.add(f"{foot}_wrenchCone", ContactWrenchCone(dyn, foot, cone), 1e1,
+        costs.add(f"{foot}_wrenchCone", ContactWrenchCone(dyn, foot, cone), weight,
                   activation=ocp.QuadraticBarrier(cone.lb, cone.ub))
 
     def _swing_residual(self, foot):

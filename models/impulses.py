@@ -56,12 +56,14 @@ class ImpulseDynamics(ForceSource):
 
     ``r_coeff`` ≥ 0 is the restitution coefficient, ``damping`` ε ≥ 0 regularises ``Jc M⁻¹ Jcᵀ``
     (Crocoddyl's ``r_coeff`` and ``JMinvJt_damping``); ``armature`` as for :class:`FreeFwdDynamics`.
+    ``switchable``: each impulse's status is the run-time parameter ``<impulse>.active``, as for
+    :class:`~crocas.models.ContactFwdDynamics` (an inactive frame does not stop: its impulse is 0).
     """
 
     nu = 0
 
     def __init__(self, robot: Robot, impulses: Sequence[RigidConstraint], r_coeff: float = 0.0, damping: float = 0.0,
-                 armature: Sequence[float] | np.ndarray | None = None):
+                 armature: Sequence[float] | np.ndarray | None = None, switchable: bool = False):
         if not isinstance(robot, Robot):
             raise ValueError(f"robot: expected a crocas.models.Robot, got {type(robot).__name__}")
         self.robot = robot if armature is None else robot.with_armature(armature)
@@ -73,6 +75,7 @@ class ImpulseDynamics(ForceSource):
         self.damping = positive(damping, "damping", strict=False)
         self.state = StateMultibody(self.robot)
         self.nc = sum(c.nc for c in self.impulses.values())
+        self._switches(switchable)
         self._memo = SymbolMemo()
 
     def _solve(self, x: ca.SX, u: ca.SX | None = None) -> tuple[ca.SX, dict]:

@@ -217,3 +217,15 @@ def stacked_symbol(params: Sequence[Parameter]) -> ca.SX:
 def stacked_default(params: Sequence[Parameter]) -> np.ndarray:
     """The parameters' default values stacked like :func:`stacked_symbol`."""
     return np.concatenate([p.flat(p.value) for p in params]) if params else np.zeros(0)
+
+
+def unstacked(params: Sequence[Parameter], p: np.ndarray) -> dict[str, np.ndarray]:
+    """``{name: value}`` of the parameters stacked in ``p`` (the inverse of :func:`stacked_symbol`'s layout)."""
+    p = np.asarray(p, dtype=float).reshape(-1)
+    out, k = {}, 0
+    for q in params:
+        out[q.name] = q.unflat(p[k : k + q.size])
+        k += q.size
+    if k != p.size:
+        raise ValueError(f"p: expected {k} values (the stacked parameters {[q.name for q in params]}), got {p.size}")
+    return out

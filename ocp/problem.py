@@ -404,7 +404,8 @@ class ShootingProblem:
         xs = list(xs)
         if len(xs) != self.T:
             raise ValueError(f"xs: expected {self.T} states (one per running node), got {len(xs)}")
-        return [m.quasi_static(as_vector(x, f"xs[{t}]", size=self.nx)) for t, (m, x) in enumerate(zip(self.running_models, xs))]
+        return [m.quasi_static(as_vector(x, f"xs[{t}]", size=self.nx), self.node_parameters(t))
+                for t, (m, x) in enumerate(zip(self.running_models, xs))]
 
     def rollout(self, us: Sequence[np.ndarray] | np.ndarray) -> list[np.ndarray]:
         """States obtained by applying ``us`` from ``x0`` (a Python loop; for warm starts and checks)."""

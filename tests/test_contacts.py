@@ -43,8 +43,9 @@ def compare(ours, theirs, names, scale_of=None):
         np.testing.assert_allclose(a, b, atol=1e-9 * scale, rtol=0, err_msg=n)
 
 
-def contact_case(name: str, reference: str, gains, rng):
-    """The same contact DAM in both libraries: every foot in contact, costs on every force-dependent residual."""
+def contact_case(name: str, reference: str, gains, rng, off: str | None = None):
+    """The same contact DAM in both libraries: every foot in contact (but ``off``: crocas' contacts
+    switchable, Crocoddyl's ``changeContactStatus(off, False)``), costs on every force-dependent residual."""
     r = robot(name)
     m, feet = r.model, FEET[name]
     six = name == "talos_legs"
@@ -54,7 +55,7 @@ def contact_case(name: str, reference: str, gains, rng):
         contacts = [models.Contact6D(r, f, reference, gains, target=M) for f, M in zip(feet, Mref)]
     else:
         contacts = [models.Contact3D(r, f, reference, gains, target=p) for f, p in zip(feet, xref)]
-    dyn = models.ContactFwdDynamics(r, contacts)
+    dyn = models.ContactFwdDynamics(r, contacts, switchable=off is not None)
     nu = dyn.nu
     cone = models.WrenchCone(np.eye(3), 0.7, (0.2, 0.1), 4, False) if six else models.FrictionCone(np.eye(3), 0.7, 4, False)
     fref = rng.standard_normal(6 if six else 3)
@@ -80,6 +81,8 @@ def contact_case(name: str, reference: str, gains, rng):
         c = (crocoddyl.ContactModel6D(state, fid, Mref[i], REFS[reference], nu, np.array(gains)) if six else
              crocoddyl.ContactModel3D(state, fid, xref[i], REFS[reference], nu, np.array(gains)))
         cm.addContact(f, c)
+    if off is not None:
+        cm.changeContactStatus(off, False)
     cs = crocoddyl.CostModelSum(state, nu)
     cs.addCost("com", crocoddyl.CostModelResidual(state, crocoddyl.ResidualModelCoMPosition(state, com_ref, nu)), 1e2)
     cs.addCost("x_reg", crocoddyl.CostModelResidual(state, crocoddyl.ResidualModelState(state, np.concatenate([r.q0, np.zeros(r.nv)]), nu)), 1e-1)
@@ -138,20 +141,68 @@ def test_contact_dynamics_match_crocoddyl(name, reference, gains):
             np.testing.assert_allclose(lam, want, atol=1e-9 * max(1.0, np.abs(want).max()), rtol=0, err_msg=f)
 
 
-IMPULSE_CASES = [("anymal", "local_world_aligned", 0.0), ("solo12", "local", 0.0), ("talos_legs", "local_world_aligned", 0.0),
-                 ("anymal", "local", 0.3)]
+def with_values(model, **values) -> np.ndarray:
+    """``model``'s stacked parameters at their defaults but ``values`` (by parameter name)."""
+    return np.concatenate([np.zeros(0)] + [q.flat(values.get(q.name, q.value)) for q in model.parameters])
 
 
-@pytest.mark.parametrize("name,reference,r_coeff", IMPULSE_CASES)
-def test_impulse_dynamics_match_crocoddyl(name, reference, r_coeff):
+@pytest.mark.parametrize("name,reference,gains,off", [("anymal", "local_world_aligned", (0.0, 50.0), "RF_FOOT"),
+                                                      ("solo12", "local", (3.0, 7.0), "FR_FOOT"),
+                                                      ("talos_legs", "local_world_aligned", (4.0, 9.0), "left_sole_link")])
+def test_switched_off_contacts_match_crocoddyls_inactive_contacts(name, reference, gains, off):
+    """A switchable contact set with one contact off (``<contact>.active`` = 0) against Crocoddyl's
+    ``changeContactStatus(name, False)``: accelerations, derivatives, costs (a force cost on a foot that
+    is off included) and forces (0 for the one that is off); the quasi-static control too."""
+    rng = np.random.default_rng(11)
+    r, ours, theirs, feet = contact_case(name, reference, gains, rng, off=off)
+    p = with_values(ours, **{f"{off}.active": 0.0})
+    cd = theirs.createData()
+    nv = r.nv
+    for _ in range(3):
+        x = random_state(r, rng)
+        u = rng.standard_normal(ours.nu) * 10
+        theirs.calc(cd, x, u)
+        theirs.calcDiff(cd, x, u)
+        d = ours.calc_diff(x, u, p=p)
+        np.testing.assert_allclose(d.xout[nv:], cd.xout, atol=1e-9 * max(1.0, np.abs(cd.xout).max()), rtol=0)
+        np.testing.assert_allclose(d.Fx[nv:], cd.Fx, atol=1e-9 * max(1.0, np.abs(cd.Fx).max()), rtol=0)
+        np.testing.assert_allclose(d.Fu[nv:], cd.Fu, atol=1e-9 * max(1.0, np.abs(cd.Fu).max()), rtol=0)
+        np.testing.assert_allclose(d.cost, cd.cost, rtol=1e-9)
+        compare(d, cd, ["Lx", "Lu", "Lxx", "Lxu", "Luu"])
+        forces = ours.dynamics.forces(x, u, values={f"{off}.active": 0.0})
+        assert not np.any(forces[off])
+        for f in feet:
+            if f != off:
+                want = cd.multibody.contacts.contacts[f].f.vector
+                want = want if forces[f].size == 6 else want[:3]
+                np.testing.assert_allclose(forces[f], want, atol=1e-9 * max(1.0, np.abs(want).max()), rtol=0, err_msg=f)
+        # all on: the dynamics of the full set (the switchable model's defaults)
+        full = ours.calc_diff(x, u)
+        assert np.abs(full.xout - d.xout).max() > 1e-6
+    x0 = np.concatenate([r.q0, np.zeros(nv)])
+    node = ocp.IntegratedActionModel(ours.dynamics, dt=0.01)
+    qs = node.quasi_static(x0, with_values(node, **{f"{off}.active": 0.0}))
+    np.testing.assert_allclose(qs, theirs.quasiStatic(theirs.createData(), x0), atol=1e-9)
+    with pytest.raises(ValueError, match="switchable: expected True or False"):
+        models.ContactFwdDynamics(r, [models.Contact3D(r, feet[0])], switchable="yes")
+
+
+IMPULSE_CASES = [("anymal", "local_world_aligned", 0.0, None), ("solo12", "local", 0.0, None),
+                 ("talos_legs", "local_world_aligned", 0.0, None), ("anymal", "local", 0.3, None),
+                 ("anymal", "local_world_aligned", 0.0, "LH_FOOT"), ("talos_legs", "local_world_aligned", 0.0, "right_sole_link")]
+
+
+@pytest.mark.parametrize("name,reference,r_coeff,off", IMPULSE_CASES)
+def test_impulse_dynamics_match_crocoddyl(name, reference, r_coeff, off):
     """Values against Crocoddyl always; derivatives against Crocoddyl for r_coeff = 0 and against central
-    differences for r_coeff > 0 (Crocoddyl's calcDiff drops the restitution term: its ∂v⁺/∂x is that of r = 0)."""
+    differences for r_coeff > 0 (Crocoddyl's calcDiff drops the restitution term: its ∂v⁺/∂x is that of r = 0).
+    ``off``: crocas' impulses switchable with that one off, Crocoddyl's ``changeImpulseStatus(off, False)``."""
     rng = np.random.default_rng(7)
     r = robot(name)
     m, feet = r.model, FEET[name]
     six = name == "talos_legs"
     imp = [(models.Impulse6D if six else models.Impulse3D)(r, f, reference) for f in feet]
-    dyn = models.ImpulseDynamics(r, imp, r_coeff=r_coeff, damping=1e-12)
+    dyn = models.ImpulseDynamics(r, imp, r_coeff=r_coeff, damping=1e-12, switchable=off is not None)
     target = rng.standard_normal(3)
     costs = ocp.Costs()
     costs.add("foot", models.FrameTranslation(r, feet[0], target), 1e7)
@@ -166,6 +217,10 @@ def test_impulse_dynamics_match_crocoddyl(name, reference, r_coeff):
     for f in feet:
         fid = m.getFrameId(f)
         im.addImpulse(f, (crocoddyl.ImpulseModel6D if six else crocoddyl.ImpulseModel3D)(state, fid, REFS[reference]))
+    values = {}
+    if off is not None:
+        im.changeImpulseStatus(off, False)
+        values = {f"{off}.active": 0.0}
     cs = crocoddyl.CostModelSum(state, 0)
     cs.addCost("foot", crocoddyl.CostModelResidual(state, crocoddyl.ResidualModelFrameTranslation(state, m.getFrameId(feet[0]), target, 0)), 1e7)
     w = np.r_[[1.0] * 6, [10.0] * (r.nv - 6), [10.0] * r.nv] ** 2
@@ -183,7 +238,7 @@ def test_impulse_dynamics_match_crocoddyl(name, reference, r_coeff):
         # would zero every force residual, as on a terminal node)
         theirs.calc(cd, x, np.zeros(0))
         theirs.calcDiff(cd, x, np.zeros(0))
-        d = ours.calc_diff(x)
+        d = ours.calc_diff(x, p=with_values(ours, **values))
         np.testing.assert_allclose(d.xnext, cd.xnext, atol=1e-9 * max(1.0, np.abs(cd.xnext).max()), rtol=0)
         np.testing.assert_allclose(d.cost, cd.cost, rtol=1e-9)
         if r_coeff == 0:
@@ -193,10 +248,10 @@ def test_impulse_dynamics_match_crocoddyl(name, reference, r_coeff):
             np.testing.assert_allclose(d.Fx, Fx, atol=1e-5 * max(1.0, np.abs(Fx).max()), rtol=0)
             np.testing.assert_allclose(d.Lx, Lx, atol=1e-5 * max(1.0, np.abs(Lx).max()), rtol=0)
             assert np.abs(d.Fx - np.asarray(cd.Fx)).max() > 1e-3   # the term Crocoddyl leaves out
-        forces = dyn.forces(x)
+        forces = dyn.forces(x, values=values)
         for f in feet:
             lam = forces[f]
-            want = cd.multibody.impulses.impulses[f].f.vector
+            want = np.zeros(6) if f == off else cd.multibody.impulses.impulses[f].f.vector
             want = want if six else want[:3]
             np.testing.assert_allclose(lam, want, atol=1e-9 * max(1.0, np.abs(want).max()), rtol=0, err_msg=f)
 

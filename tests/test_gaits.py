@@ -83,6 +83,31 @@ def test_support_nodes_with_and_without_com_tracking_share_one_model():
     assert len(weights) == len(support) and [t for t, w in zip(support, weights) if w == 1e6] == tracked
     assert sorted(set(weights)) == [0.0, 1e6]
 
+
+def test_merged_phases_are_the_same_ocp():
+    """The walk's 3-foot phases on the 4-foot model with a contact switched off, and its touch-downs on
+    one model (``merge_phases``, the default): 3 node models instead of 10, and the same problem —
+    the quasi-static warm start, the cost, and FDDP's iterates (to round-off) as one model per structure."""
+    m = erd.load("anymal").model
+    x0 = np.concatenate([m.referenceConfigurations["standing"], np.zeros(m.nv)])
+    args = (x0, 0.25, 0.15, 1e-2, 25, 2)
+    merged = models.QuadrupedGaits(robot("anymal"), ANYMAL_FEET).walking(*args).problem
+    apart = models.QuadrupedGaits(robot("anymal"), ANYMAL_FEET, merge_phases=False).walking(*args).problem
+    assert len(merged.distinct_models) == 3 and len(apart.distinct_models) == 10
+    xs = [x0] * (merged.T + 1)
+    us = merged.quasi_static(xs[:-1])
+    for u, v in zip(us, apart.quasi_static(xs[:-1])):
+        np.testing.assert_allclose(u, v, atol=1e-12)
+    np.testing.assert_allclose(merged.calc(xs, us), apart.calc(xs, us), rtol=1e-13)
+    logs = [ocp.CallbackLogger(), ocp.CallbackLogger()]
+    a = ocp.SolverFDDP(merged, callbacks=[logs[0]]).solve(xs, us, maxiter=100)
+    b = ocp.SolverFDDP(apart, callbacks=[logs[1]]).solve(xs, us, maxiter=100)
+    assert a.converged and a.iterations == b.iterations
+    np.testing.assert_allclose(logs[0].costs, logs[1].costs, rtol=1e-9)
+    np.testing.assert_allclose(np.array(a.xs), np.array(b.xs), atol=1e-7)
+    with pytest.raises(ValueError, match="merge_phases: expected True or False"):
+        models.QuadrupedGaits(robot("anymal"), ANYMAL_FEET, merge_phases=1)
+
 def frame_positions(r: models.Robot, xs, frames):
     m, d = r.model, r.model.createData()
     out = {f: [] for f in frames}
@@ -114,8 +139,8 @@ def check_contact_sequence(gait: models.Gait, res) -> None:
     for t, m in enumerate(P.running_models):
         if gait.impulses[t] or not gait.supports[t]:
             continue
-        dyn = m.differential.dynamics
-        forces = dyn.forces(res.xs[t], res.us[t])
+        forces = gait.forces(t, res.xs[t], res.us[t])   # at the node's parameters: which contacts are on
+        assert sorted(forces) == sorted(gait.supports[t])
         for f in gait.supports[t]:
             item = m.differential.costs[f"{f}_frictionCone" if f"{f}_frictionCone" in m.differential.costs else f"{f}_wrenchCone"]
             cone = item.residual.cone
@@ -135,7 +160,7 @@ def test_a_cone_violating_warm_start_ends_inside_the_cones():
     rng = np.random.default_rng(0)
     us = [u + 40.0 * rng.standard_normal(u.size) for u in P.quasi_static([x0] * P.T)]
     first = P.running_models[0]
-    forces = first.differential.dynamics.forces(x0, us[0])
+    forces = gait.forces(0, x0, us[0])
     cone = first.differential.costs[f"{ANYMAL_FEET[0]}_frictionCone"].residual.cone
     violation = max(float(np.max(cone.A @ forces[f] - cone.ub)) for f in ANYMAL_FEET)
     assert violation > 20.0   # the warm start is far outside

@@ -212,9 +212,10 @@ class ActionModelAbstract(ABC):
         """The node parameter vector: ``p_default`` when None, else checked against ``np``."""
         return self.p_default if p is None else as_vector(p, "p", size=self.nparam)
 
-    def quasi_static(self, x: np.ndarray) -> np.ndarray:
+    def quasi_static(self, x: np.ndarray, p: np.ndarray | None = None) -> np.ndarray:
         """A control (nu,) that holds the configuration of ``x`` at rest, where the model knows one
-        (Crocoddyl's ``quasiStatic``: the usual warm start of legged OCPs). Models without controls
+        (Crocoddyl's ``quasiStatic``: the usual warm start of legged OCPs), at the node's parameters ``p``
+        (default: their defaults). Models without controls
         return an empty vector; models that know no such control raise NotImplementedError."""
         if self.nu == 0:
             return np.zeros(0)

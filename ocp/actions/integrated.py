@@ -12,6 +12,7 @@ from ..constraints import Constraints
 from ..costs import Costs
 from ..integrators import INTEGRATORS
 from ..intermediates import resolve
+from ..parameters import unstacked
 from .differential import DifferentialActionModel, Dynamics
 from .lq import LQ, point_jacobians
 from .symbolic import SymbolicActionModel
@@ -79,11 +80,13 @@ class IntegratedActionModel(SymbolicActionModel):
                 lq = lq + lq_y.scale(c)
         super().__init__(state, x, u, xnext, lq, name=name, u_bounds=u_bounds, constraints=constraints)
 
-    def quasi_static(self, x: np.ndarray) -> np.ndarray:
-        """The dynamics' quasi-static control when they define ``quasi_static(x)`` (robot dynamics do)."""
+    def quasi_static(self, x: np.ndarray, p: np.ndarray | None = None) -> np.ndarray:
+        """The dynamics' quasi-static control when they define ``quasi_static(x, values)`` (robot dynamics
+        do), at the node's parameters ``p`` (default: their defaults; e.g. which contacts are on)."""
         dyn = self.differential.dynamics
         if self.nu and hasattr(dyn, "quasi_static"):
-            return dyn.quasi_static(as_vector(x, "x", size=self.nx))
+            values = unstacked(self.parameters, self.p_default if p is None else p)
+            return dyn.quasi_static(as_vector(x, "x", size=self.nx), values)
         return super().quasi_static(x)
 
     def as_terminal(self) -> "IntegratedActionModel":
