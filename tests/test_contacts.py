@@ -43,6 +43,23 @@ def compare(ours, theirs, names, scale_of=None):
         np.testing.assert_allclose(a, b, atol=1e-9 * scale, rtol=0, err_msg=n)
 
 
+def match_node(r, ours, theirs, cd, x, u, p=None):
+    """Both DAMs' calc and calcDiff at ``(x, u)`` (crocas' at parameters ``p``): the acceleration, Fx,
+    Fu, cost and its derivatives to 1e-9 relative; crocas' node data."""
+    theirs.calc(cd, x, u)
+    theirs.calcDiff(cd, x, u)
+    d = ours.calc_diff(x, u, p=p)
+    nv = r.nv
+    # crocas' xout is the tangent ẋ = (v, a); Crocoddyl's the acceleration a
+    np.testing.assert_array_equal(d.xout[:nv], x[r.nq:])
+    np.testing.assert_allclose(d.xout[nv:], cd.xout, atol=1e-9 * max(1.0, np.abs(cd.xout).max()), rtol=0)
+    np.testing.assert_allclose(d.Fx[nv:], cd.Fx, atol=1e-9 * max(1.0, np.abs(cd.Fx).max()), rtol=0)
+    np.testing.assert_allclose(d.Fu[nv:], cd.Fu, atol=1e-9 * max(1.0, np.abs(cd.Fu).max()), rtol=0)
+    np.testing.assert_allclose(d.cost, cd.cost, rtol=1e-9)
+    compare(d, cd, ["Lx", "Lu", "Lxx", "Lxu", "Luu"])
+    return d
+
+
 def contact_case(name: str, reference: str, gains, rng, off: str | None = None):
     """The same contact DAM in both libraries: every foot in contact (but ``off``: crocas' contacts
     switchable, Crocoddyl's ``changeContactStatus(off, False)``), costs on every force-dependent residual."""
@@ -117,21 +134,10 @@ def test_contact_dynamics_match_crocoddyl(name, reference, gains):
     rng = np.random.default_rng(abs(hash((name, reference))) % 2**32)
     r, ours, theirs, feet = contact_case(name, reference, gains, rng)
     cd = theirs.createData()
-    nv = r.nv
     for _ in range(3):
         x = random_state(r, rng)
         u = rng.standard_normal(ours.nu) * 10
-        theirs.calc(cd, x, u)
-        theirs.calcDiff(cd, x, u)
-        d = ours.calc_diff(x, u)
-        # crocas' xout is the tangent ẋ = (v, a); Crocoddyl's the acceleration a
-        np.testing.assert_array_equal(d.xout[:nv], x[r.nq:])
-        a_scale = max(1.0, np.abs(cd.xout).max())
-        np.testing.assert_allclose(d.xout[nv:], cd.xout, atol=1e-9 * a_scale, rtol=0)
-        np.testing.assert_allclose(d.Fx[nv:], cd.Fx, atol=1e-9 * max(1.0, np.abs(cd.Fx).max()), rtol=0)
-        np.testing.assert_allclose(d.Fu[nv:], cd.Fu, atol=1e-9 * max(1.0, np.abs(cd.Fu).max()), rtol=0)
-        np.testing.assert_allclose(d.cost, cd.cost, rtol=1e-9)
-        compare(d, cd, ["Lx", "Lu", "Lxx", "Lxu", "Luu"])
+        match_node(r, ours, theirs, cd, x, u)
         # the forces themselves, evaluated from the model's named expressions
         forces = ours.dynamics.forces(x, u)
         for f in feet:
@@ -161,14 +167,7 @@ def test_switched_off_contacts_match_crocoddyls_inactive_contacts(name, referenc
     for _ in range(3):
         x = random_state(r, rng)
         u = rng.standard_normal(ours.nu) * 10
-        theirs.calc(cd, x, u)
-        theirs.calcDiff(cd, x, u)
-        d = ours.calc_diff(x, u, p=p)
-        np.testing.assert_allclose(d.xout[nv:], cd.xout, atol=1e-9 * max(1.0, np.abs(cd.xout).max()), rtol=0)
-        np.testing.assert_allclose(d.Fx[nv:], cd.Fx, atol=1e-9 * max(1.0, np.abs(cd.Fx).max()), rtol=0)
-        np.testing.assert_allclose(d.Fu[nv:], cd.Fu, atol=1e-9 * max(1.0, np.abs(cd.Fu).max()), rtol=0)
-        np.testing.assert_allclose(d.cost, cd.cost, rtol=1e-9)
-        compare(d, cd, ["Lx", "Lu", "Lxx", "Lxu", "Luu"])
+        d = match_node(r, ours, theirs, cd, x, u, p)
         forces = ours.dynamics.forces(x, u, values={f"{off}.active": 0.0})
         assert not np.any(forces[off])
         for f in feet:
