@@ -329,8 +329,7 @@ class ForceSource:
         ``crocas.ocp.parameters.unstacked(model.parameters, problem.node_parameters(t))``) say otherwise."""
         u = np.zeros(self.nu) if u is None else u
         if p is None:
-            values = values or {}
-            p = np.concatenate([q.flat(values.get(q.name, q.value)) for q in self.parameters]) if self.parameters else np.zeros(0)
+            p = stacked_default(self.parameters, values)
         out = self.forces_function()(x=x, u=u, p=p)
         return {n: np.asarray(out[n]).ravel() for n in self.constraints}
 

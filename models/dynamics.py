@@ -100,7 +100,7 @@ class FreeFwdDynamics(ocp.DynamicsAbstract):
         r"""``a = ABA(q, v, τ(x, u))`` (nv,) for :meth:`node_xdot`. At the node's own symbols it is an
         :class:`~crocas.ocp.intermediates.Intermediate` whose Jacobians are the bridge's analytic ABA
         derivatives (Crocoddyl's calcDiff): ``∂a/∂δx = [∂a/∂q, ∂a/∂v] + M⁻¹ ∂τ/∂δx``, ``∂a/∂u = M⁻¹ ∂τ/∂u``
-        — a third of the SX code CasADi's AD through ABA gives (Panda: 24.6 k → 8 k instructions for Fx)."""
+        — less than half the SX code of CasADi's AD through ABA (Panda: Fx 24.6 k → 11.3 k instructions)."""
         return self._aba_memo.get([x, u], lambda: self._aba(x, u))
 
     @cached_property

@@ -50,6 +50,9 @@ class Gait:
     def forces(self, t: int, x: np.ndarray, u: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """The contact forces ``{foot: λ}`` (impulses at a touch-down) of the feet in contact at running
         node ``t``, at ``(x, u)`` and the node's parameters (which of a shared model's contacts are on)."""
+        t = integer(t, "t")
+        if not 0 <= t < self.problem.T:
+            raise ValueError(f"t: expected a running node in [0, {self.problem.T}), got {t}")
         m = self.problem.running_models[t]
         dyn = m.differential.dynamics if hasattr(m, "differential") else m.dynamics
         if not getattr(dyn, "constraints", None):

@@ -214,9 +214,11 @@ def stacked_symbol(params: Sequence[Parameter]) -> ca.SX:
     return ca.vertcat(*[ca.vec(p.sym) for p in params]) if params else ca.SX(0, 1)
 
 
-def stacked_default(params: Sequence[Parameter]) -> np.ndarray:
-    """The parameters' default values stacked like :func:`stacked_symbol`."""
-    return np.concatenate([p.flat(p.value) for p in params]) if params else np.zeros(0)
+def stacked_default(params: Sequence[Parameter], values: dict | None = None) -> np.ndarray:
+    """The parameters' default values stacked like :func:`stacked_symbol`, but those given in ``values``
+    (``{name: value}``)."""
+    values = values or {}
+    return np.concatenate([p.flat(values.get(p.name, p.value)) for p in params]) if params else np.zeros(0)
 
 
 def unstacked(params: Sequence[Parameter], p: np.ndarray) -> dict[str, np.ndarray]:

@@ -11,6 +11,7 @@ import pytest
 from oracle import manifold_fd
 
 from crocas import models, ocp
+from crocas.ocp.parameters import stacked_default
 
 FEET = {
     "solo12": ["FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT"],
@@ -149,7 +150,7 @@ def test_contact_dynamics_match_crocoddyl(name, reference, gains):
 
 def with_values(model, **values) -> np.ndarray:
     """``model``'s stacked parameters at their defaults but ``values`` (by parameter name)."""
-    return np.concatenate([np.zeros(0)] + [q.flat(values.get(q.name, q.value)) for q in model.parameters])
+    return stacked_default(model.parameters, values)
 
 
 @pytest.mark.parametrize("name,reference,gains,off", [("anymal", "local_world_aligned", (0.0, 50.0), "RF_FOOT"),

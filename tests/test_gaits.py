@@ -107,6 +107,9 @@ def test_merged_phases_are_the_same_ocp():
     np.testing.assert_allclose(np.array(a.xs), np.array(b.xs), atol=1e-7)
     with pytest.raises(ValueError, match="merge_phases: expected True or False"):
         models.QuadrupedGaits(robot("anymal"), ANYMAL_FEET, merge_phases=1)
+    gait = models.QuadrupedGaits(robot("anymal"), ANYMAL_FEET).walking(*args)
+    with pytest.raises(ValueError, match=r"t: expected a running node in \[0, 108\), got 108"):
+        gait.forces(108, x0, us[0])
 
 def frame_positions(r: models.Robot, xs, frames):
     m, d = r.model, r.model.createData()
