@@ -245,7 +245,7 @@ class _GaitBuilder:
         with the missing contact switched off (the quadruped walk's 3-foot phases on the 4-foot one:
         +18 % of SX code at those nodes, four kernels fewer to compile), and the touch-downs (a node each)
         share one model over all their landing feet. Without it every structure has its own model."""
-        kinds = {(n.kind, n.feet) for n in plan}
+        kinds = list(dict.fromkeys((n.kind, n.feet) for n in plan))   # in plan order: the same hosts in every process
         hosts = {k: k[1] for k in kinds}
         if not self.merge_phases:
             return hosts
