@@ -265,8 +265,8 @@ class ForceSource:
 
     def active_rows(self, values: dict | None) -> np.ndarray:
         """Which constraint rows (nc,) are on for the parameter ``values`` ``{name: value}`` (all without them)."""
-        on = [float(np.ravel((values or {}).get(f"{n}.active", 1.0))[0]) != 0.0 if self._active else True
-              for n in self.constraints]
+        values = values if self._active and values else {}
+        on = [float(np.ravel(values.get(f"{n}.active", 1.0))[0]) != 0.0 for n in self.constraints]
         return np.repeat(on, [c.nc for c in self.constraints.values()]).astype(bool)
 
     def _factor(self, q: ca.SX):

@@ -117,13 +117,20 @@ def compile_function(fn: ca.Function, flags: tuple[str, ...] = CFLAGS) -> ca.Fun
     (a truncated ``.so`` would otherwise kill the process with SIGBUS); a damaged one is rebuilt.
     """
     name = fn.name()
+    return ca.external(name, str(compiled_library(name, fn.serialize(), _generated(fn), flags)))
+
+
+def _generated(fn: ca.Function, prefix: str | None = None):
+    """``write(folder) -> source path`` of ``fn``'s generated C (common subexpressions merged);
+    ``prefix`` names its helper symbols (CasADi's default ``f_`` otherwise)."""
+    options = {"with_header": False} if prefix is None else {"with_header": False, "prefix": prefix}
 
     def write(folder: str) -> Path:
-        cgen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+        cgen = ca.CodeGenerator(f"{fn.name()}.c", options)
         cgen.add(common_subexpressions(fn))
         return Path(cgen.generate(folder + os.sep))
 
-    return ca.external(name, str(compiled_library(name, fn.serialize(), write, flags)))
+    return write
 
 
 def compile_object(fn: ca.Function, flags: tuple[str, ...] = CFLAGS, or_flags: Sequence[tuple[str, ...]] = ()) -> Path:
@@ -131,12 +138,7 @@ def compile_object(fn: ca.Function, flags: tuple[str, ...] = CFLAGS, or_flags: S
     calling convention), for :func:`compile_source`'s ``objects``: a library made of several models'
     code then compiles one object per model, concurrently, and reuses each in other libraries."""
     name = fn.name()
-
-    def write(folder: str) -> Path:   # its helper symbols prefixed by its name: objects link side by side
-        cgen = ca.CodeGenerator(f"{name}.c", {"with_header": False, "prefix": f"{name}_"})
-        cgen.add(common_subexpressions(fn))
-        return Path(cgen.generate(folder + os.sep))
-
+    write = _generated(fn, prefix=f"{name}_")   # helper symbols prefixed by its name: objects link side by side
     as_object = lambda fl: tuple(f for f in fl if f != "-shared") + ("-c",)  # noqa: E731
     return compiled_library(name, fn.serialize(), write, as_object(flags), or_flags=[as_object(o) for o in or_flags])
 
@@ -267,9 +269,10 @@ def compiled_library(name: str, identity: str, write, flags: tuple[str, ...], ob
     identity += "".join(f" object:{o.name}" for o in objects)
     lib = _library_path(name, identity, flags)
     suffix = lib.suffix
-    for other in or_flags:
-        if not lib.exists() and verified(_library_path(name, identity, other), "kernel"):
-            return _library_path(name, identity, other)
+    if not lib.exists():
+        for other in (_library_path(name, identity, fl) for fl in or_flags):
+            if verified(other, "kernel"):
+                return other
     if not verified(lib, "kernel"):
         # one line while the first compilation of this kernel runs (later uses load it from the cache)
         sys.stderr.write(f"crocas: compiling {name} to C once (cached in {lib.parent}; codegen=False skips it)\n")

@@ -57,7 +57,7 @@ def compiled_kernels(problem: ShootingProblem, clamp: bool = False,
         gaps = pool.submit(compile_batched, state_functions(problem.state)[1])
         back = pool.submit(backward_external, problem)
         built = {id(arg): job.result() for (_, _, arg, _), job in zip(jobs, done)}
-        fwd = pool.submit(forward_external, problem, clamp, [built[id(f)] for f in steps])
+        fwd = pool.submit(forward_external, problem, clamp, (steps, distinct), [built[id(f)] for f in steps])
         batched = {id(n): built[id(n.diff_fn)] for n in nodes}
         kernel = lambda n, size: batched[id(n)](size, min(nthreads, size), raw=True)  # noqa: E731
         gap = lambda size: gaps.result()(size, raw=True)  # noqa: E731

@@ -129,13 +129,14 @@ def forward_source(problem: ShootingProblem, fns: list[ca.Function], distinct: l
     return driver + api
 
 
-def forward_external(problem: ShootingProblem, clamp: bool = False, objects: list | None = None) -> ca.Function:
+def forward_external(problem: ShootingProblem, clamp: bool = False, steps: tuple | None = None,
+                     objects: list | None = None) -> ca.Function:
     """The compiled forward pass of ``problem`` (cached per set of node models: one library for
     every horizon and arrangement of them), a drop-in for ``compile_function(forward_function(problem, clamp))``.
-    ``objects``: the compiled objects of :func:`forward_steps`' functions, if the caller compiled them
-    (concurrently, say); else they are compiled here (each cached: a step shared with another set of
-    models is compiled once)."""
-    fns, distinct = forward_steps(problem, clamp)
+    ``steps``: :func:`forward_steps`' result if the caller has it, with ``objects`` the compiled objects of
+    its functions if the caller compiled them (concurrently, say); else they are compiled here (each
+    cached: a step shared with another set of models is compiled once)."""
+    fns, distinct = forward_steps(problem, clamp) if steps is None else steps
     if objects is None:
         objects = [compile_object(f) for f in fns]
     index = {id(n): i for i, n in enumerate(distinct)}
