@@ -62,7 +62,7 @@ def _layer(layer: nn.Module, z: ca.SX, const: _Constants, path: str) -> ca.SX:
     if isinstance(layer, nn.Tanh):
         return ca.tanh(z)
     if isinstance(layer, nn.ReLU):
-        return ca.fmax(z, 0)
+        return ca.if_else(z > 0, z, 0.0)   # torch's derivative at 0 is 0 (CasADi's fmax gives ½ there)
     if isinstance(layer, nn.ELU):
         return ca.if_else(z > 0, z, layer.alpha * (ca.exp(z) - 1))
     if isinstance(layer, nn.Softplus):

@@ -20,6 +20,7 @@ dataset is checkpointed (``data_NNN.pt``); after training, networks + history (`
 from __future__ import annotations
 
 import hashlib
+import inspect
 import logging
 import os
 import time
@@ -40,6 +41,24 @@ from .terminal import GaussNewtonTerminal
 from .training import TrainOptions, fit_trajectory, sobolev_fit
 
 log = logging.getLogger(__name__)
+
+
+def _source_digest(*fns: Callable | None) -> str:
+    """A digest of the code of the callables ``fns`` (their source text where Python finds it, else their
+    compiled code and constants): what a checkpoint records of ``make_problem``, ``sample_x0`` and
+    ``default_warm_start`` when no ``task_version`` is given."""
+    h = hashlib.sha256()
+    for fn in fns:
+        if fn is None:
+            h.update(b"<none>")
+            continue
+        try:
+            h.update(inspect.getsource(fn).encode())
+        except (OSError, TypeError):
+            code = getattr(fn, "__code__", None) or getattr(getattr(fn, "__call__", None), "__code__", None)
+            h.update(repr((getattr(fn, "__qualname__", type(fn).__qualname__),
+                           code.co_code if code else b"", code.co_consts if code else ())).encode())
+    return "source:" + h.hexdigest()[:16]
 
 
 def _set_aside(path: Path, exc: Exception, then: str) -> None:
@@ -64,6 +83,11 @@ class DPVP:
         Where the versioned files go; an existing folder of the same task is resumed.
     task_name : str
         Stored in and checked against the checkpoints.
+    task_version : str, optional
+        What the checkpoints record of the three callables (``make_problem``, ``sample_x0``,
+        ``default_warm_start``): by default a digest of their source code, so that resuming after
+        editing them is refused; give a version tag of your own to decide when a change matters
+        (the states ``sample_x0`` draws and the models ``make_problem`` builds are recorded either way).
     solver : "ddp" or "fddp"; maxiter; solver_options (``SolverOptions`` keywords, e.g. th_stop).
     default_warm_start : callable, optional
         ``problem -> (xs, us)`` for iteration 1 (default: ``x0`` everywhere, zero controls).
@@ -96,6 +120,7 @@ class DPVP:
         samples_per_iter: int,
         checkpoint_dir: str | os.PathLike,
         task_name: str = "task",
+        task_version: str | None = None,
         solver: str = "fddp",
         maxiter: int = 200,
         solver_options: dict | None = None,
@@ -128,6 +153,9 @@ class DPVP:
         self.make_problem, self.sample_x0 = make_problem, sample_x0
         self.T, self.N, self.seed = horizon, samples_per_iter, seed
         self.task_name, self.solver_name, self.maxiter = task_name, solver, maxiter
+        if task_version is not None and not isinstance(task_version, str):
+            raise ValueError(f"task_version: expected a string (a version tag of the task's callables) or None, got {task_version!r}")
+        self.task_version = task_version
         self.solver_options = ocp.SolverOptions(**(solver_options or {}))
         self.default_warm_start = default_warm_start
         self.value_kwargs, self.state_kwargs, self.control_kwargs = dict(value_net or {}), dict(state_net or {}), dict(control_net or {})
@@ -244,8 +272,15 @@ class DPVP:
                 h.update(f"{type(m).__module__}.{type(m).__qualname__}:{m.name}:{m.nx}:{m.nu}".encode())
         h.update(repr(probe.parameter_names).encode() + probe.ps.tobytes())   # targets, weights: not in the Functions
         dts = sorted({float(m.dt) for m in probe.running_models if hasattr(m, "dt")})
+        # the start distribution by what it draws (the validation states and iteration 1's samples): another
+        # sampler, or the same one over another range, would mix two datasets in one folder
+        draws = hashlib.sha256(self.validation_x0.tobytes())
+        draws.update(self._samples(np.random.default_rng([self.seed, 1]), self.N, "iteration 1").tobytes())
         return {
-            "models": h.hexdigest()[:16], "dt": repr(dts), "seed": repr(self.seed), "samples_per_iter": repr(self.N),
+            "models": h.hexdigest()[:16], "sample_x0": draws.hexdigest()[:16],
+            "callables": self.task_version if self.task_version is not None else _source_digest(
+                self.make_problem, self.sample_x0, self.default_warm_start),
+            "dt": repr(dts), "seed": repr(self.seed), "samples_per_iter": repr(self.N),
             "n_validation": repr(len(self.validation_x0)), "solver": f"{self.solver_name} maxiter={self.maxiter}",
             "solver_options": repr(asdict(self.solver_options)), "value_net": repr(sorted(self.value_kwargs.items())),
             "state_net": repr(sorted(self.state_kwargs.items())), "control_net": repr(sorted(self.control_kwargs.items())),

@@ -248,14 +248,15 @@ class ForceSource:
     damping: float
 
     def _switches(self, switchable) -> None:
-        """With ``switchable``, each constraint's status is the run-time parameter ``<name>.active`` (1: on,
-        0: off; Crocoddyl's ``changeContactStatus``): the rows of an inactive one are masked out of the KKT
+        """With ``switchable``, each constraint's status is the run-time parameter ``<name>.active`` (exactly 1:
+        on, or 0: off — any other value is refused; Crocoddyl's ``changeContactStatus``): the rows of an inactive one are masked out of the KKT
         system — its force is 0 and the others' dynamics those of the model without it, to round-off — so
         one model (one compiled kernel) serves every subset of its constraints."""
         if not isinstance(switchable, (bool, np.bool_)):
             raise ValueError(f"switchable: expected True or False, got {switchable!r}")
         self.switchable = bool(switchable)
-        self._active = {n: Parameter(f"{n}.active", 1, 1.0) for n in self.constraints} if switchable else {}
+        # a switch: exactly 0 or 1 (a value between would blend the forces, and quasi_static reads it as on)
+        self._active = {n: Parameter(f"{n}.active", 1, 1.0, allowed=(0.0, 1.0)) for n in self.constraints} if switchable else {}
 
     def _row_mask(self) -> ca.SX | None:
         """The status of each constraint row (nc,) as parameter symbols, None if not switchable."""

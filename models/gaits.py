@@ -115,7 +115,7 @@ class _GaitBuilder:
     def _feet_and_com(self, x0: np.ndarray) -> tuple[dict, np.ndarray]:
         """The feet positions ``{foot: p}`` and the centre of mass at the configuration of ``x0``."""
         m, d = self.robot.model, self._data
-        q0 = np.asarray(x0, dtype=float)[: m.nq]
+        q0 = as_vector(x0, "x0", size=m.nq + m.nv)[: m.nq]   # a clear error, not Pinocchio's C++ text
         pin.forwardKinematics(m, d, q0)
         pin.updateFramePlacements(m, d)
         feet = {f: d.oMf[m.getFrameId(f)].translation.copy() for f in self.feet}

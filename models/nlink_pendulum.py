@@ -75,7 +75,9 @@ class NLinkPendulumDynamics(ocp.Dynamics):
             push = -kp * (q[j] - ca.sign(q[j]) * joint_limit) - kd * qd[j]
             cmd[j] = ca.if_else(ca.fabs(q[j]) > joint_limit, push, u[j])
         cmd = ca.vertcat(*cmd)
-        tau = ca.fmin(ca.fmax(cmd, ca.DM(-lim)), ca.DM(lim)) if np.any(np.isfinite(lim)) else cmd
+        # saturation with derivative 0 on a limit itself (fmin/fmax would give CasADi's ½ at the tie)
+        hi, lo = ca.DM(np.where(np.isfinite(lim), lim, 1e300)), ca.DM(np.where(np.isfinite(lim), -lim, -1e300))
+        tau = ca.if_else(cmd >= hi, hi, ca.if_else(cmd <= lo, lo, cmd)) if np.any(np.isfinite(lim)) else cmd
         rhs = tau - damping * qd - ca.mtimes(ca.jacobian(p, q), qd) + ca.gradient(Tkin, q) - ca.gradient(V, q)
         qdd = ca.solve(M, rhs)
         self.mass_matrix = ca.Function("M", [q], [M])

@@ -15,6 +15,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ..ocp._validation import positive
 from .nlink_pendulum import NLinkPendulumDynamics
 from .robot import Robot
 
@@ -72,7 +73,10 @@ class MeshcatScene:
         """Animate the states ``xs`` at ``speed`` × real time; ``markers`` maps a marker's name (see
         :meth:`add_marker`) to its positions (len(xs), 3), moved along with the states."""
         self._check_open()
+        dt, speed = positive(dt, "dt"), positive(speed, "speed")
         xs = np.asarray(xs, dtype=float)
+        if xs.ndim != 2 or len(xs) == 0:
+            raise ValueError(f"xs: expected a sequence of states (N, nx) with N >= 1, got an array of shape {xs.shape}")
         tracks = {}
         for name, pts in (markers or {}).items():
             pts = np.asarray(pts, dtype=float)
@@ -182,9 +186,20 @@ class Viewer(MeshcatScene):
         self.frame_camera(centre, centre + distance * extent * np.array([0.75, 0.55, 0.35]))
 
     def display(self, q: np.ndarray) -> None:
-        """Show configuration ``q`` (nq,)."""
+        """Show configuration ``q`` (nq,) — or the configuration part of a state ``x = (q, v)`` (nq + nv,)."""
         self._check_open()
-        self._viz.display(np.asarray(q, dtype=float)[: self.robot.nq])
+        self._viz.display(_configuration(q, self.robot.nq, self.robot.nq + self.robot.nv, "q"))
+
+
+def _configuration(q, nq: int, nx: int, name: str) -> np.ndarray:
+    """The configuration (nq,) of ``q``, given as a configuration (nq,) or a whole state (nx,); a clear
+    error for any other size or a non-finite entry."""
+    arr = np.asarray(q, dtype=float).reshape(-1)
+    if arr.size not in (nq, nx):
+        raise ValueError(f"{name}: expected a configuration of size nq = {nq} or a state of size nx = {nx}, got size {arr.size}")
+    if not np.all(np.isfinite(arr[:nq])):
+        raise ValueError(f"{name}: expected finite values, got {np.array2string(arr[:nq], precision=4, threshold=12)}")
+    return arr[:nq]
 
 
 class PendulumViewer(MeshcatScene):
@@ -211,7 +226,7 @@ class PendulumViewer(MeshcatScene):
 
         self._check_open()
         n = self.dynamics.n
-        q = np.asarray(x, dtype=float)[:n]
+        q = _configuration(x, n, 2 * n, "x")
         pts = self.dynamics.tip_positions(q)  # (n+1, 2) in the plane: (horizontal, vertical)
         phi = np.cumsum(q)
         for i in range(n):

@@ -103,7 +103,8 @@ class MOTOOptions:
     oracle_rho: int = 0
 
     def __post_init__(self) -> None:
-        self.rollouts_per_iter = integer(self.rollouts_per_iter, "rollouts_per_iter", 1, "an integer M")
+        # >= 2: the first update fits the state distributions and Q-functions on its own samples alone
+        self.rollouts_per_iter = integer(self.rollouts_per_iter, "rollouts_per_iter", 2, "an integer M")
         if not (np.isfinite(self.kl_bound) and self.kl_bound > 0):
             raise ValueError(f"kl_bound: expected ε > 0, got {self.kl_bound!r}")
         if not (np.isfinite(self.entropy_reduction) and self.entropy_reduction >= 0):

@@ -57,6 +57,11 @@ class GPS:
         self.memory = (self.memory + [ro])[-self.reuse :]
         info = {"iteration": self.iteration + 1, "rollouts": self.rollouts, "diverged": int(ro.diverged.sum()),
                 "mean_cost": float(np.mean(ro.returns()[ro.valid])) if ro.valid.any() else float("nan")}
+        valid = sum(int(r.valid.sum()) for r in self.memory)
+        if valid < 2:   # as MOTO: nothing to fit dynamics to (every rollout diverged: non-finite states or costs)
+            raise RuntimeError(f"GPS iteration {self.iteration + 1}: {valid} valid rollout(s) of {sum(len(r.valid) for r in self.memory)} "
+                               f"in memory ({info['diverged']} of this iteration's {self.M} diverged to non-finite states or costs); "
+                               "cannot fit the dynamics. The policy is unchanged: lower init_std or check the task's step")
         dyn = self._fit_dynamics()
         cost = self._cost_expansion(ro)
         new, eta, kl = self._kl_lqr(dyn, cost)

@@ -10,9 +10,11 @@ libraries live in ``$CROCAS_CODEGEN_CACHE`` if set, else in ``codegen/`` under :
 from __future__ import annotations
 
 import ctypes
+import errno
 import hashlib
 import logging
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -38,16 +40,88 @@ CFLAGS_LIGHT = ("-O1", "-march=native", "-fPIC", "-shared")
 CFLAGS_LOOPS = ("-O3", "-march=native", "-fPIC", "-shared")
 
 
+def _folder_from(variable: str, default: Path) -> Path:
+    """The folder named by the environment ``variable`` (``default`` when it is unset), refused with a
+    ValueError naming the variable when it is set but empty (caches would land in the current
+    directory) or names a file."""
+    value = os.environ.get(variable)
+    if value is None:
+        return Path(default)
+    if not value.strip():
+        raise ValueError(f"{variable}: expected the path of a cache directory, got an empty string "
+                         f"(unset it for the default {default})")
+    folder = Path(value).expanduser()
+    if folder.exists() and not folder.is_dir():
+        raise ValueError(f"{variable}: expected a directory for crocas' caches, got {str(folder)!r}, which is a file")
+    return folder
+
+
 def cache_root() -> Path:
     """Root of crocas' on-disk caches: ``$CROCAS_CACHE`` or ``~/.cache/crocas``."""
-    return Path(os.environ.get("CROCAS_CACHE", Path.home() / ".cache" / "crocas"))
+    return _folder_from("CROCAS_CACHE", Path.home() / ".cache" / "crocas")
+
+
+def writable_folder(folder: Path, what: str) -> Path:
+    """``folder`` created if needed and checked writable; a ValueError that says what to do otherwise
+    (a read-only home, a full disk) instead of an OSError from deep inside gcc or a rename."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / f".write-test.{_writer()}"
+        probe.write_bytes(b"ok")
+        probe.unlink()
+    except OSError as exc:
+        reason = "the disk is full" if exc.errno == errno.ENOSPC else (exc.strerror or str(exc))
+        raise ValueError(
+            f"{what}: expected a writable directory, got {str(folder)!r} ({reason}); set CROCAS_CACHE to a "
+            "writable directory, or solve with codegen=False (nothing is compiled then)"
+        ) from exc
+    return folder
+
+
+_CHECKED: set[str] = set()   # cache folders checked (and swept of stale partial files) by this process
 
 
 def cache_dir() -> Path:
-    """Folder of the compiled libraries (created on demand)."""
-    folder = Path(os.environ.get("CROCAS_CODEGEN_CACHE", cache_root() / "codegen"))
-    folder.mkdir(parents=True, exist_ok=True)
+    """Folder of the compiled libraries (created on demand, checked writable; on its first use by a
+    process, partial files left by writers that no longer run are removed: :func:`remove_stale_parts`)."""
+    folder = _folder_from("CROCAS_CODEGEN_CACHE", cache_root() / "codegen")
+    if str(folder) not in _CHECKED:
+        writable_folder(folder, "CROCAS_CODEGEN_CACHE" if "CROCAS_CODEGEN_CACHE" in os.environ else "CROCAS_CACHE")
+        remove_stale_parts(folder)
+        _CHECKED.add(str(folder))
     return folder
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:   # another user's live process
+        return True
+    return True
+
+
+_PART = re.compile(r"\.(\d+)-\d+\.part$")
+
+
+def remove_stale_parts(folder: Path) -> int:
+    """Remove the partial files (``*.<pid>-<thread>.part``) in ``folder`` whose writer process is no longer
+    running (a compilation killed with SIGKILL, a full disk): another live process's are left alone.
+    Logs one line saying how many were removed; returns that number."""
+    removed = 0
+    for path in folder.glob("*.part"):
+        m = _PART.search(path.name)
+        if m is None or _alive(int(m.group(1))):
+            continue
+        try:
+            path.unlink()
+            removed += 1
+        except OSError:
+            pass
+    if removed:
+        log.warning("crocas: removed %d partial file(s) left in %s by interrupted compilations", removed, folder)
+    return removed
 
 
 def file_digest(path: Path) -> str:
@@ -72,18 +146,15 @@ def record_digest(path: Path) -> None:
     part.replace(side)
 
 
-def verified(path: Path, what: str, adopt=None, warn: bool = True) -> bool:
+def verified(path: Path, what: str, warn: bool = True) -> bool:
     """True when ``path`` exists and matches the digest recorded at write time. A file that is
-    missing its record or does not match it (truncated, overwritten, damaged) is removed with a
-    one-line warning, so that the caller rebuilds it instead of loading it. ``adopt(path) -> bool``
-    may vouch for a file written before digests were recorded (its digest is then recorded)."""
+    missing its record or does not match it (truncated, overwritten, damaged — or written by an older
+    crocas) is removed with a one-line warning, so that the caller rebuilds it instead of loading it:
+    a file is never vouched for after the fact (a damaged one may still load and compute wrong values)."""
     path = Path(path)
     side = Path(str(path) + ".sha256")
     if not path.exists():
         return False
-    if not side.exists() and adopt is not None and adopt(path):
-        record_digest(path)
-        return True
     try:
         ok = side.read_text().strip() == file_digest(path)
     except OSError:
@@ -277,16 +348,30 @@ def compiled_library(name: str, identity: str, write, flags: tuple[str, ...], ob
         # one line while the first compilation of this kernel runs (later uses load it from the cache)
         sys.stderr.write(f"crocas: compiling {name} to C once (cached in {lib.parent}; codegen=False skips it)\n")
         sys.stderr.flush()
-        with tempfile.TemporaryDirectory() as tmp:
-            src = write(tmp)
-            part = lib.with_suffix(f"{suffix}.{_writer()}.part")
-            cmd = ["gcc", *flags, str(src), *map(str, objects), "-o", str(part)] + ([] if suffix == ".o" else ["-lm"])
-            res = subprocess.run(cmd, capture_output=True, text=True)
-            if res.returncode != 0:
-                raise RuntimeError(f"gcc failed compiling {name}: {res.stderr[-2000:]}")
-            record_digest(part)
-            Path(str(part) + ".sha256").replace(Path(str(lib) + ".sha256"))
-            part.replace(lib)  # atomic: concurrent processes never load a half-written library
+        part = lib.with_suffix(f"{suffix}.{_writer()}.part")
+        try:
+            with tempfile.TemporaryDirectory() as tmp:
+                src = write(tmp)
+                cmd = ["gcc", *flags, str(src), *map(str, objects), "-o", str(part)] + ([] if suffix == ".o" else ["-lm"])
+                res = subprocess.run(cmd, capture_output=True, text=True)
+                if res.returncode != 0:
+                    if "No space left on device" in res.stderr:
+                        raise OSError(errno.ENOSPC, "No space left on device", str(lib.parent))
+                    raise RuntimeError(f"gcc failed compiling {name}: {res.stderr[-2000:]}")
+                record_digest(part)
+                Path(str(part) + ".sha256").replace(Path(str(lib) + ".sha256"))
+                part.replace(lib)  # atomic: concurrent processes never load a half-written library
+        except OSError as exc:
+            if exc.errno not in (errno.ENOSPC, errno.EROFS, errno.EACCES, errno.EDQUOT):
+                raise
+            raise ValueError(
+                f"codegen: compiling {name} into {str(lib.parent)!r} failed: "
+                f"{'the disk is full' if exc.errno in (errno.ENOSPC, errno.EDQUOT) else exc.strerror}; free some space or set "
+                "CROCAS_CACHE to another directory, or solve with codegen=False (nothing is compiled then)"
+            ) from exc
+        finally:
+            for leftover in (part, Path(str(part) + ".sha256")):
+                leftover.unlink(missing_ok=True)
     return lib
 
 

@@ -86,8 +86,7 @@ class MPC:
         if parameters is not None:
             if not isinstance(parameters, Mapping):
                 raise ValueError(f"parameters: expected a mapping name -> value, got {type(parameters).__name__}")
-            for name, value in parameters.items():
-                p.set_parameter(name, value)
+            p.set_parameters(parameters)   # all validated before any is applied
         p.x0 = x
         t0 = time.perf_counter()
         s = self.solver

@@ -50,7 +50,8 @@ class Parameter:
 
     __array_priority__ = 1000  # NumPy defers to our operators (ndarray - Parameter)
 
-    def __init__(self, name: str, shape: int | Sequence[int], value: Any = None, *, auto: bool = False):
+    def __init__(self, name: str, shape: int | Sequence[int], value: Any = None, *, auto: bool = False,
+                 allowed: Sequence[float] | None = None):
         if not isinstance(name, str) or not _NAME.match(name):
             raise ValueError(f"name: expected a name of letters, digits, '_', '.', '-' starting with a letter, got {name!r}")
         if isinstance(shape, (int, np.integer)) and not isinstance(shape, bool):
@@ -63,6 +64,13 @@ class Parameter:
             raise ValueError(f"shape: expected sizes >= 1, got {(rows, cols)}")
         self.name, self.shape, self.auto = name, (rows, cols), bool(auto)
         self.size = rows * cols
+        if allowed is not None:
+            allowed = tuple(float(a) for a in allowed)
+            if not allowed or not all(np.isfinite(allowed)):
+                raise ValueError(f"allowed: expected a non-empty sequence of finite numbers (the only values the "
+                                 f"parameter may take, e.g. (0.0, 1.0) for a switch), got {allowed!r}")
+        #: The only values each entry may take (e.g. ``(0.0, 1.0)`` for a switch), or None for any finite number.
+        self.allowed: tuple[float, ...] | None = allowed
         self._order = next(_counter)
         self.sym = ca.SX.sym(name.replace(".", "_").replace("-", "_"), rows, cols)
         self.value = self.check_value(np.zeros(self.shape) if value is None else value, "value")
@@ -83,6 +91,8 @@ class Parameter:
             raise ValueError(f"{label}: expected shape {self._shape_text()}, got shape {arr.shape}")
         if not np.all(np.isfinite(arr)):
             raise ValueError(f"{label}: expected finite values, got {arr.reshape(-1).tolist()}")
+        if self.allowed is not None and not np.all(np.isin(arr, self.allowed)):
+            raise ValueError(f"{label}: expected each entry to be one of {list(self.allowed)}, got {arr.reshape(-1).tolist()}")
         return arr.copy()
 
     def flat(self, value: np.ndarray) -> np.ndarray:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import casadi as ca
 import numpy as np
@@ -216,7 +216,7 @@ class ShootingProblem:
         return t % (self.T + 1)
 
     def _parameter_nodes(self, name: str, nodes) -> tuple[Parameter, list[int]]:
-        if name not in self._params:
+        if not isinstance(name, str) or name not in self._params:
             import difflib
 
             close = difflib.get_close_matches(str(name), list(self._params), n=3)
@@ -225,43 +225,70 @@ class ShootingProblem:
         rows = self._row[name]
         if nodes is None:
             return self._params[name], list(rows)
-        if isinstance(nodes, (int, np.integer)):
+        if isinstance(nodes, (int, np.integer)) and not isinstance(nodes, bool):
             nodes = [nodes]
         elif isinstance(nodes, slice):
             nodes = range(self.T + 1)[nodes]
+        elif isinstance(nodes, (str, bytes, bool, float, np.floating)) or not hasattr(nodes, "__iter__"):
+            raise ValueError(f"nodes: expected None, a node index, a slice or a sequence of node indices, got {nodes!r}")
         ts = [self._node(t, "nodes") for t in nodes]
+        if not ts:
+            raise ValueError(f"nodes: expected at least one node index (None: every node that has {name!r}), got an empty selection {nodes!r}")
+        repeated = sorted({t for t in ts if ts.count(t) > 1})
+        if repeated:
+            raise ValueError(f"nodes: expected distinct nodes, got node(s) {repeated} more than once in {list(nodes)!r}")
         missing = [t for t in ts if t not in rows]
         if missing:
             raise ValueError(f"nodes: parameter {name!r} is not used at node(s) {missing} (it is at {list(rows)})")
         return self._params[name], ts
 
-    def set_parameter(self, name: str, value, nodes=None) -> None:
-        """Set the parameter ``name`` at ``nodes`` (default: every node whose model has it; an int,
-        a slice or a sequence of node indices, ``T`` or ``-1`` for the terminal node).
-
-        ``value`` is one value of the parameter's shape (the same at every node) or one per node
-        (leading dimension ``len(nodes)``), e.g. a target moving along the horizon. Nothing is
-        rebuilt or recompiled: solvers on this problem use it from their next call.
-        """
+    def _parameter_update(self, name: str, value, nodes=None) -> tuple[np.ndarray, np.ndarray]:
+        """The positions in ``ps`` and the values :meth:`set_parameter` would write (validated, nothing written)."""
         q, ts = self._parameter_nodes(name, nodes)
         try:
             arr = np.asarray(value, dtype=float)
         except (TypeError, ValueError) as exc:
             raise ValueError(f"value of parameter {name!r}: expected numbers of shape {q._shape_text()}, got {value!r}") from exc
-        per_node = arr.ndim == (2 if q.shape[1] == 1 else 3)
+        if q.shape[1] == 1:   # a vector: one value (any 1-D or column layout), or (len(nodes), size) one per node
+            per_node = arr.ndim == 2 and not (q.size > 1 and arr.shape == (q.size, 1))
+            want = (len(ts), q.size)
+        else:
+            per_node = arr.ndim == 3
+            want = (len(ts),) + q.shape
         if per_node:   # one value per node, checked and flattened at once (an MPC sets T+1 of them per step)
-            want = (len(ts),) + ((q.size,) if q.shape[1] == 1 else q.shape)
-            if arr.shape[0] != len(ts):
-                raise ValueError(f"value: expected {len(ts)} values of parameter {name!r} (one per node), got {arr.shape[0]}")
             if arr.shape != want:
-                raise ValueError(f"value of parameter {name!r}: expected shape {want} (nodes first), got shape {arr.shape}")
+                raise ValueError(f"value of parameter {name!r}: expected one value of shape {q._shape_text()} for all "
+                                 f"{len(ts)} nodes, or one per node as an array of shape {want} (nodes first), got shape {arr.shape}")
             if not np.all(np.isfinite(arr)):
                 raise ValueError(f"value of parameter {name!r}: expected finite values, got NaN or inf entries")
+            for v in arr:
+                q.check_value(v, f"value of parameter {name!r}")
             flat = arr.reshape(len(ts), -1) if q.shape[1] == 1 else arr.transpose(0, 2, 1).reshape(len(ts), -1)
         else:
             flat = q.flat(q.check_value(arr, f"value of parameter {name!r}"))[None, :]
         index = self._index[name] if nodes is None else self._index[name][[self._row[name][t] for t in ts]]
+        return index, flat
+
+    def set_parameter(self, name: str, value, nodes=None) -> None:
+        """Set the parameter ``name`` at ``nodes`` (default: every node whose model has it; an int,
+        a slice or a sequence of distinct node indices, ``T`` or ``-1`` for the terminal node).
+
+        ``value`` is one value of the parameter's shape (the same at every node) or one per node
+        (leading dimension ``len(nodes)``), e.g. a target moving along the horizon. Nothing is
+        rebuilt or recompiled: solvers on this problem use it from their next call.
+        """
+        index, flat = self._parameter_update(name, value, nodes)
         self._ps[index] = flat
+        self._ps_dm = None
+
+    def set_parameters(self, values: "Mapping[str, Any]") -> None:
+        """:meth:`set_parameter` for every ``name -> value`` of ``values`` (all nodes of each), atomically:
+        every value is validated before any is written, so a bad one leaves the problem unchanged."""
+        if not isinstance(values, Mapping):
+            raise ValueError(f"values: expected a mapping name -> value, got {type(values).__name__}")
+        updates = [self._parameter_update(name, value) for name, value in values.items()]
+        for index, flat in updates:
+            self._ps[index] = flat
         self._ps_dm = None
 
     def get_parameter(self, name: str, nodes=None) -> np.ndarray:

@@ -178,7 +178,7 @@ def test_models_at_few_nodes_compile_with_light_flags(tmp_path, monkeypatch):
     assert a.converged and a.iterations == b.iterations
     np.testing.assert_allclose(a.xs, b.xs, rtol=0, atol=1e-10)
     assert flags["pushed_diff_batch"] == "full" and flags["coast_pad2_diff_batch"] == flags["goal_diff_batch"] == "light"
-    fns, distinct = rollout_c.forward_steps(problem)
+    fns, distinct, _ = rollout_c.forward_steps(problem)
     assert {n.name: flags[f.name()] for f, n in zip(fns, distinct)} == {"pushed": "full", "coast_pad2": "light"}
     assert flags[fns[-1].name()] == "light"   # the terminal step
 

@@ -81,7 +81,8 @@ def test_parameters_are_found_and_stacked_per_node():
         p.set_parameter("gaol", [0.0, 0.0])
     with pytest.raises(ValueError, match=r"value of parameter 'goal': expected shape \(2,\), got shape \(3,\)"):
         p.set_parameter("goal", [0.0, 0.0, 1.0])
-    with pytest.raises(ValueError, match=r"expected 3 values of parameter 'goal' \(one per node\), got 2"):
+    with pytest.raises(ValueError, match=r"parameter 'goal': expected one value of shape \(2,\) for all 3 nodes, or one per node "
+                                         r"as an array of shape \(3, 2\) \(nodes first\), got shape \(2, 2\)"):
         p.set_parameter("goal", np.zeros((2, 2)), nodes=[0, 1, 2])
     with pytest.raises(ValueError, match="finite"):
         p.set_parameter("goal", [np.nan, 0.0])

@@ -33,7 +33,7 @@ import casadi as ca
 import numpy as np
 from tqdm.auto import tqdm
 
-from ...ocp.codegen import cache_root, record_digest, verified
+from ...ocp.codegen import cache_root, record_digest, verified, writable_folder
 
 log = logging.getLogger(__name__)
 
@@ -90,35 +90,18 @@ def executable_path() -> Path:
     return cache_root() / "bridge" / f"casadi{ca.__version__}-pin{_pin_version()}-{key}" / "crocas_bridge"
 
 
-def _loads(path: Path) -> bool:
-    """The file deserialises as a CasADi Function (how files written before digests were recorded are vouched for)."""
-    try:
-        ca.Function.load(str(path))
-        return True
-    except RuntimeError:
-        return False
-
-
-def _runs(exe: Path) -> bool:
-    """The program answers ``--version`` (how a bridge built before digests were recorded is vouched for)."""
-    try:
-        return subprocess.run([str(exe), "--version"], capture_output=True, timeout=30).returncode == 0
-    except (OSError, subprocess.SubprocessError):
-        return False
-
-
 def build_executable(jobs: int = 2) -> Path:
     """Compile the bridge program if it is not cached yet; return its path.
 
     Safe against concurrent callers (a file lock serialises builds of the same key).
     """
     exe = executable_path()
-    if exe.exists() and verified(exe, "bridge program", adopt=_runs):
+    if exe.exists() and verified(exe, "bridge program"):
         return exe
-    exe.parent.mkdir(parents=True, exist_ok=True)
+    writable_folder(exe.parent, "CROCAS_CACHE")
     with open(exe.parent / ".lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        if verified(exe, "bridge program", adopt=_runs):
+        if verified(exe, "bridge program"):
             return exe
         casadi_dir = Path(ca.__file__).resolve().parent
         missing = [str(d) for d in _include_dirs() if not d.is_dir()]
@@ -189,12 +172,12 @@ def functions(model) -> dict[str, ca.Function]:
     # every file is checked against the digest recorded when it was written (a damaged or
     # truncated one is removed with a warning by verified()) and the set is rebuilt if any fails
     present = [n for n in FUNCTIONS if (folder / f"{n}.casadi").exists()]
-    checks = {n: verified(folder / f"{n}.casadi", "robot expression", adopt=_loads, warn=False) for n in FUNCTIONS}
+    checks = {n: verified(folder / f"{n}.casadi", "robot expression", warn=False) for n in FUNCTIONS}
     if not all(checks.values()):
         damaged = [n for n in present if not checks[n]]
         if damaged:
             log.warning("crocas: cached robot expressions %s in %s are damaged or incomplete; rebuilding them", damaged, folder)
-        folder.mkdir(parents=True, exist_ok=True)
+        writable_folder(folder, "CROCAS_CACHE")
         with tempfile.TemporaryDirectory(dir=folder.parent) as tmp:
             (Path(tmp) / "model.txt").write_text(text)
             res = subprocess.run([str(exe), str(Path(tmp) / "model.txt"), tmp], capture_output=True, text=True)

@@ -209,7 +209,15 @@ class ActionModelAbstract(ABC):
 
     def _check_p(self, p: np.ndarray | None) -> np.ndarray:
         """The node parameter vector: ``p_default`` when None, else checked against ``np``."""
-        return self.p_default if p is None else as_vector(p, "p", size=self.nparam)
+        if p is None:
+            return self.p_default
+        p = as_vector(p, "p", size=self.nparam)
+        k = 0
+        for q in self.parameters:   # switches (Parameter.allowed) take only their values here too
+            if q.allowed is not None:
+                q.check_value(q.unflat(p[k : k + q.size]), f"p: the entries of parameter {q.name!r}")
+            k += q.size
+        return p
 
     def quasi_static(self, x: np.ndarray, p: np.ndarray | None = None) -> np.ndarray:
         """A control (nu,) that holds the configuration of ``x`` at rest, where the model knows one

@@ -153,7 +153,8 @@ def exact_lq(state: StateAbstract, x: ca.SX, u: ca.SX, cost: ca.SX) -> LQ:
         zero = ca.DM.zeros(z.size1())
         H, g = ca.substitute(H, z, zero), ca.substitute(g, z, zero)
     n = state.ndx
-    return LQ(cost, g[:n], g[n:], H[:n, :n], H[:n, n:], H[n:, n:])
+    # two-index slices: g[n:] of a 1×1 g (nx = 1, nu = 0) is 1×0, not the 0×1 Lu
+    return LQ(cost, g[:n, :], g[n:, :], H[:n, :n], H[:n, n:], H[n:, n:])
 
 
 def scalar_cost_lq(state: StateAbstract, x: ca.SX, u: ca.SX, term: ScalarCost) -> LQ:

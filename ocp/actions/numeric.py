@@ -74,12 +74,30 @@ class _ProtocolCallback(ca.Callback):
             raise
 
     def _eval(self, x: np.ndarray, u: np.ndarray) -> list[ca.DM]:
+        m = self.model
         if self.which == "calc":
-            xnext, cost = self.model.calc(x, u)
-            return [ca.DM(np.asarray(xnext, dtype=float)), ca.DM(float(cost))]
-        data = self.model.calc_diff(x, u)
-        return [ca.DM(np.atleast_1d(np.asarray(getattr(data, n), dtype=float)).reshape(s)) for n, s in
-                zip(self.names_out, self.shapes_out)]
+            out = m.calc(x, u)
+            if not (isinstance(out, (tuple, list)) and len(out) == 2):
+                raise ValueError(f"calc of numeric model {m.name!r}: expected a pair (xnext, cost), got {type(out).__name__}")
+            values = dict(zip(CALC_OUTPUTS, out))
+        else:
+            data = m.calc_diff(x, u)
+            missing = [n for n in self.names_out if not hasattr(data, n)]
+            if missing:
+                raise ValueError(f"calc_diff of numeric model {m.name!r}: expected a data object with {list(self.names_out)}, "
+                                 f"got {type(data).__name__} without {missing}")
+            values = {n: getattr(data, n) for n in self.names_out}
+        result = []
+        for n, shape in zip(self.names_out, self.shapes_out):
+            try:
+                arr = np.asarray(values[n], dtype=float)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"{self.which} of numeric model {m.name!r}: {n} is not numeric ({values[n]!r})") from exc
+            if arr.size != shape[0] * shape[1] or (shape[1] > 1 and arr.shape != shape):
+                want = shape[0] if shape[1] == 1 else shape
+                raise ValueError(f"{self.which} of numeric model {m.name!r}: expected {n} of shape {want}, got shape {arr.shape}")
+            result.append(ca.DM(arr.reshape(shape)))
+        return result
 
 
 class NumericActionModel(ActionModelAbstract):

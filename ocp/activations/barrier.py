@@ -15,7 +15,8 @@ from .base import ActivationAbstract
 class QuadraticBarrier(ActivationAbstract):
     r"""``a(r) = ½ Σᵢ (rᵢ − clamp(rᵢ, lbᵢ, ubᵢ))²`` (Crocoddyl's ``ActivationModelQuadraticBarrier``).
 
-    Zero inside the box, quadratic outside it; ``Arr`` is the indicator of the violated entries.
+    Zero inside the box, quadratic outside it; ``Arr`` is the indicator of the entries on or outside a
+    bound (``rᵢ ≤ lbᵢ`` or ``rᵢ ≥ ubᵢ``, ties included, as Crocoddyl).
     Infinite bounds are allowed (no limit on that entry); ``lb ≤ ub`` is required. Either bound may
     be an :class:`~crocas.ocp.Parameter` (finite values, changeable at run time).
     """
@@ -30,13 +31,20 @@ class QuadraticBarrier(ActivationAbstract):
         if np.any(lb > ub):
             bad = np.nonzero(lb > ub)[0].tolist()
             raise ValueError(f"lb, ub: expected lb <= ub, got lb > ub at indices {bad}")
+        empty = np.nonzero((lb == np.inf) | (ub == -np.inf))[0].tolist()
+        if empty:
+            raise ValueError(f"lb, ub: expected lb < +inf and ub > -inf (a box some finite value is inside), got an "
+                             f"empty box at indices {empty}")
         self.lb, self.ub = lb, ub
         self.nr = lb.size
 
     def value(self, r: ca.SX) -> ca.SX:
         lb = self._lb_param.sym if self._lb_param is not None else ca.DM(np.where(np.isfinite(self.lb), self.lb, -1e300))
         ub = self._ub_param.sym if self._ub_param is not None else ca.DM(np.where(np.isfinite(self.ub), self.ub, 1e300))
-        return 0.5 * ca.sumsqr(r - ca.fmin(ca.fmax(r, lb), ub))
+        # the violation r - clamp(r, lb, ub), written with if_else so that its derivative is 1 *at* a bound as
+        # Crocoddyl's (Arr = 1 where r <= lb or r >= ub): fmin/fmax give CasADi's ½ at a tie (Arr = ¼)
+        excess = ca.if_else(r >= ub, r - ub, ca.if_else(r <= lb, r - lb, 0.0))
+        return 0.5 * ca.sumsqr(excess)
 
     def __repr__(self) -> str:
         return f"QuadraticBarrier(lb={self.lb.tolist()}, ub={self.ub.tolist()})"

@@ -26,8 +26,8 @@ class ActivationAbstract(ABC):
         s = ca.SX.sym("r", r.size1())
         a = self.value(s)
         Arr, Ar = ca.hessian(a, s)
-        f = ca.Function("activation", [s], [a, Ar, Arr])
-        return tuple(f(r))  # type: ignore[return-value]
+        # substituted, not wrapped in a Function of s: the activation may hold Parameters (weights, bounds)
+        return tuple(ca.substitute([a, Ar, Arr], [s], [r]))  # type: ignore[return-value]
 
     def check_size(self, nr: int, name: str) -> None:
         if self.nr is not None and self.nr != nr:

@@ -26,6 +26,10 @@ def check_bounds(lb, ub, size: int | None, name: str) -> tuple[np.ndarray, np.nd
     if np.any(lb > ub):
         bad = np.nonzero(lb > ub)[0].tolist()
         raise ValueError(f"{name}: expected lower bound <= upper bound, got lb > ub at indices {bad}")
+    empty = np.nonzero((lb == np.inf) | (ub == -np.inf))[0].tolist()
+    if empty:   # lb = +inf or ub = -inf: no finite value satisfies it (lb = ub = +inf passes the test above)
+        raise ValueError(f"{name}: expected bounds that some finite value satisfies (lb < +inf, ub > -inf), got an "
+                         f"empty interval at indices {empty} (lb = {lb[empty].tolist()}, ub = {ub[empty].tolist()})")
     return lb, ub
 
 

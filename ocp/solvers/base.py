@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import enum
+import numbers
 import os
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -80,23 +82,39 @@ class SolverOptions:
         self.nthreads = int(self.nthreads)
         if self.codegen is not None and not isinstance(self.codegen, (bool, np.bool_)):
             raise ValueError(f"codegen: expected True, False or None (compile unless the problem has callbacks), got {self.codegen!r}")
-        for name in ("th_stop", "th_grad", "reg_incfactor", "reg_decfactor", "reg_min", "reg_max"):
+        if self.codegen is not None:
+            self.codegen = bool(self.codegen)
+        # every number as a Python float (NumPy scalars accepted; bools, strings, NaN refused by name)
+        for name in ("th_stop", "th_grad", "th_acceptstep", "th_acceptnegstep", "th_stepdec", "th_stepinc",
+                     "reg_incfactor", "reg_decfactor", "reg_min", "reg_max"):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
-                raise ValueError(f"{name}: expected a finite number > 0, got {v!r}")
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real) or not np.isfinite(v):
+                raise ValueError(f"{name}: expected a finite number, got {v!r} ({type(v).__name__})")
+            setattr(self, name, float(v))
+        for name in ("th_stop", "th_grad", "reg_min", "reg_max"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name}: expected a number > 0, got {getattr(self, name)!r}")
         if not 0 < self.th_acceptstep <= 1:
             raise ValueError(f"th_acceptstep: expected a number in (0, 1], got {self.th_acceptstep!r}")
         if not self.th_acceptnegstep >= 0:
             raise ValueError(f"th_acceptnegstep: expected a number >= 0, got {self.th_acceptnegstep!r}")
+        for name in ("th_stepdec", "th_stepinc"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValueError(f"{name}: expected a step-length threshold in [0, 1], got {getattr(self, name)!r}")
         if self.reg_min > self.reg_max:
             raise ValueError(f"reg_min, reg_max: expected reg_min <= reg_max, got {self.reg_min} > {self.reg_max}")
-        self.alphas = tuple(float(a) for a in self.alphas)
-        if not self.alphas or any(not 0 < a <= 1 for a in self.alphas):
-            raise ValueError(f"alphas: expected a non-empty sequence of step lengths in (0, 1], got {self.alphas}")
         if self.reg_incfactor <= 1 or self.reg_decfactor <= 1:
             raise ValueError(
                 f"reg_incfactor, reg_decfactor: expected factors > 1, got {self.reg_incfactor}, {self.reg_decfactor}"
             )
+        alphas = self.alphas
+        if isinstance(alphas, (str, bytes)) or not isinstance(alphas, Iterable) or isinstance(alphas, np.ndarray) and alphas.ndim != 1:
+            raise ValueError(f"alphas: expected a non-empty sequence of step lengths in (0, 1], e.g. (1.0, 0.5, 0.25), got {alphas!r}")
+        alphas = list(alphas)
+        bad = [a for a in alphas if isinstance(a, (bool, np.bool_)) or not isinstance(a, numbers.Real) or not 0 < a <= 1]
+        if not alphas or bad:
+            raise ValueError(f"alphas: expected a non-empty sequence of step lengths in (0, 1], got {self.alphas!r}")
+        self.alphas = tuple(float(a) for a in alphas)
 
 
 def resolve_codegen(codegen: bool | None, problem) -> bool:
@@ -156,4 +174,6 @@ class SolveResult:
 
     def __repr__(self) -> str:
         return (f"SolveResult(status={self.status}, iterations={self.iterations}, cost={self.cost!r}, stop={self.stop!r}, "
-                f"is_feasible={self.is_feasible}, message={self.message!r}, xs.shape={self.xs.shape}, us.shape={self.us.shape})")
+                f"is_feasible={self.is_feasible}, message={self.message!r}, xs.shape={self.xs.shape}, "
+                + (f"us.shape={self.us.shape})" if isinstance(self.us, np.ndarray) else f"us=[{len(self.us)} controls of sizes "
+                   f"{sorted({np.size(u) for u in self.us})}])"))

@@ -11,6 +11,7 @@ import casadi as ca
 import numpy as np
 
 from .._validation import integer, real
+from ..actions import ActionModelAbstract
 from ..actions.numeric import numeric_errors
 from ..codegen import CFLAGS, CFLAGS_LIGHT, compile_batched, compile_object
 from ..problem import ShootingProblem
@@ -41,24 +42,31 @@ def compiled_kernels(problem: ShootingProblem, clamp: bool = False,
     ``CFLAGS_LIGHT``: it takes that share of the run time at most, and a third of the gcc time (a
     library already cached with the other flags is used as it is)."""
     nodes = list({id(n): n for n in [g.node for g in problem.groups] + [problem.terminal_model]}.values())
-    uses = {id(n): 0 for n in nodes}
+    # models whose derivative kernels are one graph (same code, other default parameters) compile it once
+    same: dict[str, ActionModelAbstract] = {}
+    kernel_of = {id(n): same.setdefault(n.diff_fn.serialize(), n) for n in nodes}
+    uses = {id(n): 0 for n in same.values()}
     for g in problem.groups:
-        uses[id(g.node)] += g.size
-    uses[id(problem.terminal_model)] += 1
+        uses[id(kernel_of[id(g.node)])] += g.size
+    uses[id(kernel_of[id(problem.terminal_model)])] += 1
+    steps, distinct, index = forward_steps(problem, clamp)
+    step_uses = [0] * len(steps)   # a step serves every model of its structure; the last one is the terminal's
+    for g in problem.groups:
+        step_uses[index[id(g.node)]] += g.size
+    step_uses[-1] += 1
     # (preferred flags, the other ones, whose cached library serves as well: a model compiled once is not
     # compiled again because another problem uses it at a larger or smaller share of its nodes)
-    flags = lambda n: (CFLAGS_LIGHT, [CFLAGS]) if uses[id(n)] <= RARE_NODES * (problem.T + 1) else (CFLAGS, [CFLAGS_LIGHT])  # noqa: E731
-    steps, distinct = forward_steps(problem, clamp)
-    jobs = [(n.diff_fn.n_instructions(), compile_batched, n.diff_fn, flags(n)) for n in nodes]
-    jobs += [(f.n_instructions(), compile_object, f, flags(n)) for f, n in zip(steps, distinct + [problem.terminal_model])]
+    flags = lambda n_uses: (CFLAGS_LIGHT, [CFLAGS]) if n_uses <= RARE_NODES * (problem.T + 1) else (CFLAGS, [CFLAGS_LIGHT])  # noqa: E731
+    jobs = [(n.diff_fn.n_instructions(), compile_batched, n.diff_fn, flags(uses[id(n)])) for n in same.values()]
+    jobs += [(f.n_instructions(), compile_object, f, flags(u)) for f, u in zip(steps, step_uses)]
     jobs.sort(key=lambda job: -job[0])
     with ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2)) as pool:
         done = [pool.submit(fn, arg, *fl) for _, fn, arg, fl in jobs]
         gaps = pool.submit(compile_batched, state_functions(problem.state)[1])
         back = pool.submit(backward_external, problem)
         built = {id(arg): job.result() for (_, _, arg, _), job in zip(jobs, done)}
-        fwd = pool.submit(forward_external, problem, clamp, (steps, distinct), [built[id(f)] for f in steps])
-        batched = {id(n): built[id(n.diff_fn)] for n in nodes}
+        fwd = pool.submit(forward_external, problem, clamp, (steps, distinct, index), [built[id(f)] for f in steps])
+        batched = {id(n): built[id(kernel_of[id(n)].diff_fn)] for n in nodes}
         kernel = lambda n, size: batched[id(n)](size, min(nthreads, size), raw=True)  # noqa: E731
         gap = lambda size: gaps.result()(size, raw=True)  # noqa: E731
         return CompiledDerivatives(problem, kernel, gap, nthreads), back.result(), fwd.result()

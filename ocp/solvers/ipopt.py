@@ -83,7 +83,7 @@ class SolverIpopt:
         T, nx, nu = problem.T, problem.nx, problem.nu
         X, U = ca.MX.sym("X", nx, T + 1), ca.MX.sym("U", nu, T)
         P = ca.MX.sym("P", nx + problem.ps.size)  # (x0, ps): the NLP's parameters
-        x0, ps = P[:nx], P[nx:]
+        x0, ps = P[:nx, :], P[nx:, :]   # two-index slices keep columns for any sizes
         calc = problem.calc_fn(xs=X, us=U, ps=ps)
         _, difference = state_functions(problem.state)
         defects = ca.horzcat(difference(X[:, 0], x0), difference.map(T)(X[:, 1:], calc["xnext"]))
@@ -191,6 +191,10 @@ class SolverIpopt:
         xs0 = np.tile(p.x0, (p.T + 1, 1)) if xs_init is None else xs_init
         us0 = np.zeros((p.T, p.nu)) if us_init is None else us_init
         X0, U0 = p.stack(xs0, us0)
+        for name, arr in (("xs_init", X0), ("us_init", U0)):
+            if not np.all(np.isfinite(arr)):
+                bad = sorted({int(j) for j in np.nonzero(~np.isfinite(arr))[1]})
+                raise ValueError(f"{name}: expected finite values, got NaN or inf entries at node(s) {bad[:10]}")
         n = p.nx * (p.T + 1)
         if self.options.solver == "fatrop":
             stages = [np.concatenate([X0[:, t], np.clip(U0[: m.nu, t], m.u_lb, m.u_ub)]) for t, m in enumerate(p.running_models)]

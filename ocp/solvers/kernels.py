@@ -234,10 +234,12 @@ def rollout_step(model, integrate: ca.Function, difference: ca.Function, clamp: 
         u_try = ca.fmin(ca.fmax(u_try, ca.DM(model.u_lb)), ca.DM(model.u_ub))
     out = model.calc_fn(x=x_try, u=u_try, p=p)
     dv = -infeas * ca.dot(fs, ca.mtimes(Vxx, difference(x_try, xs)))
+    # dense outputs: generated code writes only the nonzeros of an output, so a structurally zero
+    # cost (a cost-free node) would leave the caller's buffer as the previous node left it
     return ca.Function(
         name or casadi_name(f"{model.name}_rollout"),
         [x, xs, us, k, K, fs, Vxx, alpha, c, infeas, p],
-        [out["xnext"], x_try, u_try, out["cost"], dv],
+        [ca.densify(e) for e in (out["xnext"], x_try, u_try, out["cost"], dv)],
         ["x", "xs", "us", "k", "K", "fs", "Vxx", "alpha", "c", "infeas", "p"],
         ["xnext", "x_try", "u_try", "cost", "dv"],
     )
@@ -254,7 +256,8 @@ def terminal_step(model, integrate: ca.Function, difference: ca.Function, name: 
     cost = model.calc_fn(x=x_T, u=ca.DM.zeros(model.nu), p=p)["cost"]
     dv = -infeas * ca.dot(fs, ca.mtimes(Vxx, difference(x_T, xs)))
     return ca.Function(
-        name or casadi_name(f"{model.name}_terminal_step"), [x, xs, fs, Vxx, alpha, c, infeas, p], [x_T, cost, dv],
+        name or casadi_name(f"{model.name}_terminal_step"), [x, xs, fs, Vxx, alpha, c, infeas, p],
+        [ca.densify(e) for e in (x_T, cost, dv)],
         ["x", "xs", "fs", "Vxx", "alpha", "c", "infeas", "p"], ["x_T", "cost", "dv"],
     )
 

@@ -73,6 +73,7 @@ EXPORT int ddp_forward(const casadi_real** arg, casadi_real** res, casadi_int* i
     a[0] = carry; a[1] = AT(xs, t * NX); a[2] = AT(us, t * NU); a[3] = AT(k, t * NU); a[4] = AT(K, t * NU * NDX);
     a[5] = AT(fs, t * NDX); a[6] = AT(Vxx, t * NDX * NDX); a[7] = arg[7]; a[8] = arg[8]; a[9] = arg[9]; a[10] = AT(ps, off);
     r[0] = xnext; r[1] = X + t * NX; r[2] = U + t * NU; r[3] = &c_t; r[4] = &dv_t;
+    c_t = dv_t = 0.0;   /* a step writes only its outputs' nonzeros */
     if (steps[m](a, r, iw, w, 0)) return 1;
     cost += c_t;
     dv += dv_t;
@@ -82,6 +83,7 @@ EXPORT int ddp_forward(const casadi_real** arg, casadi_real** res, casadi_int* i
   a[0] = carry; a[1] = AT(xs, T * NX); a[2] = AT(fs, T * NDX); a[3] = AT(Vxx, T * NDX * NDX);
   a[4] = arg[7]; a[5] = arg[8]; a[6] = arg[9]; a[7] = AT(ps, off);
   r[0] = X + T * NX; r[1] = &c_t; r[2] = &dv_t;
+  c_t = dv_t = 0.0;
   if (@TERMINAL@(a, r, iw, w, 0)) return 1;
   cost += c_t;
   dv += dv_t;
@@ -93,20 +95,28 @@ EXPORT int ddp_forward(const casadi_real** arg, casadi_real** res, casadi_int* i
 """
 
 
-def forward_steps(problem: ShootingProblem, clamp: bool = False) -> tuple[list[ca.Function], list]:
-    """The rollout step of each distinct running model of ``problem`` and the terminal step, each named
-    after its code's digest (so its compiled object serves every library that links it), and the
-    distinct running models (the index of node t's is its ``nodes`` entry). In an order of their
-    own (the digests), not of first appearance: any arrangement of the models is one library."""
+def forward_steps(problem: ShootingProblem, clamp: bool = False) -> tuple[list[ca.Function], list, dict[int, int]]:
+    """The rollout step of each distinct running model structure of ``problem`` and the terminal step,
+    each named after its code's digest (so its compiled object serves every library that links it); one
+    model of each structure (models of one graph share a step); and, per running node model (by ``id``),
+    the index of its step (node t's ``nodes`` entry). In an order of their own (the digests), not of first
+    appearance: any arrangement of the models is one library."""
     integrate, difference = state_functions(problem.state)
-    distinct = list({id(g.node): g.node for g in problem.groups}.values())
     digest = lambda f: hashlib.sha256(f.serialize().encode()).hexdigest()[:16]  # noqa: E731
-    named = {id(n): digest(rollout_step(n, integrate, difference, clamp, name="step")) for n in distinct}
-    distinct.sort(key=lambda n: named[id(n)])
-    fns = [rollout_step(n, integrate, difference, clamp, name=f"crocas_rollout_{named[id(n)]}") for n in distinct]
+    # one step per distinct *structure*: two models of the same graph (other default parameters, say)
+    # share one compiled step (and must: two objects exporting one symbol do not link)
+    by_digest: dict[str, object] = {}
+    key_of: dict[int, str] = {}
+    for n in {id(g.node): g.node for g in problem.groups}.values():
+        key_of[id(n)] = digest(rollout_step(n, integrate, difference, clamp, name="step"))
+        by_digest.setdefault(key_of[id(n)], n)
+    keys = sorted(by_digest)
+    distinct = [by_digest[k] for k in keys]
+    index = {node: keys.index(k) for node, k in key_of.items()}
+    fns = [rollout_step(n, integrate, difference, clamp, name=f"crocas_rollout_{k}") for k, n in zip(keys, distinct)]
     terminal = digest(terminal_step(problem.terminal_model, integrate, difference, name="step"))
     fns.append(terminal_step(problem.terminal_model, integrate, difference, name=f"crocas_terminal_{terminal}"))
-    return fns, distinct
+    return fns, distinct, index
 
 
 def forward_source(problem: ShootingProblem, fns: list[ca.Function], distinct: list) -> str:
@@ -136,10 +146,9 @@ def forward_external(problem: ShootingProblem, clamp: bool = False, steps: tuple
     ``steps``: :func:`forward_steps`' result if the caller has it, with ``objects`` the compiled objects of
     its functions if the caller compiled them (concurrently, say); else they are compiled here (each
     cached: a step shared with another set of models is compiled once)."""
-    fns, distinct = forward_steps(problem, clamp) if steps is None else steps
+    fns, distinct, index = forward_steps(problem, clamp) if steps is None else steps
     if objects is None:
         objects = [compile_object(f) for f in fns]
-    index = {id(n): i for i, n in enumerate(distinct)}
     nodes = ca.DM([index[id(g.node)] for g in problem.groups for _ in range(g.size)]).T
     ext = compile_source(forward_source(problem, fns, distinct), "ddp_forward", flags=CFLAGS,
                          shape=[problem.T, problem.ps.size], objects=objects)
