@@ -29,14 +29,15 @@ browser:
 demo: $(BRIDGE)
 	MPLBACKEND=Agg $(PY) examples/arm_reaching.py --out out/arm --no-viewer
 
+# Two pytest workers (one per core; a test file runs in one worker): compiling kernels and solving overlap.
 test: $(BRIDGE) browser
-	MPLBACKEND=Agg $(PY) -m pytest -q tests
+	MPLBACKEND=Agg $(PY) -m pytest -q -n 2 --dist loadfile tests
 
 # The whole conformance sweep against Crocoddyl (make test runs a seeded subset of it): 100 Panda
-# starts and 50 for each other arm in pytest, then the table of benchmarks/robustness.py (T = 200).
-# About 15 + 20 min on 2 cores.
+# starts and 50 for each other arm, every robot of example-robot-data, every gait and humanoid_taichi.py
+# on both backends in pytest, then the table of benchmarks/robustness.py (T = 200). About 30 + 20 min on 2 cores.
 conformance: $(BRIDGE)
-	CROCAS_CONFORMANCE=full MPLBACKEND=Agg $(PY) -m pytest -q tests/conformance
+	CROCAS_CONFORMANCE=full MPLBACKEND=Agg $(PY) -m pytest -q tests/conformance tests/test_gaits.py
 	MPLBACKEND=Agg $(PY) benchmarks/robustness.py
 
 bench: $(BRIDGE)

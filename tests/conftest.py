@@ -1,11 +1,18 @@
-"""Test-session settings.
+"""Test-session settings: the suite checks what users run.
 
-Solvers compile their kernels by default (``SolverOptions.codegen=None``). The suite builds several
-hundred distinct node models, each a one-off gcc run of 0.3–5 s, so it runs them interpreted unless a
-test asks for ``codegen=True`` (the compiled paths are tested against the interpreted ones there);
-``test_problem_and_costs.py`` checks the default itself with this variable unset.
+Solvers compile their kernels by default (``SolverOptions.codegen=None``), and so does the suite: nothing
+here turns code generation off, so every test that builds a solver without saying otherwise runs the
+compiled backend. The Crocoddyl and closed-form oracle tests take the ``codegen`` fixture and run on
+both backends (compiled, then interpreted). Compiled libraries go to the one cache of the session —
+crocas' own on-disk cache (``$CROCAS_CACHE`` or ``~/.cache/crocas``), keyed by each kernel's graph — so
+a kernel is compiled once per machine, whichever test needs it first; the tests of the cache itself
+use folders of their own.
 """
 
-import os
+import pytest
 
-os.environ.setdefault("CROCAS_CODEGEN", "0")
+
+@pytest.fixture(params=[True, False], ids=["compiled", "interpreted"])
+def codegen(request) -> bool:
+    """The solver backend of a test: ``True`` the compiled kernels (the default), ``False`` the interpreted ones."""
+    return request.param

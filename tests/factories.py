@@ -57,3 +57,40 @@ FACTORIES = {
     "double_pendulum_rk4": lambda: models.nlink_swingup_problem(2, T=3, torque_limits=[25.0, 10.0]).running_models[-1],
     "quad_pendulum_euler": lambda: models.nlink_swingup_problem(4, T=3, integrator="euler").running_models[-1],
 }
+
+
+_SOLO_FEET = ("FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT")
+
+
+def _solo():
+    robot = models.load("solo12")
+    x0 = np.concatenate([robot.model.referenceConfigurations["standing"], np.zeros(robot.nv)])
+    return robot, x0
+
+
+def _solo_contact_node():
+    """Three feet in contact (Baumgarte gains), a friction cone, force and state regularisation: a gait's support node."""
+    robot, x0 = _solo()
+    dyn = models.ContactFwdDynamics(robot, [models.Contact3D(robot, f, "local_world_aligned", gains=(0.0, 30.0)) for f in _SOLO_FEET[:3]])
+    cone = models.FrictionCone(mu=0.7, nf=4)
+    costs = ocp.Costs().add("x", ocp.StateResidual(dyn.state, x0), 1e-1).add("u", ocp.ControlResidual(dyn.nu), 1e-2)
+    costs.add("cone", models.ContactFrictionCone(dyn, "FL_FOOT", cone), 10.0, ocp.QuadraticBarrier(cone.lb, cone.ub))
+    costs.add("force", models.ContactForce(dyn, "HL_FOOT"), 1e-3)
+    costs.add("swing", models.FrameTranslation(robot, "HR_FOOT", [0.2, -0.15, 0.05]), 1.0)
+    return ocp.IntegratedActionModel(dyn, costs, dt=1e-2, integrator="semi_implicit_euler")
+
+
+def _solo_impulse_node():
+    """A touch-down of two feet: the impulse dynamics (nu = 0) with its CoM and impulse costs."""
+    robot, x0 = _solo()
+    dyn = models.ImpulseDynamics(robot, [models.Impulse3D(robot, f, "local_world_aligned") for f in _SOLO_FEET[:2]], r_coeff=0.0)
+    costs = ocp.Costs().add("x", ocp.StateResidual(dyn.state, x0), 1e-1).add("com", models.ImpulseCoM(dyn), 1.0)
+    costs.add("impulse", models.ContactForce(dyn, "FL_FOOT"), 1e-2)
+    return models.ImpulseActionModel(dyn, costs)
+
+
+#: Models on a manifold (free-flyer states: nx = 37, ndx = 36): contact and impulse nodes.
+MANIFOLD_FACTORIES = {
+    "solo12_contact_semi_implicit_euler": _solo_contact_node,
+    "solo12_impulse": _solo_impulse_node,
+}

@@ -292,3 +292,17 @@ def test_box_fddp_matches_crocoddyl_on_the_benchmark_torque_limit_case():
     res = ocp.SolverBoxFDDP(p).solve(xs, us, maxiter=300, is_feasible=True)
     assert res.converged and res.iterations == theirs.iter
     assert res.cost == pytest.approx(theirs.cost, rel=1e-8)
+
+
+def test_fatrop_takes_path_constraints_that_do_not_involve_the_controls():
+    """State bounds and an obstacle on the position only: fatrop's structure detection split such a stage
+    in two and refused the NLP ("specified structure of A does not correspond"); the structure is now given."""
+    x, u = ca.SX.sym("x", 3), ca.SX.sym("u", 2)
+    cons = ocp.Constraints().add("heading", ocp.StateResidual(ocp.StateVector(3)), [-np.inf, -np.inf, -1.2], [np.inf, np.inf, 1.2])
+    cons.add("obstacle", ocp.ExpressionResidual(x, u, ca.sumsqr(x[:2] - np.array([-0.5, -0.5]))), 0.09, np.inf)
+    step = x + 0.1 * ca.vertcat(ca.cos(x[2]) * u[0], ca.sin(x[2]) * u[0], u[1])
+    model = ocp.ActionModel(x, u, next_state=step, residual=ca.vertcat(x, u), u_bounds=([-1, -1], [1, 1]), constraints=cons)
+    problem = ocp.ShootingProblem([-1.0, -1.0, 0.5], [model] * 40, ocp.ActionModel(x, ca.SX.sym("u", 0), next_state=x, residual=10 * x))
+    ip, fa = ocp.SolverIpopt(problem).solve(), ocp.SolverIpopt(problem, solver="fatrop").solve()
+    assert ip.converged and fa.converged
+    assert fa.cost == pytest.approx(ip.cost, rel=1e-6) and fa.constraint_violation < 1e-7

@@ -23,10 +23,10 @@ def warm_start(kind, problem, rng):
     return problem.rollout(us), us, True
 
 
-def compare(problem, cproblem, solver, warm, maxiter=200, rng_seed=0):
+def compare(problem, cproblem, solver, warm, maxiter=200, rng_seed=0, codegen=None):
     ours_cls, theirs_cls = SOLVERS[solver]
     xs, us, feasible = warm_start(warm, problem, np.random.default_rng(rng_seed))
-    ours, theirs = ours_cls(problem), theirs_cls(cproblem)
+    ours, theirs = ours_cls(problem, codegen=codegen), theirs_cls(cproblem)
     res = ours.solve(xs, us, maxiter=maxiter, is_feasible=feasible)
     ok = theirs.solve([] if xs is None else xs, [] if us is None else us, maxiter, feasible)
     assert res.converged == ok
@@ -48,18 +48,18 @@ def compare(problem, cproblem, solver, warm, maxiter=200, rng_seed=0):
 @pytest.mark.parametrize("T", [20, 200])
 @pytest.mark.parametrize("solver", ["ddp", "fddp"])
 @pytest.mark.parametrize("warm", ["default", "random_infeasible", "feasible_rollout"])
-def test_unicycle_matches_crocoddyl(T, solver, warm):
+def test_unicycle_matches_crocoddyl(T, solver, warm, codegen):
     x0 = np.array([-1.0, -1.0, 1.0])
     problem = ocp.ShootingProblem(x0, [models.unicycle()] * T, models.unicycle(terminal=True))
     cproblem = crocoddyl.ShootingProblem(x0, [crocoddyl.ActionModelUnicycle()] * T, crocoddyl.ActionModelUnicycle())
-    res = compare(problem, cproblem, solver, warm, rng_seed=T)
+    res = compare(problem, cproblem, solver, warm, rng_seed=T, codegen=codegen)
     assert res.converged
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 @pytest.mark.parametrize("solver", ["ddp", "fddp"])
 @pytest.mark.parametrize("warm", ["default", "random_infeasible"])
-def test_random_lqr_matches_crocoddyl(seed, solver, warm):
+def test_random_lqr_matches_crocoddyl(seed, solver, warm, codegen):
     rng = np.random.default_rng(seed)
     nx, nu, T = int(rng.integers(2, 8)), int(rng.integers(1, 5)), 30
     d = models.random_lqr(nx, nu, rng)
@@ -67,7 +67,7 @@ def test_random_lqr_matches_crocoddyl(seed, solver, warm):
     problem = ocp.ShootingProblem(x0, [models.lqr(d)] * T, models.lqr(d, terminal=True))
     c = crocoddyl.ActionModelLQR(d.A, d.B, d.Q, d.R, d.N, d.f, d.q, d.r)
     cproblem = crocoddyl.ShootingProblem(x0, [c] * T, c)
-    res = compare(problem, cproblem, solver, warm, rng_seed=seed)
+    res = compare(problem, cproblem, solver, warm, rng_seed=seed, codegen=codegen)
     assert res.converged and res.iterations <= 2
 
 

@@ -5,9 +5,11 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 import pytest
-from factories import FACTORIES
+from factories import FACTORIES, MANIFOLD_FACTORIES
 
 from crocas import ocp
+from crocas.ocp import codegen
+from crocas.ocp.actions.base import DIFF_OUTPUTS
 
 H = 1e-6
 
@@ -173,3 +175,79 @@ def test_integrator_convergence_order(integrator, order):
     errs = [np.linalg.norm(simulate(0.8 / n, integrator) - ref) for n in (16, 32, 64)]
     rates = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
     assert np.all(np.abs(rates - order) < 0.25), rates
+
+
+def _manifold_point(model, rng):
+    """A random state of a free-flyer model near its default (unit quaternion) and a random control."""
+    x = np.asarray(model.state.zero(), dtype=float).copy()
+    nq = model.nx - model.ndx // 2
+    x[:3] += 0.1 * rng.standard_normal(3)
+    quat = np.array([0.0, 0.0, 0.0, 1.0]) + 0.2 * rng.standard_normal(4)
+    x[3:7] = quat / np.linalg.norm(quat)
+    x[7:nq] += 0.3 * rng.standard_normal(nq - 7)
+    x[nq:] = 0.3 * rng.standard_normal(model.ndx // 2)
+    return x, 0.3 * rng.standard_normal(model.nu)
+
+
+@pytest.mark.parametrize("name", sorted(FACTORIES) + sorted(MANIFOLD_FACTORIES))
+def test_compiled_node_kernel_equals_the_interpreted_one(name):
+    """The contract on the compiled backend: every output of the kernel solvers evaluate by default (the
+    model's ``diff_fn`` code-generated, over several nodes at once) equals the interpreted ``diff_fn``,
+    which the finite-difference tests above hold to the model's own ``calc``."""
+    model = (FACTORIES | MANIFOLD_FACTORIES)[name]()
+    rng = np.random.default_rng(5)
+    n = 3
+    points = [(sample_point(model, rng) if name in FACTORIES else _manifold_point(model, rng)) for _ in range(n)]
+    X = np.column_stack([x for x, _ in points])
+    U = np.column_stack([u for _, u in points]) if model.nu else np.zeros((0, n))
+    P = np.tile(model.p_default[:, None], (1, n))
+    compiled = codegen.compile_batched(model.diff_fn)(n)(x=X, u=U, p=P)
+    sizes = {"xnext": 1, "cost": 1, "Fx": model.ndx, "Fu": model.nu, "Lx": 1, "Lu": 1, "Lxx": model.ndx,
+             "Lxu": model.nu, "Luu": model.nu}
+    for k, (x, u) in enumerate(points):
+        ref = model.diff_fn(x=x, u=u, p=model.p_default)
+        for out in DIFF_OUTPUTS:
+            w = sizes[out]
+            block = np.asarray(compiled[out])[:, k * w : (k + 1) * w]
+            want = np.asarray(ca.densify(ref[out]))
+            np.testing.assert_allclose(block.reshape(want.shape), want, rtol=1e-12, atol=1e-12, err_msg=f"{name} node {k} {out}")
+
+
+def _tangent_fd(model, x, u, h=1e-6):
+    """``Fx, Fu, Lx, Lu`` by central differences in the tangent space (x ⊕ δ, difference of the next states)."""
+    xs, dxs, x1 = ca.SX.sym("x", model.nx), ca.SX.sym("dx", model.ndx), ca.SX.sym("x1", model.nx)
+    integrate = ca.Function("i", [xs, dxs], [model.state.integrate(xs, dxs)])
+    diff = ca.Function("d", [xs, x1], [model.state.difference(xs, x1)])
+    xn = model.calc(x, u)[0]
+    Fx, Lx = np.zeros((model.ndx, model.ndx)), np.zeros(model.ndx)
+    for i in range(model.ndx):
+        e = np.zeros(model.ndx)
+        e[i] = h
+        (xp, cp), (xm, cm) = (model.calc(np.asarray(integrate(x, s * e)).ravel(), u) for s in (1.0, -1.0))
+        Fx[:, i] = (np.asarray(diff(xn, xp)).ravel() - np.asarray(diff(xn, xm)).ravel()) / (2 * h)
+        Lx[i] = (cp - cm) / (2 * h)
+    Fu, Lu = np.zeros((model.ndx, model.nu)), np.zeros(model.nu)
+    for i in range(model.nu):
+        e = np.zeros(model.nu)
+        e[i] = h
+        (xp, cp), (xm, cm) = model.calc(x, u + e), model.calc(x, u - e)
+        Fu[:, i] = (np.asarray(diff(xn, xp)).ravel() - np.asarray(diff(xn, xm)).ravel()) / (2 * h)
+        Lu[i] = (cp - cm) / (2 * h)
+    return Fx, Fu, Lx, Lu
+
+
+@pytest.mark.parametrize("name", sorted(MANIFOLD_FACTORIES))
+def test_contact_and_impulse_node_derivatives_match_tangent_finite_differences(name):
+    model = MANIFOLD_FACTORIES[name]()
+    rng = np.random.default_rng(11)
+    x, u = _manifold_point(model, rng)
+    d = model.calc_diff(x, u)
+    Fx, Fu, Lx, Lu = _tangent_fd(model, x, u)
+    tol = dict(rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(d.Fx, Fx, **tol)
+    np.testing.assert_allclose(d.Lx, Lx, **tol)
+    if model.nu:
+        np.testing.assert_allclose(d.Fu, Fu, **tol)
+        np.testing.assert_allclose(d.Lu, Lu, **tol)
+    for M in (d.Lxx, d.Luu):
+        np.testing.assert_allclose(M, M.T, atol=1e-9)

@@ -5,6 +5,8 @@ and solutions that keep the feet where the contact sequence says and the forces 
 
 from __future__ import annotations
 
+import os
+
 import crocoddyl
 import example_robot_data as erd
 import numpy as np
@@ -17,6 +19,12 @@ from crocas import models, ocp
 
 ANYMAL_FEET = ("LF_FOOT", "RF_FOOT", "LH_FOOT", "RH_FOOT")
 _robots: dict = {}
+GAITS = ["walking", "trotting", "pacing", "bounding", "jumping", "biped_walking"]
+#: The gaits checked on the compiled backend in ``make test`` — point contacts and touch-downs on a quadruped,
+#: flight and landing, 6D feet on a biped — and all of them with ``CROCAS_CONFORMANCE=full`` (``make
+#: conformance``): a gait's contact kernels take 30–60 s to compile on an empty cache. Every gait runs on the
+#: interpreted backend in both.
+COMPILED_GAITS = GAITS if os.environ.get("CROCAS_CONFORMANCE") == "full" else ["walking", "jumping", "biped_walking"]
 
 
 def robot(name):
@@ -46,8 +54,9 @@ def both(case: str):
     return (g.jumping(x0, 0.15, [0.0, 0.3, 0.0], 1e-2, 10, 20), cg.createJumpingProblem(x0, 0.15, [0.0, 0.3, 0.0], 1e-2, 10, 20), x0)
 
 
-@pytest.mark.parametrize("case", ["walking", "trotting", "pacing", "bounding", "jumping", "biped_walking"])
-def test_gait_matches_crocoddyl_iterate_by_iterate(case):
+@pytest.mark.parametrize("case, codegen", [(g, True) for g in COMPILED_GAITS] + [(g, False) for g in GAITS],
+                         ids=[f"compiled-{g}" for g in COMPILED_GAITS] + [f"interpreted-{g}" for g in GAITS])
+def test_gait_matches_crocoddyl_iterate_by_iterate(case, codegen):
     gait, theirs, x0 = both(case)
     P = gait.problem
     assert P.T == theirs.T
@@ -62,7 +71,7 @@ def test_gait_matches_crocoddyl_iterate_by_iterate(case):
     cs.setCallbacks([clog])
     cs.solve(xs, us_c, 100, False)
     log = ocp.CallbackLogger()
-    res = ocp.SolverFDDP(P, callbacks=[log]).solve(xs, us, maxiter=100)
+    res = ocp.SolverFDDP(P, callbacks=[log], codegen=codegen).solve(xs, us, maxiter=100)
     assert res.converged and res.iterations == cs.iter
     np.testing.assert_allclose(log.costs, clog.costs, rtol=1e-6)
     np.testing.assert_allclose(res.cost, cs.cost, rtol=1e-8)
@@ -100,8 +109,9 @@ def test_merged_phases_are_the_same_ocp():
         np.testing.assert_allclose(u, v, atol=1e-12)
     np.testing.assert_allclose(merged.calc(xs, us), apart.calc(xs, us), rtol=1e-13)
     logs = [ocp.CallbackLogger(), ocp.CallbackLogger()]
-    a = ocp.SolverFDDP(merged, callbacks=[logs[0]]).solve(xs, us, maxiter=100)
-    b = ocp.SolverFDDP(apart, callbacks=[logs[1]]).solve(xs, us, maxiter=100)
+    # two declarations of one OCP on one backend (interpreted: the unmerged walk is 10 models to compile)
+    a = ocp.SolverFDDP(merged, callbacks=[logs[0]], codegen=False).solve(xs, us, maxiter=100)
+    b = ocp.SolverFDDP(apart, callbacks=[logs[1]], codegen=False).solve(xs, us, maxiter=100)
     assert a.converged and a.iterations == b.iterations
     np.testing.assert_allclose(logs[0].costs, logs[1].costs, rtol=1e-9)
     np.testing.assert_allclose(np.array(a.xs), np.array(b.xs), atol=1e-7)

@@ -46,13 +46,13 @@ def qp_solution(d, x0, T):
 
 @pytest.mark.parametrize("solver_cls", [ocp.SolverDDP, ocp.SolverFDDP])
 @pytest.mark.parametrize("seed", [3, 4])
-def test_ddp_solves_lqr_in_one_step(solver_cls, seed):
+def test_ddp_solves_lqr_in_one_step(solver_cls, seed, codegen):
     rng = np.random.default_rng(seed)
     d = models.random_lqr(5, 3, rng)
     x0, T = rng.standard_normal(5), 25
     problem = ocp.ShootingProblem(x0, [models.lqr(d)] * T, models.lqr(d, terminal=True))
     xs_ref, us_ref = qp_solution(d, x0, T)
-    solver = solver_cls(problem)
+    solver = solver_cls(problem, codegen=codegen)
     one = solver.solve(maxiter=1)
     np.testing.assert_allclose(one.xs, xs_ref, atol=1e-9)
     np.testing.assert_allclose(one.us, us_ref, atol=1e-9)
@@ -64,7 +64,7 @@ def test_ddp_solves_lqr_in_one_step(solver_cls, seed):
     assert problem.calc(xs_ref, us_ref) == pytest.approx(full.cost, rel=1e-10)
 
 
-def test_value_gradient_equals_sensitivity_of_optimal_cost():
+def test_value_gradient_equals_sensitivity_of_optimal_cost(codegen):
     rng = np.random.default_rng(7)
     d = models.random_lqr(3, 2, rng)
     x0, T = rng.standard_normal(3), 15
@@ -75,7 +75,7 @@ def test_value_gradient_equals_sensitivity_of_optimal_cost():
         return p.calc(xs, us)
 
     problem = ocp.ShootingProblem(x0, [models.lqr(d)] * T, models.lqr(d, terminal=True))
-    solver = ocp.SolverDDP(problem)
+    solver = ocp.SolverDDP(problem, codegen=codegen)
     solver.solve(maxiter=10)
     grad = np.array([(optimal_cost(x0 + e) - optimal_cost(x0 - e)) / 2e-6 for e in 1e-6 * np.eye(3)])
     np.testing.assert_allclose(solver.Vx[0], grad, rtol=1e-5, atol=1e-6)
@@ -104,12 +104,12 @@ def numpy_riccati(d, T):
     return Ks, ks, Ps, ps
 
 
-def test_feedback_gains_and_value_match_numpy_riccati():
+def test_feedback_gains_and_value_match_numpy_riccati(codegen):
     rng = np.random.default_rng(11)
     d = models.random_lqr(4, 2, rng)
     x0, T = rng.standard_normal(4), 20
     problem = ocp.ShootingProblem(x0, [models.lqr(d)] * T, models.lqr(d, terminal=True))
-    solver = ocp.SolverDDP(problem)
+    solver = ocp.SolverDDP(problem, codegen=codegen)
     res = solver.solve(maxiter=10)
     assert res.converged
     Ks, ks, Ps, ps = numpy_riccati(d, T)

@@ -1,4 +1,5 @@
-"""The README's "declare your own OCP" walkthrough runs as written and converges."""
+"""Every Python block of the README runs as written, in order (blocks without their own imports continue
+the walkthrough's namespace), and does what its text says."""
 
 from __future__ import annotations
 
@@ -6,40 +7,76 @@ import re
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 README = Path(__file__).resolve().parent.parent / "README.md"
+BLOCKS = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)
 
 
-def test_readme_walkthrough_runs(capsys):
-    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)
-    scope: dict = {}
-    exec(compile(blocks[0], str(README), "exec"), scope)
+@pytest.fixture(scope="module")
+def walkthrough(tmp_path_factory):
+    """The namespace after each block: the README's blocks run in one scope, as a reader pastes them."""
+    return {"scope": {}, "dir": tmp_path_factory.mktemp("readme")}
+
+
+def _run(i: int, walkthrough, monkeypatch) -> dict:
+    monkeypatch.chdir(walkthrough["dir"])   # blocks may write (out/ckpt)
+    scope = walkthrough["scope"]
+    exec(compile(BLOCKS[i], f"{README}:block{i}", "exec"), scope)
+    return scope
+
+
+def test_every_block_is_run_by_this_file():
+    """A block added to the README without a test here fails this test (a README example that does not
+    run is a defect of its own)."""
+    tested = {int(m) for m in re.findall(r"_run\((\d+),", Path(__file__).read_text())}
+    assert tested == set(range(len(BLOCKS))), f"README blocks {sorted(set(range(len(BLOCKS))) - tested)} are not run"
+
+
+def test_walkthrough_solves_retargets_and_declares_parameters(walkthrough, monkeypatch, capsys):
+    scope = _run(0, walkthrough, monkeypatch)
     assert scope["result"].converged
     np.testing.assert_allclose(scope["result"].xs[-1], [np.pi, 0.0], atol=0.01)
     assert "CONVERGED" in capsys.readouterr().out
     # run-time parameters: a new target and x0 on the same solver
-    exec(compile(blocks[1], str(README), "exec"), scope)
+    scope = _run(1, walkthrough, monkeypatch)
     assert scope["result"].converged
     np.testing.assert_allclose(scope["result"].xs[-1], [0.9 * np.pi, 0.0], atol=0.02)
-    exec(compile(blocks[2], str(README), "exec"), scope)   # declaring parameters
+    result = scope["result"]
+    scope = _run(2, walkthrough, monkeypatch)   # declaring parameters
     ocp = scope["ocp"]
     model = ocp.IntegratedActionModel(scope["dyn"], scope["running"], dt=0.1, integrator="euler")
-    names = [q.name for q in model.parameters]
-    assert "damping" in names
+    assert "damping" in [q.name for q in model.parameters]
     p = model.stack_parameters({"damping": 0.3})
     x, u = np.array([0.4, 2.0]), np.array([1.0])
     np.testing.assert_allclose(model.calc(x, u, p=p)[0], x + 0.1 * np.array([2.0, 1.0 - 0.3 * 2.0 - 9.81 * np.sin(0.4)]),
                                rtol=0, atol=1e-14)
     assert [q.name for q in ocp.IntegratedActionModel(scope["dyn"], scope["terminal"], dt=0.0).parameters] == \
         ["x.xref", "w_final"]
+    # the MPC block runs on the walkthrough's problem (block 2 rebinds dyn and terminal, not problem or model):
+    # the model is the plant, so the closed loop follows the open-loop plan from the same x0
+    one_iteration = ocp.SolverFDDP(scope["problem"]).solve(result.xs, result.us, maxiter=1)   # from x0 = (0.3, 0)
+    scope = _run(3, walkthrough, monkeypatch)
+    mpc = scope["mpc"]
+    assert len(mpc.results) == 50 and all(np.isfinite(r.cost) for r in mpc.results)
+    # the first step is one FDDP iteration from the given warm start at the measured state; later steps
+    # re-plan over a receding horizon, so the closed loop stays near the plan without being it
+    np.testing.assert_allclose(mpc.results[0].us[0], one_iteration.us[0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(scope["x"], result.xs[50], atol=0.1)
 
 
-def test_readme_contacts_snippet_runs():
+def test_robot_block_declares_a_reaching_node(walkthrough, monkeypatch):
+    scope = _run(4, walkthrough, monkeypatch)
+    running, robot = scope["running"], scope["robot"]
+    x = np.concatenate([robot.q0, np.zeros(robot.nv)])
+    xnext, cost = running.calc(x, np.zeros(robot.nv))
+    assert xnext.shape == (robot.nq + robot.nv,) and np.isfinite(cost)
+
+
+def test_readme_contacts_snippet_runs(walkthrough, monkeypatch):
     """The "Contacts and locomotion" snippet declares working models: a contact node whose friction-cone
     cost reads the node's own force, and a touch-down node with no control."""
-    block = next(b for b in re.findall(r"```python\n(.*?)```", README.read_text(), re.S) if "ContactFwdDynamics" in b)
-    scope: dict = {}
-    exec(compile(block, str(README), "exec"), scope)
+    scope = _run(5, walkthrough, monkeypatch)
     robot, running, touchdown, dyn = scope["robot"], scope["running"], scope["touchdown"], scope["dyn"]
     x = np.concatenate([robot.model.referenceConfigurations["standing"], np.zeros(robot.nv)])
     u = dyn.quasi_static(x)
@@ -50,3 +87,23 @@ def test_readme_contacts_snippet_runs():
     xnext, cost = running.calc(x, u)
     assert np.isfinite(cost) and touchdown.nu == 0
     np.testing.assert_allclose(touchdown.calc(x)[0], x, atol=1e-12)   # at rest, the impulse changes nothing
+
+
+def test_constraints_block_enforces_the_disc_and_the_box(walkthrough, monkeypatch):
+    with pytest.warns(UserWarning, match="does not enforce the path constraints"):
+        scope = _run(6, walkthrough, monkeypatch)
+    nlp, boxed = scope["nlp"], scope["boxed"]
+    assert nlp.converged and nlp.constraint_violation < 1e-6 and scope["fat"].converged
+    assert np.all(np.abs(boxed.us) <= 1 + 1e-12)
+    d = np.linalg.norm(nlp.xs[:, :2] - np.array(scope["c"]), axis=1)
+    assert d.min() >= scope["r"] - 1e-6                       # IPOPT keeps every node outside the disc
+
+
+def test_learned_terminal_block_trains_and_solves(walkthrough, monkeypatch):
+    scope = _run(7, walkthrough, monkeypatch)
+    assert len(scope["history"]) == 2 and scope["result"].converged
+
+
+def test_moto_block_improves(walkthrough, monkeypatch):
+    scope = _run(8, walkthrough, monkeypatch)
+    assert scope["info"]["rollouts"] == 20 and len(scope["episodes"]["costs"]) == 10

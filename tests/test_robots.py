@@ -159,7 +159,7 @@ def test_state_limits():
 
 
 @pytest.mark.parametrize("solver", ["ddp", "fddp"])
-def test_panda_reaching_matches_crocoddyl(solver):
+def test_panda_reaching_matches_crocoddyl(solver, codegen):
     r = robot("panda")
     rng = np.random.default_rng(4)
     target, T = [0.4, 0.2, 0.5], 40
@@ -169,7 +169,7 @@ def test_panda_reaching_matches_crocoddyl(solver):
         p = models.reaching_problem(r, "panda_hand_tcp", target, x0=x0, T=T, armature=models.PANDA_ARMATURE)
         cp = crocoddyl_reaching(r, "panda_hand_tcp", target, x0, T, 0.03, models.PANDA_ARMATURE)
         xs, us = models.gravity_compensation(p)
-        res = ours_cls(p).solve(xs, us, maxiter=100, is_feasible=True)
+        res = ours_cls(p, codegen=codegen).solve(xs, us, maxiter=100, is_feasible=True)
         theirs = theirs_cls(cp)
         assert theirs.solve(xs, us, 100, True) == res.converged
         assert res.converged

@@ -85,15 +85,14 @@ class SolverOptions:
         if self.codegen is not None:
             self.codegen = bool(self.codegen)
         # every number as a Python float (NumPy scalars accepted; bools, strings, NaN refused by name)
-        for name in ("th_stop", "th_grad", "th_acceptstep", "th_acceptnegstep", "th_stepdec", "th_stepinc",
-                     "reg_incfactor", "reg_decfactor", "reg_min", "reg_max"):
+        positive = ("th_stop", "th_grad", "reg_incfactor", "reg_decfactor", "reg_min", "reg_max")
+        for name in positive + ("th_acceptstep", "th_acceptnegstep", "th_stepdec", "th_stepinc"):
             v = getattr(self, name)
-            if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real) or not np.isfinite(v):
-                raise ValueError(f"{name}: expected a finite number, got {v!r} ({type(v).__name__})")
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real) or not np.isfinite(v) or \
+                    (name in positive and not v > 0):
+                bound = " > 0" if name in positive else ""
+                raise ValueError(f"{name}: expected a finite number{bound}, got {v!r} ({type(v).__name__})")
             setattr(self, name, float(v))
-        for name in ("th_stop", "th_grad", "reg_min", "reg_max"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name}: expected a number > 0, got {getattr(self, name)!r}")
         if not 0 < self.th_acceptstep <= 1:
             raise ValueError(f"th_acceptstep: expected a number in (0, 1], got {self.th_acceptstep!r}")
         if not self.th_acceptnegstep >= 0:

@@ -130,8 +130,8 @@ class SolverIpopt:
 
     def _stagewise_fatrop(self, difference: ca.Function) -> ca.Function:
         """The same NLP ordered stage by stage — w = (x₀, u₀, x₁, …, x_T) with the control boxes as
-        variable bounds, per stage its path constraints then the dynamics ``x_{t+1} ⊖ f(x_t, u_t) = 0``
-        — for fatrop's structure detection."""
+        variable bounds, per stage the dynamics ``x_{t+1} ⊖ f(x_t, u_t) = 0`` then its other constraints
+        (at stage 0 the initial state first) — in the layout fatrop expects, its structure given."""
         p, o = self.problem, self.options
         X = [ca.MX.sym(f"x{t}", p.nx) for t in range(p.T + 1)]
         U = [ca.MX.sym(f"u{t}", m.nu) for t, m in enumerate(p.running_models)]
@@ -141,16 +141,16 @@ class SolverIpopt:
         for t, m in enumerate(p.running_models):
             w += [X[t], U[t]]
             pt = P[int(off[t]) : int(off[t + 1])]
+            xnext, c = m.calc_fn(X[t], U[t], pt)
+            cost = cost + c
+            g.append(difference(xnext, X[t + 1]))
+            lbg.append(np.zeros(p.ndx)), ubg.append(np.zeros(p.ndx)), eq.append(np.ones(p.ndx, bool))
             if t == 0:
                 g.append(difference(P[: p.nx], X[0]))
                 lbg.append(np.zeros(p.ndx)), ubg.append(np.zeros(p.ndx)), eq.append(np.ones(p.ndx, bool))
             if m.ng:
                 g.append(m.constraint_fn(X[t], U[t], pt))
                 lbg.append(m.g_lb), ubg.append(m.g_ub), eq.append(m.g_lb == m.g_ub)
-            xnext, c = m.calc_fn(X[t], U[t], pt)
-            cost = cost + c
-            g.append(difference(xnext, X[t + 1]))
-            lbg.append(np.zeros(p.ndx)), ubg.append(np.zeros(p.ndx)), eq.append(np.ones(p.ndx, bool))
         w.append(X[p.T])
         term = p.terminal_model
         pT = P[int(off[p.T]) :]
@@ -162,7 +162,12 @@ class SolverIpopt:
         lbx = np.concatenate([np.concatenate([-inf, m.u_lb]) for m in p.running_models] + [-inf])
         ubx = np.concatenate([np.concatenate([inf, m.u_ub]) for m in p.running_models] + [inf])
         self._fatrop_bounds = (np.concatenate(lbg), np.concatenate(ubg), lbx, ubx)
-        opts = {"structure_detection": "auto", "expand": True, "print_time": False, "equality": np.concatenate(eq).tolist(),
+        # the structure given, not detected: fatrop's detection splits a stage whose path constraints do not
+        # involve its controls (state bounds, an obstacle) into two and then refuses the problem
+        ng = [(p.ndx if t == 0 else 0) + m.ng for t, m in enumerate(p.running_models)] + [term.ng]
+        structure = {"structure_detection": "manual", "N": p.T, "nx": [p.nx] * (p.T + 1),
+                     "nu": [m.nu for m in p.running_models] + [0], "ng": ng}
+        opts = {**structure, "expand": True, "print_time": False, "equality": np.concatenate(eq).tolist(),
                 "fatrop.print_level": o.print_level, "fatrop.tol": o.tol, "fatrop.max_iter": o.max_iter, **o.extra}
         return ca.nlpsol("ocp_fatrop", "fatrop", {"x": ca.vertcat(*w), "p": P, "f": cost, "g": ca.vertcat(*g)}, opts)
 

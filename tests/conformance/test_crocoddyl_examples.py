@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import io
+import os
 import runpy
 import sys
 from pathlib import Path
@@ -402,3 +403,78 @@ def test_boxfddp_vs_boxddp_example_box_ddp_is_chaotic():
     np.testing.assert_array_equal(log.steps, ref_steps)
     assert ref_steps[4] == 1 / 32 and ref_costs[4] > 100 * ref_costs[0]   # the exploding accepted step
     assert abs(log.costs[4] / ref_costs[4] - 1) < 1.0                     # same step, same order of magnitude
+
+
+# ---- humanoid_taichi.py: the full Talos on one and two 6D feet, a barrier on the joint limits, Box-FDDP -----
+FULL = os.environ.get("CROCAS_CONFORMANCE") == "full"
+
+
+def taichi_problem() -> ocp.ShootingProblem:
+    """``humanoid_taichi.py`` declared through crocas' public API: the full Talos (nv = 38), 40 nodes of
+    dt = 0.05 on both feet reaching with the left gripper, then 40 + 40 on the right foot lifting the left
+    one to two placements; control box ±effortLimit (Crocoddyl's contact dynamics take it from the
+    robot), semi-implicit Euler (Crocoddyl's ``IntegratedActionModelEuler`` of a multibody system). Its
+    barrier bounds ``x ⊖ x0`` by the *absolute* joint limits, as the example does, so that at the warm
+    start ``x = x0`` eight joints whose limit is 0 sit exactly on a bound at every node."""
+    robot = models.load("talos")
+    m = robot.model
+    q0 = np.asarray(m.referenceConfigurations["half_sitting"], dtype=float)
+    x0 = np.concatenate([q0, np.zeros(m.nv)])
+    data = m.createData()
+    pin.forwardKinematics(m, data, q0)
+    pin.updateFramePlacements(m, data)
+    big = sys.float_info.max
+    xlb = np.concatenate([-big * np.ones(6), m.lowerPositionLimit[7:], -big * np.ones(m.nv)])
+    xub = np.concatenate([big * np.ones(6), m.upperPositionLimit[7:], big * np.ones(m.nv)])
+
+    def foot(frame):
+        return models.Contact6D(robot, frame, "local", gains=(0.0, 40.0), name=frame + "_contact")
+
+    both = models.ContactFwdDynamics(robot, [foot("left_sole_link"), foot("right_sole_link")])
+    right = models.ContactFwdDynamics(robot, [foot("right_sole_link")])
+    nv = m.nv
+    hand = models.FramePlacement(robot, "gripper_left_joint", pin.SE3(np.eye(3), np.array([0.4, 0.0, 1.2])))
+    hand_w = ocp.WeightedQuadratic(np.array([1.0] * 3 + [1e-4] * 3) ** 2)
+    x_w = ocp.WeightedQuadratic(np.array([0.0] * 3 + [10.0] * 3 + [0.01] * (nv - 6) + [10.0] * nv) ** 2)
+    xT_w = ocp.WeightedQuadratic(np.array([0.0] * 3 + [10.0] * 3 + [0.01] * (nv - 6) + [100.0] * nv) ** 2)
+    foot_w = ocp.WeightedQuadratic(np.array([1.0, 1.0, 0.1] + [1.0] * 3) ** 2)
+    u_box = (-m.effortLimit[6:], m.effortLimit[6:])
+
+    def costs(dyn, foot_target=None, terminal=False):
+        c = ocp.Costs().add("gripperPose", hand, 1e2, hand_w)
+        if foot_target is not None:
+            c.add("footPose", models.FramePlacement(robot, "left_sole_link", pin.SE3(np.eye(3), np.array(foot_target))), 1e1, foot_w)
+        c.add("stateReg", ocp.StateResidual(dyn.state, x0), 1e-3, xT_w if terminal else x_w)
+        if not terminal:
+            c.add("ctrlReg", ocp.ControlResidual(dyn.nu), 1e-4)
+        return c.add("limitCost", ocp.StateResidual(dyn.state, x0), 1e3, ocp.QuadraticBarrier(xlb, xub))
+
+    def node(dyn, foot_target=None):
+        return ocp.IntegratedActionModel(dyn, costs(dyn, foot_target), dt=5e-2, integrator="semi_implicit_euler", u_bounds=u_box)
+
+    T = 40
+    running = [node(both)] * T + [node(right, [0.0, 0.4, 0.0])] * T + [node(right, [0.3, 0.15, 0.35])] * T
+    return ocp.ShootingProblem(x0, running, ocp.IntegratedActionModel(right, costs(right, terminal=True), dt=0.0))
+
+
+@pytest.mark.skipif(not FULL, reason="the full Talos' contact kernels take minutes to compile: make conformance")
+def test_humanoid_taichi_example_iterates(codegen):
+    """Crocoddyl running ``humanoid_taichi.py`` as shipped (Box-FDDP, th_stop 1e-7, init_reg 1e-9, 500
+    iterations at most, quasi-static warm start) vs crocas' declaration on both backends: the same
+    iterations and per-iteration costs. (With a barrier whose Hessian was ¼ on a bound, crocas took 66
+    iterations where Crocoddyl takes 82.)"""
+    theirs = run_crocoddyl_example("humanoid_taichi.py")["solver"]
+    problem = taichi_problem()
+    assert problem.T == theirs.problem.T == 120
+    x0 = problem.x0
+    xs, us = [x0] * (problem.T + 1), problem.quasi_static([x0] * problem.T)
+    np.testing.assert_allclose(np.array(us), np.array(theirs.problem.quasiStatic([x0] * problem.T)), atol=1e-8)
+    assert problem.calc(xs, us) == pytest.approx(theirs.problem.calc(xs, us), rel=1e-10)
+    their = crocoddyl.SolverBoxFDDP(theirs.problem)
+    their.th_stop = 1e-7
+    clog = crocoddyl_logged(their, xs, us, 500, False, 1e-9)
+    log = ocp.CallbackLogger()
+    res = ocp.SolverBoxFDDP(problem, callbacks=[log], codegen=codegen, th_stop=1e-7).solve(xs, us, maxiter=500, init_reg=1e-9)
+    assert res.converged and their.isFeasible and res.iterations == their.iter
+    np.testing.assert_allclose(log.costs, clog.costs, rtol=1e-6)
+    assert res.cost == pytest.approx(their.cost, rel=1e-8)
