@@ -22,7 +22,6 @@ from typing import Literal, Sequence
 import casadi as ca
 import numpy as np
 
-from .. import ocp
 from ..ocp._validation import as_matrix, as_vector, column, depends_only_on, distinct_symbols, positive, symbol
 from .robot import Robot
 

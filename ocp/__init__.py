@@ -22,12 +22,15 @@ from .callbacks import CallbackLogger, CallbackVerbose
 from .constraints import ConstraintItem, Constraints
 from .costs import CostItem, Costs, ScalarCost
 from .integrators import INTEGRATORS, euler, rk2, rk3, rk4, semi_implicit_euler
-from .mpc import MPC
 from .parameters import Parameter
 from .problem import ShootingProblem
 from .residuals import ControlResidual, ExpressionResidual, ResidualAbstract, StateResidual
 from .solvers import (
+    MPC,
+    Backtracking,
+    Interpolation,
     IpoptOptions,
+    LineSearchAbstract,
     SolveResult,
     SolverBoxDDP,
     SolverBoxFDDP,
@@ -40,7 +43,7 @@ from .solvers import (
 from .states import StateAbstract, StateVector
 
 __all__ = [
-    "LQ", "ActionData", "ActionModel", "ActionModelAbstract", "ActivationAbstract", "CallbackLogger",
+    "Backtracking", "Interpolation", "LineSearchAbstract", "LQ", "ActionData", "ActionModel", "ActionModelAbstract", "ActivationAbstract", "CallbackLogger",
     "CallbackVerbose", "ConstraintItem", "Constraints", "ControlResidual", "CostItem", "Costs", "DifferentialActionData", "DifferentialActionModel", "Dynamics", "DynamicsAbstract",
     "ExpressionResidual", "INTEGRATORS", "IntegratedActionModel", "IpoptOptions", "MPC", "ModelEvaluationError", "NumericActionModel", "Parameter", "Quadratic", "QuadraticBarrier", "ResidualAbstract", "ScalarCost",
     "ShootingProblem", "Smooth1Norm", "SolveResult", "SolverBoxDDP", "SolverBoxFDDP", "SolverDDP", "SolverFDDP", "SolverIpopt", "SolverOptions",

@@ -4,10 +4,10 @@ Random small problems (seeded, so a failure reproduces) mix every way of declari
 ``cost=``, ``costs=`` with every activation (weights and bounds also as run-time parameters), LQR models
 and LQR terminals used as coasting nodes, integrated ``Dynamics`` with every integrator, cost-free nodes —
 with nx from 1 to 4, nodes of nu = 0 among nodes with controls, several models of one structure, control
-boxes and parameters with a value per node. On each problem the compiled backend (the default) and the
-interpreted one must give the same node derivatives and the same solves (status, iterations, cost,
-trajectory), and the cost a solver reports must be the problem's cost of the trajectory it returns — an
-independent check of both forward passes. The node derivatives are also held to central finite differences.
+boxes and parameters with a value per node. On each problem the compiled backend (the default), the
+interpreted one and the NumPy reference must give the same node derivatives and the same solves (status,
+iterations, cost, trajectory), and the cost the reference reports must be the problem's cost of the
+trajectory it returns — an independent check of the forward pass. The node derivatives are also held to central finite differences.
 """
 
 from __future__ import annotations
@@ -17,8 +17,9 @@ import numpy as np
 import pytest
 
 from crocas import models, ocp
-from crocas.ocp.solvers.kernels import DERIVATIVE_OUTPUTS, derivatives_function
-from crocas.ocp.solvers.ddp import compiled_kernels
+from crocas.ocp.backend import DERIVATIVES
+
+BACKENDS = ("compiled", "interpreted", "reference")
 
 SEEDS = range(int(__import__("os").environ.get("CROCAS_FUZZ_SEEDS", 24)))
 
@@ -141,35 +142,42 @@ def _solver_class(problem, name: str):
 
 
 @pytest.mark.parametrize("seed", SEEDS)
-def test_compiled_and_interpreted_backends_agree(seed):
+def test_the_three_backends_agree(seed):
+    """The compiled and interpreted backends against the NumPy reference (node by node, each model's own
+    ``diff_fn``): the derivative pass at a random iterate, then DDP and FDDP (their box variants when the
+    problem has control limits) — status, iterations, cost and trajectory."""
     problem = random_problem(seed)
     rng = np.random.default_rng(1000 + seed)
     T, nx, nu = problem.T, problem.nx, problem.nu
     xs = rng.uniform(-1, 1, (nx, T + 1))
     us = rng.uniform(-0.4, 0.4, (nu, T))
-    inputs = {"xs": xs, "us": us, "x0": problem.x0[:, None], "ps": problem.ps[:, None]}
-    interpreted = derivatives_function(problem).call(inputs)
-    compiled_diff = compiled_kernels(problem)[0]
-    for k, v in inputs.items():
-        compiled_diff.inputs[k][:] = v
-    compiled = compiled_diff.call()
-    for name in ("cost", "fs", "ffeas", *DERIVATIVE_OUTPUTS):
-        np.testing.assert_allclose(compiled[name], np.asarray(interpreted[name]), rtol=1e-12, atol=1e-12, err_msg=f"seed {seed}: {name}")
+    passes = {}
+    for backend in BACKENDS:
+        solver = ocp.SolverFDDP(problem, backend=backend)
+        solver.set_candidate(xs.T, problem.controls(us))
+        assert solver.calc_diff(), f"seed {seed}: {backend}"
+        ws = solver.backend.workspace
+        passes[backend] = {"cost": ws.cost, "ffeas": ws.ffeas, "fs": ws.fs, **{k: np.asarray(v) for k, v in ws.deriv.items()}}
+    for backend in ("compiled", "interpreted"):
+        for name in ("cost", "fs", "ffeas", *DERIVATIVES):
+            np.testing.assert_allclose(passes[backend][name], passes["reference"][name], rtol=1e-12, atol=1e-12,
+                                       err_msg=f"seed {seed}: {backend} {name}")
     warm = (list(xs.T), us) if seed % 2 else (None, np.zeros((nu, T)))
     for name in ("ddp", "fddp"):
         cls = _solver_class(problem, name)
-        a = cls(problem, codegen=True).solve(warm[0], problem.controls(warm[1]), maxiter=60)
-        b = cls(problem, codegen=False).solve(warm[0], problem.controls(warm[1]), maxiter=60)
+        ref = cls(problem, backend="reference").solve(warm[0], problem.controls(warm[1]), maxiter=60)
         what = f"seed {seed} {cls.__name__} ({problem})"
-        assert a.status == b.status and a.iterations == b.iterations, what
-        assert a.cost == pytest.approx(b.cost, rel=1e-9, abs=1e-12), what
-        # the trajectories to within what the problem itself makes of round-off: the interpreted solve again
+        # the trajectories to within what the problem itself makes of round-off: the reference solve again
         # from controls moved by 1e-13 (a well-posed problem moves ~1e-13; a nonconvex one far from its optimum
         # after 60 iterations, more)
-        c = cls(problem, codegen=False).solve(warm[0], problem.controls(warm[1] + 1e-13), maxiter=60)
-        floor = float(np.abs(c.xs - b.xs).max()) if c.iterations == b.iterations else 0.0
-        np.testing.assert_allclose(a.xs, b.xs, rtol=0, atol=max(1e-9, 10 * floor), err_msg=what)
-        for res in (a, b):   # the reported cost is the cost of the reported trajectory
+        moved = cls(problem, backend="reference").solve(warm[0], problem.controls(warm[1] + 1e-13), maxiter=60)
+        floor = float(np.abs(moved.xs - ref.xs).max()) if moved.iterations == ref.iterations else 0.0
+        for backend in ("compiled", "interpreted"):
+            res = cls(problem, backend=backend).solve(warm[0], problem.controls(warm[1]), maxiter=60)
+            assert res.status == ref.status and res.iterations == ref.iterations, f"{what} {backend}"
+            assert res.cost == pytest.approx(ref.cost, rel=1e-9, abs=1e-12), f"{what} {backend}"
+            np.testing.assert_allclose(res.xs, ref.xs, rtol=0, atol=max(1e-9, 10 * floor), err_msg=f"{what} {backend}")
+        for res in (ref,):   # the reported cost is the cost of the reported trajectory
             if res.is_feasible and np.isfinite(res.cost):
                 assert res.cost == pytest.approx(problem.calc(res.xs, res.us), rel=1e-9, abs=1e-12), what
 

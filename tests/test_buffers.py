@@ -1,11 +1,11 @@
-"""In-place evaluation (ocp/solvers/buffers.py) against CasADi's own ``Function.call``."""
+"""In-place evaluation (ocp/backend/buffers.py) against CasADi's own ``Function.call``."""
 
 import casadi as ca
 import numpy as np
 import pytest
 
 from crocas import models, ocp
-from crocas.ocp.solvers.buffers import BufferedFunction
+from crocas.ocp.backend.buffers import BufferedFunction
 
 
 def example_function():

@@ -1,5 +1,5 @@
 """The compiled solver kernels (``codegen=True``, the default): the C forward pass
-(``ocp/solvers/rollout_c.py``) against the CasADi fold it replaces, on a problem with several models,
+(``ocp/backend/compiled/rollout.py``) against the CasADi fold it replaces, on a problem with several models,
 per-node control sizes, parameters and a control box; libraries that depend on the node models only
 (another horizon or arrangement of the same models compiles nothing); and the codegen default."""
 
@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from crocas import models, ocp
-from crocas.ocp.solvers import kernels, rollout_c
+from crocas.ocp.backend.compiled import rollout as rollout_c
+from crocas.ocp.backend.interpreted import kernels
 
 
 def node_models():
@@ -114,7 +115,7 @@ def test_missing_libraries_compile_concurrently_longest_first(tmp_path, monkeypa
     import threading
     import time
 
-    from crocas.ocp import codegen
+    from crocas.ocp.backend.compiled import codegen
 
     monkeypatch.setenv("CROCAS_CODEGEN_CACHE", str(tmp_path))
     monkeypatch.setattr(codegen.os, "cpu_count", lambda: 2)
@@ -160,7 +161,7 @@ def test_models_at_few_nodes_compile_with_light_flags(tmp_path, monkeypatch):
     solver solves as the interpreted one does."""
     import subprocess
 
-    from crocas.ocp import codegen
+    from crocas.ocp.backend.compiled import codegen
 
     monkeypatch.setenv("CROCAS_CODEGEN_CACHE", str(tmp_path))
     real_run, flags = subprocess.run, {}
@@ -253,7 +254,7 @@ def test_batched_kernel_equals_casadi_map(tmp_path, monkeypatch):
     """``codegen.compile_batched``: one library, loaded for any number of nodes and threads, equals
     ``fn.map(n)`` — dense and sparse (structurally zero) inputs, an empty input; every output dense
     (the solvers evaluate into dense arrays), equal to the map's densified."""
-    from crocas.ocp import codegen
+    from crocas.ocp.backend.compiled import codegen
 
     monkeypatch.setenv("CROCAS_CODEGEN_CACHE", str(tmp_path))
     x, p, e = ca.SX.sym("x", 3), ca.SX.sym("p", ca.Sparsity.diag(2)), ca.SX.sym("e", 0)
@@ -310,11 +311,11 @@ def pendulum_on_circle(T: int) -> ocp.ShootingProblem:
 
 @pytest.mark.parametrize("nthreads", [1, 2])
 def test_compiled_derivative_pass_equals_the_casadi_composition(nthreads):
-    """``derivatives_c.CompiledDerivatives`` (each group's kernel writing into the stacked arrays, the
+    """``backend.compiled.derivatives.CompiledDerivatives`` (each group's kernel writing into the stacked arrays, the
     compiled gap loop, cost / ffeas / finite in NumPy) against ``kernels.derivatives_function`` (the
     MX composition of ``diff_fn.map``), output for output, at random iterates of a manifold-state
     problem with per-node control sizes and per-node parameters; then with a non-finite state."""
-    from crocas.ocp.solvers.ddp import compiled_kernels
+    from crocas.ocp.backend.compiled import compiled_kernels
 
     problem = pendulum_on_circle(23)
     ours = compiled_kernels(problem, nthreads=nthreads)[0]

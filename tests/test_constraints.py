@@ -13,7 +13,7 @@ from arm_oracle import crocoddyl_reaching
 from scipy.optimize import minimize
 
 from crocas import models, ocp
-from crocas.ocp.solvers.boxqp import box_qp, box_qp_crocoddyl
+from crocas.ocp.backend.reference.boxqp import box_qp, box_qp_crocoddyl
 
 U_LB, U_UB = np.array([-0.5, -0.6]), np.array([0.5, 0.6])
 X0 = np.array([-1.0, -1.0, 1.0])
@@ -88,7 +88,7 @@ def test_box_qp_variants_on_hard_qps():
 
 @pytest.mark.parametrize("ours_cls,theirs_cls", [(ocp.SolverBoxFDDP, crocoddyl.SolverBoxFDDP), (ocp.SolverBoxDDP, crocoddyl.SolverBoxDDP)])
 @pytest.mark.parametrize("warm", ["default", "feasible_rollout"])
-@pytest.mark.parametrize("codegen", [False, True])   # NumPy box pass / the C one (riccati_c)
+@pytest.mark.parametrize("codegen", [False, True])   # NumPy box pass / the C one
 def test_box_solvers_match_crocoddyl_on_the_unicycle(ours_cls, theirs_cls, warm, codegen):
     T = 50
     problem = ocp.ShootingProblem(X0, [unicycle((U_LB, U_UB))] * T, models.unicycle(terminal=True))

@@ -8,7 +8,7 @@ import pytest
 from factories import FACTORIES, MANIFOLD_FACTORIES
 
 from crocas import ocp
-from crocas.ocp import codegen
+from crocas.ocp.backend.compiled import codegen
 from crocas.ocp.actions.base import DIFF_OUTPUTS
 
 H = 1e-6

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from crocas import models, ocp
-from crocas.ocp import codegen
+from crocas.ocp.backend.compiled import codegen
 
 from arm_oracle import crocoddyl_reaching
 

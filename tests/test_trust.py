@@ -21,7 +21,7 @@ import torch
 
 from crocas import learned_terminal as lt
 from crocas import models, ocp
-from crocas.ocp import codegen
+from crocas.ocp import cache as crocas_cache
 
 
 # ---- wrong answers under an ordinary status ---------------------------------------------------------
@@ -165,7 +165,7 @@ def test_truncated_or_garbage_kernel_is_rebuilt_not_loaded(tmp_path):
         import logging, os, sys
         os.environ["CROCAS_CODEGEN_CACHE"] = {str(tmp_path)!r}
         import casadi as ca
-        from crocas.ocp import codegen
+        from crocas.ocp.backend.compiled import codegen
         logging.basicConfig(level=logging.WARNING, stream=sys.stdout, format="%(message)s")
         x = ca.SX.sym("x", 3)
         g = codegen.compile_function(ca.Function("trust_kernel", [x], [ca.sin(x) * ca.sumsqr(x)]))
@@ -194,7 +194,7 @@ def test_truncated_or_garbage_kernel_is_rebuilt_not_loaded(tmp_path):
 def test_damaged_robot_expressions_are_rebuilt(tmp_path, monkeypatch, caplog):
     cache = tmp_path / "cache"
     cache.mkdir()
-    (cache / "bridge").symlink_to(codegen.cache_root() / "bridge")    # reuse the built bridge program
+    (cache / "bridge").symlink_to(crocas_cache.cache_root() / "bridge")    # reuse the built bridge program
     monkeypatch.setenv("CROCAS_CACHE", str(cache))
     robot = models.load("ur5")
     files = sorted((cache / "robots").glob("*/aba.casadi"))
@@ -213,10 +213,10 @@ def test_damaged_bridge_program_is_detected_and_rebuilt(tmp_path, monkeypatch):
 
     exe = bridge.executable_path()
     cache = tmp_path / "cache"
-    copy = cache / exe.relative_to(codegen.cache_root())
+    copy = cache / exe.relative_to(crocas_cache.cache_root())
     copy.parent.mkdir(parents=True)
     copy.write_bytes(exe.read_bytes()[:1000])                            # a truncated program
-    (copy.parent / "crocas_bridge.sha256").write_text(codegen.file_digest(exe))
+    (copy.parent / "crocas_bridge.sha256").write_text(crocas_cache.file_digest(exe))
     monkeypatch.setenv("CROCAS_CACHE", str(cache))
 
     class BuildStarted(Exception):

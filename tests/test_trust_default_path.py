@@ -9,7 +9,6 @@ import os
 import subprocess
 import sys
 import textwrap
-import time
 
 import casadi as ca
 import numpy as np
@@ -18,7 +17,8 @@ import pytest
 
 from crocas import learned_terminal as lt
 from crocas import models, moto, ocp
-from crocas.ocp import codegen
+from crocas.ocp import cache as crocas_cache
+from crocas.ocp.backend.compiled import codegen
 
 BACKENDS = pytest.mark.parametrize("compiled", [True, False], ids=["compiled", "interpreted"])
 
@@ -178,7 +178,7 @@ def test_contact_switch_refuses_values_other_than_zero_and_one(solo_contacts, ba
 def test_robot_expressions_without_digest_are_rebuilt_not_adopted(tmp_path, monkeypatch, caplog):
     cache = tmp_path / "cache"
     cache.mkdir()
-    (cache / "bridge").symlink_to(codegen.cache_root() / "bridge")
+    (cache / "bridge").symlink_to(crocas_cache.cache_root() / "bridge")
     monkeypatch.setenv("CROCAS_CACHE", str(cache))
     robot = models.load("ur5")
     folder = next((cache / "robots").iterdir())
@@ -271,7 +271,7 @@ def test_partial_files_of_a_killed_compilation_are_removed(tmp_path):
         import logging, os, sys
         os.environ["CROCAS_CODEGEN_CACHE"] = {str(tmp_path)!r}
         logging.basicConfig(level=logging.WARNING, stream=sys.stdout, format="%(message)s")
-        from crocas.ocp import codegen
+        from crocas.ocp.backend.compiled import codegen
         codegen.cache_dir()
     """)], capture_output=True, text=True, timeout=120)
     assert "removed 2 partial file(s)" in out.stdout, out.stdout + out.stderr

@@ -33,7 +33,7 @@ import casadi as ca
 import numpy as np
 from tqdm.auto import tqdm
 
-from ...ocp.codegen import cache_root, record_digest, verified, writable_folder
+from ...ocp.cache import cache_root, record_digest, verified, writable_folder
 
 log = logging.getLogger(__name__)
 

@@ -156,7 +156,7 @@ def numeric_errors(problem, xs: ca.DM | np.ndarray | None = None) -> Iterator[No
         m._last_error = None
     try:
         yield
-    except RuntimeError as err:
+    except RuntimeError:
         failed = [m for m in numeric if m._last_error is not None]
         if not failed:
             raise

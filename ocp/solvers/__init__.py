@@ -1,9 +1,14 @@
-"""DDP-family solvers."""
+"""Solvers on a :class:`~crocas.ocp.ShootingProblem`: the DDP family (DDP, FDDP, their box-constrained
+variants) with their options, results and line searches, IPOPT/fatrop on a multiple-shooting transcription,
+and receding-horizon control (MPC) on the public solver API."""
 
 from .base import SolveResult, SolverOptions, SolverStatus
 from .box import SolverBoxDDP, SolverBoxFDDP
 from .ddp import SolverDDP
 from .fddp import SolverFDDP
 from .ipopt import IpoptOptions, SolverIpopt
+from .linesearch import Backtracking, Interpolation, LineSearchAbstract, Trial
+from .mpc import MPC
 
-__all__ = ["IpoptOptions", "SolveResult", "SolverBoxDDP", "SolverBoxFDDP", "SolverDDP", "SolverFDDP", "SolverIpopt", "SolverOptions", "SolverStatus"]
+__all__ = ["Backtracking", "Interpolation", "IpoptOptions", "LineSearchAbstract", "MPC", "SolveResult", "SolverBoxDDP",
+           "SolverBoxFDDP", "SolverDDP", "SolverFDDP", "SolverIpopt", "SolverOptions", "SolverStatus", "Trial"]

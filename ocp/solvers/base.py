@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import enum
 import numbers
-import os
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
@@ -34,9 +33,25 @@ def check_callbacks(callbacks) -> list:
     return list(callbacks)
 
 
+def check_alphas(alphas) -> tuple[float, ...]:
+    """``alphas`` as a non-empty tuple of step lengths in (0, 1] (NumPy numbers accepted), or a ValueError."""
+    if isinstance(alphas, (str, bytes)) or not isinstance(alphas, Iterable) or isinstance(alphas, np.ndarray) and alphas.ndim != 1:
+        raise ValueError(f"alphas: expected a non-empty sequence of step lengths in (0, 1], e.g. (1.0, 0.5, 0.25), got {alphas!r}")
+    values = list(alphas)
+    bad = [a for a in values if isinstance(a, (bool, np.bool_)) or not isinstance(a, numbers.Real) or not 0 < a <= 1]
+    if not values or bad:
+        raise ValueError(f"alphas: expected a non-empty sequence of step lengths in (0, 1], got {alphas!r}")
+    return tuple(float(a) for a in values)
+
+
+#: Box-QP solvers of the box solvers' ``"box"`` backward pass (``SolverOptions.boxqp``).
+BOX_QP_NAMES = ("active_set", "crocoddyl")
+
+
 @dataclass
 class SolverOptions:
-    """Hyper-parameters of DDP/FDDP; defaults are Crocoddyl 3.2's.
+    """Every setting of a DDP-family solver; defaults are Crocoddyl 3.2's (the box solvers' ``th_stop`` is
+    theirs, see :meth:`SolverDDP.default_options`).
 
     Attributes:
         th_stop: stop when feasible and ``|d₀ + ½d₁| < th_stop`` (expected improvement).
@@ -48,18 +63,23 @@ class SolverOptions:
         th_stepinc: a step length at or below it increases the regularisation.
         reg_incfactor, reg_decfactor: multiplicative regularisation updates.
         reg_min, reg_max: bounds of the regularisation ``μ`` (``Quu + μI``, ``Vxx + μI``).
-        alphas: step lengths tried by the line search, in order (each in (0, 1]).
-        codegen: compile the solver kernels to C (gcc) and cache the libraries on disk (one
-            line on stderr while a kernel compiles the first time; the libraries depend on the
-            node models only, not on T, x0 or parameter values). ``None`` (default): yes, unless
-            the problem has numeric (callback) models or the environment sets ``CROCAS_CODEGEN=0``;
-            ``False`` evaluates the kernels in CasADi's virtual machine (nothing to compile, 5–10×
-            slower per iteration on a 7-DoF arm).
+        alphas: step lengths of the default line search (:class:`~crocas.ocp.solvers.linesearch.Backtracking`),
+            in order (each in (0, 1]).
+        line_search: the step-length search (a :class:`~crocas.ocp.solvers.linesearch.LineSearchAbstract`);
+            ``None``: ``Backtracking(alphas)``, Crocoddyl's.
+        backend: where the phases run (:mod:`crocas.ocp.backend`): ``"compiled"`` (C generated from the node
+            models and cached on disk: one line on stderr while a library compiles the first time; the
+            libraries depend on the node models only, not on T, x0 or parameter values), ``"interpreted"``
+            (CasADi's virtual machine: nothing to compile, several times slower) or ``"reference"`` (NumPy,
+            node by node: slow, for checking). ``None`` (default): compiled, unless the problem has numeric
+            (callback) models or the environment sets ``CROCAS_CODEGEN=0``.
+        codegen: shorthand for ``backend``: True is ``"compiled"``, False ``"interpreted"``.
+        boxqp: the box solvers' node QP, ``"active_set"`` (exact, default) or ``"crocoddyl"`` (Crocoddyl 3.2's
+            ``BoxQP`` as written, to reproduce its iterates).
         nthreads: threads that evaluate the node derivatives (the nodes of each group split between
             them), like Crocoddyl's ``problem.nthreads``; the backward and forward passes are
-            sequential by nature. Compiled: an OpenMP loop in each model's library (Panda, 2
-            threads: derivatives 1.60 → 1.07 ms at T = 200, 0.34 → 0.22 ms at T = 50); interpreted:
-            CasADi's threaded ``map``, which starts its threads at every call.
+            sequential by nature. Compiled: an OpenMP loop in each model's library; interpreted:
+            CasADi's threaded ``map``.
     """
 
     th_stop: float = 1e-9
@@ -73,10 +93,15 @@ class SolverOptions:
     reg_min: float = 1e-9
     reg_max: float = 1e9
     alphas: tuple[float, ...] = field(default_factory=lambda: tuple(2.0**-n for n in range(10)))
+    line_search: object | None = None
+    backend: str | None = None
     codegen: bool | None = None
+    boxqp: str = "active_set"
     nthreads: int = 1
 
     def __post_init__(self) -> None:
+        from .linesearch import LineSearchAbstract
+
         if isinstance(self.nthreads, bool) or not isinstance(self.nthreads, (int, np.integer)) or not 1 <= self.nthreads <= 256:
             raise ValueError(f"nthreads: expected an integer in [1, 256], got {self.nthreads!r}")
         self.nthreads = int(self.nthreads)
@@ -84,6 +109,16 @@ class SolverOptions:
             raise ValueError(f"codegen: expected True, False or None (compile unless the problem has callbacks), got {self.codegen!r}")
         if self.codegen is not None:
             self.codegen = bool(self.codegen)
+        if self.backend is not None and self.backend not in ("compiled", "interpreted", "reference"):
+            raise ValueError(f"backend: expected 'compiled', 'interpreted', 'reference' or None, got {self.backend!r}")
+        if self.backend is not None and self.codegen is not None and (self.backend == "compiled") != self.codegen:
+            raise ValueError(f"backend, codegen: expected one of them, or two that agree; got backend={self.backend!r}, "
+                             f"codegen={self.codegen!r}")
+        if self.boxqp not in BOX_QP_NAMES:
+            raise ValueError(f"boxqp: expected one of {list(BOX_QP_NAMES)}, got {self.boxqp!r}")
+        if self.line_search is not None and not isinstance(self.line_search, LineSearchAbstract):
+            raise ValueError(f"line_search: expected None or an ocp.LineSearchAbstract (e.g. ocp.Backtracking(alphas), "
+                             f"ocp.Interpolation()), got {type(self.line_search).__name__}")
         # every number as a Python float (NumPy scalars accepted; bools, strings, NaN refused by name)
         positive = ("th_stop", "th_grad", "reg_incfactor", "reg_decfactor", "reg_min", "reg_max")
         for name in positive + ("th_acceptstep", "th_acceptnegstep", "th_stepdec", "th_stepinc"):
@@ -106,28 +141,13 @@ class SolverOptions:
             raise ValueError(
                 f"reg_incfactor, reg_decfactor: expected factors > 1, got {self.reg_incfactor}, {self.reg_decfactor}"
             )
-        alphas = self.alphas
-        if isinstance(alphas, (str, bytes)) or not isinstance(alphas, Iterable) or isinstance(alphas, np.ndarray) and alphas.ndim != 1:
-            raise ValueError(f"alphas: expected a non-empty sequence of step lengths in (0, 1], e.g. (1.0, 0.5, 0.25), got {alphas!r}")
-        alphas = list(alphas)
-        bad = [a for a in alphas if isinstance(a, (bool, np.bool_)) or not isinstance(a, numbers.Real) or not 0 < a <= 1]
-        if not alphas or bad:
-            raise ValueError(f"alphas: expected a non-empty sequence of step lengths in (0, 1], got {self.alphas!r}")
-        self.alphas = tuple(float(a) for a in alphas)
+        self.alphas = check_alphas(self.alphas)
 
+    def search(self):
+        """The line search of these options: ``line_search``, or ``Backtracking(alphas)``."""
+        from .linesearch import Backtracking
 
-def resolve_codegen(codegen: bool | None, problem) -> bool:
-    """Whether a solver of ``problem`` compiles its kernels: ``codegen`` if given (True is refused for
-    a problem with numeric callback models, which cannot be code-generated), else True unless the
-    problem has callbacks or ``$CROCAS_CODEGEN`` is ``0``."""
-    if codegen is None:
-        env = os.environ.get("CROCAS_CODEGEN", "1").strip().lower()
-        if env not in ("0", "1", "false", "true", "no", "yes", ""):
-            raise ValueError(f"CROCAS_CODEGEN: expected 0 or 1, got {env!r}")
-        return env not in ("0", "false", "no") and not problem.has_callbacks
-    if codegen and problem.has_callbacks:
-        raise ValueError("codegen: expected False for a problem with numeric (callback) action models, got True")
-    return bool(codegen)
+        return self.line_search if self.line_search is not None else Backtracking(self.alphas)
 
 
 class SolveResult:

@@ -1,86 +1,32 @@
-"""Differential Dynamic Programming with Crocoddyl 3.2's semantics (``SolverDDP``)."""
+"""Differential Dynamic Programming with Crocoddyl 3.2's semantics (``SolverDDP``): the algorithm only — the
+phases run on a backend (:mod:`crocas.ocp.backend`), the step lengths come from a line search
+(:mod:`.linesearch`)."""
 
 from __future__ import annotations
 
-import os
+import dataclasses
 import warnings
-from concurrent.futures import ThreadPoolExecutor
 from typing import Sequence
 
 import casadi as ca
 import numpy as np
 
 from .._validation import integer, real
-from ..actions import ActionModelAbstract
 from ..actions.numeric import numeric_errors
-from ..codegen import CFLAGS, CFLAGS_LIGHT, compile_batched, compile_object
+from ..backend import Backend, make_backend, resolve_backend
 from ..problem import ShootingProblem
-from .base import SolveResult, SolverOptions, SolverStatus, check_callbacks, resolve_codegen
-from .buffers import BufferedFunction
-from .derivatives_c import CompiledDerivatives
-from .kernels import DERIVATIVE_OUTPUTS, backward_function, derivatives_function, forward_function, state_functions
-from .riccati_c import backward_external
-from .rollout_c import forward_external, forward_steps
-
-#: Share of a problem's nodes (running and terminal) at or below which a model's kernels are compiled
-#: with ``codegen.CFLAGS_LIGHT`` (e.g. the touch-down nodes of a gait: 1 node in 108 each).
-RARE_NODES = 0.05
-
-
-def compiled_kernels(problem: ShootingProblem, clamp: bool = False,
-                     nthreads: int = 1) -> tuple[CompiledDerivatives, ca.Function, ca.Function]:
-    """The derivative pass, backward and forward kernels of ``problem`` from compiled C: each distinct node
-    model's ``diff_fn`` (with a loop over any number of nodes, on ``nthreads`` OpenMP threads, writing
-    into the stacked arrays: :mod:`~crocas.ocp.solvers.derivatives_c`), the hand-written backward pass
-    (:mod:`~crocas.ocp.solvers.riccati_c`, per ``(ndx, nu)``) and the forward pass of
-    :mod:`~crocas.ocp.solvers.rollout_c` (per set of models). No library depends on the horizon or on
-    the order of the nodes: another T, or the same models rearranged, compiles nothing. Missing
-    libraries compile concurrently, one gcc per core, the longest first: the models' derivative kernels
-    and the objects of their rollout steps (each its own translation unit, so the forward pass of ten
-    contact models is not one 28 s gcc run), then the forward pass is linked from those objects. A model at
-    no more than ``RARE_NODES`` of the nodes (a touch-down, the terminal node) is compiled with
-    ``CFLAGS_LIGHT``: it takes that share of the run time at most, and a third of the gcc time (a
-    library already cached with the other flags is used as it is)."""
-    nodes = list({id(n): n for n in [g.node for g in problem.groups] + [problem.terminal_model]}.values())
-    # models whose derivative kernels are one graph (same code, other default parameters) compile it once
-    same: dict[str, ActionModelAbstract] = {}
-    kernel_of = {id(n): same.setdefault(n.diff_fn.serialize(), n) for n in nodes}
-    uses = {id(n): 0 for n in same.values()}
-    for g in problem.groups:
-        uses[id(kernel_of[id(g.node)])] += g.size
-    uses[id(kernel_of[id(problem.terminal_model)])] += 1
-    steps, distinct, index = forward_steps(problem, clamp)
-    step_uses = [0] * len(steps)   # a step serves every model of its structure; the last one is the terminal's
-    for g in problem.groups:
-        step_uses[index[id(g.node)]] += g.size
-    step_uses[-1] += 1
-    # (preferred flags, the other ones, whose cached library serves as well: a model compiled once is not
-    # compiled again because another problem uses it at a larger or smaller share of its nodes)
-    flags = lambda n_uses: (CFLAGS_LIGHT, [CFLAGS]) if n_uses <= RARE_NODES * (problem.T + 1) else (CFLAGS, [CFLAGS_LIGHT])  # noqa: E731
-    jobs = [(n.diff_fn.n_instructions(), compile_batched, n.diff_fn, flags(uses[id(n)])) for n in same.values()]
-    jobs += [(f.n_instructions(), compile_object, f, flags(u)) for f, u in zip(steps, step_uses)]
-    jobs.sort(key=lambda job: -job[0])
-    with ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2)) as pool:
-        done = [pool.submit(fn, arg, *fl) for _, fn, arg, fl in jobs]
-        gaps = pool.submit(compile_batched, state_functions(problem.state)[1])
-        back = pool.submit(backward_external, problem)
-        built = {id(arg): job.result() for (_, _, arg, _), job in zip(jobs, done)}
-        fwd = pool.submit(forward_external, problem, clamp, (steps, distinct, index), [built[id(f)] for f in steps])
-        batched = {id(n): built[id(kernel_of[id(n)].diff_fn)] for n in nodes}
-        kernel = lambda n, size: batched[id(n)](size, min(nthreads, size), raw=True)  # noqa: E731
-        gap = lambda size: gaps.result()(size, raw=True)  # noqa: E731
-        return CompiledDerivatives(problem, kernel, gap, nthreads), back.result(), fwd.result()
+from .base import SolveResult, SolverOptions, SolverStatus, check_callbacks
+from .linesearch import Trial
 
 
 class SolverDDP:
     r"""DDP on a :class:`~crocas.ocp.ShootingProblem`.
 
-    Each iteration: node derivatives (one batched call), the Riccati backward pass (one folded
-    call, retried with more regularisation while some ``Quu`` is not positive definite), then a
-    backtracking line search over ``alphas`` (one folded rollout per trial). Each call evaluates in
-    place on persistent NumPy arrays (:mod:`~crocas.ocp.solvers.buffers`: nothing is converted or
-    allocated per call); the per-node lists (``xs, us, K, k, Vx, Vxx, fs, Qx, Qu, Qxx, Qxu, Quu``)
-    are copies made on access.
+    Each iteration: node derivatives (one pass over the horizon), the Riccati backward pass (retried with
+    more regularisation while some ``Quu`` is not positive definite), then a line search over step lengths
+    (one rollout per trial). The phases run on :attr:`backend` (``SolverOptions.backend``: compiled C by
+    default) in place on its workspace; the per-node lists (``xs, us, K, k, Vx, Vxx, fs, Qx, Qu, Qxx, Qxu,
+    Quu``) are copies made on access.
 
     Attributes follow Crocoddyl: ``cost, stop, iter, preg, steplength, d`` (expected improvement
     ``[d₀, d₁]``, ``ΔV_exp(α) = α(d₀ + ½αd₁)``), ``dV, dVexp, ffeas, is_feasible``.
@@ -88,48 +34,52 @@ class SolverDDP:
 
     #: What this solver enforces: "control_limits" (box on u) and/or "path_constraints".
     ENFORCES: tuple[str, ...] = ()
-    #: Option defaults that differ from :class:`SolverOptions`' (Crocoddyl's per-solver defaults).
-    DEFAULTS: dict = {}
+    #: The backward-pass variants of the backend this solver uses (:data:`crocas.ocp.backend.VARIANTS`).
+    BACKWARD: tuple[str, ...] = ("riccati",)
+
+    @classmethod
+    def default_options(cls) -> SolverOptions:
+        """This solver's defaults (Crocoddyl's, per solver)."""
+        return SolverOptions()
 
     def __init__(self, problem: ShootingProblem, callbacks: Sequence = (), options: SolverOptions | None = None, **kwargs):
         if not isinstance(problem, ShootingProblem):
             raise ValueError(f"problem: expected an ocp.ShootingProblem, got {type(problem).__name__}")
         if options is not None and kwargs:
             raise ValueError(f"options, {sorted(kwargs)}: give either an options object or keyword options, not both")
+        if options is not None and not isinstance(options, SolverOptions):
+            raise ValueError(f"options: expected an ocp.SolverOptions, got {type(options).__name__}")
+        unknown = sorted(set(kwargs) - {f.name for f in dataclasses.fields(SolverOptions)})
+        if unknown:
+            raise ValueError(f"{', '.join(unknown)}: not an option of {type(self).__name__} "
+                             f"(the options: {[f.name for f in dataclasses.fields(SolverOptions)]})")
         self.problem = problem
-        self.options = options if options is not None else SolverOptions(**{**self.DEFAULTS, **kwargs})
+        self.options = options if options is not None else dataclasses.replace(self.default_options(), **kwargs)
         self.callbacks = check_callbacks(callbacks)
         self._warn_unenforced()
-        #: Whether the kernels are compiled C (``options.codegen`` resolved, see :class:`SolverOptions`).
-        self.codegen = resolve_codegen(self.options.codegen, problem)
-        if self.options.nthreads > 1 and problem.has_callbacks:
+        o = self.options
+        name = resolve_backend(o.backend, o.codegen, problem)
+        if o.nthreads > 1 and problem.has_callbacks:
             raise ValueError(f"nthreads: expected 1 for a problem with numeric (callback) action models (Python "
-                             f"callbacks run under the interpreter lock), got {self.options.nthreads}")
-        clamp = "control_limits" in self.ENFORCES
-        # the phases, evaluated in place: the backward pass reads the derivative pass's output arrays
-        # and writes into one of two output sets (a failed pass keeps the previous gains)
-        if self.codegen:
-            self._ev_diff, f_back, f_fwd = compiled_kernels(problem, clamp, self.options.nthreads)
-        else:
-            self._ev_diff = BufferedFunction(derivatives_function(problem, nthreads=self.options.nthreads))
-            f_back, f_fwd = backward_function(problem), forward_function(problem, clamp)
-        self._ev_back, self._ev_fwd = BufferedFunction(f_back), BufferedFunction(f_fwd)
-        T, nx, nu = problem.T, problem.nx, problem.nu
-        for name in DERIVATIVE_OUTPUTS:
-            self._ev_back.bind(name, self._ev_diff.outputs[name])
-        self._back_sets = [self._ev_back.outputs, self._ev_back.allocate_outputs()]
-        # the iterate: column-major (nx, T+1) and (nu, T) arrays, replaced (never written) by each step
-        self._xs, self._us = np.zeros((nx, T + 1), order="F"), np.zeros((nu, T), order="F")
-        self._deriv: dict[str, np.ndarray] = {}
-        self._back: dict[str, np.ndarray] = {}
-        self._fs = np.zeros((problem.ndx, T + 1), order="F")
+                             f"callbacks run under the interpreter lock), got {o.nthreads}")
+        #: The phases of an iteration over the horizon (:class:`crocas.ocp.backend.Backend`).
+        self.backend: Backend = make_backend(name, problem, clamp="control_limits" in self.ENFORCES, nthreads=o.nthreads,
+                                             boxqp=o.boxqp, variants=self.BACKWARD)
+        self._line_search = o.search()
         self.cost = self.stop = self.dV = self.dVexp = self.ffeas = 0.0
+        self.cost_try = float("nan")
+        self._accepted = False
         self.d = np.zeros(2)
         self.iter = 0
-        self.preg = self.options.reg_min
+        self.preg = o.reg_min
         self.steplength = 1.0
         self.is_feasible = self.was_feasible = False
         self.status: SolverStatus | None = None
+
+    @property
+    def codegen(self) -> bool:
+        """Whether the phases run from compiled C (``backend.name == "compiled"``)."""
+        return self.backend.name == "compiled"
 
     def _warn_unenforced(self) -> None:
         models = self.problem.running_models + [self.problem.terminal_model]
@@ -148,23 +98,28 @@ class SolverDDP:
 
     # ---- NumPy views --------------------------------------------------------------------------
     @property
+    def _ws(self):
+        return self.backend.workspace
+
+    @property
     def xs(self) -> list[np.ndarray]:
-        return list(np.asarray(self._xs).T.copy())
+        return list(np.asarray(self._ws.xs).T.copy())
 
     @property
     def us(self) -> list[np.ndarray]:
         """Controls, T vectors (each node's own size)."""
-        return list(self.problem.controls(np.asarray(self._us)))
+        return list(self.problem.controls(np.asarray(self._ws.us)))
 
     @property
     def fs(self) -> list[np.ndarray]:
-        return list(np.asarray(self._fs).T.copy())
+        return list(np.asarray(self._ws.fs).T.copy())
 
     def _blocks(self, key: str, width: int, vectors: bool = False) -> list[np.ndarray]:
         """Split a stacked backward-pass output into per-node blocks of ``width`` columns."""
-        if key not in self._back:
+        back = self._ws.back
+        if key not in back:
             raise AttributeError(f"{key} is available after the first backward pass")
-        M = np.asarray(self._back[key])
+        M = np.asarray(back[key])
         p = self.problem
         n = p.T + 1 if key in ("Vx", "Vxx") else p.T
         blocks = [M[:, i * width : (i + 1) * width].copy() for i in range(n)]
@@ -185,8 +140,14 @@ class SolverDDP:
     Qxu = property(lambda self: self._blocks("Qxu", self.problem.nu), doc="T matrices (ndx, nu).")
     Quu = property(lambda self: self._blocks("Quu", self.problem.nu), doc="T matrices (nu, nu).")
 
-    # ---- setup ----------------------------------------------------------------------------------
-    def _set_candidate_arrays(self, xs, us) -> None:
+    # ---- the iterate ----------------------------------------------------------------------------
+    def set_candidate(self, xs=None, us=None, is_feasible: bool = False) -> None:
+        """Set the iterate (Crocoddyl's ``setCandidate``) for the phase methods :meth:`calc_diff`,
+        :meth:`backward_pass`, :meth:`forward_pass`: sequences or arrays of shapes (T+1, nx) and (T, nu),
+        DMs stacked (nx, T+1), (nu, T), or None (``state.zero()`` everywhere, zero controls); copied and
+        checked finite. ``is_feasible``: ``xs`` is the rollout of ``us`` from x0. (:meth:`solve` sets its
+        warm start this way.)"""
+        self.is_feasible = bool(is_feasible)
         p = self.problem
         if isinstance(xs, ca.DM) and isinstance(us, ca.DM):   # stacked (nx, T+1), (nu, T)
             if xs.shape != (p.nx, p.T + 1) or us.shape != (p.nu, p.T):
@@ -197,58 +158,35 @@ class SolverDDP:
             X = np.tile(p.state.zero(), (p.T + 1, 1)) if xs is None or len(xs) == 0 else xs
             U = np.zeros((p.T, p.nu)) if us is None or len(us) == 0 else us
             X, U = p.stack(X, U)
-        self._set_stacked(X, U)
-
-    def _set_stacked(self, X: np.ndarray, U: np.ndarray) -> None:
-        """The warm start from stacked (nx, T+1) and (nu, T) arrays (copied)."""
         for name, arr in (("xs_init", X), ("us_init", U)):
             if not np.all(np.isfinite(arr)):
                 raise ValueError(f"{name}: expected finite values, got NaN or inf entries")
-        self._xs, self._us = np.array(X, dtype=float, order="F"), np.array(U, dtype=float, order="F")
+        self._ws.set_iterate(X, U)
 
     # ---- phases (public like Crocoddyl's calcDiff / backwardPass / forwardPass) -----------------
     def calc_diff(self) -> bool:
-        """Derivatives of every node at the current iterate and the gaps ``fs`` (one batched call);
-        sets ``cost`` and ``ffeas``. Returns False if anything is not finite."""
-        p, ev = self.problem, self._ev_diff
-        ev.inputs["xs"][:], ev.inputs["us"][:], ev.inputs["x0"][:, 0], ev.inputs["ps"][:, 0] = self._xs, self._us, p.x0, p.ps_view
-        with numeric_errors(p, self._xs):
-            out = ev.call()
-        self.cost, self.ffeas = out["cost"].item(), out["ffeas"].item()
-        self._fs = out["fs"]
-        self._deriv = {k: out[k] for k in DERIVATIVE_OUTPUTS}
-        return bool(out["finite"].item())
+        """Derivatives of every node at the current iterate and the gaps ``fs``; sets ``cost`` and
+        ``ffeas``. Returns False if anything is not finite."""
+        with numeric_errors(self.problem, self._ws.xs):
+            ok = self.backend.derivatives()
+        self.cost, self.ffeas = self._ws.cost, self._ws.ffeas
+        return ok
 
-    def _spare(self, sets: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
-        """Of two backward-pass output sets, the one the current gains (``_back``) are not in."""
-        return sets[1] if self._back is sets[0] else sets[0]
+    def _backward_variant(self) -> str:
+        """Which backward pass this iteration runs (DDP: the Riccati recursion)."""
+        return "riccati"
 
     def backward_pass(self) -> bool:
-        """The Riccati recursion at regularisation ``preg`` (one folded call). Returns False, and
-        keeps the previous gains, when some ``Quu`` is not positive definite or a value is not finite."""
-        ev = self._ev_back
-        ev.bind("fs", self._fs)
-        ev.inputs["preg"][0, 0], ev.inputs["infeas"][0, 0] = self.preg, 0.0 if self.is_feasible else 1.0
-        back = ev.call(into=self._spare(self._back_sets))
-        if not back["ok"].item():
-            return False
-        self._back = back
-        return True
+        """The backward pass at regularisation ``preg``. Returns False, and keeps the previous gains, when
+        some ``Quu`` is not positive definite or a value is not finite."""
+        return self.backend.backward(self._backward_variant(), self.preg, not self.is_feasible)
 
     def forward_pass(self, alpha: float) -> bool:
         """Roll out with step ``alpha``; sets ``cost_try`` and returns False if it is not finite."""
-        c = 0.0 if self._rollout_from_x0(alpha) else 1.0
-        infeas = 0.0 if self.is_feasible else 1.0
-        b, p, ev = self._back, self.problem, self._ev_fwd
-        for name, value in (("xs", self._xs), ("us", self._us), ("K", b["K"]), ("k", b["k"]), ("fs", self._fs),
-                            ("Vxx", b["Vxx"]), ("x0", p.x0), ("ps", p.ps_view)):
-            ev.bind(name, value)
-        ev.inputs["alpha"][0, 0], ev.inputs["c"][0, 0], ev.inputs["infeas"][0, 0] = alpha, c, infeas
-        with numeric_errors(p):
-            out = ev.call()
-        self._xs_try, self._us_try = out["xs_try"].copy(order="F"), out["us_try"].copy(order="F")
-        self.cost_try, self._dv = out["cost"].item(), out["dv"].item()
-        return bool(out["finite"].item())
+        with numeric_errors(self.problem):
+            ok = self.backend.forward(alpha, self._rollout_from_x0(alpha), not self.is_feasible)
+        self.cost_try, self._dv = self._ws.cost_try, self._ws.dv
+        return ok
 
     def _increase_regularization(self) -> None:
         self.preg = min(self.preg * self.options.reg_incfactor, self.options.reg_max)
@@ -262,7 +200,8 @@ class SolverDDP:
         return True
 
     def _update_expected_improvement(self) -> None:
-        self.d = np.array([self._back["dg_u"].item(), self._back["dq_u"].item()])
+        b = self._ws.back
+        self.d = np.array([b["dg_u"].item(), b["dq_u"].item()])
 
     def _expected_improvement(self) -> None:
         """DDP's expectation does not depend on the trial (computed once per iteration)."""
@@ -274,6 +213,23 @@ class SolverDDP:
 
     def _feasible_after_step(self, alpha: float) -> bool:
         return True
+
+    def _trial(self, alpha: float) -> Trial:
+        """One step of the line search: the rollout at ``alpha`` and the acceptance test (an accepted step
+        becomes the iterate)."""
+        self.steplength = alpha
+        if not self.forward_pass(alpha):
+            return Trial(False, float("nan"), self.d)
+        self.dV = self.cost - self.cost_try
+        self._expected_improvement()
+        if not self._accept(alpha):
+            return Trial(False, self.dV, self.d)
+        self.was_feasible = self.is_feasible
+        self.is_feasible = self._feasible_after_step(alpha)
+        self._ws.accept_trial()
+        self.cost = self.cost_try
+        self._accepted = True
+        return Trial(True, self.dV, self.d)
 
     # ---- main loop ------------------------------------------------------------------------------
     def solve(
@@ -304,7 +260,7 @@ class SolverDDP:
             preg = o.reg_min
         if not (np.isfinite(preg) and 0 < preg <= o.reg_max):
             raise ValueError(f"init_reg: expected None, NaN or a number in (0, reg_max = {o.reg_max:g}], got {init_reg!r}")
-        self._set_candidate_arrays(xs_init, us_init)
+        self.set_candidate(xs_init, us_init, is_feasible)
         return self._solve(maxiter, preg, is_feasible)
 
     def _solve(self, maxiter: int, preg: float, is_feasible: bool) -> SolveResult:
@@ -313,7 +269,7 @@ class SolverDDP:
         self.is_feasible = bool(is_feasible)
         self.preg = preg
         self.was_feasible = False
-        self._back = {}
+        self._ws.back = {}
         self.cost, self.stop, self.dV, self.dVexp, self.steplength = np.nan, np.nan, 0.0, 0.0, 1.0
         self.d = np.zeros(2)
         recalc = True
@@ -336,20 +292,9 @@ class SolverDDP:
                 if self.preg == o.reg_max:
                     return self._finish(SolverStatus.REG_MAX)
             self._update_expected_improvement()
-            recalc = False
-            for alpha in o.alphas:
-                self.steplength = alpha
-                if not self.forward_pass(alpha):
-                    continue
-                self.dV = self.cost - self.cost_try
-                self._expected_improvement()
-                if self._accept(alpha):
-                    self.was_feasible = self.is_feasible
-                    self.is_feasible = self._feasible_after_step(alpha)
-                    self._xs, self._us = self._xs_try, self._us_try
-                    self.cost = self.cost_try
-                    recalc = True
-                    break
+            self._accepted = False
+            self.steplength = self._line_search.search(self._trial)
+            recalc = self._accepted
             if self.steplength > o.th_stepdec:
                 self._decrease_regularization()
             if self.steplength <= o.th_stepinc:
@@ -372,7 +317,7 @@ class SolverDDP:
     def _remember(self) -> None:
         """Keep the current iterate if it is the cheapest visited (references: iterates are replaced, never written)."""
         if np.isfinite(self.cost) and (self._best is None or self.cost < self._best[0]):
-            self._best = (self.cost, self._xs, self._us, self.is_feasible, self.iter)
+            self._best = (self.cost, self._ws.xs, self._ws.us, self.is_feasible, self.iter)
 
     def _finish(self, status: SolverStatus) -> SolveResult:
         """The result. A solve that did not converge and whose last iterate diverged (cost above
@@ -381,13 +326,13 @@ class SolverDDP:
         ``message`` says so (the status is unchanged, as Crocoddyl's)."""
         self.status = status
         message = ""
-        best = self._best
+        best, ws = self._best, self._ws
         if status is not SolverStatus.CONVERGED and best is not None and \
                 not (np.isfinite(self.cost) and self.cost <= self.DIVERGENCE_RATIO * max(abs(best[0]), 1.0)):
             message = (f"diverged: the last iterate's cost {self.cost:.3e} is over {self.DIVERGENCE_RATIO:.0e} x the best "
                        f"visited; returned the best iterate (iteration {best[4]}, cost {best[0]:.6g})")
-            self.cost, self._xs, self._us, self.is_feasible = best[0], best[1], best[2], best[3]
-        X, U, controls = self._xs, self._us, self.problem.controls   # never written: converted when read
+            self.cost, ws.xs, ws.us, self.is_feasible = best[0], best[1], best[2], best[3]
+        X, U, controls = ws.xs, ws.us, self.problem.controls   # never written: converted when read
         return SolveResult(
             status=status, iterations=self.iter, cost=self.cost, stop=self.stop,
             xs=lambda: X.T.copy(), us=lambda: controls(U), is_feasible=self.is_feasible,

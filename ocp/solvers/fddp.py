@@ -22,7 +22,7 @@ class SolverFDDP(SolverDDP):
         return self.is_feasible or alpha == 1.0
 
     def _update_expected_improvement(self) -> None:
-        b = self._back
+        b = self.backend.workspace.back
         infeas = 0.0 if self.is_feasible else 1.0
         self._dg = b["dg_u"].item() + infeas * b["dg_f"].item()
         self._dq = b["dq_u"].item() + infeas * b["dq_f"].item()

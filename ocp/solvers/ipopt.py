@@ -11,7 +11,7 @@ import numpy as np
 from .._validation import integer
 from ..problem import ShootingProblem
 from .base import SolveResult, SolverStatus
-from .kernels import state_functions
+from ..backend.steps import state_functions
 
 _STATUS = {
     "Solve_Succeeded": SolverStatus.CONVERGED,

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-ALPHAS = tuple(2.0**-n for n in range(10))
+from ..protocol import BOXQP_ALPHAS as ALPHAS
 
 
 @dataclass

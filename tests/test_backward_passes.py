@@ -1,5 +1,6 @@
-"""The hand-written C backward pass (``ocp/solvers/riccati_c.py``, what ``codegen=True`` solvers use)
-against the CasADi fold it replaces, on random data: every output to round-off, and the same failures."""
+"""The backward passes of the three backends on random data: the hand-written C (``ocp/backend/compiled``,
+what solvers use by default), the CasADi fold (``ocp/backend/interpreted/riccati.py``) and the NumPy reference
+(``ocp/backend/reference``) — every output to round-off, and the same failures."""
 
 from __future__ import annotations
 
@@ -8,7 +9,13 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from crocas.ocp.solvers import kernels, riccati_c
+from crocas.ocp.backend import BACKWARD_OUTPUTS, DERIVATIVES
+from crocas.ocp.backend import protocol
+from crocas.ocp.backend.compiled import box as compiled_box
+from crocas.ocp.backend.compiled import riccati as compiled_riccati
+from crocas.ocp.backend.interpreted import riccati as interpreted_riccati
+from crocas.ocp.backend.reference.box import box_riccati
+from crocas.ocp.backend.reference.riccati import riccati as reference_riccati
 
 
 def random_inputs(T, ndx, nu, rng, scale=1.0):
@@ -26,7 +33,17 @@ def random_inputs(T, ndx, nu, rng, scale=1.0):
 
 def both(T, ndx, nu):
     problem = SimpleNamespace(T=T, ndx=ndx, nu=nu)
-    return riccati_c.backward_external(problem), kernels.backward_function(problem)
+    return compiled_riccati.backward_external(problem), interpreted_riccati.backward_function(problem)
+
+
+def reference(args: dict) -> tuple[bool, dict]:
+    """The NumPy reference pass on the same data (outputs as arrays)."""
+    T, ndx, nu = args["fs"].shape[1] - 1, args["fs"].shape[0], args["Lu"].shape[0]
+    out = protocol.backward_arrays(T, ndx, nu)
+    deriv = {k: np.asfortranarray(np.asarray(args[k], dtype=float).reshape(out_shape))
+             for k, out_shape in ((k, protocol.derivative_arrays(T, ndx, nu)[k].shape) for k in DERIVATIVES)}
+    ok = reference_riccati(deriv, np.asfortranarray(args["fs"]), args["preg"], bool(args["infeas"]), out)
+    return ok, out
 
 
 @pytest.mark.parametrize("T,ndx,nu", [(1, 1, 1), (7, 4, 2), (12, 14, 7), (5, 6, 0), (9, 37, 12)])
@@ -37,11 +54,14 @@ def test_c_backward_pass_equals_the_casadi_fold(T, ndx, nu, infeas):
     args = random_inputs(T, ndx, nu, rng)
     args["infeas"] = infeas
     a, b = c.call(args), ref.call(args)
-    assert float(a["ok"]) == float(b["ok"]) == 1.0
-    for key in kernels.BACKWARD_OUTPUTS:
-        x, y = np.asarray(a[key]), np.asarray(b[key])
-        assert x.shape == y.shape, key
-        np.testing.assert_allclose(x, y, rtol=1e-11, atol=1e-11 * max(1.0, np.abs(y).max(initial=0.0)), err_msg=key)
+    ok, r = reference(args)
+    assert float(a["ok"]) == float(b["ok"]) == 1.0 and ok
+    for key in BACKWARD_OUTPUTS:
+        x, y, z = np.asarray(a[key]), np.asarray(b[key]), r[key]
+        assert x.shape == y.shape == z.shape, key
+        tol = 1e-11 * max(1.0, np.abs(z).max(initial=0.0))
+        np.testing.assert_allclose(x, z, rtol=1e-11, atol=tol, err_msg=f"compiled {key}")
+        np.testing.assert_allclose(y, z, rtol=1e-11, atol=tol, err_msg=f"interpreted {key}")
 
 
 def test_c_backward_pass_fails_where_the_fold_fails():
@@ -55,11 +75,12 @@ def test_c_backward_pass_fails_where_the_fold_fails():
     nan["Lx"][0, 3] = np.nan
     for args in (indefinite, huge, nan):
         assert float(c.call(args)["ok"]) == float(ref.call(args)["ok"]) == 0.0
+        assert not reference(args)[0]
 
 
-def test_c_box_backward_pass_equals_the_numpy_one():
-    """The box-constrained pass (box QP per limited node) in C against ``box.py``'s NumPy loop, on the
-    Panda with a torque limit at gravity compensation and along the first iterations of a solve."""
+def test_box_pass_of_the_three_backends_on_the_panda():
+    """The box-constrained pass (box QP per limited node) of each backend on the same iterate: the Panda with
+    a torque limit at gravity compensation and along the first iterations of a solve."""
     from crocas import models, ocp
 
     robot = models.load("panda", locked=list(models.PANDA_LOCKED))
@@ -67,23 +88,22 @@ def test_c_box_backward_pass_equals_the_numpy_one():
     p = models.reaching_problem(robot, "panda_hand_tcp", [0.4, 0.2, 0.5], T=30, armature=models.PANDA_ARMATURE,
                                 weights={"u_grav": 0.1}, u_bounds=(-lim, lim))
     xs, us = models.gravity_compensation(p)
-    compiled = ocp.SolverBoxFDDP(p, codegen=True)
-    compared = 0
+    solvers = {b: ocp.SolverBoxFDDP(p, backend=b) for b in ("compiled", "interpreted", "reference")}
+    lead = solvers["compiled"]
     for maxiter in (0, 1, 3, 6):
-        compiled.solve(xs, us, maxiter=maxiter, is_feasible=True)
-        compiled.calc_diff()
-        k_prev = compiled._k_prev.copy()
-        assert compiled._box_backward_pass()
-        c_out = {k: np.asarray(v) for k, v in compiled._back.items()}
-        ev_box, compiled._ev_box = compiled._ev_box, None    # the NumPy pass on the same data
-        compiled._k_prev = k_prev
-        assert compiled._box_backward_pass()
-        np_out = {k: np.asarray(v) for k, v in compiled._back.items()}
-        compiled._ev_box = ev_box
-        for key in kernels.BACKWARD_OUTPUTS:
-            np.testing.assert_allclose(c_out[key], np_out[key], rtol=1e-9, atol=1e-9 * max(1.0, np.abs(np_out[key]).max()), err_msg=key)
-        compared += 1
-    assert compared == 4
+        lead.solve(xs, us, maxiter=maxiter, is_feasible=True)
+        outs = {}
+        for name, s in solvers.items():   # every backend from the lead's iterate and box-QP warm start
+            s.set_candidate(lead.backend.workspace.xs.T, lead.backend.workspace.us.T, is_feasible=True)
+            s.backend.workspace.k_prev[:, :] = lead.backend.workspace.k_prev
+            s.preg = 1e-6
+            assert s.calc_diff() and s.backend.backward("box", s.preg, False)
+            outs[name] = {k: np.asarray(v) for k, v in s.backend.workspace.back.items()}
+        for name in ("compiled", "interpreted"):
+            for key in BACKWARD_OUTPUTS:
+                ref = outs["reference"][key]
+                np.testing.assert_allclose(outs[name][key], ref, rtol=1e-9, atol=1e-9 * max(1.0, np.abs(ref).max()),
+                                           err_msg=f"{name} {key}")
 
 
 def degenerate_box(T, nu, rng):
@@ -100,11 +120,9 @@ def test_c_box_backward_pass_equals_the_numpy_one_on_degenerate_boxes(boxqp):
     """Both box-QP variants in C against the NumPy pass (``box.py`` + ``boxqp.py``), node by node, on
     random data whose controls sit on their bounds at many nodes — where Crocoddyl's BoxQP and the
     projected Newton differ, so the variant the C code runs is the one asked for."""
-    from crocas.ocp.solvers.box import _BoxBackwardPass
-
     rng = np.random.default_rng(7)
     T, ndx, nu = 30, 8, 6
-    f_c = riccati_c.box_backward_external(SimpleNamespace(T=T, ndx=ndx, nu=nu), boxqp)
+    f_c = compiled_box.box_backward_external(SimpleNamespace(T=T, ndx=ndx, nu=nu), boxqp)
     differs = 0
     for trial in range(6):
         data = random_inputs(T, ndx, nu, rng)
@@ -117,21 +135,27 @@ def test_c_box_backward_pass_equals_the_numpy_one_on_degenerate_boxes(boxqp):
         us, lb, ub = degenerate_box(T, nu, rng)
         k_prev = np.zeros((T, nu))
         limited = (rng.random(T) < 0.8).astype(float)
-        c_out = f_c.call({**{k: data[k] for k in kernels.DERIVATIVE_OUTPUTS}, "preg": 1e-6, "us": us, "u_lb": lb,
+        c_out = f_c.call({**{k: data[k] for k in DERIVATIVES}, "preg": 1e-6, "us": us, "u_lb": lb,
                           "u_ub": ub, "limited": limited.reshape(1, T), "k_prev": k_prev.T})
-        fake = SimpleNamespace(_ev_box=None, problem=SimpleNamespace(T=T, ndx=ndx, nu=nu), preg=1e-6,
-                               _deriv={k: np.asfortranarray(data[k]) for k in kernels.DERIVATIVE_OUTPUTS}, _us=np.asfortranarray(us),
-                               _limited=list(limited.astype(bool)), _u_lb=lb.T.copy(), _u_ub=ub.T.copy(),
-                               _k_prev=k_prev.copy(), boxqp=boxqp)
-        assert float(c_out["ok"]) == 1.0 and _BoxBackwardPass._box_backward_pass(fake)
-        for key in kernels.BACKWARD_OUTPUTS:
-            ref = np.asarray(fake._back[key])
+        deriv = {k: np.asfortranarray(np.asarray(data[k], dtype=float).reshape(protocol.derivative_arrays(T, ndx, nu)[k].shape))
+                 for k in DERIVATIVES}
+
+        def numpy_pass(which):
+            out = protocol.backward_arrays(T, ndx, nu)
+            ok = box_riccati(deriv, np.asfortranarray(us), np.asfortranarray(lb), np.asfortranarray(ub), limited.astype(bool),
+                             np.asfortranarray(k_prev.T.copy()), 1e-6, which, out)
+            return ok, out
+
+        ok, ref_out = numpy_pass(boxqp)
+        assert float(c_out["ok"]) == 1.0 and ok
+        for key in BACKWARD_OUTPUTS:
+            ref = np.asarray(ref_out[key])
             np.testing.assert_allclose(np.asarray(c_out[key]), ref, rtol=1e-9, atol=1e-9 * max(1.0, np.abs(ref).max()),
                                        err_msg=f"{boxqp} {key}")
         other = "crocoddyl" if boxqp == "active_set" else "active_set"
-        fake_other = SimpleNamespace(**{**vars(fake), "boxqp": other, "_k_prev": k_prev.copy()})
-        assert _BoxBackwardPass._box_backward_pass(fake_other)
-        differs += not np.allclose(np.asarray(fake_other._back["k"]), np.asarray(fake._back["k"]), rtol=1e-6, atol=1e-6)
+        ok, other_out = numpy_pass(other)
+        assert ok
+        differs += not np.allclose(other_out["k"], ref_out["k"], rtol=1e-6, atol=1e-6)
     assert differs >= 2, "the data never separates the two box-QP variants: the test would not notice a swap"
 
 
@@ -140,14 +164,14 @@ def test_one_compiled_library_serves_every_horizon(tmp_path, monkeypatch):
     library, and evaluated interleaved, each equal the CasADi fold of its own T; no second gcc run."""
     monkeypatch.setenv("CROCAS_CODEGEN_CACHE", str(tmp_path))
     ndx, nu = 5, 2
-    loaded = {T: riccati_c.backward_external(SimpleNamespace(T=T, ndx=ndx, nu=nu)) for T in (3, 40, 1, 17)}
+    loaded = {T: compiled_riccati.backward_external(SimpleNamespace(T=T, ndx=ndx, nu=nu)) for T in (3, 40, 1, 17)}
     assert len(list(tmp_path.glob("ddp_backward_*.so"))) == 1
     rng = np.random.default_rng(3)
     for T in (40, 3, 17, 1, 40):
         args = random_inputs(T, ndx, nu, rng)
-        a, b = loaded[T].call(args), kernels.backward_function(SimpleNamespace(T=T, ndx=ndx, nu=nu)).call(args)
+        a, b = loaded[T].call(args), interpreted_riccati.backward_function(SimpleNamespace(T=T, ndx=ndx, nu=nu)).call(args)
         assert a["Vxx"].shape == (ndx, (T + 1) * ndx)
-        for key in kernels.BACKWARD_OUTPUTS:
+        for key in BACKWARD_OUTPUTS:
             y = np.asarray(b[key])
             np.testing.assert_allclose(np.asarray(a[key]), y, rtol=1e-11, atol=1e-11 * max(1.0, np.abs(y).max(initial=0.0)), err_msg=key)
 
@@ -164,6 +188,6 @@ def test_c_backward_pass_equals_the_fold_for_a_non_symmetric_cost_hessian(infeas
     args["infeas"] = infeas
     a, b = c.call(args), ref.call(args)
     assert float(a["ok"]) == float(b["ok"]) == 1.0
-    for key in kernels.BACKWARD_OUTPUTS:
+    for key in BACKWARD_OUTPUTS:
         y = np.asarray(b[key])
         np.testing.assert_allclose(np.asarray(a[key]), y, rtol=1e-11, atol=1e-11 * max(1.0, np.abs(y).max(initial=0.0)), err_msg=key)

@@ -24,6 +24,8 @@ from typing import Sequence
 
 import casadi as ca
 
+from ...cache import cache_root, folder_from_env, record_digest, remove_stale_parts, verified, writable_folder, writer_tag
+
 log = logging.getLogger(__name__)
 
 #: gcc flags for CasADi-generated code (straight-line SX code of tens of thousands of statements): -O1
@@ -40,133 +42,18 @@ CFLAGS_LIGHT = ("-O1", "-march=native", "-fPIC", "-shared")
 CFLAGS_LOOPS = ("-O3", "-march=native", "-fPIC", "-shared")
 
 
-def _folder_from(variable: str, default: Path) -> Path:
-    """The folder named by the environment ``variable`` (``default`` when it is unset), refused with a
-    ValueError naming the variable when it is set but empty (caches would land in the current
-    directory) or names a file."""
-    value = os.environ.get(variable)
-    if value is None:
-        return Path(default)
-    if not value.strip():
-        raise ValueError(f"{variable}: expected the path of a cache directory, got an empty string "
-                         f"(unset it for the default {default})")
-    folder = Path(value).expanduser()
-    if folder.exists() and not folder.is_dir():
-        raise ValueError(f"{variable}: expected a directory for crocas' caches, got {str(folder)!r}, which is a file")
-    return folder
-
-
-def cache_root() -> Path:
-    """Root of crocas' on-disk caches: ``$CROCAS_CACHE`` or ``~/.cache/crocas``."""
-    return _folder_from("CROCAS_CACHE", Path.home() / ".cache" / "crocas")
-
-
-def writable_folder(folder: Path, what: str) -> Path:
-    """``folder`` created if needed and checked writable; a ValueError that says what to do otherwise
-    (a read-only home, a full disk) instead of an OSError from deep inside gcc or a rename."""
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        probe = folder / f".write-test.{_writer()}"
-        probe.write_bytes(b"ok")
-        probe.unlink()
-    except OSError as exc:
-        reason = "the disk is full" if exc.errno == errno.ENOSPC else (exc.strerror or str(exc))
-        raise ValueError(
-            f"{what}: expected a writable directory, got {str(folder)!r} ({reason}); set CROCAS_CACHE to a "
-            "writable directory, or solve with codegen=False (nothing is compiled then)"
-        ) from exc
-    return folder
-
-
 _CHECKED: set[str] = set()   # cache folders checked (and swept of stale partial files) by this process
 
 
 def cache_dir() -> Path:
     """Folder of the compiled libraries (created on demand, checked writable; on its first use by a
     process, partial files left by writers that no longer run are removed: :func:`remove_stale_parts`)."""
-    folder = _folder_from("CROCAS_CODEGEN_CACHE", cache_root() / "codegen")
+    folder = folder_from_env("CROCAS_CODEGEN_CACHE", cache_root() / "codegen")
     if str(folder) not in _CHECKED:
         writable_folder(folder, "CROCAS_CODEGEN_CACHE" if "CROCAS_CODEGEN_CACHE" in os.environ else "CROCAS_CACHE")
         remove_stale_parts(folder)
         _CHECKED.add(str(folder))
     return folder
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:   # another user's live process
-        return True
-    return True
-
-
-_PART = re.compile(r"\.(\d+)-\d+\.part$")
-
-
-def remove_stale_parts(folder: Path) -> int:
-    """Remove the partial files (``*.<pid>-<thread>.part``) in ``folder`` whose writer process is no longer
-    running (a compilation killed with SIGKILL, a full disk): another live process's are left alone.
-    Logs one line saying how many were removed; returns that number."""
-    removed = 0
-    for path in folder.glob("*.part"):
-        m = _PART.search(path.name)
-        if m is None or _alive(int(m.group(1))):
-            continue
-        try:
-            path.unlink()
-            removed += 1
-        except OSError:
-            pass
-    if removed:
-        log.warning("crocas: removed %d partial file(s) left in %s by interrupted compilations", removed, folder)
-    return removed
-
-
-def file_digest(path: Path) -> str:
-    """SHA-256 of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
-def _writer() -> str:
-    """Process and thread of this writer, for temporary file names (threads compile concurrently)."""
-    return f"{os.getpid()}-{threading.get_ident()}"
-
-
-def record_digest(path: Path) -> None:
-    """Write ``path``'s digest beside it (``<path>.sha256``), atomically."""
-    side = Path(str(path) + ".sha256")
-    part = side.with_suffix(f".sha256.{_writer()}.part")
-    part.write_text(file_digest(path))
-    part.replace(side)
-
-
-def verified(path: Path, what: str, warn: bool = True) -> bool:
-    """True when ``path`` exists and matches the digest recorded at write time. A file that is
-    missing its record or does not match it (truncated, overwritten, damaged — or written by an older
-    crocas) is removed with a one-line warning, so that the caller rebuilds it instead of loading it:
-    a file is never vouched for after the fact (a damaged one may still load and compute wrong values)."""
-    path = Path(path)
-    side = Path(str(path) + ".sha256")
-    if not path.exists():
-        return False
-    try:
-        ok = side.read_text().strip() == file_digest(path)
-    except OSError:
-        ok = False
-    if not ok:
-        if warn:
-            why = ("does not match the digest recorded when it was written (damaged or incomplete)" if side.exists()
-                   else "has no recorded digest (written by an older crocas, or interrupted)")
-            log.warning("crocas: cached %s %s %s; rebuilding it", what, path, why)
-        for p in (path, side):
-            p.unlink(missing_ok=True)
-    return ok
 
 
 def common_subexpressions(fn: ca.Function) -> ca.Function:
@@ -348,7 +235,7 @@ def compiled_library(name: str, identity: str, write, flags: tuple[str, ...], ob
         # one line while the first compilation of this kernel runs (later uses load it from the cache)
         sys.stderr.write(f"crocas: compiling {name} to C once (cached in {lib.parent}; codegen=False skips it)\n")
         sys.stderr.flush()
-        part = lib.with_suffix(f"{suffix}.{_writer()}.part")
+        part = lib.with_suffix(f"{suffix}.{writer_tag()}.part")
         try:
             with tempfile.TemporaryDirectory() as tmp:
                 src = write(tmp)
@@ -375,85 +262,23 @@ def compiled_library(name: str, identity: str, write, flags: tuple[str, ...], ob
     return lib
 
 
-_BATCH = r"""
-/* crocas.ocp.codegen.compile_batched: @FN@ over n nodes (input @NIN@, "n") on the threads of input
-   @NIN@ + 1 (both set at load too, for the sizes), node k reading and writing the k-th column block of
-   every input and output. */
-#include <stdlib.h>
-#ifdef _OPENMP
-#include <omp.h>
-#endif
-#define EXPORT __attribute__ ((visibility ("default")))
-#define NIN @NIN@
-#define NOUT @NOUT@
-#define NODE_ARG @NODE_ARG@
-#define NODE_RES @NODE_RES@
-#define NODE_IW @NODE_IW@
-#define NODE_W @NODE_W@
-static casadi_int shape_n = 1, shape_threads = 1;
-static casadi_int *sp_in[NIN + 2], *sp_out[NOUT];
-static casadi_int nnz_in[NIN], nnz_out[NOUT];
-static const char* names_in[NIN + 2] = {@NAMES_IN@, "n", "threads"};
-static const char* names_out[NOUT] = {@NAMES_OUT@};
-static casadi_int sp_scalar[3] = {1, 1, 1};
+def template(name: str) -> str:
+    """The C template ``name`` shipped beside this module (``batch.c``, ``rollout.c``, ``riccati.c``, …): real
+    C files whose ``@NAME@`` placeholders the caller substitutes (sizes, symbol names)."""
+    return (Path(__file__).resolve().parent / name).read_text()
 
-/* the sparsity of n copies of base side by side (base: CasADi's compressed format or {r, c, 1} if dense) */
-static casadi_int *repeat_sparsity(const casadi_int *base, casadi_int n, casadi_int *nnz) {
-  const casadi_int r = base[0], c = base[1];
-  if (base[2] == 1) {   /* the dense shorthand (a compressed pattern has colind[0] = 0 there) */
-    casadi_int *s = (casadi_int *) malloc(3 * sizeof(casadi_int));
-    s[0] = r; s[1] = c * n; s[2] = 1;
-    *nnz = r * c;
-    return s;
-  }
-  const casadi_int *colind = base + 2, *row = base + 3 + c, nz = colind[c];
-  casadi_int *s = (casadi_int *) malloc((3 + c * n + nz * n) * sizeof(casadi_int));
-  s[0] = r; s[1] = c * n;
-  casadi_int *ci = s + 2, *ri = s + 3 + c * n;
-  for (casadi_int k = 0; k < n; ++k) {
-    for (casadi_int j = 0; j < c; ++j) ci[j + k * c] = colind[j] + k * nz;
-    for (casadi_int i = 0; i < nz; ++i) ri[i + k * nz] = row[i];
-  }
-  ci[c * n] = nz * n;
-  *nnz = nz;
-  return s;
-}
-EXPORT void @NAME@_set_shape(const long long *v, int count) {
-  if (count > 0 && v[0] >= 1) shape_n = v[0];
-  if (count > 1 && v[1] >= 1) shape_threads = v[1];
-  for (int i = 0; i < NIN; ++i) { free(sp_in[i]); sp_in[i] = repeat_sparsity(@FN@_sparsity_in(i), shape_n, &nnz_in[i]); }
-  for (int i = 0; i < NOUT; ++i) { free(sp_out[i]); sp_out[i] = repeat_sparsity(@FN@_sparsity_out(i), shape_n, &nnz_out[i]); }
-  sp_in[NIN] = sp_in[NIN + 1] = sp_scalar;
-}
-EXPORT int @NAME@(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  const long n = (long) arg[NIN][0];
-  const int threads = (int) arg[NIN + 1][0];   /* at most the count its work vectors were sized for */
-  int failed = 0;
-#pragma omp parallel for num_threads(threads) schedule(static) reduction(|| : failed) if (threads > 1)
-  for (long k = 0; k < n; ++k) {
-    int tid = 0;
-#ifdef _OPENMP
-    tid = omp_get_thread_num();
-#endif
-    const casadi_real* a[NODE_ARG];
-    casadi_real* r[NODE_RES];
-    for (int i = 0; i < NIN; ++i) a[i] = arg[i] ? arg[i] + k * nnz_in[i] : 0;
-    for (int i = 0; i < NOUT; ++i) r[i] = res[i] ? res[i] + k * nnz_out[i] : 0;
-    if (@FN@(a, r, iw + tid * NODE_IW, w + tid * NODE_W, 0)) failed = 1;
-  }
-  return failed;
-}
-@STUBS@
-EXPORT const casadi_int* @NAME@_sparsity_in(casadi_int i) { return (i >= 0 && i <= NIN + 1) ? sp_in[i] : 0; }
-EXPORT const casadi_int* @NAME@_sparsity_out(casadi_int i) { return (i >= 0 && i < NOUT) ? sp_out[i] : 0; }
-EXPORT int @NAME@_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = NIN + 2;
-  if (sz_res) *sz_res = NOUT;
-  if (sz_iw) *sz_iw = NODE_IW * shape_threads;
-  if (sz_w) *sz_w = NODE_W * shape_threads;
-  return 0;
-}
-"""
+
+def fill(source: str, values: dict) -> str:
+    """``source`` with every ``@KEY@`` replaced by ``values[KEY]``; a placeholder left unfilled is an error."""
+    for key, value in values.items():
+        source = source.replace(f"@{key}@", str(value))
+    left = sorted(set(re.findall(r"@([A-Z_]+)@", source)))
+    if left:
+        raise ValueError(f"C template: placeholders {left} were not filled")
+    return source
+
+
+_BATCH = template("batch.c")
 
 
 def dense_outputs(fn: ca.Function) -> ca.Function:
@@ -485,11 +310,8 @@ def compile_batched(fn: ca.Function, flags: tuple[str, ...] = CFLAGS, or_flags: 
                   "NAMES_IN": ", ".join(f'"{node.name_in(i)}"' for i in range(node.n_in())),
                   "NAMES_OUT": ", ".join(f'"{node.name_out(i)}"' for i in range(node.n_out()))}
         values["STUBS"] = _api_stubs(name, node.n_in() + 2, node.n_out())
-        driver = _BATCH
-        for key, value in values.items():
-            driver = driver.replace(f"@{key}@", str(value))
         path = Path(folder) / f"{name}.c"
-        path.write_text(gen.dump() + driver)
+        path.write_text(gen.dump() + fill(_BATCH, values))
         return path
 
     # compiled here (callers run this in threads); code generated only when it is not cached

@@ -13,10 +13,12 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from ._validation import as_vector, integer
-from .problem import ShootingProblem
-from .solvers import SolveResult, SolverDDP, SolverFDDP
-from .solvers.kernels import state_functions
+from .._validation import as_vector, integer
+from ..backend.steps import state_functions
+from ..problem import ShootingProblem
+from .base import SolveResult
+from .ddp import SolverDDP
+from .fddp import SolverFDDP
 
 
 class MPC:
@@ -67,20 +69,22 @@ class MPC:
         else:
             raise ValueError(f"solver: expected a DDP-family solver class or instance (SolverFDDP, SolverBoxFDDP, ...), got {solver!r}")
         self.problem = problem
-        self._xs = self._us = None   # the last solution (or the first warm start), stacked (nx, T+1), (nu, T)
+        self._xs = self._us = None   # the last solution (or the first warm start): (T+1, nx), (T, nu) arrays
         if xs_init is not None or us_init is not None:
-            self._xs, self._us = problem.stack(
+            X, U = problem.stack(
                 np.tile(problem.x0, (problem.T + 1, 1)) if xs_init is None else xs_init,
                 np.zeros((problem.T, problem.nu)) if us_init is None else us_init,
             )
+            self._xs, self._us = X.T, U.T
         self.results: list[SolveResult] = []
         self.solve_times: list[float] = []
         self._difference = state_functions(problem.state)[1]
 
     def step(self, x: Sequence[float] | np.ndarray, parameters: Mapping[str, Any] | None = None) -> np.ndarray:
         """One control step from the measured state ``x``: set ``x0`` and ``parameters`` (name →
-        value, one for all nodes using it or one per such node), solve from the shifted previous
-        solution for at most ``maxiter`` iterations, and return the first control ``u₀`` (nu,)."""
+        value, one for all nodes using it or one per such node; all are checked before any is applied),
+        solve from the shifted previous solution for at most ``maxiter`` iterations (the solver's public
+        :meth:`~crocas.ocp.SolverDDP.solve`), and return the first control ``u₀`` (nu,)."""
         p = self.problem
         x = as_vector(x, "x", size=p.nx)
         if parameters is not None:
@@ -89,24 +93,22 @@ class MPC:
             p.set_parameters(parameters)   # all validated before any is applied
         p.x0 = x
         t0 = time.perf_counter()
-        s = self.solver
-        if self._xs is None:
-            s._set_candidate_arrays(None, None)
-        else:
-            s._set_stacked(*self._warm_start())
-        res = s._solve(self.maxiter, s.options.reg_min, False)
+        xs, us = self._warm_start()
+        res = self.solver.solve(xs, us, maxiter=self.maxiter)
         self.solve_times.append(time.perf_counter() - t0)
         self.results.append(res)
-        self._xs, self._us = s._xs, s._us
-        return self._us[:, 0].copy()   # u₀ alone (res.us converts the whole trajectory)
+        self._xs, self._us = res.xs, res.us
+        return self._us[0].copy()
 
-    def _warm_start(self) -> tuple[np.ndarray, np.ndarray]:
+    def _warm_start(self) -> tuple[np.ndarray | None, np.ndarray | None]:
         """The previous solution shifted by one node (the last node repeated), starting at the new
-        ``x0`` (the first step: the given warm start, starting at x0)."""
-        xs, us = self._xs.copy(order="F"), self._us.copy(order="F")
+        ``x0`` (the first step: the given warm start, starting at x0; or the solver's default)."""
+        if self._xs is None:
+            return None, None
+        xs, us = self._xs.copy(), self._us.copy()
         if self.results:   # drop the first node, repeat the last
-            xs[:, 1:-1], us[:, :-1] = self._xs[:, 2:], self._us[:, 1:]
-        xs[:, 0] = self.problem.x0
+            xs[1:-1], us[:-1] = self._xs[2:], self._us[1:]
+        xs[0] = self.problem.x0
         return xs, us
 
     def feedback(self, x: Sequence[float] | np.ndarray) -> np.ndarray:

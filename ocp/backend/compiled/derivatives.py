@@ -1,9 +1,9 @@
 r"""The derivative pass from the compiled per-model kernels, each writing straight into the stacked arrays.
 
-:func:`~crocas.ocp.solvers.kernels.derivatives_function` composes the per-group kernels in one MX
+:func:`~crocas.ocp.backend.interpreted.kernels.derivatives_function` composes the per-group kernels in one MX
 Function; evaluated, MX copies every output of every group into its work vector, concatenates,
 densifies and copies again (ANYmal walk, T = 108: 5.4 ms for kernels that take 3.65 ms). Here each
-group's compiled kernel (:func:`~crocas.ocp.codegen.compile_batched`, dense outputs) reads its
+group's compiled kernel (:func:`~crocas.ocp.backend.compiled.codegen.compile_batched`, dense outputs) reads its
 column block of ``xs``, ``us``, ``ps`` and writes its block of ``Fx, Fu, Lx, …`` in place (a node
 range of a column-major stacked array is one contiguous piece of memory), the next states into the
 gap kernel's input; then one compiled loop over the T + 1 gaps::
@@ -11,7 +11,7 @@ gap kernel's input; then one compiled loop over the T + 1 gaps::
     fs₀ = x0 ⊖ xs₀,   fsₜ₊₁ = f(xsₜ, usₜ) ⊖ xsₜ₊₁
 
 and, in NumPy, ``cost = Σ costsₜ + cost_T``, ``ffeas = ‖fs‖∞`` and ``finite`` (one sum per array).
-Same inputs and outputs as :func:`~crocas.ocp.solvers.kernels.derivatives_function`.
+Same inputs and outputs as :func:`~crocas.ocp.backend.interpreted.kernels.derivatives_function`.
 """
 
 from __future__ import annotations
@@ -20,13 +20,13 @@ from typing import Callable
 
 import numpy as np
 
-from ..problem import ShootingProblem
-from .buffers import BufferedFunction
-from .kernels import DERIVATIVE_OUTPUTS
+from ...problem import ShootingProblem
+from ..buffers import BufferedFunction
+from ..protocol import DERIVATIVES
 
 
 class CompiledDerivatives:
-    """``(xs, us, x0, ps) -> (cost, fs, ffeas, finite, *DERIVATIVE_OUTPUTS)`` in place: fill
+    """``(xs, us, x0, ps) -> (cost, fs, ffeas, finite, *DERIVATIVES)`` in place: fill
     ``inputs[name]`` and :meth:`call`; the results are ``outputs[name]`` (persistent arrays).
 
     ``kernel(node, n)``: the compiled kernel of ``node.diff_fn`` over ``n`` nodes with its ``n`` and
@@ -71,7 +71,7 @@ class CompiledDerivatives:
         self._gaps.bind("x0", xs)
         self._gaps.bind("x1", self._next)
         self._gaps.bind_outputs({"dx": self.outputs["fs"]})
-        self._checked = [self.outputs[k] for k in ("fs", *DERIVATIVE_OUTPUTS)]
+        self._checked = [self.outputs[k] for k in ("fs", *DERIVATIVES)]
 
     def call(self) -> dict[str, np.ndarray]:
         for ev in self._calls:

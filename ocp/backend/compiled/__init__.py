@@ -1,0 +1,104 @@
+r"""The compiled backend (the default): every phase from C, generated from the node models or written by hand.
+
+- derivatives: each distinct node model's ``diff_fn`` code-generated with a loop over any number of nodes
+  (:func:`.codegen.compile_batched`, on ``nthreads`` OpenMP threads), writing straight into the stacked
+  arrays (:mod:`.derivatives`);
+- backward passes: hand-written C per ``(ndx, nu)`` — ``"riccati"`` (:mod:`.riccati`) and ``"box"`` (:mod:`.box`);
+- forward pass: a C loop over the nodes calling each model structure's code-generated rollout step (:mod:`.rollout`).
+
+No library depends on the horizon or on the order of the nodes: another T, or the same models rearranged,
+compiles nothing. Missing libraries compile concurrently, one gcc per core, the longest first; a model at no
+more than :data:`RARE_NODES` of the nodes (a touch-down, the terminal node) is compiled with
+``codegen.CFLAGS_LIGHT`` (a library already cached with the other flags is used as it is). Models of one
+structure (the same graph, other default parameters) share their libraries.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+
+import casadi as ca
+
+from ...problem import ShootingProblem
+from ..buffers import BufferedFunction
+from ..interpreted import InterpretedBackend
+from ..protocol import DERIVATIVES
+from ..steps import state_functions
+from .box import box_backward_external
+from .codegen import CFLAGS, CFLAGS_LIGHT, compile_batched, compile_object
+from .derivatives import CompiledDerivatives
+from .riccati import backward_external
+from .rollout import forward_external, forward_steps
+
+#: Share of a problem's nodes (running and terminal) at or below which a model's kernels are compiled
+#: with ``codegen.CFLAGS_LIGHT`` (e.g. the touch-down nodes of a gait: 1 node in 108 each).
+RARE_NODES = 0.05
+
+
+def compiled_kernels(problem: ShootingProblem, clamp: bool = False,
+                     nthreads: int = 1) -> tuple[CompiledDerivatives, ca.Function, ca.Function]:
+    """The derivative pass, the ``"riccati"`` backward pass and the forward pass of ``problem`` from compiled
+    C (see the module docstring), compiled concurrently where missing."""
+    nodes = list({id(n): n for n in [g.node for g in problem.groups] + [problem.terminal_model]}.values())
+    # models whose derivative kernels are one graph (same code, other default parameters) compile it once
+    same: dict = {}
+    kernel_of = {id(n): same.setdefault(n.diff_fn.serialize(), n) for n in nodes}
+    uses = {id(n): 0 for n in same.values()}
+    for g in problem.groups:
+        uses[id(kernel_of[id(g.node)])] += g.size
+    uses[id(kernel_of[id(problem.terminal_model)])] += 1
+    steps, distinct, index = forward_steps(problem, clamp)
+    step_uses = [0] * len(steps)   # a step serves every model of its structure; the last one is the terminal's
+    for g in problem.groups:
+        step_uses[index[id(g.node)]] += g.size
+    step_uses[-1] += 1
+    # (preferred flags, the other ones, whose cached library serves as well: a model compiled once is not
+    # compiled again because another problem uses it at a larger or smaller share of its nodes)
+    flags = lambda n_uses: (CFLAGS_LIGHT, [CFLAGS]) if n_uses <= RARE_NODES * (problem.T + 1) else (CFLAGS, [CFLAGS_LIGHT])  # noqa: E731
+    jobs = [(n.diff_fn.n_instructions(), compile_batched, n.diff_fn, flags(uses[id(n)])) for n in same.values()]
+    jobs += [(f.n_instructions(), compile_object, f, flags(u)) for f, u in zip(steps, step_uses)]
+    jobs.sort(key=lambda job: -job[0])
+    with ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2)) as pool:
+        done = [pool.submit(fn, arg, *fl) for _, fn, arg, fl in jobs]
+        gaps = pool.submit(compile_batched, state_functions(problem.state)[1])
+        back = pool.submit(backward_external, problem)
+        built = {id(arg): job.result() for (_, _, arg, _), job in zip(jobs, done)}
+        fwd = pool.submit(forward_external, problem, clamp, (steps, distinct, index), [built[id(f)] for f in steps])
+        batched = {id(n): built[id(kernel_of[id(n)].diff_fn)] for n in nodes}
+        kernel = lambda n, size: batched[id(n)](size, min(nthreads, size), raw=True)  # noqa: E731
+        gap = lambda size: gaps.result()(size, raw=True)  # noqa: E731
+        return CompiledDerivatives(problem, kernel, gap, nthreads), back.result(), fwd.result()
+
+
+class CompiledBackend(InterpretedBackend):
+    """See the module docstring. The phases are evaluated in place exactly as the interpreted backend's
+    (the same buffered-call code); only the Functions differ."""
+
+    name = "compiled"
+
+    def __init__(self, problem, clamp: bool = False, nthreads: int = 1, boxqp: str = "active_set",
+                 variants: tuple[str, ...] = ("riccati",)):
+        super(InterpretedBackend, self).__init__(problem, clamp, nthreads, boxqp, variants)
+        self._diff, f_back, f_fwd = compiled_kernels(problem, clamp, nthreads)
+        self._init_passes(f_back, f_fwd)
+        if "box" in self.variants:
+            ev = self._box = BufferedFunction(box_backward_external(problem, boxqp))
+            for name in DERIVATIVES:
+                ev.bind(name, self._diff.outputs[name])
+            ev.inputs["u_lb"][:], ev.inputs["u_ub"][:] = self._u_lb, self._u_ub
+            ev.inputs["limited"][:] = self._limited.astype(float).reshape(1, -1)
+            self._box_sets = [ev.outputs, ev.allocate_outputs()]
+
+    def _box_backward(self, preg: float) -> bool:
+        ws = self.workspace
+        ev = self._box
+        ev.bind("us", ws.us)
+        ev.inputs["k_prev"][:] = ws.k_prev
+        ev.inputs["preg"][0, 0] = preg
+        out = ev.call(into=self._spare(self._box_sets))
+        if not out["ok"].item():
+            return False
+        ws.back = out
+        ws.k_prev[:, :] = out["k"]
+        return True

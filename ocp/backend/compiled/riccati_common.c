@@ -1,0 +1,174 @@
+#include <math.h>
+#include <string.h>
+#define casadi_real double
+#define casadi_int long long int
+#define N @N@
+#define M @M@
+#define M1 (M > 0 ? M : 1)
+#define BLOWUP @BLOWUP@
+#define EXPORT __attribute__ ((visibility ("default")))
+#define SZ_VX (N * (T + 1))
+#define SZ_VXX (N * N * (T + 1))
+#define OUT(i, scratch) (res[i] ? res[i] : (scratch))
+
+/* C (r x c) += A (r x n) B (n x c), column-major; the inner loop runs down a column (vectorised). */
+static inline void gemm_acc(double *restrict C, const double *restrict A, const double *restrict B, int r, int n, int c) {
+  for (int j = 0; j < c; ++j)
+    for (int k = 0; k < n; ++k) {
+      const double b = B[k + j * n];
+      for (int i = 0; i < r; ++i) C[i + j * r] += A[i + k * r] * b;
+    }
+}
+/* C (n x n) += P for a symmetric product P = A (n x k) B (k x n): P's lower triangle (i >= j) is
+   computed in S (n x n scratch) and added to both triangles of C (which need not be symmetric) */
+static inline void gemm_acc_sym(double *restrict C, const double *restrict A, const double *restrict B, int n, int kk,
+                                double *restrict S) {
+  for (int j = 0; j < n; ++j) {
+    for (int i = j; i < n; ++i) S[i + j * n] = 0.0;
+    for (int k = 0; k < kk; ++k) {
+      const double b = B[k + j * kk];
+      for (int i = j; i < n; ++i) S[i + j * n] += A[i + k * n] * b;
+    }
+  }
+  for (int j = 0; j < n; ++j) {
+    C[j + j * n] += S[j + j * n];
+    for (int i = j + 1; i < n; ++i) { C[i + j * n] += S[i + j * n]; C[j + i * n] += S[i + j * n]; }
+  }
+}
+static inline void transpose(double *restrict D, const double *restrict S, int r, int c) {
+  for (int j = 0; j < c; ++j) for (int i = 0; i < r; ++i) D[j + i * c] = S[i + j * r];
+}
+static int below(const double *x, int n) {           /* every |x| < BLOWUP (false for NaN) */
+  for (int i = 0; i < n; ++i) if (!(fabs(x[i]) < BLOWUP)) return 0;
+  return 1;
+}
+/* lower Cholesky factor of the n x n block A (leading dimension lda) into L (n x n); 0 if a pivot is <= 0 or NaN */
+static int cholesky(const double *A, int lda, double *L, int n) {
+  for (int j = 0; j < n; ++j) {
+    double d = A[j + j * lda];
+    for (int k = 0; k < j; ++k) d -= L[j + k * n] * L[j + k * n];
+    if (!(d > 0.0)) return 0;
+    const double l = sqrt(d);
+    L[j + j * n] = l;
+    for (int i = j + 1; i < n; ++i) {
+      double s = A[i + j * lda];
+      for (int k = 0; k < j; ++k) s -= L[i + k * n] * L[j + k * n];
+      L[i + j * n] = s / l;
+    }
+  }
+  return 1;
+}
+/* X <- A^-1 X for the nc right-hand sides stored as the rows of X (nc x n, column-major: X[c + i * nc]),
+   A = L L^T; each substitution step updates all right-hand sides at once (contiguous, vectorised) */
+static void chol_solve_rows(const double *L, int n, double *restrict X, int nc) {
+  for (int i = 0; i < n; ++i) {
+    double *xi = X + i * nc;
+    for (int k = 0; k < i; ++k) {
+      const double l = L[i + k * n], *xk = X + k * nc;
+      for (int c = 0; c < nc; ++c) xi[c] -= l * xk[c];
+    }
+    const double d = L[i + i * n];
+    for (int c = 0; c < nc; ++c) xi[c] /= d;
+  }
+  for (int i = n - 1; i >= 0; --i) {
+    double *xi = X + i * nc;
+    for (int k = i + 1; k < n; ++k) {
+      const double l = L[k + i * n], *xk = X + k * nc;
+      for (int c = 0; c < nc; ++c) xi[c] -= l * xk[c];
+    }
+    const double d = L[i + i * n];
+    for (int c = 0; c < nc; ++c) xi[c] /= d;
+  }
+}
+static void chol_solve(const double *L, int n, double *x) {   /* x <- A^-1 x */
+  for (int i = 0; i < n; ++i) {
+    double s = x[i];
+    for (int k = 0; k < i; ++k) s -= L[i + k * n] * x[k];
+    x[i] = s / L[i + i * n];
+  }
+  for (int i = n - 1; i >= 0; --i) {
+    double s = x[i];
+    for (int k = i + 1; k < n; ++k) s -= L[k + i * n] * x[k];
+    x[i] = s / L[i + i * n];
+  }
+}
+
+typedef struct {      /* one node's Q-function and gains */
+  double A[N * N], B[N * M1], FxT[N * N], FuT[M1 * N], L[M1 * M1], R[M1 * (N + 1)], Rt[(N + 1) * M1];
+  double Qx[N], Qu[M1], Qxx[N * N], Qxu[N * M1], Quu[M1 * M1], quuk[M1], V[N * N];
+} Node;
+
+/* Qx, Qu, Qxx, Qxu, Quu of node t from its derivatives and the next node's V'x, V'xx */
+static void q_terms(Node *q, const double *Fx, const double *Fu, const double *Lx, const double *Lu, const double *Lxx,
+                    const double *Lxu, const double *Luu, const double *Vxp, const double *Vxxp, double preg) {
+  memset(q->A, 0, sizeof(double) * N * N);
+  memset(q->B, 0, sizeof(double) * N * M);
+  gemm_acc(q->A, Vxxp, Fx, N, N, N);
+  gemm_acc(q->B, Vxxp, Fu, N, N, M);
+  transpose(q->FxT, Fx, N, N);
+  transpose(q->FuT, Fu, N, M);
+  for (int i = 0; i < N; ++i) q->Qx[i] = Lx[i];
+  gemm_acc(q->Qx, q->FxT, Vxp, N, N, 1);
+  for (int i = 0; i < M; ++i) q->Qu[i] = Lu[i];
+  gemm_acc(q->Qu, q->FuT, Vxp, M, N, 1);
+  memcpy(q->Qxx, Lxx, sizeof(double) * N * N);
+  gemm_acc_sym(q->Qxx, q->FxT, q->A, N, N, q->V);   /* Fx^T V'xx Fx is symmetric (V: scratch until value_update) */
+  memcpy(q->Qxu, Lxu, sizeof(double) * N * M);
+  gemm_acc(q->Qxu, q->FxT, q->B, N, N, M);
+  memcpy(q->Quu, Luu, sizeof(double) * M * M);
+  gemm_acc(q->Quu, q->FuT, q->B, M, N, M);
+  for (int i = 0; i < M; ++i) q->Quu[i + i * M] += preg;
+}
+
+/* [K k] = Quu^-1 [Qxu^T Qu] into q->R (K: M x N, then k); 0 if Quu is not positive definite */
+static int unconstrained_gains(Node *q) {
+  if (!cholesky(q->Quu, M, q->L, M)) return 0;
+  for (int i = 0; i < M; ++i) {   /* row i of [Qxu^T Qu] is column i of Qxu, then Qu[i] */
+    memcpy(q->Rt + i * (N + 1), q->Qxu + i * N, sizeof(double) * N);
+    q->Rt[N + i * (N + 1)] = q->Qu[i];
+  }
+  chol_solve_rows(q->L, M, q->Rt, N + 1);
+  transpose(q->R, q->Rt, N + 1, M);
+  return 1;
+}
+
+/* Vx = Qx - K^T Qu, Vxx = sym(Qxx - Qxu K) + preg I, Quuk = Quu k; accumulates Qu.k and -k.Quuk */
+static void value_update(Node *q, double preg, double *Vx, double *Vxx, double *dg_u, double *dq_u) {
+  const double *K = q->R, *k = q->R + N * M;
+  for (int i = 0; i < M; ++i) {
+    double s = 0.0;
+    for (int c = 0; c < M; ++c) s += q->Quu[i + c * M] * k[c];
+    q->quuk[i] = s;
+  }
+  for (int i = 0; i < N; ++i) {
+    double s = q->Qx[i];
+    for (int j = 0; j < M; ++j) s -= K[j + i * M] * q->Qu[j];
+    Vx[i] = s;
+  }
+  /* sym(Qxx - Qxu K) = sym(Qxx) - Qxu Quu^-1 Qxu^T: the lower triangle, mirrored (Crocoddyl
+     symmetrises the full difference; the two differ by round-off) */
+  for (int j = 0; j < N; ++j)
+    for (int i = j; i < N; ++i) q->V[i + j * N] = 0.5 * (q->Qxx[i + j * N] + q->Qxx[j + i * N]);
+  for (int j = 0; j < N; ++j)
+    for (int l = 0; l < M; ++l) {
+      const double b = K[l + j * M];
+      for (int i = j; i < N; ++i) q->V[i + j * N] -= q->Qxu[i + l * N] * b;
+    }
+  for (int j = 0; j < N; ++j) {
+    Vxx[j + j * N] = q->V[j + j * N] + preg;
+    for (int i = j + 1; i < N; ++i) Vxx[i + j * N] = Vxx[j + i * N] = q->V[i + j * N];
+  }
+  for (int i = 0; i < M; ++i) { *dg_u += q->Qu[i] * k[i]; *dq_u -= k[i] * q->quuk[i]; }
+}
+
+/* the per-node outputs K, k, Qx, Qu, Qxx, Qxu, Quu, Quuk (res[2..9]) of node t */
+static void write_node(casadi_real **res, int t, const Node *q) {
+  if (res[2]) memcpy(res[2] + t * M * N, q->R, sizeof(double) * M * N);
+  if (res[3]) memcpy(res[3] + t * M, q->R + N * M, sizeof(double) * M);
+  if (res[4]) memcpy(res[4] + t * N, q->Qx, sizeof(double) * N);
+  if (res[5]) memcpy(res[5] + t * M, q->Qu, sizeof(double) * M);
+  if (res[6]) memcpy(res[6] + t * N * N, q->Qxx, sizeof(double) * N * N);
+  if (res[7]) memcpy(res[7] + t * N * M, q->Qxu, sizeof(double) * N * M);
+  if (res[8]) memcpy(res[8] + t * M * M, q->Quu, sizeof(double) * M * M);
+  if (res[9]) memcpy(res[9] + t * M, q->quuk, sizeof(double) * M);
+}
