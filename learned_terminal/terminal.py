@@ -23,7 +23,7 @@ from torch import nn
 
 from .. import ocp
 from ..ocp._validation import as_vector
-from ..ocp.actions.base import CALC_OUTPUTS, DIFF_OUTPUTS, NODE_INPUTS
+from ..ocp.actions.protocol import CALC_OUTPUTS, DIFF_OUTPUTS, NODE_INPUTS
 from ..ocp.actions.lq import integrate_jacobian
 from .export import residual_expression
 from .networks import ResidualValueNet
@@ -163,7 +163,7 @@ class TorchTerminal(ocp.NumericActionModel):
             raise ValueError(f"value_net: non-finite residual {r.detach().tolist()} at x = {x_val.tolist()}")
         return r
 
-    def calc(self, x, u=None, data: ocp.ActionData | None = None):
+    def calc(self, x, u=None, data: ocp.ActionData | None = None, p=None):
         x = as_vector(x, "x", size=self.nx, finite=False)
         with torch.no_grad():
             r = self._residual(x).numpy()
@@ -173,7 +173,7 @@ class TorchTerminal(ocp.NumericActionModel):
             data.cost = cost
         return x.copy(), cost
 
-    def calc_diff(self, x, u=None, data: ocp.ActionData | None = None) -> ocp.ActionData:
+    def calc_diff(self, x, u=None, data: ocp.ActionData | None = None, p=None) -> ocp.ActionData:
         x = as_vector(x, "x", size=self.nx, finite=False)
         data = self.create_data() if data is None else data
         xt = torch.as_tensor(x, dtype=torch.float64)

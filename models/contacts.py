@@ -28,10 +28,10 @@ import numpy as np
 
 from ..ocp._validation import positive
 from ..ocp.actions.lq import tangent_jacobian
-from ..ocp.intermediates import Intermediate, resolve
+from ..ocp.intermediates import Intermediate, SymbolMemo, resolve
 from ..ocp.parameters import Parameter, constant, expression, stacked_default, stacked_symbol
 from .actuation import ActuationAbstract
-from .dynamics import FreeFwdDynamics, SymbolMemo
+from .dynamics import FreeFwdDynamics
 from .robot import REFERENCE_FRAMES, Robot
 from .se3 import log6
 
@@ -357,7 +357,7 @@ class ContactFwdDynamics(ForceSource, FreeFwdDynamics):
         self.damping = positive(damping, "damping", strict=False)
         self.nc = sum(c.nc for c in self.contacts.values())
         self._switches(switchable)
-        self._memo = SymbolMemo()
+        self._memo = SymbolMemo(owner=self)
 
     def _solve(self, x: ca.SX, u: ca.SX) -> tuple[ca.SX, dict]:
         return self._memo.get([x, u], lambda: self._kkt(x, u))

@@ -10,31 +10,10 @@ import numpy as np
 
 from .. import ocp
 from ..ocp.actions.lq import tangent_jacobian
-from ..ocp.intermediates import Intermediate
+from ..ocp.intermediates import Intermediate, SymbolMemo
 from .actuation import ActuationAbstract, actuation_of
 from .robot import Robot, check_inertia
 from .state import StateMultibody
-
-
-class SymbolMemo:
-    """Expressions computed once per node: keyed by the element hashes of the node's symbols, so that
-    every caller (the dynamics, each residual) gets the same SX nodes. It also owns the node's
-    :class:`~crocas.ocp.intermediates.Intermediate` objects (:meth:`keep`)."""
-
-    def __init__(self):
-        self._cache: dict = {}
-        self._kept: list = []
-
-    def keep(self, intermediates) -> list[ca.SX]:
-        """Hold ``intermediates`` as long as the memo (the registry only refers to them weakly); their symbols."""
-        self._kept.extend(intermediates)
-        return [z.sym for z in intermediates]
-
-    def get(self, key_exprs: Sequence[ca.SX], build):
-        key = tuple(e.element_hash() for x in key_exprs for e in ca.vertsplit(x))
-        if key not in self._cache:
-            self._cache[key] = build()
-        return self._cache[key]
 
 
 class FreeFwdDynamics(ocp.DynamicsAbstract):
@@ -105,7 +84,7 @@ class FreeFwdDynamics(ocp.DynamicsAbstract):
 
     @cached_property
     def _aba_memo(self) -> SymbolMemo:
-        return SymbolMemo()
+        return SymbolMemo(owner=self)
 
     def _aba(self, x: ca.SX, u: ca.SX) -> ca.SX:
         robot = self.robot

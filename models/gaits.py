@@ -27,7 +27,7 @@ from ..ocp._validation import as_vector, integer, positive
 from ..ocp.integrators import INTEGRATORS
 from ..ocp.parameters import unstacked
 from .cones import FrictionCone, WrenchCone
-from .contacts import Contact3D, Contact6D, ContactFwdDynamics
+from .contacts import Contact3D, Contact6D, ContactFwdDynamics, ForceSource
 from .dynamics import FreeFwdDynamics
 from .impulses import Impulse3D, Impulse6D, ImpulseActionModel, ImpulseDynamics
 from .residuals import CoMPosition, ContactFrictionCone, ContactWrenchCone, FramePlacement, FrameTranslation
@@ -54,8 +54,8 @@ class Gait:
         if not 0 <= t < self.problem.T:
             raise ValueError(f"t: expected a running node in [0, {self.problem.T}), got {t}")
         m = self.problem.running_models[t]
-        dyn = m.differential.dynamics if hasattr(m, "differential") else m.dynamics
-        if not getattr(dyn, "constraints", None):
+        dyn = m.differential.dynamics if isinstance(m, ocp.IntegratedActionModel) else m.dynamics
+        if not isinstance(dyn, ForceSource):
             return {}
         values = unstacked(m.parameters, self.problem.node_parameters(t))
         lam = dyn.forces(x, u if m.nu else None, values=values)

@@ -24,8 +24,9 @@ from .. import ocp
 from ..ocp._validation import positive
 from ..ocp.actions.lq import costs_lq, tangent_jacobian
 from ..ocp.actions.symbolic import SymbolicActionModel, check_costs_dims, check_residual_dynamics
+from ..ocp.intermediates import SymbolMemo
 from .contacts import (
-    ForceSource, RigidConstraint, SymbolMemo, check_constraints, cholesky_solve, kkt_intermediates,
+    ForceSource, RigidConstraint, check_constraints, cholesky_solve, kkt_intermediates,
 )
 from .robot import Robot, check_inertia
 from .state import StateMultibody
@@ -76,7 +77,7 @@ class ImpulseDynamics(ForceSource):
         self.state = StateMultibody(self.robot)
         self.nc = sum(c.nc for c in self.impulses.values())
         self._switches(switchable)
-        self._memo = SymbolMemo()
+        self._memo = SymbolMemo(owner=self)
 
     def _solve(self, x: ca.SX, u: ca.SX | None = None) -> tuple[ca.SX, dict]:
         return self._memo.get([x], lambda: self._jump(x))
@@ -134,4 +135,5 @@ class ImpulseActionModel(SymbolicActionModel):
         check_costs_dims(costs, state.nx, 0)
         check_residual_dynamics(costs, dynamics)
         x, u = ca.SX.sym("x", state.nx), ca.SX.sym("u", 0)
-        super().__init__(state, x, u, dynamics.xnext(x), costs_lq(costs.snapshot(), state, x, u), name=name)
+        super().__init__(state, x, u, dynamics.xnext(x), costs_lq(costs.snapshot(), state, x, u), name=name,
+                         dynamics=(dynamics,))

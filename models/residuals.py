@@ -15,7 +15,10 @@ import numpy as np
 
 from .. import ocp
 from ..ocp.parameters import Parameter, target_parameter
+from .actuation import ActuationAbstract
 from .cones import FrictionCone, WrenchCone
+from .contacts import ForceSource
+from .impulses import ImpulseDynamics
 from .robot import Robot
 from .se3 import log3, log6
 
@@ -110,9 +113,9 @@ class ControlGravity(ocp.ResidualAbstract):
 
 def _force_source(dynamics, contact: str, what: str):
     """The contact (or impulse) called ``contact`` of ``dynamics`` (a ContactFwdDynamics or an ImpulseDynamics)."""
-    table = getattr(dynamics, "constraints", None)   # what ContactFwdDynamics and ImpulseDynamics share
-    if not isinstance(table, dict):
+    if not isinstance(dynamics, ForceSource):   # what ContactFwdDynamics and ImpulseDynamics are
         raise ValueError(f"dynamics: expected a ContactFwdDynamics or an ImpulseDynamics for {what}, got {type(dynamics).__name__}")
+    table = dynamics.constraints
     if contact not in table:
         raise ValueError(f"contact: {dynamics!r} has no contact called {contact!r}, expected one of {list(table)}")
     return table[contact]
@@ -209,7 +212,7 @@ class ImpulseCoM(ocp.ResidualAbstract):
     node's ``dynamics`` (an :class:`~crocas.models.ImpulseDynamics`). Crocoddyl: ``ResidualModelImpulseCoM``."""
 
     def __init__(self, dynamics):
-        if not hasattr(dynamics, "impulses"):
+        if not isinstance(dynamics, ImpulseDynamics):
             raise ValueError(f"dynamics: expected a crocas.models.ImpulseDynamics, got {type(dynamics).__name__}")
         self.dynamics, self.robot = dynamics, dynamics.robot
         self.nr, self.nx, self.nu = 3, dynamics.state.nx, 0
@@ -224,9 +227,9 @@ class JointEffort(ocp.ResidualAbstract):
     a reference. Crocoddyl: ``ResidualModelJointEffort(state, actuation, uref)`` under forward dynamics."""
 
     def __init__(self, actuation, target: Sequence[float] | np.ndarray | Parameter | None = None):
-        nu = getattr(actuation, "nu", None)
-        if not isinstance(nu, int):
-            raise ValueError(f"actuation: expected an actuation model (with nu), got {type(actuation).__name__}")
+        if not isinstance(actuation, ActuationAbstract):
+            raise ValueError(f"actuation: expected an actuation model (crocas.models.ActuationAbstract), got {type(actuation).__name__}")
+        nu = actuation.nu
         self.actuation, self.nr, self.nu = actuation, nu, nu
         self.target = target_parameter(np.zeros(nu) if target is None else target, "target", (nu, 1))
         self.parameters = (self.target,)

@@ -13,7 +13,7 @@ always correct).
 from __future__ import annotations
 
 import weakref
-from typing import Sequence
+from typing import Callable, Sequence
 
 import casadi as ca
 
@@ -40,12 +40,51 @@ class Intermediate:
                              f"{value.shape}, {jac_x.shape}, {jac_u.shape}")
         self.name, self.value, self.jac_x, self.jac_u = name, value, jac_x, jac_u
         self.at = (_hashes(x), _hashes(u))
+        #: The model quantity it belongs to (set by :meth:`SymbolMemo.keep`: the dynamics that define it),
+        #: weakly; None when no one claimed it.
+        self.owner: Callable[[], object] | None = None
         self.sym = ca.SX.sym(name, n)
         for h in _hashes(self.sym):
             _REGISTRY[h] = self
 
     def __repr__(self) -> str:
         return f"Intermediate({self.name!r}, n={self.sym.size1()})"
+
+
+class SymbolMemo:
+    """Expressions computed once per node: keyed by the element hashes of the node's symbols, so that every
+    caller (the dynamics, each residual) gets the same SX nodes. It also owns the node's intermediates
+    (:meth:`keep`), on behalf of ``owner`` (the dynamics object), which becomes their :attr:`Intermediate.owner`.
+    A declaration-time cache: a model, once built, never writes to it."""
+
+    def __init__(self, owner: object | None = None):
+        self._cache: dict = {}
+        self._kept: list = []
+        self._owner = None if owner is None else weakref.ref(owner)
+
+    def keep(self, intermediates) -> list[ca.SX]:
+        """Hold ``intermediates`` as long as the memo (the registry only refers to them weakly), marked as the
+        owner's; their symbols."""
+        for z in intermediates:
+            z.owner = self._owner
+        self._kept.extend(intermediates)
+        return [z.sym for z in intermediates]
+
+    def get(self, key_exprs: Sequence[ca.SX], build):
+        key = tuple(e.element_hash() for x in key_exprs for e in ca.vertsplit(x))
+        if key not in self._cache:
+            self._cache[key] = build()
+        return self._cache[key]
+
+
+def owners_in(exprs: Sequence[ca.SX]) -> list[object]:
+    """The owners (see :class:`SymbolMemo`) of the intermediates in ``exprs``, each once, in first-seen order."""
+    owners: dict[int, object] = {}
+    for z in intermediates_in(exprs):
+        owner = z.owner() if z.owner is not None else None
+        if owner is not None:
+            owners.setdefault(id(owner), owner)
+    return list(owners.values())
 
 
 def intermediates_in(exprs: Sequence[ca.SX]) -> list[Intermediate]:

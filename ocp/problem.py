@@ -10,7 +10,8 @@ import numpy as np
 
 from ._validation import as_vector, casadi_name, dense_dm, integer
 from .actions import ActionModelAbstract, IntegratedActionModel, NumericActionModel, SymbolicActionModel
-from .actions.base import CALC_OUTPUTS, DIFF_OUTPUTS, NODE_INPUTS, FunctionProtocol
+from .actions.base import FunctionProtocol
+from .actions.protocol import CALC_OUTPUTS, DIFF_OUTPUTS, NODE_INPUTS, check_node_model
 from .actions.numeric import numeric_errors
 from .parameters import Parameter
 
@@ -30,6 +31,7 @@ class PaddedNode(FunctionProtocol, ActionModelAbstract):
         self.u_lb = np.concatenate([model.u_lb, np.full(pad, -np.inf)])
         self.u_ub = np.concatenate([model.u_ub, np.full(pad, np.inf)])
         self.has_control_limits, self.ng, self.g_lb, self.g_ub = model.has_control_limits, model.ng, model.g_lb, model.g_ub
+        self.constraints = model.constraints
         self.is_numeric = model.is_numeric
         S = ca.MX if self.is_numeric else ca.SX   # callbacks take MX only; SX inlines the model
         x, u, p = S.sym("x", model.nx), S.sym("u", nu_max), S.sym("p", model.nparam)
@@ -99,12 +101,16 @@ class ShootingProblem:
         running_models = list(running_models)
         if not running_models:
             raise ValueError("running_models: expected at least one running model, got an empty list")
+        checked: set[int] = set()
         for t, m in enumerate(running_models + [terminal_model]):
             where = "terminal_model" if t == len(running_models) else f"running_models[{t}]"
             if not isinstance(m, (SymbolicActionModel, NumericActionModel)):
                 raise ValueError(
                     f"{where}: expected a symbolic (CasADi) or numeric (callback) action model, got {type(m).__name__}"
                 )
+            if id(m) not in checked:   # the node contract (ocp/actions/protocol.py), once per model
+                check_node_model(m, where)
+                checked.add(id(m))
         m0 = running_models[0]
         self.nx, self.ndx = m0.nx, m0.ndx
         #: Control size of every running node, and the width of the stacked control layout (their maximum).
@@ -440,7 +446,7 @@ class ShootingProblem:
         xs = [self.x0.copy()]
         for t, m in enumerate(self.running_models):
             u = U[: m.nu, t]
-            xs.append(m.calc(xs[-1], u, p=self.node_parameters(t))[0] if m.nparam else m.calc(xs[-1], u)[0])
+            xs.append(m.calc(xs[-1], u, p=self.node_parameters(t))[0])
         return xs
 
     def __repr__(self) -> str:

@@ -158,3 +158,123 @@ def test_importing_the_core_does_not_load_pinocchio_or_torch():
     out = subprocess.run([sys.executable, "-c", "import sys, crocas.ocp; print('pinocchio' in sys.modules, 'torch' in sys.modules)"],
                          capture_output=True, text=True, timeout=120)
     assert out.stdout.split() == ["False", "False"], out.stderr
+
+
+# ---- the node contract (ocp/actions/protocol.py), enforced ------------------------------------------------
+def _raw_model(name="raw"):
+    import casadi as ca
+
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
+    return ocp.ActionModel(x, u, next_state=x + 0.1 * ca.vertcat(x[1], u), residual=ca.vertcat(x, u), name=name)
+
+
+@pytest.mark.parametrize("breach, match", [
+    ("diff_outputs_renamed", r"running_models\[1\] \('bad'\): expected diff_fn outputs named \('xnext', 'cost', 'Fx'"),
+    ("calc_input_shape", r"expected calc_fn input 'x' of shape \(2, 1\), got \(3, 1\)"),
+    ("free_symbol", r"calc_fn has free symbols"),
+    ("bounds_shape", r"expected u_lb of shape \(1,\), got \(2,\)"),
+    ("limits_flag", r"has_control_limits = True contradicts its bounds"),
+    ("constraints_missing", r"expected constraints to be an ocp.Constraints"),
+])
+def test_a_model_breaking_the_node_contract_is_refused_when_the_problem_is_declared(breach, match):
+    import casadi as ca
+
+    good, bad = _raw_model(), _raw_model("bad")
+    x, u, p = ca.SX.sym("x", 2), ca.SX.sym("u", 1), ca.SX.sym("p", 0)
+    if breach == "diff_outputs_renamed":
+        outs = bad.diff_fn(x, u, p)
+        bad.diff_fn = ca.Function("d", [x, u, p], outs, ["x", "u", "p"], ["xnext", "cost", "Fx", "Fu", "gx", "Lu", "Lxx", "Lxu", "Luu"])
+    elif breach == "calc_input_shape":
+        x3 = ca.SX.sym("x", 3)
+        bad.calc_fn = ca.Function("c", [x3, u, p], [x3[:2], ca.sumsqr(x3)], ["x", "u", "p"], ["xnext", "cost"])
+    elif breach == "free_symbol":
+        w = ca.SX.sym("w")
+        bad.calc_fn = ca.Function("c", [x, u, p], [x, w * ca.sumsqr(x)], ["x", "u", "p"], ["xnext", "cost"], {"allow_free": True})
+    elif breach == "bounds_shape":
+        bad.u_lb = np.zeros(2)
+    elif breach == "limits_flag":
+        bad.has_control_limits = True
+    elif breach == "constraints_missing":
+        bad.constraints = None
+    with pytest.raises(ValueError, match=match):
+        ocp.ShootingProblem(np.zeros(2), [good, bad, good], good)
+
+
+def test_a_residual_reading_another_dynamics_forces_is_refused_even_undeclared():
+    """A cost on the forces of dynamics A in a node of dynamics B — the residual says it reads A (refused
+    by name), or it does not say so (an ExpressionResidual of A's force expression): refused both ways."""
+    import casadi as ca
+
+    robot = models.load("solo12")
+    feet = ["FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT"]
+    a = models.ContactFwdDynamics(robot, [models.Contact3D(robot, f) for f in feet])
+    b = models.ContactFwdDynamics(robot, [models.Contact3D(robot, f) for f in feet[:3]])
+    declared = ocp.Costs().add("f", models.ContactForce(a, "FL_FOOT"), 1.0)
+    with pytest.raises(ValueError, match="reads the quantities of"):
+        ocp.IntegratedActionModel(b, declared, dt=0.01)
+
+    class Force(ocp.ResidualAbstract):     # reads a dynamics' force without declaring ``dynamics``
+        def __init__(self, dyn):
+            self.nr, self.nx, self.nu, self._dyn = 3, dyn.state.nx, dyn.nu, dyn
+
+        def expr(self, x, u):
+            return self._dyn.force(x, u, "FL_FOOT")
+
+    with pytest.raises(ValueError, match=r"read the quantities \(forces, accelerations\) of ContactFwdDynamics"):
+        ocp.IntegratedActionModel(b, ocp.Costs().add("f", Force(a), 1.0), dt=0.01)
+    ocp.IntegratedActionModel(b, ocp.Costs().add("f", Force(b), 1.0), dt=0.01)   # the node's own forces: fine
+    del ca
+
+
+def test_write_outputs_refuses_an_unknown_field():
+    from crocas.ocp.actions.base import write_outputs
+
+    data = _raw_model().create_data()
+    with pytest.raises(ValueError, match=r"outputs: \['Gx'\] are no fields of ActionData"):
+        write_outputs(data, {"Fx": np.eye(2), "Gx": np.eye(2)})
+
+
+class _Scaled(ocp.NumericActionModel):
+    """x' = s·x with a run-time parameter s: the numeric protocol hands the node's p to calc/calc_diff."""
+
+    def __init__(self):
+        super().__init__(ocp.StateVector(2), nu=0, name="scaled", parameters=(ocp.Parameter("s", 1, 0.5),))
+
+    def calc(self, x, u=None, data=None, p=None):
+        s = self._check_p(p)[0]
+        return s * np.asarray(x, dtype=float), float(np.dot(x, x))
+
+    def calc_diff(self, x, u=None, data=None, p=None):
+        s = self._check_p(p)[0]
+        d = self.create_data()
+        d.xnext[:], d.cost = s * np.asarray(x, dtype=float), float(np.dot(x, x))
+        d.Fx[:, :], d.Lx[:], d.Lxx[:, :] = s * np.eye(2), 2 * np.asarray(x, dtype=float), 2 * np.eye(2)
+        return d
+
+
+def test_numeric_models_take_the_node_parameters_and_are_never_written_to():
+    m = _Scaled()
+    problem = ocp.ShootingProblem(np.ones(2), [m] * 3, m)
+    problem.set_parameter("s", np.array([[0.5], [0.25], [2.0], [1.0]]))
+    xs = problem.rollout([np.zeros(0)] * 3)
+    np.testing.assert_allclose(xs[-1], np.ones(2) * 0.5 * 0.25 * 2.0)
+    before = {k: v for k, v in vars(m).items() if not k.startswith("__")}
+    assert ocp.SolverFDDP(problem).solve().converged
+    assert vars(m).keys() == before.keys() and all(vars(m)[k] is v for k, v in before.items())
+
+    class NoP(ocp.NumericActionModel):
+        def calc(self, x, u=None, data=None):
+            return x, 0.0
+
+        def calc_diff(self, x, u=None, data=None, p=None):
+            return self.create_data()
+
+    with pytest.raises(ValueError, match=r"calc: expected NoP.calc\(x, u=None, data=None, p=None\)"):
+        NoP(ocp.StateVector(2), 0)
+
+
+def test_a_differential_model_is_not_a_node():
+    dyn = models.PendulumDynamics()
+    dam = ocp.DifferentialActionModel(dyn, ocp.Costs())
+    with pytest.raises(ValueError, match="expected a symbolic"):
+        ocp.ShootingProblem(np.zeros(2), [dam] * 3, dam)

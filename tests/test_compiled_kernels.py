@@ -194,10 +194,10 @@ def test_code_generation_is_the_default(tmp_path, monkeypatch):
         def __init__(self):
             super().__init__(ocp.StateVector(4), nu=0, name="drift")
 
-        def calc(self, x, u=None, data=None):
+        def calc(self, x, u=None, data=None, p=None):
             return np.asarray(x, dtype=float) * 0.99, 0.5 * float(np.dot(x, x))
 
-        def calc_diff(self, x, u=None, data=None):
+        def calc_diff(self, x, u=None, data=None, p=None):
             x = np.asarray(x, dtype=float)
             return dict(Fx=0.99 * np.eye(4), Fu=np.zeros((4, 0)), Lx=x, Lu=np.zeros(0), Lxx=np.eye(4),
                         Lxu=np.zeros((4, 0)), Luu=np.zeros((0, 0)))

@@ -9,7 +9,7 @@ from factories import FACTORIES, MANIFOLD_FACTORIES
 
 from crocas import ocp
 from crocas.ocp.backend.compiled import codegen
-from crocas.ocp.actions.base import DIFF_OUTPUTS
+from crocas.ocp.actions.protocol import DIFF_OUTPUTS
 
 H = 1e-6
 

@@ -74,7 +74,7 @@ def test_matrix_terminal_functions_equal_the_scalar_model(parametric):
     import casadi as ca
 
     from crocas.learned_terminal.export import residual_expression
-    from crocas.ocp.actions.base import DIFF_OUTPUTS
+    from crocas.ocp.actions.protocol import DIFF_OUTPUTS
 
     robot = models.load("kinova")
     state = models.StateMultibody(robot)

@@ -95,11 +95,11 @@ class Coast(ocp.NumericActionModel):
         super().__init__(ocp.StateVector(3), 0, name="coast")
         self.dt, self.v = dt, v
 
-    def calc(self, x, u=None, data=None):
+    def calc(self, x, u=None, data=None, p=None):
         x = np.asarray(x, float)
         return x + self.dt * np.array([self.v * np.cos(x[2]), self.v * np.sin(x[2]), 0.0]), 50.0 * float(x @ x) * self.dt
 
-    def calc_diff(self, x, u=None, data=None):
+    def calc_diff(self, x, u=None, data=None, p=None):
         data = self.create_data() if data is None else data
         data.xnext[:], data.cost = self.calc(x)
         data.Fx[:, :] = np.eye(3) + self.dt * np.array([[0, 0, -self.v * np.sin(x[2])], [0, 0, self.v * np.cos(x[2])], [0, 0, 0]])

@@ -327,7 +327,11 @@ def test_numpy_integers_are_accepted_where_python_integers_are():
     assert ocp.ControlResidual(np.int32(2)).nr == 2
 
     class Numeric(ocp.NumericActionModel):
-        calc = calc_diff = None
+        def calc(self, x, u=None, data=None, p=None):
+            return x, 0.0
+
+        def calc_diff(self, x, u=None, data=None, p=None):
+            return self.create_data()
 
     assert Numeric(ocp.StateVector(2), np.int64(1)).nu == 1
     assert ocp.IpoptOptions(max_iter=np.int64(5)).max_iter == 5
@@ -358,12 +362,12 @@ class FlakyTerminal(ocp.NumericActionModel):
         super().__init__(ocp.StateVector(3), 0, name="flaky")
         self.broken = True
 
-    def calc(self, x, u=None, data=None):
+    def calc(self, x, u=None, data=None, p=None):
         if self.broken and x[0] > 0.5:
             raise KeyError("sensor offline")
         return np.asarray(x, dtype=float).copy(), float(x @ x)
 
-    def calc_diff(self, x, u=None, data=None):
+    def calc_diff(self, x, u=None, data=None, p=None):
         d = self.create_data()
         d.xnext[:], d.cost = self.calc(x)
         d.Fx[:] = np.eye(3)

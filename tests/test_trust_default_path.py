@@ -359,10 +359,10 @@ class _WrongSize(ocp.NumericActionModel):
     def __init__(self):
         super().__init__(ocp.StateVector(2), nu=1, name="wrong_size")
 
-    def calc(self, x, u=None, data=None):
+    def calc(self, x, u=None, data=None, p=None):
         return np.zeros(3), 0.0           # xnext of size 3 for nx = 2
 
-    def calc_diff(self, x, u=None, data=None):
+    def calc_diff(self, x, u=None, data=None, p=None):
         d = self.create_data()
         return d
 

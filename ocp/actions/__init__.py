@@ -1,7 +1,8 @@
 """Action models."""
 
 from .base import ActionData, ActionModelAbstract
-from .differential import DIFFERENTIAL_OUTPUTS, DifferentialActionData, DifferentialActionModel, Dynamics, DynamicsAbstract
+from .differential import DifferentialActionData, DifferentialActionModel, Dynamics, DynamicsAbstract
+from .protocol import DIFFERENTIAL_OUTPUTS, check_node_model
 from .integrated import IntegratedActionModel
 from .lq import LQ
 from .numeric import ModelEvaluationError, NumericActionModel
@@ -21,4 +22,5 @@ __all__ = [
     "ModelEvaluationError",
     "NumericActionModel",
     "SymbolicActionModel",
+    "check_node_model",
 ]

@@ -25,12 +25,12 @@ Numeric protocol (every model, symbolic or not): ``calc(x, u) -> (xnext, cost)``
 ``p`` (default: the model's ``p_default``); ``calc_diff`` computes everything from ``(x, u, p)``
 itself and never relies on state left elsewhere.
 
-Solver protocol (the node contract): what a solver, MOTO or ∂PVP may use of a model is declared by
-:class:`ActionModelAbstract` — the CasADi Functions ``calc_fn(x, u, p) -> (xnext, cost)``,
+Solver protocol (the node contract, :mod:`.protocol`, checked by :func:`.protocol.check_node_model` when a
+problem is declared): the CasADi Functions ``calc_fn(x, u, p) -> (xnext, cost)``,
 ``diff_fn(x, u, p) -> DIFF_OUTPUTS`` and ``constraint_fn(x, u, p) -> g``, the sizes ``nx, ndx, nu,
-nparam, ng``, the control box ``u_lb, u_ub`` (``has_control_limits``), the path-constraint bounds
-``g_lb, g_ub`` and the run-time ``parameters`` (:class:`~crocas.ocp.Parameter`, stacked in that
-order into ``p``). Outputs are read by name (:data:`DIFF_OUTPUTS`, :class:`NodeDerivatives`),
+nparam, ng``, the control box ``u_lb, u_ub`` (``has_control_limits``), the path constraints
+(``constraints``, bounds ``g_lb, g_ub``) and the run-time ``parameters`` (:class:`~crocas.ocp.Parameter`,
+stacked in that order into ``p``). Outputs are read by name (:data:`DIFF_OUTPUTS`, :class:`NodeDerivatives`),
 never by position.
 """
 
@@ -38,7 +38,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from typing import Any, Mapping, NamedTuple, Sequence
+from typing import Any, Mapping, Sequence
 
 import casadi as ca
 import numpy as np
@@ -47,41 +47,18 @@ from .._validation import as_vector
 from ..parameters import Parameter, stacked_default
 from ..states import StateAbstract
 
-#: Inputs of every node Function.
-NODE_INPUTS = ("x", "u", "p")
-#: Outputs of ``calc_fn``.
-CALC_OUTPUTS = ("xnext", "cost")
-#: Outputs of ``diff_fn`` (the fields of :class:`NodeDerivatives`).
-DIFF_OUTPUTS = ("xnext", "cost", "Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu")
-
-
-class NodeDerivatives(NamedTuple):
-    """The named outputs of a node's ``diff_fn`` (shapes: (nx,), (), (ndx, ndx), (ndx, nu), (ndx,),
-    (nu,), (ndx, ndx), (ndx, nu), (nu, nu)); ``NodeDerivatives.of(fn(...))`` reads a call's outputs
-    by name, so solvers never depend on their order."""
-
-    xnext: Any
-    cost: Any
-    Fx: Any
-    Fu: Any
-    Lx: Any
-    Lu: Any
-    Lxx: Any
-    Lxu: Any
-    Luu: Any
-
-    @classmethod
-    def of(cls, outputs: Mapping[str, Any]) -> "NodeDerivatives":
-        return cls(**{k: outputs[k] for k in cls._fields})
+from .protocol import CALC_OUTPUTS, DIFF_OUTPUTS, NODE_INPUTS, NodeDerivatives  # noqa: F401  (the contract's names)
 
 
 def write_outputs(data: "ActionData", outputs: Mapping[str, Any] | Sequence[Any], names: Sequence[str] = DIFF_OUTPUTS) -> "ActionData":
     """Copy the outputs of a ``diff_fn`` (a dict by name, or a list in the order of ``names``) into
-    the fields of ``data`` of the same names, in place."""
-    items = outputs.items() if isinstance(outputs, Mapping) else zip(names, outputs)
+    the fields of ``data`` of the same names, in place; an output with no field of that name is refused."""
+    items = list(outputs.items() if isinstance(outputs, Mapping) else zip(names, outputs))
+    unknown = [key for key, _ in items if not isinstance(getattr(data, key, None), (np.ndarray, float, int))]
+    if unknown:
+        raise ValueError(f"outputs: {unknown} are no fields of {type(data).__name__} (its fields: "
+                         f"{[k for k, v in vars(data).items() if isinstance(v, (np.ndarray, float))]})")
     for key, val in items:
-        if not hasattr(data, key):
-            continue
         arr = np.asarray(val)
         if key == "cost":
             data.cost = arr.item()
@@ -147,29 +124,14 @@ class FunctionProtocol:
         return write_outputs(data, self.diff_fn(x, u, self._check_p(p)))
 
 
-class ActionModelAbstract(ABC):
-    """Base class of action models: a state space, a control size, the numeric protocol and the
-    solver protocol (see the module docstring). Every concrete model sets all of the attributes
-    declared here."""
+class NodeArguments:
+    """What every model with numeric ``calc`` / ``calc_diff`` on ``(x, u, p)`` shares — a discrete action model
+    and a continuous (differential) one: the sizes from its ``state``, ``nu`` and ``parameters``, and the
+    checks of the numeric arguments."""
 
     state: StateAbstract
     nu: int
-    name: str = "action"
-    #: ``(x, u, p) -> (xnext, cost)``
-    calc_fn: ca.Function
-    #: ``(x, u, p) -> DIFF_OUTPUTS``
-    diff_fn: ca.Function
-    #: ``(x, u, p) -> g`` (size ``ng``; path constraints ``g_lb ≤ g ≤ g_ub``)
-    constraint_fn: ca.Function
-    ng: int = 0
-    g_lb: np.ndarray
-    g_ub: np.ndarray
-    #: Control box ``u_lb ≤ u ≤ u_ub`` (±inf: no limit) and whether any entry is finite.
-    u_lb: np.ndarray
-    u_ub: np.ndarray
-    has_control_limits: bool = False
-    #: True when the Functions call back into Python (MX only, no code generation).
-    is_numeric: bool = False
+    name: str = "model"
     #: Run-time parameters, stacked in this order into ``p``; their stacked default values.
     parameters: tuple[Parameter, ...] = ()
     p_default: np.ndarray = np.zeros(0)
@@ -186,10 +148,6 @@ class ActionModelAbstract(ABC):
     @property
     def ndx(self) -> int:
         return self.state.ndx
-
-    def create_data(self) -> ActionData:
-        """A fresh :class:`ActionData` sized for this model."""
-        return ActionData(self.nx, self.ndx, self.nu)
 
     def _check_xu(self, x: np.ndarray, u: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         x = as_vector(x, "x", size=self.nx, finite=False)
@@ -218,6 +176,37 @@ class ActionModelAbstract(ABC):
                 q.check_value(q.unflat(p[k : k + q.size]), f"p: the entries of parameter {q.name!r}")
             k += q.size
         return p
+
+
+class ActionModelAbstract(NodeArguments, ABC):
+    """Base class of action models: a state space, a control size, the numeric protocol and the
+    solver protocol (see the module docstring). Every concrete model sets all of the attributes
+    declared here."""
+
+    state: StateAbstract
+    nu: int
+    name: str = "action"
+    #: ``(x, u, p) -> (xnext, cost)``
+    calc_fn: ca.Function
+    #: ``(x, u, p) -> DIFF_OUTPUTS``
+    diff_fn: ca.Function
+    #: ``(x, u, p) -> g`` (size ``ng``; path constraints ``g_lb ≤ g ≤ g_ub``)
+    constraint_fn: ca.Function
+    ng: int = 0
+    g_lb: np.ndarray
+    g_ub: np.ndarray
+    #: The path constraints ``g`` comes from (an :class:`~crocas.ocp.Constraints`, empty if none).
+    constraints: Any
+    #: Control box ``u_lb ≤ u ≤ u_ub`` (±inf: no limit) and whether any entry is finite.
+    u_lb: np.ndarray
+    u_ub: np.ndarray
+    has_control_limits: bool = False
+    #: True when the Functions call back into Python (MX only, no code generation).
+    is_numeric: bool = False
+
+    def create_data(self) -> ActionData:
+        """A fresh :class:`ActionData` sized for this model."""
+        return ActionData(self.nx, self.ndx, self.nu)
 
     def quasi_static(self, x: np.ndarray, p: np.ndarray | None = None) -> np.ndarray:
         """A control (nu,) that holds the configuration of ``x`` at rest, where the model knows one

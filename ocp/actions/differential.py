@@ -11,14 +11,11 @@ from .._validation import column, depends_only_on, distinct_symbols, symbol
 from ..costs import Costs
 from ..parameters import stacked_default
 from ..states import StateAbstract, StateVector
-from .base import ActionModelAbstract, DerivativeBuffers, write_outputs
 from ..intermediates import jacobians
+from .base import DerivativeBuffers, NodeArguments, write_outputs
 from .lq import LQ, costs_lq, integrate_jacobian
-from .symbolic import check_costs_dims, check_residual_dynamics, node_functions
-
-
-#: Outputs of a :class:`DifferentialActionModel`'s ``diff_fn`` (``calc_fn``: the first two).
-DIFFERENTIAL_OUTPUTS = ("xout", "cost", "Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu")
+from .protocol import DIFFERENTIAL_OUTPUTS
+from .symbolic import check_costs_dims, check_intermediate_owners, check_residual_dynamics, node_functions
 
 
 class DynamicsAbstract(ABC):
@@ -39,6 +36,11 @@ class DynamicsAbstract(ABC):
         CasADi's AD (robot dynamics: the analytic ABA / KKT derivatives); :meth:`xdot` is the plain
         expression. Default: :meth:`xdot`."""
         return self.xdot(x, u)
+
+    def quasi_static(self, x: np.ndarray, values: dict | None = None) -> np.ndarray:
+        """A control (nu,) that holds the configuration of ``x`` at rest (with the parameter ``values``
+        ``{name: value}``), where the dynamics know one (robot dynamics do); NotImplementedError otherwise."""
+        raise NotImplementedError(f"{type(self).__name__} knows no quasi-static control")
 
 
 class Dynamics(DynamicsAbstract):
@@ -62,9 +64,10 @@ class Dynamics(DynamicsAbstract):
         return self._fn(x, u)
 
 
-class DifferentialActionModel(ActionModelAbstract):
+class DifferentialActionModel(NodeArguments):
     r"""Dynamics plus a running cost rate ``ℓ(x, u)``: the continuous model that
-    :class:`~crocas.ocp.IntegratedActionModel` discretises.
+    :class:`~crocas.ocp.IntegratedActionModel` discretises (not a node model itself: its outputs are ẋ,
+    :data:`~crocas.ocp.actions.protocol.DIFFERENTIAL_OUTPUTS`, so a problem refuses it).
 
     Its numeric protocol writes ``ẋ`` into ``xout`` (Crocoddyl's name; a tangent vector of size
     ndx) and ``Fx, Fu`` as ``∂ẋ/∂x`` (tangent) and ``∂ẋ/∂u``; ``calc`` returns ``(xout, cost)``.
@@ -86,6 +89,7 @@ class DifferentialActionModel(ActionModelAbstract):
         x, u = ca.SX.sym("x", self.state.nx), ca.SX.sym("u", self.nu)
         xdot = dynamics.node_xdot(x, u)
         lq = self.cost_lq(x, u)
+        check_intermediate_owners(list(lq), [dynamics], f"model {name!r}: its costs")
         Fx, Fu = jacobians(xdot, x, u, integrate_jacobian(self.state, x))
         outputs = dict(xout=xdot, cost=lq.l, Fx=Fx, Fu=Fu, Lx=lq.Lx, Lu=lq.Lu, Lxx=lq.Lxx, Lxu=lq.Lxu, Luu=lq.Luu)
         self.parameters, self.calc_fn, self.diff_fn = node_functions(name, x, u, outputs, names=DIFFERENTIAL_OUTPUTS)

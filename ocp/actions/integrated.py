@@ -78,16 +78,16 @@ class IntegratedActionModel(SymbolicActionModel):
                     lq_y = LQ(*[ca.substitute(e, ys, y) for e in at_y])
                     lq_y = lq_y.pull_back(*point_jacobians(state, y, x, u))
                 lq = lq + lq_y.scale(c)
-        super().__init__(state, x, u, xnext, lq, name=name, u_bounds=u_bounds, constraints=constraints)
+        super().__init__(state, x, u, xnext, lq, name=name, u_bounds=u_bounds, constraints=constraints,
+                         dynamics=(differential.dynamics,))
 
     def quasi_static(self, x: np.ndarray, p: np.ndarray | None = None) -> np.ndarray:
-        """The dynamics' quasi-static control when they define ``quasi_static(x, values)`` (robot dynamics
-        do), at the node's parameters ``p`` (default: their defaults; e.g. which contacts are on)."""
-        dyn = self.differential.dynamics
-        if self.nu and hasattr(dyn, "quasi_static"):
-            values = unstacked(self.parameters, self.p_default if p is None else p)
-            return dyn.quasi_static(as_vector(x, "x", size=self.nx), values)
-        return super().quasi_static(x)
+        """The dynamics' quasi-static control (``DynamicsAbstract.quasi_static``: robot dynamics know one), at
+        the node's parameters ``p`` (default: their defaults; e.g. which contacts are on)."""
+        if self.nu == 0:
+            return np.zeros(0)
+        values = unstacked(self.parameters, self.p_default if p is None else p)
+        return self.differential.dynamics.quasi_static(as_vector(x, "x", size=self.nx), values)
 
     def as_terminal(self) -> "IntegratedActionModel":
         """This model as a terminal node: itself when ``dt = 0``, else its ``dt = 0`` counterpart

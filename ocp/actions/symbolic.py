@@ -11,10 +11,11 @@ from .._validation import casadi_name, column, depends_only_on, distinct_symbols
 from ..activations import WeightedQuadratic
 from ..constraints import Constraints, check_bounds
 from ..costs import Costs
-from ..intermediates import resolve
+from ..intermediates import owners_in, resolve
 from ..parameters import Parameter, constant, parameters_in, stacked_default, stacked_symbol
 from ..states import StateAbstract, StateVector
-from .base import DIFF_OUTPUTS, NODE_INPUTS, ActionModelAbstract, FunctionProtocol
+from .base import ActionModelAbstract, FunctionProtocol
+from .protocol import DIFF_OUTPUTS, NODE_INPUTS
 from .lq import LQ, costs_lq, exact_lq, point_jacobians, residual_lq
 
 
@@ -58,6 +59,17 @@ def check_residual_dynamics(costs: Costs, dynamics) -> None:
                 f"costs: item {item.name!r} reads the quantities of {own!r}, expected this node's dynamics {dynamics!r} "
                 "(build the residual from the same dynamics object as the node)"
             )
+
+
+def check_intermediate_owners(exprs: Sequence[ca.SX], allowed: Sequence[object], what: str) -> None:
+    """Raise if ``exprs`` (a node's costs or constraints) read intermediate quantities — contact forces,
+    constrained accelerations — of dynamics other than ``allowed`` (the node's own): a residual built from
+    another dynamics object would cost that model's forces, silently, whether or not it says which it reads."""
+    foreign = [o for o in owners_in(exprs) if all(o is not a for a in allowed)]
+    if foreign:
+        own = ", ".join(repr(a) for a in allowed) or "none (this model has no dynamics of its own)"
+        raise ValueError(f"{what}: read the quantities (forces, accelerations) of {foreign[0]!r}, expected only this node's "
+                         f"dynamics: {own} (build every residual from the node's own dynamics object)")
 
 
 def cost_lq(
@@ -111,12 +123,14 @@ class SymbolicActionModel(FunctionProtocol, ActionModelAbstract):
 
     def __init__(
         self, state: StateAbstract, x: ca.SX, u: ca.SX, xnext: ca.SX, lq: LQ, name: str = "action",
-        u_bounds: tuple | None = None, constraints: Constraints | None = None,
+        u_bounds: tuple | None = None, constraints: Constraints | None = None, dynamics: Sequence[object] = (),
     ):
         self.state = state
         self.nu = u.size1()
         self.name = name
         g = self._declare_constraints(x, u, u_bounds, constraints)
+        # costs and constraints may read the intermediates of the node's dynamics (given, or found in xnext) only
+        check_intermediate_owners(list(lq) + [g], list(dynamics) + owners_in([xnext]), f"model {name!r}: its costs or constraints")
         Fx, Fu = point_jacobians(state, xnext, x, u)
         outputs = dict(xnext=xnext, cost=lq.l, Fx=Fx, Fu=Fu, Lx=lq.Lx, Lu=lq.Lu, Lxx=lq.Lxx, Lxu=lq.Lxu, Luu=lq.Luu)
         self.parameters, self.calc_fn, self.diff_fn = node_functions(name, x, u, outputs, extra=[g])
