@@ -6,7 +6,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 BRIDGE := $(VENV)/.bridge
 
-.PHONY: demo test conformance bench bench-learning browser clean
+.PHONY: demo test conformance docs bench bench-learning browser clean
 
 $(STAMP): setup.cfg pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -16,8 +16,8 @@ $(STAMP): setup.cfg pyproject.toml constraints.txt
 
 # The Pinocchio-CasADi bridge is compiled once per (casadi, pin, source) into ~/.cache/crocas
 # (a few minutes the first time); later runs find it cached.
-$(BRIDGE): $(STAMP) $(wildcard models/bridge/*.cpp models/bridge/*.hpp)
-	$(PY) -m crocas.models.bridge
+$(BRIDGE): $(STAMP) $(wildcard models/multibody/bridge/*.cpp models/multibody/bridge/*.hpp)
+	$(PY) -m crocas.models.multibody.bridge
 	touch $(BRIDGE)
 
 # Headless Chromium for the viewer test (Debian packages; needs root or sudo the first time).
@@ -40,6 +40,11 @@ conformance: $(BRIDGE)
 	CROCAS_CONFORMANCE=full MPLBACKEND=Agg $(PY) -m pytest -q tests/conformance tests/test_gaits.py
 	MPLBACKEND=Agg $(PY) benchmarks/robustness.py
 
+# The documentation (docs/): the guide, the tutorials and the API reference from the docstrings; warnings are
+# errors. Open docs/_build/html/index.html.
+docs: $(BRIDGE)
+	$(PY) -m sphinx -W --keep-going -b html -q docs docs/_build/html
+
 bench: $(BRIDGE)
 	MPLBACKEND=Agg $(PY) benchmarks/small_problems.py
 	MPLBACKEND=Agg $(PY) benchmarks/arm_vs_crocoddyl.py
@@ -56,4 +61,4 @@ bench-learning: $(BRIDGE)
 	MPLBACKEND=Agg $(PY) benchmarks/moto_swingup.py --quad --ablations
 
 clean:
-	rm -rf $(VENV) out
+	rm -rf $(VENV) out docs/_build

@@ -27,7 +27,7 @@ import crocoddyl
 import numpy as np
 
 from crocas import models, ocp
-from crocas.models import bridge
+from crocas.models.multibody import bridge
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 from arm_oracle import crocoddyl_reaching  # noqa: E402

@@ -5,7 +5,7 @@ and warm start. The only crocas package that imports torch.
 - :func:`sobolev_fit`, :func:`fit_trajectory` with :class:`TrainOptions`;
 - :class:`GaussNewtonTerminal` (CasADi export) and :class:`TorchTerminal` (numeric protocol);
 - :class:`DPVP`, the loop, its executors (:class:`LocalPool`, :class:`RayExecutor`) and ready-made
-  tasks (:mod:`.tasks`).
+  tasks (:mod:`~crocas.learned_terminal.tasks`).
 """
 
 from .checkpoint import FORMAT, VERSION, CheckpointMismatch, DamagedCheckpoint

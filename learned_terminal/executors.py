@@ -36,7 +36,9 @@ import torch
 from tqdm.auto import tqdm
 
 from .. import ocp
-from ..ocp._validation import integer
+from ..ocp.validation import integer
+from .networks import ResidualValueNet
+from .terminal import GaussNewtonTerminal
 
 SOLVERS = {"ddp": ocp.SolverDDP, "fddp": ocp.SolverFDDP}
 
@@ -197,8 +199,6 @@ def _weights_digest(weights: dict | None) -> str | None:
 def _build(recipe: bytes, weights: dict | None, weights_digest: str | None) -> _Built:
     from ray import cloudpickle
 
-    from .terminal import GaussNewtonTerminal
-
     with ca.global_unpickle_context():
         make_problem, x0, value_kwargs, solver_name, options, maxiter, default_ws = cloudpickle.loads(recipe)
     terminal = None
@@ -215,8 +215,6 @@ def _build(recipe: bytes, weights: dict | None, weights_digest: str | None) -> _
 
 
 def _value_net(nx: int, value_kwargs: dict, weights: dict):
-    from .networks import ResidualValueNet
-
     net = ResidualValueNet(nx, **value_kwargs)
     net.load_state_dict(weights)
     return net

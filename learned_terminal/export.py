@@ -14,6 +14,7 @@ import casadi as ca
 import numpy as np
 from torch import nn
 
+from ..ocp import Parameter
 from .networks import ResidualValueNet, TrajectoryNet
 
 
@@ -31,8 +32,6 @@ class _Constants:
     def __call__(self, tensor, name: str):
         if self.parameters is None:
             return _dm(tensor)
-        from ..ocp import Parameter
-
         value = tensor.detach().cpu().double().numpy()
         shape = value.shape if value.ndim == 2 else (max(value.size, 1), 1)
         param = Parameter(self.prefix + name, shape, value.reshape(shape))

@@ -10,7 +10,7 @@ the first iteration and again at the last iteration of each :meth:`DPVP.run` (as
 
 Per iteration the loop records the mean/median solver iterations, the number of failed solves, the
 Bellman residual ``mean|Vⁿ − Vⁿ⁻¹| / mean|Vⁿ|`` on fixed validation states, training losses and wall
-times. OCPs are solved by an executor (:mod:`.executors`: a ``fork``-ed process pool inheriting the
+times. OCPs are solved by an executor (:mod:`~crocas.learned_terminal.executors`: a ``fork``-ed process pool inheriting the
 solver built once per iteration, so nothing is re-compiled — the default — or Ray tasks) with a tqdm
 progress bar; either gives the same dataset. After solving, the
 dataset is checkpointed (``data_NNN.pt``); after training, networks + history (``iter_NNN.pt``).
@@ -33,7 +33,7 @@ import numpy as np
 import torch
 
 from .. import ocp
-from ..ocp._validation import as_vector, integer
+from ..ocp.validation import as_vector, integer
 from . import checkpoint
 from .executors import SOLVERS, Executor, SolveJob, make_executor, run_tasks
 from .networks import ResidualValueNet, TrajectoryNet

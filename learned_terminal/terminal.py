@@ -22,7 +22,7 @@ import torch
 from torch import nn
 
 from .. import ocp
-from ..ocp._validation import as_vector
+from ..ocp.validation import as_vector
 from ..ocp.actions.protocol import CALC_OUTPUTS, DIFF_OUTPUTS, NODE_INPUTS
 from ..ocp.actions.lq import integrate_jacobian
 from .export import residual_expression

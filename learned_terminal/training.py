@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import torch
 
-from ..ocp._validation import integer
+from ..ocp.validation import integer
 from .networks import ResidualValueNet, TrajectoryNet, default_scale
 
 

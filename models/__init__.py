@@ -1,38 +1,47 @@
-"""Ready-made models, all declared through the public ``ocp`` API; everything that needs Pinocchio.
+"""Ready-made models, all declared through the public ``ocp`` API, by concept:
 
-Classical systems: unicycle, LQR, pendulum, cart-pole, n-link pendulum. Robots: :func:`load`
-(example-robot-data) and :func:`from_urdf` give a :class:`Robot` whose algorithms are CasADi
-Functions from the Pinocchio–CasADi bridge; :class:`StateMultibody`, :class:`FreeFwdDynamics` (with an
-actuation model, :mod:`~crocas.models.actuation`), frame residuals and :class:`ControlGravity` build OCPs on it.
+- :mod:`~crocas.models.systems` — robot-free toys (unicycle, LQR, pendulum, cart-pole, n-link pendulum); no Pinocchio;
+- :mod:`~crocas.models.multibody` — robots through the Pinocchio–CasADi bridge: :func:`load` (example-robot-data),
+  :func:`from_urdf`, :class:`StateMultibody`, actuation, free and contact dynamics, impulses, cones, residuals;
+- :mod:`~crocas.models.tasks` — ready-made problems: arm reaching, legged gaits;
+- :mod:`~crocas.models.viewer` — meshcat views.
+
+Every public name is reachable here (``models.unicycle``, ``models.load``, ``models.Contact3D``, …). The
+robot-free systems are imported with this package; the others on first use, so that ``import crocas.models``
+(or ``crocas.moto``) does not load Pinocchio unless a robot is asked for.
 """
 
-from .actuation import (
-    ActuationAbstract, ActuationExpression, ActuationFloatingBase, ActuationFull, ActuationJoints, ActuationThrusters, Thruster,
-)
-from .arm import PANDA_ARMATURE, PANDA_LOCKED, gravity_compensation, reaching_costs, reaching_problem
-from .cones import FrictionCone, WrenchCone
-from .contacts import Contact3D, Contact6D, ContactFwdDynamics
-from .gaits import BipedGaits, Gait, QuadrupedGaits
-from .impulses import Impulse3D, Impulse6D, ImpulseActionModel, ImpulseDynamics
-from .cartpole import CartPoleDynamics, cartpole_problem
-from .dynamics import FreeFwdDynamics
-from .lqr import LQRData, lqr, lqr_data, random_lqr
-from .nlink_pendulum import NLinkPendulumDynamics, nlink_swingup_problem
-from .pendulum import PendulumDynamics, pendulum_problem
-from .residuals import (
-    CoMPosition, CoMVelocity, ContactForce, ContactFrictionCone, ContactWrenchCone, ControlGravity, FramePlacement, FrameRotation,
-    FrameTranslation, FrameVelocity, ImpulseCoM, JointEffort,
-)
-from .robot import Robot, from_urdf, load
-from .viewer import PendulumViewer, Viewer
-from .state import StateMultibody
-from .unicycle import unicycle
+from __future__ import annotations
 
-__all__ = [
-    "ActuationAbstract", "ActuationExpression", "ActuationFloatingBase", "ActuationFull", "ActuationJoints", "ActuationThrusters",
-    "Thruster", "PANDA_ARMATURE", "PANDA_LOCKED", "CartPoleDynamics", "CoMPosition", "CoMVelocity", "ContactForce", "ContactFrictionCone", "ContactWrenchCone", "FrictionCone", "WrenchCone",
-    "BipedGaits", "Gait", "QuadrupedGaits", "Impulse3D", "Impulse6D", "ImpulseActionModel", "ImpulseCoM", "ImpulseDynamics", "JointEffort", "Contact3D", "Contact6D", "ContactFwdDynamics", "ControlGravity", "FramePlacement", "FrameRotation",
-    "FrameTranslation", "FrameVelocity", "FreeFwdDynamics", "LQRData", "NLinkPendulumDynamics", "PendulumDynamics",
-    "PendulumViewer", "Robot", "StateMultibody", "Viewer", "cartpole_problem", "from_urdf", "gravity_compensation", "load", "lqr", "lqr_data",
-    "nlink_swingup_problem", "pendulum_problem", "random_lqr", "reaching_costs", "reaching_problem", "unicycle",
-]
+import importlib
+
+from .systems import *  # noqa: F401,F403  (robot-free: cheap, no Pinocchio)
+from .systems import __all__ as _systems
+
+_LAZY = {name: sub for sub, names in (
+    ("multibody", ("ActuationAbstract", "ActuationExpression", "ActuationFloatingBase", "ActuationFull", "ActuationJoints",
+                   "ActuationThrusters", "CoMPosition", "CoMVelocity", "Contact3D", "Contact6D", "ContactForce",
+                   "ContactFrictionCone", "ContactFwdDynamics", "ContactWrenchCone", "ControlGravity", "ForceSource",
+                   "FramePlacement", "FrameRotation", "FrameTranslation", "FrameVelocity", "FreeFwdDynamics", "FrictionCone",
+                   "Impulse3D", "Impulse6D", "ImpulseActionModel", "ImpulseCoM", "ImpulseDynamics", "JointEffort", "Robot",
+                   "StateMultibody", "Thruster", "WrenchCone", "from_urdf", "load")),
+    ("tasks", ("BipedGaits", "Gait", "PANDA_ARMATURE", "PANDA_LOCKED", "QuadrupedGaits", "gravity_compensation",
+               "reaching_costs", "reaching_problem")),
+    ("viewer", ("MeshcatScene", "PendulumViewer", "Viewer")),
+) for name in names}
+
+
+def __getattr__(name: str):
+    sub = _LAZY.get(name)
+    if sub is None:
+        raise AttributeError(f"module 'crocas.models' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{sub}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
+
+
+__all__ = sorted(set(_systems) | set(_LAZY))

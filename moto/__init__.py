@@ -5,7 +5,7 @@ linear-Gaussian policies from black-box rollouts, and a GPS-style baseline (Levi
   :meth:`Task.from_function` for plain Python step functions);
 - :class:`LinearGaussianPolicy`; :class:`MOTO` (+ :class:`MOTOOptions`); :class:`GPS`;
 - the paper's swing-up tasks (:func:`double_link_swingup`, :func:`quad_link_swingup`);
-- :mod:`.oracle`: model-based replacements of MOTO's Q fit and state distributions, for diagnosis.
+- :mod:`~crocas.moto.oracle`: model-based replacements of MOTO's Q fit and state distributions, for diagnosis.
 """
 
 from . import oracle

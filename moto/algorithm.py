@@ -15,7 +15,7 @@ One :meth:`MOTO.iterate`:
      closed form for the current ``π_{t+1}``, ``V_T`` fitted to the terminal rewards) or on the
      Monte-Carlo reward-to-go of the episode (``dynamic_programming=False``; only samples of the same
      time step);
-   - the dual over ``(η, ω)`` (:mod:`.dual`) with ``ε = kl_bound`` and
+   - the dual over ``(η, ω)`` (:mod:`~crocas.moto.dual`) with ``ε = kl_bound`` and
      ``β = H(π_t) − entropy_reduction``, and the closed-form update of ``π_t``.
 
 Ablation switches: ``entropy_constraint``, ``importance_sampling`` (off: only the current iteration's
@@ -34,7 +34,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from ..ocp._validation import integer
+from ..ocp.validation import integer
 from . import oracle
 from .dual import DUAL_SOLVERS, KL_ALLOCATIONS, DualBatch, DualSolutions, concave_part, solve_duals
 from .estimation import Quadratic, expected_q, fit_quadratic, importance_weights, log_mixture, upper_triangle
@@ -79,7 +79,7 @@ class MOTOOptions:
     min_std: float | None = None
     #: how the per-step duals are solved: ``"diagonal"`` (:func:`~.dual.solve_duals`, every step at
     #: once, vectorised) or ``"active_set"`` (:func:`~.dual.solve_dual` step by step, root finding
-    #: with SciPy — the reference; same minimiser, ~100× slower)
+    #: with SciPy — the reference; same minimiser, much slower)
     dual_solver: str = "diagonal"
     #: the value bootstrapped into the Q fit of step t: ``"sampling"`` (default; the paper as
     #: implemented here) ``V_{t+1}`` of the sampling policy, so every step is improved against the old

@@ -1,5 +1,5 @@
 r"""Estimation pieces of MOTO's policy evaluation: importance weights and the weighted ridge fit of a
-quadratic function (the state distributions and densities are computed in :mod:`.algorithm`).
+quadratic function (the state distributions and densities are computed in :mod:`~crocas.moto.algorithm`).
 
 A quadratic in ``z ∈ ℝᵈ`` is returned as ``(c, g, H)``: ``q(z) = c + gᵀz + ½ zᵀHz`` (H symmetric).
 """

@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-from ..ocp._validation import integer
+from ..ocp.validation import integer
 from .policy import LinearGaussianPolicy, gaussian_kl
 from .task import Rollouts, Task
 

@@ -19,7 +19,7 @@ import casadi as ca
 import numpy as np
 
 from ..ocp import ShootingProblem, StateVector
-from ..ocp._validation import as_vector, integer
+from ..ocp.validation import as_vector, integer
 
 
 @dataclass
@@ -67,7 +67,7 @@ class Task:
     dynamics_derivatives : callable, optional
         ``(t, x, u) -> (x_next, Fx, Fu)`` for one sample, and ``dynamics_curvature``
         ``(t, x, u, λ) -> Σᵢ λᵢ ∇²f_i`` (``(nx+nu, nx+nu)``, z = (x, u)): the known model, used only
-        by the diagnostic oracle (:mod:`.oracle`). :meth:`from_problem` provides both on vector states.
+        by the diagnostic oracle (:mod:`~crocas.moto.oracle`). :meth:`from_problem` provides both on vector states.
     """
 
     def __init__(

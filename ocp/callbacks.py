@@ -9,7 +9,7 @@ from typing import TextIO
 class CallbackVerbose:
     """Writes one line per iteration (a header every 10 lines), like Crocoddyl's ``CallbackVerbose``.
 
-    Columns: iter, cost, stop (expected improvement), |grad| (``|d₀|``), preg, step, ||ffeas|| (gaps),
+    Columns: ``iter``, ``cost``, ``stop`` (expected improvement), ``|grad|`` (``|d₀|``), ``preg``, ``step``, ``||ffeas||`` (gaps),
     dV-exp and dV of the accepted (or last tried) step.
     """
 

@@ -4,7 +4,7 @@ A :class:`Parameter` is a named CasADi symbol with a default value. It goes wher
 goes — a residual's target or reference, an activation's weights or bounds, a cost weight, a
 constant inside dynamics written by hand — and every compiled node Function then takes it as an
 input: ``calc_fn(x, u, p)``, ``diff_fn(x, u, p)``, where ``p`` stacks the node's parameters (in
-the model's :attr:`~crocas.ocp.SymbolicActionModel.parameters` order, each flattened column-major).
+the model's :attr:`~crocas.ocp.actions.base.NodeArguments.parameters` order, each flattened column-major).
 A :class:`~crocas.ocp.ShootingProblem` keeps one value of every parameter per node
 (:meth:`~crocas.ocp.ShootingProblem.set_parameter`), so a new target along the horizon, a new weight
 or a new ``x0`` reaches the solvers' compiled kernels as data: nothing is rebuilt.
@@ -31,6 +31,8 @@ from typing import Any, Iterable, Sequence
 
 import casadi as ca
 import numpy as np
+
+from .validation import as_matrix, as_vector
 
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_.\-]*$")
 _counter = itertools.count()
@@ -144,8 +146,6 @@ def constant(value: Any, name: str, size: int | None = None, shape: tuple[int, i
              finite: bool = True) -> "np.ndarray | Parameter":
     """A declaration's constant argument: a :class:`Parameter` (its shape checked) or a NumPy array
     (validated as a vector of ``size`` / matrix of ``shape``)."""
-    from ._validation import as_matrix, as_vector
-
     if isinstance(value, Parameter):
         want = shape if shape is not None else ((size, 1) if size is not None else None)
         if want is not None and value.shape != tuple(want):
@@ -217,6 +217,12 @@ def parameters_in(exprs: Sequence[ca.SX], inputs: Sequence[ca.SX], what: str = "
             )
         by_name[p.name] = p
     return params
+
+
+def depends_only_on(expr: ca.SX, allowed: list[ca.SX], name: str) -> None:
+    """Raise if ``expr`` contains symbols other than those in ``allowed`` and
+    :class:`~crocas.ocp.Parameter` symbols."""
+    parameters_in([expr], allowed, name)
 
 
 def stacked_symbol(params: Sequence[Parameter]) -> ca.SX:

@@ -8,7 +8,7 @@ from typing import Any, Callable, Mapping, Sequence
 import casadi as ca
 import numpy as np
 
-from ._validation import as_vector, casadi_name, dense_dm, integer
+from .validation import as_vector, casadi_name, dense_dm, integer
 from .actions import ActionModelAbstract, IntegratedActionModel, NumericActionModel, SymbolicActionModel
 from .actions.base import FunctionProtocol
 from .actions.protocol import CALC_OUTPUTS, DIFF_OUTPUTS, NODE_INPUTS, check_node_model

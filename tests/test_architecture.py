@@ -278,3 +278,56 @@ def test_a_differential_model_is_not_a_node():
     dam = ocp.DifferentialActionModel(dyn, ocp.Costs())
     with pytest.raises(ValueError, match="expected a symbolic"):
         ocp.ShootingProblem(np.zeros(2), [dam] * 3, dam)
+
+
+@pytest.mark.parametrize("module", ["crocas.models", "crocas.models.systems", "crocas.moto", "crocas.ocp"])
+def test_robot_free_parts_do_not_load_pinocchio(module):
+    """``import crocas.moto`` and the robot-free systems (``models.unicycle()`` included) never load Pinocchio
+    (+1 s, and a C++ library a robot-free user does not need)."""
+    code = f"import sys, {module}; import crocas.models as m; m.unicycle(); m.lqr(m.random_lqr(2, 1, __import__('numpy').random.default_rng(0)))\n" \
+           "print('pinocchio' in sys.modules, 'example_robot_data' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.stdout.split() == ["False", "False"], out.stderr
+
+
+def test_systems_import_nothing_of_multibody():
+    for f in sorted((ROOT / "models" / "systems").glob("*.py")):
+        for m in _imports(f, "models"):
+            assert not m.startswith(("crocas.models.multibody", "crocas.models.tasks", "crocas.models.viewer")) and \
+                m.split(".")[0] not in ("pinocchio", "example_robot_data"), f"{f.relative_to(ROOT)} imports {m}"
+
+
+def test_no_import_cycles_between_modules():
+    """The module-level imports between crocas' modules form no cycle (imports inside functions aside)."""
+    graph: dict[str, set[str]] = {}
+    for package in PACKAGES:
+        for f in _files(package):
+            parts = ["crocas", package, *f.relative_to(PACKAGES[package]).with_suffix("").parts]
+            name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+            tree = ast.parse(f.read_text())
+            deps = set()
+            for node in tree.body:   # module level only
+                if isinstance(node, ast.ImportFrom) and (node.level or (node.module or "").startswith("crocas")):
+                    home = parts[:-1]
+                    base = ".".join(home[: len(home) - (node.level - 1)] + ([node.module] if node.module else [])) \
+                        if node.level else node.module
+                    deps.add(base)
+                    deps.update(f"{base}.{a.name}" for a in node.names)
+            graph[name] = deps
+    edges = {m: {d for d in deps if d in graph and d != m} for m, deps in graph.items()}
+    # a package importing its own submodules (its __init__ re-exporting) is not a cycle of interest
+    edges = {m: {d for d in ds if not d.startswith(m + ".")} for m, ds in edges.items()}
+    state: dict[str, int] = {}
+
+    def visit(m, path):
+        state[m] = 1
+        for d in edges[m]:
+            if state.get(d) == 1:
+                pytest.fail(f"import cycle: {' -> '.join(path[path.index(d):] + [d])}")
+            if d not in state:
+                visit(d, path + [d])
+        state[m] = 2
+
+    for m in edges:
+        if m not in state:
+            visit(m, [m])

@@ -12,7 +12,7 @@ from arm_oracle import crocoddyl_reaching
 from oracle import manifold_fd
 
 from crocas import models, ocp
-from crocas.models.se3 import log3, log6
+from crocas.models.multibody.se3 import log3, log6
 
 ROBOTS = {
     "panda": dict(locked=list(models.PANDA_LOCKED)),

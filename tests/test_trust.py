@@ -209,7 +209,7 @@ def test_damaged_robot_expressions_are_rebuilt(tmp_path, monkeypatch, caplog):
 
 
 def test_damaged_bridge_program_is_detected_and_rebuilt(tmp_path, monkeypatch):
-    from crocas.models import bridge
+    from crocas.models.multibody import bridge
 
     exe = bridge.executable_path()
     cache = tmp_path / "cache"

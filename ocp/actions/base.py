@@ -25,7 +25,7 @@ Numeric protocol (every model, symbolic or not): ``calc(x, u) -> (xnext, cost)``
 ``p`` (default: the model's ``p_default``); ``calc_diff`` computes everything from ``(x, u, p)``
 itself and never relies on state left elsewhere.
 
-Solver protocol (the node contract, :mod:`.protocol`, checked by :func:`.protocol.check_node_model` when a
+Solver protocol (the node contract, :mod:`~crocas.ocp.actions.protocol`, checked by :func:`~crocas.ocp.actions.protocol.check_node_model` when a
 problem is declared): the CasADi Functions ``calc_fn(x, u, p) -> (xnext, cost)``,
 ``diff_fn(x, u, p) -> DIFF_OUTPUTS`` and ``constraint_fn(x, u, p) -> g``, the sizes ``nx, ndx, nu,
 nparam, ng``, the control box ``u_lb, u_ub`` (``has_control_limits``), the path constraints
@@ -43,11 +43,11 @@ from typing import Any, Mapping, Sequence
 import casadi as ca
 import numpy as np
 
-from .._validation import as_vector
+from ..validation import as_vector
 from ..parameters import Parameter, stacked_default
 from ..states import StateAbstract
 
-from .protocol import CALC_OUTPUTS, DIFF_OUTPUTS, NODE_INPUTS, NodeDerivatives  # noqa: F401  (the contract's names)
+from .names import CALC_OUTPUTS, DIFF_OUTPUTS, NODE_INPUTS, NodeDerivatives  # noqa: F401  (the contract's names)
 
 
 def write_outputs(data: "ActionData", outputs: Mapping[str, Any] | Sequence[Any], names: Sequence[str] = DIFF_OUTPUTS) -> "ActionData":

@@ -7,14 +7,15 @@ from abc import ABC, abstractmethod
 import casadi as ca
 import numpy as np
 
-from .._validation import column, depends_only_on, distinct_symbols, symbol
+from ..parameters import depends_only_on
+from ..validation import column, distinct_symbols, symbol
 from ..costs import Costs
 from ..parameters import stacked_default
 from ..states import StateAbstract, StateVector
 from ..intermediates import jacobians
 from .base import DerivativeBuffers, NodeArguments, write_outputs
 from .lq import LQ, costs_lq, integrate_jacobian
-from .protocol import DIFFERENTIAL_OUTPUTS
+from .names import DIFFERENTIAL_OUTPUTS
 from .symbolic import check_costs_dims, check_intermediate_owners, check_residual_dynamics, node_functions
 
 

@@ -7,7 +7,7 @@ from typing import Literal
 import casadi as ca
 import numpy as np
 
-from .._validation import as_vector
+from ..validation import as_vector
 from ..constraints import Constraints
 from ..costs import Costs
 from ..integrators import INTEGRATORS

@@ -18,12 +18,12 @@ from typing import Iterator, Sequence
 import casadi as ca
 import numpy as np
 
-from .._validation import casadi_name, integer
+from ..validation import casadi_name, integer
 from ..constraints import Constraints
 from ..parameters import Parameter, stacked_default
 from ..states import StateAbstract
 from .base import ActionData, ActionModelAbstract
-from .protocol import CALC_OUTPUTS, DIFF_OUTPUTS, NODE_INPUTS
+from .names import CALC_OUTPUTS, DIFF_OUTPUTS, NODE_INPUTS
 
 #: Per thread, the stack of error lists of the enclosing :func:`numeric_errors` blocks: where a numeric
 #: model's exception inside a CasADi call is recorded (the models themselves are never written to).

@@ -25,42 +25,16 @@ they know one. Residuals that read a dynamics' intermediate quantities (contact 
 
 from __future__ import annotations
 
-from typing import Any, Mapping, NamedTuple
-
 import casadi as ca
 import numpy as np
 
-#: Inputs of every node Function.
-NODE_INPUTS = ("x", "u", "p")
-#: Outputs of ``calc_fn``.
-CALC_OUTPUTS = ("xnext", "cost")
-#: Outputs of ``diff_fn`` (the fields of :class:`NodeDerivatives`).
-DIFF_OUTPUTS = ("xnext", "cost", "Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu")
-#: Outputs of ``constraint_fn``.
-CONSTRAINT_OUTPUTS = ("g",)
-#: Outputs of a continuous model's (:class:`~crocas.ocp.DifferentialActionModel`) ``diff_fn``: ``xout`` = ẋ (ndx).
-DIFFERENTIAL_OUTPUTS = ("xout", "cost", "Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu")
-
-
-class NodeDerivatives(NamedTuple):
-    """The named outputs of a node's ``diff_fn`` (shapes: (nx,), (), (ndx, ndx), (ndx, nu), (ndx,),
-    (nu,), (ndx, ndx), (ndx, nu), (nu, nu)); ``NodeDerivatives.of(fn(...))`` reads a call's outputs
-    by name, so solvers never depend on their order."""
-
-    xnext: Any
-    cost: Any
-    Fx: Any
-    Fu: Any
-    Lx: Any
-    Lu: Any
-    Lxx: Any
-    Lxu: Any
-    Luu: Any
-
-    @classmethod
-    def of(cls, outputs: Mapping[str, Any]) -> "NodeDerivatives":
-        return cls(**{k: outputs[k] for k in cls._fields})
-
+from ..constraints import Constraints
+from ..parameters import Parameter
+from ..states import StateAbstract
+from .base import ActionModelAbstract
+from .names import (  # noqa: F401  (the contract's vocabulary, declared there)
+    CALC_OUTPUTS, CONSTRAINT_OUTPUTS, DIFF_OUTPUTS, DIFFERENTIAL_OUTPUTS, NODE_INPUTS, NodeDerivatives,
+)
 
 def output_shapes(nx: int, ndx: int, nu: int, ng: int = 0) -> dict[str, tuple[int, int]]:
     """The (rows, cols) of every output name of the node Functions."""
@@ -90,10 +64,6 @@ def _check_function(fn, name: str, outputs: tuple[str, ...], nx: int, nparam: in
 def check_node_model(model, where: str) -> None:
     """Raise ``ValueError`` (naming ``where``, e.g. ``"running_models[3]"``) when ``model`` does not meet the
     node contract of the module docstring."""
-    from ..parameters import Parameter
-    from ..states import StateAbstract
-    from .base import ActionModelAbstract
-
     if not isinstance(model, ActionModelAbstract):
         raise ValueError(f"{where}: expected an ocp.ActionModelAbstract, got {type(model).__name__}")
     where = f"{where} ({model.name!r})"
@@ -118,7 +88,5 @@ def check_node_model(model, where: str) -> None:
             raise ValueError(f"{where}: expected {name} of shape ({n},), got {np.shape(arr)}")
     if bool(model.has_control_limits) != bool(np.any(np.isfinite(model.u_lb)) or np.any(np.isfinite(model.u_ub))):
         raise ValueError(f"{where}: has_control_limits = {model.has_control_limits} contradicts its bounds u_lb, u_ub")
-    from ..constraints import Constraints
-
     if not isinstance(model.constraints, Constraints):
         raise ValueError(f"{where}: expected constraints to be an ocp.Constraints (empty if none), got {type(model.constraints).__name__}")

@@ -1,4 +1,4 @@
-"""Action models built from CasADi expressions, compiled into ``casadi.Function``s."""
+"""Action models built from CasADi expressions, compiled into CasADi ``Function`` objects."""
 
 from __future__ import annotations
 
@@ -7,7 +7,8 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from .._validation import casadi_name, column, depends_only_on, distinct_symbols, symbol
+from ..parameters import depends_only_on
+from ..validation import casadi_name, column, distinct_symbols, symbol
 from ..activations import WeightedQuadratic
 from ..constraints import Constraints, check_bounds
 from ..costs import Costs
@@ -15,7 +16,7 @@ from ..intermediates import owners_in, resolve
 from ..parameters import Parameter, constant, parameters_in, stacked_default, stacked_symbol
 from ..states import StateAbstract, StateVector
 from .base import ActionModelAbstract, FunctionProtocol
-from .protocol import DIFF_OUTPUTS, NODE_INPUTS
+from .names import DIFF_OUTPUTS, NODE_INPUTS
 from .lq import LQ, costs_lq, exact_lq, point_jacobians, residual_lq
 
 

@@ -7,7 +7,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from .._validation import as_vector
+from ..validation import as_vector
 from ..parameters import Parameter, default_value
 from .base import ActivationAbstract
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from .._validation import positive
+from ..validation import positive
 from .base import ActivationAbstract
 
 

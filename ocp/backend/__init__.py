@@ -1,5 +1,5 @@
 """Solver backends: the phases of a DDP-family iteration (derivatives, backward pass, forward pass) over a
-whole horizon, behind one protocol (:mod:`.protocol`) — ``"compiled"`` (C, the default), ``"interpreted"``
+whole horizon, behind one protocol (:mod:`~crocas.ocp.backend.protocol`) — ``"compiled"`` (C, the default), ``"interpreted"``
 (CasADi's virtual machine) and ``"reference"`` (NumPy, node by node: the readable oracle)."""
 
 from __future__ import annotations

@@ -1,10 +1,8 @@
 r"""CasADi Functions evaluated in place, on persistent NumPy arrays (the solvers' hot path).
 
 ``fn.call(...)`` builds a ``DM`` for every input and output on every call: converting NumPy to DM
-and back goes element by element through SWIG (~0.15 ms for a 37 × 109 trajectory), and fresh
-outputs of a few MB per call (the stacked ``Fx``, ``Vxx``, ``Qxx`` of a legged robot's horizon) cost
-as much as the backward pass itself (ANYmal walk, T = 108: 5.1 ms per compiled backward pass
-through ``call``, 2.0 ms evaluated in place). :class:`BufferedFunction` wraps CasADi's
+and back goes element by element through SWIG, and fresh outputs of a few MB per call (the stacked
+``Fx``, ``Vxx``, ``Qxx`` of a legged robot's horizon) cost about as much as the backward pass itself. :class:`BufferedFunction` wraps CasADi's
 ``Function.buffer()``: every input and output is a flat ``float64`` array of the Function's
 nonzeros (column-major), read and written by CasADi directly; one Function's output arrays can be
 another's inputs (the backward pass reads the derivative kernel's output arrays).

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from .._validation import casadi_name
+from ..validation import casadi_name
 from ..states import StateAbstract
 
 

@@ -7,7 +7,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .._validation import as_vector
+from ..validation import as_vector
 from ..parameters import name_auto
 from ..residuals import ResidualAbstract
 

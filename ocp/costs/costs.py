@@ -5,7 +5,7 @@ from __future__ import annotations
 import difflib
 from dataclasses import dataclass
 
-from .._validation import positive
+from ..validation import positive
 from ..activations import ActivationAbstract, Quadratic
 from ..parameters import Parameter, name_auto
 from ..residuals import ResidualAbstract

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import casadi as ca
 
-from .._validation import column, depends_only_on, distinct_symbols, symbol
+from ..parameters import depends_only_on
+from ..validation import column, distinct_symbols, symbol
 
 
 class ScalarCost:

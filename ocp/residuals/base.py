@@ -6,7 +6,8 @@ from abc import ABC, abstractmethod
 
 import casadi as ca
 
-from .._validation import column, depends_only_on, distinct_symbols, symbol
+from ..parameters import depends_only_on
+from ..validation import column, distinct_symbols, symbol
 
 
 class ResidualAbstract(ABC):

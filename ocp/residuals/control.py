@@ -7,7 +7,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from .._validation import integer
+from ..validation import integer
 from ..parameters import Parameter, target_parameter
 from .base import ResidualAbstract
 

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import enum
 import numbers
-from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from .linesearch import Backtracking, LineSearchAbstract, check_alphas
 
 
 class SolverStatus(enum.Enum):
@@ -33,17 +34,6 @@ def check_callbacks(callbacks) -> list:
     return list(callbacks)
 
 
-def check_alphas(alphas) -> tuple[float, ...]:
-    """``alphas`` as a non-empty tuple of step lengths in (0, 1] (NumPy numbers accepted), or a ValueError."""
-    if isinstance(alphas, (str, bytes)) or not isinstance(alphas, Iterable) or isinstance(alphas, np.ndarray) and alphas.ndim != 1:
-        raise ValueError(f"alphas: expected a non-empty sequence of step lengths in (0, 1], e.g. (1.0, 0.5, 0.25), got {alphas!r}")
-    values = list(alphas)
-    bad = [a for a in values if isinstance(a, (bool, np.bool_)) or not isinstance(a, numbers.Real) or not 0 < a <= 1]
-    if not values or bad:
-        raise ValueError(f"alphas: expected a non-empty sequence of step lengths in (0, 1], got {alphas!r}")
-    return tuple(float(a) for a in values)
-
-
 #: Box-QP solvers of the box solvers' ``"box"`` backward pass (``SolverOptions.boxqp``).
 BOX_QP_NAMES = ("active_set", "crocoddyl")
 
@@ -53,33 +43,48 @@ class SolverOptions:
     """Every setting of a DDP-family solver; defaults are Crocoddyl 3.2's (the box solvers' ``th_stop`` is
     theirs, see :meth:`SolverDDP.default_options`).
 
-    Attributes:
-        th_stop: stop when feasible and ``|d₀ + ½d₁| < th_stop`` (expected improvement).
-        th_grad: an expected gradient ``d₀`` below this accepts any step.
-        th_acceptstep: Armijo-like acceptance ``dV > th_acceptstep · dV_exp``.
-        th_acceptnegstep: FDDP accepts a cost increase while closing gaps if
-            ``dV > th_acceptnegstep · dV_exp`` (``dV_exp < 0``).
-        th_stepdec: a step length above it decreases the regularisation.
-        th_stepinc: a step length at or below it increases the regularisation.
-        reg_incfactor, reg_decfactor: multiplicative regularisation updates.
-        reg_min, reg_max: bounds of the regularisation ``μ`` (``Quu + μI``, ``Vxx + μI``).
-        alphas: step lengths of the default line search (:class:`~crocas.ocp.solvers.linesearch.Backtracking`),
-            in order (each in (0, 1]).
-        line_search: the step-length search (a :class:`~crocas.ocp.solvers.linesearch.LineSearchAbstract`);
-            ``None``: ``Backtracking(alphas)``, Crocoddyl's.
-        backend: where the phases run (:mod:`crocas.ocp.backend`): ``"compiled"`` (C generated from the node
-            models and cached on disk: one line on stderr while a library compiles the first time; the
-            libraries depend on the node models only, not on T, x0 or parameter values), ``"interpreted"``
-            (CasADi's virtual machine: nothing to compile, several times slower) or ``"reference"`` (NumPy,
-            node by node: slow, for checking). ``None`` (default): compiled, unless the problem has numeric
-            (callback) models or the environment sets ``CROCAS_CODEGEN=0``.
-        codegen: shorthand for ``backend``: True is ``"compiled"``, False ``"interpreted"``.
-        boxqp: the box solvers' node QP, ``"active_set"`` (exact, default) or ``"crocoddyl"`` (Crocoddyl 3.2's
-            ``BoxQP`` as written, to reproduce its iterates).
-        nthreads: threads that evaluate the node derivatives (the nodes of each group split between
-            them), like Crocoddyl's ``problem.nthreads``; the backward and forward passes are
-            sequential by nature. Compiled: an OpenMP loop in each model's library; interpreted:
-            CasADi's threaded ``map``.
+    Attributes
+    ----------
+    th_stop
+        stop when feasible and ``|d₀ + ½d₁| < th_stop`` (expected improvement).
+    th_grad
+        an expected gradient ``d₀`` below this accepts any step.
+    th_acceptstep
+        Armijo-like acceptance ``dV > th_acceptstep · dV_exp``.
+    th_acceptnegstep
+        FDDP accepts a cost increase while closing gaps if
+        ``dV > th_acceptnegstep · dV_exp`` (``dV_exp < 0``).
+    th_stepdec
+        a step length above it decreases the regularisation.
+    th_stepinc
+        a step length at or below it increases the regularisation.
+    reg_incfactor, reg_decfactor
+        multiplicative regularisation updates.
+    reg_min, reg_max
+        bounds of the regularisation ``μ`` (``Quu + μI``, ``Vxx + μI``).
+    alphas
+        step lengths of the default line search (:class:`~crocas.ocp.solvers.linesearch.Backtracking`),
+        in order (each in (0, 1]).
+    line_search
+        the step-length search (a :class:`~crocas.ocp.solvers.linesearch.LineSearchAbstract`);
+        ``None``: ``Backtracking(alphas)``, Crocoddyl's.
+    backend
+        where the phases run (:mod:`crocas.ocp.backend`): ``"compiled"`` (C generated from the node
+        models and cached on disk: one line on stderr while a library compiles the first time; the
+        libraries depend on the node models only, not on T, x0 or parameter values), ``"interpreted"``
+        (CasADi's virtual machine: nothing to compile, several times slower) or ``"reference"`` (NumPy,
+        node by node: slow, for checking). ``None`` (default): compiled, unless the problem has numeric
+        (callback) models or the environment sets ``CROCAS_CODEGEN=0``.
+    codegen
+        shorthand for ``backend``: True is ``"compiled"``, False ``"interpreted"``.
+    boxqp
+        the box solvers' node QP, ``"active_set"`` (exact, default) or ``"crocoddyl"`` (Crocoddyl 3.2's
+        ``BoxQP`` as written, to reproduce its iterates).
+    nthreads
+        threads that evaluate the node derivatives (the nodes of each group split between
+        them), like Crocoddyl's ``problem.nthreads``; the backward and forward passes are
+        sequential by nature. Compiled: an OpenMP loop in each model's library; interpreted:
+        CasADi's threaded ``map``.
     """
 
     th_stop: float = 1e-9
@@ -100,8 +105,6 @@ class SolverOptions:
     nthreads: int = 1
 
     def __post_init__(self) -> None:
-        from .linesearch import LineSearchAbstract
-
         if isinstance(self.nthreads, bool) or not isinstance(self.nthreads, (int, np.integer)) or not 1 <= self.nthreads <= 256:
             raise ValueError(f"nthreads: expected an integer in [1, 256], got {self.nthreads!r}")
         self.nthreads = int(self.nthreads)
@@ -145,8 +148,6 @@ class SolverOptions:
 
     def search(self):
         """The line search of these options: ``line_search``, or ``Backtracking(alphas)``."""
-        from .linesearch import Backtracking
-
         return self.line_search if self.line_search is not None else Backtracking(self.alphas)
 
 

@@ -1,6 +1,6 @@
 """Differential Dynamic Programming with Crocoddyl 3.2's semantics (``SolverDDP``): the algorithm only — the
 phases run on a backend (:mod:`crocas.ocp.backend`), the step lengths come from a line search
-(:mod:`.linesearch`)."""
+(:mod:`~crocas.ocp.solvers.linesearch`)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from .._validation import integer, real
+from ..validation import integer, real
 from ..actions.numeric import numeric_errors
 from ..backend import Backend, make_backend, resolve_backend
 from ..problem import ShootingProblem

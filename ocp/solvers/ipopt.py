@@ -8,7 +8,7 @@ from typing import Literal, Sequence
 import casadi as ca
 import numpy as np
 
-from .._validation import integer
+from ..validation import integer
 from ..problem import ShootingProblem
 from .base import SolveResult, SolverStatus
 from ..backend.steps import state_functions
@@ -25,16 +25,24 @@ _STATUS = {
 class IpoptOptions:
     """Options of :class:`SolverIpopt`.
 
-    Attributes:
-        tol: IPOPT's convergence tolerance (``ipopt.tol``).
-        constr_viol_tol: tolerance on the constraint violation (``ipopt.constr_viol_tol``).
-        max_iter: iteration limit.
-        hessian: ``"exact"`` (CasADi's exact Hessian of the Lagrangian) or ``"limited-memory"`` (L-BFGS).
-        print_level: IPOPT's verbosity (0 silent … 5 one line per iteration).
-        solver: ``"ipopt"``, or ``"fatrop"`` (structure-exploiting interior point, when CasADi
-            provides it): the NLP is then written stage-wise and expanded to SX for fatrop's
-            structure detection.
-        extra: further ``nlpsol`` options, passed through unchanged.
+    Attributes
+    ----------
+    tol
+        IPOPT's convergence tolerance (``ipopt.tol``).
+    constr_viol_tol
+        tolerance on the constraint violation (``ipopt.constr_viol_tol``).
+    max_iter
+        iteration limit.
+    hessian
+        ``"exact"`` (CasADi's exact Hessian of the Lagrangian) or ``"limited-memory"`` (L-BFGS).
+    print_level
+        IPOPT's verbosity (0 silent … 5 one line per iteration).
+    solver
+        ``"ipopt"``, or ``"fatrop"`` (structure-exploiting interior point, when CasADi
+        provides it): the NLP is then written stage-wise and expanded to SX for fatrop's
+        structure detection.
+    extra
+        further ``nlpsol`` options, passed through unchanged.
     """
 
     tol: float = 1e-10

@@ -17,10 +17,23 @@ so a line search only chooses *which* steps to try.
 from __future__ import annotations
 
 import math
+import numbers
 from abc import ABC, abstractmethod
+from collections.abc import Iterable
 from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
+
+
+def check_alphas(alphas) -> tuple[float, ...]:
+    """``alphas`` as a non-empty tuple of step lengths in (0, 1] (NumPy numbers accepted), or a ValueError."""
+    if isinstance(alphas, (str, bytes)) or not isinstance(alphas, Iterable) or isinstance(alphas, np.ndarray) and alphas.ndim != 1:
+        raise ValueError(f"alphas: expected a non-empty sequence of step lengths in (0, 1], e.g. (1.0, 0.5, 0.25), got {alphas!r}")
+    values = list(alphas)
+    bad = [a for a in values if isinstance(a, (bool, np.bool_)) or not isinstance(a, numbers.Real) or not 0 < a <= 1]
+    if not values or bad:
+        raise ValueError(f"alphas: expected a non-empty sequence of step lengths in (0, 1], got {alphas!r}")
+    return tuple(float(a) for a in values)
 
 
 class Trial(NamedTuple):
@@ -44,8 +57,6 @@ class Backtracking(LineSearchAbstract):
     """The step lengths ``alphas`` in order (each in (0, 1]); Crocoddyl's default ``2⁻ⁿ, n = 0…9``."""
 
     def __init__(self, alphas: Sequence[float] = tuple(2.0**-n for n in range(10))):
-        from .base import check_alphas   # the one validation of step-length lists
-
         self.alphas = check_alphas(alphas)
 
     def search(self, trial: Callable[[float], Trial]) -> float:

@@ -13,7 +13,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .._validation import as_vector, integer
+from ..validation import as_vector, integer
 from ..backend.steps import state_functions
 from ..problem import ShootingProblem
 from .base import SolveResult
@@ -23,6 +23,10 @@ from .fddp import SolverFDDP
 
 class MPC:
     r"""A receding-horizon controller on ``problem``.
+
+    ``step(x, parameters)`` returns the first control ``u₀`` of the new solution; ``feedback(x)``
+    evaluates the Riccati policy ``u₀ − K₀ (x ⊖ xs₀)`` of the last solve at a state measured later
+    (e.g. between two control steps). ``results`` and ``solve_times`` record every step.
 
     Parameters
     ----------
@@ -35,10 +39,8 @@ class MPC:
     xs_init, us_init : optional
         Warm start of the first step (default: the solver's, ``state.zero()`` and zero controls).
 
-    ``step(x, parameters)`` returns the first control ``u₀`` of the new solution; ``feedback(x)``
-    evaluates the Riccati policy ``u₀ − K₀ (x ⊖ xs₀)`` of the last solve at a state measured later
-    (e.g. between two control steps). ``results`` and ``solve_times`` record every step.
-
+    Examples
+    --------
     >>> mpc = MPC(problem, maxiter=2)                               # doctest: +SKIP
     >>> u = mpc.step(x_measured, {"reach.target": target_ahead})   # doctest: +SKIP
     """

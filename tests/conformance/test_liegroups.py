@@ -19,7 +19,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from crocas.models.liegroups import configuration_functions
+from crocas.models.multibody.liegroups import configuration_functions
 
 JOINTS = {
     "revolute": pin.JointModelRY,
@@ -193,3 +193,4 @@ def test_difference_jacobian_at_a_rounded_unit_complex_is_not_zero():
     _, _, jac = functions("continuous")
     J = np.asarray(jac(q=qk, q1=qk, v=np.zeros(1))["ddiff_dq1"])
     np.testing.assert_allclose(J, [[1.0]], atol=1e-12)
+    np.testing.assert_allclose(J, pin.dDifference(m, qk, qk, pin.ARG1), atol=1e-12)   # numeric Pinocchio agrees

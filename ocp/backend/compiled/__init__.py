@@ -1,10 +1,10 @@
 r"""The compiled backend (the default): every phase from C, generated from the node models or written by hand.
 
 - derivatives: each distinct node model's ``diff_fn`` code-generated with a loop over any number of nodes
-  (:func:`.codegen.compile_batched`, on ``nthreads`` OpenMP threads), writing straight into the stacked
-  arrays (:mod:`.derivatives`);
-- backward passes: hand-written C per ``(ndx, nu)`` — ``"riccati"`` (:mod:`.riccati`) and ``"box"`` (:mod:`.box`);
-- forward pass: a C loop over the nodes calling each model structure's code-generated rollout step (:mod:`.rollout`).
+  (:func:`~crocas.ocp.backend.compiled.codegen.compile_batched`, on ``nthreads`` OpenMP threads), writing straight into the stacked
+  arrays (:mod:`~crocas.ocp.backend.compiled.derivatives`);
+- backward passes: hand-written C per ``(ndx, nu)`` — ``"riccati"`` (:mod:`~crocas.ocp.backend.compiled.riccati`) and ``"box"`` (:mod:`~crocas.ocp.backend.compiled.box`);
+- forward pass: a C loop over the nodes calling each model structure's code-generated rollout step (:mod:`~crocas.ocp.backend.compiled.rollout`).
 
 No library depends on the horizon or on the order of the nodes: another T, or the same models rearranged,
 compiles nothing. Missing libraries compile concurrently, one gcc per core, the longest first; a model at no

@@ -29,16 +29,15 @@ from ...cache import cache_root, folder_from_env, record_digest, remove_stale_pa
 log = logging.getLogger(__name__)
 
 #: gcc flags for CasADi-generated code (straight-line SX code of tens of thousands of statements): -O1
-#: plus the four -O2 options that matter for its run time. Full -O2 (tuned) ran 5–9 % faster but spent
-#: most of its time in register allocation: an ANYmal contact node's derivatives (128 k instructions)
-#: 13.7 s vs 7.7 s here, a flight node's (ABA derivatives, 55 k) 15.2 s vs 10.0 s (measured side by
-#: side, medians of repeated calls; -O1 alone runs 10–30 % slower than -O2).
+#: plus the four -O2 options that matter for its run time. Full -O2 runs the kernels slightly faster but
+#: spends far longer compiling them (register allocation over one huge basic block); -O1 alone runs them
+#: noticeably slower than -O2.
 CFLAGS = ("-O1", "-fexpensive-optimizations", "-fstrict-aliasing", "-fpeephole2", "-fcaller-saves",
           "-march=native", "-fPIC", "-shared")
-#: gcc flags for the kernels of models at a few nodes only (``solvers.ddp.RARE_NODES``): -O1 compiles an
-#: ANYmal touch-down node's derivatives in 2.9 s (8.3 s with -O2), and they run 45 % slower (11.9 vs 8.2 µs).
+#: gcc flags for the kernels of models at a few nodes only (``compiled.RARE_NODES``): plain -O1, which compiles
+#: a few times faster than :data:`CFLAGS` for kernels that run slower but at a few nodes of the horizon.
 CFLAGS_LIGHT = ("-O1", "-march=native", "-fPIC", "-shared")
-#: gcc flags for the hand-written C kernels (loops that -O3 unrolls and vectorises; they compile in ~1 s).
+#: gcc flags for the hand-written C kernels (short loops that -O3 unrolls and vectorises).
 CFLAGS_LOOPS = ("-O3", "-march=native", "-fPIC", "-shared")
 
 
@@ -59,9 +58,8 @@ def cache_dir() -> Path:
 def common_subexpressions(fn: ca.Function) -> ca.Function:
     """``fn`` with its common subexpressions merged (CasADi's ``cse``), when it is an SX Function: the
     same values, bit for bit, from fewer instructions — expressions built term by term repeat
-    themselves (the lower triangle of a symmetric Hessian scaled and summed like the upper one):
-    an ANYmal contact node's derivative kernel goes from 145.5 k to 128.4 k instructions. Done when
-    a kernel is generated (a cached one skips it: ~1 s on such a kernel)."""
+    themselves (the lower triangle of a symmetric Hessian scaled and summed like the upper one).
+    Done when a kernel is generated; a cached one skips it."""
     if not fn.is_a("SXFunction"):
         return fn
     ins = fn.sx_in()
@@ -293,7 +291,7 @@ def compile_batched(fn: ca.Function, flags: tuple[str, ...] = CFLAGS, or_flags: 
     """``fn`` compiled (cached) with a loop over nodes: returns ``batched(n, threads=1, raw=False)``,
     the Function of ``n`` column blocks that ``fn.map(n)`` is (outputs densified), from one library
     for every ``n``. The loop calls the generated code directly (CasADi's ``map`` of an external
-    costs ~0.3 µs per node, more than a small model's derivatives), on ``threads`` OpenMP threads if
+    has a fixed cost per node larger than a small model's derivatives), on ``threads`` OpenMP threads if
     asked (a thread pool that persists between calls). ``raw=True``: the library's own Function,
     whose last two inputs ``n`` and ``threads`` the caller sets; ``or_flags`` as for :func:`compiled_library`.
     The library is compiled by this call

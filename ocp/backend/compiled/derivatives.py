@@ -2,7 +2,7 @@ r"""The derivative pass from the compiled per-model kernels, each writing straig
 
 :func:`~crocas.ocp.backend.interpreted.kernels.derivatives_function` composes the per-group kernels in one MX
 Function; evaluated, MX copies every output of every group into its work vector, concatenates,
-densifies and copies again (ANYmal walk, T = 108: 5.4 ms for kernels that take 3.65 ms). Here each
+densifies and copies again, which costs a large fraction of the kernels' own time. Here each
 group's compiled kernel (:func:`~crocas.ocp.backend.compiled.codegen.compile_batched`, dense outputs) reads its
 column block of ``xs``, ``us``, ``ps`` and writes its block of ``Fx, Fu, Lx, …`` in place (a node
 range of a column-major stacked array is one contiguous piece of memory), the next states into the

@@ -2,8 +2,8 @@ r"""The interpreted backend: each phase one CasADi Function over the horizon, ev
 machine, in place on the workspace's arrays (:mod:`~crocas.ocp.backend.buffers`). Nothing to compile:
 what a solver uses with ``codegen=False``, and what problems with numeric (Python callback) models run on.
 
-Phases: :func:`.kernels.derivatives_function`, the ``"riccati"`` pass of :mod:`.riccati` and
-:func:`.kernels.forward_function`; the ``"box"`` pass is the reference backend's NumPy one
+Phases: :func:`~crocas.ocp.backend.interpreted.kernels.derivatives_function`, the ``"riccati"`` pass of :mod:`~crocas.ocp.backend.interpreted.riccati` and
+:func:`~crocas.ocp.backend.interpreted.kernels.forward_function`; the ``"box"`` pass is the reference backend's NumPy one
 (:mod:`crocas.ocp.backend.reference.box`: an iterative box QP per node has no CasADi counterpart).
 """
 

@@ -4,7 +4,7 @@ r"""The interpreted backend's horizon Functions (CasADi, evaluated in CasADi's v
   gaps ``fs₀ = x0 ⊖ xs₀``, ``fsₜ₊₁ = f(xsₜ, usₜ) ⊖ xsₜ₊₁`` and their ∞-norm;
 - :func:`forward_function`: the (gap-closing) nonlinear rollout, :func:`~crocas.ocp.backend.steps.rollout_step`
   folded with ``mapaccum`` per node group, for one step length;
-- the backward pass is :mod:`.riccati` (the Riccati step folded over the reversed horizon).
+- the backward pass is :mod:`~crocas.ocp.backend.interpreted.riccati` (the Riccati step folded over the reversed horizon).
 
 Like Crocoddyl's ``raiseIfNaN``, a pass fails when a value reaches ``BLOWUP`` (1e30), not only when it is
 NaN or inf: an exploding rollout is a failed trial, never an accepted step.
@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from ..._validation import casadi_name
+from ...validation import casadi_name
 from ...problem import ShootingProblem
 from ..protocol import BLOWUP, DERIVATIVES
 from ..steps import all_below, all_finite, rollout_step, state_functions, terminal_step

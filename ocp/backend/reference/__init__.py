@@ -3,7 +3,7 @@ r"""The reference backend: every phase in NumPy, node by node, calling each node
 Slow (a Python loop over the nodes in each phase) and meant to be read: it is the oracle the tests hold
 the compiled and interpreted backends to. The node derivatives are each model's ``diff_fn`` (the
 definition of the model), the gaps and the rollout use the state's ``integrate`` / ``difference``, and the
-backward passes are :mod:`.riccati` and :mod:`.box`.
+backward passes are :mod:`~crocas.ocp.backend.reference.riccati` and :mod:`~crocas.ocp.backend.reference.box`.
 """
 
 from __future__ import annotations

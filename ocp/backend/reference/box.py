@@ -1,7 +1,7 @@
 r"""The box-constrained backward pass in NumPy (the reference backend's ``"box"`` variant; Tassa et al. 2014,
 as Crocoddyl's ``SolverBoxDDP``).
 
-The Riccati recursion of :mod:`.riccati`, except at the nodes with control limits: their gains come from the
+The Riccati recursion of :mod:`~crocas.ocp.backend.reference.riccati`, except at the nodes with control limits: their gains come from the
 box QP ``min_δu ½δuᵀQuu δu + Quᵀδu`` s.t. ``u_lb − us ≤ δu ≤ u_ub − us`` (warm-started with the previous
 ``k``): ``k = −δu*``, ``K = Quu_ff⁻¹ Qux`` on the free controls (zero rows for the clamped ones), and the
 clamped entries of ``Qu`` zeroed before ``Vx`` and the expected improvement. It runs on feasible iterates

@@ -1,0 +1,267 @@
+"""Write ``benchmarks/README.md`` — and the "Current numbers" table of the top-level README — from the results in
+``benchmarks/results/*.json``: every table is rendered from a JSON file the benchmark scripts wrote, the text
+around it says what is measured and how to read it (it carries no numbers of its own and no dates: re-running a
+benchmark and this script updates the pages).
+
+Run:  python benchmarks/report.py          (rewrites both)
+      python benchmarks/report.py --check  (exit 1 if either is not what the JSON gives)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+RESULTS = HERE / "results"
+PAGE = HERE / "README.md"
+README = HERE.parent / "README.md"
+
+
+def load(name: str) -> dict | None:
+    path = RESULTS / f"{name}.json"
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def table(header: list[str], rows: list[list]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(c).replace("|", "\\|") for c in row) + " |" for row in rows]
+    return "\n".join(lines) + "\n"
+
+
+def ms(s: float) -> str:
+    return f"{1e3 * s:.2f} ms" if s < 1 else f"{s:.2f} s"
+
+
+def us(s: float) -> str:
+    return f"{1e6 * s:.0f} µs" if s < 1e-3 else ms(s)
+
+
+def ratio(x: float) -> str:
+    return f"**{x:.2f}**"
+
+
+def source(name: str) -> str:
+    return f"(`benchmarks/results/{name}.json`)"
+
+
+# ---- sections --------------------------------------------------------------------------------------------
+def small_problems() -> str:
+    d = load("small_problems")
+    rows = [[r["problem"], r["solver"].upper(), r["iterations"], us(r["per_iter_s"]), us(r["crocoddyl_per_iter_s"]),
+             ratio(r["ratio_per_iter"]), f"{r['phases_s']['calc_diff']['ratio']:.2f} / {r['phases_s']['backward']['ratio']:.2f} / "
+             f"{r['phases_s']['forward']['ratio']:.2f}"] for r in d["rows"]]
+    return ("### Small problems\n\n`python benchmarks/small_problems.py` — the unicycle (T = 200) and a dense random LQR (nx = 37, "
+            "nu = 12, N = 100): time per iteration, and the ratio of each phase (derivatives / backward / forward). On models "
+            "this small, fixed costs per phase dominate " + source("small_problems") + ".\n\n"
+            + table(["problem", "solver", "iterations", "crocas / iteration", "Crocoddyl / iteration", "ratio", "phase ratios"], rows))
+
+
+def arm() -> str:
+    d = load("arm_vs_crocoddyl")
+    s, m = d["summary"], d["meta"]
+    ph = s["phases_s"]
+    rows = [["per FDDP iteration", ms(s["median_per_iter_s"]), ms(s["crocoddyl_median_per_iter_s"]), ratio(s["ratio_per_iter"])]]
+    for key, label in (("calc_diff", "derivatives over the horizon"), ("backward", "backward pass"), ("forward", "forward pass (one rollout)")):
+        if key in ph:
+            rows.append([label, ms(ph[key]["crocas"]), ms(ph[key]["crocoddyl"]), f"{ph[key]['crocas'] / ph[key]['crocoddyl']:.2f}"])
+    return (f"### Arm reaching\n\n`python benchmarks/arm_vs_crocoddyl.py` — the Panda reaching (T = {m['T']}, dt = {m['dt']}), FDDP "
+            f"from gravity compensation, {m['starts']} random starts, {m['threads']} thread(s) each; same iterations on "
+            f"{s['same_iterations']} starts, costs equal to {s['max_rel_cost_diff']:.1e} (relative). One-off: the solver's kernels "
+            f"compile in {s['codegen_compile_s']:.1f} s into an empty cache {source('arm_vs_crocoddyl')}.\n\n"
+            + table(["median over starts", "crocas", "Crocoddyl", "ratio"], rows))
+
+
+def mpc() -> str:
+    d = load("mpc_vs_crocoddyl")
+    a, b, r = d["summary"]["crocas"], d["summary"]["crocoddyl"], d["ratio_crocas_over_crocoddyl"]
+    rows = [["whole step, median", f"{a['step_ms_median']:.2f} ms", f"{b['step_ms_median']:.2f} ms", ratio(r["step_ms_median"])],
+            ["whole step, p99", f"{a['step_ms_p99']:.2f} ms", f"{b['step_ms_p99']:.2f} ms", f"{r['step_ms_p99']:.2f}"],
+            ["solve only, median", f"{a['solve_ms_median']:.2f} ms", f"{b['solve_ms_median']:.2f} ms", f"{r['solve_ms_median']:.2f}"],
+            ["tracking error after 1 s, median / max", f"{a['error_mm_median_after_1s']:.3f} / {a['error_mm_max_after_1s']:.2f} mm",
+             f"{b['error_mm_median_after_1s']:.3f} / {b['error_mm_max_after_1s']:.2f} mm", ""]]
+    return (f"### MPC\n\n`python benchmarks/mpc_vs_crocoddyl.py` — the MPC of `examples/mpc_reaching.py` (the Panda tracking a "
+            f"target on a circle, a push, T = {d['horizon']}, dt = {d['dt']} s, {d['maxiter']} FDDP iteration per step, the plant "
+            f"numeric Pinocchio), {d['steps']} steps; Crocoddyl updates its references through its own API in the same loop. The "
+            f"two closed loops differ by {d['closed_loop_gap_mm']:.1e} mm {source('mpc_vs_crocoddyl')}.\n\n"
+            + table(["per control step", "crocas", "Crocoddyl", "ratio"], rows))
+
+
+def box() -> str:
+    d = load("box_vs_crocoddyl")
+    t = d["per_iteration_s"]
+    rows = [[k, ms(v)] for k, v in t.items()]
+    return (f"### Box-FDDP\n\n`python benchmarks/box_vs_crocoddyl.py` — the Panda with a torque limit, {d['iterations']} "
+            f"Box-FDDP iterations from gravity compensation on {d['starts']} starts (T = {d['T']}): ratio "
+            f"{ratio(d['ratio_crocas_over_crocoddyl'])} per iteration {source('box_vs_crocoddyl')}.\n\n"
+            + table(["per iteration (median)", "time"], rows))
+
+
+def ipopt() -> str:
+    d = load("ipopt_vs_fddp")
+    rows = [[r["case"], r["solver"], f"{r['time_s']:.3g} s", r["iterations"], f"{r['cost']:.6g}", f"{r['violation']:.0e}"] for r in d["rows"]]
+    s = d["summary"]
+    return (f"### IPOPT and fatrop on the same transcription\n\n`python benchmarks/ipopt_vs_fddp.py` — the Panda reaching "
+            f"(T = {d['meta']['T']}), unconstrained and with a torque limit; FDDP is {s['fddp_speedup_over_ipopt']:.0f}× faster "
+            f"than IPOPT at the same cost (relative difference {s['relative_cost_difference']:.1e}). Box-FDDP stops at its "
+            f"`th_stop` far above the NLP optimum, as Crocoddyl's does {source('ipopt_vs_fddp')}.\n\n"
+            + table(["case", "solver", "time", "iterations", "cost", "violation"], rows))
+
+
+def locomotion() -> str:
+    d = load("locomotion_vs_crocoddyl")
+    rows = []
+    for r in d["rows"]:
+        ph = r["phases_s"]
+        rows.append([r["gait"], r["T"], r.get("distinct_models", ""), f"{r['iterations']} / {r['crocoddyl_iterations']}",
+                     ms(r["per_iter_s"]), ms(r["crocoddyl_per_iter_s"]), ratio(r["ratio_per_iter"]),
+                     " / ".join(f"{ph[k]['crocas'] / ph[k]['crocoddyl']:.2f}" for k in ("derivatives", "backward", "forward")),
+                     f"{r['compile_s']:.1f} s"])
+    return ("### Legged locomotion\n\n`python benchmarks/locomotion_vs_crocoddyl.py [--cached]` — Crocoddyl's example gaits "
+            "built by both libraries (ANYmal, the Talos legs), FDDP from the quasi-static warm start, one thread each; the "
+            "one-off compile into an empty cache first " + source("locomotion_vs_crocoddyl") + ".\n\n"
+            + table(["gait", "T", "node models", "iterations (crocas / Crocoddyl)", "crocas / iteration", "Crocoddyl / iteration",
+                     "ratio", "phase ratios (derivatives / backward / forward)", "cold compile"], rows))
+
+
+def robustness() -> str:
+    d = load("robustness")
+    rows = []
+    for key, e in d["summary"].items():
+        cell = lambda w: f"{e[w]['converged']} / {e[w]['max_iter']} / {e[w]['reg_max']} / {e[w]['absurd']}"  # noqa: E731
+        rows.append([key, e["starts"], cell("crocas"), cell("crocoddyl"), f"{100 * e['status_agreement']:.0f} %",
+                     e.get("roundoff_sensitive", 0)])
+    o = d["overall"]
+    rows.append([f"**all ({o['solves']} solves)**", o["starts"], f"**{o['absurd_crocas']} absurd**", f"{o['absurd_crocoddyl']} absurd",
+                 f"**{100 * o['status_agreement']:.1f} %**", ""])
+    return ("### Robustness over whole joint ranges\n\n`python benchmarks/robustness.py` (part of `make conformance`) — "
+            "`models.reaching_problem` (T = 200) on four arms from starts drawn over the *whole* joint range, DDP and FDDP with "
+            "200 iterations at most, crocas (compiled) and Crocoddyl on the same starts. \"Absurd\": a cost above 1e6 × the "
+            "warm start's or a non-finite state; \"round-off sensitive\": a disagreement where crocas also disagrees with "
+            f"itself when only the round-off changes. Unexplained disagreements: {o['unexplained_disagreements']} "
+            + source("robustness") + ".\n\n"
+            + table(["robot / solver", "starts", "crocas conv / max-iter / reg-max / absurd",
+                     "Crocoddyl conv / max-iter / reg-max / absurd", "status agreement", "round-off sensitive"], rows))
+
+
+def dpvp() -> str:
+    out = ["### ∂PVP (`make bench-learning`)\n"]
+    d = load("dpvp_arm")
+    if d:
+        ev = d["evaluation"]
+        rows = [[k.split("@")[0], k.split("@")[1], f"{v['mean_iterations']:.2f}", f"{v['converged']}/{v['starts']}"] for k, v in ev.items()]
+        out.append("`python benchmarks/dpvp_arm.py` — ∂PVP on the Panda reaching: DDP iterations from fresh starts with the "
+                   "task's terminal (DDP), the learned terminal with the gravity warm start, and both networks (∂PVP) "
+                   + source("dpvp_arm") + ".\n\n" + table(["method", "th_stop", "mean iterations", "converged"], rows))
+    d = load("dpvp_horizon")
+    if d:
+        rows = []
+        for res in d["results"]:
+            by = {}
+            for r in res["rows"]:
+                by.setdefault(r["T"], {})[r["terminal"]] = r["excess_median"]
+            for T, e in sorted(by.items()):
+                rows.append([res["system"], T] + [f"{100 * e[k]:.1f} %" if k in e else "" for k in ("none", "hand", "learned")])
+        out.append("`python benchmarks/dpvp_horizon.py` — the learned value as a longer horizon: closed-loop MPC at horizon T with "
+                   "no terminal, the hand-written one or the learned Vⁿ; median excess of the closed-loop cost over the long-horizon "
+                   "optimum " + source("dpvp_horizon") + ".\n\n" + table(["system", "T", "none", "hand", "learned"], rows))
+    d = load("dpvp_unicycle")
+    if d:
+        its = d["per_iteration"]
+        rows = [[r["iteration"], f"{r['error_validation']:.3f}", f"{r['error_of_V_nT']:.3f}",
+                 "—" if r["bellman_residual"] is None else f"{r['bellman_residual']:.3f}"] for r in its]
+        out.append("`python benchmarks/dpvp_unicycle.py` — the unicycle (T = 4): relative error of the learned Vⁿ and of the "
+                   "exact V(x, nT) it stands for, against V(x, 1000) " + source("dpvp_unicycle") + ".\n\n"
+                   + table(["iteration", "learned Vⁿ vs V(x, 1000)", "V(x, nT) vs V(x, 1000)", "Bellman residual"], rows))
+    d = load("dpvp_throughput")
+    if d:
+        rows = [[k, f"{v['iteration_1']['ocps_per_s']:.1f}", f"{v['iteration_2']['ocps_per_s']:.1f}"] for k, v in d["summary"].items()]
+        out.append("`python benchmarks/dpvp_throughput.py` — ∂PVP data generation on the Panda (OCPs solved per second, "
+                   "iteration 1 without terminal, iteration 2 with the learned one) " + source("dpvp_throughput") + ".\n\n"
+                   + table(["configuration", "iteration 1 OCPs/s", "iteration 2 OCPs/s"], rows))
+    return "\n".join(out)
+
+
+def moto() -> str:
+    out = ["### MOTO (`make bench-learning`)\n"]
+    for name, what in (("moto_paper_double15", "the double link in the paper's setting (M = 200, no sample reuse, 15 seeds)"),
+                       ("moto_swingup", "the double and quad links at M = 10 / 20 with sample reuse, and the ablations"),
+                       ("moto_M_sweep", "the M sweep (the paper's Fig. 2c)")):
+        d = load(name)
+        if not d:
+            continue
+        rows = []
+        for key, v in d["summary"].items():
+            rows.append([key, v.get("seeds", ""), v.get("rollouts", ""), f"{v['final_cost_median']:.3g}" if v.get("final_cost_median") is not None else "—",
+                         f"{v['final_success_rate']:.2f}" if v.get("final_success_rate") is not None else "—",
+                         v.get("seeds_swung_up", "")])
+        out.append(f"`python benchmarks/moto_swingup.py` — {what}: evaluation cost of the policy mean after the budget, median "
+                   f"over seeds {source(name)}.\n\n" + table(["task, method, M", "seeds", "rollouts", "final cost (median)",
+                                                             "final success rate", "seeds swung up"], rows))
+    return "\n".join(out)
+
+
+def headline() -> str:
+    """The README's short table of current numbers (between its ``numbers`` markers)."""
+    rows = []
+    for r in load("small_problems")["rows"]:
+        rows.append([f"{r['problem']}, {r['solver'].upper()}", "per iteration", f"{r['ratio_per_iter']:.2f}"])
+    a = load("arm_vs_crocoddyl")["summary"]
+    rows.append(["Panda reaching T = 200, FDDP", "per iteration", f"{a['ratio_per_iter']:.2f}"])
+    m = load("mpc_vs_crocoddyl")["ratio_crocas_over_crocoddyl"]
+    rows.append(["Panda MPC, 1 FDDP iteration per step", "per step (median / p99)", f"{m['step_ms_median']:.2f} / {m['step_ms_p99']:.2f}"])
+    rows.append(["Panda with a torque limit, Box-FDDP", "per iteration", f"{load('box_vs_crocoddyl')['ratio_crocas_over_crocoddyl']:.2f}"])
+    for r in load("locomotion_vs_crocoddyl")["rows"]:
+        rows.append([f"gait {r['gait']} (T = {r['T']}), FDDP", "per iteration (cold compile)", f"{r['ratio_per_iter']:.2f} ({r['compile_s']:.0f} s)"])
+    o = load("robustness")["overall"]
+    rows.append([f"4 arms, {o['starts']} random starts × DDP/FDDP", "same status as Crocoddyl", f"{100 * o['status_agreement']:.1f} %"])
+    return table(["problem", "measure", "crocas / Crocoddyl"], rows)
+
+
+def readme(text: str) -> str:
+    """``text`` (the README) with its numbers block rewritten."""
+    start, end = "<!-- numbers:start -->", "<!-- numbers:end -->"
+    a, b = text.index(start) + len(start), text.index(end)
+    return text[:a] + "\n" + headline() + text[b:]
+
+
+HEAD = """# Benchmarks
+
+Each script in this folder solves the same problems with crocas and with its peer (Crocoddyl 3.2.1, IPOPT, GPS) in
+one run, checks that both reach the same answer (iterations, cost), prints a table and writes JSON (and a plot)
+to `benchmarks/results/`. Times are medians of repeats on this project's shared 2-core machine, one thread each
+unless a row says otherwise: compare the **ratios** (crocas / peer: below 1 is faster), not the times. `make bench`
+runs the small-problem, arm, MPC and box scripts; the others run on their own (minutes to an hour).
+
+This page is written by `python benchmarks/report.py` from the JSON files: every number below is in one of them.
+
+"""
+
+
+def page() -> str:
+    sections = [small_problems, arm, mpc, box, ipopt, locomotion, robustness, dpvp, moto]
+    body = "## Against Crocoddyl and IPOPT\n\n" + "\n".join(f() for f in sections[:7]) + "\n## Learning\n\n" + "\n".join(f() for f in sections[7:])
+    return HEAD + body
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--check", action="store_true", help="compare instead of writing")
+    args = parser.parse_args(argv)
+    pages = {PAGE: page(), README: readme(README.read_text())}
+    if args.check:
+        stale = [str(p) for p, text in pages.items() if not p.exists() or p.read_text() != text]
+        if stale:
+            print(f"{', '.join(stale)}: not what benchmarks/results/*.json give; run python benchmarks/report.py", file=sys.stderr)
+            return 1
+        return 0
+    for path, text in pages.items():
+        path.write_text(text)
+        print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

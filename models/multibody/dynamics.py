@@ -1,0 +1,99 @@
+"""Free forward dynamics of a multibody system, driven through an actuation model."""
+
+from __future__ import annotations
+
+from functools import cached_property
+from typing import Literal, Sequence
+
+import casadi as ca
+import numpy as np
+
+from ... import ocp
+from ...ocp.actions.lq import tangent_jacobian
+from ...ocp.intermediates import Intermediate, SymbolMemo
+from .actuation import ActuationAbstract, actuation_of
+from .robot import Robot, check_inertia
+from .state import StateMultibody
+
+
+class FreeFwdDynamics(ocp.DynamicsAbstract):
+    r"""``ẋ = (v, a)`` with ``a = ABA(q, v, τ(x, u))`` (``= (M + diag(armature))⁻¹ (τ − b(q, v))``).
+
+    ``actuation``: an actuation model (:mod:`crocas.models.actuation`: ``ActuationFull``,
+    ``ActuationFloatingBase``, ``ActuationJoints``, ``ActuationThrusters``, ``ActuationExpression``)
+    or the names ``"full"`` / ``"floating_base"``; ``nu`` is its. Crocoddyl's
+    ``DifferentialActionModelFreeFwdDynamics`` with the corresponding ``ActuationModel*``.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        armature: Sequence[float] | np.ndarray | None = None,
+        actuation: Literal["full", "floating_base"] | ActuationAbstract = "full",
+    ):
+        if not isinstance(robot, Robot):
+            raise ValueError(f"robot: expected a crocas.models.Robot, got {type(robot).__name__}")
+        self.actuation = actuation_of(robot, actuation)
+        self.robot = robot if armature is None else robot.with_armature(armature)
+        check_inertia(self.robot.model, self.robot.name)   # ABA would return inf/NaN
+        self.armature = np.asarray(self.robot.model.armature, dtype=float).copy()
+        self.state = StateMultibody(self.robot)
+        self.nu = self.actuation.nu
+
+    def constraint_jacobians(self, q: ca.SX) -> list[ca.SX]:
+        """The Jacobians ``Jc (nc, nv)`` of the constraints on the motion (none for free dynamics)."""
+        return []
+
+    @cached_property
+    def _quasi_static_fn(self) -> ca.Function:
+        q, u = ca.SX.sym("q", self.robot.nq), ca.SX.sym("u", self.nu)
+        x = ca.vertcat(q, ca.SX.zeros(self.robot.nv))
+        S = ca.substitute(ca.jacobian(self.tau(x, u), u), u, ca.DM.zeros(self.nu))
+        A = ca.horzcat(S, *[J.T for J in self.constraint_jacobians(q)])
+        return ca.Function("quasi_static", [q], [A, self.robot.gravity(q)], ["q"], ["A", "g"])
+
+    def quasi_static(self, x: np.ndarray, values: dict | None = None) -> np.ndarray:
+        r"""The control (nu,) that, with the constraint forces, balances gravity at ``q`` with ``v = 0``:
+        the first nu entries of ``[∂τ/∂u, Jcᵀ]⁺ g(q)`` (Crocoddyl's ``quasiStatic``, same pseudo-inverse
+        tolerance) over the constraints that are on for the parameter ``values`` ``{name: value}``."""
+        A, g = (np.asarray(o) for o in self._quasi_static_fn(x[: self.robot.nq]))
+        A = A[:, self._quasi_static_columns(values)]
+        return (np.linalg.pinv(A, rcond=np.finfo(float).eps * max(A.shape)) @ g.ravel())[: self.nu]
+
+    def _quasi_static_columns(self, values: dict | None) -> np.ndarray:
+        """Which columns of ``[∂τ/∂u, Jcᵀ]`` take part (free dynamics: all of them)."""
+        return np.ones(self.nu, dtype=bool)
+
+    def tau(self, x: ca.SX, u: ca.SX) -> ca.SX:
+        """Generalized torques of the control ``u`` at the state ``x``."""
+        return self.actuation.tau(x, u)
+
+    def xdot(self, x: ca.SX, u: ca.SX) -> ca.SX:
+        nq = self.robot.nq
+        return ca.vertcat(x[nq:], self.robot.aba(x[:nq], x[nq:], self.tau(x, u)))
+
+    def node_xdot(self, x: ca.SX, u: ca.SX) -> ca.SX:
+        return ca.vertcat(x[self.robot.nq :], self.free_acceleration(x, u))
+
+    def free_acceleration(self, x: ca.SX, u: ca.SX) -> ca.SX:
+        r"""``a = ABA(q, v, τ(x, u))`` (nv,) for :meth:`node_xdot`. At the node's own symbols it is an
+        :class:`~crocas.ocp.intermediates.Intermediate` whose Jacobians are the bridge's analytic ABA
+        derivatives (Crocoddyl's calcDiff): ``∂a/∂δx = [∂a/∂q, ∂a/∂v] + M⁻¹ ∂τ/∂δx``, ``∂a/∂u = M⁻¹ ∂τ/∂u``
+        — less than half the SX code of CasADi's AD through ABA (Panda: Fx 24.6 k → 11.3 k instructions)."""
+        return self._aba_memo.get([x, u], lambda: self._aba(x, u))
+
+    @cached_property
+    def _aba_memo(self) -> SymbolMemo:
+        return SymbolMemo(owner=self)
+
+    def _aba(self, x: ca.SX, u: ca.SX) -> ca.SX:
+        robot = self.robot
+        q, v = x[: robot.nq], x[robot.nq :]
+        tau = self.tau(x, u)
+        if not (x.is_valid_input() and u.is_valid_input()):   # elsewhere (an integrator's stage): plain AD
+            return robot.aba(q, v, tau)
+        a, da_dq, da_dv, da_dtau = robot.aba_derivatives(q, v, tau)
+        tau_x = tangent_jacobian(tau, self.state, x) if ca.depends_on(tau, x) else ca.SX(robot.nv, self.state.ndx)
+        jac_x = ca.horzcat(da_dq, da_dv) + ca.mtimes(da_dtau, tau_x)
+        jac_u = ca.mtimes(da_dtau, ca.jacobian(tau, u))
+        return self._aba_memo.keep([Intermediate("a", a, x, u, jac_x, jac_u)])[0]
