@@ -87,10 +87,11 @@ class DPVPTask:
                 best = res
         return best
 
-    def reference_values(self, X: np.ndarray, T: int, maxiter: int = 500, codegen: bool = False,
+    def reference_values(self, X: np.ndarray, T: int, maxiter: int = 500, codegen: bool | None = None,
                          progress: bool = False) -> np.ndarray:
         """``V(x, T)`` (M,) by FDDP on :meth:`reference_problem` from each row of ``X`` — one
-        solver, ``x0`` reassigned; :meth:`best_solution`'s cost (inf where none)."""
+        solver, ``x0`` reassigned; :meth:`best_solution`'s cost (inf where none). ``codegen``: the
+        solver's backend (``None``: the default, compiled)."""
         X = np.atleast_2d(np.asarray(X, dtype=float))
         solver = ocp.SolverFDDP(self.reference_problem(X[0], T), codegen=codegen)
         out = []

@@ -9,7 +9,15 @@ a kernel is compiled once per machine, whichever test needs it first; the tests 
 use folders of their own.
 """
 
+import os
+
 import pytest
+
+# Two pytest workers share the two cores: a torch training in one of them on two intra-op threads
+# oversubscribes the machine (3x slower than on one thread here). One thread per worker (read by torch
+# when it is first imported; crocas' own OpenMP kernels take their thread count explicitly).
+if int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")) > 1:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
 @pytest.fixture(params=[True, False], ids=["compiled", "interpreted"])

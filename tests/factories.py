@@ -89,8 +89,22 @@ def _solo_impulse_node():
     return models.ImpulseActionModel(dyn, costs)
 
 
-#: Models on a manifold (free-flyer states: nx = 37, ndx = 36): contact and impulse nodes.
+def _talos_contact6d_node():
+    """A biped's single support: the right sole in 6D contact with its wrench cone, the left foot placed
+    in the air (SE(3) residual), state and control regularisation."""
+    robot = models.load("talos_legs")
+    x0 = np.concatenate([robot.model.referenceConfigurations["half_sitting"], np.zeros(robot.nv)])
+    dyn = models.ContactFwdDynamics(robot, [models.Contact6D(robot, "right_sole_link", "local_world_aligned", (0.0, 30.0))])
+    cone = models.WrenchCone(np.eye(3), 0.7, (0.1, 0.05))
+    costs = ocp.Costs().add("x", ocp.StateResidual(dyn.state, x0), 1e-1).add("u", ocp.ControlResidual(dyn.nu), 1e-2)
+    costs.add("cone", models.ContactWrenchCone(dyn, "right_sole_link", cone), 10.0, ocp.QuadraticBarrier(cone.lb, cone.ub))
+    costs.add("swing", models.FramePlacement(robot, "left_sole_link", (np.eye(3), [0.1, 0.1, 0.05])), 1.0)
+    return ocp.IntegratedActionModel(dyn, costs, dt=1e-2, integrator="semi_implicit_euler")
+
+
+#: Models on a manifold (free-flyer states): point-contact, 6D-contact and impulse nodes.
 MANIFOLD_FACTORIES = {
     "solo12_contact_semi_implicit_euler": _solo_contact_node,
     "solo12_impulse": _solo_impulse_node,
+    "talos_legs_contact6d": _talos_contact6d_node,
 }

@@ -21,10 +21,10 @@ ANYMAL_FEET = ("LF_FOOT", "RF_FOOT", "LH_FOOT", "RH_FOOT")
 _robots: dict = {}
 GAITS = ["walking", "trotting", "pacing", "bounding", "jumping", "biped_walking"]
 #: The gaits checked on the compiled backend in ``make test`` — point contacts and touch-downs on a quadruped,
-#: flight and landing, 6D feet on a biped — and all of them with ``CROCAS_CONFORMANCE=full`` (``make
-#: conformance``): a gait's contact kernels take 30–60 s to compile on an empty cache. Every gait runs on the
-#: interpreted backend in both.
-COMPILED_GAITS = GAITS if os.environ.get("CROCAS_CONFORMANCE") == "full" else ["walking", "jumping", "biped_walking"]
+#: flight and landing — and all of them with ``CROCAS_CONFORMANCE=full`` (``make conformance``): a gait's
+#: contact kernels take 30–100 s to compile on an empty cache. Every gait runs on the interpreted backend in
+#: both; a 6D-contact node's compiled kernel is checked against the interpreted one in test_derivatives.py.
+COMPILED_GAITS = GAITS if os.environ.get("CROCAS_CONFORMANCE") == "full" else ["walking", "jumping"]
 
 
 def robot(name):
@@ -166,9 +166,10 @@ def check_contact_sequence(gait: models.Gait, res) -> None:
 
 
 def test_a_cone_violating_warm_start_ends_inside_the_cones():
-    """Warm-start the trot with controls that pull the feet sideways (forces far outside the cones):
-    FDDP must still end with every force inside its cone."""
-    gait, _, x0 = both("trotting")
+    """Warm-start the walk with controls that pull the feet sideways (forces far outside the cones):
+    FDDP must still end with every force inside its cone. (The walk: its kernels are compiled for the
+    iterate-by-iterate test already.)"""
+    gait, _, x0 = both("walking")
     P = gait.problem
     rng = np.random.default_rng(0)
     us = [u + 40.0 * rng.standard_normal(u.size) for u in P.quasi_static([x0] * P.T)]

@@ -20,8 +20,13 @@ class BufferedFunction:
     ``inputs[name]`` are arrays owned by this object, to be filled before a call (or replaced by
     :meth:`bind`); ``outputs[name]`` the arrays of the last call, as ``(rows, cols)`` column-major
     views. ``allocate_outputs()`` makes another set of output arrays and ``call(into=...)`` writes
-    into it, so that a caller can keep the previous results (double buffering).
+    into it, so that a caller can keep the previous results (double buffering). Each output set
+    evaluated gets its own CasADi buffer (up to :attr:`MAX_SETS`), so alternating between sets
+    rebinds nothing.
     """
+
+    #: Output sets with a buffer of their own; a further set rebinds the current buffer.
+    MAX_SETS = 4
 
     def __init__(self, fn: ca.Function):
         self.fn = fn
@@ -33,8 +38,10 @@ class BufferedFunction:
                                      f"({sparsity(i).nnz()} of {sparsity(i).numel()} entries) in {fn.name()}")
         self._shape_in = {n: fn.sparsity_in(i).shape for i, n in enumerate(self.name_in)}
         self._shape_out = {n: fn.sparsity_out(i).shape for i, n in enumerate(self.name_out)}
-        self._buffer, self._evaluate = fn.buffer()
         self._index_in = {n: i for i, n in enumerate(self.name_in)}
+        # one (buffer, evaluate, the output arrays it writes) per output set; the first is current
+        self._slots: list[list] = [[*fn.buffer(), None]]
+        self._buffer, self._evaluate = self._slots[0][0], self._slots[0][1]
         self._bound: dict[str, np.ndarray] = {}   # name -> the array CasADi reads (kept alive here)
         self.inputs = {n: np.zeros(self._shape_in[n], order="F") for n in self.name_in}
         for n, a in self.inputs.items():
@@ -46,18 +53,42 @@ class BufferedFunction:
         """A fresh set of output arrays (zeros), ``name -> (rows, cols)`` column-major."""
         return {n: np.zeros(self._shape_out[n], order="F") for n in self.name_out}
 
-    def bind_outputs(self, arrays: dict[str, np.ndarray]) -> None:
-        """Write the outputs into ``arrays`` (every output name -> a column-major float64 array of
-        its shape, e.g. a column block of a larger array) from the next call on."""
-        for i, n in enumerate(self.name_out):
+    def _check_outputs(self, arrays: dict[str, np.ndarray]) -> tuple[np.ndarray, ...]:
+        for n in self.name_out:
             a = arrays[n]
             if not (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.f_contiguous
                     and a.shape == self._shape_out[n]):
                 raise ValueError(f"{n}: expected a column-major contiguous float64 array of shape {self._shape_out[n]}, "
                                  f"got {type(a).__name__} {getattr(a, 'dtype', '')} {getattr(a, 'shape', '')}")
+        return tuple(arrays[n] for n in self.name_out)
+
+    def _set_outputs(self, slot: list, arrays: tuple[np.ndarray, ...]) -> None:
+        for i, a in enumerate(arrays):
             if a.size:
-                self._buffer.set_res(i, memoryview(a.reshape(-1, order="F")))
+                slot[0].set_res(i, memoryview(a.reshape(-1, order="F")))
+        slot[2] = arrays
+
+    def _select(self, slot: list, arrays: dict[str, np.ndarray]) -> None:
+        self._buffer, self._evaluate = slot[0], slot[1]
         self.outputs = arrays
+
+    def bind_outputs(self, arrays: dict[str, np.ndarray]) -> None:
+        """Write the outputs into ``arrays`` (every output name -> a column-major float64 array of
+        its shape, e.g. a column block of a larger array) from the next call on."""
+        for slot in self._slots:   # a set already bound (the same arrays): its buffer
+            if slot[2] is not None and all(arrays.get(n) is a for n, a in zip(self.name_out, slot[2])):
+                return self._select(slot, arrays)
+        held = self._check_outputs(arrays)
+        if len(self._slots) < self.MAX_SETS and self._slots[0][2] is not None:
+            slot = [*self.fn.buffer(), None]
+            for name, a in self._bound.items():
+                if a.size:
+                    slot[0].set_arg(self._index_in[name], memoryview(a.reshape(-1, order="F")))
+            self._slots.append(slot)
+        else:
+            slot = next(s for s in self._slots if s[0] is self._buffer)
+        self._set_outputs(slot, held)
+        self._select(slot, arrays)
 
     def bind(self, name: str, array: np.ndarray) -> None:
         """Let input ``name`` read ``array`` (no copy; it must stay unchanged until the call):
@@ -72,7 +103,9 @@ class BufferedFunction:
         if a.shape not in ((rows, cols), (rows * cols,)) and not (cols == 1 and a.shape == (rows,)):
             raise ValueError(f"{name}: expected an array of shape {(rows, cols)}, got {a.shape}")
         if a.size:
-            self._buffer.set_arg(self._index_in[name], memoryview(a.reshape(-1, order="F")))
+            view = memoryview(a.reshape(-1, order="F"))
+            for slot in self._slots:
+                slot[0].set_arg(self._index_in[name], view)
         self._bound[name] = a
 
     def call(self, into: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:

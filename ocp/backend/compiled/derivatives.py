@@ -10,7 +10,8 @@ gap kernel's input; then one compiled loop over the T + 1 gaps::
 
     fs₀ = x0 ⊖ xs₀,   fsₜ₊₁ = f(xsₜ, usₜ) ⊖ xsₜ₊₁
 
-and, in NumPy, ``cost = Σ costsₜ + cost_T``, ``ffeas = ‖fs‖∞`` and ``finite`` (one sum per array).
+and, in NumPy, ``cost = Σ costsₜ + cost_T``, ``ffeas = ‖fs‖∞`` and ``finite`` (one sum over ``fs`` and every
+derivative: they are views of one block of memory).
 Same inputs and outputs as :func:`~crocas.ocp.backend.interpreted.kernels.derivatives_function`.
 """
 
@@ -39,10 +40,16 @@ class CompiledDerivatives:
         T, nx, ndx, nu = p.T, p.nx, p.ndx, p.nu
         F = lambda r, c: np.zeros((r, c), order="F")  # noqa: E731
         self.inputs = {"xs": F(nx, T + 1), "us": F(nu, T), "x0": F(nx, 1), "ps": F(int(p._p_offset[-1]), 1)}
-        self.outputs = {"cost": F(1, 1), "fs": F(ndx, T + 1), "ffeas": F(1, 1), "finite": F(1, 1),
-                        "Fx": F(ndx, T * ndx), "Fu": F(ndx, T * nu), "Lx": F(ndx, T), "Lu": F(nu, T),
-                        "Lxx": F(ndx, T * ndx), "Lxu": F(ndx, T * nu), "Luu": F(nu, T * nu),
-                        "Lx_T": F(ndx, 1), "Lxx_T": F(ndx, ndx)}
+        # the arrays the finiteness flag covers are column-major views of one block: one sum checks them all
+        shapes = {"fs": (ndx, T + 1), "Fx": (ndx, T * ndx), "Fu": (ndx, T * nu), "Lx": (ndx, T), "Lu": (nu, T),
+                  "Lxx": (ndx, T * ndx), "Lxu": (ndx, T * nu), "Luu": (nu, T * nu), "Lx_T": (ndx, 1), "Lxx_T": (ndx, ndx)}
+        assert set(shapes) == {"fs", *DERIVATIVES}
+        self._block = np.zeros(sum(r * c for r, c in shapes.values()))
+        self.outputs = {"cost": F(1, 1), "ffeas": F(1, 1), "finite": F(1, 1)}
+        offset = 0
+        for name, (r, c) in shapes.items():
+            self.outputs[name] = self._block[offset : offset + r * c].reshape((r, c), order="F")
+            offset += r * c
         self._costs, self._cost_T = F(1, T), F(1, 1)
         self._next = F(nx, T + 1)   # (x0, f(xs_0, us_0), ..., f(xs_T-1, us_T-1)): the gap kernel's targets
         # the columns per node of each stacked output a node kernel writes (xnext and cost aside)
@@ -71,7 +78,6 @@ class CompiledDerivatives:
         self._gaps.bind("x0", xs)
         self._gaps.bind("x1", self._next)
         self._gaps.bind_outputs({"dx": self.outputs["fs"]})
-        self._checked = [self.outputs[k] for k in ("fs", *DERIVATIVES)]
 
     def call(self) -> dict[str, np.ndarray]:
         for ev in self._calls:
@@ -82,6 +88,6 @@ class CompiledDerivatives:
         cost = self._costs.sum() + self._cost_T[0, 0]
         out["cost"][0, 0] = cost
         out["ffeas"][0, 0] = np.abs(out["fs"]).max()
-        out["finite"][0, 0] = float(np.isfinite(cost + sum(a.sum() for a in self._checked)))
+        out["finite"][0, 0] = float(np.isfinite(cost + self._block.sum()))
         return out
 
