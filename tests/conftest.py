@@ -24,3 +24,17 @@ if int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")) > 1:
 def codegen(request) -> bool:
     """The solver backend of a test: ``True`` the compiled kernels (the default), ``False`` the interpreted ones."""
     return request.param
+
+
+#: The longest test files (minutes from an empty kernel cache), scheduled first: ``--dist loadfile`` hands
+#: files to the two workers in collection order, and a long file started last keeps one worker busy
+#: while the other idles.
+LONGEST_FIRST = ("test_tutorials.py", "test_gaits.py", "conformance/test_crocoddyl_examples.py", "test_learned_terminal.py",
+                 "test_examples.py", "conformance/test_random_starts.py", "test_constraints.py", "test_contacts.py")
+
+
+def pytest_collection_modifyitems(items):
+    def rank(item):
+        path = item.nodeid.split("::")[0].removeprefix("tests/")
+        return LONGEST_FIRST.index(path) if path in LONGEST_FIRST else len(LONGEST_FIRST)
+    items.sort(key=rank)   # stable: the order within a file, and of the other files, is kept

@@ -38,6 +38,8 @@ from ....ocp.cache import cache_root, record_digest, verified, writable_folder
 log = logging.getLogger(__name__)
 
 SOURCES = ("main.cpp", "dynamics.cpp", "derivatives.cpp", "kinematics.cpp")
+#: The order they are compiled in, the longest first (two jobs: ~240 + 80 s and ~225 + 30 s at -O0, not 240 + 80 after 30).
+BUILD_ORDER = ("dynamics.cpp", "derivatives.cpp", "kinematics.cpp", "main.cpp")
 HEADERS = ("bridge.hpp",)
 #: The Functions loaded from the program's output. It also writes ``integrate``/``difference``, which are
 #: not used: Pinocchio's SX Lie-group branches give wrong derivatives (see ``models/liegroups.py``).
@@ -123,7 +125,7 @@ def build_executable(jobs: int = 2) -> Path:
                 return obj
 
             with ThreadPoolExecutor(max_workers=jobs) as pool, tqdm(total=len(SOURCES), desc="crocas bridge", unit="file") as bar:
-                futures = {pool.submit(compile_one, src): src for src in SOURCES}
+                futures = {pool.submit(compile_one, src): src for src in sorted(SOURCES, key=BUILD_ORDER.index)}
                 for fut in as_completed(futures):
                     bar.set_postfix_str(futures[fut])
                     bar.update()
