@@ -66,19 +66,30 @@ class SolveJob:
     maxiter: int
     default_warm_start: Callable | None
 
-    def recipe(self) -> bytes:
-        """Everything but the solver and the weights, pickled (CasADi expressions included)."""
+    def problem_recipe(self) -> bytes:
+        """``make_problem`` and ``default_warm_start`` pickled (CasADi expressions included): what a worker
+        builds the problem from. The heavy part of the recipe (a closure over a robot's models can be
+        hundreds of MB), the same for every iteration of a run: :class:`RayExecutor` pickles it once."""
         from ray import cloudpickle
 
-        spec = (self.make_problem, np.asarray(self.x0, dtype=float), self.value_kwargs, self.solver_name,
-                self.solver_options, self.maxiter, self.default_warm_start)
         try:
             with ca.global_pickle_context():
-                return cloudpickle.dumps(spec)
+                return cloudpickle.dumps((self.make_problem, self.default_warm_start))
         except Exception as e:
             raise ValueError(f"make_problem, default_warm_start: the Ray executor ships them to its workers by "
                              f"pickling, which failed ({type(e).__name__}: {e}); use the process pool "
                              "(executor='process') or make them picklable") from e
+
+    def recipe(self, problem_recipe: bytes | None = None, x0: np.ndarray | None = None) -> bytes:
+        """Everything but the solver and the weights, pickled: ``problem_recipe`` (:meth:`problem_recipe`
+        if not given), the state the problem is built at (``x0``, default :attr:`x0`; each task sets its
+        own), the value network's ``value_kwargs``, the solver's name, options and ``maxiter``."""
+        from ray import cloudpickle
+
+        heavy = self.problem_recipe() if problem_recipe is None else problem_recipe
+        x0 = self.x0 if x0 is None else x0
+        return cloudpickle.dumps((heavy, np.asarray(x0, dtype=float), self.value_kwargs, self.solver_name,
+                                  self.solver_options, self.maxiter))
 
 
 def solve_task(solver: ocp.SolverDDP, maxiter: int, default_warm_start: Callable | None, task: Task) -> dict:
@@ -199,8 +210,9 @@ def _weights_digest(weights: dict | None) -> str | None:
 def _build(recipe: bytes, weights: dict | None, weights_digest: str | None) -> _Built:
     from ray import cloudpickle
 
+    heavy, x0, value_kwargs, solver_name, options, maxiter = cloudpickle.loads(recipe)
     with ca.global_unpickle_context():
-        make_problem, x0, value_kwargs, solver_name, options, maxiter, default_ws = cloudpickle.loads(recipe)
+        make_problem, default_ws = cloudpickle.loads(heavy)
     terminal = None
     if value_kwargs is None:
         problem = make_problem(x0, None)
@@ -253,6 +265,11 @@ class RayExecutor(Executor):
         self.max_retries = integer(max_retries, "max_retries", 0)
         self.init_kwargs = dict(init_kwargs or {})
         self._started = False
+        # for the run (cleared when the cluster is left): the pickled problem recipe per (make_problem,
+        # default_warm_start) — the callables are held, so their ids are not reused — with the state it is
+        # built at (the run's first), and the object-store reference of each recipe put
+        self._problems: dict[tuple[int, int], tuple] = {}
+        self._refs: dict[str, object] = {}
 
     def __enter__(self) -> "RayExecutor":
         import ray
@@ -271,9 +288,23 @@ class RayExecutor(Executor):
     def __exit__(self, *exc) -> None:
         import ray
 
+        self._problems.clear()
+        self._refs.clear()
         if self._started:
             ray.shutdown()
             self._started = False
+
+    def _recipe(self, job: SolveJob) -> tuple[bytes, str]:
+        """``job``'s recipe and its digest, its problem part pickled once per run: every iteration of a
+        run gives the same recipe (but for the value network's presence), so a worker keeps the solver it
+        built and only swaps the weights."""
+        key = (id(job.make_problem), id(job.default_warm_start))
+        hit = self._problems.get(key)
+        if hit is None:
+            hit = self._problems[key] = (job.make_problem, job.default_warm_start, job.problem_recipe(),
+                                         np.array(job.x0, dtype=float))
+        recipe = job.recipe(hit[2], hit[3])
+        return recipe, hashlib.sha256(recipe).hexdigest()
 
     def map(self, job: SolveJob, tasks: list[Task], bar: tqdm) -> list[dict]:
         import ray
@@ -281,10 +312,11 @@ class RayExecutor(Executor):
         if not ray.is_initialized():
             with self:
                 return self.map(job, tasks, bar)
-        recipe = job.recipe()
-        digest = hashlib.sha256(recipe).hexdigest()
+        recipe, digest = self._recipe(job)
         weights = None if job.weights is None else {k: v.detach().cpu().clone() for k, v in job.weights.items()}
-        recipe_ref, weights_ref = ray.put(recipe), ray.put(weights)
+        if digest not in self._refs:
+            self._refs[digest] = ray.put(recipe)
+        recipe_ref, weights_ref = self._refs[digest], ray.put(weights)
         remote = ray.remote(num_cpus=1, max_retries=self.max_retries)(_ray_solve)
         futures = [remote.remote(recipe_ref, digest, weights_ref, _weights_digest(weights), t) for t in tasks]
         out = []

@@ -43,14 +43,17 @@ def _assert_same(a: list[dict], b: list[dict]) -> None:
             np.testing.assert_allclose(da[key].double().numpy(), db[key].double().numpy(), rtol=0, atol=1e-12, err_msg=key)
 
 
-def test_ray_and_the_process_pool_give_the_same_dataset_even_when_a_worker_dies(tmp_path):
+def test_ray_and_the_process_pool_give_the_same_dataset_even_when_a_worker_dies(tmp_path, monkeypatch):
     reference = _run(tmp_path / "pool", "process", _warm_start())
     assert all(bool(d["ok"].all()) for d in reference)
     # a Ray worker killed by its pid during iteration 1: Ray retries its task, the run completes
     marker = tmp_path / "killed_ray"
+    pickled = []   # the problem recipe (make_problem and the warm start: the heavy part) is pickled once per run
+    original = lt.executors.SolveJob.problem_recipe
+    monkeypatch.setattr(lt.executors.SolveJob, "problem_recipe", lambda job: pickled.append(1) or original(job))
     ray_runs = _run(tmp_path / "ray", lt.RayExecutor(num_cpus=2, init_kwargs={"object_store_memory": 100 * 2**20}),
                     _warm_start(marker, os.getpid()))
-    assert marker.exists()
+    assert marker.exists() and len(pickled) == 1
     _assert_same(ray_runs, reference)
     # a pool worker killed the same way: the tasks not returned go to a fresh pool
     marker = tmp_path / "killed_pool"
