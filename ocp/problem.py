@@ -267,8 +267,12 @@ class ShootingProblem:
                                  f"{len(ts)} nodes, or one per node as an array of shape {want} (nodes first), got shape {arr.shape}")
             if not np.all(np.isfinite(arr)):
                 raise ValueError(f"value of parameter {name!r}: expected finite values, got NaN or inf entries")
-            for v in arr:
-                q.check_value(v, f"value of parameter {name!r}")
+            if q.allowed is not None:   # what check_value adds to the checks above, for all nodes at once
+                bad = ~np.isin(arr, q.allowed).reshape(len(ts), -1).all(axis=1)
+                if bad.any():
+                    i = int(np.argmax(bad))
+                    raise ValueError(f"value of parameter {name!r} at node {ts[i]}: expected each entry to be one of "
+                                     f"{list(q.allowed)}, got {arr[i].reshape(-1).tolist()}")
             flat = arr.reshape(len(ts), -1) if q.shape[1] == 1 else arr.transpose(0, 2, 1).reshape(len(ts), -1)
         else:
             flat = q.flat(q.check_value(arr, f"value of parameter {name!r}"))[None, :]

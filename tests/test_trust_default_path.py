@@ -161,7 +161,7 @@ def test_contact_switch_refuses_values_other_than_zero_and_one(solo_contacts, ba
     problem = ocp.ShootingProblem(x0, [model] * 3, model)
     with pytest.raises(ValueError, match=r"FL_FOOT\.active.*one of \[0\.0, 1\.0\]"):
         problem.set_parameter("FL_FOOT.active", bad)
-    with pytest.raises(ValueError, match="one of"):
+    with pytest.raises(ValueError, match=r"FL_FOOT\.active' at node 1: expected each entry to be one of"):
         problem.set_parameter("FL_FOOT.active", [[1.0], [bad], [0.0]])            # one value per running node
     with pytest.raises(ValueError, match="one of"):
         model.stack_parameters({"FL_FOOT.active": bad})
