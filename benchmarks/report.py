@@ -54,8 +54,10 @@ def small_problems() -> str:
              ratio(r["ratio_per_iter"]), f"{r['phases_s']['calc_diff']['ratio']:.2f} / {r['phases_s']['backward']['ratio']:.2f} / "
              f"{r['phases_s']['forward']['ratio']:.2f}"] for r in d["rows"]]
     return ("### Small problems\n\n`python benchmarks/small_problems.py` — the unicycle (T = 200) and a dense random LQR (nx = 37, "
-            "nu = 12, N = 100): time per iteration, and the ratio of each phase (derivatives / backward / forward). On models "
-            "this small, fixed costs per phase dominate " + source("small_problems") + ".\n\n"
+            "nu = 12, N = 100): time per iteration, and the ratio of each phase (derivatives / backward / forward). The unicycle's "
+            "phases are mostly fixed costs per call (its derivatives and forward pass are a few µs of C and ~20 µs of Python "
+            "around them); the LQR's derivatives and rollout are dense 37 × 49 products, which CasADi's SX code evaluates "
+            "one scalar at a time where Crocoddyl's hand-written LQR model calls Eigen " + source("small_problems") + ".\n\n"
             + table(["problem", "solver", "iterations", "crocas / iteration", "Crocoddyl / iteration", "ratio", "phase ratios"], rows))
 
 
