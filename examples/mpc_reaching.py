@@ -6,11 +6,12 @@ state as x0 and the target of each node ahead (``reach.target``, one value per n
 target will be at that node's time), warm-starts from the previous solution shifted by one node and
 runs a fixed number of FDDP iterations. Nothing is rebuilt or recompiled between steps.
 
-The plant is simulated independently of the OCP's model: numeric Pinocchio (``pin.aba``, the same
-armature), RK4 at 1 ms, the control held for the 10 ms of a step. At t = 2.5 s a push — an external
-joint-torque impulse — hits the shoulder and elbow.
+The plant is simulated independently of the OCP's model, the control held for the 10 ms of a step: numeric
+Pinocchio (``pin.aba``, the same armature, RK4 at 1 ms), or with ``--plant mujoco`` MuJoCo at 1 kHz (its own
+integrator, joint limits enforced). At t = 2.5 s a push — an external joint-torque impulse — hits the shoulder
+and elbow.
 
-Run:  python examples/mpc_reaching.py [--duration 6] [--maxiter 1] [--no-viewer] [--no-plot]
+Run:  python examples/mpc_reaching.py [--duration 6] [--maxiter 1] [--plant pinocchio|mujoco] [--no-viewer] [--no-plot]
 """
 
 from __future__ import annotations
@@ -87,28 +88,57 @@ class Plant:
         return x
 
 
+class MujocoArm:
+    """The simulated arm on MuJoCo (:class:`~crocas.models.simulation.MujocoPlant`: the robot's model written
+    joint by joint, armature included, joint limits enforced), its own integrator at ``plant_dt``, the push as
+    an applied joint torque."""
+
+    def __init__(self, robot: models.Robot, scenario: Scenario):
+        from crocas.models.simulation import MujocoPlant
+
+        self.scenario = scenario
+        self.sim = MujocoPlant(robot, timestep=scenario.plant_dt)
+
+    def advance(self, x: np.ndarray, u: np.ndarray, t: float) -> np.ndarray:
+        """The state one control period after ``x`` under the held control ``u``."""
+        s = self.scenario
+        if not np.array_equal(x, getattr(self, "_last", None)):   # a state set from outside: start there
+            self.sim.reset(x)
+        for i in range(int(round(s.dt / s.plant_dt))):
+            x = self.sim.step(u, external=s.external_torque(t + i * s.plant_dt))
+        self._last = x
+        return x
+
+
+PLANTS = {"pinocchio": Plant, "mujoco": MujocoArm}
+
+
 def mpc_problem(robot: models.Robot, scenario: Scenario) -> ocp.ShootingProblem:
     """The reaching OCP re-solved at every step (armature already in ``robot``)."""
     return models.reaching_problem(robot, FRAME, scenario.target(0.0), T=scenario.horizon, dt=scenario.dt,
                                    weights=dict(scenario.weights))
 
 
-def run(steps: int, maxiter: int = 1, scenario: Scenario = Scenario(), codegen: bool = True, progress: bool = True) -> dict:
-    """Closed-loop MPC for ``steps`` control steps; states, controls, targets, tracking errors, solve times."""
+def run(steps: int, maxiter: int = 1, scenario: Scenario = Scenario(), codegen: bool = True, progress: bool = True,
+        plant: str = "pinocchio") -> dict:
+    """Closed-loop MPC for ``steps`` control steps on ``plant`` (``"pinocchio"``: RK4 on numeric ABA; ``"mujoco"``:
+    MuJoCo); states, controls, targets, tracking errors, solve times."""
+    if plant not in PLANTS:
+        raise ValueError(f"plant: expected one of {sorted(PLANTS)}, got {plant!r}")
     from tqdm import tqdm
 
     robot = panda()
     problem = mpc_problem(robot, scenario)
     xs0, us0 = models.gravity_compensation(problem)
     mpc = ocp.MPC(problem, ocp.SolverFDDP, maxiter=maxiter, xs_init=xs0, us_init=us0, codegen=codegen)
-    plant = Plant(robot, scenario)
+    sim = PLANTS[plant](robot, scenario)
     ee = robot.frame_placement(FRAME)
     x = problem.x0.copy()
     X, U, P, E, tgt = [x], [], [], [], []
     for i in tqdm(range(steps), desc="mpc", unit="step", disable=not progress):
         t = i * scenario.dt
         u = mpc.step(x, {"reach.target": scenario.targets_ahead(t)})
-        x = plant.advance(x, u, t)
+        x = sim.advance(x, u, t)
         p = np.asarray(ee(x[: robot.nq])[0]).ravel()
         X.append(x), U.append(u), P.append(p), tgt.append(scenario.target(t + scenario.dt))
         E.append(float(np.linalg.norm(p - tgt[-1])))
@@ -154,10 +184,12 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--no-plot", action="store_true")
     parser.add_argument("--no-viewer", action="store_true", help="do not start meshcat (headless runs)")
     parser.add_argument("--loops", type=int, default=2, help="how many times the viewer replays the motion")
+    parser.add_argument("--plant", choices=sorted(PLANTS), default="pinocchio",
+                        help="the simulator: numeric Pinocchio (RK4 on ABA) or MuJoCo (pip install 'crocas[simulation]')")
     args = parser.parse_args(argv)
     scenario = Scenario()
     steps = int(round(args.duration / scenario.dt))
-    res = run(steps, args.maxiter, scenario)
+    res = run(steps, args.maxiter, scenario, plant=args.plant)
     err = res["error"]
     settled = err[int(1.0 / scenario.dt):]   # after the first second (the initial transient)
     after_push = err[int((scenario.push_time + 0.5) / scenario.dt):]

@@ -4,7 +4,8 @@
 - :mod:`~crocas.models.multibody` — robots through the Pinocchio–CasADi bridge: :func:`load` (example-robot-data),
   :func:`from_urdf`, :class:`StateMultibody`, actuation, free and contact dynamics, impulses, cones, residuals;
 - :mod:`~crocas.models.tasks` — ready-made problems: arm reaching, legged gaits;
-- :mod:`~crocas.models.viewer` — meshcat views.
+- :mod:`~crocas.models.viewer` — meshcat views;
+- :mod:`~crocas.models.simulation` — a MuJoCo plant written from a robot (the optional extra `crocas[simulation]`).
 
 Every public name is reachable here (``models.unicycle``, ``models.load``, ``models.Contact3D``, …). The
 robot-free systems are imported with this package; the others on first use, so that ``import crocas.models``

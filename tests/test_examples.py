@@ -84,12 +84,16 @@ def test_dpvp_arm_example_runs(tmp_path, capsys):
     assert "mean iterations" in capsys.readouterr().out
 
 
-def test_mpc_reaching_example_tracks_the_circle_and_rejects_the_push(tmp_path):
-    """3 s of closed-loop MPC (code-generated kernels): after the initial transient the end effector
+@pytest.mark.parametrize("plant", ["pinocchio", "mujoco"])
+def test_mpc_reaching_example_tracks_the_circle_and_rejects_the_push(tmp_path, plant):
+    """3 s of closed-loop MPC (code-generated kernels) on either simulator — numeric Pinocchio, or MuJoCo (its
+    own model of the arm, integrator and joint limits): after the initial transient the end effector
     follows the moving target within a few millimetres, the push at 2.5 s is rejected, every step's
     solve ends with a regular status, and the plot is written."""
+    if plant == "mujoco":
+        pytest.importorskip("mujoco")
     mod = load("mpc_reaching")
-    res = mod.main(["--duration", "3.2", "--no-viewer", "--out", str(tmp_path)])
+    res = mod.main(["--duration", "3.2", "--no-viewer", "--plant", plant, "--out", str(tmp_path)])
     err, dt = res["error"], mod.Scenario().dt
     assert err[0] > 0.1                                   # it starts ~19 cm from the target
     assert np.median(err[int(1.0 / dt):int(2.5 / dt)]) < 2e-3
