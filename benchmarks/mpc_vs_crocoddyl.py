@@ -12,8 +12,9 @@ state in, control out) and of the solve alone — median and p99 over the steps,
 repeats — their ratio crocas / Crocoddyl, and the closed-loop tracking error of both (and how far
 apart the two closed loops end up).
 
-Run:  python benchmarks/mpc_vs_crocoddyl.py [--steps 1000] [--maxiter 1] [--repeats 3] [--out benchmarks/results]
-Writes mpc_vs_crocoddyl.json and mpc_vs_crocoddyl.png and prints a table.
+Run:  python benchmarks/mpc_vs_crocoddyl.py [--steps 1000] [--maxiter 1] [--repeats 3] [--plant pinocchio|mujoco] [--out benchmarks/results]
+Writes mpc_vs_crocoddyl.json and mpc_vs_crocoddyl.png (``--plant mujoco``: the same loop on MuJoCo,
+mpc_vs_crocoddyl_mujoco.*) and prints a table.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT / "examples"))
 from arm_oracle import CrocoddylMPC  # noqa: E402
-from mpc_reaching import FRAME, Plant, Scenario, mpc_problem, panda  # noqa: E402
+from mpc_reaching import FRAME, PLANTS, Scenario, mpc_problem, panda  # noqa: E402
 
 
 class CrocasController:
@@ -81,6 +82,8 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--threads", type=int, default=1,
                         help="threads of both for the node derivatives (crocas nthreads, Crocoddyl problem.nthreads, "
                              "whose PyPI wheel defaults to 2)")
+    parser.add_argument("--plant", choices=sorted(PLANTS), default="pinocchio",
+                        help="the simulator both controllers run on: numeric Pinocchio (RK4 on ABA) or MuJoCo")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
     args = parser.parse_args(argv)
     if args.threads < 1:
@@ -88,7 +91,7 @@ def main(argv: list[str] | None = None) -> dict:
     if args.steps < 10 or args.repeats < 1 or args.maxiter < 1:
         parser.error("--steps >= 10, --repeats >= 1 and --maxiter >= 1 expected")
     scenario, robot = Scenario(), panda()
-    plant = Plant(robot, scenario)
+    plant = PLANTS[args.plant](robot, scenario)
     runs: dict[str, list[dict]] = {"crocas": [], "crocoddyl": []}
     for rep in range(args.repeats):
         for name in (("crocas", "crocoddyl") if rep % 2 == 0 else ("crocoddyl", "crocas")):   # alternate the order
@@ -135,13 +138,14 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"largest distance between the two closed-loop end-effector paths: {1e3 * gap:.2e} mm")
 
     result = {
-        "benchmark": "mpc_vs_crocoddyl", "steps": args.steps, "maxiter": args.maxiter, "repeats": args.repeats,
+        "benchmark": "mpc_vs_crocoddyl", "plant": args.plant, "steps": args.steps, "maxiter": args.maxiter, "repeats": args.repeats,
         "horizon": scenario.horizon, "dt": scenario.dt, "threads": args.threads, "summary": summary, "ratio_crocas_over_crocoddyl": ratios,
         "closed_loop_gap_mm": 1e3 * gap, "machine": platform.platform(), "python": platform.python_version(),
         "crocoddyl": crocoddyl.__version__,
     }
     args.out.mkdir(parents=True, exist_ok=True)
-    stem = "mpc_vs_crocoddyl" + ("" if args.threads == 1 else f"_threads{args.threads}")
+    stem = ("mpc_vs_crocoddyl" + ("" if args.threads == 1 else f"_threads{args.threads}")
+            + ("" if args.plant == "pinocchio" else f"_{args.plant}"))
     (args.out / f"{stem}.json").write_text(json.dumps(result, indent=2))
     plot(args.out / f"{stem}.png", runs, scenario, args)
     print(f"wrote {args.out / stem}.json and .png")

@@ -76,19 +76,28 @@ def arm() -> str:
             + table(["median over starts", "crocas", "Crocoddyl", "ratio"], rows))
 
 
-def mpc() -> str:
-    d = load("mpc_vs_crocoddyl")
+def _mpc_rows(d: dict) -> list[list[str]]:
     a, b, r = d["summary"]["crocas"], d["summary"]["crocoddyl"], d["ratio_crocas_over_crocoddyl"]
-    rows = [["whole step, median", f"{a['step_ms_median']:.2f} ms", f"{b['step_ms_median']:.2f} ms", ratio(r["step_ms_median"])],
+    return [["whole step, median", f"{a['step_ms_median']:.2f} ms", f"{b['step_ms_median']:.2f} ms", ratio(r["step_ms_median"])],
             ["whole step, p99", f"{a['step_ms_p99']:.2f} ms", f"{b['step_ms_p99']:.2f} ms", f"{r['step_ms_p99']:.2f}"],
             ["solve only, median", f"{a['solve_ms_median']:.2f} ms", f"{b['solve_ms_median']:.2f} ms", f"{r['solve_ms_median']:.2f}"],
             ["tracking error after 1 s, median / max", f"{a['error_mm_median_after_1s']:.3f} / {a['error_mm_max_after_1s']:.2f} mm",
              f"{b['error_mm_median_after_1s']:.3f} / {b['error_mm_max_after_1s']:.2f} mm", ""]]
-    return (f"### MPC\n\n`python benchmarks/mpc_vs_crocoddyl.py` — the MPC of `examples/mpc_reaching.py` (the Panda tracking a "
+
+
+def mpc() -> str:
+    d = load("mpc_vs_crocoddyl")
+    head = ["per control step", "crocas", "Crocoddyl", "ratio"]
+    text = (f"### MPC\n\n`python benchmarks/mpc_vs_crocoddyl.py` — the MPC of `examples/mpc_reaching.py` (the Panda tracking a "
             f"target on a circle, a push, T = {d['horizon']}, dt = {d['dt']} s, {d['maxiter']} FDDP iteration per step, the plant "
             f"numeric Pinocchio), {d['steps']} steps; Crocoddyl updates its references through its own API in the same loop. The "
-            f"two closed loops differ by {d['closed_loop_gap_mm']:.1e} mm {source('mpc_vs_crocoddyl')}.\n\n"
-            + table(["per control step", "crocas", "Crocoddyl", "ratio"], rows))
+            f"two closed loops differ by {d['closed_loop_gap_mm']:.1e} mm {source('mpc_vs_crocoddyl')}.\n\n" + table(head, _mpc_rows(d)))
+    if (RESULTS / "mpc_vs_crocoddyl_mujoco.json").exists():
+        m = load("mpc_vs_crocoddyl_mujoco")
+        text += (f"\n\nThe same loop on MuJoCo (`--plant mujoco`: `models.simulation.MujocoPlant` at 1 kHz, its own integrator "
+                 f"and joint limits); the two closed loops differ by {m['closed_loop_gap_mm']:.1e} mm "
+                 f"{source('mpc_vs_crocoddyl_mujoco')}.\n\n" + table(head, _mpc_rows(m)))
+    return text
 
 
 def box() -> str:
