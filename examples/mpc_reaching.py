@@ -11,7 +11,7 @@ Pinocchio (``pin.aba``, the same armature, RK4 at 1 ms), or with ``--plant mujoc
 integrator, joint limits enforced). At t = 2.5 s a push — an external joint-torque impulse — hits the shoulder
 and elbow.
 
-Run:  python examples/mpc_reaching.py [--duration 6] [--maxiter 1] [--plant pinocchio|mujoco] [--no-viewer] [--no-plot]
+Run:  python examples/mpc_reaching.py [--duration 6] [--maxiter 1] [--rate 100] [--plant pinocchio|mujoco] [--no-viewer] [--no-plot]
 """
 
 from __future__ import annotations
@@ -34,7 +34,8 @@ class Scenario:
     """The tracking task shared by this example and ``benchmarks/mpc_vs_crocoddyl.py``."""
 
     horizon: int = 50                     # OCP nodes
-    dt: float = 0.01                      # OCP node = control period [s]
+    dt: float = 0.01                      # OCP node [s]
+    control_dt: float | None = None       # control period [s] (None: one node, dt)
     plant_dt: float = 1e-3                # plant RK4 step [s]
     centre: tuple = (0.45, 0.0, 0.45)     # circle centre [m]
     radius: float = 0.12                  # [m], in the y-z plane
@@ -43,6 +44,11 @@ class Scenario:
     push_duration: float = 0.05           # [s]
     push_torque: tuple = (0.0, 30.0, 0.0, 20.0, 0.0, 0.0, 0.0)   # [N m] during the push
     weights: tuple = (("reach", 100.0), ("t_reach", 1000.0))
+
+    @property
+    def control_period(self) -> float:
+        """The control period [s]: a solve per period, the control held in between."""
+        return self.dt if self.control_dt is None else self.control_dt
 
     def target(self, t: np.ndarray | float) -> np.ndarray:
         """Target position(s) at time(s) ``t``: shape (3,) or (len(t), 3)."""
@@ -78,7 +84,7 @@ class Plant:
     def advance(self, x: np.ndarray, u: np.ndarray, t: float) -> np.ndarray:
         """The state one control period after ``x`` under the held control ``u``."""
         s, h = self.scenario, self.scenario.plant_dt
-        for i in range(int(round(s.dt / h))):
+        for i in range(int(round(s.control_period / h))):
             tau = u + s.external_torque(t + i * h)
             k1 = self._f(x, tau)
             k2 = self._f(x + 0.5 * h * k1, tau)
@@ -104,7 +110,7 @@ class MujocoArm:
         s = self.scenario
         if not np.array_equal(x, getattr(self, "_last", None)):   # a state set from outside: start there
             self.sim.reset(x)
-        for i in range(int(round(s.dt / s.plant_dt))):
+        for i in range(int(round(s.control_period / s.plant_dt))):
             x = self.sim.step(u, external=s.external_torque(t + i * s.plant_dt))
         self._last = x
         return x
@@ -130,22 +136,23 @@ def run(steps: int, maxiter: int = 1, scenario: Scenario = Scenario(), codegen: 
     robot = panda()
     problem = mpc_problem(robot, scenario)
     xs0, us0 = models.gravity_compensation(problem)
-    mpc = ocp.MPC(problem, ocp.SolverFDDP, maxiter=maxiter, xs_init=xs0, us_init=us0, codegen=codegen)
+    mpc = ocp.MPC(problem, ocp.SolverFDDP, maxiter=maxiter, xs_init=xs0, us_init=us0, codegen=codegen,
+                  shift=scenario.control_period / scenario.dt)
     sim = PLANTS[plant](robot, scenario)
     ee = robot.frame_placement(FRAME)
     x = problem.x0.copy()
     X, U, P, E, tgt = [x], [], [], [], []
     for i in tqdm(range(steps), desc="mpc", unit="step", disable=not progress):
-        t = i * scenario.dt
+        t = i * scenario.control_period
         u = mpc.step(x, {"reach.target": scenario.targets_ahead(t)})
         x = sim.advance(x, u, t)
         p = np.asarray(ee(x[: robot.nq])[0]).ravel()
-        X.append(x), U.append(u), P.append(p), tgt.append(scenario.target(t + scenario.dt))
+        X.append(x), U.append(u), P.append(p), tgt.append(scenario.target(t + scenario.control_period))
         E.append(float(np.linalg.norm(p - tgt[-1])))
     statuses = [r.status.name for r in mpc.results]
     return {"xs": np.array(X), "us": np.array(U), "ee": np.array(P), "targets": np.array(tgt), "error": np.array(E),
             "solve_time": np.array(mpc.solve_times), "iterations": np.array([r.iterations for r in mpc.results]),
-            "statuses": statuses, "robot": robot}
+            "statuses": statuses, "robot": robot, "period": scenario.control_period}
 
 
 def plot(out: Path, res: dict, scenario: Scenario) -> Path:
@@ -154,7 +161,7 @@ def plot(out: Path, res: dict, scenario: Scenario) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    t = scenario.dt * np.arange(1, len(res["error"]) + 1)
+    t = scenario.control_period * np.arange(1, len(res["error"]) + 1)
     fig, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
     ax[0].plot(t, 1e3 * res["error"])
     ax[0].axvspan(scenario.push_time, scenario.push_time + scenario.push_duration, color="tab:red", alpha=0.3, label="push")
@@ -168,7 +175,7 @@ def plot(out: Path, res: dict, scenario: Scenario) -> Path:
     ax[2].plot(t, 1e3 * res["solve_time"])
     ax[2].set_ylabel("solve time [ms]")
     ax[2].set_xlabel("time [s]")
-    fig.suptitle(f"Panda MPC: FDDP, T = {scenario.horizon}, dt = {scenario.dt} s")
+    fig.suptitle(f"Panda MPC at {1 / scenario.control_period:.0f} Hz: FDDP, T = {scenario.horizon}, dt = {scenario.dt} s")
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
@@ -184,19 +191,25 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--no-plot", action="store_true")
     parser.add_argument("--no-viewer", action="store_true", help="do not start meshcat (headless runs)")
     parser.add_argument("--loops", type=int, default=2, help="how many times the viewer replays the motion")
+    parser.add_argument("--rate", type=float, default=100.0,
+                        help="MPC rate [Hz]: a solve every control period (the nodes stay 10 ms; faster rates move the "
+                             "warm start on by a fraction of a node)")
     parser.add_argument("--plant", choices=sorted(PLANTS), default="pinocchio",
                         help="the simulator: numeric Pinocchio (RK4 on ABA) or MuJoCo (pip install 'crocas[simulation]')")
     args = parser.parse_args(argv)
-    scenario = Scenario()
-    steps = int(round(args.duration / scenario.dt))
+    if not (np.isfinite(args.rate) and 1.0 / Scenario.dt <= args.rate <= 1.0 / Scenario.plant_dt):
+        parser.error(f"--rate: expected a control rate between {1 / Scenario.dt:.0f} and {1 / Scenario.plant_dt:.0f} Hz")
+    scenario = Scenario(control_dt=1.0 / args.rate)
+    dt = scenario.control_period
+    steps = int(round(args.duration / dt))
     res = run(steps, args.maxiter, scenario, plant=args.plant)
     err = res["error"]
-    settled = err[int(1.0 / scenario.dt):]   # after the first second (the initial transient)
-    after_push = err[int((scenario.push_time + 0.5) / scenario.dt):]
+    settled = err[int(1.0 / dt):]   # after the first second (the initial transient)
+    after_push = err[int((scenario.push_time + 0.5) / dt):]
     st = 1e3 * res["solve_time"]
-    print(f"{steps} steps of {scenario.dt * 1e3:.0f} ms, FDDP x{args.maxiter} per step: tracking error after 1 s "
+    print(f"{steps} steps of {dt * 1e3:g} ms, FDDP x{args.maxiter} per step: tracking error after 1 s "
           f"median {1e3 * np.median(settled):.1f} mm, max {1e3 * settled.max():.1f} mm (push at {scenario.push_time} s: "
-          f"peak {1e3 * err[int(scenario.push_time / scenario.dt):int((scenario.push_time + 0.5) / scenario.dt)].max():.1f} mm, "
+          f"peak {1e3 * err[int(scenario.push_time / dt):int((scenario.push_time + 0.5) / dt)].max():.1f} mm, "
           f"back to {1e3 * np.median(after_push):.1f} mm); solve time median {np.median(st):.2f} ms, p99 {np.percentile(st, 99):.2f} ms")
     failed = [s for s in res["statuses"] if s not in ("CONVERGED", "MAX_ITER")]
     if failed:
@@ -210,7 +223,7 @@ def main(argv: list[str] | None = None) -> dict:
             viewer.add_path("end_effector", res["ee"], color=0x2060D0)
             viewer.add_marker("target", res["targets"][0])
             for _ in range(args.loops):
-                viewer.play(res["xs"][1:], scenario.dt, markers={"target": res["targets"]})
+                viewer.play(res["xs"][1:], scenario.control_period, markers={"target": res["targets"]})
     return res
 
 

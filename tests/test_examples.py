@@ -84,17 +84,19 @@ def test_dpvp_arm_example_runs(tmp_path, capsys):
     assert "mean iterations" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("plant", ["pinocchio", "mujoco"])
-def test_mpc_reaching_example_tracks_the_circle_and_rejects_the_push(tmp_path, plant):
+@pytest.mark.parametrize("plant, rate", [("pinocchio", 100), ("mujoco", 100), ("mujoco", 1000)])
+def test_mpc_reaching_example_tracks_the_circle_and_rejects_the_push(tmp_path, plant, rate):
     """3 s of closed-loop MPC (code-generated kernels) on either simulator — numeric Pinocchio, or MuJoCo (its
-    own model of the arm, integrator and joint limits): after the initial transient the end effector
-    follows the moving target within a few millimetres, the push at 2.5 s is rejected, every step's
-    solve ends with a regular status, and the plot is written."""
+    own model of the arm, integrator and joint limits) — at 100 Hz, and at 1 kHz on nodes of 10 ms (the warm
+    start moved on by a tenth of a node per step): after the initial transient the end effector follows the
+    moving target within a few millimetres, the push at 2.5 s is rejected, every step's solve ends with a
+    regular status, and the plot is written."""
     if plant == "mujoco":
         pytest.importorskip("mujoco")
     mod = load("mpc_reaching")
-    res = mod.main(["--duration", "3.2", "--no-viewer", "--plant", plant, "--out", str(tmp_path)])
-    err, dt = res["error"], mod.Scenario().dt
+    res = mod.main(["--duration", "3.2", "--no-viewer", "--plant", plant, "--rate", str(rate), "--out", str(tmp_path)])
+    err, dt = res["error"], res["period"]
+    assert len(err) == round(3.2 * rate)
     assert err[0] > 0.1                                   # it starts ~19 cm from the target
     assert np.median(err[int(1.0 / dt):int(2.5 / dt)]) < 2e-3
     peak = err[int(2.5 / dt):int(3.0 / dt)].max()

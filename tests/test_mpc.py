@@ -80,6 +80,35 @@ def test_mpc_arguments_are_checked():
         mpc.step(np.zeros(3))
     with pytest.raises(ValueError, match="parameters: expected a mapping"):
         mpc.step(np.zeros(4), [("reach.target", 1.0)])
+    for bad in (0, -1.0, float("nan"), problem.T + 1):
+        with pytest.raises(ValueError, match="shift: expected a number of nodes in"):
+            ocp.MPC(problem, shift=bad)
+
+
+@pytest.mark.parametrize("shift", [1.0, 0.1, 0.5, 2.5])
+def test_warm_start_moves_on_by_shift_nodes(shift):
+    """The next step's warm start is the last solution read ``shift`` nodes later — between nodes the state
+    interpolated on the state's manifold and the controls linearly, past the end the last node — starting at the
+    new x0; with ``shift = 1`` exactly the previous solution shifted by one node (Crocoddyl's convention)."""
+    T = 12
+    problem = ocp.ShootingProblem(np.array([1.0, 0.5, 0.2]), [models.unicycle()] * T, models.unicycle(terminal=True))
+    mpc = ocp.MPC(problem, maxiter=3, shift=shift)
+    mpc.step(problem.x0)
+    X, U = mpc._xs, mpc._us
+    problem.x0 = np.array([0.9, 0.45, 0.2])
+    xs, us = mpc._warm_start()
+    np.testing.assert_array_equal(xs[0], problem.x0)
+    for i in range(1, T + 1):
+        pos = min(i + shift, T)
+        j, f = int(pos), pos - int(pos)
+        np.testing.assert_allclose(xs[i], X[j] + f * (X[min(j + 1, T)] - X[j]), rtol=0, atol=1e-14)
+    for i in range(T):
+        pos = min(i + shift, T - 1)
+        j, f = int(pos), pos - int(pos)
+        np.testing.assert_allclose(us[i], U[j] + f * (U[min(j + 1, T - 1)] - U[j]), rtol=0, atol=1e-14)
+    if shift == 1.0:
+        np.testing.assert_array_equal(xs[1:-1], X[2:])
+        np.testing.assert_array_equal(us[:-1], U[1:])
 
 
 def test_panda_closed_loop_equals_crocoddyl_step_for_step():

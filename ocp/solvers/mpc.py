@@ -11,9 +11,11 @@ from __future__ import annotations
 import time
 from typing import Any, Mapping, Sequence
 
+import casadi as ca
 import numpy as np
 
-from ..validation import as_vector, integer
+from ..validation import as_vector, integer, real
+from ..backend.buffers import BufferedFunction
 from ..backend.steps import state_functions
 from ..problem import ShootingProblem
 from .base import SolveResult
@@ -38,6 +40,11 @@ class MPC:
         Iteration budget per control step (Crocoddyl users typically take 1–10).
     xs_init, us_init : optional
         Warm start of the first step (default: the solver's, ``state.zero()`` and zero controls).
+    shift : float
+        How many nodes the warm start moves on per step: the control period over the nodes' time step
+        (default 1: a step per node). A fraction (e.g. 0.1: control at 1 kHz on nodes of 10 ms)
+        interpolates the previous solution between nodes, ``x_j ⊕ f·(x_{j+1} ⊖ x_j)`` and linearly for
+        the controls; past the last node it holds the last one.
 
     Examples
     --------
@@ -52,6 +59,7 @@ class MPC:
         maxiter: int = 1,
         xs_init: Sequence[np.ndarray] | np.ndarray | None = None,
         us_init: Sequence[np.ndarray] | np.ndarray | None = None,
+        shift: float = 1.0,
         **options: Any,
     ):
         if not isinstance(problem, ShootingProblem):
@@ -60,6 +68,9 @@ class MPC:
             raise ValueError(f"problem: the MPC shifts the solution by one node, which needs the same nu at every node; "
                              f"got nus from {min(problem.nus)} to {problem.nu}")
         self.maxiter = integer(maxiter, "maxiter", 1)
+        self.shift = real(shift, "shift")
+        if not (np.isfinite(self.shift) and 0 < self.shift <= problem.T):
+            raise ValueError(f"shift: expected a number of nodes in (0, T = {problem.T}] per step, got {shift!r}")
         if isinstance(solver, type) and issubclass(solver, SolverDDP):
             self.solver = solver(problem, **options)
         elif isinstance(solver, SolverDDP):
@@ -80,7 +91,8 @@ class MPC:
             self._xs, self._us = X.T, U.T
         self.results: list[SolveResult] = []
         self.solve_times: list[float] = []
-        self._difference = state_functions(problem.state)[1]
+        self._integrate, self._difference = state_functions(problem.state)
+        self._reader = None if self.shift == 1.0 else self._interpolation(problem, self.shift)
 
     def step(self, x: Sequence[float] | np.ndarray, parameters: Mapping[str, Any] | None = None) -> np.ndarray:
         """One control step from the measured state ``x``: set ``x0`` and ``parameters`` (name →
@@ -108,10 +120,38 @@ class MPC:
         if self._xs is None:
             return None, None
         xs, us = self._xs.copy(), self._us.copy()
-        if self.results:   # drop the first node, repeat the last
+        if self.results and self.shift == 1.0:   # drop the first node, repeat the last
             xs[1:-1], us[:-1] = self._xs[2:], self._us[1:]
+        elif self.results:
+            xs, us = self._interpolated(self._xs, self._us)
         xs[0] = self.problem.x0
         return xs, us
+
+    def _interpolation(self, problem: ShootingProblem, shift: float) -> BufferedFunction:
+        """``(X (nx, T+1), U (nu, T)) -> (xs, us)``: the solution read ``shift`` nodes later, one CasADi Function
+        (the node indices and fractions are constants of its graph) evaluated in place."""
+        T, nx, nu = problem.T, problem.nx, problem.nu
+        X, U = ca.SX.sym("X", nx, T + 1), ca.SX.sym("U", nu, T)
+        cols_x, cols_u = [], []
+        for i in range(T + 1):
+            pos = min(i + shift, T)
+            j, f = int(np.floor(pos)), pos - np.floor(pos)
+            x = X[:, j]
+            cols_x.append(x if f == 0 else self._integrate(x, f * self._difference(x, X[:, min(j + 1, T)])))
+        for i in range(T):
+            pos = min(i + shift, T - 1)
+            j, f = int(np.floor(pos)), pos - np.floor(pos)
+            cols_u.append(U[:, j] if f == 0 else U[:, j] + f * (U[:, min(j + 1, T - 1)] - U[:, j]))
+        fn = ca.Function("mpc_shift", [X, U], [ca.densify(ca.horzcat(*cols_x)), ca.densify(ca.horzcat(*cols_u))],
+                         ["X", "U"], ["xs", "us"])
+        return BufferedFunction(fn)
+
+    def _interpolated(self, X: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The solution ``(X, U)`` ((T+1, nx), (T, nu)) read ``shift`` nodes later (see the class docstring)."""
+        ev = self._reader
+        ev.inputs["X"][:], ev.inputs["U"][:] = X.T, U.T
+        out = ev.call()
+        return out["xs"].T.copy(), out["us"].T.copy()
 
     def feedback(self, x: Sequence[float] | np.ndarray) -> np.ndarray:
         """``u₀ − K₀ (x ⊖ xs₀)``: the last solve's first control corrected by its Riccati gain for
