@@ -74,7 +74,9 @@ class DPVP:
     ----------
     make_problem : callable
         ``(x0, terminal) -> ShootingProblem`` of horizon ``horizon``; ``terminal`` is ``None`` (no
-        terminal cost, iteration 1) or the learned terminal model to use.
+        terminal cost, iteration 1) or the learned terminal model to use. ``x0`` may only be the problem's
+        initial state: one problem is built and re-used for every start (``problem.x0`` is reassigned), by
+        the driver and by every executor's workers.
     sample_x0 : callable
         ``(rng: numpy.random.Generator, n) -> (n, nx)`` initial states.
     horizon, samples_per_iter : int

@@ -90,3 +90,32 @@ def test_a_failed_backward_pass_keeps_the_previous_gains(codegen):
     solver.preg = 1e-3   # and the next successful pass replaces them
     assert solver.backward_pass()
     assert not np.array_equal(solver.Vxx[-1], before["Vxx"][-1])
+
+
+def test_output_sets_in_any_order_with_rebound_inputs_equal_direct_calls():
+    """Random sequences of input rebinds, in-place input writes, new, reused and partly reused output sets (more
+    than ``MAX_SETS``): every call's outputs equal ``fn``'s own, and no other output set is written."""
+    f = example_function()
+    ev = BufferedFunction(f)
+    rng = np.random.default_rng(7)
+    sets = [ev.outputs]
+    for step in range(400):
+        op = rng.integers(4)
+        if op == 0:
+            ev.bind("x", np.asfortranarray(rng.normal(size=(3, 4))))
+        elif op == 1:
+            ev.inputs["y"][:, 0] = rng.normal(size=4)
+            ev.inputs["s"][0, 0] = rng.normal()
+        elif op == 2 and len(sets) < 2 * BufferedFunction.MAX_SETS:
+            sets.append(ev.allocate_outputs() if rng.random() < 0.7 else {**sets[rng.integers(len(sets))], "c": np.zeros((1, 1), order="F")})
+        into = sets[rng.integers(len(sets))]
+        before = [{k: v.copy() for k, v in s.items()} for s in sets]
+        out = ev.call(into=into)
+        assert out is into
+        ref = f.call({"x": ev._bound["x"], "y": ev._bound["y"], "s": ev._bound["s"]})
+        for k in ("a", "b", "c"):
+            np.testing.assert_array_equal(out[k], np.asarray(ref[k]), err_msg=f"step {step} {k}")
+        for s, b in zip(sets, before):   # arrays not in the set just written are unchanged
+            for k, v in s.items():
+                if not any(v is into[n] for n in into):
+                    np.testing.assert_array_equal(v, b[k], err_msg=f"step {step}: another set's {k} was written")

@@ -31,13 +31,37 @@ def random_state(m: pin.Model, rng: np.random.Generator) -> tuple[np.ndarray, np
     return pin.randomConfiguration(m, lo, hi), rng.standard_normal(m.nv)
 
 
-@pytest.mark.parametrize("name", ["panda", "solo12", "anymal", "talos"])
+def bare_robot(model: pin.Model) -> models.Robot:
+    """A Robot around a hand-built Pinocchio model, without its CasADi functions (all the plant reads)."""
+    r = models.Robot.__new__(models.Robot)
+    r.model, r.q0, r.name = model, pin.neutral(model), "handmade"
+    return r
+
+
+def handmade(free: bool = False, placement: pin.SE3 | None = None) -> pin.Model:
+    """Joints not in depth-first order (a, b children of the root; c child of a), unaligned axes, a continuous joint,
+    optionally under a free flyer."""
+    rng = np.random.default_rng(1)
+    m = pin.Model()
+    root = m.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity() if placement is None else placement, "base") if free else 0
+    inertia = lambda: pin.Inertia(1.0 + rng.random(), 0.1 * rng.standard_normal(3), np.diag(0.2 + 0.1 * rng.random(3)))  # noqa: E731
+    a = m.addJoint(root, pin.JointModelRevoluteUnaligned(np.array([0.0, 0.6, 0.8])), pin.SE3(np.eye(3), np.array([0.0, 0.1, 0.0])), "a")
+    b = m.addJoint(root, pin.JointModelPrismaticUnaligned(np.array([0.8, 0.0, 0.6])), pin.SE3(pin.rpy.rpyToMatrix(0.3, -0.2, 0.1), np.array([1.0, 0.0, 0.0])), "b")
+    c = m.addJoint(a, pin.JointModelRUBZ(), pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.5])), "c")
+    for j in ([root] if free else []) + [a, b, c]:
+        m.appendBodyToJoint(j, inertia(), pin.SE3.Identity())
+    return m
+
+
+@pytest.mark.parametrize("name", ["panda", "solo12", "anymal", "talos", "kinova", "handmade", "handmade_free"])
 def test_accelerations_equal_pinocchio_aba(name):
     """Contacts and joint limits off: MuJoCo's v̇ is Pinocchio's ABA (armature included) at random states
     and torques, and the state conversions are inverse to each other."""
-    r = robot(name)
+    r = bare_robot(handmade(free=name.endswith("free"))) if name.startswith("handmade") else robot(name)
     m, d = r.model, r.model.createData()
     plant = MujocoPlant(r, contacts=False, limits=False)
+    if name.startswith("handmade"):   # MuJoCo numbers the joints depth first: a, c, b
+        assert [plant.mj_model.joint(k).name for k in range(plant.mj_model.njnt)][-3:] == ["a", "c", "b"]
     rng = np.random.default_rng(3)
     free = m.joints[1].shortname() == "JointModelFreeFlyer"
     assert plant.nu == m.nv - (6 if free else 0)
@@ -112,6 +136,33 @@ def test_a_push_as_an_external_generalized_force():
     np.testing.assert_allclose(v2, 0.0, atol=1e-10)
 
 
+def test_a_push_on_a_floating_base_and_probing_leave_the_simulation_alone():
+    """A generalized force on Solo12's base and legs (crocas' convention: the base force in the base frame) gives
+    ABA's velocity change over one semi-implicit Euler step; ``acceleration`` at another state changes neither the
+    simulation's state nor its next step; a control of full size with base entries is refused."""
+    r = robot("solo12")
+    m, d = r.model, r.model.createData()
+    plant = MujocoPlant(r, integrator="Euler", contacts=False, limits=False)
+    rng = np.random.default_rng(4)
+    q, v = random_state(m, rng)
+    u, f = rng.standard_normal(12), 10.0 * rng.standard_normal(m.nv)
+    plant.reset(np.concatenate([q, v]))
+    probe = plant.acceleration(np.concatenate([pin.neutral(m), np.zeros(m.nv)]), np.zeros(12))
+    np.testing.assert_allclose(plant.state(), np.concatenate([q, v]), atol=1e-12)
+    assert np.all(np.isfinite(probe))
+    x1 = plant.step(u, external=f)
+    a = pin.aba(m, d, q, v, np.concatenate([np.zeros(6), u]) + f)
+    h, tol = 1e-3, 1e-9 * max(1.0, np.abs(a).max())
+    v1 = x1[m.nq:]
+    np.testing.assert_allclose(v1[3:], v[3:] + h * a[3:], rtol=0, atol=tol)   # body angular velocity and joints
+    # MuJoCo steps the base's linear velocity in the world frame: R v_local + h R (a_local + ω × v_local)
+    R0, R1 = (pin.Quaternion(*xq[3:7][[3, 0, 1, 2]]).toRotationMatrix() for xq in (q, x1))
+    np.testing.assert_allclose(R1 @ v1[:3], R0 @ (v[:3] + h * (a[:3] + np.cross(v[3:6], v[:3]))), rtol=0, atol=tol)
+    with pytest.raises(ValueError, match="u: a generalized force on unactuated coordinates"):
+        plant.step(np.concatenate([[0.0, 0.0, 100.0, 0.0, 0.0, 0.0], u]))
+    plant.step(np.concatenate([np.zeros(6), u]))   # a full-size control without base entries is the joint torques
+
+
 def test_bad_arguments_are_refused_by_name():
     r = robot("panda")
     with pytest.raises(ValueError, match="robot: expected a crocas robot"):
@@ -124,6 +175,12 @@ def test_bad_arguments_are_refused_by_name():
         MujocoPlant(r, feet=["panda_hand_tcp"], foot_radius=-1.0)
     with pytest.raises(ValueError, match="integrator: expected one of"):
         MujocoPlant(r, integrator="leapfrog")
+    with pytest.raises(ValueError, match="free flyer 'base' must be the root joint at the identity placement"):
+        MujocoPlant(bare_robot(handmade(free=True, placement=pin.SE3(np.eye(3), np.array([0.0, 0.0, 1.0])))))
+    unbounded = pin.Model()
+    unbounded.addJoint(0, pin.JointModelRevoluteUnboundedUnaligned(), pin.SE3.Identity(), "w")
+    with pytest.raises(ValueError, match="joint type JointModelRevoluteUnboundedUnaligned has no MuJoCo counterpart"):
+        MujocoPlant(bare_robot(unbounded))
     plant = MujocoPlant(r)
     with pytest.raises(ValueError, match="u: expected 7 joint torques"):
         plant.step(np.zeros(3))

@@ -13,9 +13,9 @@ inertia about it, principal axes from its eigen-decomposition) and a MuJoCo join
 Each joint's armature is ``model.armature`` of its velocity index, its range ``[lowerPositionLimit,
 upperPositionLimit]`` (limited if finite), and every actuated degree of freedom gets an unbounded motor (``u = τ``,
 as crocas' full actuation). The fixed links Pinocchio merged into a joint's body are in that inertia already.
-Optional contact geometry: a sphere at each foot frame (a site of its joint's body) and a floor plane, with a stiff
-soft contact (``solref = [0.004, 1]``: MuJoCo's default contact sinks ~3 mm). No other geometry, so no
-self-collision.
+Optional contact geometry: a sphere at each foot frame (a geom of its joint's body) and a floor plane, with a stiff
+soft contact (``solref = [0.004, 1]``: MuJoCo's default contact sinks ~3 mm); the feet collide with the floor only.
+No other geometry, so no self-collision. Joints are matched between the two models by name.
 
 State conventions. crocas (Pinocchio) is ``x = (q, v)``: a free flyer's ``q = (p, quaternion xyzw)``, ``v =
 (v_local, ω_local)``. MuJoCo's freejoint has ``qpos = (p, quaternion wxyz)``, ``qvel = (R v_local, ω_local)``.
@@ -56,12 +56,11 @@ def _joint_kind(joint) -> tuple[str, np.ndarray | None]:
     for prefix, kind in (("JointModelRUB", "continuous"), ("JointModelR", "hinge"), ("JointModelP", "slide")):
         if short.startswith(prefix) and len(short) == len(prefix) + 1 and short[-1] in _AXES:
             return kind, np.array(_AXES[short[-1]])
-    unaligned = {"JointModelRevoluteUnaligned": "hinge", "JointModelRevoluteUnboundedUnaligned": "continuous",
-                 "JointModelPrismaticUnaligned": "slide"}
-    if short in unaligned:
-        return unaligned[short], np.asarray(joint.axis, dtype=float).reshape(3)
-    raise ValueError(f"robot: joint type {short} has no MuJoCo counterpart here (revolute, continuous, prismatic "
-                     "and free-flyer joints are supported)")
+    unaligned = {"JointModelRevoluteUnaligned": "hinge", "JointModelPrismaticUnaligned": "slide"}
+    if short in unaligned:   # the generic JointModel does not expose the axis; the concrete one does
+        return unaligned[short], np.asarray(joint.extract().axis, dtype=float).reshape(3)
+    raise ValueError(f"robot: joint type {short} has no MuJoCo counterpart here (revolute and prismatic joints about "
+                     "a coordinate or unaligned axis, continuous joints about a coordinate axis, and free flyers)")
 
 
 class MujocoPlant:
@@ -131,15 +130,20 @@ class MujocoPlant:
         if not limits:
             self.mj_model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_LIMIT
         self.data = mujoco.MjData(self.mj_model)
+        self._probe = mujoco.MjData(self.mj_model)   # acceleration() evaluates here, never on the simulation
         self.nq, self.nv = self.model.nq, self.model.nv
         self.nu = self.mj_model.nu
+        # MuJoCo numbers its joints depth first, Pinocchio in any parent-first order: match them by name
+        self._layout = [(kind, iq, iv, int(self.mj_model.joint(name).qposadr[0]), int(self.mj_model.joint(name).dofadr[0]))
+                        for kind, iq, iv, name in self._layout]
+        self._unactuated = np.setdiff1d(np.arange(self.nv), self._actuated)
         self.reset()
 
     # ---- the model ----------------------------------------------------------------------------------
     def _build(self, spec) -> None:
         m = self.model
         bodies = {0: spec.worldbody}
-        self._layout = []   # per joint (in order): (kind, idx_q, idx_v, mujoco qpos adr, qvel adr) filled after compile
+        self._layout = []   # per joint: (kind, idx_q, idx_v, name); MuJoCo's addresses are looked up after compiling
         self._actuated = []
         for i in range(1, m.njoints):
             joint = m.joints[i]
@@ -160,10 +164,16 @@ class MujocoPlant:
             bodies[i] = body
             iv = joint.idx_v
             if kind == "free":
+                if m.parents[i] != 0 or not M.isIdentity():
+                    raise ValueError(f"robot: free flyer {m.names[i]!r} must be the root joint at the identity placement "
+                                     "(a MuJoCo freejoint's configuration is the body's world pose)")
+                if np.any(m.armature[iv : iv + 6]):
+                    raise ValueError(f"robot: free flyer {m.names[i]!r} has armature, which a MuJoCo freejoint has not")
                 body.add_freejoint(name=m.names[i])
             else:
                 lo, hi = float(m.lowerPositionLimit[joint.idx_q]), float(m.upperPositionLimit[joint.idx_q])
-                limited = kind != "continuous" and np.isfinite(lo) and np.isfinite(hi) and lo < hi
+                # Pinocchio's "no limit" is ±max double: finite, but no range
+                limited = kind != "continuous" and max(abs(lo), abs(hi)) < 1e300 and lo < hi
                 jt = mujoco.mjtJoint.mjJNT_SLIDE if kind == "slide" else mujoco.mjtJoint.mjJNT_HINGE
                 body.add_joint(name=m.names[i], type=jt, axis=axis, armature=float(m.armature[iv]),
                                limited=mujoco.mjtLimited.mjLIMITED_TRUE if limited else mujoco.mjtLimited.mjLIMITED_FALSE,
@@ -171,9 +181,7 @@ class MujocoPlant:
                 spec.add_actuator(name=m.names[i], target=m.names[i], trntype=mujoco.mjtTrn.mjTRN_JOINT,
                                   ctrllimited=mujoco.mjtLimited.mjLIMITED_FALSE)
                 self._actuated.append(iv)
-            self._layout.append((kind, joint.idx_q, iv, i))
-        if any(kind == "free" for kind, *_ in self._layout) and m.armature[:6].any():
-            raise ValueError("robot: a free flyer with armature has no MuJoCo counterpart (freejoint armature)")
+            self._layout.append((kind, joint.idx_q, iv, m.names[i]))
         for f in self.feet:
             frame = m.frames[m.getFrameId(f)]
             if frame.parentJoint == 0:
@@ -181,10 +189,10 @@ class MujocoPlant:
             P = frame.placement
             bodies[frame.parentJoint].add_geom(name=f, type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[self.foot_radius, 0, 0],
                                                pos=np.asarray(P.translation, dtype=float), solref=[0.004, 1.0],
-                                               friction=[1.0, 0.005, 0.0001], mass=0.0)
+                                               friction=[1.0, 0.005, 0.0001], mass=0.0, contype=1, conaffinity=0)
         if self.feet:
             spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05], solref=[0.004, 1.0],
-                                    pos=[0.0, 0.0, self.floor_height])
+                                    pos=[0.0, 0.0, self.floor_height], contype=0, conaffinity=1)
 
     def _foot_heights(self, q: np.ndarray) -> list[float]:
         data = self.model.createData()
@@ -197,7 +205,7 @@ class MujocoPlant:
         x = as_vector(x, "x", size=self.nq + self.nv)
         q, v = x[: self.nq], x[self.nq :]
         qpos, qvel = np.zeros(self.mj_model.nq), np.zeros(self.mj_model.nv)
-        for (kind, iq, iv, i), (aq, av) in zip(self._layout, self._addresses):
+        for kind, iq, iv, aq, av in self._layout:
             if kind == "free":
                 quat = q[iq + 3 : iq + 7] / np.linalg.norm(q[iq + 3 : iq + 7])
                 qpos[aq : aq + 3], qpos[aq + 3 : aq + 7] = q[iq : iq + 3], [quat[3], *quat[:3]]
@@ -212,7 +220,7 @@ class MujocoPlant:
     def from_mujoco(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
         """The crocas state ``x = (q, v)`` of MuJoCo's ``(qpos, qvel)``."""
         q, v = np.zeros(self.nq), np.zeros(self.nv)
-        for (kind, iq, iv, i), (aq, av) in zip(self._layout, self._addresses):
+        for kind, iq, iv, aq, av in self._layout:
             if kind == "free":
                 w, xyz = qpos[aq + 3], qpos[aq + 4 : aq + 7]
                 q[iq : iq + 3], q[iq + 3 : iq + 7] = qpos[aq : aq + 3], [*xyz, w]
@@ -224,16 +232,11 @@ class MujocoPlant:
                 q[iq], v[iv] = qpos[aq], qvel[av]
         return np.concatenate([q, v])
 
-    @property
-    def _addresses(self) -> list[tuple[int, int]]:
-        m = self.mj_model
-        return [(int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j])) for j in range(m.njnt)]
-
     # ---- simulation -----------------------------------------------------------------------------------
     def reset(self, x: np.ndarray | None = None) -> None:
-        """Set the state (default: the robot's ``q0`` at rest) and time 0."""
+        """Set the state (default: ``stance`` at rest) and time 0."""
         mujoco.mj_resetData(self.mj_model, self.data)
-        x = np.concatenate([self.robot.q0, np.zeros(self.nv)]) if x is None else x
+        x = np.concatenate([self.stance, np.zeros(self.nv)]) if x is None else x
         self.data.qpos[:], self.data.qvel[:] = self.to_mujoco(x)
         mujoco.mj_forward(self.mj_model, self.data)
 
@@ -247,7 +250,10 @@ class MujocoPlant:
 
     def _torques(self, u: np.ndarray) -> np.ndarray:
         u = np.asarray(u, dtype=float).reshape(-1)
-        if u.size == self.nv:          # a full generalized force (crocas' full actuation): the actuated entries
+        if u.size == self.nv and self.nv != self.nu:   # a full generalized force: only the actuated entries act
+            if np.any(u[self._unactuated]):
+                raise ValueError(f"u: a generalized force on unactuated coordinates {self._unactuated.tolist()} (the free "
+                                 "flyer's) has no motor here; pass it as step(..., external=...)")
             u = u[self._actuated]
         if u.size != self.nu:
             raise ValueError(f"u: expected {self.nu} joint torques (or {self.nv} generalized forces), got {u.size}")
@@ -255,13 +261,14 @@ class MujocoPlant:
             raise ValueError("u: expected finite torques, got NaN or inf entries")
         return u
 
-    def _generalized(self, f: np.ndarray) -> np.ndarray:
+    def _generalized(self, f: np.ndarray, data=None) -> np.ndarray:
         """crocas' generalized force ``f`` (nv,) as MuJoCo's: a free flyer's linear part (local) in the world frame."""
         f = as_vector(f, "external", size=self.nv)
+        data = self.data if data is None else data
         out = np.zeros(self.mj_model.nv)
-        for (kind, iq, iv, i), (aq, av) in zip(self._layout, self._addresses):
+        for kind, iq, iv, aq, av in self._layout:
             if kind == "free":
-                quat = self.data.qpos[aq + 3 : aq + 7]
+                quat = data.qpos[aq + 3 : aq + 7]
                 R = pin.Quaternion(quat[0], *quat[1:]).normalized().toRotationMatrix()
                 out[av : av + 3], out[av + 3 : av + 6] = R @ f[iv : iv + 3], f[iv + 3 : iv + 6]
             else:
@@ -283,21 +290,23 @@ class MujocoPlant:
 
     def acceleration(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """MuJoCo's ``v̇`` (crocas' convention: a free flyer's linear part as the derivative of the local
-        velocity, i.e. Pinocchio's ``a``) at state ``x`` under torques ``u``, without advancing time."""
-        self.data.qpos[:], self.data.qvel[:] = self.to_mujoco(x)
-        self.data.ctrl[:] = self._torques(u)
-        mujoco.mj_forward(self.mj_model, self.data)
+        velocity, i.e. Pinocchio's ``a``) at state ``x`` under torques ``u``, evaluated on a data of its own:
+        the simulation's state and time are untouched."""
+        data = self._probe
+        data.qpos[:], data.qvel[:] = self.to_mujoco(x)
+        data.ctrl[:] = self._torques(u)
+        mujoco.mj_forward(self.mj_model, data)
         a = np.zeros(self.nv)
-        for (kind, iq, iv, i), (aq, av) in zip(self._layout, self._addresses):
+        for kind, iq, iv, aq, av in self._layout:
             if kind == "free":
-                quat = self.data.qpos[aq + 3 : aq + 7]
+                quat = data.qpos[aq + 3 : aq + 7]
                 R = pin.Quaternion(quat[0], *quat[1:]).normalized().toRotationMatrix()
-                w_local = self.data.qvel[av + 3 : av + 6]
-                v_world = self.data.qvel[av : av + 3]
+                w_local = data.qvel[av + 3 : av + 6]
+                v_world = data.qvel[av : av + 3]
                 # d/dt (Rᵀ v_w) = Rᵀ v̇_w − ω × (Rᵀ v_w)
                 v_local = R.T @ v_world
-                a[iv : iv + 3] = R.T @ self.data.qacc[av : av + 3] - np.cross(w_local, v_local)
-                a[iv + 3 : iv + 6] = self.data.qacc[av + 3 : av + 6]
+                a[iv : iv + 3] = R.T @ data.qacc[av : av + 3] - np.cross(w_local, v_local)
+                a[iv + 3 : iv + 6] = data.qacc[av + 3 : av + 6]
             else:
-                a[iv] = self.data.qacc[av]
+                a[iv] = data.qacc[av]
         return a

@@ -47,7 +47,9 @@ class BufferedFunction:
         for n, a in self.inputs.items():
             self.bind(n, a)
         self.outputs: dict[str, np.ndarray] = {}
+        self._fresh = False
         self.bind_outputs(self.allocate_outputs())
+        self._fresh = True   # until the first call
 
     def allocate_outputs(self) -> dict[str, np.ndarray]:
         """A fresh set of output arrays (zeros), ``name -> (rows, cols)`` column-major."""
@@ -79,7 +81,9 @@ class BufferedFunction:
             if slot[2] is not None and all(arrays.get(n) is a for n, a in zip(self.name_out, slot[2])):
                 return self._select(slot, arrays)
         held = self._check_outputs(arrays)
-        if len(self._slots) < self.MAX_SETS and self._slots[0][2] is not None:
+        # a new buffer for a new set, unless the only set so far is the one __init__ allocated and no call has
+        # written it yet (a caller redirecting the outputs before any call): that buffer is rebound
+        if len(self._slots) < self.MAX_SETS and self._slots[0][2] is not None and not self._fresh:
             slot = [*self.fn.buffer(), None]
             for name, a in self._bound.items():
                 if a.size:
@@ -112,6 +116,7 @@ class BufferedFunction:
         """Evaluate on the bound inputs; the outputs (``into``, if given, else the current set)."""
         if into is not None and into is not self.outputs:
             self.bind_outputs(into)
+        self._fresh = False
         self._evaluate()
         if self._buffer.ret() != 0:
             raise RuntimeError(f"{self.fn.name()}: evaluation failed (status {self._buffer.ret()})")
