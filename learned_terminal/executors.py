@@ -80,15 +80,13 @@ class SolveJob:
                              f"pickling, which failed ({type(e).__name__}: {e}); use the process pool "
                              "(executor='process') or make them picklable") from e
 
-    def recipe(self, problem_recipe: bytes | None = None, x0: np.ndarray | None = None) -> bytes:
-        """Everything but the solver and the weights, pickled: ``problem_recipe`` (:meth:`problem_recipe`
-        if not given), the state the problem is built at (``x0``, default :attr:`x0`; each task sets its
-        own), the value network's ``value_kwargs``, the solver's name, options and ``maxiter``."""
+    def recipe(self, problem_recipe: bytes, x0: np.ndarray) -> bytes:
+        """Everything but the solver and the weights, pickled: ``problem_recipe`` (:meth:`problem_recipe`),
+        the state the problem is built at (``x0``; each task sets its own), the value network's
+        ``value_kwargs``, the solver's name, options and ``maxiter``."""
         from ray import cloudpickle
 
-        heavy = self.problem_recipe() if problem_recipe is None else problem_recipe
-        x0 = self.x0 if x0 is None else x0
-        return cloudpickle.dumps((heavy, np.asarray(x0, dtype=float), self.value_kwargs, self.solver_name,
+        return cloudpickle.dumps((problem_recipe, np.asarray(x0, dtype=float), self.value_kwargs, self.solver_name,
                                   self.solver_options, self.maxiter))
 
 

@@ -48,6 +48,11 @@ def _quat_wxyz(R: np.ndarray) -> list[float]:
     return [q.w, q.x, q.y, q.z]
 
 
+def _rotation(wxyz: np.ndarray) -> np.ndarray:
+    """The rotation matrix of a quaternion in MuJoCo's ``(w, x, y, z)`` order (normalised first)."""
+    return pin.Quaternion(wxyz[0], *wxyz[1:4]).normalized().toRotationMatrix()
+
+
 def _joint_kind(joint) -> tuple[str, np.ndarray | None]:
     """``("hinge" | "slide" | "continuous" | "free", axis)`` of a Pinocchio joint model, or a ValueError."""
     short = joint.shortname()
@@ -209,7 +214,7 @@ class MujocoPlant:
             if kind == "free":
                 quat = q[iq + 3 : iq + 7] / np.linalg.norm(q[iq + 3 : iq + 7])
                 qpos[aq : aq + 3], qpos[aq + 3 : aq + 7] = q[iq : iq + 3], [quat[3], *quat[:3]]
-                R = pin.Quaternion(quat[3], *quat[:3]).toRotationMatrix()
+                R = _rotation(qpos[aq + 3 : aq + 7])
                 qvel[av : av + 3], qvel[av + 3 : av + 6] = R @ v[iv : iv + 3], v[iv + 3 : iv + 6]
             elif kind == "continuous":
                 qpos[aq], qvel[av] = np.arctan2(q[iq + 1], q[iq]), v[iv]
@@ -224,7 +229,7 @@ class MujocoPlant:
             if kind == "free":
                 w, xyz = qpos[aq + 3], qpos[aq + 4 : aq + 7]
                 q[iq : iq + 3], q[iq + 3 : iq + 7] = qpos[aq : aq + 3], [*xyz, w]
-                R = pin.Quaternion(w, *xyz).normalized().toRotationMatrix()
+                R = _rotation(qpos[aq + 3 : aq + 7])
                 v[iv : iv + 3], v[iv + 3 : iv + 6] = R.T @ qvel[av : av + 3], qvel[av + 3 : av + 6]
             elif kind == "continuous":
                 q[iq : iq + 2], v[iv] = [np.cos(qpos[aq]), np.sin(qpos[aq])], qvel[av]
@@ -268,8 +273,7 @@ class MujocoPlant:
         out = np.zeros(self.mj_model.nv)
         for kind, iq, iv, aq, av in self._layout:
             if kind == "free":
-                quat = data.qpos[aq + 3 : aq + 7]
-                R = pin.Quaternion(quat[0], *quat[1:]).normalized().toRotationMatrix()
+                R = _rotation(data.qpos[aq + 3 : aq + 7])
                 out[av : av + 3], out[av + 3 : av + 6] = R @ f[iv : iv + 3], f[iv + 3 : iv + 6]
             else:
                 out[av] = f[iv]
@@ -299,8 +303,7 @@ class MujocoPlant:
         a = np.zeros(self.nv)
         for kind, iq, iv, aq, av in self._layout:
             if kind == "free":
-                quat = data.qpos[aq + 3 : aq + 7]
-                R = pin.Quaternion(quat[0], *quat[1:]).normalized().toRotationMatrix()
+                R = _rotation(data.qpos[aq + 3 : aq + 7])
                 w_local = data.qvel[av + 3 : av + 6]
                 v_world = data.qvel[av : av + 3]
                 # d/dt (Rᵀ v_w) = Rᵀ v̇_w − ω × (Rᵀ v_w)

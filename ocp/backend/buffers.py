@@ -47,9 +47,8 @@ class BufferedFunction:
         for n, a in self.inputs.items():
             self.bind(n, a)
         self.outputs: dict[str, np.ndarray] = {}
-        self._fresh = False
+        self._fresh = True   # no call yet: outputs redirected before the first call rebind this set's buffer
         self.bind_outputs(self.allocate_outputs())
-        self._fresh = True   # until the first call
 
     def allocate_outputs(self) -> dict[str, np.ndarray]:
         """A fresh set of output arrays (zeros), ``name -> (rows, cols)`` column-major."""
@@ -81,9 +80,9 @@ class BufferedFunction:
             if slot[2] is not None and all(arrays.get(n) is a for n, a in zip(self.name_out, slot[2])):
                 return self._select(slot, arrays)
         held = self._check_outputs(arrays)
-        # a new buffer for a new set, unless the only set so far is the one __init__ allocated and no call has
-        # written it yet (a caller redirecting the outputs before any call): that buffer is rebound
-        if len(self._slots) < self.MAX_SETS and self._slots[0][2] is not None and not self._fresh:
+        # a new buffer for a new set, unless no call has written the current one yet (the set __init__ binds, or
+        # a caller redirecting the outputs before any call): that buffer is rebound
+        if not self._fresh and len(self._slots) < self.MAX_SETS:
             slot = [*self.fn.buffer(), None]
             for name, a in self._bound.items():
                 if a.size:

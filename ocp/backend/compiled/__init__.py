@@ -96,9 +96,4 @@ class CompiledBackend(InterpretedBackend):
         ev.bind("us", ws.us)
         ev.inputs["k_prev"][:] = ws.k_prev
         ev.inputs["preg"][0, 0] = preg
-        out = ev.call(into=self._spare(self._box_sets))
-        if not out["ok"].item():
-            return False
-        ws.back = out
-        ws.k_prev[:, :] = out["k"]
-        return True
+        return self._adopt(ev.call(into=self._spare(self._box_sets)))

@@ -40,6 +40,15 @@ class InterpretedBackend(Backend):
         self._box_sets = None
         self._u_lb, self._u_ub, self._limited = self.limits()
 
+    def _adopt(self, out: dict) -> bool:
+        """The outputs of a compiled or CasADi backward pass become the gains if it succeeded (``ok``), its ``k``
+        the box QPs' next warm start; a failed pass leaves the previous gains."""
+        if not out["ok"].item():
+            return False
+        self.workspace.back = out
+        self.workspace.k_prev[:, :] = out["k"]
+        return True
+
     def _spare(self, sets: list) -> dict:
         """Of two output sets, the one the current gains are not in."""
         return sets[1] if self.workspace.back is sets[0] else sets[0]
@@ -60,12 +69,7 @@ class InterpretedBackend(Backend):
             ev = self._back
             ev.bind("fs", ws.fs)
             ev.inputs["preg"][0, 0], ev.inputs["infeas"][0, 0] = preg, 1.0 if infeas else 0.0
-            out = ev.call(into=self._spare(self._back_sets))
-            if not out["ok"].item():
-                return False
-            ws.back = out
-            ws.k_prev[:, :] = out["k"]
-            return True
+            return self._adopt(ev.call(into=self._spare(self._back_sets)))
         if variant == "box":
             return self._box_backward(preg)
         raise ValueError(f"variant: expected one of ('riccati', 'box'), got {variant!r}")
