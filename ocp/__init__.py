@@ -24,6 +24,7 @@ from .costs import CostItem, Costs, ScalarCost
 from .integrators import INTEGRATORS, euler, rk2, rk3, rk4, semi_implicit_euler
 from .parameters import Parameter
 from .problem import ShootingProblem
+from .sensitivities import SensitivityError, Sensitivities, SolutionJacobian
 from .residuals import ControlResidual, ExpressionResidual, ResidualAbstract, StateResidual
 from .solvers import (
     MPC,
@@ -46,7 +47,7 @@ __all__ = [
     "Backtracking", "Interpolation", "LineSearchAbstract", "LQ", "ActionData", "ActionModel", "ActionModelAbstract", "ActivationAbstract", "CallbackLogger",
     "CallbackVerbose", "ConstraintItem", "Constraints", "ControlResidual", "CostItem", "Costs", "DifferentialActionData", "DifferentialActionModel", "Dynamics", "DynamicsAbstract",
     "ExpressionResidual", "INTEGRATORS", "IntegratedActionModel", "IpoptOptions", "MPC", "ModelEvaluationError", "NumericActionModel", "Parameter", "Quadratic", "QuadraticBarrier", "ResidualAbstract", "ScalarCost",
-    "ShootingProblem", "Smooth1Norm", "SolveResult", "SolverBoxDDP", "SolverBoxFDDP", "SolverDDP", "SolverFDDP", "SolverIpopt", "SolverOptions",
+    "SensitivityError", "Sensitivities", "ShootingProblem", "Smooth1Norm", "SolutionJacobian", "SolveResult", "SolverBoxDDP", "SolverBoxFDDP", "SolverDDP", "SolverFDDP", "SolverIpopt", "SolverOptions",
     "SolverStatus", "StateAbstract", "StateResidual", "StateVector", "SymbolicActionModel", "WeightedQuadratic",
     "euler", "rk2", "rk3", "rk4", "semi_implicit_euler",
 ]

@@ -309,6 +309,15 @@ class SolverDDP:
             self.iter += 1
         return self._finish(SolverStatus.MAX_ITER)
 
+    def sensitivities(self, **kwargs):
+        """The sensitivities of the last solution to the problem's parameters and ``x0``, and the adjoint
+        gradient of a loss of it (:class:`~crocas.ocp.sensitivities.Sensitivities`; keyword arguments go to
+        it). Refused (:class:`~crocas.ocp.sensitivities.SensitivityError`) unless the solve converged; a box
+        solver's active bounds stay fixed."""
+        from ..sensitivities import Sensitivities
+
+        return Sensitivities.of(self, **kwargs)
+
     #: A failed or unfinished solve whose last iterate costs more than this many times the best
     #: iterate it visited (at least this much in absolute terms: ``max(|best|, 1)``), or is not
     #: finite, has diverged: it returns the best one instead.

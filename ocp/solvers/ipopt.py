@@ -195,6 +195,25 @@ class SolverIpopt:
         viol = np.concatenate([self._lbg - gv, gv - self._ubg, self._lbw - w, w - self._ubw])
         return float(max(0.0, np.max(viol))) if viol.size else 0.0
 
+    def parameter_jacobian(self, xs_init=None, us_init=None) -> tuple[np.ndarray, np.ndarray]:
+        """CasADi's parametric sensitivities of this NLP's solution (``nlpsol`` differentiated: the implicit
+        function theorem on IPOPT's KKT system at the solution it finds from the warm start): ``dxs (T+1, nx,
+        n)`` and ``dus (T, nu, n)`` with respect to the NLP's parameters ``(x0, ps)`` (``n = nx + len(ps)``,
+        ``x0`` first, then the problem's stacked node parameters) — in coordinates, every control padded to the
+        stacked ``nu``. An independent reference for :class:`~crocas.ocp.sensitivities.Sensitivities`
+        (IPOPT-only: fatrop's solutions are not differentiable this way)."""
+        if self.options.solver != "ipopt":
+            raise ValueError(f"solver: parametric sensitivities need solver='ipopt', got {self.options.solver!r}")
+        p = self.problem
+        X0, U0 = p.stack(np.tile(p.x0, (p.T + 1, 1)) if xs_init is None else xs_init,
+                         np.zeros((p.T, p.nu)) if us_init is None else us_init)
+        P = ca.MX.sym("P", p.nx + p.ps.size)
+        w0 = np.clip(self._pack(X0, U0), self._lbw, self._ubw)
+        sol = self._nlp(x0=w0, p=P, lbx=self._lbw, ubx=self._ubw, lbg=self._lbg, ubg=self._ubg)
+        J = np.asarray(ca.Function("ipopt_parameter_jacobian", [P], [ca.jacobian(sol["x"], P)])(self._parameters()))
+        n = p.nx * (p.T + 1)
+        return J[:n].reshape(p.T + 1, p.nx, -1), J[n:].reshape(p.T, p.nu, -1)
+
     def solve(
         self, xs_init: Sequence[np.ndarray] | np.ndarray | None = None, us_init: Sequence[np.ndarray] | np.ndarray | None = None,
     ) -> SolveResult:

@@ -1,0 +1,125 @@
+r"""The node Functions of the sensitivity problem: exact first and second derivatives of each node in the
+local chart of the solution, including the parameter derivatives ``Fp, Hxp, Hup`` and the dynamics'
+curvature.
+
+At a solution ``(x̄, ū)`` of the OCP with parameters ``p̄``, node ``t`` is written in the chart of the
+solution's states: ``xₜ = x̄ₜ ⊕ δxₜ``, and its transition as the tangent map
+
+    φₜ(δx, δu, p) = fₜ(x̄ₜ ⊕ δx, ūₜ + δu, p) ⊖ x̄ₜ₊₁,       so that   δxₜ₊₁ = φₜ(δxₜ, δuₜ, p)
+
+is the dynamics constraint in these coordinates (``φₜ(0, 0, p̄) = 0`` at a feasible solution). Its cost
+is ``cₜ(δx, δu, p) = ℓₜ(x̄ₜ ⊕ δx, ūₜ + δu, p)``. With the costate ``λₜ₊₁`` (the multiplier of that
+constraint), the node's Lagrangian is ``𝓛ₜ = cₜ + λₜ₊₁ᵀ φₜ``, and at ``δ = 0``:
+
+- :func:`first_order` — ``Fx = ∂φ/∂δx`` (ndx, ndx), ``Fu = ∂φ/∂δu`` (ndx, nu), ``Lx = ∂c/∂δx`` (ndx,),
+  ``Lu = ∂c/∂δu`` (nu,): what the costate recursion ``λₜ = Lxₜ + Fxₜᵀλₜ₊₁`` and the stationarity check
+  ``Luₜ + Fuₜᵀλₜ₊₁ = 0`` need;
+- :func:`second_order` — the exact Hessian of ``𝓛ₜ`` in ``(δx, δu)`` — ``Hxx`` (ndx, ndx), ``Hxu`` (ndx, nu),
+  ``Huu`` (nu, nu), the cost's full Hessian (not Gauss-Newton) plus ``Σᵢ λᵢ ∇²φᵢ`` — and its derivatives in
+  ``p``: ``Hxp = ∂²𝓛/∂δx∂p`` (ndx, np), ``Hup`` (nu, np), with ``Fp = ∂φ/∂p`` (ndx, np).
+
+The terminal node has ``c_T(δx, p) = ℓ_T(x̄_T ⊕ δx, p)`` only: ``Lx``, and ``Hxx, Hxp``.
+
+:func:`kink_margins` finds where a node is not twice differentiable: every ``fmin``/``fmax``, comparison
+(``if_else``), ``fabs`` and ``sign`` in its expressions, as the signed distance of its arguments from the
+switch, relative to their size. A solution at which one of them is (numerically) zero sits on a kink — a
+barrier exactly at its bound, a clamp exactly at its limit — where the sensitivities do not exist.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from ..actions.base import ActionModelAbstract
+from ..validation import casadi_name
+
+#: CasADi operations whose derivative jumps where their arguments meet (``dep0 − dep1`` is the margin).
+_BINARY_SWITCHES = (ca.OP_FMIN, ca.OP_FMAX, ca.OP_LT, ca.OP_LE, ca.OP_EQ, ca.OP_NE)
+#: ... where their argument crosses zero (``dep0`` is the margin).
+_UNARY_SWITCHES = (ca.OP_FABS, ca.OP_SIGN)
+
+
+def _node_symbols(model: ActionModelAbstract):
+    nx, ndx, nu, npar = model.nx, model.ndx, model.nu, model.nparam
+    S = ca.SX.sym
+    return S("x", nx), S("u", nu), S("p", npar), S("xref", nx), S("dx", ndx), S("du", nu), S("lam", ndx)
+
+
+def _chart(model: ActionModelAbstract, terminal: bool):
+    """``(symbols, c, φ)``: the node's cost and tangent transition in the chart of ``(x, u)`` (``φ`` None for
+    a terminal node), as SX expressions of ``dx, du`` and the node's inputs."""
+    x, u, p, xref, dx, du, lam = _node_symbols(model)
+    st = model.state
+    out = model.calc_fn(x=st.integrate(x, dx), u=ca.DM.zeros(model.nu) if terminal else u + du, p=p)
+    phi = None if terminal else st.difference(xref, out["xnext"])
+    return (x, u, p, xref, dx, du, lam), out["cost"], phi
+
+
+def _at_zero(exprs, *syms):
+    z = ca.vertcat(*syms)
+    return [ca.densify(ca.substitute(e, z, ca.DM.zeros(z.size1()))) for e in exprs]
+
+
+def first_order(model: ActionModelAbstract, terminal: bool = False) -> ca.Function:
+    """``(x, u, p, xref) -> (Fx, Fu, Lx, Lu, gap)`` of a running node, ``(x, p) -> Lx`` of a terminal one (see the
+    module docstring); ``xref`` is the next state of the solution (the chart of ``φ``), ``gap = φ(0, 0)``."""
+    (x, u, p, xref, dx, du, _), c, phi = _chart(model, terminal)
+    name = casadi_name(f"{model.name}_sens1{'_T' if terminal else ''}")
+    if terminal:
+        (Lx,) = _at_zero([ca.gradient(c, dx)], dx)
+        return ca.Function(name, [x, p], [Lx], ["x", "p"], ["Lx"])
+    outs = _at_zero([ca.jacobian(phi, dx), ca.jacobian(phi, du), ca.gradient(c, dx), ca.gradient(c, du), phi], dx, du)
+    return ca.Function(name, [x, u, p, xref], outs, ["x", "u", "p", "xref"], ["Fx", "Fu", "Lx", "Lu", "gap"])
+
+
+def second_order(model: ActionModelAbstract, terminal: bool = False, pad: int = 0) -> ca.Function:
+    """``(x, u, p, lam, xref) -> (Hxx, Hxu, Huu, Hxp, Hup, Fp)`` of a running node, ``(x, p) -> (Hxx, Hxp)``
+    of a terminal one (see the module docstring). ``pad``: the last ``pad`` controls are a problem's inert
+    padding (:class:`~crocas.ocp.problem.PaddedNode`), fixed at zero: ``Huu`` gets an identity block there."""
+    (x, u, p, xref, dx, du, lam), c, phi = _chart(model, terminal)
+    name = casadi_name(f"{model.name}_sens2{'_T' if terminal else ''}")
+    if terminal:
+        H, g = ca.hessian(c, dx)
+        outs = _at_zero([H, ca.jacobian(g, p)], dx)
+        return ca.Function(name, [x, p], outs, ["x", "p"], ["Hxx", "Hxp"])
+    z = ca.vertcat(dx, du)
+    H, g = ca.hessian(c + ca.dot(lam, phi), z)   # symmetric: fewer instructions than jacobian(gradient)
+    ndx, nu = model.ndx, model.nu
+    Hxx, Hxu, Huu = H[:ndx, :ndx], H[:ndx, ndx:], H[ndx:, ndx:]
+    if pad:
+        Huu = Huu + ca.diag(ca.vertcat(ca.DM.zeros(nu - pad), ca.DM.ones(pad)))
+    Gp = ca.jacobian(g, p)
+    outs = _at_zero([Hxx, Hxu, Huu, Gp[:ndx, :], Gp[ndx:, :], ca.jacobian(phi, p)], dx, du)
+    return ca.Function(name, [x, u, p, lam, xref], outs, ["x", "u", "p", "lam", "xref"],
+                       ["Hxx", "Hxu", "Huu", "Hxp", "Hup", "Fp"])
+
+
+def kink_margins(model: ActionModelAbstract, terminal: bool = False) -> ca.Function | None:
+    """``(x, u, p) -> m``: the relative margin ``|a − b| / (1 + |a| + |b|)`` of every switch of the node's
+    transition and cost (see the module docstring), or None when they have none."""
+    x, u, p = ca.SX.sym("x", model.nx), ca.SX.sym("u", model.nu), ca.SX.sym("p", model.nparam)
+    out = model.calc_fn(x=x, u=ca.DM.zeros(model.nu) if terminal else u, p=p)
+    f = ca.Function("node", [x, u, p], [out["cost"]] if terminal else [out["xnext"], out["cost"]], {"allow_free": False})
+    ins = f.instructions_sx()
+    margins = []
+    for k in range(ins.numel()):
+        e = ins[k]
+        op = e.op()
+        if op in _BINARY_SWITCHES:
+            a, b = e.dep(0), e.dep(1)
+        elif op in _UNARY_SWITCHES:
+            a, b = e.dep(0), ca.SX(0)
+        else:
+            continue
+        margins.append(ca.fabs(a - b) / (1 + ca.fabs(a) + ca.fabs(b)))
+    if not margins:
+        return None
+    return ca.Function(casadi_name(f"{model.name}_kinks"), [x, u, p], [ca.vertcat(*margins)], ["x", "u", "p"], ["m"])
+
+
+def tangent_map(state) -> ca.Function:
+    """``x -> J`` (nx, ndx): ``∂(x ⊕ δx)/∂δx`` at ``δx = 0``, mapping tangent perturbations of a state to
+    perturbations of its coordinates (the identity on a vector space)."""
+    x, dx = ca.SX.sym("x", state.nx), ca.SX.sym("dx", state.ndx)
+    (J,) = _at_zero([ca.jacobian(state.integrate(x, dx), dx)], dx)
+    return ca.Function("tangent_map", [x], [J], ["x"], ["J"])

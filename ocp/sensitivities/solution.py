@@ -1,0 +1,483 @@
+r"""Sensitivities of an OCP's solution to its run-time parameters and its initial state, and the adjoint
+gradient of a loss of the solution.
+
+At a strict local minimum ``(x̄, ū)`` of a :class:`~crocas.ocp.ShootingProblem` with parameters ``p̄``,
+the implicit function theorem applied to the optimality conditions — the dynamics, the costate recursion
+``λₜ = Lxₜ + Fxₜᵀλₜ₊₁``, ``λ_T = Lx_T``, and stationarity ``Luₜ + Fuₜᵀλₜ₊₁ = 0`` — gives the derivative of
+the solution along a direction ``θ`` of the parameters (or of ``x0``) as the solution of one
+equality-constrained LQ problem, in the tangent space of the solution's states (:mod:`.kernels` for the
+terms: the exact Hessians of the nodes' Lagrangians, not Gauss-Newton, and their parameter derivatives)::
+
+    min  Σₜ ½[δx; δu]ₜᵀ [Hxx Hxu; Hxuᵀ Huu]ₜ [δx; δu]ₜ + δxₜᵀqxₜ + δuₜᵀquₜ  +  ½δx_TᵀH_Tδx_T + δx_Tᵀq_T
+    s.t. δx₀ = e,   δxₜ₊₁ = Fxₜδxₜ + Fuₜδuₜ + cₜ
+
+with ``q = Hxp·θ, Hup·θ``, ``c = Fp·θ``, ``e`` the direction of ``x0``. It is solved by the solvers' own
+Riccati pass (:mod:`crocas.ocp.backend`, compiled or interpreted) with these Hessians, the linear terms as
+``Lx, Lu``, the offsets as the gaps ``fs`` and no regularisation, then one linear rollout
+``δu = −k − Kδx``, ``δx′ = Fxδx + Fuδu + c``. It has a unique solution exactly when every ``Quu`` of that
+pass is positive definite — the second-order sufficient condition of a strict minimum along the dynamics.
+
+- **Forward** (:meth:`Sensitivities.jacobian`): ``dxs/dθ, dus/dθ`` for the entries of one named parameter
+  (moved together at the nodes that hold it, or at chosen ones) or of ``x0``: one LQ solve per entry.
+- **Adjoint** (:meth:`Sensitivities.gradient`): for a scalar loss ``L(xs, us)`` with gradients ``∂L/∂z`` at
+  the solution, ``dL/dp`` of every parameter at every node and ``dL/dx0`` from one LQ solve — linear terms
+  ``−∂L/∂z``, no offsets — whose solution ``w`` and multipliers ``μₜ = −(Vxxₜwₜ + Vxₜ)`` give
+  ``dL/dpₜ = −Hxpₜᵀwxₜ − Hupₜᵀwuₜ + Fpₜᵀμₜ₊₁``, ``dL/dp_T = −Hxp_Tᵀwx_T``, ``dL/dx0 = μ₀``.
+
+A box solver's controls at their bounds stay there (strict complementarity): they are removed from the LQ
+(their ``Fu, Hxu, Hup`` columns zeroed, ``Huu`` the identity there, like a problem's padding).
+
+When the sensitivities do not exist they are refused (:class:`SensitivityError`), never returned wrong: a
+solve that did not converge, a stationarity residual or gap above ``tol``, a ``Quu`` that is not positive
+definite, a control at a bound whose multiplier vanishes (a degenerate active set: the solution map has a
+kink there), a node on a kink of its cost or dynamics (a barrier exactly at its bound, a clamp at its limit:
+:func:`.kernels.kink_margins`), numeric (callback) models (no second derivatives) and path constraints (no
+solver of this problem gives their multipliers yet).
+"""
+
+from __future__ import annotations
+
+import weakref
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ..backend.buffers import BufferedFunction
+from ..problem import ShootingProblem
+from . import kernels
+
+
+class SensitivityError(ValueError):
+    """The sensitivities do not exist at this point (or it is not a solution): raised, never a wrong answer."""
+
+
+@dataclass
+class SolutionJacobian:
+    """``xs`` (T+1, ndx, m) and ``us`` (T, nu, m): the derivatives of the solution's states (tangent, or their
+    nx coordinates when ``coordinates``) and controls with respect to the ``m`` entries of ``wrt``."""
+
+    wrt: str
+    xs: np.ndarray
+    us: np.ndarray
+    coordinates: bool = False
+
+
+def _F(rows: int, cols: int) -> np.ndarray:
+    return np.zeros((rows, cols), order="F")
+
+
+#: Running terms per node (name, rows, columns per node) and terminal terms (name, rows, columns); the
+#: parameter blocks are as wide as each node's parameters.
+_RUNNING = (("Fx", "ndx", "ndx"), ("Fu", "ndx", "nu"), ("Lx", "ndx", 1), ("Lu", "nu", 1), ("gap", "ndx", 1),
+            ("Hxx", "ndx", "ndx"), ("Hxu", "ndx", "nu"), ("Huu", "nu", "nu"))
+_PARAMETRIC = (("Hxp", "ndx"), ("Hup", "nu"), ("Fp", "ndx"))
+
+
+class HorizonKernels:
+    """The sensitivity kernels of every node of ``problem`` (:mod:`.kernels`), evaluated over the horizon in
+    one batched call per node group — compiled C (cached) or CasADi's virtual machine — writing straight into
+    stacked arrays in the solvers' layout (:mod:`crocas.ocp.backend.protocol`), and the backend's Riccati pass
+    bound to them. One per problem and backend (:func:`horizon_kernels`); each evaluation overwrites
+    :attr:`arrays`."""
+
+    def __init__(self, problem: ShootingProblem, backend: str):
+        p = self.problem = problem
+        self.backend = backend
+        T, ndx, nu = p.T, p.ndx, p.nu
+        size = {"ndx": ndx, "nu": nu, 1: 1}
+        off = p._p_offset
+        self.X, self.U = _F(p.nx, T + 1), _F(nu, T)
+        self.ps = np.zeros(int(off[-1]))
+        self.lam = _F(ndx, T + 1)
+        self.arrays = {k: _F(size[r], T * size[c]) for k, r, c in _RUNNING}
+        self.arrays.update({k: _F(size[r], int(off[T])) for k, r in _PARAMETRIC})
+        self.arrays.update(Lx_T=_F(ndx, 1), Hxx_T=_F(ndx, ndx), Hxp_T=_F(ndx, int(off[-1] - off[T])))
+        # the distinct (node, terminal, padding) kernels, built and compiled concurrently
+        nodes = {(id(g.node), False): (g.node, False, p.nu - g.model.nu) for g in p.groups}
+        nodes[(id(p.terminal_model), True)] = (p.terminal_model, True, 0)
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            built = dict(zip(nodes, pool.map(lambda args: _node_kernels(*args, backend), nodes.values())))
+        self._first, self._second, self._margins = [], [], []
+        for g in p.groups:
+            k = built[(id(g.node), False)]
+            a, b, pa, pb = g.start, g.stop, int(off[g.start]), int(off[g.stop])
+            ins = {"x": self.X[:, a:b], "u": self.U[:, a:b], "p": self.ps[pa:pb], "xref": self.X[:, a + 1 : b + 1]}
+            first = BufferedFunction(_mapped(k["first"], g.size, backend))
+            for name, arr in ins.items():
+                first.bind(name, arr)
+            first.bind_outputs({n: self._block(n, a, b) for n in ("Fx", "Fu", "Lx", "Lu", "gap")})
+            second = BufferedFunction(_mapped(k["second"], g.size, backend))
+            for name, arr in {**ins, "lam": self.lam[:, a + 1 : b + 1]}.items():
+                second.bind(name, arr)
+            out = {n: self._block(n, a, b) for n in ("Hxx", "Hxu", "Huu")}
+            out.update({n: self.arrays[n][:, pa:pb] for n, _ in _PARAMETRIC})
+            second.bind_outputs(out)
+            self._first.append(first)
+            self._second.append(second)
+            if k["margins"] is not None:
+                self._margins.append((g, _mapped(k["margins"], g.size, "interpreted")))
+        k = built[(id(p.terminal_model), True)]
+        pT = self.ps[int(off[T]):]
+        first = BufferedFunction(_mapped(k["first"], 1, backend))
+        first.bind("x", self.X[:, T:]), first.bind("p", pT)
+        first.bind_outputs({"Lx": self.arrays["Lx_T"]})
+        second = BufferedFunction(_mapped(k["second"], 1, backend))
+        second.bind("x", self.X[:, T:]), second.bind("p", pT)
+        second.bind_outputs({"Hxx": self.arrays["Hxx_T"], "Hxp": self.arrays["Hxp_T"]})
+        self._first.append(first)
+        self._second.append(second)
+        self._terminal_margins = k["margins"]
+        # the solvers' Riccati pass, and x0 ⊖ x̄₀
+        if backend == "compiled":
+            from ..backend.compiled.riccati import backward_external
+
+            riccati = backward_external(p)
+        else:
+            from ..backend.interpreted.riccati import backward_function
+
+            riccati = backward_function(p)
+        self.riccati = BufferedFunction(riccati)
+        x, y = ca.SX.sym("x", p.nx), ca.SX.sym("y", p.nx)
+        self.difference = ca.Function("difference", [x, y], [p.state.difference(x, y)])
+
+    def _block(self, name: str, a: int, b: int) -> np.ndarray:
+        arr = self.arrays[name]
+        w = arr.shape[1] // self.problem.T
+        return arr[:, a * w : b * w]
+
+    def load(self, X: np.ndarray, U: np.ndarray, ps: np.ndarray) -> None:
+        self.X[:], self.U[:], self.ps[:] = X, U, ps
+
+    def first_order(self) -> None:
+        for f in self._first:
+            f.call()
+
+    def second_order(self, lam: np.ndarray) -> None:
+        self.lam[:] = lam
+        for f in self._second:
+            f.call()
+
+    def kinks(self, tol: float) -> list[int]:
+        """The nodes at which a switch of the cost or dynamics is within ``tol`` of its point."""
+        p, off = self.problem, self.problem._p_offset
+        found: set[int] = set()
+        for g, fn in self._margins:
+            m = np.asarray(fn(self.X[:, g.start : g.stop], self.U[:, g.start : g.stop],
+                              self.ps[int(off[g.start]) : int(off[g.stop])].reshape(-1, g.size, order="F")))
+            found.update(g.start + int(j) for j in np.nonzero(m < tol)[1])
+        if self._terminal_margins is not None:
+            m = np.asarray(self._terminal_margins(self.X[:, p.T], np.zeros(p.terminal_model.nu), self.ps[int(off[p.T]):]))
+            if np.any(m < tol):
+                found.add(p.T)
+        return sorted(found)
+
+
+#: Kernels per distinct node model (built once per model and process; compiled C is cached on disk too).
+_NODE_KERNELS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+#: HorizonKernels per problem and backend.
+_HORIZONS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def _node_kernels(node, terminal: bool, pad: int, backend: str) -> dict:
+    """The sensitivity Functions of one node model (see :mod:`.kernels`), compiled if ``backend`` is."""
+    key = (terminal, pad, backend)
+    per_model = _NODE_KERNELS.setdefault(node, {})
+    if key not in per_model:
+        first, second = kernels.first_order(node, terminal), kernels.second_order(node, terminal, pad)
+        if backend == "compiled":
+            from ..backend.compiled.codegen import compile_batched
+
+            first, second = compile_batched(first), compile_batched(second)
+        per_model[key] = {"first": first, "second": second, "margins": kernels.kink_margins(node, terminal)}
+    return per_model[key]
+
+
+def _mapped(fn, n: int, backend: str) -> ca.Function:
+    """``fn`` over ``n`` column blocks: a compiled batch, or CasADi's ``map`` (dense outputs)."""
+    if backend == "compiled":
+        return fn(n)
+    from ..backend.compiled.codegen import dense_outputs
+
+    return dense_outputs(fn if n == 1 else fn.map(n))
+
+
+def horizon_kernels(problem: ShootingProblem, backend: str) -> HorizonKernels:
+    """The :class:`HorizonKernels` of ``problem`` on ``backend`` (built on first use, then reused)."""
+    per_problem = _HORIZONS.setdefault(problem, {})
+    if backend not in per_problem:
+        per_problem[backend] = HorizonKernels(problem, backend)
+    return per_problem[backend]
+
+
+class Sensitivities:
+    r"""The sensitivities of the solution ``(xs, us)`` of ``problem`` at its current parameters and ``x0``
+    (see the module docstring for the maths and when they do not exist).
+
+    Build it from a solver after a converged solve (``solver.sensitivities()`` or ``Sensitivities.of(solver)``)
+    or from a problem and a solution. Building evaluates the node kernels once (the exact second derivatives:
+    the costly part); :meth:`jacobian` and :meth:`gradient` then cost Riccati passes and linear rollouts.
+
+    Parameters
+    ----------
+    problem
+        the problem (its current ``x0`` and parameter values are those of the solution).
+    xs, us
+        the solution, (T+1, nx) and T controls.
+    control_limits
+        whether the solution respects the models' control boxes as constraints (a box solver's): controls at a
+        bound are then fixed there; otherwise the boxes are ignored, as the solver did.
+    status
+        the solver's status: anything but ``CONVERGED`` is refused (None: not checked; the residuals are).
+    tol
+        the largest stationarity residual ``‖Lu + Fuᵀλ′‖∞`` (relative to ``1 + ‖Lu‖∞``) and gap accepted; also
+        the smallest multiplier of an active bound.
+    kink_tol
+        a switch of a node's cost or dynamics this close to its point (relative) is a kink: refused.
+    backend
+        ``"compiled"`` or ``"interpreted"``; default as the solvers' (compiled unless ``CROCAS_CODEGEN=0``).
+
+    Attributes: ``residual`` and ``gap`` (the optimality residuals measured), ``lam`` (T+1, ndx) the costates,
+    ``free`` (T, nu) the controls not fixed at a bound.
+    """
+
+    def __init__(self, problem: ShootingProblem, xs, us, *, control_limits: bool = False, status=None,
+                 tol: float = 1e-6, kink_tol: float = 1e-9, backend: str | None = None):
+        if not isinstance(problem, ShootingProblem):
+            raise ValueError(f"problem: expected an ocp.ShootingProblem, got {type(problem).__name__}")
+        from ..backend import resolve_backend
+        from ..solvers.base import SolverStatus
+
+        for name, v in (("tol", tol), ("kink_tol", kink_tol)):
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not 0 < v < 1:
+                raise ValueError(f"{name}: expected a number in (0, 1), got {v!r}")
+        if status is not None and status is not SolverStatus.CONVERGED:
+            raise SensitivityError(f"status: the solve ended with {getattr(status, 'name', status)}, not CONVERGED: a point "
+                                   "that is not a solution has no solution sensitivities")
+        if problem.has_callbacks:
+            raise SensitivityError("problem: it has numeric (callback) action models, whose second derivatives CasADi "
+                                   "cannot form; sensitivities need symbolic models")
+        models = problem.running_models + [problem.terminal_model]
+        if any(m.ng for m in models):
+            names = sorted({it.name for m in models for it in m.constraints.items})
+            raise SensitivityError(f"problem: it has path constraints {names}; the sensitivities of a path-constrained "
+                                   "solution need its constraint multipliers, which no solver of this problem gives yet")
+        backend = resolve_backend(backend, None, problem)
+        self.problem = p = problem
+        self.backend = "interpreted" if backend == "reference" else backend
+        X, U = p.stack(xs, us)
+        for what, arr in (("xs", X), ("us", U)):
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"{what}: expected finite values, got NaN or inf entries")
+        self.X, self.U, self.x0, self.ps = X, U, p.x0.copy(), p.ps
+        self.control_limits = bool(control_limits)
+        self._kernels = horizon_kernels(p, self.backend)
+        self._evaluate(float(tol), float(kink_tol))
+
+    @classmethod
+    def of(cls, solver, **kwargs) -> "Sensitivities":
+        """The sensitivities at ``solver``'s last solution (a DDP-family solver after ``solve``): its problem,
+        iterate and status; a box solver's active bounds are fixed."""
+        if getattr(solver, "status", None) is None:
+            raise SensitivityError("solver: it has not solved yet (call solve() first)")
+        enforces = getattr(solver, "ENFORCES", ())
+        if "path_constraints" in enforces:
+            raise SensitivityError(f"solver: {type(solver).__name__}'s multipliers of path constraints are not read yet")
+        return cls(solver.problem, solver.xs, solver.us, control_limits="control_limits" in enforces,
+                   status=solver.status, **kwargs)
+
+    # ---- evaluation at the solution -------------------------------------------------------------
+    def _evaluate(self, tol: float, kink_tol: float) -> None:
+        p, hk = self.problem, self._kernels
+        T, ndx, nu = p.T, p.ndx, p.nu
+        hk.load(self.X, self.U, self.ps)
+        kinks = hk.kinks(kink_tol)
+        if kinks:
+            raise SensitivityError(f"xs, us: the solution sits on a kink of the cost or dynamics (a switch — fmax/fmin, "
+                                   f"if_else, fabs — within {kink_tol:g} of its point) at node(s) {kinks[:10]}: it is not "
+                                   "differentiable there")
+        hk.first_order()
+        a = hk.arrays
+        Fx, Fu = _nodes(a["Fx"], T), _nodes(a["Fu"], T)
+        Lx, Lu = a["Lx"].T, a["Lu"].T
+        lam = np.zeros((T + 1, ndx))
+        lam[T] = a["Lx_T"][:, 0]
+        for t in range(T - 1, -1, -1):   # the costate λₜ = Lxₜ + Fxₜᵀλₜ₊₁
+            lam[t] = Lx[t] + Fx[t].T @ lam[t + 1]
+        Qu = Lu + np.einsum("tij,ti->tj", Fu, lam[1:])
+        free = np.ones((T, nu), bool)
+        for t, n in enumerate(p.nus):
+            free[t, n:] = False   # the padding of a node with fewer controls
+        scale = 1.0 + float(np.max(np.abs(Lu), initial=0.0))
+        clamped = np.zeros((T, nu), bool)
+        if self.control_limits:
+            lb = np.array([np.concatenate([m.u_lb, np.full(p.nu - m.nu, -np.inf)]) for m in p.running_models])
+            ub = np.array([np.concatenate([m.u_ub, np.full(p.nu - m.nu, np.inf)]) for m in p.running_models])
+            at_lb, at_ub = (self.U.T <= lb) & free, (self.U.T >= ub) & free
+            # the multiplier of an active lower bound is Qu (≥ 0), of an upper one −Qu
+            weak = (at_lb & (Qu < tol * scale)) | (at_ub & (-Qu < tol * scale))
+            if weak.any():
+                t, i = (int(v[0]) for v in np.nonzero(weak))
+                raise SensitivityError(
+                    f"us: control {i} of node {t} is at its bound with multiplier {Qu[t, i] if at_lb[t, i] else -Qu[t, i]:.3e}, "
+                    f"not above tol = {tol:g} (x (1 + ‖Lu‖∞)): the active set is degenerate there (or the bound is not "
+                    "optimal) and the solution map has a kink: its sensitivities do not exist")
+            clamped = at_lb | at_ub
+            free &= ~clamped
+        self.free, self.lam = free, lam
+        self.residual = float(np.max(np.abs(Qu[free]), initial=0.0)) / scale
+        g0 = np.asarray(hk.difference(self.X[:, 0], self.x0)).reshape(-1)
+        self.gap = float(max(np.max(np.abs(a["gap"]), initial=0.0), np.max(np.abs(g0), initial=0.0)))
+        if self.residual > tol or self.gap > tol:
+            raise SensitivityError(f"xs, us: not a solution to tol = {tol:g}: stationarity residual ‖Lu + Fuᵀλ′‖∞ = "
+                                   f"{self.residual:.3e} (relative), largest gap {self.gap:.3e}; solve to a tighter "
+                                   "th_stop first")
+        hk.second_order(np.asfortranarray(lam.T))
+        keep = ("Fx", "Fu", "Hxx", "Hxu", "Huu", "Hxp", "Hup", "Fp", "Hxx_T", "Hxp_T")
+        self.terms = {k: a[k].copy(order="F") for k in keep}
+        if clamped.any():   # fixed controls: inert, like a padding
+            m = self.terms
+            for t, i in zip(*np.nonzero(clamped)):
+                c = t * nu + i
+                m["Fu"][:, c] = 0.0
+                m["Hxu"][:, c] = 0.0
+                m["Huu"][i, t * nu : (t + 1) * nu] = 0.0
+                m["Huu"][:, c] = 0.0
+                m["Huu"][i, c] = 1.0
+                m["Hup"][i, int(p._p_offset[t]) : int(p._p_offset[t + 1])] = 0.0
+        self._clamped = clamped
+        # the factorisation exists (every Quu positive definite), or these sensitivities do not
+        self._riccati(np.zeros((ndx, T), order="F"), np.zeros((nu, T), order="F"), np.zeros(ndx), None)
+
+    # ---- the LQ solve ---------------------------------------------------------------------------
+    def _riccati(self, qx: np.ndarray, qu: np.ndarray, qT: np.ndarray, fs: np.ndarray | None) -> dict:
+        """One Riccati pass of the LQ with linear terms ``qx (ndx, T)``, ``qu (nu, T)``, ``qT (ndx,)`` and
+        offsets ``fs`` (ndx, T+1): ``fs₀ = e``, ``fsₜ₊₁ = cₜ`` (None: zero)."""
+        ev, m = self._kernels.riccati, self.terms
+        for name, key in (("Fx", "Fx"), ("Fu", "Fu"), ("Lxx", "Hxx"), ("Lxu", "Hxu"), ("Luu", "Huu"), ("Lxx_T", "Hxx_T")):
+            ev.bind(name, m[key])
+        ev.inputs["Lx"][:], ev.inputs["Lu"][:], ev.inputs["Lx_T"][:, 0] = qx, qu, qT
+        ev.inputs["preg"][:] = 0.0
+        ev.inputs["infeas"][:] = 0.0 if fs is None else 1.0
+        ev.inputs["fs"][:] = 0.0 if fs is None else fs
+        out = ev.call()
+        if out["ok"][0, 0] != 1.0:
+            raise SensitivityError(self._not_positive_definite(out["Quu"]))
+        return {k: out[k].copy(order="F") for k in ("K", "k", "Vx", "Vxx")}
+
+    def _not_positive_definite(self, Quu: np.ndarray) -> str:
+        p = self.problem
+        for t in range(p.T - 1, -1, -1):
+            f = np.flatnonzero(self.free[t] | self._clamped[t])
+            Q = Quu[:, t * p.nu : (t + 1) * p.nu][np.ix_(f, f)]
+            ev = np.linalg.eigvalsh(0.5 * (Q + Q.T)) if f.size else np.ones(1)
+            if ev.min() <= 0 or not np.all(np.isfinite(ev)):
+                return (f"node {t}: the reduced Hessian Quu is not positive definite (smallest eigenvalue {ev.min():.3e}): "
+                        "the solution is not a strict local minimum along the dynamics, so its sensitivities do not exist")
+        return "the LQ of the sensitivities has no finite solution (a value reached the blow-up bound)"
+
+    def _rollout(self, gains: list[dict], fs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``δx (T+1, ndx, m)``, ``δu (T, nu, m)`` of the linear rollout, one column per pass of ``gains``
+        (the same ``K``), from ``fs (ndx, T+1, m)``."""
+        p, m = self.problem, self.terms
+        T, ndx, nu = p.T, p.ndx, p.nu
+        K = gains[0]["K"]
+        k = np.stack([g["k"] for g in gains], axis=-1)   # (nu, T, m)
+        dx = np.zeros((T + 1, ndx, len(gains)))
+        du = np.zeros((T, nu, len(gains)))
+        dx[0] = fs[:, 0]
+        for t in range(T):
+            du[t] = -k[:, t] - K[:, t * ndx : (t + 1) * ndx] @ dx[t]
+            dx[t + 1] = m["Fx"][:, t * ndx : (t + 1) * ndx] @ dx[t] + m["Fu"][:, t * nu : (t + 1) * nu] @ du[t] + fs[:, t + 1]
+        return dx, du
+
+    # ---- forward sensitivities ------------------------------------------------------------------
+    def jacobian(self, wrt: str, nodes=None, coordinates: bool = False) -> SolutionJacobian:
+        """``dxs/dθ, dus/dθ`` for ``θ`` the entries of parameter ``wrt`` (its value at ``nodes`` — default every
+        node that has it — moved together; column-major for a matrix parameter), or ``wrt="x0"`` (its tangent
+        directions). ``coordinates``: the states' rows in their nx coordinates instead of the tangent."""
+        p, T, ndx, nu = self.problem, self.problem.T, self.problem.ndx, self.problem.nu
+        if not isinstance(wrt, str):
+            raise ValueError(f"wrt: expected a parameter name or 'x0', got {wrt!r}")
+        off = p._p_offset
+        if wrt == "x0":
+            if nodes is not None:
+                raise ValueError(f"nodes: x0 is no node parameter, expected None, got {nodes!r}")
+            n = ndx
+            columns = [(np.zeros((ndx, T)), np.zeros((nu, T)), np.zeros(ndx), np.eye(ndx)[:, [i]]
+                        @ np.eye(1, T + 1)) for i in range(n)]
+        else:
+            q, ts = p._parameter_nodes(wrt, nodes)
+            n = q.size
+            D = np.zeros((self.ps.size, n))
+            for t in ts:
+                D[p._index[wrt][p._row[wrt][t]], np.arange(n)] = 1.0
+            m, nT = self.terms, int(off[T])
+            qx, qu, c = np.zeros((n, ndx, T)), np.zeros((n, nu, T)), np.zeros((n, ndx, T))
+            for t in range(T):
+                a, b = int(off[t]), int(off[t + 1])
+                if b > a:
+                    Dt = D[a:b]
+                    qx[:, :, t], qu[:, :, t], c[:, :, t] = (m["Hxp"][:, a:b] @ Dt).T, (m["Hup"][:, a:b] @ Dt).T, (m["Fp"][:, a:b] @ Dt).T
+            qT = (m["Hxp_T"] @ D[nT:]).T
+            columns = [(qx[i], qu[i], qT[i], np.hstack([np.zeros((ndx, 1)), c[i]])) for i in range(n)]
+        gains = [self._riccati(np.asfortranarray(a), np.asfortranarray(b), c, np.asfortranarray(fs)) for a, b, c, fs in columns]
+        dx, du = self._rollout(gains, np.stack([col[3] for col in columns], axis=-1))
+        if coordinates:
+            dx = np.einsum("tij,tjm->tim", self._tangent_maps(), dx)
+        return SolutionJacobian(wrt, dx, du, bool(coordinates))
+
+    def _tangent_maps(self) -> np.ndarray:
+        """``∂(x̄ₜ ⊕ δx)/∂δx`` at every state, (T+1, nx, ndx)."""
+        st, T = self.problem.state, self.problem.T
+        if st.is_vector:
+            return np.broadcast_to(np.eye(st.nx), (T + 1, st.nx, st.ndx))
+        J = np.asarray(kernels.tangent_map(st).map(T + 1)(self.X))
+        return J.reshape(st.nx, T + 1, st.ndx).transpose(1, 0, 2)
+
+    # ---- adjoint --------------------------------------------------------------------------------
+    def gradient(self, dxs, dus, coordinates: bool = True, per_node: bool = False) -> dict[str, np.ndarray]:
+        """The gradient of a scalar loss ``L(xs, us)`` of the solution with respect to every parameter and
+        ``x0``, from ``dxs = ∂L/∂xs`` (T+1, nx) — in the states' coordinates; (T+1, ndx) in the tangent with
+        ``coordinates=False`` — and ``dus = ∂L/∂us`` (T controls): one Riccati pass and one linear rollout.
+
+        Returns ``{name: dL/dvalue}`` (of the parameter's shape: the total over the nodes that hold it, as when
+        one value is set at all of them; ``per_node=True``: one per node, stacked in node order) and ``"x0"``:
+        ``dL/dx0`` in the tangent at ``x0`` (its coordinates on a vector space)."""
+        p, T, ndx = self.problem, self.problem.T, self.problem.ndx
+        rows = p.nx if coordinates else ndx
+        gx = np.asarray(dxs, dtype=float)
+        if gx.shape != (T + 1, rows):
+            raise ValueError(f"dxs: expected shape {(T + 1, rows)} (∂L/∂xs{'' if coordinates else ' in the tangent'}), "
+                             f"got {gx.shape}")
+        _, gu = p.stack(np.zeros((T + 1, p.nx)), dus)
+        if not (np.all(np.isfinite(gx)) and np.all(np.isfinite(gu))):
+            raise ValueError("dxs, dus: expected finite values, got NaN or inf entries")
+        if coordinates and not p.state.is_vector:
+            gx = np.einsum("tij,ti->tj", self._tangent_maps(), gx)
+        gu = np.where(self._clamped.T, 0.0, gu)
+        g = self._riccati(np.asfortranarray(-gx[:T].T), np.asfortranarray(-gu), -gx[T], None)
+        w_x, w_u = self._rollout([g], np.zeros((ndx, T + 1, 1)))
+        wx, wu = w_x[:, :, 0], w_u[:, :, 0]
+        Vxx = g["Vxx"].reshape(ndx, T + 1, ndx).transpose(1, 0, 2)
+        mu = -(np.einsum("tij,tj->ti", Vxx, wx) + g["Vx"].T)
+        m, off = self.terms, p._p_offset
+        nT = int(off[T])
+        node = np.repeat(np.arange(T), np.diff(off[: T + 1]))   # the node of each running parameter entry
+        grad = np.zeros(self.ps.size)
+        grad[:nT] = (-np.einsum("ic,ci->c", m["Hxp"], wx[node]) - np.einsum("ic,ci->c", m["Hup"], wu[node])
+                     + np.einsum("ic,ci->c", m["Fp"], mu[node + 1]))
+        grad[nT:] = -m["Hxp_T"].T @ wx[T]
+        out: dict[str, np.ndarray] = {}
+        for name, q in p._params.items():
+            per = grad[p._index[name]]   # (nodes that hold it, size)
+            out[name] = np.array([q.unflat(r) for r in per]) if per_node else q.unflat(per.sum(axis=0))
+        out["x0"] = mu[0].copy()
+        return out
+
+
+def _nodes(M: np.ndarray, n: int) -> np.ndarray:
+    """A stacked (rows, n·cols) array as (n, rows, cols)."""
+    r, nc = M.shape
+    return M.reshape(r, n, nc // n).transpose(1, 0, 2)

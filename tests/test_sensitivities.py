@@ -1,0 +1,310 @@
+"""Solution sensitivities (crocas.ocp.sensitivities) against independent references: central finite
+differences of re-solves converged to machine precision, CasADi's IPOPT-based parametric sensitivities of the
+same NLP, the forward sensitivities contracted with a loss gradient (for the adjoint) — and their refusals
+where they do not exist."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from crocas import models, ocp
+from crocas.ocp.sensitivities import SensitivityError, Sensitivities
+
+BACKENDS = pytest.mark.parametrize("compiled", [True, False], ids=["compiled", "interpreted"])
+GOAL, W, X0 = np.array([1.0, 0.5, 0.0]), np.array([1.0]), np.array([0.0, 0.0, 0.3])
+
+
+def unicycle(T: int = 20, u_bounds=None) -> ocp.ShootingProblem:
+    """A unicycle driven to a parametric goal with a parametric weight and an exact (non Gauss-Newton) cost
+    coupling state and control."""
+    x, u = ca.SX.sym("x", 3), ca.SX.sym("u", 2)
+    goal, w = ocp.Parameter("goal", 3, GOAL), ocp.Parameter("w", 1, W)
+    xn = x + 0.1 * ca.vertcat(ca.cos(x[2]) * u[0], ca.sin(x[2]) * u[0], u[1])
+    cost = 0.5 * w * ca.sumsqr(x - goal) + 0.05 * ca.sumsqr(u) + 0.1 * ca.sin(x[0]) * u[0]
+    run = ocp.ActionModel(x, u, xn, cost=cost, name="sens_uni", u_bounds=u_bounds)
+    term = ocp.ActionModel(x, ca.SX.sym("u", 0), x, cost=50 * ca.sumsqr(x - goal), name="sens_uni_T")
+    return ocp.ShootingProblem(X0, [run] * T, term)
+
+
+def solve(problem, warm=None, compiled=True, box=False):
+    """Solved to the round-off floor. A box re-solve from a warm start declares it feasible (the rollout of its
+    controls): Crocoddyl 3.2.1's BoxFDDP — and crocas', which follows it — warm-started from its own solution
+    as infeasible rejects every step and ends REG_MAX."""
+    cls = ocp.SolverBoxFDDP if box else ocp.SolverDDP
+    s = cls(problem, th_stop=1e-24, codegen=compiled)
+    s.solve(*(warm or ([problem.x0] * (problem.T + 1), None)), maxiter=300, is_feasible=box and warm is not None)
+    return s
+
+
+def converged(solver, tol=1e-11):
+    """The re-solves of a finite difference: stationary to ``tol`` (a status floor of th_stop aside)."""
+    S = Sensitivities(solver.problem, solver.xs, solver.us, control_limits="control_limits" in solver.ENFORCES, tol=tol)
+    return np.asarray(solver.xs), np.asarray(solver.us), S
+
+
+def finite_differences(problem, name, base, warm, h=1e-5, box=False, compiled=True):
+    """Central differences of re-solves in every entry of ``name`` (``x0``: its coordinates)."""
+    cols_x, cols_u = [], []
+    for i in range(base.size):
+        sol = []
+        for sign in (1.0, -1.0):
+            v = base.copy()
+            v[i] += sign * h
+            if name == "x0":
+                problem.x0 = v
+            else:
+                problem.set_parameter(name, v)
+            xs, us, _ = converged(solve(problem, warm, compiled, box))
+            sol.append((xs, us))
+        if name == "x0":
+            problem.x0 = base
+        else:
+            problem.set_parameter(name, base)
+        cols_x.append((sol[0][0] - sol[1][0]) / (2 * h))
+        cols_u.append((sol[0][1] - sol[1][1]) / (2 * h))
+    return np.stack(cols_x, -1), np.stack(cols_u, -1)
+
+
+def close(a, b, rtol):
+    scale = max(np.abs(b).max(), 1e-12)
+    assert np.abs(a - b).max() <= rtol * scale, f"max error {np.abs(a - b).max():.3e} vs scale {scale:.3e}"
+
+
+@BACKENDS
+def test_unicycle_sensitivities_equal_finite_differences_of_resolves(compiled):
+    p = unicycle()
+    s = solve(p, compiled=compiled)
+    assert s.status is ocp.SolverStatus.CONVERGED
+    S = s.sensitivities()
+    assert S.residual < 1e-11 and S.gap < 1e-12
+    warm = (s.xs, s.us)
+    for name, base in (("goal", GOAL), ("w", W), ("x0", X0)):
+        J = S.jacobian(name)
+        assert J.xs.shape == (21, 3, base.size) and J.us.shape == (20, 2, base.size)
+        fx, fu = finite_differences(p, name, base, warm, compiled=compiled)
+        close(J.xs, fx, 1e-6)
+        close(J.us, fu, 1e-6)
+        assert np.abs(J.xs).max() > 0.1   # a real dependence, not two zeros that agree
+
+
+def test_unicycle_sensitivities_equal_ipopt_parametric_sensitivities():
+    p = unicycle()
+    s = solve(p)
+    S = s.sensitivities()
+    dX, dU = ocp.SolverIpopt(p, tol=1e-12, constr_viol_tol=1e-12).parameter_jacobian(s.xs, s.us)
+    J = S.jacobian("x0")
+    close(J.xs, dX[:, :, :3], 1e-8)
+    close(J.us, dU[:, :, :3], 1e-8)
+    for name in ("goal", "w"):
+        cols = 3 + p._index[name]   # (nodes, size): the parameter at every node moved together
+        ref_x, ref_u = dX[:, :, cols].sum(axis=2), dU[:, :, cols].sum(axis=2)
+        J = S.jacobian(name)
+        close(J.xs, ref_x, 1e-8)
+        close(J.us, ref_u, 1e-8)
+    # one node's copy only: the terminal goal
+    J = S.jacobian("goal", nodes=[-1])
+    close(J.xs, dX[:, :, 3 + p._index["goal"][-1]], 1e-8)
+
+
+@BACKENDS
+def test_adjoint_gradient_is_the_forward_sensitivities_contracted(compiled):
+    p = unicycle()
+    s = solve(p, compiled=compiled)
+    S = s.sensitivities()
+    rng = np.random.default_rng(0)
+    gx, gu = rng.standard_normal((21, 3)), rng.standard_normal((20, 2))
+    G = S.gradient(gx, gu)
+    assert set(G) == {"goal", "w", "x0"}
+    for name in ("goal", "w", "x0"):
+        J = S.jacobian(name)
+        ref = np.einsum("tim,ti->m", J.xs, gx) + np.einsum("tim,ti->m", J.us, gu)
+        np.testing.assert_allclose(np.ravel(G[name]), ref, rtol=1e-10, atol=1e-10 * np.abs(ref).max())
+    per = S.gradient(gx, gu, per_node=True)
+    assert per["goal"].shape == (21, 3) and per["w"].shape == (20, 1)
+    np.testing.assert_allclose(per["goal"].sum(axis=0), G["goal"], rtol=1e-12)
+    J = S.jacobian("goal", nodes=[5])
+    np.testing.assert_allclose(per["goal"][5], np.einsum("tim,ti->m", J.xs, gx) + np.einsum("tim,ti->m", J.us, gu),
+                               rtol=1e-9, atol=1e-12)
+
+
+def test_panda_target_weight_and_x0_sensitivities_equal_ipopt():
+    """The compiled default on a Pinocchio arm: exact second derivatives of ABA and of the frame placement."""
+    robot = models.load("panda", locked=list(models.PANDA_LOCKED))
+    w = ocp.Parameter("w_reach", 1, [1e3])
+    p = models.reaching_problem(robot, "panda_hand_tcp", (0.4, 0.2, 0.5), T=12, dt=0.05, armature=models.PANDA_ARMATURE,
+                                weights={"t_reach": w})
+    s = ocp.SolverFDDP(p, th_stop=1e-22)
+    s.solve(*models.gravity_compensation(p), maxiter=300, is_feasible=True)
+    S = s.sensitivities()
+    dX, dU = ocp.SolverIpopt(p, tol=1e-12, constr_viol_tol=1e-12).parameter_jacobian(s.xs, s.us)
+    for name in ("reach.target", "w_reach"):
+        cols = 14 + p._index[name]
+        J = S.jacobian(name)
+        close(J.xs, dX[:, :, cols].sum(axis=2), 1e-6)
+        close(J.us, dU[:, :, cols].sum(axis=2), 1e-6)
+    J = S.jacobian("x0")
+    close(J.xs, dX[:, :, :14], 1e-6)
+    close(J.us, dU[:, :, :14], 1e-6)
+
+
+class S1Pendulum(ocp.StateAbstract):
+    """A pendulum's state on S¹ × ℝ: x = (cos θ, sin θ, ω), tangent (δθ, δω)."""
+
+    nx, ndx = 3, 2
+
+    def integrate(self, x, dx):
+        c, s = ca.cos(dx[0]), ca.sin(dx[0])
+        return ca.vertcat(c * x[0] - s * x[1], s * x[0] + c * x[1], x[2] + dx[1])
+
+    def difference(self, x0, x1):
+        return ca.vertcat(ca.atan2(x0[0] * x1[1] - x0[1] * x1[0], x0[0] * x1[0] + x0[1] * x1[1]), x1[2] - x0[2])
+
+
+def pendulum_on_the_circle():
+    st = S1Pendulum()
+    x, u = ca.SX.sym("x", 3), ca.SX.sym("u", 1)
+    top = ocp.Parameter("top", 3, [np.cos(2.5), np.sin(2.5), 0.0])
+    dt = 0.05
+    acc = -9.81 * x[1] + u[0] - 0.1 * x[2]
+    xn = st.integrate(x, ca.vertcat(dt * (x[2] + dt * acc), dt * acc))
+    err = st.difference(top, x)
+    run = ocp.ActionModel(x, u, xn, cost=0.5 * ca.sumsqr(err) + 0.01 * ca.sumsqr(u), state=st, name="s1_run")
+    term = ocp.ActionModel(x, ca.SX.sym("u", 0), x, cost=20 * ca.sumsqr(err), state=st, name="s1_T")
+    return ocp.ShootingProblem([1.0, 0.0, 0.0], [run] * 25, term)
+
+
+def test_manifold_state_sensitivities_in_tangent_and_coordinates():
+    """On S¹ the chart matters (integrate/difference are nonlinear): the coordinate Jacobian against finite
+    differences of the re-solves' coordinates, the tangent one against the same re-solves seen through the
+    state's difference from the solution. (IPOPT's sensitivities do not exist here: its NLP variables are the
+    coordinates, whose radial direction the problem leaves free.)"""
+    p = pendulum_on_the_circle()
+    s = solve(p)
+    S = s.sensitivities()
+    x, dx, y = ca.SX.sym("x", 3), ca.SX.sym("dx", 2), ca.SX.sym("y", 3)
+    integ = ca.Function("integ", [x, dx], [p.state.integrate(x, dx)])
+    diff = ca.Function("diff", [x, y], [p.state.difference(x, y)])
+    base = np.array(s.xs)
+    top = p.get_parameter("top", 0).copy()
+    fx, fu = finite_differences(p, "top", top, (s.xs, s.us))
+    J = S.jacobian("top", coordinates=True)
+    assert J.xs.shape == (26, 3, 3)
+    close(J.xs, fx, 1e-6)
+    close(J.us, fu, 1e-6)
+    # x0 along its tangent (δθ): re-solves from x0 ⊕ ±h, their states compared in the chart of the solution
+    h, sols = 1e-5, []
+    for sign in (1.0, -1.0):
+        p.x0 = np.asarray(integ([1.0, 0.0, 0.0], [sign * h, 0.0])).ravel()
+        xs, _, _ = converged(solve(p, (s.xs, s.us)))
+        sols.append(np.array([np.asarray(diff(b_, x_)).ravel() for b_, x_ in zip(base, xs)]))
+    p.x0 = [1.0, 0.0, 0.0]
+    close(S.jacobian("x0").xs[:, :, 0], (sols[0] - sols[1]) / (2 * h), 1e-6)
+    # the adjoint in coordinates equals the coordinate Jacobian contracted
+    rng = np.random.default_rng(2)
+    gx, gu = rng.standard_normal((26, 3)), rng.standard_normal((25, 1))
+    G = S.gradient(gx, gu)
+    ref = np.einsum("tim,ti->m", J.xs, gx) + np.einsum("tim,ti->m", J.us, gu)
+    np.testing.assert_allclose(G["top"], ref, rtol=1e-9)
+
+
+def test_box_solution_sensitivities_on_the_free_set():
+    """BoxFDDP with some controls at their bounds: those stay there (δu = 0), the others move as finite
+    differences of box re-solves say."""
+    p = unicycle(u_bounds=([-0.6, -0.6], [0.6, 0.6]))
+    s = solve(p, box=True)
+    assert s.status is ocp.SolverStatus.CONVERGED
+    U = np.asarray(s.us)
+    at_bound = np.isclose(np.abs(U), 0.6, rtol=0, atol=1e-12)
+    assert 3 <= at_bound.sum() < U.size - 10
+    S = s.sensitivities()
+    assert (~S.free).sum() == at_bound.sum()
+    J = S.jacobian("goal")
+    assert np.all(J.us[at_bound] == 0.0)
+    fx, fu = finite_differences(p, "goal", GOAL, (s.xs, s.us), box=True)
+    close(J.xs, fx, 1e-6)
+    close(J.us, fu, 1e-6)
+    # the same solution seen by a solver that ignores the box is not a stationary point: refused
+    with pytest.raises(SensitivityError, match="not a solution"):
+        Sensitivities(p, s.xs, s.us)
+
+
+# ---- refusals -----------------------------------------------------------------------------------
+def test_refused_before_a_solve_and_after_a_solve_that_did_not_converge():
+    p = unicycle()
+    s = ocp.SolverDDP(p)
+    with pytest.raises(SensitivityError, match="has not solved"):
+        s.sensitivities()
+    s.solve(maxiter=2)
+    assert s.status is ocp.SolverStatus.MAX_ITER
+    with pytest.raises(SensitivityError, match="MAX_ITER"):
+        s.sensitivities()
+    with pytest.raises(SensitivityError, match="not a solution"):   # the residual, without a status
+        Sensitivities(p, s.xs, s.us)
+
+
+def test_refused_where_the_hessian_is_not_positive_definite():
+    """u = 0 is a stationary point of (u² − 1)², a maximum along u."""
+    x, u = ca.SX.sym("x", 1), ca.SX.sym("u", 1)
+    run = ocp.ActionModel(x, u, x + u, cost=(u[0] ** 2 - 1) ** 2 + 0.5 * x[0] ** 2, name="saddle")
+    term = ocp.ActionModel(x, ca.SX.sym("u", 0), x, cost=0.5 * x[0] ** 2, name="saddle_T")
+    p = ocp.ShootingProblem([0.0], [run] * 3, term)
+    with pytest.raises(SensitivityError, match="not positive definite"):
+        Sensitivities(p, np.zeros((4, 1)), np.zeros((3, 1)))
+
+
+def test_refused_on_a_kink_and_on_a_degenerate_active_set():
+    # |u - a| at its minimum u = a: the cost has a kink at the solution
+    x, u = ca.SX.sym("x", 1), ca.SX.sym("u", 1)
+    a = ocp.Parameter("a", 1, [0.3])
+    run = ocp.ActionModel(x, u, x, cost=ca.fabs(u[0] - a) + 0.5 * x[0] ** 2, name="kink")
+    term = ocp.ActionModel(x, ca.SX.sym("u", 0), x, cost=0.5 * x[0] ** 2, name="kink_T")
+    p = ocp.ShootingProblem([0.0], [run] * 2, term)
+    with pytest.raises(SensitivityError, match="kink"):
+        Sensitivities(p, np.zeros((3, 1)), np.full((2, 1), 0.3))
+    # the unconstrained optimum u = 0.5 exactly at the bound 0.5: an active bound with a zero multiplier
+    run = ocp.ActionModel(x, u, x, cost=0.5 * (u[0] - 0.5) ** 2 + 0.5 * x[0] ** 2, name="tie", u_bounds=([-0.5], [0.5]))
+    p = ocp.ShootingProblem([0.0], [run] * 2, term)
+    s = ocp.SolverBoxFDDP(p, th_stop=1e-20)
+    s.solve(maxiter=50)
+    assert s.status is ocp.SolverStatus.CONVERGED and np.allclose(np.asarray(s.us), 0.5)
+    with pytest.raises(SensitivityError, match="degenerate"):
+        s.sensitivities()
+
+
+def test_refused_for_callbacks_and_path_constraints_and_bad_arguments():
+    p = unicycle()
+    s = solve(p)
+    S = s.sensitivities()
+    with pytest.raises(ValueError, match="no parameter 'gaol'"):
+        S.jacobian("gaol")
+    with pytest.raises(ValueError, match=r"dxs: expected shape \(21, 3\)"):
+        S.gradient(np.zeros((20, 3)), np.zeros((20, 2)))
+    with pytest.raises(ValueError, match="nodes: x0 is no node parameter"):
+        S.jacobian("x0", nodes=[1])
+    with pytest.raises(ValueError, match="tol: expected a number in"):
+        s.sensitivities(tol=0)
+    # path constraints
+    x, u = ca.SX.sym("x", 3), ca.SX.sym("u", 2)
+    cons = ocp.Constraints()
+    cons.add("speed", ocp.ControlResidual(2), lb=[-1, -1], ub=[1, 1])
+    run = ocp.ActionModel(x, u, x + 0.1 * ca.vertcat(u, 0), cost=ca.sumsqr(u), constraints=cons, name="pc")
+    q = ocp.ShootingProblem(X0, [run] * 3, ocp.ActionModel(x, ca.SX.sym("u", 0), x, cost=ca.sumsqr(x), name="pc_T"))
+    with pytest.raises(SensitivityError, match="path constraints"):
+        Sensitivities(q, np.tile(X0, (4, 1)), np.zeros((3, 2)))
+    # numeric (callback) models: no second derivatives
+    class Decay(ocp.NumericActionModel):
+        def calc(self, x, u=None, data=None, p=None):
+            return 0.5 * np.asarray(x, dtype=float), float(np.dot(x, x))
+
+        def calc_diff(self, x, u=None, data=None, p=None):
+            d = self.create_data()
+            d.xnext[:], d.cost, d.Fx[:, :] = 0.5 * np.asarray(x, dtype=float), float(np.dot(x, x)), 0.5 * np.eye(2)
+            d.Lx[:], d.Lxx[:, :] = 2 * np.asarray(x, dtype=float), 2 * np.eye(2)
+            return d
+
+    m = Decay(ocp.StateVector(2), nu=0, name="decay")
+    q = ocp.ShootingProblem([1.0, 0.0], [m] * 2, m)
+    with pytest.raises(SensitivityError, match="callback"):
+        Sensitivities(q, np.zeros((3, 2)), np.zeros((2, 0)))
