@@ -195,6 +195,21 @@ class ShootingProblem:
         """Every node's parameter vector, stacked node after node (a copy; size ``Σₜ nparamₜ``)."""
         return self._ps.copy()
 
+    @ps.setter
+    def ps(self, value) -> None:
+        """Every node's parameters at once (the layout of :attr:`ps`), checked as :meth:`set_parameter` checks
+        one: finite, and switches (``Parameter.allowed``) at their values only."""
+        ps = as_vector(value, "ps", size=self._ps.size)
+        for name, q in self._params.items():
+            if q.allowed is not None:
+                bad = ~np.isin(ps[self._index[name]], q.allowed)
+                if bad.any():
+                    t = sorted(self._row[name])[int(np.argmax(bad.any(axis=1)))]
+                    raise ValueError(f"ps: the entries of parameter {name!r} at node {t} must each be one of "
+                                     f"{list(q.allowed)}, got {ps[self._index[name][self._row[name][t]]].tolist()}")
+        self._ps[:] = ps
+        self._ps_dm = None
+
     @property
     def ps_view(self) -> np.ndarray:
         """``ps`` without a copy, read-only: the array solvers bind their kernels to (it follows

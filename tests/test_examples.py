@@ -123,3 +123,13 @@ def test_biped_walk_example_walks_forward(tmp_path):
     (r,) = res["results"]
     assert r.converged and r.xs[-1][0] - r.xs[0][0] > 0.3     # the base moved forward
     assert (tmp_path / "talos_legs_walk.png").stat().st_size > 10_000
+
+
+def test_ioc_reaching_example_recovers_the_hidden_target_and_weights(tmp_path):
+    """Gradient descent through the OCP layer (adjoint sensitivities) recovers what made the noisy demonstrations:
+    the issue's targets are 1 mm and 5 %."""
+    res = load("ioc_reaching").main(["--demos", "6", "--out", str(tmp_path)])
+    assert res["target_error_m"] <= 1e-3
+    assert max(res["weight_errors"]) <= 0.05
+    assert res["history"][-1]["loss"] < 1e-3 * res["history"][0]["loss"]
+    assert (tmp_path / "ioc.png").stat().st_size > 10_000

@@ -129,17 +129,22 @@ def test_adjoint_gradient_is_the_forward_sensitivities_contracted(compiled):
                                rtol=1e-9, atol=1e-12)
 
 
-def test_panda_target_weight_and_x0_sensitivities_equal_ipopt():
-    """The compiled default on a Pinocchio arm: exact second derivatives of ABA and of the frame placement."""
+def test_panda_target_weights_and_x0_sensitivities_equal_ipopt():
+    """The compiled default on a Pinocchio arm (exact second derivatives of ABA and of the frame placement), on the
+    inverse-optimal-control example's OCP (its kernels are shared)."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("ioc_reaching", Path(__file__).parent.parent / "examples" / "ioc_reaching.py")
+    ioc = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ioc)
     robot = models.load("panda", locked=list(models.PANDA_LOCKED))
-    w = ocp.Parameter("w_reach", 1, [1e3])
-    p = models.reaching_problem(robot, "panda_hand_tcp", (0.4, 0.2, 0.5), T=12, dt=0.05, armature=models.PANDA_ARMATURE,
-                                weights={"t_reach": w})
+    p = ioc.make_problem(robot, T=12)
     s = ocp.SolverFDDP(p, th_stop=1e-22)
     s.solve(*models.gravity_compensation(p), maxiter=300, is_feasible=True)
     S = s.sensitivities()
     dX, dU = ocp.SolverIpopt(p, tol=1e-12, constr_viol_tol=1e-12).parameter_jacobian(s.xs, s.us)
-    for name in ("reach.target", "w_reach"):
+    for name in ("reach.target", "w_reach", "w_x_reg"):
         cols = 14 + p._index[name]
         J = S.jacobian(name)
         close(J.xs, dX[:, :, cols].sum(axis=2), 1e-6)
@@ -308,3 +313,53 @@ def test_refused_for_callbacks_and_path_constraints_and_bad_arguments():
     q = ocp.ShootingProblem([1.0, 0.0], [m] * 2, m)
     with pytest.raises(SensitivityError, match="callback"):
         Sensitivities(q, np.zeros((3, 2)), np.zeros((2, 0)))
+
+
+# ---- the torch layer ----------------------------------------------------------------------------
+def test_ocp_layer_gradients_pass_torch_gradcheck():
+    torch = pytest.importorskip("torch")
+    from crocas.learned_terminal import OCPLayer
+
+    p = unicycle(T=10)
+    layer = OCPLayer(p, ["goal", "w"], solver="ddp", solver_options=ocp.SolverOptions(th_stop=1e-24), maxiter=300)
+    goal = torch.tensor([[1.0, 0.5, 0.0], [0.8, -0.3, 0.2]], dtype=torch.float64, requires_grad=True)
+    w = torch.tensor([[1.0], [2.0]], dtype=torch.float64, requires_grad=True)
+    x0 = torch.tensor([[0.0, 0.0, 0.3], [0.1, -0.2, 0.0]], dtype=torch.float64, requires_grad=True)
+    xs, us = layer(goal, w, x0=x0)
+    assert xs.shape == (2, 11, 3) and us.shape == (2, 10, 2)
+    assert torch.allclose(xs[:, 0], x0)
+    before = p.ps.copy()
+    assert torch.autograd.gradcheck(lambda g, w_, x: sum(o.sum() * (i + 1) for i, o in enumerate(layer(g, w_, x0=x))) +
+                                    (layer(g, w_, x0=x)[0] ** 2).sum(), (goal, w, x0), eps=1e-6, atol=1e-6, rtol=1e-5)
+    np.testing.assert_array_equal(p.ps, before)   # the problem's own values are restored
+    # two workers give the same solutions and gradients as one process
+    pooled = OCPLayer(p, ["goal", "w"], solver="ddp", solver_options=ocp.SolverOptions(th_stop=1e-24), maxiter=300,
+                      workers=2)
+    try:
+        for lay in (layer, pooled):
+            goal.grad = None
+            xs, us = lay(goal, w, x0=x0)
+            (xs.square().sum() + us.sum()).backward()
+            if lay is layer:
+                ref = (xs.detach().clone(), goal.grad.clone())
+        np.testing.assert_allclose(xs.detach().numpy(), ref[0].numpy(), rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(goal.grad.numpy(), ref[1].numpy(), rtol=1e-8, atol=1e-10)
+    finally:
+        pooled.close()
+
+
+def test_ocp_layer_refuses_bad_inputs_and_unconverged_solves():
+    torch = pytest.importorskip("torch")
+    from crocas.learned_terminal import OCPLayer
+
+    p = unicycle(T=5)
+    with pytest.raises(ValueError, match="no parameter 'gaol'"):
+        OCPLayer(p, ["gaol"])
+    layer = OCPLayer(p, ["goal"])
+    with pytest.raises(ValueError, match=r"goal: expected a tensor of shape \(2, 3\)"):
+        layer(torch.zeros(2, 2, dtype=torch.float64))
+    with pytest.raises(ValueError, match="finite"):
+        layer(torch.full((1, 3), float("nan"), dtype=torch.float64))
+    stingy = OCPLayer(p, ["goal"], maxiter=1)
+    with pytest.raises(SensitivityError, match="MAX_ITER"):
+        stingy(torch.tensor([[3.0, 2.0, 1.0]], dtype=torch.float64))

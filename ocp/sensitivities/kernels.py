@@ -123,3 +123,11 @@ def tangent_map(state) -> ca.Function:
     x, dx = ca.SX.sym("x", state.nx), ca.SX.sym("dx", state.ndx)
     (J,) = _at_zero([ca.jacobian(state.integrate(x, dx), dx)], dx)
     return ca.Function("tangent_map", [x], [J], ["x"], ["J"])
+
+
+def difference_map(state) -> ca.Function:
+    """``x -> J`` (ndx, nx): ``∂(y ⊖ x)/∂y`` at ``y = x``, mapping perturbations of a state's coordinates to
+    tangent ones (the identity on a vector space); ``Jᵀ`` takes a tangent gradient to coordinates."""
+    x, y = ca.SX.sym("x", state.nx), ca.SX.sym("y", state.nx)
+    J = ca.substitute(ca.jacobian(state.difference(x, y), y), y, x)
+    return ca.Function("difference_map", [x], [ca.densify(J)], ["x"], ["J"])

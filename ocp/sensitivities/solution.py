@@ -275,6 +275,20 @@ class Sensitivities:
         self._kernels = horizon_kernels(p, self.backend)
         self._evaluate(float(tol), float(kink_tol))
 
+    def __getstate__(self) -> dict:
+        """Pickled without the problem and its kernels (a worker process sends its sensitivities back to a
+        driver that holds the same problem): :meth:`attach` them again after unpickling."""
+        return {k: v for k, v in self.__dict__.items() if k not in ("problem", "_kernels")}
+
+    def attach(self, problem: ShootingProblem) -> "Sensitivities":
+        """Re-attach an unpickled object to ``problem`` (the one it was computed on, in another process)."""
+        if not isinstance(problem, ShootingProblem) or (problem.T, problem.nx, problem.nu, problem.ps.size) != \
+                (self.X.shape[1] - 1, self.X.shape[0], self.U.shape[0], self.ps.size):
+            raise ValueError("problem: expected the problem these sensitivities were computed on (same T, nx, nu, "
+                             f"parameters), got {problem!r}")
+        self.problem, self._kernels = problem, horizon_kernels(problem, self.backend)
+        return self
+
     @classmethod
     def of(cls, solver, **kwargs) -> "Sensitivities":
         """The sensitivities at ``solver``'s last solution (a DDP-family solver after ``solve``): its problem,
@@ -444,7 +458,7 @@ class Sensitivities:
 
         Returns ``{name: dL/dvalue}`` (of the parameter's shape: the total over the nodes that hold it, as when
         one value is set at all of them; ``per_node=True``: one per node, stacked in node order) and ``"x0"``:
-        ``dL/dx0`` in the tangent at ``x0`` (its coordinates on a vector space)."""
+        ``dL/dx0`` — with respect to its coordinates (nx) when ``coordinates``, else its tangent (ndx)."""
         p, T, ndx = self.problem, self.problem.T, self.problem.ndx
         rows = p.nx if coordinates else ndx
         gx = np.asarray(dxs, dtype=float)
@@ -474,6 +488,8 @@ class Sensitivities:
             per = grad[p._index[name]]   # (nodes that hold it, size)
             out[name] = np.array([q.unflat(r) for r in per]) if per_node else q.unflat(per.sum(axis=0))
         out["x0"] = mu[0].copy()
+        if coordinates and not p.state.is_vector:
+            out["x0"] = np.asarray(kernels.difference_map(p.state)(self.x0)).T @ mu[0]
         return out
 
 
