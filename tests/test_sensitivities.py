@@ -93,7 +93,8 @@ def test_unicycle_sensitivities_equal_ipopt_parametric_sensitivities():
     p = unicycle()
     s = solve(p)
     S = s.sensitivities()
-    dX, dU = ocp.SolverIpopt(p, tol=1e-12, constr_viol_tol=1e-12).parameter_jacobian(s.xs, s.us)
+    ip = ocp.SolverIpopt(p, tol=1e-12, constr_viol_tol=1e-12)
+    dX, dU = ip.parameter_jacobian(s.xs, s.us)
     J = S.jacobian("x0")
     close(J.xs, dX[:, :, :3], 1e-8)
     close(J.us, dU[:, :, :3], 1e-8)
@@ -106,6 +107,22 @@ def test_unicycle_sensitivities_equal_ipopt_parametric_sensitivities():
     # one node's copy only: the terminal goal
     J = S.jacobian("goal", nodes=[-1])
     close(J.xs, dX[:, :, 3 + p._index["goal"][-1]], 1e-8)
+    # a direction over the nodes (the goal's y moving linearly along the horizon), against IPOPT's forward mode
+    ramp = np.zeros((21, 3))
+    ramp[:, 1] = np.linspace(0.0, 1.0, 21)
+    D = np.zeros((3 + p.ps.size, 1))
+    D[3 + p._index["goal"], 0] = ramp
+    dXd, dUd = ip.parameter_jacobian(s.xs, s.us, directions=D)
+    J = S.jacobian("goal", direction=ramp)
+    close(J.xs, dXd, 1e-8)
+    close(J.us, dUd, 1e-8)
+    # the adjoint against IPOPT's reverse mode
+    rng = np.random.default_rng(4)
+    gx, gu = rng.standard_normal((21, 3)), rng.standard_normal((20, 2))
+    G, ref = S.gradient(gx, gu, per_node=True), ip.parameter_gradient(gx, gu, s.xs, s.us)
+    np.testing.assert_allclose(G["x0"], ref[:3], rtol=1e-7)
+    np.testing.assert_allclose(G["goal"], ref[3 + p._index["goal"]], rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(G["w"], ref[3 + p._index["w"]], rtol=1e-7, atol=1e-9)
 
 
 @BACKENDS
@@ -286,7 +303,7 @@ def test_refused_for_callbacks_and_path_constraints_and_bad_arguments():
         S.jacobian("gaol")
     with pytest.raises(ValueError, match=r"dxs: expected shape \(21, 3\)"):
         S.gradient(np.zeros((20, 3)), np.zeros((20, 2)))
-    with pytest.raises(ValueError, match="nodes: x0 is no node parameter"):
+    with pytest.raises(ValueError, match="nodes, direction: x0 is no node parameter"):
         S.jacobian("x0", nodes=[1])
     with pytest.raises(ValueError, match="tol: expected a number in"):
         s.sensitivities(tol=0)

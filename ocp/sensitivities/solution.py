@@ -407,17 +407,20 @@ class Sensitivities:
         return dx, du
 
     # ---- forward sensitivities ------------------------------------------------------------------
-    def jacobian(self, wrt: str, nodes=None, coordinates: bool = False) -> SolutionJacobian:
+    def jacobian(self, wrt: str, nodes=None, coordinates: bool = False, direction=None) -> SolutionJacobian:
         """``dxs/dθ, dus/dθ`` for ``θ`` the entries of parameter ``wrt`` (its value at ``nodes`` — default every
         node that has it — moved together; column-major for a matrix parameter), or ``wrt="x0"`` (its tangent
-        directions). ``coordinates``: the states' rows in their nx coordinates instead of the tangent."""
+        directions). ``coordinates``: the states' rows in their nx coordinates instead of the tangent.
+
+        ``direction`` (``(len(nodes), size)``: one change of the parameter per node, e.g. a step height scaling
+        the swing-foot targets of a gait node by node): the one derivative of the solution along it (m = 1)."""
         p, T, ndx, nu = self.problem, self.problem.T, self.problem.ndx, self.problem.nu
         if not isinstance(wrt, str):
             raise ValueError(f"wrt: expected a parameter name or 'x0', got {wrt!r}")
         off = p._p_offset
         if wrt == "x0":
-            if nodes is not None:
-                raise ValueError(f"nodes: x0 is no node parameter, expected None, got {nodes!r}")
+            if nodes is not None or direction is not None:
+                raise ValueError(f"nodes, direction: x0 is no node parameter, expected None, got {nodes!r}, {direction!r}")
             n = ndx
             columns = [(np.zeros((ndx, T)), np.zeros((nu, T)), np.zeros(ndx), np.eye(ndx)[:, [i]]
                         @ np.eye(1, T + 1)) for i in range(n)]
@@ -427,6 +430,15 @@ class Sensitivities:
             D = np.zeros((self.ps.size, n))
             for t in ts:
                 D[p._index[wrt][p._row[wrt][t]], np.arange(n)] = 1.0
+            if direction is not None:
+                d = np.asarray(direction, dtype=float)
+                if d.shape != (len(ts), q.size) or not np.all(np.isfinite(d)):
+                    raise ValueError(f"direction: expected finite values of shape {(len(ts), q.size)} (nodes, the "
+                                     f"parameter's size), got {d.shape}")
+                column = np.zeros((self.ps.size, 1))
+                for t, row in zip(ts, d):
+                    column[p._index[wrt][p._row[wrt][t]], 0] = row
+                D, n = column, 1
             m, nT = self.terms, int(off[T])
             qx, qu, c = np.zeros((n, ndx, T)), np.zeros((n, nu, T)), np.zeros((n, ndx, T))
             for t in range(T):

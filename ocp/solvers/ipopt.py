@@ -195,13 +195,33 @@ class SolverIpopt:
         viol = np.concatenate([self._lbg - gv, gv - self._ubg, self._lbw - w, w - self._ubw])
         return float(max(0.0, np.max(viol))) if viol.size else 0.0
 
-    def parameter_jacobian(self, xs_init=None, us_init=None) -> tuple[np.ndarray, np.ndarray]:
+    def parameter_jacobian(self, xs_init=None, us_init=None, directions=None) -> tuple[np.ndarray, np.ndarray]:
         """CasADi's parametric sensitivities of this NLP's solution (``nlpsol`` differentiated: the implicit
-        function theorem on IPOPT's KKT system at the solution it finds from the warm start): ``dxs (T+1, nx,
-        n)`` and ``dus (T, nu, n)`` with respect to the NLP's parameters ``(x0, ps)`` (``n = nx + len(ps)``,
-        ``x0`` first, then the problem's stacked node parameters) — in coordinates, every control padded to the
-        stacked ``nu``. An independent reference for :class:`~crocas.ocp.sensitivities.Sensitivities`
-        (IPOPT-only: fatrop's solutions are not differentiable this way)."""
+        function theorem on IPOPT's KKT system at the solution it finds from the warm start): ``dxs (T+1, nx, n)``
+        and ``dus (T, nu, n)`` with respect to the NLP's parameters ``P = (x0, ps)`` (``x0`` first, then the
+        problem's stacked node parameters), or along the columns of ``directions`` (``(len(P), n)``: forward
+        sensitivities, one KKT solve each) — in coordinates, controls padded to the stacked ``nu``. An independent
+        reference for :class:`~crocas.ocp.sensitivities.Sensitivities` (IPOPT only). It does not exist where the
+        KKT matrix is singular — e.g. states with a unit-norm constraint the NLP leaves free (quaternions)."""
+        sol, P = self._parametric_solution(xs_init, us_init)
+        p = self.problem
+        J = ca.jacobian(sol["x"], P) if directions is None else ca.jtimes(sol["x"], P, ca.DM(np.asarray(directions, dtype=float)))
+        J = np.asarray(ca.Function("ipopt_parameter_jacobian", [P], [J])(self._parameters()))
+        n = p.nx * (p.T + 1)
+        return J[:n].reshape(p.T + 1, p.nx, -1), J[n:].reshape(p.T, p.nu, -1)
+
+    def parameter_gradient(self, dxs, dus, xs_init=None, us_init=None) -> np.ndarray:
+        """``dL/dP`` (len(P),) of the loss ``L = Σ dxs·xs + Σ dus·us`` of this NLP's solution by CasADi's reverse
+        (adjoint) parametric sensitivity of ``nlpsol``: the reference for
+        :meth:`~crocas.ocp.sensitivities.Sensitivities.gradient`."""
+        sol, P = self._parametric_solution(xs_init, us_init)
+        p = self.problem
+        X, U = p.stack(dxs, dus)
+        seed = ca.DM(self._pack(X, U))
+        g = ca.jtimes(sol["x"], P, seed, True)
+        return np.asarray(ca.Function("ipopt_parameter_gradient", [P], [g])(self._parameters())).ravel()
+
+    def _parametric_solution(self, xs_init, us_init):
         if self.options.solver != "ipopt":
             raise ValueError(f"solver: parametric sensitivities need solver='ipopt', got {self.options.solver!r}")
         p = self.problem
@@ -209,10 +229,7 @@ class SolverIpopt:
                          np.zeros((p.T, p.nu)) if us_init is None else us_init)
         P = ca.MX.sym("P", p.nx + p.ps.size)
         w0 = np.clip(self._pack(X0, U0), self._lbw, self._ubw)
-        sol = self._nlp(x0=w0, p=P, lbx=self._lbw, ubx=self._ubw, lbg=self._lbg, ubg=self._ubg)
-        J = np.asarray(ca.Function("ipopt_parameter_jacobian", [P], [ca.jacobian(sol["x"], P)])(self._parameters()))
-        n = p.nx * (p.T + 1)
-        return J[:n].reshape(p.T + 1, p.nx, -1), J[n:].reshape(p.T, p.nu, -1)
+        return self._nlp(x0=w0, p=P, lbx=self._lbw, ubx=self._ubw, lbg=self._lbg, ubg=self._ubg), P
 
     def solve(
         self, xs_init: Sequence[np.ndarray] | np.ndarray | None = None, us_init: Sequence[np.ndarray] | np.ndarray | None = None,
