@@ -71,3 +71,10 @@ def test_t06_learned_terminal(tmp_path):
 def test_t07_moto():
     out = tutorial("t07_moto").main(["--iterations", "8"])
     assert out["moto_costs"][-1] < out["moto_costs"][0] and np.all(np.isfinite(out["gps_costs"]))
+
+
+def test_t08_sensitivities():
+    out = tutorial("t08_sensitivities").main([])
+    assert out["error"] < 1e-8                        # a re-solve at a nudged goal lands where the sensitivity says
+    assert np.all(np.isfinite(out["grad"]["goal"])) and np.abs(out["grad"]["goal"]).max() > 0.1
+    assert out["miss"] < 5e-3                         # gradient descent through the solver reaches the waypoint

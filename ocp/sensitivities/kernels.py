@@ -131,3 +131,41 @@ def difference_map(state) -> ca.Function:
     x, y = ca.SX.sym("x", state.nx), ca.SX.sym("y", state.nx)
     J = ca.substitute(ca.jacobian(state.difference(x, y), y), y, x)
     return ca.Function("difference_map", [x], [ca.densify(J)], ["x"], ["J"])
+
+
+def linear_rollout(ndx: int, nu: int, T: int) -> ca.Function:
+    """``(dx0, Fx, Fu, K, k, c) -> (dx, du)``: the LQ's forward pass ``δuₜ = −kₜ − Kₜδxₜ``,
+    ``δxₜ₊₁ = Fxₜδxₜ + Fuₜδuₜ + cₜ`` over ``T`` nodes from ``δx₀ = dx0`` (stacked layout: ``Fx (ndx, T·ndx)``,
+    ``Fu (ndx, T·nu)``, ``K (nu, T·ndx)``, ``k (nu, T)``, ``c (ndx, T)``; ``dx (ndx, T+1)``, ``du (nu, T)``), one
+    CasADi ``mapaccum`` of a node step (dense MX products above ``DENSE_NDX`` states, as the Riccati step)."""
+    from ..backend.interpreted.riccati import DENSE_NDX
+
+    S = ca.MX if ndx > DENSE_NDX else ca.SX
+    dx, Fx, Fu, K, k, c = S.sym("dx", ndx), S.sym("Fx", ndx, ndx), S.sym("Fu", ndx, nu), S.sym("K", nu, ndx), \
+        S.sym("k", nu), S.sym("c", ndx)
+    du = -k - ca.mtimes(K, dx)
+    step = ca.Function("lq_step", [dx, Fx, Fu, K, k, c], [ca.mtimes(Fx, dx) + ca.mtimes(Fu, du) + c, du])
+    fold = step.mapaccum("lq_rollout", T, [0], [0])
+    M = ca.MX.sym
+    dx0, FX, FU, KK, kk, cc = M("dx0", ndx), M("Fx", ndx, T * ndx), M("Fu", ndx, T * nu), M("K", nu, T * ndx), \
+        M("k", nu, T), M("c", ndx, T)
+    xs, us = fold(dx0, FX, FU, KK, kk, cc)
+    return ca.Function(f"lq_rollout_{ndx}_{nu}_{T}", [dx0, FX, FU, KK, kk, cc], [ca.horzcat(dx0, xs), us],
+                       ["dx0", "Fx", "Fu", "K", "k", "c"], ["dx", "du"])
+
+
+def costate(ndx: int, nu: int, T: int) -> ca.Function:
+    """``(Fx, Fu, Lx, Lu, Lx_T) -> (lam, Qu)``: the costates ``λ_T = Lx_T``, ``λₜ = Lxₜ + Fxₜᵀλₜ₊₁`` (ndx, T+1)
+    and the stationarity residuals ``Quₜ = Luₜ + Fuₜᵀλₜ₊₁`` (nu, T), one reversed ``mapaccum``."""
+    from ..backend.interpreted.riccati import DENSE_NDX, _reverse_blocks
+
+    S = ca.MX if ndx > DENSE_NDX else ca.SX
+    lam, Fx, Fu, Lx, Lu = S.sym("lam", ndx), S.sym("Fx", ndx, ndx), S.sym("Fu", ndx, nu), S.sym("Lx", ndx), S.sym("Lu", nu)
+    step = ca.Function("costate_step", [lam, Fx, Fu, Lx, Lu], [Lx + ca.mtimes(Fx.T, lam), Lu + ca.mtimes(Fu.T, lam)])
+    fold = step.mapaccum("costate", T, [0], [0])
+    M = ca.MX.sym
+    FX, FU, LX, LU, LT = M("Fx", ndx, T * ndx), M("Fu", ndx, T * nu), M("Lx", ndx, T), M("Lu", nu, T), M("Lx_T", ndx)
+    rev = _reverse_blocks
+    lams, qus = fold(LT, rev(FX, T, ndx), rev(FU, T, nu), rev(LX, T, 1), rev(LU, T, 1))
+    return ca.Function(f"costate_{ndx}_{nu}_{T}", [FX, FU, LX, LU, LT], [ca.horzcat(rev(lams, T, 1), LT), rev(qus, T, 1)],
+                       ["Fx", "Fu", "Lx", "Lu", "Lx_T"], ["lam", "Qu"])

@@ -117,7 +117,10 @@ class HorizonKernels:
             self._first.append(first)
             self._second.append(second)
             if k["margins"] is not None:
-                self._margins.append((g, _mapped(k["margins"], g.size, "interpreted")))
+                margins = BufferedFunction(_mapped(k["margins"], g.size, backend))
+                for name in ("x", "u", "p"):
+                    margins.bind(name, ins[name])
+                self._margins.append((g, margins))
         k = built[(id(p.terminal_model), True)]
         pT = self.ps[int(off[T]):]
         first = BufferedFunction(_mapped(k["first"], 1, backend))
@@ -128,7 +131,10 @@ class HorizonKernels:
         second.bind_outputs({"Hxx": self.arrays["Hxx_T"], "Hxp": self.arrays["Hxp_T"]})
         self._first.append(first)
         self._second.append(second)
-        self._terminal_margins = k["margins"]
+        self._terminal_margins = None
+        if k["margins"] is not None:
+            self._terminal_margins = BufferedFunction(_mapped(k["margins"], 1, backend))
+            self._terminal_margins.bind("x", self.X[:, T:]), self._terminal_margins.bind("p", pT)
         # the solvers' Riccati pass, and x0 ⊖ x̄₀
         if backend == "compiled":
             from ..backend.compiled.riccati import backward_external
@@ -139,6 +145,19 @@ class HorizonKernels:
 
             riccati = backward_function(p)
         self.riccati = BufferedFunction(riccati)
+        rollout = kernels.linear_rollout(ndx, nu, T)
+        if backend == "compiled":
+            from ..backend.compiled.codegen import CFLAGS_LIGHT, compile_function
+
+            rollout = compile_function(rollout, CFLAGS_LIGHT)
+        self.rollout = BufferedFunction(rollout)
+        cost = kernels.costate(ndx, nu, T)
+        if backend == "compiled":
+            cost = compile_function(cost, CFLAGS_LIGHT)
+        self._costate = BufferedFunction(cost)
+        for name in ("Fx", "Fu", "Lx", "Lu"):
+            self._costate.bind(name, self.arrays[name])
+        self._costate.bind("Lx_T", self.arrays["Lx_T"])
         x, y = ca.SX.sym("x", p.nx), ca.SX.sym("y", p.nx)
         self.difference = ca.Function("difference", [x, y], [p.state.difference(x, y)])
 
@@ -161,17 +180,17 @@ class HorizonKernels:
 
     def kinks(self, tol: float) -> list[int]:
         """The nodes at which a switch of the cost or dynamics is within ``tol`` of its point."""
-        p, off = self.problem, self.problem._p_offset
         found: set[int] = set()
         for g, fn in self._margins:
-            m = np.asarray(fn(self.X[:, g.start : g.stop], self.U[:, g.start : g.stop],
-                              self.ps[int(off[g.start]) : int(off[g.stop])].reshape(-1, g.size, order="F")))
-            found.update(g.start + int(j) for j in np.nonzero(m < tol)[1])
-        if self._terminal_margins is not None:
-            m = np.asarray(self._terminal_margins(self.X[:, p.T], np.zeros(p.terminal_model.nu), self.ps[int(off[p.T]):]))
-            if np.any(m < tol):
-                found.add(p.T)
+            found.update(g.start + int(j) for j in np.nonzero(fn.call()["m"] < tol)[1])
+        if self._terminal_margins is not None and np.any(self._terminal_margins.call()["m"] < tol):
+            found.add(self.problem.T)
         return sorted(found)
+
+    def costate(self) -> tuple[np.ndarray, np.ndarray]:
+        """``λ`` (ndx, T+1) and ``Qu`` (nu, T) from the first-order terms (:func:`.kernels.costate`)."""
+        out = self._costate.call()
+        return out["lam"], out["Qu"]
 
 
 #: Kernels per distinct node model (built once per model and process; compiled C is cached on disk too).
@@ -186,11 +205,13 @@ def _node_kernels(node, terminal: bool, pad: int, backend: str) -> dict:
     per_model = _NODE_KERNELS.setdefault(node, {})
     if key not in per_model:
         first, second = kernels.first_order(node, terminal), kernels.second_order(node, terminal, pad)
+        margins = kernels.kink_margins(node, terminal)
         if backend == "compiled":
             from ..backend.compiled.codegen import compile_batched
 
             first, second = compile_batched(first), compile_batched(second)
-        per_model[key] = {"first": first, "second": second, "margins": kernels.kink_margins(node, terminal)}
+            margins = margins if margins is None else compile_batched(margins)
+        per_model[key] = {"first": first, "second": second, "margins": margins}
     return per_model[key]
 
 
@@ -313,13 +334,9 @@ class Sensitivities:
                                    "differentiable there")
         hk.first_order()
         a = hk.arrays
-        Fx, Fu = _nodes(a["Fx"], T), _nodes(a["Fu"], T)
-        Lx, Lu = a["Lx"].T, a["Lu"].T
-        lam = np.zeros((T + 1, ndx))
-        lam[T] = a["Lx_T"][:, 0]
-        for t in range(T - 1, -1, -1):   # the costate λₜ = Lxₜ + Fxₜᵀλₜ₊₁
-            lam[t] = Lx[t] + Fx[t].T @ lam[t + 1]
-        Qu = Lu + np.einsum("tij,ti->tj", Fu, lam[1:])
+        Lu = a["Lu"].T
+        lam_F, Qu_F = hk.costate()   # λₜ = Lxₜ + Fxₜᵀλₜ₊₁ and Quₜ = Luₜ + Fuₜᵀλₜ₊₁
+        lam, Qu = lam_F.T.copy(), Qu_F.T.copy()
         free = np.ones((T, nu), bool)
         for t, n in enumerate(p.nus):
             free[t, n:] = False   # the padding of a node with fewer controls
@@ -347,7 +364,7 @@ class Sensitivities:
             raise SensitivityError(f"xs, us: not a solution to tol = {tol:g}: stationarity residual ‖Lu + Fuᵀλ′‖∞ = "
                                    f"{self.residual:.3e} (relative), largest gap {self.gap:.3e}; solve to a tighter "
                                    "th_stop first")
-        hk.second_order(np.asfortranarray(lam.T))
+        hk.second_order(lam_F)
         keep = ("Fx", "Fu", "Hxx", "Hxu", "Huu", "Hxp", "Hup", "Fp", "Hxx_T", "Hxp_T")
         self.terms = {k: a[k].copy(order="F") for k in keep}
         if clamped.any():   # fixed controls: inert, like a padding
@@ -392,18 +409,20 @@ class Sensitivities:
         return "the LQ of the sensitivities has no finite solution (a value reached the blow-up bound)"
 
     def _rollout(self, gains: list[dict], fs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``δx (T+1, ndx, m)``, ``δu (T, nu, m)`` of the linear rollout, one column per pass of ``gains``
-        (the same ``K``), from ``fs (ndx, T+1, m)``."""
-        p, m = self.problem, self.terms
-        T, ndx, nu = p.T, p.ndx, p.nu
-        K = gains[0]["K"]
-        k = np.stack([g["k"] for g in gains], axis=-1)   # (nu, T, m)
-        dx = np.zeros((T + 1, ndx, len(gains)))
-        du = np.zeros((T, nu, len(gains)))
-        dx[0] = fs[:, 0]
-        for t in range(T):
-            du[t] = -k[:, t] - K[:, t * ndx : (t + 1) * ndx] @ dx[t]
-            dx[t + 1] = m["Fx"][:, t * ndx : (t + 1) * ndx] @ dx[t] + m["Fu"][:, t * nu : (t + 1) * nu] @ du[t] + fs[:, t + 1]
+        """``δx (T+1, ndx, m)``, ``δu (T, nu, m)`` of the linear rollout (:func:`.kernels.linear_rollout`), one
+        column per pass of ``gains`` (the same ``K``), from ``fs (ndx, T+1, m)``: ``δx₀ = fs₀``, ``cₜ = fsₜ₊₁``."""
+        p, ev = self.problem, self._kernels.rollout
+        ev.bind("Fx", self.terms["Fx"])
+        ev.bind("Fu", self.terms["Fu"])
+        ev.bind("K", gains[0]["K"])
+        dx = np.zeros((p.T + 1, p.ndx, len(gains)))
+        du = np.zeros((p.T, p.nu, len(gains)))
+        for i, g in enumerate(gains):
+            ev.inputs["dx0"][:, 0] = fs[:, 0, i]
+            ev.inputs["c"][:] = fs[:, 1:, i]
+            ev.bind("k", g["k"])
+            out = ev.call()
+            dx[:, :, i], du[:, :, i] = out["dx"].T, out["du"].T
         return dx, du
 
     # ---- forward sensitivities ------------------------------------------------------------------
@@ -503,9 +522,3 @@ class Sensitivities:
         if coordinates and not p.state.is_vector:
             out["x0"] = np.asarray(kernels.difference_map(p.state)(self.x0)).T @ mu[0]
         return out
-
-
-def _nodes(M: np.ndarray, n: int) -> np.ndarray:
-    """A stacked (rows, n·cols) array as (n, rows, cols)."""
-    r, nc = M.shape
-    return M.reshape(r, n, nc // n).transpose(1, 0, 2)
