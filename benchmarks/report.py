@@ -157,6 +157,32 @@ def robustness() -> str:
                      "Crocoddyl conv / max-iter / reg-max / absurd", "status agreement", "round-off sensitive"], rows))
 
 
+def sensitivities() -> str:
+    d = load("sensitivities")
+    if not d:
+        return ""
+    acc = []
+    for r in d["rows"]:
+        for a in r["accuracy"]:
+            acc.append([r["problem"], a["parameter"], a["entries"], f"{a['fd_rel_error']:.1e}",
+                        f"{a['ipopt_rel_error']:.1e}" if "ipopt_rel_error" in a else "—"])
+    cost = []
+    for r in d["rows"]:
+        cost.append([f"{r['problem']} (T = {r['T']})", us(r["fddp_per_iteration_s"]), us(r["adjoint_s"]),
+                     f"{us(r['sensitivities_build_s'])} + {us(r['gradient_s'])}", ratio(r["adjoint_in_fddp_iterations"]),
+                     ms(r["ipopt_solve_and_gradient_s"]) if "ipopt_solve_and_gradient_s" in r else "—",
+                     f"{r['ipopt_over_adjoint']:.0f}× ({r['ipopt_gradient_over_adjoint']:.0f}×)" if "ipopt_over_adjoint" in r else "—",
+                     r["sensitivity_backend"]])
+    return ("### Solution sensitivities\n\n`python benchmarks/sensitivities.py` — `ocp.Sensitivities` at an FDDP solution against "
+            "central differences of re-solves and against CasADi's IPOPT-based parametric sensitivities of the same NLP (max "
+            "relative error; IPOPT's do not exist on the ANYmal's quaternion states), and the cost of the adjoint gradient of a "
+            "loss of the whole trajectory (building the sensitivities at the solution, then one backward pass) in FDDP iterations "
+            "and against IPOPT's solve + reverse sensitivity (in brackets: its sensitivity part alone) " + source("sensitivities")
+            + ".\n\n" + table(["problem", "parameter", "entries", "vs finite differences", "vs IPOPT"], acc) + "\n"
+            + table(["problem", "FDDP iteration", "adjoint", "build + gradient", "adjoint / FDDP iteration",
+                     "IPOPT solve + gradient", "IPOPT / adjoint", "kernels"], cost))
+
+
 def dpvp() -> str:
     out = ["### ∂PVP (`make bench-learning`)\n"]
     d = load("dpvp_arm")
@@ -231,11 +257,29 @@ def headline() -> str:
     return table(["problem", "measure", "crocas / Crocoddyl"], rows)
 
 
-def readme(text: str) -> str:
-    """``text`` (the README) with its numbers block rewritten."""
-    start, end = "<!-- numbers:start -->", "<!-- numbers:end -->"
+def sensitivity_headline() -> str:
+    """The README's table of the sensitivities' numbers (between its ``sensitivities`` markers)."""
+    d = load("sensitivities")
+    rows = []
+    for r in d["rows"]:
+        worst_fd = max(a["fd_rel_error"] for a in r["accuracy"])
+        ip = [a["ipopt_rel_error"] for a in r["accuracy"] if "ipopt_rel_error" in a]
+        rows.append([f"{r['problem']} (T = {r['T']})", ", ".join(a["parameter"] for a in r["accuracy"]), f"{worst_fd:.0e}",
+                     f"{max(ip):.0e}" if ip else "—", f"{r['adjoint_in_fddp_iterations']:.1f}",
+                     f"{r['ipopt_over_adjoint']:.0f}×" if "ipopt_over_adjoint" in r else "—"])
+    return table(["problem", "parameters", "error vs re-solves", "error vs IPOPT", "adjoint in FDDP iterations",
+                  "IPOPT solve + gradient / adjoint"], rows)
+
+
+def _between(text: str, name: str, body: str) -> str:
+    start, end = f"<!-- {name}:start -->", f"<!-- {name}:end -->"
     a, b = text.index(start) + len(start), text.index(end)
-    return text[:a] + "\n" + headline() + text[b:]
+    return text[:a] + "\n" + body + text[b:]
+
+
+def readme(text: str) -> str:
+    """``text`` (the README) with its numbers blocks rewritten."""
+    return _between(_between(text, "numbers", headline()), "sensitivities", sensitivity_headline())
 
 
 HEAD = """# Benchmarks
@@ -252,8 +296,9 @@ This page is written by `python benchmarks/report.py` from the JSON files: every
 
 
 def page() -> str:
-    sections = [small_problems, arm, mpc, box, ipopt, locomotion, robustness, dpvp, moto]
-    body = "## Against Crocoddyl and IPOPT\n\n" + "\n".join(f() for f in sections[:7]) + "\n## Learning\n\n" + "\n".join(f() for f in sections[7:])
+    sections = [small_problems, arm, mpc, box, ipopt, locomotion, robustness, sensitivities, dpvp, moto]
+    body = "## Against Crocoddyl and IPOPT\n\n" + "\n".join(f() for f in sections[:7]) + "\n## Sensitivities\n\n" + \
+        sections[7]() + "\n## Learning\n\n" + "\n".join(f() for f in sections[8:])
     return HEAD + body
 
 

@@ -141,7 +141,8 @@ def finite_differences(p, name, spec, size, sol, h):
             undo = perturbed(p, name, spec, i, sign * h)
             _, r = solve(p, (sol.xs, sol.us, False), th_stop=1e-24, maxiter=200)
             undo()
-            out.append((np.asarray(r.xs), np.asarray(r.us)))
+            X, U = p.stack(r.xs, r.us)   # controls padded to the stacked nu (a gait's touch-down nodes have none)
+            out.append((X.T, U.T))
         cols_x.append((out[0][0] - out[1][0]) / (2 * h))
         cols_u.append((out[0][1] - out[1][1]) / (2 * h))
     return np.stack(cols_x, -1), np.stack(cols_u, -1)
@@ -179,7 +180,7 @@ def run_case(name: str, repeats: int) -> dict:
         J = jacobian(S, pname, spec)
         size = J.xs.shape[2]
         scale = 1.0 if pname in ("x0", "swing height") else max(1.0, float(np.abs(p.get_parameter(pname)).max()))
-        h = 1e-6 * scale
+        h = 1e-5 * scale
         fx, fu = finite_differences(p, pname, spec, size, r, h)
         row = {"parameter": pname, "entries": size, "fd_rel_error": max(rel(J.xs, fx), rel(J.us, fu)), "h": h}
         if ip is not None:

@@ -10,14 +10,16 @@ theorem at the optimum, as differentiable MPC and Theseus' implicit mode do), no
 A solve that does not converge, or a solution whose sensitivities do not exist, raises
 (:class:`~crocas.ocp.SensitivityError`): never a silently wrong gradient.
 
-Batches are solved in-process, or on ``workers`` forked processes (a pool started at the first call and kept:
-each worker inherits the problem and its solver, nothing is rebuilt; each task carries the full parameter
-vector and ``x0``, so the workers see the driver's current values of the other parameters too).
+Batches are solved in-process, on ``workers`` forked processes (a pool started at the first call and kept:
+each worker inherits the problem and its solver, nothing is rebuilt), or as Ray tasks (``executor=RayExecutor(...)``
+and ``make_problem``: each Ray worker builds the problem from that recipe once and keeps it). Each task carries the
+full parameter vector and ``x0``, so the workers see the driver's current values of the other parameters too.
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
+import hashlib
 import multiprocessing as mp
 from typing import Callable, Sequence
 
@@ -26,6 +28,7 @@ import torch
 
 from .. import ocp
 from ..ocp.validation import integer
+from .executors import RayExecutor
 
 SOLVERS = {"ddp": ocp.SolverDDP, "fddp": ocp.SolverFDDP, "boxddp": ocp.SolverBoxDDP, "boxfddp": ocp.SolverBoxFDDP}
 
@@ -56,6 +59,27 @@ def _solve_inherited(task: tuple) -> tuple:
     return _solve(layer.solver, layer.maxiter, *task)
 
 
+#: Per Ray worker process: recipe digest -> the solver built from it.
+_RAY_SOLVERS: dict = {}
+
+
+def _ray_solve(recipe: bytes, digest: str, task: tuple) -> tuple:
+    """A Ray task: the worker's solver for this recipe (``make_problem`` pickled with CasADi's pickle context,
+    the solver's class, options and maxiter; built on first use), then :func:`_solve`."""
+    torch.set_num_threads(1)
+    built = _RAY_SOLVERS.get(digest)
+    if built is None:
+        import casadi as ca
+        from ray import cloudpickle
+
+        heavy, solver_name, options, maxiter = cloudpickle.loads(recipe)
+        with ca.global_unpickle_context():
+            make_problem = cloudpickle.loads(heavy)
+        _RAY_SOLVERS.clear()   # one layer's problem per worker at a time
+        built = _RAY_SOLVERS[digest] = (SOLVERS[solver_name](make_problem(), options=options), maxiter)
+    return _solve(built[0], built[1], *task)
+
+
 class OCPLayer(torch.nn.Module):
     r"""``problem``'s solution as a function of the run-time parameters ``parameters`` (names) and ``x0``.
 
@@ -83,11 +107,18 @@ class OCPLayer(torch.nn.Module):
         zero controls); later calls warm-start each entry from its previous solution.
     workers
         solve the batch on this many forked processes (1: in-process).
+    executor
+        a :class:`~crocas.learned_terminal.RayExecutor` to solve the batch as Ray tasks instead (it needs
+        ``make_problem``); entered (a local cluster started) at the first call, left by :meth:`close`.
+    make_problem
+        ``make_problem() -> ShootingProblem``: the recipe Ray workers build ``problem`` from (the same OCP:
+        same models, sizes and parameters), pickled once.
     """
 
     def __init__(self, problem: ocp.ShootingProblem, parameters: Sequence[str], solver: str = "fddp",
                  solver_options: ocp.SolverOptions | None = None, maxiter: int = 200,
-                 warm_start: Callable | None = None, workers: int = 1):
+                 warm_start: Callable | None = None, workers: int = 1, executor: RayExecutor | None = None,
+                 make_problem: Callable | None = None):
         super().__init__()
         if not isinstance(problem, ocp.ShootingProblem):
             raise ValueError(f"problem: expected an ocp.ShootingProblem, got {type(problem).__name__}")
@@ -113,6 +144,14 @@ class OCPLayer(torch.nn.Module):
         self.maxiter = integer(maxiter, "maxiter", 1)
         self.workers = integer(workers, "workers", 1)
         self.warm_start = warm_start
+        if executor is not None and not isinstance(executor, RayExecutor):
+            raise ValueError(f"executor: expected None (in-process or forked workers) or a RayExecutor, got {executor!r}")
+        if executor is not None and not callable(make_problem):
+            raise ValueError("make_problem: a Ray executor needs make_problem() -> ShootingProblem, the recipe its workers "
+                             f"build the problem from; got {make_problem!r}")
+        self.executor, self.make_problem = executor, make_problem
+        self._solver_name = solver
+        self._recipe: tuple | None = None
         self._warm: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._pool: cf.ProcessPoolExecutor | None = None
 
@@ -173,7 +212,9 @@ class OCPLayer(torch.nn.Module):
         saved_ps, saved_x0 = p.ps, p.x0
         tasks = [(ps[b], X0[b], self._warm_start(b, X0[b])) for b in range(len(ps))]
         try:
-            if self.workers == 1 or len(tasks) == 1:
+            if self.executor is not None:
+                out = self._ray_map(tasks)
+            elif self.workers == 1 or len(tasks) == 1:
                 out = [_solve(self.solver, self.maxiter, *t) for t in tasks]
             else:
                 if self._pool is None:
@@ -191,16 +232,40 @@ class OCPLayer(torch.nn.Module):
             self._warm[b] = (xs, us)
         return results
 
+    def _ray_map(self, tasks: list[tuple]) -> list[tuple]:
+        import ray
+
+        if not ray.is_initialized():
+            self.executor.__enter__()
+        if self._recipe is None:   # make_problem pickled once, put in the object store once
+            import casadi as ca
+            from ray import cloudpickle
+
+            try:
+                with ca.global_pickle_context():
+                    heavy = cloudpickle.dumps(self.make_problem)
+            except Exception as e:
+                raise ValueError(f"make_problem: Ray ships it to its workers by pickling, which failed ({type(e).__name__}: "
+                                 f"{e}); use workers= (forked processes) or make it picklable") from e
+            recipe = cloudpickle.dumps((heavy, self._solver_name, self.solver.options, self.maxiter))
+            self._recipe = (ray.put(recipe), hashlib.sha256(recipe).hexdigest())
+        remote = ray.remote(num_cpus=1, max_retries=self.executor.max_retries)(_ray_solve)
+        return ray.get([remote.remote(*self._recipe, t) for t in tasks])
+
     def forward(self, *values: torch.Tensor, x0: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         x0_in = torch.zeros(0, dtype=torch.float64) if x0 is None else x0
         return _OCPFunction.apply(self, x0 is not None, x0_in, *values)
 
     def close(self) -> None:
-        """Shut the worker pool down (started at the first batched call with ``workers > 1``)."""
+        """Shut the worker pool down (started at the first batched call with ``workers > 1``) and leave the Ray
+        cluster (if the executor started one)."""
         if self._pool is not None:
             self._pool.shutdown()
             self._pool = None
             _INHERITED.clear()
+        if self.executor is not None and self._recipe is not None:
+            self._recipe = None
+            self.executor.__exit__(None, None, None)
 
     def __del__(self):
         try:

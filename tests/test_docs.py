@@ -12,7 +12,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 README = ROOT / "README.md"
-GUIDE = [ROOT / "docs" / "guide" / f"{page}.md" for page in ("ocp", "robots", "constraints", "learned_terminal", "moto")]
+GUIDE = [ROOT / "docs" / "guide" / f"{page}.md" for page in ("ocp", "robots", "constraints", "sensitivities", "learned_terminal", "moto")]
 
 
 def _blocks(path: Path) -> list[str]:
@@ -132,13 +132,24 @@ def test_constraints_block_enforces_the_disc_and_the_box(walkthrough, monkeypatc
     assert d.min() >= scope["r"] - 1e-6                       # IPOPT keeps every node outside the disc
 
 
-def test_learned_terminal_block_trains_and_solves(walkthrough, monkeypatch):
+def test_sensitivities_block_differentiates_the_solution(walkthrough, monkeypatch):
     scope = _run(7, walkthrough, monkeypatch)
+    J, grads, S = scope["J"], scope["grads"], scope["S"]
+    assert J.xs.shape == (31, 3, 3) and J.us.shape == (30, 2, 3) and scope["J_x0"].xs.shape == (31, 3, 3)
+    assert np.abs(J.xs[-1] - np.eye(3)).max() < 0.05          # the final state follows the goal almost one to one
+    np.testing.assert_allclose(grads["goal"], J.xs[15, 0] + J.xs[15, 1], rtol=1e-9)   # the adjoint = J contracted
+    np.testing.assert_allclose(scope["per_node"]["goal"].sum(axis=0), grads["goal"], rtol=1e-12)
+    np.testing.assert_allclose(scope["J_ramp"].xs[:, :, 0], sum(S.jacobian("goal", nodes=[t]).xs[:, :, 1] * r
+                                                                 for t, r in enumerate(np.linspace(0, 1, 31))), atol=1e-12)
+
+
+def test_learned_terminal_block_trains_and_solves(walkthrough, monkeypatch):
+    scope = _run(8, walkthrough, monkeypatch)
     assert len(scope["history"]) == 2 and scope["result"].converged
 
 
 def test_moto_block_improves(walkthrough, monkeypatch):
-    scope = _run(8, walkthrough, monkeypatch)
+    scope = _run(9, walkthrough, monkeypatch)
     assert scope["info"]["rollouts"] == 20 and len(scope["episodes"]["costs"]) == 10
 
 

@@ -380,3 +380,41 @@ def test_ocp_layer_refuses_bad_inputs_and_unconverged_solves():
     stingy = OCPLayer(p, ["goal"], maxiter=1)
     with pytest.raises(SensitivityError, match="MAX_ITER"):
         stingy(torch.tensor([[3.0, 2.0, 1.0]], dtype=torch.float64))
+
+
+def _unicycle_recipe():
+    return unicycle(T=10)
+
+
+def test_ocp_layer_on_ray_gives_the_in_process_solutions_and_gradients():
+    torch = pytest.importorskip("torch")
+    pytest.importorskip("ray")
+    import sys
+
+    from ray import cloudpickle
+
+    from crocas import learned_terminal as lt
+
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])   # Ray workers cannot import this test module
+    p = unicycle(T=10)
+    opts = ocp.SolverOptions(th_stop=1e-24)
+    local = lt.OCPLayer(p, ["goal", "w"], solver="ddp", solver_options=opts, maxiter=300)
+    remote = lt.OCPLayer(p, ["goal", "w"], solver="ddp", solver_options=opts, maxiter=300,
+                         executor=lt.RayExecutor(num_cpus=2, init_kwargs={"object_store_memory": 100 * 2**20}),
+                         make_problem=_unicycle_recipe)
+    goal = torch.tensor([[1.0, 0.5, 0.0], [0.8, -0.3, 0.2], [0.2, 0.9, -0.4]], dtype=torch.float64, requires_grad=True)
+    w = torch.tensor([[1.0], [2.0], [0.5]], dtype=torch.float64)
+    try:
+        got = []
+        for lay in (local, remote):
+            goal.grad = None
+            xs, us = lay(goal, w)
+            (xs.square().sum() + us.sum()).backward()
+            got.append((xs.detach().numpy(), goal.grad.numpy().copy()))
+        np.testing.assert_allclose(got[1][0], got[0][0], rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(got[1][1], got[0][1], rtol=1e-8, atol=1e-10)
+    finally:
+        remote.close()
+        cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+    with pytest.raises(ValueError, match="make_problem: a Ray executor needs"):
+        lt.OCPLayer(p, ["goal"], executor=lt.RayExecutor(num_cpus=1))
