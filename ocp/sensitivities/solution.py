@@ -97,17 +97,25 @@ class HorizonKernels:
         # the distinct (node, terminal, padding) kernels, built and compiled concurrently
         nodes = {(id(g.node), False): (g.node, False, p.nu - g.model.nu) for g in p.groups}
         nodes[(id(p.terminal_model), True)] = (p.terminal_model, True, 0)
+        # on a vector space the solvers' own derivative kernels are the first-order terms (the chart of φ is
+        # then a translation: its Jacobians do not depend on where it is centred); xnext gives the gaps
+        self._vector = p.state.is_vector
+        self._xnext = _F(p.nx, T)
         with ThreadPoolExecutor(max_workers=2) as pool:
-            built = dict(zip(nodes, pool.map(lambda args: _node_kernels(*args, backend), nodes.values())))
+            built = dict(zip(nodes, pool.map(lambda args: _node_kernels(*args, backend, self._vector), nodes.values())))
         self._first, self._second, self._margins = [], [], []
         for g in p.groups:
             k = built[(id(g.node), False)]
             a, b, pa, pb = g.start, g.stop, int(off[g.start]), int(off[g.stop])
             ins = {"x": self.X[:, a:b], "u": self.U[:, a:b], "p": self.ps[pa:pb], "xref": self.X[:, a + 1 : b + 1]}
             first = BufferedFunction(_mapped(k["first"], g.size, backend))
-            for name, arr in ins.items():
-                first.bind(name, arr)
-            first.bind_outputs({n: self._block(n, a, b) for n in ("Fx", "Fu", "Lx", "Lu", "gap")})
+            for name in first.name_in:
+                first.bind(name, ins[name])
+            out = {n: self._block(n, a, b) for n in ("Fx", "Fu", "Lx", "Lu", "gap") if n in first.name_out}
+            if self._vector:
+                out.update(xnext=self._xnext[:, a:b], **{n: a_ for n, a_ in first.allocate_outputs().items()
+                                                          if n not in out and n != "xnext"})
+            first.bind_outputs(out)
             second = BufferedFunction(_mapped(k["second"], g.size, backend))
             for name, arr in {**ins, "lam": self.lam[:, a + 1 : b + 1]}.items():
                 second.bind(name, arr)
@@ -125,7 +133,7 @@ class HorizonKernels:
         pT = self.ps[int(off[T]):]
         first = BufferedFunction(_mapped(k["first"], 1, backend))
         first.bind("x", self.X[:, T:]), first.bind("p", pT)
-        first.bind_outputs({"Lx": self.arrays["Lx_T"]})
+        first.bind_outputs({**first.allocate_outputs(), "Lx": self.arrays["Lx_T"]})
         second = BufferedFunction(_mapped(k["second"], 1, backend))
         second.bind("x", self.X[:, T:]), second.bind("p", pT)
         second.bind_outputs({"Hxx": self.arrays["Hxx_T"], "Hxp": self.arrays["Hxp_T"]})
@@ -172,6 +180,8 @@ class HorizonKernels:
     def first_order(self) -> None:
         for f in self._first:
             f.call()
+        if self._vector:
+            np.subtract(self._xnext, self.X[:, 1:], out=self.arrays["gap"])
 
     def second_order(self, lam: np.ndarray) -> None:
         self.lam[:] = lam
@@ -199,17 +209,19 @@ _NODE_KERNELS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 _HORIZONS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
-def _node_kernels(node, terminal: bool, pad: int, backend: str) -> dict:
-    """The sensitivity Functions of one node model (see :mod:`.kernels`), compiled if ``backend`` is."""
-    key = (terminal, pad, backend)
+def _node_kernels(node, terminal: bool, pad: int, backend: str, vector: bool) -> dict:
+    """The sensitivity Functions of one node model (see :mod:`.kernels`), compiled if ``backend`` is; on a vector
+    space the first-order ones are the node's own ``diff_fn`` (the solvers' kernel: compiled already)."""
+    key = (terminal, pad, backend, vector)
     per_model = _NODE_KERNELS.setdefault(node, {})
     if key not in per_model:
-        first, second = kernels.first_order(node, terminal), kernels.second_order(node, terminal, pad)
-        margins = kernels.kink_margins(node, terminal)
+        first = node.diff_fn if vector else kernels.first_order(node, terminal)
+        second, margins = kernels.second_order(node, terminal, pad), kernels.kink_margins(node, terminal)
         if backend == "compiled":
-            from ..backend.compiled.codegen import compile_batched
+            from ..backend.compiled.codegen import CFLAGS, CFLAGS_LIGHT, compile_batched
 
-            first, second = compile_batched(first), compile_batched(second)
+            first = compile_batched(first, CFLAGS, or_flags=[CFLAGS_LIGHT]) if vector else compile_batched(first)
+            second = compile_batched(second)
             margins = margins if margins is None else compile_batched(margins)
         per_model[key] = {"first": first, "second": second, "margins": margins}
     return per_model[key]
