@@ -5,7 +5,7 @@ At a strict local minimum ``(x̄, ū)`` of a :class:`~crocas.ocp.ShootingProblem
 the implicit function theorem applied to the optimality conditions — the dynamics, the costate recursion
 ``λₜ = Lxₜ + Fxₜᵀλₜ₊₁``, ``λ_T = Lx_T``, and stationarity ``Luₜ + Fuₜᵀλₜ₊₁ = 0`` — gives the derivative of
 the solution along a direction ``θ`` of the parameters (or of ``x0``) as the solution of one
-equality-constrained LQ problem, in the tangent space of the solution's states (:mod:`.kernels` for the
+equality-constrained LQ problem, in the tangent space of the solution's states (:mod:`crocas.ocp.sensitivities.kernels` for the
 terms: the exact Hessians of the nodes' Lagrangians, not Gauss-Newton, and their parameter derivatives)::
 
     min  Σₜ ½[δx; δu]ₜᵀ [Hxx Hxu; Hxuᵀ Huu]ₜ [δx; δu]ₜ + δxₜᵀqxₜ + δuₜᵀquₜ  +  ½δx_TᵀH_Tδx_T + δx_Tᵀq_T
@@ -31,7 +31,7 @@ When the sensitivities do not exist they are refused (:class:`SensitivityError`)
 solve that did not converge, a stationarity residual or gap above ``tol``, a ``Quu`` that is not positive
 definite, a control at a bound whose multiplier vanishes (a degenerate active set: the solution map has a
 kink there), a node on a kink of its cost or dynamics (a barrier exactly at its bound, a clamp at its limit:
-:func:`.kernels.kink_margins`), numeric (callback) models (no second derivatives) and path constraints (no
+:func:`crocas.ocp.sensitivities.kernels.kink_margins`), numeric (callback) models (no second derivatives) and path constraints (no
 solver of this problem gives their multipliers yet).
 """
 
@@ -76,14 +76,15 @@ _PARAMETRIC = (("Hxp", "ndx"), ("Hup", "nu"), ("Fp", "ndx"))
 
 
 class HorizonKernels:
-    """The sensitivity kernels of every node of ``problem`` (:mod:`.kernels`), evaluated over the horizon in
+    """The sensitivity kernels of every node of ``problem`` (:mod:`crocas.ocp.sensitivities.kernels`), evaluated over the horizon in
     one batched call per node group — compiled C (cached) or CasADi's virtual machine — writing straight into
     stacked arrays in the solvers' layout (:mod:`crocas.ocp.backend.protocol`), and the backend's Riccati pass
     bound to them. One per problem and backend (:func:`horizon_kernels`); each evaluation overwrites
     :attr:`arrays`."""
 
     def __init__(self, problem: ShootingProblem, backend: str):
-        p = self.problem = problem
+        p = problem   # not kept: this object is the value of a weak mapping keyed by the problem
+        self.T = p.T
         self.backend = backend
         T, ndx, nu = p.T, p.ndx, p.nu
         size = {"ndx": ndx, "nu": nu, 1: 1}
@@ -171,10 +172,11 @@ class HorizonKernels:
 
     def _block(self, name: str, a: int, b: int) -> np.ndarray:
         arr = self.arrays[name]
-        w = arr.shape[1] // self.problem.T
+        w = arr.shape[1] // self.T
         return arr[:, a * w : b * w]
 
     def load(self, X: np.ndarray, U: np.ndarray, ps: np.ndarray) -> None:
+        """The point the next evaluations are at (copied into the kernels' bound inputs)."""
         self.X[:], self.U[:], self.ps[:] = X, U, ps
 
     def first_order(self) -> None:
@@ -194,11 +196,11 @@ class HorizonKernels:
         for g, fn in self._margins:
             found.update(g.start + int(j) for j in np.nonzero(fn.call()["m"] < tol)[1])
         if self._terminal_margins is not None and np.any(self._terminal_margins.call()["m"] < tol):
-            found.add(self.problem.T)
+            found.add(self.T)
         return sorted(found)
 
     def costate(self) -> tuple[np.ndarray, np.ndarray]:
-        """``λ`` (ndx, T+1) and ``Qu`` (nu, T) from the first-order terms (:func:`.kernels.costate`)."""
+        """``λ`` (ndx, T+1) and ``Qu`` (nu, T) from the first-order terms (:func:`crocas.ocp.sensitivities.kernels.costate`)."""
         out = self._costate.call()
         return out["lam"], out["Qu"]
 
@@ -210,7 +212,7 @@ _HORIZONS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
 def _node_kernels(node, terminal: bool, pad: int, backend: str, vector: bool) -> dict:
-    """The sensitivity Functions of one node model (see :mod:`.kernels`), compiled if ``backend`` is; on a vector
+    """The sensitivity Functions of one node model (see :mod:`crocas.ocp.sensitivities.kernels`), compiled if ``backend`` is; on a vector
     space the first-order ones are the node's own ``diff_fn`` (the solvers' kernel: compiled already)."""
     key = (terminal, pad, backend, vector)
     per_model = _NODE_KERNELS.setdefault(node, {})
@@ -324,13 +326,14 @@ class Sensitivities:
 
     @classmethod
     def of(cls, solver, **kwargs) -> "Sensitivities":
-        """The sensitivities at ``solver``'s last solution (a DDP-family solver after ``solve``): its problem,
-        iterate and status; a box solver's active bounds are fixed."""
+        """The sensitivities at ``solver``'s last solution (a DDP-family solver or ``SolverIpopt`` after ``solve``):
+        its problem, iterate and status; the active bounds of a solver that enforces the control boxes are fixed."""
         if getattr(solver, "status", None) is None:
             raise SensitivityError("solver: it has not solved yet (call solve() first)")
-        enforces = getattr(solver, "ENFORCES", ())
-        if "path_constraints" in enforces:
-            raise SensitivityError(f"solver: {type(solver).__name__}'s multipliers of path constraints are not read yet")
+        from ..solvers.ipopt import SolverIpopt
+
+        # what the solver enforced: IPOPT every constraint (its path constraints are refused in __init__)
+        enforces = ("control_limits",) if isinstance(solver, SolverIpopt) else getattr(solver, "ENFORCES", ())
         return cls(solver.problem, solver.xs, solver.us, control_limits="control_limits" in enforces,
                    status=solver.status, **kwargs)
 
@@ -421,7 +424,7 @@ class Sensitivities:
         return "the LQ of the sensitivities has no finite solution (a value reached the blow-up bound)"
 
     def _rollout(self, gains: list[dict], fs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``δx (T+1, ndx, m)``, ``δu (T, nu, m)`` of the linear rollout (:func:`.kernels.linear_rollout`), one
+        """``δx (T+1, ndx, m)``, ``δu (T, nu, m)`` of the linear rollout (:func:`crocas.ocp.sensitivities.kernels.linear_rollout`), one
         column per pass of ``gains`` (the same ``K``), from ``fs (ndx, T+1, m)``: ``δx₀ = fs₀``, ``cₜ = fsₜ₊₁``."""
         p, ev = self.problem, self._kernels.rollout
         ev.bind("Fx", self.terms["Fx"])
