@@ -35,7 +35,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT / "examples"))
 from arm_oracle import CrocoddylMPC  # noqa: E402
-from mpc_reaching import FRAME, PLANTS, Scenario, mpc_problem, panda  # noqa: E402
+from mpc_reaching import FRAME, PLANTS, Plant, Scenario, mpc_problem, panda  # noqa: E402
 
 
 class CrocasController:

@@ -86,15 +86,17 @@ def main(argv: list[str] | None = None) -> dict:
         xs, _ = layer(target.reshape(1, 3).repeat(B, 1), w[0].reshape(1, 1).repeat(B, 1), w[1].reshape(1, 1).repeat(B, 1), x0=x0)
         loss = (((xs - demos) * scale) ** 2).sum(dim=(1, 2)).mean()
         loss.backward()
-        history.append({"loss": float(loss), "target": target.detach().tolist(), "w": w.detach().tolist()})
+        history.append({"loss": float(loss.detach()), "target": target.detach().tolist(), "w": w.detach().tolist()})
         print(f"eval {len(history):3d}  loss {float(loss):.6e}  target {np.round(target.detach().numpy(), 5)}  "
               f"w_reach {float(w[0]):.4f}  w_x_reg {float(w[1]):.5f}", flush=True)
         return loss
 
     start = time.perf_counter()
-    opt.step(loss_fn)
+    try:
+        opt.step(loss_fn)
+    finally:
+        layer.close()
     elapsed = time.perf_counter() - start
-    layer.close()
     best = min(history, key=lambda h: h["loss"])
     err_target = float(np.linalg.norm(np.array(best["target"]) - np.array(TRUE["target"])))
     err_w = [abs(best["w"][0] / TRUE["w_reach"] - 1), abs(best["w"][1] / TRUE["w_x_reg"] - 1)]

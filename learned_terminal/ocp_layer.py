@@ -32,8 +32,8 @@ from .executors import RayExecutor
 
 SOLVERS = {"ddp": ocp.SolverDDP, "fddp": ocp.SolverFDDP, "boxddp": ocp.SolverBoxDDP, "boxfddp": ocp.SolverBoxFDDP}
 
-#: What a forked worker inherits: the layer (its problem and solver).
-_INHERITED: dict = {}
+#: A forked worker's solver (set by the pool's initializer from what the worker inherited).
+_WORKER: dict = {}
 
 
 def _solve(solver, maxiter: int, ps: np.ndarray, x0: np.ndarray, warm) -> tuple:
@@ -54,9 +54,13 @@ def _solve(solver, maxiter: int, ps: np.ndarray, x0: np.ndarray, warm) -> tuple:
     return np.asarray(res.xs), np.asarray(res.us), sens.__getstate__()
 
 
+def _init_worker(solver) -> None:
+    torch.set_num_threads(1)
+    _WORKER["solver"] = solver
+
+
 def _solve_inherited(task: tuple) -> tuple:
-    layer = _INHERITED["layer"]
-    return _solve(layer.solver, layer.maxiter, *task)
+    return _solve(_WORKER["solver"], *task)
 
 
 #: Per Ray worker process: recipe digest -> the solver built from it.
@@ -65,19 +69,19 @@ _RAY_SOLVERS: dict = {}
 
 def _ray_solve(recipe: bytes, digest: str, task: tuple) -> tuple:
     """A Ray task: the worker's solver for this recipe (``make_problem`` pickled with CasADi's pickle context,
-    the solver's class, options and maxiter; built on first use), then :func:`_solve`."""
+    the solver's class and options; built on first use), then :func:`_solve` of ``task = (maxiter, ps, x0, warm)``."""
     torch.set_num_threads(1)
     built = _RAY_SOLVERS.get(digest)
     if built is None:
         import casadi as ca
         from ray import cloudpickle
 
-        heavy, solver_name, options, maxiter = cloudpickle.loads(recipe)
+        heavy, solver_name, options = cloudpickle.loads(recipe)
         with ca.global_unpickle_context():
             make_problem = cloudpickle.loads(heavy)
         _RAY_SOLVERS.clear()   # one layer's problem per worker at a time
-        built = _RAY_SOLVERS[digest] = (SOLVERS[solver_name](make_problem(), options=options), maxiter)
-    return _solve(built[0], built[1], *task)
+        built = _RAY_SOLVERS[digest] = SOLVERS[solver_name](make_problem(), options=options)
+    return _solve(built, *task)
 
 
 class OCPLayer(torch.nn.Module):
@@ -159,7 +163,12 @@ class OCPLayer(torch.nn.Module):
         p = self.problem
         if len(values) != len(self.names):
             raise ValueError(f"values: expected {len(self.names)} tensors ({list(self.names)}), got {len(values)}")
-        sizes = {v.shape[0] for v in values if isinstance(v, torch.Tensor) and v.ndim > 0}
+        for name, v in zip(self.names, values):
+            if not isinstance(v, torch.Tensor):
+                raise ValueError(f"{name}: expected a torch.Tensor of shape (B, ...), got {type(v).__name__}")
+        if x0 is not None and not isinstance(x0, torch.Tensor):
+            raise ValueError(f"x0: expected None or a torch.Tensor of shape (B, nx), got {type(x0).__name__}")
+        sizes = {v.shape[0] for v in values if v.ndim > 0}
         if x0 is not None:
             sizes.add(x0.shape[0] if isinstance(x0, torch.Tensor) and x0.ndim == 2 else -1)
         if len(sizes) != 1 or -1 in sizes:
@@ -174,8 +183,8 @@ class OCPLayer(torch.nn.Module):
             if arr.shape != (B,) + ((q.size,) if q.shape[1] == 1 else q.shape):
                 raise ValueError(f"{name}: expected a tensor of shape {(B,) + ((q.size,) if q.shape[1] == 1 else q.shape)}, "
                                  f"got {tuple(arr.shape)}")
-            if not np.all(np.isfinite(arr)):
-                raise ValueError(f"{name}: expected finite values, got NaN or inf entries")
+            for b in range(B):   # finite, and a switch's values only: named by the input and the batch entry
+                q.check_value(arr[b], f"{name}[{b}]")
             flat = arr.reshape(B, -1) if q.shape[1] == 1 else arr.transpose(0, 2, 1).reshape(B, -1)
             for index in p._index[name]:
                 ps[:, index] = flat
@@ -193,11 +202,9 @@ class OCPLayer(torch.nn.Module):
         if b in self._warm:
             xs, us = self._warm[b]
             return list(xs), list(us), box
-        if self.warm_start is not None:
-            saved = p.x0
+        if self.warm_start is not None:   # at this entry's x0 (solve_batch restores the problem's afterwards)
             p.x0 = x0
             xs, us = self.warm_start(p)
-            p.x0 = saved
             return list(np.asarray(xs, dtype=float)), list(np.asarray(us, dtype=float)), False
         return [x0] * (p.T + 1), [np.zeros(p.nu)] * p.T, False
 
@@ -210,17 +217,16 @@ class OCPLayer(torch.nn.Module):
         parameters and ``x0`` are restored afterwards)."""
         p = self.problem
         saved_ps, saved_x0 = p.ps, p.x0
-        tasks = [(ps[b], X0[b], self._warm_start(b, X0[b])) for b in range(len(ps))]
         try:
+            tasks = [(self.maxiter, ps[b], X0[b], self._warm_start(b, X0[b])) for b in range(len(ps))]
             if self.executor is not None:
                 out = self._ray_map(tasks)
             elif self.workers == 1 or len(tasks) == 1:
-                out = [_solve(self.solver, self.maxiter, *t) for t in tasks]
+                out = [_solve(self.solver, *t) for t in tasks]
             else:
-                if self._pool is None:
-                    _INHERITED["layer"] = self
+                if self._pool is None:   # forked: each worker inherits the solver (passed, not pickled)
                     self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=mp.get_context("fork"),
-                                                        initializer=torch.set_num_threads, initargs=(1,))
+                                                        initializer=_init_worker, initargs=(self.solver,))
                 out = list(self._pool.map(_solve_inherited, tasks))
         finally:
             p.ps, p.x0 = saved_ps, saved_x0
@@ -247,7 +253,7 @@ class OCPLayer(torch.nn.Module):
             except Exception as e:
                 raise ValueError(f"make_problem: Ray ships it to its workers by pickling, which failed ({type(e).__name__}: "
                                  f"{e}); use workers= (forked processes) or make it picklable") from e
-            recipe = cloudpickle.dumps((heavy, self._solver_name, self.solver.options, self.maxiter))
+            recipe = cloudpickle.dumps((heavy, self._solver_name, self.solver.options))
             self._recipe = (ray.put(recipe), hashlib.sha256(recipe).hexdigest())
         remote = ray.remote(num_cpus=1, max_retries=self.executor.max_retries)(_ray_solve)
         return ray.get([remote.remote(*self._recipe, t) for t in tasks])
@@ -262,7 +268,6 @@ class OCPLayer(torch.nn.Module):
         if self._pool is not None:
             self._pool.shutdown()
             self._pool = None
-            _INHERITED.clear()
         if self.executor is not None and self._recipe is not None:
             self._recipe = None
             self.executor.__exit__(None, None, None)

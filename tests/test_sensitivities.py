@@ -418,3 +418,83 @@ def test_ocp_layer_on_ray_gives_the_in_process_solutions_and_gradients():
         cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
     with pytest.raises(ValueError, match="make_problem: a Ray executor needs"):
         lt.OCPLayer(p, ["goal"], executor=lt.RayExecutor(num_cpus=1))
+
+
+# ---- regressions of the review of the change ------------------------------------------------------
+def test_ipopt_oracle_with_bounds_counts_only_the_active_ones_and_of_ipopt_fixes_them():
+    """CasADi counts a bound with any non-zero multiplier as active (IPOPT's never are exactly zero): the oracle
+    returned du/dθ = 0 for controls far from their bounds. And Sensitivities.of(SolverIpopt) took controls 1e-13
+    inside an active bound for free ones, and refused the solution."""
+    p = unicycle(u_bounds=([-100, -100], [100, 100]))   # never active
+    s = solve(p, box=True)
+    J = s.sensitivities().jacobian("goal")
+    dX, dU = ocp.SolverIpopt(p, tol=1e-12, constr_viol_tol=1e-12).parameter_jacobian(s.xs, s.us)
+    close(J.us, dU[:, :, 3 + p._index["goal"]].sum(axis=2), 1e-8)
+    q = unicycle(u_bounds=([-0.6, -0.6], [0.6, 0.6]))   # active at several nodes
+    box = solve(q, box=True)
+    ip = ocp.SolverIpopt(q, tol=1e-12, constr_viol_tol=1e-12)
+    assert ip.solve(box.xs, box.us).converged
+    S_ip, S_box = ocp.Sensitivities.of(ip), box.sensitivities()
+    np.testing.assert_array_equal(S_ip.free, S_box.free)
+    close(S_ip.jacobian("goal").xs, S_box.jacobian("goal").xs, 1e-7)
+    dX, dU = ip.parameter_jacobian(box.xs, box.us)
+    close(S_box.jacobian("goal").us, dU[:, :, 3 + q._index["goal"]].sum(axis=2), 1e-7)
+    with pytest.raises(ValueError, match="IPOPT ended"):
+        ocp.SolverIpopt(q, max_iter=2).parameter_jacobian()
+    with pytest.raises(ValueError, match=r"directions: expected finite values of shape \("):
+        ip.parameter_jacobian(box.xs, box.us, directions=np.zeros((5, 1)))
+
+
+def test_a_switch_in_a_branch_not_taken_is_no_kink():
+    """The n-link pendulum's soft joint limit, if_else(|q| > limit, push(sign(q)), u), at q = 0: sign(q) is in the
+    branch not taken and |q| only feeds the comparison; the solution is that of the problem without the limit."""
+    from crocas.models.systems.nlink_pendulum import NLinkPendulumDynamics
+
+    sols = []
+    for limit in ({"joint_limit": 1.0, "limited_joints": (1,)}, {}):
+        dyn = NLinkPendulumDynamics(2, **limit)
+        tgt = ocp.Parameter("tgt", 4, [0.3, 0.2, 0.0, 0.0])
+        c = lambda w: ocp.Costs().add("x", ocp.StateResidual(dyn.state, tgt), w)  # noqa: E731
+        run = ocp.IntegratedActionModel(dyn, c(1.0).add("u", ocp.ControlResidual(2), 1e-2), dt=0.05, name=f"lim{len(limit)}")
+        term = ocp.IntegratedActionModel(dyn, c(10.0), dt=0.0, name=f"lim{len(limit)}_T")
+        p = ocp.ShootingProblem(np.zeros(4), [run] * 15, term)
+        sols.append(solve(p).sensitivities().jacobian("tgt"))
+    close(sols[0].xs, sols[1].xs, 1e-12)
+
+
+def test_layers_with_workers_can_be_replaced_and_are_collected():
+    torch = pytest.importorskip("torch")
+    import gc
+    import weakref
+
+    from crocas.learned_terminal import OCPLayer
+
+    p = unicycle(T=8)
+    g = torch.tensor([[1.0, 0.5, 0.0], [0.8, -0.3, 0.2]], dtype=torch.float64)
+    refs = []
+    for _ in range(2):   # a new layer replacing the previous one (a loop, a notebook cell run again)
+        layer = OCPLayer(p, ["goal"], solver="ddp", workers=2)
+        xs, _ = layer(g)
+        assert xs.shape == (2, 9, 3)
+        refs.append(weakref.ref(layer))
+    del layer, xs
+    gc.collect()
+    assert all(r() is None for r in refs)
+    with pytest.raises(ValueError, match="goal: expected a torch.Tensor"):
+        OCPLayer(p, ["goal"])(np.zeros((1, 3)))
+
+
+def test_bad_arguments_are_named():
+    p = unicycle(T=5)
+    s = solve(p)
+    S = s.sensitivities()
+    with pytest.raises(ValueError, match="dus: "):
+        S.gradient(np.zeros((6, 3)), np.zeros((4, 2)))
+    with pytest.raises(ValueError, match="status: expected None or an ocp.SolverStatus"):
+        Sensitivities(p, s.xs, s.us, status="CONVERGED")
+    x, u = ca.SX.sym("x", 1), ca.SX.sym("u", 1)
+    term = ocp.ActionModel(x, ca.SX.sym("u", 0), x, cost=x[0] ** 2, name="mixed_T")
+    mixed = ocp.ShootingProblem([1.0], [ocp.ActionModel(x, u, x + u, cost=u[0] ** 2, name="mixed_u"),
+                                        ocp.ActionModel(x, ca.SX.sym("u", 0), x, cost=x[0] ** 2, name="mixed_0")], term)
+    with pytest.raises(ValueError, match="per-node control sizes"):
+        ocp.SolverIpopt(mixed).parameter_jacobian()

@@ -96,25 +96,73 @@ def second_order(model: ActionModelAbstract, terminal: bool = False, pad: int = 
 
 def kink_margins(model: ActionModelAbstract, terminal: bool = False) -> ca.Function | None:
     """``(x, u, p) -> m``: the relative margin ``|a − b| / (1 + |a| + |b|)`` of every switch of the node's
-    transition and cost (see the module docstring), or None when they have none."""
+    transition and cost (see the module docstring) that is *live* at the point — ``+inf`` for the others — or None
+    when they have none. A switch is live when the outputs depend on it there: ``fabs``/``fmin``/``fmax``/``sign``
+    through differentiable operations and the taken branches of ``if_else`` (a ``sign`` in the branch not taken, an
+    ``fabs`` that only feeds a comparison, are not), a comparison as the condition of a live ``if_else`` or in
+    arithmetic. Liveness is part of the Function: evaluated at each point with the margins."""
     x, u, p = ca.SX.sym("x", model.nx), ca.SX.sym("u", model.nu), ca.SX.sym("p", model.nparam)
     out = model.calc_fn(x=x, u=ca.DM.zeros(model.nu) if terminal else u, p=p)
-    f = ca.Function("node", [x, u, p], [out["cost"]] if terminal else [out["xnext"], out["cost"]], {"allow_free": False})
-    ins = f.instructions_sx()
+    roots = [e for expr in ([out["cost"]] if terminal else [out["xnext"], out["cost"]]) for e in _elements(expr)]
+    nodes, order = _topological(roots)
+    D: dict[int, ca.SX] = {h: ca.SX(1) for h in (r.element_hash() for r in roots)}   # differentiably live
+    S: dict[int, ca.SX] = {}                                                        # live as a condition
+    either = lambda a, b: a if b is None else b if a is None else ca.fmax(a, b)  # noqa: E731
     margins = []
-    for k in range(ins.numel()):
-        e = ins[k]
+    for h in reversed(order):   # every node after all the nodes that read it
+        e, d, c = nodes[h], D.get(h), S.get(h)
         op = e.op()
-        if op in _BINARY_SWITCHES:
-            a, b = e.dep(0), e.dep(1)
-        elif op in _UNARY_SWITCHES:
-            a, b = e.dep(0), ca.SX(0)
-        else:
+        deps = [e.dep(i) for i in range(e.n_dep())]
+        if op == ca.OP_IF_ELSE_ZERO:
+            if d is not None:
+                cond, value = deps
+                D[value.element_hash()] = either(D.get(value.element_hash()), d * cond)
+                S[cond.element_hash()] = either(S.get(cond.element_hash()), d)
             continue
-        margins.append(ca.fabs(a - b) / (1 + ca.fabs(a) + ca.fabs(b)))
+        if op in (ca.OP_NOT, ca.OP_AND, ca.OP_OR):
+            live = either(c, d)
+            for q in deps:
+                if live is not None:
+                    S[q.element_hash()] = either(S.get(q.element_hash()), live)
+            continue
+        if op in _BINARY_SWITCHES or op in _UNARY_SWITCHES:
+            comparison = op not in (ca.OP_FMIN, ca.OP_FMAX, ca.OP_FABS, ca.OP_SIGN)
+            live = either(c, d) if comparison else d
+            if live is not None:
+                a_, b_ = (deps[0], deps[1]) if op in _BINARY_SWITCHES else (deps[0], ca.SX(0))
+                margins.append(ca.if_else(live > 0, ca.fabs(a_ - b_) / (1 + ca.fabs(a_) + ca.fabs(b_)), ca.inf))
+            if comparison or op == ca.OP_SIGN:   # piecewise constant: nothing differentiable flows to the operands
+                continue
+        if d is not None:
+            for q in deps:
+                D[q.element_hash()] = either(D.get(q.element_hash()), d)
     if not margins:
         return None
     return ca.Function(casadi_name(f"{model.name}_kinks"), [x, u, p], [ca.vertcat(*margins)], ["x", "u", "p"], ["m"])
+
+
+def _elements(expr: ca.SX) -> list[ca.SX]:
+    return [expr.nz[i] for i in range(expr.nnz())]
+
+
+def _topological(roots: list[ca.SX]) -> tuple[dict[int, ca.SX], list[int]]:
+    """The nodes of the expression graph below ``roots`` by hash, and their hashes with every node after the
+    nodes it reads (iterative depth-first post-order)."""
+    nodes: dict[int, ca.SX] = {}
+    order: list[int] = []
+    stack = [(r, False) for r in roots]
+    while stack:
+        e, expanded = stack.pop()
+        h = e.element_hash()
+        if expanded:
+            order.append(h)
+            continue
+        if h in nodes:
+            continue
+        nodes[h] = e
+        stack.append((e, True))
+        stack.extend((e.dep(i), False) for i in range(e.n_dep()))
+    return nodes, order
 
 
 def tangent_map(state) -> ca.Function:

@@ -274,7 +274,7 @@ class Sensitivities:
         ``"compiled"`` or ``"interpreted"``; default as the solvers' (compiled unless ``CROCAS_CODEGEN=0``).
 
     Attributes: ``residual`` and ``gap`` (the optimality residuals measured), ``lam`` (T+1, ndx) the costates,
-    ``free`` (T, nu) the controls not fixed at a bound.
+    ``free`` (T, nu) the controls that move (False at an active bound and on a node's padding).
     """
 
     def __init__(self, problem: ShootingProblem, xs, us, *, control_limits: bool = False, status=None,
@@ -287,6 +287,8 @@ class Sensitivities:
         for name, v in (("tol", tol), ("kink_tol", kink_tol)):
             if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not 0 < v < 1:
                 raise ValueError(f"{name}: expected a number in (0, 1), got {v!r}")
+        if status is not None and not isinstance(status, SolverStatus):
+            raise ValueError(f"status: expected None or an ocp.SolverStatus, got {status!r}")
         if status is not None and status is not SolverStatus.CONVERGED:
             raise SensitivityError(f"status: the solve ended with {getattr(status, 'name', status)}, not CONVERGED: a point "
                                    "that is not a solution has no solution sensitivities")
@@ -360,7 +362,10 @@ class Sensitivities:
         if self.control_limits:
             lb = np.array([np.concatenate([m.u_lb, np.full(p.nu - m.nu, -np.inf)]) for m in p.running_models])
             ub = np.array([np.concatenate([m.u_ub, np.full(p.nu - m.nu, np.inf)]) for m in p.running_models])
-            at_lb, at_ub = (self.U.T <= lb) & free, (self.U.T >= ub) & free
+            # at a bound: exactly (a box solver's clamped rollout) or within round-off (an interior point's solution)
+            near = lambda b: np.abs(self.U.T - b) <= 1e-9 * np.maximum(1.0, np.abs(b))  # noqa: E731
+            at_lb = ((self.U.T <= lb) | (near(lb) & (Qu > 0))) & free
+            at_ub = ((self.U.T >= ub) | (near(ub) & (Qu < 0))) & free
             # the multiplier of an active lower bound is Qu (≥ 0), of an upper one −Qu
             weak = (at_lb & (Qu < tol * scale)) | (at_ub & (-Qu < tol * scale))
             if weak.any():
@@ -511,7 +516,10 @@ class Sensitivities:
         if gx.shape != (T + 1, rows):
             raise ValueError(f"dxs: expected shape {(T + 1, rows)} (∂L/∂xs{'' if coordinates else ' in the tangent'}), "
                              f"got {gx.shape}")
-        _, gu = p.stack(np.zeros((T + 1, p.nx)), dus)
+        try:
+            _, gu = p.stack(np.zeros((T + 1, p.nx)), dus)
+        except ValueError as e:
+            raise ValueError(f"dus: {e}") from None
         if not (np.all(np.isfinite(gx)) and np.all(np.isfinite(gu))):
             raise ValueError("dxs, dus: expected finite values, got NaN or inf entries")
         if coordinates and not p.state.is_vector:

@@ -200,13 +200,23 @@ class SolverIpopt:
         function theorem on IPOPT's KKT system at the solution it finds from the warm start): ``dxs (T+1, nx, n)``
         and ``dus (T, nu, n)`` with respect to the NLP's parameters ``P = (x0, ps)`` (``x0`` first, then the
         problem's stacked node parameters), or along the columns of ``directions`` (``(len(P), n)``: forward
-        sensitivities, one KKT solve each) — in coordinates, controls padded to the stacked ``nu``. An independent
-        reference for :class:`~crocas.ocp.sensitivities.Sensitivities` (IPOPT only). It does not exist where the
-        KKT matrix is singular — e.g. states with a unit-norm constraint the NLP leaves free (quaternions)."""
+        sensitivities, one KKT solve each) — in coordinates. An independent reference for
+        :class:`~crocas.ocp.sensitivities.Sensitivities` (IPOPT only). The active set is the bounds and inequality
+        constraints the solution touches (to 1e-8, relative; CasADi alone would take every one with a non-zero
+        multiplier, and IPOPT's never are exactly zero). Raises ValueError if IPOPT does not converge, and where the
+        KKT matrix is singular: states with a unit-norm constraint the NLP leaves free (quaternions), per-node
+        control sizes (the padding)."""
         sol, P = self._parametric_solution(xs_init, us_init)
         p = self.problem
-        J = ca.jacobian(sol["x"], P) if directions is None else ca.jtimes(sol["x"], P, ca.DM(np.asarray(directions, dtype=float)))
-        J = np.asarray(ca.Function("ipopt_parameter_jacobian", [P], [J])(self._parameters()))
+        if directions is None:
+            J = ca.jacobian(sol["x"], P)
+        else:
+            D = np.asarray(directions, dtype=float)
+            if D.ndim != 2 or D.shape[0] != P.size1() or not np.all(np.isfinite(D)):
+                raise ValueError(f"directions: expected finite values of shape ({P.size1()}, n) (x0 and the problem's "
+                                 f"parameters, one column per direction), got shape {D.shape}")
+            J = ca.jtimes(sol["x"], P, ca.DM(D))
+        J = self._evaluate_sensitivity(ca.Function("ipopt_parameter_jacobian", [P], [J]))
         n = p.nx * (p.T + 1)
         return J[:n].reshape(p.T + 1, p.nx, -1), J[n:].reshape(p.T, p.nu, -1)
 
@@ -214,22 +224,50 @@ class SolverIpopt:
         """``dL/dP`` (len(P),) of the loss ``L = Σ dxs·xs + Σ dus·us`` of this NLP's solution by CasADi's reverse
         (adjoint) parametric sensitivity of ``nlpsol``: the reference for
         :meth:`~crocas.ocp.sensitivities.Sensitivities.gradient`."""
-        sol, P = self._parametric_solution(xs_init, us_init)
         p = self.problem
-        X, U = p.stack(dxs, dus)
-        seed = ca.DM(self._pack(X, U))
-        g = ca.jtimes(sol["x"], P, seed, True)
-        return np.asarray(ca.Function("ipopt_parameter_gradient", [P], [g])(self._parameters())).ravel()
+        try:
+            X, U = p.stack(dxs, dus)
+        except ValueError as e:
+            raise ValueError(f"dxs, dus: {e}") from None
+        sol, P = self._parametric_solution(xs_init, us_init)
+        g = ca.jtimes(sol["x"], P, ca.DM(self._pack(X, U)), True)
+        return self._evaluate_sensitivity(ca.Function("ipopt_parameter_gradient", [P], [g])).ravel()
 
     def _parametric_solution(self, xs_init, us_init):
         if self.options.solver != "ipopt":
             raise ValueError(f"solver: parametric sensitivities need solver='ipopt', got {self.options.solver!r}")
         p = self.problem
+        if not p.uniform_nu:
+            raise ValueError(f"problem: per-node control sizes {sorted(set(p.nus))}: the padding variables (fixed at 0, in "
+                             "no cost) make IPOPT's KKT matrix singular, so CasADi's sensitivities do not exist here")
         X0, U0 = p.stack(np.tile(p.x0, (p.T + 1, 1)) if xs_init is None else xs_init,
                          np.zeros((p.T, p.nu)) if us_init is None else us_init)
+        # solved numerically first (its status is only readable so); then differentiated from that solution with the
+        # bounds it does not touch removed: CasADi takes every bound with a non-zero multiplier as active, and
+        # IPOPT's multipliers never are exactly zero
+        first = self._nlp(x0=np.clip(self._pack(X0, U0), self._lbw, self._ubw), p=self._parameters(),
+                          lbx=self._lbw, ubx=self._ubw, lbg=self._lbg, ubg=self._ubg)
+        stats = self._nlp.stats()
+        if not stats.get("success"):
+            raise ValueError(f"IPOPT ended {stats.get('return_status')!r}: a point that is not a solution has no "
+                             "parametric sensitivities")
+        w, g = np.asarray(first["x"]).ravel(), np.asarray(first["g"]).ravel()
+        near = lambda v, b: np.abs(v - b) <= 1e-8 * np.maximum(1.0, np.abs(b))  # noqa: E731
+        equal = self._lbg == self._ubg
+        bounds = {"lbx": np.where(near(w, self._lbw), self._lbw, -np.inf), "ubx": np.where(near(w, self._ubw), self._ubw, np.inf),
+                  "lbg": np.where(equal | near(g, self._lbg), self._lbg, -np.inf),
+                  "ubg": np.where(equal | near(g, self._ubg), self._ubg, np.inf)}
         P = ca.MX.sym("P", p.nx + p.ps.size)
-        w0 = np.clip(self._pack(X0, U0), self._lbw, self._ubw)
-        return self._nlp(x0=w0, p=P, lbx=self._lbw, ubx=self._ubw, lbg=self._lbg, ubg=self._ubg), P
+        return self._nlp(x0=w, p=P, **bounds), P
+
+    def _evaluate_sensitivity(self, fn: ca.Function) -> np.ndarray:
+        """``fn(P)`` at the problem's parameters (a singular KKT matrix: a ValueError)."""
+        try:
+            out = np.asarray(fn(self._parameters()))
+        except RuntimeError as e:
+            raise ValueError(f"CasADi's parametric sensitivities failed ({str(e).splitlines()[-1]}): IPOPT's KKT matrix is "
+                             "singular at this solution (or IPOPT failed)") from e
+        return out
 
     def solve(
         self, xs_init: Sequence[np.ndarray] | np.ndarray | None = None, us_init: Sequence[np.ndarray] | np.ndarray | None = None,
