@@ -15,7 +15,8 @@ Per problem: FDDP solves it to the round-off floor from its usual warm start; th
   of a random linear loss of the whole trajectory (``Sensitivities`` built at the solution, then
   ``gradient``: what the torch layer's backward costs), and CasADi/IPOPT's reverse sensitivity of the same loss
   from the same solution (``SolverIpopt.parameter_gradient``, which re-solves first: its IPOPT solve alone is
-  timed too and subtracted). Medians of ``--repeats``.
+  timed too and subtracted). Each of ``--repeats`` rounds times every measurement once, back to back; ratios are
+  medians of the per-round ratios (the shared host's speed drifts between blocks of repeats).
 
 Run:  python benchmarks/sensitivities.py [--repeats 5] [--cases unicycle panda anymal] [--out benchmarks/results]
 Writes sensitivities.json and sensitivities.png and prints a table.
@@ -194,34 +195,45 @@ def run_case(name: str, repeats: int) -> dict:
     gx, gu = rng.standard_normal((p.T + 1, p.nx)), rng.standard_normal((p.T, p.nu))
     its = []
 
+    s2 = ocp.SolverFDDP(p, th_stop=1e-9)
+
     def fddp():
-        s2 = ocp.SolverFDDP(p, th_stop=1e-9) if not hasattr(fddp, "s") else fddp.s
-        fddp.s = s2
         res = s2.solve(warm[0], warm[1], maxiter=500, is_feasible=warm[2])
         its.append(res.iterations)
 
-    t_solve = median_time(fddp, repeats)
-    t_iter = t_solve / max(1, int(np.median(its)))
-    t_build = median_time(lambda: ocp.Sensitivities(p, s.xs, s.us, backend=sens_backend), repeats)
-    t_grad = median_time(lambda: S.gradient(gx, gu), repeats)
-    out = {"problem": name, "T": p.T, "nx": p.nx, "nu": p.nu, "fddp_iterations": int(np.median(its)),
+    def adjoint():
+        ocp.Sensitivities(p, s.xs, s.us, backend=sens_backend).gradient(gx, gu)
+
+    # interleaved, round by round (the host's speed drifts between blocks of repeats): the ratios are medians of
+    # per-round ratios, the times medians of the rounds
+    calls = {"fddp": fddp, "build": lambda: ocp.Sensitivities(p, s.xs, s.us, backend=sens_backend),
+             "gradient": lambda: S.gradient(gx, gu), "adjoint": adjoint}
+    if ip is not None:
+        calls.update(ipopt_solve=lambda: ip.solve(s.xs, s.us), ipopt_gradient=lambda: ip.parameter_gradient(gx, gu, s.xs, s.us))
+    rounds = {k: [] for k in calls}
+    for _ in range(repeats):
+        for k, fn in calls.items():
+            rounds[k].append(median_time(fn, 1))
+    t = {k: np.asarray(v) for k, v in rounds.items()}
+    n_it = max(1, int(np.median(its)))
+    med = lambda v: float(np.median(v))  # noqa: E731
+    t_iter, t_build, t_grad = med(t["fddp"]) / n_it, med(t["build"]), med(t["gradient"])
+    out = {"problem": name, "T": p.T, "nx": p.nx, "nu": p.nu, "fddp_iterations": n_it,
            "fddp_per_iteration_s": t_iter, "sensitivities_build_s": t_build, "gradient_s": t_grad,
-           "adjoint_s": t_build + t_grad, "adjoint_in_fddp_iterations": (t_build + t_grad) / t_iter,
+           "adjoint_s": med(t["adjoint"]), "adjoint_in_fddp_iterations": med(t["adjoint"] / (t["fddp"] / n_it)),
            "sensitivity_backend": sens_backend or "compiled", "accuracy": rows}
     if ip is not None:
-        t_ip_solve = median_time(lambda: ip.solve(s.xs, s.us), max(1, repeats // 2))
-        t_ip_grad = median_time(lambda: ip.parameter_gradient(gx, gu, s.xs, s.us), max(1, repeats // 2))
-        out.update(ipopt_solve_s=t_ip_solve, ipopt_solve_and_gradient_s=t_ip_grad,
-                   ipopt_gradient_s=max(t_ip_grad - t_ip_solve, 0.0),
-                   ipopt_over_adjoint=t_ip_grad / (t_build + t_grad),
-                   ipopt_gradient_over_adjoint=max(t_ip_grad - t_ip_solve, 0.0) / (t_build + t_grad))
+        part = np.maximum(t["ipopt_gradient"] - t["ipopt_solve"], 0.0)
+        out.update(ipopt_solve_s=med(t["ipopt_solve"]), ipopt_solve_and_gradient_s=med(t["ipopt_gradient"]),
+                   ipopt_gradient_s=med(part), ipopt_over_adjoint=med(t["ipopt_gradient"] / t["adjoint"]),
+                   ipopt_gradient_over_adjoint=med(part / t["adjoint"]))
         G = S.gradient(gx, gu, per_node=True)
         ref = ip.parameter_gradient(gx, gu, s.xs, s.us)
         mine = np.zeros(p.ps.size)
         for pn in p.parameter_names:
             mine[p._index[pn]] = np.asarray(G[pn]).reshape(p._index[pn].shape)
         out["adjoint_vs_ipopt_rel_error"] = rel(np.concatenate([G["x0"], mine]), ref)
-    print(f"  FDDP {1e3 * t_iter:.3f} ms/iteration; adjoint {1e3 * (t_build + t_grad):.3f} ms (build {1e3 * t_build:.3f} + "
+    print(f"  FDDP {1e3 * t_iter:.3f} ms/iteration; adjoint {1e3 * out['adjoint_s']:.3f} ms (build {1e3 * t_build:.3f} + "
           f"gradient {1e3 * t_grad:.3f}) = {out['adjoint_in_fddp_iterations']:.1f} FDDP iterations"
           + (f"; IPOPT solve+gradient {1e3 * out['ipopt_solve_and_gradient_s']:.1f} ms ({out['ipopt_over_adjoint']:.0f}x the "
              f"adjoint; its gradient part {out['ipopt_gradient_over_adjoint']:.0f}x), adjoint vs IPOPT's "
