@@ -378,7 +378,7 @@ class Sensitivities:
             free &= ~clamped
         self.free, self.lam = free, lam
         self.residual = float(np.max(np.abs(Qu[free]), initial=0.0)) / scale
-        g0 = np.asarray(hk.difference(self.X[:, 0], self.x0)).reshape(-1)
+        g0 = self.x0 - self.X[:, 0] if p.state.is_vector else np.asarray(hk.difference(self.X[:, 0], self.x0)).reshape(-1)
         self.gap = float(max(np.max(np.abs(a["gap"]), initial=0.0), np.max(np.abs(g0), initial=0.0)))
         if self.residual > tol or self.gap > tol:
             raise SensitivityError(f"xs, us: not a solution to tol = {tol:g}: stationarity residual ‖Lu + Fuᵀλ′‖∞ = "
@@ -399,12 +399,12 @@ class Sensitivities:
                 m["Hup"][i, int(p._p_offset[t]) : int(p._p_offset[t + 1])] = 0.0
         self._clamped = clamped
         # the factorisation exists (every Quu positive definite), or these sensitivities do not
-        self._riccati(np.zeros((ndx, T), order="F"), np.zeros((nu, T), order="F"), np.zeros(ndx), None)
+        self._riccati(np.zeros((ndx, T), order="F"), np.zeros((nu, T), order="F"), np.zeros(ndx), None, keep=False)
 
     # ---- the LQ solve ---------------------------------------------------------------------------
-    def _riccati(self, qx: np.ndarray, qu: np.ndarray, qT: np.ndarray, fs: np.ndarray | None) -> dict:
+    def _riccati(self, qx: np.ndarray, qu: np.ndarray, qT: np.ndarray, fs: np.ndarray | None, keep: bool = True) -> dict:
         """One Riccati pass of the LQ with linear terms ``qx (ndx, T)``, ``qu (nu, T)``, ``qT (ndx,)`` and
-        offsets ``fs`` (ndx, T+1): ``fs₀ = e``, ``fsₜ₊₁ = cₜ`` (None: zero)."""
+        offsets ``fs`` (ndx, T+1): ``fs₀ = e``, ``fsₜ₊₁ = cₜ`` (None: zero); ``keep=False``: only check that it exists."""
         ev, m = self._kernels.riccati, self.terms
         for name, key in (("Fx", "Fx"), ("Fu", "Fu"), ("Lxx", "Hxx"), ("Lxu", "Hxu"), ("Luu", "Huu"), ("Lxx_T", "Hxx_T")):
             ev.bind(name, m[key])
@@ -415,7 +415,7 @@ class Sensitivities:
         out = ev.call()
         if out["ok"][0, 0] != 1.0:
             raise SensitivityError(self._not_positive_definite(out["Quu"]))
-        return {k: out[k].copy(order="F") for k in ("K", "k", "Vx", "Vxx")}
+        return {k: out[k].copy(order="F") for k in ("K", "k", "Vx", "Vxx")} if keep else {}
 
     def _not_positive_definite(self, Quu: np.ndarray) -> str:
         p = self.problem
