@@ -87,8 +87,9 @@ def anymal_case():
             swing.append((name, d))
     xs0 = [p.x0] * (p.T + 1)
     us0 = p.quasi_static(xs0[:-1])
-    # the contact dynamics' exact Hessians are 1.5–3.1 M instructions per node model: interpreted, not compiled
-    return p, (xs0, us0, False), [("comTrack.target", None), ("swing height", swing), ("x0", None)], "interpreted"
+    # the contact dynamics' exact Hessians (1.5–3.1 M instructions per node model) are above COMPILE_LIMIT: evaluated
+    # by CasADi's virtual machine, the rest compiled
+    return p, (xs0, us0, False), [("comTrack.target", None), ("swing height", swing), ("x0", None)], None
 
 
 CASES = {"unicycle": unicycle_case, "panda": panda_case, "anymal": anymal_case}
@@ -221,7 +222,7 @@ def run_case(name: str, repeats: int) -> dict:
     out = {"problem": name, "T": p.T, "nx": p.nx, "nu": p.nu, "fddp_iterations": n_it,
            "fddp_per_iteration_s": t_iter, "sensitivities_build_s": t_build, "gradient_s": t_grad,
            "adjoint_s": med(t["adjoint"]), "adjoint_in_fddp_iterations": med(t["adjoint"] / (t["fddp"] / n_it)),
-           "sensitivity_backend": sens_backend or "compiled", "accuracy": rows}
+           "sensitivity_backend": _kernel_backends(S), "accuracy": rows}
     if ip is not None:
         part = np.maximum(t["ipopt_gradient"] - t["ipopt_solve"], 0.0)
         out.update(ipopt_solve_s=med(t["ipopt_solve"]), ipopt_solve_and_gradient_s=med(t["ipopt_gradient"]),
@@ -239,6 +240,15 @@ def run_case(name: str, repeats: int) -> dict:
              f"adjoint; its gradient part {out['ipopt_gradient_over_adjoint']:.0f}x), adjoint vs IPOPT's "
              f"{out['adjoint_vs_ipopt_rel_error']:.1e}" if ip is not None else ""), flush=True)
     return out
+
+
+def _kernel_backends(S) -> str:
+    """How the node kernels of ``S`` ran: compiled, interpreted or both (above the compile limit)."""
+    from crocas.ocp.sensitivities.solution import _NODE_KERNELS
+
+    kinds = {k.compiled for m in S.problem.distinct_models + tuple(g.node for g in S.problem.groups)
+             for entry in _NODE_KERNELS.get(m, {}).values() for k in entry.values() if k is not None}
+    return {frozenset({True}): "compiled", frozenset({False}): "interpreted"}.get(frozenset(kinds), "compiled; Hessians interpreted")
 
 
 def plot(path: Path, results: list[dict]) -> Path:

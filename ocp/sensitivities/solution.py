@@ -37,6 +37,7 @@ solver of this problem gives their multipliers yet).
 
 from __future__ import annotations
 
+import sys
 import weakref
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -109,7 +110,7 @@ class HorizonKernels:
             k = built[(id(g.node), False)]
             a, b, pa, pb = g.start, g.stop, int(off[g.start]), int(off[g.stop])
             ins = {"x": self.X[:, a:b], "u": self.U[:, a:b], "p": self.ps[pa:pb], "xref": self.X[:, a + 1 : b + 1]}
-            first = BufferedFunction(_mapped(k["first"], g.size, backend))
+            first = BufferedFunction(_mapped(k["first"], g.size))
             for name in first.name_in:
                 first.bind(name, ins[name])
             out = {n: self._block(n, a, b) for n in ("Fx", "Fu", "Lx", "Lu", "gap") if n in first.name_out}
@@ -117,7 +118,7 @@ class HorizonKernels:
                 out.update(xnext=self._xnext[:, a:b], **{n: a_ for n, a_ in first.allocate_outputs().items()
                                                           if n not in out and n != "xnext"})
             first.bind_outputs(out)
-            second = BufferedFunction(_mapped(k["second"], g.size, backend))
+            second = BufferedFunction(_mapped(k["second"], g.size))
             for name, arr in {**ins, "lam": self.lam[:, a + 1 : b + 1]}.items():
                 second.bind(name, arr)
             out = {n: self._block(n, a, b) for n in ("Hxx", "Hxu", "Huu")}
@@ -126,23 +127,23 @@ class HorizonKernels:
             self._first.append(first)
             self._second.append(second)
             if k["margins"] is not None:
-                margins = BufferedFunction(_mapped(k["margins"], g.size, backend))
+                margins = BufferedFunction(_mapped(k["margins"], g.size))
                 for name in ("x", "u", "p"):
                     margins.bind(name, ins[name])
                 self._margins.append((g, margins))
         k = built[(id(p.terminal_model), True)]
         pT = self.ps[int(off[T]):]
-        first = BufferedFunction(_mapped(k["first"], 1, backend))
+        first = BufferedFunction(_mapped(k["first"], 1))
         first.bind("x", self.X[:, T:]), first.bind("p", pT)
         first.bind_outputs({**first.allocate_outputs(), "Lx": self.arrays["Lx_T"]})
-        second = BufferedFunction(_mapped(k["second"], 1, backend))
+        second = BufferedFunction(_mapped(k["second"], 1))
         second.bind("x", self.X[:, T:]), second.bind("p", pT)
         second.bind_outputs({"Hxx": self.arrays["Hxx_T"], "Hxp": self.arrays["Hxp_T"]})
         self._first.append(first)
         self._second.append(second)
         self._terminal_margins = None
         if k["margins"] is not None:
-            self._terminal_margins = BufferedFunction(_mapped(k["margins"], 1, backend))
+            self._terminal_margins = BufferedFunction(_mapped(k["margins"], 1))
             self._terminal_margins.bind("x", self.X[:, T:]), self._terminal_margins.bind("p", pT)
         # the solvers' Riccati pass, and x0 ⊖ x̄₀
         if backend == "compiled":
@@ -211,31 +212,55 @@ _NODE_KERNELS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 _HORIZONS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
+#: Kernels above this many SX instructions are evaluated by CasADi's virtual machine even on the compiled backend:
+#: gcc's time grows faster than linearly with the size of straight-line code (a 160 k-instruction kernel takes
+#: ~30 s, a legged robot's contact dynamics' exact Hessian — 1.5–3 M — would take very long and a lot of memory).
+COMPILE_LIMIT = 400_000
+
+
+@dataclass
+class _Kernel:
+    """A node Function and whether it is compiled (``fn(n)`` then gives its batch over ``n`` nodes)."""
+
+    fn: object
+    compiled: bool
+
+
 def _node_kernels(node, terminal: bool, pad: int, backend: str, vector: bool) -> dict:
-    """The sensitivity Functions of one node model (see :mod:`crocas.ocp.sensitivities.kernels`), compiled if ``backend`` is; on a vector
-    space the first-order ones are the node's own ``diff_fn`` (the solvers' kernel: compiled already)."""
+    """The sensitivity Functions of one node model (see :mod:`crocas.ocp.sensitivities.kernels`), compiled if
+    ``backend`` is and they are below :data:`COMPILE_LIMIT`; on a vector space the first-order ones are the node's
+    own ``diff_fn`` (the solvers' kernel: compiled already)."""
     key = (terminal, pad, backend, vector)
     per_model = _NODE_KERNELS.setdefault(node, {})
     if key not in per_model:
-        first = node.diff_fn if vector else kernels.first_order(node, terminal)
-        second, margins = kernels.second_order(node, terminal, pad), kernels.kink_margins(node, terminal)
-        if backend == "compiled":
-            from ..backend.compiled.codegen import CFLAGS, CFLAGS_LIGHT, compile_batched
+        fns = {"first": node.diff_fn if vector else kernels.first_order(node, terminal),
+               "second": kernels.second_order(node, terminal, pad), "margins": kernels.kink_margins(node, terminal)}
+        out: dict = {}
+        for name, fn in fns.items():
+            if fn is None:
+                out[name] = None
+            elif backend != "compiled":
+                out[name] = _Kernel(fn, False)
+            elif fn.n_instructions() > COMPILE_LIMIT:
+                sys.stderr.write(f"crocas: {fn.name()} has {fn.n_instructions()} instructions (> {COMPILE_LIMIT}): "
+                                 "evaluated by CasADi's virtual machine, not compiled\n")
+                out[name] = _Kernel(fn, False)
+            else:
+                from ..backend.compiled.codegen import CFLAGS, CFLAGS_LIGHT, compile_batched
 
-            first = compile_batched(first, CFLAGS, or_flags=[CFLAGS_LIGHT]) if vector else compile_batched(first)
-            second = compile_batched(second)
-            margins = margins if margins is None else compile_batched(margins)
-        per_model[key] = {"first": first, "second": second, "margins": margins}
+                out[name] = _Kernel(compile_batched(fn, CFLAGS, or_flags=[CFLAGS_LIGHT]) if name == "first" and vector
+                                    else compile_batched(fn), True)
+        per_model[key] = out
     return per_model[key]
 
 
-def _mapped(fn, n: int, backend: str) -> ca.Function:
-    """``fn`` over ``n`` column blocks: a compiled batch, or CasADi's ``map`` (dense outputs)."""
-    if backend == "compiled":
-        return fn(n)
+def _mapped(kernel: _Kernel, n: int) -> ca.Function:
+    """``kernel`` over ``n`` column blocks: its compiled batch, or CasADi's ``map`` (dense outputs)."""
+    if kernel.compiled:
+        return kernel.fn(n)
     from ..backend.compiled.codegen import dense_outputs
 
-    return dense_outputs(fn if n == 1 else fn.map(n))
+    return dense_outputs(kernel.fn if n == 1 else kernel.fn.map(n))
 
 
 def horizon_kernels(problem: ShootingProblem, backend: str) -> HorizonKernels:
