@@ -498,3 +498,19 @@ def test_bad_arguments_are_named():
                                         ocp.ActionModel(x, ca.SX.sym("u", 0), x, cost=x[0] ** 2, name="mixed_0")], term)
     with pytest.raises(ValueError, match="per-node control sizes"):
         ocp.SolverIpopt(mixed).parameter_jacobian()
+
+
+def test_kernels_above_the_compile_limit_run_interpreted_with_the_same_results(monkeypatch, capsys):
+    """A legged robot's exact Hessians (1.5–3.1 M instructions) are not handed to gcc: above COMPILE_LIMIT a kernel
+    runs in CasADi's virtual machine, says so, and gives what the compiled one gives."""
+    from crocas.ocp.sensitivities import solution
+
+    p = unicycle()
+    S = solve(p).sensitivities()
+    J, G = S.jacobian("goal"), S.gradient(np.ones((21, 3)), np.ones((20, 2)))
+    q = unicycle()   # new models: new kernels
+    monkeypatch.setattr(solution, "COMPILE_LIMIT", 10)
+    S2 = solve(q).sensitivities()
+    assert "evaluated by CasADi's virtual machine, not compiled" in capsys.readouterr().err
+    close(S2.jacobian("goal").xs, J.xs, 1e-12)
+    np.testing.assert_allclose(S2.gradient(np.ones((21, 3)), np.ones((20, 2)))["goal"], G["goal"], rtol=1e-12)
