@@ -36,7 +36,9 @@ GUESS = {"target": (0.35, 0.0, 0.6), "w_reach": 1.0, "w_x_reg": 0.01}   # the li
 
 def make_problem(robot, T: int = 40, dt: float = 0.05) -> ocp.ShootingProblem:
     """The Panda reaching OCP with its target, the running reach weight and the state regularisation weight of the
-    running nodes as run-time parameters (the torque and terminal weights stay the library's: they fix the scale)."""
+    running nodes as run-time parameters (the torque and terminal weights stay the library's: they fix the scale).
+    The terminal reach weight would not be identifiable from such demonstrations: every solution ends on the target
+    whatever it is, so the loss hardly depends on it."""
     weights = {"reach": ocp.Parameter("w_reach", 1, [1.0]), "x_reg": ocp.Parameter("w_x_reg", 1, [1e-2])}
     return models.reaching_problem(robot, "panda_hand_tcp", GUESS["target"], T=T, dt=dt, armature=models.PANDA_ARMATURE,
                                    weights=weights)
