@@ -45,6 +45,27 @@ SOLVERS = {"ddp": ocp.SolverDDP, "fddp": ocp.SolverFDDP}
 Task = tuple  # (i, x0, xs0 | None, us0 | None)
 
 
+def dumps_casadi(obj, name: str, instead: str) -> bytes:
+    """``obj`` (callables closing over CasADi expressions, models) pickled for Ray workers with CasADi's pickle
+    context; a ValueError naming ``name`` and suggesting ``instead`` if it cannot be."""
+    from ray import cloudpickle
+
+    try:
+        with ca.global_pickle_context():
+            return cloudpickle.dumps(obj)
+    except Exception as e:
+        raise ValueError(f"{name}: the Ray executor ships it to its workers by pickling, which failed "
+                         f"({type(e).__name__}: {e}); {instead} or make it picklable") from e
+
+
+def loads_casadi(blob: bytes):
+    """The inverse of :func:`dumps_casadi`, in a Ray worker."""
+    from ray import cloudpickle
+
+    with ca.global_unpickle_context():
+        return cloudpickle.loads(blob)
+
+
 @dataclass
 class SolveJob:
     """What solving one iteration's OCPs needs.
@@ -70,15 +91,8 @@ class SolveJob:
         """``make_problem`` and ``default_warm_start`` pickled (CasADi expressions included): what a worker
         builds the problem from. The heavy part of the recipe (a closure over a robot's models can be
         hundreds of MB), the same for every iteration of a run: :class:`RayExecutor` pickles it once."""
-        from ray import cloudpickle
-
-        try:
-            with ca.global_pickle_context():
-                return cloudpickle.dumps((self.make_problem, self.default_warm_start))
-        except Exception as e:
-            raise ValueError(f"make_problem, default_warm_start: the Ray executor ships them to its workers by "
-                             f"pickling, which failed ({type(e).__name__}: {e}); use the process pool "
-                             "(executor='process') or make them picklable") from e
+        return dumps_casadi((self.make_problem, self.default_warm_start), "make_problem, default_warm_start",
+                            "use the process pool (executor='process')")
 
     def recipe(self, problem_recipe: bytes, x0: np.ndarray) -> bytes:
         """Everything but the solver and the weights, pickled: ``problem_recipe`` (:meth:`problem_recipe`),
@@ -209,8 +223,7 @@ def _build(recipe: bytes, weights: dict | None, weights_digest: str | None) -> _
     from ray import cloudpickle
 
     heavy, x0, value_kwargs, solver_name, options, maxiter = cloudpickle.loads(recipe)
-    with ca.global_unpickle_context():
-        make_problem, default_ws = cloudpickle.loads(heavy)
+    make_problem, default_ws = loads_casadi(heavy)
     terminal = None
     if value_kwargs is None:
         problem = make_problem(x0, None)

@@ -28,7 +28,7 @@ import torch
 
 from .. import ocp
 from ..ocp.validation import integer
-from .executors import RayExecutor
+from .executors import RayExecutor, dumps_casadi, loads_casadi
 
 SOLVERS = {"ddp": ocp.SolverDDP, "fddp": ocp.SolverFDDP, "boxddp": ocp.SolverBoxDDP, "boxfddp": ocp.SolverBoxFDDP}
 
@@ -73,12 +73,10 @@ def _ray_solve(recipe: bytes, digest: str, task: tuple) -> tuple:
     torch.set_num_threads(1)
     built = _RAY_SOLVERS.get(digest)
     if built is None:
-        import casadi as ca
         from ray import cloudpickle
 
         heavy, solver_name, options = cloudpickle.loads(recipe)
-        with ca.global_unpickle_context():
-            make_problem = cloudpickle.loads(heavy)
+        make_problem = loads_casadi(heavy)
         _RAY_SOLVERS.clear()   # one layer's problem per worker at a time
         built = _RAY_SOLVERS[digest] = SOLVERS[solver_name](make_problem(), options=options)
     return _solve(built, *task)
@@ -244,15 +242,9 @@ class OCPLayer(torch.nn.Module):
         if not ray.is_initialized():
             self.executor.__enter__()
         if self._recipe is None:   # make_problem pickled once, put in the object store once
-            import casadi as ca
             from ray import cloudpickle
 
-            try:
-                with ca.global_pickle_context():
-                    heavy = cloudpickle.dumps(self.make_problem)
-            except Exception as e:
-                raise ValueError(f"make_problem: Ray ships it to its workers by pickling, which failed ({type(e).__name__}: "
-                                 f"{e}); use workers= (forked processes) or make it picklable") from e
+            heavy = dumps_casadi(self.make_problem, "make_problem", "use workers= (forked processes)")
             recipe = cloudpickle.dumps((heavy, self._solver_name, self.solver.options))
             self._recipe = (ray.put(recipe), hashlib.sha256(recipe).hexdigest())
         remote = ray.remote(num_cpus=1, max_retries=self.executor.max_retries)(_ray_solve)

@@ -165,22 +165,6 @@ def _topological(roots: list[ca.SX]) -> tuple[dict[int, ca.SX], list[int]]:
     return nodes, order
 
 
-def tangent_map(state) -> ca.Function:
-    """``x -> J`` (nx, ndx): ``∂(x ⊕ δx)/∂δx`` at ``δx = 0``, mapping tangent perturbations of a state to
-    perturbations of its coordinates (the identity on a vector space)."""
-    x, dx = ca.SX.sym("x", state.nx), ca.SX.sym("dx", state.ndx)
-    (J,) = _at_zero([ca.jacobian(state.integrate(x, dx), dx)], dx)
-    return ca.Function("tangent_map", [x], [J], ["x"], ["J"])
-
-
-def difference_map(state) -> ca.Function:
-    """``x -> J`` (ndx, nx): ``∂(y ⊖ x)/∂y`` at ``y = x``, mapping perturbations of a state's coordinates to
-    tangent ones (the identity on a vector space); ``Jᵀ`` takes a tangent gradient to coordinates."""
-    x, y = ca.SX.sym("x", state.nx), ca.SX.sym("y", state.nx)
-    J = ca.substitute(ca.jacobian(state.difference(x, y), y), y, x)
-    return ca.Function("difference_map", [x], [ca.densify(J)], ["x"], ["J"])
-
-
 def linear_rollout(ndx: int, nu: int, T: int) -> ca.Function:
     """``(dx0, Fx, Fu, K, k, c) -> (dx, du)``: the LQ's forward pass ``δuₜ = −kₜ − Kₜδxₜ``,
     ``δxₜ₊₁ = Fxₜδxₜ + Fuₜδuₜ + cₜ`` over ``T`` nodes from ``δx₀ = dx0`` (stacked layout: ``Fx (ndx, T·ndx)``,

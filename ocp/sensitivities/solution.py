@@ -45,7 +45,9 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from ..actions.lq import difference_jacobian, integrate_jacobian
 from ..backend.buffers import BufferedFunction
+from ..backend.steps import state_functions
 from ..problem import ShootingProblem
 from . import kernels
 
@@ -145,31 +147,28 @@ class HorizonKernels:
         if k["margins"] is not None:
             self._terminal_margins = BufferedFunction(_mapped(k["margins"], 1))
             self._terminal_margins.bind("x", self.X[:, T:]), self._terminal_margins.bind("p", pT)
-        # the solvers' Riccati pass, and x0 ⊖ x̄₀
+        # the LQ's passes: the solvers' Riccati pass, the costate recursion and the linear rollout
         if backend == "compiled":
+            from ..backend.compiled.codegen import CFLAGS_LIGHT, compile_function
             from ..backend.compiled.riccati import backward_external
 
-            riccati = backward_external(p)
+            riccati, passes = backward_external(p), lambda fn: compile_function(fn, CFLAGS_LIGHT)  # noqa: E731
         else:
             from ..backend.interpreted.riccati import backward_function
 
-            riccati = backward_function(p)
+            riccati, passes = backward_function(p), lambda fn: fn  # noqa: E731
         self.riccati = BufferedFunction(riccati)
-        rollout = kernels.linear_rollout(ndx, nu, T)
-        if backend == "compiled":
-            from ..backend.compiled.codegen import CFLAGS_LIGHT, compile_function
-
-            rollout = compile_function(rollout, CFLAGS_LIGHT)
-        self.rollout = BufferedFunction(rollout)
-        cost = kernels.costate(ndx, nu, T)
-        if backend == "compiled":
-            cost = compile_function(cost, CFLAGS_LIGHT)
-        self._costate = BufferedFunction(cost)
+        self.rollout = BufferedFunction(passes(kernels.linear_rollout(ndx, nu, T)))
+        self._costate = BufferedFunction(passes(kernels.costate(ndx, nu, T)))
         for name in ("Fx", "Fu", "Lx", "Lu"):
             self._costate.bind(name, self.arrays[name])
         self._costate.bind("Lx_T", self.arrays["Lx_T"])
-        x, y = ca.SX.sym("x", p.nx), ca.SX.sym("y", p.nx)
-        self.difference = ca.Function("difference", [x, y], [p.state.difference(x, y)])
+        # off a vector space: x0 ⊖ x̄₀, and the maps between tangent and coordinates (at every state; at x0)
+        if not self._vector:
+            st, x = p.state, ca.SX.sym("x", p.nx)
+            _, self.difference = state_functions(st)
+            self.tangent_maps = ca.Function("tangent_map", [x], [ca.densify(integrate_jacobian(st, x))]).map(T + 1)
+            self.difference_map = ca.Function("difference_map", [x], [ca.densify(difference_jacobian(st, x))])
 
     def _block(self, name: str, a: int, b: int) -> np.ndarray:
         arr = self.arrays[name]
@@ -490,19 +489,20 @@ class Sensitivities:
                         @ np.eye(1, T + 1)) for i in range(n)]
         else:
             q, ts = p._parameter_nodes(wrt, nodes)
-            n = q.size
-            D = np.zeros((self.ps.size, n))
-            for t in ts:
-                D[p._index[wrt][p._row[wrt][t]], np.arange(n)] = 1.0
-            if direction is not None:
+            where = [p._index[wrt][p._row[wrt][t]] for t in ts]   # the positions in ps of each node's value
+            if direction is None:   # one column per entry, moving it at every node of ts
+                D = np.zeros((self.ps.size, q.size))
+                for i in where:
+                    D[i, np.arange(q.size)] = 1.0
+            else:                   # one column: the given change at each node
                 d = np.asarray(direction, dtype=float)
                 if d.shape != (len(ts), q.size) or not np.all(np.isfinite(d)):
                     raise ValueError(f"direction: expected finite values of shape {(len(ts), q.size)} (nodes, the "
                                      f"parameter's size), got {d.shape}")
-                column = np.zeros((self.ps.size, 1))
-                for t, row in zip(ts, d):
-                    column[p._index[wrt][p._row[wrt][t]], 0] = row
-                D, n = column, 1
+                D = np.zeros((self.ps.size, 1))
+                for i, row in zip(where, d):
+                    D[i, 0] = row
+            n = D.shape[1]
             m, nT = self.terms, int(off[T])
             qx, qu, c = np.zeros((n, ndx, T)), np.zeros((n, nu, T)), np.zeros((n, ndx, T))
             for t in range(T):
@@ -523,7 +523,7 @@ class Sensitivities:
         st, T = self.problem.state, self.problem.T
         if st.is_vector:
             return np.broadcast_to(np.eye(st.nx), (T + 1, st.nx, st.ndx))
-        J = np.asarray(kernels.tangent_map(st).map(T + 1)(self.X))
+        J = np.asarray(self._kernels.tangent_maps(self.X))
         return J.reshape(st.nx, T + 1, st.ndx).transpose(1, 0, 2)
 
     # ---- adjoint --------------------------------------------------------------------------------
@@ -568,5 +568,5 @@ class Sensitivities:
             out[name] = np.array([q.unflat(r) for r in per]) if per_node else q.unflat(per.sum(axis=0))
         out["x0"] = mu[0].copy()
         if coordinates and not p.state.is_vector:
-            out["x0"] = np.asarray(kernels.difference_map(p.state)(self.x0)).T @ mu[0]
+            out["x0"] = np.asarray(self._kernels.difference_map(self.x0)).T @ mu[0]
         return out
