@@ -29,12 +29,14 @@ from .residuals import ControlResidual, ExpressionResidual, ResidualAbstract, St
 from .solvers import (
     MPC,
     Backtracking,
+    CSQPOptions,
     Interpolation,
     IpoptOptions,
     LineSearchAbstract,
     SolveResult,
     SolverBoxDDP,
     SolverBoxFDDP,
+    SolverCSQP,
     SolverDDP,
     SolverFDDP,
     SolverIpopt,
@@ -45,9 +47,9 @@ from .states import StateAbstract, StateVector
 
 __all__ = [
     "Backtracking", "Interpolation", "LineSearchAbstract", "LQ", "ActionData", "ActionModel", "ActionModelAbstract", "ActivationAbstract", "CallbackLogger",
-    "CallbackVerbose", "ConstraintItem", "Constraints", "ControlResidual", "CostItem", "Costs", "DifferentialActionData", "DifferentialActionModel", "Dynamics", "DynamicsAbstract",
+    "CallbackVerbose", "CSQPOptions", "ConstraintItem", "Constraints", "ControlResidual", "CostItem", "Costs", "DifferentialActionData", "DifferentialActionModel", "Dynamics", "DynamicsAbstract",
     "ExpressionResidual", "INTEGRATORS", "IntegratedActionModel", "IpoptOptions", "MPC", "ModelEvaluationError", "NumericActionModel", "Parameter", "Quadratic", "QuadraticBarrier", "ResidualAbstract", "ScalarCost",
-    "SensitivityError", "Sensitivities", "ShootingProblem", "Smooth1Norm", "SolutionJacobian", "SolveResult", "SolverBoxDDP", "SolverBoxFDDP", "SolverDDP", "SolverFDDP", "SolverIpopt", "SolverOptions",
+    "SensitivityError", "Sensitivities", "ShootingProblem", "Smooth1Norm", "SolutionJacobian", "SolveResult", "SolverBoxDDP", "SolverBoxFDDP", "SolverCSQP", "SolverDDP", "SolverFDDP", "SolverIpopt", "SolverOptions",
     "SolverStatus", "StateAbstract", "StateResidual", "StateVector", "SymbolicActionModel", "WeightedQuadratic",
     "euler", "rk2", "rk3", "rk4", "semi_implicit_euler",
 ]

@@ -1,14 +1,15 @@
 """Solvers on a :class:`~crocas.ocp.ShootingProblem`: the DDP family (DDP, FDDP, their box-constrained
-variants) with their options, results and line searches, IPOPT/fatrop on a multiple-shooting transcription,
+variants), a constrained SQP (CSQP), with their options, results and line searches, IPOPT/fatrop on a multiple-shooting transcription,
 and receding-horizon control (MPC) on the public solver API."""
 
 from .base import SolveResult, SolverOptions, SolverStatus
 from .box import SolverBoxDDP, SolverBoxFDDP
+from .csqp import CSQPOptions, SolverCSQP
 from .ddp import SolverDDP
 from .fddp import SolverFDDP
 from .ipopt import IpoptOptions, SolverIpopt
 from .linesearch import Backtracking, Interpolation, LineSearchAbstract, Trial
 from .mpc import MPC
 
-__all__ = ["Backtracking", "Interpolation", "IpoptOptions", "LineSearchAbstract", "MPC", "SolveResult", "SolverBoxDDP",
-           "SolverBoxFDDP", "SolverDDP", "SolverFDDP", "SolverIpopt", "SolverOptions", "SolverStatus", "Trial"]
+__all__ = ["Backtracking", "CSQPOptions", "Interpolation", "IpoptOptions", "LineSearchAbstract", "MPC", "SolveResult", "SolverBoxDDP",
+           "SolverBoxFDDP", "SolverCSQP", "SolverDDP", "SolverFDDP", "SolverIpopt", "SolverOptions", "SolverStatus", "Trial"]

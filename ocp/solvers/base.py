@@ -34,6 +34,27 @@ def check_callbacks(callbacks) -> list:
     return list(callbacks)
 
 
+def stacked_warm_start(problem, xs, us) -> tuple[np.ndarray, np.ndarray]:
+    """A warm start as the stacked ``(nx, T+1)``, ``(nu, T)`` arrays: sequences or arrays of shapes (T+1, nx)
+    and (T, nu), DMs already stacked, or None (``state.zero()`` everywhere, zero controls); checked finite."""
+    import casadi as ca
+
+    p = problem
+    if isinstance(xs, ca.DM) and isinstance(us, ca.DM):   # stacked (nx, T+1), (nu, T)
+        if xs.shape != (p.nx, p.T + 1) or us.shape != (p.nu, p.T):
+            raise ValueError(f"xs_init, us_init: expected DMs of shapes {(p.nx, p.T + 1)} and {(p.nu, p.T)}, "
+                             f"got {xs.shape} and {us.shape}")
+        X, U = np.asarray(xs), np.asarray(us)
+    else:
+        X = np.tile(p.state.zero(), (p.T + 1, 1)) if xs is None or len(xs) == 0 else xs
+        U = np.zeros((p.T, p.nu)) if us is None or len(us) == 0 else us
+        X, U = p.stack(X, U)
+    for name, arr in (("xs_init", X), ("us_init", U)):
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name}: expected finite values, got NaN or inf entries")
+    return X, U
+
+
 #: Box-QP solvers of the box solvers' ``"box"`` backward pass (``SolverOptions.boxqp``).
 BOX_QP_NAMES = ("active_set", "crocoddyl")
 

@@ -8,14 +8,13 @@ import dataclasses
 import warnings
 from typing import Sequence
 
-import casadi as ca
 import numpy as np
 
 from ..validation import integer, real
 from ..actions.numeric import numeric_errors
 from ..backend import Backend, make_backend, resolve_backend
 from ..problem import ShootingProblem
-from .base import SolveResult, SolverOptions, SolverStatus, check_callbacks
+from .base import SolveResult, SolverOptions, SolverStatus, check_callbacks, stacked_warm_start
 from .linesearch import Trial
 
 
@@ -148,19 +147,7 @@ class SolverDDP:
         checked finite. ``is_feasible``: ``xs`` is the rollout of ``us`` from x0. (:meth:`solve` sets its
         warm start this way.)"""
         self.is_feasible = bool(is_feasible)
-        p = self.problem
-        if isinstance(xs, ca.DM) and isinstance(us, ca.DM):   # stacked (nx, T+1), (nu, T)
-            if xs.shape != (p.nx, p.T + 1) or us.shape != (p.nu, p.T):
-                raise ValueError(f"xs_init, us_init: expected DMs of shapes {(p.nx, p.T + 1)} and {(p.nu, p.T)}, "
-                                 f"got {xs.shape} and {us.shape}")
-            X, U = np.asarray(xs), np.asarray(us)
-        else:
-            X = np.tile(p.state.zero(), (p.T + 1, 1)) if xs is None or len(xs) == 0 else xs
-            U = np.zeros((p.T, p.nu)) if us is None or len(us) == 0 else us
-            X, U = p.stack(X, U)
-        for name, arr in (("xs_init", X), ("us_init", U)):
-            if not np.all(np.isfinite(arr)):
-                raise ValueError(f"{name}: expected finite values, got NaN or inf entries")
+        X, U = stacked_warm_start(self.problem, xs, us)
         self._ws.set_iterate(X, U)
 
     # ---- phases (public like Crocoddyl's calcDiff / backwardPass / forwardPass) -----------------

@@ -1,0 +1,148 @@
+r"""The constraint pass of the constrained solvers: every node's constraint rows, their values and tangent
+Jacobians over the whole horizon, in place on stacked arrays.
+
+A node's **rows** are its path constraints ``g_lb ≤ g(x, u) ≤ g_ub`` (``model.constraint_fn``) followed by
+its control box ``u_lb ≤ u ≤ u_ub``, one row per control that has a finite bound (padding controls and
+unbounded ones have no row). Each row ``i`` of node ``t`` is ``lbᵢ ≤ cᵢ(xₜ, uₜ) ≤ ubᵢ`` with the
+Jacobians ``Gx = ∂c/∂δx`` (in the tangent of ``x``, as Crocoddyl's ``Gx``) and ``Gu = ∂c/∂u``.
+
+Stacked layout (``nc`` rows per node: the largest count of any node, running or terminal; a node with
+fewer rows is padded with inert rows ``-∞ ≤ 0 ≤ +∞``, zero Jacobians): ``g`` (nc, T+1), ``Gx``
+(nc, (T+1)·ndx), ``Gu`` (nc, T·nu), and the bounds ``lb, ub`` (nc, T+1). Column ``T`` is the terminal
+node (no ``Gu``).
+
+Three builds, as the backends': ``"compiled"`` (each distinct node model's kernel compiled with a loop
+over its nodes, :func:`~crocas.ocp.backend.compiled.codegen.compile_batched`), ``"interpreted"`` (the
+same kernels ``map``-ped in CasADi's virtual machine) and ``"reference"`` (each node's kernel called
+node by node).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from ..actions.lq import tangent_jacobian
+from .buffers import BufferedFunction
+
+
+def box_rows(node) -> np.ndarray:
+    """The controls of ``node`` with a finite bound (the control box's rows), in order."""
+    return np.nonzero(np.isfinite(node.u_lb) | np.isfinite(node.u_ub))[0]
+
+
+def node_rows(node) -> tuple[np.ndarray, np.ndarray]:
+    """``(lb, ub)`` of every constraint row of ``node``: path constraints, then the bounded controls."""
+    rows = box_rows(node)
+    return np.concatenate([node.g_lb, node.u_lb[rows]]), np.concatenate([node.g_ub, node.u_ub[rows]])
+
+
+def constraint_kernel(node, nc: int, name: str | None = None) -> ca.Function:
+    r"""``(x, u, p) -> (g, Gx, Gu)`` of ``node``'s rows padded to ``nc``: ``g`` (nc, 1), ``Gx`` (nc, ndx)
+    in the tangent of ``x``, ``Gu`` (nc, nu); dense outputs."""
+    S = ca.MX if node.is_numeric else ca.SX
+    x, u, p = S.sym("x", node.nx), S.sym("u", node.nu), S.sym("p", node.nparam)
+    rows = box_rows(node)
+    c = ca.vertcat(node.constraint_fn(x=x, u=u, p=p)["g"], *[u[int(i)] for i in rows])
+    n = c.size1()
+    if n > nc:
+        raise ValueError(f"nc: expected at least the node's {n} constraint rows, got {nc}")
+    if node.state.is_vector:
+        Gx = ca.jacobian(c, x)
+    else:
+        Gx = tangent_jacobian(c, node.state, x) if n else S(0, node.ndx)
+    Gu = ca.jacobian(c, u)
+    pad = nc - n
+    g = ca.vertcat(c, S.zeros(pad, 1))
+    Gx, Gu = ca.vertcat(Gx, S.zeros(pad, node.ndx)), ca.vertcat(Gu, S.zeros(pad, node.nu))
+    outs = [ca.densify(e) for e in (g, Gx, Gu)]
+    return ca.Function(name or f"{node.name}_cons{nc}", [x, u, p], outs, ["x", "u", "p"], ["g", "Gx", "Gu"])
+
+
+def constraint_count(problem) -> int:
+    """``nc``: the largest number of constraint rows of any node of ``problem`` (at least 1: a problem without
+    any has one inert padding row, so that the arrays and the C never have zero rows)."""
+    nodes = [g.node for g in problem.groups] + [problem.terminal_model]
+    return max(1, max(len(node_rows(n)[0]) for n in nodes))
+
+
+class ConstraintPass:
+    """The rows of every node of ``problem`` at the stacked ``(xs, us)``, in place (see the module docstring).
+
+    ``kernel(fn, n)``: ``fn`` (a :func:`constraint_kernel`) over ``n`` column blocks — ``fn.map(n)``, its compiled
+    counterpart, or ``None`` for the reference build (node by node). After :meth:`call`, ``outputs`` holds
+    ``g, Gx, Gu``; ``lb, ub`` are the rows' bounds.
+    """
+
+    def __init__(self, problem, build: str = "interpreted", kernel=None):
+        p = self.problem = problem
+        T, ndx, nu = p.T, p.ndx, p.nu
+        self.nc = nc = constraint_count(p)
+        F = lambda r, c: np.zeros((r, c), order="F")  # noqa: E731
+        self.outputs = {"g": F(nc, T + 1), "Gx": F(nc, (T + 1) * ndx), "Gu": F(nc, T * nu)}
+        self.lb, self.ub = np.full((nc, T + 1), -np.inf, order="F"), np.full((nc, T + 1), np.inf, order="F")
+        for g in p.groups:
+            lb, ub = node_rows(g.node)
+            self.lb[: lb.size, g.start : g.stop], self.ub[: ub.size, g.start : g.stop] = lb[:, None], ub[:, None]
+        lb, ub = node_rows(p.terminal_model)
+        self.lb[: lb.size, T], self.ub[: ub.size, T] = lb, ub
+        #: the rows a node has (not padding), (nc, T+1)
+        self.real = np.zeros((nc, T + 1), bool, order="F")
+        for g in p.groups:
+            self.real[: len(node_rows(g.node)[0]), g.start : g.stop] = True
+        self.real[: len(node_rows(p.terminal_model)[0]), T] = True
+        self._build = build
+        self.inputs = {"xs": F(p.nx, T + 1), "us": F(nu, T), "ps": F(int(p._p_offset[-1]), 1)}
+        kernels: dict[int, ca.Function] = {}
+        for node in [g.node for g in p.groups] + [p.terminal_model]:
+            kernels.setdefault(id(node), constraint_kernel(node, nc))
+        self._kernels = kernels
+        if build == "reference":
+            return
+        if kernel is None:
+            kernel = lambda fn, n: fn if n == 1 else fn.map(n)  # noqa: E731
+        xs, us, ps = self.inputs["xs"], self.inputs["us"], self.inputs["ps"][:, 0]
+        out = self.outputs
+        self._calls = []
+        for g in p.groups:
+            a, b = g.start, g.stop
+            ev = BufferedFunction(kernel(kernels[id(g.node)], g.size))
+            ev.bind("x", xs[:, a:b])
+            ev.bind("u", us[:, a:b])
+            ev.bind("p", ps[p._p_offset[a] : p._p_offset[b]])
+            ev.bind_outputs({"g": out["g"][:, a:b], "Gx": out["Gx"][:, a * ndx : b * ndx], "Gu": out["Gu"][:, a * nu : b * nu]})
+            self._calls.append(ev)
+        term = p.terminal_model
+        ev = BufferedFunction(kernel(kernels[id(term)], 1))
+        ev.bind("x", xs[:, T : T + 1])
+        ev.inputs["u"][:] = 0.0
+        ev.bind("p", ps[p._p_offset[T] :])
+        ev.bind_outputs({**ev.allocate_outputs(), "g": out["g"][:, T : T + 1], "Gx": out["Gx"][:, T * ndx :]})
+        self._calls.append(ev)
+
+    def call(self, xs: np.ndarray, us: np.ndarray) -> dict[str, np.ndarray]:
+        """The rows at the stacked ``xs`` (nx, T+1), ``us`` (nu, T) and the problem's current parameters."""
+        p, out = self.problem, self.outputs
+        self.inputs["xs"][:], self.inputs["us"][:], self.inputs["ps"][:, 0] = xs, us, p.ps_view
+        if self._build != "reference":
+            for ev in self._calls:
+                ev.call()
+            return out
+        ndx, nu, T = p.ndx, p.nu, p.T
+        ps = p.ps_view
+        nodes = [(g.node, t) for g in p.groups for t in range(g.start, g.stop)] + [(p.terminal_model, T)]
+        for node, t in nodes:
+            u = us[:, t] if t < T else np.zeros(node.nu)
+            r = self._kernels[id(node)](xs[:, t], u, ps[p._p_offset[t] : p._p_offset[t + 1]] if t < T else ps[p._p_offset[T] :])
+            out["g"][:, t] = np.asarray(r[0]).ravel()
+            out["Gx"][:, t * ndx : (t + 1) * ndx] = np.asarray(r[1])
+            if t < T:
+                out["Gu"][:, t * nu : (t + 1) * nu] = np.asarray(r[2])
+        return out
+
+    def violation(self, g: np.ndarray | None = None) -> tuple[float, float]:
+        """``(1-norm, ∞-norm)`` of the rows' violations ``max(lb − g, 0) + max(g − ub, 0)`` (mim-solvers'
+        ``constraint_norm`` is the first)."""
+        g = self.outputs["g"] if g is None else g
+        v = np.maximum(self.lb - g, 0.0) + np.maximum(g - self.ub, 0.0)
+        return float(v.sum()), float(v.max()) if v.size else 0.0

@@ -1,0 +1,178 @@
+"""The constrained SQP (``ocp.SolverCSQP``) against independent references: mim-solvers 0.3's CSQP on the same OCPs
+(iterate for iterate: SQP and ADMM iteration counts, KKT residuals, trajectories), IPOPT on the same transcription
+(the optimum), the KKT system of an equality-constrained LQ solved in closed form (solution and every multiplier),
+and its honest statuses on infeasible input."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+from csqp_oracle import crocas_ur5, mim_solve, mim_ur5
+
+from crocas import ocp
+
+
+@pytest.mark.parametrize("torque_limit", [False, True], ids=["ee_box", "ee_box+torque_box"])
+def test_csqp_reproduces_mim_solvers_iterate_for_iterate(torque_limit):
+    """mim-solvers' own example (and the same with a torque box): after every number of iterations, the same
+    status, SQP iterations, ADMM iterations of the last QP, KKT residual and iterate."""
+    import csqp_oracle
+
+    tau = csqp_oracle.TAU
+    csqp_oracle.TAU = 60.0   # binds (|u| reaches it) and both solvers converge
+    try:
+        pm, pc = mim_ur5(torque_limit=torque_limit), crocas_ur5(torque_limit=torque_limit)
+    finally:
+        csqp_oracle.TAU = tau
+    solver = ocp.SolverCSQP(pc, termination_tol=1e-4)
+    assert solver.backend.name == "compiled"
+    for maxiter in (1, 4, 9, 40):
+        m = mim_solve(pm, maxiter, termination_tolerance=1e-4)
+        r = solver.solve(None, None, maxiter)
+        assert (solver.iter, solver.qp_iters) == (m.iter, int(m.qp_iters)), maxiter
+        assert r.converged == (m.KKT <= 1e-4)
+        np.testing.assert_allclose(solver.KKT, m.KKT, rtol=1e-7)
+        np.testing.assert_allclose(np.array(solver.xs), np.array(m.xs), atol=1e-9)
+        np.testing.assert_allclose(np.array(solver.us), np.array(m.us), atol=1e-8)
+        np.testing.assert_allclose(np.array(solver.lag_mul[1:]), np.array(m.lag_mul[1:]), atol=1e-7)
+    assert r.converged and solver.iter == (25 if torque_limit else 11)
+    # the box is active at the solution, and its multipliers say so: non-zero on active rows, zero on the others
+    y, g = np.array(solver.multipliers[1:]), np.array([solver.constraints.outputs["g"][:3, t] for t in range(1, 41)])
+    active = (np.abs(g - [1.0, 0.4, 0.4]) < 1e-3) | (np.abs(g + 1.0) < 1e-3)
+    assert active.any() and np.abs(y[~active]).max() < 1e-6 and np.all(y[active & (g > 0)] >= -1e-9)
+    if torque_limit:
+        assert np.abs(np.array(solver.us)).max() == pytest.approx(60.0, abs=1e-5)
+        assert np.abs(np.concatenate(solver.box_multipliers)).max() > 1e-3
+
+
+@pytest.mark.parametrize("backend", ["interpreted", "reference"])
+def test_csqp_backends_give_the_compiled_iterates(backend):
+    pc = crocas_ur5()
+    a = ocp.SolverCSQP(pc, termination_tol=1e-4)
+    b = ocp.SolverCSQP(pc, termination_tol=1e-4, backend=backend)
+    for maxiter in (2, 5):
+        ra, rb = a.solve(None, None, maxiter), b.solve(None, None, maxiter)
+        assert (a.iter, a.qp_iters, ra.status) == (b.iter, b.qp_iters, rb.status)
+        np.testing.assert_allclose(np.array(a.xs), np.array(b.xs), atol=1e-10)
+        np.testing.assert_allclose(a.KKT, b.KKT, rtol=1e-8)
+
+
+def test_csqp_reaches_the_optimum_ipopt_finds():
+    """Tight tolerances: the cost to 1e-6 relative, the violation below 1e-6, the trajectory to IPOPT's."""
+    pc = crocas_ur5()
+    s = ocp.SolverCSQP(pc, termination_tol=1e-8, eps_abs=1e-10, eps_rel=0.0, max_qp_iters=20000)
+    r = s.solve(None, None, 200)
+    ip = ocp.SolverIpopt(pc, tol=1e-12, constr_viol_tol=1e-12)
+    ri = ip.solve(r.xs, r.us)
+    assert r.converged and ri.converged
+    assert r.cost == pytest.approx(ri.cost, rel=1e-6)
+    assert r.constraint_violation <= 1e-6 and ip.constraint_violation(r.xs, r.us) <= 1e-6
+    np.testing.assert_allclose(r.xs, ri.xs, atol=1e-4)
+
+
+def lq_with_equalities(T=12, backend=None):
+    """A double integrator steered to a terminal state (equality rows at the terminal node), with an equality
+    mixing state and control at node 4 and an inequality active at node 7: its KKT system is linear."""
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
+    dt = 0.1
+    xn = ca.vertcat(x[0] + dt * x[1], x[1] + dt * u[0])
+    cost = 0.5 * ca.sumsqr(x) + 0.05 * ca.sumsqr(u) + 0.3 * x[0] * u[0]
+    run = ocp.ActionModel(x, u, xn, cost=cost, name="lq_eq_run")
+    mixed = ocp.Constraints().add("mixed", ocp.ExpressionResidual(x, u, x[1] + 0.5 * u[0]), 0.2, 0.2)
+    ineq = ocp.Constraints().add("cap", ocp.ExpressionResidual(x, u, x[1]), -np.inf, 0.15)
+    run4 = ocp.ActionModel(x, u, xn, cost=cost, constraints=mixed, name="lq_eq_mixed")
+    run7 = ocp.ActionModel(x, u, xn, cost=cost, constraints=ineq, name="lq_eq_cap")
+    goal = ocp.Constraints().add("goal", ocp.StateResidual(ocp.StateVector(2)), [1.0, 0.0], [1.0, 0.0])
+    term = ocp.ActionModel(x, ca.SX.sym("u", 0), x, cost=0.5 * ca.sumsqr(x), constraints=goal, name="lq_eq_term")
+    runs = [run] * T
+    runs[4], runs[7] = run4, run7
+    return ocp.ShootingProblem(np.array([0.0, 0.0]), runs, term)
+
+
+@pytest.mark.parametrize("backend", ["compiled", "reference"])
+def test_csqp_solves_an_equality_constrained_lq_and_its_multipliers_are_the_kkt_systems(backend):
+    """The KKT system of the LQ (with the cap active, as the solution shows) solved by NumPy: the solution,
+    the dynamics multipliers λ₀…λ_T and the constraint multipliers, every one."""
+    problem = lq_with_equalities()
+    s = ocp.SolverCSQP(problem, termination_tol=1e-8, eps_abs=1e-12, eps_rel=0.0, max_qp_iters=50000, backend=backend)
+    r = s.solve(None, None, 50)
+    assert r.converged
+    T, nx, nu = problem.T, 2, 1
+    nz = (T + 1) * nx + T * nu
+    xi = lambda t: slice(t * nx, (t + 1) * nx)  # noqa: E731
+    ui = lambda t: (T + 1) * nx + t  # noqa: E731
+    H, h = np.zeros((nz, nz)), np.zeros(nz)
+    A, B = np.array([[1.0, 0.1], [0.0, 1.0]]), np.array([0.0, 0.1])
+    for t in range(T):
+        H[xi(t), xi(t)] += np.eye(2)
+        H[ui(t), ui(t)] += 0.1
+        H[xi(t).start, ui(t)] += 0.3
+        H[ui(t), xi(t).start] += 0.3
+    H[xi(T), xi(T)] += np.eye(2)
+    rows, rhs = [], []
+    e = np.zeros(nz); e[xi(0)] = [1, 0]; rows.append(e); rhs.append(0.0)
+    e = np.zeros(nz); e[xi(0)] = [0, 1]; rows.append(e); rhs.append(0.0)
+    for t in range(T):   # x' - A x - B u = 0
+        for i in range(2):
+            e = np.zeros(nz)
+            e[xi(t + 1).start + i] = 1.0
+            e[xi(t)] -= A[i]
+            e[ui(t)] -= B[i]
+            rows.append(e), rhs.append(0.0)
+    e = np.zeros(nz); e[xi(4).start + 1] = 1.0; e[ui(4)] = 0.5; rows.append(e); rhs.append(0.2)
+    e = np.zeros(nz); e[xi(7).start + 1] = 1.0; rows.append(e); rhs.append(0.15)        # the cap, active
+    e = np.zeros(nz); e[xi(T)] = [1, 0]; rows.append(e); rhs.append(1.0)
+    e = np.zeros(nz); e[xi(T)] = [0, 1]; rows.append(e); rhs.append(0.0)
+    C = np.array(rows)
+    kkt = np.block([[H, C.T], [C, np.zeros((len(rows), len(rows)))]])
+    sol = np.linalg.solve(kkt, np.concatenate([-h, rhs]))
+    z, mult = sol[:nz], sol[nz:]
+    np.testing.assert_allclose(np.array(s.xs).ravel(), z[: (T + 1) * nx], atol=1e-7)
+    np.testing.assert_allclose(np.array(s.us).ravel(), z[(T + 1) * nx :], atol=1e-7)
+    assert mult[-4] > 0, "the cap is active in the reference, as its multiplier's sign must confirm"
+    # L = cost + Σ λₜ₊₁ᵀ(f − x′) + λ₀ᵀ(x0 − x₀) + yᵀc: the reference's dynamics multipliers are −λ, its rows' y
+    lam_ref = np.concatenate([mult[:2], mult[2 : 2 + 2 * T]]).reshape(T + 1, 2)
+    np.testing.assert_allclose(np.array(s.lag_mul), -lam_ref, atol=1e-6)
+    y = s.multipliers
+    np.testing.assert_allclose([y[4][0], y[7][0], *y[T]], mult[-4:], atol=1e-6)
+    assert all(v.size == 0 for t, v in enumerate(y) if t not in (4, 7, T))
+
+
+def test_csqp_refuses_x0_outside_a_state_constraint_of_node_0():
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
+    cons = ocp.Constraints().add("x0_cap", ocp.StateResidual(ocp.StateVector(2)), [-1.0, -1.0], [0.5, 1.0])
+    run = ocp.ActionModel(x, u, ca.vertcat(x[0] + 0.1 * x[1], x[1] + 0.1 * u[0]), cost=ca.sumsqr(u), constraints=cons,
+                          name="csqp_x0_cap")
+    problem = ocp.ShootingProblem(np.array([0.8, 0.0]), [run] * 5, ocp.ActionModel(x, ca.SX.sym("u", 0), x, name="csqp_x0_T"))
+    r = ocp.SolverCSQP(problem).solve()
+    assert r.status is ocp.SolverStatus.INFEASIBLE and "x0_cap" in r.message and r.iterations == 0
+
+
+def test_csqp_never_reports_an_infeasible_constraint_set_as_converged():
+    """x ≥ 1 and x ≤ 0 on one state (two rows, each well posed): the solve ends, not CONVERGED, and the result
+    reports the violation."""
+    x, u = ca.SX.sym("x", 1), ca.SX.sym("u", 1)
+    cons = (ocp.Constraints().add("up", ocp.ExpressionResidual(x, u, x), 1.0, np.inf)
+            .add("down", ocp.ExpressionResidual(x, u, x), -np.inf, 0.0))
+    run = ocp.ActionModel(x, u, x + 0.1 * u, cost=ca.sumsqr(u), name="csqp_contra")
+    bad = ocp.ActionModel(x, u, x + 0.1 * u, cost=ca.sumsqr(u), constraints=cons, name="csqp_contra_bad")
+    problem = ocp.ShootingProblem(np.array([0.5]), [run, run, bad, run], ocp.ActionModel(x, ca.SX.sym("u", 0), x, name="csqp_contra_T"))
+    for backend in ("compiled", "reference"):
+        r = ocp.SolverCSQP(problem, max_qp_iters=200, backend=backend).solve(maxiter=30)
+        assert r.status is not ocp.SolverStatus.CONVERGED
+        assert r.constraint_violation >= 0.25 - 1e-9 and not r.is_feasible
+
+
+@pytest.mark.parametrize("options, message", [
+    ({"alpha": 2.5}, r"alpha: expected an over-relaxation in \(0, 2\), got 2.5"),
+    ({"rho_min": 10.0}, r"rho_min, rho_sparse, rho_max: expected rho_min <= rho_sparse <= rho_max"),
+    ({"sigma": float("nan")}, r"sigma: expected a finite number, got nan"),
+    ({"max_qp_iters": 0}, r"max_qp_iters"),
+    ({"eps_abs": 0.0, "eps_rel": 0.0}, r"eps_abs, eps_rel: expected at least one QP tolerance > 0"),
+    ({"rho_update": 3}, r"rho_update: not an option of SolverCSQP"),
+    ({"backend": "gpu"}, r"backend: expected 'compiled', 'interpreted', 'reference' or None, got 'gpu'"),
+])
+def test_csqp_refuses_bad_options_by_name(options, message):
+    with pytest.raises(ValueError, match=message):
+        ocp.SolverCSQP(lq_with_equalities(T=8), **options)
