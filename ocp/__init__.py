@@ -18,7 +18,7 @@ from .actions import (
     SymbolicActionModel,
 )
 from .activations import ActivationAbstract, Quadratic, QuadraticBarrier, Smooth1Norm, WeightedQuadratic
-from .callbacks import CallbackLogger, CallbackVerbose
+from .callbacks import CallbackLogger, CallbackVerbose, CallbackVerboseCSQP
 from .constraints import ConstraintItem, Constraints
 from .costs import CostItem, Costs, ScalarCost
 from .integrators import INTEGRATORS, euler, rk2, rk3, rk4, semi_implicit_euler
@@ -47,7 +47,7 @@ from .states import StateAbstract, StateVector
 
 __all__ = [
     "Backtracking", "Interpolation", "LineSearchAbstract", "LQ", "ActionData", "ActionModel", "ActionModelAbstract", "ActivationAbstract", "CallbackLogger",
-    "CallbackVerbose", "CSQPOptions", "ConstraintItem", "Constraints", "ControlResidual", "CostItem", "Costs", "DifferentialActionData", "DifferentialActionModel", "Dynamics", "DynamicsAbstract",
+    "CallbackVerbose", "CallbackVerboseCSQP", "CSQPOptions", "ConstraintItem", "Constraints", "ControlResidual", "CostItem", "Costs", "DifferentialActionData", "DifferentialActionModel", "Dynamics", "DynamicsAbstract",
     "ExpressionResidual", "INTEGRATORS", "IntegratedActionModel", "IpoptOptions", "MPC", "ModelEvaluationError", "NumericActionModel", "Parameter", "Quadratic", "QuadraticBarrier", "ResidualAbstract", "ScalarCost",
     "SensitivityError", "Sensitivities", "ShootingProblem", "Smooth1Norm", "SolutionJacobian", "SolveResult", "SolverBoxDDP", "SolverBoxFDDP", "SolverCSQP", "SolverDDP", "SolverFDDP", "SolverIpopt", "SolverOptions",
     "SolverStatus", "StateAbstract", "StateResidual", "StateVector", "SymbolicActionModel", "WeightedQuadratic",

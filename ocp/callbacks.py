@@ -30,6 +30,27 @@ class CallbackVerbose:
         out.flush()
 
 
+class CallbackVerboseCSQP:
+    """One line per iteration of :class:`~crocas.ocp.SolverCSQP` (a header every 10 lines), like mim-solvers'
+    ``CallbackVerbose``: ``iter``, ``merit``, ``cost``, ``||gaps||₁``, ``||constraint||₁`` (violation), ``KKT``,
+    ``step`` (the step length that led to this iterate), ``qp_iters`` (ADMM iterations of this iteration's QP)
+    and the ADMM penalty ``rho``."""
+
+    HEADER = "iter     merit        cost        ||gaps||    ||constraint||     KKT        step   qp_iters     rho"
+
+    def __init__(self, stream: TextIO | None = None, header_every: int = 10):
+        self.stream = stream
+        self.header_every = header_every
+
+    def __call__(self, solver) -> None:
+        out = self.stream or sys.stdout
+        if solver.iter % self.header_every == 0:
+            out.write(self.HEADER + "\n")
+        out.write(f"{solver.iter:4d}  {solver.merit:.5e}  {solver.cost:.5e}  {solver.gap_norm:.5e}  {solver.constraint_norm:.5e}"
+                  f"  {solver.KKT:.5e}  {solver.steplength:.4f}  {solver.qp_iters:6d}  {solver.rho:.3e}\n")
+        out.flush()
+
+
 class CallbackLogger:
     """Keeps the per-iteration history (lists) for plots: ``iters, costs, stops, grads, pregs,
     steps, ffeas, dV, dVexp``."""

@@ -28,7 +28,8 @@ def test_csqp_reproduces_mim_solvers_iterate_for_iterate(torque_limit):
     solver = ocp.SolverCSQP(pc, termination_tol=1e-4)
     assert solver.backend.name == "compiled"
     for maxiter in (1, 4, 9, 40):
-        m = mim_solve(pm, maxiter, termination_tolerance=1e-4)
+        m = mim_solve(pm, maxiter, termination_tolerance=1e-4)   # a new mim-solvers solver: duals from zero
+        solver.reset_duals()
         r = solver.solve(None, None, maxiter)
         assert (solver.iter, solver.qp_iters) == (m.iter, int(m.qp_iters)), maxiter
         assert r.converged == (m.KKT <= 1e-4)
@@ -44,6 +45,28 @@ def test_csqp_reproduces_mim_solvers_iterate_for_iterate(torque_limit):
     if torque_limit:
         assert np.abs(np.array(solver.us)).max() == pytest.approx(60.0, abs=1e-5)
         assert np.abs(np.concatenate(solver.box_multipliers)).max() > 1e-3
+
+
+def test_csqp_warm_starts_its_duals_across_solves_as_mim_solvers():
+    """A second solve on the same solver starts its first QP from the first solve's multipliers (mim-solvers'
+    semantics, what an MPC wants): from a perturbed warm start, both take the same path again."""
+    import mim_solvers
+
+    pm, pc = mim_ur5(), crocas_ur5()
+    m = mim_solvers.SolverCSQP(pm)
+    m.termination_tolerance = 1e-4
+    s = ocp.SolverCSQP(pc, termination_tol=1e-4)
+    rng = np.random.default_rng(3)
+    xs0, us0 = [pm.x0] * 41, [np.zeros(6)] * 40
+    m.solve(xs0, us0, 100)
+    s.solve(xs0, us0, 100)
+    us1 = [u + 0.3 * rng.standard_normal(6) for u in m.us]
+    m.solve(list(m.xs), us1, 100)
+    r = s.solve(s.xs, us1, 100)
+    assert r.converged and (s.iter, s.qp_iters) == (m.iter, int(m.qp_iters))
+    np.testing.assert_allclose(np.array(s.xs), np.array(m.xs), atol=1e-9)
+    s.reset_duals()
+    assert not np.any(np.concatenate(s.multipliers))
 
 
 @pytest.mark.parametrize("backend", ["interpreted", "reference"])

@@ -200,6 +200,11 @@ class SolverCSQP:
         self.status: SolverStatus | None = None
 
     @property
+    def rho(self) -> float:
+        """The ADMM penalty ``ρ`` (after the last QP)."""
+        return self._qp.rho
+
+    @property
     def _ws(self):
         return self.backend.workspace
 
@@ -231,6 +236,11 @@ class SolverCSQP:
     def box_multipliers(self) -> list[np.ndarray]:
         """Per running node, the multipliers of its bounded controls (the rows after its path constraints)."""
         return [self._qp.y[slice(*self._rows(t)), t].copy() for t in range(self.problem.T)]
+
+    def reset_duals(self) -> None:
+        """Zero the constraint multipliers (and the QP's remembered step): the next solve starts cold."""
+        qp = self._qp
+        qp.y[:], qp.dx[:], qp.du[:] = 0.0, 0.0, 0.0
 
     # ---- the algorithm --------------------------------------------------------------------------
     def _evaluate(self) -> bool:
@@ -294,7 +304,9 @@ class SolverCSQP:
               init_reg: float | None = None) -> SolveResult:
         """Solve from the warm start ``(xs_init, us_init)`` (as :meth:`~crocas.ocp.SolverDDP.solve`; ``xs[0]`` is
         set to ``x0``; ``is_feasible`` is accepted and ignored, as mim-solvers does). ``init_reg``: the initial
-        regularisation (default ``reg_min``)."""
+        regularisation (default ``reg_min``). The constraint multipliers ``y`` of the previous solve warm-start
+        this one's first QP, as mim-solvers' (:meth:`reset_duals` zeroes them; :class:`~crocas.ocp.MPC`
+        shifts them with the nodes); ``ρ`` starts again from ``rho_sparse``."""
         maxiter = integer(maxiter, "maxiter", 0)
         o, p, ws, qp, c = self.options, self.problem, self._ws, self._qp, self.constraints
         preg = o.reg_min if init_reg is None else real(init_reg, "init_reg")
@@ -308,9 +320,8 @@ class SolverCSQP:
         self.preg = 0.0 if o.remove_reg else preg
         self.iter, self.qp_iters, self.steplength, self.KKT = 0, 0, 1.0, float("inf")
         self._lag_mul = np.zeros((p.ndx, p.T + 1), order="F")
-        qp.y[:] = 0.0
-        qp.dx[:], qp.du[:], qp.dxt[:], qp.dut[:] = 0.0, 0.0, 0.0, 0.0
-        qp.reset_rho(c.lb, c.ub)
+        qp.reset_rho(c.lb, c.ub)   # the duals y (and the QP's last step) carry over from the previous solve, as mim-solvers'
+        qp.dxt[:] = 0.0
         filt = deque(maxlen=o.filter_size)
         if not self._evaluate():
             return self._finish(SolverStatus.NON_FINITE)
@@ -324,14 +335,14 @@ class SolverCSQP:
             if not self._direction():
                 return self._finish(SolverStatus.REG_MAX, "no positive-definite Quu in the QP's sweep up to reg_max")
             self._kkt()
+            if o.mu_dynamic < 0 or o.mu_constraint < 0:
+                self._lag_inf = max(np.abs(self._lag_mul).max(initial=0.0), np.abs(qp.y).max(initial=0.0))
+            self.merit = self._merit(self.cost, self.gap_norm, self.constraint_norm)
             for cb in self.callbacks:
                 cb(self)
             if self.KKT <= o.termination_tol:
                 return self._finish(SolverStatus.CONVERGED)
             filt.append((self.cost, self.gap_norm, self.constraint_norm))
-            if o.mu_dynamic < 0 or o.mu_constraint < 0:
-                self._lag_inf = max(np.abs(self._lag_mul).max(initial=0.0), np.abs(qp.y).max(initial=0.0))
-            self.merit = self._merit(self.cost, self.gap_norm, self.constraint_norm)
             if not self._line_search(filt):
                 return self._finish(SolverStatus.FAILED, "no step length was accepted by the line search")
             if not o.remove_reg:
@@ -366,11 +377,15 @@ class SolverCSQP:
 
     @property
     def _integrate(self):
+        """``(X, D) -> X ⊕ D`` column by column (a sum on vector states)."""
         if not hasattr(self, "_integrate_fn"):
             from ..backend.steps import state_functions
 
-            f = state_functions(self.problem.state)[0].map(self.problem.T + 1)
-            self._integrate_fn = lambda X, D: np.asarray(f(X, D), order="F")
+            if self.problem.state.is_vector:
+                self._integrate_fn = np.add
+            else:
+                f = state_functions(self.problem.state)[0].map(self.problem.T + 1)
+                self._integrate_fn = lambda X, D: np.asarray(f(X, D), order="F")
         return self._integrate_fn
 
     def _finish(self, status: SolverStatus, message: str = "") -> SolveResult:

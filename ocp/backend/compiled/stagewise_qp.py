@@ -10,7 +10,11 @@ import ctypes
 import numpy as np
 
 from ..reference.stagewise_qp import BackwardError, StagewiseQP
-from .codegen import fill, source_library, template
+from .codegen import CFLAGS_LOOPS, fill, source_library, template
+
+#: The loops' flags plus reassociation, so that gcc vectorises the dot products (Aᵀx) of the sweeps; no
+#: finite-math assumption: the rows' bounds are ±inf.
+CFLAGS_QP = CFLAGS_LOOPS + ("-fassociative-math", "-fno-signed-zeros", "-fno-trapping-math")
 
 #: The options array of the C, in its order (``enum`` in ``stagewise_qp.c``).
 OPTIONS = ("sigma", "alpha", "eps_abs", "eps_rel", "rho_min", "rho_max", "adaptive_rho_tolerance", "max_qp_iters",
@@ -25,7 +29,7 @@ def qp_library(ndx: int, nu: int, nc: int):
     """The compiled QP for these sizes and its KKT residual (ctypes functions)."""
     name = f"csqp_qp_{ndx}_{nu}_{nc}"
     src = fill(template("stagewise_qp.c"), {"N": ndx, "M": nu, "NC": nc, "NAME": name})
-    lib = ctypes.CDLL(str(source_library(src, name)))
+    lib = ctypes.CDLL(str(source_library(src, name, CFLAGS_QP)))
     fn, kkt = getattr(lib, name), getattr(lib, f"{name}_kkt")
     fn.argtypes = [ctypes.c_int, ctypes.POINTER(_PTR), ctypes.POINTER(_PTR), _PTR, _PTR]
     fn.restype = ctypes.c_int
@@ -68,9 +72,10 @@ class CompiledStagewiseQP(StagewiseQP):
         return it
 
     def _pointers(self, d, fs, c, lb, ub):
-        """The data pointers of the C (rebuilt only when an array is another one: the backends' are persistent)."""
+        """The data pointers of the C (rebuilt only when an array is another one: the backends' are persistent;
+        the arrays are kept referenced, so an id cannot be reused while it is in the key)."""
         arrays = [d[k] for k in _DATA] + [fs, c["g"], c["Gx"], c["Gu"], lb, ub]
-        key = tuple(a.ctypes.data for a in arrays)
+        key = tuple(map(id, arrays))
         if key != self._data_key:
             self._data_arrays = arrays
             self._data = (_PTR * len(arrays))(*[_ptr(np.asarray(a)) for a in arrays])

@@ -108,7 +108,7 @@ class StagewiseQP:
         r"""After :meth:`solve`: the dynamics multipliers ``λₜ = Vxₜ + Vxxₜ δxₜ`` into ``lam`` (ndx, T+1), and the
         largest of ``‖Lx + Fxᵀλ′ − λ + [t > 0] Gxᵀy‖∞``, ``‖Lu + Fuᵀλ′ + Guᵀy‖∞`` (terminal: ``Lx_T − λ_T + Gxᵀy``)
         and ``‖fs‖∞`` (mim-solvers' ``checkKKTConditions`` but the violation, which the caller adds)."""
-        T, n, m, y = self.T, self.ndx, self.nu, self.y
+        T, n, y = self.T, self.ndx, self.y
         for t in range(T + 1):
             lam[:, t] = self.Vx[:, t] + self.Vxx[:, t * n : (t + 1) * n] @ self.dxt[:, t]
         kkt = 0.0

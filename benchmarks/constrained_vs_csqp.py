@@ -1,0 +1,122 @@
+"""crocas' constrained SQP (ocp.SolverCSQP, compiled) side by side with mim-solvers 0.3's CSQP (one thread) and
+IPOPT on the same OCPs, in one run.
+
+Problems (tests/csqp_oracle.py): mim-solvers' examples/ur5.py (T = 40, dt = 0.05, end-effector box from node 1
+on) and the same with a torque box |τ| ≤ 60 N·m. Both solvers start from (x0, …, x0), zero torques, with
+termination_tol 1e-4 (the example's). Per round, each solver solves once, interleaved; the table reports the
+medians over rounds of the time per SQP iteration and of the per-round ratio crocas/mim-solvers, and checks
+that both took the same SQP and ADMM iterations. IPOPT (tol 1e-10, exact Hessian) solves the same
+transcription from the same warm start (its wall time; on ur5 it stops at another local optimum, 3 % costlier);
+the referee of the optimum is IPOPT warm-started from the CSQP solution (tol 1e-10): the CSQP solution's cost
+relative to it and its violation.
+
+    python benchmarks/constrained_vs_csqp.py [--rounds 15] [--out benchmarks/results]
+
+Writes constrained_vs_csqp.json and constrained_vs_csqp.png (time per iteration, both solvers, per problem).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tests"))
+import csqp_oracle  # noqa: E402
+from csqp_oracle import crocas_ur5, mim_solve, mim_ur5  # noqa: E402
+
+from crocas import ocp  # noqa: E402
+
+TOL = 1e-4
+
+
+def clock(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--rounds", type=int, default=15)
+    parser.add_argument("--maxiter", type=int, default=100)
+    parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
+    args = parser.parse_args(argv)
+    if args.rounds < 1 or args.maxiter < 1:
+        parser.error("--rounds and --maxiter: expected >= 1")
+    csqp_oracle.TAU = 60.0
+    rows = []
+    for label, torque in (("ur5 ee box", False), ("ur5 ee box + |tau| <= 60", True)):
+        pc, pm = crocas_ur5(torque_limit=torque), mim_ur5(torque_limit=torque)
+        ours = ocp.SolverCSQP(pc, termination_tol=TOL)
+        r = ours.solve(None, None, args.maxiter)   # warm-up (and the libraries compiled)
+        m = mim_solve(pm, args.maxiter, termination_tolerance=TOL)
+        same = (ours.iter, ours.qp_iters) == (m.iter, int(m.qp_iters))
+        t_ours, t_mim = [], []
+        import mim_solvers
+
+        theirs = mim_solvers.SolverCSQP(pm)
+        theirs.termination_tolerance = TOL
+        xs0, us0 = [pm.x0] * (pm.T + 1), [np.zeros(pm.runningModels[0].nu)] * pm.T
+        for _ in range(args.rounds):
+            t_ours.append(clock(lambda: ours.solve(None, None, args.maxiter)))
+            t_mim.append(clock(lambda: theirs.solve(xs0, us0, args.maxiter)))
+        # per SQP iteration: the QPs solved (iterations + the last one that meets the tolerance)
+        n_ours, n_mim = ours.iter + 1, theirs.iter + 1
+        per_ours, per_mim = np.array(t_ours) / n_ours, np.array(t_mim) / n_mim
+        ip = ocp.SolverIpopt(pc, tol=1e-10, constr_viol_tol=1e-10)
+        warm = (np.tile(pc.x0, (pc.T + 1, 1)), np.zeros((pc.T, pc.nu)))
+        t_ip = clock(lambda: ip.solve(*warm))
+        ri = ip.solve(*warm)   # (the same solve again: its result)
+        ref = ip.solve(r.xs, r.us)   # the referee: IPOPT polishing the CSQP solution to its own tolerance
+        rows.append({
+            "problem": label, "T": pc.T, "iterations": ours.iter, "iterations_mim": int(theirs.iter),
+            "qp_iters_last": ours.qp_iters, "same_iterations": bool(same), "status": r.status.name,
+            "per_iter_ms": 1e3 * float(np.median(per_ours)), "per_iter_mim_ms": 1e3 * float(np.median(per_mim)),
+            "ratio": float(np.median(per_ours / per_mim)),
+            "ratio_range": [float(np.min(per_ours / per_mim)), float(np.max(per_ours / per_mim))],
+            "solve_ms": 1e3 * float(np.median(t_ours)), "solve_mim_ms": 1e3 * float(np.median(t_mim)),
+            "ipopt_ms": 1e3 * t_ip, "ipopt_status": ri.status.name, "ipopt_iterations": ri.iterations,
+            "ipopt_over_csqp": t_ip / float(np.median(t_ours)),
+            "ipopt_cost": ri.cost, "referee_cost": ref.cost, "referee_status": ref.status.name,
+            "cost_rel_to_referee": float((r.cost - ref.cost) / abs(ref.cost)),
+            "violation": float(ip.constraint_violation(r.xs, r.us)), "violation_ipopt": float(ip.constraint_violation(ri.xs, ri.us)),
+        })
+    print(f"{'problem':28s} {'iters':>5s} {'same':>5s} {'crocas ms/it':>12s} {'mim ms/it':>10s} {'ratio':>6s} "
+          f"{'IPOPT/CSQP':>10s} {'cost vs optimum':>15s} {'violation':>9s} {'IPOPT cost (same warm start)':>28s}")
+    for w in rows:
+        print(f"{w['problem']:28s} {w['iterations']:5d} {str(w['same_iterations']):>5s} {w['per_iter_ms']:12.3f} "
+              f"{w['per_iter_mim_ms']:10.3f} {w['ratio']:6.3f} {w['ipopt_over_csqp']:10.1f} {w['cost_rel_to_referee']:15.2e} "
+              f"{w['violation']:9.1e} {w['ipopt_cost']:13.6f} (optimum {w['referee_cost']:.6f})")
+    result = {"benchmark": "constrained_vs_csqp", "rounds": args.rounds, "termination_tol": TOL,
+              "machine": platform.platform(), "rows": rows}
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "constrained_vs_csqp.json").write_text(json.dumps(result, indent=2))
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(6, 3.2))
+        x = np.arange(len(rows))
+        ax.bar(x - 0.2, [w["per_iter_ms"] for w in rows], 0.4, label="crocas SolverCSQP (compiled)")
+        ax.bar(x + 0.2, [w["per_iter_mim_ms"] for w in rows], 0.4, label="mim-solvers CSQP")
+        ax.set_xticks(x, [w["problem"] for w in rows])
+        ax.set_ylabel("ms per SQP iteration (median)")
+        ax.legend()
+        fig.tight_layout()
+        fig.savefig(args.out / "constrained_vs_csqp.png", dpi=120)
+    except ImportError:
+        pass
+    return result
+
+
+if __name__ == "__main__":
+    main()
