@@ -199,3 +199,23 @@ def test_csqp_never_reports_an_infeasible_constraint_set_as_converged():
 def test_csqp_refuses_bad_options_by_name(options, message):
     with pytest.raises(ValueError, match=message):
         ocp.SolverCSQP(lq_with_equalities(T=8), **options)
+
+
+def test_csqp_duals_move_on_with_the_nodes_in_mpc():
+    """shift_duals(1): running node t takes node t+1's multipliers where both have the same rows; node 0 (no
+    wall row there) and the last running and terminal nodes as documented; MPC calls it between steps."""
+    pc = crocas_ur5(T=6)
+    s = ocp.SolverCSQP(pc)
+    y = s._qp.y
+    y[:] = np.arange(y.size, dtype=float).reshape(y.shape, order="F")
+    before = y.copy()
+    s.shift_duals(1)
+    np.testing.assert_array_equal(y[:, 0], 0.0)               # node 0 has no ee_bound row: nothing to take
+    np.testing.assert_array_equal(y[:, 1:5], before[:, 2:6])
+    np.testing.assert_array_equal(y[:, 5:], before[:, 5:])
+    s.shift_duals(0.3)
+    np.testing.assert_array_equal(y[:, 1:5], before[:, 2:6])  # a fraction below a half keeps them
+    mpc = ocp.MPC(pc, s, maxiter=2)
+    u = mpc.step(pc.x0)
+    u2 = mpc.step(pc.x0)
+    assert u.shape == u2.shape == (6,) and mpc.results[-1].status.name in ("CONVERGED", "MAX_ITER")

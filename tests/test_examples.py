@@ -133,3 +133,15 @@ def test_ioc_reaching_example_recovers_the_hidden_target_and_weights(tmp_path):
     assert max(res["weight_errors"]) <= 0.05
     assert res["history"][-1]["loss"] < 1e-3 * res["history"][0]["loss"]
     assert (tmp_path / "ioc.png").stat().st_size > 10_000
+
+
+def test_mpc_wall_example_keeps_the_end_effector_behind_the_wall(tmp_path):
+    """2.5 s of constrained MPC (one CSQP iteration per 10 ms step): the target crosses the wall and comes back,
+    the end effector stays behind it (to the plant/model mismatch: RK4 at 1 ms against the OCP's Euler nodes of
+    10 ms) within the torque limits, while FDDP on the OCP without them goes through; regular statuses; a plot."""
+    res = load("mpc_wall").main(["--duration", "2.5", "--no-viewer", "--out", str(tmp_path)])
+    assert res["csqp"]["crossing_mm"] < 1.0 and res["fddp"]["crossing_mm"] > 30.0
+    assert res["csqp"]["torque_excess"] < 1e-4 and res["fddp"]["max_torque_ratio"] > 1.5
+    assert res["csqp"]["tracking_mm"] < 3.0
+    assert set(res["statuses"]) <= {"CONVERGED", "MAX_ITER"}
+    assert (tmp_path / "panda_mpc_wall.png").stat().st_size > 10_000

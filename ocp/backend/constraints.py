@@ -59,6 +59,19 @@ def constraint_kernel(node, nc: int, name: str | None = None) -> ca.Function:
     return ca.Function(name or f"{node.name}_cons{nc}", [x, u, p], outs, ["x", "u", "p"], ["g", "Gx", "Gu"])
 
 
+def value_kernel(node, nc: int, name: str | None = None) -> ca.Function:
+    """``(x, u, p) -> (xnext, cost, g)`` of ``node``: its transition and cost (``calc_fn``) and its rows padded to
+    ``nc`` (as :func:`constraint_kernel`'s ``g``), without any derivative: a line-search trial's evaluation."""
+    S = ca.MX if node.is_numeric else ca.SX
+    x, u, p = S.sym("x", node.nx), S.sym("u", node.nu), S.sym("p", node.nparam)
+    rows = box_rows(node)
+    c = ca.vertcat(node.constraint_fn(x=x, u=u, p=p)["g"], *[u[int(i)] for i in rows])
+    out = node.calc_fn(x=x, u=u, p=p)
+    g = ca.vertcat(c, S.zeros(nc - c.size1(), 1))
+    outs = [ca.densify(e) for e in (out["xnext"], out["cost"], g)]
+    return ca.Function(name or f"{node.name}_values{nc}", [x, u, p], outs, ["x", "u", "p"], ["xnext", "cost", "g"])
+
+
 def constraint_count(problem) -> int:
     """``nc``: the largest number of constraint rows of any node of ``problem`` (at least 1: a problem without
     any has one inert padding row, so that the arrays and the C never have zero rows)."""
@@ -97,6 +110,10 @@ class ConstraintPass:
         for node in [g.node for g in p.groups] + [p.terminal_model]:
             kernels.setdefault(id(node), constraint_kernel(node, nc))
         self._kernels = kernels
+        self._values = {k: value_kernel(node, nc) for node in [g.node for g in p.groups] + [p.terminal_model]
+                        for k in [id(node)]}
+        #: the last :meth:`values`: next states (column 0: x0), node costs
+        self.xnext, self.costs = F(p.nx, T + 1), F(1, T + 1)
         if build == "reference":
             return
         if kernel is None:
@@ -119,6 +136,21 @@ class ConstraintPass:
         ev.bind("p", ps[p._p_offset[T] :])
         ev.bind_outputs({**ev.allocate_outputs(), "g": out["g"][:, T : T + 1], "Gx": out["Gx"][:, T * ndx :]})
         self._calls.append(ev)
+        self._value_calls = []
+        for g in p.groups:
+            a, b = g.start, g.stop
+            ev = BufferedFunction(kernel(self._values[id(g.node)], g.size))
+            ev.bind("x", xs[:, a:b])
+            ev.bind("u", us[:, a:b])
+            ev.bind("p", ps[p._p_offset[a] : p._p_offset[b]])
+            ev.bind_outputs({"xnext": self.xnext[:, a + 1 : b + 1], "cost": self.costs[:, a:b], "g": out["g"][:, a:b]})
+            self._value_calls.append(ev)
+        ev = BufferedFunction(kernel(self._values[id(term)], 1))
+        ev.bind("x", xs[:, T : T + 1])
+        ev.inputs["u"][:] = 0.0
+        ev.bind("p", ps[p._p_offset[T] :])
+        ev.bind_outputs({**ev.allocate_outputs(), "cost": self.costs[:, T : T + 1], "g": out["g"][:, T : T + 1]})
+        self._value_calls.append(ev)
 
     def call(self, xs: np.ndarray, us: np.ndarray) -> dict[str, np.ndarray]:
         """The rows at the stacked ``xs`` (nx, T+1), ``us`` (nu, T) and the problem's current parameters."""
@@ -139,6 +171,27 @@ class ConstraintPass:
             if t < T:
                 out["Gu"][:, t * nu : (t + 1) * nu] = np.asarray(r[2])
         return out
+
+    def values(self, xs: np.ndarray, us: np.ndarray) -> float:
+        """At the stacked ``(xs, us)``: every node's next state (``xnext``, column t + 1 for node t), cost (``costs``)
+        and rows (``outputs["g"]``; the Jacobians are left as they were); returns the total cost."""
+        p, out = self.problem, self.outputs
+        self.inputs["xs"][:], self.inputs["us"][:], self.inputs["ps"][:, 0] = xs, us, p.ps_view
+        if self._build != "reference":
+            for ev in self._value_calls:
+                ev.call()
+        else:
+            T, ps = p.T, p.ps_view
+            nodes = [(g.node, t) for g in p.groups for t in range(g.start, g.stop)] + [(p.terminal_model, T)]
+            for node, t in nodes:
+                u = us[:, t] if t < T else np.zeros(node.nu)
+                r = self._values[id(node)](xs[:, t], u, ps[p._p_offset[t] : p._p_offset[t + 1]] if t < T else ps[p._p_offset[T] :])
+                if t < T:
+                    self.xnext[:, t + 1] = np.asarray(r[0]).ravel()
+                self.costs[0, t] = float(r[1])
+                out["g"][:, t] = np.asarray(r[2]).ravel()
+        self.xnext[:, 0] = p.x0
+        return float(self.costs.sum())
 
     def violation(self, g: np.ndarray | None = None) -> tuple[float, float]:
         """``(1-norm, ∞-norm)`` of the rows' violations ``max(lb − g, 0) + max(g − ub, 0)`` (mim-solvers'

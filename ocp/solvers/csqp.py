@@ -242,6 +242,26 @@ class SolverCSQP:
         qp = self._qp
         qp.y[:], qp.dx[:], qp.du[:] = 0.0, 0.0, 0.0
 
+    def shift_duals(self, nodes: float) -> None:
+        """Move the constraint multipliers on by ``nodes`` (an MPC step: rounded to whole nodes; a fraction
+        below ½ keeps them in place): running node ``t`` takes node ``t + nodes``'s where both have the same
+        rows (bounds), else 0; the last running nodes and the terminal node keep theirs."""
+        n = int(round(float(nodes)))
+        if n <= 0:
+            return
+        y, c, T = self._qp.y, self.constraints, self.problem.T
+        if n >= T:
+            return
+        same = np.all((c.lb[:, : T - n] == c.lb[:, n:T]) & (c.ub[:, : T - n] == c.ub[:, n:T]), axis=0)
+        y[:, : T - n] = np.where(same, y[:, n:T], 0.0)
+
+    @property
+    def K(self) -> list[np.ndarray]:
+        """The feedback gains of the last QP's sweep (T matrices (nu, ndx); the ADMM subproblem's, σ and ρ
+        terms included): ``u ≈ us₀ − K₀ (x ⊖ xs₀)`` near the solution."""
+        n = self.problem.ndx
+        return [self._qp.K[:, t * n : (t + 1) * n].copy() for t in range(self.problem.T)]
+
     # ---- the algorithm --------------------------------------------------------------------------
     def _evaluate(self) -> bool:
         """Derivatives, gaps and rows at the workspace's iterate; cost, gap and violation norms (mim-solvers'
@@ -343,16 +363,18 @@ class SolverCSQP:
             if self.KKT <= o.termination_tol:
                 return self._finish(SolverStatus.CONVERGED)
             filt.append((self.cost, self.gap_norm, self.constraint_norm))
-            if not self._line_search(filt):
+            if not self._line_search(filt, values_only=self.iter == maxiter - 1):
                 return self._finish(SolverStatus.FAILED, "no step length was accepted by the line search")
             if not o.remove_reg:
                 self.preg = max(self.preg / o.reg_decfactor, o.reg_min)
         self.iter = maxiter
         return self._finish(SolverStatus.MAX_ITER)
 
-    def _line_search(self, filt: deque) -> bool:
+    def _line_search(self, filt: deque, values_only: bool = False) -> bool:
         """Try ``α`` in ``alphas``; the accepted trial becomes the iterate with its derivatives and rows
-        already evaluated (the next iteration's); False, iterate and evaluation restored, if none is."""
+        already evaluated (the next iteration's) — only its values (cost, gaps, rows) when ``values_only`` (the
+        last iteration: no QP follows, as mim-solvers' ``tryStep``); False, iterate and evaluation restored, if
+        none is."""
         o, ws, qp = self.options, self._ws, self._qp
         X, U = ws.xs, ws.us
         integrate = self._integrate
@@ -361,7 +383,12 @@ class SolverCSQP:
             Xt = integrate(X, alpha * qp.dx)
             Xt[:, 0] = X[:, 0]
             ws.set_iterate(Xt, U + alpha * qp.du)
-            if not self._evaluate() or not np.isfinite(self.cost) or abs(self.cost) >= 1e30:
+            if values_only:
+                if not self._evaluate_values():
+                    continue
+            elif not self._evaluate():
+                continue
+            if not np.isfinite(self.cost) or abs(self.cost) >= 1e30:
                 continue
             self.steplength = alpha
             if o.use_filter_line_search:
@@ -374,6 +401,33 @@ class SolverCSQP:
         ws.set_iterate(X, U)
         self._evaluate()
         return False
+
+    def _evaluate_values(self) -> bool:
+        """Cost, gaps ``fs`` and rows at the workspace's iterate, without derivatives (the derivative arrays keep the
+        previous iterate's: nothing reads them before the next :meth:`_evaluate`)."""
+        ws, c = self._ws, self.constraints
+        with numeric_errors(self.problem, ws.xs):
+            cost = c.values(ws.xs, ws.us)
+        fs = ws.fs
+        fs[:] = self._difference(ws.xs, c.xnext)
+        ws.cost = self.cost = cost
+        ws.ffeas = float(np.abs(fs).max(initial=0.0))
+        self.gap_norm = float(np.abs(fs[:, 1:]).sum())
+        self.constraint_norm = c.violation()[0]
+        return bool(np.isfinite(cost) and np.isfinite(fs).all() and np.isfinite(c.outputs["g"]).all())
+
+    @property
+    def _difference(self):
+        """``(X, Y) -> Y ⊖ X`` column by column (a difference on vector states)."""
+        if not hasattr(self, "_difference_fn"):
+            from ..backend.steps import state_functions
+
+            if self.problem.state.is_vector:
+                self._difference_fn = lambda X, Y: Y - X
+            else:
+                f = state_functions(self.problem.state)[1].map(self.problem.T + 1)
+                self._difference_fn = lambda X, Y: np.asarray(f(X, Y))
+        return self._difference_fn
 
     @property
     def _integrate(self):

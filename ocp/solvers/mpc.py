@@ -19,8 +19,12 @@ from ..backend.buffers import BufferedFunction
 from ..backend.steps import state_functions
 from ..problem import ShootingProblem
 from .base import SolveResult
+from .csqp import SolverCSQP
 from .ddp import SolverDDP
 from .fddp import SolverFDDP
+
+#: The solvers an MPC runs: the DDP family and the constrained SQP.
+_SOLVERS = (SolverDDP, SolverCSQP)
 
 
 class MPC:
@@ -34,8 +38,10 @@ class MPC:
     ----------
     problem : ShootingProblem
         The OCP solved at every step (its horizon is the preview horizon).
-    solver : a DDP-family solver class or instance
-        Default :class:`~crocas.ocp.SolverFDDP`; a class is built on ``problem`` with ``options``.
+    solver : a DDP-family solver class or instance, or :class:`~crocas.ocp.SolverCSQP`
+        Default :class:`~crocas.ocp.SolverFDDP`; a class is built on ``problem`` with ``options``. With the
+        constrained SQP the constraint multipliers of the last solve warm-start the next one, moved on by the
+        shift with the nodes (:meth:`~crocas.ocp.SolverCSQP.shift_duals`).
     maxiter : int
         Iteration budget per control step (Crocoddyl users typically take 1–10).
     xs_init, us_init : optional
@@ -71,16 +77,17 @@ class MPC:
         self.shift = real(shift, "shift")
         if not (np.isfinite(self.shift) and 0 < self.shift <= problem.T):
             raise ValueError(f"shift: expected a number of nodes in (0, T = {problem.T}] per step, got {shift!r}")
-        if isinstance(solver, type) and issubclass(solver, SolverDDP):
+        if isinstance(solver, type) and issubclass(solver, _SOLVERS):
             self.solver = solver(problem, **options)
-        elif isinstance(solver, SolverDDP):
+        elif isinstance(solver, _SOLVERS):
             if options:
                 raise ValueError(f"options {sorted(options)}: only meaningful with a solver class, got a solver instance")
             if solver.problem is not problem:
                 raise ValueError("solver: expected a solver built on this problem, got one built on another problem")
             self.solver = solver
         else:
-            raise ValueError(f"solver: expected a DDP-family solver class or instance (SolverFDDP, SolverBoxFDDP, ...), got {solver!r}")
+            raise ValueError(f"solver: expected a DDP-family solver or SolverCSQP, class or instance (SolverFDDP, SolverBoxFDDP, "
+                             f"SolverCSQP, ...), got {solver!r}")
         self.problem = problem
         self._xs = self._us = None   # the last solution (or the first warm start): (T+1, nx), (T, nu) arrays
         if xs_init is not None or us_init is not None:
@@ -108,6 +115,8 @@ class MPC:
         p.x0 = x
         t0 = time.perf_counter()
         xs, us = self._warm_start()
+        if self.results and isinstance(self.solver, SolverCSQP):
+            self.solver.shift_duals(self.shift)
         res = self.solver.solve(xs, us, maxiter=self.maxiter)
         self.solve_times.append(time.perf_counter() - t0)
         self.results.append(res)
