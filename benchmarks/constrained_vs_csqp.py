@@ -2,8 +2,9 @@
 IPOPT on the same OCPs, in one run.
 
 Problems (tests/csqp_oracle.py): mim-solvers' examples/ur5.py (T = 40, dt = 0.05, end-effector box from node 1
-on) and the same with a torque box |τ| ≤ 60 N·m. Both solvers start from (x0, …, x0), zero torques, with
-termination_tol 1e-4 (the example's). Per round, each solver solves once, interleaved; the table reports the
+on), the same with a torque box |τ| ≤ 60 N·m, Crocoddyl's quadrotor with the thrust box 0.1 ≤ u ≤ 5 (T = 200),
+and mim-solvers' examples/solo12.py (N = 40; the exact friction cone, μ = 0.45 so that it binds; the example's
+options). Both solvers start from (x0, …, x0) and zero (Solo12: quasi-static) controls, with termination_tol 1e-4. Per round, each solver solves once, interleaved; the table reports the
 medians over rounds of the time per SQP iteration and of the per-round ratio crocas/mim-solvers, and checks
 that both took the same SQP and ADMM iterations. IPOPT (tol 1e-10, exact Hessian) solves the same
 transcription from the same warm start (its wall time; on ur5 it stops at another local optimum, 3 % costlier);
@@ -29,7 +30,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
 import csqp_oracle  # noqa: E402
-from csqp_oracle import crocas_ur5, mim_solve, mim_ur5  # noqa: E402
+from csqp_oracle import (SOLO_OPTIONS, crocas_quadrotor, crocas_solo12, crocas_ur5, mim_quadrotor, mim_solo12,  # noqa: E402
+                         mim_ur5, solo12_warm_start)
 
 from crocas import ocp  # noqa: E402
 
@@ -51,49 +53,73 @@ def main(argv: list[str] | None = None) -> dict:
     if args.rounds < 1 or args.maxiter < 1:
         parser.error("--rounds and --maxiter: expected >= 1")
     csqp_oracle.TAU = 60.0
+    cases = [
+        ("ur5 ee box", lambda: crocas_ur5(), lambda: mim_ur5(), {"termination_tolerance": TOL}, None, ""),
+        ("ur5 ee box + |tau| <= 60", lambda: crocas_ur5(torque_limit=True), lambda: mim_ur5(torque_limit=True),
+         {"termination_tolerance": TOL}, None, ""),
+        ("quadrotor 0.1 <= u <= 5", lambda: crocas_quadrotor(), lambda: mim_quadrotor(), {"termination_tolerance": TOL}, None,
+         "no IPOPT (a first run, IPOPT from the zero warm start, was stopped after 13 minutes without a result)"),
+        ("solo12 friction cones (mu 0.45)", lambda: crocas_solo12(mu=0.45), lambda: mim_solo12(mu=0.45), dict(SOLO_OPTIONS),
+         "quasi-static", "mim-solvers' cone residual is its example's Python class (part of its time); IPOPT not run"),
+    ]
     rows = []
-    for label, torque in (("ur5 ee box", False), ("ur5 ee box + |tau| <= 60", True)):
-        pc, pm = crocas_ur5(torque_limit=torque), mim_ur5(torque_limit=torque)
-        ours = ocp.SolverCSQP(pc, termination_tol=TOL)
-        r = ours.solve(None, None, args.maxiter)   # warm-up (and the libraries compiled)
-        m = mim_solve(pm, args.maxiter, termination_tolerance=TOL)
-        same = (ours.iter, ours.qp_iters) == (m.iter, int(m.qp_iters))
-        t_ours, t_mim = [], []
+    from tqdm import tqdm
+
+    for label, build, build_mim, mim_options, warm_kind, note in tqdm(cases, desc="problems", unit="problem"):
+        pc, pm = build(), build_mim()
+        options = dict(mim_options)
+        ours = ocp.SolverCSQP(pc, termination_tol=options.pop("termination_tolerance"), **options)
+        xs0, us0 = (solo12_warm_start(pc) if warm_kind else
+                    ([pm.x0] * (pm.T + 1), [np.zeros(pm.runningModels[0].nu)] * pm.T))
+        r = ours.solve(xs0, us0, args.maxiter)   # warm-up (and the libraries compiled)
         import mim_solvers
 
         theirs = mim_solvers.SolverCSQP(pm)
-        theirs.termination_tolerance = TOL
-        xs0, us0 = [pm.x0] * (pm.T + 1), [np.zeros(pm.runningModels[0].nu)] * pm.T
-        for _ in range(args.rounds):
-            t_ours.append(clock(lambda: ours.solve(None, None, args.maxiter)))
+        for k, v in mim_options.items():
+            setattr(theirs, k, v)
+        theirs.solve(xs0, us0, args.maxiter)
+        same = (ours.iter, ours.qp_iters) == (theirs.iter, int(theirs.qp_iters))
+        t_ours, t_mim = [], []
+        for _ in range(args.rounds):   # both solvers fresh each time: duals from zero, as the first solve
+            ours.reset_duals()
+            t_ours.append(clock(lambda: ours.solve(xs0, us0, args.maxiter)))
+            theirs = mim_solvers.SolverCSQP(pm)
+            for k, v in mim_options.items():
+                setattr(theirs, k, v)
             t_mim.append(clock(lambda: theirs.solve(xs0, us0, args.maxiter)))
-        # per SQP iteration: the QPs solved (iterations + the last one that meets the tolerance)
+        same = same and (ours.iter, ours.qp_iters) == (theirs.iter, int(theirs.qp_iters))
         n_ours, n_mim = ours.iter + 1, theirs.iter + 1
         per_ours, per_mim = np.array(t_ours) / n_ours, np.array(t_mim) / n_mim
-        ip = ocp.SolverIpopt(pc, tol=1e-10, constr_viol_tol=1e-10)
-        warm = (np.tile(pc.x0, (pc.T + 1, 1)), np.zeros((pc.T, pc.nu)))
-        t_ip = clock(lambda: ip.solve(*warm))
-        ri = ip.solve(*warm)   # (the same solve again: its result)
-        ref = ip.solve(r.xs, r.us)   # the referee: IPOPT polishing the CSQP solution to its own tolerance
+        ipopt = {}
+        if "no IPOPT" not in note:
+            ip = ocp.SolverIpopt(pc, tol=1e-10, constr_viol_tol=1e-10)
+            warm = (np.array(xs0), np.array(us0))
+            t_ip = clock(lambda: ip.solve(*warm))
+            ri = ip.solve(*warm)   # (the same solve again: its result)
+            ref = ip.solve(r.xs, r.us)   # the referee: IPOPT polishing the CSQP solution to its own tolerance
+            ipopt = {"ipopt_ms": 1e3 * t_ip, "ipopt_status": ri.status.name, "ipopt_iterations": ri.iterations,
+                     "ipopt_over_csqp": t_ip / float(np.median(t_ours)), "ipopt_cost": ri.cost, "referee_cost": ref.cost,
+                     "referee_status": ref.status.name, "cost_rel_to_referee": float((r.cost - ref.cost) / abs(ref.cost)),
+                     "violation": float(ip.constraint_violation(r.xs, r.us)),
+                     "violation_ipopt": float(ip.constraint_violation(ri.xs, ri.us))}
         rows.append({
-            "problem": label, "T": pc.T, "iterations": ours.iter, "iterations_mim": int(theirs.iter),
+            "problem": label, "note": note, "T": pc.T, "iterations": ours.iter, "iterations_mim": int(theirs.iter),
             "qp_iters_last": ours.qp_iters, "same_iterations": bool(same), "status": r.status.name,
             "per_iter_ms": 1e3 * float(np.median(per_ours)), "per_iter_mim_ms": 1e3 * float(np.median(per_mim)),
             "ratio": float(np.median(per_ours / per_mim)),
             "ratio_range": [float(np.min(per_ours / per_mim)), float(np.max(per_ours / per_mim))],
             "solve_ms": 1e3 * float(np.median(t_ours)), "solve_mim_ms": 1e3 * float(np.median(t_mim)),
-            "ipopt_ms": 1e3 * t_ip, "ipopt_status": ri.status.name, "ipopt_iterations": ri.iterations,
-            "ipopt_over_csqp": t_ip / float(np.median(t_ours)),
-            "ipopt_cost": ri.cost, "referee_cost": ref.cost, "referee_status": ref.status.name,
-            "cost_rel_to_referee": float((r.cost - ref.cost) / abs(ref.cost)),
-            "violation": float(ip.constraint_violation(r.xs, r.us)), "violation_ipopt": float(ip.constraint_violation(ri.xs, ri.us)),
+            **ipopt,
         })
     print(f"{'problem':28s} {'iters':>5s} {'same':>5s} {'crocas ms/it':>12s} {'mim ms/it':>10s} {'ratio':>6s} "
           f"{'IPOPT/CSQP':>10s} {'cost vs optimum':>15s} {'violation':>9s} {'IPOPT cost (same warm start)':>28s}")
     for w in rows:
-        print(f"{w['problem']:28s} {w['iterations']:5d} {str(w['same_iterations']):>5s} {w['per_iter_ms']:12.3f} "
-              f"{w['per_iter_mim_ms']:10.3f} {w['ratio']:6.3f} {w['ipopt_over_csqp']:10.1f} {w['cost_rel_to_referee']:15.2e} "
-              f"{w['violation']:9.1e} {w['ipopt_cost']:13.6f} (optimum {w['referee_cost']:.6f})")
+        line = (f"{w['problem']:28s} {w['iterations']:5d} {str(w['same_iterations']):>5s} {w['per_iter_ms']:12.3f} "
+                f"{w['per_iter_mim_ms']:10.3f} {w['ratio']:6.3f}")
+        if "ipopt_ms" in w:
+            line += (f" {w['ipopt_over_csqp']:10.1f} {w['cost_rel_to_referee']:15.2e} {w['violation']:9.1e} "
+                     f"{w['ipopt_cost']:13.6f} (optimum {w['referee_cost']:.6f})")
+        print(line)
     result = {"benchmark": "constrained_vs_csqp", "rounds": args.rounds, "termination_tol": TOL,
               "machine": platform.platform(), "rows": rows}
     args.out.mkdir(parents=True, exist_ok=True)

@@ -121,6 +121,30 @@ def ipopt() -> str:
             + table(["case", "solver", "time", "iterations", "cost", "violation"], rows))
 
 
+def constrained() -> str:
+    d = load("constrained_vs_csqp")
+    def ip(r, key, fmt):
+        return fmt(r[key]) if key in r else "—"
+
+    rows = [[r["problem"], f"{r['iterations']} / {r['iterations_mim']}", "yes" if r["same_iterations"] else "no",
+             f"{r['per_iter_ms']:.3g} ms", f"{r['per_iter_mim_ms']:.3g} ms",
+             f"{ratio(r['ratio'])} ({ratio(r['ratio_range'][0])}–{ratio(r['ratio_range'][1])})",
+             ip(r, "ipopt_over_csqp", lambda v: f"{v:.0f}×"), ip(r, "cost_rel_to_referee", lambda v: f"{v:.1e}"),
+             ip(r, "violation", lambda v: f"{v:.0e}"),
+             f"{r['ipopt_cost']:.4f} ({r['referee_cost']:.4f})" if "ipopt_cost" in r else "—"] for r in d["rows"]]
+    notes = "".join(f"\n- {r['problem']}: {r['note']}." for r in d["rows"] if r.get("note"))
+    return ("### Constrained SQP against mim-solvers' CSQP\n\n`python benchmarks/constrained_vs_csqp.py` — `ocp.SolverCSQP` "
+            "(compiled) and mim-solvers 0.3's CSQP (one thread) on mim-solvers' `examples/ur5.py` problem, the same with a "
+            "torque box, Crocoddyl's quadrotor with a thrust box and mim-solvers' `examples/solo12.py` (N = 40, friction cones "
+            f"that bind), termination tolerance {d['termination_tol']:g}, interleaved over {d['rounds']} rounds: time per SQP "
+            "iteration and the median of the per-round ratios (range). IPOPT solves the same transcription from the same "
+            "warm start (its time over CSQP's; on ur5 it stops at another local optimum); the optimum's referee is IPOPT "
+            "polishing the CSQP solution (the CSQP cost relative to it) " + source("constrained_vs_csqp") + ".\n\n"
+            + table(["problem", "SQP iterations (crocas / mim)", "same ADMM iterations", "crocas / iteration",
+                     "mim-solvers / iteration", "ratio", "IPOPT / CSQP", "cost vs optimum", "violation",
+                     "IPOPT cost from the warm start (optimum)"], rows) + (notes + "\n" if notes else ""))
+
+
 def locomotion() -> str:
     d = load("locomotion_vs_crocoddyl")
     rows = []
@@ -254,7 +278,10 @@ def headline() -> str:
         rows.append([f"gait {r['gait']} (T = {r['T']}), FDDP", "per iteration (cold compile)", f"{r['ratio_per_iter']:.2f} ({r['compile_s']:.0f} s)"])
     o = load("robustness")["overall"]
     rows.append([f"4 arms, {o['starts']} random starts × DDP/FDDP", "same status as Crocoddyl", f"{100 * o['status_agreement']:.1f} %"])
-    return table(["problem", "measure", "crocas / Crocoddyl"], rows)
+    for r in load("constrained_vs_csqp")["rows"]:
+        rows.append([f"{r['problem']} (T = {r['T']}), CSQP vs mim-solvers' CSQP", "per SQP iteration (same iterations)",
+                     f"{r['ratio']:.2f}"])
+    return table(["problem", "measure", "crocas / peer"], rows)
 
 
 def sensitivity_headline() -> str:
@@ -296,9 +323,9 @@ This page is written by `python benchmarks/report.py` from the JSON files: every
 
 
 def page() -> str:
-    sections = [small_problems, arm, mpc, box, ipopt, locomotion, robustness, sensitivities, dpvp, moto]
-    body = "## Against Crocoddyl and IPOPT\n\n" + "\n".join(f() for f in sections[:7]) + "\n## Sensitivities\n\n" + \
-        sections[7]() + "\n## Learning\n\n" + "\n".join(f() for f in sections[8:])
+    sections = [small_problems, arm, mpc, box, ipopt, constrained, locomotion, robustness, sensitivities, dpvp, moto]
+    body = "## Against Crocoddyl, mim-solvers and IPOPT\n\n" + "\n".join(f() for f in sections[:8]) + "\n## Sensitivities\n\n" + \
+        sections[8]() + "\n## Learning\n\n" + "\n".join(f() for f in sections[9:])
     return HEAD + body
 
 

@@ -22,7 +22,7 @@ from .systems import __all__ as _systems
 _LAZY = {name: sub for sub, names in (
     ("multibody", ("ActuationAbstract", "ActuationExpression", "ActuationFloatingBase", "ActuationFull", "ActuationJoints",
                    "ActuationThrusters", "CoMPosition", "CoMVelocity", "Contact3D", "Contact6D", "ContactForce",
-                   "ContactFrictionCone", "ContactFwdDynamics", "ContactWrenchCone", "ControlGravity", "ForceSource",
+                   "ContactFrictionCone", "ContactFrictionConeMargin", "ContactFwdDynamics", "ContactWrenchCone", "ControlGravity", "ForceSource",
                    "FramePlacement", "FrameRotation", "FrameTranslation", "FrameVelocity", "FreeFwdDynamics", "FrictionCone",
                    "Impulse3D", "Impulse6D", "ImpulseActionModel", "ImpulseCoM", "ImpulseDynamics", "JointEffort", "Robot",
                    "StateMultibody", "Thruster", "WrenchCone", "from_urdf", "load")),

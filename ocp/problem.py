@@ -48,6 +48,9 @@ class PaddedNode(FunctionProtocol, ActionModelAbstract):
         self.diff_fn = ca.Function(f"{self.name}_diff", [x, u, p], [d[k] for k in DIFF_OUTPUTS], names, list(DIFF_OUTPUTS))
         g = model.constraint_fn(x=x, u=ui, p=p)["g"]
         self.constraint_fn = ca.Function(f"{self.name}_constraints", [x, u, p], [g], names, ["g"])
+        c = model.constraint_diff_fn(x=x, u=ui, p=p)
+        self.constraint_diff_fn = ca.Function(f"{self.name}_constraints_diff", [x, u, p],
+                                              [c["g"], c["Gx"], ca.horzcat(c["Gu"], S.zeros(model.ng, pad))], names, ["g", "Gx", "Gu"])
 
 
 @dataclass(frozen=True)

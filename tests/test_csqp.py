@@ -219,3 +219,39 @@ def test_csqp_duals_move_on_with_the_nodes_in_mpc():
     u = mpc.step(pc.x0)
     u2 = mpc.step(pc.x0)
     assert u.shape == u2.shape == (6,) and mpc.results[-1].status.name in ("CONVERGED", "MAX_ITER")
+
+
+def test_csqp_reproduces_mim_solvers_on_a_quadrotor_with_a_thrust_box():
+    """Crocoddyl's quadrotor (hector, four thrusters; a free-flyer state: quaternions) with 0.1 ≤ u ≤ 5 over
+    T = 200: crocas' control box as QP rows against mim-solvers' ConstraintModelResidual on the controls."""
+    from csqp_oracle import THRUST, crocas_quadrotor, mim_quadrotor
+
+    pm, pc = mim_quadrotor(), crocas_quadrotor()
+    s = ocp.SolverCSQP(pc, termination_tol=1e-4)
+    for maxiter in (1, 3, 100):
+        m = mim_solve(pm, maxiter, termination_tolerance=1e-4)
+        s.reset_duals()
+        r = s.solve(None, None, maxiter)
+        assert (s.iter, s.qp_iters) == (m.iter, int(m.qp_iters)), maxiter
+        np.testing.assert_allclose(s.KKT, m.KKT, rtol=1e-6)
+        np.testing.assert_allclose(np.array(s.xs), np.array(m.xs), atol=1e-8)
+    assert r.converged and s.iter == 4
+    us = np.array(s.us)
+    assert us.max() == pytest.approx(THRUST[1], abs=1e-5) and us.min() >= THRUST[0] - 1e-6   # the upper bound binds
+    yb = np.array(s.box_multipliers)                          # (T, 4): > 0 on the active upper bounds, 0 elsewhere
+    active = us > THRUST[1] - 1e-6
+    assert yb[active].min() > -1e-9 and yb[active].max() > 1e-5 and np.abs(yb[us < THRUST[1] - 1e-3]).max() < 1e-9
+
+
+def test_csqp_prints_a_crocoddyl_like_table_when_verbose():
+    import io
+
+    out = io.StringIO()
+    s = ocp.SolverCSQP(lq_with_equalities(T=8), [ocp.CallbackVerboseCSQP(stream=out)], termination_tol=1e-6,
+                       eps_abs=1e-10, eps_rel=0.0)
+    r = s.solve(maxiter=20)
+    lines = out.getvalue().splitlines()
+    assert lines[0] == ocp.CallbackVerboseCSQP.HEADER
+    rows = [ln.split() for ln in lines if not ln.startswith("iter")]
+    assert len(rows) == r.iterations + 1 and [int(row[0]) for row in rows] == list(range(r.iterations + 1))
+    assert float(rows[-1][5]) == pytest.approx(s.KKT, rel=1e-5) and int(rows[-1][7]) == s.qp_iters

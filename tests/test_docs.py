@@ -130,6 +130,10 @@ def test_constraints_block_enforces_the_disc_and_the_box(walkthrough, monkeypatc
     assert np.all(np.abs(boxed.us) <= 1 + 1e-12)
     d = np.linalg.norm(nlp.xs[:, :2] - np.array(scope["c"]), axis=1)
     assert d.min() >= scope["r"] - 1e-6                       # IPOPT keeps every node outside the disc
+    sqp = scope["sqp"]                                        # and so does the constrained SQP, within the box
+    assert sqp.converged and sqp.constraint_violation < 1e-6 and np.all(np.abs(sqp.us) <= 1 + 1e-6)
+    assert np.linalg.norm(sqp.xs[:, :2] - np.array(scope["c"]), axis=1).min() >= scope["r"] - 1e-6
+    assert sqp.cost == pytest.approx(nlp.cost, rel=1e-4)      # a KKT point next to IPOPT's (the disc is not convex)
 
 
 def test_sensitivities_block_differentiates_the_solution(walkthrough, monkeypatch):

@@ -10,7 +10,7 @@ from .contacts import Contact3D, Contact6D, ContactFwdDynamics, ForceSource
 from .dynamics import FreeFwdDynamics
 from .impulses import Impulse3D, Impulse6D, ImpulseActionModel, ImpulseDynamics
 from .residuals import (
-    CoMPosition, CoMVelocity, ContactForce, ContactFrictionCone, ContactWrenchCone, ControlGravity, FramePlacement, FrameRotation,
+    CoMPosition, CoMVelocity, ContactForce, ContactFrictionCone, ContactFrictionConeMargin, ContactWrenchCone, ControlGravity, FramePlacement, FrameRotation,
     FrameTranslation, FrameVelocity, ImpulseCoM, JointEffort,
 )
 from .robot import Robot, from_urdf, load
@@ -18,7 +18,7 @@ from .state import StateMultibody
 
 __all__ = [
     "ActuationAbstract", "ActuationExpression", "ActuationFloatingBase", "ActuationFull", "ActuationJoints", "ActuationThrusters",
-    "CoMPosition", "CoMVelocity", "Contact3D", "Contact6D", "ContactForce", "ContactFrictionCone", "ContactFwdDynamics",
+    "CoMPosition", "CoMVelocity", "Contact3D", "Contact6D", "ContactForce", "ContactFrictionCone", "ContactFrictionConeMargin", "ContactFwdDynamics",
     "ContactWrenchCone", "ControlGravity", "ForceSource", "FramePlacement", "FrameRotation", "FrameTranslation", "FrameVelocity",
     "FreeFwdDynamics", "FrictionCone", "Impulse3D", "Impulse6D", "ImpulseActionModel", "ImpulseCoM", "ImpulseDynamics",
     "JointEffort", "Robot", "StateMultibody", "Thruster", "WrenchCone", "from_urdf", "load",

@@ -192,6 +192,8 @@ class ActionModelAbstract(NodeArguments, ABC):
     diff_fn: ca.Function
     #: ``(x, u, p) -> g`` (size ``ng``; path constraints ``g_lb ≤ g ≤ g_ub``)
     constraint_fn: ca.Function
+    #: ``(x, u, p) -> (g, Gx, Gu)``: ``g`` and its Jacobians in the tangent of ``x`` (ng, ndx) and in ``u`` (ng, nu)
+    constraint_diff_fn: ca.Function
     ng: int = 0
     g_lb: np.ndarray
     g_ub: np.ndarray

@@ -13,6 +13,8 @@ CALC_OUTPUTS = ("xnext", "cost")
 DIFF_OUTPUTS = ("xnext", "cost", "Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu")
 #: Outputs of ``constraint_fn``.
 CONSTRAINT_OUTPUTS = ("g",)
+#: Outputs of ``constraint_diff_fn``: ``g`` and its tangent Jacobians ``Gx`` (ng, ndx), ``Gu`` (ng, nu).
+CONSTRAINT_DIFF_OUTPUTS = ("g", "Gx", "Gu")
 #: Outputs of a continuous model's (:class:`~crocas.ocp.DifferentialActionModel`) ``diff_fn``: ``xout`` = ẋ (ndx).
 DIFFERENTIAL_OUTPUTS = ("xout", "cost", "Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu")
 

@@ -154,6 +154,8 @@ class NumericActionModel(ActionModelAbstract):
         self.calc_fn = ca.Function(casadi_name(f"{name}_calc"), [x, u, p], self._callbacks[0](x, u, p), names_in, list(CALC_OUTPUTS))
         self.diff_fn = ca.Function(casadi_name(f"{name}_diff"), [x, u, p], self._callbacks[1](x, u, p), names_in, list(DIFF_OUTPUTS))
         self.constraint_fn = ca.Function(casadi_name(f"{name}_constraints"), [x, u, p], [ca.MX(0, 1)], names_in, ["g"])
+        self.constraint_diff_fn = ca.Function(casadi_name(f"{name}_constraints_diff"), [x, u, p],
+                                              [ca.MX(0, 1), ca.MX(0, state.ndx), ca.MX(0, nu)], names_in, ["g", "Gx", "Gu"])
 
     @abstractmethod
     def calc(self, x: np.ndarray, u: np.ndarray | None = None, data: ActionData | None = None,

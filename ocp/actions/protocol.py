@@ -4,8 +4,9 @@ A node model (:class:`~crocas.ocp.ActionModelAbstract`) offers
 
 - sizes ``nx, ndx`` (its ``state``, a :class:`~crocas.ocp.StateAbstract`), ``nu`` and ``nparam`` (the size of
   its stacked run-time ``parameters``, :class:`~crocas.ocp.Parameter`\ s, whose defaults are ``p_default``);
-- three CasADi Functions of the named inputs :data:`NODE_INPUTS` ``(x (nx), u (nu), p (nparam))``:
-  ``calc_fn -> CALC_OUTPUTS``, ``diff_fn -> DIFF_OUTPUTS`` and ``constraint_fn -> ("g",)`` (size ``ng``),
+- four CasADi Functions of the named inputs :data:`NODE_INPUTS` ``(x (nx), u (nu), p (nparam))``:
+  ``calc_fn -> CALC_OUTPUTS``, ``diff_fn -> DIFF_OUTPUTS``, ``constraint_fn -> ("g",)`` (size ``ng``) and
+  ``constraint_diff_fn -> ("g", "Gx", "Gu")`` (its tangent Jacobians, for the constrained solvers),
   with the shapes of :func:`output_shapes` and no free symbols — solvers read their outputs by name;
 - the control box ``u_lb, u_ub`` (nu,) (``has_control_limits``), the path-constraint bounds ``g_lb, g_ub``
   (ng,) and the ``constraints`` they come from (a :class:`~crocas.ocp.Constraints`);
@@ -33,13 +34,13 @@ from ..parameters import Parameter
 from ..states import StateAbstract
 from .base import ActionModelAbstract
 from .names import (  # noqa: F401  (the contract's vocabulary, declared there)
-    CALC_OUTPUTS, CONSTRAINT_OUTPUTS, DIFF_OUTPUTS, DIFFERENTIAL_OUTPUTS, NODE_INPUTS, NodeDerivatives,
+    CALC_OUTPUTS, CONSTRAINT_DIFF_OUTPUTS, CONSTRAINT_OUTPUTS, DIFF_OUTPUTS, DIFFERENTIAL_OUTPUTS, NODE_INPUTS, NodeDerivatives,
 )
 
 def output_shapes(nx: int, ndx: int, nu: int, ng: int = 0) -> dict[str, tuple[int, int]]:
     """The (rows, cols) of every output name of the node Functions."""
     return {"xnext": (nx, 1), "xout": (ndx, 1), "cost": (1, 1), "Fx": (ndx, ndx), "Fu": (ndx, nu), "Lx": (ndx, 1),
-            "Lu": (nu, 1), "Lxx": (ndx, ndx), "Lxu": (ndx, nu), "Luu": (nu, nu), "g": (ng, 1)}
+            "Lu": (nu, 1), "Lxx": (ndx, ndx), "Lxu": (ndx, nu), "Luu": (nu, nu), "g": (ng, 1), "Gx": (ng, ndx), "Gu": (ng, nu)}
 
 
 def _check_function(fn, name: str, outputs: tuple[str, ...], nx: int, nparam: int, nu: int, shapes: dict, where: str) -> None:
@@ -83,6 +84,7 @@ def check_node_model(model, where: str) -> None:
     _check_function(model.calc_fn, "calc_fn", CALC_OUTPUTS, model.nx, nparam, nu, shapes, where)
     _check_function(model.diff_fn, "diff_fn", DIFF_OUTPUTS, model.nx, nparam, nu, shapes, where)
     _check_function(model.constraint_fn, "constraint_fn", CONSTRAINT_OUTPUTS, model.nx, nparam, nu, shapes, where)
+    _check_function(model.constraint_diff_fn, "constraint_diff_fn", CONSTRAINT_DIFF_OUTPUTS, model.nx, nparam, nu, shapes, where)
     for name, arr, n in (("u_lb", model.u_lb, nu), ("u_ub", model.u_ub, nu), ("g_lb", model.g_lb, ng), ("g_ub", model.g_ub, ng)):
         if np.shape(arr) != (n,):
             raise ValueError(f"{where}: expected {name} of shape ({n},), got {np.shape(arr)}")

@@ -12,12 +12,12 @@ from ..validation import casadi_name, column, distinct_symbols, symbol
 from ..activations import WeightedQuadratic
 from ..constraints import Constraints, check_bounds
 from ..costs import Costs
-from ..intermediates import owners_in, resolve
+from ..intermediates import jacobians, owners_in, resolve
 from ..parameters import Parameter, constant, parameters_in, stacked_default, stacked_symbol
 from ..states import StateAbstract, StateVector
 from .base import ActionModelAbstract, FunctionProtocol
-from .names import DIFF_OUTPUTS, NODE_INPUTS
-from .lq import LQ, costs_lq, exact_lq, point_jacobians, residual_lq
+from .names import CONSTRAINT_DIFF_OUTPUTS, DIFF_OUTPUTS, NODE_INPUTS
+from .lq import LQ, costs_lq, exact_lq, integrate_jacobian, point_jacobians, residual_lq
 
 
 def node_functions(
@@ -138,6 +138,10 @@ class SymbolicActionModel(FunctionProtocol, ActionModelAbstract):
         self.p_default = stacked_default(self.parameters)
         p = stacked_symbol(self.parameters)
         self.constraint_fn = ca.Function(casadi_name(f"{self.name}_constraints"), [x, u, p], resolve([g]), list(NODE_INPUTS), ["g"])
+        # the Jacobians through the intermediates' supplied derivatives (e.g. contact forces), as Fx, Fu are
+        Gx, Gu = jacobians(g, x, u, integrate_jacobian(state, x)) if g.size1() else (ca.SX(0, state.ndx), ca.SX(0, self.nu))
+        self.constraint_diff_fn = ca.Function(casadi_name(f"{self.name}_constraints_diff"), [x, u, p], resolve([g, Gx, Gu]),
+                                              list(NODE_INPUTS), list(CONSTRAINT_DIFF_OUTPUTS))
 
     def _declare_constraints(self, x: ca.SX, u: ca.SX, u_bounds: tuple | None, constraints: Constraints | None) -> ca.SX:
         """Control box ``u_lb ≤ u ≤ u_ub`` (``has_control_limits``) and path constraints

@@ -7,9 +7,11 @@ from __future__ import annotations
 import os
 
 from .compiled import CompiledBackend
+from .constraints import ConstraintPass
 from .interpreted import InterpretedBackend
 from .protocol import BACKWARD_OUTPUTS, BLOWUP, DERIVATIVES, VARIANTS, Backend, Workspace
 from .reference import ReferenceBackend
+from .reference.stagewise_qp import BackwardError, StagewiseQP
 
 #: Backends by the name ``SolverOptions.backend`` takes.
 BACKENDS: dict[str, type[Backend]] = {b.name: b for b in (CompiledBackend, InterpretedBackend, ReferenceBackend)}
@@ -43,5 +45,27 @@ def make_backend(name: str, problem, clamp: bool = False, nthreads: int = 1, box
     return BACKENDS[name](problem, clamp=clamp, nthreads=nthreads, boxqp=boxqp, variants=variants)
 
 
+def make_constraint_pass(name: str, problem) -> ConstraintPass:
+    """The constraint rows of ``problem`` (:mod:`~crocas.ocp.backend.constraints`) on the backend ``name``: compiled
+    kernels (one library per node model), CasADi's ``map``, or node by node."""
+    if name == "compiled":
+        from .compiled.codegen import compile_batched
+
+        return ConstraintPass(problem, name, kernel=lambda fn, n: compile_batched(fn)(n))
+    return ConstraintPass(problem, name)
+
+
+def make_stagewise_qp(name: str, problem, nc: int, options) -> StagewiseQP:
+    """The constrained SQP's stagewise ADMM QP for ``problem`` with ``nc`` rows per node on the backend ``name``: C
+    (:mod:`~crocas.ocp.backend.compiled.stagewise_qp`) or NumPy (the interpreted backend uses the reference's; a
+    problem without controls too)."""
+    if name == "compiled" and problem.nu > 0:
+        from .compiled.stagewise_qp import CompiledStagewiseQP
+
+        return CompiledStagewiseQP(problem.T, problem.ndx, problem.nu, nc, options)
+    return StagewiseQP(problem.T, problem.ndx, problem.nu, nc, options)
+
+
 __all__ = ["BACKENDS", "BACKWARD_OUTPUTS", "BLOWUP", "Backend", "CompiledBackend", "DERIVATIVES", "InterpretedBackend",
-           "ReferenceBackend", "VARIANTS", "Workspace", "make_backend", "resolve_backend"]
+           "ReferenceBackend", "VARIANTS", "Workspace", "BackwardError", "ConstraintPass", "StagewiseQP",
+           "make_backend", "make_constraint_pass", "make_stagewise_qp", "resolve_backend"]

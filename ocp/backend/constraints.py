@@ -22,7 +22,6 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ..actions.lq import tangent_jacobian
 from .buffers import BufferedFunction
 
 
@@ -43,15 +42,14 @@ def constraint_kernel(node, nc: int, name: str | None = None) -> ca.Function:
     S = ca.MX if node.is_numeric else ca.SX
     x, u, p = S.sym("x", node.nx), S.sym("u", node.nu), S.sym("p", node.nparam)
     rows = box_rows(node)
-    c = ca.vertcat(node.constraint_fn(x=x, u=u, p=p)["g"], *[u[int(i)] for i in rows])
+    d = node.constraint_diff_fn(x=x, u=u, p=p)   # the model's Jacobians (through its intermediates' derivatives)
+    c = ca.vertcat(d["g"], *[u[int(i)] for i in rows])
     n = c.size1()
     if n > nc:
         raise ValueError(f"nc: expected at least the node's {n} constraint rows, got {nc}")
-    if node.state.is_vector:
-        Gx = ca.jacobian(c, x)
-    else:
-        Gx = tangent_jacobian(c, node.state, x) if n else S(0, node.ndx)
-    Gu = ca.jacobian(c, u)
+    unit = ca.DM.eye(node.nu)
+    Gx = ca.vertcat(d["Gx"], S.zeros(len(rows), node.ndx))
+    Gu = ca.vertcat(d["Gu"], *[unit[int(i), :] for i in rows])
     pad = nc - n
     g = ca.vertcat(c, S.zeros(pad, 1))
     Gx, Gu = ca.vertcat(Gx, S.zeros(pad, node.ndx)), ca.vertcat(Gu, S.zeros(pad, node.nu))

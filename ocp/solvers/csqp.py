@@ -13,9 +13,7 @@ from typing import Sequence
 import numpy as np
 
 from ..actions.numeric import numeric_errors
-from ..backend import make_backend, resolve_backend
-from ..backend.constraints import ConstraintPass
-from ..backend.reference.stagewise_qp import BackwardError, StagewiseQP
+from ..backend import BackwardError, make_backend, make_constraint_pass, make_stagewise_qp, resolve_backend
 from ..problem import ShootingProblem
 from ..validation import integer, real
 from .base import SolveResult, SolverStatus, check_callbacks, stacked_warm_start
@@ -185,16 +183,9 @@ class SolverCSQP:
         self.callbacks = check_callbacks(callbacks)
         name = resolve_backend(o.backend, None, problem)
         self.backend = make_backend(name, problem, nthreads=o.nthreads)
-        p = problem
-        if name == "compiled":
-            from ..backend.compiled.codegen import compile_batched
-            from ..backend.compiled.stagewise_qp import CompiledStagewiseQP
-
-            self.constraints = ConstraintPass(p, name, kernel=lambda fn, n: compile_batched(fn)(n))
-            qp = CompiledStagewiseQP if p.nu > 0 else StagewiseQP
-        else:
-            self.constraints, qp = ConstraintPass(p, name), StagewiseQP
-        self._qp = qp(p.T, p.ndx, p.nu, self.constraints.nc, o)
+        #: the constraint rows of every node (:mod:`crocas.ocp.backend.constraints`)
+        self.constraints = make_constraint_pass(name, problem)
+        self._qp = make_stagewise_qp(name, problem, self.constraints.nc, o)
         self.cost = self.KKT = self.merit = self.gap_norm = self.constraint_norm = float("nan")
         self.iter, self.qp_iters, self.preg, self.steplength = 0, 0, o.reg_min, 1.0
         self.status: SolverStatus | None = None

@@ -86,8 +86,8 @@ class MPC:
                 raise ValueError("solver: expected a solver built on this problem, got one built on another problem")
             self.solver = solver
         else:
-            raise ValueError(f"solver: expected a DDP-family solver or SolverCSQP, class or instance (SolverFDDP, SolverBoxFDDP, "
-                             f"SolverCSQP, ...), got {solver!r}")
+            raise ValueError(f"solver: expected a DDP-family solver class or instance, or SolverCSQP (SolverFDDP, "
+                             f"SolverBoxFDDP, SolverCSQP, ...), got {solver!r}")
         self.problem = problem
         self._xs = self._us = None   # the last solution (or the first warm start): (T+1, nx), (T, nu) arrays
         if xs_init is not None or us_init is not None:

@@ -2,8 +2,8 @@
 
 from .com import CoMPosition, CoMVelocity, ImpulseCoM
 from .effort import ControlGravity, JointEffort
-from .forces import ContactForce, ContactFrictionCone, ContactWrenchCone
+from .forces import ContactForce, ContactFrictionCone, ContactFrictionConeMargin, ContactWrenchCone
 from .frames import FramePlacement, FrameRotation, FrameTranslation, FrameVelocity
 
-__all__ = ["CoMPosition", "CoMVelocity", "ContactForce", "ContactFrictionCone", "ContactWrenchCone", "ControlGravity",
+__all__ = ["CoMPosition", "CoMVelocity", "ContactForce", "ContactFrictionCone", "ContactFrictionConeMargin", "ContactWrenchCone", "ControlGravity",
            "FramePlacement", "FrameRotation", "FrameTranslation", "FrameVelocity", "ImpulseCoM", "JointEffort"]

@@ -82,3 +82,24 @@ class ContactWrenchCone(_ForceResidual):
 
     def expr(self, x, u):
         return ca.mtimes(ca.DM(self.cone.A), self._force(x, u))
+
+
+class ContactFrictionConeMargin(_ForceResidual):
+    r"""``r = μ λ_z − √(λ_x² + λ_y²)`` (1,): the margin of the exact (second-order) friction cone of a 3D contact's
+    force, in the contact's reference — ≥ 0 inside the cone; constrain it with ``lb = 0`` (mim-solvers' Solo12
+    example writes it as a Python residual). Not differentiable where the tangential force is exactly zero (its
+    Jacobian is not finite there: a solver then reports ``NON_FINITE``); the linearised :class:`ContactFrictionCone`
+    has no such point."""
+
+    def __init__(self, dynamics, contact: str, mu: float):
+        super().__init__(dynamics, contact, "ContactFrictionConeMargin")
+        if self.constraint.nc != 3:
+            raise ValueError(f"contact: the cone margin needs a 3D contact, {contact!r} has nc = {self.constraint.nc}")
+        mu = float(mu)
+        if not (np.isfinite(mu) and mu > 0):
+            raise ValueError(f"mu: expected a friction coefficient > 0, got {mu!r}")
+        self.mu, self.nr = mu, 1
+
+    def expr(self, x, u):
+        f = self._force(x, u)
+        return self.mu * f[2] - ca.sqrt(f[0] ** 2 + f[1] ** 2)
