@@ -6,7 +6,28 @@ import sys
 from typing import TextIO
 
 
-class CallbackVerbose:
+class _Table:
+    """A table written one line per iteration to ``stream`` (default stdout), the header every ``header_every``
+    lines: subclasses give ``HEADER`` and ``row(solver)``."""
+
+    HEADER = ""
+
+    def __init__(self, stream: TextIO | None = None, header_every: int = 10):
+        self.stream = stream
+        self.header_every = header_every
+
+    def __call__(self, solver) -> None:
+        out = self.stream or sys.stdout
+        if solver.iter % self.header_every == 0:
+            out.write(self.HEADER + "\n")
+        out.write(self.row(solver) + "\n")
+        out.flush()
+
+    def row(self, solver) -> str:
+        raise NotImplementedError
+
+
+class CallbackVerbose(_Table):
     """Writes one line per iteration (a header every 10 lines), like Crocoddyl's ``CallbackVerbose``.
 
     Columns: ``iter``, ``cost``, ``stop`` (expected improvement), ``|grad|`` (``|d₀|``), ``preg``, ``step``, ``||ffeas||`` (gaps),
@@ -15,22 +36,12 @@ class CallbackVerbose:
 
     HEADER = "iter     cost         stop        |grad|        preg       step    ||ffeas||    dV-exp        dV"
 
-    def __init__(self, stream: TextIO | None = None, header_every: int = 10):
-        self.stream = stream
-        self.header_every = header_every
-
-    def __call__(self, solver) -> None:
-        out = self.stream or sys.stdout
-        if solver.iter % self.header_every == 0:
-            out.write(self.HEADER + "\n")
-        out.write(
-            f"{solver.iter:4d}  {solver.cost:.5e}  {solver.stop:.5e}  {abs(solver.d[0]):.5e}  {solver.preg:.3e}"
-            f"  {solver.steplength:.4f}  {solver.ffeas:.5e}  {solver.dVexp:.5e}  {solver.dV:.5e}\n"
-        )
-        out.flush()
+    def row(self, solver) -> str:
+        return (f"{solver.iter:4d}  {solver.cost:.5e}  {solver.stop:.5e}  {abs(solver.d[0]):.5e}  {solver.preg:.3e}"
+                f"  {solver.steplength:.4f}  {solver.ffeas:.5e}  {solver.dVexp:.5e}  {solver.dV:.5e}")
 
 
-class CallbackVerboseCSQP:
+class CallbackVerboseCSQP(_Table):
     """One line per iteration of :class:`~crocas.ocp.SolverCSQP` (a header every 10 lines), like mim-solvers'
     ``CallbackVerbose``: ``iter``, ``merit``, ``cost``, ``||gaps||₁``, ``||constraint||₁`` (violation), ``KKT``,
     ``step`` (the step length that led to this iterate), ``qp_iters`` (ADMM iterations of this iteration's QP)
@@ -38,17 +49,9 @@ class CallbackVerboseCSQP:
 
     HEADER = "iter     merit        cost        ||gaps||    ||constraint||     KKT        step   qp_iters     rho"
 
-    def __init__(self, stream: TextIO | None = None, header_every: int = 10):
-        self.stream = stream
-        self.header_every = header_every
-
-    def __call__(self, solver) -> None:
-        out = self.stream or sys.stdout
-        if solver.iter % self.header_every == 0:
-            out.write(self.HEADER + "\n")
-        out.write(f"{solver.iter:4d}  {solver.merit:.5e}  {solver.cost:.5e}  {solver.gap_norm:.5e}  {solver.constraint_norm:.5e}"
-                  f"  {solver.KKT:.5e}  {solver.steplength:.4f}  {solver.qp_iters:6d}  {solver.rho:.3e}\n")
-        out.flush()
+    def row(self, solver) -> str:
+        return (f"{solver.iter:4d}  {solver.merit:.5e}  {solver.cost:.5e}  {solver.gap_norm:.5e}  {solver.constraint_norm:.5e}"
+                f"  {solver.KKT:.5e}  {solver.steplength:.4f}  {solver.qp_iters:6d}  {solver.rho:.3e}")
 
 
 class CallbackLogger:

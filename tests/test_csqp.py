@@ -255,3 +255,140 @@ def test_csqp_prints_a_crocoddyl_like_table_when_verbose():
     rows = [ln.split() for ln in lines if not ln.startswith("iter")]
     assert len(rows) == r.iterations + 1 and [int(row[0]) for row in rows] == list(range(r.iterations + 1))
     assert float(rows[-1][5]) == pytest.approx(s.KKT, rel=1e-5) and int(rows[-1][7]) == s.qp_iters
+
+
+def random_constrained_problem(seed: int) -> ocp.ShootingProblem:
+    """A small nonlinear OCP with random constraint rows: state bounds (some ±inf), a nonlinear mixed row, an
+    equality on some nodes, control boxes, terminal rows, nodes of different models (one with fewer controls: a
+    padded node) and a node without rows."""
+    rng = np.random.default_rng(seed)
+    nx, nu = int(rng.integers(2, 5)), int(rng.integers(1, 4))
+    A, B = 0.3 * rng.standard_normal((nx, nx)), rng.standard_normal((nx, nu))
+    x0 = 0.3 * rng.standard_normal(nx)
+
+    def model(kind: str, m: int):
+        x, u = ca.SX.sym("x", nx), ca.SX.sym("u", m)
+        xn = x + 0.1 * (ca.mtimes(A, x) + ca.mtimes(B[:, :m], u) + 0.2 * ca.sin(x))
+        cons = ocp.Constraints()
+        if kind in ("bounds", "both"):
+            lb = np.where(rng.random(nx) < 0.3, -np.inf, -0.5 - rng.random(nx))
+            ub = np.where(rng.random(nx) < 0.3, np.inf, 0.3 + rng.random(nx))
+            cons.add("x_box", ocp.StateResidual(ocp.StateVector(nx)), np.minimum(lb, x0 - 0.1), np.maximum(ub, x0 + 0.1))
+        if kind in ("mixed", "both"):
+            cons.add("mixed", ocp.ExpressionResidual(x, u, ca.sin(x[0]) + 0.5 * u[0] * x[-1] + u[0]), -0.2, 0.25)
+        if kind == "equality":
+            cons.add("eq", ocp.ExpressionResidual(x, u, x[0] + 0.3 * u[0]), 0.05, 0.05)
+        ub = np.where(rng.random(m) < 0.3, np.inf, 0.4 + rng.random(m))
+        goal = rng.standard_normal(nx)
+        return ocp.ActionModel(x, u, xn, residual=ca.vertcat(3 * (x - goal), u), u_bounds=(-ub, ub),
+                               constraints=cons if len(cons) else None, name=f"rnd{seed}_{kind}_{m}")
+
+    kinds = [model(k, nu) for k in ("bounds", "mixed", "both", "none")] + [model("equality", max(1, nu - 1))]
+    T = int(rng.integers(6, 12))
+    runs = [kinds[int(rng.integers(0, len(kinds)))] for _ in range(T)]
+    runs[0] = kinds[3]   # node 0 without state rows (x0 is fixed)
+    x, u = ca.SX.sym("x", nx), ca.SX.sym("u", 0)
+    tcons = ocp.Constraints().add("x_T", ocp.ExpressionResidual(x, u, x[:1]), -0.1, 0.1)
+    term = ocp.ActionModel(x, u, x, residual=5 * x, constraints=tcons, name=f"rnd{seed}_T")
+    return ocp.ShootingProblem(x0, runs, term)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_csqp_compiled_and_reference_backends_agree_on_random_constrained_problems(seed):
+    """The C QP and the NumPy one, on random shapes (padded controls, nodes without rows, equalities, boxes, terminal
+    rows): the same statuses, iterations, ADMM iterations, iterates and multipliers where they converge. Some random
+    constraint sets are infeasible (seeds 2 and 3): then neither backend says CONVERGED, the violation is reported,
+    and IPOPT on the same transcription finds the problem infeasible too (the iterates of QPs stopped at
+    max_qp_iters are round-off-sensitive: only the outcome is compared)."""
+    problem = random_constrained_problem(seed)
+    runs = {b: ocp.SolverCSQP(problem, backend=b, termination_tol=1e-6, eps_abs=1e-8, eps_rel=1e-8, max_qp_iters=4000)
+            for b in ("compiled", "reference")}
+    res = {b: s.solve(maxiter=40) for b, s in runs.items()}
+    a, b = runs["compiled"], runs["reference"]
+    assert res["compiled"].status == res["reference"].status
+    if not res["compiled"].converged:
+        for r in res.values():
+            assert r.constraint_violation > 1e-3 and not r.is_feasible
+        assert ocp.SolverIpopt(problem).solve().status is ocp.SolverStatus.INFEASIBLE
+        assert seed in (2, 3)
+        return
+    assert (a.iter, a.qp_iters) == (b.iter, b.qp_iters)
+    np.testing.assert_allclose(res["compiled"].xs, res["reference"].xs, atol=1e-8)
+    np.testing.assert_allclose(np.concatenate(a.multipliers), np.concatenate(b.multipliers), atol=1e-6)
+    np.testing.assert_allclose(np.concatenate(a.box_multipliers), np.concatenate(b.box_multipliers), atol=1e-6)
+    np.testing.assert_allclose(np.array(a.lag_mul), np.array(b.lag_mul), atol=1e-6)
+    assert res["compiled"].constraint_violation <= 1e-6
+
+
+def test_csqp_initial_multiplier_is_the_derivative_of_the_optimal_cost_with_respect_to_x0():
+    """λ₀ with a node-0 row that depends on the state (mim-solvers' lag_mul[0] leaves its Gx₀ᵀy₀ out): central
+    differences of the optimal cost in x0."""
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
+    xn = ca.vertcat(x[0] + 0.1 * x[1], x[1] + 0.1 * u[0])
+    cost = 0.5 * ca.sumsqr(x - np.array([1.0, 0.0])) + 0.05 * ca.sumsqr(u)
+    mixed = ocp.Constraints().add("mixed", ocp.ExpressionResidual(x, u, x[0] + 0.5 * u[0]), 0.2, 0.2)
+    first = ocp.ActionModel(x, u, xn, cost=cost, constraints=mixed, name="csqp_l0_first")
+    run = ocp.ActionModel(x, u, xn, cost=cost, name="csqp_l0_run")
+    term = ocp.ActionModel(x, ca.SX.sym("u", 0), x, cost=5 * ca.sumsqr(x - np.array([1.0, 0.0])), name="csqp_l0_T")
+    problem = ocp.ShootingProblem(np.array([0.1, -0.2]), [first] + [run] * 9, term)
+    s = ocp.SolverCSQP(problem, termination_tol=1e-10, eps_abs=1e-12, eps_rel=0.0, max_qp_iters=20000)
+    assert s.solve(maxiter=50).converged and abs(s.multipliers[0][0]) > 1e-2   # the row is active (an equality)
+    lam0, x0, h = s.lag_mul[0].copy(), problem.x0.copy(), 1e-5
+    fd = []
+    for i in range(2):
+        costs = []
+        for sign in (1, -1):
+            problem.x0 = x0 + sign * h * np.eye(2)[i]
+            s.reset_duals()
+            costs.append(s.solve(maxiter=50).cost)
+        fd.append((costs[0] - costs[1]) / (2 * h))
+    np.testing.assert_allclose(lam0, fd, atol=1e-6)
+
+
+def test_csqp_terminal_control_boxes_are_not_rows():
+    """A running model with a box that excludes u = 0, reused as the terminal model (evaluated at u = 0): the box
+    is a row of the running nodes only."""
+    x, u = ca.SX.sym("x", 1), ca.SX.sym("u", 1)
+    run = ocp.ActionModel(x, u, x + 0.1 * u, residual=ca.vertcat(x - 1.0, 0.1 * u), u_bounds=([0.5], [2.0]), name="csqp_tbox")
+    problem = ocp.ShootingProblem(np.array([0.0]), [run] * 10, run)
+    s = ocp.SolverCSQP(problem)
+    r = s.solve(maxiter=50)
+    assert r.converged and np.all(np.array(r.us) >= 0.5 - 1e-6) and len(s.multipliers[-1]) == 0
+    assert not s.constraints.real[:, -1].any()
+
+
+def test_csqp_without_any_constraint_solves_like_ddp_on_every_backend():
+    for backend in ("compiled", "interpreted", "reference"):
+        x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
+        run = ocp.ActionModel(x, u, ca.vertcat(x[0] + 0.1 * x[1], x[1] + 0.1 * u[0]), residual=ca.vertcat(x, u), name="csqp_free")
+        problem = ocp.ShootingProblem(np.array([1.0, 0.0]), [run] * 10, ocp.ActionModel(x, ca.SX.sym("u", 0), x, residual=x, name="csqp_free_T"))
+        r = ocp.SolverCSQP(problem, backend=backend).solve()
+        ref = ocp.SolverDDP(problem, backend=backend).solve()
+        assert r.converged and r.cost == pytest.approx(ref.cost, rel=1e-8)
+        np.testing.assert_allclose(r.xs, ref.xs, atol=1e-6)
+
+
+def test_csqp_state_rows_of_node_0_are_found_by_structure_not_by_value():
+    """A node-0 row in u alone whose Jacobian is zero at the warm start (u² ≥ 0.25 from u = 0) is not a state row:
+    no INFEASIBLE from x0."""
+    x, u = ca.SX.sym("x", 1), ca.SX.sym("u", 1)
+    cons = ocp.Constraints().add("usq", ocp.ExpressionResidual(x, u, u[0] ** 2), 0.25, np.inf)
+    first = ocp.ActionModel(x, u, x + 0.1 * u, residual=ca.vertcat(x, u), constraints=cons, name="csqp_usq")
+    run = ocp.ActionModel(x, u, x + 0.1 * u, residual=ca.vertcat(x, u), name="csqp_usq_run")
+    problem = ocp.ShootingProblem(np.array([0.3]), [first] + [run] * 5, ocp.ActionModel(x, ca.SX.sym("u", 0), x, name="csqp_usq_T"))
+    r = ocp.SolverCSQP(problem).solve(maxiter=30)
+    assert r.status is not ocp.SolverStatus.INFEASIBLE
+
+
+def test_csqp_init_reg_zero_ends_and_options_changed_later_are_used():
+    x, u = ca.SX.sym("x", 1), ca.SX.sym("u", 1)
+    run = ocp.ActionModel(x, u, x + 0.1 * u, cost=x[0] ** 2 - u[0] ** 2, name="csqp_concave")   # Quu < 0: regularised
+    problem = ocp.ShootingProblem(np.array([0.3]), [run] * 5, ocp.ActionModel(x, ca.SX.sym("u", 0), x, name="csqp_concave_T"))
+    r = ocp.SolverCSQP(problem).solve(maxiter=5, init_reg=0.0)        # used to loop for ever at preg = 0
+    assert r.status is not ocp.SolverStatus.CONVERGED
+    pc = crocas_ur5()
+    for backend in ("compiled", "reference"):
+        s = ocp.SolverCSQP(pc, backend=backend)
+        s.options.max_qp_iters = 30
+        s.solve(maxiter=1)
+        assert s.qp_iters == 31, backend

@@ -88,6 +88,12 @@ def check_node_model(model, where: str) -> None:
     for name, arr, n in (("u_lb", model.u_lb, nu), ("u_ub", model.u_ub, nu), ("g_lb", model.g_lb, ng), ("g_ub", model.g_ub, ng)):
         if np.shape(arr) != (n,):
             raise ValueError(f"{where}: expected {name} of shape ({n},), got {np.shape(arr)}")
+    for kind, lb, ub in (("u", model.u_lb, model.u_ub), ("g", model.g_lb, model.g_ub)):
+        lb, ub = np.asarray(lb, float), np.asarray(ub, float)
+        if np.isnan(lb).any() or np.isnan(ub).any():
+            raise ValueError(f"{where}: expected {kind}_lb, {kind}_ub that are numbers or ±inf, got NaN")
+        if np.any(lb > ub):
+            raise ValueError(f"{where}: expected {kind}_lb <= {kind}_ub, got lb > ub at indices {np.nonzero(lb > ub)[0].tolist()}")
     if bool(model.has_control_limits) != bool(np.any(np.isfinite(model.u_lb)) or np.any(np.isfinite(model.u_ub))):
         raise ValueError(f"{where}: has_control_limits = {model.has_control_limits} contradicts its bounds u_lb, u_ub")
     if not isinstance(model.constraints, Constraints):

@@ -1,9 +1,9 @@
 r"""The constraint pass of the constrained solvers: every node's constraint rows, their values and tangent
 Jacobians over the whole horizon, in place on stacked arrays.
 
-A node's **rows** are its path constraints ``g_lb ≤ g(x, u) ≤ g_ub`` (``model.constraint_fn``) followed by
-its control box ``u_lb ≤ u ≤ u_ub``, one row per control that has a finite bound (padding controls and
-unbounded ones have no row). Each row ``i`` of node ``t`` is ``lbᵢ ≤ cᵢ(xₜ, uₜ) ≤ ubᵢ`` with the
+A node's **rows** are its path constraints ``g_lb ≤ g(x, u) ≤ g_ub`` (``model.constraint_fn``) followed, on
+running nodes, by its control box ``u_lb ≤ u ≤ u_ub``, one row per control that has a finite bound (padding
+controls and unbounded ones have no row; the terminal node, evaluated at ``u = 0``, has no box rows). Each row ``i`` of node ``t`` is ``lbᵢ ≤ cᵢ(xₜ, uₜ) ≤ ubᵢ`` with the
 Jacobians ``Gx = ∂c/∂δx`` (in the tangent of ``x``, as Crocoddyl's ``Gx``) and ``Gu = ∂c/∂u``.
 
 Stacked layout (``nc`` rows per node: the largest count of any node, running or terminal; a node with
@@ -25,23 +25,26 @@ import numpy as np
 from .buffers import BufferedFunction
 
 
-def box_rows(node) -> np.ndarray:
-    """The controls of ``node`` with a finite bound (the control box's rows), in order."""
+def box_rows(node, terminal: bool = False) -> np.ndarray:
+    """The controls of ``node`` with a finite bound (the control box's rows), in order; none on the terminal node
+    (evaluated at ``u = 0``: a box there would be a row on a constant)."""
+    if terminal:
+        return np.zeros(0, dtype=int)
     return np.nonzero(np.isfinite(node.u_lb) | np.isfinite(node.u_ub))[0]
 
 
-def node_rows(node) -> tuple[np.ndarray, np.ndarray]:
-    """``(lb, ub)`` of every constraint row of ``node``: path constraints, then the bounded controls."""
-    rows = box_rows(node)
+def node_rows(node, terminal: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """``(lb, ub)`` of every constraint row of ``node``: path constraints, then the bounded controls (running nodes)."""
+    rows = box_rows(node, terminal)
     return np.concatenate([node.g_lb, node.u_lb[rows]]), np.concatenate([node.g_ub, node.u_ub[rows]])
 
 
-def constraint_kernel(node, nc: int, name: str | None = None) -> ca.Function:
+def constraint_kernel(node, nc: int, terminal: bool = False, name: str | None = None) -> ca.Function:
     r"""``(x, u, p) -> (g, Gx, Gu)`` of ``node``'s rows padded to ``nc``: ``g`` (nc, 1), ``Gx`` (nc, ndx)
     in the tangent of ``x``, ``Gu`` (nc, nu); dense outputs."""
     S = ca.MX if node.is_numeric else ca.SX
     x, u, p = S.sym("x", node.nx), S.sym("u", node.nu), S.sym("p", node.nparam)
-    rows = box_rows(node)
+    rows = box_rows(node, terminal)
     d = node.constraint_diff_fn(x=x, u=u, p=p)   # the model's Jacobians (through its intermediates' derivatives)
     c = ca.vertcat(d["g"], *[u[int(i)] for i in rows])
     n = c.size1()
@@ -54,27 +57,29 @@ def constraint_kernel(node, nc: int, name: str | None = None) -> ca.Function:
     g = ca.vertcat(c, S.zeros(pad, 1))
     Gx, Gu = ca.vertcat(Gx, S.zeros(pad, node.ndx)), ca.vertcat(Gu, S.zeros(pad, node.nu))
     outs = [ca.densify(e) for e in (g, Gx, Gu)]
-    return ca.Function(name or f"{node.name}_cons{nc}", [x, u, p], outs, ["x", "u", "p"], ["g", "Gx", "Gu"])
+    tag = "T" if terminal else ""
+    return ca.Function(name or f"{node.name}_cons{tag}{nc}", [x, u, p], outs, ["x", "u", "p"], ["g", "Gx", "Gu"])
 
 
-def value_kernel(node, nc: int, name: str | None = None) -> ca.Function:
+def value_kernel(node, nc: int, terminal: bool = False, name: str | None = None) -> ca.Function:
     """``(x, u, p) -> (xnext, cost, g)`` of ``node``: its transition and cost (``calc_fn``) and its rows padded to
     ``nc`` (as :func:`constraint_kernel`'s ``g``), without any derivative: a line-search trial's evaluation."""
     S = ca.MX if node.is_numeric else ca.SX
     x, u, p = S.sym("x", node.nx), S.sym("u", node.nu), S.sym("p", node.nparam)
-    rows = box_rows(node)
+    rows = box_rows(node, terminal)
     c = ca.vertcat(node.constraint_fn(x=x, u=u, p=p)["g"], *[u[int(i)] for i in rows])
     out = node.calc_fn(x=x, u=u, p=p)
     g = ca.vertcat(c, S.zeros(nc - c.size1(), 1))
     outs = [ca.densify(e) for e in (out["xnext"], out["cost"], g)]
-    return ca.Function(name or f"{node.name}_values{nc}", [x, u, p], outs, ["x", "u", "p"], ["xnext", "cost", "g"])
+    tag = "T" if terminal else ""
+    return ca.Function(name or f"{node.name}_values{tag}{nc}", [x, u, p], outs, ["x", "u", "p"], ["xnext", "cost", "g"])
 
 
 def constraint_count(problem) -> int:
     """``nc``: the largest number of constraint rows of any node of ``problem`` (at least 1: a problem without
     any has one inert padding row, so that the arrays and the C never have zero rows)."""
-    nodes = [g.node for g in problem.groups] + [problem.terminal_model]
-    return max(1, max(len(node_rows(n)[0]) for n in nodes))
+    counts = [len(node_rows(g.node)[0]) for g in problem.groups] + [len(node_rows(problem.terminal_model, True)[0])]
+    return max(1, max(counts))
 
 
 class ConstraintPass:
@@ -95,21 +100,23 @@ class ConstraintPass:
         for g in p.groups:
             lb, ub = node_rows(g.node)
             self.lb[: lb.size, g.start : g.stop], self.ub[: ub.size, g.start : g.stop] = lb[:, None], ub[:, None]
-        lb, ub = node_rows(p.terminal_model)
+        lb, ub = node_rows(p.terminal_model, terminal=True)
         self.lb[: lb.size, T], self.ub[: ub.size, T] = lb, ub
         #: the rows a node has (not padding), (nc, T+1)
         self.real = np.zeros((nc, T + 1), bool, order="F")
         for g in p.groups:
             self.real[: len(node_rows(g.node)[0]), g.start : g.stop] = True
-        self.real[: len(node_rows(p.terminal_model)[0]), T] = True
+        self.real[: len(node_rows(p.terminal_model, terminal=True)[0]), T] = True
         self._build = build
         self.inputs = {"xs": F(p.nx, T + 1), "us": F(nu, T), "ps": F(int(p._p_offset[-1]), 1)}
-        kernels: dict[int, ca.Function] = {}
-        for node in [g.node for g in p.groups] + [p.terminal_model]:
-            kernels.setdefault(id(node), constraint_kernel(node, nc))
-        self._kernels = kernels
-        self._values = {k: value_kernel(node, nc) for node in [g.node for g in p.groups] + [p.terminal_model]
-                        for k in [id(node)]}
+        # keyed by (model, terminal?): a model used at running nodes and as the terminal one has two kernels
+        kernels: dict[tuple[int, bool], ca.Function] = {}
+        values: dict[tuple[int, bool], ca.Function] = {}
+        for node, terminal in [(g.node, False) for g in p.groups] + [(p.terminal_model, True)]:
+            if (id(node), terminal) not in kernels:
+                kernels[id(node), terminal] = constraint_kernel(node, nc, terminal)
+                values[id(node), terminal] = value_kernel(node, nc, terminal)
+        self._kernels, self._values = kernels, values
         #: the last :meth:`values`: next states (column 0: x0), node costs
         self.xnext, self.costs = F(p.nx, T + 1), F(1, T + 1)
         if build == "reference":
@@ -121,14 +128,14 @@ class ConstraintPass:
         self._calls = []
         for g in p.groups:
             a, b = g.start, g.stop
-            ev = BufferedFunction(kernel(kernels[id(g.node)], g.size))
+            ev = BufferedFunction(kernel(kernels[id(g.node), False], g.size))
             ev.bind("x", xs[:, a:b])
             ev.bind("u", us[:, a:b])
             ev.bind("p", ps[p._p_offset[a] : p._p_offset[b]])
             ev.bind_outputs({"g": out["g"][:, a:b], "Gx": out["Gx"][:, a * ndx : b * ndx], "Gu": out["Gu"][:, a * nu : b * nu]})
             self._calls.append(ev)
         term = p.terminal_model
-        ev = BufferedFunction(kernel(kernels[id(term)], 1))
+        ev = BufferedFunction(kernel(kernels[id(term), True], 1))
         ev.bind("x", xs[:, T : T + 1])
         ev.inputs["u"][:] = 0.0
         ev.bind("p", ps[p._p_offset[T] :])
@@ -137,13 +144,13 @@ class ConstraintPass:
         self._value_calls = []
         for g in p.groups:
             a, b = g.start, g.stop
-            ev = BufferedFunction(kernel(self._values[id(g.node)], g.size))
+            ev = BufferedFunction(kernel(self._values[id(g.node), False], g.size))
             ev.bind("x", xs[:, a:b])
             ev.bind("u", us[:, a:b])
             ev.bind("p", ps[p._p_offset[a] : p._p_offset[b]])
             ev.bind_outputs({"xnext": self.xnext[:, a + 1 : b + 1], "cost": self.costs[:, a:b], "g": out["g"][:, a:b]})
             self._value_calls.append(ev)
-        ev = BufferedFunction(kernel(self._values[id(term)], 1))
+        ev = BufferedFunction(kernel(self._values[id(term), True], 1))
         ev.bind("x", xs[:, T : T + 1])
         ev.inputs["u"][:] = 0.0
         ev.bind("p", ps[p._p_offset[T] :])
@@ -163,7 +170,7 @@ class ConstraintPass:
         nodes = [(g.node, t) for g in p.groups for t in range(g.start, g.stop)] + [(p.terminal_model, T)]
         for node, t in nodes:
             u = us[:, t] if t < T else np.zeros(node.nu)
-            r = self._kernels[id(node)](xs[:, t], u, ps[p._p_offset[t] : p._p_offset[t + 1]] if t < T else ps[p._p_offset[T] :])
+            r = self._kernels[id(node), t == T](xs[:, t], u, ps[p._p_offset[t] : p._p_offset[t + 1]] if t < T else ps[p._p_offset[T] :])
             out["g"][:, t] = np.asarray(r[0]).ravel()
             out["Gx"][:, t * ndx : (t + 1) * ndx] = np.asarray(r[1])
             if t < T:
@@ -183,7 +190,7 @@ class ConstraintPass:
             nodes = [(g.node, t) for g in p.groups for t in range(g.start, g.stop)] + [(p.terminal_model, T)]
             for node, t in nodes:
                 u = us[:, t] if t < T else np.zeros(node.nu)
-                r = self._values[id(node)](xs[:, t], u, ps[p._p_offset[t] : p._p_offset[t + 1]] if t < T else ps[p._p_offset[T] :])
+                r = self._values[id(node), t == T](xs[:, t], u, ps[p._p_offset[t] : p._p_offset[t + 1]] if t < T else ps[p._p_offset[T] :])
                 if t < T:
                     self.xnext[:, t + 1] = np.asarray(r[0]).ravel()
                 self.costs[0, t] = float(r[1])

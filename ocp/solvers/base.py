@@ -34,6 +34,24 @@ def check_callbacks(callbacks) -> list:
     return list(callbacks)
 
 
+class WorkspaceViews:
+    """The iterate of a solver that runs on a backend's workspace (``self.backend``), as per-node NumPy copies."""
+
+    @property
+    def _ws(self):
+        return self.backend.workspace
+
+    @property
+    def xs(self) -> list[np.ndarray]:
+        """States, T+1 vectors (nx)."""
+        return list(np.asarray(self._ws.xs).T.copy())
+
+    @property
+    def us(self) -> list[np.ndarray]:
+        """Controls, T vectors (each node's own size)."""
+        return list(self.problem.controls(np.asarray(self._ws.us)))
+
+
 def stacked_warm_start(problem, xs, us) -> tuple[np.ndarray, np.ndarray]:
     """A warm start as the stacked ``(nx, T+1)``, ``(nu, T)`` arrays: sequences or arrays of shapes (T+1, nx)
     and (T, nu), DMs already stacked, or None (``state.zero()`` everywhere, zero controls); checked finite."""

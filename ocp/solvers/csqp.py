@@ -16,7 +16,7 @@ from ..actions.numeric import numeric_errors
 from ..backend import BackwardError, make_backend, make_constraint_pass, make_stagewise_qp, resolve_backend
 from ..problem import ShootingProblem
 from ..validation import integer, real
-from .base import SolveResult, SolverStatus, check_callbacks, stacked_warm_start
+from .base import SolveResult, SolverStatus, WorkspaceViews, check_callbacks, stacked_warm_start
 from .linesearch import check_alphas
 
 
@@ -139,7 +139,7 @@ class CSQPOptions:
         self.alphas = check_alphas(self.alphas)
 
 
-class SolverCSQP:
+class SolverCSQP(WorkspaceViews):
     r"""Multiple-shooting SQP for a :class:`~crocas.ocp.ShootingProblem` whose models declare path constraints
     ``g_lb ≤ g(x, u) ≤ g_ub`` (equalities as ``lb = ub``; on running and terminal nodes) and control boxes
     ``u_lb ≤ u ≤ u_ub``: every one of them is enforced.
@@ -195,23 +195,16 @@ class SolverCSQP:
         """The ADMM penalty ``ρ`` (after the last QP)."""
         return self._qp.rho
 
-    @property
-    def _ws(self):
-        return self.backend.workspace
-
-    # ---- results --------------------------------------------------------------------------------
-    @property
-    def xs(self) -> list[np.ndarray]:
-        return list(np.asarray(self._ws.xs).T.copy())
-
-    @property
-    def us(self) -> list[np.ndarray]:
-        return list(self.problem.controls(np.asarray(self._ws.us)))
-
+    # ---- results (xs, us: WorkspaceViews) --------------------------------------------------------
     @property
     def lag_mul(self) -> list[np.ndarray]:
-        """The dynamics multipliers ``λ₀ … λ_T`` (ndx each; ``λ₀`` is the initial condition's)."""
-        return list(self._lag_mul.T.copy())
+        """The dynamics multipliers ``λ₀ … λ_T`` (ndx each) of ``L = Σℓ + λ₀ᵀ(x0 ⊖ x₀) + Σλₜ₊₁ᵀ(fₜ ⊖ xₜ₊₁) + Σyᵀc``:
+        ``λ₀ = Lx₀ + Fx₀ᵀλ₁ + Gx₀ᵀy₀`` is the initial condition's (the derivative of the optimal cost with respect
+        to x0). mim-solvers' ``lag_mul[0]`` leaves out node 0's rows, ``Gx₀ᵀy₀``; the KKT test uses its value."""
+        lam = self._lag_mul.copy()
+        n = self.problem.ndx
+        lam[:, 0] += self.constraints.outputs["Gx"][:, :n].T @ self._qp.y[:, 0]
+        return list(lam.T)
 
     def _rows(self, t: int) -> tuple[int, int]:
         m = self.problem.running_models[t] if t < self.problem.T else self.problem.terminal_model
@@ -237,7 +230,7 @@ class SolverCSQP:
         """Move the constraint multipliers on by ``nodes`` (an MPC step: rounded to whole nodes; a fraction
         below ½ keeps them in place): running node ``t`` takes node ``t + nodes``'s where both have the same
         rows (bounds), else 0; the last running nodes and the terminal node keep theirs."""
-        n = int(round(float(nodes)))
+        n = int(np.floor(float(nodes) + 0.5))
         if n <= 0:
             return
         y, c, T = self._qp.y, self.constraints, self.problem.T
@@ -276,7 +269,8 @@ class SolverCSQP:
             except BackwardError:
                 if o.remove_reg:
                     return False
-                self.preg = min(self.preg * o.reg_incfactor, o.reg_max)
+                # from init_reg = 0 the first increase goes to reg_min (mim-solvers would stay at 0 for ever)
+                self.preg = min(max(self.preg * o.reg_incfactor, o.reg_min), o.reg_max)
                 if self.preg >= o.reg_max:
                     return False
 
@@ -292,15 +286,17 @@ class SolverCSQP:
         return cost + o.mu_dynamic * gaps + o.mu_constraint * violation
 
     def _x0_violations(self) -> list[str]:
-        """Node 0's rows that ``x0`` fixes (``Gu`` row zero) and violates: their names."""
+        """Node 0's rows that ``x0`` fixes (no structural dependence on ``u``) and violates: their names."""
         c, rows = self.constraints, self.constraints.outputs
         m0 = self.problem.running_models[0]
         if not m0.ng:
             return []
-        Gu = rows["Gu"][: m0.ng, : self.problem.nu]
+        sp = m0.constraint_diff_fn.sparsity_out("Gu")
+        state_only = np.ones(m0.ng, bool)
+        state_only[np.unique(np.asarray(sp.row(), dtype=int))] = False
         g = rows["g"][: m0.ng, 0]
-        bad = (~np.any(Gu != 0, axis=1)) & ((g < c.lb[: m0.ng, 0] - self.options.termination_tol) |
-                                             (g > c.ub[: m0.ng, 0] + self.options.termination_tol))
+        bad = state_only & ((g < c.lb[: m0.ng, 0] - self.options.termination_tol) |
+                            (g > c.ub[: m0.ng, 0] + self.options.termination_tol))
         if not bad.any():
             return []
         names, start = [], 0

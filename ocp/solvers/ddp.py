@@ -14,11 +14,11 @@ from ..validation import integer, real
 from ..actions.numeric import numeric_errors
 from ..backend import Backend, make_backend, resolve_backend
 from ..problem import ShootingProblem
-from .base import SolveResult, SolverOptions, SolverStatus, check_callbacks, stacked_warm_start
+from .base import SolveResult, SolverOptions, SolverStatus, WorkspaceViews, check_callbacks, stacked_warm_start
 from .linesearch import Trial
 
 
-class SolverDDP:
+class SolverDDP(WorkspaceViews):
     r"""DDP on a :class:`~crocas.ocp.ShootingProblem`.
 
     Each iteration: node derivatives (one pass over the horizon), the Riccati backward pass (retried with
@@ -95,20 +95,7 @@ class SolverDDP:
                 UserWarning, stacklevel=3,
             )
 
-    # ---- NumPy views --------------------------------------------------------------------------
-    @property
-    def _ws(self):
-        return self.backend.workspace
-
-    @property
-    def xs(self) -> list[np.ndarray]:
-        return list(np.asarray(self._ws.xs).T.copy())
-
-    @property
-    def us(self) -> list[np.ndarray]:
-        """Controls, T vectors (each node's own size)."""
-        return list(self.problem.controls(np.asarray(self._ws.us)))
-
+    # ---- NumPy views (xs, us: WorkspaceViews) -------------------------------------------------
     @property
     def fs(self) -> list[np.ndarray]:
         return list(np.asarray(self._ws.fs).T.copy())

@@ -39,7 +39,11 @@ def qp_library(ndx: int, nu: int, nc: int):
 
 
 def _ptr(a: np.ndarray):
-    assert a.dtype == np.float64 and (a.flags.f_contiguous or a.flags.c_contiguous and a.ndim == 1)
+    """A float64, column-major contiguous array's data pointer (anything else is refused: the C would read it with
+    the wrong strides)."""
+    if a.dtype != np.float64 or not (a.flags.f_contiguous or (a.flags.c_contiguous and a.ndim == 1)):
+        raise ValueError(f"array: expected float64 column-major contiguous data for the compiled QP, got {a.dtype}, "
+                         f"shape {a.shape}, F-contiguous {a.flags.f_contiguous}")
     return a.ctypes.data_as(_PTR)
 
 
@@ -60,6 +64,7 @@ class CompiledStagewiseQP(StagewiseQP):
 
     def solve(self, d: dict, fs: np.ndarray, c: dict, lb: np.ndarray, ub: np.ndarray, preg: float, dreg: float) -> int:
         data = self._pointers(d, fs, c, lb, ub)
+        self._opts[:] = [float(getattr(self.o, k)) for k in OPTIONS]   # the options as they are now (a dataclass)
         s = self._scal
         s[0], s[1], s[2] = self.rho, preg, dreg
         s[3:] = self.norm_primal, self.norm_dual, self.norm_primal_rel, self.norm_dual_rel

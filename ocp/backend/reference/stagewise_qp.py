@@ -223,7 +223,7 @@ class StagewiseQP:
     def _update_duals(self, c, lo, hi, it, z_relaxed) -> np.ndarray:
         o, T, n, m = self.o, self.T, self.ndx, self.nu
         check = it % o.rho_update_interval == 0
-        pr = du_ = pr_rel = du_rel = 0.0
+        pr = du_ = pr_rel = du_rel = np.float64(0.0)   # NumPy scalars: 0/0 is NaN (no rows), not an exception
         for t in range(T + 1):
             Gx, Gu = self._G(c, t)
             Gw = Gx @ self.dxt[:, t] + (Gu @ self.dut[:, t] if t < T else 0.0)
@@ -258,8 +258,10 @@ class StagewiseQP:
         o = self.o
         if it % o.rho_update_interval != 0:
             return
+        num = np.float64(self.norm_primal) * np.float64(self.norm_dual_rel)
+        den = np.float64(self.norm_dual) * np.float64(self.norm_primal_rel)
         with np.errstate(divide="ignore", invalid="ignore"):
-            estimate = np.sqrt((self.norm_primal * self.norm_dual_rel) / (self.norm_dual * self.norm_primal_rel)) * self.rho
+            estimate = np.sqrt(num / den) * self.rho
         if np.isnan(estimate):
             return
         estimate = min(max(float(estimate), o.rho_min), o.rho_max)
