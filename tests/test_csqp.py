@@ -195,10 +195,13 @@ def test_csqp_never_reports_an_infeasible_constraint_set_as_converged():
     ({"eps_abs": 0.0, "eps_rel": 0.0}, r"eps_abs, eps_rel: expected at least one QP tolerance > 0"),
     ({"rho_update": 3}, r"rho_update: not an option of SolverCSQP"),
     ({"backend": "gpu"}, r"backend: expected 'compiled', 'interpreted', 'reference' or None, got 'gpu'"),
+    ({"callbacks": [ocp.CallbackVerbose()]}, r"callbacks\[0\]: CallbackVerbose reads the DDP solvers' attributes"),
 ])
 def test_csqp_refuses_bad_options_by_name(options, message):
+    options = dict(options)
+    callbacks = options.pop("callbacks", ())
     with pytest.raises(ValueError, match=message):
-        ocp.SolverCSQP(lq_with_equalities(T=8), **options)
+        ocp.SolverCSQP(lq_with_equalities(T=8), callbacks, **options)
 
 
 def test_csqp_duals_move_on_with_the_nodes_in_mpc():

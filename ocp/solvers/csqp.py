@@ -181,6 +181,12 @@ class SolverCSQP(WorkspaceViews):
         self.problem = problem
         self.options = o = options if options is not None else CSQPOptions(**kwargs)
         self.callbacks = check_callbacks(callbacks)
+        from ..callbacks import CallbackLogger, CallbackVerbose
+
+        for i, cb in enumerate(self.callbacks):
+            if isinstance(cb, (CallbackVerbose, CallbackLogger)):
+                raise ValueError(f"callbacks[{i}]: {type(cb).__name__} reads the DDP solvers' attributes (d, dV, ...); "
+                                 f"for SolverCSQP use ocp.CallbackVerboseCSQP() or a callable cb(solver)")
         name = resolve_backend(o.backend, None, problem)
         self.backend = make_backend(name, problem, nthreads=o.nthreads)
         #: the constraint rows of every node (:mod:`crocas.ocp.backend.constraints`)
