@@ -54,18 +54,20 @@ def main(argv: list[str] | None = None) -> dict:
         parser.error("--rounds and --maxiter: expected >= 1")
     csqp_oracle.TAU = 60.0
     cases = [
-        ("ur5 ee box", lambda: crocas_ur5(), lambda: mim_ur5(), {"termination_tolerance": TOL}, None, ""),
+        # (label, crocas problem, mim-solvers problem, mim-solvers options, warm start, IPOPT?, note)
+        ("ur5 ee box", lambda: crocas_ur5(), lambda: mim_ur5(), {"termination_tolerance": TOL}, None, True, ""),
         ("ur5 ee box + |tau| <= 60", lambda: crocas_ur5(torque_limit=True), lambda: mim_ur5(torque_limit=True),
-         {"termination_tolerance": TOL}, None, ""),
+         {"termination_tolerance": TOL}, None, True, ""),
         ("quadrotor 0.1 <= u <= 5", lambda: crocas_quadrotor(), lambda: mim_quadrotor(), {"termination_tolerance": TOL}, None,
-         "no IPOPT (a first run, IPOPT from the zero warm start, was stopped after 13 minutes without a result)"),
+         False, "no IPOPT (a first run, IPOPT from the zero warm start, was stopped after 13 minutes without a result)"),
         ("solo12 friction cones (mu 0.45)", lambda: crocas_solo12(mu=0.45), lambda: mim_solo12(mu=0.45), dict(SOLO_OPTIONS),
-         "quasi-static", "mim-solvers' cone residual is its example's Python class (part of its time); IPOPT not run"),
+         "quasi-static", False, "mim-solvers' cone residual is its example's Python class (part of its time); no IPOPT "
+         "(a run from the quasi-static warm start was stopped after 15 minutes, 2.5 GB resident, without a result)"),
     ]
     rows = []
     from tqdm import tqdm
 
-    for label, build, build_mim, mim_options, warm_kind, note in tqdm(cases, desc="problems", unit="problem"):
+    for label, build, build_mim, mim_options, warm_kind, with_ipopt, note in tqdm(cases, desc="problems", unit="problem"):
         pc, pm = build(), build_mim()
         options = dict(mim_options)
         ours = ocp.SolverCSQP(pc, termination_tol=options.pop("termination_tolerance"), **options)
@@ -91,7 +93,7 @@ def main(argv: list[str] | None = None) -> dict:
         n_ours, n_mim = ours.iter + 1, theirs.iter + 1
         per_ours, per_mim = np.array(t_ours) / n_ours, np.array(t_mim) / n_mim
         ipopt = {}
-        if "no IPOPT" not in note:
+        if with_ipopt:
             ip = ocp.SolverIpopt(pc, tol=1e-10, constr_viol_tol=1e-10)
             warm = (np.array(xs0), np.array(us0))
             t_ip = clock(lambda: ip.solve(*warm))

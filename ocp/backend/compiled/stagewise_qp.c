@@ -92,10 +92,11 @@ static int sweep(const Data *d, State *s, const double *o, double preg, double d
     const double *GxT = d->Gx + T * NC * N, *y = s->y + T * NC, *z = s->z + T * NC, *r = s->rho_vec + T * NC;
     for (int i = 0; i < N; ++i) { VxxT[i + i * N] += sg; VxT[i] -= sg * s->dx[T * N + i]; }
     for (int j = 0; j < N; ++j) for (int i = 0; i < NC; ++i) rG[i + j * NC] = r[i] * GxT[i + j * NC];
-    for (int j = 0; j < N; ++j) for (int i = 0; i < N; ++i) {
+    for (int j = 0; j < N; ++j) for (int i = 0; i <= j; ++i) {   /* symmetric: the upper triangle, mirrored */
       double v = 0.0;
       for (int c = 0; c < NC; ++c) v += GxT[c + i * NC] * rG[c + j * NC];
       VxxT[i + j * N] += v;
+      if (i != j) VxxT[j + i * N] += v;
     }
     for (int c = 0; c < NC; ++c) dual[c] = y[c] - r[c] * z[c];
     mtv(GxT, dual, NC, N, VxT, 1);
@@ -118,20 +119,22 @@ static int sweep(const Data *d, State *s, const double *o, double preg, double d
       for (int c = 0; c < N; ++c) v += Fu[c + i * N] * vx[c];
       Qu[i] = d->Lu[t * M + i] + v;
     }
-    for (int j = 0; j < N; ++j) for (int i = 0; i < N; ++i) {
+    for (int j = 0; j < N; ++j) for (int i = 0; i <= j; ++i) {   /* Lxx + Fx' Vxx' Fx: symmetric */
       double v = 0.0;
       for (int c = 0; c < N; ++c) v += Fx[c + i * N] * A[c + j * N];
       Qxx[i + j * N] = d->Lxx[t * N * N + i + j * N] + v;
+      Qxx[j + i * N] = Qxx[i + j * N];
     }
     for (int j = 0; j < M; ++j) for (int i = 0; i < N; ++i) {
       double v = 0.0;
       for (int c = 0; c < N; ++c) v += Fx[c + i * N] * B[c + j * N];
       Qxu[i + j * N] = d->Lxu[t * N * M + i + j * N] + v;
     }
-    for (int j = 0; j < M; ++j) for (int i = 0; i < M; ++i) {
+    for (int j = 0; j < M; ++j) for (int i = 0; i <= j; ++i) {
       double v = 0.0;
       for (int c = 0; c < N; ++c) v += Fu[c + i * N] * B[c + j * N];
       Quu[i + j * M] = d->Luu[t * M * M + i + j * M] + v;
+      Quu[j + i * M] = Quu[i + j * M];
     }
     if (constrained) {
       const double *Gx = d->Gx + t * NC * N, *Gu = d->Gu + t * NC * M, *y = s->y + t * NC, *z = s->z + t * NC;
@@ -142,18 +145,20 @@ static int sweep(const Data *d, State *s, const double *o, double preg, double d
       for (int i = 0; i < M; ++i) { Qu[i] -= sg * s->du[t * M + i]; Quu[i + i * M] += sg; }
       mtv(Gu, dual, NC, M, Qu, 1);
       for (int j = 0; j < M; ++j) for (int i = 0; i < NC; ++i) rGu[i + j * NC] = r[i] * Gu[i + j * NC];
-      for (int j = 0; j < M; ++j) for (int i = 0; i < M; ++i) {
+      for (int j = 0; j < M; ++j) for (int i = 0; i <= j; ++i) {
         double v = 0.0;
         for (int c = 0; c < NC; ++c) v += Gu[c + i * NC] * rGu[c + j * NC];
         Quu[i + j * M] += v;
+        if (i != j) Quu[j + i * M] += v;
       }
       if (t > 0) {
         mtv(Gx, dual, NC, N, Qx, 1);
         for (int j = 0; j < N; ++j) for (int i = 0; i < NC; ++i) rG[i + j * NC] = r[i] * Gx[i + j * NC];
-        for (int j = 0; j < N; ++j) for (int i = 0; i < N; ++i) {
+        for (int j = 0; j < N; ++j) for (int i = 0; i <= j; ++i) {
           double v = 0.0;
           for (int c = 0; c < NC; ++c) v += Gx[c + i * NC] * rG[c + j * NC];
           Qxx[i + j * N] += v;
+          if (i != j) Qxx[j + i * N] += v;
         }
         for (int j = 0; j < M; ++j) for (int i = 0; i < N; ++i) {
           double v = 0.0;
@@ -181,12 +186,14 @@ static int sweep(const Data *d, State *s, const double *o, double preg, double d
       for (int c = 0; c < M; ++c) v += K[c + i * M] * Qu[c];
       Vx[i] = Qx[i] - v;
     }
-    for (int j = 0; j < N; ++j) for (int i = 0; i < N; ++i) {
+    /* Vxx = Qxx - Qxu K, symmetric (Qxu Quu^-1 Qxu'): the upper triangle, mirrored (mim-solvers averages the two
+       triangles: the same to round-off) */
+    for (int j = 0; j < N; ++j) for (int i = 0; i <= j; ++i) {
       double v = 0.0;
       for (int c = 0; c < M; ++c) v += Qxu[i + c * N] * K[c + j * M];
-      A[i + j * N] = Qxx[i + j * N] - v;
+      Vxx[i + j * N] = Qxx[i + j * N] - v;
+      Vxx[j + i * N] = Vxx[i + j * N];
     }
-    for (int j = 0; j < N; ++j) for (int i = 0; i < N; ++i) Vxx[i + j * N] = 0.5 * (A[i + j * N] + A[j + i * N]);
     for (int i = 0; i < N; ++i) Vxx[i + i * N] += preg;
     for (int i = 0; i < N * N; ++i) if (!isfinite(Vxx[i])) return 0;
   }
