@@ -52,6 +52,22 @@ class WorkspaceViews:
         return list(self.problem.controls(np.asarray(self._ws.us)))
 
 
+def solver_options(solver: str, kind: type, defaults, options, kwargs: dict):
+    """A solver's options: ``options`` (an instance of the dataclass ``kind``) or ``defaults`` with the keyword options
+    ``kwargs`` replaced (each name checked), never both; errors name ``solver``."""
+    import dataclasses
+
+    if options is not None and kwargs:
+        raise ValueError(f"options, {sorted(kwargs)}: give either an options object or keyword options, not both")
+    if options is not None and not isinstance(options, kind):
+        raise ValueError(f"options: expected an ocp.{kind.__name__}, got {type(options).__name__}")
+    names = [f.name for f in dataclasses.fields(kind)]
+    unknown = sorted(set(kwargs) - set(names))
+    if unknown:
+        raise ValueError(f"{', '.join(unknown)}: not an option of {solver} (the options: {names})")
+    return options if options is not None else dataclasses.replace(defaults, **kwargs)
+
+
 def stacked_warm_start(problem, xs, us) -> tuple[np.ndarray, np.ndarray]:
     """A warm start as the stacked ``(nx, T+1)``, ``(nu, T)`` arrays: sequences or arrays of shapes (T+1, nx)
     and (T, nu), DMs already stacked, or None (``state.zero()`` everywhere, zero controls); checked finite."""

@@ -4,7 +4,6 @@ its QPs on a backend (:mod:`crocas.ocp.backend.reference.stagewise_qp`, the comp
 
 from __future__ import annotations
 
-import dataclasses
 import numbers
 from collections import deque
 from dataclasses import dataclass, field
@@ -16,7 +15,7 @@ from ..actions.numeric import numeric_errors
 from ..backend import BackwardError, make_backend, make_constraint_pass, make_stagewise_qp, resolve_backend
 from ..problem import ShootingProblem
 from ..validation import integer, real
-from .base import SolveResult, SolverStatus, WorkspaceViews, check_callbacks, stacked_warm_start
+from .base import SolveResult, SolverStatus, WorkspaceViews, check_callbacks, solver_options, stacked_warm_start
 from .linesearch import check_alphas
 
 
@@ -170,16 +169,8 @@ class SolverCSQP(WorkspaceViews):
     def __init__(self, problem: ShootingProblem, callbacks: Sequence = (), options: CSQPOptions | None = None, **kwargs):
         if not isinstance(problem, ShootingProblem):
             raise ValueError(f"problem: expected an ocp.ShootingProblem, got {type(problem).__name__}")
-        if options is not None and kwargs:
-            raise ValueError(f"options, {sorted(kwargs)}: give either an options object or keyword options, not both")
-        if options is not None and not isinstance(options, CSQPOptions):
-            raise ValueError(f"options: expected an ocp.CSQPOptions, got {type(options).__name__}")
-        unknown = sorted(set(kwargs) - {f.name for f in dataclasses.fields(CSQPOptions)})
-        if unknown:
-            raise ValueError(f"{', '.join(unknown)}: not an option of SolverCSQP (the options: "
-                             f"{[f.name for f in dataclasses.fields(CSQPOptions)]})")
         self.problem = problem
-        self.options = o = options if options is not None else CSQPOptions(**kwargs)
+        self.options = o = solver_options("SolverCSQP", CSQPOptions, CSQPOptions(), options, kwargs)
         self.callbacks = check_callbacks(callbacks)
         from ..callbacks import CallbackLogger, CallbackVerbose
 

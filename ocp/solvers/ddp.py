@@ -4,7 +4,6 @@ phases run on a backend (:mod:`crocas.ocp.backend`), the step lengths come from 
 
 from __future__ import annotations
 
-import dataclasses
 import warnings
 from typing import Sequence
 
@@ -14,7 +13,7 @@ from ..validation import integer, real
 from ..actions.numeric import numeric_errors
 from ..backend import Backend, make_backend, resolve_backend
 from ..problem import ShootingProblem
-from .base import SolveResult, SolverOptions, SolverStatus, WorkspaceViews, check_callbacks, stacked_warm_start
+from .base import SolveResult, SolverOptions, SolverStatus, WorkspaceViews, check_callbacks, solver_options, stacked_warm_start
 from .linesearch import Trial
 
 
@@ -44,16 +43,8 @@ class SolverDDP(WorkspaceViews):
     def __init__(self, problem: ShootingProblem, callbacks: Sequence = (), options: SolverOptions | None = None, **kwargs):
         if not isinstance(problem, ShootingProblem):
             raise ValueError(f"problem: expected an ocp.ShootingProblem, got {type(problem).__name__}")
-        if options is not None and kwargs:
-            raise ValueError(f"options, {sorted(kwargs)}: give either an options object or keyword options, not both")
-        if options is not None and not isinstance(options, SolverOptions):
-            raise ValueError(f"options: expected an ocp.SolverOptions, got {type(options).__name__}")
-        unknown = sorted(set(kwargs) - {f.name for f in dataclasses.fields(SolverOptions)})
-        if unknown:
-            raise ValueError(f"{', '.join(unknown)}: not an option of {type(self).__name__} "
-                             f"(the options: {[f.name for f in dataclasses.fields(SolverOptions)]})")
         self.problem = problem
-        self.options = options if options is not None else dataclasses.replace(self.default_options(), **kwargs)
+        self.options = solver_options(type(self).__name__, SolverOptions, self.default_options(), options, kwargs)
         self.callbacks = check_callbacks(callbacks)
         self._warn_unenforced()
         o = self.options
