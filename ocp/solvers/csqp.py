@@ -349,7 +349,8 @@ class SolverCSQP(WorkspaceViews):
             filt.append((self.cost, self.gap_norm, self.constraint_norm))
             if not self._line_search(filt, values_only=self.iter == maxiter - 1):
                 return self._finish(SolverStatus.FAILED, "no step length was accepted by the line search")
-            if not o.remove_reg:
+            if not o.remove_reg:   # after every accepted step, as mim-solvers (its th_stepdec test reads a step
+                # length CSQP never updates, so its increase branch never runs)
                 self.preg = max(self.preg / o.reg_decfactor, o.reg_min)
         self.iter = maxiter
         return self._finish(SolverStatus.MAX_ITER)
