@@ -238,8 +238,9 @@ def mim_quadrotor(T: int = 200, dt: float = 3e-2) -> crocoddyl.ShootingProblem:
     return problem
 
 
-def crocas_quadrotor(T: int = 200, dt: float = 3e-2) -> ocp.ShootingProblem:
-    """The same in crocas: the thrust box as the running nodes' control bounds (rows of the QP)."""
+def crocas_quadrotor(T: int = 200, dt: float = 3e-2, thrust: tuple | None = THRUST) -> ocp.ShootingProblem:
+    """The same in crocas: the thrust box (``thrust``; None: none, Crocoddyl's ``quadrotor_fwddyn.py``) as the running
+    nodes' control bounds (rows of the QP)."""
     r = models.load("hector")
     poses, ratio = _hector_thrusters()
     thrusters = [models.Thruster.at((np.eye(3), np.array(p[:3], float)), ratio, p[3]) for p in poses]
@@ -250,7 +251,7 @@ def crocas_quadrotor(T: int = 200, dt: float = 3e-2) -> ocp.ShootingProblem:
     running = ocp.Costs().add("xReg", ocp.StateResidual(state, state.zero()), 1e-6, x_act)
     running.add("uReg", ocp.ControlResidual(dyn.nu), 1e-6).add("trackPose", goal, 1e-2)
     terminal = ocp.Costs().add("goalPose", goal, 3.0)
-    box = (np.full(dyn.nu, THRUST[0]), np.full(dyn.nu, THRUST[1]))
+    box = None if thrust is None else (np.full(dyn.nu, thrust[0]), np.full(dyn.nu, thrust[1]))
     run = ocp.IntegratedActionModel(dyn, running, dt=dt, integrator="semi_implicit_euler", u_bounds=box, name="hector_csqp")
     term = ocp.IntegratedActionModel(dyn, terminal, dt=dt, name="hector_csqp_terminal")
     return ocp.ShootingProblem(np.concatenate([r.q0, np.zeros(r.nv)]), [run] * T, term)

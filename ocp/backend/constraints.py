@@ -97,65 +97,64 @@ class ConstraintPass:
         F = lambda r, c: np.zeros((r, c), order="F")  # noqa: E731
         self.outputs = {"g": F(nc, T + 1), "Gx": F(nc, (T + 1) * ndx), "Gu": F(nc, T * nu)}
         self.lb, self.ub = np.full((nc, T + 1), -np.inf, order="F"), np.full((nc, T + 1), np.inf, order="F")
-        for g in p.groups:
-            lb, ub = node_rows(g.node)
-            self.lb[: lb.size, g.start : g.stop], self.ub[: ub.size, g.start : g.stop] = lb[:, None], ub[:, None]
-        lb, ub = node_rows(p.terminal_model, terminal=True)
-        self.lb[: lb.size, T], self.ub[: ub.size, T] = lb, ub
         #: the rows a node has (not padding), (nc, T+1)
         self.real = np.zeros((nc, T + 1), bool, order="F")
-        for g in p.groups:
-            self.real[: len(node_rows(g.node)[0]), g.start : g.stop] = True
-        self.real[: len(node_rows(p.terminal_model, terminal=True)[0]), T] = True
+        spans = [(g.node, False, slice(g.start, g.stop)) for g in p.groups] + [(p.terminal_model, True, slice(T, T + 1))]
+        for node, terminal, cols in spans:
+            lb, ub = node_rows(node, terminal)
+            self.lb[: lb.size, cols], self.ub[: ub.size, cols], self.real[: lb.size, cols] = lb[:, None], ub[:, None], True
         self._build = build
         self.inputs = {"xs": F(p.nx, T + 1), "us": F(nu, T), "ps": F(int(p._p_offset[-1]), 1)}
         # keyed by (model, terminal?): a model used at running nodes and as the terminal one has two kernels
-        kernels: dict[tuple[int, bool], ca.Function] = {}
-        values: dict[tuple[int, bool], ca.Function] = {}
-        for node, terminal in [(g.node, False) for g in p.groups] + [(p.terminal_model, True)]:
-            if (id(node), terminal) not in kernels:
-                kernels[id(node), terminal] = constraint_kernel(node, nc, terminal)
-                values[id(node), terminal] = value_kernel(node, nc, terminal)
-        self._kernels, self._values = kernels, values
+        self._kernels: dict[tuple[int, bool], ca.Function] = {}
+        self._values: dict[tuple[int, bool], ca.Function] = {}
+        for node, terminal, _ in spans:
+            if (id(node), terminal) not in self._kernels:
+                self._kernels[id(node), terminal] = constraint_kernel(node, nc, terminal)
+                self._values[id(node), terminal] = value_kernel(node, nc, terminal)
         #: the last :meth:`values`: next states (column 0: x0), node costs
         self.xnext, self.costs = F(p.nx, T + 1), F(1, T + 1)
         if build == "reference":
             return
-        if kernel is None:
-            kernel = lambda fn, n: fn if n == 1 else fn.map(n)  # noqa: E731
-        xs, us, ps = self.inputs["xs"], self.inputs["us"], self.inputs["ps"][:, 0]
         out = self.outputs
-        self._calls = []
+        self._calls = self._bind(kernel, self._kernels, lambda a, b: {
+            "g": out["g"][:, a:b], "Gx": out["Gx"][:, a * ndx : b * ndx], "Gu": out["Gu"][:, a * nu : b * nu]})
+        self._value_calls = self._bind(kernel, self._values, lambda a, b: {
+            "xnext": self.xnext[:, a + 1 : b + 1], "cost": self.costs[:, a:b], "g": out["g"][:, a:b]})
+
+    def _bind(self, kernel, kernels: dict, outputs) -> list[BufferedFunction]:
+        """Each group's kernel (``kernel(fn, n)``: over its ``n`` nodes; default CasADi's ``map``) and the terminal
+        node's, on the stacked inputs, writing ``outputs(a, b)`` (the column blocks of nodes ``a … b−1``; the
+        terminal node's without its control outputs)."""
+        p, T = self.problem, self.problem.T
+        kernel = kernel or (lambda fn, n: fn if n == 1 else fn.map(n))
+        xs, us, ps = self.inputs["xs"], self.inputs["us"], self.inputs["ps"][:, 0]
+        calls = []
         for g in p.groups:
             a, b = g.start, g.stop
             ev = BufferedFunction(kernel(kernels[id(g.node), False], g.size))
             ev.bind("x", xs[:, a:b])
             ev.bind("u", us[:, a:b])
             ev.bind("p", ps[p._p_offset[a] : p._p_offset[b]])
-            ev.bind_outputs({"g": out["g"][:, a:b], "Gx": out["Gx"][:, a * ndx : b * ndx], "Gu": out["Gu"][:, a * nu : b * nu]})
-            self._calls.append(ev)
-        term = p.terminal_model
-        ev = BufferedFunction(kernel(kernels[id(term), True], 1))
+            ev.bind_outputs(outputs(a, b))
+            calls.append(ev)
+        ev = BufferedFunction(kernel(kernels[id(p.terminal_model), True], 1))
         ev.bind("x", xs[:, T : T + 1])
         ev.inputs["u"][:] = 0.0
         ev.bind("p", ps[p._p_offset[T] :])
-        ev.bind_outputs({**ev.allocate_outputs(), "g": out["g"][:, T : T + 1], "Gx": out["Gx"][:, T * ndx :]})
-        self._calls.append(ev)
-        self._value_calls = []
-        for g in p.groups:
-            a, b = g.start, g.stop
-            ev = BufferedFunction(kernel(self._values[id(g.node), False], g.size))
-            ev.bind("x", xs[:, a:b])
-            ev.bind("u", us[:, a:b])
-            ev.bind("p", ps[p._p_offset[a] : p._p_offset[b]])
-            ev.bind_outputs({"xnext": self.xnext[:, a + 1 : b + 1], "cost": self.costs[:, a:b], "g": out["g"][:, a:b]})
-            self._value_calls.append(ev)
-        ev = BufferedFunction(kernel(self._values[id(term), True], 1))
-        ev.bind("x", xs[:, T : T + 1])
-        ev.inputs["u"][:] = 0.0
-        ev.bind("p", ps[p._p_offset[T] :])
-        ev.bind_outputs({**ev.allocate_outputs(), "cost": self.costs[:, T : T + 1], "g": out["g"][:, T : T + 1]})
-        self._value_calls.append(ev)
+        mine = {k: v for k, v in outputs(T, T + 1).items() if k in ev.outputs and k not in ("Gu", "xnext")}
+        ev.bind_outputs({**ev.allocate_outputs(), **mine})
+        calls.append(ev)
+        return calls
+
+    def _each_node(self, kernels: dict, xs: np.ndarray, us: np.ndarray):
+        """The reference build: ``(t, outputs)`` of ``kernels`` at every node, one call each (the terminal node's at
+        ``u = 0``)."""
+        p, T = self.problem, self.problem.T
+        nodes = [(g.node, t) for g in p.groups for t in range(g.start, g.stop)] + [(p.terminal_model, T)]
+        for node, t in nodes:
+            u = us[:, t] if t < T else np.zeros(node.nu)
+            yield t, kernels[id(node), t == T](xs[:, t], u, p.node_parameters(t))
 
     def call(self, xs: np.ndarray, us: np.ndarray) -> dict[str, np.ndarray]:
         """The rows at the stacked ``xs`` (nx, T+1), ``us`` (nu, T) and the problem's current parameters."""
@@ -166,11 +165,7 @@ class ConstraintPass:
                 ev.call()
             return out
         ndx, nu, T = p.ndx, p.nu, p.T
-        ps = p.ps_view
-        nodes = [(g.node, t) for g in p.groups for t in range(g.start, g.stop)] + [(p.terminal_model, T)]
-        for node, t in nodes:
-            u = us[:, t] if t < T else np.zeros(node.nu)
-            r = self._kernels[id(node), t == T](xs[:, t], u, ps[p._p_offset[t] : p._p_offset[t + 1]] if t < T else ps[p._p_offset[T] :])
+        for t, r in self._each_node(self._kernels, xs, us):
             out["g"][:, t] = np.asarray(r[0]).ravel()
             out["Gx"][:, t * ndx : (t + 1) * ndx] = np.asarray(r[1])
             if t < T:
@@ -186,12 +181,8 @@ class ConstraintPass:
             for ev in self._value_calls:
                 ev.call()
         else:
-            T, ps = p.T, p.ps_view
-            nodes = [(g.node, t) for g in p.groups for t in range(g.start, g.stop)] + [(p.terminal_model, T)]
-            for node, t in nodes:
-                u = us[:, t] if t < T else np.zeros(node.nu)
-                r = self._values[id(node), t == T](xs[:, t], u, ps[p._p_offset[t] : p._p_offset[t + 1]] if t < T else ps[p._p_offset[T] :])
-                if t < T:
+            for t, r in self._each_node(self._values, xs, us):
+                if t < p.T:
                     self.xnext[:, t + 1] = np.asarray(r[0]).ravel()
                 self.costs[0, t] = float(r[1])
                 out["g"][:, t] = np.asarray(r[2]).ravel()

@@ -12,6 +12,7 @@ from typing import Sequence
 import numpy as np
 
 from ..actions.numeric import numeric_errors
+from ..backend.steps import state_functions
 from ..backend import BackwardError, make_backend, make_constraint_pass, make_stagewise_qp, resolve_backend
 from ..problem import ShootingProblem
 from ..validation import integer, real
@@ -138,6 +139,15 @@ class CSQPOptions:
         self.alphas = check_alphas(self.alphas)
 
 
+def _column_maps(problem):
+    """``(X, D) -> X ⊕ D`` and ``(X, Y) -> Y ⊖ X``, column by column over T + 1 columns (sums and differences on
+    vector states)."""
+    if problem.state.is_vector:
+        return np.add, lambda X, Y: Y - X
+    integrate, difference = (f.map(problem.T + 1) for f in state_functions(problem.state))
+    return (lambda X, D: np.asarray(integrate(X, D), order="F")), (lambda X, Y: np.asarray(difference(X, Y)))
+
+
 class SolverCSQP(WorkspaceViews):
     r"""Multiple-shooting SQP for a :class:`~crocas.ocp.ShootingProblem` whose models declare path constraints
     ``g_lb ≤ g(x, u) ≤ g_ub`` (equalities as ``lb = ub``; on running and terminal nodes) and control boxes
@@ -183,6 +193,7 @@ class SolverCSQP(WorkspaceViews):
         #: the constraint rows of every node (:mod:`crocas.ocp.backend.constraints`)
         self.constraints = make_constraint_pass(name, problem)
         self._qp = make_stagewise_qp(name, problem, self.constraints.nc, o)
+        self._integrate, self._difference = _column_maps(problem)
         self.cost = self.KKT = self.merit = self.gap_norm = self.constraint_norm = float("nan")
         self.iter, self.qp_iters, self.preg, self.steplength = 0, 0, o.reg_min, 1.0
         self.status: SolverStatus | None = None
@@ -400,32 +411,6 @@ class SolverCSQP(WorkspaceViews):
         self.gap_norm = float(np.abs(fs[:, 1:]).sum())
         self.constraint_norm = c.violation()[0]
         return bool(np.isfinite(cost) and np.isfinite(fs).all() and np.isfinite(c.outputs["g"]).all())
-
-    @property
-    def _difference(self):
-        """``(X, Y) -> Y ⊖ X`` column by column (a difference on vector states)."""
-        if not hasattr(self, "_difference_fn"):
-            from ..backend.steps import state_functions
-
-            if self.problem.state.is_vector:
-                self._difference_fn = lambda X, Y: Y - X
-            else:
-                f = state_functions(self.problem.state)[1].map(self.problem.T + 1)
-                self._difference_fn = lambda X, Y: np.asarray(f(X, Y))
-        return self._difference_fn
-
-    @property
-    def _integrate(self):
-        """``(X, D) -> X ⊕ D`` column by column (a sum on vector states)."""
-        if not hasattr(self, "_integrate_fn"):
-            from ..backend.steps import state_functions
-
-            if self.problem.state.is_vector:
-                self._integrate_fn = np.add
-            else:
-                f = state_functions(self.problem.state)[0].map(self.problem.T + 1)
-                self._integrate_fn = lambda X, D: np.asarray(f(X, D), order="F")
-        return self._integrate_fn
 
     def _finish(self, status: SolverStatus, message: str = "") -> SolveResult:
         self.status = status

@@ -10,6 +10,7 @@ import pytest
 
 from crocas import models, ocp
 
+from csqp_oracle import crocas_quadrotor
 from test_crocoddyl_examples import crocoddyl_history, run_crocoddyl_example
 
 
@@ -36,24 +37,9 @@ def double_pendulum_problem() -> ocp.ShootingProblem:
 
 
 def quadrotor_problem() -> ocp.ShootingProblem:
-    """``quadrotor_fwddyn.py``: hector's base driven by four thrusters (``ActuationThrusters``)."""
-    robot = models.load("hector")
-    d_cog, cf, cm = 0.1525, 6.6e-5, 1e-6
-    poses = [(d_cog, 0, 0, "ccw"), (0, d_cog, 0, "cw"), (-d_cog, 0, 0, "ccw"), (0, -d_cog, 0, "cw")]
-    thrusters = [models.Thruster.at((np.eye(3), np.array(p[:3], float)), cm / cf, p[3]) for p in poses]
-    dyn = models.FreeFwdDynamics(robot, actuation=models.ActuationThrusters(robot, thrusters))
-    state = dyn.state
-    x_act = ocp.WeightedQuadratic(np.array([0.1] * 3 + [1000.0] * 3 + [1000.0] * robot.nv))
-    goal = models.FramePlacement(robot, "base_link", (np.eye(3), np.array([1.0, 0.0, 1.0])))
-    running = ocp.Costs().add("xReg", ocp.StateResidual(state, state.zero()), 1e-6, x_act)
-    running.add("uReg", ocp.ControlResidual(dyn.nu), 1e-6).add("trackPose", goal, 1e-2)
-    terminal = ocp.Costs().add("goalPose", goal, 3.0)
-    dt = 3e-2
-    return ocp.ShootingProblem(
-        np.concatenate([robot.q0, np.zeros(robot.nv)]),
-        [ocp.IntegratedActionModel(dyn, running, dt=dt, integrator="semi_implicit_euler")] * 33,
-        ocp.IntegratedActionModel(dyn, terminal, dt=dt),
-    )
+    """``quadrotor_fwddyn.py``: hector's base driven by four thrusters (``ActuationThrusters``), the declaration the
+    constrained-SQP oracle uses with a thrust box (``csqp_oracle.crocas_quadrotor``), without it."""
+    return crocas_quadrotor(T=33, thrust=None)
 
 
 @pytest.mark.parametrize("example,build", [("double_pendulum_fwddyn.py", double_pendulum_problem),
