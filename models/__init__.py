@@ -2,7 +2,7 @@
 
 - :mod:`~crocas.models.systems` — robot-free toys (unicycle, LQR, pendulum, cart-pole, n-link pendulum); no Pinocchio;
 - :mod:`~crocas.models.multibody` — robots through the Pinocchio–CasADi bridge: :func:`load` (example-robot-data),
-  :func:`from_urdf`, :class:`StateMultibody`, actuation, free and contact dynamics, impulses, cones, residuals;
+  :func:`from_urdf`, :class:`StateMultibody`, actuation, free and contact (forward) dynamics, free inverse dynamics, impulses, cones, residuals;
 - :mod:`~crocas.models.tasks` — ready-made problems: arm reaching, legged gaits;
 - :mod:`~crocas.models.viewer` — meshcat views;
 - :mod:`~crocas.models.simulation` — a MuJoCo plant written from a robot (the optional extra `crocas[simulation]`).
@@ -23,9 +23,9 @@ _LAZY = {name: sub for sub, names in (
     ("multibody", ("ActuationAbstract", "ActuationExpression", "ActuationFloatingBase", "ActuationFull", "ActuationJoints",
                    "ActuationThrusters", "CoMPosition", "CoMVelocity", "Contact3D", "Contact6D", "ContactForce",
                    "ContactFrictionCone", "ContactFrictionConeMargin", "ContactFwdDynamics", "ContactWrenchCone", "ControlGravity", "ForceSource",
-                   "FramePlacement", "FrameRotation", "FrameTranslation", "FrameVelocity", "FreeFwdDynamics", "FrictionCone",
+                   "FramePlacement", "FrameRotation", "FrameTranslation", "FrameVelocity", "FreeFwdDynamics", "FreeInvDynamics", "FrictionCone",
                    "Impulse3D", "Impulse6D", "ImpulseActionModel", "ImpulseCoM", "ImpulseDynamics", "JointEffort", "Robot",
-                   "StateMultibody", "Thruster", "WrenchCone", "from_urdf", "load")),
+                   "StateMultibody", "Thruster", "UnactuatedTorques", "WrenchCone", "from_urdf", "load")),
     ("tasks", ("BipedGaits", "Gait", "PANDA_ARMATURE", "PANDA_LOCKED", "QuadrupedGaits", "gravity_compensation",
                "reaching_costs", "reaching_problem")),
     ("viewer", ("MeshcatScene", "PendulumViewer", "Viewer")),

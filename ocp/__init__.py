@@ -31,6 +31,7 @@ from .solvers import (
     Backtracking,
     CSQPOptions,
     Interpolation,
+    IntroOptions,
     IpoptOptions,
     LineSearchAbstract,
     SolveResult,
@@ -39,6 +40,7 @@ from .solvers import (
     SolverCSQP,
     SolverDDP,
     SolverFDDP,
+    SolverIntro,
     SolverIpopt,
     SolverOptions,
     SolverStatus,
@@ -48,8 +50,8 @@ from .states import StateAbstract, StateVector
 __all__ = [
     "Backtracking", "Interpolation", "LineSearchAbstract", "LQ", "ActionData", "ActionModel", "ActionModelAbstract", "ActivationAbstract", "CallbackLogger",
     "CallbackVerbose", "CallbackVerboseCSQP", "CSQPOptions", "ConstraintItem", "Constraints", "ControlResidual", "CostItem", "Costs", "DifferentialActionData", "DifferentialActionModel", "Dynamics", "DynamicsAbstract",
-    "ExpressionResidual", "INTEGRATORS", "IntegratedActionModel", "IpoptOptions", "MPC", "ModelEvaluationError", "NumericActionModel", "Parameter", "Quadratic", "QuadraticBarrier", "ResidualAbstract", "ScalarCost",
-    "SensitivityError", "Sensitivities", "ShootingProblem", "Smooth1Norm", "SolutionJacobian", "SolveResult", "SolverBoxDDP", "SolverBoxFDDP", "SolverCSQP", "SolverDDP", "SolverFDDP", "SolverIpopt", "SolverOptions",
+    "ExpressionResidual", "INTEGRATORS", "IntegratedActionModel", "IntroOptions", "IpoptOptions", "MPC", "ModelEvaluationError", "NumericActionModel", "Parameter", "Quadratic", "QuadraticBarrier", "ResidualAbstract", "ScalarCost",
+    "SensitivityError", "Sensitivities", "ShootingProblem", "Smooth1Norm", "SolutionJacobian", "SolveResult", "SolverBoxDDP", "SolverBoxFDDP", "SolverCSQP", "SolverDDP", "SolverFDDP", "SolverIntro", "SolverIpopt", "SolverOptions",
     "SolverStatus", "StateAbstract", "StateResidual", "StateVector", "SymbolicActionModel", "WeightedQuadratic",
     "euler", "rk2", "rk3", "rk4", "semi_implicit_euler",
 ]

@@ -238,18 +238,20 @@ def mim_quadrotor(T: int = 200, dt: float = 3e-2) -> crocoddyl.ShootingProblem:
     return problem
 
 
-def crocas_quadrotor(T: int = 200, dt: float = 3e-2, thrust: tuple | None = THRUST) -> ocp.ShootingProblem:
+def crocas_quadrotor(T: int = 200, dt: float = 3e-2, thrust: tuple | None = THRUST, inverse: bool = False) -> ocp.ShootingProblem:
     """The same in crocas: the thrust box (``thrust``; None: none, Crocoddyl's ``quadrotor_fwddyn.py``) as the running
-    nodes' control bounds (rows of the QP)."""
+    nodes' control bounds (rows of the QP). ``inverse``: ``quadrotor_invdyn.py`` — inverse dynamics (the control is
+    the acceleration, the unactuated base forces an equality) and the thrusts' ``JointEffort`` as the control cost."""
     r = models.load("hector")
     poses, ratio = _hector_thrusters()
     thrusters = [models.Thruster.at((np.eye(3), np.array(p[:3], float)), ratio, p[3]) for p in poses]
-    dyn = models.FreeFwdDynamics(r, actuation=models.ActuationThrusters(r, thrusters))
+    actuation = models.ActuationThrusters(r, thrusters)
+    dyn = models.FreeInvDynamics(r, actuation) if inverse else models.FreeFwdDynamics(r, actuation=actuation)
     state = dyn.state
     x_act = ocp.WeightedQuadratic(np.array([0.1] * 3 + [1000.0] * 3 + [1000.0] * r.nv))
     goal = models.FramePlacement(r, "base_link", (np.eye(3), np.array([1.0, 0.0, 1.0])))
     running = ocp.Costs().add("xReg", ocp.StateResidual(state, state.zero()), 1e-6, x_act)
-    running.add("uReg", ocp.ControlResidual(dyn.nu), 1e-6).add("trackPose", goal, 1e-2)
+    running.add("uReg", models.JointEffort(dyn) if inverse else ocp.ControlResidual(dyn.nu), 1e-6).add("trackPose", goal, 1e-2)
     terminal = ocp.Costs().add("goalPose", goal, 3.0)
     box = None if thrust is None else (np.full(dyn.nu, thrust[0]), np.full(dyn.nu, thrust[1]))
     run = ocp.IntegratedActionModel(dyn, running, dt=dt, integrator="semi_implicit_euler", u_bounds=box, name="hector_csqp")

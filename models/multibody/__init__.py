@@ -8,6 +8,7 @@ from .actuation import (
 from .cones import FrictionCone, WrenchCone
 from .contacts import Contact3D, Contact6D, ContactFwdDynamics, ForceSource
 from .dynamics import FreeFwdDynamics
+from .inverse_dynamics import FreeInvDynamics, UnactuatedTorques
 from .impulses import Impulse3D, Impulse6D, ImpulseActionModel, ImpulseDynamics
 from .residuals import (
     CoMPosition, CoMVelocity, ContactForce, ContactFrictionCone, ContactFrictionConeMargin, ContactWrenchCone, ControlGravity, FramePlacement, FrameRotation,
@@ -20,6 +21,6 @@ __all__ = [
     "ActuationAbstract", "ActuationExpression", "ActuationFloatingBase", "ActuationFull", "ActuationJoints", "ActuationThrusters",
     "CoMPosition", "CoMVelocity", "Contact3D", "Contact6D", "ContactForce", "ContactFrictionCone", "ContactFrictionConeMargin", "ContactFwdDynamics",
     "ContactWrenchCone", "ControlGravity", "ForceSource", "FramePlacement", "FrameRotation", "FrameTranslation", "FrameVelocity",
-    "FreeFwdDynamics", "FrictionCone", "Impulse3D", "Impulse6D", "ImpulseActionModel", "ImpulseCoM", "ImpulseDynamics",
-    "JointEffort", "Robot", "StateMultibody", "Thruster", "WrenchCone", "from_urdf", "load",
+    "FreeFwdDynamics", "FreeInvDynamics", "FrictionCone", "Impulse3D", "Impulse6D", "ImpulseActionModel", "ImpulseCoM", "ImpulseDynamics",
+    "JointEffort", "Robot", "StateMultibody", "Thruster", "UnactuatedTorques", "WrenchCone", "from_urdf", "load",
 ]

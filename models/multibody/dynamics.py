@@ -25,6 +25,9 @@ class FreeFwdDynamics(ocp.DynamicsAbstract):
     ``DifferentialActionModelFreeFwdDynamics`` with the corresponding ``ActuationModel*``.
     """
 
+    #: The control is the actuation model's input (torques, thrusts).
+    controls = "actuation"
+
     def __init__(
         self,
         robot: Robot,

@@ -9,6 +9,7 @@ import numpy as np
 
 from ..parameters import depends_only_on
 from ..validation import column, distinct_symbols, symbol
+from ..constraints import Constraints
 from ..costs import Costs
 from ..parameters import stacked_default
 from ..states import StateAbstract, StateVector
@@ -26,6 +27,15 @@ class DynamicsAbstract(ABC):
 
     state: StateAbstract
     nu: int
+    #: What the control is: ``"actuation"`` (an actuation model's input — torques, thrusts: robot forward
+    #: dynamics), ``"accelerations"`` (inverse dynamics) or ``"generic"``. A residual that reads the control
+    #: as one of them (``JointEffort(actuation)`` reads it as torques) is refused on dynamics whose control is another.
+    controls: str = "generic"
+
+    def node_constraints(self) -> Constraints:
+        """Path constraints every running node of these dynamics carries (inverse dynamics: the unactuated
+        torques ``τ_k = 0``); default none."""
+        return Constraints()
 
     @abstractmethod
     def xdot(self, x: ca.SX, u: ca.SX) -> ca.SX:

@@ -32,7 +32,9 @@ class IntegratedActionModel(SymbolicActionModel):
     ``"rk2"`` / ``"rk3"`` / ``"rk4"`` (Crocoddyl's ``IntegratedActionModelRK`` tableaus, see
     :mod:`~crocas.ocp.integrators.rk`). The cost Hessian is Gauss-Newton through the stages: ``Lxx = Σ cᵢ Yᵢᵀ ℓ''(yᵢ) Yᵢ`` with the
     stage Jacobians ``Yᵢ = ∂yᵢ/∂(x, u)``. ``u_bounds`` and ``constraints`` declare a control box
-    and path constraints (see :class:`~crocas.ocp.ActionModel`).
+    and path constraints (see :class:`~crocas.ocp.ActionModel`); a running node also carries the
+    dynamics' own (``dynamics.node_constraints()``: inverse dynamics' unactuated torques ``τ_k = 0``),
+    first, at ``(x, u)``.
     """
 
     def __init__(
@@ -78,6 +80,11 @@ class IntegratedActionModel(SymbolicActionModel):
                     lq_y = LQ(*[ca.substitute(e, ys, y) for e in at_y])
                     lq_y = lq_y.pull_back(*point_jacobians(state, y, x, u))
                 lq = lq + lq_y.scale(c)
+        if constraints is not None and not isinstance(constraints, Constraints):
+            raise ValueError(f"constraints: expected an ocp.Constraints, got {type(constraints).__name__}")
+        if dt > 0:   # the dynamics' own path constraints (inverse dynamics: unactuated torques) hold on running nodes
+            own = differential.dynamics.node_constraints()
+            constraints = own.union(constraints) if len(own) else constraints
         super().__init__(state, x, u, xnext, lq, name=name, u_bounds=u_bounds, constraints=constraints,
                          dynamics=(differential.dynamics,))
 

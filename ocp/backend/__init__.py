@@ -9,7 +9,7 @@ import os
 from .compiled import CompiledBackend
 from .constraints import ConstraintPass
 from .interpreted import InterpretedBackend
-from .protocol import BACKWARD_OUTPUTS, BLOWUP, DERIVATIVES, VARIANTS, Backend, Workspace
+from .protocol import BACKWARD_OUTPUTS, BLOWUP, DERIVATIVES, EQ_SOLVERS, VARIANTS, Backend, Workspace
 from .reference import ReferenceBackend
 from .reference.stagewise_qp import BackwardError, StagewiseQP
 
@@ -66,6 +66,6 @@ def make_stagewise_qp(name: str, problem, nc: int, options) -> StagewiseQP:
     return StagewiseQP(problem.T, problem.ndx, problem.nu, nc, options)
 
 
-__all__ = ["BACKENDS", "BACKWARD_OUTPUTS", "BLOWUP", "Backend", "CompiledBackend", "DERIVATIVES", "InterpretedBackend",
+__all__ = ["BACKENDS", "BACKWARD_OUTPUTS", "BLOWUP", "Backend", "CompiledBackend", "DERIVATIVES", "EQ_SOLVERS", "InterpretedBackend",
            "ReferenceBackend", "VARIANTS", "Workspace", "BackwardError", "ConstraintPass", "StagewiseQP",
            "make_backend", "make_constraint_pass", "make_stagewise_qp", "resolve_backend"]

@@ -7,7 +7,8 @@ A backend evaluates the three phases of an iteration over the whole horizon of o
   (the terminal node's ``Lx, Lxx``), the total cost, the gaps ``fs₀ = x0 ⊖ xs₀``,
   ``fsₜ₊₁ = f(xsₜ, usₜ) ⊖ xsₜ₊₁`` and their ∞-norm;
 - :meth:`Backend.backward` — a backward pass at regularisation ``μ``: Crocoddyl's Riccati recursion
-  (``"riccati"``) or a variant (``"box"``: the box-QP gains of the nodes with control limits), giving
+  (``"riccati"``) or a variant (``"box"``: the box-QP gains of the nodes with control limits; ``"intro"``: the
+  gains on the nodes' linearised equality constraints ``workspace.eq``, Crocoddyl's ``SolverIntro``), giving
   ``Vx, Vxx, K, k, Qx, Qu, Qxx, Qxu, Quu`` and the expected-improvement terms ``dg_u, dq_u, dg_f, dq_f``;
 - :meth:`Backend.forward` — the (gap-closing) nonlinear rollout at step length ``α``:
   ``x̂ = x ⊕ (α−1)c·fs``, ``û = us − αk − K(xs ⊖ x̂)``, its cost and FDDP's ``dv = −Σ fsᵀVxx(xs ⊖ x̂)``.
@@ -47,7 +48,9 @@ BACKWARD_OUTPUTS = ("Vx", "Vxx", "K", "k", "Qx", "Qu", "Qxx", "Qxu", "Quu", "Quu
 #: The step lengths of the box QP's projected line search (Crocoddyl 3.2's ``BoxQP``), in every backend.
 BOXQP_ALPHAS = tuple(2.0**-n for n in range(10))
 #: The backward-pass variants every backend offers.
-VARIANTS = ("riccati", "box")
+VARIANTS = ("riccati", "box", "intro")
+#: The ``"intro"`` variant's equality strategies (Crocoddyl's ``EqualitySolverType``: ``LuNull``, ``QrNull``, ``Schur``).
+EQ_SOLVERS = ("lu_null", "qr_null", "schur")
 
 
 def column_major(rows: int, cols: int) -> np.ndarray:
@@ -95,6 +98,9 @@ class Workspace:
     xs_try: np.ndarray = field(init=False)
     us_try: np.ndarray = field(init=False)
     k_prev: np.ndarray = field(init=False)
+    #: The ``"intro"`` variant's equality rows at the iterate (``h, Hx, Hu, rows, method``: see
+    #: :func:`~crocas.ocp.backend.reference.intro.intro_riccati`), set by the solver before each backward pass.
+    eq: dict = field(init=False, default_factory=dict)
     cost: float = field(init=False, default=float("nan"))
     ffeas: float = field(init=False, default=0.0)
     cost_try: float = field(init=False, default=float("nan"))

@@ -78,3 +78,13 @@ class Constraints:
         c = Constraints()
         c._items = dict(self._items)
         return c
+
+    def union(self, other: "Constraints | None", what: str = "constraints") -> "Constraints":
+        """A new list with this one's items, then ``other``'s (None: none); a name in both is refused."""
+        c = self.snapshot()
+        for item in ([] if other is None else other.items):
+            if item.name in c._items:
+                raise ValueError(f"{what}: {item.name!r} is already the name of a constraint the node's dynamics declare, "
+                                 f"expected another name (taken: {list(self._items)})")
+            c._items[item.name] = item
+        return c

@@ -34,6 +34,8 @@ class SolverDDP(WorkspaceViews):
     ENFORCES: tuple[str, ...] = ()
     #: The backward-pass variants of the backend this solver uses (:data:`crocas.ocp.backend.VARIANTS`).
     BACKWARD: tuple[str, ...] = ("riccati",)
+    #: The options dataclass this solver takes.
+    OPTIONS: type = SolverOptions
 
     @classmethod
     def default_options(cls) -> SolverOptions:
@@ -44,7 +46,7 @@ class SolverDDP(WorkspaceViews):
         if not isinstance(problem, ShootingProblem):
             raise ValueError(f"problem: expected an ocp.ShootingProblem, got {type(problem).__name__}")
         self.problem = problem
-        self.options = solver_options(type(self).__name__, SolverOptions, self.default_options(), options, kwargs)
+        self.options = solver_options(type(self).__name__, self.OPTIONS, self.default_options(), options, kwargs)
         self.callbacks = check_callbacks(callbacks)
         self._warn_unenforced()
         o = self.options

@@ -14,20 +14,23 @@ from csqp_oracle import crocas_quadrotor
 from test_crocoddyl_examples import crocoddyl_history, run_crocoddyl_example
 
 
-def double_pendulum_problem() -> ocp.ShootingProblem:
+def double_pendulum_problem(inverse: bool = False) -> ocp.ShootingProblem:
     """``double_pendulum_fwddyn.py``: the first joint driven (``actLink=1``), the cost
     ``½ rᵀ W r`` on ``r = (sin θ, 1 − cos θ, θ̇)``, ``W = diag(1, 1, 1, 1, 0.1, 0.1)``, whose Hessian the
     example's ``CostModelDoublePendulum.calcDiff`` writes exactly (``diag(cos θ₁, cos θ₂, 0.1, 0.1)``,
-    not Gauss-Newton's ``diag(1, 1, 0.1, 0.1)``): a ``ScalarCost``."""
+    not Gauss-Newton's ``diag(1, 1, 0.1, 0.1)``): a ``ScalarCost``. ``inverse``: ``double_pendulum_invdyn.py`` —
+    inverse dynamics (the second joint's torque an equality) and the motor's ``JointEffort`` as the control cost."""
     robot = models.load("double_pendulum")
-    dyn = models.FreeFwdDynamics(robot, actuation=models.ActuationJoints(robot, ["joint1"]))
-    x, u = ca.SX.sym("x", 4), ca.SX.sym("u", 1)
+    actuation = models.ActuationJoints(robot, ["joint1"])
+    dyn = models.FreeInvDynamics(robot, actuation) if inverse else models.FreeFwdDynamics(robot, actuation=actuation)
+    x, u = ca.SX.sym("x", 4), ca.SX.sym("u", dyn.nu)
     s, c = ca.sin(x[:2]), ca.cos(x[:2])
     r = ca.vertcat(s, 1 - c, x[2:])
     w = ca.DM([1.0, 1.0, 1.0, 1.0, 0.1, 0.1])
     pendulum = ocp.ScalarCost(x, u, 0.5 * ca.dot(w, r * r), name="xGoal")
     dt = 1e-2
-    running = ocp.Costs().add("uReg", ocp.ControlResidual(1), 1e-4 / dt).add("xGoal", pendulum, 1e-5 / dt)
+    u_reg = models.JointEffort(dyn) if inverse else ocp.ControlResidual(1)
+    running = ocp.Costs().add("uReg", u_reg, 1e-4 / dt).add("xGoal", pendulum, 1e-5 / dt)
     terminal = ocp.Costs().add("xGoal", pendulum, 100.0)
     return ocp.ShootingProblem(
         np.array([3.14, 0.0, 0.0, 0.0]),

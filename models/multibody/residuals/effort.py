@@ -15,6 +15,9 @@ from ..robot import Robot
 class ControlGravity(ocp.ResidualAbstract):
     r"""``r = u − g(q)`` (nv,): torques minus the generalized gravity (full actuation)."""
 
+    #: it reads the control as torques: refused on dynamics whose control is not the actuation input
+    controls = "actuation"
+
     def __init__(self, robot: Robot):
         if not isinstance(robot, Robot):
             raise ValueError(f"robot: expected a crocas.models.Robot, got {type(robot).__name__}")
@@ -29,16 +32,28 @@ class ControlGravity(ocp.ResidualAbstract):
 
 
 class JointEffort(ocp.ResidualAbstract):
-    r"""``r = u − u*`` (nu,): the actuated joints' torques (the control of forward-dynamics models) minus
-    a reference. Crocoddyl: ``ResidualModelJointEffort(state, actuation, uref)`` under forward dynamics."""
+    r"""``r = u_τ − u*`` (nu_τ,): the actuated joints' efforts minus a reference. Crocoddyl:
+    ``ResidualModelJointEffort(state, actuation, uref)``.
+
+    ``JointEffort(actuation)`` under forward dynamics, whose control *is* the effort (``u_τ = u``; refused on
+    dynamics whose control is something else); ``JointEffort(dynamics)`` for inverse dynamics
+    (:class:`~crocas.models.FreeInvDynamics`), whose efforts ``u_τ = M_τ RNEA(q, v, u)`` it reads."""
 
     def __init__(self, actuation, target: Sequence[float] | np.ndarray | Parameter | None = None):
-        if not isinstance(actuation, ActuationAbstract):
-            raise ValueError(f"actuation: expected an actuation model (crocas.models.ActuationAbstract), got {type(actuation).__name__}")
-        nu = actuation.nu
-        self.actuation, self.nr, self.nu = actuation, nu, nu
-        self.target = target_parameter(np.zeros(nu) if target is None else target, "target", (nu, 1))
+        if hasattr(actuation, "joint_torques") and isinstance(getattr(actuation, "actuation", None), ActuationAbstract):
+            self.dynamics = actuation            # inverse dynamics: the efforts are computed from the acceleration
+            self.actuation, self.nu = actuation.actuation, actuation.nu
+        elif isinstance(actuation, ActuationAbstract):
+            self.actuation, self.nu = actuation, actuation.nu
+            self.controls = "actuation"          # the control is read as the efforts themselves
+        else:
+            raise ValueError(f"actuation: expected an actuation model (crocas.models.ActuationAbstract) or inverse dynamics "
+                             f"(crocas.models.FreeInvDynamics), got {type(actuation).__name__}")
+        self.nr = nr = self.actuation.nu
+        self.target = target_parameter(np.zeros(nr) if target is None else target, "target", (nr, 1))
         self.parameters = (self.target,)
 
     def expr(self, x, u):
+        if self.dynamics is not None:
+            return self.dynamics.joint_torques(x, u) - self.target.sym
         return u - self.target.sym

@@ -14,6 +14,7 @@ import numpy as np
 from ..buffers import BufferedFunction
 from ..protocol import DERIVATIVES, Backend
 from ..reference.box import box_riccati
+from ..reference.intro import intro_riccati
 from .kernels import derivatives_function, forward_function
 from .riccati import backward_function
 
@@ -38,6 +39,7 @@ class InterpretedBackend(Backend):
             self._back.bind(name, self._diff.outputs[name])
         self._back_sets = [self._back.outputs, self._back.allocate_outputs()]
         self._box_sets = None
+        self._intro_sets = None
         self._u_lb, self._u_ub, self._limited = self.limits()
 
     def _adopt(self, out: dict) -> bool:
@@ -72,7 +74,20 @@ class InterpretedBackend(Backend):
             return self._adopt(ev.call(into=self._spare(self._back_sets)))
         if variant == "box":
             return self._box_backward(preg)
-        raise ValueError(f"variant: expected one of ('riccati', 'box'), got {variant!r}")
+        return self._intro_backward(preg, infeas)
+
+    def _intro_backward(self, preg: float, infeas: bool) -> bool:
+        """The ``"intro"`` variant: NumPy (:func:`~crocas.ocp.backend.reference.intro.intro_riccati`) on this
+        backend's derivatives, in both the interpreted and the compiled backend (no C version yet)."""
+        ws = self.workspace
+        if self._intro_sets is None:
+            self._intro_sets = [self._back.allocate_outputs(), self._back.allocate_outputs()]
+        out = self._spare(self._intro_sets)
+        deriv = {k: np.asarray(v) for k, v in ws.deriv.items()}
+        if not intro_riccati(deriv, np.asarray(ws.fs), preg, infeas, ws.eq, out):
+            return False
+        ws.back = out
+        return True
 
     def _box_backward(self, preg: float) -> bool:
         ws = self.workspace

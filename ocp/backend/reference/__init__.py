@@ -3,7 +3,8 @@ r"""The reference backend: every phase in NumPy, node by node, calling each node
 Slow (a Python loop over the nodes in each phase) and meant to be read: it is the oracle the tests hold
 the compiled and interpreted backends to. The node derivatives are each model's ``diff_fn`` (the
 definition of the model), the gaps and the rollout use the state's ``integrate`` / ``difference``, and the
-backward passes are :mod:`~crocas.ocp.backend.reference.riccati` and :mod:`~crocas.ocp.backend.reference.box`.
+backward passes are :mod:`~crocas.ocp.backend.reference.riccati`, :mod:`~crocas.ocp.backend.reference.box` and
+:mod:`~crocas.ocp.backend.reference.intro`.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import numpy as np
 from ..protocol import BLOWUP, Backend, backward_arrays, derivative_arrays
 from ..steps import state_functions
 from .box import box_riccati
+from .intro import intro_riccati
 from .riccati import riccati
 
 
@@ -73,8 +75,8 @@ class ReferenceBackend(Backend):
                 ws.k_prev[:, :] = out["k"]
         elif variant == "box":
             ok = box_riccati(ws.deriv, ws.us, self._u_lb, self._u_ub, self._limited, ws.k_prev, preg, self.boxqp, out)
-        else:
-            raise ValueError(f"variant: expected one of ('riccati', 'box'), got {variant!r}")
+        else:   # "intro"
+            ok = intro_riccati(ws.deriv, ws.fs, preg, infeas, ws.eq, out)
         if ok:
             ws.back = out
         return ok

@@ -1,0 +1,119 @@
+r"""Free inverse dynamics of a multibody system: the control is the acceleration, the torques follow from RNEA.
+
+Crocoddyl's ``DifferentialActionModelFreeInvDynamics``: ``u = a`` (nv), ``ẋ = (v, a)``, the generalized
+torques ``τ = RNEA(q, v, a)`` (``= M a + b(q, v)``, armature included), the actuated joints' efforts
+``u_τ = M_τ τ`` (``M_τ = B⁺`` for an actuation ``τ = B u_τ``, Crocoddyl's ``commands``) and, when the robot is
+under-actuated, the **equality constraint** ``τ_k = 0`` on every coordinate ``k`` the actuation cannot drive
+(``(B B⁺)_kk = 0``, Crocoddyl's ``tau_set``) — on running nodes only, as Crocoddyl's ``"tau"`` constraint.
+``ocp.SolverIntro`` enforces it (so does ``ocp.SolverCSQP``); FDDP ignores it, and says so.
+"""
+
+from __future__ import annotations
+
+from functools import cached_property
+from typing import Literal
+
+import casadi as ca
+import numpy as np
+
+from ... import ocp
+from ...ocp.intermediates import Intermediate, SymbolMemo
+from .actuation import ActuationAbstract, actuation_of
+from .robot import Robot, check_inertia
+from .state import StateMultibody
+
+
+class FreeInvDynamics(ocp.DynamicsAbstract):
+    r"""``ẋ = (v, u)`` with the control ``u = a ∈ ℝⁿᵛ``; ``τ = RNEA(q, v, a)`` as an intermediate whose
+    Jacobians are Pinocchio's RNEA derivatives (``[∂τ/∂q, ∂τ/∂v]``, ``∂τ/∂a = M``).
+
+    ``actuation``: ``"full"``, ``"floating_base"`` or an actuation model whose ``τ = B u_τ`` is linear in its
+    input with a constant ``B`` (nv × nu_τ) — every crocas actuation but a general ``ActuationExpression``.
+    :meth:`joint_torques` are the actuated efforts ``u_τ = B⁺ τ`` (what ``JointEffort(dynamics)`` costs) and
+    :attr:`unactuated` the coordinates of ``τ`` the ``"tau"`` equality constraint pins to zero.
+    """
+
+    #: The control is the generalized acceleration, not an actuation input (see ``ocp.DynamicsAbstract.controls``).
+    controls = "accelerations"
+
+    def __init__(self, robot: Robot, actuation: Literal["full", "floating_base"] | ActuationAbstract = "full"):
+        if not isinstance(robot, Robot):
+            raise ValueError(f"robot: expected a crocas.models.Robot, got {type(robot).__name__}")
+        check_inertia(robot.model, robot.name)
+        self.robot = robot
+        self.actuation = actuation_of(robot, actuation)
+        self.state = StateMultibody(robot)
+        self.nu = robot.nv
+        B = self._actuation_matrix()
+        #: ``M_τ = B⁺`` (nu_τ × nv): generalized torques → actuated efforts (Crocoddyl's ``Mtau``).
+        self.torque_map = np.linalg.pinv(B)
+        S = B @ self.torque_map
+        #: The coordinates of τ the actuation drives (Crocoddyl's ``tau_set``: ``|(B B⁺)_kk| ≥ ε``).
+        self.actuated = np.abs(np.diag(S)) >= np.finfo(float).eps
+        #: Indices of the coordinates it cannot drive: the ``"tau"`` constraint's rows.
+        self.unactuated = np.flatnonzero(~self.actuated)
+
+    def _actuation_matrix(self) -> np.ndarray:
+        """``B = ∂τ/∂u_τ``, refused unless constant (τ linear in u_τ, independent of x)."""
+        a = self.actuation
+        x, u = ca.SX.sym("x", self.state.nx), ca.SX.sym("u", a.nu)
+        tau = a.tau(x, u)
+        B = ca.jacobian(tau, u)
+        if ca.depends_on(B, ca.vertcat(x, u)) or ca.depends_on(ca.substitute(tau, u, ca.DM.zeros(a.nu)), x) \
+                or ca.symvar(B):
+            raise ValueError(f"actuation: inverse dynamics need τ = B u with a constant B (the actuated efforts are B⁺ τ), "
+                             f"got {a!r} whose τ is not linear in u with a constant matrix")
+        return np.array(ca.DM(ca.evalf(B)), dtype=float).reshape(self.robot.nv, a.nu)
+
+    def xdot(self, x: ca.SX, u: ca.SX) -> ca.SX:
+        return ca.vertcat(x[self.robot.nq :], u)
+
+    def tau(self, x: ca.SX, u: ca.SX) -> ca.SX:
+        r"""``τ = RNEA(q, v, a = u)`` (nv,); at the node's own symbols an intermediate with the analytic derivatives."""
+        return self._memo.get([x, u], lambda: self._rnea(x, u))
+
+    @cached_property
+    def _memo(self) -> SymbolMemo:
+        return SymbolMemo(owner=self)
+
+    def _rnea(self, x: ca.SX, u: ca.SX) -> ca.SX:
+        robot = self.robot
+        q, v = x[: robot.nq], x[robot.nq :]
+        if not (x.is_valid_input() and u.is_valid_input()):   # an integrator's stage point: plain AD
+            return robot.rnea(q, v, u)
+        tau, dtau_dq, dtau_dv, M = robot.rnea_derivatives(q, v, u)
+        return self._memo.keep([Intermediate("tau", tau, x, u, ca.horzcat(dtau_dq, dtau_dv), M)])[0]
+
+    def joint_torques(self, x: ca.SX, u: ca.SX) -> ca.SX:
+        r"""The actuated efforts ``u_τ = M_τ τ`` (nu_τ,) that produce the acceleration ``u`` (Crocoddyl's ``joint.tau``)."""
+        return ca.mtimes(ca.DM(self.torque_map), self.tau(x, u))
+
+    def node_constraints(self) -> ocp.Constraints:
+        """The ``"tau"`` equality ``τ_k = 0`` (k in :attr:`unactuated`) every running node of these dynamics carries;
+        empty when fully actuated."""
+        c = ocp.Constraints()
+        if self.unactuated.size:
+            c.add("tau", UnactuatedTorques(self), 0.0, 0.0)
+        return c
+
+    def quasi_static(self, x: np.ndarray, values: dict | None = None) -> np.ndarray:
+        """Zero acceleration (Crocoddyl's ``quasiStatic`` of inverse-dynamics models)."""
+        return np.zeros(self.nu)
+
+    def __repr__(self) -> str:
+        return f"FreeInvDynamics(robot={self.robot.name!r}, actuation={self.actuation!r})"
+
+
+class UnactuatedTorques(ocp.ResidualAbstract):
+    r"""``r = τ_k`` for the coordinates ``k`` inverse ``dynamics`` cannot actuate (Crocoddyl's
+    ``ResidualModelActuation`` inside ``DifferentialActionModelFreeInvDynamics``)."""
+
+    def __init__(self, dynamics: FreeInvDynamics):
+        if not isinstance(dynamics, FreeInvDynamics):
+            raise ValueError(f"dynamics: expected a models.FreeInvDynamics, got {type(dynamics).__name__}")
+        self.dynamics = dynamics
+        self.nr, self.nx, self.nu = int(dynamics.unactuated.size), dynamics.state.nx, dynamics.nu
+
+    def expr(self, x, u):
+        tau = self.dynamics.tau(x, u)
+        return ca.vertcat(*[tau[int(k)] for k in self.dynamics.unactuated])

@@ -1,0 +1,148 @@
+"""Crocoddyl's free inverse-dynamics examples (``arm_manipulation_invdyn.py``, ``double_pendulum_invdyn.py``,
+``quadrotor_invdyn.py``, shipped in the crocoddyl wheel) re-declared through ``models.FreeInvDynamics`` and solved
+by ``ocp.SolverIntro``, against Crocoddyl running the example file itself: node values and derivatives
+(including the ``"tau"`` equality rows ``h, Hx, Hu``) at random states, and the solver's iterates for each of
+its three equality strategies."""
+
+from __future__ import annotations
+
+import crocoddyl
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from crocas import models, ocp
+
+from csqp_oracle import crocas_quadrotor
+from test_actuation_examples import double_pendulum_problem
+from test_crocoddyl_examples import crocoddyl_logged, run_crocoddyl_example
+
+EQ = {"lu_null": "LuNull", "qr_null": "QrNull", "schur": "Schur"}
+
+
+def kinova_invdyn_problem() -> ocp.ShootingProblem:
+    """``arm_manipulation_invdyn.py``: the kinova reaching a placement, the control its joint accelerations and
+    the joint torques (RNEA) regularised."""
+    robot = models.load("kinova")
+    q0 = np.asarray(robot.model.referenceConfigurations["arm_up"], dtype=float)
+    x0 = np.concatenate([q0, np.zeros(robot.nv)])
+    dyn = models.FreeInvDynamics(robot)
+    goal = models.FramePlacement(robot, "j2s6s200_end_effector", pin.SE3(np.eye(3), np.array([0.6, 0.2, 0.5])))
+    running = ocp.Costs().add("gripperPose", goal, 1.0)
+    running.add("xReg", ocp.StateResidual(dyn.state, x0), 1e-1).add("uReg", models.JointEffort(dyn), 1e-1)
+    terminal = ocp.Costs().add("gripperPose", goal, 1e3)
+    return ocp.ShootingProblem(
+        x0, [ocp.IntegratedActionModel(dyn, running, dt=1e-2, integrator="semi_implicit_euler")] * 100,
+        ocp.IntegratedActionModel(dyn, terminal, dt=0.0),
+    )
+
+
+EXAMPLES = {
+    "arm_manipulation_invdyn.py": kinova_invdyn_problem,
+    "double_pendulum_invdyn.py": lambda: double_pendulum_problem(inverse=True),
+    "quadrotor_invdyn.py": lambda: crocas_quadrotor(T=33, thrust=None, inverse=True),
+}
+
+
+def their_solver(example: str, eq_solver: str = "lu_null") -> crocoddyl.SolverIntro:
+    s = crocoddyl.SolverIntro(run_crocoddyl_example(example)["solver"].problem)
+    s.eq_solver = getattr(crocoddyl.EqualitySolverType, EQ[eq_solver])
+    return s
+
+
+@pytest.mark.parametrize("example", sorted(EXAMPLES))
+def test_invdyn_nodes_match_crocoddyl_at_random_states(example):
+    """The running node of each example against Crocoddyl's at random states over the joint ranges and random
+    accelerations: transition, cost and every derivative, and the equality rows (the unactuated torques of the
+    double pendulum's passive joint and of the quadrotor's base x/y forces) with their Jacobians."""
+    theirs = run_crocoddyl_example(example)["solver"].problem
+    node_c = theirs.runningModels[0]
+    node = EXAMPLES[example]().running_models[0]
+    assert node.ng == node_c.nh and node.nu == node_c.nu
+    np.testing.assert_array_equal(node.g_lb, 0.0)
+    np.testing.assert_array_equal(node.g_ub, 0.0)
+    state, rng = node_c.state, np.random.default_rng(3)
+    for _ in range(4):
+        x, u = np.asarray(state.rand()), 3.0 * rng.standard_normal(node.nu)
+        dc = node_c.createData()
+        node_c.calc(dc, x, u)
+        node_c.calcDiff(dc, x, u)
+        o = node.diff_fn(x=x, u=u, p=node.p_default)
+        np.testing.assert_allclose(np.asarray(o["xnext"]).ravel(), dc.xnext, rtol=0, atol=1e-12)
+        assert float(o["cost"]) == pytest.approx(dc.cost, rel=1e-12, abs=1e-14)
+        for ours, name in (("Fx", "Fx"), ("Fu", "Fu"), ("Lx", "Lx"), ("Lu", "Lu"), ("Lxx", "Lxx"), ("Lxu", "Lxu"), ("Luu", "Luu")):
+            ref = getattr(dc, name)
+            np.testing.assert_allclose(np.asarray(o[ours]).reshape(ref.shape), ref, rtol=1e-10, atol=1e-10 * max(1.0, np.abs(ref).max()))
+        if node.ng:
+            g = node.constraint_diff_fn(x=x, u=u, p=node.p_default)
+            np.testing.assert_allclose(np.asarray(g["g"]).ravel(), dc.h, rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(np.asarray(g["Gx"]).reshape(node.ng, -1), dc.Hx.reshape(node.ng, -1), rtol=1e-11, atol=1e-11)
+            np.testing.assert_allclose(np.asarray(g["Gu"]).reshape(node.ng, -1), dc.Hu.reshape(node.ng, -1), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("example", sorted(EXAMPLES))
+def test_invdyn_example_iterates_as_crocoddyls_solver_intro(example):
+    """Crocoddyl's defaults (``solve()``: 100 iterations at most, th_stop 1e-9, LuNull): the same iterations and
+    status, the costs and stopping criteria of every iteration, the final iterate. The arm and the double
+    pendulum end at the iteration limit in both (their stop stalls at ~2e-8 / ~7e-6 above th_stop); the
+    double pendulum is round-off sensitive — Crocoddyl's own three equality strategies spread by 4e-11 in
+    cost — so its histories agree to 1e-8."""
+    theirs = their_solver(example)
+    clog = crocoddyl_logged(theirs)
+    problem = EXAMPLES[example]()
+    log = ocp.CallbackLogger()
+    solver = ocp.SolverIntro(problem, callbacks=[log])
+    res = solver.solve()
+    assert res.iterations == theirs.iter
+    assert res.converged == bool(theirs.isFeasible and theirs.stop < theirs.th_stop)
+    tight = example != "double_pendulum_invdyn.py"
+    np.testing.assert_allclose(log.costs, clog.costs, rtol=1e-9 if tight else 1e-8)
+    np.testing.assert_allclose(log.stops, clog.stops, rtol=1e-6, atol=1e-11 if tight else 1e-7)
+    np.testing.assert_allclose(res.xs, np.array(theirs.xs), rtol=0, atol=1e-9 if tight else 1e-6)
+    assert solver.hfeas == pytest.approx(theirs.hfeas, rel=1e-4, abs=1e-12)
+
+
+@pytest.mark.parametrize("eq_solver", ["qr_null", "schur"])
+def test_equality_strategies_iterate_as_crocoddyls(eq_solver):
+    """The quadrotor (two equality rows per node) with Crocoddyl's QrNull and Schur: 48 iterations each, the
+    same histories and solution (the three strategies compute one step, their round-off differs)."""
+    example = "quadrotor_invdyn.py"
+    theirs = their_solver(example, eq_solver)
+    clog = crocoddyl_logged(theirs)
+    log = ocp.CallbackLogger()
+    res = ocp.SolverIntro(EXAMPLES[example](), callbacks=[log], eq_solver=eq_solver).solve()
+    assert res.converged and res.iterations == theirs.iter == 48
+    np.testing.assert_allclose(log.costs, clog.costs, rtol=1e-10)
+    np.testing.assert_allclose(res.us, np.array(theirs.us), rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("backend", ["interpreted", "reference"])
+def test_intro_backends_give_the_compiled_iterates(backend):
+    problem = EXAMPLES["quadrotor_invdyn.py"]()
+    a = ocp.SolverIntro(problem).solve(maxiter=12)
+    b = ocp.SolverIntro(problem, backend=backend).solve(maxiter=12)
+    assert (a.iterations, a.status) == (b.iterations, b.status)
+    np.testing.assert_allclose(b.xs, a.xs, rtol=0, atol=1e-10)
+    assert b.cost == pytest.approx(a.cost, rel=1e-11)
+
+
+def test_quadrotor_invdyn_solution_flies_under_forward_dynamics():
+    """Independent of Crocoddyl: the converged accelerations' thrusts ``u_τ = M_τ RNEA(q, v, a)`` applied to the
+    *forward* dynamics (ABA, the same semi-implicit Euler) reproduce the trajectory — the equality rows (base
+    forces x/y = 0) make the inverse-dynamics solution one the thrusters can fly — and are what
+    ``JointEffort(dynamics)`` reads."""
+    problem = EXAMPLES["quadrotor_invdyn.py"]()
+    solver = ocp.SolverIntro(problem, th_stop=1e-12)
+    res = solver.solve(maxiter=200)
+    assert res.converged and res.constraint_violation < 1e-9
+    dyn = problem.running_models[0].differential.dynamics
+    r = dyn.robot
+    fwd = models.FreeFwdDynamics(r, actuation=dyn.actuation)
+    step = ocp.IntegratedActionModel(fwd, ocp.Costs(), dt=3e-2, integrator="semi_implicit_euler")
+    for t in range(problem.T):
+        q, v = res.xs[t][: r.nq], res.xs[t][r.nq :]
+        tau = np.asarray(r.rnea(q, v, res.us[t])).ravel()
+        thrust = dyn.torque_map @ tau
+        np.testing.assert_allclose(dyn.actuation.W @ thrust, tau, atol=1e-8)   # τ is in the thrusters' range
+        x_next = np.asarray(step.calc_fn(x=res.xs[t], u=thrust, p=step.p_default)["xnext"]).ravel()
+        np.testing.assert_allclose(x_next, res.xs[t + 1], atol=1e-9)
