@@ -75,6 +75,18 @@ def value_kernel(node, nc: int, terminal: bool = False, name: str | None = None)
     return ca.Function(name or f"{node.name}_values{tag}{nc}", [x, u, p], outs, ["x", "u", "p"], ["xnext", "cost", "g"])
 
 
+def row_kernel(node, nc: int, terminal: bool = False, name: str | None = None) -> ca.Function:
+    """``(x, u, p) -> g`` of ``node``'s rows padded to ``nc`` (as :func:`constraint_kernel`'s), nothing else: the
+    feasibility of a trial whose transition and cost the forward pass already evaluated."""
+    S = ca.MX if node.is_numeric else ca.SX
+    x, u, p = S.sym("x", node.nx), S.sym("u", node.nu), S.sym("p", node.nparam)
+    rows = box_rows(node, terminal)
+    c = ca.vertcat(node.constraint_fn(x=x, u=u, p=p)["g"], *[u[int(i)] for i in rows])
+    g = ca.densify(ca.vertcat(c, S.zeros(nc - c.size1(), 1)))
+    tag = "T" if terminal else ""
+    return ca.Function(name or f"{node.name}_rows{tag}{nc}", [x, u, p], [g], ["x", "u", "p"], ["g"])
+
+
 def constraint_count(problem) -> int:
     """``nc``: the largest number of constraint rows of any node of ``problem`` (at least 1: a problem without
     any has one inert padding row, so that the arrays and the C never have zero rows)."""
@@ -108,10 +120,12 @@ class ConstraintPass:
         # keyed by (model, terminal?): a model used at running nodes and as the terminal one has two kernels
         self._kernels: dict[tuple[int, bool], ca.Function] = {}
         self._values: dict[tuple[int, bool], ca.Function] = {}
+        self._rows: dict[tuple[int, bool], ca.Function] = {}
         for node, terminal, _ in spans:
             if (id(node), terminal) not in self._kernels:
                 self._kernels[id(node), terminal] = constraint_kernel(node, nc, terminal)
                 self._values[id(node), terminal] = value_kernel(node, nc, terminal)
+                self._rows[id(node), terminal] = row_kernel(node, nc, terminal)
         #: the last :meth:`values`: next states (column 0: x0), node costs
         self.xnext, self.costs = F(p.nx, T + 1), F(1, T + 1)
         if build == "reference":
@@ -121,6 +135,7 @@ class ConstraintPass:
             "g": out["g"][:, a:b], "Gx": out["Gx"][:, a * ndx : b * ndx], "Gu": out["Gu"][:, a * nu : b * nu]})
         self._value_calls = self._bind(kernel, self._values, lambda a, b: {
             "xnext": self.xnext[:, a + 1 : b + 1], "cost": self.costs[:, a:b], "g": out["g"][:, a:b]})
+        self._row_calls = self._bind(kernel, self._rows, lambda a, b: {"g": out["g"][:, a:b]})
 
     def _bind(self, kernel, kernels: dict, outputs) -> list[BufferedFunction]:
         """Each group's kernel (``kernel(fn, n)``: over its ``n`` nodes; default CasADi's ``map``) and the terminal
@@ -188,6 +203,18 @@ class ConstraintPass:
                 out["g"][:, t] = np.asarray(r[2]).ravel()
         self.xnext[:, 0] = p.x0
         return float(self.costs.sum())
+
+    def rows(self, xs: np.ndarray, us: np.ndarray) -> np.ndarray:
+        """Only the rows ``outputs["g"]`` at the stacked ``(xs, us)`` (the Jacobians are left as they were)."""
+        p, out = self.problem, self.outputs
+        self.inputs["xs"][:], self.inputs["us"][:], self.inputs["ps"][:, 0] = xs, us, p.ps_view
+        if self._build != "reference":
+            for ev in self._row_calls:
+                ev.call()
+        else:
+            for t, r in self._each_node(self._rows, xs, us):
+                out["g"][:, t] = np.asarray(r).ravel()
+        return out["g"]
 
     def violation(self, g: np.ndarray | None = None) -> tuple[float, float]:
         """``(1-norm, ∞-norm)`` of the rows' violations ``max(lb − g, 0) + max(g − ub, 0)`` (mim-solvers'

@@ -148,7 +148,7 @@ class SolverIntro(SolverFDDP):
             return 0.0
         ws = self._ws
         with numeric_errors(self.problem):
-            self._rows.values(ws.xs_try, ws.us_try)
+            self._rows.rows(ws.xs_try, ws.us_try)
         return self._equality_norm()
 
     def _dv_of_last_trial(self) -> float:

@@ -15,7 +15,7 @@ from crocas import models, ocp
 
 from csqp_oracle import crocas_quadrotor
 from test_actuation_examples import double_pendulum_problem
-from test_crocoddyl_examples import crocoddyl_logged, run_crocoddyl_example
+from test_crocoddyl_examples import crocoddyl_logged, roundoff_floor, run_crocoddyl_example
 
 EQ = {"lu_null": "LuNull", "qr_null": "QrNull", "schur": "Schur"}
 
@@ -83,23 +83,25 @@ def test_invdyn_nodes_match_crocoddyl_at_random_states(example):
 @pytest.mark.parametrize("example", sorted(EXAMPLES))
 def test_invdyn_example_iterates_as_crocoddyls_solver_intro(example):
     """Crocoddyl's defaults (``solve()``: 100 iterations at most, th_stop 1e-9, LuNull): the same iterations and
-    status, the costs and stopping criteria of every iteration, the final iterate. The arm and the double
-    pendulum end at the iteration limit in both (their stop stalls at ~2e-8 / ~7e-6 above th_stop); the
-    double pendulum is round-off sensitive — Crocoddyl's own three equality strategies spread by 4e-11 in
-    cost — so its histories agree to 1e-8."""
+    status, the costs and stopping criteria of every iteration, the final iterate — to 1e-9, or to three times
+    crocas' own round-off floor on the OCP where that is larger (compiled C against the interpreted backend's
+    NumPy pass, :func:`roundoff_floor`). The arm and the double pendulum end at the iteration limit in both
+    (their stop stalls at ~2e-8 / ~7e-6 above th_stop). The double pendulum is the round-off-sensitive one:
+    its reduced Hessians are ill-conditioned, the C and NumPy gains differ by ~1e-8 at an iterate, and
+    Crocoddyl's own three equality strategies spread by 4e-9 in cost over the run."""
     theirs = their_solver(example)
     clog = crocoddyl_logged(theirs)
     problem = EXAMPLES[example]()
+    floor_cost, floor_x = roundoff_floor(problem, ocp.SolverIntro)
     log = ocp.CallbackLogger()
     solver = ocp.SolverIntro(problem, callbacks=[log])
     res = solver.solve()
     assert res.iterations == theirs.iter
     assert res.converged == bool(theirs.isFeasible and theirs.stop < theirs.th_stop)
-    tight = example != "double_pendulum_invdyn.py"
-    np.testing.assert_allclose(log.costs, clog.costs, rtol=1e-9 if tight else 1e-8)
-    np.testing.assert_allclose(log.stops, clog.stops, rtol=1e-6, atol=1e-11 if tight else 1e-7)
-    np.testing.assert_allclose(res.xs, np.array(theirs.xs), rtol=0, atol=1e-9 if tight else 1e-6)
-    assert solver.hfeas == pytest.approx(theirs.hfeas, rel=1e-4, abs=1e-12)
+    np.testing.assert_allclose(log.costs, clog.costs, rtol=max(1e-9, 3 * floor_cost))
+    np.testing.assert_allclose(log.stops, clog.stops, rtol=max(1e-6, 30 * floor_cost), atol=1e-11)
+    np.testing.assert_allclose(res.xs, np.array(theirs.xs), rtol=0, atol=max(1e-9, 3 * floor_x))
+    assert solver.hfeas == pytest.approx(theirs.hfeas, rel=max(1e-4, 30 * floor_cost), abs=1e-12)
 
 
 @pytest.mark.parametrize("eq_solver", ["qr_null", "schur"])

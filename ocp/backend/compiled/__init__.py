@@ -3,7 +3,8 @@ r"""The compiled backend (the default): every phase from C, generated from the n
 - derivatives: each distinct node model's ``diff_fn`` code-generated with a loop over any number of nodes
   (:func:`~crocas.ocp.backend.compiled.codegen.compile_batched`, on ``nthreads`` OpenMP threads), writing straight into the stacked
   arrays (:mod:`~crocas.ocp.backend.compiled.derivatives`);
-- backward passes: hand-written C per ``(ndx, nu)`` — ``"riccati"`` (:mod:`~crocas.ocp.backend.compiled.riccati`) and ``"box"`` (:mod:`~crocas.ocp.backend.compiled.box`);
+- backward passes: hand-written C per ``(ndx, nu)`` — ``"riccati"`` (:mod:`~crocas.ocp.backend.compiled.riccati`), ``"box"``
+  (:mod:`~crocas.ocp.backend.compiled.box`) and ``"intro"`` (:mod:`~crocas.ocp.backend.compiled.intro`, also per row count);
 - forward pass: a C loop over the nodes calling each model structure's code-generated rollout step (:mod:`~crocas.ocp.backend.compiled.rollout`).
 
 No library depends on the horizon or on the order of the nodes: another T, or the same models rearranged,
@@ -25,9 +26,11 @@ from ..buffers import BufferedFunction
 from ..interpreted import InterpretedBackend
 from ..protocol import DERIVATIVES
 from ..steps import state_functions
+from ..constraints import constraint_count
 from .box import box_backward_external
 from .codegen import CFLAGS, CFLAGS_LIGHT, compile_batched, compile_object
 from .derivatives import CompiledDerivatives
+from .intro import METHODS, intro_backward_external
 from .riccati import backward_external
 from .rollout import forward_external, forward_steps
 
@@ -89,6 +92,27 @@ class CompiledBackend(InterpretedBackend):
             ev.inputs["u_lb"][:], ev.inputs["u_ub"][:] = self._u_lb, self._u_ub
             ev.inputs["limited"][:] = self._limited.astype(float).reshape(1, -1)
             self._box_sets = [ev.outputs, ev.allocate_outputs()]
+        if "intro" in self.variants:
+            ev = self._intro = BufferedFunction(intro_backward_external(problem, constraint_count(problem)))
+            for name in DERIVATIVES:
+                ev.bind(name, self._diff.outputs[name])
+            self._intro_c_sets = [ev.outputs, ev.allocate_outputs()]
+
+    def _intro_backward(self, preg: float, infeas: bool) -> bool:
+        """The ``"intro"`` variant in C (:mod:`~crocas.ocp.backend.compiled.intro`); on a rank-deficient ``Hu`` the
+        NumPy pass (its rank-revealing decompositions)."""
+        ws, ev = self.workspace, self._intro
+        eq = ws.eq
+        if "h" in eq:
+            ev.inputs["h"][:], ev.inputs["Hx"][:], ev.inputs["Hu"][:] = eq["h"], eq["Hx"], eq["Hu"]
+        ev.inputs["rows"][:] = eq["rows"] if "h" in eq else 0.0
+        ev.bind("fs", ws.fs)
+        ev.inputs["preg"][0, 0], ev.inputs["infeas"][0, 0] = preg, 1.0 if infeas else 0.0
+        ev.inputs["method"][0, 0] = METHODS[eq["method"]]
+        out = ev.call(into=self._spare(self._intro_c_sets))
+        if out["ok"].item() == -1:
+            return super()._intro_backward(preg, infeas)
+        return self._adopt(out)
 
     def _box_backward(self, preg: float) -> bool:
         ws = self.workspace

@@ -44,13 +44,14 @@ _SHAPES = {  # (rows, cols) of every input and output, as C expressions of T, N,
     "Vx": ("N", "T + 1"), "Vxx": ("N", "(T + 1) * N"), "K": ("M", "T * N"), "k": ("M", "T"), "Qx": ("N", "T"),
     "Qu": ("M", "T"), "Qxx": ("N", "T * N"), "Qxu": ("N", "T * M"), "Quu": ("M", "T * M"), "Quuk": ("M", "T"),
     "ok": ("1", "1"), "dg_u": ("1", "1"), "dq_u": ("1", "1"), "dg_f": ("1", "1"), "dq_f": ("1", "1"), "T": ("1", "1"),
+    "h": ("NC", "T + 1"), "Hx": ("NC", "(T + 1) * N"), "Hu": ("NC", "T * M"), "rows": ("NC", "T + 1"), "method": ("1", "1"),
 }
 
 
-def source(body: str, inputs: tuple[str, ...], ndx: int, nu: int, name: str, boxqp: str = "box_qp") -> str:
-    """``riccati_common.c`` + ``body`` for these sizes with CasADi's external API for ``inputs`` (names of
-    :data:`_SHAPES`) and ``BACKWARD_OUTPUTS``."""
-    values = {"N": ndx, "M": nu, "BLOWUP": repr(float(BLOWUP)), "NAME": name, "BOXQP": boxqp,
+def source(body: str, inputs: tuple[str, ...], ndx: int, nu: int, name: str, boxqp: str = "box_qp", nc: int = 0) -> str:
+    """``riccati_common.c`` + ``body`` for these sizes (``nc``: the equality rows per node of the ``"intro"``
+    variant) with CasADi's external API for ``inputs`` (names of :data:`_SHAPES`) and ``BACKWARD_OUTPUTS``."""
+    values = {"N": ndx, "M": nu, "NC": nc, "BLOWUP": repr(float(BLOWUP)), "NAME": name, "BOXQP": boxqp,
               "NALPHA": len(BOXQP_ALPHAS), "ALPHAS": ", ".join(repr(a) for a in BOXQP_ALPHAS)}
     src = fill(_PRELUDE + body, values)
     rows = lambda keys: [(k, *_SHAPES[k]) for k in keys]  # noqa: E731

@@ -78,7 +78,7 @@ class InterpretedBackend(Backend):
 
     def _intro_backward(self, preg: float, infeas: bool) -> bool:
         """The ``"intro"`` variant: NumPy (:func:`~crocas.ocp.backend.reference.intro.intro_riccati`) on this
-        backend's derivatives, in both the interpreted and the compiled backend (no C version yet)."""
+        backend's derivatives (the compiled backend runs its C and falls back to this on a rank-deficient ``Hu``)."""
         ws = self.workspace
         if self._intro_sets is None:
             self._intro_sets = [self._back.allocate_outputs(), self._back.allocate_outputs()]

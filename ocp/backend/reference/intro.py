@@ -117,7 +117,7 @@ def intro_riccati(deriv: dict, fs: np.ndarray, preg: float, infeas: bool, eq: di
         V = Qxx[t] + K[t].T @ Quu[t] @ K[t] - 2.0 * Qxu[t] @ K[t]
         Vxx[t] = 0.5 * (V + V.T) + preg * np.eye(ndx)
         Vx[t] = Vx[t] + c * Vxx[t] @ fs[:, t]
-    ok = finite_below(Vx, Vxx, K, k)
+    ok = finite_below(Vx, Vxx)
     Quuk = np.einsum("tij,tj->ti", Quu, k)
     scalars = {"ok": float(ok), "dg_u": float(np.sum(Qu * k)), "dq_u": float(-np.sum(k * Quuk)),
                "dg_f": float(-np.sum(Vx * fs.T)), "dq_f": float(np.einsum("ti,tij,tj->", fs.T, Vxx, fs.T))}
