@@ -21,8 +21,8 @@ from .systems import __all__ as _systems
 
 _LAZY = {name: sub for sub, names in (
     ("multibody", ("ActuationAbstract", "ActuationExpression", "ActuationFloatingBase", "ActuationFull", "ActuationJoints",
-                   "ActuationThrusters", "CoMPosition", "CoMVelocity", "Contact3D", "Contact6D", "ContactForce",
-                   "ContactFrictionCone", "ContactFrictionConeMargin", "ContactFwdDynamics", "ContactWrenchCone", "ControlGravity", "ForceSource",
+                   "ActuationThrusters", "CoMPosition", "CoMVelocity", "Contact3D", "Contact6D", "ContactAcceleration", "ContactForce",
+                   "ContactFrictionCone", "ContactFrictionConeMargin", "ContactFwdDynamics", "ContactInvDynamics", "ContactWrenchCone", "ControlGravity", "ForceSource",
                    "FramePlacement", "FrameRotation", "FrameTranslation", "FrameVelocity", "FreeFwdDynamics", "FreeInvDynamics", "FrictionCone",
                    "Impulse3D", "Impulse6D", "ImpulseActionModel", "ImpulseCoM", "ImpulseDynamics", "JointEffort", "Robot",
                    "StateMultibody", "Thruster", "UnactuatedTorques", "WrenchCone", "from_urdf", "load")),

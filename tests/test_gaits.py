@@ -19,7 +19,7 @@ from crocas import models, ocp
 
 ANYMAL_FEET = ("LF_FOOT", "RF_FOOT", "LH_FOOT", "RH_FOOT")
 _robots: dict = {}
-GAITS = ["walking", "trotting", "pacing", "bounding", "jumping", "biped_walking"]
+GAITS = ["walking", "trotting", "pacing", "bounding", "jumping", "biped_walking", "biped_jumping"]
 #: The gaits checked on the compiled backend in ``make test`` — point contacts and touch-downs on a quadruped,
 #: flight and landing — and all of them with ``CROCAS_CONFORMANCE=full`` (``make conformance``): a gait's
 #: contact kernels take 30–100 s to compile on an empty cache. Every gait runs on the interpreted backend in
@@ -33,17 +33,21 @@ def robot(name):
     return _robots[name]
 
 
-def both(case: str):
-    """(crocas Gait, Crocoddyl problem, x0) for one of Crocoddyl's example phases."""
-    if case == "biped_walking":
+def both(case: str, inverse: bool = False):
+    """(crocas Gait, Crocoddyl problem, x0) for one of Crocoddyl's example phases; ``inverse``: its
+    ``*_gaits_invdyn.py`` examples' (``fwddyn=False``)."""
+    if case.startswith("biped_"):
         m = erd.load("talos_legs").model
         x0 = np.concatenate([m.referenceConfigurations["half_sitting"], np.zeros(m.nv)])
-        theirs = SimpleBipedGaitProblem(m, "right_sole_link", "left_sole_link").createWalkingProblem(x0, 0.6, 0.1, 0.03, 15, 4)
-        ours = models.BipedGaits(robot("talos_legs"), "right_sole_link", "left_sole_link").walking(x0, 0.6, 0.1, 0.03, 15, 4)
-        return ours, theirs, x0
+        cg = SimpleBipedGaitProblem(m, "right_sole_link", "left_sole_link", fwddyn=not inverse)
+        g = models.BipedGaits(robot("talos_legs"), "right_sole_link", "left_sole_link", inverse=inverse)
+        if case == "biped_walking":
+            return g.walking(x0, 0.6, 0.1, 0.03, 15, 4), cg.createWalkingProblem(x0, 0.6, 0.1, 0.03, 15, 4), x0
+        return g.jumping(x0, 0.1, [0.0, 0.3, 0.0], 0.03, 9, 6), cg.createJumpingProblem(x0, 0.1, [0.0, 0.3, 0.0], 0.03, 9, 6), x0
     m = erd.load("anymal").model
     x0 = np.concatenate([m.referenceConfigurations["standing"], np.zeros(m.nv)])
-    cg, g = SimpleQuadrupedalGaitProblem(m, *ANYMAL_FEET), models.QuadrupedGaits(robot("anymal"), ANYMAL_FEET)
+    cg = SimpleQuadrupedalGaitProblem(m, *ANYMAL_FEET, fwddyn=not inverse)
+    g = models.QuadrupedGaits(robot("anymal"), ANYMAL_FEET, inverse=inverse)
     if case == "walking":
         args = (x0, 0.25, 0.15, 1e-2, 25, 2)
         return g.walking(*args), cg.createWalkingProblem(*args), x0
@@ -66,17 +70,57 @@ def test_gait_matches_crocoddyl_iterate_by_iterate(case, codegen):
     for a, b in zip(us, us_c):
         np.testing.assert_allclose(a, b, atol=1e-9)
     np.testing.assert_allclose(P.calc(xs, us), theirs.calc(xs, us_c), rtol=1e-10)
+    th_stop = 1e-7 if case == "biped_jumping" else 1e-9   # bipedal_gaits_fwddyn.py's (at 1e-9 both stop at 100)
     cs = crocoddyl.SolverFDDP(theirs)
+    cs.th_stop = th_stop
     clog = crocoddyl.CallbackLogger()
     cs.setCallbacks([clog])
     cs.solve(xs, us_c, 100, False)
     log = ocp.CallbackLogger()
-    res = ocp.SolverFDDP(P, callbacks=[log], codegen=codegen).solve(xs, us, maxiter=100)
+    res = ocp.SolverFDDP(P, callbacks=[log], codegen=codegen, th_stop=th_stop).solve(xs, us, maxiter=100)
     assert res.converged and res.iterations == cs.iter
     np.testing.assert_allclose(log.costs, clog.costs, rtol=1e-6)
     np.testing.assert_allclose(res.cost, cs.cost, rtol=1e-8)
-    check_contact_sequence(gait, res)
+    check_contact_sequence(gait, res, np.array(cs.xs))
 
+
+
+#: The inverse-dynamics gaits checked compiled in ``make test`` (the walk: 5 support structures, ~90 s of kernels on
+#: an empty cache); all of them with ``CROCAS_CONFORMANCE=full``; every one interpreted in both.
+COMPILED_INVDYN_GAITS = GAITS if os.environ.get("CROCAS_CONFORMANCE") == "full" else ["walking"]
+
+
+@pytest.mark.parametrize("case, codegen", [(g, True) for g in COMPILED_INVDYN_GAITS] + [(g, False) for g in GAITS],
+                         ids=[f"compiled-{g}" for g in COMPILED_INVDYN_GAITS] + [f"interpreted-{g}" for g in GAITS])
+def test_inverse_dynamics_gait_matches_crocoddyls_solver_intro(case, codegen):
+    """``inverse=True`` (ContactInvDynamics support nodes; Crocoddyl's ``fwddyn=False``) against Crocoddyl's
+    SolverIntro on the same builders: the same quasi-static warm start (accelerations zero, the forces of the
+    feet in name order) and cost, the same iterations, per-iteration costs to 1e-6 (as the forward gaits), the
+    final cost to 1e-8; the feet hold and the forces — controls now — stay in their cones, the unactuated torques
+    and the contact accelerations (the equalities) vanish."""
+    gait, theirs, x0 = both(case, inverse=True)
+    P = gait.problem
+    assert P.T == theirs.T
+    xs = [x0] * (P.T + 1)
+    us_c = theirs.quasiStatic([x0] * theirs.T)
+    us = P.quasi_static([x0] * P.T)
+    for a, b in zip(us, us_c):
+        np.testing.assert_allclose(a, b, atol=1e-9)
+    np.testing.assert_allclose(P.calc(xs, us), theirs.calc(xs, us_c), rtol=1e-10)
+    th_stop = 1e-7 if case.startswith("biped") else 1e-9
+    cs = crocoddyl.SolverIntro(theirs)
+    cs.th_stop = th_stop
+    clog = crocoddyl.CallbackLogger()
+    cs.setCallbacks([clog])
+    cs.solve(xs, us_c, 100, False)
+    log = ocp.CallbackLogger()
+    solver = ocp.SolverIntro(P, callbacks=[log], codegen=codegen, th_stop=th_stop)
+    res = solver.solve(xs, us, maxiter=100)
+    assert res.converged and res.iterations == cs.iter
+    np.testing.assert_allclose(log.costs, clog.costs, rtol=1e-6)
+    np.testing.assert_allclose(res.cost, cs.cost, rtol=1e-8)
+    assert solver.hfeas < 1e-8
+    check_contact_sequence(gait, res, np.array(cs.xs))
 
 
 def test_support_nodes_with_and_without_com_tracking_share_one_model():
@@ -131,21 +175,26 @@ def frame_positions(r: models.Robot, xs, frames):
     return {f: np.array(v) for f, v in out.items()}
 
 
-def check_contact_sequence(gait: models.Gait, res) -> None:
-    """From the solution, not the cost: a foot in contact does not move while it stays in contact,
-    and every contact force is inside its (linearised) cone up to the barrier's slack."""
+def check_contact_sequence(gait: models.Gait, res, reference_xs: np.ndarray | None = None) -> None:
+    """From the solution, not the cost: a foot in contact does not move while it stays in contact (by 5 mm at
+    most, or by as much as the foot of ``reference_xs``, Crocoddyl's solution, drifts), and every contact force
+    is inside its (linearised) cone up to the barrier's slack."""
     P = gait.problem
     r = P.running_models[0].state.robot
     feet = sorted({f for s in gait.supports for f in s})
     pos = frame_positions(r, res.xs, feet)
+    ref = frame_positions(r, reference_xs, feet) if reference_xs is not None else None
     for f in feet:
         anchor = None
         for t, support in enumerate(gait.supports):
             in_contact = f in support and not gait.impulses[t]
             if in_contact:
-                anchor = pos[f][t] if anchor is None else anchor
-                # the gaits stabilise contact velocities only (Baumgarte Kp = 0): a few mm of drift
-                assert np.linalg.norm(pos[f][t + 1] - anchor) < 5e-3, (f, t)
+                if anchor is None:
+                    anchor, ref_anchor = pos[f][t], None if ref is None else ref[f][t]
+                # the gaits stabilise contact velocities only (Baumgarte Kp = 0): a few mm of drift (a landing
+                # biped's feet: 6 mm in Crocoddyl's solution too)
+                bound = 5e-3 if ref is None else max(5e-3, float(np.linalg.norm(ref[f][t + 1] - ref_anchor)) + 1e-6)
+                assert np.linalg.norm(pos[f][t + 1] - anchor) < bound, (f, t)
             else:
                 anchor = None
     worst = 0.0
@@ -184,6 +233,10 @@ def test_a_cone_violating_warm_start_ends_inside_the_cones():
 
 
 def test_gait_builders_check_their_arguments():
+    with pytest.raises(ValueError, match="inverse: expected True or False, got 1"):
+        models.QuadrupedGaits(robot("anymal"), ANYMAL_FEET, inverse=1)
+    with pytest.raises(ValueError, match="torque_limits: under inverse dynamics"):
+        models.QuadrupedGaits(robot("anymal"), ANYMAL_FEET, inverse=True, torque_limits=True)
     r = robot("anymal")
     with pytest.raises(ValueError, match="feet: expected the four feet"):
         models.QuadrupedGaits(r, ANYMAL_FEET[:3])

@@ -146,3 +146,28 @@ def test_intro_verbose_prints_an_iteration_table(capsys):
     ocp.SolverIntro(problem, callbacks=[ocp.CallbackVerbose()]).solve(maxiter=3)
     out = capsys.readouterr().out
     assert "iter" in out and len([ln for ln in out.splitlines() if ln.strip()[:1].isdigit()]) >= 1
+
+
+def test_dependent_rows_take_the_rank_revealing_pass():
+    """Two copies of one equality row (``Hu`` of rank 1 with 2 rows): the null-space strategies solve the LQ (the
+    compiled C reports the rank deficiency and the backend runs the NumPy pass, whose decompositions reveal the
+    rank); the Schur complement is singular there — never a converged wrong answer."""
+    problem = lq_with_equalities()
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 2)
+    twice = ocp.Constraints().add("a", ocp.ExpressionResidual(x, u, u[0] - u[1]), -0.1, -0.1)
+    twice.add("b", ocp.ExpressionResidual(x, u, 2.0 * (u[0] - u[1])), -0.2, -0.2)
+    node = problem.running_models[8]
+    runs = list(problem.running_models)
+    runs[8] = ocp.ActionModel(x, u, ca.vertcat(x[0] + 0.1 * x[1], x[1] + 0.1 * (u[0] + 0.5 * u[1])),
+                              cost=0.5 * ca.sumsqr(x - ca.DM([1.0, 0.0])) + 0.05 * ca.sumsqr(u) + 0.3 * x[0] * u[0],
+                              constraints=twice, name="intro_lq_twice")
+    assert node.ng == 1 and runs[8].ng == 2
+    dependent = ocp.ShootingProblem(problem.x0, runs, problem.terminal_model)
+    xs, us = lq_kkt_solution()
+    for eq_solver in ("lu_null", "qr_null"):
+        for backend in ("compiled", "reference"):
+            res = ocp.SolverIntro(dependent, eq_solver=eq_solver, backend=backend).solve(maxiter=10)
+            assert res.converged, (eq_solver, backend)
+            np.testing.assert_allclose(res.us, us, atol=1e-9)
+    res = ocp.SolverIntro(dependent, eq_solver="schur").solve(maxiter=10)
+    assert not res.converged or np.allclose(res.us, us, atol=1e-9)

@@ -8,7 +8,7 @@ from .actuation import (
 from .cones import FrictionCone, WrenchCone
 from .contacts import Contact3D, Contact6D, ContactFwdDynamics, ForceSource
 from .dynamics import FreeFwdDynamics
-from .inverse_dynamics import FreeInvDynamics, UnactuatedTorques
+from .inverse_dynamics import ContactAcceleration, ContactInvDynamics, FreeInvDynamics, UnactuatedTorques
 from .impulses import Impulse3D, Impulse6D, ImpulseActionModel, ImpulseDynamics
 from .residuals import (
     CoMPosition, CoMVelocity, ContactForce, ContactFrictionCone, ContactFrictionConeMargin, ContactWrenchCone, ControlGravity, FramePlacement, FrameRotation,
@@ -19,7 +19,7 @@ from .state import StateMultibody
 
 __all__ = [
     "ActuationAbstract", "ActuationExpression", "ActuationFloatingBase", "ActuationFull", "ActuationJoints", "ActuationThrusters",
-    "CoMPosition", "CoMVelocity", "Contact3D", "Contact6D", "ContactForce", "ContactFrictionCone", "ContactFrictionConeMargin", "ContactFwdDynamics",
+    "CoMPosition", "CoMVelocity", "Contact3D", "Contact6D", "ContactAcceleration", "ContactForce", "ContactFrictionCone", "ContactFrictionConeMargin", "ContactFwdDynamics", "ContactInvDynamics",
     "ContactWrenchCone", "ControlGravity", "ForceSource", "FramePlacement", "FrameRotation", "FrameTranslation", "FrameVelocity",
     "FreeFwdDynamics", "FreeInvDynamics", "FrictionCone", "Impulse3D", "Impulse6D", "ImpulseActionModel", "ImpulseCoM", "ImpulseDynamics",
     "JointEffort", "Robot", "StateMultibody", "Thruster", "UnactuatedTorques", "WrenchCone", "from_urdf", "load",

@@ -1,4 +1,5 @@
-r"""Free inverse dynamics of a multibody system: the control is the acceleration, the torques follow from RNEA.
+r"""Inverse dynamics of a multibody system, free or in contact: the control is the acceleration (and the contact
+forces), the torques follow from RNEA.
 
 Crocoddyl's ``DifferentialActionModelFreeInvDynamics``: ``u = a`` (nv), ``ẋ = (v, a)``, the generalized
 torques ``τ = RNEA(q, v, a)`` (``= M a + b(q, v)``, armature included), the actuated joints' efforts
@@ -6,19 +7,25 @@ torques ``τ = RNEA(q, v, a)`` (``= M a + b(q, v)``, armature included), the act
 under-actuated, the **equality constraint** ``τ_k = 0`` on every coordinate ``k`` the actuation cannot drive
 (``(B B⁺)_kk = 0``, Crocoddyl's ``tau_set``) — on running nodes only, as Crocoddyl's ``"tau"`` constraint.
 ``ocp.SolverIntro`` enforces it (so does ``ocp.SolverCSQP``); FDDP ignores it, and says so.
+
+Crocoddyl's ``DifferentialActionModelContactInvDynamics``: ``u = (a, λ)`` (nv + nc: the acceleration, then each
+contact's force in its reference, in declaration order), ``τ = RNEA(q, v, a) − Jcᵀ λ`` and, besides ``"tau"``, the
+equality ``"<contact>_acc"``: the contact's acceleration ``Jc a + a₀`` (Baumgarte terms included) is zero.
 """
 
 from __future__ import annotations
 
 from functools import cached_property
-from typing import Literal
+from typing import Literal, Sequence
 
 import casadi as ca
 import numpy as np
 
 from ... import ocp
 from ...ocp.intermediates import Intermediate, SymbolMemo
+from ...ocp.actions.lq import tangent_jacobian
 from .actuation import ActuationAbstract, actuation_of
+from .contacts import ContactAbstract, ForceSource, check_constraints
 from .robot import Robot, check_inertia
 from .state import StateMultibody
 
@@ -44,7 +51,8 @@ class FreeInvDynamics(ocp.DynamicsAbstract):
         self.actuation = actuation_of(robot, actuation)
         self.state = StateMultibody(robot)
         self.nu = robot.nv
-        B = self._actuation_matrix()
+        #: ``B = ∂τ/∂u_τ`` (nv × nu_τ): actuated efforts → generalized torques.
+        self.actuation_matrix = B = self._actuation_matrix()
         #: ``M_τ = B⁺`` (nu_τ × nv): generalized torques → actuated efforts (Crocoddyl's ``Mtau``).
         self.torque_map = np.linalg.pinv(B)
         S = B @ self.torque_map
@@ -117,3 +125,95 @@ class UnactuatedTorques(ocp.ResidualAbstract):
     def expr(self, x, u):
         tau = self.dynamics.tau(x, u)
         return ca.vertcat(*[tau[int(k)] for k in self.dynamics.unactuated])
+
+
+class ContactInvDynamics(ForceSource, FreeInvDynamics):
+    r"""``ẋ = (v, a)`` under rigid ``contacts`` with the control ``u = (a, λ)``: the acceleration (nv) and the
+    contacts' forces (nc = Σ ncᵢ, each in its contact's reference, in the order given); the generalized torques
+    ``τ = RNEA(q, v, a) − Jcᵀ λ`` (an intermediate with Pinocchio's RNEA derivatives, the ``Jcᵀ λ`` term's by AD).
+
+    Each running node carries the equalities ``"tau"`` (the unactuated rows of τ, the free-flyer's six for
+    ``"floating_base"``) and ``"<contact>_acc"`` (``Jc a + a₀ = 0``, :meth:`ContactAbstract.acceleration`); the
+    forces are named expressions (:meth:`force`: slices of ``u``), so ``ContactForce``/``ContactFrictionCone``
+    residuals read them as under forward dynamics. ``actuation``: default ``"floating_base"`` when the robot has
+    a free-flyer root. Crocoddyl: ``DifferentialActionModelContactInvDynamics(state, actuation, contacts, costs)``
+    (all its contacts active).
+    """
+
+    def __init__(self, robot: Robot, contacts: Sequence[ContactAbstract], actuation: str | ActuationAbstract | None = None):
+        if actuation is None:
+            actuation = "floating_base" if isinstance(robot, Robot) and robot.has_free_flyer else "full"
+        super().__init__(robot, actuation)
+        self.contacts = self.constraints = check_constraints(self.robot, contacts)
+        self.nc = sum(c.nc for c in self.contacts.values())
+        self.nu = robot.nv + self.nc
+        self.damping = 0.0
+        self._switches(False)
+
+    def xdot(self, x: ca.SX, u: ca.SX) -> ca.SX:
+        return ca.vertcat(x[self.robot.nq :], u[: self.robot.nv])
+
+    def force(self, x: ca.SX, u: ca.SX | None, contact: str) -> ca.SX:
+        """The force ``λ`` (nc,) of ``contact`` (by name): its slice of the control."""
+        if contact not in self.contacts:
+            raise ValueError(f"contact: no contact called {contact!r} in {self!r}, expected one of {list(self.contacts)}")
+        k = self.robot.nv
+        for name, c in self.contacts.items():
+            if name == contact:
+                return u[k : k + c.nc]
+            k += c.nc
+        raise AssertionError("unreachable")
+
+    def _rnea(self, x: ca.SX, u: ca.SX) -> ca.SX:
+        robot = self.robot
+        nq, nv = robot.nq, robot.nv
+        q, v, a, lam = x[:nq], x[nq:], u[:nv], u[nv:]
+        Jc = ca.vertcat(*[c.jacobian(q) for c in self.contacts.values()]) if self.contacts else ca.SX(0, nv)
+        JtF = ca.mtimes(Jc.T, lam) if self.contacts else ca.SX.zeros(nv)
+        if not (x.is_valid_input() and u.is_valid_input()):   # an integrator's stage point: plain AD
+            return robot.rnea(q, v, a) - JtF
+        tau, dtau_dq, dtau_dv, M = robot.rnea_derivatives(q, v, a)
+        JtF_x = tangent_jacobian(JtF, self.state, x) if self.contacts else ca.SX(nv, self.state.ndx)
+        jac_x = ca.horzcat(dtau_dq, dtau_dv) - JtF_x
+        jac_u = ca.horzcat(M, -Jc.T)
+        return self._memo.keep([Intermediate("tau", tau - JtF, x, u, jac_x, jac_u)])[0]
+
+    def node_constraints(self) -> ocp.Constraints:
+        """``"tau"`` (when under-actuated) and ``"<contact>_acc"`` for every contact (Crocoddyl's names)."""
+        c = super().node_constraints()
+        for name in self.contacts:
+            c.add(f"{name}_acc", ContactAcceleration(self, name), 0.0, 0.0)
+        return c
+
+    def quasi_static(self, x: np.ndarray, values: dict | None = None) -> np.ndarray:
+        """Zero acceleration and the forces that, with the actuation, balance gravity at ``q`` with ``v = 0``: the
+        force part of ``[B, Jcᵀ]⁺ g(q)`` (Crocoddyl's ``quasiStatic``, same pseudo-inverse tolerance)."""
+        A, g = (np.asarray(o) for o in self._quasi_static_fn(np.asarray(x, dtype=float)[: self.robot.nq]))
+        sol = np.linalg.pinv(A, rcond=np.finfo(float).eps * max(A.shape)) @ g.ravel()
+        return np.concatenate([np.zeros(self.robot.nv), sol[self.actuation.nu :]])
+
+    @cached_property
+    def _quasi_static_fn(self) -> ca.Function:
+        q = ca.SX.sym("q", self.robot.nq)
+        A = ca.horzcat(ca.DM(self.actuation_matrix), *[c.jacobian(q).T for c in self.contacts.values()])
+        return ca.Function("quasi_static", [q], [A, self.robot.gravity(q)], ["q"], ["A", "g"])
+
+    def __repr__(self) -> str:
+        return f"ContactInvDynamics(robot={self.robot.name!r}, contacts={list(self.contacts)})"
+
+
+class ContactAcceleration(ocp.ResidualAbstract):
+    r"""``r = Jc a + a₀`` (nc,): the acceleration of ``contact`` under inverse ``dynamics`` at the control's
+    acceleration (Crocoddyl's ``ResidualModelContact`` inside ``DifferentialActionModelContactInvDynamics``)."""
+
+    def __init__(self, dynamics: ContactInvDynamics, contact: str):
+        if not isinstance(dynamics, ContactInvDynamics):
+            raise ValueError(f"dynamics: expected a models.ContactInvDynamics, got {type(dynamics).__name__}")
+        if contact not in dynamics.contacts:
+            raise ValueError(f"contact: {dynamics!r} has no contact called {contact!r}, expected one of {list(dynamics.contacts)}")
+        self.dynamics, self.contact = dynamics, dynamics.contacts[contact]
+        self.nr, self.nx, self.nu = self.contact.nc, dynamics.state.nx, dynamics.nu
+
+    def expr(self, x, u):
+        nq, nv = self.dynamics.robot.nq, self.dynamics.robot.nv
+        return self.contact.acceleration(x[:nq], x[nq:], u[:nv])

@@ -9,6 +9,11 @@ A gait is a sequence of phases; each node is one of
   contact and, while a foot swings, the swing foot's and the centre of mass's tracking;
 - a **touch-down node** (:class:`~crocas.models.ImpulseActionModel`, nu = 0) on the landing feet.
 
+With ``inverse=True`` the support nodes are :class:`~crocas.models.ContactInvDynamics` instead (Crocoddyl's
+``fwddyn=False``): the control is the acceleration and the support feet's forces (in the feet's name order, as
+Crocoddyl's ``ContactModelMultiple``), the torques and the contacts' accelerations are equality constraints
+(``ocp.SolverIntro``), and the control regularisation costs the joint torques (``JointEffort(dynamics)``).
+
 Nodes of the same structure (same feet in contact, same tracked quantities) share one action model:
 the tracked targets are run-time parameters (``"comTrack.target"``, ``"<foot>_footTrack.target"``) set per
 node on the problem, so a whole gait compiles a handful of node kernels, whatever its length.
@@ -29,8 +34,9 @@ from ...ocp.parameters import unstacked
 from ..multibody.cones import FrictionCone, WrenchCone
 from ..multibody.contacts import Contact3D, Contact6D, ContactFwdDynamics, ForceSource
 from ..multibody.dynamics import FreeFwdDynamics
+from ..multibody.inverse_dynamics import ContactInvDynamics
 from ..multibody.impulses import Impulse3D, Impulse6D, ImpulseActionModel, ImpulseDynamics
-from ..multibody.residuals import CoMPosition, ContactFrictionCone, ContactWrenchCone, FramePlacement, FrameTranslation
+from ..multibody.residuals import CoMPosition, ContactFrictionCone, ContactWrenchCone, FramePlacement, FrameTranslation, JointEffort
 from ..multibody.robot import Robot
 
 
@@ -82,7 +88,7 @@ class _GaitBuilder:
     state_bounds: bool = True
 
     def __init__(self, robot: Robot, feet: Sequence[str], mu: float, surface, x_default, integrator: str,
-                 torque_limits: bool = False, merge_phases: bool = True):
+                 torque_limits: bool = False, merge_phases: bool = True, inverse: bool = False):
         if not isinstance(robot, Robot):
             raise ValueError(f"robot: expected a crocas.models.Robot, got {type(robot).__name__}")
         if not robot.has_free_flyer:
@@ -102,6 +108,12 @@ class _GaitBuilder:
         if not isinstance(merge_phases, (bool, np.bool_)):
             raise ValueError(f"merge_phases: expected True or False, got {merge_phases!r}")
         self.merge_phases = bool(merge_phases)
+        if not isinstance(inverse, (bool, np.bool_)):
+            raise ValueError(f"inverse: expected True or False, got {inverse!r}")
+        if inverse and torque_limits:
+            raise ValueError("torque_limits: under inverse dynamics (inverse=True) the torques are not the controls, "
+                             "so a control box cannot bound them; expected torque_limits=False")
+        self.inverse = bool(inverse)
         m = robot.model
         if x_default is None:
             q = m.referenceConfigurations["standing"] if "standing" in m.referenceConfigurations else robot.q0
@@ -165,6 +177,8 @@ class _GaitBuilder:
         costs = ocp.Costs()
         if terminal:   # what Crocoddyl's calc(x) of the last node counts: the terms that need no control
             dyn = FreeFwdDynamics(self.robot, actuation="floating_base")
+        elif self.inverse:   # one model per set of feet (no switching): the forces in the feet's name order
+            dyn = ContactInvDynamics(self.robot, [self._contact(f) for f in sorted(feet)], actuation="floating_base")
         else:
             dyn = ContactFwdDynamics(self.robot, [self._contact(f) for f in feet], actuation="floating_base",
                                      switchable=switched)
@@ -177,7 +191,7 @@ class _GaitBuilder:
             costs.add(f"{f}_footTrack", self._swing_residual(f), self._weight(f"{f}_footTrack", SWING_WEIGHT, switched))
         self._state_costs(costs, dyn.state)
         if not terminal:
-            costs.add("ctrlReg", ocp.ControlResidual(dyn.nu), 1e-1)
+            costs.add("ctrlReg", JointEffort(dyn) if self.inverse else ocp.ControlResidual(dyn.nu), 1e-1)
         model = ocp.IntegratedActionModel(dyn, costs, dt=0.0 if terminal else dt, integrator=self.integrator,
                                           name=f"{'terminal' if terminal else 'support'}_{len(feet)}",
                                           u_bounds=self._u_bounds() if self.torque_limits and not terminal else None)
@@ -250,7 +264,7 @@ class _GaitBuilder:
         if not self.merge_phases:
             return hosts
         rows = lambda feet: len(feet) * (6 if self.six_d else 3)  # noqa: E731
-        supports = [f for k, f in kinds if k == "support"]
+        supports = [f for k, f in kinds if k == "support" and not self.inverse]   # inverse: a model per set of feet
         for kind, feet in kinds:
             if kind == "support":
                 bigger = [F for F in supports if set(feet) < set(F) and rows(F) - rows(feet) <= 3]
@@ -302,7 +316,7 @@ class _GaitBuilder:
             if node.kind == "support" and com_of(node) is None:
                 problem.set_parameter("comTrack.weight", COM_WEIGHT if node.com is not None else 0.0, nodes=at)
             if switched[k]:
-                for f in k[1]:
+                for f in k[1] if node.kind == "impulse" or not self.inverse else ():   # inverse supports: no switches
                     problem.set_parameter(f"{f}.active", float(f in node.feet), nodes=at)
                     if node.kind == "support":
                         problem.set_parameter(f"{f}_{self.cone_name}.weight", CONE_WEIGHT * (f in node.feet), nodes=at)
@@ -311,6 +325,40 @@ class _GaitBuilder:
                     problem.set_parameter(f"{f}_footTrack.weight", full * (f in node.swing), nodes=at)
         supports = [n.feet for n in plan[:-1]]
         return Gait(problem, supports, [n.kind == "impulse" for n in plan[:-1]])
+
+    @property
+    def _height_foot(self) -> str:
+        """The foot whose height the jump's landing height is measured from (Crocoddyl's ``rfFootPos0``)."""
+        raise NotImplementedError
+
+    def _landing_knots(self, ground_knots: int) -> int:
+        return ground_knots
+
+    def jumping(self, x0, jump_height: float, jump_length: Sequence[float], dt: float, ground_knots: int,
+                flying_knots: int) -> Gait:
+        """A jump of ``jump_length`` (3,) with apex ``jump_height`` above the straight line: take-off on
+        every foot (``ground_knots``), flight up (CoM tracked) and down (``flying_knots`` each), touch-down on every
+        foot, landing (``ground_knots`` nodes for a quadruped, half of them for a biped, as Crocoddyl)."""
+        jump_height, dt = float(jump_height), positive(dt, "dt")
+        jump = np.asarray(jump_length, dtype=float).reshape(-1)
+        if jump.size != 3 or not np.all(np.isfinite(jump)):
+            raise ValueError(f"jump_length: expected 3 finite numbers, got {jump_length!r}")
+        ground_knots, flying_knots = integer(ground_knots, "ground_knots", 1), integer(flying_knots, "flying_knots", 1)
+        feet_pos, com = self._feet_and_com(x0)
+        dz = jump[2] - feet_pos[self._height_foot][2]
+        for p in feet_pos.values():
+            p[2] = 0.0
+        com_ref = sum(feet_pos.values()) / len(feet_pos)
+        com_ref[2] = com[2]
+        plan = [_Node("support", self.feet) for _ in range(ground_knots)]
+        up = np.array([jump[0] / 2.0, jump[1] / 2.0, jump[2] / 2.0 + jump_height])
+        plan += [_Node("support", (), up * (k + 1) / flying_knots + com_ref) for k in range(flying_knots)]
+        plan += [_Node("support", ()) for _ in range(flying_knots)]
+        plan.append(_Node("impulse", self.feet, None, {f: feet_pos[f] + jump for f in self.feet}))
+        landed = jump.copy()
+        landed[2] = dz
+        plan += [_Node("support", self.feet, com_ref + landed) for _ in range(self._landing_knots(ground_knots))]
+        return self._problem(x0, plan, dt)
 
     def _set_swing_target(self, problem, foot: str, target, node: int) -> None:
         if self.six_d:   # a placement with the world's orientation
@@ -332,18 +380,24 @@ class QuadrupedGaits(_GaitBuilder):
     ``±robot.model.effortLimit[6:]`` (as read when a node model is first built), the control box
     Crocoddyl's contact dynamics always carry; only the box solvers (``SolverBoxFDDP``/``SolverBoxDDP``)
     enforce it, so it is off by default (FDDP/DDP would warn that they ignore it). The state bounds
-    read ``lowerPositionLimit``/``upperPositionLimit``/``velocityLimit`` the same way.
+    read ``lowerPositionLimit``/``upperPositionLimit``/``velocityLimit`` the same way. ``inverse``: the support
+    nodes under inverse dynamics (see the module docstring; Crocoddyl's ``fwddyn=False``), for ``ocp.SolverIntro``.
     """
 
     six_d = False
     cone_name = "frictionCone"
 
     def __init__(self, robot: Robot, feet: Sequence[str], mu: float = 0.7, surface=np.eye(3), x_default=None,
-                 integrator: str = "semi_implicit_euler", torque_limits: bool = False, merge_phases: bool = True):
+                 integrator: str = "semi_implicit_euler", torque_limits: bool = False, merge_phases: bool = True,
+                 inverse: bool = False):
         if isinstance(feet, str) or len(feet) != 4:
             raise ValueError(f"feet: expected the four feet (lf, rf, lh, rh), got {feet!r}")
-        super().__init__(robot, feet, mu, surface, x_default, integrator, torque_limits, merge_phases)
+        super().__init__(robot, feet, mu, surface, x_default, integrator, torque_limits, merge_phases, inverse)
         self.lf, self.rf, self.lh, self.rh = self.feet
+
+    @property
+    def _height_foot(self) -> str:
+        return self.rf
 
     def _cone_cost(self, costs, dyn, foot, weight):
         cone = FrictionCone(self.surface, self.mu, 4, False)
@@ -390,39 +444,13 @@ class QuadrupedGaits(_GaitBuilder):
         return self._two_phase(x0, ((self.lf, self.rf),), ((self.lh, self.rh),), step_length, step_height, dt,
                                step_knots, support_knots, half_first=False)
 
-    def jumping(self, x0, jump_height: float, jump_length: Sequence[float], dt: float, ground_knots: int,
-                flying_knots: int) -> Gait:
-        """A jump of ``jump_length`` (3,) with apex ``jump_height`` above the straight line: take-off on
-        four feet, flight up (CoM tracked) and down, touch-down on four feet, landing on four feet."""
-        jump_height, dt = float(jump_height), positive(dt, "dt")
-        jump = np.asarray(jump_length, dtype=float).reshape(-1)
-        if jump.size != 3 or not np.all(np.isfinite(jump)):
-            raise ValueError(f"jump_length: expected 3 finite numbers, got {jump_length!r}")
-        ground_knots, flying_knots = integer(ground_knots, "ground_knots", 1), integer(flying_knots, "flying_knots", 1)
-        feet_pos, com = self._feet_and_com(x0)
-        dz = jump[2] - feet_pos[self.rf][2]
-        for p in feet_pos.values():
-            p[2] = 0.0
-        com_ref = sum(feet_pos.values()) / 4
-        com_ref[2] = com[2]
-        plan = [_Node("support", self.feet) for _ in range(ground_knots)]
-        up = np.array([jump[0] / 2.0, jump[1] / 2.0, jump[2] / 2.0 + jump_height])
-        plan += [_Node("support", (), up * (k + 1) / flying_knots + com_ref) for k in range(flying_knots)]
-        plan += [_Node("support", ()) for _ in range(flying_knots)]
-        plan.append(_Node("impulse", self.feet, None, {f: feet_pos[f] + jump for f in self.feet}))
-        landed = jump.copy()
-        landed[2] = dz
-        plan += [_Node("support", self.feet, com_ref + landed) for _ in range(ground_knots)]
-        return self._problem(x0, plan, dt)
-
-
 class BipedGaits(_GaitBuilder):
-    r"""Walking OCPs for a biped with flat (6D) feet (Crocoddyl's ``SimpleBipedGaitProblem``: 6D contacts
+    r"""Walking and jumping OCPs for a biped with flat (6D) feet (Crocoddyl's ``SimpleBipedGaitProblem``: 6D contacts
     with ``Kd`` = 30, a wrench cone per foot on a 0.1 × 0.05 m sole, swing feet tracked as placements,
     no state bounds; the same weights).
 
     ``right_foot`` / ``left_foot``: the sole frames; ``x_default`` defaults to the ``"half_sitting"``
-    configuration. ``first_step`` and ``torque_limits`` as for :class:`QuadrupedGaits`.
+    configuration. ``first_step``, ``torque_limits`` and ``inverse`` as for :class:`QuadrupedGaits`.
     """
 
     six_d = True
@@ -432,12 +460,20 @@ class BipedGaits(_GaitBuilder):
 
     def __init__(self, robot: Robot, right_foot: str, left_foot: str, mu: float = 0.7, surface=np.eye(3),
                  sole: Sequence[float] = (0.1, 0.05), x_default=None, integrator: str = "semi_implicit_euler",
-                 torque_limits: bool = False, merge_phases: bool = True):
+                 torque_limits: bool = False, merge_phases: bool = True, inverse: bool = False):
         if x_default is None and isinstance(robot, Robot) and "half_sitting" in robot.model.referenceConfigurations:
             x_default = np.concatenate([robot.model.referenceConfigurations["half_sitting"], np.zeros(robot.nv)])
-        super().__init__(robot, (right_foot, left_foot), mu, surface, x_default, integrator, torque_limits, merge_phases)
+        super().__init__(robot, (right_foot, left_foot), mu, surface, x_default, integrator, torque_limits, merge_phases,
+                         inverse)
         self.right, self.left = self.feet
         self.sole = as_vector(sole, "sole", size=2)
+
+    @property
+    def _height_foot(self) -> str:
+        return self.right
+
+    def _landing_knots(self, ground_knots: int) -> int:
+        return int(ground_knots / 2)
 
     def _contact(self, foot):
         return Contact6D(self.robot, foot, "local_world_aligned", (0.0, 30.0))

@@ -409,26 +409,24 @@ def test_boxfddp_vs_boxddp_example_box_ddp_is_chaotic():
 FULL = os.environ.get("CROCAS_CONFORMANCE") == "full"
 
 
-def taichi_problem() -> ocp.ShootingProblem:
-    """``humanoid_taichi.py`` declared through crocas' public API: the full Talos (nv = 38), 40 nodes of
-    dt = 0.05 on both feet reaching with the left gripper, then 40 + 40 on the right foot lifting the left
-    one to two placements; control box ±effortLimit (Crocoddyl's contact dynamics take it from the
-    robot), semi-implicit Euler (Crocoddyl's ``IntegratedActionModelEuler`` of a multibody system). Its
-    barrier bounds ``x ⊖ x0`` by the *absolute* joint limits, as the example does, so that at the warm
-    start ``x = x0`` eight joints whose limit is 0 sit exactly on a bound at every node."""
+def talos_whole_body(gains: tuple[float, float], u_box: bool = True):
+    """What ``humanoid_taichi.py`` and ``humanoid_manipulation.py`` share, declared through crocas' public API: the
+    full Talos (nv = 38) standing at ``half_sitting``, 6D feet (Baumgarte ``gains``), contact dynamics on both feet
+    and on the right one, and the cost sums (the left gripper to (0.4, 0, 1.2), a weighted state regularisation, a
+    control regularisation on running nodes, a barrier on the joint limits, optionally the left foot to a placement)
+    and running nodes of dt = 0.05 (semi-implicit Euler; a control box ±effortLimit when ``u_box``). The barrier
+    bounds ``x ⊖ x0`` by the *absolute* joint limits, as the examples do, so that at the warm start ``x = x0`` eight
+    joints whose limit is 0 sit exactly on a bound at every node. Returns ``(x0, both, right, costs, node)``."""
     robot = models.load("talos")
     m = robot.model
     q0 = np.asarray(m.referenceConfigurations["half_sitting"], dtype=float)
     x0 = np.concatenate([q0, np.zeros(m.nv)])
-    data = m.createData()
-    pin.forwardKinematics(m, data, q0)
-    pin.updateFramePlacements(m, data)
     big = sys.float_info.max
     xlb = np.concatenate([-big * np.ones(6), m.lowerPositionLimit[7:], -big * np.ones(m.nv)])
     xub = np.concatenate([big * np.ones(6), m.upperPositionLimit[7:], big * np.ones(m.nv)])
 
     def foot(frame):
-        return models.Contact6D(robot, frame, "local", gains=(0.0, 40.0), name=frame + "_contact")
+        return models.Contact6D(robot, frame, "local", gains=gains, name=frame + "_contact")
 
     both = models.ContactFwdDynamics(robot, [foot("left_sole_link"), foot("right_sole_link")])
     right = models.ContactFwdDynamics(robot, [foot("right_sole_link")])
@@ -438,7 +436,7 @@ def taichi_problem() -> ocp.ShootingProblem:
     x_w = ocp.WeightedQuadratic(np.array([0.0] * 3 + [10.0] * 3 + [0.01] * (nv - 6) + [10.0] * nv) ** 2)
     xT_w = ocp.WeightedQuadratic(np.array([0.0] * 3 + [10.0] * 3 + [0.01] * (nv - 6) + [100.0] * nv) ** 2)
     foot_w = ocp.WeightedQuadratic(np.array([1.0, 1.0, 0.1] + [1.0] * 3) ** 2)
-    u_box = (-m.effortLimit[6:], m.effortLimit[6:])
+    box = (-m.effortLimit[6:], m.effortLimit[6:]) if u_box else None
 
     def costs(dyn, foot_target=None, terminal=False):
         c = ocp.Costs().add("gripperPose", hand, 1e2, hand_w)
@@ -450,11 +448,26 @@ def taichi_problem() -> ocp.ShootingProblem:
         return c.add("limitCost", ocp.StateResidual(dyn.state, x0), 1e3, ocp.QuadraticBarrier(xlb, xub))
 
     def node(dyn, foot_target=None):
-        return ocp.IntegratedActionModel(dyn, costs(dyn, foot_target), dt=5e-2, integrator="semi_implicit_euler", u_bounds=u_box)
+        return ocp.IntegratedActionModel(dyn, costs(dyn, foot_target), dt=5e-2, integrator="semi_implicit_euler", u_bounds=box)
 
+    return x0, both, right, costs, node
+
+
+def taichi_problem() -> ocp.ShootingProblem:
+    """``humanoid_taichi.py``: 40 nodes on both feet reaching with the left gripper, then 40 + 40 on the right foot
+    lifting the left one to two placements; feet gains (0, 40); control box ±effortLimit (Crocoddyl's contact
+    dynamics take it from the robot)."""
+    x0, both, right, costs, node = talos_whole_body(gains=(0.0, 40.0))
     T = 40
     running = [node(both)] * T + [node(right, [0.0, 0.4, 0.0])] * T + [node(right, [0.3, 0.15, 0.35])] * T
     return ocp.ShootingProblem(x0, running, ocp.IntegratedActionModel(right, costs(right, terminal=True), dt=0.0))
+
+
+def humanoid_manipulation_problem(ubound: bool) -> ocp.ShootingProblem:
+    """``humanoid_manipulation.py`` (FDDP) and ``humanoid_manipulation_ubound.py`` (Box-FDDP, ``ubound``): 60 nodes on
+    both feet (gains (0, 0)) reaching with the left gripper."""
+    x0, both, _, costs, node = talos_whole_body(gains=(0.0, 0.0), u_box=ubound)
+    return ocp.ShootingProblem(x0, [node(both)] * 60, ocp.IntegratedActionModel(both, costs(both, terminal=True), dt=0.0))
 
 
 @pytest.mark.skipif(not FULL, reason="the full Talos' contact kernels take minutes to compile: make conformance")
@@ -476,5 +489,31 @@ def test_humanoid_taichi_example_iterates(codegen):
     log = ocp.CallbackLogger()
     res = ocp.SolverBoxFDDP(problem, callbacks=[log], codegen=codegen, th_stop=1e-7).solve(xs, us, maxiter=500, init_reg=1e-9)
     assert res.converged and their.isFeasible and res.iterations == their.iter
+    np.testing.assert_allclose(log.costs, clog.costs, rtol=1e-6)
+    assert res.cost == pytest.approx(their.cost, rel=1e-8)
+
+
+@pytest.mark.skipif(not FULL, reason="the full Talos' contact kernels take minutes to compile: make conformance")
+@pytest.mark.parametrize("example", ["humanoid_manipulation.py", "humanoid_manipulation_ubound.py"])
+def test_humanoid_manipulation_examples_iterate(example, codegen):
+    """Crocoddyl running the example as shipped (FDDP with init_reg 0.1, or Box-FDDP with init_reg 1e-9, 500
+    iterations at most, quasi-static warm start) vs crocas' declaration: the same iterations and per-iteration
+    costs (Box-FDDP with Crocoddyl's BoxQP, whose iterates it reproduces)."""
+    ubound = example.endswith("_ubound.py")
+    theirs = run_crocoddyl_example(example)["solver"]
+    problem = humanoid_manipulation_problem(ubound)
+    assert problem.T == theirs.problem.T == 60
+    x0 = problem.x0
+    xs, us = [x0] * (problem.T + 1), problem.quasi_static([x0] * problem.T)
+    np.testing.assert_allclose(np.array(us), np.array(theirs.problem.quasiStatic([x0] * problem.T)), atol=1e-8)
+    assert problem.calc(xs, us) == pytest.approx(theirs.problem.calc(xs, us), rel=1e-10)
+    init_reg = 1e-9 if ubound else 0.1
+    their = (crocoddyl.SolverBoxFDDP if ubound else crocoddyl.SolverFDDP)(theirs.problem)
+    clog = crocoddyl_logged(their, xs, us, 500, False, init_reg)
+    log = ocp.CallbackLogger()
+    solver = ocp.SolverBoxFDDP(problem, callbacks=[log], codegen=codegen, boxqp="crocoddyl") if ubound else \
+        ocp.SolverFDDP(problem, callbacks=[log], codegen=codegen)
+    res = solver.solve(xs, us, maxiter=500, init_reg=init_reg)
+    assert res.converged == bool(their.isFeasible and their.stop < their.th_stop) and res.iterations == their.iter
     np.testing.assert_allclose(log.costs, clog.costs, rtol=1e-6)
     assert res.cost == pytest.approx(their.cost, rel=1e-8)

@@ -148,3 +148,98 @@ def test_quadrotor_invdyn_solution_flies_under_forward_dynamics():
         np.testing.assert_allclose(dyn.actuation.W @ thrust, tau, atol=1e-8)   # τ is in the thrusters' range
         x_next = np.asarray(step.calc_fn(x=res.xs[t], u=thrust, p=step.p_default)["xnext"]).ravel()
         np.testing.assert_allclose(x_next, res.xs[t + 1], atol=1e-9)
+
+
+# ---- the legged examples: bipedal_gaits_invdyn.py and quadrupedal_gaits_invdyn.py (ContactInvDynamics) ---------------
+ANYMAL_FEET = ("LF_FOOT", "RF_FOOT", "LH_FOOT", "RH_FOOT")
+GAIT_EXAMPLES = {   # each example's phases (builder method, arguments after x0) and its th_stop
+    "quadrupedal_gaits_invdyn.py": ([("walking", (0.25, 0.15, 1e-2, 25, 2)), ("trotting", (0.15, 0.1, 1e-2, 25, 2)),
+                                     ("pacing", (0.15, 0.1, 1e-2, 25, 5)), ("bounding", (0.15, 0.1, 1e-2, 25, 5)),
+                                     ("jumping", (0.15, [0.0, 0.3, 0.0], 1e-2, 10, 20))], 1e-9),
+    "bipedal_gaits_invdyn.py": ([("walking", (0.6, 0.1, 0.03, 15, 4)), ("jumping", (0.1, [0.0, 0.3, 0.0], 0.03, 9, 6)),
+                                 ("walking", (0.6, 0.1, 0.03, 15, 2))], 1e-7),
+}
+
+
+@pytest.mark.parametrize("example", sorted(GAIT_EXAMPLES))
+def test_gait_invdyn_example_phases_iterate_as_crocoddyls(example):
+    """Every phase of the example as it runs from the wheel (each from the previous phase's final state: here
+    Crocoddyl's, so that the phases are compared one by one) against crocas' gait builder with ``inverse=True``
+    (ContactInvDynamics support nodes; one builder across the phases, as the example's): the same
+    quasi-static warm start and cost, the same SolverIntro iterations, the final cost to 1e-9, final states to 1e-7,
+    and the costs of every iteration to 1e-7, or to three times the oracle's own floor where that is larger (how
+    far Crocoddyl's QrNull and Schur strategies drift from its LuNull on the phase: 3e-8 on the pace). Measured:
+    2.7e-8 at most (the trot's third iteration; the stopping criteria agree to 1e-12 after the first and the
+    deviation grows with the OCP's amplification to 2.7e-8, then shrinks to 1e-12 at the solution). crocas'
+    interpreted and reference backends agree with each other to 1e-13 there, and Crocoddyl against itself (its
+    warm start moved by 1e-15, or its other strategies) to 3e-9: the rest is the difference between CasADi's AD
+    and Pinocchio's analytic derivatives of the contact terms, amplified. Interpreted backend (the compiled
+    walking gait is in test_gaits.py)."""
+    phases, th_stop = GAIT_EXAMPLES[example]
+    theirs = run_crocoddyl_example(example)["solver"]
+    assert len(theirs) == len(phases)
+    if example.startswith("quadrupedal"):
+        builder = models.QuadrupedGaits(models.load("anymal"), ANYMAL_FEET, inverse=True)
+    else:
+        builder = models.BipedGaits(models.load("talos_legs"), "right_sole_link", "left_sole_link", inverse=True)
+    for i, (their, (method, args)) in enumerate(zip(theirs, phases)):
+        x0 = np.asarray(their.problem.x0)
+        problem = getattr(builder, method)(x0, *args).problem
+        assert problem.T == their.problem.T, (i, method)
+        xs, us = [x0] * (problem.T + 1), problem.quasi_static([x0] * problem.T)
+        us_c = their.problem.quasiStatic([x0] * problem.T)
+        assert problem.calc(xs, us) == pytest.approx(their.problem.calc(xs, us_c), rel=1e-10)
+        runs = {}
+        for eq in ("lu_null", "qr_null", "schur"):
+            s = crocoddyl.SolverIntro(their.problem)
+            s.th_stop, s.eq_solver = th_stop, getattr(crocoddyl.EqualitySolverType, EQ[eq])
+            runs[eq] = (s, np.array(crocoddyl_logged(s, xs, us_c, 100, False).costs))
+        s, ref = runs["lu_null"]
+        floor = max(float(np.max(np.abs(c / ref - 1))) for _, c in runs.values())
+        log = ocp.CallbackLogger()
+        res = ocp.SolverIntro(problem, callbacks=[log], th_stop=th_stop, codegen=False).solve(xs, us, maxiter=100)
+        assert res.iterations == s.iter == their.iter and res.converged == bool(s.isFeasible and s.stop < th_stop), (i, method)
+        np.testing.assert_allclose(log.costs, ref, rtol=max(1e-7, 3 * floor), err_msg=f"phase {i} ({method}), floor {floor:.1e}")
+        assert res.cost == pytest.approx(s.cost, rel=1e-9), (i, method)
+        np.testing.assert_allclose(res.xs[-1], np.array(s.xs[-1]), rtol=0, atol=1e-7)
+
+
+def test_contact_invdyn_node_matches_crocoddyl_at_random_states():
+    """A three-foot support node of the quadruped gait (ContactInvDynamics, point feet with Kd = 50, friction
+    cones on the forces in u, JointEffort on the torques) against Crocoddyl's ``createSwingFootModel`` with
+    ``fwddyn=False``: every output and the 15 equality rows (six unactuated base torques, three 3D contact
+    accelerations) with their Jacobians, at random states and controls. The forces follow the feet's name order
+    (Crocoddyl's ``ContactModelMultiple``); crocas' rows put ``"tau"`` first (Crocoddyl's sorts by name)."""
+    from crocoddyl.utils.quadruped import SimpleQuadrupedalGaitProblem
+    import example_robot_data as erd
+
+    m = erd.load("anymal").model
+    ids = [m.getFrameId(f) for f in ANYMAL_FEET[:3]]
+    node_c = SimpleQuadrupedalGaitProblem(m, *ANYMAL_FEET, fwddyn=False).createSwingFootModel(1e-2, ids)
+    builder = models.QuadrupedGaits(models.load("anymal"), ANYMAL_FEET, inverse=True)
+    node = builder._support_model(1e-2, tuple(sorted(ANYMAL_FEET[:3])), False, ())
+    dyn = node.differential.dynamics
+    assert isinstance(dyn, models.ContactInvDynamics) and node.nu == node_c.nu == m.nv + 9 and node.ng == node_c.nh == 15
+    names = [it.name for it in node.constraints.items]
+    assert names == ["tau", "LF_FOOT_acc", "LH_FOOT_acc", "RF_FOOT_acc"]
+    rows = np.r_[6:15, 0:6]          # Crocoddyl's rows (LF, LH, RF accelerations, then tau) in crocas' order
+    state, rng = node_c.state, np.random.default_rng(5)
+    for _ in range(3):
+        x, u = np.asarray(state.rand()), 3.0 * rng.standard_normal(node.nu)
+        x[m.nq :] *= 0.3
+        dc = node_c.createData()
+        node_c.calc(dc, x, u)
+        node_c.calcDiff(dc, x, u)
+        o = node.diff_fn(x=x, u=u, p=node.p_default)
+        assert float(o["cost"]) == pytest.approx(dc.cost, rel=1e-12)
+        for name in ("xnext", "Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu"):
+            ref = getattr(dc, name)
+            np.testing.assert_allclose(np.asarray(o[name]).reshape(ref.shape), ref, rtol=1e-10, atol=1e-10 * max(1.0, np.abs(ref).max()))
+        g = node.constraint_diff_fn(x=x, u=u, p=node.p_default)
+        np.testing.assert_allclose(np.asarray(g["g"]).ravel()[rows], dc.h, rtol=1e-12, atol=1e-11)
+        np.testing.assert_allclose(np.asarray(g["Gx"])[rows], dc.Hx, rtol=1e-11, atol=1e-10)
+        np.testing.assert_allclose(np.asarray(g["Gu"])[rows], dc.Hu, rtol=1e-12, atol=1e-12)
+    x0 = np.concatenate([m.referenceConfigurations["standing"], np.zeros(m.nv)])
+    np.testing.assert_allclose(node.quasi_static(x0), node_c.quasiStatic(node_c.createData(), x0), atol=1e-11)
+    forces = dyn.forces(x0, node.quasi_static(x0))
+    assert sum(f[2] for f in forces.values()) == pytest.approx(9.81 * sum(i.mass for i in m.inertias), rel=1e-9)
