@@ -145,6 +145,20 @@ def constrained() -> str:
                      "IPOPT cost from the warm start (optimum)"], rows) + (notes + "\n" if notes else ""))
 
 
+def intro() -> str:
+    d = load("intro_vs_crocoddyl")
+    rows = [[r["problem"], r["T"], r["rows_per_node"], f"{r['iterations']} / {r['iterations_crocoddyl']}",
+             f"{r['per_iter_ms']:.3g} ms", f"{r['per_iter_crocoddyl_ms']:.3g} ms",
+             f"{ratio(r['ratio'])} ({ratio(r['ratio_range'][0])}–{ratio(r['ratio_range'][1])})"] for r in d["rows"]]
+    return ("### Equality-constrained FDDP against Crocoddyl's SolverIntro\n\n`python benchmarks/intro_vs_crocoddyl.py` — "
+            "`ocp.SolverIntro` (compiled) and Crocoddyl 3.2's `SolverIntro` on Crocoddyl's inverse-dynamics examples (the "
+            "three free ones as shipped, the first phase of the two gait ones), Crocoddyl's defaults (LuNull), interleaved "
+            f"over {d['rounds']} rounds: time per iteration and the median of the per-round ratios (range) "
+            + source("intro_vs_crocoddyl") + ".\n\n"
+            + table(["problem", "T", "equality rows per node (max)", "iterations (crocas / Crocoddyl)", "crocas / iteration",
+                     "Crocoddyl / iteration", "ratio"], rows))
+
+
 def locomotion() -> str:
     d = load("locomotion_vs_crocoddyl")
     rows = []
@@ -281,6 +295,8 @@ def headline() -> str:
     for r in load("constrained_vs_csqp")["rows"]:
         rows.append([f"{r['problem']} (T = {r['T']}), CSQP vs mim-solvers' CSQP", "per SQP iteration (same iterations)",
                      f"{r['ratio']:.2f}"])
+    for r in load("intro_vs_crocoddyl")["rows"]:
+        rows.append([f"{r['problem']} (T = {r['T']}), SolverIntro", "per iteration (same iterations)", f"{r['ratio']:.2f}"])
     return table(["problem", "measure", "crocas / peer"], rows)
 
 
@@ -323,9 +339,9 @@ This page is written by `python benchmarks/report.py` from the JSON files: every
 
 
 def page() -> str:
-    sections = [small_problems, arm, mpc, box, ipopt, constrained, locomotion, robustness, sensitivities, dpvp, moto]
-    body = "## Against Crocoddyl, mim-solvers and IPOPT\n\n" + "\n".join(f() for f in sections[:8]) + "\n## Sensitivities\n\n" + \
-        sections[8]() + "\n## Learning\n\n" + "\n".join(f() for f in sections[9:])
+    sections = [small_problems, arm, mpc, box, ipopt, constrained, intro, locomotion, robustness, sensitivities, dpvp, moto]
+    body = "## Against Crocoddyl, mim-solvers and IPOPT\n\n" + "\n".join(f() for f in sections[:9]) + "\n## Sensitivities\n\n" + \
+        sections[9]() + "\n## Learning\n\n" + "\n".join(f() for f in sections[10:])
     return HEAD + body
 
 

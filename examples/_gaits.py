@@ -11,18 +11,18 @@ from _plotting import save_figure
 from crocas import ocp
 
 
-def solve_phases(build: Callable, labels: Sequence[str], x0: np.ndarray, codegen: bool, maxiter: int):
-    """For each label, ``gait = build(label, x0)`` solved by FDDP from Crocoddyl's warm start (x0
-    everywhere, quasi-static controls), the next phase starting where this one ended. Returns the gaits,
-    the results and the cost per iteration of each phase."""
+def solve_phases(build: Callable, labels: Sequence[str], x0: np.ndarray, codegen: bool, maxiter: int,
+                 solver: type = ocp.SolverFDDP):
+    """For each label, ``gait = build(label, x0)`` solved by ``solver`` (FDDP; ``ocp.SolverIntro`` for inverse
+    dynamics) from Crocoddyl's warm start (x0 everywhere, quasi-static controls), the next phase starting where
+    this one ended. Returns the gaits, the results and the cost per iteration of each phase."""
     gaits, results, costs = [], [], []
     for label in labels:
         gait = build(label, x0)
         P = gait.problem
         print(f"*** {label}: {P} ***")
         log = ocp.CallbackLogger()
-        solver = ocp.SolverFDDP(P, callbacks=[ocp.CallbackVerbose(), log], codegen=codegen)
-        res = solver.solve([x0] * (P.T + 1), P.quasi_static([x0] * P.T), maxiter=maxiter)
+        res = solver(P, callbacks=[ocp.CallbackVerbose(), log], codegen=codegen).solve([x0] * (P.T + 1), P.quasi_static([x0] * P.T), maxiter=maxiter)
         print(f"{label}: {res.status.name}, cost {res.cost:.6g} after {res.iterations} iterations")
         gaits.append(gait)
         results.append(res)

@@ -7,7 +7,11 @@ Every support node is the KKT contact dynamics of the feet on the ground (forces
 a friction cone per foot); every touch-down is an impulse node (nu = 0). Nodes of the same structure share
 one model, their swing-foot and CoM targets are per-node parameters.
 
-Run:  python examples/quadruped_gaits.py [--robot anymal|solo12] [--gaits walking trotting ...] [--no-viewer]
+With ``--inverse`` the support nodes are inverse dynamics (the control: accelerations and the feet's forces; the
+torques and the contact accelerations as equality constraints) solved by ``ocp.SolverIntro``: Crocoddyl's
+``quadrupedal_gaits_invdyn.py``.
+
+Run:  python examples/quadruped_gaits.py [--robot anymal|solo12] [--gaits walking trotting ...] [--inverse] [--no-viewer]
 """
 
 from __future__ import annotations
@@ -16,7 +20,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from crocas import models
+from crocas import models, ocp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _gaits import plot_gait, solve_phases, whole_motion  # noqa: E402
@@ -43,6 +47,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--gaits", nargs="+", choices=list(PHASES["anymal"]), default=list(PHASES["anymal"]))
     parser.add_argument("--maxiter", type=int, default=100)
     parser.add_argument("--codegen", action="store_true", help="compile the solver kernels to C (1–2 min of gcc once per gait, cached)")
+    parser.add_argument("--inverse", action="store_true", help="inverse-dynamics support nodes, solved by SolverIntro")
     parser.add_argument("--out", type=Path, default=Path("out/gaits"), help="folder for the plot")
     parser.add_argument("--no-plot", action="store_true")
     parser.add_argument("--no-viewer", action="store_true", help="do not start meshcat (headless runs)")
@@ -50,17 +55,18 @@ def main(argv: list[str] | None = None) -> dict:
 
     robot = models.load(args.robot)
     feet = ROBOTS[args.robot]
-    builder = models.QuadrupedGaits(robot, feet)
+    builder = models.QuadrupedGaits(robot, feet, inverse=args.inverse)
+    solver = ocp.SolverIntro if args.inverse else ocp.SolverFDDP
     x0 = builder.x_default.copy()   # standing still
     # each phase by FDDP from Crocoddyl's warm start (x0 everywhere, quasi-static controls), the next
     # phase starting where this one ended
     gaits, results, costs = solve_phases(lambda name, x: getattr(builder, name)(x, *PHASES[args.robot][name]),
-                                         args.gaits, x0, args.codegen, args.maxiter)
+                                         args.gaits, x0, args.codegen, args.maxiter, solver)
 
     out = {"gaits": gaits, "results": results}
     if not args.no_plot:
         png = plot_gait(args.out / f"{args.robot}_gaits.png", robot, gaits, results, costs, feet, builder.mu,
-                        f"{args.robot}: {', '.join(args.gaits)} (FDDP)")
+                        f"{args.robot}: {', '.join(args.gaits)} ({'SolverIntro, inverse dynamics' if args.inverse else 'FDDP'})")
         print(f"plot: {png}")
         out["png"] = png
     if not args.no_viewer:

@@ -136,8 +136,19 @@ def test_constraints_block_enforces_the_disc_and_the_box(walkthrough, monkeypatc
     assert sqp.cost == pytest.approx(nlp.cost, rel=1e-4)      # a KKT point next to IPOPT's (the disc is not convex)
 
 
-def test_sensitivities_block_differentiates_the_solution(walkthrough, monkeypatch):
+def test_inverse_dynamics_block_swings_the_acrobot_with_its_motor(walkthrough, monkeypatch):
+    """The guide's SolverIntro block: the passive joint's torque is zero along the solution (checked from RNEA,
+    not from the solver's own norm) and the pendulum ends near upright."""
     scope = _run(7, walkthrough, monkeypatch)
+    res, r = scope["res"], scope["r"]
+    for x, a in zip(res.xs[:-1], res.us):
+        tau = np.asarray(r.rnea(x[:2], x[2:], a)).ravel()
+        assert abs(tau[1]) < 1e-8
+    assert abs(res.xs[-1][0] - np.pi) < 0.3
+
+
+def test_sensitivities_block_differentiates_the_solution(walkthrough, monkeypatch):
+    scope = _run(8, walkthrough, monkeypatch)
     J, grads, S = scope["J"], scope["grads"], scope["S"]
     assert J.xs.shape == (31, 3, 3) and J.us.shape == (30, 2, 3) and scope["J_x0"].xs.shape == (31, 3, 3)
     assert np.abs(J.xs[-1] - np.eye(3)).max() < 0.05          # the final state follows the goal almost one to one
@@ -148,12 +159,12 @@ def test_sensitivities_block_differentiates_the_solution(walkthrough, monkeypatc
 
 
 def test_learned_terminal_block_trains_and_solves(walkthrough, monkeypatch):
-    scope = _run(8, walkthrough, monkeypatch)
+    scope = _run(9, walkthrough, monkeypatch)
     assert len(scope["history"]) == 2 and scope["result"].converged
 
 
 def test_moto_block_improves(walkthrough, monkeypatch):
-    scope = _run(9, walkthrough, monkeypatch)
+    scope = _run(10, walkthrough, monkeypatch)
     assert scope["info"]["rollouts"] == 20 and len(scope["episodes"]["costs"]) == 10
 
 

@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from crocas import models
+
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
 
@@ -115,6 +117,19 @@ def test_quadruped_gaits_example_runs_the_phases_in_sequence(tmp_path, capsys):
     np.testing.assert_array_equal(second.xs[0], first.xs[-1])
     assert second.xs[-1][1] - first.xs[0][1] > 0.2          # the jump moved the base 0.3 m sideways
     assert "trotting: CONVERGED" in capsys.readouterr().out
+    assert (tmp_path / "anymal_gaits.png").stat().st_size > 10_000
+
+
+def test_quadruped_gaits_example_under_inverse_dynamics(tmp_path, capsys):
+    """``--inverse``: the trot and the jump as ``quadrupedal_gaits_invdyn.py`` solves them (SolverIntro, interpreted):
+    both converge with the torques and contact accelerations (equalities) satisfied; the plot reads the forces
+    from the controls."""
+    res = load("quadruped_gaits").main(["--gaits", "trotting", "jumping", "--inverse", "--no-viewer", "--out", str(tmp_path)])
+    first, second = res["results"]
+    assert first.converged and second.converged and max(first.constraint_violation, second.constraint_violation) < 1e-8
+    np.testing.assert_array_equal(second.xs[0], first.xs[-1])
+    assert second.xs[-1][1] - first.xs[0][1] > 0.2
+    assert isinstance(res["gaits"][0].problem.running_models[0].differential.dynamics, models.ContactInvDynamics)
     assert (tmp_path / "anymal_gaits.png").stat().st_size > 10_000
 
 

@@ -29,11 +29,16 @@ static int householder_q(double *A, int nh, double *Q) {
         s *= 2.0 / vn;
         for (int i = j; i < M; ++i) A[i + c * M] -= s * v[i];
       }
-      for (int r = 0; r < M; ++r) {           /* Q[r, j:] -= 2 (Q[r, j:] . v) v / vn */
-        double s = 0.0;
-        for (int i = j; i < M; ++i) s += Q[r + i * M] * v[i];
-        s *= 2.0 / vn;
-        for (int i = j; i < M; ++i) Q[r + i * M] -= s * v[i];
+      double w[M1];                          /* Q[:, j:] -= 2 (Q[:, j:] v) v^T / vn, column by column */
+      for (int r = 0; r < M; ++r) w[r] = 0.0;
+      for (int i = j; i < M; ++i) {
+        const double vi = v[i], *qi = Q + i * M;
+        for (int r = 0; r < M; ++r) w[r] += qi[r] * vi;
+      }
+      for (int i = j; i < M; ++i) {
+        const double f = 2.0 * v[i] / vn;
+        double *qi = Q + i * M;
+        for (int r = 0; r < M; ++r) qi[r] -= f * w[r];
       }
     }
     if (fabs(A[j + j * M]) > rmax) rmax = fabs(A[j + j * M]);
@@ -93,18 +98,20 @@ static int constrained_gains(Node *q, const double *h, const double *Hx, const d
       for (int a = 0; a < r; ++a) s -= A[a + r * M] * P[a + c * nh];
       P[r + c * nh] = s / A[r + r * M];
     }
-  for (int c = 0; c <= N; ++c)                              /* [Kz kz] = Y P */
-    for (int i = 0; i < M; ++i) {
-      double s = 0.0;
-      for (int r = 0; r < nh; ++r) s += Q[i + r * M] * P[r + c * nh];
-      q->R[i + c * M] = s;
+  for (int c = 0; c <= N; ++c) {                            /* [Kz kz] = Y P, column by column */
+    double *rc = q->R + c * M;
+    for (int i = 0; i < M; ++i) rc[i] = 0.0;
+    for (int r = 0; r < nh; ++r) {
+      const double p = P[r + c * nh], *y = Q + r * M;
+      for (int i = 0; i < M; ++i) rc[i] += y[i] * p;
     }
+  }
   if (nz == 0) return 1;
   const double *Z = Q + nh * M;
   for (int c = 0; c < nz; ++c)                              /* Quu Z (M x nz) */
     for (int i = 0; i < M; ++i) {
       double s = 0.0;
-      for (int l = 0; l < M; ++l) s += q->Quu[i + l * M] * Z[l + c * M];
+      for (int l = 0; l < M; ++l) s += q->Quu[l + i * M] * Z[l + c * M];   /* Quu symmetric: row i = column i */
       QuuZ[i + c * M] = s;
     }
   for (int b = 0; b < nz; ++b)                              /* Qzz = Z^T Quu Z */
@@ -114,23 +121,25 @@ static int constrained_gains(Node *q, const double *h, const double *Hx, const d
       Qzz[a + b * nz] = s;
     }
   if (!cholesky(Qzz, nz, Lz, nz)) return 0;
+  double rhs[M1];
   for (int c = 0; c <= N; ++c) {                            /* G = Z^T ([Qxu^T Qu] - Quu [Kz kz]), nz x (N+1) */
+    const double *rc = q->R + c * M;
+    for (int i = 0; i < M; ++i) rhs[i] = c < N ? q->Qxu[c + i * N] : q->Qu[i];
     for (int a = 0; a < nz; ++a) {
+      const double *za = Z + a * M, *qa = QuuZ + a * M;
       double s = 0.0;
-      for (int i = 0; i < M; ++i) {
-        const double rhs = c < N ? q->Qxu[c + i * N] : q->Qu[i];
-        s += Z[i + a * M] * rhs - QuuZ[i + a * M] * q->R[i + c * M];
-      }
+      for (int i = 0; i < M; ++i) s += za[i] * rhs[i] - qa[i] * rc[i];
       G[a + c * nz] = s;
     }
     chol_solve(Lz, nz, G + c * nz);
   }
-  for (int c = 0; c <= N; ++c)                              /* [K k] += Z G */
-    for (int i = 0; i < M; ++i) {
-      double s = 0.0;
-      for (int a = 0; a < nz; ++a) s += Z[i + a * M] * G[a + c * nz];
-      q->R[i + c * M] += s;
+  for (int c = 0; c <= N; ++c) {                            /* [K k] += Z G, column by column */
+    double *rc = q->R + c * M;
+    for (int a = 0; a < nz; ++a) {
+      const double g = G[a + c * nz], *za = Z + a * M;
+      for (int i = 0; i < M; ++i) rc[i] += za[i] * g;
     }
+  }
   return 1;
 }
 
@@ -138,7 +147,7 @@ static int constrained_gains(Node *q, const double *h, const double *Hx, const d
    Quuk = Quu k; accumulates Qu.k and -k.Quuk */
 static void intro_value_update(Node *q, double preg, double *Vx, double *Vxx, double *dg_u, double *dq_u) {
   const double *K = q->R, *k = q->R + N * M;
-  double r[M1], QuuK[M1 * N];
+  double r[M1], QuuK[M1 * N];   /* QuuK: W below */
   for (int i = 0; i < M; ++i) {
     double s = 0.0;
     for (int c = 0; c < M; ++c) s += q->Quu[i + c * M] * k[c];
@@ -150,19 +159,23 @@ static void intro_value_update(Node *q, double preg, double *Vx, double *Vxx, do
     for (int j = 0; j < M; ++j) s -= q->Qxu[i + j * N] * k[j] + K[j + i * M] * r[j];
     Vx[i] = s;
   }
+  /* W = Quu K - 2 Qxu^T (M x N), then Vxx = sym(Qxx + K^T W) = sym(Qxx) + K^T Quu K - Qxu K - (Qxu K)^T */
   for (int c = 0; c < N; ++c)
     for (int i = 0; i < M; ++i) {
-      double s = 0.0;
-      for (int l = 0; l < M; ++l) s += q->Quu[i + l * M] * K[l + c * M];
+      double s = -2.0 * q->Qxu[c + i * N];
+      for (int l = 0; l < M; ++l) s += q->Quu[l + i * M] * K[l + c * M];   /* Quu symmetric */
       QuuK[i + c * M] = s;
     }
   for (int j = 0; j < N; ++j)
-    for (int i = j; i < N; ++i) {
-      double s = 0.5 * (q->Qxx[i + j * N] + q->Qxx[j + i * N]);
-      for (int l = 0; l < M; ++l)
-        s += K[l + i * M] * QuuK[l + j * M] - q->Qxu[i + l * N] * K[l + j * M] - q->Qxu[j + l * N] * K[l + i * M];
-      q->V[i + j * N] = s;
+    for (int i = 0; i < N; ++i) {
+      double s = 0.0;
+      const double *ki = K + i * M, *wj = QuuK + j * M;
+      for (int l = 0; l < M; ++l) s += ki[l] * wj[l];
+      q->A[i + j * N] = s;                                /* A: scratch (K^T W) */
     }
+  for (int j = 0; j < N; ++j)
+    for (int i = j; i < N; ++i)
+      q->V[i + j * N] = 0.5 * (q->Qxx[i + j * N] + q->Qxx[j + i * N] + q->A[i + j * N] + q->A[j + i * N]);
   for (int j = 0; j < N; ++j) {
     Vxx[j + j * N] = q->V[j + j * N] + preg;
     for (int i = j + 1; i < N; ++i) Vxx[i + j * N] = Vxx[j + i * N] = q->V[i + j * N];
