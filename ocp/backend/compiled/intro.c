@@ -108,38 +108,31 @@ static int constrained_gains(Node *q, const double *h, const double *Hx, const d
   }
   if (nz == 0) return 1;
   const double *Z = Q + nh * M;
-  for (int c = 0; c < nz; ++c)                              /* Quu Z (M x nz) */
-    for (int i = 0; i < M; ++i) {
-      double s = 0.0;
-      for (int l = 0; l < M; ++l) s += q->Quu[l + i * M] * Z[l + c * M];   /* Quu symmetric: row i = column i */
-      QuuZ[i + c * M] = s;
-    }
-  for (int b = 0; b < nz; ++b)                              /* Qzz = Z^T Quu Z */
-    for (int a = 0; a < nz; ++a) {
-      double s = 0.0;
-      for (int i = 0; i < M; ++i) s += Z[i + a * M] * QuuZ[i + b * M];
-      Qzz[a + b * nz] = s;
-    }
+  /* the products as gemm_acc (column updates that vectorise; dot-product loops would not without reassociation) */
+  double ZT[M1 * M1], RT[(N + 1) * M1], X[(N + 1) * M1], GT[(N + 1) * M1];
+  memset(QuuZ, 0, sizeof(double) * M * nz);
+  gemm_acc(QuuZ, q->Quu, Z, M, M, nz);                      /* Quu Z (M x nz) */
+  transpose(ZT, Z, M, nz);
+  memset(Qzz, 0, sizeof(double) * nz * nz);
+  gemm_acc(Qzz, ZT, QuuZ, nz, M, nz);                       /* Qzz = Z^T Quu Z */
   if (!cholesky(Qzz, nz, Lz, nz)) return 0;
-  double rhs[M1];
-  for (int c = 0; c <= N; ++c) {                            /* G = Z^T ([Qxu^T Qu] - Quu [Kz kz]), nz x (N+1) */
-    const double *rc = q->R + c * M;
-    for (int i = 0; i < M; ++i) rhs[i] = c < N ? q->Qxu[c + i * N] : q->Qu[i];
-    for (int a = 0; a < nz; ++a) {
-      const double *za = Z + a * M, *qa = QuuZ + a * M;
-      double s = 0.0;
-      for (int i = 0; i < M; ++i) s += za[i] * rhs[i] - qa[i] * rc[i];
-      G[a + c * nz] = s;
-    }
-    chol_solve(Lz, nz, G + c * nz);
+  /* G^T = ([Qxu^T Qu] - Quu [Kz kz])^T Z, (N+1) x nz: X = [Qxu; Qu^T] - [Kz kz]^T Quu, then X Z */
+  transpose(RT, q->R, M, N + 1);
+  for (int i = 0; i < M; ++i) {
+    for (int c = 0; c < N; ++c) X[c + i * (N + 1)] = q->Qxu[c + i * N];
+    X[N + i * (N + 1)] = q->Qu[i];
   }
-  for (int c = 0; c <= N; ++c) {                            /* [K k] += Z G, column by column */
-    double *rc = q->R + c * M;
-    for (int a = 0; a < nz; ++a) {
-      const double g = G[a + c * nz], *za = Z + a * M;
-      for (int i = 0; i < M; ++i) rc[i] += za[i] * g;
+  for (int l = 0; l < M; ++l)                               /* X -= R^T Quu, column by column */
+    for (int i = 0; i < M; ++i) {
+      const double b = q->Quu[l + i * M], *rt = RT + l * (N + 1);
+      double *x = X + i * (N + 1);
+      for (int c = 0; c <= N; ++c) x[c] -= rt[c] * b;
     }
-  }
+  memset(GT, 0, sizeof(double) * (N + 1) * nz);
+  gemm_acc(GT, X, Z, N + 1, M, nz);
+  chol_solve_rows(Lz, nz, GT, N + 1);                        /* G^T <- G^T Qzz^-1 (the N+1 right-hand sides at once) */
+  transpose(G, GT, N + 1, nz);
+  gemm_acc(q->R, Z, G, M, nz, N + 1);                        /* [K k] += Z G */
   return 1;
 }
 
@@ -160,19 +153,12 @@ static void intro_value_update(Node *q, double preg, double *Vx, double *Vxx, do
     Vx[i] = s;
   }
   /* W = Quu K - 2 Qxu^T (M x N), then Vxx = sym(Qxx + K^T W) = sym(Qxx) + K^T Quu K - Qxu K - (Qxu K)^T */
-  for (int c = 0; c < N; ++c)
-    for (int i = 0; i < M; ++i) {
-      double s = -2.0 * q->Qxu[c + i * N];
-      for (int l = 0; l < M; ++l) s += q->Quu[l + i * M] * K[l + c * M];   /* Quu symmetric */
-      QuuK[i + c * M] = s;
-    }
-  for (int j = 0; j < N; ++j)
-    for (int i = 0; i < N; ++i) {
-      double s = 0.0;
-      const double *ki = K + i * M, *wj = QuuK + j * M;
-      for (int l = 0; l < M; ++l) s += ki[l] * wj[l];
-      q->A[i + j * N] = s;                                /* A: scratch (K^T W) */
-    }
+  transpose(QuuK, q->Qxu, N, M);
+  for (int i = 0; i < M * N; ++i) QuuK[i] *= -2.0;
+  gemm_acc(QuuK, q->Quu, K, M, M, N);
+  transpose(q->FxT, K, M, N);                               /* FxT: scratch (K^T, N x M) */
+  memset(q->A, 0, sizeof(double) * N * N);                  /* A: scratch (K^T W) */
+  gemm_acc(q->A, q->FxT, QuuK, N, M, N);
   for (int j = 0; j < N; ++j)
     for (int i = j; i < N; ++i)
       q->V[i + j * N] = 0.5 * (q->Qxx[i + j * N] + q->Qxx[j + i * N] + q->A[i + j * N] + q->A[j + i * N]);
