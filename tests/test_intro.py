@@ -171,3 +171,19 @@ def test_dependent_rows_take_the_rank_revealing_pass():
             np.testing.assert_allclose(res.us, us, atol=1e-9)
     res = ocp.SolverIntro(dependent, eq_solver="schur").solve(maxiter=10)
     assert not res.converged or np.allclose(res.us, us, atol=1e-9)
+
+
+def test_contradictory_equalities_never_end_converged():
+    """``u₀ − u₁ = −0.1`` and ``u₀ − u₁ = +0.3`` at one node: no control satisfies both. The rank-revealing pass
+    takes the least-squares compromise; ‖h‖∞ stays 0.2, so the stopping test (which includes it) is never met."""
+    problem = lq_with_equalities()
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 2)
+    clash = ocp.Constraints().add("a", ocp.ExpressionResidual(x, u, u[0] - u[1]), -0.1, -0.1)
+    clash.add("b", ocp.ExpressionResidual(x, u, u[0] - u[1]), 0.3, 0.3)
+    runs = list(problem.running_models)
+    runs[8] = ocp.ActionModel(x, u, ca.vertcat(x[0] + 0.1 * x[1], x[1] + 0.1 * (u[0] + 0.5 * u[1])), cost=ca.sumsqr(u),
+                              constraints=clash, name="intro_lq_clash")
+    solver = ocp.SolverIntro(ocp.ShootingProblem(problem.x0, runs, problem.terminal_model))
+    res = solver.solve(maxiter=30)
+    assert not res.converged and res.constraint_violation == pytest.approx(0.2, rel=1e-9)
+    assert res.stop >= 0.2

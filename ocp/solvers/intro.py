@@ -85,11 +85,15 @@ class SolverIntro(SolverFDDP):
     def __init__(self, problem, callbacks=(), options: IntroOptions | None = None, **kwargs):
         self._refuse_unenforced(problem)
         super().__init__(problem, callbacks, options, **kwargs)
-        self._rows = make_constraint_pass(self.backend.name, problem)
-        real = self._rows.real
-        self._eq_mask = np.asfortranarray(real)
-        self._lb = np.where(real, self._rows.lb, 0.0)
-        self._any_rows = bool(real[:, : problem.T].any())
+        #: any equality row on a running node? (without, the constraint kernels are never built: FDDP's gains)
+        self._any_rows = any(m.ng for m in problem.running_models)
+        if self._any_rows:
+            self._rows = make_constraint_pass(self.backend.name, problem)
+            real = self._rows.real
+            self._eq_mask = np.asfortranarray(real)
+            self._lb = np.where(real, self._rows.lb, 0.0)
+        else:
+            self._rows, self._eq_mask = None, np.zeros((1, problem.T + 1), dtype=bool, order="F")
         self._difference = state_functions(problem.state)[1].map(problem.T + 1)
         self.hfeas = self.hfeas_try = 0.0
         self.upsilon = 0.0
