@@ -35,6 +35,9 @@ from csqp_oracle import (SOLO_OPTIONS, crocas_quadrotor, crocas_solo12, crocas_u
 
 from crocas import ocp  # noqa: E402
 
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from _timing import bar_plot  # noqa: E402
+
 TOL = 1e-4
 
 
@@ -126,23 +129,9 @@ def main(argv: list[str] | None = None) -> dict:
               "machine": platform.platform(), "rows": rows}
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "constrained_vs_csqp.json").write_text(json.dumps(result, indent=2))
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, ax = plt.subplots(figsize=(6, 3.2))
-        x = np.arange(len(rows))
-        ax.bar(x - 0.2, [w["per_iter_ms"] for w in rows], 0.4, label="crocas SolverCSQP (compiled)")
-        ax.bar(x + 0.2, [w["per_iter_mim_ms"] for w in rows], 0.4, label="mim-solvers CSQP")
-        ax.set_xticks(x, [w["problem"] for w in rows])
-        ax.set_ylabel("ms per SQP iteration (median)")
-        ax.legend()
-        fig.tight_layout()
-        fig.savefig(args.out / "constrained_vs_csqp.png", dpi=120)
-    except ImportError:
-        pass
+    bar_plot(args.out / "constrained_vs_csqp.png", [w["problem"] for w in rows],
+             {"crocas SolverCSQP (compiled)": [w["per_iter_ms"] for w in rows],
+              "mim-solvers CSQP": [w["per_iter_mim_ms"] for w in rows]}, "ms per SQP iteration (median)")
     return result
 
 

@@ -42,6 +42,9 @@ from test_invdyn_examples import EXAMPLES  # noqa: E402
 
 from crocas import ocp  # noqa: E402
 
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from _timing import bar_plot  # noqa: E402
+
 
 def clock(fn) -> float:
     t0 = time.perf_counter()
@@ -107,23 +110,11 @@ def main(argv: list[str] | None = None) -> dict:
     result = {"benchmark": "intro_vs_crocoddyl", "rounds": args.rounds, "machine": platform.platform(), "rows": rows}
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "intro_vs_crocoddyl.json").write_text(json.dumps(result, indent=2))
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, ax = plt.subplots(figsize=(6, 3.2))
-        x = np.arange(len(rows))
-        ax.bar(x - 0.2, [w["per_iter_ms"] for w in rows], 0.4, label="crocas SolverIntro (compiled)")
-        ax.bar(x + 0.2, [w["per_iter_crocoddyl_ms"] for w in rows], 0.4, label="Crocoddyl SolverIntro")
-        ax.set_xticks(x, [w["problem"].replace("_invdyn.py", "").replace("_", " ") for w in rows], fontsize=7, rotation=20)
-        ax.set_ylabel("ms per iteration (median)")
-        ax.legend()
-        fig.tight_layout()
-        fig.savefig(args.out / "intro_vs_crocoddyl.png", dpi=120)
-    except ImportError:
-        pass
+    bar_plot(args.out / "intro_vs_crocoddyl.png",
+             [w["problem"].replace("_invdyn.py", "").replace("_", " ") for w in rows],
+             {"crocas SolverIntro (compiled)": [w["per_iter_ms"] for w in rows],
+              "Crocoddyl SolverIntro": [w["per_iter_crocoddyl_ms"] for w in rows]},
+             "ms per iteration (median)", fontsize=7, rotation=20)
     return result
 
 

@@ -58,11 +58,9 @@ def both(case: str, inverse: bool = False):
     return (g.jumping(x0, 0.15, [0.0, 0.3, 0.0], 1e-2, 10, 20), cg.createJumpingProblem(x0, 0.15, [0.0, 0.3, 0.0], 1e-2, 10, 20), x0)
 
 
-@pytest.mark.parametrize("case, codegen", [(g, True) for g in COMPILED_GAITS] + [(g, False) for g in GAITS],
-                         ids=[f"compiled-{g}" for g in COMPILED_GAITS] + [f"interpreted-{g}" for g in GAITS])
-def test_gait_matches_crocoddyl_iterate_by_iterate(case, codegen):
-    gait, theirs, x0 = both(case)
-    P = gait.problem
+def same_warm_start(P, theirs, x0):
+    """Crocoddyl's warm start (x0 everywhere, quasi-static controls) on both problems, checked equal, with the same
+    cost: ``(xs, us, us_crocoddyl)``."""
     assert P.T == theirs.T
     xs = [x0] * (P.T + 1)
     us_c = theirs.quasiStatic([x0] * theirs.T)
@@ -70,6 +68,15 @@ def test_gait_matches_crocoddyl_iterate_by_iterate(case, codegen):
     for a, b in zip(us, us_c):
         np.testing.assert_allclose(a, b, atol=1e-9)
     np.testing.assert_allclose(P.calc(xs, us), theirs.calc(xs, us_c), rtol=1e-10)
+    return xs, us, us_c
+
+
+@pytest.mark.parametrize("case, codegen", [(g, True) for g in COMPILED_GAITS] + [(g, False) for g in GAITS],
+                         ids=[f"compiled-{g}" for g in COMPILED_GAITS] + [f"interpreted-{g}" for g in GAITS])
+def test_gait_matches_crocoddyl_iterate_by_iterate(case, codegen):
+    gait, theirs, x0 = both(case)
+    P = gait.problem
+    xs, us, us_c = same_warm_start(P, theirs, x0)
     th_stop = 1e-7 if case == "biped_jumping" else 1e-9   # bipedal_gaits_fwddyn.py's (at 1e-9 both stop at 100)
     cs = crocoddyl.SolverFDDP(theirs)
     cs.th_stop = th_stop
@@ -100,13 +107,7 @@ def test_inverse_dynamics_gait_matches_crocoddyls_solver_intro(case, codegen):
     and the contact accelerations (the equalities) vanish."""
     gait, theirs, x0 = both(case, inverse=True)
     P = gait.problem
-    assert P.T == theirs.T
-    xs = [x0] * (P.T + 1)
-    us_c = theirs.quasiStatic([x0] * theirs.T)
-    us = P.quasi_static([x0] * P.T)
-    for a, b in zip(us, us_c):
-        np.testing.assert_allclose(a, b, atol=1e-9)
-    np.testing.assert_allclose(P.calc(xs, us), theirs.calc(xs, us_c), rtol=1e-10)
+    xs, us, us_c = same_warm_start(P, theirs, x0)
     th_stop = 1e-7 if case.startswith("biped") else 1e-9
     cs = crocoddyl.SolverIntro(theirs)
     cs.th_stop = th_stop

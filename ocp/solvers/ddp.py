@@ -247,17 +247,9 @@ class SolverDDP(WorkspaceViews):
                 return self._finish(SolverStatus.NON_FINITE)
             return self._finish(SolverStatus.MAX_ITER)
         while self.iter < maxiter:
-            while True:
-                if recalc and not self.calc_diff():
-                    return self._finish(SolverStatus.NON_FINITE)
-                if recalc:
-                    self._remember()
-                if self.backward_pass():
-                    break
-                recalc = False
-                self._increase_regularization()
-                if self.preg == o.reg_max:
-                    return self._finish(SolverStatus.REG_MAX)
+            failed = self._compute_direction(recalc)
+            if failed is not None:
+                return self._finish(failed)
             self._update_expected_improvement()
             self._accepted = False
             self.steplength = self._line_search.search(self._trial)
@@ -275,6 +267,22 @@ class SolverDDP(WorkspaceViews):
                 return self._finish(SolverStatus.CONVERGED)
             self.iter += 1
         return self._finish(SolverStatus.MAX_ITER)
+
+    def _compute_direction(self, recalc: bool) -> SolverStatus | None:
+        """Crocoddyl's ``computeDirection``: the derivatives at the iterate (when ``recalc``: it changed) and a
+        backward pass, retried with more regularisation while it fails. None, or why the solve must stop
+        (``NON_FINITE`` derivatives, ``REG_MAX``)."""
+        while True:
+            if recalc and not self.calc_diff():
+                return SolverStatus.NON_FINITE
+            if recalc:
+                self._remember()
+            if self.backward_pass():
+                return None
+            recalc = False
+            self._increase_regularization()
+            if self.preg == self.options.reg_max:
+                return SolverStatus.REG_MAX
 
     def sensitivities(self, **kwargs):
         """The sensitivities of the last solution to the problem's parameters and ``x0``, and the adjoint

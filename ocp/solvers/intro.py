@@ -214,17 +214,9 @@ class SolverIntro(SolverFDDP):
         if maxiter == 0:
             return self._finish(SolverStatus.MAX_ITER if self.calc_diff() else SolverStatus.NON_FINITE)
         while self.iter < maxiter:
-            while True:
-                if recalc and not self.calc_diff():
-                    return self._finish(SolverStatus.NON_FINITE)
-                if recalc:
-                    self._remember()
-                if self.backward_pass():
-                    break
-                recalc = False
-                self._increase_regularization()
-                if self.preg == o.reg_max:
-                    return self._finish(SolverStatus.REG_MAX)
+            failed = self._compute_direction(recalc)
+            if failed is not None:
+                return self._finish(failed)
             self._update_expected_improvement()
             self._dv = self._dv_of_last_trial()
             self._expected_improvement()

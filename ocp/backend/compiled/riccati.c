@@ -6,17 +6,11 @@ EXPORT int @NAME@(const casadi_real** arg, casadi_real** res, casadi_int* iw, ca
   const double preg = arg[10] ? arg[10][0] : 0.0, infeas = arg[11] ? arg[11][0] : 0.0;
   double *Vx = OUT(0, w), *Vxx = OUT(1, w + SZ_VX);
   Node *q = (Node *) (w + SZ_VX + SZ_VXX);
-  double dg_u = 0.0, dq_u = 0.0, dg_f = 0.0, dq_f = 0.0, Vfs[N];
+  double dg_u = 0.0, dq_u = 0.0, dg_f = 0.0, dq_f = 0.0;
   int ok = 1;
   double *VxT = Vx + T * N, *VxxT = Vxx + T * N * N;
   const double *fsT = fs + T * N;
-  for (int i = 0; i < N * N; ++i) VxxT[i] = LxxT[i];
-  for (int i = 0; i < N; ++i) VxxT[i + i * N] += preg;
-  for (int i = 0; i < N; ++i) {
-    double s = 0.0;
-    for (int c = 0; c < N; ++c) s += VxxT[i + c * N] * fsT[c];
-    VxT[i] = LxT[i] + infeas * s;
-  }
+  terminal_value(LxT, LxxT, fsT, preg, infeas, VxT, VxxT);
   for (int t = T - 1; t >= 0; --t) {
     q_terms(q, Fx + t * N * N, Fu + t * N * M, Lx + t * N, Lu + t * M, Lxx + t * N * N, Lxu + t * N * M, Luu + t * M * M,
             Vx + (t + 1) * N, Vxx + (t + 1) * N * N, preg);
@@ -24,22 +18,11 @@ EXPORT int @NAME@(const casadi_real** arg, casadi_real** res, casadi_int* iw, ca
     double *vx = Vx + t * N, *vxx = Vxx + t * N * N;
     const double *f = fs + t * N;
     value_update(q, preg, vx, vxx, &dg_u, &dq_u);
-    for (int i = 0; i < N; ++i) {
-      double s = 0.0;
-      for (int c = 0; c < N; ++c) s += vxx[i + c * N] * f[c];
-      Vfs[i] = s;
-    }
-    for (int i = 0; i < N; ++i) vx[i] += infeas * Vfs[i];
-    for (int i = 0; i < N; ++i) { dg_f -= vx[i] * f[i]; dq_f += f[i] * Vfs[i]; }
+    gap_terms(vx, vxx, f, infeas, &dg_f, &dq_f);
     write_node(res, t, q);
   }
   ok = ok && below(Vx, SZ_VX) && below(Vxx, SZ_VXX);
-  for (int i = 0; i < N; ++i) {
-    double v = 0.0;
-    for (int c = 0; c < N; ++c) v += VxxT[i + c * N] * fsT[c];
-    dg_f -= VxT[i] * fsT[i];
-    dq_f += fsT[i] * v;
-  }
+  terminal_gap_terms(VxT, VxxT, fsT, &dg_f, &dq_f);
   if (res[10]) res[10][0] = ok ? 1.0 : 0.0;
   if (res[11]) res[11][0] = dg_u;
   if (res[12]) res[12][0] = dq_u;

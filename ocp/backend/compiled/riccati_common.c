@@ -172,3 +172,39 @@ static void write_node(casadi_real **res, int t, const Node *q) {
   if (res[8]) memcpy(res[8] + t * M * M, q->Quu, sizeof(double) * M * M);
   if (res[9]) memcpy(res[9] + t * M, q->quuk, sizeof(double) * M);
 }
+
+/* V_T = (Lx_T + infeas Vxx_T fs_T, Lxx_T + preg I): the terminal node's value */
+static void terminal_value(const double *LxT, const double *LxxT, const double *fsT, double preg, double infeas,
+                           double *VxT, double *VxxT) {
+  for (int i = 0; i < N * N; ++i) VxxT[i] = LxxT[i];
+  for (int i = 0; i < N; ++i) VxxT[i + i * N] += preg;
+  for (int i = 0; i < N; ++i) {
+    double s = 0.0;
+    for (int c = 0; c < N; ++c) s += VxxT[i + c * N] * fsT[c];
+    VxT[i] = LxT[i] + infeas * s;
+  }
+}
+
+/* vx += infeas Vxx fs at a node (the value at the end of its gap) and its expected-improvement terms
+   dg_f -= vx . fs, dq_f += fs . Vxx fs */
+static void gap_terms(double *vx, const double *vxx, const double *f, double infeas, double *dg_f, double *dq_f) {
+  double Vfs[N];
+  for (int i = 0; i < N; ++i) {
+    double s = 0.0;
+    for (int c = 0; c < N; ++c) s += vxx[i + c * N] * f[c];
+    Vfs[i] = s;
+  }
+  for (int i = 0; i < N; ++i) vx[i] += infeas * Vfs[i];
+  for (int i = 0; i < N; ++i) { *dg_f -= vx[i] * f[i]; *dq_f += f[i] * Vfs[i]; }
+}
+
+/* the terminal node's expected-improvement gap terms (its vx already includes infeas Vxx fs) */
+static void terminal_gap_terms(const double *VxT, const double *VxxT, const double *fsT, double *dg_f, double *dq_f) {
+  for (int i = 0; i < N; ++i) {
+    double v = 0.0;
+    for (int c = 0; c < N; ++c) v += VxxT[i + c * N] * fsT[c];
+    *dg_f -= VxT[i] * fsT[i];
+    *dq_f += fsT[i] * v;
+  }
+}
+

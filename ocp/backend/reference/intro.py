@@ -24,7 +24,7 @@ import numpy as np
 import scipy.linalg
 
 from ..protocol import EQ_SOLVERS  # noqa: F401  (the strategies this module implements)
-from .riccati import finite_below, node_blocks, q_terms, store
+from .riccati import finish, node_blocks, q_terms
 
 
 def _rank(s: np.ndarray, shape: tuple[int, int]) -> int:
@@ -117,9 +117,4 @@ def intro_riccati(deriv: dict, fs: np.ndarray, preg: float, infeas: bool, eq: di
         V = Qxx[t] + K[t].T @ Quu[t] @ K[t] - 2.0 * Qxu[t] @ K[t]
         Vxx[t] = 0.5 * (V + V.T) + preg * np.eye(ndx)
         Vx[t] = Vx[t] + c * Vxx[t] @ fs[:, t]
-    ok = finite_below(Vx, Vxx)
-    Quuk = np.einsum("tij,tj->ti", Quu, k)
-    scalars = {"ok": float(ok), "dg_u": float(np.sum(Qu * k)), "dq_u": float(-np.sum(k * Quuk)),
-               "dg_f": float(-np.sum(Vx * fs.T)), "dq_f": float(np.einsum("ti,tij,tj->", fs.T, Vxx, fs.T))}
-    store(out, Vx, Vxx, K, k, Qx, Qu, Qxx, Qxu, Quu, scalars)
-    return ok
+    return finish(out, fs, Vx, Vxx, K, k, Qx, Qu, Qxx, Qxu, Quu)

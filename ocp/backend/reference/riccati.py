@@ -98,6 +98,13 @@ def riccati(deriv: dict, fs: np.ndarray, preg: float, infeas: bool, out: dict) -
             K[t], k[t] = Kk[:, :ndx], Kk[:, ndx]
         Vx[t], Vxx[t] = value_update(Qx[t], Qu[t], Qxx[t], Qxu[t], K[t], k[t], preg)
         Vx[t] = Vx[t] + c * Vxx[t] @ fs[:, t]
+    return finish(out, fs, Vx, Vxx, K, k, Qx, Qu, Qxx, Qxu, Quu)
+
+
+def finish(out: dict, fs: np.ndarray, Vx, Vxx, K, k, Qx, Qu, Qxx, Qxu, Quu) -> bool:
+    """Store a backward pass's per-node results (first axis: node) with its expected-improvement terms
+    ``dg_u = Σ Quᵀk``, ``dq_u = −Σ kᵀQuu k``, ``dg_f = −Σ Vxᵀfs``, ``dq_f = Σ fsᵀVxx fs`` into ``out``; whether every
+    ``Vx, Vxx`` is finite and below :data:`BLOWUP`."""
     ok = finite_below(Vx, Vxx)
     Quuk = np.einsum("tij,tj->ti", Quu, k)
     scalars = {"ok": float(ok), "dg_u": float(np.sum(Qu * k)), "dq_u": float(-np.sum(k * Quuk)),
