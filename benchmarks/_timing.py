@@ -8,6 +8,13 @@ from typing import Callable
 import numpy as np
 
 
+def clock(fn: Callable[[], object]) -> float:
+    """Wall-clock seconds of one call ``fn()``."""
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
 def median_time(fn: Callable[[], object], repeats: int) -> float:
     """Median wall-clock seconds of ``fn()`` over ``repeats`` calls, after one warm-up call."""
     fn()

@@ -22,7 +22,6 @@ import argparse
 import json
 import platform
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -36,15 +35,9 @@ from csqp_oracle import (SOLO_OPTIONS, crocas_quadrotor, crocas_solo12, crocas_u
 from crocas import ocp  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from _timing import bar_plot  # noqa: E402
+from _timing import bar_plot, clock  # noqa: E402
 
 TOL = 1e-4
-
-
-def clock(fn) -> float:
-    t0 = time.perf_counter()
-    fn()
-    return time.perf_counter() - t0
 
 
 def main(argv: list[str] | None = None) -> dict:

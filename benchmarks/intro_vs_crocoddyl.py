@@ -43,13 +43,7 @@ from test_invdyn_examples import EXAMPLES  # noqa: E402
 from crocas import ocp  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from _timing import bar_plot  # noqa: E402
-
-
-def clock(fn) -> float:
-    t0 = time.perf_counter()
-    fn()
-    return time.perf_counter() - t0
+from _timing import bar_plot, clock  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> dict:

@@ -24,7 +24,7 @@ import numpy as np
 import scipy.linalg
 
 from ..protocol import EQ_SOLVERS  # noqa: F401  (the strategies this module implements)
-from .riccati import finish, node_blocks, q_terms
+from .riccati import finish, q_terms, start
 
 
 def _rank(s: np.ndarray, shape: tuple[int, int]) -> int:
@@ -90,16 +90,8 @@ def intro_riccati(deriv: dict, fs: np.ndarray, preg: float, infeas: bool, eq: di
     ``h`` (nc, T+1) residuals, ``Hx`` (nc, (T+1)·ndx), ``Hu`` (nc, T·nu), ``rows`` (nc, T+1) which rows a node
     has, ``method`` one of :data:`EQ_SOLVERS`. False when a reduced Hessian is not positive definite or a
     value is not finite (``out`` is then partly written: the caller keeps the previous set)."""
-    ndx, T = fs.shape[0], fs.shape[1] - 1
-    nu = deriv["Lu"].shape[0]
-    d = node_blocks(deriv, T, ndx, nu)
-    c = 1.0 if infeas else 0.0
+    T, ndx, nu, d, c, (Vx, Vxx, K, k, Qx, Qu, Qxx, Qxu, Quu) = start(deriv, fs, preg, infeas)
     method = eq["method"]
-    Vx, Vxx = np.zeros((T + 1, ndx)), np.zeros((T + 1, ndx, ndx))
-    K, k = np.zeros((T, nu, ndx)), np.zeros((T, nu))
-    Qx, Qu, Qxx, Qxu, Quu = np.zeros((T, ndx)), np.zeros((T, nu)), np.zeros((T, ndx, ndx)), np.zeros((T, ndx, nu)), np.zeros((T, nu, nu))
-    Vxx[T] = deriv["Lxx_T"] + preg * np.eye(ndx)
-    Vx[T] = deriv["Lx_T"].ravel() + c * Vxx[T] @ fs[:, T]
     for t in reversed(range(T)):
         Qx[t], Qu[t], Qxx[t], Qxu[t], Quu[t] = q_terms(d, t, Vx[t + 1], Vxx[t + 1], preg)
         if nu:

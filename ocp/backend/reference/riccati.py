@@ -74,19 +74,26 @@ def store(out: dict, Vx, Vxx, K, k, Qx, Qu, Qxx, Qxu, Quu, scalars: dict) -> Non
         out[key][0, 0] = v
 
 
+def start(deriv: dict, fs: np.ndarray, preg: float, infeas: bool):
+    """What a backward pass starts from: ``T, ndx, nu``, the per-node derivative blocks, the gap factor ``c`` (1 on an
+    infeasible iterate), zero per-node arrays ``Vx, Vxx, K, k, Qx, Qu, Qxx, Qxu, Quu`` (first axis: node) with the
+    terminal value ``V_T = (Lx_T + c Vxx_T fs_T, Lxx_T + μI)`` in place."""
+    ndx, T = fs.shape[0], fs.shape[1] - 1
+    nu = deriv["Lu"].shape[0]
+    c = 1.0 if infeas else 0.0
+    Vx, Vxx = np.zeros((T + 1, ndx)), np.zeros((T + 1, ndx, ndx))
+    arrays = (Vx, Vxx, np.zeros((T, nu, ndx)), np.zeros((T, nu)), np.zeros((T, ndx)), np.zeros((T, nu)), np.zeros((T, ndx, ndx)),
+              np.zeros((T, ndx, nu)), np.zeros((T, nu, nu)))
+    Vxx[T] = deriv["Lxx_T"] + preg * np.eye(ndx)
+    Vx[T] = deriv["Lx_T"].ravel() + c * Vxx[T] @ fs[:, T]
+    return T, ndx, nu, node_blocks(deriv, T, ndx, nu), c, arrays
+
+
 def riccati(deriv: dict, fs: np.ndarray, preg: float, infeas: bool, out: dict) -> bool:
     """The backward pass into ``out`` (stacked arrays of ``BACKWARD_OUTPUTS``); False when some ``Quu`` is
     not positive definite or a value is not finite (``out`` is then partly written: the caller keeps
     the previous set)."""
-    ndx, T = fs.shape[0], fs.shape[1] - 1
-    nu = deriv["Lu"].shape[0]
-    d = node_blocks(deriv, T, ndx, nu)
-    c = 1.0 if infeas else 0.0
-    Vx, Vxx = np.zeros((T + 1, ndx)), np.zeros((T + 1, ndx, ndx))
-    K, k = np.zeros((T, nu, ndx)), np.zeros((T, nu))
-    Qx, Qu, Qxx, Qxu, Quu = np.zeros((T, ndx)), np.zeros((T, nu)), np.zeros((T, ndx, ndx)), np.zeros((T, ndx, nu)), np.zeros((T, nu, nu))
-    Vxx[T] = deriv["Lxx_T"] + preg * np.eye(ndx)
-    Vx[T] = deriv["Lx_T"].ravel() + c * Vxx[T] @ fs[:, T]
+    T, ndx, nu, d, c, (Vx, Vxx, K, k, Qx, Qu, Qxx, Qxu, Quu) = start(deriv, fs, preg, infeas)
     for t in reversed(range(T)):
         Qx[t], Qu[t], Qxx[t], Qxu[t], Quu[t] = q_terms(d, t, Vx[t + 1], Vxx[t + 1], preg)
         if nu:
