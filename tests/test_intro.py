@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from crocas import models, ocp
+from crocas.ocp.intermediates import resolve
 
 
 def lq_with_equalities(T: int = 12) -> ocp.ShootingProblem:
@@ -187,3 +188,25 @@ def test_contradictory_equalities_never_end_converged():
     res = solver.solve(maxiter=30)
     assert not res.converged and res.constraint_violation == pytest.approx(0.2, rel=1e-9)
     assert res.stop >= 0.2
+
+
+def test_inverse_dynamics_armature_is_the_forward_dynamics_inverse():
+    """Independent of Crocoddyl: with an armature, the inverse dynamics' torques ``τ = RNEA(q, v, a)`` (armature
+    included) fed to the forward dynamics with the same armature (ABA) give back ``a`` — at random states — and
+    the passive joint's row of the ``"tau"`` constraint is that τ's."""
+    robot = models.load("double_pendulum")
+    inv = models.FreeInvDynamics(robot, models.ActuationJoints(robot, ["joint1"]), armature=[0.3, 0.2])
+    fwd = models.FreeFwdDynamics(robot, armature=[0.3, 0.2])
+    np.testing.assert_array_equal(inv.armature, [0.3, 0.2])
+    node = ocp.IntegratedActionModel(inv, ocp.Costs(), dt=0.01)
+    x, u = ca.SX.sym("x", 4), ca.SX.sym("u", 2)
+    tau_fn = ca.Function("tau", [x, u], resolve([inv.tau(x, u)]))
+    rng = np.random.default_rng(2)
+    for _ in range(3):
+        xv, a = rng.uniform(-1, 1, 4), rng.uniform(-2, 2, 2)
+        tau = np.asarray(tau_fn(xv, a)).ravel()
+        back = np.asarray(fwd.robot.aba(xv[:2], xv[2:], tau)).ravel()
+        np.testing.assert_allclose(back, a, rtol=1e-12, atol=1e-12)
+        assert float(node.constraint_fn(x=xv, u=a, p=node.p_default)["g"]) == pytest.approx(tau[1], rel=1e-12)
+    with pytest.raises(ValueError, match="armature"):
+        models.FreeInvDynamics(robot, armature=[0.3])

@@ -26,7 +26,7 @@ from ...ocp.intermediates import Intermediate, SymbolMemo
 from ...ocp.actions.lq import tangent_jacobian
 from .actuation import ActuationAbstract, actuation_of
 from .contacts import ContactAbstract, ForceSource, check_constraints
-from .robot import Robot, check_inertia
+from .robot import Robot
 from .state import StateMultibody
 
 
@@ -35,7 +35,8 @@ class FreeInvDynamics(ocp.DynamicsAbstract):
     Jacobians are Pinocchio's RNEA derivatives (``[∂τ/∂q, ∂τ/∂v]``, ``∂τ/∂a = M``).
 
     ``actuation``: ``"full"``, ``"floating_base"`` or an actuation model whose ``τ = B u_τ`` is linear in its
-    input with a constant ``B`` (nv × nu_τ) — every crocas actuation but a general ``ActuationExpression``.
+    input with a constant ``B`` (nv × nu_τ) — every crocas actuation but a general ``ActuationExpression``;
+    ``armature`` (nv,) as for :class:`~crocas.models.FreeFwdDynamics` (``τ`` then includes ``armature ⊙ a``).
     :meth:`joint_torques` are the actuated efforts ``u_τ = B⁺ τ`` (what ``JointEffort(dynamics)`` costs) and
     :attr:`unactuated` the coordinates of ``τ`` the ``"tau"`` equality constraint pins to zero.
     """
@@ -43,13 +44,16 @@ class FreeInvDynamics(ocp.DynamicsAbstract):
     #: The control is the generalized acceleration, not an actuation input (see ``ocp.DynamicsAbstract.controls``).
     controls = "accelerations"
 
-    def __init__(self, robot: Robot, actuation: Literal["full", "floating_base"] | ActuationAbstract = "full"):
+    def __init__(self, robot: Robot, actuation: Literal["full", "floating_base"] | ActuationAbstract = "full",
+                 armature: Sequence[float] | np.ndarray | None = None):
         if not isinstance(robot, Robot):
             raise ValueError(f"robot: expected a crocas.models.Robot, got {type(robot).__name__}")
-        check_inertia(robot.model, robot.name)
-        self.robot = robot
         self.actuation = actuation_of(robot, actuation)
-        self.state = StateMultibody(robot)
+        # RNEA needs no invertible mass matrix (no check_inertia, unlike forward dynamics); the armature, as
+        # FreeFwdDynamics', joins the Pinocchio model: τ = (M + diag(armature)) a + b
+        self.robot = robot if armature is None else robot.with_armature(armature)
+        self.armature = np.asarray(self.robot.model.armature, dtype=float).copy()
+        self.state = StateMultibody(self.robot)
         self.nu = robot.nv
         #: ``B = ∂τ/∂u_τ`` (nv × nu_τ): actuated efforts → generalized torques.
         self.actuation_matrix = B = self._actuation_matrix()
@@ -136,14 +140,15 @@ class ContactInvDynamics(ForceSource, FreeInvDynamics):
     ``"floating_base"``) and ``"<contact>_acc"`` (``Jc a + a₀ = 0``, :meth:`ContactAbstract.acceleration`); the
     forces are named expressions (:meth:`force`: slices of ``u``), so ``ContactForce``/``ContactFrictionCone``
     residuals read them as under forward dynamics. ``actuation``: default ``"floating_base"`` when the robot has
-    a free-flyer root. Crocoddyl: ``DifferentialActionModelContactInvDynamics(state, actuation, contacts, costs)``
+    a free-flyer root; ``armature`` as for :class:`FreeInvDynamics`. Crocoddyl: ``DifferentialActionModelContactInvDynamics(state, actuation, contacts, costs)``
     (all its contacts active).
     """
 
-    def __init__(self, robot: Robot, contacts: Sequence[ContactAbstract], actuation: str | ActuationAbstract | None = None):
+    def __init__(self, robot: Robot, contacts: Sequence[ContactAbstract], actuation: str | ActuationAbstract | None = None,
+                 armature: Sequence[float] | np.ndarray | None = None):
         if actuation is None:
             actuation = "floating_base" if isinstance(robot, Robot) and robot.has_free_flyer else "full"
-        super().__init__(robot, actuation)
+        super().__init__(robot, actuation, armature)
         self.contacts = self.constraints = check_constraints(self.robot, contacts)
         self.nc = sum(c.nc for c in self.contacts.values())
         self.nu = robot.nv + self.nc
