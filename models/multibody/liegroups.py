@@ -184,3 +184,23 @@ def configuration_functions(model: pin.Model) -> tuple[ca.Function, ca.Function]
     integ = ca.Function("integrate", [q, dq], [ca.vertcat(*out_int) if out_int else ca.SX(0, 1)], ["q", "dq"], ["q_next"])
     diff = ca.Function("difference", [q, q1], [ca.vertcat(*out_diff) if out_diff else ca.SX(0, 1)], ["q0", "q1"], ["dq"])
     return integ, diff
+
+
+def configuration_residual(model: pin.Model) -> ca.Function:
+    """``c(q)`` (nq − nv,) of ``model``: per joint whose configuration has one coordinate more than its tangent —
+    a unit quaternion (free-flyer, spherical: ``‖quat‖² − 1``) or a unit (cos, sin) pair (unbounded revolute,
+    planar: ``cos² + sin² − 1``) — zero exactly on the configuration manifold."""
+    q = ca.SX.sym("q", model.nq)
+    rows = []
+    for kind, iq, nq, _, nv in _joints(model):
+        if nq == nv:
+            continue
+        a = q[iq : iq + nq]
+        unit = a[3:] if kind in SE3_JOINTS else a[2:] if kind in SE2_JOINTS else a   # quat / (cos, sin)
+        rows.append(ca.sumsqr(unit) - 1.0)
+    out = ca.vertcat(*rows) if rows else ca.SX(0, 1)
+    if out.size1() != model.nq - model.nv:
+        raise ValueError(f"model: expected one unit-norm row per joint with nq = nv + 1, got {out.size1()} rows for "
+                         f"nq − nv = {model.nq - model.nv}")
+    return ca.Function("configuration_residual", [q], [out], ["q"], ["c"])
+

@@ -7,7 +7,7 @@ import numpy as np
 import pinocchio as pin
 
 from ... import ocp
-from .liegroups import VECTOR_JOINTS
+from .liegroups import VECTOR_JOINTS, configuration_residual
 from .robot import Robot
 
 
@@ -28,6 +28,7 @@ class StateMultibody(ocp.StateAbstract):
         self.nq, self.nv = robot.nq, robot.nv
         self.nx, self.ndx = self.nq + self.nv, 2 * self.nv
         self.is_vector = self.nq == self.nv and all(j.shortname() in VECTOR_JOINTS for j in robot.model.joints[1:])
+        self._residual = None   # configuration_residual, built on first use (declaration-time cache)
 
     def integrate(self, x: ca.SX, dx: ca.SX) -> ca.SX:
         q, v, dq, dv = x[: self.nq], x[self.nq :], dx[: self.nv], dx[self.nv :]
@@ -38,6 +39,12 @@ class StateMultibody(ocp.StateAbstract):
         q0, v0, q1, v1 = x0[: self.nq], x0[self.nq :], x1[: self.nq], x1[self.nq :]
         dq = q1 - q0 if self.is_vector else self.robot.difference(q0, q1)
         return ca.vertcat(dq, v1 - v0)
+
+    def manifold_residual(self, x: ca.SX) -> ca.SX:
+        """The unit norms of the configuration's quaternions and (cos, sin) pairs, minus one (nq − nv rows)."""
+        if self._residual is None:
+            self._residual = configuration_residual(self.robot.model)
+        return self._residual(x[: self.nq])
 
     def zero(self) -> np.ndarray:
         """``(neutral configuration, 0)``."""

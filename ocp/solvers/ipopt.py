@@ -66,6 +66,23 @@ class IpoptOptions:
             raise ValueError("solver: 'fatrop' is not available in this CasADi build")
 
 
+def manifold_function(state) -> ca.Function | None:
+    """``x -> c(x)``: the state's manifold equalities (:meth:`~crocas.ocp.StateAbstract.manifold_residual`), or None
+    on a vector space; a state with nx > ndx that does not declare them is refused by name."""
+    if state.nx == state.ndx:
+        return None
+    x = ca.SX.sym("x", state.nx)
+    try:
+        c = state.manifold_residual(x)
+    except NotImplementedError as exc:
+        raise ValueError(f"problem: SolverIpopt transcribes the states in coordinates and needs the manifold's "
+                         f"equalities: {exc}") from exc
+    if c.size1() != state.nx - state.ndx:
+        raise ValueError(f"problem: {type(state).__name__}.manifold_residual has {c.size1()} rows, expected nx − ndx = "
+                         f"{state.nx - state.ndx}")
+    return ca.Function("manifold", [x], [c], ["x"], ["c"])
+
+
 class SolverIpopt:
     r"""The same :class:`~crocas.ocp.ShootingProblem` as a multiple-shooting NLP::
 
@@ -73,8 +90,11 @@ class SolverIpopt:
         s.t.        x0 ⊖ x₀ = 0,   fₜ(xₜ, uₜ) ⊖ xₜ₊₁ = 0            (defects, on the manifold)
                     u_lb ≤ uₜ ≤ u_ub                                  (the models' control boxes)
                     g_lb ≤ gₜ(xₜ, uₜ) ≤ g_ub,  g_lb ≤ g_T(x_T) ≤ g_ub  (the models' path constraints)
+                    c(xₜ) = 0, t = 0 … T                              (the state manifold: unit quaternions, …)
 
-    Every constraint the models declare is a hard constraint here. Node groups are evaluated
+    The states are coordinates (nx per node) and the defects tangent vectors (ndx): ``c`` (the state's
+    ``manifold_residual``, nx − ndx rows) keeps each state on its manifold — without it a free-flyer's quaternion
+    norm would be free, and IPOPT would use it to lower the cost. Every constraint the models declare is a hard constraint here. Node groups are evaluated
     with ``Function.map`` as in the problem. ``x0`` and the problem's run-time parameters are
     parameters of the NLP: changing them (``problem.x0 = …``, ``problem.set_parameter``) and
     solving again reuses the transcription. Results mirror the DDP solvers': ``xs, us, cost,
@@ -96,6 +116,12 @@ class SolverIpopt:
         _, difference = state_functions(problem.state)
         defects = ca.horzcat(difference(X[:, 0], x0), difference.map(T)(X[:, 1:], calc["xnext"]))
         g, lbg, ubg = [ca.vec(defects)], [np.zeros(defects.numel())], [np.zeros(defects.numel())]
+        # the defects are tangent (ndx rows): the nx − ndx other directions of each state (a quaternion's norm) are
+        # pinned by the manifold's own equalities, or IPOPT would move along them to lower the cost
+        self._manifold = manifold_function(problem.state)
+        if self._manifold is not None:
+            g.append(ca.vec(self._manifold.map(T + 1)(X)))
+            lbg.append(np.zeros((T + 1) * self._manifold.size1_out(0))), ubg.append(np.zeros((T + 1) * self._manifold.size1_out(0)))
         for grp in problem.groups:
             m = grp.node
             if m.ng:
@@ -119,6 +145,9 @@ class SolverIpopt:
         self._g_fn = ca.Function("ocp_constraints", [w, P], [ca.vertcat(*g)])
         o = self.options
         if o.solver == "fatrop":
+            if problem.nx != problem.ndx:   # its stage structure wants x_{t+1} = f(x_t, u_t) in coordinates
+                raise ValueError(f"solver: 'fatrop' needs a vector state (its stages' dynamics in coordinates), this "
+                                 f"problem's state is a manifold (nx = {nx} > ndx = {problem.ndx}); expected 'ipopt'")
             self._nlp = self._stagewise_fatrop(difference)
         else:
             opts = {

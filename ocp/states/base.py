@@ -32,6 +32,16 @@ class StateAbstract(ABC):
     def difference(self, x0: ca.SX, x1: ca.SX) -> ca.SX:
         """``x1 ⊖ x0`` (size ndx), Crocoddyl's ``diff(x0, x1)``."""
 
+    def manifold_residual(self, x: ca.SX) -> ca.SX:
+        """``c(x)`` (nx − ndx,): zero exactly when the coordinates ``x ∈ ℝⁿˣ`` are a point of the manifold (unit
+        quaternions, unit (cos, sin) pairs). A transcription in coordinates (``SolverIpopt``) imposes ``c = 0`` at
+        every node — the tangent defects ``x′ ⊖ f(x, u)`` leave those nx − ndx directions free. Vector spaces: none;
+        a state with ``nx > ndx`` must say (NotImplementedError otherwise)."""
+        if self.nx == self.ndx:
+            return ca.SX(0, 1)
+        raise NotImplementedError(f"{type(self).__name__}: nx = {self.nx} > ndx = {self.ndx} but no manifold_residual "
+                                  "(the equalities that make coordinates a point of the state manifold)")
+
     def zero(self) -> np.ndarray:
         """The neutral element (shape (nx,))."""
         return np.zeros(self.nx)

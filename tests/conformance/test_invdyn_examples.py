@@ -243,3 +243,27 @@ def test_contact_invdyn_node_matches_crocoddyl_at_random_states():
     np.testing.assert_allclose(node.quasi_static(x0), node_c.quasiStatic(node_c.createData(), x0), atol=1e-11)
     forces = dyn.forces(x0, node.quasi_static(x0))
     assert sum(f[2] for f in forces.values()) == pytest.approx(9.81 * sum(i.mass for i in m.inertias), rel=1e-9)
+
+
+def test_quadrotor_invdyn_solution_is_a_kkt_point_for_ipopt():
+    """An independent solver of the same equality-constrained NLP holds SolverIntro's converged solution as a local
+    optimum: IPOPT on the multiple-shooting transcription (exact Hessian, the ``"tau"`` rows as equality
+    constraints, the quaternions' unit norms), warm-started there, stays: the same cost to 1e-8 relative, the rows
+    and the manifold satisfied, the same trajectory to 1e-5 (the regularisation weights are 1e-6: states that far
+    apart cost the same to 1e-12); from the default warm start it reaches the same optimum (20 iterations).
+    Without the unit-norm rows IPOPT left the manifold here — quaternion norms from 4e-6 to 1e4 — and reported a
+    38 % cheaper "optimum" after 877 iterations. fatrop (whose stages want the dynamics in coordinates) is refused
+    on a manifold state."""
+    problem = EXAMPLES["quadrotor_invdyn.py"]()
+    intro = ocp.SolverIntro(problem, th_stop=1e-12).solve(maxiter=200)
+    assert intro.converged
+    ipopt = ocp.SolverIpopt(problem, tol=1e-12, constr_viol_tol=1e-12)
+    ri = ipopt.solve(intro.xs, intro.us)
+    assert ri.converged and ipopt.constraint_violation(ri.xs, ri.us) < 1e-10
+    assert ri.cost == pytest.approx(intro.cost, rel=1e-8)
+    np.testing.assert_allclose(ri.xs, intro.xs, atol=1e-5)
+    np.testing.assert_allclose([np.linalg.norm(x[3:7]) for x in ri.xs], 1.0, atol=1e-10)
+    cold = ocp.SolverIpopt(problem, tol=1e-10, constr_viol_tol=1e-10).solve()   # from the default warm start too
+    assert cold.converged and cold.cost == pytest.approx(intro.cost, rel=1e-9)
+    with pytest.raises(ValueError, match="'fatrop' needs a vector state"):
+        ocp.SolverIpopt(problem, solver="fatrop")

@@ -19,7 +19,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from crocas.models.multibody.liegroups import configuration_functions
+from crocas.models.multibody.liegroups import configuration_functions, configuration_residual
 
 JOINTS = {
     "revolute": pin.JointModelRY,
@@ -194,3 +194,24 @@ def test_difference_jacobian_at_a_rounded_unit_complex_is_not_zero():
     J = np.asarray(jac(q=qk, q1=qk, v=np.zeros(1))["ddiff_dq1"])
     np.testing.assert_allclose(J, [[1.0]], atol=1e-12)
     np.testing.assert_allclose(J, pin.dDifference(m, qk, qk, pin.ARG1), atol=1e-12)   # numeric Pinocchio agrees
+
+
+@pytest.mark.parametrize("kind", sorted(JOINTS))
+def test_configuration_residual_is_zero_exactly_on_the_manifold(kind):
+    """``configuration_residual`` (the equalities SolverIpopt imposes on coordinate states): nq − nv rows, zero at
+    Pinocchio's random and neutral configurations, and not zero once the unit quaternion / (cos, sin) pair is
+    scaled off the unit sphere — while the tangent ``difference`` cannot see the scale (which is why a
+    transcription needs the rows)."""
+    m = joint_model(kind)
+    c = configuration_residual(m)
+    _, diff = configuration_functions(m)
+    assert c.size1_out(0) == m.nq - m.nv
+    for q in (pin.neutral(m), pin.randomConfiguration(m, -np.ones(m.nq), np.ones(m.nq))):
+        np.testing.assert_allclose(np.asarray(c(q)).ravel(), 0.0, atol=1e-14)
+        if m.nq > m.nv:
+            scaled = q.copy()
+            unit = slice(3, 7) if kind == "free_flyer" else slice(2, 4) if kind == "planar" else slice(0, m.nq)
+            scaled[unit] *= 1.5
+            assert np.abs(np.asarray(c(scaled)).ravel()).max() > 0.5
+            rotation = {"free_flyer": slice(3, 6), "planar": slice(2, 3)}.get(kind, slice(0, m.nv))   # its tangent rows
+            np.testing.assert_allclose(np.asarray(diff(q, scaled)).ravel()[rotation], 0.0, atol=1e-12)
