@@ -124,6 +124,9 @@ def test_inverse_dynamics_refuse_torque_readers_and_nonlinear_actuation():
         ocp.IntegratedActionModel(dyn, ocp.Costs().add("u", models.JointEffort(models.ActuationFull(robot)), 1.0))
     with pytest.raises(ValueError, match="reads the control as actuation"):
         ocp.IntegratedActionModel(dyn, ocp.Costs().add("g", models.ControlGravity(robot), 1.0))
+    x2, u2 = ca.SX.sym("x", 4), ca.SX.sym("u", 2)   # generic dynamics: their author says what the control is
+    generic = ocp.Dynamics(x2, u2, ca.vertcat(x2[2:], u2))
+    ocp.IntegratedActionModel(generic, ocp.Costs().add("u", models.JointEffort(models.ActuationFull(robot)), 1.0))
     x, u = ca.SX.sym("x", 4), ca.SX.sym("u", 1)
     nonlinear = models.ActuationExpression(robot, x, u, ca.vertcat(ca.sin(u), 0))
     with pytest.raises(ValueError, match="actuation: inverse dynamics need τ = B u with a constant B"):

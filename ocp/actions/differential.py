@@ -29,7 +29,8 @@ class DynamicsAbstract(ABC):
     nu: int
     #: What the control is: ``"actuation"`` (an actuation model's input — torques, thrusts: robot forward
     #: dynamics), ``"accelerations"`` (inverse dynamics) or ``"generic"``. A residual that reads the control
-    #: as one of them (``JointEffort(actuation)`` reads it as torques) is refused on dynamics whose control is another.
+    #: as one of them (``JointEffort(actuation)`` reads it as torques) is refused on dynamics whose control is
+    #: another specific kind (generic dynamics accept it: their author knows what their control is).
     controls: str = "generic"
 
     def node_constraints(self) -> Constraints:

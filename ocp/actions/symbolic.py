@@ -54,11 +54,11 @@ def check_residual_dynamics(costs: Costs, dynamics) -> None:
     """Raise if a residual of ``costs`` reads the intermediate expressions (e.g. contact forces) of
     other dynamics than the node's ``dynamics``: it would cost quantities of a different model."""
     for item in costs.items:
-        need = getattr(item.residual, "controls", None)
-        if need is not None and need != getattr(dynamics, "controls", "generic"):
+        need, have = getattr(item.residual, "controls", None), getattr(dynamics, "controls", "generic")
+        if need is not None and have != "generic" and need != have:   # generic dynamics: the user's word for it
             raise ValueError(
                 f"costs: item {item.name!r} ({type(item.residual).__name__}) reads the control as {need}, but the "
-                f"control of {dynamics!r} is {getattr(dynamics, 'controls', 'generic')} (under inverse dynamics build "
+                f"control of {dynamics!r} is {have} (under inverse dynamics build "
                 "JointEffort from the dynamics: JointEffort(dynamics))"
             )
         own = getattr(item.residual, "dynamics", None)
