@@ -56,15 +56,17 @@ def crocoddyl_history(solver, *solve_args) -> list[float]:
     return list(crocoddyl_logged(solver, *solve_args).costs)
 
 
-def kinova_problem() -> ocp.ShootingProblem:
-    """``arm_manipulation_fwddyn.py`` declared through crocas' public API."""
+def kinova_problem(inverse: bool = False) -> ocp.ShootingProblem:
+    """``arm_manipulation_fwddyn.py`` declared through crocas' public API; ``inverse``: ``arm_manipulation_invdyn.py``
+    (the control the joint accelerations, the joint torques from RNEA regularised)."""
     robot = models.load("kinova")
     q0 = np.asarray(robot.model.referenceConfigurations["arm_up"], dtype=float)
     x0 = np.concatenate([q0, np.zeros(robot.nv)])
-    dyn = models.FreeFwdDynamics(robot)
+    dyn = models.FreeInvDynamics(robot) if inverse else models.FreeFwdDynamics(robot)
     goal = models.FramePlacement(robot, "j2s6s200_end_effector", pin.SE3(np.eye(3), np.array([0.6, 0.2, 0.5])))
     running = ocp.Costs().add("gripperPose", goal, 1.0)
-    running.add("xReg", ocp.StateResidual(dyn.state, x0), 1e-1).add("uReg", ocp.ControlResidual(robot.nv), 1e-1)
+    u_reg = models.JointEffort(dyn) if inverse else ocp.ControlResidual(robot.nv)
+    running.add("xReg", ocp.StateResidual(dyn.state, x0), 1e-1).add("uReg", u_reg, 1e-1)
     terminal = ocp.Costs().add("gripperPose", goal, 1e3)
     return ocp.ShootingProblem(
         x0, [ocp.IntegratedActionModel(dyn, running, dt=1e-2, integrator="semi_implicit_euler")] * 100,

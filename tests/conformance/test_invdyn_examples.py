@@ -8,37 +8,19 @@ from __future__ import annotations
 
 import crocoddyl
 import numpy as np
-import pinocchio as pin
 import pytest
 
 from crocas import models, ocp
 
 from csqp_oracle import crocas_quadrotor
 from test_actuation_examples import double_pendulum_problem
-from test_crocoddyl_examples import crocoddyl_logged, roundoff_floor, run_crocoddyl_example
+from test_crocoddyl_examples import crocoddyl_logged, kinova_problem, roundoff_floor, run_crocoddyl_example
 
 EQ = {"lu_null": "LuNull", "qr_null": "QrNull", "schur": "Schur"}
 
 
-def kinova_invdyn_problem() -> ocp.ShootingProblem:
-    """``arm_manipulation_invdyn.py``: the kinova reaching a placement, the control its joint accelerations and
-    the joint torques (RNEA) regularised."""
-    robot = models.load("kinova")
-    q0 = np.asarray(robot.model.referenceConfigurations["arm_up"], dtype=float)
-    x0 = np.concatenate([q0, np.zeros(robot.nv)])
-    dyn = models.FreeInvDynamics(robot)
-    goal = models.FramePlacement(robot, "j2s6s200_end_effector", pin.SE3(np.eye(3), np.array([0.6, 0.2, 0.5])))
-    running = ocp.Costs().add("gripperPose", goal, 1.0)
-    running.add("xReg", ocp.StateResidual(dyn.state, x0), 1e-1).add("uReg", models.JointEffort(dyn), 1e-1)
-    terminal = ocp.Costs().add("gripperPose", goal, 1e3)
-    return ocp.ShootingProblem(
-        x0, [ocp.IntegratedActionModel(dyn, running, dt=1e-2, integrator="semi_implicit_euler")] * 100,
-        ocp.IntegratedActionModel(dyn, terminal, dt=0.0),
-    )
-
-
 EXAMPLES = {
-    "arm_manipulation_invdyn.py": kinova_invdyn_problem,
+    "arm_manipulation_invdyn.py": lambda: kinova_problem(inverse=True),
     "double_pendulum_invdyn.py": lambda: double_pendulum_problem(inverse=True),
     "quadrotor_invdyn.py": lambda: crocas_quadrotor(T=33, thrust=None, inverse=True),
 }
