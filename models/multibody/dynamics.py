@@ -16,6 +16,19 @@ from .robot import Robot, check_inertia
 from .state import StateMultibody
 
 
+def quasi_static_function(robot: Robot, q: ca.SX, S: ca.SX, jacobians: Sequence[ca.SX]) -> ca.Function:
+    """``q -> (A, g)``: ``A = [S, Jc₁ᵀ, Jc₂ᵀ, …]`` (nv × ·) — the actuation's ``∂τ/∂u`` and the constraint Jacobians,
+    expressions of the symbol ``q`` — and the generalized gravity ``g(q)``, for :func:`balance_gravity`."""
+    return ca.Function("quasi_static", [q], [ca.horzcat(S, *[J.T for J in jacobians]), robot.gravity(q)], ["q"], ["A", "g"])
+
+
+def balance_gravity(A: np.ndarray, g) -> np.ndarray:
+    """``A⁺ g``: the actuation and constraint forces that hold a configuration at rest, with Crocoddyl's
+    ``quasiStatic`` pseudo-inverse tolerance (``ε · max(A.shape)``)."""
+    A = np.asarray(A)
+    return np.linalg.pinv(A, rcond=np.finfo(float).eps * max(A.shape)) @ np.asarray(g).ravel()
+
+
 class FreeFwdDynamics(ocp.DynamicsAbstract):
     r"""``ẋ = (v, a)`` with ``a = ABA(q, v, τ(x, u))`` (``= (M + diag(armature))⁻¹ (τ − b(q, v))``).
 
@@ -52,16 +65,14 @@ class FreeFwdDynamics(ocp.DynamicsAbstract):
         q, u = ca.SX.sym("q", self.robot.nq), ca.SX.sym("u", self.nu)
         x = ca.vertcat(q, ca.SX.zeros(self.robot.nv))
         S = ca.substitute(ca.jacobian(self.tau(x, u), u), u, ca.DM.zeros(self.nu))
-        A = ca.horzcat(S, *[J.T for J in self.constraint_jacobians(q)])
-        return ca.Function("quasi_static", [q], [A, self.robot.gravity(q)], ["q"], ["A", "g"])
+        return quasi_static_function(self.robot, q, S, self.constraint_jacobians(q))
 
     def quasi_static(self, x: np.ndarray, values: dict | None = None) -> np.ndarray:
         r"""The control (nu,) that, with the constraint forces, balances gravity at ``q`` with ``v = 0``:
         the first nu entries of ``[∂τ/∂u, Jcᵀ]⁺ g(q)`` (Crocoddyl's ``quasiStatic``, same pseudo-inverse
         tolerance) over the constraints that are on for the parameter ``values`` ``{name: value}``."""
         A, g = (np.asarray(o) for o in self._quasi_static_fn(x[: self.robot.nq]))
-        A = A[:, self._quasi_static_columns(values)]
-        return (np.linalg.pinv(A, rcond=np.finfo(float).eps * max(A.shape)) @ g.ravel())[: self.nu]
+        return balance_gravity(A[:, self._quasi_static_columns(values)], g)[: self.nu]
 
     def _quasi_static_columns(self, values: dict | None) -> np.ndarray:
         """Which columns of ``[∂τ/∂u, Jcᵀ]`` take part (free dynamics: all of them)."""

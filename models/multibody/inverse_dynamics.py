@@ -26,6 +26,7 @@ from ...ocp.intermediates import Intermediate, SymbolMemo
 from ...ocp.actions.lq import tangent_jacobian
 from .actuation import ActuationAbstract, actuation_of
 from .contacts import ContactAbstract, ForceSource, check_constraints
+from .dynamics import balance_gravity, quasi_static_function
 from .robot import Robot
 from .state import StateMultibody
 
@@ -162,12 +163,7 @@ class ContactInvDynamics(ForceSource, FreeInvDynamics):
         """The force ``λ`` (nc,) of ``contact`` (by name): its slice of the control."""
         if contact not in self.contacts:
             raise ValueError(f"contact: no contact called {contact!r} in {self!r}, expected one of {list(self.contacts)}")
-        k = self.robot.nv
-        for name, c in self.contacts.items():
-            if name == contact:
-                return u[k : k + c.nc]
-            k += c.nc
-        raise AssertionError("unreachable")
+        return self._split(u[self.robot.nv :])[contact]
 
     def _rnea(self, x: ca.SX, u: ca.SX) -> ca.SX:
         robot = self.robot
@@ -193,15 +189,13 @@ class ContactInvDynamics(ForceSource, FreeInvDynamics):
     def quasi_static(self, x: np.ndarray, values: dict | None = None) -> np.ndarray:
         """Zero acceleration and the forces that, with the actuation, balance gravity at ``q`` with ``v = 0``: the
         force part of ``[B, Jcᵀ]⁺ g(q)`` (Crocoddyl's ``quasiStatic``, same pseudo-inverse tolerance)."""
-        A, g = (np.asarray(o) for o in self._quasi_static_fn(np.asarray(x, dtype=float)[: self.robot.nq]))
-        sol = np.linalg.pinv(A, rcond=np.finfo(float).eps * max(A.shape)) @ g.ravel()
-        return np.concatenate([np.zeros(self.robot.nv), sol[self.actuation.nu :]])
+        A, g = self._quasi_static_fn(np.asarray(x, dtype=float)[: self.robot.nq])
+        return np.concatenate([np.zeros(self.robot.nv), balance_gravity(np.asarray(A), g)[self.actuation.nu :]])
 
     @cached_property
     def _quasi_static_fn(self) -> ca.Function:
         q = ca.SX.sym("q", self.robot.nq)
-        A = ca.horzcat(ca.DM(self.actuation_matrix), *[c.jacobian(q).T for c in self.contacts.values()])
-        return ca.Function("quasi_static", [q], [A, self.robot.gravity(q)], ["q"], ["A", "g"])
+        return quasi_static_function(self.robot, q, ca.DM(self.actuation_matrix), [c.jacobian(q) for c in self.contacts.values()])
 
     def __repr__(self) -> str:
         return f"ContactInvDynamics(robot={self.robot.name!r}, contacts={list(self.contacts)})"

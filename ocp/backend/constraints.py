@@ -128,6 +128,7 @@ class ConstraintPass:
                 self._rows[id(node), terminal] = row_kernel(node, nc, terminal)
         #: the last :meth:`values`: next states (column 0: x0), node costs
         self.xnext, self.costs = F(p.nx, T + 1), F(1, T + 1)
+        self._calls = self._value_calls = self._row_calls = ()   # the reference build calls node by node
         if build == "reference":
             return
         out = self.outputs
@@ -171,16 +172,20 @@ class ConstraintPass:
             u = us[:, t] if t < T else np.zeros(node.nu)
             yield t, kernels[id(node), t == T](xs[:, t], u, p.node_parameters(t))
 
+    def _evaluate(self, calls, kernels: dict, xs: np.ndarray, us: np.ndarray):
+        """Load the stacked ``(xs, us)`` and the problem's current parameters and run the batched ``calls`` (writing
+        in place); the reference build instead yields each node's ``(t, outputs)`` of ``kernels`` for the caller
+        to write."""
+        self.inputs["xs"][:], self.inputs["us"][:], self.inputs["ps"][:, 0] = xs, us, self.problem.ps_view
+        for ev in calls:
+            ev.call()
+        return self._each_node(kernels, xs, us) if self._build == "reference" else ()
+
     def call(self, xs: np.ndarray, us: np.ndarray) -> dict[str, np.ndarray]:
         """The rows at the stacked ``xs`` (nx, T+1), ``us`` (nu, T) and the problem's current parameters."""
         p, out = self.problem, self.outputs
-        self.inputs["xs"][:], self.inputs["us"][:], self.inputs["ps"][:, 0] = xs, us, p.ps_view
-        if self._build != "reference":
-            for ev in self._calls:
-                ev.call()
-            return out
         ndx, nu, T = p.ndx, p.nu, p.T
-        for t, r in self._each_node(self._kernels, xs, us):
+        for t, r in self._evaluate(self._calls, self._kernels, xs, us):
             out["g"][:, t] = np.asarray(r[0]).ravel()
             out["Gx"][:, t * ndx : (t + 1) * ndx] = np.asarray(r[1])
             if t < T:
@@ -191,29 +196,19 @@ class ConstraintPass:
         """At the stacked ``(xs, us)``: every node's next state (``xnext``, column t + 1 for node t), cost (``costs``)
         and rows (``outputs["g"]``; the Jacobians are left as they were); returns the total cost."""
         p, out = self.problem, self.outputs
-        self.inputs["xs"][:], self.inputs["us"][:], self.inputs["ps"][:, 0] = xs, us, p.ps_view
-        if self._build != "reference":
-            for ev in self._value_calls:
-                ev.call()
-        else:
-            for t, r in self._each_node(self._values, xs, us):
-                if t < p.T:
-                    self.xnext[:, t + 1] = np.asarray(r[0]).ravel()
-                self.costs[0, t] = float(r[1])
-                out["g"][:, t] = np.asarray(r[2]).ravel()
+        for t, r in self._evaluate(self._value_calls, self._values, xs, us):
+            if t < p.T:
+                self.xnext[:, t + 1] = np.asarray(r[0]).ravel()
+            self.costs[0, t] = float(r[1])
+            out["g"][:, t] = np.asarray(r[2]).ravel()
         self.xnext[:, 0] = p.x0
         return float(self.costs.sum())
 
     def rows(self, xs: np.ndarray, us: np.ndarray) -> np.ndarray:
         """Only the rows ``outputs["g"]`` at the stacked ``(xs, us)`` (the Jacobians are left as they were)."""
-        p, out = self.problem, self.outputs
-        self.inputs["xs"][:], self.inputs["us"][:], self.inputs["ps"][:, 0] = xs, us, p.ps_view
-        if self._build != "reference":
-            for ev in self._row_calls:
-                ev.call()
-        else:
-            for t, r in self._each_node(self._rows, xs, us):
-                out["g"][:, t] = np.asarray(r).ravel()
+        out = self.outputs
+        for t, r in self._evaluate(self._row_calls, self._rows, xs, us):
+            out["g"][:, t] = np.asarray(r).ravel()
         return out["g"]
 
     def violation(self, g: np.ndarray | None = None) -> tuple[float, float]:

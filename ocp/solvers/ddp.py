@@ -193,10 +193,14 @@ class SolverDDP(WorkspaceViews):
             return Trial(False, self.dV, self.d)
         self.was_feasible = self.is_feasible
         self.is_feasible = self._feasible_after_step(alpha)
-        self._ws.accept_trial()
-        self.cost = self.cost_try
+        self._take_trial()
         self._accepted = True
         return Trial(True, self.dV, self.d)
+
+    def _take_trial(self) -> None:
+        """The accepted trial becomes the iterate (its arrays handed over, its cost the iterate's)."""
+        self._ws.accept_trial()
+        self.cost = self.cost_try
 
     # ---- main loop ------------------------------------------------------------------------------
     def solve(
@@ -233,19 +237,10 @@ class SolverDDP(WorkspaceViews):
     def _solve(self, maxiter: int, preg: float, is_feasible: bool) -> SolveResult:
         """:meth:`solve` from the warm start already set (validated arguments)."""
         o = self.options
-        self.is_feasible = bool(is_feasible)
-        self.preg = preg
-        self.was_feasible = False
-        self._ws.back = {}
-        self.cost, self.stop, self.dV, self.dVexp, self.steplength = np.nan, np.nan, 0.0, 0.0, 1.0
-        self.d = np.zeros(2)
-        recalc = True
-        self.iter = 0
-        self._best = None  # (cost, xs, us, is_feasible, iteration) of the lowest-cost iterate visited
+        self._start(preg, is_feasible)
         if maxiter == 0:
-            if not self.calc_diff():
-                return self._finish(SolverStatus.NON_FINITE)
-            return self._finish(SolverStatus.MAX_ITER)
+            return self._finish(SolverStatus.MAX_ITER if self.calc_diff() else SolverStatus.NON_FINITE)
+        recalc = True
         while self.iter < maxiter:
             failed = self._compute_direction(recalc)
             if failed is not None:
@@ -267,6 +262,19 @@ class SolverDDP(WorkspaceViews):
                 return self._finish(SolverStatus.CONVERGED)
             self.iter += 1
         return self._finish(SolverStatus.MAX_ITER)
+
+    def _start(self, preg: float, is_feasible: bool) -> None:
+        """A solve's initial state (Crocoddyl's solve preamble): the regularisation, the feasibility of the warm
+        start, no gains, no iterate statistics yet."""
+        self.is_feasible = bool(is_feasible)
+        self.preg = preg
+        self.was_feasible = False
+        self._ws.back = {}
+        self.cost, self.stop, self.dV, self.dVexp, self.steplength = np.nan, np.nan, 0.0, 0.0, 1.0
+        self.d = np.zeros(2)
+        self.iter = 0
+        self._accepted = False
+        self._best = None  # (cost, xs, us, is_feasible, iteration) of the lowest-cost iterate visited
 
     def _compute_direction(self, recalc: bool) -> SolverStatus | None:
         """Crocoddyl's ``computeDirection``: the derivatives at the iterate (when ``recalc``: it changed) and a

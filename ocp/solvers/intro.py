@@ -13,7 +13,6 @@ from ..backend import EQ_SOLVERS, make_constraint_pass
 from ..backend.steps import state_functions
 from .base import SolveResult, SolverOptions, SolverStatus
 from .fddp import SolverFDDP
-from .linesearch import Trial
 
 
 @dataclass
@@ -98,7 +97,6 @@ class SolverIntro(SolverFDDP):
         self.hfeas = self.hfeas_try = 0.0
         self.upsilon = 0.0
         self.merit = float("nan")
-        self._trial_accepted_last = True
 
     @staticmethod
     def _refuse_unenforced(problem) -> None:
@@ -159,7 +157,7 @@ class SolverIntro(SolverFDDP):
         """FDDP's ``dv`` of the last trial against the current iterate, gains and gaps (what Crocoddyl's
         ``expectedImprovement`` computes before the line search): 0 when that trial became the iterate."""
         ws = self._ws
-        if self.is_feasible or self._trial_accepted_last:
+        if self.is_feasible or self.iter == 0 or self._accepted:   # _accepted: the previous search's outcome
             return 0.0
         p = self.problem
         dx = np.asarray(self._difference(ws.xs_try, ws.xs))   # xs ⊖ xs_try, (ndx, T+1)
@@ -170,6 +168,8 @@ class SolverIntro(SolverFDDP):
     def _accept(self, alpha: float) -> bool:
         o = self.options
         self.dVexp = alpha * (self.d[0] + 0.5 * alpha * self.d[1])
+        if not np.isfinite(self.hfeas_try):
+            return False
         dfeas = self.hfeas - self.hfeas_try
         dPhi = self.dV + self.upsilon * dfeas
         dPhiexp = self.dVexp + alpha * self.upsilon * dfeas
@@ -177,42 +177,27 @@ class SolverIntro(SolverFDDP):
             return abs(self.d[0]) < o.th_grad or dPhi > o.th_acceptstep * dPhiexp
         return self.dV > o.th_acceptnegstep * self.dVexp
 
-    def _trial(self, alpha: float):
-        self.steplength = alpha
-        if not self.forward_pass(alpha):
-            self._trial_accepted_last = False
-            return Trial(False, float("nan"), self.d)
-        self.hfeas_try = self._try_feasibility()
-        self.dV = self.cost - self.cost_try
-        self._expected_improvement()
-        if not np.isfinite(self.hfeas_try) or not self._accept(alpha):
-            self._trial_accepted_last = False
-            return Trial(False, self.dV, self.d)
-        self.was_feasible = self.is_feasible
-        self.is_feasible = self._feasible_after_step(alpha)
-        self._ws.accept_trial()
-        self.cost, self.hfeas = self.cost_try, self.hfeas_try
+    def forward_pass(self, alpha: float) -> bool:
+        """FDDP's rollout and, when it succeeds, the trial's ``‖h‖∞`` (``hfeas_try``: Crocoddyl's ``tryStep``)."""
+        ok = super().forward_pass(alpha)
+        if ok:
+            self.hfeas_try = self._try_feasibility()
+        return ok
+
+    def _take_trial(self) -> None:
+        super()._take_trial()
+        self.hfeas = self.hfeas_try
         self.merit = self.cost + self.upsilon * self.hfeas
-        self._accepted = self._trial_accepted_last = True
-        return Trial(True, self.dV, self.d)
 
     # ---- main loop ------------------------------------------------------------------------------
     def _solve(self, maxiter: int, preg: float, is_feasible: bool) -> SolveResult:
         o = self.options
-        self.is_feasible = bool(is_feasible)
-        self.preg = preg
-        self.was_feasible = False
+        self._start(preg, is_feasible)
         if o.zero_upsilon:
             self.upsilon = 0.0
-        self._ws.back = {}
-        self.cost, self.stop, self.dV, self.dVexp, self.steplength = np.nan, np.nan, 0.0, 0.0, 1.0
-        self.d = np.zeros(2)
-        self._trial_accepted_last = True
-        recalc = True
-        self.iter = 0
-        self._best = None
         if maxiter == 0:
             return self._finish(SolverStatus.MAX_ITER if self.calc_diff() else SolverStatus.NON_FINITE)
+        recalc = True
         while self.iter < maxiter:
             failed = self._compute_direction(recalc)
             if failed is not None:
