@@ -74,22 +74,32 @@ def same_warm_start(P, theirs, x0):
 @pytest.mark.parametrize("case, codegen", [(g, True) for g in COMPILED_GAITS] + [(g, False) for g in GAITS],
                          ids=[f"compiled-{g}" for g in COMPILED_GAITS] + [f"interpreted-{g}" for g in GAITS])
 def test_gait_matches_crocoddyl_iterate_by_iterate(case, codegen):
-    gait, theirs, x0 = both(case)
+    iterate_as_crocoddyl(case, codegen, inverse=False)
+
+
+def iterate_as_crocoddyl(case: str, codegen: bool, inverse: bool):
+    """The gait ``case`` by crocas and by Crocoddyl's builder from the same quasi-static warm start, FDDP (or
+    SolverIntro when ``inverse``) on both: converged in the same iterations, per-iteration costs to 1e-6, the final
+    cost to 1e-8, the contact sequence held (:func:`check_contact_sequence`). The solver."""
+    gait, theirs, x0 = both(case, inverse=inverse)
     P = gait.problem
     xs, us, us_c = same_warm_start(P, theirs, x0)
-    th_stop = 1e-7 if case == "biped_jumping" else 1e-9   # bipedal_gaits_fwddyn.py's (at 1e-9 both stop at 100)
-    cs = crocoddyl.SolverFDDP(theirs)
+    # the examples' th_stop: bipedal_gaits_invdyn.py's for every biped phase, bipedal_gaits_fwddyn.py's for the jump
+    # (at 1e-9 both stop at 100 iterations there)
+    th_stop = 1e-7 if case == "biped_jumping" or (inverse and case.startswith("biped")) else 1e-9
+    cs = (crocoddyl.SolverIntro if inverse else crocoddyl.SolverFDDP)(theirs)
     cs.th_stop = th_stop
     clog = crocoddyl.CallbackLogger()
     cs.setCallbacks([clog])
     cs.solve(xs, us_c, 100, False)
     log = ocp.CallbackLogger()
-    res = ocp.SolverFDDP(P, callbacks=[log], codegen=codegen, th_stop=th_stop).solve(xs, us, maxiter=100)
+    solver = (ocp.SolverIntro if inverse else ocp.SolverFDDP)(P, callbacks=[log], codegen=codegen, th_stop=th_stop)
+    res = solver.solve(xs, us, maxiter=100)
     assert res.converged and res.iterations == cs.iter
     np.testing.assert_allclose(log.costs, clog.costs, rtol=1e-6)
     np.testing.assert_allclose(res.cost, cs.cost, rtol=1e-8)
     check_contact_sequence(gait, res, np.array(cs.xs))
-
+    return solver
 
 
 #: The inverse-dynamics gaits checked compiled in ``make test`` (the walk: 5 support structures, ~90 s of kernels on
@@ -105,23 +115,8 @@ def test_inverse_dynamics_gait_matches_crocoddyls_solver_intro(case, codegen):
     feet in name order) and cost, the same iterations, per-iteration costs to 1e-6 (as the forward gaits), the
     final cost to 1e-8; the feet hold and the forces — controls now — stay in their cones, the unactuated torques
     and the contact accelerations (the equalities) vanish."""
-    gait, theirs, x0 = both(case, inverse=True)
-    P = gait.problem
-    xs, us, us_c = same_warm_start(P, theirs, x0)
-    th_stop = 1e-7 if case.startswith("biped") else 1e-9
-    cs = crocoddyl.SolverIntro(theirs)
-    cs.th_stop = th_stop
-    clog = crocoddyl.CallbackLogger()
-    cs.setCallbacks([clog])
-    cs.solve(xs, us_c, 100, False)
-    log = ocp.CallbackLogger()
-    solver = ocp.SolverIntro(P, callbacks=[log], codegen=codegen, th_stop=th_stop)
-    res = solver.solve(xs, us, maxiter=100)
-    assert res.converged and res.iterations == cs.iter
-    np.testing.assert_allclose(log.costs, clog.costs, rtol=1e-6)
-    np.testing.assert_allclose(res.cost, cs.cost, rtol=1e-8)
+    solver = iterate_as_crocoddyl(case, codegen, inverse=True)
     assert solver.hfeas < 1e-8
-    check_contact_sequence(gait, res, np.array(cs.xs))
 
 
 def test_support_nodes_with_and_without_com_tracking_share_one_model():

@@ -9,6 +9,7 @@ import numpy as np
 from .... import ocp
 from ....ocp.parameters import Parameter, target_parameter
 from ..actuation import ActuationAbstract
+from ..inverse_dynamics import FreeInvDynamics
 from ..robot import Robot
 
 
@@ -40,7 +41,7 @@ class JointEffort(ocp.ResidualAbstract):
     (:class:`~crocas.models.FreeInvDynamics`), whose efforts ``u_τ = M_τ RNEA(q, v, u)`` it reads."""
 
     def __init__(self, actuation, target: Sequence[float] | np.ndarray | Parameter | None = None):
-        if hasattr(actuation, "joint_torques") and isinstance(getattr(actuation, "actuation", None), ActuationAbstract):
+        if isinstance(actuation, FreeInvDynamics):   # (ContactInvDynamics too)
             self.dynamics = actuation            # inverse dynamics: the efforts are computed from the acceleration
             self.actuation, self.nu = actuation.actuation, actuation.nu
         elif isinstance(actuation, ActuationAbstract):
