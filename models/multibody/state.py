@@ -28,7 +28,7 @@ class StateMultibody(ocp.StateAbstract):
         self.nq, self.nv = robot.nq, robot.nv
         self.nx, self.ndx = self.nq + self.nv, 2 * self.nv
         self.is_vector = self.nq == self.nv and all(j.shortname() in VECTOR_JOINTS for j in robot.model.joints[1:])
-        self._residual = None   # configuration_residual, built on first use (declaration-time cache)
+        self._residual = configuration_residual(robot.model)
 
     def integrate(self, x: ca.SX, dx: ca.SX) -> ca.SX:
         q, v, dq, dv = x[: self.nq], x[self.nq :], dx[: self.nv], dx[self.nv :]
@@ -42,8 +42,6 @@ class StateMultibody(ocp.StateAbstract):
 
     def manifold_residual(self, x: ca.SX) -> ca.SX:
         """The unit norms of the configuration's quaternions and (cos, sin) pairs, minus one (nq − nv rows)."""
-        if self._residual is None:
-            self._residual = configuration_residual(self.robot.model)
         return self._residual(x[: self.nq])
 
     def zero(self) -> np.ndarray:

@@ -118,10 +118,11 @@ class SolverIpopt:
         g, lbg, ubg = [ca.vec(defects)], [np.zeros(defects.numel())], [np.zeros(defects.numel())]
         # the defects are tangent (ndx rows): the nx − ndx other directions of each state (a quaternion's norm) are
         # pinned by the manifold's own equalities, or IPOPT would move along them to lower the cost
-        self._manifold = manifold_function(problem.state)
-        if self._manifold is not None:
-            g.append(ca.vec(self._manifold.map(T + 1)(X)))
-            lbg.append(np.zeros((T + 1) * self._manifold.size1_out(0))), ubg.append(np.zeros((T + 1) * self._manifold.size1_out(0)))
+        manifold = manifold_function(problem.state)
+        if manifold is not None:
+            n = (T + 1) * manifold.size1_out(0)
+            g.append(ca.vec(manifold.map(T + 1)(X)))
+            lbg.append(np.zeros(n)), ubg.append(np.zeros(n))
         for grp in problem.groups:
             m = grp.node
             if m.ng:
