@@ -80,8 +80,6 @@ class IntegratedActionModel(SymbolicActionModel):
                     lq_y = LQ(*[ca.substitute(e, ys, y) for e in at_y])
                     lq_y = lq_y.pull_back(*point_jacobians(state, y, x, u))
                 lq = lq + lq_y.scale(c)
-        if constraints is not None and not isinstance(constraints, Constraints):
-            raise ValueError(f"constraints: expected an ocp.Constraints, got {type(constraints).__name__}")
         if dt > 0:   # the dynamics' own path constraints (inverse dynamics: unactuated torques) hold on running nodes
             own = differential.dynamics.node_constraints()
             constraints = own.union(constraints) if len(own) else constraints

@@ -54,6 +54,7 @@ def check_residual_dynamics(costs: Costs, dynamics) -> None:
     """Raise if a residual of ``costs`` reads the intermediate expressions (e.g. contact forces) of
     other dynamics than the node's ``dynamics``: it would cost quantities of a different model."""
     for item in costs.items:
+        # (a ScalarCost item and impulse dynamics declare neither)
         need, have = getattr(item.residual, "controls", None), getattr(dynamics, "controls", "generic")
         if need is not None and have != "generic" and need != have:   # generic dynamics: the user's word for it
             raise ValueError(

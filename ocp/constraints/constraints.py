@@ -81,6 +81,8 @@ class Constraints:
 
     def union(self, other: "Constraints | None", what: str = "constraints") -> "Constraints":
         """A new list with this one's items, then ``other``'s (None: none); a name in both is refused."""
+        if other is not None and not isinstance(other, Constraints):
+            raise ValueError(f"{what}: expected an ocp.Constraints, got {type(other).__name__}")
         c = self.snapshot()
         for item in ([] if other is None else other.items):
             if item.name in c._items:

@@ -27,6 +27,9 @@ class ResidualAbstract(ABC):
     #: The dynamics whose named intermediate expressions (contact forces, constrained accelerations)
     #: the residual reads, or None; an action model refuses a residual that reads another model's.
     dynamics = None
+    #: What the residual reads the control as (``"actuation"``: an actuation model's input, e.g. torques), or None
+    #: (nothing particular); refused on dynamics whose ``controls`` is another specific kind.
+    controls: str | None = None
 
     @abstractmethod
     def expr(self, x: ca.SX, u: ca.SX) -> ca.SX:
