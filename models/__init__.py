@@ -3,9 +3,10 @@
 - :mod:`~crocas.models.systems` — robot-free toys (unicycle, LQR, pendulum, cart-pole, n-link pendulum); no Pinocchio;
 - :mod:`~crocas.models.multibody` — robots through the Pinocchio–CasADi bridge: :func:`load` (example-robot-data),
   :func:`from_urdf`, :class:`StateMultibody`, actuation, free and contact (forward) dynamics, free inverse dynamics, impulses, cones, residuals;
-- :mod:`~crocas.models.tasks` — ready-made problems: arm reaching, legged gaits;
+- :mod:`~crocas.models.tasks` — ready-made problems: arm reaching, legged gaits, a receding-horizon quadruped gait for MPC;
 - :mod:`~crocas.models.viewer` — meshcat views;
-- :mod:`~crocas.models.simulation` — a MuJoCo plant written from a robot (the optional extra `crocas[simulation]`).
+- :mod:`~crocas.models.simulation` — a MuJoCo plant written from a robot (the optional extra `crocas[simulation]`) and a
+  closed-loop MPC runner.
 
 Every public name is reachable here (``models.unicycle``, ``models.load``, ``models.Contact3D``, …). The
 robot-free systems are imported with this package; the others on first use, so that ``import crocas.models``
@@ -26,8 +27,8 @@ _LAZY = {name: sub for sub, names in (
                    "FramePlacement", "FrameRotation", "FrameTranslation", "FrameVelocity", "FreeFwdDynamics", "FreeInvDynamics", "FrictionCone",
                    "Impulse3D", "Impulse6D", "ImpulseActionModel", "ImpulseCoM", "ImpulseDynamics", "JointEffort", "Robot",
                    "StateMultibody", "Thruster", "UnactuatedTorques", "WrenchCone", "from_urdf", "load")),
-    ("tasks", ("BipedGaits", "Gait", "PANDA_ARMATURE", "PANDA_LOCKED", "QuadrupedGaits", "gravity_compensation",
-               "reaching_costs", "reaching_problem")),
+    ("tasks", ("BipedGaits", "Gait", "PANDA_ARMATURE", "PANDA_LOCKED", "QuadrupedGaits", "QuadrupedMPC", "base_tilt", "base_yaw",
+               "gravity_compensation", "reaching_costs", "reaching_problem")),
     ("viewer", ("MeshcatScene", "PendulumViewer", "Viewer")),
 ) for name in names}
 

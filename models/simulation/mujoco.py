@@ -142,6 +142,7 @@ class MujocoPlant:
         self._layout = [(kind, iq, iv, int(self.mj_model.joint(name).qposadr[0]), int(self.mj_model.joint(name).dofadr[0]))
                         for kind, iq, iv, name in self._layout]
         self._unactuated = np.setdiff1d(np.arange(self.nv), self._actuated)
+        self._geom_names = {int(self.mj_model.geom(f).id): f for f in self.feet}
         self.reset()
 
     # ---- the model ----------------------------------------------------------------------------------
@@ -291,6 +292,30 @@ class MujocoPlant:
             mujoco.mj_step(self.mj_model, self.data)
         self.data.qfrc_applied[:] = 0.0
         return self.state()
+
+    @property
+    def diverged(self) -> bool:
+        """True once MuJoCo found non-finite or huge accelerations, positions or velocities (it then resets the
+        state to its reference silently: a run that goes on after this simulates something else)."""
+        w = self.data.warning
+        return any(w[k].number > 0 for k in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
+                                              mujoco.mjtWarning.mjWARN_BADQVEL))
+
+    def contact_forces(self) -> dict[str, np.ndarray]:
+        """``{foot: f}``: the floor's force on each foot sphere (3,) in the world frame [N] (zero when not touching)."""
+        out = {f: np.zeros(3) for f in self.feet}
+        wrench = np.zeros(6)
+        for i in range(self.data.ncon):
+            c = self.data.contact[i]
+            names = (self._geom_names.get(int(c.geom1)), self._geom_names.get(int(c.geom2)))
+            foot = names[0] if names[0] in out else names[1] if names[1] in out else None
+            if foot is None:
+                continue
+            mujoco.mj_contactForce(self.mj_model, self.data, i, wrench)
+            # the contact frame's rows are its axes (normal first, from geom1 to geom2); the force acts on geom2
+            f = np.asarray(c.frame, dtype=float).reshape(3, 3).T @ wrench[:3]
+            out[foot] += f if foot == names[1] else -f
+        return out
 
     def acceleration(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """MuJoCo's ``v̇`` (crocas' convention: a free flyer's linear part as the derivative of the local

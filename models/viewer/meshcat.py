@@ -34,6 +34,7 @@ class MeshcatScene:
     def _start(self, timeout: float) -> None:
         import meshcat
 
+        self._arrow_scale: dict[str, float] = {}   # add_arrow's scales
         # the server exits by itself when this process ends: close() at interpreter exit, and the
         # server watches its parent pid (covers a killed interpreter too)
         self._proc = subprocess.Popen(
@@ -68,9 +69,11 @@ class MeshcatScene:
         raise NotImplementedError
 
     def play(self, xs: Sequence[np.ndarray] | np.ndarray, dt: float, speed: float = 1.0,
-             markers: dict[str, np.ndarray] | None = None) -> None:
+             markers: dict[str, np.ndarray] | None = None,
+             arrows: dict[str, tuple[np.ndarray, np.ndarray]] | None = None) -> None:
         """Animate the states ``xs`` at ``speed`` × real time; ``markers`` maps a marker's name (see
-        :meth:`add_marker`) to its positions (len(xs), 3), moved along with the states."""
+        :meth:`add_marker`) to its positions (len(xs), 3), and ``arrows`` an arrow's name (see :meth:`add_arrow`) to
+        its origins and vectors ((len(xs), 3) each, e.g. contact points and forces), moved along with the states."""
         self._check_open()
         dt, speed = positive(dt, "dt"), positive(speed, "speed")
         xs = np.asarray(xs, dtype=float)
@@ -82,11 +85,22 @@ class MeshcatScene:
             if pts.shape != (len(xs), 3):
                 raise ValueError(f"markers[{name!r}]: expected positions of shape {(len(xs), 3)}, got {pts.shape}")
             tracks[name] = pts
+        vectors = {}
+        for name, pair in (arrows or {}).items():
+            if not (isinstance(pair, (tuple, list)) and len(pair) == 2):
+                raise ValueError(f"arrows[{name!r}]: expected a pair (origins, vectors), got {type(pair).__name__}")
+            origins, vecs = (np.asarray(a, dtype=float) for a in pair)
+            if origins.shape != (len(xs), 3) or vecs.shape != (len(xs), 3):
+                raise ValueError(f"arrows[{name!r}]: expected origins and vectors of shape {(len(xs), 3)}, got "
+                                 f"{origins.shape} and {vecs.shape}")
+            vectors[name] = (origins, vecs)
         for i, x in enumerate(xs):
             t0 = time.perf_counter()
             self.display(x)
             for name, pts in tracks.items():
                 self.move_marker(name, pts[i])
+            for name, (origins, vecs) in vectors.items():
+                self.move_arrow(name, origins[i], vecs[i])
             time.sleep(max(0.0, dt / speed - (time.perf_counter() - t0)))
 
     # ---- what examples draw besides the robot ----------------------------------------------------------
@@ -106,6 +120,35 @@ class MeshcatScene:
 
         self._check_open()
         self.meshcat[f"markers/{name}"].set_transform(tf.translation_matrix(np.asarray(position, dtype=float).reshape(3)))
+
+    def add_arrow(self, name: str, color: int = 0x20A040, radius: float = 0.005, scale: float = 1.0) -> None:
+        """An arrow called ``name`` (a thin cylinder, drawn by :meth:`move_arrow`); a vector ``v`` is drawn
+        ``scale · v`` long (e.g. metres per newton for forces)."""
+        import meshcat.geometry as g
+
+        self._check_open()
+        self._arrow_scale[name] = positive(scale, "scale")
+        self.meshcat[f"arrows/{name}"].set_object(g.Cylinder(1.0, float(radius)), g.MeshLambertMaterial(color=color))
+        self.move_arrow(name, np.zeros(3), np.zeros(3))
+
+    def move_arrow(self, name: str, origin: Sequence[float], vector: Sequence[float]) -> None:
+        """Draw the arrow ``name`` from ``origin`` (3,) along ``vector`` (3,), scaled (a zero vector hides it)."""
+        self._check_open()
+        scale = self._arrow_scale.get(name)
+        if scale is None:
+            raise ValueError(f"name: no arrow called {name!r}; add it with add_arrow first")
+        o, v = np.asarray(origin, dtype=float).reshape(3), scale * np.asarray(vector, dtype=float).reshape(3)
+        length = float(np.linalg.norm(v))
+        # meshcat's cylinder is along its y axis, centred: rotate y onto v, stretch it to the length, centre it
+        y = v / length if length > 1e-12 else np.array([0.0, 1.0, 0.0])
+        a = np.array([1.0, 0.0, 0.0]) if abs(y[0]) < 0.9 else np.array([0.0, 0.0, 1.0])
+        x = np.cross(y, a)
+        x /= np.linalg.norm(x)
+        z = np.cross(x, y)
+        M = np.eye(4)
+        M[:3, 0], M[:3, 1], M[:3, 2] = x, y * max(length, 1e-9), z
+        M[:3, 3] = o + 0.5 * v
+        self.meshcat[f"arrows/{name}"].set_transform(M)
 
     def add_path(self, name: str, points: Sequence[Sequence[float]] | np.ndarray, color: int = 0x2060D0, width: float = 2.0) -> None:
         """A polyline called ``name`` through ``points`` (N, 3), e.g. an end-effector path."""
