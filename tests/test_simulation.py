@@ -116,6 +116,12 @@ def test_solo12_stands_on_its_feet_with_the_quasi_static_torques():
         mujoco.mj_contactForce(plant.mj_model, plant.data, i, force)
         normal += force[0]
     assert normal == pytest.approx(pin.computeTotalMass(r.model) * 9.81, rel=1e-2)
+    forces = plant.contact_forces()   # the floor's forces on the feet, in the world frame
+    assert set(forces) == set(SOLO_FEET)
+    np.testing.assert_allclose(sum(forces.values()), [0.0, 0.0, normal], atol=1e-6)
+    for f in SOLO_FEET:
+        assert forces[f][2] == pytest.approx(normal / 4, rel=0.05)
+    assert not plant.diverged
 
 
 def test_a_push_as_an_external_generalized_force():

@@ -123,8 +123,8 @@ def _world_position(drv, name: str, kind: str = "isMesh", want=None):
 
 
 def test_markers_paths_and_camera_reach_the_browser():
-    """``add_marker``/``move_marker`` put a sphere where asked, ``add_path`` a line, ``frame_camera``
-    moves meshcat's camera (meshcat's z-up world is three.js' (x, z, −y) in the browser)."""
+    """``add_marker``/``move_marker`` put a sphere where asked, ``add_path`` a line, ``add_arrow``/``move_arrow`` a
+    cylinder from the origin to the scaled vector's tip, ``frame_camera`` moves meshcat's camera (meshcat's z-up world is three.js' (x, z, −y) in the browser)."""
     robot = models.load("panda", locked=list(models.PANDA_LOCKED))
     with models.Viewer(robot) as viewer:
         drv = chrome()
@@ -149,5 +149,24 @@ def test_markers_paths_and_camera_reach_the_browser():
             np.testing.assert_allclose(cam, to_browser([2.2, 1.0, 1.4]), atol=1e-3)
             with pytest.raises(ValueError, match=r"markers\['goal'\]: expected positions of shape \(2, 3\)"):
                 viewer.play(np.zeros((2, 14)), 0.01, markers={"goal": np.zeros((3, 3))})
+            # an arrow from a contact point along its force, 0.01 m per N: its ends where they should be
+            viewer.add_arrow("force", scale=0.01)
+            origin, force = np.array([0.3, -0.1, 0.0]), np.array([5.0, -3.0, 20.0])
+            viewer.move_arrow("force", origin, force)
+            ends = "let p = null; viewer.scene.traverse(o => { if (o.name === 'force') { const c = o.children.find(k => k.isMesh);" \
+                   " const a = new o.position.constructor(0, -0.5, 0), b = new o.position.constructor(0, 0.5, 0);" \
+                   " c.localToWorld(a); c.localToWorld(b); p = [a.x, a.y, a.z, b.x, b.y, b.z]; } }); return p;"
+            want = to_browser(origin) + to_browser(origin + 0.01 * force)
+            got = None
+            for _ in range(40):
+                got = drv.execute_script(ends)
+                if got is not None and np.allclose(got, want, atol=1e-6):
+                    break
+                time.sleep(0.25)
+            np.testing.assert_allclose(got, want, atol=1e-6)
+            with pytest.raises(ValueError, match=r"arrows\['force'\]: expected origins and vectors of shape \(2, 3\)"):
+                viewer.play(np.zeros((2, 14)), 0.01, arrows={"force": (np.zeros((2, 3)), np.zeros((3, 3)))})
+            with pytest.raises(ValueError, match="no arrow called 'torque'"):
+                viewer.move_arrow("torque", origin, force)
         finally:
             drv.quit()

@@ -14,8 +14,8 @@ latency part of the simulation: each control step's compute time (re-planning pl
 clock) passes in simulated time before its control is applied, the previous policy acting meanwhile, and a
 step whose compute exceeds the control period is a *missed deadline*: the next solve starts at the first
 period boundary after it finished. Without it, solves are instantaneous in simulated time (the compute time is
-still recorded). The first solve is made before the clock starts, as a controller initialises before it is
-switched on.
+still recorded). A fixed ``latency`` models a known delay the same way (deterministic, e.g. for tests). The first
+solve is made before the clock starts, as a controller initialises before it is switched on.
 
 A run never raises on what happens in the loop: a fall (``terminate``), a non-finite state or control, a
 simulator that gave up (MuJoCo resets a state whose accelerations blew up), or an exception in the controller
@@ -55,8 +55,8 @@ class ClosedLoopLog:
     solve_time: np.ndarray                #: (n,) of which the solve (``MPC.solve_times``) [s]
     iterations: np.ndarray                #: (n,) solver iterations
     statuses: list[str]                   #: (n,) solver statuses
-    latency: np.ndarray                   #: (n,) simulated time from measurement to application [s] (0 unless real time)
-    missed: np.ndarray                    #: (n,) bool: the step missed its deadline (real time only)
+    latency: np.ndarray                   #: (n,) simulated time from measurement to application [s] (0 unless real time / latency)
+    missed: np.ndarray                    #: (n,) bool: the step's latency exceeded the control period
     saturated: np.ndarray                 #: (n,) fraction of the period's plant steps with a clipped torque
     forces: dict[str, np.ndarray]         #: contact → (n, 3) the simulator's contact force at each solve (world frame) [N]
     status: str = "completed"             #: see :data:`STATUSES`
@@ -132,6 +132,9 @@ class ClosedLoop:
         ``|u| ≤ torque_limit`` on every applied torque.
     realtime : bool
         Latency from the measured compute time, and deadlines (see the module docstring).
+    latency : float
+        A fixed latency [s] of every solve but the first (added to the measured one in real time), rounded up to
+        plant steps; a latency beyond the period is a missed deadline.
     disturbance : callable or None
         ``t -> generalized force (nv,)`` applied by the plant (e.g. a push), or None.
     terminate : callable or None
@@ -143,6 +146,7 @@ class ClosedLoop:
 
     def __init__(self, plant, mpc: ocp.MPC, rate: float, parameters: Callable[[float, np.ndarray], Mapping] | None = None,
                  policy: str = "hold", kp: float = 0.0, kd: float = 0.0, torque_limit=None, realtime: bool = False,
+                 latency: float = 0.0,
                  disturbance: Callable[[float], np.ndarray] | None = None,
                  terminate: Callable[[float, np.ndarray], str | None] | None = None,
                  record: Callable[[float, np.ndarray], Mapping] | None = None):
@@ -181,6 +185,9 @@ class ClosedLoop:
                 raise ValueError(f"torque_limit: expected None, a positive number or {self.nu} positive numbers, got {torque_limit!r}")
             self.torque_limit = lim
         self.realtime = bool(realtime)
+        self.latency = real(latency, "latency")
+        if not (np.isfinite(self.latency) and self.latency >= 0):
+            raise ValueError(f"latency: expected a fixed delay >= 0 [s], got {latency!r}")
         self.node_dt = float(problem.running_models[0].dt) if hasattr(problem.running_models[0], "dt") else self.period
         self._integrate, self._difference = state_functions(problem.state)
         ndx = problem.ndx
@@ -192,11 +199,11 @@ class ClosedLoop:
 
     # ---- the policy between solves ---------------------------------------------------------------------------
     def _plan(self, res) -> dict:
-        """What the policy needs of a solve: the first nodes' states, controls (and gains)."""
-        n = min(len(res.us), int(np.ceil(2 * self.period / self.node_dt)) + 1)   # latency may take it past one period
-        plan = {"xs": [np.asarray(x) for x in res.xs[: n + 1]], "us": [np.asarray(u) for u in res.us[:n]]}
+        """What the policy needs of a solve (it may act for several periods when deadlines are missed): the states,
+        controls (and gains) of the whole solution."""
+        plan = {"xs": np.asarray(res.xs), "us": np.asarray(res.us)}
         if self.policy == "riccati":
-            plan["K"] = [K.copy() for K in self.mpc.solver.K[:n]]
+            plan["K"] = [np.array(K) for K in self.mpc.solver.K]
         return plan
 
     def _control(self, plan: dict, s: float, x: np.ndarray) -> np.ndarray:
@@ -204,10 +211,10 @@ class ClosedLoop:
         if self.policy == "hold":
             return plan["us"][0]
         pos = s / self.node_dt
-        j = min(int(pos), len(plan["us"]) - 1)
-        f = min(pos - j, 1.0)
+        j = min(int(np.floor(pos + 1e-9)), len(plan["us"]) - 1)   # a node's own time lands on it despite round-off
+        f = min(max(pos - j, 0.0), 1.0)
         xa, xb = plan["xs"][j], plan["xs"][j + 1]
-        x_ref = np.asarray(self._integrate(xa, f * np.asarray(self._difference(xa, xb)).ravel())).ravel() if f > 0 else xa
+        x_ref = np.asarray(self._integrate(xa, f * np.asarray(self._difference(xa, xb)).ravel())).ravel() if f > 1e-9 else xa
         e = np.asarray(self._difference(x, x_ref)).ravel()
         if self.policy == "riccati":
             return plan["us"][j] + plan["K"][j] @ e
@@ -235,7 +242,7 @@ class ClosedLoop:
         status, message = "completed", ""
         plan = pending = None      # the acting plan, and one computed but not applied yet (real time)
         t_plan = t_pending = switch_at = 0.0
-        start = plant.time
+        n_done = 0     # plant steps taken: the run's clock is n_done · plant_dt (the plant's own may reset)
         t_next = 0.0   # the next solve, in time since the start
         x = plant.state()
 
@@ -245,7 +252,7 @@ class ClosedLoop:
 
         bar = tqdm(total=steps, desc="closed loop", unit="step", disable=not progress)
         for i in range(steps):
-            t = plant.time - start
+            t = n_done * self.plant_dt
             solve_now = t >= t_next - 1e-9
             if solve_now:
                 if not np.all(np.isfinite(x)):
@@ -266,16 +273,18 @@ class ClosedLoop:
                 compute = time.perf_counter() - wall
                 res = mpc.results[-1]
                 delay = 0.0
-                if self.realtime and plan is not None:   # the previous policy acts while this one is computed
-                    delay = float(np.ceil(compute / self.plant_dt - 1e-9) * self.plant_dt)
+                if plan is not None:   # the controller's latency (the first solve is made before the clock starts)
+                    delay = self.latency + (compute if self.realtime else 0.0)
+                    delay = float(np.ceil(delay / self.plant_dt - 1e-9) * self.plant_dt)
+                if delay > 0:          # the previous policy acts while this one is computed
                     pending, t_pending, switch_at = self._plan(res), t, t + delay
-                    t_next = t + self.period * max(1.0, float(np.ceil(compute / self.period - 1e-9)))
+                    t_next = t + self.period * max(1.0, float(np.ceil(delay / self.period - 1e-9)))
                 else:
                     plan, t_plan, t_next = self._plan(res), t, t + self.period
                 rows["t"].append(t), rows["xs"].append(x.copy()), rows["us"].append(res.us[0].copy())
                 rows["compute"].append(compute), rows["solve"].append(mpc.solve_times[-1])
                 rows["iters"].append(res.iterations), rows["status"].append(res.status.name)
-                rows["latency"].append(delay), rows["missed"].append(self.realtime and delay > self.period)
+                rows["latency"].append(delay), rows["missed"].append(delay > self.period)
                 for name, f in self._forces().items():
                     forces.setdefault(name, []).append(np.asarray(f, dtype=float))
                 if self.record is not None:
@@ -283,7 +292,7 @@ class ClosedLoop:
                         info.setdefault(key, []).append(value)
             clipped, first = 0, None
             for k in range(self.substeps):
-                s_now = plant.time - start
+                s_now = n_done * self.plant_dt
                 if pending is not None and s_now >= switch_at - 1e-9:
                     plan, t_plan, pending = pending, t_pending, None
                 xk = x if k == 0 or self.policy == "hold" else plant.state()
@@ -299,8 +308,11 @@ class ClosedLoop:
                     first = u.copy()
                 ext = self.disturbance(s_now) if self.disturbance is not None else None
                 plant.step(u, 1, external=ext)
+                n_done += 1
                 if getattr(plant, "diverged", False):
-                    end("simulator", f"the simulator reported divergent accelerations at t = {plant.time - start:.3f} s")
+                    # MuJoCo has reset its state (and time): report the step that diverged
+                    end("simulator", f"the simulator reported divergent accelerations in the step from t = {s_now:.3f} s")
+                    x = xk   # the last state measured before it
                     break
             if status != "completed":
                 break
@@ -319,6 +331,7 @@ class ClosedLoop:
             statuses=trim(rows["status"]), latency=np.array(trim(rows["latency"])),
             missed=np.array(trim(rows["missed"]), dtype=bool), saturated=np.array(rows["saturated"]),
             forces={k: np.array(trim(v)).reshape(-1, 3) for k, v in forces.items()},
-            status=status, message=message, end_time=plant.time - start, end_state=plant.state(),
+            status=status, message=message, end_time=n_done * self.plant_dt,
+            end_state=x if status == "simulator" else plant.state(),
             info={k: np.array(trim(v)) for k, v in info.items()})
         return log
