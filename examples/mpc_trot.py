@@ -69,9 +69,11 @@ SCENARIOS = {
 }
 
 
-def run(scenario: Scenario, duration: float, realtime: bool = False, progress: bool = True):
+def run(scenario: Scenario, duration: float, realtime: bool = False, progress: bool = True, controller=None):
     """The closed loop of ``scenario`` for ``duration`` seconds: ``(log, task, plant)``; ``log.info`` holds the CoM's
-    lateral offset from the commanded path (``"offset"``) and the base's tilt [deg] (``"tilt"``) at every step."""
+    lateral offset from the commanded path (``"offset"``) and the base's tilt [deg] (``"tilt"``) at every step.
+    ``controller(task, xs, us)``: builds the MPC from the task and the first warm start (default: ``ocp.MPC`` with
+    FDDP; ``benchmarks/mpc_closed_loop.py`` passes Crocoddyl's)."""
     from crocas.models.simulation import ClosedLoop, MujocoPlant, fall_detector
 
     robot = models.load(scenario.robot)
@@ -80,8 +82,11 @@ def run(scenario: Scenario, duration: float, realtime: bool = False, progress: b
     plant = MujocoPlant(robot, timestep=1e-3, feet=scenario.feet)
     x0 = plant.state()
     xs, us = task.warm_start(x0)
-    mpc = ocp.MPC(task.problem, ocp.SolverFDDP, maxiter=scenario.maxiter, xs_init=xs, us_init=us,
-                  shift=1.0 / (scenario.rate * task.dt))
+    if controller is None:
+        mpc = ocp.MPC(task.problem, ocp.SolverFDDP, maxiter=scenario.maxiter, xs_init=xs, us_init=us,
+                      shift=1.0 / (scenario.rate * task.dt))
+    else:
+        mpc = controller(task, xs, us)
 
     def parameters(t, x):
         velocity, yaw_rate = scenario.command(t)

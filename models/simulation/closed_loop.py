@@ -28,9 +28,11 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Protocol, runtime_checkable
 
+import casadi as ca
 import numpy as np
 
 from ... import ocp
+from ...ocp.backend.buffers import BufferedFunction
 from ...ocp.backend.steps import state_functions
 from ...ocp.validation import positive, real
 
@@ -189,7 +191,13 @@ class ClosedLoop:
         if not (np.isfinite(self.latency) and self.latency >= 0):
             raise ValueError(f"latency: expected a fixed delay >= 0 [s], got {latency!r}")
         self.node_dt = float(problem.running_models[0].dt) if hasattr(problem.running_models[0], "dt") else self.period
-        self._integrate, self._difference = state_functions(problem.state)
+        integrate, difference = state_functions(problem.state)
+        xa, xb, x = (ca.SX.sym(n, problem.nx) for n in ("xa", "xb", "x"))
+        f = ca.SX.sym("f")
+        x_ref = integrate(xa, f * difference(xa, xb))
+        #: ``(xa, xb, f, x) -> e = x_ref ⊖ x`` with ``x_ref = xa ⊕ f (xb ⊖ xa)``: the plan between two nodes, in place
+        self._error = BufferedFunction(ca.Function("plan_error", [xa, xb, f, x], [difference(x, x_ref)],
+                                                   ["xa", "xb", "f", "x"], ["e"]))
         ndx = problem.ndx
         nv = ndx // 2
         if policy == "pd" and self.nu not in (nv, nv - 6):
@@ -213,9 +221,10 @@ class ClosedLoop:
         pos = s / self.node_dt
         j = min(int(np.floor(pos + 1e-9)), len(plan["us"]) - 1)   # a node's own time lands on it despite round-off
         f = min(max(pos - j, 0.0), 1.0)
-        xa, xb = plan["xs"][j], plan["xs"][j + 1]
-        x_ref = np.asarray(self._integrate(xa, f * np.asarray(self._difference(xa, xb)).ravel())).ravel() if f > 1e-9 else xa
-        e = np.asarray(self._difference(x, x_ref)).ravel()
+        ev = self._error
+        ev.inputs["xa"][:, 0], ev.inputs["xb"][:, 0], ev.inputs["x"][:, 0] = plan["xs"][j], plan["xs"][j + 1], x
+        ev.inputs["f"][0, 0] = f if f > 1e-9 else 0.0
+        e = ev.call()["e"][:, 0]
         if self.policy == "riccati":
             return plan["us"][j] + plan["K"][j] @ e
         nv = len(e) // 2

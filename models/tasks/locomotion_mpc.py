@@ -132,6 +132,10 @@ class QuadrupedMPC:
         self.offsets = {f: feet_pos[f][:2] - base for f in self.feet}
         self.foot_height = {f: float(feet_pos[f][2]) for f in self.feet}
         self.com_height = float(com[2])
+        self._offsets = np.array([self.offsets[f] for f in self.feet])          # (4, 2)
+        self._heights = np.array([self.foot_height[f] for f in self.feet])      # (4,)
+        #: each foot's swing start within a cycle [s]
+        self._begin = np.array([(0 if f in self.pairs[0] else 1) * (self.swing + self.double) for f in self.feet])
         self.raibert_gain = float(np.sqrt(self.com_height / np.linalg.norm(m.gravity.linear)))
         self.problem = self._build()
         self.command()
@@ -192,19 +196,20 @@ class QuadrupedMPC:
         """The gait period [s]: both pairs' swings and supports."""
         return 2.0 * (self.swing + self.double)
 
-    def _swings(self, foot: str, taus: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Whether ``foot`` swings at each time of ``taus`` (bool array), and that swing's lift-off time (NaN where
-        it is in stance)."""
-        taus = np.asarray(taus, dtype=float)
+    def _swings(self, taus: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Whether each foot swings at each time of ``taus`` (a bool array (4, len)), and that swing's lift-off time
+        (NaN where the foot is in stance)."""
+        taus = np.asarray(taus, dtype=float)[None, :]
         phase = np.mod(taus - self.start, self.cycle)
-        begin = (0 if foot in self.pairs[0] else 1) * (self.swing + self.double)
+        begin = self._begin[:, None]
         swinging = (taus >= self.start) & (phase >= begin) & (phase < begin + self.swing)
         return swinging, np.where(swinging, taus - (phase - begin), np.nan)
 
     def swing_interval(self, foot: str, tau: float) -> tuple[float, float] | None:
         """``(lift-off, touch-down)`` times of ``foot``'s swing at time ``tau`` [s], or None if it is in stance."""
-        swinging, lift = self._swings(foot, np.array([real(tau, "tau")]))
-        return (float(lift[0]), float(lift[0]) + self.swing) if swinging[0] else None
+        i = self.feet.index(foot)
+        swinging, lift = self._swings(np.array([real(tau, "tau")]))
+        return (float(lift[i, 0]), float(lift[i, 0]) + self.swing) if swinging[i, 0] else None
 
     def stance(self, t: float) -> tuple[str, ...]:
         """The feet on the ground at time ``t`` [s]."""
@@ -281,29 +286,32 @@ class QuadrupedMPC:
         xref[:, nq + 5] = self.yaw_rate
         out["stateReg.xref"] = xref
         correction = 0.5 * stance_time * v_cmd + self.raibert_gain * (v_world - v_cmd)
-        for f in self.feet:
-            if self.swing_interval(f, t) is None:
-                self._liftoff[f] = feet_now[f]
-            swinging, lift = self._swings(f, taus[:T])
-            target = np.tile(feet_now[f], (T, 1))
-            if swinging.any():
-                k = np.flatnonzero(swinging)
-                lift = lift[k]
-                begun = lift <= t + 1e-9
-                start = np.where(begun[:, None], self._liftoff.get(f, feet_now[f]), feet_now[f])
-                # the hip at touch-down (the base moved as the path does), half a stance ahead, plus Raibert's correction
-                i_td = np.minimum(np.ceil((lift + self.swing - t) / dt - 1e-9).astype(int), T)
-                c, s_ = np.cos(yaw[i_td]), np.sin(yaw[i_td])
-                o = self.offsets[f]
-                hip = base + (path[i_td] - path[0]) + np.column_stack([c * o[0] - s_ * o[1], s_ * o[0] + c * o[1]])
-                foothold = np.column_stack([hip + correction, np.full(len(k), self.foot_height[f])])
-                phase = np.clip((taus[k] + dt - lift) / self.swing, 0.0, 1.0)[:, None]   # where the node's step ends
-                p = start + phase * (foothold - start)
-                p[:, 2] = self.foot_height[f] + 4.0 * self.step_height * phase[:, 0] * (1.0 - phase[:, 0])
-                target[k] = p
-            active = (~swinging).astype(float)[:, None]
-            out[f"{f}.active"] = active
-            out[f"{f}_frictionCone.weight"] = self.weights["cone"] * active
-            out[f"{f}_footTrack.weight"] = self.weights["swing"] * (1.0 - active)
-            out[f"{f}_footTrack.target"] = target
+        now = np.array([feet_now[f] for f in self.feet])                         # (4, 3)
+        swinging, lift = self._swings(taus[:T])                                  # (4, T)
+        for i, f in enumerate(self.feet):
+            if not swinging[i, 0]:   # on the ground now: a later swing lifts off from here
+                self._liftoff[f] = now[i]
+        start_points = np.array([self._liftoff.get(f, now[i]) for i, f in enumerate(self.feet)])
+        target = np.repeat(now[:, None, :], T, axis=1)                           # stance nodes: where the feet are
+        fi, k = np.nonzero(swinging)
+        if len(k):
+            lift = lift[fi, k]
+            start = np.where((lift <= t + 1e-9)[:, None], start_points[fi], now[fi])   # a swing under way: from lift-off
+            # the hip at touch-down (the base moved as the path does), half a stance ahead, plus Raibert's correction
+            i_td = np.minimum(np.ceil((lift + self.swing - t) / dt - 1e-9).astype(int), T)
+            c, s_ = np.cos(yaw[i_td]), np.sin(yaw[i_td])
+            o = self._offsets[fi]
+            hip = base + (path[i_td] - path[0]) + np.column_stack([c * o[:, 0] - s_ * o[:, 1], s_ * o[:, 0] + c * o[:, 1]])
+            heights = self._heights[fi]
+            phase = np.clip((taus[k] + dt - lift) / self.swing, 0.0, 1.0)   # where the node's step ends
+            p = np.empty((len(k), 3))
+            p[:, :2] = start[:, :2] + phase[:, None] * (hip + correction - start[:, :2])
+            p[:, 2] = heights + 4.0 * self.step_height * phase * (1.0 - phase)
+            target[fi, k] = p
+        active = (~swinging).astype(float)[:, :, None]                           # (4, T, 1)
+        for i, f in enumerate(self.feet):
+            out[f"{f}.active"] = active[i]
+            out[f"{f}_frictionCone.weight"] = self.weights["cone"] * active[i]
+            out[f"{f}_footTrack.weight"] = self.weights["swing"] * (1.0 - active[i])
+            out[f"{f}_footTrack.target"] = target[i]
         return out
