@@ -11,7 +11,11 @@ Pinocchio (``pin.aba``, the same armature, RK4 at 1 ms), or with ``--plant mujoc
 integrator, joint limits enforced). At t = 2.5 s a push — an external joint-torque impulse — hits the shoulder
 and elbow.
 
-Run:  python examples/mpc_reaching.py [--duration 6] [--maxiter 1] [--rate 100] [--plant pinocchio|mujoco] [--no-viewer] [--no-plot]
+The loop is ``models.simulation.ClosedLoop``; ``--realtime`` makes each step's measured compute time its latency and
+counts missed deadlines (``--rate 1000 --plant mujoco --realtime``: MPC at 1 kHz in real time).
+
+Run:  python examples/mpc_reaching.py [--duration 6] [--maxiter 1] [--rate 100] [--plant pinocchio|mujoco] [--realtime]
+                                      [--no-viewer] [--no-plot]
 """
 
 from __future__ import annotations
@@ -71,33 +75,53 @@ def panda() -> models.Robot:
 
 
 class Plant:
-    """The simulated arm: ``q̈ = ABA(q, v, τ + τ_ext)`` by numeric Pinocchio, RK4 at ``plant_dt``."""
+    """The simulated arm: ``q̈ = ABA(q, v, τ + τ_ext)`` by numeric Pinocchio, RK4 at ``plant_dt``. ``advance`` holds a
+    control for a control period (the push from the scenario); ``reset``/``state``/``step`` are the plant interface
+    ``models.simulation.ClosedLoop`` drives."""
 
     def __init__(self, robot: models.Robot, scenario: Scenario):
         self.model, self.data = robot.model, robot.model.createData()
         self.nq, self.scenario = robot.nq, scenario
+        self.timestep = scenario.plant_dt
+        self.reset(np.concatenate([robot.q0, np.zeros(robot.nv)]))
 
     def _f(self, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
         q, v = x[: self.nq], x[self.nq :]
         return np.concatenate([v, pin.aba(self.model, self.data, q, v, tau)])
 
+    def _rk4(self, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        h = self.timestep
+        k1 = self._f(x, tau)
+        k2 = self._f(x + 0.5 * h * k1, tau)
+        k3 = self._f(x + 0.5 * h * k2, tau)
+        k4 = self._f(x + h * k3, tau)
+        return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
     def advance(self, x: np.ndarray, u: np.ndarray, t: float) -> np.ndarray:
         """The state one control period after ``x`` under the held control ``u``."""
         s, h = self.scenario, self.scenario.plant_dt
         for i in range(int(round(s.control_period / h))):
-            tau = u + s.external_torque(t + i * h)
-            k1 = self._f(x, tau)
-            k2 = self._f(x + 0.5 * h * k1, tau)
-            k3 = self._f(x + 0.5 * h * k2, tau)
-            k4 = self._f(x + h * k3, tau)
-            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            x = self._rk4(x, u + s.external_torque(t + i * h))
         return x
+
+    def reset(self, x: np.ndarray) -> None:
+        self.x, self.time = np.array(x, dtype=float), 0.0
+
+    def state(self) -> np.ndarray:
+        return self.x.copy()
+
+    def step(self, u: np.ndarray, n: int = 1, external: np.ndarray | None = None) -> np.ndarray:
+        tau = np.asarray(u, dtype=float) + (0.0 if external is None else external)
+        for _ in range(n):
+            self.x = self._rk4(self.x, tau)
+            self.time += self.timestep
+        return self.state()
 
 
 class MujocoArm:
     """The simulated arm on MuJoCo (:class:`~crocas.models.simulation.MujocoPlant`: the robot's model written
     joint by joint, armature included, joint limits enforced), its own integrator at ``plant_dt``, the push as
-    an applied joint torque."""
+    an applied joint torque; ``advance`` as :class:`Plant`'s (``benchmarks/mpc_vs_crocoddyl.py``)."""
 
     def __init__(self, robot: models.Robot, scenario: Scenario):
         from crocas.models.simulation import MujocoPlant
@@ -126,33 +150,37 @@ def mpc_problem(robot: models.Robot, scenario: Scenario) -> ocp.ShootingProblem:
 
 
 def run(steps: int, maxiter: int = 1, scenario: Scenario = Scenario(), codegen: bool = True, progress: bool = True,
-        plant: str = "pinocchio") -> dict:
+        plant: str = "pinocchio", realtime: bool = False) -> dict:
     """Closed-loop MPC for ``steps`` control steps on ``plant`` (``"pinocchio"``: RK4 on numeric ABA; ``"mujoco"``:
-    MuJoCo); states, controls, targets, tracking errors, solve times."""
+    MuJoCo) through ``models.simulation.ClosedLoop`` (``realtime``: the measured compute time as latency, deadlines
+    counted); states, controls, targets, tracking errors (at each measurement), solve times, the runner's log."""
     if plant not in PLANTS:
         raise ValueError(f"plant: expected one of {sorted(PLANTS)}, got {plant!r}")
-    from tqdm import tqdm
+    from crocas.models.simulation import ClosedLoop
 
     robot = panda()
     problem = mpc_problem(robot, scenario)
     xs0, us0 = models.gravity_compensation(problem)
     mpc = ocp.MPC(problem, ocp.SolverFDDP, maxiter=maxiter, xs_init=xs0, us_init=us0, codegen=codegen,
                   shift=scenario.control_period / scenario.dt)
-    sim = PLANTS[plant](robot, scenario)
+    if plant == "mujoco":
+        from crocas.models.simulation import MujocoPlant
+
+        sim = MujocoPlant(robot, timestep=scenario.plant_dt)
+    else:
+        sim = Plant(robot, scenario)
     ee = robot.frame_placement(FRAME)
-    x = problem.x0.copy()
-    X, U, P, E, tgt = [x], [], [], [], []
-    for i in tqdm(range(steps), desc="mpc", unit="step", disable=not progress):
-        t = i * scenario.control_period
-        u = mpc.step(x, {"reach.target": scenario.targets_ahead(t)})
-        x = sim.advance(x, u, t)
-        p = np.asarray(ee(x[: robot.nq])[0]).ravel()
-        X.append(x), U.append(u), P.append(p), tgt.append(scenario.target(t + scenario.control_period))
-        E.append(float(np.linalg.norm(p - tgt[-1])))
-    statuses = [r.status.name for r in mpc.results]
-    return {"xs": np.array(X), "us": np.array(U), "ee": np.array(P), "targets": np.array(tgt), "error": np.array(E),
-            "solve_time": np.array(mpc.solve_times), "iterations": np.array([r.iterations for r in mpc.results]),
-            "statuses": statuses, "robot": robot, "period": scenario.control_period}
+
+    def record(t: float, x: np.ndarray) -> dict:
+        p, target = np.asarray(ee(x[: robot.nq])[0]).ravel(), scenario.target(t)
+        return {"ee": p, "target": target, "error": float(np.linalg.norm(p - target))}
+
+    loop = ClosedLoop(sim, mpc, 1.0 / scenario.control_period, lambda t, x: {"reach.target": scenario.targets_ahead(t)},
+                      realtime=realtime, disturbance=scenario.external_torque, record=record)
+    log = loop.run(steps * scenario.control_period, x0=problem.x0, progress=progress)
+    return {"xs": np.vstack([log.xs, log.end_state]), "us": log.us, "ee": log.info["ee"], "targets": log.info["target"],
+            "error": log.info["error"], "solve_time": log.solve_time, "iterations": log.iterations,
+            "statuses": log.statuses, "robot": robot, "period": scenario.control_period, "log": log}
 
 
 def plot(out: Path, res: dict, scenario: Scenario) -> Path:
@@ -161,7 +189,7 @@ def plot(out: Path, res: dict, scenario: Scenario) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    t = scenario.control_period * np.arange(1, len(res["error"]) + 1)
+    t = scenario.control_period * np.arange(len(res["error"]))
     fig, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
     ax[0].plot(t, 1e3 * res["error"])
     ax[0].axvspan(scenario.push_time, scenario.push_time + scenario.push_duration, color="tab:red", alpha=0.3, label="push")
@@ -194,6 +222,8 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--rate", type=float, default=100.0,
                         help="MPC rate [Hz]: a solve every control period (the nodes stay 10 ms; faster rates move the "
                              "warm start on by a fraction of a node)")
+    parser.add_argument("--realtime", action="store_true",
+                        help="the measured compute time of each step as the loop's latency; missed deadlines counted")
     parser.add_argument("--plant", choices=sorted(PLANTS), default="pinocchio",
                         help="the simulator: numeric Pinocchio (RK4 on ABA) or MuJoCo (pip install 'crocas[simulation]')")
     args = parser.parse_args(argv)
@@ -202,7 +232,7 @@ def main(argv: list[str] | None = None) -> dict:
     scenario = Scenario(control_dt=1.0 / args.rate)
     dt = scenario.control_period
     steps = int(round(args.duration / dt))
-    res = run(steps, args.maxiter, scenario, plant=args.plant)
+    res = run(steps, args.maxiter, scenario, plant=args.plant, realtime=args.realtime)
     err = res["error"]
     settled = err[int(1.0 / dt):]   # after the first second (the initial transient)
     after_push = err[int((scenario.push_time + 0.5) / dt):]
@@ -211,6 +241,11 @@ def main(argv: list[str] | None = None) -> dict:
           f"median {1e3 * np.median(settled):.1f} mm, max {1e3 * settled.max():.1f} mm (push at {scenario.push_time} s: "
           f"peak {1e3 * err[int(scenario.push_time / dt):int((scenario.push_time + 0.5) / dt)].max():.1f} mm, "
           f"back to {1e3 * np.median(after_push):.1f} mm); solve time median {np.median(st):.2f} ms, p99 {np.percentile(st, 99):.2f} ms")
+    log = res["log"]
+    ct = 1e3 * log.compute_time
+    print(f"control step (targets + solve) median {np.median(ct):.2f} ms, p99 {np.percentile(ct, 99):.2f} ms; "
+          + (f"real time: {int(log.missed.sum())} of {len(ct)} deadlines of {1e3 * dt:g} ms missed" if args.realtime
+             else f"{int(np.sum(log.compute_time > dt))} steps above the {1e3 * dt:g} ms period (not in real-time mode)"))
     failed = [s for s in res["statuses"] if s not in ("CONVERGED", "MAX_ITER")]
     if failed:
         print(f"warning: {len(failed)} steps ended {sorted(set(failed))}")
@@ -223,7 +258,7 @@ def main(argv: list[str] | None = None) -> dict:
             viewer.add_path("end_effector", res["ee"], color=0x2060D0)
             viewer.add_marker("target", res["targets"][0])
             for _ in range(args.loops):
-                viewer.play(res["xs"][1:], scenario.control_period, markers={"target": res["targets"]})
+                viewer.play(res["xs"][:-1], scenario.control_period, markers={"target": res["targets"]})
     return res
 
 

@@ -110,6 +110,17 @@ def test_riccati_policy_with_a_fixed_latency_is_the_optimum_of_the_node_it_acts_
             np.testing.assert_allclose(u, optimum(x, T - 2), rtol=1e-12, atol=1e-14)
 
 
+def test_a_latency_of_one_period_applies_each_solve_one_period_late():
+    """Latency = the control period: the plan computed at step i acts from step i + 1 (before solve i + 1 replaces
+    it), with no missed deadline — the classic one-step delay."""
+    mpc = exact_mpc(8)
+    log = ClosedLoop(EulerPlant([1.0, 0.0]), mpc, 1.0 / DT, latency=DT).run(0.2, progress=False)
+    assert log.ok and not log.missed.any() and len(log.t) == 20
+    np.testing.assert_allclose(log.latency[1:], DT, atol=1e-12)
+    np.testing.assert_array_equal(log.applied[1:], log.us[:-1])
+    np.testing.assert_array_equal(log.applied[0], log.us[0])
+
+
 def test_latency_beyond_the_period_misses_deadlines_and_skips_solves():
     """A latency of 2.5 periods: every solve after the first misses its deadline, takes over 3 plant steps late and
     the next solve waits for the period boundary after it (every third period); real time adds the measured compute

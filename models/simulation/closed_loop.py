@@ -262,6 +262,8 @@ class ClosedLoop:
         bar = tqdm(total=steps, desc="closed loop", unit="step", disable=not progress)
         for i in range(steps):
             t = n_done * self.plant_dt
+            if pending is not None and t >= switch_at - 1e-9:   # a plan due now takes over before the next solve
+                plan, t_plan, pending = pending, t_pending, None
             solve_now = t >= t_next - 1e-9
             if solve_now:
                 if not np.all(np.isfinite(x)):
