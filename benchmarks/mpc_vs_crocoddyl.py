@@ -12,9 +12,13 @@ state in, control out) and of the solve alone — median and p99 over the steps,
 repeats — their ratio crocas / Crocoddyl, and the closed-loop tracking error of both (and how far
 apart the two closed loops end up).
 
-Run:  python benchmarks/mpc_vs_crocoddyl.py [--steps 1000] [--maxiter 1] [--repeats 3] [--plant pinocchio|mujoco] [--out benchmarks/results]
+``--rate 1000`` runs both at 1 kHz on the same 10 ms nodes, each warm start the previous solution moved on by a tenth
+of a node (interpolated).
+
+Run:  python benchmarks/mpc_vs_crocoddyl.py [--steps 1000] [--maxiter 1] [--repeats 3] [--plant pinocchio|mujoco] [--rate 100]
+                                            [--out benchmarks/results]
 Writes mpc_vs_crocoddyl.json and mpc_vs_crocoddyl.png (``--plant mujoco``: the same loop on MuJoCo,
-mpc_vs_crocoddyl_mujoco.*) and prints a table.
+mpc_vs_crocoddyl_mujoco.*; ``--rate 1000``: ``_1000hz``) and prints a table.
 """
 
 from __future__ import annotations
@@ -43,7 +47,8 @@ class CrocasController:
         self.scenario = scenario
         problem = mpc_problem(robot, scenario)
         xs0, us0 = models.gravity_compensation(problem)
-        self.mpc = ocp.MPC(problem, ocp.SolverFDDP, maxiter=maxiter, xs_init=xs0, us_init=us0, codegen=True, nthreads=nthreads)
+        self.mpc = ocp.MPC(problem, ocp.SolverFDDP, maxiter=maxiter, xs_init=xs0, us_init=us0, codegen=True, nthreads=nthreads,
+                           shift=scenario.control_period / scenario.dt)
         self.x0 = problem.x0.copy()
 
     def __call__(self, x: np.ndarray, t: float) -> np.ndarray:
@@ -62,14 +67,14 @@ def closed_loop(controller, plant: Plant, robot, x0: np.ndarray, steps: int, sce
     ee = robot.frame_placement(FRAME)
     x, step_times, errors, ees = x0.copy(), [], [], []
     for i in range(steps):
-        t = i * scenario.dt
+        t = i * scenario.control_period
         t0 = time.perf_counter()
         u = controller(x, t)
         step_times.append(time.perf_counter() - t0)
         x = plant.advance(x, u, t)
         p = np.asarray(ee(x[: robot.nq])[0]).ravel()
         ees.append(p)
-        errors.append(float(np.linalg.norm(p - scenario.target(t + scenario.dt))))
+        errors.append(float(np.linalg.norm(p - scenario.target(t + scenario.control_period))))
     return {"step_time": np.array(step_times), "solve_time": np.array(controller.solve_times), "error": np.array(errors),
             "ee": np.array(ees), "iterations": np.array(controller.iterations)}
 
@@ -84,13 +89,18 @@ def main(argv: list[str] | None = None) -> dict:
                              "whose PyPI wheel defaults to 2)")
     parser.add_argument("--plant", choices=sorted(PLANTS), default="pinocchio",
                         help="the simulator both controllers run on: numeric Pinocchio (RK4 on ABA) or MuJoCo")
+    parser.add_argument("--rate", type=float, default=100.0,
+                        help="MPC rate [Hz] on the same 10 ms nodes (1000: the warm start moves on by a tenth of a node, "
+                             "interpolated, for both)")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
     args = parser.parse_args(argv)
     if args.threads < 1:
         parser.error("--threads >= 1 expected")
     if args.steps < 10 or args.repeats < 1 or args.maxiter < 1:
         parser.error("--steps >= 10, --repeats >= 1 and --maxiter >= 1 expected")
-    scenario, robot = Scenario(), panda()
+    if not (np.isfinite(args.rate) and 1.0 / Scenario.dt <= args.rate <= 1.0 / Scenario.plant_dt):
+        parser.error(f"--rate: expected a rate between {1 / Scenario.dt:.0f} and {1 / Scenario.plant_dt:.0f} Hz")
+    scenario, robot = Scenario(control_dt=1.0 / args.rate), panda()
     plant = PLANTS[args.plant](robot, scenario)
     runs: dict[str, list[dict]] = {"crocas": [], "crocoddyl": []}
     for rep in range(args.repeats):
@@ -110,7 +120,7 @@ def main(argv: list[str] | None = None) -> dict:
     def stat(name: str, key: str, q: float) -> float:
         return float(np.median([np.percentile(r[key], q) for r in runs[name]]))
 
-    settle = min(int(1.0 / scenario.dt), args.steps // 2)   # the initial transient is left out of the error stats
+    settle = min(int(1.0 / scenario.control_period), args.steps // 2)   # the initial transient is left out of the error stats
     summary = {}
     for name in runs:
         last = runs[name][-1]
@@ -126,7 +136,8 @@ def main(argv: list[str] | None = None) -> dict:
     ratios = {k: a[k] / b[k] for k in ("step_ms_median", "step_ms_p99", "solve_ms_median", "solve_ms_p99")}
     gap = float(np.max(np.linalg.norm(runs["crocas"][-1]["ee"] - runs["crocoddyl"][-1]["ee"], axis=1)))
     print()
-    print(f"Panda MPC, {args.steps} steps of {scenario.dt * 1e3:.0f} ms, T = {scenario.horizon}, FDDP x{args.maxiter} per step, "
+    print(f"Panda MPC, {args.steps} steps of {scenario.control_period * 1e3:g} ms (nodes of {scenario.dt * 1e3:g} ms), "
+          f"T = {scenario.horizon}, FDDP x{args.maxiter} per step, "
           f"{args.repeats} repeats (medians), {args.threads} thread(s) each")
     print(f"{'':24s}{'crocas':>12s}{'Crocoddyl':>12s}{'ratio':>9s}")
     for k, label in (("step_ms_median", "step time median [ms]"), ("step_ms_p99", "step time p99 [ms]"),
@@ -139,13 +150,13 @@ def main(argv: list[str] | None = None) -> dict:
 
     result = {
         "benchmark": "mpc_vs_crocoddyl", "plant": args.plant, "steps": args.steps, "maxiter": args.maxiter, "repeats": args.repeats,
-        "horizon": scenario.horizon, "dt": scenario.dt, "threads": args.threads, "summary": summary, "ratio_crocas_over_crocoddyl": ratios,
+        "horizon": scenario.horizon, "dt": scenario.dt, "rate": args.rate, "threads": args.threads, "summary": summary, "ratio_crocas_over_crocoddyl": ratios,
         "closed_loop_gap_mm": 1e3 * gap, "machine": platform.platform(), "python": platform.python_version(),
         "crocoddyl": crocoddyl.__version__,
     }
     args.out.mkdir(parents=True, exist_ok=True)
     stem = ("mpc_vs_crocoddyl" + ("" if args.threads == 1 else f"_threads{args.threads}")
-            + ("" if args.plant == "pinocchio" else f"_{args.plant}"))
+            + ("" if args.plant == "pinocchio" else f"_{args.plant}") + ("" if args.rate == 100.0 else f"_{args.rate:g}hz"))
     (args.out / f"{stem}.json").write_text(json.dumps(result, indent=2))
     plot(args.out / f"{stem}.png", runs, scenario, args)
     print(f"wrote {args.out / stem}.json and .png")
@@ -159,7 +170,7 @@ def plot(path: Path, runs: dict, scenario: Scenario, args) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
-    t = scenario.dt * np.arange(1, args.steps + 1)
+    t = scenario.control_period * np.arange(1, args.steps + 1)
     for name, style in (("crocas", "-"), ("crocoddyl", "--")):
         r = runs[name][-1]
         ax[0].plot(t, 1e3 * r["error"], style, label=name)

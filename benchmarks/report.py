@@ -97,7 +97,35 @@ def mpc() -> str:
         text += (f"\n\nThe same loop on MuJoCo (`--plant mujoco`: `models.simulation.MujocoPlant` at 1 kHz, its own integrator "
                  f"and joint limits); the two closed loops differ by {m['closed_loop_gap_mm']:.1e} mm "
                  f"{source('mpc_vs_crocoddyl_mujoco')}.\n\n" + table(head, _mpc_rows(m)))
+    if (RESULTS / "mpc_vs_crocoddyl_mujoco_1000hz.json").exists():
+        k = load("mpc_vs_crocoddyl_mujoco_1000hz")
+        text += (f"\n\nThe same loop on MuJoCo at 1 kHz (`--plant mujoco --rate 1000`: a solve every 1 ms on the same 10 ms "
+                 f"nodes, each warm start the previous solution moved on by a tenth of a node, interpolated, for both), "
+                 f"{k['steps']} steps; the two closed loops differ by {k['closed_loop_gap_mm']:.1e} mm "
+                 f"{source('mpc_vs_crocoddyl_mujoco_1000hz')}.\n\n" + table(head, _mpc_rows(k)))
     return text
+
+
+def closed_loop() -> str:
+    d = load("mpc_closed_loop")
+    rows = []
+    for r in d["rows"]:
+        for name, label in (("crocas", "crocas"), ("crocoddyl", "Crocoddyl")):
+            c = r[name]
+            rows.append([f"{r['robot']} (T = {r['horizon']})", label, f"{c['solve_ms_median']:.2f} / {c['solve_ms_p99']:.2f} ms",
+                         f"{c['compute_ms_median']:.2f} / {c['compute_ms_p99']:.2f} ms", f"{100 * c['steps_over_period']:.1f} %",
+                         f"{c['distance_m']:.2f} m", f"{100 * c['push_peak_m']:.1f} / {100 * c['drift_after_push_m']:.1f} cm",
+                         f"{c['tilt_max_deg']:.1f}°", c["status"],
+                         ratio(r["ratio_solve_median"]) if name == "crocas" else f"{r['ratio_solve_p99']:.2f} (p99)"])
+    head = ["robot", "controller", "solve median / p99", "control step median / p99", "steps over 10 ms", "walked",
+            "push peak / 1 s after", "tilt max", "status", "solve ratio"]
+    gaps = ", ".join(f"{r['robot']} {r['closed_loop_gap_m']:.1e} m" for r in d["rows"])
+    return ("### Legged MPC in MuJoCo\n\n`python benchmarks/mpc_closed_loop.py` — the trot of `examples/mpc_trot.py` "
+            f"({d['rows'][0]['duration_s']:.0f} s at 1 kHz in MuJoCo: forward, a lateral push at 4 s, a turn from 7 to 10 s), "
+            "driven through the same `models.simulation.ClosedLoop` by crocas' `ocp.MPC` and by the same MPC written with "
+            "Crocoddyl's API (one FDDP iteration per 10 ms step, the same re-planned parameters, "
+            f"{d['repeats']} interleaved repeats, medians). The two closed loops' bases stay within {gaps} "
+            f"{source('mpc_closed_loop')}.\n\n" + table(head, rows))
 
 
 def box() -> str:
@@ -287,6 +315,11 @@ def headline() -> str:
     rows.append(["Panda reaching T = 200, FDDP", "per iteration", f"{a['ratio_per_iter']:.2f}"])
     m = load("mpc_vs_crocoddyl")["ratio_crocas_over_crocoddyl"]
     rows.append(["Panda MPC, 1 FDDP iteration per step", "per step (median / p99)", f"{m['step_ms_median']:.2f} / {m['step_ms_p99']:.2f}"])
+    k = load("mpc_vs_crocoddyl_mujoco_1000hz")["ratio_crocas_over_crocoddyl"]
+    rows.append(["Panda MPC at 1 kHz in MuJoCo", "solve (median / p99)", f"{k['solve_ms_median']:.2f} / {k['solve_ms_p99']:.2f}"])
+    for r in load("mpc_closed_loop")["rows"]:
+        rows.append([f"{r['robot']} trot MPC in MuJoCo (T = {r['horizon']})", "solve (median / p99)",
+                     f"{r['ratio_solve_median']:.2f} / {r['ratio_solve_p99']:.2f}"])
     rows.append(["Panda with a torque limit, Box-FDDP", "per iteration", f"{load('box_vs_crocoddyl')['ratio_crocas_over_crocoddyl']:.2f}"])
     for r in load("locomotion_vs_crocoddyl")["rows"]:
         rows.append([f"gait {r['gait']} (T = {r['T']}), FDDP", "per iteration (cold compile)", f"{r['ratio_per_iter']:.2f} ({r['compile_s']:.0f} s)"])
@@ -339,9 +372,10 @@ This page is written by `python benchmarks/report.py` from the JSON files: every
 
 
 def page() -> str:
-    sections = [small_problems, arm, mpc, box, ipopt, constrained, intro, locomotion, robustness, sensitivities, dpvp, moto]
-    body = "## Against Crocoddyl, mim-solvers and IPOPT\n\n" + "\n".join(f() for f in sections[:9]) + "\n## Sensitivities\n\n" + \
-        sections[9]() + "\n## Learning\n\n" + "\n".join(f() for f in sections[10:])
+    sections = [small_problems, arm, mpc, closed_loop, box, ipopt, constrained, intro, locomotion, robustness, sensitivities, dpvp,
+                moto]
+    body = "## Against Crocoddyl, mim-solvers and IPOPT\n\n" + "\n".join(f() for f in sections[:10]) + "\n## Sensitivities\n\n" + \
+        sections[10]() + "\n## Learning\n\n" + "\n".join(f() for f in sections[11:])
     return HEAD + body
 
 

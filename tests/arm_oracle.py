@@ -63,14 +63,17 @@ class CrocoddylMPC:
     """Receding-horizon FDDP written with Crocoddyl's own API, for the reaching OCP above with one
     running model per node: at every call the reach reference of each node is set through
     ``costs.costs["reach"].cost.residual.reference``, ``problem.x0`` to the measured state, and the
-    previous solution shifted by one node (last node repeated) warm-starts ``maxiter`` iterations.
-    ``scenario`` gives ``horizon``, ``dt``, ``weights`` and ``targets_ahead(t)`` (horizon + 1, 3)."""
+    previous solution moved on by ``shift`` nodes (last node repeated) warm-starts ``maxiter`` iterations.
+    ``scenario`` gives ``horizon``, ``dt``, ``weights``, ``control_period`` and ``targets_ahead(t)`` (horizon + 1, 3).
+    A fractional shift (control faster than the nodes) interpolates the previous solution between nodes, linearly:
+    the Panda's state is a vector space, so this is ``ocp.MPC``'s interpolation on the state's manifold."""
 
     def __init__(self, robot: models.Robot, frame: str, scenario, maxiter: int, x0, xs0, us0, armature, nthreads: int = 1):
         import time
 
         self._clock = time.perf_counter
         self.scenario, self.maxiter = scenario, maxiter
+        self.shift = scenario.control_period / scenario.dt
         self.problem = crocoddyl_reaching(robot, frame, scenario.targets_ahead(0.0)[0], x0, scenario.horizon, scenario.dt,
                                           armature, weights=dict(scenario.weights), distinct_nodes=True, nthreads=nthreads)
         self.solver = crocoddyl.SolverFDDP(self.problem)
@@ -81,6 +84,20 @@ class CrocoddylMPC:
         self.solve_times: list[float] = []
         self.iterations: list[int] = []
 
+    def _shifted(self) -> tuple[list, list]:
+        X, U = np.array(self.solver.xs), np.array(self.solver.us)
+        T = len(U)
+        if self.shift == 1.0:
+            return list(X[1:]) + [X[-1]], list(U[1:]) + [U[-1]]
+
+        def read(A, i, last):
+            pos = min(i + self.shift, last)
+            j = int(np.floor(pos))
+            f = pos - j
+            return A[j] if f == 0 else A[j] + f * (A[min(j + 1, last)] - A[j])
+
+        return [read(X, i, T) for i in range(T + 1)], [read(U, i, T - 1) for i in range(T)]
+
     def __call__(self, x: np.ndarray, t: float) -> np.ndarray:
         for residual, target in zip(self.reach, self.scenario.targets_ahead(t)):
             residual.reference = target
@@ -89,7 +106,7 @@ class CrocoddylMPC:
             xs, us = list(self.xs), list(self.us)
             self.first = False
         else:
-            xs, us = list(self.solver.xs[1:]) + [self.solver.xs[-1]], list(self.solver.us[1:]) + [self.solver.us[-1]]
+            xs, us = self._shifted()
         xs[0] = x
         t0 = self._clock()
         self.solver.solve(xs, us, self.maxiter, False)

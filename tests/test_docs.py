@@ -122,9 +122,19 @@ def test_readme_contacts_snippet_runs(walkthrough, monkeypatch):
     np.testing.assert_allclose(touchdown.calc(x)[0], x, atol=1e-12)   # at rest, the impulse changes nothing
 
 
+def test_closed_loop_block_trots_in_mujoco(walkthrough, monkeypatch):
+    """The guide's closed-loop block: 2 s of the Solo12 trot in MuJoCo (1.5 s of it walking) without a fall, moving
+    forward, every solve's first control applied."""
+    scope = _run(6, walkthrough, monkeypatch)
+    log = scope["log"]
+    assert log.status == "completed" and len(log.t) == 200
+    assert log.xs[-1][0] - log.xs[0][0] > 0.15 and abs(log.xs[-1][1]) < 0.03
+    assert np.all(np.abs(log.applied) <= 6.0)
+
+
 def test_constraints_block_enforces_the_disc_and_the_box(walkthrough, monkeypatch):
     with pytest.warns(UserWarning, match="does not enforce the path constraints"):
-        scope = _run(6, walkthrough, monkeypatch)
+        scope = _run(7, walkthrough, monkeypatch)
     nlp, boxed = scope["nlp"], scope["boxed"]
     assert nlp.converged and nlp.constraint_violation < 1e-6 and scope["fat"].converged
     assert np.all(np.abs(boxed.us) <= 1 + 1e-12)
@@ -139,7 +149,7 @@ def test_constraints_block_enforces_the_disc_and_the_box(walkthrough, monkeypatc
 def test_inverse_dynamics_block_swings_the_acrobot_with_its_motor(walkthrough, monkeypatch):
     """The guide's SolverIntro block: the passive joint's torque is zero along the solution (checked from RNEA,
     not from the solver's own norm) and the pendulum ends near upright."""
-    scope = _run(7, walkthrough, monkeypatch)
+    scope = _run(8, walkthrough, monkeypatch)
     res, r = scope["res"], scope["r"]
     for x, a in zip(res.xs[:-1], res.us):
         tau = np.asarray(r.rnea(x[:2], x[2:], a)).ravel()
@@ -148,7 +158,7 @@ def test_inverse_dynamics_block_swings_the_acrobot_with_its_motor(walkthrough, m
 
 
 def test_sensitivities_block_differentiates_the_solution(walkthrough, monkeypatch):
-    scope = _run(8, walkthrough, monkeypatch)
+    scope = _run(9, walkthrough, monkeypatch)
     J, grads, S = scope["J"], scope["grads"], scope["S"]
     assert J.xs.shape == (31, 3, 3) and J.us.shape == (30, 2, 3) and scope["J_x0"].xs.shape == (31, 3, 3)
     assert np.abs(J.xs[-1] - np.eye(3)).max() < 0.05          # the final state follows the goal almost one to one
@@ -159,12 +169,12 @@ def test_sensitivities_block_differentiates_the_solution(walkthrough, monkeypatc
 
 
 def test_learned_terminal_block_trains_and_solves(walkthrough, monkeypatch):
-    scope = _run(9, walkthrough, monkeypatch)
+    scope = _run(10, walkthrough, monkeypatch)
     assert len(scope["history"]) == 2 and scope["result"].converged
 
 
 def test_moto_block_improves(walkthrough, monkeypatch):
-    scope = _run(10, walkthrough, monkeypatch)
+    scope = _run(11, walkthrough, monkeypatch)
     assert scope["info"]["rollouts"] == 20 and len(scope["episodes"]["costs"]) == 10
 
 
