@@ -44,6 +44,15 @@ from ..multibody.robot import Robot
 COM_WEIGHT, CONE_WEIGHT, SWING_WEIGHT = 1e6, 1e1, 1e6
 
 
+def standing_state(robot: Robot, x_default=None) -> np.ndarray:
+    """``x_default`` checked (nx,), or by default the robot's ``"standing"`` configuration (else ``q0``) at rest."""
+    m = robot.model
+    if x_default is None:
+        q = m.referenceConfigurations["standing"] if "standing" in m.referenceConfigurations else robot.q0
+        x_default = np.concatenate([q, np.zeros(m.nv)])
+    return as_vector(x_default, "x_default", size=m.nq + m.nv)
+
+
 @dataclass
 class Gait:
     """A built gait: the ``problem`` and, per running node, the feet in contact (``supports``; at a
@@ -114,12 +123,8 @@ class _GaitBuilder:
             raise ValueError("torque_limits: under inverse dynamics (inverse=True) the torques are not the controls, "
                              "so a control box cannot bound them; expected torque_limits=False")
         self.inverse = bool(inverse)
-        m = robot.model
-        if x_default is None:
-            q = m.referenceConfigurations["standing"] if "standing" in m.referenceConfigurations else robot.q0
-            x_default = np.concatenate([q, np.zeros(m.nv)])
-        self.x_default = as_vector(x_default, "x_default", size=m.nq + m.nv)
-        self._data = m.createData()
+        self.x_default = standing_state(robot, x_default)
+        self._data = robot.model.createData()
         self._models: dict = {}
         self.first_step = True
 

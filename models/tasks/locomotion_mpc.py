@@ -38,6 +38,7 @@ from ..multibody.contacts import Contact3D, ContactFwdDynamics
 from ..multibody.dynamics import FreeFwdDynamics
 from ..multibody.residuals import CoMPosition, ContactFrictionCone, FrameTranslation
 from ..multibody.robot import Robot
+from .gaits import standing_state
 
 #: Which feet swing together, by position in ``feet = (left-front, right-front, left-hind, right-hind)``.
 GAITS = {"trot": ((0, 3), (1, 2)), "pace": ((0, 2), (1, 3)), "bound": ((0, 1), (2, 3))}
@@ -121,10 +122,7 @@ class QuadrupedMPC:
             raise ValueError(f"weights: unknown names {sorted(unknown)}; expected some of {sorted(WEIGHTS)}")
         self.weights = {**WEIGHTS, **(weights or {})}
         m = robot.model
-        if x_default is None:
-            q = m.referenceConfigurations["standing"] if "standing" in m.referenceConfigurations else robot.q0
-            x_default = np.concatenate([q, np.zeros(m.nv)])
-        self.x_default = as_vector(x_default, "x_default", size=m.nq + m.nv)
+        self.x_default = standing_state(robot, x_default)
         self._data = m.createData()
         feet_pos, com = self._feet_and_com(self.x_default)
         base = self.x_default[:2]
