@@ -29,7 +29,13 @@ too). Solve time per MPC step: median over every step of every start.
 Closed loops, costs-to-go and optima are saved in ``--ckpt/<system>`` as they are computed (a
 re-run with the same settings reloads them).
 
-Run:  python benchmarks/dpvp_horizon.py [--systems unicycle cartpole panda] [--starts 50]
+The value extension is measured directly too: Vⁿ against ``V(x, n·T)`` (the running cost over n·T nodes without
+terminal, what the induction says Vⁿ approximates) on ``--extension-states`` held-out states, per iteration n.
+``--augment f``: ∂PVP's data augmentation (``DPVP(augment=f)``: from iteration 2 on, a fraction f of each
+iteration's starts are states the previous OCPs reached; checkpointed in ``<system>_augment<f>_<from>``; the
+closed loops without the learned value are shared with the plain run's folder).
+
+Run:  python benchmarks/dpvp_horizon.py [--systems unicycle cartpole panda] [--starts 50] [--augment 0.5]
       python benchmarks/dpvp_horizon.py --merge a.json b.json --name dpvp_horizon   (one table and plot)
 Writes dpvp_horizon.json and dpvp_horizon.png (excess and time per step against T; closed-loop
 trajectories of one start, learned vs no terminal) and prints a table and the targets.
@@ -47,6 +53,7 @@ import zipfile
 from pathlib import Path
 
 import numpy as np
+import torch
 from tqdm.auto import tqdm
 
 from crocas import learned_terminal as lt
@@ -163,10 +170,42 @@ def best_solve(task: lt.DPVPTask, solver: ocp.SolverDDP, x0: np.ndarray, warm: t
     return task.best_solution(solver, x0, warm, maxiter=FULL_SOLVE)
 
 
+def value_extension(task: lt.DPVPTask, loop: lt.DPVP, X: np.ndarray, folder: Path, codegen: bool) -> list[dict]:
+    """Vⁿ against ``V(x, n·T)`` (the running cost over n·T nodes, no terminal: what ∂PVP's induction says Vⁿ
+    approximates) at the held-out states ``X``, for every iteration n of ``loop``; the references are cached."""
+    T, rows = loop.T, []
+    zero = lt.zero_terminal(task.default_terminal.state)
+    for n in range(1, loop.iteration + 1):
+        key = hashlib.sha256(json.dumps([X.tolist(), n * T]).encode()).hexdigest()[:12]
+        path = folder.parent / f"{folder.name}_values" / f"V_{n * T}_{key}.npz"   # shared by the augmented and plain loops
+        cached = _load(path, ("V",))
+        if cached is None:
+            solver = ocp.SolverFDDP(task.reference_problem(X[0], n * T, zero), codegen=codegen, th_stop=REFERENCE_TH_STOP)
+            V = []
+            for x0 in tqdm(X, desc=f"V(x, {n * T})", leave=False):
+                best = best_solve(task, solver, x0)
+                V.append(np.inf if best is None else best.cost)
+            cached = {"V": np.array(V)}
+            _save(path, cached)
+        V_ref = cached["V"]
+        net = loop.networks_at(n)[0]
+        with torch.no_grad():
+            V_hat = net(torch.as_tensor(X, dtype=torch.float64)).numpy()
+        ok = np.isfinite(V_ref)
+        ratio = V_hat[ok] / V_ref[ok]
+        rows.append({"n": n, "horizon": n * T, "V_ref_median": float(np.median(V_ref[ok])), "V_hat_median": float(np.median(V_hat[ok])),
+                     "ratio_median": float(np.median(ratio)), "ratio_q25": float(np.quantile(ratio, 0.25)),
+                     "ratio_q75": float(np.quantile(ratio, 0.75)),
+                     "rel_error_median": float(np.median(np.abs(ratio - 1.0))), "references_failed": int((~ok).sum())})
+    return rows
+
+
 def study(name: str, args) -> dict:
     cfg = SYSTEMS[name]
     task = lt.TASKS[name](horizon=args.train_T, **cfg["task"])
-    loop = task.loop(args.ckpt / name, samples_per_iter=args.samples or cfg["samples"], seed=args.seed)
+    suffix = "" if not args.augment else f"_augment{args.augment:g}_{args.augment_from}"
+    loop = task.loop(args.ckpt / (name + suffix), samples_per_iter=args.samples or cfg["samples"], seed=args.seed,
+                     augment=args.augment, augment_from=args.augment_from)
     t0 = time.perf_counter()
     history = loop.run(args.iterations or cfg["iterations"])
     train_wall = sum(h["solve_time"] + h["train_time"] for h in history)
@@ -177,7 +216,8 @@ def study(name: str, args) -> dict:
     codegen = cfg["codegen"]
     # closed loops and costs-to-go are kept per (system, T, terminal, settings): a re-run after an
     # interruption only redoes what is missing
-    folder = args.ckpt / name
+    folder = args.ckpt / (name + suffix)
+    extension = value_extension(task, loop, loop.validation_x0[: args.extension_states], args.ckpt / name, codegen)
     settings = hashlib.sha256(json.dumps([starts.tolist(), steps, args.maxiter, len(history), args.seed]).encode()).hexdigest()[:12]
     runs = {}
     for T in args.horizons:
@@ -187,14 +227,16 @@ def study(name: str, args) -> dict:
                 return [closed_loop(task, solver, x0, steps, args.maxiter)
                         for x0 in tqdm(starts, desc=f"{name}: MPC T = {T}, {kind} terminal", leave=False)]
 
-            runs[(T, kind)] = _cached_runs(folder / f"closed_loop_T{T}_{kind}_{settings}.npz", compute)
+            # the closed loops without the learned value do not depend on the loop's options: shared with the plain run
+            where = folder if kind == "learned" else args.ckpt / name
+            runs[(T, kind)] = _cached_runs(where / f"closed_loop_T{T}_{kind}_{settings}.npz", compute)
     # every controller's criterion: running cost of its closed loop (a problem without terminal cost)
     # + the optimal cost-to-go of where it ended
     prefix_problem = task.reference_problem(starts[0], steps, lt.zero_terminal(task.default_terminal.state))
     tail_solver = ocp.SolverFDDP(task.reference_problem(starts[0], long - steps), codegen=codegen, th_stop=REFERENCE_TH_STOP)
     totals, tails = {}, {}
     for key, rs in tqdm(runs.items(), desc=f"{name}: costs-to-go over {long - steps} nodes", leave=False):
-        tails[key] = _cached_tails(folder / f"tail_T{key[0]}_{key[1]}_{settings}_{long}.npz",
+        tails[key] = _cached_tails((folder if key[1] == "learned" else args.ckpt / name) / f"tail_T{key[0]}_{key[1]}_{settings}_{long}.npz",
                                    lambda rs=rs: [best_solve(task, tail_solver, r["xs"][-1]) for r in rs])
         totals[key] = np.array([prefix_problem.calc(r["xs"], r["us"]) + (t["cost"] if t is not None else np.inf)
                                 for r, t in zip(rs, tails[key])])
@@ -227,7 +269,9 @@ def study(name: str, args) -> dict:
                      "failed_steps": int(sum(r["failed_steps"] for r in rs)),
                      "failed_tails": int(sum(t is None for t in tails[key])), "excess": excess.tolist()})
     example = {kind: runs[(args.plot_T, kind)][0]["xs"].tolist() for kind in ("none", "learned") if (args.plot_T, kind) in runs}
-    return {"system": name, "train_T": args.train_T, "dpvp_iterations": len(history),
+    return {"system": name, "augment": args.augment, "augment_from": args.augment_from if args.augment else None,
+            "augmented_per_iteration": [h.get("augmented", 0) for h in history], "value_extension": extension,
+            "train_T": args.train_T, "dpvp_iterations": len(history),
             "samples_per_iteration": loop.N, "training_wall_s": train_wall,
             "wall_s_this_run": time.perf_counter() - t0, "steps": steps, "long": long, "dt": cfg["task"]["dt"],
             "optimum_median": float(np.median(optimum)), "optimum_from_closed_loop_warm_start": improved,
@@ -267,7 +311,7 @@ def _plot(path: Path, results: list[dict], plot_T: int) -> None:
     import matplotlib.pyplot as plt
 
     n = len(results)
-    fig, axes = plt.subplots(3, n, figsize=(4.6 * n, 11), squeeze=False)
+    fig, axes = plt.subplots(4, n, figsize=(4.6 * n, 14.5), squeeze=False)
     colours = {"none": "tab:red", "hand": "tab:orange", "learned": "tab:blue"}
     for j, res in enumerate(results):
         for kind in TERMINALS:
@@ -301,6 +345,14 @@ def _plot(path: Path, results: list[dict], plot_T: int) -> None:
                 axes[2, j].set(xlabel="t [s]", ylabel="configuration")
         axes[2, j].set_title(f"{res['system']}: closed loop, one held-out start")
         axes[2, j].legend()
+        ext = res.get("value_extension") or []
+        if ext:
+            H = [e["horizon"] for e in ext]
+            axes[3, j].plot(H, [e["V_ref_median"] for e in ext], "k--o", label="V(x, n·T) (long-horizon solves)")
+            axes[3, j].plot(H, [e["V_hat_median"] for e in ext], "o-", color=colours["learned"], label="Vⁿ (learned)")
+            axes[3, j].set(xlabel="n·T (nodes)", ylabel="median over held-out states",
+                           title=f"{res['system']}: value extension (augment {res.get('augment', 0):g})")
+            axes[3, j].legend()
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -319,6 +371,12 @@ def main(argv=None):
     parser.add_argument("--maxiter", type=int, default=3, help="FDDP iterations per MPC step")
     parser.add_argument("--plot-T", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--augment", type=float, default=0.0,
+                        help="∂PVP data augmentation: the fraction of each iteration's starts taken from the states the "
+                             "previous iteration's OCPs reached (DPVP(augment=...))")
+    parser.add_argument("--augment-from", choices=("terminal", "trajectory"), default="terminal")
+    parser.add_argument("--extension-states", type=int, default=32,
+                        help="held-out states of the value-extension measurement (Vⁿ against V(x, n·T))")
     parser.add_argument("--ckpt", type=Path, default=RESULTS / "dpvp_horizon_ckpt")
     parser.add_argument("--out", type=Path, default=RESULTS)
     parser.add_argument("--name", default="dpvp_horizon", help="stem of the JSON and PNG files")
@@ -348,6 +406,11 @@ def main(argv=None):
             print(f"{r['T']:>5} {r['terminal']:<9}{100 * r['excess_median']:>10.2f}%{100 * r['excess_q25']:>7.1f}%"
                   f"{100 * r['excess_q75']:>7.1f}%{r['absolute_excess_median']:>10.3g}{1e3 * r['step_time_median_s']:>9.2f}"
                   f"{r['step_iterations_mean']:>8.2f}{r['failed_steps']:>7}{r['failed_tails']:>8}")
+        if res.get("value_extension"):
+            print(f"  value extension (augment {res.get('augment', 0)}): Vⁿ / V(x, n·T) on {args.extension_states} held-out states")
+            for e in res["value_extension"]:
+                print(f"    n = {e['n']}: V(x, {e['horizon']}) median {e['V_ref_median']:.4g}, Vⁿ median {e['V_hat_median']:.4g}, "
+                      f"ratio median {e['ratio_median']:.3f} [{e['ratio_q25']:.3f}, {e['ratio_q75']:.3f}]")
         for key, t in res["targets"].items():
             print(f"  target {key}: {'met' if t['met'] else 'NOT met' if t['met'] is not None else 'n/a'} "
                   + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in t.items() if k != "met"))

@@ -33,7 +33,7 @@ import numpy as np
 import torch
 
 from .. import ocp
-from ..ocp.validation import as_vector, integer
+from ..ocp.validation import as_vector, integer, real
 from . import checkpoint
 from .executors import SOLVERS, Executor, SolveJob, make_executor, run_tasks
 from .networks import ResidualValueNet, TrajectoryNet
@@ -112,6 +112,13 @@ class DPVP:
         spin on a busy machine cost more than they give).
     seed : int
         Seeds the samples of every iteration (``rng([seed, n])``) and the training.
+    augment : float
+        Data augmentation from the states the OCPs reach (the ∂PVP paper's remedy for a value that does not extend
+        the horizon): from iteration 2 on, this fraction of the ``N`` starts (rounded) are states reached by the
+        previous iteration's solutions instead of ``sample_x0`` draws — there the previous value was used as the
+        terminal cost, so there the next one must be right. Default 0 (none).
+    augment_from : "terminal" or "trajectory"
+        Which reached states: the solutions' final states ``x_T`` (default), or states at any node ``1..T``.
     """
 
     def __init__(
@@ -140,6 +147,8 @@ class DPVP:
         progress: bool = True,
         torch_threads: int = 1,
         executor: str | Executor = "process",
+        augment: float = 0.0,
+        augment_from: str = "terminal",
     ):
         horizon, samples_per_iter = integer(horizon, "horizon", 1), integer(samples_per_iter, "samples_per_iter", 2)
         maxiter, n_validation = integer(maxiter, "maxiter", 1), integer(n_validation, "n_validation", 1)
@@ -150,6 +159,13 @@ class DPVP:
         if trajectory_data not in ("all", "last"):
             raise ValueError(f"trajectory_data: expected 'all' or 'last', got {trajectory_data!r}")
         self.trajectory_data = trajectory_data
+        self.augment = real(augment, "augment")
+        if not 0.0 <= self.augment < 1.0:
+            raise ValueError(f"augment: expected the fraction in [0, 1) of each iteration's starts taken from the states the "
+                             f"previous OCPs reached, got {augment!r}")
+        if augment_from not in ("terminal", "trajectory"):
+            raise ValueError(f"augment_from: expected 'terminal' or 'trajectory', got {augment_from!r}")
+        self.augment_from = augment_from
         if not callable(make_problem) or not callable(sample_x0):
             raise ValueError("make_problem, sample_x0: expected callables")
         self.make_problem, self.sample_x0 = make_problem, sample_x0
@@ -288,6 +304,8 @@ class DPVP:
             "state_net": repr(sorted(self.state_kwargs.items())), "control_net": repr(sorted(self.control_kwargs.items())),
             "value_training": repr(asdict(self.value_training)), "trajectory_training": repr(asdict(self.trajectory_training)),
             "retrain_trajectory": self.retrain_trajectory, "trajectory_data": self.trajectory_data,
+            # recorded when used (so the checkpoints of loops without augmentation stay those of earlier versions)
+            **({"augment": f"{self.augment!r} from {self.augment_from}"} if self.augment else {}),
         }
 
     def _resume(self) -> None:
@@ -327,7 +345,7 @@ class DPVP:
                 return checkpoint.load(path, self._header)["data"]
             except checkpoint.DamagedCheckpoint as exc:
                 _set_aside(path, exc, "solving its OCPs again")
-        x0s = self._samples(np.random.default_rng([self.seed, n]), self.N, f"iteration {n}")
+        x0s = self._starts(n)
         t0 = time.perf_counter()  # solve time includes building (and code-generating) the solver
         solver = self._iteration_solver(x0s[0])
         build_time = time.perf_counter() - t0
@@ -356,6 +374,24 @@ class DPVP:
         }
         checkpoint.save({**self._header, "iteration": n, "data": data}, path)
         return data
+
+    def augmented(self, n: int) -> int:
+        """How many of iteration ``n``'s starts are states reached by iteration ``n − 1``'s solutions."""
+        return 0 if n < 2 else int(round(self.augment * self.N))
+
+    def _starts(self, n: int) -> np.ndarray:
+        """Iteration ``n``'s initial states: ``sample_x0`` draws, the last :meth:`augmented` of them replaced by states
+        the previous iteration's (successful) solutions reached, drawn with ``rng([seed, n, 1])``."""
+        x0s = self._samples(np.random.default_rng([self.seed, n]), self.N, f"iteration {n}")
+        k = self.augmented(n)
+        if k:
+            prev = checkpoint.load(self.folder / f"data_{n - 1:03d}.pt", self._header)["data"]
+            xs = prev["xs"][prev["ok"].bool()].numpy()
+            rng = np.random.default_rng([self.seed, n, 1])
+            which = rng.integers(0, len(xs), size=k)
+            nodes = np.full(k, xs.shape[1] - 1) if self.augment_from == "terminal" else rng.integers(1, xs.shape[1], size=k)
+            x0s[self.N - k:] = xs[which, nodes]
+        return x0s
 
     def _iteration_solver(self, x0: np.ndarray):
         """The solver of this iteration's OCPs. Without a value network: a fresh one on
@@ -427,6 +463,7 @@ class DPVP:
             "ddp_iterations_mean": float(its.mean()),
             "ddp_iterations_median": float(its.median()),
             "failed": int((~ok).sum()),
+            "augmented": self.augmented(n),
             "cost_mean": float(V.mean()),
             "bellman_residual": bellman,
             "value_train_loss": vrep.train_loss[vrep.best_epoch],

@@ -285,6 +285,36 @@ def test_resuming_with_another_task_definition_is_refused_naming_what_differs(tm
     assert lt.pendulum_task(horizon=3).loop(tmp_path, **TINY).iteration == 1      # the same definition resumes
 
 
+@pytest.mark.parametrize("where", ["terminal", "trajectory"])
+def test_augmentation_starts_from_the_states_the_previous_ocps_reached(tmp_path, where):
+    """``augment=0.25``: from iteration 2 on, a quarter of the starts are states of iteration 1's solutions (their
+    final states, or states at nodes 1..T), the rest the sampler's draws as without augmentation; the fingerprint
+    records it (resuming without it is refused), a resumed run draws the same starts, the history counts them."""
+    task = lt.pendulum_task(horizon=3)
+    loop = task.loop(tmp_path / "aug", **TINY, augment=0.25, augment_from=where)
+    loop.run(2)
+    d1 = torch.load(tmp_path / "aug" / "data_001.pt", weights_only=True)["data"]
+    d2 = torch.load(tmp_path / "aug" / "data_002.pt", weights_only=True)["data"]
+    plain = lt.pendulum_task(horizon=3).loop(tmp_path / "plain", **TINY)
+    np.testing.assert_array_equal(d2["x0"][:15].numpy(), plain._starts(2)[:15])    # 20 - round(0.25 * 20) draws
+    assert not np.isin(d2["x0"][15:].numpy(), plain._starts(2)).all()
+    reached = d1["xs"][d1["ok"].bool()].numpy()
+    pool = reached[:, -1] if where == "terminal" else reached[:, 1:].reshape(-1, reached.shape[-1])
+    for x in d2["x0"][15:].numpy():
+        assert np.any(np.all(pool == x, axis=1)), "an augmented start is not a reached state"
+    np.testing.assert_array_equal(d1["x0"].numpy(), plain._starts(1))            # iteration 1: no augmentation
+    assert [h["augmented"] for h in loop.history] == [0, 5]
+    np.testing.assert_array_equal(task.loop(tmp_path / "aug", **TINY, augment=0.25, augment_from=where)._starts(2),
+                                  d2["x0"].numpy())
+    with pytest.raises(lt.CheckpointMismatch, match="augment"):
+        task.loop(tmp_path / "aug", **TINY)
+    for bad in (1.0, -0.1, True, "half"):
+        with pytest.raises(ValueError, match="augment: expected"):
+            task.loop(tmp_path / "bad", **TINY, augment=bad)
+    with pytest.raises(ValueError, match="augment_from: expected 'terminal' or 'trajectory'"):
+        task.loop(tmp_path / "bad", **TINY, augment=0.1, augment_from="nodes")
+
+
 def test_damaged_latest_iteration_falls_back_to_the_previous_one(tmp_path):
     task = lt.pendulum_task(horizon=3)
     loop = task.loop(tmp_path, **TINY)
