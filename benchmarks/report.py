@@ -270,6 +270,24 @@ def dpvp() -> str:
         out.append("`python benchmarks/dpvp_horizon.py` — the learned value as a longer horizon: closed-loop MPC at horizon T with "
                    "no terminal, the hand-written one or the learned Vⁿ; median excess of the closed-loop cost over the long-horizon "
                    "optimum " + source("dpvp_horizon") + ".\n\n" + table(["system", "T", "none", "hand", "learned"], rows))
+    variants = [(name, load(name)) for name in ("dpvp_horizon_panda", "dpvp_horizon_panda_augment",
+                                                 "dpvp_horizon_panda_augment_trajectory")
+                if (RESULTS / f"{name}.json").exists()]
+    variants = [(name, v["results"][0]) for name, v in variants if v["results"][0].get("value_extension")]
+    if variants:
+        rows = []
+        for name, res in variants:
+            at = {(r["T"], r["terminal"]): r["excess_median"] for r in res["rows"]}
+            ext = {e["n"]: e["ratio_median"] for e in res["value_extension"]}
+            label = "none" if not res.get("augment") else f"{100 * res['augment']:.0f} % of the starts from {res['augment_from']} states"
+            rows.append([label, f"{100 * at[(10, 'none')]:.1f} %", f"{100 * at[(5, 'learned')]:.1f} %",
+                         f"{100 * at[(10, 'learned')]:.1f} %", f"{100 * at[(20, 'learned')]:.1f} %",
+                         f"{ext[2]:.2f}", f"{ext[max(ext)]:.2f} (n = {max(ext)})"])
+        out.append("The Panda with ∂PVP's data augmentation (`--augment`): the same study, and the value extension measured "
+                   "directly — the median over held-out states of Vⁿ / V(x, n·T) (1 = the learned value is the n·T-node "
+                   "value it stands for) " + ", ".join(source(n) for n, _ in variants) + ".\n\n"
+                   + table(["augmentation", "T = 10, no terminal", "T = 5, learned", "T = 10, learned", "T = 20, learned",
+                            "V² / V(x, 2T)", "Vⁿ / V(x, nT), last n"], rows))
     d = load("dpvp_unicycle")
     if d:
         its = d["per_iteration"]

@@ -1,9 +1,10 @@
 r"""A receding-horizon two-beat gait (trot, pace, bound) for a quadruped: one OCP, re-planned at every MPC step.
+(The trot is the one run in closed loop: ``examples/mpc_trot.py``, Solo12 and ANYmal in MuJoCo.)
 
 The OCP (:attr:`QuadrupedMPC.problem`) has ``horizon`` running nodes of one model: the KKT contact dynamics of
-the four feet, each contact switchable (``<foot>.active``), a friction cone per foot and a tracked swing
-trajectory per foot whose weights are run-time parameters (0 while the foot is in stance, or in swing), the
-centre of mass tracked at every node, the state regularised towards a posture whose base yaw and velocity
+the four feet, each contact switchable (``<foot>.active``), a friction cone per foot (its weight a run-time
+parameter, 0 while the foot swings) and a tracked swing trajectory per foot (its weight 0 while the foot is on the
+ground), the centre of mass tracked at every node, the state regularised towards a posture whose base yaw and velocity
 follow the command. The terminal node regularises the state and tracks the CoM. So the whole receding horizon
 is *one* compiled node kernel, and an MPC step only writes parameters.
 
