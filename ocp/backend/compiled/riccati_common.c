@@ -19,17 +19,17 @@ static inline void gemm_acc(double *restrict C, const double *restrict A, const 
       for (int i = 0; i < r; ++i) C[i + j * r] += A[i + k * r] * b;
     }
 }
-/* C (n x n) += P for a symmetric product P = A (n x k) B (k x n): P is computed in S (n x n scratch) column by
-   column (whole columns vectorise; a triangle's ragged ones do not), and its lower triangle (i >= j) is added to
-   both triangles of C (which need not be symmetric) */
+/* C (n x n) += P for a symmetric product P = A (n x k) B (k x n): P's lower triangle (i >= j) is
+   computed in S (n x n scratch) and added to both triangles of C (which need not be symmetric) */
 static inline void gemm_acc_sym(double *restrict C, const double *restrict A, const double *restrict B, int n, int kk,
                                 double *restrict S) {
-  memset(S, 0, sizeof(double) * n * n);
-  for (int j = 0; j < n; ++j)
+  for (int j = 0; j < n; ++j) {
+    for (int i = j; i < n; ++i) S[i + j * n] = 0.0;
     for (int k = 0; k < kk; ++k) {
       const double b = B[k + j * kk];
-      for (int i = 0; i < n; ++i) S[i + j * n] += A[i + k * n] * b;
+      for (int i = j; i < n; ++i) S[i + j * n] += A[i + k * n] * b;
     }
+  }
   for (int j = 0; j < n; ++j) {
     C[j + j * n] += S[j + j * n];
     for (int i = j + 1; i < n; ++i) { C[i + j * n] += S[i + j * n]; C[j + i * n] += S[i + j * n]; }
@@ -147,12 +147,12 @@ static void value_update(Node *q, double preg, double *Vx, double *Vxx, double *
   }
   /* sym(Qxx - Qxu K) = sym(Qxx) - Qxu Quu^-1 Qxu^T: the lower triangle, mirrored (Crocoddyl
      symmetrises the full difference; the two differ by round-off) */
-  for (int j = 0; j < N; ++j)   /* whole columns (they vectorise); only the lower triangle is read below */
-    for (int i = 0; i < N; ++i) q->V[i + j * N] = 0.5 * (q->Qxx[i + j * N] + q->Qxx[j + i * N]);
+  for (int j = 0; j < N; ++j)
+    for (int i = j; i < N; ++i) q->V[i + j * N] = 0.5 * (q->Qxx[i + j * N] + q->Qxx[j + i * N]);
   for (int j = 0; j < N; ++j)
     for (int l = 0; l < M; ++l) {
       const double b = K[l + j * M];
-      for (int i = 0; i < N; ++i) q->V[i + j * N] -= q->Qxu[i + l * N] * b;
+      for (int i = j; i < N; ++i) q->V[i + j * N] -= q->Qxu[i + l * N] * b;
     }
   for (int j = 0; j < N; ++j) {
     Vxx[j + j * N] = q->V[j + j * N] + preg;
