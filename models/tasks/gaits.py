@@ -53,6 +53,15 @@ def standing_state(robot: Robot, x_default=None) -> np.ndarray:
     return as_vector(x_default, "x_default", size=m.nq + m.nv)
 
 
+def feet_and_com(robot: Robot, data, feet: Sequence[str], x: np.ndarray) -> tuple[dict, np.ndarray]:
+    """``({foot: position (3,)}, centre of mass (3,))`` in the world at the configuration of the state ``x``
+    (Pinocchio on ``data``, one of ``robot.model``'s)."""
+    m = robot.model
+    q = x[: m.nq]
+    pin.framesForwardKinematics(m, data, q)
+    return {f: data.oMf[m.getFrameId(f)].translation.copy() for f in feet}, pin.centerOfMass(m, data, q).copy()
+
+
 @dataclass
 class Gait:
     """A built gait: the ``problem`` and, per running node, the feet in contact (``supports``; at a
@@ -131,12 +140,7 @@ class _GaitBuilder:
     # ---- geometry of the current state ------------------------------------------------------------------
     def _feet_and_com(self, x0: np.ndarray) -> tuple[dict, np.ndarray]:
         """The feet positions ``{foot: p}`` and the centre of mass at the configuration of ``x0``."""
-        m, d = self.robot.model, self._data
-        q0 = as_vector(x0, "x0", size=m.nq + m.nv)[: m.nq]   # a clear error, not Pinocchio's C++ text
-        pin.forwardKinematics(m, d, q0)
-        pin.updateFramePlacements(m, d)
-        feet = {f: d.oMf[m.getFrameId(f)].translation.copy() for f in self.feet}
-        return feet, pin.centerOfMass(m, d, q0).copy()
+        return feet_and_com(self.robot, self._data, self.feet, as_vector(x0, "x0", size=self.robot.nq + self.robot.nv))
 
     # ---- node models (one per structure) ----------------------------------------------------------------
     def _state_weights(self) -> np.ndarray:

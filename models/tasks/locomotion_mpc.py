@@ -39,7 +39,7 @@ from ..multibody.contacts import Contact3D, ContactFwdDynamics
 from ..multibody.dynamics import FreeFwdDynamics
 from ..multibody.residuals import CoMPosition, ContactFrictionCone, FrameTranslation
 from ..multibody.robot import Robot
-from .gaits import standing_state
+from .gaits import feet_and_com, standing_state
 
 #: Which feet swing together, by position in ``feet = (left-front, right-front, left-hind, right-hind)``.
 GAITS = {"trot": ((0, 3), (1, 2)), "pace": ((0, 2), (1, 3)), "bound": ((0, 1), (2, 3))}
@@ -216,10 +216,7 @@ class QuadrupedMPC:
 
     # ---- re-planning ---------------------------------------------------------------------------------------
     def _feet_and_com(self, x: np.ndarray) -> tuple[dict, np.ndarray]:
-        m, d = self.robot.model, self._data
-        q = x[: m.nq]
-        pin.framesForwardKinematics(m, d, q)
-        return {f: d.oMf[m.getFrameId(f)].translation.copy() for f in self.feet}, pin.centerOfMass(m, d, q).copy()
+        return feet_and_com(self.robot, self._data, self.feet, x)
 
     def _advance_path(self, t: float, com: np.ndarray, q: np.ndarray) -> None:
         """Move the commanded path on to time ``t`` and re-anchor it along its direction to the measured ``com``
