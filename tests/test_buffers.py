@@ -63,6 +63,37 @@ def test_binding_refuses_arrays_casadi_would_misread():
     assert not big[:, :2].any() and not big[:, 5:].any()
 
 
+def test_fixed_inputs_equal_the_wrapped_function_and_unknown_names_are_refused():
+    """``BufferedFunction(fn, fixed)`` (how the compiled backend evaluates its size-generic libraries, no copies)
+    gives what the Function of ``with_fixed_inputs`` (an MX wrapper) gives, on the compiled backward pass."""
+    from types import SimpleNamespace
+
+    from crocas.ocp.backend.compiled.riccati import backward_external
+
+    T, ndx, nu = 7, 5, 3
+    shape = SimpleNamespace(T=T, ndx=ndx, nu=nu)
+    wrapped, (raw, fixed) = backward_external(shape), backward_external(shape, raw=True)
+    assert fixed == {"T": T} and "T" in raw.name_in() and "T" not in wrapped.name_in()
+    rng = np.random.default_rng(5)
+    args = {}
+    for name in wrapped.name_in():
+        r, c = wrapped.sparsity_in(name).shape
+        args[name] = rng.normal(size=(r, c)) * 0.1
+    Fx = np.hstack([np.eye(ndx) + 0.1 * rng.normal(size=(ndx, ndx)) for _ in range(T)])
+    spd = lambda n, k: np.hstack([np.eye(n) * 2.0 for _ in range(k)])  # noqa: E731
+    args.update(Fx=Fx, Lxx=spd(ndx, T), Luu=spd(nu, T), Lxx_T=spd(ndx, 1), preg=np.array([[1e-6]]), infeas=np.array([[1.0]]))
+    ref = wrapped.call(args)
+    ev = BufferedFunction(raw, fixed)
+    for name, a in args.items():
+        ev.inputs[name][...] = a
+    out = ev.call()
+    assert out["ok"].item() == 1.0
+    for name in wrapped.name_out():
+        np.testing.assert_array_equal(out[name], np.asarray(ref[name]))
+    with pytest.raises(ValueError, match=r"fixed: expected input names of f .*got 'n'"):
+        BufferedFunction(example_function(), {"n": 3})
+
+
 def test_sparse_outputs_are_refused_by_name():
     x = ca.SX.sym("x", 2)
     f = ca.Function("g", [x], [ca.diag(x)], ["x"], ["D"])

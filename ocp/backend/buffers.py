@@ -23,12 +23,17 @@ class BufferedFunction:
     into it, so that a caller can keep the previous results (double buffering). Each output set
     evaluated gets its own CasADi buffer (up to :attr:`MAX_SETS`), so alternating between sets
     rebinds nothing.
+
+    ``fixed``: values of inputs the Function is always evaluated with (a size-generic library's ``T``), filled
+    into their ``inputs`` arrays once. Evaluating a loaded library this way copies nothing; the Function
+    :func:`~crocas.ocp.backend.compiled.codegen.with_fixed_inputs` makes of it instead (an MX wrapper) copies
+    every input and output at every call — megabytes per backward pass for a legged robot's horizon.
     """
 
     #: Output sets with a buffer of their own; a further set rebinds the current buffer.
     MAX_SETS = 4
 
-    def __init__(self, fn: ca.Function):
+    def __init__(self, fn: ca.Function, fixed: dict | None = None):
         self.fn = fn
         self.name_in, self.name_out = list(fn.name_in()), list(fn.name_out())
         for kind, names, sparsity in (("input", self.name_in, fn.sparsity_in), ("output", self.name_out, fn.sparsity_out)):
@@ -46,6 +51,10 @@ class BufferedFunction:
         self.inputs = {n: np.zeros(self._shape_in[n], order="F") for n in self.name_in}
         for n, a in self.inputs.items():
             self.bind(n, a)
+        for n, value in (fixed or {}).items():
+            if n not in self.inputs:
+                raise ValueError(f"fixed: expected input names of {fn.name()} ({self.name_in}), got {n!r}")
+            self.inputs[n][...] = np.reshape(np.asarray(value, dtype=float), self._shape_in[n], order="F")
         self.outputs: dict[str, np.ndarray] = {}
         self._fresh = True   # no call yet: outputs redirected before the first call rebind this set's buffer
         self.bind_outputs(self.allocate_outputs())

@@ -152,12 +152,12 @@ class HorizonKernels:
             from ..backend.compiled.codegen import CFLAGS_LIGHT, compile_function
             from ..backend.compiled.riccati import backward_external
 
-            riccati, passes = backward_external(p), lambda fn: compile_function(fn, CFLAGS_LIGHT)  # noqa: E731
+            riccati, passes = backward_external(p, raw=True), lambda fn: compile_function(fn, CFLAGS_LIGHT)  # noqa: E731
         else:
             from ..backend.interpreted.riccati import backward_function
 
-            riccati, passes = backward_function(p), lambda fn: fn  # noqa: E731
-        self.riccati = BufferedFunction(riccati)
+            riccati, passes = (backward_function(p), None), lambda fn: fn  # noqa: E731
+        self.riccati = BufferedFunction(*riccati)
         self.rollout = BufferedFunction(passes(kernels.linear_rollout(ndx, nu, T)))
         self._costate = BufferedFunction(passes(kernels.costate(ndx, nu, T)))
         for name in ("Fx", "Fu", "Lx", "Lu"):

@@ -11,7 +11,9 @@ No library depends on the horizon or on the order of the nodes: another T, or th
 compiles nothing. Missing libraries compile concurrently, one gcc per core, the longest first; a model at no
 more than :data:`RARE_NODES` of the nodes (a touch-down, the terminal node) is compiled with
 ``codegen.CFLAGS_LIGHT`` (a library already cached with the other flags is used as it is). Models of one
-structure (the same graph, other default parameters) share their libraries.
+structure (the same graph, other default parameters) share their libraries. The size-generic libraries (the
+passes, whose horizon is an input) are evaluated directly with their fixed inputs filled once
+(``BufferedFunction(fn, fixed)``), not through an MX wrapper, which would copy every input and output per call.
 """
 
 from __future__ import annotations
@@ -40,9 +42,10 @@ RARE_NODES = 0.05
 
 
 def compiled_kernels(problem: ShootingProblem, clamp: bool = False,
-                     nthreads: int = 1) -> tuple[CompiledDerivatives, ca.Function, ca.Function]:
+                     nthreads: int = 1) -> tuple[CompiledDerivatives, tuple[ca.Function, dict], tuple[ca.Function, dict]]:
     """The derivative pass, the ``"riccati"`` backward pass and the forward pass of ``problem`` from compiled
-    C (see the module docstring), compiled concurrently where missing."""
+    C (see the module docstring), compiled concurrently where missing; the two passes as ``(library Function,
+    fixed inputs)`` for :class:`~crocas.ocp.backend.buffers.BufferedFunction`."""
     nodes = list({id(n): n for n in [g.node for g in problem.groups] + [problem.terminal_model]}.values())
     # models whose derivative kernels are one graph (same code, other default parameters) compile it once
     same: dict = {}
@@ -65,9 +68,9 @@ def compiled_kernels(problem: ShootingProblem, clamp: bool = False,
     with ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2)) as pool:
         done = [pool.submit(fn, arg, *fl) for _, fn, arg, fl in jobs]
         gaps = pool.submit(compile_batched, state_functions(problem.state)[1])
-        back = pool.submit(backward_external, problem)
+        back = pool.submit(backward_external, problem, True)
         built = {id(arg): job.result() for (_, _, arg, _), job in zip(jobs, done)}
-        fwd = pool.submit(forward_external, problem, clamp, (steps, distinct, index), [built[id(f)] for f in steps])
+        fwd = pool.submit(forward_external, problem, clamp, (steps, distinct, index), [built[id(f)] for f in steps], True)
         batched = {id(n): built[id(kernel_of[id(n)].diff_fn)] for n in nodes}
         kernel = lambda n, size: batched[id(n)](size, min(nthreads, size), raw=True)  # noqa: E731
         gap = lambda size: gaps.result()(size, raw=True)  # noqa: E731
@@ -84,16 +87,16 @@ class CompiledBackend(InterpretedBackend):
                  variants: tuple[str, ...] = ("riccati",)):
         super(InterpretedBackend, self).__init__(problem, clamp, nthreads, boxqp, variants)
         self._diff, f_back, f_fwd = compiled_kernels(problem, clamp, nthreads)
-        self._init_passes(f_back, f_fwd)
+        self._init_passes(BufferedFunction(*f_back), BufferedFunction(*f_fwd))
         if "box" in self.variants:
-            ev = self._box = BufferedFunction(box_backward_external(problem, boxqp))
+            ev = self._box = BufferedFunction(*box_backward_external(problem, boxqp, raw=True))
             for name in DERIVATIVES:
                 ev.bind(name, self._diff.outputs[name])
             ev.inputs["u_lb"][:], ev.inputs["u_ub"][:] = self._u_lb, self._u_ub
             ev.inputs["limited"][:] = self._limited.astype(float).reshape(1, -1)
             self._box_sets = [ev.outputs, ev.allocate_outputs()]
         if "intro" in self.variants:
-            ev = self._intro = BufferedFunction(intro_backward_external(problem, constraint_count(problem)))
+            ev = self._intro = BufferedFunction(*intro_backward_external(problem, constraint_count(problem), raw=True))
             for name in DERIVATIVES:
                 ev.bind(name, self._diff.outputs[name])
             self._intro_c_sets = [ev.outputs, ev.allocate_outputs()]

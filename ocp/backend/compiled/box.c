@@ -176,6 +176,7 @@ EXPORT int @NAME@(const casadi_real** arg, casadi_real** res, casadi_int* iw, ca
   for (int i = 0; i < N; ++i) Vxx[T * N * N + i + i * N] += preg;
   for (int i = 0; i < N; ++i) Vx[T * N + i] = LxT[i];
   for (int t = T - 1; t >= 0; --t) {
+    bind_node(q, res, t);
     q_terms(q, Fx + t * N * N, Fu + t * N * M, Lx + t * N, Lu + t * M, Lxx + t * N * N, Lxu + t * N * M, Luu + t * M * M,
             Vx + (t + 1) * N, Vxx + (t + 1) * N * N, preg);
     const int gains = limited[t] != 0.0 ? box_gains(q, us + t * M, u_lb + t * M, u_ub + t * M, k_prev + t * M)

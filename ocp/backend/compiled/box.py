@@ -25,8 +25,8 @@ def box_backward_source(ndx: int, nu: int, name: str = "ddp_box_backward", boxqp
     return source(_BOX_BACKWARD, _BOX_INPUTS, ndx, nu, name, _BOX_QP_C[boxqp])
 
 
-def box_backward_external(problem, boxqp: str = "active_set") -> ca.Function:
+def box_backward_external(problem, boxqp: str = "active_set", raw: bool = False) -> ca.Function | tuple[ca.Function, dict]:
     """The compiled box-constrained backward pass of ``problem`` with the box QP ``boxqp`` (cached
-    per ``(ndx, nu, boxqp)``)."""
+    per ``(ndx, nu, boxqp)``); ``raw``: ``(fn, fixed inputs)`` as :func:`~.riccati.backward_external`."""
     ext = compile_source(box_backward_source(problem.ndx, problem.nu, boxqp=boxqp), "ddp_box_backward", shape=[problem.T])
-    return with_fixed_inputs(ext, {"T": problem.T})
+    return (ext, {"T": problem.T}) if raw else with_fixed_inputs(ext, {"T": problem.T})

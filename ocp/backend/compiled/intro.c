@@ -185,6 +185,7 @@ EXPORT int @NAME@(const casadi_real** arg, casadi_real** res, casadi_int* iw, ca
   const double *fsT = fs + T * N;
   terminal_value(LxT, LxxT, fsT, preg, infeas, VxT, VxxT);
   for (int t = T - 1; t >= 0; --t) {
+    bind_node(q, res, t);
     q_terms(q, Fx + t * N * N, Fu + t * N * M, Lx + t * N, Lu + t * M, Lxx + t * N * N, Lxu + t * N * M, Luu + t * M * M,
             Vx + (t + 1) * N, Vxx + (t + 1) * N * N, preg);
     int nh = 0;

@@ -29,8 +29,8 @@ def intro_backward_source(ndx: int, nu: int, nc: int, name: str = "ddp_intro_bac
     return source(_INTRO_BACKWARD, _INTRO_INPUTS, ndx, nu, name, nc=nc)
 
 
-def intro_backward_external(problem, nc: int) -> ca.Function:
+def intro_backward_external(problem, nc: int, raw: bool = False) -> ca.Function | tuple[ca.Function, dict]:
     """The compiled equality-constrained backward pass of ``problem`` with ``nc`` rows per node (cached per
-    ``(ndx, nu, nc)``)."""
+    ``(ndx, nu, nc)``); ``raw``: ``(fn, fixed inputs)`` as :func:`~.riccati.backward_external`."""
     ext = compile_source(intro_backward_source(problem.ndx, problem.nu, nc), "ddp_intro_backward", shape=[problem.T])
-    return with_fixed_inputs(ext, {"T": problem.T})
+    return (ext, {"T": problem.T}) if raw else with_fixed_inputs(ext, {"T": problem.T})

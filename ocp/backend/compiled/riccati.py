@@ -4,8 +4,9 @@ r"""The DDP backward pass as hand-written C for fixed sizes, loaded as a CasADi 
 :func:`~crocas.ocp.backend.interpreted.riccati.riccati_step` over the horizon in CasADi; code-generated,
 its scalar-expanded SX matrix products make a C file of megabytes, slow to compile and to run. The compiled
 backend's ``"riccati"`` variant writes the same recursion — same inputs, outputs, names and shapes
-(``BACKWARD_OUTPUTS``), same maths, round-off aside — as ~200 lines of C with the sizes as
-compile-time constants (loops gcc unrolls and vectorises), compiled in about a second and cached like
+(``BACKWARD_OUTPUTS``), same maths, round-off aside — as ~250 lines of C with the sizes as
+compile-time constants (the dense products register blocked, 8 rows × 4 columns of the result in vector
+registers; ``Qxx``, ``Qxu``, ``Quu`` computed in place in the outputs), compiled in about a second and cached like
 every other kernel (:mod:`crocas.ocp.backend.compiled.codegen`: keyed by the source's hash, verified on load).
 The C is ``riccati_common.c`` (the per-node pieces the box variant shares) and ``riccati.c``.
 
@@ -65,8 +66,9 @@ def backward_source(ndx: int, nu: int, name: str = "ddp_backward") -> str:
     return source(_BACKWARD, _INPUTS, ndx, nu, name)
 
 
-def backward_external(problem) -> ca.Function:
+def backward_external(problem, raw: bool = False) -> ca.Function | tuple[ca.Function, dict]:
     """The compiled backward pass of ``problem`` (cached per ``(ndx, nu)``: one library for every
-    horizon), a drop-in for ``compile_function(backward_function(problem))``."""
+    horizon), a drop-in for ``compile_function(backward_function(problem))``; ``raw``: the library's
+    Function and its fixed inputs instead, ``(fn, {"T": T})``, for ``BufferedFunction(fn, fixed)`` (no copies)."""
     ext = compile_source(backward_source(problem.ndx, problem.nu), "ddp_backward", shape=[problem.T])
-    return with_fixed_inputs(ext, {"T": problem.T})
+    return (ext, {"T": problem.T}) if raw else with_fixed_inputs(ext, {"T": problem.T})

@@ -11,25 +11,69 @@
 #define SZ_VXX (N * N * (T + 1))
 #define OUT(i, scratch) (res[i] ? res[i] : (scratch))
 
-/* C (r x c) += A (r x n) B (n x c), column-major; the inner loop runs down a column (vectorised). */
-static inline void gemm_acc(double *restrict C, const double *restrict A, const double *restrict B, int r, int n, int c) {
-  for (int j = 0; j < c; ++j)
-    for (int k = 0; k < n; ++k) {
-      const double b = B[k + j * n];
-      for (int i = 0; i < r; ++i) C[i + j * r] += A[i + k * r] * b;
+/* Dense products, column-major, register blocked: a block of 8 rows x 4 columns of C stays in eight vector
+   registers while k runs (gcc's vector extensions: AVX/AVX-512 with -march=native, SSE pairs without). Every
+   entry of C is accumulated over k in order 0, 1, ..., n - 1, as a plain triple loop would. */
+typedef double vd4 __attribute__((vector_size(32), aligned(8)));
+static inline vd4 ld4(const double *p) { vd4 v; memcpy(&v, p, sizeof v); return v; }
+static inline void st4(double *p, vd4 v) { memcpy(p, &v, sizeof v); }
+
+/* C (r x c) += A (r x n) B (n x c) on the rows i >= first(j) of each column j, where first(j) is 0, or with
+   lower != 0 the first row of the 8-row block holding row j (at least the lower triangle of a square C) */
+static inline void gemm_acc_rows(double *restrict C, const double *restrict A, const double *restrict B, int r, int n, int c,
+                                 int lower) {
+  for (int j = 0; j + 4 <= c; j += 4) {
+    const double *b0 = B + j * n, *b1 = b0 + n, *b2 = b1 + n, *b3 = b2 + n;
+    double *c0 = C + j * r, *c1 = c0 + r, *c2 = c1 + r, *c3 = c2 + r;
+    int i = lower ? (j / 8) * 8 : 0;
+    for (; i + 8 <= r; i += 8) {
+      vd4 x00 = ld4(c0 + i), x01 = ld4(c1 + i), x02 = ld4(c2 + i), x03 = ld4(c3 + i);
+      vd4 x10 = ld4(c0 + i + 4), x11 = ld4(c1 + i + 4), x12 = ld4(c2 + i + 4), x13 = ld4(c3 + i + 4);
+      for (int k = 0; k < n; ++k) {
+        const vd4 a0 = ld4(A + i + k * r), a1 = ld4(A + i + 4 + k * r);
+        const double s0 = b0[k], s1 = b1[k], s2 = b2[k], s3 = b3[k];
+        x00 += a0 * s0; x01 += a0 * s1; x02 += a0 * s2; x03 += a0 * s3;
+        x10 += a1 * s0; x11 += a1 * s1; x12 += a1 * s2; x13 += a1 * s3;
+      }
+      st4(c0 + i, x00); st4(c1 + i, x01); st4(c2 + i, x02); st4(c3 + i, x03);
+      st4(c0 + i + 4, x10); st4(c1 + i + 4, x11); st4(c2 + i + 4, x12); st4(c3 + i + 4, x13);
     }
+    for (; i + 4 <= r; i += 4) {
+      vd4 x0 = ld4(c0 + i), x1 = ld4(c1 + i), x2 = ld4(c2 + i), x3 = ld4(c3 + i);
+      for (int k = 0; k < n; ++k) {
+        const vd4 a = ld4(A + i + k * r);
+        x0 += a * b0[k]; x1 += a * b1[k]; x2 += a * b2[k]; x3 += a * b3[k];
+      }
+      st4(c0 + i, x0); st4(c1 + i, x1); st4(c2 + i, x2); st4(c3 + i, x3);
+    }
+    for (; i < r; ++i) {
+      double x0 = c0[i], x1 = c1[i], x2 = c2[i], x3 = c3[i];
+      for (int k = 0; k < n; ++k) {
+        const double a = A[i + k * r];
+        x0 += a * b0[k]; x1 += a * b1[k]; x2 += a * b2[k]; x3 += a * b3[k];
+      }
+      c0[i] = x0; c1[i] = x1; c2[i] = x2; c3[i] = x3;
+    }
+  }
+  for (int jj = c - c % 4; jj < c; ++jj) {   /* the last c mod 4 columns, one at a time */
+    const double *b = B + jj * n;
+    double *cc = C + jj * r;
+    for (int k = 0; k < n; ++k) {
+      const double s = b[k];
+      for (int i = lower ? (jj / 8) * 8 : 0; i < r; ++i) cc[i] += A[i + k * r] * s;
+    }
+  }
+}
+/* C (r x c) += A (r x n) B (n x c) */
+static inline void gemm_acc(double *restrict C, const double *restrict A, const double *restrict B, int r, int n, int c) {
+  gemm_acc_rows(C, A, B, r, n, c, 0);
 }
 /* C (n x n) += P for a symmetric product P = A (n x k) B (k x n): P's lower triangle (i >= j) is
    computed in S (n x n scratch) and added to both triangles of C (which need not be symmetric) */
 static inline void gemm_acc_sym(double *restrict C, const double *restrict A, const double *restrict B, int n, int kk,
                                 double *restrict S) {
-  for (int j = 0; j < n; ++j) {
-    for (int i = j; i < n; ++i) S[i + j * n] = 0.0;
-    for (int k = 0; k < kk; ++k) {
-      const double b = B[k + j * kk];
-      for (int i = j; i < n; ++i) S[i + j * n] += A[i + k * n] * b;
-    }
-  }
+  memset(S, 0, sizeof(double) * n * n);
+  gemm_acc_rows(S, A, B, n, kk, n, 1);
   for (int j = 0; j < n; ++j) {
     C[j + j * n] += S[j + j * n];
     for (int i = j + 1; i < n; ++i) { C[i + j * n] += S[i + j * n]; C[j + i * n] += S[i + j * n]; }
@@ -95,8 +139,17 @@ static void chol_solve(const double *L, int n, double *x) {   /* x <- A^-1 x */
 
 typedef struct {      /* one node's Q-function and gains */
   double A[N * N], B[N * M1], FxT[N * N], FuT[M1 * N], L[M1 * M1], R[M1 * (N + 1)], Rt[(N + 1) * M1];
-  double Qx[N], Qu[M1], Qxx[N * N], Qxu[N * M1], Quu[M1 * M1], quuk[M1], V[N * N];
+  double Qx[N], Qu[M1], quuk[M1], V[N * N];
+  double *Qxx, *Qxu, *Quu;   /* the node's blocks of the Qxx, Qxu, Quu outputs, or the storage below if not requested */
+  double Qxx_[N * N], Qxu_[N * M1], Quu_[M1 * M1];
 } Node;
+
+/* point q's Qxx, Qxu, Quu at node t's blocks of the outputs res[6..8] (computed in place), where requested */
+static void bind_node(Node *q, casadi_real **res, int t) {
+  q->Qxx = res[6] ? res[6] + t * N * N : q->Qxx_;
+  q->Qxu = res[7] ? res[7] + t * N * M : q->Qxu_;
+  q->Quu = res[8] ? res[8] + t * M * M : q->Quu_;
+}
 
 /* Qx, Qu, Qxx, Qxu, Quu of node t from its derivatives and the next node's V'x, V'xx */
 static void q_terms(Node *q, const double *Fx, const double *Fu, const double *Lx, const double *Lu, const double *Lxx,
@@ -147,13 +200,10 @@ static void value_update(Node *q, double preg, double *Vx, double *Vxx, double *
   }
   /* sym(Qxx - Qxu K) = sym(Qxx) - Qxu Quu^-1 Qxu^T: the lower triangle, mirrored (Crocoddyl
      symmetrises the full difference; the two differ by round-off) */
+  memset(q->A, 0, sizeof(double) * N * N);   /* A: scratch (the lower triangle of Qxu K) */
+  gemm_acc_rows(q->A, q->Qxu, K, N, M, N, 1);
   for (int j = 0; j < N; ++j)
-    for (int i = j; i < N; ++i) q->V[i + j * N] = 0.5 * (q->Qxx[i + j * N] + q->Qxx[j + i * N]);
-  for (int j = 0; j < N; ++j)
-    for (int l = 0; l < M; ++l) {
-      const double b = K[l + j * M];
-      for (int i = j; i < N; ++i) q->V[i + j * N] -= q->Qxu[i + l * N] * b;
-    }
+    for (int i = j; i < N; ++i) q->V[i + j * N] = 0.5 * (q->Qxx[i + j * N] + q->Qxx[j + i * N]) - q->A[i + j * N];
   for (int j = 0; j < N; ++j) {
     Vxx[j + j * N] = q->V[j + j * N] + preg;
     for (int i = j + 1; i < N; ++i) Vxx[i + j * N] = Vxx[j + i * N] = q->V[i + j * N];
@@ -161,15 +211,13 @@ static void value_update(Node *q, double preg, double *Vx, double *Vxx, double *
   for (int i = 0; i < M; ++i) { *dg_u += q->Qu[i] * k[i]; *dq_u -= k[i] * q->quuk[i]; }
 }
 
-/* the per-node outputs K, k, Qx, Qu, Qxx, Qxu, Quu, Quuk (res[2..9]) of node t */
+/* the per-node outputs K, k, Qx, Qu, Quuk (res[2..5], res[9]) of node t */
 static void write_node(casadi_real **res, int t, const Node *q) {
   if (res[2]) memcpy(res[2] + t * M * N, q->R, sizeof(double) * M * N);
   if (res[3]) memcpy(res[3] + t * M, q->R + N * M, sizeof(double) * M);
   if (res[4]) memcpy(res[4] + t * N, q->Qx, sizeof(double) * N);
   if (res[5]) memcpy(res[5] + t * M, q->Qu, sizeof(double) * M);
-  if (res[6]) memcpy(res[6] + t * N * N, q->Qxx, sizeof(double) * N * N);
-  if (res[7]) memcpy(res[7] + t * N * M, q->Qxu, sizeof(double) * N * M);
-  if (res[8]) memcpy(res[8] + t * M * M, q->Quu, sizeof(double) * M * M);
+  /* Qxx, Qxu, Quu: computed in place (bind_node) */
   if (res[9]) memcpy(res[9] + t * M, q->quuk, sizeof(double) * M);
 }
 

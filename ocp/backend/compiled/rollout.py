@@ -17,6 +17,7 @@ from __future__ import annotations
 import hashlib
 
 import casadi as ca
+import numpy as np
 
 from ...problem import ShootingProblem
 from ..protocol import BLOWUP
@@ -76,16 +77,18 @@ def forward_source(problem: ShootingProblem, fns: list[ca.Function], distinct: l
 
 
 def forward_external(problem: ShootingProblem, clamp: bool = False, steps: tuple | None = None,
-                     objects: list | None = None) -> ca.Function:
+                     objects: list | None = None, raw: bool = False) -> ca.Function | tuple[ca.Function, dict]:
     """The compiled forward pass of ``problem`` (cached per set of node models: one library for
     every horizon and arrangement of them), a drop-in for ``compile_function(forward_function(problem, clamp))``.
     ``steps``: :func:`forward_steps`' result if the caller has it, with ``objects`` the compiled objects of
     its functions if the caller compiled them (concurrently, say); else they are compiled here (each
-    cached: a step shared with another set of models is compiled once)."""
+    cached: a step shared with another set of models is compiled once). ``raw``: the library's Function and
+    its fixed inputs ``(fn, {"nodes": …, "T": T})``, for ``BufferedFunction(fn, fixed)`` (no copies)."""
     fns, distinct, index = forward_steps(problem, clamp) if steps is None else steps
     if objects is None:
         objects = [compile_object(f) for f in fns]
-    nodes = ca.DM([index[id(g.node)] for g in problem.groups for _ in range(g.size)]).T
+    nodes = np.array([[index[id(g.node)] for g in problem.groups for _ in range(g.size)]], dtype=float)
     ext = compile_source(forward_source(problem, fns, distinct), "ddp_forward", flags=CFLAGS,
                          shape=[problem.T, problem.ps.size], objects=objects)
-    return with_fixed_inputs(ext, {"nodes": nodes, "T": problem.T})
+    fixed = {"nodes": nodes, "T": problem.T}
+    return (ext, fixed) if raw else with_fixed_inputs(ext, {"nodes": ca.DM(nodes), "T": problem.T})

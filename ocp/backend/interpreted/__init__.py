@@ -28,13 +28,12 @@ class InterpretedBackend(Backend):
                  variants: tuple[str, ...] = ("riccati",)):
         super().__init__(problem, clamp, nthreads, boxqp, variants)
         self._diff = BufferedFunction(derivatives_function(problem, nthreads=nthreads))
-        self._init_passes(backward_function(problem), forward_function(problem, clamp))
+        self._init_passes(BufferedFunction(backward_function(problem)), BufferedFunction(forward_function(problem, clamp)))
 
-    def _init_passes(self, f_back, f_fwd) -> None:
+    def _init_passes(self, back: BufferedFunction, fwd: BufferedFunction) -> None:
         """The backward and forward passes on the derivative pass's output arrays (shared with the compiled
         backend, which builds its own Functions)."""
-        self._back = BufferedFunction(f_back)
-        self._fwd = BufferedFunction(f_fwd)
+        self._back, self._fwd = back, fwd
         for name in DERIVATIVES:
             self._back.bind(name, self._diff.outputs[name])
         self._back_sets = [self._back.outputs, self._back.allocate_outputs()]
