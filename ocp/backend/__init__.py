@@ -51,7 +51,7 @@ def make_constraint_pass(name: str, problem) -> ConstraintPass:
     if name == "compiled":
         from .compiled.codegen import compile_batched
 
-        return ConstraintPass(problem, name, kernel=lambda fn, n: compile_batched(fn)(n))
+        return ConstraintPass(problem, name, kernel=lambda fn, n: (compile_batched(fn)(n, raw=True), {"n": n, "threads": 1}))
     return ConstraintPass(problem, name)
 
 

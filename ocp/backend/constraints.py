@@ -97,8 +97,8 @@ def constraint_count(problem) -> int:
 class ConstraintPass:
     """The rows of every node of ``problem`` at the stacked ``(xs, us)``, in place (see the module docstring).
 
-    ``kernel(fn, n)``: ``fn`` (a :func:`constraint_kernel`) over ``n`` column blocks — ``fn.map(n)``, its compiled
-    counterpart, or ``None`` for the reference build (node by node). After :meth:`call`, ``outputs`` holds
+    ``kernel(fn, n)``: ``fn`` (a :func:`constraint_kernel`) over ``n`` column blocks as ``(Function, fixed inputs)`` —
+    ``(fn.map(n), None)``, or its compiled counterpart with its ``n`` and ``threads``; ``None``: the former. After :meth:`call`, ``outputs`` holds
     ``g, Gx, Gu``; ``lb, ub`` are the rows' bounds.
     """
 
@@ -139,22 +139,22 @@ class ConstraintPass:
         self._row_calls = self._bind(kernel, self._rows, lambda a, b: {"g": out["g"][:, a:b]})
 
     def _bind(self, kernel, kernels: dict, outputs) -> list[BufferedFunction]:
-        """Each group's kernel (``kernel(fn, n)``: over its ``n`` nodes; default CasADi's ``map``) and the terminal
-        node's, on the stacked inputs, writing ``outputs(a, b)`` (the column blocks of nodes ``a … b−1``; the
-        terminal node's without its control outputs)."""
+        """Each group's kernel (``kernel(fn, n)``: over its ``n`` nodes, ``(Function, fixed inputs)`` for
+        :class:`BufferedFunction`; default CasADi's ``map``) and the terminal node's, on the stacked inputs, writing
+        ``outputs(a, b)`` (the column blocks of nodes ``a … b−1``; the terminal node's without its control outputs)."""
         p, T = self.problem, self.problem.T
-        kernel = kernel or (lambda fn, n: fn if n == 1 else fn.map(n))
+        kernel = kernel or (lambda fn, n: (fn if n == 1 else fn.map(n), None))
         xs, us, ps = self.inputs["xs"], self.inputs["us"], self.inputs["ps"][:, 0]
         calls = []
         for g in p.groups:
             a, b = g.start, g.stop
-            ev = BufferedFunction(kernel(kernels[id(g.node), False], g.size))
+            ev = BufferedFunction(*kernel(kernels[id(g.node), False], g.size))
             ev.bind("x", xs[:, a:b])
             ev.bind("u", us[:, a:b])
             ev.bind("p", ps[p._p_offset[a] : p._p_offset[b]])
             ev.bind_outputs(outputs(a, b))
             calls.append(ev)
-        ev = BufferedFunction(kernel(kernels[id(p.terminal_model), True], 1))
+        ev = BufferedFunction(*kernel(kernels[id(p.terminal_model), True], 1))
         ev.bind("x", xs[:, T : T + 1])
         ev.inputs["u"][:] = 0.0
         ev.bind("p", ps[p._p_offset[T] :])
