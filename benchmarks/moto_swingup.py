@@ -383,7 +383,8 @@ def main(argv=None):
               "ddp_reference": refs, "summary": table, "against_gps": comparisons, "best": best, "not_run": not_run,
               "curves": {k: [r["curve"] for r in v["runs"]] for k, v in summary.items()}}
     (args.out / f"{args.name}.json").write_text(json.dumps(report, indent=1))
-    print(f"\nswing-up, {args.rollouts} learning rollouts per run, evaluation on {args.eval} noise-free episodes")
+    budgets = sorted({r["rollouts"] for r in runs})
+    print(f"\nswing-up, {' / '.join(map(str, budgets))} learning rollouts per run, evaluation on {args.eval} noise-free episodes")
     print("DDP optimum: " + ", ".join(f"{t}: {r['cost']:.4f} (success {r['success']}); as a feedback policy on the "
                                       f"evaluation episodes {r['policy_cost']:.4f} (success {r['policy_success']}); "
                                       f"median over its {len(r['start_costs'])} random starts {r['start_cost_median']:.4f}"

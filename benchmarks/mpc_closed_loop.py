@@ -80,11 +80,12 @@ def main(argv: list[str] | None = None) -> dict:
     head = f"{'robot':8s}{'controller':11s}{'solve med':>10s}{'p99':>8s}{'step med':>10s}{'p99':>8s}{'walked':>8s}" \
            f"{'push peak':>10s}{'after':>8s}{'tilt':>7s}  status"
     print(head)
+    cm = lambda v, width: f"{'—':>{width}s}  " if v is None else f"{100 * v:{width}.1f}cm"  # noqa: E731  (no push before the end)
     for r in rows:
         for name in ("crocas", "crocoddyl"):
             c = r[name]
             print(f"{r['robot']:8s}{name:11s}{c['solve_ms_median']:10.2f}{c['solve_ms_p99']:8.2f}{c['compute_ms_median']:10.2f}"
-                  f"{c['compute_ms_p99']:8.2f}{c['distance_m']:7.2f}m{100 * c['push_peak_m']:8.1f}cm{100 * c['drift_after_push_m']:6.1f}cm"
+                  f"{c['compute_ms_p99']:8.2f}{c['distance_m']:7.2f}m{cm(c['push_peak_m'], 8)}{cm(c['drift_after_push_m'], 6)}"
                   f"{c['tilt_max_deg']:6.1f}°  {c['status']}")
         print(f"{'':19s}solve ratio crocas / Crocoddyl: median {r['ratio_solve_median']:.2f}, p99 {r['ratio_solve_p99']:.2f}; "
               f"the two closed loops' bases at most {r['closed_loop_gap_m']:.1e} m apart")
