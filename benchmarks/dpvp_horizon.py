@@ -30,7 +30,13 @@ Closed loops, costs-to-go and optima are saved in ``--ckpt/<system>`` as they ar
 re-run with the same settings reloads them).
 
 The value extension is measured directly too: Vⁿ against ``V(x, n·T)`` (the running cost over n·T nodes without
-terminal, what the induction says Vⁿ approximates) on ``--extension-states`` held-out states, per iteration n.
+terminal, what the induction says Vⁿ approximates) on ``--extension-states`` held-out states, per iteration n; and
+where the learned value is used: at the final states x_T of the learned-terminal OCPs from as many held-out starts,
+Vⁿ(x_T) against V(x_T, n·T) (an OCP that steers to where the network underestimates shows a ratio far below 1).
+``--value-net key=value …``: the value network (``ResidualValueNet``: activation, residual_dim, hidden);
+``--velocity v``, ``--margin m``: the Panda's start distribution for training (the held-out starts stay the
+default's); ``--samples``, ``--th-stop`` (the MPC steps'); each in a
+checkpoint folder of its own.
 ``--augment f``: ∂PVP's data augmentation (``DPVP(augment=f)``: from iteration 2 on, a fraction f of each
 iteration's starts are states the previous OCPs reached; checkpointed in ``<system>_augment<f>_<from>``; the
 closed loops without the learned value are shared with the plain run's folder).
@@ -44,6 +50,7 @@ trajectories of one start, learned vs no terminal) and prints a table and the ta
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import hashlib
 import json
 import os
@@ -85,14 +92,19 @@ def _terminal(kind: str, task: lt.DPVPTask, loop: lt.DPVP) -> ocp.ActionModelAbs
     return loop.terminal()
 
 
-def closed_loop(task: lt.DPVPTask, solver: ocp.SolverDDP, x0: np.ndarray, steps: int, maxiter: int) -> dict:
+def closed_loop(task: lt.DPVPTask, solver: ocp.SolverDDP, x0: np.ndarray, steps: int, maxiter: int,
+                th_stop: float | None = None) -> dict:
     """``steps`` MPC steps from ``x0`` on ``solver``'s problem, the plant being the running model.
     The first OCP is solved to convergence before the loop starts (as a controller is started in
-    practice); every step then gets ``maxiter`` iterations from the shifted previous solution."""
+    practice); every step then gets ``maxiter`` iterations from the shifted previous solution, stopping earlier
+    below ``th_stop`` (default: the solver's own, Crocoddyl's 1e-9)."""
     problem = solver.problem
     problem.x0 = x0
     xs0, us0 = task.default_warm_start(problem) if task.default_warm_start else (None, None)
+    full = solver.options
     first = solver.solve(xs0, us0, maxiter=FULL_SOLVE)
+    if th_stop is not None:
+        solver.options = dataclasses.replace(full, th_stop=th_stop)
     mpc = ocp.MPC(problem, solver, maxiter=maxiter, xs_init=first.xs, us_init=first.us)
     plant = ocp.ShootingProblem(x0, [problem.running_models[0]], lt.zero_terminal(problem.state))
     xs, us = [np.asarray(x0, dtype=float)], []
@@ -101,6 +113,7 @@ def closed_loop(task: lt.DPVPTask, solver: ocp.SolverDDP, x0: np.ndarray, steps:
         plant.x0 = xs[-1]
         xs.append(np.asarray(plant.rollout([u])[1], dtype=float))
         us.append(u)
+    solver.options = full
     return {"xs": np.array(xs), "us": np.array(us), "solve_times": np.array(mpc.solve_times),
             "iterations": np.array([r.iterations for r in mpc.results]),
             "failed_steps": int(sum(not _usable(r) for r in mpc.results))}
@@ -200,16 +213,59 @@ def value_extension(task: lt.DPVPTask, loop: lt.DPVP, X: np.ndarray, folder: Pat
     return rows
 
 
+def terminal_states(task: lt.DPVPTask, loop: lt.DPVP, X: np.ndarray, folder: Path, codegen: bool) -> dict:
+    """Where the learned value is used: the OCP of horizon T with the last Vⁿ as terminal, solved from the held-out
+    starts ``X`` — at its final state x_T, Vⁿ(x_T) against the value it stands for there, ``V(x_T, n·T)`` (no
+    terminal), and the fastest joint velocity |v_T| (a multibody state's; NaN otherwise). A ratio far below 1 is
+    the OCP steering to where the network underestimates (cached in ``folder``)."""
+    n, T = loop.iteration, loop.T
+    key = hashlib.sha256(json.dumps([X.tolist(), n, T]).encode()).hexdigest()[:12]
+    path = folder / f"terminal_states_{key}.npz"
+    cached = _load(path, ("V_hat", "V_ref", "v_max"))
+    if cached is None:
+        short = ocp.SolverFDDP(task.reference_problem(X[0], T, loop.terminal()), codegen=codegen)
+        zero = lt.zero_terminal(task.default_terminal.state)
+        long = ocp.SolverFDDP(task.reference_problem(X[0], n * T, zero), codegen=codegen, th_stop=REFERENCE_TH_STOP)
+        xT = []
+        for x0 in tqdm(X, desc="x_T of the learned-terminal OCPs", leave=False):
+            best = best_solve(task, short, x0)
+            xT.append(np.full(X.shape[1], np.nan) if best is None else np.asarray(best.xs[-1]))
+        xT = np.array(xT)
+        ok = np.all(np.isfinite(xT), axis=1)
+        V_ref = np.full(len(X), np.nan)
+        for i in np.flatnonzero(ok):
+            best = best_solve(task, long, xT[i])
+            V_ref[i] = np.nan if best is None else best.cost
+        with torch.no_grad():
+            V_hat = np.where(ok, loop.value(np.where(ok[:, None], xT, X)), np.nan)
+        nv = getattr(task.default_terminal.state, "nv", None)
+        cached = {"V_hat": V_hat, "V_ref": V_ref, "v_max": np.abs(xT[:, -nv:]).max(axis=1) if nv else np.full(len(X), np.nan)}
+        _save(path, cached)
+    ok = np.isfinite(cached["V_ref"]) & np.isfinite(cached["V_hat"])
+    ratio = cached["V_hat"][ok] / cached["V_ref"][ok]
+    return {"n": n, "horizon": n * T, "states": int(ok.sum()), "V_hat_median": float(np.median(cached["V_hat"][ok])),
+            "V_ref_median": float(np.median(cached["V_ref"][ok])), "ratio_median": float(np.median(ratio)),
+            "ratio_q25": float(np.quantile(ratio, 0.25)), "ratio_q75": float(np.quantile(ratio, 0.75)),
+            "v_max_median": float(np.median(cached["v_max"][ok]))}
+
+
 def study(name: str, args) -> dict:
     cfg = SYSTEMS[name]
-    task = lt.TASKS[name](horizon=args.train_T, **cfg["task"])
-    suffix = "" if not args.augment else f"_augment{args.augment:g}_{args.augment_from}"
+    sampler = {k: v for k, v in (("velocity", args.velocity), ("margin", args.margin)) if v is not None} if name == "panda" else {}
+    task = lt.TASKS[name](horizon=args.train_T, **cfg["task"], **sampler)
+    # the held-out starts of every variant: the default task's (another start distribution trains the loop only)
+    default = lt.TASKS[name](horizon=args.train_T, **cfg["task"]) if sampler else task
+    value_net = _value_net(args.value_net)
+    suffix = ("".join(f"_{k[0]}{v:g}" for k, v in sampler.items())
+              + ("" if not args.augment else f"_augment{args.augment:g}_{args.augment_from}")
+              + "".join(f"_{k}{'x'.join(map(str, v)) if isinstance(v, tuple) else v}" for k, v in sorted(value_net.items()))
+              + ("" if args.samples in (None, cfg["samples"]) else f"_n{args.samples}"))
     loop = task.loop(args.ckpt / (name + suffix), samples_per_iter=args.samples or cfg["samples"], seed=args.seed,
-                     augment=args.augment, augment_from=args.augment_from)
+                     augment=args.augment, augment_from=args.augment_from, **({"value_net": value_net} if value_net else {}))
     t0 = time.perf_counter()
     history = loop.run(args.iterations or cfg["iterations"])
     train_wall = sum(h["solve_time"] + h["train_time"] for h in history)
-    starts = task.sample_x0(np.random.default_rng([args.seed, 31337]), args.starts)
+    starts = default.sample_x0(np.random.default_rng([args.seed, 31337]), args.starts)
     if name == "panda":
         starts[:, task.default_terminal.state.nq:] = 0.0   # reaching starts at rest
     steps, long = args.steps or cfg["steps"], args.long or cfg["long"]
@@ -218,13 +274,15 @@ def study(name: str, args) -> dict:
     # interruption only redoes what is missing
     folder = args.ckpt / (name + suffix)
     extension = value_extension(task, loop, loop.validation_x0[: args.extension_states], args.ckpt / name, codegen)
-    settings = hashlib.sha256(json.dumps([starts.tolist(), steps, args.maxiter, len(history), args.seed]).encode()).hexdigest()[:12]
+    at_terminal = terminal_states(task, loop, starts[: args.extension_states], folder, codegen)
+    settings = hashlib.sha256(json.dumps([starts.tolist(), steps, args.maxiter, len(history), args.seed]
+                                         + ([] if args.th_stop is None else [args.th_stop])).encode()).hexdigest()[:12]
     runs = {}
     for T in args.horizons:
         for kind in TERMINALS:
             def compute(T=T, kind=kind) -> list[dict]:
                 solver = ocp.SolverFDDP(task.reference_problem(starts[0], T, _terminal(kind, task, loop)), codegen=codegen)
-                return [closed_loop(task, solver, x0, steps, args.maxiter)
+                return [closed_loop(task, solver, x0, steps, args.maxiter, args.th_stop)
                         for x0 in tqdm(starts, desc=f"{name}: MPC T = {T}, {kind} terminal", leave=False)]
 
             # the closed loops without the learned value do not depend on the loop's options: shared with the plain run
@@ -270,12 +328,27 @@ def study(name: str, args) -> dict:
                      "failed_tails": int(sum(t is None for t in tails[key])), "excess": excess.tolist()})
     example = {kind: runs[(args.plot_T, kind)][0]["xs"].tolist() for kind in ("none", "learned") if (args.plot_T, kind) in runs}
     return {"system": name, "augment": args.augment, "augment_from": args.augment_from if args.augment else None,
+            "velocity": sampler.get("velocity"), "margin": sampler.get("margin"),
+            "value_net": {k: list(v) if isinstance(v, tuple) else v for k, v in value_net.items()},
             "augmented_per_iteration": [h.get("augmented", 0) for h in history], "value_extension": extension,
+            "terminal_states": at_terminal,
             "train_T": args.train_T, "dpvp_iterations": len(history),
             "samples_per_iteration": loop.N, "training_wall_s": train_wall,
             "wall_s_this_run": time.perf_counter() - t0, "steps": steps, "long": long, "dt": cfg["task"]["dt"],
             "optimum_median": float(np.median(optimum)), "optimum_from_closed_loop_warm_start": improved,
             "rows": rows, "targets": targets(rows), "example_start": starts[0].tolist(), "example": example}
+
+
+def _value_net(items: list[str]) -> dict:
+    """``--value-net`` ``key=value`` pairs → :class:`~crocas.learned_terminal.ResidualValueNet` keywords
+    (``hidden=64,64``: a tuple of ints; ``residual_dim=14``: an int; ``activation=elu``: a string)."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or key not in ("hidden", "residual_dim", "activation"):
+            raise SystemExit(f"--value-net: expected hidden=…, residual_dim=… or activation=…, got {item!r}")
+        out[key] = tuple(int(v) for v in value.split(",")) if key == "hidden" else int(value) if key == "residual_dim" else value
+    return out
 
 
 def targets(rows: list[dict]) -> dict:
@@ -369,12 +442,24 @@ def main(argv=None):
     parser.add_argument("--steps", type=int, default=None, help="closed-loop steps (default: per system)")
     parser.add_argument("--long", type=int, default=None, help="nodes of the reference optimum (default: per system)")
     parser.add_argument("--maxiter", type=int, default=3, help="FDDP iterations per MPC step")
+    parser.add_argument("--th-stop", type=float, default=None,
+                        help="the MPC steps' th_stop (default: FDDP's 1e-9; the first solve of each closed loop keeps it)")
     parser.add_argument("--plot-T", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--augment", type=float, default=0.0,
                         help="∂PVP data augmentation: the fraction of each iteration's starts taken from the states the "
                              "previous iteration's OCPs reached (DPVP(augment=...))")
     parser.add_argument("--augment-from", choices=("terminal", "trajectory"), default="terminal")
+    parser.add_argument("--value-net", nargs="+", default=[], metavar="KEY=VALUE",
+                        help="the value network (ResidualValueNet keywords), e.g. activation=elu residual_dim=14 hidden=64,64,64; "
+                             "checkpointed in a folder named after them")
+    parser.add_argument("--velocity", type=float, default=None,
+                        help="the Panda's start distribution: joint velocities uniform in ±velocity rad/s (panda_task's "
+                             "velocity; default its 0.5); checkpointed in panda_v<velocity>[_augment…]")
+    parser.add_argument("--margin", type=float, default=None,
+                        help="the Panda's start distribution: joint positions within the limits shrunk by this fraction of "
+                             "each range (panda_task's margin; default its 0.2; 0 = the whole range); the held-out starts "
+                             "stay the default task's")
     parser.add_argument("--extension-states", type=int, default=32,
                         help="held-out states of the value-extension measurement (Vⁿ against V(x, n·T))")
     parser.add_argument("--ckpt", type=Path, default=RESULTS / "dpvp_horizon_ckpt")
@@ -411,6 +496,12 @@ def main(argv=None):
             for e in res["value_extension"]:
                 print(f"    n = {e['n']}: V(x, {e['horizon']}) median {e['V_ref_median']:.4g}, Vⁿ median {e['V_hat_median']:.4g}, "
                       f"ratio median {e['ratio_median']:.3f} [{e['ratio_q25']:.3f}, {e['ratio_q75']:.3f}]")
+        if res.get("terminal_states"):
+            e = res["terminal_states"]
+            print(f"  at x_T of the learned-terminal OCPs from {e['states']} held-out starts: V{e['n']} median {e['V_hat_median']:.4g}, "
+                  f"V(x_T, {e['horizon']}) median {e['V_ref_median']:.4g}, ratio median {e['ratio_median']:.3f} "
+                  f"[{e['ratio_q25']:.3f}, {e['ratio_q75']:.3f}]" + ("" if np.isnan(e["v_max_median"]) else
+                                                                      f"; fastest joint |v_T| median {e['v_max_median']:.2f} rad/s"))
         for key, t in res["targets"].items():
             print(f"  target {key}: {'met' if t['met'] else 'NOT met' if t['met'] is not None else 'n/a'} "
                   + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in t.items() if k != "met"))
