@@ -198,7 +198,9 @@ def locomotion() -> str:
                      f"{r['compile_s']:.1f} s"])
     return ("### Legged locomotion\n\n`python benchmarks/locomotion_vs_crocoddyl.py [--cached]` — Crocoddyl's example gaits "
             "built by both libraries (ANYmal, the Talos legs), FDDP from the quasi-static warm start, one thread each; the "
-            "one-off compile into an empty cache first " + source("locomotion_vs_crocoddyl") + ".\n\n"
+            "one-off compile into an empty cache first " + source("locomotion_vs_crocoddyl") + ". The compile seconds are "
+            "absolute, so they move with the shared host's load, as Crocoddyl's own time per iteration in the same run "
+            "shows; the ratios do not.\n\n"
             + table(["gait", "T", "node models", "iterations (crocas / Crocoddyl)", "crocas / iteration", "Crocoddyl / iteration",
                      "ratio", "phase ratios (derivatives / backward / forward)", "cold compile"], rows))
 
@@ -249,6 +251,28 @@ def sensitivities() -> str:
                      "IPOPT solve + gradient", "IPOPT / adjoint", "kernels"], cost))
 
 
+def _dpvp_flags(settings: dict) -> str:
+    """The ``dpvp_horizon.py`` flags of a run that differ from the defaults, from the settings its JSON records."""
+    flags = []
+    if settings.get("horizons") not in (None, [5, 10, 20, 50, 100]):
+        flags.append("--horizons " + " ".join(map(str, settings["horizons"])))
+    for key in ("samples", "velocity", "margin"):
+        if settings.get(key) is not None:
+            flags.append(f"--{key} {settings[key]:g}")
+    if settings.get("value_net"):
+        flags.append("--value-net " + " ".join(settings["value_net"]))
+    if settings.get("augment"):
+        flags.append(f"--augment {settings['augment']:g}" + (" --augment-from trajectory" if settings.get("augment_from") == "trajectory" else ""))
+    flags.append(f"--name {settings.get('name', 'dpvp_horizon')}")
+    return " ".join(flags)
+
+
+#: the Panda runs of ``benchmarks/dpvp_horizon.py`` in the variants table (each ``--name``'s JSON)
+DPVP_PANDA_VARIANTS = ("dpvp_horizon_panda", "dpvp_horizon_panda_augment", "dpvp_horizon_panda_augment_trajectory",
+                       "dpvp_horizon_panda_v2", "dpvp_horizon_panda_elu14", "dpvp_horizon_panda_elu14_n1000",
+                       "dpvp_horizon_panda_elu14_n1000_augment", "dpvp_horizon_panda_wide")
+
+
 def dpvp() -> str:
     out = ["### ∂PVP (`make bench-learning`)\n"]
     d = load("dpvp_arm")
@@ -270,24 +294,34 @@ def dpvp() -> str:
         out.append("`python benchmarks/dpvp_horizon.py` — the learned value as a longer horizon: closed-loop MPC at horizon T with "
                    "no terminal, the hand-written one or the learned Vⁿ; median excess of the closed-loop cost over the long-horizon "
                    "optimum " + source("dpvp_horizon") + ".\n\n" + table(["system", "T", "none", "hand", "learned"], rows))
-    variants = [(name, load(name)) for name in ("dpvp_horizon_panda", "dpvp_horizon_panda_augment",
-                                                 "dpvp_horizon_panda_augment_trajectory")
-                if (RESULTS / f"{name}.json").exists()]
-    variants = [(name, v["results"][0]) for name, v in variants if v["results"][0].get("value_extension")]
+    variants = [(name, load(name)) for name in DPVP_PANDA_VARIANTS if (RESULTS / f"{name}.json").exists()]
+    variants = [(name, v["results"][0], v.get("settings", {})) for name, v in variants if v["results"][0].get("value_extension")]
     if variants:
         rows = []
-        for name, res in variants:
+        for name, res, settings in variants:
             at = {(r["T"], r["terminal"]): r["excess_median"] for r in res["rows"]}
             ext = {e["n"]: e["ratio_median"] for e in res["value_extension"]}
-            label = "none" if not res.get("augment") else f"{100 * res['augment']:.0f} % of the starts from {res['augment_from']} states"
-            rows.append([label, f"{100 * at[(10, 'none')]:.1f} %", f"{100 * at[(5, 'learned')]:.1f} %",
-                         f"{100 * at[(10, 'learned')]:.1f} %", f"{100 * at[(20, 'learned')]:.1f} %",
-                         f"{ext[2]:.2f}", f"{ext[max(ext)]:.2f} (n = {max(ext)})"])
-        out.append("The Panda with ∂PVP's data augmentation (`--augment`): the same study, and the value extension measured "
-                   "directly — the median over held-out states of Vⁿ / V(x, n·T) (1 = the learned value is the n·T-node "
-                   "value it stands for) " + ", ".join(source(n) for n, _ in variants) + ".\n\n"
-                   + table(["augmentation", "T = 10, no terminal", "T = 5, learned", "T = 10, learned", "T = 20, learned",
-                            "V² / V(x, 2T)", "Vⁿ / V(x, nT), last n"], rows))
+            net = res.get("value_net") or {}
+            net = (f"{net.get('activation', 'tanh')}, residual {net.get('residual_dim', 3)}"
+                   + (f", hidden {'×'.join(map(str, net['hidden']))}" if net.get("hidden") else ""))
+            aug = "—" if not res.get("augment") else f"{100 * res['augment']:.0f} % from {res['augment_from']} states"
+            pct = lambda key: f"{100 * at[key]:.1f} %" if key in at else "—"  # noqa: E731
+            xt = res.get("terminal_states")
+            margin = 0.2 if res.get("margin") is None else res["margin"]
+            starts = f"q: limits less {100 * margin:.0f} %, v: ±{res.get('velocity') or 0.5:g} rad/s"
+            rows.append([net, res["samples_per_iteration"], starts, aug, pct((10, "none")),
+                         pct((5, "learned")), pct((10, "learned")), pct((20, "learned")), f"{ext[2]:.2f}",
+                         f"{ext[max(ext)]:.2f} (n = {max(ext)})",
+                         "—" if not xt else f"{xt['ratio_median']:.2g} (|v_T| {xt['v_max_median']:.1f} rad/s)",
+                         f"`{_dpvp_flags(settings)}`"])
+        out.append("The Panda, variants of the loop (`--value-net`, `--samples`, `--velocity`, `--margin`, `--augment`): the same study, "
+                   "the value extension measured directly — the median over held-out states of Vⁿ / V(x, n·T) (1 = the learned "
+                   "value is the n·T-node value it stands for) — and where the learned value is used: at the final state x_T of "
+                   "the learned-terminal OCP (T = 10) from the held-out rest starts, Vⁿ(x_T) / V(x_T, n·T) and the fastest joint "
+                   "velocity there " + ", ".join(source(n) for n, _, _ in variants) + ".\n\n"
+                   + table(["value network", "OCPs per iteration", "training starts", "augmentation",
+                            "T = 10, no terminal", "T = 5, learned", "T = 10, learned", "T = 20, learned", "V² / V(x, 2T)",
+                            "Vⁿ / V(x, nT), last n", "Vⁿ(x_T) / V(x_T, nT)", "flags (with `--systems panda`)"], rows))
     d = load("dpvp_unicycle")
     if d:
         its = d["per_iteration"]
