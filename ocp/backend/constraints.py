@@ -97,8 +97,9 @@ def constraint_count(problem) -> int:
 class ConstraintPass:
     """The rows of every node of ``problem`` at the stacked ``(xs, us)``, in place (see the module docstring).
 
-    ``kernel(fn, n)``: ``fn`` (a :func:`constraint_kernel`) over ``n`` column blocks as ``(Function, fixed inputs)`` —
-    ``(fn.map(n), None)``, or its compiled counterpart with its ``n`` and ``threads``; ``None``: the former. After :meth:`call`, ``outputs`` holds
+    ``kernel(fn, n)``: ``fn`` (a :func:`constraint_kernel`) over ``n`` column blocks as ``(Function, fixed
+    inputs)`` — ``(fn.map(n), None)``, or its compiled counterpart with its ``n`` and ``threads``; ``None``: the
+    former. After :meth:`call`, ``outputs`` holds
     ``g, Gx, Gu``; ``lb, ub`` are the rows' bounds.
     """
 
