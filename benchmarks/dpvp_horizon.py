@@ -183,33 +183,44 @@ def best_solve(task: lt.DPVPTask, solver: ocp.SolverDDP, x0: np.ndarray, warm: t
     return task.best_solution(solver, x0, warm, maxiter=FULL_SOLVE)
 
 
-def value_extension(task: lt.DPVPTask, loop: lt.DPVP, X: np.ndarray, folder: Path, codegen: bool) -> list[dict]:
-    """Vⁿ against ``V(x, n·T)`` (the running cost over n·T nodes, no terminal: what ∂PVP's induction says Vⁿ
-    approximates) at the held-out states ``X``, for every iteration n of ``loop``; the references are cached."""
-    T, rows = loop.T, []
+def values_without_terminal(task: lt.DPVPTask, X: np.ndarray, horizon: int, codegen: bool) -> np.ndarray:
+    """``V(x, horizon)`` (M,) at the rows of ``X``: the running cost over ``horizon`` nodes without terminal, FDDP's
+    :func:`best_solve` (inf where none is usable) — what ∂PVP's induction says Vⁿ approximates at n·T nodes."""
     zero = lt.zero_terminal(task.default_terminal.state)
+    solver = ocp.SolverFDDP(task.reference_problem(X[0], horizon, zero), codegen=codegen, th_stop=REFERENCE_TH_STOP)
+    out = []
+    for x0 in tqdm(X, desc=f"V(x, {horizon})", leave=False):
+        best = best_solve(task, solver, x0)
+        out.append(np.inf if best is None else best.cost)
+    return np.array(out)
+
+
+def _ratio_summary(V_hat: np.ndarray, V_ref: np.ndarray) -> dict:
+    """Medians of both and the median and quartiles of ``V_hat / V_ref`` where both are finite."""
+    ok = np.isfinite(V_ref) & np.isfinite(V_hat)
+    ratio = V_hat[ok] / V_ref[ok]
+    return {"V_hat_median": float(np.median(V_hat[ok])), "V_ref_median": float(np.median(V_ref[ok])),
+            "ratio_median": float(np.median(ratio)), "ratio_q25": float(np.quantile(ratio, 0.25)),
+            "ratio_q75": float(np.quantile(ratio, 0.75)), "rel_error_median": float(np.median(np.abs(ratio - 1.0)))}
+
+
+def value_extension(task: lt.DPVPTask, loop: lt.DPVP, X: np.ndarray, folder: Path, codegen: bool) -> list[dict]:
+    """Vⁿ against ``V(x, n·T)`` (:func:`values_without_terminal`) at the held-out states ``X``, for every iteration n
+    of ``loop``; the references are cached."""
+    T, rows = loop.T, []
     for n in range(1, loop.iteration + 1):
         key = hashlib.sha256(json.dumps([X.tolist(), n * T]).encode()).hexdigest()[:12]
         path = folder.parent / f"{folder.name}_values" / f"V_{n * T}_{key}.npz"   # shared by the augmented and plain loops
         cached = _load(path, ("V",))
         if cached is None:
-            solver = ocp.SolverFDDP(task.reference_problem(X[0], n * T, zero), codegen=codegen, th_stop=REFERENCE_TH_STOP)
-            V = []
-            for x0 in tqdm(X, desc=f"V(x, {n * T})", leave=False):
-                best = best_solve(task, solver, x0)
-                V.append(np.inf if best is None else best.cost)
-            cached = {"V": np.array(V)}
+            cached = {"V": values_without_terminal(task, X, n * T, codegen)}
             _save(path, cached)
         V_ref = cached["V"]
         net = loop.networks_at(n)[0]
         with torch.no_grad():
             V_hat = net(torch.as_tensor(X, dtype=torch.float64)).numpy()
-        ok = np.isfinite(V_ref)
-        ratio = V_hat[ok] / V_ref[ok]
-        rows.append({"n": n, "horizon": n * T, "V_ref_median": float(np.median(V_ref[ok])), "V_hat_median": float(np.median(V_hat[ok])),
-                     "ratio_median": float(np.median(ratio)), "ratio_q25": float(np.quantile(ratio, 0.25)),
-                     "ratio_q75": float(np.quantile(ratio, 0.75)),
-                     "rel_error_median": float(np.median(np.abs(ratio - 1.0))), "references_failed": int((~ok).sum())})
+        rows.append({"n": n, "horizon": n * T, **_ratio_summary(V_hat, V_ref),
+                     "references_failed": int((~np.isfinite(V_ref)).sum())})
     return rows
 
 
@@ -224,8 +235,6 @@ def terminal_states(task: lt.DPVPTask, loop: lt.DPVP, X: np.ndarray, folder: Pat
     cached = _load(path, ("V_hat", "V_ref", "v_max"))
     if cached is None:
         short = ocp.SolverFDDP(task.reference_problem(X[0], T, loop.terminal()), codegen=codegen)
-        zero = lt.zero_terminal(task.default_terminal.state)
-        long = ocp.SolverFDDP(task.reference_problem(X[0], n * T, zero), codegen=codegen, th_stop=REFERENCE_TH_STOP)
         xT = []
         for x0 in tqdm(X, desc="x_T of the learned-terminal OCPs", leave=False):
             best = best_solve(task, short, x0)
@@ -233,19 +242,14 @@ def terminal_states(task: lt.DPVPTask, loop: lt.DPVP, X: np.ndarray, folder: Pat
         xT = np.array(xT)
         ok = np.all(np.isfinite(xT), axis=1)
         V_ref = np.full(len(X), np.nan)
-        for i in np.flatnonzero(ok):
-            best = best_solve(task, long, xT[i])
-            V_ref[i] = np.nan if best is None else best.cost
-        with torch.no_grad():
-            V_hat = np.where(ok, loop.value(np.where(ok[:, None], xT, X)), np.nan)
+        if ok.any():
+            V_ref[ok] = values_without_terminal(task, xT[ok], n * T, codegen)
+        V_hat = np.where(ok, loop.value(np.where(ok[:, None], xT, X)), np.nan)
         nv = getattr(task.default_terminal.state, "nv", None)
         cached = {"V_hat": V_hat, "V_ref": V_ref, "v_max": np.abs(xT[:, -nv:]).max(axis=1) if nv else np.full(len(X), np.nan)}
         _save(path, cached)
     ok = np.isfinite(cached["V_ref"]) & np.isfinite(cached["V_hat"])
-    ratio = cached["V_hat"][ok] / cached["V_ref"][ok]
-    return {"n": n, "horizon": n * T, "states": int(ok.sum()), "V_hat_median": float(np.median(cached["V_hat"][ok])),
-            "V_ref_median": float(np.median(cached["V_ref"][ok])), "ratio_median": float(np.median(ratio)),
-            "ratio_q25": float(np.quantile(ratio, 0.25)), "ratio_q75": float(np.quantile(ratio, 0.75)),
+    return {"n": n, "horizon": n * T, "states": int(ok.sum()), **_ratio_summary(cached["V_hat"], cached["V_ref"]),
             "v_max_median": float(np.median(cached["v_max"][ok]))}
 
 
