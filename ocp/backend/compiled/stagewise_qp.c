@@ -2,6 +2,7 @@
    nu = @M@, @NC@ constraint rows per node, any horizon: the C of crocas.ocp.backend.reference.stagewise_qp
    (its docstring states the algorithm), iteration for iteration. Column-major arrays, stacked per node. */
 #include <math.h>
+#include <stdlib.h>
 #include <string.h>
 
 #define N @N@
@@ -18,7 +19,10 @@ typedef struct {
 } Data;
 
 typedef struct {
-  double *dx, *du, *dxt, *dut, *y, *z, *rho_vec, *Vx, *Vxx, *K, *k, *chol, *Vxx_fs, *zr, *zp;
+  double *dx, *du, *dxt, *dut, *y, *z, *rho_vec, *Vx, *Vxx, *K, *k, *Lr, *Vxx_fs, *zr, *zp;
+  /* transposed copies for the ADMM iterations' products A^T x, as column updates (they vectorise; dot products of
+     length N do not): Fx^T (N x N), Fu^T (M x N), Gx^T (N x NC, T + 1 nodes), Gu^T (M x NC), K^T (N x M) */
+  double *FxT, *FuT, *GxT, *GuT, *KT;
   double rho, norms[4];   /* primal, dual, primal_rel, dual_rel */
   int stale;              /* the factors predate the penalties (rho changed since the last full sweep) */
 } State;
@@ -64,8 +68,22 @@ static void chol_solve(const double *L, double *b) {
   }
 }
 
+/* b <- (L L^T)^-1 b for Lr: L with the reciprocals of its diagonal */
+static void chol_solve_recip(const double *restrict Lr, double *restrict b) {
+  for (int i = 0; i < M; ++i) {
+    double v = b[i];
+    for (int c = 0; c < i; ++c) v -= Lr[i + c * M] * b[c];
+    b[i] = v * Lr[i + i * M];
+  }
+  for (int i = M - 1; i >= 0; --i) {
+    double v = b[i];
+    for (int r = i + 1; r < M; ++r) v -= Lr[r + i * M] * b[r];
+    b[i] = v * Lr[i + i * M];
+  }
+}
+
 /* out = A^T x for A (rows x cols); out += when acc */
-static inline void mtv(const double *A, const double *x, int rows, int cols, double *out, int acc) {
+static inline void mtv(const double *restrict A, const double *restrict x, int rows, int cols, double *restrict out, int acc) {
   for (int j = 0; j < cols; ++j) {
     double v = 0.0;
     for (int i = 0; i < rows; ++i) v += A[i + j * rows] * x[i];
@@ -74,9 +92,18 @@ static inline void mtv(const double *A, const double *x, int rows, int cols, dou
 }
 
 /* out = A x for A (rows x cols) */
-static inline void mv(const double *A, const double *x, int rows, int cols, double *out) {
+static inline void mv(const double *restrict A, const double *restrict x, int rows, int cols, double *restrict out) {
   for (int i = 0; i < rows; ++i) out[i] = 0.0;
   for (int j = 0; j < cols; ++j) for (int i = 0; i < rows; ++i) out[i] += A[i + j * rows] * x[j];
+}
+
+/* out (rows) += A x for A (rows x cols) */
+static inline void mv_acc(const double *restrict A, const double *restrict x, int rows, int cols, double *restrict out) {
+  for (int j = 0; j < cols; ++j) for (int i = 0; i < rows; ++i) out[i] += A[i + j * rows] * x[j];
+}
+
+static void transpose_to(double *restrict D, const double *restrict S, int rows, int cols) {   /* D = S^T */
+  for (int j = 0; j < cols; ++j) for (int i = 0; i < rows; ++i) D[j + i * cols] = S[i + j * rows];
 }
 
 /* the full sweep (new factors); constrained: with the sigma and rho terms */
@@ -168,7 +195,7 @@ static int sweep(const Data *d, State *s, const double *o, double preg, double d
       }
     }
     for (int i = 0; i < M; ++i) Quu[i + i * M] += dreg;
-    double *L = s->chol + t * M * M, *K = s->K + t * M * N, *k = s->k + t * M;
+    double L[M * M > 0 ? M * M : 1], *K = s->K + t * M * N, *k = s->k + t * M;
     if (M > 0) {
       if (!cholesky(Quu, L)) return 0;
       for (int j = 0; j < N; ++j) {   /* K = Quu^-1 Qxu^T: column j of K is row j of Qxu */
@@ -179,6 +206,13 @@ static int sweep(const Data *d, State *s, const double *o, double preg, double d
       }
       for (int i = 0; i < M; ++i) k[i] = Qu[i];
       chol_solve(L, k);
+      /* for the ADMM iterations on these factors: L with the reciprocals of its diagonal (their solves multiply,
+         no divisions; an explicit inverse would lose the accuracy of the triangular solves when Quu is ill
+         conditioned, as the equality rows' penalties 1e3 rho make it) and K^T */
+      double *Lr = s->Lr + t * M * M;
+      memcpy(Lr, L, sizeof(double) * M * M);
+      for (int i = 0; i < M; ++i) Lr[i + i * M] = 1.0 / L[i + i * M];
+      transpose_to(s->KT + t * N * M, K, M, N);
     }
     double *Vx = s->Vx + t * N, *Vxx = s->Vxx + t * N * N;
     for (int i = 0; i < N; ++i) {
@@ -204,51 +238,50 @@ static int sweep(const Data *d, State *s, const double *o, double preg, double d
 static void sweep_vectors(const Data *d, State *s, const double *o) {
   const int T = d->T;
   const double sg = o[O_SIGMA];
-  double dual[NC > 0 ? NC : 1], vx[N], Qx[N], Qu[M > 0 ? M : 1];
-  double *VxT = s->Vx + T * N;
+  double dual[NC > 0 ? NC : 1], vx[N], Qx[N], Qu[M > 0 ? M : 1], kl[M > 0 ? M : 1], vn[N];
   {
-    const double *GxT = d->Gx + T * NC * N, *y = s->y + T * NC, *z = s->z + T * NC, *r = s->rho_vec + T * NC;
-    for (int i = 0; i < N; ++i) VxT[i] = d->LxT[i] - sg * s->dx[T * N + i];
+    const double *y = s->y + T * NC, *z = s->z + T * NC, *r = s->rho_vec + T * NC;
+    for (int i = 0; i < N; ++i) vn[i] = d->LxT[i] - sg * s->dx[T * N + i];
     for (int c = 0; c < NC; ++c) dual[c] = y[c] - r[c] * z[c];
-    mtv(GxT, dual, NC, N, VxT, 1);
+    mv_acc(s->GxT + T * N * NC, dual, N, NC, vn);
+    memcpy(s->Vx + T * N, vn, sizeof vn);
   }
   for (int t = T - 1; t >= 0; --t) {
-    const double *Fx = d->Fx + t * N * N, *Fu = d->Fu + t * N * M, *Gx = d->Gx + t * NC * N, *Gu = d->Gu + t * NC * M;
     const double *y = s->y + t * NC, *z = s->z + t * NC, *r = s->rho_vec + t * NC;
-    for (int i = 0; i < N; ++i) vx[i] = s->Vxx_fs[t * N + i] + s->Vx[(t + 1) * N + i];
+    const double *restrict f = s->Vxx_fs + t * N, *restrict lx = d->Lx + t * N, *restrict lu = d->Lu + t * M;
+    const double *restrict xt = s->dx + t * N, *restrict ut = s->du + t * M;
+    for (int i = 0; i < N; ++i) vx[i] = f[i] + vn[i];
     for (int c = 0; c < NC; ++c) dual[c] = y[c] - r[c] * z[c];
-    for (int i = 0; i < N; ++i) Qx[i] = d->Lx[t * N + i] - sg * s->dx[t * N + i];
-    if (t > 0) mtv(Gx, dual, NC, N, Qx, 1);
-    mtv(Fx, vx, N, N, Qx, 1);
-    for (int i = 0; i < M; ++i) Qu[i] = d->Lu[t * M + i] - sg * s->du[t * M + i];
-    mtv(Gu, dual, NC, M, Qu, 1);
-    mtv(Fu, vx, N, M, Qu, 1);
-    double *K = s->K + t * M * N, *k = s->k + t * M, *Vx = s->Vx + t * N;
-    if (M > 0) {
-      for (int i = 0; i < M; ++i) k[i] = Qu[i];
-      chol_solve(s->chol + t * M * M, k);
-    }
-    for (int i = 0; i < N; ++i) {
-      double v = 0.0;
-      for (int c = 0; c < M; ++c) v += K[c + i * M] * Qu[c];
-      Vx[i] = Qx[i] - v;
-    }
+    for (int i = 0; i < N; ++i) Qx[i] = lx[i] - sg * xt[i];
+    if (t > 0) mv_acc(s->GxT + t * N * NC, dual, N, NC, Qx);
+    mv_acc(s->FxT + t * N * N, vx, N, N, Qx);
+    for (int i = 0; i < M; ++i) Qu[i] = lu[i] - sg * ut[i];
+    mv_acc(s->GuT + t * M * NC, dual, M, NC, Qu);
+    mv_acc(s->FuT + t * M * N, vx, M, N, Qu);
+    memcpy(kl, Qu, sizeof kl);
+    if (M > 0) chol_solve_recip(s->Lr + t * M * M, kl);   /* Quu^-1 Qu */
+    memcpy(vn, Qx, sizeof vn);                          /* Vx = Qx - K^T Qu */
+    for (int c = 0; c < M; ++c) for (int i = 0; i < N; ++i) vn[i] -= s->KT[t * N * M + i + c * N] * Qu[c];
+    memcpy(s->k + t * M, kl, sizeof(double) * M);
+    memcpy(s->Vx + t * N, vn, sizeof vn);
   }
 }
 
 static void rollout(const Data *d, const State *s, double *dx, double *du) {
+  /* on local copies of the state and control (they alias no matrix: the loops vectorise without checks) */
+  double x[N], u[M > 0 ? M : 1], xn[N];
+  memcpy(x, dx, sizeof x);
   for (int t = 0; t < d->T; ++t) {
-    const double *Fx = d->Fx + t * N * N, *Fu = d->Fu + t * N * M, *K = s->K + t * M * N, *k = s->k + t * M;
-    const double *x = dx + t * N;
-    double *u = du + t * M, *xn = dx + (t + 1) * N;
-    for (int i = 0; i < M; ++i) {
-      double v = 0.0;
-      for (int c = 0; c < N; ++c) v += K[i + c * M] * x[c];
-      u[i] = -k[i] - v;
-    }
-    for (int i = 0; i < N; ++i) xn[i] = d->fs[(t + 1) * N + i];
+    const double *restrict Fx = d->Fx + t * N * N, *restrict Fu = d->Fu + t * N * M, *restrict K = s->K + t * M * N;
+    const double *restrict k = s->k + t * M, *restrict f = d->fs + (t + 1) * N;
+    for (int i = 0; i < M; ++i) u[i] = -k[i];
+    for (int c = 0; c < N; ++c) for (int i = 0; i < M; ++i) u[i] -= K[i + c * M] * x[c];
+    for (int i = 0; i < N; ++i) xn[i] = f[i];
     for (int j = 0; j < N; ++j) for (int i = 0; i < N; ++i) xn[i] += Fx[i + j * N] * x[j];
     for (int j = 0; j < M; ++j) for (int i = 0; i < N; ++i) xn[i] += Fu[i + j * N] * u[j];
+    memcpy(du + t * M, u, sizeof(double) * M);
+    memcpy(dx + (t + 1) * N, xn, sizeof xn);
+    memcpy(x, xn, sizeof x);
   }
 }
 
@@ -310,19 +343,30 @@ static void update_rho(const Data *d, State *s, const double *o, int it) {
 }
 
 /* One QP. data: Fx Fu Lx Lu Lxx Lxu Luu Lx_T Lxx_T fs g Gx Gu lb ub; state: dx du dxt dut y z rho_vec Vx Vxx K k
-   chol Vxx_fs; scal: [rho, preg, dreg, norms x4] in/out. Returns the ADMM iterations, or -1 when a Quu is not
-   positive definite (or a value not finite). */
+   Lr Vxx_fs; scal: [rho, preg, dreg, norms x4] in/out. Returns the ADMM iterations, or -1 when a Quu is not
+   positive definite (or a value not finite), -2 when its scratch memory cannot be allocated. */
 int @NAME@(int T, const double **data, double **state, const double *o, double *scal) {
   Data d = {T, data[0], data[1], data[2], data[3], data[4], data[5], data[6], data[7], data[8], data[9], data[10],
             data[11], data[12], data[13], data[14]};
   State s;
   s.dx = state[0]; s.du = state[1]; s.dxt = state[2]; s.dut = state[3]; s.y = state[4]; s.z = state[5];
-  s.rho_vec = state[6]; s.Vx = state[7]; s.Vxx = state[8]; s.K = state[9]; s.k = state[10]; s.chol = state[11];
+  s.rho_vec = state[6]; s.Vx = state[7]; s.Vxx = state[8]; s.K = state[9]; s.k = state[10]; s.Lr = state[11];
   s.Vxx_fs = state[12];
   s.rho = scal[0];
   for (int i = 0; i < 4; ++i) s.norms[i] = scal[3 + i];
   const double preg = scal[1], dreg = scal[2];
   s.stale = 1;
+  const size_t per = (size_t) N * N + (size_t) M * N + (size_t) N * NC + (size_t) M * NC + (size_t) N * M;
+  double *scratch = (double *) malloc(sizeof(double) * (per * (size_t) T + (size_t) N * NC + 1));
+  if (!scratch) return -2;
+  s.FxT = scratch; s.FuT = s.FxT + (size_t) T * N * N; s.GxT = s.FuT + (size_t) T * M * N;
+  s.GuT = s.GxT + (size_t) (T + 1) * N * NC; s.KT = s.GuT + (size_t) T * M * NC;
+  for (int t = 0; t < T; ++t) {
+    transpose_to(s.FxT + t * N * N, d.Fx + t * N * N, N, N);
+    transpose_to(s.FuT + t * M * N, d.Fu + t * N * M, N, M);
+    transpose_to(s.GuT + t * M * NC, d.Gu + t * NC * M, NC, M);
+  }
+  for (int t = 0; t <= T; ++t) transpose_to(s.GxT + t * N * NC, d.Gx + t * NC * N, NC, N);
   if (o[O_RESET_RHO] != 0.0) { s.rho = o[O_RHO_BASE]; penalties(&d, &s, s.rho, o[O_RHO_MIN]); }
   memset(s.z, 0, sizeof(double) * NC * (T + 1));
   if (o[O_RESET_Y] != 0.0) memset(s.y, 0, sizeof(double) * NC * (T + 1));
@@ -352,6 +396,7 @@ int @NAME@(int T, const double **data, double **state, const double *o, double *
     }
   }
 done:
+  free(scratch);
   scal[0] = s.rho;
   for (int i = 0; i < 4; ++i) scal[3 + i] = s.norms[i];
   return it;

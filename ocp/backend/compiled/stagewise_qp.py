@@ -54,11 +54,11 @@ class CompiledStagewiseQP(StagewiseQP):
         super().__init__(T, ndx, nu, nc, options)
         self._fn, self._kkt_fn = qp_library(ndx, nu, nc)
         self._data_key, self._data = None, None
-        self._chol_c = np.zeros(max(nu * nu * T, 1))
+        self._Lr = np.zeros(max(nu * nu * T, 1))   # the C's Cholesky factors of Quu (reciprocal diagonals)
         self._scal = np.zeros(7)
         self._opts = np.array([float(getattr(options, k)) for k in OPTIONS])
         state = (self.dx, self.du, self.dxt, self.dut, self.y, self.z, self.rho_vec, self.Vx, self.Vxx, self.K, self.k,
-                 self._chol_c, self._Vxx_fs)
+                 self._Lr, self._Vxx_fs)
         self._keep = state
         self._state = (_PTR * len(state))(*[_ptr(a) for a in state])
 
@@ -71,6 +71,8 @@ class CompiledStagewiseQP(StagewiseQP):
         it = self._fn(self.T, data, self._state, _ptr(self._opts), _ptr(s))
         self.rho = float(s[0])
         self.norm_primal, self.norm_dual, self.norm_primal_rel, self.norm_dual_rel = map(float, s[3:])
+        if it == -2:
+            raise MemoryError("the compiled QP could not allocate its scratch memory")
         if it < 0:
             raise BackwardError("a Quu of the QP's sweep is not positive definite (or a value is not finite)")
         self.iters = it
