@@ -86,50 +86,48 @@ static int constrained_gains(Node *q, const double *h, const double *Hx, const d
     return 1;
   }
   /* null space */
-  double A[M1 * NC1], Q[M1 * M1], P[NC1 * (N + 1)], QuuZ[M1 * M1], Qzz[M1 * M1], Lz[M1 * M1], G[M1 * (N + 1)];
+  double A[M1 * NC1], Q[M1 * M1], PT[(N + 1) * NC1], QuuZ[M1 * M1], Qzz[M1 * M1], Lz[M1 * M1], G[M1 * (N + 1)];
   for (int i = 0; i < M; ++i) for (int r = 0; r < nh; ++r) A[i + r * M] = Hu[r + i * nh];   /* A = Hu^T (M x nh) */
   if (!householder_q(A, nh, Q)) return -1;
   const int nz = M - nh;
-  for (int c = 0; c < N; ++c) for (int r = 0; r < nh; ++r) P[r + c * nh] = Hx[r + c * nh];
-  for (int r = 0; r < nh; ++r) P[r + N * nh] = h[r];
-  for (int c = 0; c <= N; ++c)                              /* P <- (Hu Y)^-1 P = R^-T P (forward substitution) */
-    for (int r = 0; r < nh; ++r) {
-      double s = P[r + c * nh];
-      for (int a = 0; a < r; ++a) s -= A[a + r * M] * P[a + c * nh];
-      P[r + c * nh] = s / A[r + r * M];
+  /* P = (Hu Y)^-1 [Hx h] = R^-T [Hx h], as its transpose PT ((N+1) x nh): forward substitution on the rows of P,
+     each a column of PT (column updates over the N + 1 right-hand sides) */
+  for (int r = 0; r < nh; ++r) {
+    double *p = PT + r * (N + 1);
+    for (int c = 0; c < N; ++c) p[c] = Hx[r + c * nh];
+    p[N] = h[r];
+    for (int a = 0; a < r; ++a) {
+      const double l = A[a + r * M], *pa = PT + a * (N + 1);
+      for (int c = 0; c <= N; ++c) p[c] -= l * pa[c];
     }
-  for (int c = 0; c <= N; ++c) {                            /* [Kz kz] = Y P, column by column */
-    double *rc = q->R + c * M;
-    for (int i = 0; i < M; ++i) rc[i] = 0.0;
-    for (int r = 0; r < nh; ++r) {
-      const double p = P[r + c * nh], *y = Q + r * M;
-      for (int i = 0; i < M; ++i) rc[i] += y[i] * p;
-    }
+    const double d = A[r + r * M];
+    for (int c = 0; c <= N; ++c) p[c] /= d;
   }
+  /* [Kz kz] = Y P (M x (N+1)) */
+  double P[NC1 * (N + 1)];
+  transpose(P, PT, N + 1, nh);
+  memset(q->R, 0, sizeof(double) * M * (N + 1));
+  gemm_acc(q->R, Q, P, M, nh, N + 1);
   if (nz == 0) return 1;
   const double *Z = Q + nh * M;
-  /* the products as gemm_acc (column updates that vectorise; dot-product loops would not without reassociation) */
-  double ZT[M1 * M1], RT[(N + 1) * M1], X[(N + 1) * M1], GT[(N + 1) * M1];
+  double ZT[M1 * M1], RT[(N + 1) * M1], GT[(N + 1) * M1];
   memset(QuuZ, 0, sizeof(double) * M * nz);
   gemm_acc(QuuZ, q->Quu, Z, M, M, nz);                      /* Quu Z (M x nz) */
   transpose(ZT, Z, M, nz);
   memset(Qzz, 0, sizeof(double) * nz * nz);
   gemm_acc(Qzz, ZT, QuuZ, nz, M, nz);                       /* Qzz = Z^T Quu Z */
   if (!cholesky(Qzz, nz, Lz, nz)) return 0;
-  /* G^T = ([Qxu^T Qu] - Quu [Kz kz])^T Z, (N+1) x nz: X = [Qxu; Qu^T] - [Kz kz]^T Quu, then X Z */
-  transpose(RT, q->R, M, N + 1);
+  /* G^T = ([Qxu^T Qu] - Quu [Kz kz])^T Z = [Qxu; Qu^T] Z - [Kz kz]^T (Quu Z), (N+1) x nz */
+  double *X = q->Rt;                                        /* [Qxu; Qu^T] ((N+1) x M); Rt: scratch here */
   for (int i = 0; i < M; ++i) {
-    for (int c = 0; c < N; ++c) X[c + i * (N + 1)] = q->Qxu[c + i * N];
+    memcpy(X + i * (N + 1), q->Qxu + i * N, sizeof(double) * N);
     X[N + i * (N + 1)] = q->Qu[i];
   }
-  for (int l = 0; l < M; ++l)                               /* X -= R^T Quu, column by column */
-    for (int i = 0; i < M; ++i) {
-      const double b = q->Quu[l + i * M], *rt = RT + l * (N + 1);
-      double *x = X + i * (N + 1);
-      for (int c = 0; c <= N; ++c) x[c] -= rt[c] * b;
-    }
   memset(GT, 0, sizeof(double) * (N + 1) * nz);
   gemm_acc(GT, X, Z, N + 1, M, nz);
+  transpose(RT, q->R, M, N + 1);
+  for (int i = 0; i < M * nz; ++i) QuuZ[i] = -QuuZ[i];
+  gemm_acc(GT, RT, QuuZ, N + 1, M, nz);
   chol_solve_rows(Lz, nz, GT, N + 1);                        /* G^T <- G^T Qzz^-1 (the N+1 right-hand sides at once) */
   transpose(G, GT, N + 1, nz);
   gemm_acc(q->R, Z, G, M, nz, N + 1);                        /* [K k] += Z G */
@@ -190,16 +188,20 @@ EXPORT int @NAME@(const casadi_real** arg, casadi_real** res, casadi_int* iw, ca
             Vx + (t + 1) * N, Vxx + (t + 1) * N * N, preg);
     int nh = 0;
     for (int r = 0; r < NC; ++r) if (rows[r + t * NC] != 0.0) ++nh;
-    int a = 0;
-    for (int r = 0; r < NC; ++r) {
-      if (rows[r + t * NC] == 0.0) continue;
-      ht[a] = h[r + t * NC];
-      for (int c = 0; c < N; ++c) Hxt[a + c * nh] = Hx[r + (t * N + c) * NC];
-      for (int c = 0; c < M; ++c) Hut[a + c * nh] = Hu[r + (t * M + c) * NC];
-      ++a;
+    const double *hn = h + t * NC, *Hxn = Hx + t * N * NC, *Hun = Hu + t * M * NC;   /* every row active: in place */
+    if (nh < NC) {
+      int a = 0;
+      for (int r = 0; r < NC; ++r) {
+        if (rows[r + t * NC] == 0.0) continue;
+        ht[a] = h[r + t * NC];
+        for (int c = 0; c < N; ++c) Hxt[a + c * nh] = Hx[r + (t * N + c) * NC];
+        for (int c = 0; c < M; ++c) Hut[a + c * nh] = Hu[r + (t * M + c) * NC];
+        ++a;
+      }
+      hn = ht, Hxn = Hxt, Hun = Hut;
     }
     if (M > 0) {
-      const int g = constrained_gains(q, ht, Hxt, Hut, nh, method);
+      const int g = constrained_gains(q, hn, Hxn, Hun, nh, method);
       if (g != 1) { ok = g; break; }
     }
     double *vx = Vx + t * N, *vxx = Vxx + t * N * N;

@@ -83,8 +83,9 @@ static inline void transpose(double *restrict D, const double *restrict S, int r
   for (int j = 0; j < c; ++j) for (int i = 0; i < r; ++i) D[j + i * c] = S[i + j * r];
 }
 static int below(const double *x, int n) {           /* every |x| < BLOWUP (false for NaN) */
-  for (int i = 0; i < n; ++i) if (!(fabs(x[i]) < BLOWUP)) return 0;
-  return 1;
+  int ok = 1;
+  for (int i = 0; i < n; ++i) ok &= fabs(x[i]) < BLOWUP;   /* no early exit: the loop vectorises */
+  return ok;
 }
 /* lower Cholesky factor of the n x n block A (leading dimension lda) into L (n x n); 0 if a pivot is <= 0 or NaN */
 static int cholesky(const double *A, int lda, double *L, int n) {
@@ -142,6 +143,7 @@ typedef struct {      /* one node's Q-function and gains */
   double Qx[N], Qu[M1], quuk[M1], V[N * N];
   double *Qxx, *Qxu, *Quu;   /* the node's blocks of the Qxx, Qxu, Quu outputs, or the storage below if not requested */
   double Qxx_[N * N], Qxu_[N * M1], Quu_[M1 * M1];
+  double Fc[N * M1], Pc[N * M1], Sc[M1 * M1];   /* q_terms' scratch for the nonzero columns of Fu */
 } Node;
 
 /* point q's Qxx, Qxu, Quu at node t's blocks of the outputs res[6..8] (computed in place), where requested */
@@ -151,25 +153,59 @@ static void bind_node(Node *q, casadi_real **res, int t) {
   q->Quu = res[8] ? res[8] + t * M * M : q->Quu_;
 }
 
-/* Qx, Qu, Qxx, Qxu, Quu of node t from its derivatives and the next node's V'x, V'xx */
+/* Qx, Qu, Qxx, Qxu, Quu of node t from its derivatives and the next node's V'x, V'xx. The columns of Fu that are
+   zero (controls that do not move the state: an inverse-dynamics node's contact forces) are left out of the products
+   with it: their Qxu and Quu entries are Lxu's and Luu's, their Qu Lu's (exactly what the products would add to
+   them, zeros, for finite V'xx; a non-finite V'xx makes Qxx non-finite, which the pass reports either way). */
 static void q_terms(Node *q, const double *Fx, const double *Fu, const double *Lx, const double *Lu, const double *Lxx,
                     const double *Lxu, const double *Luu, const double *Vxp, const double *Vxxp, double preg) {
+  int cols[M1], m = 0;
+  for (int j = 0; j < M; ++j) {
+    const double *f = Fu + j * N;
+    int zero = 1;
+    for (int i = 0; i < N; ++i) zero &= f[i] == 0.0;
+    if (!zero) cols[m++] = j;
+  }
   memset(q->A, 0, sizeof(double) * N * N);
-  memset(q->B, 0, sizeof(double) * N * M);
   gemm_acc(q->A, Vxxp, Fx, N, N, N);
-  gemm_acc(q->B, Vxxp, Fu, N, N, M);
   transpose(q->FxT, Fx, N, N);
-  transpose(q->FuT, Fu, N, M);
   for (int i = 0; i < N; ++i) q->Qx[i] = Lx[i];
   gemm_acc(q->Qx, q->FxT, Vxp, N, N, 1);
-  for (int i = 0; i < M; ++i) q->Qu[i] = Lu[i];
-  gemm_acc(q->Qu, q->FuT, Vxp, M, N, 1);
   memcpy(q->Qxx, Lxx, sizeof(double) * N * N);
   gemm_acc_sym(q->Qxx, q->FxT, q->A, N, N, q->V);   /* Fx^T V'xx Fx is symmetric (V: scratch until value_update) */
   memcpy(q->Qxu, Lxu, sizeof(double) * N * M);
-  gemm_acc(q->Qxu, q->FxT, q->B, N, N, M);
   memcpy(q->Quu, Luu, sizeof(double) * M * M);
-  gemm_acc(q->Quu, q->FuT, q->B, M, N, M);
+  for (int i = 0; i < M; ++i) q->Qu[i] = Lu[i];
+  if (m == M) {
+    memset(q->B, 0, sizeof(double) * N * M);
+    gemm_acc(q->B, Vxxp, Fu, N, N, M);
+    transpose(q->FuT, Fu, N, M);
+    gemm_acc(q->Qu, q->FuT, Vxp, M, N, 1);
+    gemm_acc(q->Qxu, q->FxT, q->B, N, N, M);
+    gemm_acc(q->Quu, q->FuT, q->B, M, N, M);
+  } else if (m > 0) {   /* on the m nonzero columns: Fc = Fu[:, cols] (N x m), B = V'xx Fc, then scattered */
+    double *Fc = q->Fc, *P = q->Pc, *S = q->Sc;
+    for (int a = 0; a < m; ++a) memcpy(Fc + a * N, Fu + cols[a] * N, sizeof(double) * N);
+    memset(q->B, 0, sizeof(double) * N * m);
+    gemm_acc(q->B, Vxxp, Fc, N, N, m);
+    transpose(q->FuT, Fc, N, m);
+    double qu[M1];   /* each product accumulated onto its L term, in the order of the full product */
+    for (int a = 0; a < m; ++a) {
+      const int ca = cols[a];
+      qu[a] = Lu[ca];
+      memcpy(P + a * N, Lxu + ca * N, sizeof(double) * N);
+      for (int b = 0; b < m; ++b) S[b + a * m] = Luu[cols[b] + ca * M];
+    }
+    gemm_acc(qu, q->FuT, Vxp, m, N, 1);
+    gemm_acc(P, q->FxT, q->B, N, N, m);
+    gemm_acc(S, q->FuT, q->B, m, N, m);
+    for (int a = 0; a < m; ++a) {
+      const int ca = cols[a];
+      q->Qu[ca] = qu[a];
+      memcpy(q->Qxu + ca * N, P + a * N, sizeof(double) * N);
+      for (int b = 0; b < m; ++b) q->Quu[cols[b] + ca * M] = S[b + a * m];
+    }
+  }
   for (int i = 0; i < M; ++i) q->Quu[i + i * M] += preg;
 }
 
