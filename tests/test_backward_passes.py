@@ -64,6 +64,27 @@ def test_c_backward_pass_equals_the_casadi_fold(T, ndx, nu, infeas):
         np.testing.assert_allclose(y, z, rtol=1e-11, atol=tol, err_msg=f"interpreted {key}")
 
 
+def test_c_backward_pass_with_controls_that_do_not_move_the_state():
+    """Zero columns of Fu (an inverse-dynamics node's contact forces: the C leaves them out of its products with Fu)
+    at some nodes, all columns zero at one, none at others: every output equals the fold's and the NumPy pass's."""
+    rng = np.random.default_rng(7)
+    T, ndx, nu = 6, 9, 5
+    c, ref = both(T, ndx, nu)
+    args = random_inputs(T, ndx, nu, rng)
+    Fu = args["Fu"]
+    Fu[:, [1, 3, 4]] = 0.0                   # node 0: controls 1, 3, 4 act on nothing
+    Fu[:, nu : 2 * nu] = 0.0                 # node 1: no control acts on the state
+    Fu[:, 3 * nu + 2] = 0.0                  # node 3: one control
+    Fu[:, 4 * nu : 4 * nu + 4] = 0.0         # node 4: all but the last
+    a, b = c.call(args), ref.call(args)
+    ok, r = reference(args)
+    assert float(a["ok"]) == float(b["ok"]) == 1.0 and ok
+    for key in BACKWARD_OUTPUTS:
+        tol = 1e-11 * max(1.0, np.abs(r[key]).max(initial=0.0))
+        np.testing.assert_allclose(np.asarray(a[key]), r[key], rtol=1e-11, atol=tol, err_msg=f"compiled {key}")
+        np.testing.assert_allclose(np.asarray(b[key]), r[key], rtol=1e-11, atol=tol, err_msg=f"interpreted {key}")
+
+
 def test_c_backward_pass_fails_where_the_fold_fails():
     rng = np.random.default_rng(1)
     T, ndx, nu = 6, 4, 2
