@@ -22,6 +22,7 @@ import os
 from concurrent.futures import ThreadPoolExecutor
 
 import casadi as ca
+import numpy as np
 
 from ...problem import ShootingProblem
 from ..buffers import BufferedFunction
@@ -106,8 +107,9 @@ class CompiledBackend(InterpretedBackend):
         NumPy pass (its rank-revealing decompositions)."""
         ws, ev = self.workspace, self._intro
         eq = ws.eq
-        if "h" in eq:
-            ev.inputs["h"][:], ev.inputs["Hx"][:], ev.inputs["Hu"][:] = eq["h"], eq["Hx"], eq["Hu"]
+        if "h" in eq:   # read in place (the rows' persistent Jacobian arrays: bound once)
+            for name in ("h", "Hx", "Hu"):
+                ev.bind(name, np.asfortranarray(eq[name]))
         ev.inputs["rows"][:] = eq["rows"] if "h" in eq else 0.0
         ev.bind("fs", ws.fs)
         ev.inputs["preg"][0, 0], ev.inputs["infeas"][0, 0] = preg, 1.0 if infeas else 0.0
