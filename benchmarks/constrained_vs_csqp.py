@@ -7,11 +7,12 @@ and mim-solvers' examples/solo12.py (N = 40; the exact friction cone, μ = 0.45 
 options). Both solvers start from (x0, …, x0) and zero (Solo12: quasi-static) controls, with termination_tol 1e-4. Per round, each solver solves once, interleaved; the table reports the
 medians over rounds of the time per SQP iteration and of the per-round ratio crocas/mim-solvers, and checks
 that both took the same SQP and ADMM iterations. IPOPT (tol 1e-10, exact Hessian) solves the same
-transcription from the same warm start (its wall time; on ur5 it stops at another local optimum, 3 % costlier);
-the referee of the optimum is IPOPT warm-started from the CSQP solution (tol 1e-10): the CSQP solution's cost
+transcription from the same warm start (its wall time, at most --ipopt-wall seconds: a solve stopped there gives a
+lower bound of its time over CSQP's; on ur5 it stops at another local optimum, 3 % costlier); the referee of the
+optimum is IPOPT warm-started from the CSQP solution (tol 1e-10, the same limit): the CSQP solution's cost
 relative to it and its violation.
 
-    python benchmarks/constrained_vs_csqp.py [--rounds 15] [--out benchmarks/results]
+    python benchmarks/constrained_vs_csqp.py [--rounds 15] [--ipopt-wall 600] [--out benchmarks/results]
 
 Writes constrained_vs_csqp.json and constrained_vs_csqp.png (time per iteration, both solvers, per problem).
 """
@@ -22,6 +23,7 @@ import argparse
 import json
 import platform
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -44,10 +46,14 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rounds", type=int, default=15)
     parser.add_argument("--maxiter", type=int, default=100)
+    parser.add_argument("--ipopt-wall", type=float, default=600.0,
+                        help="IPOPT's wall-time limit per solve [s] (ipopt.max_wall_time)")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
     args = parser.parse_args(argv)
     if args.rounds < 1 or args.maxiter < 1:
         parser.error("--rounds and --maxiter: expected >= 1")
+    if not (np.isfinite(args.ipopt_wall) and args.ipopt_wall > 0):
+        parser.error(f"--ipopt-wall: expected a time > 0 s, got {args.ipopt_wall}")
     csqp_oracle.TAU = 60.0
     cases = [
         # (label, crocas problem, mim-solvers problem, mim-solvers options, warm start, IPOPT?, note)
@@ -55,10 +61,13 @@ def main(argv: list[str] | None = None) -> dict:
         ("ur5 ee box + |tau| <= 60", lambda: crocas_ur5(torque_limit=True), lambda: mim_ur5(torque_limit=True),
          {"termination_tolerance": TOL}, None, True, ""),
         ("quadrotor 0.1 <= u <= 5", lambda: crocas_quadrotor(), lambda: mim_quadrotor(), {"termination_tolerance": TOL}, None,
-         False, "no IPOPT (a first run, IPOPT from the zero warm start, was stopped after 13 minutes without a result)"),
+         True, ""),
         ("solo12 friction cones (mu 0.45)", lambda: crocas_solo12(mu=0.45), lambda: mim_solo12(mu=0.45), dict(SOLO_OPTIONS),
-         "quasi-static", False, "mim-solvers' cone residual is its example's Python class (part of its time); no IPOPT "
-         "(a run from the quasi-static warm start was stopped after 15 minutes, 2.5 GB resident, without a result)"),
+         "quasi-static", False, "mim-solvers' cone residual is its example's Python class (part of its time); no IPOPT: "
+         "the transcription's variables are the base quaternion's coordinates, whose norm the problem leaves free, so "
+         "IPOPT's KKT matrix is singular — from the quasi-static warm start it was stopped after 15 minutes (2.5 GB "
+         "resident) without a result, and warm-started at the CSQP solution it left it (600 s, 92 iterations, "
+         "stopped at cost 0.135 against CSQP's 0.066)"),
     ]
     rows = []
     from tqdm import tqdm
@@ -90,16 +99,20 @@ def main(argv: list[str] | None = None) -> dict:
         per_ours, per_mim = np.array(t_ours) / n_ours, np.array(t_mim) / n_mim
         ipopt = {}
         if with_ipopt:
-            ip = ocp.SolverIpopt(pc, tol=1e-10, constr_viol_tol=1e-10)
+            ip = ocp.SolverIpopt(pc, tol=1e-10, constr_viol_tol=1e-10, extra={"ipopt.max_wall_time": args.ipopt_wall})
             warm = (np.array(xs0), np.array(us0))
-            t_ip = clock(lambda: ip.solve(*warm))
-            ri = ip.solve(*warm)   # (the same solve again: its result)
+            t0 = time.perf_counter()
+            ri = ip.solve(*warm)
+            t_ip = time.perf_counter() - t0
             ref = ip.solve(r.xs, r.us)   # the referee: IPOPT polishing the CSQP solution to its own tolerance
-            ipopt = {"ipopt_ms": 1e3 * t_ip, "ipopt_status": ri.status.name, "ipopt_iterations": ri.iterations,
-                     "ipopt_over_csqp": t_ip / float(np.median(t_ours)), "ipopt_cost": ri.cost, "referee_cost": ref.cost,
-                     "referee_status": ref.status.name, "cost_rel_to_referee": float((r.cost - ref.cost) / abs(ref.cost)),
+            ipopt = {"ipopt_ms": 1e3 * t_ip, "ipopt_status": ri.status.name, "ipopt_message": ri.message,
+                     "ipopt_iterations": ri.iterations, "ipopt_finished": ri.converged,
+                     "ipopt_over_csqp": t_ip / float(np.median(t_ours)), "ipopt_cost": ri.cost,
+                     "referee_cost": ref.cost, "referee_status": ref.status.name, "referee_iterations": ref.iterations,
                      "violation": float(ip.constraint_violation(r.xs, r.us)),
                      "violation_ipopt": float(ip.constraint_violation(ri.xs, ri.us))}
+            if ref.converged:   # otherwise there is no optimum to compare with
+                ipopt["cost_rel_to_referee"] = float((r.cost - ref.cost) / abs(ref.cost))
         rows.append({
             "problem": label, "note": note, "T": pc.T, "iterations": ours.iter, "iterations_mim": int(theirs.iter),
             "qp_iters_last": ours.qp_iters, "same_iterations": bool(same), "status": r.status.name,
@@ -115,8 +128,10 @@ def main(argv: list[str] | None = None) -> dict:
         line = (f"{w['problem']:28s} {w['iterations']:5d} {str(w['same_iterations']):>5s} {w['per_iter_ms']:12.3f} "
                 f"{w['per_iter_mim_ms']:10.3f} {w['ratio']:6.3f}")
         if "ipopt_ms" in w:
-            line += (f" {w['ipopt_over_csqp']:10.1f} {w['cost_rel_to_referee']:15.2e} {w['violation']:9.1e} "
-                     f"{w['ipopt_cost']:13.6f} (optimum {w['referee_cost']:.6f})")
+            bound = "" if w["ipopt_finished"] else ">="
+            line += (f" {bound + format(w['ipopt_over_csqp'], '.1f'):>10s} {w.get('cost_rel_to_referee', float('nan')):15.2e} "
+                     f"{w['violation']:9.1e} {w['ipopt_cost'] if w['ipopt_finished'] else float('nan'):13.6f} "
+                     f"(optimum {w['referee_cost']:.6f}, {w['referee_status']})")
         print(line)
     result = {"benchmark": "constrained_vs_csqp", "rounds": args.rounds, "termination_tol": TOL,
               "machine": platform.platform(), "rows": rows}

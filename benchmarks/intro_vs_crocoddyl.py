@@ -8,8 +8,8 @@ Crocoddyl's wheel (run as shipped) and its crocas declaration (tests/conformance
 default warm start; and the first phase of ``quadrupedal_gaits_invdyn.py`` (ANYmal's walk, contact inverse
 dynamics: 6 + 3 per support foot rows per node) and of ``bipedal_gaits_invdyn.py`` (Talos' legs walking, 6 + 6 per
 foot), from both builders (Crocoddyl's ``fwddyn=False`` and crocas' ``inverse=True``) and the quasi-static warm
-start. Both solvers use Crocoddyl's defaults (100 iterations at most, LuNull / "lu_null"; the biped th_stop 1e-7 as
-its example); per round each solves once, interleaved; the table reports the medians over rounds of the time per
+start. One thread each (the wheel's problems default to 2 OpenMP threads). Both solvers use Crocoddyl's defaults
+(100 iterations at most, LuNull / "lu_null"; the biped th_stop 1e-7 as its example); per round each solves once, interleaved; the table reports the medians over rounds of the time per
 iteration and of the per-round ratio crocas / Crocoddyl, and checks that both took the same iterations to the same
 cost.
 
@@ -72,6 +72,7 @@ def main(argv: list[str] | None = None) -> dict:
     rows = []
     for label, build in tqdm(cases, desc="examples", unit="example"):
         theirs_problem, problem, warm_c, warm, th_stop = build()
+        theirs_problem.nthreads = 1   # the wheel's default is 2 OpenMP threads for calc/calcDiff; crocas runs on one
         ours = ocp.SolverIntro(problem, th_stop=th_stop, zero_upsilon=True)   # each solve as a fresh solver's
         r = ours.solve(*warm)   # warm-up (the libraries compiled)
 

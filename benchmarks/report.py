@@ -157,17 +157,22 @@ def constrained() -> str:
     rows = [[r["problem"], f"{r['iterations']} / {r['iterations_mim']}", "yes" if r["same_iterations"] else "no",
              f"{r['per_iter_ms']:.3g} ms", f"{r['per_iter_mim_ms']:.3g} ms",
              f"{ratio(r['ratio'])} ({ratio(r['ratio_range'][0])}–{ratio(r['ratio_range'][1])})",
-             ip(r, "ipopt_over_csqp", lambda v: f"{v:.0f}×"), ip(r, "cost_rel_to_referee", lambda v: f"{v:.1e}"),
-             ip(r, "violation", lambda v: f"{v:.0e}"),
-             f"{r['ipopt_cost']:.4f} ({r['referee_cost']:.4f})" if "ipopt_cost" in r else "—"] for r in d["rows"]]
-    notes = "".join(f"\n- {r['problem']}: {r['note']}." for r in d["rows"] if r.get("note"))
+             ip(r, "ipopt_over_csqp", lambda v: ("" if r.get("ipopt_finished", True) else "≥ ") + f"{v:.0f}×"),
+             ip(r, "cost_rel_to_referee", lambda v: f"{v:.1e}"), ip(r, "violation", lambda v: f"{v:.0e}"),
+             (("—" if not r.get("ipopt_finished", True) else f"{r['ipopt_cost']:.4f}")
+              + (f" ({r['referee_cost']:.4f})" if r.get("referee_status", "CONVERGED") == "CONVERGED" else " (no optimum)"))
+             if "ipopt_cost" in r else "—"] for r in d["rows"]]
+    stopped = [f"\n- {r['problem']}: IPOPT from the warm start stopped at the wall-time limit "
+               f"({r['ipopt_ms'] / 1e3:.0f} s, {r['ipopt_iterations']} iterations) without converging; its ratio is a lower bound."
+               for r in d["rows"] if "ipopt_ms" in r and not r.get("ipopt_finished", True)]
+    notes = "".join(f"\n- {r['problem']}: {r['note']}." for r in d["rows"] if r.get("note")) + "".join(stopped)
     return ("### Constrained SQP against mim-solvers' CSQP\n\n`python benchmarks/constrained_vs_csqp.py` — `ocp.SolverCSQP` "
             "(compiled) and mim-solvers 0.3's CSQP (one thread) on mim-solvers' `examples/ur5.py` problem, the same with a "
             "torque box, Crocoddyl's quadrotor with a thrust box and mim-solvers' `examples/solo12.py` (N = 40, friction cones "
             f"that bind), termination tolerance {d['termination_tol']:g}, interleaved over {d['rounds']} rounds: time per SQP "
             "iteration and the median of the per-round ratios (range). IPOPT solves the same transcription from the same "
-            "warm start (its time over CSQP's; on ur5 it stops at another local optimum); the optimum's referee is IPOPT "
-            "polishing the CSQP solution (the CSQP cost relative to it) " + source("constrained_vs_csqp") + ".\n\n"
+            "warm start (its time over CSQP's, within a wall-time limit; on ur5 it stops at another local optimum); the "
+            "optimum's referee is IPOPT polishing the CSQP solution (the CSQP cost relative to it) " + source("constrained_vs_csqp") + ".\n\n"
             + table(["problem", "SQP iterations (crocas / mim)", "same ADMM iterations", "crocas / iteration",
                      "mim-solvers / iteration", "ratio", "IPOPT / CSQP", "cost vs optimum", "violation",
                      "IPOPT cost from the warm start (optimum)"], rows) + (notes + "\n" if notes else ""))
@@ -180,8 +185,8 @@ def intro() -> str:
              f"{ratio(r['ratio'])} ({ratio(r['ratio_range'][0])}–{ratio(r['ratio_range'][1])})"] for r in d["rows"]]
     return ("### Equality-constrained FDDP against Crocoddyl's SolverIntro\n\n`python benchmarks/intro_vs_crocoddyl.py` — "
             "`ocp.SolverIntro` (compiled) and Crocoddyl 3.2's `SolverIntro` on Crocoddyl's inverse-dynamics examples (the "
-            "three free ones as shipped, the first phase of the two gait ones), Crocoddyl's defaults (LuNull), interleaved "
-            f"over {d['rounds']} rounds: time per iteration and the median of the per-round ratios (range) "
+            "three free ones as shipped, the first phase of the two gait ones), Crocoddyl's defaults (LuNull), one thread each, "
+            f"interleaved over {d['rounds']} rounds: time per iteration and the median of the per-round ratios (range) "
             + source("intro_vs_crocoddyl") + ".\n\n"
             + table(["problem", "T", "equality rows per node (max)", "iterations (crocas / Crocoddyl)", "crocas / iteration",
                      "Crocoddyl / iteration", "ratio"], rows))
