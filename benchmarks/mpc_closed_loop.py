@@ -12,7 +12,11 @@ Reported per robot and controller: solve time (median / p99; medians over the re
 time (re-planning + parameters + solve), the walked distance, the CoM's offset from the path at the push's peak and a
 second after it, the largest tilt, falls; the solve-time ratio crocas / Crocoddyl.
 
-Run:  python benchmarks/mpc_closed_loop.py [--robots solo12 anymal] [--duration 12] [--repeats 3] [--out benchmarks/results]
+Then one more crocas run per robot in real-time mode (``--realtime`` of the example: each step's measured compute time is
+the loop's latency; missed deadlines counted; ``--no-realtime`` skips it).
+
+Run:  python benchmarks/mpc_closed_loop.py [--robots solo12 anymal] [--duration 12] [--repeats 3] [--no-realtime]
+                                           [--out benchmarks/results]
 Writes mpc_closed_loop.json and mpc_closed_loop.png and prints a table.
 """
 
@@ -42,6 +46,8 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--duration", type=float, default=12.0, help="simulated time per run [s]")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
+    parser.add_argument("--no-realtime", dest="realtime", action="store_false",
+                        help="skip the extra crocas run in real-time mode (its compute time as latency, deadlines counted)")
     args = parser.parse_args(argv)
     if args.repeats < 1 or not args.duration > 0:
         parser.error("--repeats >= 1 and --duration > 0 expected")
@@ -67,6 +73,15 @@ def main(argv: list[str] | None = None) -> dict:
                          "steps_over_period": float(np.median(over)),
                          **{k: last[k] for k in ("status", "time", "distance_m", "push_peak_m", "drift_after_push_m",
                                                  "drift_before_push_m", "tilt_max_deg")}}
+        if args.realtime:   # crocas alone with its measured compute time as the loop's latency
+            log, _, _ = run(scenario, args.duration, realtime=True, progress=False)
+            m = metrics(log, scenario)
+            row["crocas_realtime"] = {k: m[k] for k in ("status", "time", "distance_m", "drift_after_push_m", "push_peak_m",
+                                                        "tilt_max_deg", "solve_ms_median", "solve_ms_p99", "compute_ms_p99",
+                                                        "missed_deadlines")}
+            row["crocas_realtime"]["deadlines"] = int(len(log.missed))
+            print(f"{robot} crocas in real time: {m['status']}, walked {m['distance_m']:.2f} m, solve p99 "
+                  f"{m['solve_ms_p99']:.2f} ms, {m['missed_deadlines']} of {len(log.missed)} deadlines missed", flush=True)
         a, b = runs["crocas"][-1][0], runs["crocoddyl"][-1][0]
         n = min(len(a.xs), len(b.xs))
         row["closed_loop_gap_m"] = float(np.max(np.linalg.norm(a.xs[:n, :3] - b.xs[:n, :3], axis=1)))

@@ -16,8 +16,11 @@ apart the two closed loops end up).
 ``--rate 1000`` runs both at 1 kHz on the same 10 ms nodes, each warm start the previous solution moved on by a tenth
 of a node (interpolated).
 
+``--realtime`` adds one crocas run in real-time mode (each step's measured compute time as the loop's latency: missed
+deadlines counted, the solve times and tracking of that run).
+
 Run:  python benchmarks/mpc_vs_crocoddyl.py [--steps 1000] [--maxiter 1] [--repeats 3] [--plant pinocchio|mujoco] [--rate 100]
-                                            [--out benchmarks/results]
+                                            [--realtime] [--out benchmarks/results]
 Writes mpc_vs_crocoddyl.json and mpc_vs_crocoddyl.png (``--plant mujoco``: the same loop on MuJoCo,
 mpc_vs_crocoddyl_mujoco.*; ``--rate 1000``: ``_1000hz``) and prints a table.
 """
@@ -39,7 +42,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT / "examples"))
 from arm_oracle import CrocoddylMPC  # noqa: E402
-from mpc_reaching import FRAME, PLANTS, Scenario, closed_loop, make_plant, mpc_problem, panda  # noqa: E402
+from mpc_reaching import FRAME, PLANTS, Scenario, closed_loop, make_plant, mpc_problem, panda, push_response  # noqa: E402
 
 
 def controllers(robot, scenario: Scenario, maxiter: int, nthreads: int, name: str):
@@ -78,6 +81,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--rate", type=float, default=100.0,
                         help="MPC rate [Hz] on the same 10 ms nodes (1000: the warm start moves on by a tenth of a node, "
                              "interpolated, for both)")
+    parser.add_argument("--realtime", action="store_true",
+                        help="then one more crocas run in real-time mode (its compute time as the loop's latency, missed "
+                             "deadlines counted)")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
     args = parser.parse_args(argv)
     if args.threads < 1:
@@ -111,7 +117,19 @@ def main(argv: list[str] | None = None) -> dict:
             "error_mm_max_after_1s": 1e3 * float(np.max(last["error"][settle:])),
             "error_mm_rms": 1e3 * float(np.sqrt(np.mean(last["error"] ** 2))),
             "iterations_per_step": float(np.mean(last["iterations"])),
+            **(push_response(last["error"], scenario) if args.steps * scenario.control_period > scenario.push_time + 0.5 else {}),
         }
+    realtime = None
+    if args.realtime:   # crocas alone, its measured compute time as the loop's latency
+        res = closed_loop(controllers(robot, scenario, args.maxiter, args.threads, "crocas"), plant, robot, scenario,
+                          args.steps, realtime=True, progress=False)
+        log = res["log"]
+        realtime = {"status": log.status, "steps": int(len(log.missed)), "missed_deadlines": int(log.missed.sum()),
+                    "solve_ms_median": 1e3 * float(np.median(res["solve_time"])),
+                    "solve_ms_p99": 1e3 * float(np.percentile(res["solve_time"], 99)),
+                    "step_ms_p99": 1e3 * float(np.percentile(res["compute_time"], 99)),
+                    "error_mm_median_after_1s": 1e3 * float(np.median(res["error"][settle:])),
+                    **(push_response(res["error"], scenario) if args.steps * scenario.control_period > scenario.push_time + 0.5 else {})}
     a, b = summary["crocas"], summary["crocoddyl"]
     ratios = {k: a[k] / b[k] for k in ("step_ms_median", "step_ms_p99", "solve_ms_median", "solve_ms_p99")}
     gap = float(np.max(np.linalg.norm(runs["crocas"][-1]["ee"] - runs["crocoddyl"][-1]["ee"], axis=1)))
@@ -124,14 +142,19 @@ def main(argv: list[str] | None = None) -> dict:
                      ("solve_ms_median", "solve time median [ms]"), ("solve_ms_p99", "solve time p99 [ms]")):
         print(f"{label:24s}{a[k]:12.3f}{b[k]:12.3f}{ratios[k]:9.2f}")
     for k, label in (("error_mm_median_after_1s", "error median >1 s [mm]"), ("error_mm_max_after_1s", "error max >1 s [mm]"),
-                     ("error_mm_rms", "error rms [mm]")):
-        print(f"{label:24s}{a[k]:12.3f}{b[k]:12.3f}")
+                     ("error_mm_rms", "error rms [mm]"), ("push_peak_mm", "push peak [mm]"),
+                     ("recovery_s", "< 3 mm after push [s]")):
+        if k in a:
+            print(f"{label:24s}{a[k]:12.3f}{b[k]:12.3f}")
     print(f"largest distance between the two closed-loop end-effector paths: {1e3 * gap:.2e} mm")
+    if realtime:
+        print(f"crocas in real time: {realtime['status']}, solve p99 {realtime['solve_ms_p99']:.3f} ms, "
+              f"{realtime['missed_deadlines']} of {realtime['steps']} deadlines of {1e3 * scenario.control_period:g} ms missed")
 
     result = {
         "benchmark": "mpc_vs_crocoddyl", "plant": args.plant, "steps": args.steps, "maxiter": args.maxiter, "repeats": args.repeats,
         "horizon": scenario.horizon, "dt": scenario.dt, "rate": args.rate, "threads": args.threads, "summary": summary, "ratio_crocas_over_crocoddyl": ratios,
-        "closed_loop_gap_mm": 1e3 * gap, "machine": platform.platform(), "python": platform.python_version(),
+        "closed_loop_gap_mm": 1e3 * gap, **({"crocas_realtime": realtime} if realtime else {}), "machine": platform.platform(), "python": platform.python_version(),
         "crocoddyl": crocoddyl.__version__,
     }
     args.out.mkdir(parents=True, exist_ok=True)

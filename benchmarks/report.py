@@ -78,11 +78,16 @@ def arm() -> str:
 
 def _mpc_rows(d: dict) -> list[list[str]]:
     a, b, r = d["summary"]["crocas"], d["summary"]["crocoddyl"], d["ratio_crocas_over_crocoddyl"]
-    return [["whole step, median", f"{a['step_ms_median']:.2f} ms", f"{b['step_ms_median']:.2f} ms", ratio(r["step_ms_median"])],
+    rows = [["whole step, median", f"{a['step_ms_median']:.2f} ms", f"{b['step_ms_median']:.2f} ms", ratio(r["step_ms_median"])],
             ["whole step, p99", f"{a['step_ms_p99']:.2f} ms", f"{b['step_ms_p99']:.2f} ms", f"{r['step_ms_p99']:.2f}"],
             ["solve only, median", f"{a['solve_ms_median']:.2f} ms", f"{b['solve_ms_median']:.2f} ms", f"{r['solve_ms_median']:.2f}"],
+            ["solve only, p99", f"{a['solve_ms_p99']:.2f} ms", f"{b['solve_ms_p99']:.2f} ms", f"{r['solve_ms_p99']:.2f}"],
             ["tracking error after 1 s, median / max", f"{a['error_mm_median_after_1s']:.3f} / {a['error_mm_max_after_1s']:.2f} mm",
              f"{b['error_mm_median_after_1s']:.3f} / {b['error_mm_max_after_1s']:.2f} mm", ""]]
+    if "recovery_s" in a:
+        rows.append(["push: peak error / back under 3 mm after it", f"{a['push_peak_mm']:.1f} mm / {a['recovery_s']:.2f} s",
+                     f"{b['push_peak_mm']:.1f} mm / {b['recovery_s']:.2f} s", ""])
+    return rows
 
 
 def mpc() -> str:
@@ -103,6 +108,14 @@ def mpc() -> str:
                  f"nodes, each warm start the previous solution moved on by a tenth of a node, interpolated, for both), "
                  f"{k['steps']} steps; the two closed loops differ by {k['closed_loop_gap_mm']:.1e} mm "
                  f"{source('mpc_vs_crocoddyl_mujoco_1000hz')}.\n\n" + table(head, _mpc_rows(k)))
+        r = k.get("crocas_realtime")
+        if r:
+            text += (f"\n\nIn real-time mode (`--realtime`: crocas alone, each step's measured compute time as the loop's "
+                     f"latency): {r['status']}, solve {r['solve_ms_median']:.2f} / {r['solve_ms_p99']:.2f} ms (median / p99), "
+                     f"whole step p99 {r['step_ms_p99']:.2f} ms, {r['missed_deadlines']} of {r['steps']} deadlines of 1 ms "
+                     f"missed; tracking error after 1 s median {r['error_mm_median_after_1s']:.2f} mm"
+                     + (f", push peak {r['push_peak_mm']:.1f} mm, back under 3 mm {r['recovery_s']:.2f} s after it" if "recovery_s" in r else "")
+                     + ".")
     return text
 
 
@@ -125,7 +138,19 @@ def closed_loop() -> str:
             "driven through the same `models.simulation.ClosedLoop` by crocas' `ocp.MPC` and by the same MPC written with "
             "Crocoddyl's API (one FDDP iteration per 10 ms step, the same re-planned parameters, "
             f"{d['repeats']} interleaved repeats, medians). The two closed loops' bases stay within {gaps} "
-            f"{source('mpc_closed_loop')}.\n\n" + table(head, rows))
+            f"{source('mpc_closed_loop')}.\n\n" + table(head, rows) + _legged_realtime(d))
+
+
+def _legged_realtime(d: dict) -> str:
+    rows = [[r["robot"], c["status"], f"{c['distance_m']:.2f} m", f"{100 * c['push_peak_m']:.1f} / {100 * c['drift_after_push_m']:.1f} cm",
+             f"{c['tilt_max_deg']:.1f}°", f"{c['solve_ms_median']:.2f} / {c['solve_ms_p99']:.2f} ms", f"{c['compute_ms_p99']:.2f} ms",
+             f"{c['missed_deadlines']} of {c['deadlines']}"]
+            for r in d["rows"] if (c := r.get("crocas_realtime"))]
+    if not rows:
+        return ""
+    return ("\n\nThen crocas alone in real-time mode (`--realtime` of the example: each step's measured compute time as the "
+            "loop's latency):\n\n" + table(["robot", "status", "walked", "push peak / 1 s after", "tilt max",
+                                            "solve median / p99", "control step p99", "deadlines missed"], rows))
 
 
 def box() -> str:
@@ -501,7 +526,25 @@ def headline() -> str:
                      f"{r['ratio']:.2f}"])
     for r in load("intro_vs_crocoddyl")["rows"]:
         rows.append([f"{r['problem']} (T = {r['T']}), SolverIntro", "per iteration (same iterations)", f"{r['ratio']:.2f}"])
-    return table(["problem", "measure", "crocas / peer"], rows)
+    return table(["problem", "measure", "crocas / peer"], rows) + realtime_sentence()
+
+
+def realtime_sentence() -> str:
+    """The closed loops' real-time runs (crocas alone, its compute time as the loop's latency), when recorded."""
+    parts = []
+    k = load("mpc_vs_crocoddyl_mujoco_1000hz").get("crocas_realtime")
+    if k:
+        parts.append(f"the Panda's MPC at 1 kHz solves in {k['solve_ms_median']:.2f} ms (median) / {k['solve_ms_p99']:.2f} ms "
+                     f"(p99), {k['missed_deadlines']} of {k['steps']} deadlines of 1 ms missed")
+    for r in load("mpc_closed_loop")["rows"]:
+        c = r.get("crocas_realtime")
+        if c:
+            parts.append(f"{r['robot']}'s trot at {r['rate_Hz']:.0f} Hz {c['solve_ms_median']:.2f} / {c['solve_ms_p99']:.2f} ms, "
+                         f"{c['missed_deadlines']} of {c['deadlines']} missed ({c['status']}, {c['distance_m']:.2f} m)")
+    if not parts:
+        return ""
+    return ("\nIn real time in MuJoCo (crocas alone, each step's measured compute time as the loop's latency): "
+            + "; ".join(parts) + ".\n")
 
 
 def sensitivity_headline() -> str:

@@ -70,6 +70,21 @@ class Scenario:
         return np.asarray(self.push_torque) if self.push_time <= t < self.push_time + self.push_duration else np.zeros(7)
 
 
+def push_response(error: np.ndarray, scenario: Scenario, threshold: float = 3e-3) -> dict:
+    """How the tracking error ``error`` (one per control period, from t = 0) answers the push: its peak in the half
+    second from the push's start, and the recovery — the time from the push's end until the error is back under
+    ``threshold`` [m] after that peak (``inf`` when it never is)."""
+    dt = scenario.control_period
+    start = int(round(scenario.push_time / dt))
+    window = error[start:start + int(round(0.5 / dt))]
+    if window.size == 0:
+        return {"push_peak_mm": float("nan"), "recovery_s": float("nan")}
+    peak = start + int(np.argmax(window))
+    below = np.flatnonzero(error[peak:] < threshold)
+    recovery = (peak + below[0]) * dt - scenario.push_time - scenario.push_duration if below.size else float("inf")
+    return {"push_peak_mm": 1e3 * float(window.max()), "recovery_s": max(0.0, float(recovery))}
+
+
 def panda() -> models.Robot:
     return models.load("panda", locked=list(models.PANDA_LOCKED)).with_armature(models.PANDA_ARMATURE)
 
@@ -222,10 +237,11 @@ def main(argv: list[str] | None = None) -> dict:
     settled = err[int(1.0 / dt):]   # after the first second (the initial transient)
     after_push = err[int((scenario.push_time + 0.5) / dt):]
     st = 1e3 * res["solve_time"]
+    push = push_response(err, scenario)
     print(f"{steps} steps of {dt * 1e3:g} ms, FDDP x{args.maxiter} per step: tracking error after 1 s "
           f"median {1e3 * np.median(settled):.1f} mm, max {1e3 * settled.max():.1f} mm (push at {scenario.push_time} s: "
-          f"peak {1e3 * err[int(scenario.push_time / dt):int((scenario.push_time + 0.5) / dt)].max():.1f} mm, "
-          f"back to {1e3 * np.median(after_push):.1f} mm); solve time median {np.median(st):.2f} ms, p99 {np.percentile(st, 99):.2f} ms")
+          f"peak {push['push_peak_mm']:.1f} mm, back under 3 mm {push['recovery_s']:.2f} s after it, median "
+          f"{1e3 * np.median(after_push):.1f} mm from 0.5 s on); solve time median {np.median(st):.2f} ms, p99 {np.percentile(st, 99):.2f} ms")
     log = res["log"]
     ct = 1e3 * log.compute_time
     print(f"control step (targets + solve) median {np.median(ct):.2f} ms, p99 {np.percentile(ct, 99):.2f} ms; "
