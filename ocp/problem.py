@@ -166,6 +166,7 @@ class ShootingProblem:
         nodes = self.running_models + [self.terminal_model]
         self._p_offset = np.cumsum([0] + [m.nparam for m in nodes])
         self._ps = np.concatenate([m.p_default for m in nodes]) if nodes else np.zeros(0)
+        self._ps_ro = None   # the read-only view of ``_ps`` solvers bind to (ps_view)
         self._ps_dm: ca.DM | None = None
         self._params: dict[str, Parameter] = {}
         offsets: dict[str, dict[int, int]] = {}   # name -> {node: offset of its value in ps}
@@ -217,8 +218,10 @@ class ShootingProblem:
     def ps_view(self) -> np.ndarray:
         """``ps`` without a copy, read-only: the array solvers bind their kernels to (it follows
         :meth:`set_parameter`)."""
-        view = self._ps.view()
-        view.flags.writeable = False
+        view = getattr(self, "_ps_ro", None)
+        if view is None or view.base is not self._ps:   # made once (again in a deep copy)
+            view = self._ps_ro = self._ps.view()
+            view.flags.writeable = False
         return view
 
     @property

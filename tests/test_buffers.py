@@ -125,15 +125,22 @@ def test_a_failed_backward_pass_keeps_the_previous_gains(codegen):
 
 def test_output_sets_in_any_order_with_rebound_inputs_equal_direct_calls():
     """Random sequences of input rebinds, in-place input writes, new, reused and partly reused output sets (more
-    than ``MAX_SETS``): every call's outputs equal ``fn``'s own, and no other output set is written."""
+    than ``MAX_SETS``), input arrays bound again after others (a solver's alternating buffers, some rewritten in
+    place meanwhile): every call's outputs equal ``fn``'s own, and no other output set is written."""
     f = example_function()
     ev = BufferedFunction(f)
     rng = np.random.default_rng(7)
     sets = [ev.outputs]
+    pool = [np.asfortranarray(rng.normal(size=(3, 4))) for _ in range(3)]
     for step in range(400):
-        op = rng.integers(4)
+        op = rng.integers(5)
         if op == 0:
             ev.bind("x", np.asfortranarray(rng.normal(size=(3, 4))))
+        elif op == 4:
+            a = pool[rng.integers(len(pool))]
+            if rng.random() < 0.5:
+                a[...] = rng.normal(size=(3, 4))
+            ev.bind("x", a)
         elif op == 1:
             ev.inputs["y"][:, 0] = rng.normal(size=4)
             ev.inputs["s"][0, 0] = rng.normal()

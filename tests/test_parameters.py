@@ -228,3 +228,24 @@ def test_panda_target_weight_and_x0_changed_at_run_time_match_crocoddyl(panda, m
         assert res.iterations == theirs.iter
         np.testing.assert_allclose(costs, np.array(log.costs), rtol=1e-8)
         np.testing.assert_allclose(res.xs[-1], np.array(theirs.xs)[-1], rtol=0, atol=1e-8)
+
+
+def test_ps_view_follows_set_parameter_and_belongs_to_each_copy():
+    """``ps_view`` (the read-only array solvers bind their kernels to) is the problem's own ``ps``, made once: it
+    shows later ``set_parameter`` calls, refuses writes, and a deep copy's view is of its own ``ps`` (not the
+    original's, nor a stale copy of it)."""
+    import copy
+
+    p = point_mass_problem()
+    view = p.ps_view
+    assert p.ps_view is view
+    with pytest.raises(ValueError, match="read-only"):
+        view[0] = 1.0
+    p.set_parameter("goal", [3.0, 4.0])
+    np.testing.assert_array_equal(view, p.ps)
+    q = copy.deepcopy(p)
+    q.set_parameter("goal", [-1.0, 2.0])
+    np.testing.assert_array_equal(q.ps_view, q.ps)
+    np.testing.assert_array_equal(q.get_parameter("goal", 0), [-1.0, 2.0])
+    np.testing.assert_array_equal(p.get_parameter("goal", 0), [3.0, 4.0])
+    np.testing.assert_array_equal(view, p.ps)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import inspect
 import threading
 from abc import abstractmethod
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager, nullcontext
 from typing import Iterator, Sequence
 
 import casadi as ca
@@ -171,16 +171,21 @@ class NumericActionModel(ActionModelAbstract):
         return f"{type(self).__name__}(name={self.name!r}, nx={self.nx}, ndx={self.ndx}, nu={self.nu})"
 
 
-@contextmanager
-def numeric_errors(problem, xs: ca.DM | np.ndarray | None = None) -> Iterator[None]:
+_NOTHING_TO_TRANSLATE = nullcontext()
+
+
+def numeric_errors(problem, xs: ca.DM | np.ndarray | None = None) -> AbstractContextManager:
     """Turn an exception raised by a numeric model inside a CasADi call over ``problem`` into one
     short :class:`ModelEvaluationError` naming the model and, when ``xs`` (nx, T+1) locates the
     state it failed at, the node; CasADi's multi-screen trace is dropped (the model's exception
-    is the ``__cause__``)."""
-    numeric = problem.numeric_models
-    if not numeric:  # symbolic problems (the usual case): nothing to translate, no work on the hot path
-        yield
-        return
+    is the ``__cause__``). A context manager; for symbolic problems (the usual case) one that does nothing."""
+    if not problem.numeric_models:   # nothing to translate: no work on the hot path
+        return _NOTHING_TO_TRANSLATE
+    return _translate_numeric_errors(problem, xs)
+
+
+@contextmanager
+def _translate_numeric_errors(problem, xs) -> Iterator[None]:
     stack = _SINKS.__dict__.setdefault("stack", [])
     errors: list = []
     stack.append(errors)

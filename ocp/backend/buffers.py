@@ -48,6 +48,7 @@ class BufferedFunction:
         self._slots: list[list] = [[*fn.buffer(), None]]
         self._buffer, self._evaluate = self._slots[0][0], self._slots[0][1]
         self._bound: dict[str, np.ndarray] = {}   # name -> the array CasADi reads (kept alive here)
+        self._recent: dict[str, list] = {}
         self.inputs = {n: np.zeros(self._shape_in[n], order="F") for n in self.name_in}
         for n, a in self.inputs.items():
             self.bind(n, a)
@@ -108,6 +109,13 @@ class BufferedFunction:
         a = array
         if self._bound.get(name) is a:
             return
+        recent = self._recent.setdefault(name, [])   # (array, view) of the last arrays bound here: a solver alternates two
+        for held, view in recent:
+            if held is a:
+                for slot in self._slots:
+                    slot[0].set_arg(self._index_in[name], view)
+                self._bound[name] = a
+                return
         if not (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.f_contiguous):
             raise ValueError(f"{name}: expected a column-major contiguous float64 array, got "
                              f"{type(a).__name__} {getattr(a, 'dtype', '')}")
@@ -118,6 +126,9 @@ class BufferedFunction:
             view = memoryview(a.reshape(-1, order="F"))
             for slot in self._slots:
                 slot[0].set_arg(self._index_in[name], view)
+            recent.append((a, view))
+            if len(recent) > 2:
+                del recent[0]
         self._bound[name] = a
 
     def call(self, into: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:

@@ -134,27 +134,33 @@ class ConstraintPass:
             return
         out = self.outputs
         self._calls = self._bind(kernel, self._kernels, lambda a, b: {
-            "g": out["g"][:, a:b], "Gx": out["Gx"][:, a * ndx : b * ndx], "Gu": out["Gu"][:, a * nu : b * nu]})
+            "g": out["g"][:, a:b], "Gx": out["Gx"][:, a * ndx : b * ndx], "Gu": out["Gu"][:, a * nu : b * nu]}, rows_only=True)
         self._value_calls = self._bind(kernel, self._values, lambda a, b: {
             "xnext": self.xnext[:, a + 1 : b + 1], "cost": self.costs[:, a:b], "g": out["g"][:, a:b]})
-        self._row_calls = self._bind(kernel, self._rows, lambda a, b: {"g": out["g"][:, a:b]})
+        self._row_calls = self._bind(kernel, self._rows, lambda a, b: {"g": out["g"][:, a:b]}, rows_only=True)
 
-    def _bind(self, kernel, kernels: dict, outputs) -> list[BufferedFunction]:
+    def _bind(self, kernel, kernels: dict, outputs, rows_only: bool = False) -> list[BufferedFunction]:
         """Each group's kernel (``kernel(fn, n)``: over its ``n`` nodes, ``(Function, fixed inputs)`` for
         :class:`BufferedFunction`; default CasADi's ``map``) and the terminal node's, on the stacked inputs, writing
-        ``outputs(a, b)`` (the column blocks of nodes ``a … b−1``; the terminal node's without its control outputs)."""
+        ``outputs(a, b)`` (the column blocks of nodes ``a … b−1``; the terminal node's without its control outputs).
+        ``rows_only``: the kernels compute rows and their Jacobians only, so a node without rows is not called (its
+        outputs are the zeros they were allocated with)."""
         p, T = self.problem, self.problem.T
         kernel = kernel or (lambda fn, n: (fn if n == 1 else fn.map(n), None))
         xs, us, ps = self.inputs["xs"], self.inputs["us"], self.inputs["ps"][:, 0]
         calls = []
         for g in p.groups:
             a, b = g.start, g.stop
+            if rows_only and not node_rows(g.node)[0].size:
+                continue
             ev = BufferedFunction(*kernel(kernels[id(g.node), False], g.size))
             ev.bind("x", xs[:, a:b])
             ev.bind("u", us[:, a:b])
             ev.bind("p", ps[p._p_offset[a] : p._p_offset[b]])
             ev.bind_outputs(outputs(a, b))
             calls.append(ev)
+        if rows_only and not node_rows(p.terminal_model, True)[0].size:
+            return calls
         ev = BufferedFunction(*kernel(kernels[id(p.terminal_model), True], 1))
         ev.bind("x", xs[:, T : T + 1])
         ev.inputs["u"][:] = 0.0

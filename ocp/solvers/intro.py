@@ -91,6 +91,8 @@ class SolverIntro(SolverFDDP):
             real = self._rows.real
             self._eq_mask = np.asfortranarray(real)
             self._lb = np.where(real, self._rows.lb, 0.0)
+            # h = g − lb at the iterate (in place, as Gx, Gu), at the last trial, and a scratch for |h|
+            self._h, self._h_try, self._scratch = (np.zeros_like(self._lb, order="F") for _ in range(3))
         else:
             self._rows, self._eq_mask = None, np.zeros((1, problem.T + 1), dtype=bool, order="F")
         self._difference = state_functions(problem.state)[1].map(problem.T + 1)
@@ -125,10 +127,11 @@ class SolverIntro(SolverFDDP):
         """Nothing is ignored: what SolverIntro does not enforce was refused."""
 
     # ---- phases ---------------------------------------------------------------------------------
-    def _equality_norm(self) -> float:
-        """``‖h‖∞`` over every node's rows at the last constraint evaluation (Crocoddyl's ``LInf`` feasibility norm)."""
-        g = self._rows.outputs["g"]
-        return float(np.max(np.abs(g - self._lb), initial=0.0, where=self._eq_mask)) if self._any_rows else 0.0
+    def _equality_norm(self, h: np.ndarray) -> float:
+        """``‖h‖∞`` over every node's rows at the last constraint evaluation (Crocoddyl's ``LInf`` feasibility norm),
+        ``h = g − lb`` written into ``h`` (the padding rows are 0 in both ``g`` and ``lb``)."""
+        np.subtract(self._rows.outputs["g"], self._lb, out=h)
+        return float(np.abs(h, out=self._scratch).max(initial=0.0))
 
     def calc_diff(self) -> bool:
         """FDDP's derivatives and, at the same iterate, every node's equality rows ``h, Hx, Hu`` (``hfeas = ‖h‖∞``)."""
@@ -140,8 +143,8 @@ class SolverIntro(SolverFDDP):
             return ok
         with numeric_errors(self.problem, ws.xs):
             out = self._rows.call(ws.xs, ws.us)
-        self.hfeas = self._equality_norm()
-        ws.eq = {"h": out["g"] - self._lb, "Hx": out["Gx"], "Hu": out["Gu"], "rows": self._eq_mask,
+        self.hfeas = self._equality_norm(self._h)
+        ws.eq = {"h": self._h, "Hx": out["Gx"], "Hu": out["Gu"], "rows": self._eq_mask,
                  "method": self.options.eq_solver}
         return ok and bool(np.isfinite(self.hfeas))
 
@@ -151,7 +154,7 @@ class SolverIntro(SolverFDDP):
         ws = self._ws
         with numeric_errors(self.problem):
             self._rows.rows(ws.xs_try, ws.us_try)
-        return self._equality_norm()
+        return self._equality_norm(self._h_try)
 
     def _dv_of_last_trial(self) -> float:
         """FDDP's ``dv`` of the last trial against the current iterate, gains and gaps (what Crocoddyl's
