@@ -85,34 +85,6 @@ def test_c_backward_pass_with_controls_that_do_not_move_the_state():
         np.testing.assert_allclose(np.asarray(b[key]), r[key], rtol=1e-11, atol=tol, err_msg=f"interpreted {key}")
 
 
-def test_c_backward_pass_with_states_that_do_not_move_others():
-    """Columns of Fx whose last rows are zero (an inverse-dynamics node: v' does not depend on q; the C stops its
-    products with Fx at each column's last nonzero row): the inverse-dynamics block pattern, a zero column, a
-    column zero below its first row, zeros inside a column (not a tail: still multiplied), a zero Fx, together with
-    zero columns of Fu, with ndx = 13 (8-row, 4-row and single-row blocks): every output equals the fold's and the
-    NumPy pass's."""
-    rng = np.random.default_rng(11)
-    T, ndx, nu = 6, 13, 5
-    c, ref = both(T, ndx, nu)
-    args = random_inputs(T, ndx, nu, rng)
-    Fx = args["Fx"]
-    node = lambda t: Fx[:, t * ndx : (t + 1) * ndx]   # noqa: E731
-    node(0)[6:, :6] = 0.0                     # node 0: dv'/dq = 0 (columns 0-5 end at row 6)
-    node(1)[:, 4] = 0.0                       # node 1: a zero column
-    node(1)[1:, 9] = 0.0                      #         a column zero below its first row
-    node(2)[3:7, 2] = 0.0                     # node 2: zeros inside a column
-    node(3)[:] = 0.0                          # node 3: no state moves the next
-    node(4)[8:, :] = 0.0                      # node 4: every column ends at row 8,
-    args["Fu"][:, 4 * nu : 4 * nu + 2] = 0.0  #         and two controls act on nothing
-    a, b = c.call(args), ref.call(args)
-    ok, r = reference(args)
-    assert float(a["ok"]) == float(b["ok"]) == 1.0 and ok
-    for key in BACKWARD_OUTPUTS:
-        tol = 1e-11 * max(1.0, np.abs(r[key]).max(initial=0.0))
-        np.testing.assert_allclose(np.asarray(a[key]), r[key], rtol=1e-11, atol=tol, err_msg=f"compiled {key}")
-        np.testing.assert_allclose(np.asarray(b[key]), r[key], rtol=1e-11, atol=tol, err_msg=f"interpreted {key}")
-
-
 def test_c_backward_pass_fails_where_the_fold_fails():
     rng = np.random.default_rng(1)
     T, ndx, nu = 6, 4, 2

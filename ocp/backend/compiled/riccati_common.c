@@ -18,29 +18,18 @@ typedef double vd4 __attribute__((vector_size(32), aligned(8)));
 static inline vd4 ld4(const double *p) { vd4 v; memcpy(&v, p, sizeof v); return v; }
 static inline void st4(double *p, vd4 v) { memcpy(p, &v, sizeof v); }
 
-/* the largest of ends[a .. b-1] (n when ends is NULL): how far k runs for a block of rows or columns */
-static inline int kend_of(const int *ends, int a, int b, int n) {
-  if (!ends) return n;
-  int e = 0;
-  for (int i = a; i < b; ++i) e = ends[i] > e ? ends[i] : e;
-  return e;
-}
 /* C (r x c) += A (r x n) B (n x c) on the rows i >= first(j) of each column j, where first(j) is 0, or with
-   lower != 0 the first row of the 8-row block holding row j (at least the lower triangle of a square C).
-   kcol (or NULL): B[k, j] = 0 for k >= kcol[j]; krow (or NULL): A[i, k] = 0 for k >= krow[i] — those terms are left
-   out (they add exact zeros for finite factors) */
-static inline void gemm_acc_kend(double *restrict C, const double *restrict A, const double *restrict B, int r, int n, int c,
-                                 int lower, const int *kcol, const int *krow) {
+   lower != 0 the first row of the 8-row block holding row j (at least the lower triangle of a square C) */
+static inline void gemm_acc_rows(double *restrict C, const double *restrict A, const double *restrict B, int r, int n, int c,
+                                 int lower) {
   for (int j = 0; j + 4 <= c; j += 4) {
     const double *b0 = B + j * n, *b1 = b0 + n, *b2 = b1 + n, *b3 = b2 + n;
     double *c0 = C + j * r, *c1 = c0 + r, *c2 = c1 + r, *c3 = c2 + r;
-    const int kc = kend_of(kcol, j, j + 4, n);
     int i = lower ? (j / 8) * 8 : 0;
     for (; i + 8 <= r; i += 8) {
       vd4 x00 = ld4(c0 + i), x01 = ld4(c1 + i), x02 = ld4(c2 + i), x03 = ld4(c3 + i);
       vd4 x10 = ld4(c0 + i + 4), x11 = ld4(c1 + i + 4), x12 = ld4(c2 + i + 4), x13 = ld4(c3 + i + 4);
-      const int kr = kend_of(krow, i, i + 8, n), ke = kc < kr ? kc : kr;
-      for (int k = 0; k < ke; ++k) {
+      for (int k = 0; k < n; ++k) {
         const vd4 a0 = ld4(A + i + k * r), a1 = ld4(A + i + 4 + k * r);
         const double s0 = b0[k], s1 = b1[k], s2 = b2[k], s3 = b3[k];
         x00 += a0 * s0; x01 += a0 * s1; x02 += a0 * s2; x03 += a0 * s3;
@@ -51,8 +40,7 @@ static inline void gemm_acc_kend(double *restrict C, const double *restrict A, c
     }
     for (; i + 4 <= r; i += 4) {
       vd4 x0 = ld4(c0 + i), x1 = ld4(c1 + i), x2 = ld4(c2 + i), x3 = ld4(c3 + i);
-      const int kr = kend_of(krow, i, i + 4, n), ke = kc < kr ? kc : kr;
-      for (int k = 0; k < ke; ++k) {
+      for (int k = 0; k < n; ++k) {
         const vd4 a = ld4(A + i + k * r);
         x0 += a * b0[k]; x1 += a * b1[k]; x2 += a * b2[k]; x3 += a * b3[k];
       }
@@ -60,8 +48,7 @@ static inline void gemm_acc_kend(double *restrict C, const double *restrict A, c
     }
     for (; i < r; ++i) {
       double x0 = c0[i], x1 = c1[i], x2 = c2[i], x3 = c3[i];
-      const int kr = kend_of(krow, i, i + 1, n), ke = kc < kr ? kc : kr;
-      for (int k = 0; k < ke; ++k) {
+      for (int k = 0; k < n; ++k) {
         const double a = A[i + k * r];
         x0 += a * b0[k]; x1 += a * b1[k]; x2 += a * b2[k]; x3 += a * b3[k];
       }
@@ -71,28 +58,22 @@ static inline void gemm_acc_kend(double *restrict C, const double *restrict A, c
   for (int jj = c - c % 4; jj < c; ++jj) {   /* the last c mod 4 columns, one at a time */
     const double *b = B + jj * n;
     double *cc = C + jj * r;
-    const int kc = kend_of(kcol, jj, jj + 1, n);
-    for (int k = 0; k < kc; ++k) {
+    for (int k = 0; k < n; ++k) {
       const double s = b[k];
-      for (int i = lower ? (jj / 8) * 8 : 0; i < r; ++i) cc[i] += A[i + k * r] * s;   /* krow's zeros: added */
+      for (int i = lower ? (jj / 8) * 8 : 0; i < r; ++i) cc[i] += A[i + k * r] * s;
     }
   }
 }
-static inline void gemm_acc_rows(double *restrict C, const double *restrict A, const double *restrict B, int r, int n, int c,
-                                 int lower) {
-  gemm_acc_kend(C, A, B, r, n, c, lower, NULL, NULL);
-}
 /* C (r x c) += A (r x n) B (n x c) */
 static inline void gemm_acc(double *restrict C, const double *restrict A, const double *restrict B, int r, int n, int c) {
-  gemm_acc_kend(C, A, B, r, n, c, 0, NULL, NULL);
+  gemm_acc_rows(C, A, B, r, n, c, 0);
 }
 /* C (n x n) += P for a symmetric product P = A (n x k) B (k x n): P's lower triangle (i >= j) is
-   computed in S (n x n scratch) and added to both triangles of C (which need not be symmetric); krow as
-   gemm_acc_kend's */
+   computed in S (n x n scratch) and added to both triangles of C (which need not be symmetric) */
 static inline void gemm_acc_sym(double *restrict C, const double *restrict A, const double *restrict B, int n, int kk,
-                                double *restrict S, const int *krow) {
+                                double *restrict S) {
   memset(S, 0, sizeof(double) * n * n);
-  gemm_acc_kend(S, A, B, n, kk, n, 1, NULL, krow);
+  gemm_acc_rows(S, A, B, n, kk, n, 1);
   for (int j = 0; j < n; ++j) {
     C[j + j * n] += S[j + j * n];
     for (int i = j + 1; i < n; ++i) { C[i + j * n] += S[i + j * n]; C[j + i * n] += S[i + j * n]; }
@@ -175,8 +156,7 @@ static void bind_node(Node *q, casadi_real **res, int t) {
 /* Qx, Qu, Qxx, Qxu, Quu of node t from its derivatives and the next node's V'x, V'xx. The columns of Fu that are
    zero (controls that do not move the state: an inverse-dynamics node's contact forces) are left out of the products
    with it: their Qxu and Quu entries are Lxu's and Luu's, their Qu Lu's (exactly what the products would add to
-   them, zeros, for finite V'xx; a non-finite V'xx makes Qxx non-finite, which the pass reports either way). Likewise
-   the zero rows at the bottom of each column of Fx (an inverse-dynamics node's dv'/dq) in the products with Fx. */
+   them, zeros, for finite V'xx; a non-finite V'xx makes Qxx non-finite, which the pass reports either way). */
 static void q_terms(Node *q, const double *Fx, const double *Fu, const double *Lx, const double *Lu, const double *Lxx,
                     const double *Lxu, const double *Luu, const double *Vxp, const double *Vxxp, double preg) {
   int cols[M1], m = 0;
@@ -186,19 +166,13 @@ static void q_terms(Node *q, const double *Fx, const double *Fu, const double *L
     for (int i = 0; i < N; ++i) zero &= f[i] == 0.0;
     if (!zero) cols[m++] = j;
   }
-  int fxend[N];   /* 1 + the last nonzero row of each column of Fx (from the bottom: one test for a dense column) */
-  for (int j = 0; j < N; ++j) {
-    int e = N;
-    while (e > 0 && Fx[e - 1 + j * N] == 0.0) --e;
-    fxend[j] = e;
-  }
   memset(q->A, 0, sizeof(double) * N * N);
-  gemm_acc_kend(q->A, Vxxp, Fx, N, N, N, 0, fxend, NULL);
+  gemm_acc(q->A, Vxxp, Fx, N, N, N);
   transpose(q->FxT, Fx, N, N);
   for (int i = 0; i < N; ++i) q->Qx[i] = Lx[i];
-  gemm_acc_kend(q->Qx, q->FxT, Vxp, N, N, 1, 0, NULL, fxend);
+  gemm_acc(q->Qx, q->FxT, Vxp, N, N, 1);
   memcpy(q->Qxx, Lxx, sizeof(double) * N * N);
-  gemm_acc_sym(q->Qxx, q->FxT, q->A, N, N, q->V, fxend);   /* Fx^T V'xx Fx is symmetric (V: scratch until value_update) */
+  gemm_acc_sym(q->Qxx, q->FxT, q->A, N, N, q->V);   /* Fx^T V'xx Fx is symmetric (V: scratch until value_update) */
   memcpy(q->Qxu, Lxu, sizeof(double) * N * M);
   memcpy(q->Quu, Luu, sizeof(double) * M * M);
   for (int i = 0; i < M; ++i) q->Qu[i] = Lu[i];
@@ -207,7 +181,7 @@ static void q_terms(Node *q, const double *Fx, const double *Fu, const double *L
     gemm_acc(q->B, Vxxp, Fu, N, N, M);
     transpose(q->FuT, Fu, N, M);
     gemm_acc(q->Qu, q->FuT, Vxp, M, N, 1);
-    gemm_acc_kend(q->Qxu, q->FxT, q->B, N, N, M, 0, NULL, fxend);
+    gemm_acc(q->Qxu, q->FxT, q->B, N, N, M);
     gemm_acc(q->Quu, q->FuT, q->B, M, N, M);
   } else if (m > 0) {   /* on the m nonzero columns: Fc = Fu[:, cols] (N x m), B = V'xx Fc, then scattered */
     double *Fc = q->Fc, *P = q->Pc, *S = q->Sc;
@@ -223,7 +197,7 @@ static void q_terms(Node *q, const double *Fx, const double *Fu, const double *L
       for (int b = 0; b < m; ++b) S[b + a * m] = Luu[cols[b] + ca * M];
     }
     gemm_acc(qu, q->FuT, Vxp, m, N, 1);
-    gemm_acc_kend(P, q->FxT, q->B, N, N, m, 0, NULL, fxend);
+    gemm_acc(P, q->FxT, q->B, N, N, m);
     gemm_acc(S, q->FuT, q->B, m, N, m);
     for (int a = 0; a < m; ++a) {
       const int ca = cols[a];
