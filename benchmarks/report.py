@@ -113,7 +113,8 @@ def mpc() -> str:
             text += (f"\n\nIn real-time mode (`--realtime`: crocas alone, each step's measured compute time as the loop's "
                      f"latency): {r['status']}, solve {r['solve_ms_median']:.2f} / {r['solve_ms_p99']:.2f} ms (median / p99), "
                      f"whole step p99 {r['step_ms_p99']:.2f} ms, {r['missed_deadlines']} of {r['steps']} deadlines of 1 ms "
-                     f"missed; tracking error after 1 s median {r['error_mm_median_after_1s']:.2f} mm"
+                     f"missed (the same run's Crocoddyl step median above tells the host's speed: it varies ~2× between "
+                     f"runs); tracking error after 1 s median {r['error_mm_median_after_1s']:.2f} mm"
                      + (f", push peak {r['push_peak_mm']:.1f} mm, back under 3 mm {r['recovery_s']:.2f} s after it" if "recovery_s" in r else "")
                      + ".")
     return text
@@ -532,10 +533,12 @@ def headline() -> str:
 def realtime_sentence() -> str:
     """The closed loops' real-time runs (crocas alone, its compute time as the loop's latency), when recorded."""
     parts = []
-    k = load("mpc_vs_crocoddyl_mujoco_1000hz").get("crocas_realtime")
+    d = load("mpc_vs_crocoddyl_mujoco_1000hz")
+    k = d.get("crocas_realtime")
     if k:
         parts.append(f"the Panda's MPC at 1 kHz solves in {k['solve_ms_median']:.2f} ms (median) / {k['solve_ms_p99']:.2f} ms "
-                     f"(p99), {k['missed_deadlines']} of {k['steps']} deadlines of 1 ms missed")
+                     f"(p99), {k['missed_deadlines']} of {k['steps']} deadlines of 1 ms missed (the host's speed that run: "
+                     f"Crocoddyl's own step {d['summary']['crocoddyl']['step_ms_median']:.2f} ms median in the side-by-side loop)")
     for r in load("mpc_closed_loop")["rows"]:
         c = r.get("crocas_realtime")
         if c:
