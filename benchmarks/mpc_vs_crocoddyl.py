@@ -65,7 +65,7 @@ def run_one(controller, plant, robot, scenario: Scenario, steps: int) -> dict:
     if res["log"].status != "completed":
         raise RuntimeError(f"the closed loop ended {res['log'].status}: {res['log'].message}")
     return {"step_time": res["compute_time"], "solve_time": res["solve_time"], "error": res["error"], "ee": res["ee"],
-            "iterations": res["iterations"]}
+            "iterations": res["iterations"], "t": res["log"].t}
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -117,7 +117,7 @@ def main(argv: list[str] | None = None) -> dict:
             "error_mm_max_after_1s": 1e3 * float(np.max(last["error"][settle:])),
             "error_mm_rms": 1e3 * float(np.sqrt(np.mean(last["error"] ** 2))),
             "iterations_per_step": float(np.mean(last["iterations"])),
-            **(push_response(last["error"], scenario) if args.steps * scenario.control_period > scenario.push_time + 0.5 else {}),
+            **(push_response(last["error"], last["t"], scenario) if args.steps * scenario.control_period > scenario.push_time + 0.5 else {}),
         }
     realtime = None
     if args.realtime:   # crocas alone, its measured compute time as the loop's latency
@@ -128,8 +128,8 @@ def main(argv: list[str] | None = None) -> dict:
                     "solve_ms_median": 1e3 * float(np.median(res["solve_time"])),
                     "solve_ms_p99": 1e3 * float(np.percentile(res["solve_time"], 99)),
                     "step_ms_p99": 1e3 * float(np.percentile(res["compute_time"], 99)),
-                    "error_mm_median_after_1s": 1e3 * float(np.median(res["error"][settle:])),
-                    **(push_response(res["error"], scenario) if args.steps * scenario.control_period > scenario.push_time + 0.5 else {})}
+                    "error_mm_median_after_1s": 1e3 * float(np.median(res["error"][log.t >= settle * scenario.control_period])),
+                    **(push_response(res["error"], log.t, scenario) if args.steps * scenario.control_period > scenario.push_time + 0.5 else {})}
     a, b = summary["crocas"], summary["crocoddyl"]
     ratios = {k: a[k] / b[k] for k in ("step_ms_median", "step_ms_p99", "solve_ms_median", "solve_ms_p99")}
     gap = float(np.max(np.linalg.norm(runs["crocas"][-1]["ee"] - runs["crocoddyl"][-1]["ee"], axis=1)))

@@ -188,7 +188,12 @@ def constrained() -> str:
              (("—" if not r.get("ipopt_finished", True) else f"{r['ipopt_cost']:.4f}")
               + (f" ({r['referee_cost']:.4f})" if r.get("referee_status", "CONVERGED") == "CONVERGED" else " (no optimum)"))
              if "ipopt_cost" in r else "—"] for r in d["rows"]]
-    stopped = [f"\n- {r['problem']}: IPOPT from the warm start stopped at the wall-time limit "
+    def unfinished(r):   # IPOPT's own words (its message) for why it stopped: a wall-time stop bounds the ratio
+        if r.get("ipopt_message") == "Maximum_WallTime_Exceeded":
+            return "stopped at the wall-time limit"
+        return f"ended {r.get('ipopt_status', '?')} ({r.get('ipopt_message') or 'no message'})"
+
+    stopped = [f"\n- {r['problem']}: IPOPT from the warm start {unfinished(r)} "
                f"({r['ipopt_ms'] / 1e3:.0f} s, {r['ipopt_iterations']} iterations) without converging; its ratio is a lower bound."
                for r in d["rows"] if "ipopt_ms" in r and not r.get("ipopt_finished", True)]
     notes = "".join(f"\n- {r['problem']}: {r['note']}." for r in d["rows"] if r.get("note")) + "".join(stopped)

@@ -70,19 +70,21 @@ class Scenario:
         return np.asarray(self.push_torque) if self.push_time <= t < self.push_time + self.push_duration else np.zeros(7)
 
 
-def push_response(error: np.ndarray, scenario: Scenario, threshold: float = 3e-3) -> dict:
-    """How the tracking error ``error`` (one per control period, from t = 0) answers the push: its peak in the half
-    second from the push's start, and the recovery — the time from the push's end until the error is back under
-    ``threshold`` [m] after that peak (``inf`` when it never is)."""
-    dt = scenario.control_period
-    start = int(round(scenario.push_time / dt))
-    window = error[start:start + int(round(0.5 / dt))]
+def push_response(error: np.ndarray, t: np.ndarray, scenario: Scenario, threshold: float = 3e-3) -> dict:
+    """How the tracking error ``error`` at the times ``t`` (the closed loop's log: one per solve, so not evenly spaced
+    in real-time mode, where a missed deadline skips periods) answers the push: its peak in the half second from the
+    push's start, and the recovery — the time from the push's end until the error is back under ``threshold`` [m]
+    after that peak (``inf`` when it never is)."""
+    error, t = np.asarray(error, dtype=float), np.asarray(t, dtype=float)
+    if error.shape != t.shape:
+        raise ValueError(f"error, t: expected arrays of one shape, got {error.shape} and {t.shape}")
+    window = np.flatnonzero((t >= scenario.push_time) & (t < scenario.push_time + 0.5))
     if window.size == 0:
         return {"push_peak_mm": float("nan"), "recovery_s": float("nan")}
-    peak = start + int(np.argmax(window))
+    peak = window[int(np.argmax(error[window]))]
     below = np.flatnonzero(error[peak:] < threshold)
-    recovery = (peak + below[0]) * dt - scenario.push_time - scenario.push_duration if below.size else float("inf")
-    return {"push_peak_mm": 1e3 * float(window.max()), "recovery_s": max(0.0, float(recovery))}
+    recovery = t[peak + below[0]] - scenario.push_time - scenario.push_duration if below.size else float("inf")
+    return {"push_peak_mm": 1e3 * float(error[peak]), "recovery_s": max(0.0, float(recovery))}
 
 
 def panda() -> models.Robot:
@@ -189,7 +191,7 @@ def plot(out: Path, res: dict, scenario: Scenario) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    t = scenario.control_period * np.arange(len(res["error"]))
+    t = res["log"].t   # the solves' times (real-time mode: missed deadlines skip periods)
     fig, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
     ax[0].plot(t, 1e3 * res["error"])
     ax[0].axvspan(scenario.push_time, scenario.push_time + scenario.push_duration, color="tab:red", alpha=0.3, label="push")
@@ -233,11 +235,11 @@ def main(argv: list[str] | None = None) -> dict:
     dt = scenario.control_period
     steps = int(round(args.duration / dt))
     res = run(steps, args.maxiter, scenario, plant=args.plant, realtime=args.realtime)
-    err = res["error"]
-    settled = err[int(1.0 / dt):]   # after the first second (the initial transient)
-    after_push = err[int((scenario.push_time + 0.5) / dt):]
+    err, t = res["error"], res["log"].t   # one per solve (real-time mode: missed deadlines skip periods)
+    settled = err[t >= 1.0]   # after the first second (the initial transient)
+    after_push = err[t >= scenario.push_time + 0.5]
     st = 1e3 * res["solve_time"]
-    push = push_response(err, scenario)
+    push = push_response(err, t, scenario)
     print(f"{steps} steps of {dt * 1e3:g} ms, FDDP x{args.maxiter} per step: tracking error after 1 s "
           f"median {1e3 * np.median(settled):.1f} mm, max {1e3 * settled.max():.1f} mm (push at {scenario.push_time} s: "
           f"peak {push['push_peak_mm']:.1f} mm, back under 3 mm {push['recovery_s']:.2f} s after it, median "

@@ -109,9 +109,12 @@ def test_mpc_reaching_example_tracks_the_circle_and_rejects_the_push(tmp_path, p
     peak = err[int(2.5 / dt):int(3.0 / dt)].max()
     assert 5e-3 < peak < 0.05                             # the push shows, and is bounded
     assert err[-1] < 3e-3                                  # and is rejected
-    push = mod.push_response(err, mod.Scenario(control_dt=dt))
-    assert push["push_peak_mm"] == pytest.approx(1e3 * peak)
+    t = res["log"].t
+    np.testing.assert_allclose(t, dt * np.arange(len(err)), atol=1e-9)   # not in real time: one solve per period
+    push = mod.push_response(err, t, mod.Scenario(control_dt=dt))
     assert push["recovery_s"] <= 0.5                      # back under 3 mm within half a second of the push's end
+    back = int(round((2.55 + push["recovery_s"]) / dt))   # the step it is back at: the first under 3 mm after the peak
+    assert err[back] < 3e-3 and err[back - 1] >= 3e-3
     assert set(res["statuses"]) <= {"CONVERGED", "MAX_ITER"}
     assert (tmp_path / "panda_mpc.png").stat().st_size > 10_000
 
@@ -119,18 +122,26 @@ def test_mpc_reaching_example_tracks_the_circle_and_rejects_the_push(tmp_path, p
 def test_push_response_reads_the_peak_and_the_recovery_off_the_error():
     """``mpc_reaching.push_response`` on made-up errors (push from 2.5 to 2.55 s, 10 ms steps): the peak in the half
     second after the push starts, the recovery from the push's end to the first step under 3 mm after that peak,
-    infinite when the error never comes back."""
+    infinite when the error never comes back; read by the samples' times (a real-time log that skipped periods gives
+    the same answer)."""
     mod = load("mpc_reaching")
     scenario = mod.Scenario()
+    t = 0.01 * np.arange(600)
     err = np.full(600, 1e-3)
     err[253:262] = 8e-3
     err[256] = 12e-3                                       # the peak, at 2.56 s
     err[300] = 50e-3                                       # beyond the half-second window: not the push's
-    push = mod.push_response(err, scenario)
+    push = mod.push_response(err, t, scenario)
     assert push["push_peak_mm"] == pytest.approx(12.0)
     assert push["recovery_s"] == pytest.approx(2.62 - 2.55)   # under 3 mm again at step 262
+    # a real-time log: solves only every other period from 1 s on (missed deadlines), the same error in time
+    keep = np.r_[np.arange(100), np.arange(100, 600, 2)]
+    rt = mod.push_response(err[keep], t[keep], scenario)
+    assert rt == pytest.approx(push)                      # read by time, not by index
     err[253:] = 8e-3
-    assert mod.push_response(err, scenario)["recovery_s"] == float("inf")
+    assert mod.push_response(err, t, scenario)["recovery_s"] == float("inf")
+    with pytest.raises(ValueError, match="error, t"):
+        mod.push_response(err, t[:-1], scenario)
 
 
 def test_quadruped_gaits_example_runs_the_phases_in_sequence(tmp_path, capsys):

@@ -209,9 +209,9 @@ static int sweep(const Data *d, State *s, const double *o, double preg, double d
       /* for the ADMM iterations on these factors: L with the reciprocals of its diagonal (their solves multiply,
          no divisions; an explicit inverse would lose the accuracy of the triangular solves when Quu is ill
          conditioned, as the equality rows' penalties 1e3 rho make it) and K^T */
-      double *Lr = s->Lr + t * M * M;
-      memcpy(Lr, L, sizeof(double) * M * M);
-      for (int i = 0; i < M; ++i) Lr[i + i * M] = 1.0 / L[i + i * M];
+      double *Lr = s->Lr + t * M * M;   /* the lower triangle (cholesky leaves L's upper one unwritten), zeros above */
+      for (int j = 0; j < M; ++j)
+        for (int i = 0; i < M; ++i) Lr[i + j * M] = i > j ? L[i + j * M] : (i == j ? 1.0 / L[i + i * M] : 0.0);
       transpose_to(s->KT + t * N * M, K, M, N);
     }
     double *Vx = s->Vx + t * N, *Vxx = s->Vxx + t * N * N;
@@ -258,8 +258,10 @@ static void sweep_vectors(const Data *d, State *s, const double *o) {
     for (int i = 0; i < M; ++i) Qu[i] = lu[i] - sg * ut[i];
     mv_acc(s->GuT + t * M * NC, dual, M, NC, Qu);
     mv_acc(s->FuT + t * M * N, vx, M, N, Qu);
-    memcpy(kl, Qu, sizeof kl);
-    if (M > 0) chol_solve_recip(s->Lr + t * M * M, kl);   /* Quu^-1 Qu */
+    if (M > 0) {   /* Quu^-1 Qu */
+      memcpy(kl, Qu, sizeof(double) * M);
+      chol_solve_recip(s->Lr + t * M * M, kl);
+    }
     memcpy(vn, Qx, sizeof vn);                          /* Vx = Qx - K^T Qu */
     for (int c = 0; c < M; ++c) for (int i = 0; i < N; ++i) vn[i] -= s->KT[t * N * M + i + c * N] * Qu[c];
     memcpy(s->k + t * M, kl, sizeof(double) * M);
