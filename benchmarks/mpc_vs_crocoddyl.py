@@ -107,6 +107,7 @@ def main(argv: list[str] | None = None) -> dict:
         return float(np.median([np.percentile(r[key], q) for r in runs[name]]))
 
     settle = min(int(1.0 / scenario.control_period), args.steps // 2)   # the initial transient is left out of the error stats
+    pushed = args.steps * scenario.control_period > scenario.push_time + 0.5   # the run covers the push's half second
     summary = {}
     for name in runs:
         last = runs[name][-1]
@@ -117,7 +118,7 @@ def main(argv: list[str] | None = None) -> dict:
             "error_mm_max_after_1s": 1e3 * float(np.max(last["error"][settle:])),
             "error_mm_rms": 1e3 * float(np.sqrt(np.mean(last["error"] ** 2))),
             "iterations_per_step": float(np.mean(last["iterations"])),
-            **(push_response(last["error"], last["t"], scenario) if args.steps * scenario.control_period > scenario.push_time + 0.5 else {}),
+            **(push_response(last["error"], last["t"], scenario) if pushed else {}),
         }
     realtime = None
     if args.realtime:   # crocas alone, its measured compute time as the loop's latency
@@ -129,7 +130,7 @@ def main(argv: list[str] | None = None) -> dict:
                     "solve_ms_p99": 1e3 * float(np.percentile(res["solve_time"], 99)),
                     "step_ms_p99": 1e3 * float(np.percentile(res["compute_time"], 99)),
                     "error_mm_median_after_1s": 1e3 * float(np.median(res["error"][log.t >= settle * scenario.control_period])),
-                    **(push_response(res["error"], log.t, scenario) if args.steps * scenario.control_period > scenario.push_time + 0.5 else {})}
+                    **(push_response(res["error"], log.t, scenario) if pushed else {})}
     a, b = summary["crocas"], summary["crocoddyl"]
     ratios = {k: a[k] / b[k] for k in ("step_ms_median", "step_ms_p99", "solve_ms_median", "solve_ms_p99")}
     gap = float(np.max(np.linalg.norm(runs["crocas"][-1]["ee"] - runs["crocoddyl"][-1]["ee"], axis=1)))

@@ -91,15 +91,15 @@ static inline void mtv(const double *restrict A, const double *restrict x, int r
   }
 }
 
-/* out = A x for A (rows x cols) */
-static inline void mv(const double *restrict A, const double *restrict x, int rows, int cols, double *restrict out) {
-  for (int i = 0; i < rows; ++i) out[i] = 0.0;
-  for (int j = 0; j < cols; ++j) for (int i = 0; i < rows; ++i) out[i] += A[i + j * rows] * x[j];
-}
-
 /* out (rows) += A x for A (rows x cols) */
 static inline void mv_acc(const double *restrict A, const double *restrict x, int rows, int cols, double *restrict out) {
   for (int j = 0; j < cols; ++j) for (int i = 0; i < rows; ++i) out[i] += A[i + j * rows] * x[j];
+}
+
+/* out = A x for A (rows x cols) */
+static inline void mv(const double *restrict A, const double *restrict x, int rows, int cols, double *restrict out) {
+  for (int i = 0; i < rows; ++i) out[i] = 0.0;
+  mv_acc(A, x, rows, cols, out);
 }
 
 static void transpose_to(double *restrict D, const double *restrict S, int rows, int cols) {   /* D = S^T */
