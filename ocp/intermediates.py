@@ -6,8 +6,9 @@ An :class:`Intermediate` is a plain SX symbol standing for ``h(x, u)`` inside ex
 are taken by the chain rule, ``dE/dx = ∂E/∂x + ∂E/∂z · Zx`` (:func:`jacobians`), so CasADi never
 differentiates through ``h``; before a Function is built, :func:`resolve` substitutes every intermediate
 by its value, once, so all outputs share one subgraph. Differentiating with respect to other symbols
-than the ``(x, u)`` an intermediate was defined at, or to second order, resolves it first (plain AD,
-always correct).
+than the ``(x, u)`` an intermediate was defined at resolves it first (plain AD, always correct). To second
+order, an intermediate may supply its curvature (``curvature(w)`` = ``∇²(wᵀz)``, see :class:`Intermediate`),
+which :func:`lagrangian_hessian` uses; without it the second derivatives are plain AD of the resolved value.
 """
 
 from __future__ import annotations
@@ -31,14 +32,19 @@ def _hashes(x: ca.SX) -> tuple[int, ...]:
 class Intermediate:
     """``z = value(x, u)`` (n,) with tangent Jacobians ``jac_x`` (n × ndx) and ``jac_u`` (n × nu) at the
     pure symbols ``x``, ``u``; ``sym`` is the symbol that stands for it in expressions. The Jacobians
-    may contain intermediate symbols (they are resolved with everything else)."""
+    may contain intermediate symbols (they are resolved with everything else).
 
-    def __init__(self, name: str, value: ca.SX, x: ca.SX, u: ca.SX, jac_x: ca.SX, jac_u: ca.SX):
+    ``curvature`` (optional): ``w -> ∇²_{(δx, δu)}(wᵀ z)`` ((ndx + nu) × (ndx + nu)) for a weight ``w`` (n,) held
+    constant — the second-order term of the chain rule, in closed form (e.g. through RNEA for ABA's
+    accelerations); its expressions may contain ``sym``."""
+
+    def __init__(self, name: str, value: ca.SX, x: ca.SX, u: ca.SX, jac_x: ca.SX, jac_u: ca.SX,
+                 curvature: Callable[[ca.SX], ca.SX] | None = None):
         n = value.size1()
         if value.size2() != 1 or jac_x.size1() != n or jac_u.size1() != n or jac_u.size2() != u.size1():
             raise ValueError(f"{name}: expected a column value with Jacobians of {n} rows, got shapes "
                              f"{value.shape}, {jac_x.shape}, {jac_u.shape}")
-        self.name, self.value, self.jac_x, self.jac_u = name, value, jac_x, jac_u
+        self.name, self.value, self.jac_x, self.jac_u, self.curvature = name, value, jac_x, jac_u, curvature
         self.at = (_hashes(x), _hashes(u))
         #: The model quantity it belongs to (set by :meth:`SymbolMemo.keep`: the dynamics that define it),
         #: weakly; None when no one claimed it.
@@ -129,6 +135,43 @@ def jacobians(expr: ca.SX, x: ca.SX, u: ca.SX, tangent_map: ca.SX | None) -> tup
             Ex = Ex + ca.mtimes(Ez, z.jac_x)
             Eu = Eu + ca.mtimes(Ez, z.jac_u)
     return Ex, Eu
+
+
+def lagrangian_hessian(expr: ca.SX, x: ca.SX, u: ca.SX, p: ca.SX) -> tuple[ca.SX, ca.SX] | None:
+    r"""``(H, g)``: the Hessian ((nx + nu) × (nx + nu)) and gradient of the scalar ``expr`` in ``y = (x, u)`` on a
+    vector space, by the second-order chain rule through the intermediates defined at ``(x, u)``, with their
+    supplied curvature instead of AD through their values: for ``E(y, z(y))`` with ``Z = ∂z/∂y = [jac_x, jac_u]``,
+
+        ∇²E = E_yy + E_yz Z + Zᵀ E_zy + Zᵀ E_zz Z + curvature(E_z),      ∇E = E_y + Zᵀ E_z
+
+    (``E_z`` held constant in the curvature). The outputs still contain the intermediates' symbols (:func:`resolve`
+    them). None when the rule does not apply — no intermediate, one defined elsewhere, one without a curvature, or
+    one whose value depends on ``p`` (its parameter derivatives are not supplied) — and plain AD is the way."""
+    at = (_hashes(x), _hashes(u))
+    found = intermediates_in([expr])
+    if not found or any(z.at != at or z.curvature is None for z in found):
+        return None
+    if intermediates_in([e for z in found for e in (z.value, z.jac_x, z.jac_u)]):   # nested: plain AD
+        return None
+    if p.numel() and any(ca.depends_on(e, p) for z in found for e in (z.value, z.jac_x, z.jac_u)):
+        return None
+    y = ca.vertcat(x, u)
+    zs = ca.vertcat(*[z.sym for z in found])
+    Z = ca.vertcat(*[ca.horzcat(z.jac_x, z.jac_u) for z in found])
+    H_all, g_all = ca.hessian(expr, ca.vertcat(y, zs))
+    n = y.size1()
+    Eyy, Eyz, Ezz = H_all[:n, :n], H_all[:n, n:], H_all[n:, n:]
+    Ey, Ez = g_all[:n], g_all[n:]
+    cross = ca.mtimes(Eyz, Z)
+    H = Eyy + cross + cross.T
+    if Ezz.nnz():
+        H = H + ca.mtimes([Z.T, Ezz, Z])
+    k = 0
+    for z in found:
+        m = z.sym.size1()
+        H = H + z.curvature(Ez[k : k + m])
+        k += m
+    return H, Ey + ca.mtimes(Z.T, Ez)
 
 
 def factored_jacobians(expr: ca.SX, x: ca.SX, u: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX] | None:

@@ -514,3 +514,61 @@ def test_kernels_above_the_compile_limit_run_interpreted_with_the_same_results(m
     assert "evaluated by CasADi's virtual machine, not compiled" in capsys.readouterr().err
     close(S2.jacobian("goal").xs, J.xs, 1e-12)
     np.testing.assert_allclose(S2.gradient(np.ones((21, 3)), np.ones((20, 2)))["goal"], G["goal"], rtol=1e-12)
+
+
+def _second_order_both_ways(model, pad=0):
+    """The node's second-order sensitivity kernel as built (the chain rule through the dynamics' curvature where it
+    applies) and by plain AD through the resolved values; and whether the first is the chain rule's."""
+    from crocas.ocp.sensitivities import kernels
+
+    fast = kernels._second_order_through_intermediates(model, pad, "probe")
+    built = kernels.second_order(model, pad=pad)
+    original = kernels._second_order_through_intermediates
+    try:
+        kernels._second_order_through_intermediates = lambda *args: None
+        plain = kernels.second_order(model, pad=pad)
+    finally:
+        kernels._second_order_through_intermediates = original
+    return built, plain, fast is not None
+
+
+@pytest.mark.parametrize("integrator", ["semi_implicit_euler", "rk4"])
+def test_second_order_through_rnea_equals_ad_through_aba(integrator):
+    """The exact Hessian of a node's Lagrangian ``ℓ + λᵀφ`` through ABA's accelerations by the RNEA identity
+    (``models.FreeFwdDynamics`` supplies ``∇²(wᵀa)``) equals CasADi's AD through ABA itself, at random points far
+    from any solution: with armature, a parametric weight, a nonlinear actuation ``τ(x, u)``, and on a problem's
+    padded view of the node; RK4 uses it at its first stage only. Off a vector space (a free-flyer) and for an
+    actuation with a run-time parameter it is not used (plain AD)."""
+    from crocas.ocp.problem import PaddedNode
+
+    robot = models.load("panda", locked=list(models.PANDA_LOCKED))
+    frame = "panda_hand"
+    xs, us = ca.SX.sym("x", robot.nq + robot.nv), ca.SX.sym("u", robot.nv)
+    nonlinear = models.ActuationExpression(robot, xs, us, us + 0.3 * ca.sin(xs[: robot.nv]) * us ** 2)
+    rng = np.random.default_rng(3)
+    cases = []
+    for actuation, armature in (("full", 0.1 * np.ones(robot.nv)), (nonlinear, None)):
+        dyn = models.FreeFwdDynamics(robot, armature=armature, actuation=actuation)
+        costs = models.reaching_costs(dyn, frame, [0.4, 0.2, 0.5], False, {"reach": ocp.Parameter("w_probe", 1, 3.0)})
+        cases.append(ocp.IntegratedActionModel(dyn, costs, dt=0.02, integrator=integrator, name=f"rnea_probe_{integrator}"))
+    cases.append(PaddedNode(cases[0], robot.nv + 2))
+    for m in cases if integrator != "rk4" else cases[:1]:   # RK4's plain-AD kernel is 3 M instructions: one case
+        pad = m.nu - getattr(m, "model", m).nu
+        built, plain, used = _second_order_both_ways(m, pad)
+        assert used and built.n_instructions() < plain.n_instructions()
+        for _ in range(3):
+            x = np.concatenate([robot.q0 + 0.5 * rng.standard_normal(robot.nq), 2 * rng.standard_normal(robot.nv)])
+            args = (x, 10 * rng.standard_normal(m.nu), m.p_default, rng.standard_normal(m.ndx), x + 0.1 * rng.standard_normal(m.nx))
+            for name, a, b in zip(built.name_out(), built(*args), plain(*args)):
+                a, b = np.asarray(a), np.asarray(b)
+                assert np.abs(a - b).max(initial=0.0) <= 1e-10 * (1.0 + np.abs(b).max(initial=0.0)), name
+    # a run-time parameter in τ: its parameter derivatives through ABA are not supplied, so plain AD
+    k = ocp.Parameter("motor_k", 1, 2.0)
+    dyn = models.FreeFwdDynamics(robot, actuation=models.ActuationExpression(robot, xs, us, k * us))
+    m = ocp.IntegratedActionModel(dyn, models.reaching_costs(dyn, frame, [0.4, 0.2, 0.5], False), dt=0.02, name="rnea_probe_k")
+    assert not _second_order_both_ways(m)[2]
+    # a free-flyer: the tangent of q is not q, the identity is not applied
+    hector = models.load("hector")
+    dyn = models.FreeFwdDynamics(hector, actuation="full")
+    m = ocp.IntegratedActionModel(dyn, ocp.Costs().add("u", ocp.ControlResidual(dyn.nu), 1.0), dt=0.02, name="rnea_probe_ff")
+    assert not _second_order_both_ways(m)[2]

@@ -110,4 +110,34 @@ class FreeFwdDynamics(ocp.DynamicsAbstract):
         tau_x = tangent_jacobian(tau, self.state, x) if ca.depends_on(tau, x) else ca.SX(robot.nv, self.state.ndx)
         jac_x = ca.horzcat(da_dq, da_dv) + ca.mtimes(da_dtau, tau_x)
         jac_u = ca.mtimes(da_dtau, ca.jacobian(tau, u))
-        return self._aba_memo.keep([Intermediate("a", a, x, u, jac_x, jac_u)])[0]
+        z = Intermediate("a", a, x, u, jac_x, jac_u)
+        if self.state.is_vector:   # q's tangent is q itself: the RNEA route of _aba_curvature holds as written
+            z.curvature = lambda w: self._aba_curvature(x, u, tau, da_dtau, ca.horzcat(jac_x, jac_u), z.sym, w)  # noqa: E731
+        return self._aba_memo.keep([z])[0]
+
+    @cached_property
+    def _rnea_hessian(self) -> ca.Function:
+        """``(q, v, a, mu) -> ∇²_{(q, v, a)}(μᵀ RNEA(q, v, a))`` (3nv × 3nv), by AD of RNEA (~40 k instructions on a
+        7-joint arm, against ~100 k for the Hessian of ``λᵀ ABA`` it replaces)."""
+        n = self.robot.nv
+        q, v, a, mu = (ca.SX.sym(s, n) for s in ("q", "v", "a", "mu"))
+        H, _ = ca.hessian(ca.dot(mu, self.robot.rnea(q, v, a)), ca.vertcat(q, v, a))
+        return ca.Function("rnea_hessian", [q, v, a, mu], [H], ["q", "v", "a", "mu"], ["H"])
+
+    def _aba_curvature(self, x, u, tau, da_dtau, jac, a_sym, w):
+        r"""``∇²_{(x, u)}(wᵀ a)`` for ``a = ABA(q, v, τ(x, u))`` on a vector space, through RNEA: ``RNEA(q, v, a) = τ``
+        for every ``(q, v, τ)``, so differentiating ``μᵀRNEA`` twice along ``z = (q, v, a(y))`` gives
+        ``Σₖ (Mμ)ₖ ∇²aₖ = −J_zᵀ ∇²_z(μᵀRNEA) J_z``; with ``μ = M⁻¹w`` (``∂a/∂τ = M⁻¹``) and ``J_z = [I 0; ∂a/∂(x, u)]``,
+
+            ∇²(wᵀa) = −J_zᵀ ∇²_z(μᵀRNEA) J_z + ∇²(μᵀτ(x, u))          (μ held constant in the last term)."""
+        nx, nu = x.size1(), u.size1()
+        mu = ca.mtimes(da_dtau.T, w)
+        H = self._rnea_hessian(x[: self.robot.nq], x[self.robot.nq :], a_sym, mu)
+        Jz = ca.vertcat(ca.horzcat(ca.SX.eye(nx), ca.SX(nx, nu)), jac)
+        out = -ca.mtimes([Jz.T, H, Jz])
+        if ca.depends_on(tau, ca.vertcat(x, u)):
+            m = ca.SX.sym("m", tau.size1())
+            Ht, _ = ca.hessian(ca.dot(m, tau), ca.vertcat(x, u))
+            if Ht.nnz():
+                out = out + ca.substitute(Ht, m, mu)
+        return out

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import weakref
 from typing import Sequence
 
 import casadi as ca
@@ -18,6 +19,17 @@ from ..states import StateAbstract, StateVector
 from .base import ActionModelAbstract, FunctionProtocol
 from .names import CONSTRAINT_DIFF_OUTPUTS, DIFF_OUTPUTS, NODE_INPUTS
 from .lq import LQ, costs_lq, exact_lq, integrate_jacobian, point_jacobians, residual_lq
+
+
+#: model -> its expressions ``(x, u, xnext, cost)`` before the intermediates are resolved (they are SX graphs of the
+#: declaration, held for the second-order kernels of :mod:`crocas.ocp.sensitivities`; not part of a pickled model).
+_NODE_EXPRESSIONS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def node_expressions(model) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX] | None:
+    """``(x, u, xnext, cost)`` of a symbolic action model as declared — the intermediates of its dynamics still as
+    their symbols (:mod:`crocas.ocp.intermediates`) — or None (another kind of model, or one unpickled here)."""
+    return _NODE_EXPRESSIONS.get(model)
 
 
 def node_functions(
@@ -143,6 +155,7 @@ class SymbolicActionModel(FunctionProtocol, ActionModelAbstract):
         Fx, Fu = point_jacobians(state, xnext, x, u)
         outputs = dict(xnext=xnext, cost=lq.l, Fx=Fx, Fu=Fu, Lx=lq.Lx, Lu=lq.Lu, Lxx=lq.Lxx, Lxu=lq.Lxu, Luu=lq.Luu)
         self.parameters, self.calc_fn, self.diff_fn = node_functions(name, x, u, outputs, extra=[g])
+        _NODE_EXPRESSIONS[self] = (x, u, xnext, lq.l)
         self.p_default = stacked_default(self.parameters)
         p = stacked_symbol(self.parameters)
         self.constraint_fn = ca.Function(casadi_name(f"{self.name}_constraints"), [x, u, p], resolve([g]), list(NODE_INPUTS), ["g"])

@@ -31,6 +31,9 @@ from __future__ import annotations
 import casadi as ca
 
 from ..actions.base import ActionModelAbstract
+from ..actions.symbolic import node_expressions
+from ..intermediates import lagrangian_hessian, resolve
+from ..parameters import stacked_symbol
 from ..validation import casadi_name
 
 #: CasADi operations whose derivative jumps where their arguments meet (``dep0 − dep1`` is the margin).
@@ -76,8 +79,12 @@ def second_order(model: ActionModelAbstract, terminal: bool = False, pad: int = 
     """``(x, u, p, lam, xref) -> (Hxx, Hxu, Huu, Hxp, Hup, Fp)`` of a running node, ``(x, p) -> (Hxx, Hxp)``
     of a terminal one (see the module docstring). ``pad``: the last ``pad`` controls are a problem's inert
     padding (:class:`~crocas.ocp.problem.PaddedNode`), fixed at zero: ``Huu`` gets an identity block there."""
-    (x, u, p, xref, dx, du, lam), c, phi = _chart(model, terminal)
     name = casadi_name(f"{model.name}_sens2{'_T' if terminal else ''}")
+    if not terminal:
+        fast = _second_order_through_intermediates(model, pad, name)
+        if fast is not None:
+            return fast
+    (x, u, p, xref, dx, du, lam), c, phi = _chart(model, terminal)
     if terminal:
         H, g = ca.hessian(c, dx)
         outs = _at_zero([H, ca.jacobian(g, p)], dx)
@@ -91,6 +98,42 @@ def second_order(model: ActionModelAbstract, terminal: bool = False, pad: int = 
     Gp = ca.jacobian(g, p)
     outs = _at_zero([Hxx, Hxu, Huu, Gp[:ndx, :], Gp[ndx:, :], ca.jacobian(phi, p)], dx, du)
     return ca.Function(name, [x, u, p, lam, xref], outs, ["x", "u", "p", "lam", "xref"],
+                       ["Hxx", "Hxu", "Huu", "Hxp", "Hup", "Fp"])
+
+
+def _second_order_through_intermediates(model: ActionModelAbstract, pad: int, name: str) -> ca.Function | None:
+    """:func:`second_order` of a running node on a vector space by the second-order chain rule through its
+    dynamics' intermediates and their supplied curvature (:func:`~crocas.ocp.intermediates.lagrangian_hessian`: for
+    ABA, the RNEA route — a fraction of the code of AD through ABA), or None where that rule does not apply (then
+    plain AD). ``model`` may be a problem's padded view of a model (``pad`` inert controls)."""
+    inner = getattr(model, "model", model) if pad else model
+    raw = node_expressions(inner)
+    if raw is None or not inner.state.is_vector:
+        return None
+    x, u, xnext, cost = raw
+    p = stacked_symbol(inner.parameters)
+    if p.size1() != model.nparam:
+        return None
+    ndx, nu = inner.ndx, inner.nu
+    lam, xref = ca.SX.sym("lam", ndx), ca.SX.sym("xref", inner.nx)
+    phi = inner.state.difference(xref, xnext)
+    found = lagrangian_hessian(cost + ca.dot(lam, phi), x, u, p)
+    if found is None:
+        return None
+    H, g = found
+    Gp = ca.jacobian(g, p)
+    Hxx, Hxu, Huu, Hxp, Hup, Fp = resolve([H[:ndx, :ndx], H[:ndx, ndx:], H[ndx:, ndx:], Gp[:ndx, :], Gp[ndx:, :],
+                                          ca.jacobian(phi, p)])
+    if pad:
+        Hxu = ca.horzcat(Hxu, ca.SX(ndx, pad))
+        Huu = ca.diagcat(Huu, ca.SX.eye(pad))
+        Hup = ca.vertcat(Hup, ca.SX(pad, p.size1()))
+    inner_fn = ca.Function(name + "_inner", [x, u, p, lam, xref], [ca.densify(e) for e in (Hxx, Hxu, Huu, Hxp, Hup, Fp)])
+    # the node's own input symbols (the declaration's x, u may be expressions of others: a vertcat of symbols)
+    X, U, P, LAM, XREF = (ca.SX.sym(n, k) for n, k in (("x", inner.nx), ("u", model.nu), ("p", p.size1()),
+                                                      ("lam", ndx), ("xref", inner.nx)))
+    outs = inner_fn(X, U[:nu], P, LAM, XREF)
+    return ca.Function(name, [X, U, P, LAM, XREF], outs, ["x", "u", "p", "lam", "xref"],
                        ["Hxx", "Hxu", "Huu", "Hxp", "Hup", "Fp"])
 
 
