@@ -128,7 +128,10 @@ class OCPLayer(torch.nn.Module):
             raise ValueError(f"parameters: expected a sequence of parameter names, got {parameters!r}")
         self.names = tuple(parameters)
         for name in self.names:
-            problem._parameter_nodes(name, None)   # unknown names refused, with the problem's names
+            q, _ = problem._parameter_nodes(name, None)   # unknown names refused, with the problem's names
+            if q.allowed is not None:
+                raise ValueError(f"parameters: {name!r} is a discrete parameter (values {list(q.allowed)}): the solution "
+                                 "has no gradient with respect to it; expected continuous parameters")
         if len(set(self.names)) != len(self.names):
             raise ValueError(f"parameters: expected distinct names, got {list(self.names)}")
         if not problem.uniform_nu:

@@ -7,8 +7,8 @@ are taken by the chain rule, ``dE/dx = ∂E/∂x + ∂E/∂z · Zx`` (:func:`jac
 differentiates through ``h``; before a Function is built, :func:`resolve` substitutes every intermediate
 by its value, once, so all outputs share one subgraph. Differentiating with respect to other symbols
 than the ``(x, u)`` an intermediate was defined at resolves it first (plain AD, always correct). To second
-order, an intermediate may supply its curvature (``curvature(w)`` = ``∇²(wᵀz)``, see :class:`Intermediate`),
-which :func:`lagrangian_hessian` uses; without it the second derivatives are plain AD of the resolved value.
+order, intermediates may supply their curvature (a :class:`Curvature`: ``∇²(Σ wᵢᵀzᵢ)`` in closed form), which
+:func:`lagrangian_hessian` uses; without it the second derivatives are plain AD of the resolved values.
 """
 
 from __future__ import annotations
@@ -32,19 +32,19 @@ def _hashes(x: ca.SX) -> tuple[int, ...]:
 class Intermediate:
     """``z = value(x, u)`` (n,) with tangent Jacobians ``jac_x`` (n × ndx) and ``jac_u`` (n × nu) at the
     pure symbols ``x``, ``u``; ``sym`` is the symbol that stands for it in expressions. The Jacobians
-    may contain intermediate symbols (they are resolved with everything else).
+    may contain intermediate symbols (they are resolved with everything else). ``curvature``: the
+    :class:`Curvature` of the group it belongs to, or None (the definer sets it)."""
 
-    ``curvature`` (optional): ``w -> ∇²_{(δx, δu)}(wᵀ z)`` ((ndx + nu) × (ndx + nu)) for a weight ``w`` (n,) held
-    constant — the second-order term of the chain rule, in closed form (e.g. through RNEA for ABA's
-    accelerations); its expressions may contain ``sym``."""
-
-    def __init__(self, name: str, value: ca.SX, x: ca.SX, u: ca.SX, jac_x: ca.SX, jac_u: ca.SX,
-                 curvature: Callable[[ca.SX], ca.SX] | None = None):
+    def __init__(self, name: str, value: ca.SX, x: ca.SX, u: ca.SX, jac_x: ca.SX, jac_u: ca.SX):
         n = value.size1()
         if value.size2() != 1 or jac_x.size1() != n or jac_u.size1() != n or jac_u.size2() != u.size1():
             raise ValueError(f"{name}: expected a column value with Jacobians of {n} rows, got shapes "
                              f"{value.shape}, {jac_x.shape}, {jac_u.shape}")
-        self.name, self.value, self.jac_x, self.jac_u, self.curvature = name, value, jac_x, jac_u, curvature
+        self.name, self.value, self.jac_x, self.jac_u = name, value, jac_x, jac_u
+        self.curvature: Curvature | None = None
+        #: optional ``p -> ∂z/∂p`` (n × np) at fixed ``(x, u)`` for the stacked parameter symbol ``p`` of a node, in
+        #: closed form (:func:`parameter_jacobian`; without it, AD of the value)
+        self.jac_p: Callable[[ca.SX], ca.SX] | None = None
         self.at = (_hashes(x), _hashes(u))
         #: The model quantity it belongs to (set by :meth:`SymbolMemo.keep`: the dynamics that define it),
         #: weakly; None when no one claimed it.
@@ -55,6 +55,19 @@ class Intermediate:
 
     def __repr__(self) -> str:
         return f"Intermediate({self.name!r}, n={self.sym.size1()})"
+
+
+class Curvature:
+    """The second-order term of the chain rule for a group of intermediates defined together (e.g. a contact
+    system's accelerations and forces): ``fn(w₁, …, wₖ) = ∇²_{(δx, δu)}(Σᵢ wᵢᵀ zᵢ)`` ((ndx + nu) × (ndx + nu), in the
+    tangent chart ``x ⊕ δx`` of the node) for weights ``wᵢ`` (nᵢ,) held constant, in closed form — e.g. through
+    RNEA instead of AD through ABA. Its expressions may contain the members' symbols. Setting it on the members is
+    the definer's promise that it is exact."""
+
+    def __init__(self, members: Sequence[Intermediate], fn: Callable[..., ca.SX]):
+        self.members, self.fn = tuple(members), fn
+        for z in self.members:
+            z.curvature = self
 
 
 class SymbolMemo:
@@ -137,41 +150,63 @@ def jacobians(expr: ca.SX, x: ca.SX, u: ca.SX, tangent_map: ca.SX | None) -> tup
     return Ex, Eu
 
 
-def lagrangian_hessian(expr: ca.SX, x: ca.SX, u: ca.SX, p: ca.SX) -> tuple[ca.SX, ca.SX] | None:
-    r"""``(H, g)``: the Hessian ((nx + nu) × (nx + nu)) and gradient of the scalar ``expr`` in ``y = (x, u)`` on a
-    vector space, by the second-order chain rule through the intermediates defined at ``(x, u)``, with their
-    supplied curvature instead of AD through their values: for ``E(y, z(y))`` with ``Z = ∂z/∂y = [jac_x, jac_u]``,
+def lagrangian_hessian(expr: ca.SX, x: ca.SX, u: ca.SX, state) -> tuple[ca.SX, ca.SX] | None:
+    r"""``(H, g)``: the Hessian ((ndx + nu) × (ndx + nu)) and gradient of the scalar ``expr`` in the tangent chart
+    ``y = (δx, δu)`` of ``(x ⊕ δx, u + δu)`` at ``δ = 0`` (``state`` gives ``⊕``), by the second-order chain rule
+    through the intermediates defined at ``(x, u)``, with their supplied :class:`Curvature` instead of AD through
+    their values: for ``E(y, z(y))`` with ``Z = ∂z/∂y = [jac_x, jac_u]`` (tangent Jacobians),
 
-        ∇²E = E_yy + E_yz Z + Zᵀ E_zy + Zᵀ E_zz Z + curvature(E_z),      ∇E = E_y + Zᵀ E_z
+        ∇²E = E_yy + E_yz Z + Zᵀ E_zy + Zᵀ E_zz Z + Σ_groups curvature(E_z),      ∇E = E_y + Zᵀ E_z
 
     (``E_z`` held constant in the curvature). The outputs still contain the intermediates' symbols (:func:`resolve`
-    them). None when the rule does not apply — no intermediate, one defined elsewhere, one without a curvature, or
-    one whose value depends on ``p`` (its parameter derivatives are not supplied) — and plain AD is the way."""
+    them); their derivatives in parameters are :func:`parameter_jacobian`'s. None when the rule does not apply — no
+    intermediate, one defined elsewhere, one without a curvature, nested ones — and plain AD through the values is
+    the way."""
     at = (_hashes(x), _hashes(u))
     found = intermediates_in([expr])
     if not found or any(z.at != at or z.curvature is None for z in found):
         return None
-    if intermediates_in([e for z in found for e in (z.value, z.jac_x, z.jac_u)]):   # nested: plain AD
-        return None
-    if p.numel() and any(ca.depends_on(e, p) for z in found for e in (z.value, z.jac_x, z.jac_u)):
-        return None
-    y = ca.vertcat(x, u)
+    own = [e for z in found for e in (z.value, z.jac_x, z.jac_u)]
+    if {id(w) for w in intermediates_in(own)} - {id(m) for z in found for m in z.curvature.members}:
+        return None   # Jacobians that read other intermediates than their own group's: nested, plain AD
+    ndx, nu = state.ndx, u.size1()
+    dx, du = ca.SX.sym("dx", ndx), ca.SX.sym("du", nu)
+    y = ca.vertcat(dx, du)
+    chart = ca.substitute([expr], [x, u], [state.integrate(x, dx), u + du])[0]
     zs = ca.vertcat(*[z.sym for z in found])
     Z = ca.vertcat(*[ca.horzcat(z.jac_x, z.jac_u) for z in found])
-    H_all, g_all = ca.hessian(expr, ca.vertcat(y, zs))
-    n = y.size1()
+    H_all, g_all = ca.hessian(chart, ca.vertcat(y, zs))
+    H_all, g_all = (ca.substitute(e, y, ca.DM.zeros(ndx + nu)) for e in (H_all, g_all))
+    n = ndx + nu
     Eyy, Eyz, Ezz = H_all[:n, :n], H_all[:n, n:], H_all[n:, n:]
     Ey, Ez = g_all[:n], g_all[n:]
     cross = ca.mtimes(Eyz, Z)
     H = Eyy + cross + cross.T
     if Ezz.nnz():
         H = H + ca.mtimes([Z.T, Ezz, Z])
-    k = 0
+    weights, k = {}, 0
     for z in found:
-        m = z.sym.size1()
-        H = H + z.curvature(Ez[k : k + m])
-        k += m
+        weights[id(z)] = Ez[k : k + z.sym.size1()]
+        k += z.sym.size1()
+    groups = {id(z.curvature): z.curvature for z in found}
+    for c in groups.values():
+        H = H + c.fn(*[weights.get(id(m), ca.SX.zeros(m.sym.size1())) for m in c.members])
     return H, Ey + ca.mtimes(Z.T, Ez)
+
+
+def parameter_jacobian(expr: ca.SX, p: ca.SX) -> ca.SX:
+    """``d expr / dp`` (m × np) for an ``expr`` that may contain intermediates' symbols: ``∂/∂p`` at fixed
+    intermediates plus, for those whose values depend on ``p``, ``∂expr/∂z · ∂z/∂p`` with ``∂z/∂p`` the
+    intermediate's :attr:`Intermediate.jac_p` or AD of its value."""
+    J = ca.jacobian(expr, p)
+    if not p.numel():
+        return J
+    for z in intermediates_in([expr]):
+        value = resolve([z.value])[0]
+        if ca.depends_on(value, p):
+            Zp = z.jac_p(p) if z.jac_p is not None else ca.jacobian(value, p)
+            J = J + ca.mtimes(ca.jacobian(expr, z.sym), Zp)
+    return J
 
 
 def factored_jacobians(expr: ca.SX, x: ca.SX, u: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX] | None:

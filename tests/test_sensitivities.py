@@ -532,13 +532,48 @@ def _second_order_both_ways(model, pad=0):
     return built, plain, fast is not None
 
 
+def _first_order_both_ways(model):
+    """The node's first-order sensitivity kernel as built (the chain rule through the intermediates' Jacobians) and
+    by plain AD through the resolved values (the chart of its calc Function)."""
+    from crocas.ocp.sensitivities import kernels
+
+    assert kernels._first_order_through_intermediates(model, False, "probe") is not None
+    built = kernels.first_order(model)
+    original = kernels._first_order_through_intermediates
+    try:
+        kernels._first_order_through_intermediates = lambda *args: None
+        plain = kernels.first_order(model)
+    finally:
+        kernels._first_order_through_intermediates = original
+    return built, plain
+
+
+def _assert_same_kernels(model, states, rng, values=None):
+    """Both sensitivity kernels of ``model`` equal their plain-AD versions at ``states`` (random controls,
+    costates and reference states); the second-order one through the dynamics' curvature and smaller."""
+    pad = model.nu - getattr(model, "model", model).nu
+    built, plain, used = _second_order_both_ways(model, pad)
+    assert used and built.n_instructions() < plain.n_instructions()
+    first, first_plain = _first_order_both_ways(model)
+    for x in states:
+        xref = np.asarray(model.state.integrate(x, 0.1 * rng.standard_normal(model.ndx))).ravel()
+        u = 10 * rng.standard_normal(model.nu)
+        pv = model.p_default if values is None else values
+        args = (x, u, pv, rng.standard_normal(model.ndx), xref)
+        pairs = list(zip(built.name_out(), built(*args), plain(*args)))
+        pairs += list(zip(first.name_out(), first(x, u, pv, xref), first_plain(x, u, pv, xref)))
+        for name, a, b in pairs:
+            a, b = np.asarray(a), np.asarray(b)
+            assert np.abs(a - b).max(initial=0.0) <= 1e-10 * (1.0 + np.abs(b).max(initial=0.0)), name
+
+
 @pytest.mark.parametrize("integrator", ["semi_implicit_euler", "rk4"])
 def test_second_order_through_rnea_equals_ad_through_aba(integrator):
     """The exact Hessian of a node's Lagrangian ``ℓ + λᵀφ`` through ABA's accelerations by the RNEA identity
     (``models.FreeFwdDynamics`` supplies ``∇²(wᵀa)``) equals CasADi's AD through ABA itself, at random points far
-    from any solution: with armature, a parametric weight, a nonlinear actuation ``τ(x, u)``, and on a problem's
-    padded view of the node; RK4 uses it at its first stage only. Off a vector space (a free-flyer) and for an
-    actuation with a run-time parameter it is not used (plain AD)."""
+    from any solution: with armature, a parametric weight, a nonlinear actuation ``τ(x, u)``, on a problem's
+    padded view of the node, and on a free-flyer (the chart ``q ⊕ δq`` of a quaternion); RK4 uses it at its first
+    stage only; an actuation with a run-time parameter (the parameter derivatives of ``a`` by AD of its value)."""
     from crocas.ocp.problem import PaddedNode
 
     robot = models.load("panda", locked=list(models.PANDA_LOCKED))
@@ -553,22 +588,93 @@ def test_second_order_through_rnea_equals_ad_through_aba(integrator):
         cases.append(ocp.IntegratedActionModel(dyn, costs, dt=0.02, integrator=integrator, name=f"rnea_probe_{integrator}"))
     cases.append(PaddedNode(cases[0], robot.nv + 2))
     for m in cases if integrator != "rk4" else cases[:1]:   # RK4's plain-AD kernel is 3 M instructions: one case
-        pad = m.nu - getattr(m, "model", m).nu
-        built, plain, used = _second_order_both_ways(m, pad)
-        assert used and built.n_instructions() < plain.n_instructions()
-        for _ in range(3):
-            x = np.concatenate([robot.q0 + 0.5 * rng.standard_normal(robot.nq), 2 * rng.standard_normal(robot.nv)])
-            args = (x, 10 * rng.standard_normal(m.nu), m.p_default, rng.standard_normal(m.ndx), x + 0.1 * rng.standard_normal(m.nx))
-            for name, a, b in zip(built.name_out(), built(*args), plain(*args)):
-                a, b = np.asarray(a), np.asarray(b)
-                assert np.abs(a - b).max(initial=0.0) <= 1e-10 * (1.0 + np.abs(b).max(initial=0.0)), name
-    # a run-time parameter in τ: its parameter derivatives through ABA are not supplied, so plain AD
-    k = ocp.Parameter("motor_k", 1, 2.0)
-    dyn = models.FreeFwdDynamics(robot, actuation=models.ActuationExpression(robot, xs, us, k * us))
-    m = ocp.IntegratedActionModel(dyn, models.reaching_costs(dyn, frame, [0.4, 0.2, 0.5], False), dt=0.02, name="rnea_probe_k")
-    assert not _second_order_both_ways(m)[2]
-    # a free-flyer: the tangent of q is not q, the identity is not applied
+        states = [np.concatenate([robot.q0 + 0.5 * rng.standard_normal(robot.nq), 2 * rng.standard_normal(robot.nv)])
+                  for _ in range(3)]
+        _assert_same_kernels(m, states, rng)
+    # a free-flyer: q ⊕ δq on SE(3), a cost on the base pose
     hector = models.load("hector")
     dyn = models.FreeFwdDynamics(hector, actuation="full")
-    m = ocp.IntegratedActionModel(dyn, ocp.Costs().add("u", ocp.ControlResidual(dyn.nu), 1.0), dt=0.02, name="rnea_probe_ff")
-    assert not _second_order_both_ways(m)[2]
+    costs = ocp.Costs().add("pose", models.FramePlacement(hector, hector.model.frames[-1].name, (np.eye(3), np.ones(3))), 1.0) \
+        .add("u", ocp.ControlResidual(dyn.nu), 1e-2)
+    m = ocp.IntegratedActionModel(dyn, costs, dt=0.02, integrator=integrator, name=f"rnea_probe_ff_{integrator}")
+    states = []
+    for _ in range(3):
+        q = rng.standard_normal(hector.nq)
+        q[3:7] /= np.linalg.norm(q[3:7])
+        states.append(np.concatenate([q, rng.standard_normal(hector.nv)]))
+    _assert_same_kernels(m, states, rng)
+    # a run-time parameter in τ (a motor constant): Hxp, Hup, Fp through a(p)
+    k = ocp.Parameter("motor_k", 1, 2.0)
+    dyn = models.FreeFwdDynamics(robot, actuation=models.ActuationExpression(robot, xs, us, k * us + 0.1 * k ** 2 * ca.sin(us)))
+    m = ocp.IntegratedActionModel(dyn, models.reaching_costs(dyn, frame, [0.4, 0.2, 0.5], False), dt=0.02, name="rnea_probe_k")
+    _assert_same_kernels(m, [np.concatenate([robot.q0, np.ones(robot.nv)])], rng)
+
+
+@pytest.mark.parametrize("case", ["solo12", "panda"])
+def test_second_order_through_the_contact_kkt_equals_ad_through_it(case):
+    """The same for rigid-contact dynamics: ``models.ContactFwdDynamics`` supplies ``∇²(w_aᵀa + w_λᵀλ)`` by the
+    implicit function theorem on its KKT residual (RNEA, the contact Jacobians and accelerations: a tenth of the code
+    of AD through the Schur-complement solve), equal to that AD — Solo12 on two feet (a free-flyer's chart,
+    Baumgarte gains on a parametric contact target, damping, a cost on a contact force) and the Panda with its hand
+    held by a 3D contact (fixed base), also switchable (statuses as run-time parameters: the masked KKT rows).""" 
+    rng = np.random.default_rng(5)
+    if case == "solo12":
+        robot = models.load("solo12")
+        contacts = [models.Contact3D(robot, f, "local_world_aligned", gains=(2.0, 5.0)) for f in ("FL_FOOT", "HR_FOOT")]
+        actuation, damping = "floating_base", 1e-3
+    else:
+        robot = models.load("panda", locked=list(models.PANDA_LOCKED))
+        contacts = [models.Contact3D(robot, "panda_hand", "local", gains=(0.0, 3.0), target=(0.3, 0.0, 0.5))]
+        actuation, damping = "full", 0.0
+    dyn = models.ContactFwdDynamics(robot, contacts, actuation=actuation, damping=damping)
+    costs = ocp.Costs().add("x", ocp.StateResidual(dyn.state, np.concatenate([robot.q0, np.zeros(robot.nv)])), 1.0) \
+        .add("u", ocp.ControlResidual(dyn.nu), 1e-2) \
+        .add("f", models.ContactForce(dyn, contacts[0].name, np.array([0.0, 0.0, 10.0])), 1e-3)
+    m = ocp.IntegratedActionModel(dyn, costs, dt=0.02, name=f"kkt_probe_{case}")
+    states = []
+    for _ in range(2):
+        q = np.asarray(robot.q0, dtype=float) + 0.1 * rng.standard_normal(robot.nq)
+        if robot.has_free_flyer:
+            q[3:7] /= np.linalg.norm(q[3:7])
+        states.append(np.concatenate([q, rng.standard_normal(robot.nv)]))
+    _assert_same_kernels(m, states, rng)
+    if case == "panda":
+        switchable = models.ContactFwdDynamics(robot, contacts, switchable=True, damping=1e-3)
+        m = ocp.IntegratedActionModel(switchable, ocp.Costs().add("u", ocp.ControlResidual(switchable.nu), 1.0), dt=0.02,
+                                      name="kkt_probe_switchable")
+        for status in (1.0, 0.0):
+            values = m.p_default.copy()
+            values[[i for i, q in enumerate(m.parameters) if q.name.endswith(".active")]] = status
+            _assert_same_kernels(m, states, rng, values)
+
+
+def test_discrete_parameters_have_no_sensitivities():
+    """A contact's on/off status (a parameter with ``allowed`` values) is a switch: ``jacobian`` refuses it by name,
+    ``gradient`` has no entry for it, the OCP layer refuses to take it, and the kernels' columns for it are zero —
+    the continuous parameters' sensitivities are unchanged (finite differences of re-solves)."""
+    robot = models.load("panda", locked=list(models.PANDA_LOCKED))
+    hold = np.array([0.3, 0.0, 0.5])
+    contact = models.Contact3D(robot, "panda_hand", "local_world_aligned", gains=(5.0, 20.0), target=ocp.Parameter("hold", 3, hold))
+    dyn = models.ContactFwdDynamics(robot, [contact], switchable=True, damping=1e-6)
+    x_ref = np.concatenate([robot.q0, np.zeros(robot.nv)])
+    costs = ocp.Costs().add("x", ocp.StateResidual(dyn.state, x_ref), 1.0).add("u", models.ControlGravity(robot), 1e-3)
+    run = ocp.IntegratedActionModel(dyn, costs, dt=0.02, name="discrete_probe")
+    term = ocp.IntegratedActionModel(dyn, ocp.Costs().add("x", ocp.StateResidual(dyn.state, x_ref), 10.0), dt=0.0,
+                                     name="discrete_probe_T")
+    p = ocp.ShootingProblem(x_ref, [run] * 6, term)
+    p.set_parameter(f"{contact.name}.active", 0.0)
+    p.set_parameter(f"{contact.name}.active", 1.0, nodes=[2, 3])
+    s = solve(p, compiled=False)   # (a model used nowhere else: the virtual machine spares its compiles)
+    S = Sensitivities(p, s.xs, s.us, backend="interpreted")
+    with pytest.raises(SensitivityError, match="discrete parameter"):
+        S.jacobian(f"{contact.name}.active")
+    G = S.gradient(np.ones((7, p.nx)), np.ones((6, p.nu)))
+    assert f"{contact.name}.active" not in G and "hold" in G
+    J = S.jacobian("hold")
+    fx, fu = finite_differences(p, "hold", hold.copy(), None, compiled=False)
+    close(J.xs, fx, 1e-5)
+    close(J.us, fu, 1e-5)
+    from crocas.learned_terminal import OCPLayer
+
+    with pytest.raises(ValueError, match="discrete parameter"):
+        OCPLayer(p, [f"{contact.name}.active"])

@@ -28,7 +28,7 @@ import numpy as np
 
 from ...ocp.validation import positive
 from ...ocp.actions.lq import tangent_jacobian
-from ...ocp.intermediates import Intermediate, SymbolMemo, resolve
+from ...ocp.intermediates import Curvature, Intermediate, SymbolMemo, resolve
 from ...ocp.parameters import Parameter, constant, expression, stacked_default, stacked_symbol
 from .actuation import ActuationAbstract
 from .dynamics import FreeFwdDynamics
@@ -237,6 +237,49 @@ def check_constraints(robot: Robot, contacts, kind: type | tuple = ContactAbstra
     return out
 
 
+def kkt_curvature(state, x, u, z, lam, residual, Jc, Minv, MinvJt, L) -> Curvature:
+    r"""The :class:`~crocas.ocp.intermediates.Curvature` of the solution ``w = (z, λ)`` of a KKT system
+    ``R(y, w) = (R₁, R₂) = 0`` with ``K_w = ∂R/∂w = [M −Jcᵀ; Jc D]`` (``D = G − Jc M⁻¹ Jcᵀ`` diagonal; contacts: ``z = a``, impulses: ``z = v⁺``), set on
+    both: ``∇²_{(δx, δu)}(w_zᵀz + w_λᵀλ)`` by the implicit function theorem. Differentiating ``μᵀR`` twice along
+    ``(y, w(y))`` in the chart ``y = (δx, δu)`` of ``(x ⊕ δx, u + δu)`` gives ``Σⱼ (K_wᵀμ)ⱼ ∇²wⱼ = −J_ywᵀ ∇²(μᵀR) J_yw``
+    with ``J_yw = [I; W]`` (``W = ∂w/∂y``, the intermediates' Jacobians) and ``∇²(μᵀR)`` by AD of ``residual(x, u, z, λ)
+    -> (R₁, R₂)`` (RNEA, the constraint kinematics; ``μ`` held constant) — a fraction of the code of AD through the
+    Schur-complement solve; and their parameter Jacobians ``∂w/∂p = −K_w⁻¹ ∂R/∂p`` (``jac_p``).
+    ``K_wᵀμ = (w_z, w_λ)`` by the system's own factors (``L``: of ``G = Jc M⁻¹ Jcᵀ + D``):
+    ``μ₂ = G⁻¹(w_λ + Jc M⁻¹ w_z)``, ``μ₁ = M⁻¹(w_z − Jcᵀμ₂)``."""
+    W = ca.vertcat(ca.horzcat(z.jac_x, z.jac_u), ca.horzcat(lam.jac_x, lam.jac_u))
+    nz, nl, nu = z.sym.size1(), lam.sym.size1(), u.size1()
+    dx, du = ca.SX.sym("dx", state.ndx), ca.SX.sym("du", nu)
+    zs, ls, m1, m2 = ca.SX.sym("z", nz), ca.SX.sym("lambda", nl), ca.SX.sym("mu1", nz), ca.SX.sym("mu2", nl)
+    R1, R2 = residual(state.integrate(x, dx), u + du, zs, ls)
+    y = ca.vertcat(dx, du)
+    H, _ = ca.hessian(ca.dot(m1, R1) + ca.dot(m2, R2), ca.vertcat(y, zs, ls))
+    n = y.size1()
+    H = ca.substitute(H, y, ca.DM.zeros(n))
+
+    R1n, R2n = ca.substitute([R1, R2], [y, zs, ls], [ca.DM.zeros(n), z.sym, lam.sym])
+
+    def jac_p(p):   # ∂w/∂p = −K_w⁻¹ ∂R/∂p, by the same factors as the state and control Jacobians
+        R1p, R2p = ca.jacobian(R1n, p), ca.jacobian(R2n, p)
+        dlam = cholesky_solve(L, ca.mtimes(MinvJt.T, R1p) - R2p)
+        return ca.mtimes(MinvJt, dlam) - ca.mtimes(Minv, R1p), dlam
+
+    z.jac_p, lam.jac_p = (lambda p: jac_p(p)[0]), (lambda p: jac_p(p)[1])
+
+    def fn(w_z, w_l):
+        mu2 = cholesky_solve(L, w_l + ca.mtimes(MinvJt.T, w_z))
+        mu1 = ca.mtimes(Minv, w_z - ca.mtimes(Jc.T, mu2))
+        Hk = ca.substitute([H], [zs, ls, m1, m2], [z.sym, lam.sym, mu1, mu2])[0]
+        Hyy, Hyw, Hww = Hk[:n, :n], Hk[:n, n:], Hk[n:, n:]
+        cross = ca.mtimes(Hyw, W)
+        out = Hyy + cross + cross.T
+        if Hww.nnz():
+            out = out + ca.mtimes([W.T, Hww, W])
+        return -out
+
+    return Curvature([z, lam], fn)
+
+
 class ForceSource:
     """What contact and impulse dynamics share: named forces of their constraints (``constraints``:
     ``{name: constraint}``) as expressions of a node's ``(x, u)``, and a numeric read-out of them."""
@@ -284,6 +327,12 @@ class ForceSource:
         if s is not None:
             G = G + ca.diag(1.0 - s)
         return Jc, Minv, MinvJt, cholesky_factor(G)
+
+    def _dual_diagonal(self) -> ca.SX:
+        """The diagonal ``ε + (1 − s)`` (nc,) of ``G − Jc M⁻¹ Jcᵀ``: the damping, and 1 on the rows of inactive
+        constraints (whose force it makes 0)."""
+        s = self._row_mask()
+        return self.damping * ca.SX.ones(self.nc) + (0.0 if s is None else 1.0 - s)
 
     def _masked(self, rows: ca.SX) -> ca.SX:
         """``rows`` (nc, ·) with the rows of inactive constraints zero."""
@@ -394,7 +443,16 @@ class ContactFwdDynamics(ForceSource, FreeFwdDynamics):
         R1x = ca.horzcat(dtau_dq, dtau_dv) - tangent(ca.mtimes(Jc.T, lam_s)) - tangent(tau)
         R1u = -ca.jacobian(tau, u)
         R2x = tangent(self._masked(ca.vertcat(*[c.acceleration(q, v, a_s) for c in self.contacts.values()])))
-        return kkt_intermediates(("a", a_val, a_s), ("lambda", lam_val, lam_s), x, u, Minv, MinvJt, L, R1x, R1u, R2x)
+        z, lam = kkt_intermediates(("a", a_val, a_s), ("lambda", lam_val, lam_s), x, u, Minv, MinvJt, L, R1x, R1u, R2x)
+        def residual(xc, uc, a, lam):
+            q, v = xc[: robot.nq], xc[robot.nq :]
+            Jq = self._masked(ca.vertcat(*[c.jacobian(q) for c in self.contacts.values()]))
+            acc = self._masked(ca.vertcat(*[c.acceleration(q, v, a) for c in self.contacts.values()]))
+            return robot.rnea(q, v, a) - ca.mtimes(Jq.T, lam) - self.tau(xc, uc), acc + self._dual_diagonal() * lam
+
+        kkt_curvature(state, x, u, z, lam, residual, Jc, Minv, MinvJt, L)
+        return z, lam
+
 
     def xdot(self, x: ca.SX, u: ca.SX) -> ca.SX:
         return resolve([self.node_xdot(x, u)])[0]

@@ -10,7 +10,7 @@ import numpy as np
 
 from ... import ocp
 from ...ocp.actions.lq import tangent_jacobian
-from ...ocp.intermediates import Intermediate, SymbolMemo
+from ...ocp.intermediates import Curvature, Intermediate, SymbolMemo
 from .actuation import ActuationAbstract, actuation_of
 from .robot import Robot, check_inertia
 from .state import StateMultibody
@@ -111,33 +111,43 @@ class FreeFwdDynamics(ocp.DynamicsAbstract):
         jac_x = ca.horzcat(da_dq, da_dv) + ca.mtimes(da_dtau, tau_x)
         jac_u = ca.mtimes(da_dtau, ca.jacobian(tau, u))
         z = Intermediate("a", a, x, u, jac_x, jac_u)
-        if self.state.is_vector:   # q's tangent is q itself: the RNEA route of _aba_curvature holds as written
-            z.curvature = lambda w: self._aba_curvature(x, u, tau, da_dtau, ca.horzcat(jac_x, jac_u), z.sym, w)  # noqa: E731
+        Curvature([z], lambda w: self._aba_curvature(x, u, tau, da_dtau, ca.horzcat(jac_x, jac_u), z.sym, w))
+        z.jac_p = lambda p: ca.mtimes(da_dtau, ca.jacobian(tau, p))   # a motor constant, say: M⁻¹ ∂τ/∂p
         return self._aba_memo.keep([z])[0]
 
+    def _rnea_hessian(self, q: ca.SX, v: ca.SX, a: ca.SX, mu: ca.SX) -> ca.SX:
+        """``∇²(μᵀ RNEA(q ⊕ δq, v, a))`` in ``(δq, v, a)`` at ``δq = 0`` (3nv × 3nv, the chart of the configuration: on a
+        vector space ``q + δq``), by AD of RNEA (~40 k instructions on a 7-joint arm, against ~100 k for the
+        Hessian of ``λᵀ ABA`` it replaces); ``mu`` is held constant."""
+        return self._rnea_hessian_fn(q, v, a, mu)
+
     @cached_property
-    def _rnea_hessian(self) -> ca.Function:
-        """``(q, v, a, mu) -> ∇²_{(q, v, a)}(μᵀ RNEA(q, v, a))`` (3nv × 3nv), by AD of RNEA (~40 k instructions on a
-        7-joint arm, against ~100 k for the Hessian of ``λᵀ ABA`` it replaces)."""
-        n = self.robot.nv
-        q, v, a, mu = (ca.SX.sym(s, n) for s in ("q", "v", "a", "mu"))
-        H, _ = ca.hessian(ca.dot(mu, self.robot.rnea(q, v, a)), ca.vertcat(q, v, a))
+    def _rnea_hessian_fn(self) -> ca.Function:
+        robot, n = self.robot, self.robot.nv
+        q, dq = ca.SX.sym("q", robot.nq), ca.SX.sym("dq", n)
+        v, a, mu = (ca.SX.sym(s, n) for s in ("v", "a", "mu"))
+        qc = self.state.integrate(ca.vertcat(q, v), ca.vertcat(dq, ca.SX.zeros(n)))[: robot.nq]
+        w = ca.vertcat(dq, v, a)
+        H, _ = ca.hessian(ca.dot(mu, robot.rnea(qc, v, a)), w)
+        H = ca.substitute(H, dq, ca.DM.zeros(n))
         return ca.Function("rnea_hessian", [q, v, a, mu], [H], ["q", "v", "a", "mu"], ["H"])
 
     def _aba_curvature(self, x, u, tau, da_dtau, jac, a_sym, w):
-        r"""``∇²_{(x, u)}(wᵀ a)`` for ``a = ABA(q, v, τ(x, u))`` on a vector space, through RNEA: ``RNEA(q, v, a) = τ``
-        for every ``(q, v, τ)``, so differentiating ``μᵀRNEA`` twice along ``z = (q, v, a(y))`` gives
-        ``Σₖ (Mμ)ₖ ∇²aₖ = −J_zᵀ ∇²_z(μᵀRNEA) J_z``; with ``μ = M⁻¹w`` (``∂a/∂τ = M⁻¹``) and ``J_z = [I 0; ∂a/∂(x, u)]``,
+        r"""``∇²_{(δx, δu)}(wᵀ a)`` for ``a = ABA(q, v, τ(x, u))``, through RNEA: ``RNEA(q, v, a) = τ`` for every
+        ``(q, v, τ)`` — in any chart of ``q`` — so differentiating ``μᵀRNEA`` twice along ``z = (q ⊕ δq, v, a(y))``
+        gives ``Σₖ (Mμ)ₖ ∇²aₖ = −J_zᵀ ∇²_z(μᵀRNEA) J_z``; with ``μ = M⁻¹w`` (``∂a/∂τ = M⁻¹``) and
+        ``J_z = [I 0; ∂a/∂(δx, δu)]``,
 
-            ∇²(wᵀa) = −J_zᵀ ∇²_z(μᵀRNEA) J_z + ∇²(μᵀτ(x, u))          (μ held constant in the last term)."""
-        nx, nu = x.size1(), u.size1()
+            ∇²(wᵀa) = −J_zᵀ ∇²_z(μᵀRNEA) J_z + ∇²(μᵀτ(x ⊕ δx, u + δu))          (μ held constant in the last term)."""
+        robot, ndx, nu = self.robot, self.state.ndx, u.size1()
         mu = ca.mtimes(da_dtau.T, w)
-        H = self._rnea_hessian(x[: self.robot.nq], x[self.robot.nq :], a_sym, mu)
-        Jz = ca.vertcat(ca.horzcat(ca.SX.eye(nx), ca.SX(nx, nu)), jac)
+        H = self._rnea_hessian(x[: robot.nq], x[robot.nq :], a_sym, mu)
+        Jz = ca.vertcat(ca.horzcat(ca.SX.eye(ndx), ca.SX(ndx, nu)), jac)
         out = -ca.mtimes([Jz.T, H, Jz])
         if ca.depends_on(tau, ca.vertcat(x, u)):
-            m = ca.SX.sym("m", tau.size1())
-            Ht, _ = ca.hessian(ca.dot(m, tau), ca.vertcat(x, u))
+            m, dx, du = ca.SX.sym("m", tau.size1()), ca.SX.sym("dx", ndx), ca.SX.sym("du", nu)
+            chart = ca.substitute([ca.dot(m, tau)], [x, u], [self.state.integrate(x, dx), u + du])[0]
+            Ht, _ = ca.hessian(chart, ca.vertcat(dx, du))
             if Ht.nnz():
-                out = out + ca.substitute(Ht, m, mu)
+                out = out + ca.substitute([Ht], [m, dx, du], [mu, ca.DM.zeros(ndx), ca.DM.zeros(nu)])[0]
         return out

@@ -26,7 +26,7 @@ from ...ocp.actions.lq import costs_lq, tangent_jacobian
 from ...ocp.actions.symbolic import SymbolicActionModel, check_costs_dims, check_residual_dynamics
 from ...ocp.intermediates import SymbolMemo
 from .contacts import (
-    ForceSource, RigidConstraint, check_constraints, cholesky_solve, kkt_intermediates,
+    ForceSource, RigidConstraint, check_constraints, cholesky_solve, kkt_curvature, kkt_intermediates,
 )
 from .robot import Robot, check_inertia
 from .state import StateMultibody
@@ -106,8 +106,16 @@ class ImpulseDynamics(ForceSource):
         dMd_dq = robot.rnea_derivatives(q, zero, vn_s - v)[1] - robot.rnea_derivatives(q, zero, zero)[1]
         R1x = ca.horzcat(dMd_dq, -robot.crba(q)) - tangent(ca.mtimes(Jc.T, lam_s))
         R2x = tangent(ca.mtimes(Jc, vn_s + self.r_coeff * v))
-        return kkt_intermediates(("v_next", v_val, vn_s), ("impulse", lam_val, lam_s), x, u, Minv, MinvJt, L,
-                                 R1x, ca.SX(robot.nv, 0), R2x)
+        vn, lam = kkt_intermediates(("v_next", v_val, vn_s), ("impulse", lam_val, lam_s), x, u, Minv, MinvJt, L,
+                                    R1x, ca.SX(robot.nv, 0), R2x)
+        def residual(xc, uc, vn, lam):
+            q, v = xc[: robot.nq], xc[robot.nq :]
+            Jq = self._masked(ca.vertcat(*[c.jacobian(q) for c in self.impulses.values()]))
+            return (robot.rnea(q, zero, vn - v) - robot.gravity(q) - ca.mtimes(Jq.T, lam),
+                    ca.mtimes(Jq, vn + self.r_coeff * v) + self._dual_diagonal() * lam)
+
+        kkt_curvature(self.state, x, u, vn, lam, residual, Jc, Minv, MinvJt, L)
+        return vn, lam
 
     def xnext(self, x: ca.SX) -> ca.SX:
         """``(q, v⁺)`` (nx,) as an expression of the node's state."""

@@ -16,7 +16,8 @@ constraint), the node's Lagrangian is ``𝓛ₜ = cₜ + λₜ₊₁ᵀ φₜ``,
   ``Luₜ + Fuₜᵀλₜ₊₁ = 0`` need;
 - :func:`second_order` — the exact Hessian of ``𝓛ₜ`` in ``(δx, δu)`` — ``Hxx`` (ndx, ndx), ``Hxu`` (ndx, nu),
   ``Huu`` (nu, nu), the cost's full Hessian (not Gauss-Newton) plus ``Σᵢ λᵢ ∇²φᵢ`` — and its derivatives in
-  ``p``: ``Hxp = ∂²𝓛/∂δx∂p`` (ndx, np), ``Hup`` (nu, np), with ``Fp = ∂φ/∂p`` (ndx, np).
+  ``p``: ``Hxp = ∂²𝓛/∂δx∂p`` (ndx, np), ``Hup`` (nu, np), with ``Fp = ∂φ/∂p`` (ndx, np) (zero columns for the entries
+  of discrete parameters, :func:`continuous_entries`: a switch has no derivative).
 
 The terminal node has ``c_T(δx, p) = ℓ_T(x̄_T ⊕ δx, p)`` only: ``Lx``, and ``Hxx, Hxp``.
 
@@ -32,7 +33,8 @@ import casadi as ca
 
 from ..actions.base import ActionModelAbstract
 from ..actions.symbolic import node_expressions
-from ..intermediates import lagrangian_hessian, resolve
+from ..actions.lq import integrate_jacobian
+from ..intermediates import jacobians, lagrangian_hessian, parameter_jacobian, resolve
 from ..parameters import stacked_symbol
 from ..validation import casadi_name
 
@@ -40,6 +42,27 @@ from ..validation import casadi_name
 _BINARY_SWITCHES = (ca.OP_FMIN, ca.OP_FMAX, ca.OP_LT, ca.OP_LE, ca.OP_EQ, ca.OP_NE)
 #: ... where their argument crosses zero (``dep0`` is the margin).
 _UNARY_SWITCHES = (ca.OP_FABS, ca.OP_SIGN)
+
+
+def continuous_entries(model: ActionModelAbstract) -> list[int]:
+    """The entries of the node's stacked parameter vector that can be differentiated: all but those of discrete
+    parameters (``allowed`` values, e.g. a contact's on/off status), whose columns of ``Hxp, Hup, Fp`` are zero."""
+    out, k = [], 0
+    for q in model.parameters:
+        if q.allowed is None:
+            out.extend(range(k, k + q.size))
+        k += q.size
+    return out
+
+
+def _columns(J: ca.SX, cols: list[int], n: int) -> ca.SX:
+    """``J`` (m × len(cols)) as the columns ``cols`` of an (m × n) matrix, zeros elsewhere."""
+    if len(cols) == n:
+        return J
+    out = ca.SX(J.size1(), n)
+    for j, c in enumerate(cols):
+        out[:, c] = J[:, j]
+    return out
 
 
 def _node_symbols(model: ActionModelAbstract):
@@ -66,8 +89,11 @@ def _at_zero(exprs, *syms):
 def first_order(model: ActionModelAbstract, terminal: bool = False) -> ca.Function:
     """``(x, u, p, xref) -> (Fx, Fu, Lx, Lu, gap)`` of a running node, ``(x, p) -> Lx`` of a terminal one (see the
     module docstring); ``xref`` is the next state of the solution (the chart of ``φ``), ``gap = φ(0, 0)``."""
-    (x, u, p, xref, dx, du, _), c, phi = _chart(model, terminal)
     name = casadi_name(f"{model.name}_sens1{'_T' if terminal else ''}")
+    fast = _first_order_through_intermediates(model, terminal, name)
+    if fast is not None:
+        return fast
+    (x, u, p, xref, dx, du, _), c, phi = _chart(model, terminal)
     if terminal:
         (Lx,) = _at_zero([ca.gradient(c, dx)], dx)
         return ca.Function(name, [x, p], [Lx], ["x", "p"], ["Lx"])
@@ -85,9 +111,11 @@ def second_order(model: ActionModelAbstract, terminal: bool = False, pad: int = 
         if fast is not None:
             return fast
     (x, u, p, xref, dx, du, lam), c, phi = _chart(model, terminal)
+    cols = continuous_entries(model)
+    pc = p[cols] if cols else ca.SX(0, 1)
     if terminal:
         H, g = ca.hessian(c, dx)
-        outs = _at_zero([H, ca.jacobian(g, p)], dx)
+        outs = _at_zero([H, _columns(ca.jacobian(g, pc), cols, p.size1())], dx)
         return ca.Function(name, [x, p], outs, ["x", "p"], ["Hxx", "Hxp"])
     z = ca.vertcat(dx, du)
     H, g = ca.hessian(c + ca.dot(lam, phi), z)   # symmetric: fewer instructions than jacobian(gradient)
@@ -95,20 +123,51 @@ def second_order(model: ActionModelAbstract, terminal: bool = False, pad: int = 
     Hxx, Hxu, Huu = H[:ndx, :ndx], H[:ndx, ndx:], H[ndx:, ndx:]
     if pad:
         Huu = Huu + ca.diag(ca.vertcat(ca.DM.zeros(nu - pad), ca.DM.ones(pad)))
-    Gp = ca.jacobian(g, p)
-    outs = _at_zero([Hxx, Hxu, Huu, Gp[:ndx, :], Gp[ndx:, :], ca.jacobian(phi, p)], dx, du)
+    Gp = _columns(ca.jacobian(g, pc), cols, p.size1())
+    outs = _at_zero([Hxx, Hxu, Huu, Gp[:ndx, :], Gp[ndx:, :], _columns(ca.jacobian(phi, pc), cols, p.size1())], dx, du)
     return ca.Function(name, [x, u, p, lam, xref], outs, ["x", "u", "p", "lam", "xref"],
                        ["Hxx", "Hxu", "Huu", "Hxp", "Hup", "Fp"])
 
 
+def _first_order_through_intermediates(model: ActionModelAbstract, terminal: bool, name: str) -> ca.Function | None:
+    """:func:`first_order` by the chain rule through the node's intermediates and their supplied (tangent)
+    Jacobians — the solvers' own derivatives (:func:`~crocas.ocp.intermediates.jacobians`: ``∂E/∂x · ∂(x ⊕ δx)/∂δx
+    + ∂E/∂z · Z``) — instead of AD through their resolved values; None for a model without declared expressions.
+    ``model`` may be a problem's padded view of a model (its padding: zero columns of ``Fu``, zero ``Lu``)."""
+    inner = getattr(model, "model", model)
+    raw = node_expressions(inner)
+    if raw is None:
+        return None
+    x, u, xnext, cost = raw
+    p = stacked_symbol(inner.parameters)
+    if p.size1() != model.nparam:
+        return None
+    T_map = integrate_jacobian(inner.state, x)
+    X, U, P = ca.SX.sym("x", inner.nx), ca.SX.sym("u", model.nu), ca.SX.sym("p", p.size1())
+    if terminal:
+        Lx, _ = jacobians(cost, x, u, T_map)
+        inner_fn = ca.Function(name + "_inner", [x, u, p], [ca.densify(e) for e in resolve([Lx.T])])
+        return ca.Function(name, [X, P], [inner_fn(X, ca.DM.zeros(inner.nu), P)], ["x", "p"], ["Lx"])
+    xref = ca.SX.sym("xref", inner.nx)
+    phi = inner.state.difference(xref, xnext)
+    Fx, Fu = jacobians(phi, x, u, T_map)
+    Lx, Lu = jacobians(cost, x, u, T_map)
+    pad = model.nu - inner.nu
+    Fu, Lu = ca.horzcat(Fu, ca.SX(inner.ndx, pad)), ca.vertcat(Lu.T, ca.SX(pad, 1))
+    inner_fn = ca.Function(name + "_inner", [x, u, p, xref], [ca.densify(e) for e in resolve([Fx, Fu, Lx.T, Lu, phi])])
+    XREF = ca.SX.sym("xref", inner.nx)
+    outs = inner_fn(X, U[: inner.nu], P, XREF)
+    return ca.Function(name, [X, U, P, XREF], outs, ["x", "u", "p", "xref"], ["Fx", "Fu", "Lx", "Lu", "gap"])
+
+
 def _second_order_through_intermediates(model: ActionModelAbstract, pad: int, name: str) -> ca.Function | None:
-    """:func:`second_order` of a running node on a vector space by the second-order chain rule through its
+    """:func:`second_order` of a running node by the second-order chain rule through its
     dynamics' intermediates and their supplied curvature (:func:`~crocas.ocp.intermediates.lagrangian_hessian`: for
     ABA, the RNEA route — a fraction of the code of AD through ABA), or None where that rule does not apply (then
     plain AD). ``model`` may be a problem's padded view of a model (``pad`` inert controls)."""
     inner = getattr(model, "model", model) if pad else model
     raw = node_expressions(inner)
-    if raw is None or not inner.state.is_vector:
+    if raw is None:
         return None
     x, u, xnext, cost = raw
     p = stacked_symbol(inner.parameters)
@@ -117,13 +176,15 @@ def _second_order_through_intermediates(model: ActionModelAbstract, pad: int, na
     ndx, nu = inner.ndx, inner.nu
     lam, xref = ca.SX.sym("lam", ndx), ca.SX.sym("xref", inner.nx)
     phi = inner.state.difference(xref, xnext)
-    found = lagrangian_hessian(cost + ca.dot(lam, phi), x, u, p)
+    found = lagrangian_hessian(cost + ca.dot(lam, phi), x, u, inner.state)
     if found is None:
         return None
     H, g = found
-    Gp = ca.jacobian(g, p)
+    cols = continuous_entries(inner)
+    pc = p[cols] if cols else ca.SX(0, 1)
+    Gp = _columns(parameter_jacobian(g, pc), cols, p.size1())
     Hxx, Hxu, Huu, Hxp, Hup, Fp = resolve([H[:ndx, :ndx], H[:ndx, ndx:], H[ndx:, ndx:], Gp[:ndx, :], Gp[ndx:, :],
-                                          ca.jacobian(phi, p)])
+                                          _columns(parameter_jacobian(phi, pc), cols, p.size1())])
     if pad:
         Hxu = ca.horzcat(Hxu, ca.SX(ndx, pad))
         Huu = ca.diagcat(Huu, ca.SX.eye(pad))

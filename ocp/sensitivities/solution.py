@@ -167,7 +167,10 @@ class HorizonKernels:
         if not self._vector:
             st, x = p.state, ca.SX.sym("x", p.nx)
             _, self.difference = state_functions(st)
-            self.tangent_maps = ca.Function("tangent_map", [x], [ca.densify(integrate_jacobian(st, x))]).map(T + 1)
+            # in place on the stacked states (a DM round trip of the (nx, (T+1)·ndx) result costs milliseconds)
+            self.tangent_maps = BufferedFunction(ca.Function("tangent_map", [x], [ca.densify(integrate_jacobian(st, x))],
+                                                             ["x"], ["J"]).map(T + 1))
+            self.tangent_maps.bind("x", self.X)
             self.difference_map = ca.Function("difference_map", [x], [ca.densify(difference_jacobian(st, x))])
 
     def _block(self, name: str, a: int, b: int) -> np.ndarray:
@@ -333,6 +336,7 @@ class Sensitivities:
                 raise ValueError(f"{what}: expected finite values, got NaN or inf entries")
         self.X, self.U, self.x0, self.ps = X, U, p.x0.copy(), p.ps
         self.control_limits = bool(control_limits)
+        self._tangents = None   # ∂(x̄ ⊕ δx)/∂δx at the states, when first needed
         self._kernels = horizon_kernels(p, self.backend)
         self._evaluate(float(tol), float(kink_tol))
 
@@ -489,6 +493,9 @@ class Sensitivities:
                         @ np.eye(1, T + 1)) for i in range(n)]
         else:
             q, ts = p._parameter_nodes(wrt, nodes)
+            if q.allowed is not None:
+                raise SensitivityError(f"wrt: {wrt!r} is a discrete parameter (its values are {list(q.allowed)}, e.g. a "
+                                       "contact's status): the solution has no derivative with respect to it")
             where = [p._index[wrt][p._row[wrt][t]] for t in ts]   # the positions in ps of each node's value
             if direction is None:   # one column per entry, moving it at every node of ts
                 D = np.zeros((self.ps.size, q.size))
@@ -523,7 +530,10 @@ class Sensitivities:
         st, T = self.problem.state, self.problem.T
         if st.is_vector:
             return np.broadcast_to(np.eye(st.nx), (T + 1, st.nx, st.ndx))
-        J = np.asarray(self._kernels.tangent_maps(self.X))
+        if self._tangents is None:   # the states are the solution's: once per object
+            self._kernels.load(self.X, self.U, self.ps)
+            self._tangents = self._kernels.tangent_maps.call()["J"].reshape(st.nx, T + 1, st.ndx).transpose(1, 0, 2).copy()
+        return self._tangents
         return J.reshape(st.nx, T + 1, st.ndx).transpose(1, 0, 2)
 
     # ---- adjoint --------------------------------------------------------------------------------
@@ -532,8 +542,9 @@ class Sensitivities:
         ``x0``, from ``dxs = ∂L/∂xs`` (T+1, nx) — in the states' coordinates; (T+1, ndx) in the tangent with
         ``coordinates=False`` — and ``dus = ∂L/∂us`` (T controls): one Riccati pass and one linear rollout.
 
-        Returns ``{name: dL/dvalue}`` (of the parameter's shape: the total over the nodes that hold it, as when
-        one value is set at all of them; ``per_node=True``: one per node, stacked in node order) and ``"x0"``:
+        Returns ``{name: dL/dvalue}`` for every continuous parameter (discrete ones — ``allowed`` values, e.g. a
+        contact's status — have no derivative and no entry) (of the parameter's shape: the total over the nodes that
+        hold it, as when one value is set at all of them; ``per_node=True``: one per node, stacked in node order) and ``"x0"``:
         ``dL/dx0`` — with respect to its coordinates (nx) when ``coordinates``, else its tangent (ndx)."""
         p, T, ndx = self.problem, self.problem.T, self.problem.ndx
         rows = p.nx if coordinates else ndx
@@ -564,6 +575,8 @@ class Sensitivities:
         grad[nT:] = -m["Hxp_T"].T @ wx[T]
         out: dict[str, np.ndarray] = {}
         for name, q in p._params.items():
+            if q.allowed is not None:
+                continue
             per = grad[p._index[name]]   # (nodes that hold it, size)
             out[name] = np.array([q.unflat(r) for r in per]) if per_node else q.unflat(per.sum(axis=0))
         out["x0"] = mu[0].copy()
