@@ -534,7 +534,6 @@ class Sensitivities:
             self._kernels.load(self.X, self.U, self.ps)
             self._tangents = self._kernels.tangent_maps.call()["J"].reshape(st.nx, T + 1, st.ndx).transpose(1, 0, 2).copy()
         return self._tangents
-        return J.reshape(st.nx, T + 1, st.ndx).transpose(1, 0, 2)
 
     # ---- adjoint --------------------------------------------------------------------------------
     def gradient(self, dxs, dus, coordinates: bool = True, per_node: bool = False) -> dict[str, np.ndarray]:
