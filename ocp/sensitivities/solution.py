@@ -216,7 +216,8 @@ _HORIZONS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 #: Kernels above this many SX instructions are evaluated by CasADi's virtual machine even on the compiled backend:
 #: gcc's time grows faster than linearly with the size of straight-line code (a 160 k-instruction kernel takes
-#: ~30 s, a legged robot's contact dynamics' exact Hessian — 1.5–3 M — would take very long and a lot of memory).
+#: ~30 s; a legged robot's contact dynamics' exact Hessian by plain AD through the KKT solve — 1.5–3 M — would take very
+#: long and a lot of memory; through the dynamics' supplied curvature it is 0.17–0.34 M).
 COMPILE_LIMIT = 400_000
 
 
