@@ -59,10 +59,15 @@ class Intermediate:
 
 class Curvature:
     """The second-order term of the chain rule for a group of intermediates defined together (e.g. a contact
-    system's accelerations and forces): ``fn(w₁, …, wₖ) = ∇²_{(δx, δu)}(Σᵢ wᵢᵀ zᵢ)`` ((ndx + nu) × (ndx + nu), in the
-    tangent chart ``x ⊕ δx`` of the node) for weights ``wᵢ`` (nᵢ,) held constant, in closed form — e.g. through
-    RNEA instead of AD through ABA. Its expressions may contain the members' symbols. Setting it on the members is
-    the definer's promise that it is exact."""
+    system's accelerations and forces) — ``∇²_{(δx, δu)}(Σᵢ wᵢᵀ zᵢ)`` in the tangent chart ``x ⊕ δx`` of the node, for
+    weights ``wᵢ`` (nᵢ,) held constant — in closed form, e.g. through RNEA instead of AD through ABA, factored
+    through the members' Jacobians ``W = [Z₁; …; Zₖ]`` (Σnᵢ × (ndx + nu)):
+
+        ∇²(Σᵢ wᵢᵀ zᵢ) = Cyy + Cyz W + (Cyz W)ᵀ + Wᵀ Czz W,     (Cyy, Cyz, Czz) = fn(w₁, …, wₖ)
+
+    so that :func:`lagrangian_hessian` adds ``Cyz, Czz`` to the cost's own ``E_yz, E_zz`` and forms one product with
+    ``W`` for both. The expressions may contain the members' symbols. Setting it on the members is the definer's
+    promise that it is exact."""
 
     def __init__(self, members: Sequence[Intermediate], fn: Callable[..., ca.SX]):
         self.members, self.fn = tuple(members), fn
@@ -158,7 +163,7 @@ def lagrangian_hessian(expr: ca.SX, x: ca.SX, u: ca.SX, state) -> tuple[ca.SX, c
 
         ∇²E = E_yy + E_yz Z + Zᵀ E_zy + Zᵀ E_zz Z + Σ_groups curvature(E_z),      ∇E = E_y + Zᵀ E_z
 
-    (``E_z`` held constant in the curvature). The outputs still contain the intermediates' symbols (:func:`resolve`
+    (``E_z`` held constant in the curvature), the curvature's factors added to ``E``'s before the products with ``Z``. The outputs still contain the intermediates' symbols (:func:`resolve`
     them); their derivatives in parameters are :func:`parameter_jacobian`'s. None when the rule does not apply — no
     intermediate, one defined elsewhere, one without a curvature, nested ones — and plain AD through the values is
     the way."""
@@ -173,24 +178,30 @@ def lagrangian_hessian(expr: ca.SX, x: ca.SX, u: ca.SX, state) -> tuple[ca.SX, c
     dx, du = ca.SX.sym("dx", ndx), ca.SX.sym("du", nu)
     y = ca.vertcat(dx, du)
     chart = ca.substitute([expr], [x, u], [state.integrate(x, dx), u + du])[0]
-    zs = ca.vertcat(*[z.sym for z in found])
-    Z = ca.vertcat(*[ca.horzcat(z.jac_x, z.jac_u) for z in found])
+    groups = list({id(z.curvature): z.curvature for z in found}.values())
+    every = [m for c in groups for m in c.members]   # the groups' members in order (those E does not read: weight 0)
+    zs = ca.vertcat(*[z.sym for z in every])
+    Z = ca.vertcat(*[ca.horzcat(z.jac_x, z.jac_u) for z in every])
     H_all, g_all = ca.hessian(chart, ca.vertcat(y, zs))
     H_all, g_all = (ca.substitute(e, y, ca.DM.zeros(ndx + nu)) for e in (H_all, g_all))
     n = ndx + nu
-    Eyy, Eyz, Ezz = H_all[:n, :n], H_all[:n, n:], H_all[n:, n:]
+    Hyy, Hyz, Hzz = H_all[:n, :n], H_all[:n, n:], H_all[n:, n:]
     Ey, Ez = g_all[:n], g_all[n:]
-    cross = ca.mtimes(Eyz, Z)
-    H = Eyy + cross + cross.T
-    if Ezz.nnz():
-        H = H + ca.mtimes([Z.T, Ezz, Z])
-    weights, k = {}, 0
-    for z in found:
-        weights[id(z)] = Ez[k : k + z.sym.size1()]
-        k += z.sym.size1()
-    groups = {id(z.curvature): z.curvature for z in found}
-    for c in groups.values():
-        H = H + c.fn(*[weights.get(id(m), ca.SX.zeros(m.sym.size1())) for m in c.members])
+    k = 0
+    for c in groups:
+        sizes = [m.sym.size1() for m in c.members]
+        m = sum(sizes)
+        offsets = [k + sum(sizes[:i]) for i in range(len(sizes))]
+        Cyy, Cyz, Czz = c.fn(*[Ez[o : o + s_] for o, s_ in zip(offsets, sizes)])
+        Hyy = Hyy + Cyy
+        Hyz[:, k : k + m] = Hyz[:, k : k + m] + Cyz
+        if Czz.nnz():
+            Hzz[k : k + m, k : k + m] = Hzz[k : k + m, k : k + m] + Czz
+        k += m
+    cross = ca.mtimes(Hyz, Z)
+    H = Hyy + cross + cross.T
+    if Hzz.nnz():
+        H = H + ca.mtimes([Z.T, Hzz, Z])
     return H, Ey + ca.mtimes(Z.T, Ez)
 
 

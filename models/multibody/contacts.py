@@ -242,12 +242,11 @@ def kkt_curvature(state, x, u, z, lam, residual, Jc, Minv, MinvJt, L) -> Curvatu
     ``R(y, w) = (R₁, R₂) = 0`` with ``K_w = ∂R/∂w = [M −Jcᵀ; Jc D]`` (``D = G − Jc M⁻¹ Jcᵀ`` diagonal; contacts: ``z = a``, impulses: ``z = v⁺``), set on
     both: ``∇²_{(δx, δu)}(w_zᵀz + w_λᵀλ)`` by the implicit function theorem. Differentiating ``μᵀR`` twice along
     ``(y, w(y))`` in the chart ``y = (δx, δu)`` of ``(x ⊕ δx, u + δu)`` gives ``Σⱼ (K_wᵀμ)ⱼ ∇²wⱼ = −J_ywᵀ ∇²(μᵀR) J_yw``
-    with ``J_yw = [I; W]`` (``W = ∂w/∂y``, the intermediates' Jacobians) and ``∇²(μᵀR)`` by AD of ``residual(x, u, z, λ)
-    -> (R₁, R₂)`` (RNEA, the constraint kinematics; ``μ`` held constant) — a fraction of the code of AD through the
+    with ``J_yw = [I; W]`` (``W = ∂w/∂y``, the intermediates' Jacobians; returned as the factors ``−(H_yy, H_yw, H_ww)``
+    of :class:`~crocas.ocp.intermediates.Curvature`) and ``∇²(μᵀR)`` by AD of ``residual(x, u, z, λ) -> (R₁, R₂)`` (RNEA, the constraint kinematics; ``μ`` held constant) — a fraction of the code of AD through the
     Schur-complement solve; and their parameter Jacobians ``∂w/∂p = −K_w⁻¹ ∂R/∂p`` (``jac_p``).
     ``K_wᵀμ = (w_z, w_λ)`` by the system's own factors (``L``: of ``G = Jc M⁻¹ Jcᵀ + D``):
     ``μ₂ = G⁻¹(w_λ + Jc M⁻¹ w_z)``, ``μ₁ = M⁻¹(w_z − Jcᵀμ₂)``."""
-    W = ca.vertcat(ca.horzcat(z.jac_x, z.jac_u), ca.horzcat(lam.jac_x, lam.jac_u))
     nz, nl, nu = z.sym.size1(), lam.sym.size1(), u.size1()
     dx, du = ca.SX.sym("dx", state.ndx), ca.SX.sym("du", nu)
     zs, ls, m1, m2 = ca.SX.sym("z", nz), ca.SX.sym("lambda", nl), ca.SX.sym("mu1", nz), ca.SX.sym("mu2", nl)
@@ -270,12 +269,7 @@ def kkt_curvature(state, x, u, z, lam, residual, Jc, Minv, MinvJt, L) -> Curvatu
         mu2 = cholesky_solve(L, w_l + ca.mtimes(MinvJt.T, w_z))
         mu1 = ca.mtimes(Minv, w_z - ca.mtimes(Jc.T, mu2))
         Hk = ca.substitute([H], [zs, ls, m1, m2], [z.sym, lam.sym, mu1, mu2])[0]
-        Hyy, Hyw, Hww = Hk[:n, :n], Hk[:n, n:], Hk[n:, n:]
-        cross = ca.mtimes(Hyw, W)
-        out = Hyy + cross + cross.T
-        if Hww.nnz():
-            out = out + ca.mtimes([W.T, Hww, W])
-        return -out
+        return -Hk[:n, :n], -Hk[:n, n:], -Hk[n:, n:]
 
     return Curvature([z, lam], fn)
 

@@ -111,7 +111,7 @@ class FreeFwdDynamics(ocp.DynamicsAbstract):
         jac_x = ca.horzcat(da_dq, da_dv) + ca.mtimes(da_dtau, tau_x)
         jac_u = ca.mtimes(da_dtau, ca.jacobian(tau, u))
         z = Intermediate("a", a, x, u, jac_x, jac_u)
-        Curvature([z], lambda w: self._aba_curvature(x, u, tau, da_dtau, ca.horzcat(jac_x, jac_u), z.sym, w))
+        Curvature([z], lambda w: self._aba_curvature(x, u, tau, da_dtau, z.sym, w))
         z.jac_p = lambda p: ca.mtimes(da_dtau, ca.jacobian(tau, p))   # a motor constant, say: M⁻¹ ∂τ/∂p
         return self._aba_memo.keep([z])[0]
 
@@ -132,22 +132,25 @@ class FreeFwdDynamics(ocp.DynamicsAbstract):
         H = ca.substitute(H, dq, ca.DM.zeros(n))
         return ca.Function("rnea_hessian", [q, v, a, mu], [H], ["q", "v", "a", "mu"], ["H"])
 
-    def _aba_curvature(self, x, u, tau, da_dtau, jac, a_sym, w):
-        r"""``∇²_{(δx, δu)}(wᵀ a)`` for ``a = ABA(q, v, τ(x, u))``, through RNEA: ``RNEA(q, v, a) = τ`` for every
-        ``(q, v, τ)`` — in any chart of ``q`` — so differentiating ``μᵀRNEA`` twice along ``z = (q ⊕ δq, v, a(y))``
-        gives ``Σₖ (Mμ)ₖ ∇²aₖ = −J_zᵀ ∇²_z(μᵀRNEA) J_z``; with ``μ = M⁻¹w`` (``∂a/∂τ = M⁻¹``) and
-        ``J_z = [I 0; ∂a/∂(δx, δu)]``,
+    def _aba_curvature(self, x, u, tau, da_dtau, a_sym, w):
+        r"""The :class:`~crocas.ocp.intermediates.Curvature` factors of ``∇²_{(δx, δu)}(wᵀ a)`` for
+        ``a = ABA(q, v, τ(x, u))``, through RNEA: ``RNEA(q, v, a) = τ`` for every ``(q, v, τ)`` — in any chart of ``q``
+        — so differentiating ``μᵀRNEA`` twice along ``z = (q ⊕ δq, v, a(y))`` gives ``Σₖ (Mμ)ₖ ∇²aₖ =
+        −J_zᵀ ∇²_z(μᵀRNEA) J_z``; with ``μ = M⁻¹w`` (``∂a/∂τ = M⁻¹``), ``J_z = [I 0; Z]`` (``Z = ∂a/∂(δx, δu)``) and
+        ``H = ∇²_z(μᵀRNEA)`` in blocks of ``x = (q, v)`` and ``a``:
 
-            ∇²(wᵀa) = −J_zᵀ ∇²_z(μᵀRNEA) J_z + ∇²(μᵀτ(x ⊕ δx, u + δu))          (μ held constant in the last term)."""
+            ∇²(wᵀa) = −H_xx − H_xa Z − (H_xa Z)ᵀ − Zᵀ H_aa Z + ∇²(μᵀτ(x ⊕ δx, u + δu))      (μ held constant)
+
+        (``H_aa = 0``: RNEA is linear in ``a``), returned as ``(Cyy, Cyz, Czz)``."""
         robot, ndx, nu = self.robot, self.state.ndx, u.size1()
         mu = ca.mtimes(da_dtau.T, w)
         H = self._rnea_hessian(x[: robot.nq], x[robot.nq :], a_sym, mu)
-        Jz = ca.vertcat(ca.horzcat(ca.SX.eye(ndx), ca.SX(ndx, nu)), jac)
-        out = -ca.mtimes([Jz.T, H, Jz])
+        Cyy = ca.diagcat(-H[:ndx, :ndx], ca.SX(nu, nu))
+        Cyz = ca.vertcat(-H[:ndx, ndx:], ca.SX(nu, robot.nv))
         if ca.depends_on(tau, ca.vertcat(x, u)):
             m, dx, du = ca.SX.sym("m", tau.size1()), ca.SX.sym("dx", ndx), ca.SX.sym("du", nu)
             chart = ca.substitute([ca.dot(m, tau)], [x, u], [self.state.integrate(x, dx), u + du])[0]
             Ht, _ = ca.hessian(chart, ca.vertcat(dx, du))
             if Ht.nnz():
-                out = out + ca.substitute([Ht], [m, dx, du], [mu, ca.DM.zeros(ndx), ca.DM.zeros(nu)])[0]
-        return out
+                Cyy = Cyy + ca.substitute([Ht], [m, dx, du], [mu, ca.DM.zeros(ndx), ca.DM.zeros(nu)])[0]
+        return Cyy, Cyz, -H[ndx:, ndx:]
