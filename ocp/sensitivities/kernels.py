@@ -305,3 +305,33 @@ def costate(ndx: int, nu: int, T: int) -> ca.Function:
     lams, qus = fold(LT, rev(FX, T, ndx), rev(FU, T, nu), rev(LX, T, 1), rev(LU, T, 1))
     return ca.Function(f"costate_{ndx}_{nu}_{T}", [FX, FU, LX, LU, LT], [ca.horzcat(rev(lams, T, 1), LT), rev(qus, T, 1)],
                        ["Fx", "Fu", "Lx", "Lu", "Lx_T"], ["lam", "Qu"])
+
+
+def value_gradients(ndx: int, nu: int, T: int) -> ca.Function:
+    """``(Fx, Fu, K, Quu_inv, Vxx, fs, qx, qu, qT) -> (Vx, k)``: the vector half of a Riccati pass on the factors of a
+    previous one (``K``, ``Quu⁻¹``, ``Vxx``: they do not depend on the linear terms), for new linear terms ``qx (ndx,
+    T)``, ``qu (nu, T)``, ``qT (ndx,)`` and offsets ``fs (ndx, T+1)``: ``Vx_T = qT + Vxx_T fs_T``, then backwards
+    ``Qx = qxₜ + Fxₜᵀ Vxₜ₊₁``, ``Qu = quₜ + Fuₜᵀ Vxₜ₊₁``, ``kₜ = Quuₜ⁻¹ Qu``, ``Vxₜ = Qx − Kₜᵀ Qu + Vxxₜ fsₜ`` — what the
+    full pass computes for them (the backends' ``riccati``), at the cost of matrix–vector products (one reversed
+    ``mapaccum``). Layout as the solvers': ``K (nu, T·ndx)``, ``Quu_inv (nu, T·nu)``, ``Vxx (ndx, (T+1)·ndx)``."""
+    from ..backend.interpreted.riccati import _reverse_blocks
+
+    S = ca.SX   # matrix-vector products only: ~4 ndx² scalar operations per node as straight-line code
+    Vn, Fx, Fu, K, Qi, Vxx, f, qx, qu = (S.sym("Vx", ndx), S.sym("Fx", ndx, ndx), S.sym("Fu", ndx, nu), S.sym("K", nu, ndx),
+                                         S.sym("Qi", nu, nu), S.sym("Vxx", ndx, ndx), S.sym("fs", ndx), S.sym("qx", ndx),
+                                         S.sym("qu", nu))
+    Qx, Qu = qx + ca.mtimes(Fx.T, Vn), qu + ca.mtimes(Fu.T, Vn)
+    step = ca.Function("value_gradient_step", [Vn, Fx, Fu, K, Qi, Vxx, f, qx, qu],
+                       [Qx - ca.mtimes(K.T, Qu) + ca.mtimes(Vxx, f), ca.mtimes(Qi, Qu)])
+    fold = step.mapaccum("value_gradients", T, [0], [0])
+    M = ca.MX.sym
+    FX, FU, KK, QI, VXX, FS, QX, QU, QT = (M("Fx", ndx, T * ndx), M("Fu", ndx, T * nu), M("K", nu, T * ndx),
+                                           M("Quu_inv", nu, T * nu), M("Vxx", ndx, (T + 1) * ndx), M("fs", ndx, T + 1),
+                                           M("qx", ndx, T), M("qu", nu, T), M("qT", ndx))
+    rev = _reverse_blocks
+    VT = QT + ca.mtimes(VXX[:, T * ndx :], FS[:, T])
+    vxs, ks = fold(VT, rev(FX, T, ndx), rev(FU, T, nu), rev(KK, T, ndx), rev(QI, T, nu), rev(VXX[:, : T * ndx], T, ndx),
+                   rev(FS[:, :T], T, 1), rev(QX, T, 1), rev(QU, T, 1))
+    return ca.Function(f"value_gradients_{ndx}_{nu}_{T}", [FX, FU, KK, QI, VXX, FS, QX, QU, QT],
+                       [ca.horzcat(rev(vxs, T, 1), VT), rev(ks, T, 1)],
+                       ["Fx", "Fu", "K", "Quu_inv", "Vxx", "fs", "qx", "qu", "qT"], ["Vx", "k"])

@@ -11,9 +11,11 @@ terms: the exact Hessians of the nodes' Lagrangians, not Gauss-Newton, and their
     min  Σₜ ½[δx; δu]ₜᵀ [Hxx Hxu; Hxuᵀ Huu]ₜ [δx; δu]ₜ + δxₜᵀqxₜ + δuₜᵀquₜ  +  ½δx_TᵀH_Tδx_T + δx_Tᵀq_T
     s.t. δx₀ = e,   δxₜ₊₁ = Fxₜδxₜ + Fuₜδuₜ + cₜ
 
-with ``q = Hxp·θ, Hup·θ``, ``c = Fp·θ``, ``e`` the direction of ``x0``. It is solved by the solvers' own
-Riccati pass (:mod:`crocas.ocp.backend`, compiled or interpreted) with these Hessians, the linear terms as
-``Lx, Lu``, the offsets as the gaps ``fs`` and no regularisation, then one linear rollout
+with ``q = Hxp·θ, Hup·θ``, ``c = Fp·θ``, ``e`` the direction of ``x0``. Its matrices are factorised once, when the
+object is built, by the solvers' own Riccati pass (:mod:`crocas.ocp.backend`, compiled or interpreted) with these
+Hessians and no regularisation; each solve is then the vector half of that pass on the kept ``K, Vxx, Quu⁻¹``
+(:func:`~crocas.ocp.sensitivities.kernels.value_gradients`: the linear terms as ``Lx, Lu``, the offsets as the gaps
+``fs``), then one linear rollout
 ``δu = −k − Kδx``, ``δx′ = Fxδx + Fuδu + c``. It has a unique solution exactly when every ``Quu`` of that
 pass is positive definite — the second-order sufficient condition of a strict minimum along the dynamics.
 
@@ -160,6 +162,7 @@ class HorizonKernels:
         self.riccati = BufferedFunction(*riccati)
         self.rollout = BufferedFunction(passes(kernels.linear_rollout(ndx, nu, T)))
         self._costate = BufferedFunction(passes(kernels.costate(ndx, nu, T)))
+        self.value_gradients = BufferedFunction(passes(kernels.value_gradients(ndx, nu, T)))
         for name in ("Fx", "Fu", "Lx", "Lu"):
             self._costate.bind(name, self.arrays[name])
         self._costate.bind("Lx_T", self.arrays["Lx_T"])
@@ -280,7 +283,8 @@ class Sensitivities:
 
     Build it from a solver after a converged solve (``solver.sensitivities()`` or ``Sensitivities.of(solver)``)
     or from a problem and a solution. Building evaluates the node kernels once (the exact second derivatives:
-    the costly part); :meth:`jacobian` and :meth:`gradient` then cost Riccati passes and linear rollouts.
+    the costly part) and factorises the LQ; :meth:`jacobian` and :meth:`gradient` then cost vector passes (matrix–vector
+    products) and linear rollouts.
 
     Parameters
     ----------
@@ -371,7 +375,7 @@ class Sensitivities:
     # ---- evaluation at the solution -------------------------------------------------------------
     def _evaluate(self, tol: float, kink_tol: float) -> None:
         p, hk = self.problem, self._kernels
-        T, ndx, nu = p.T, p.ndx, p.nu
+        T, nu = p.T, p.nu
         hk.load(self.X, self.U, self.ps)
         kinks = hk.kinks(kink_tol)
         if kinks:
@@ -427,24 +431,39 @@ class Sensitivities:
                 m["Huu"][i, c] = 1.0
                 m["Hup"][i, int(p._p_offset[t]) : int(p._p_offset[t + 1])] = 0.0
         self._clamped = clamped
-        # the factorisation exists (every Quu positive definite), or these sensitivities do not
-        self._riccati(np.zeros((ndx, T), order="F"), np.zeros((nu, T), order="F"), np.zeros(ndx), None, keep=False)
+        # the factorisation exists (every Quu positive definite), or these sensitivities do not; its matrices are kept:
+        # each LQ solve after is the vector half of the pass (kernels.value_gradients)
+        self._factor = self._full_riccati()
 
     # ---- the LQ solve ---------------------------------------------------------------------------
-    def _riccati(self, qx: np.ndarray, qu: np.ndarray, qT: np.ndarray, fs: np.ndarray | None, keep: bool = True) -> dict:
-        """One Riccati pass of the LQ with linear terms ``qx (ndx, T)``, ``qu (nu, T)``, ``qT (ndx,)`` and
-        offsets ``fs`` (ndx, T+1): ``fs₀ = e``, ``fsₜ₊₁ = cₜ`` (None: zero); ``keep=False``: only check that it exists."""
+    def _full_riccati(self) -> dict:
+        """The Riccati pass of the sensitivities' LQ (its matrices: ``K``, ``Vxx``, and ``Quu⁻¹`` per node); raises
+        :class:`SensitivityError` where a ``Quu`` is not positive definite."""
         ev, m = self._kernels.riccati, self.terms
+        T, nu = self.problem.T, self.problem.nu
         for name, key in (("Fx", "Fx"), ("Fu", "Fu"), ("Lxx", "Hxx"), ("Lxu", "Hxu"), ("Luu", "Huu"), ("Lxx_T", "Hxx_T")):
             ev.bind(name, m[key])
-        ev.inputs["Lx"][:], ev.inputs["Lu"][:], ev.inputs["Lx_T"][:, 0] = qx, qu, qT
-        ev.inputs["preg"][:] = 0.0
-        ev.inputs["infeas"][:] = 0.0 if fs is None else 1.0
-        ev.inputs["fs"][:] = 0.0 if fs is None else fs
+        ev.inputs["Lx"][:], ev.inputs["Lu"][:], ev.inputs["Lx_T"][:] = 0.0, 0.0, 0.0
+        ev.inputs["preg"][:], ev.inputs["infeas"][:], ev.inputs["fs"][:] = 0.0, 0.0, 0.0
         out = ev.call()
         if out["ok"][0, 0] != 1.0:
             raise SensitivityError(self._not_positive_definite(out["Quu"]))
-        return {k: out[k].copy(order="F") for k in ("K", "k", "Vx", "Vxx")} if keep else {}
+        Quu = out["Quu"].reshape(nu, nu, T, order="F").transpose(2, 0, 1)
+        inv = np.linalg.inv(Quu) if nu else Quu
+        return {"K": out["K"].copy(order="F"), "Vxx": out["Vxx"].copy(order="F"),
+                "Quu_inv": np.asfortranarray(inv.transpose(1, 2, 0).reshape(nu, T * nu, order="F"))}
+
+    def _riccati(self, qx: np.ndarray, qu: np.ndarray, qT: np.ndarray, fs: np.ndarray | None) -> dict:
+        """The LQ's Riccati pass for linear terms ``qx (ndx, T)``, ``qu (nu, T)``, ``qT (ndx,)`` and offsets ``fs``
+        (ndx, T+1): ``fs₀ = e``, ``fsₜ₊₁ = cₜ`` (None: zero) — the vector half on the kept factorisation."""
+        ev, m, f = self._kernels.value_gradients, self.terms, self._factor
+        ev.bind("Fx", m["Fx"]), ev.bind("Fu", m["Fu"])
+        for name in ("K", "Quu_inv", "Vxx"):
+            ev.bind(name, f[name])
+        ev.inputs["qx"][:], ev.inputs["qu"][:], ev.inputs["qT"][:, 0] = qx, qu, qT
+        ev.inputs["fs"][:] = 0.0 if fs is None else fs
+        out = ev.call()
+        return {"K": f["K"], "Vxx": f["Vxx"], "k": out["k"].copy(order="F"), "Vx": out["Vx"].copy(order="F")}
 
     def _not_positive_definite(self, Quu: np.ndarray) -> str:
         p = self.problem
@@ -540,7 +559,7 @@ class Sensitivities:
     def gradient(self, dxs, dus, coordinates: bool = True, per_node: bool = False) -> dict[str, np.ndarray]:
         """The gradient of a scalar loss ``L(xs, us)`` of the solution with respect to every parameter and
         ``x0``, from ``dxs = ∂L/∂xs`` (T+1, nx) — in the states' coordinates; (T+1, ndx) in the tangent with
-        ``coordinates=False`` — and ``dus = ∂L/∂us`` (T controls): one Riccati pass and one linear rollout.
+        ``coordinates=False`` — and ``dus = ∂L/∂us`` (T controls): one vector pass on the factorisation and one linear rollout.
 
         Returns ``{name: dL/dvalue}`` for every continuous parameter (discrete ones — ``allowed`` values, e.g. a
         contact's status — have no derivative and no entry) (of the parameter's shape: the total over the nodes that
