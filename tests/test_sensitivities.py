@@ -678,3 +678,25 @@ def test_discrete_parameters_have_no_sensitivities():
 
     with pytest.raises(ValueError, match="discrete parameter"):
         OCPLayer(p, [f"{contact.name}.active"])
+
+
+@pytest.mark.parametrize("switchable", [False, True], ids=["fixed", "switchable"])
+def test_second_order_through_the_impulse_kkt_equals_ad_through_it(switchable):
+    """The same for a touch-down (``models.ImpulseDynamics``: ``v⁺, Λ`` of the impulse KKT system, restitution and
+    damping) on Solo12's two feet, with a cost on an impulse; switchable (statuses as parameters, one foot off)."""
+    rng = np.random.default_rng(7)
+    robot = models.load("solo12")
+    impulses = [models.Impulse3D(robot, f, "local_world_aligned") for f in ("FL_FOOT", "HR_FOOT")]
+    dyn = models.ImpulseDynamics(robot, impulses, r_coeff=0.2, damping=1e-4, switchable=switchable)
+    costs = ocp.Costs().add("x", ocp.StateResidual(dyn.state, np.concatenate([robot.q0, np.zeros(robot.nv)])), 1.0) \
+        .add("f", models.ContactForce(dyn, impulses[0].name, np.array([0.0, 0.0, 1.0])), 1e-2)
+    m = models.ImpulseActionModel(dyn, costs, name=f"impulse_probe_{switchable}")
+    values = m.p_default.copy()
+    if switchable:
+        values[[i for i, q in enumerate(m.parameters) if q.name == f"{impulses[1].name}.active"]] = 0.0
+    states = []
+    for _ in range(2):
+        q = np.asarray(robot.q0, dtype=float) + 0.1 * rng.standard_normal(robot.nq)
+        q[3:7] /= np.linalg.norm(q[3:7])
+        states.append(np.concatenate([q, rng.standard_normal(robot.nv)]))
+    _assert_same_kernels(m, states, rng, values)
