@@ -551,7 +551,9 @@ def _first_order_both_ways(model):
 def _assert_same_kernels(model, states, rng, values=None):
     """Both sensitivity kernels of ``model`` equal their plain-AD versions at ``states`` (random controls,
     costates and reference states); the second-order one through the dynamics' curvature and smaller."""
-    pad = model.nu - getattr(model, "model", model).nu
+    from crocas.ocp.problem import PaddedNode
+
+    pad = model.nu - model.model.nu if isinstance(model, PaddedNode) else 0
     built, plain, used = _second_order_both_ways(model, pad)
     assert used and built.n_instructions() < plain.n_instructions()
     first, first_plain = _first_order_both_ways(model)

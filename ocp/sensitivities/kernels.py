@@ -129,19 +129,29 @@ def second_order(model: ActionModelAbstract, terminal: bool = False, pad: int = 
                        ["Hxx", "Hxu", "Huu", "Hxp", "Hup", "Fp"])
 
 
+def _declared(model: ActionModelAbstract):
+    """``(inner, (x, u, xnext, cost), p)``: the symbolic model behind ``model`` (itself, or the model a problem's
+    :class:`~crocas.ocp.problem.PaddedNode` pads), its declared expressions (intermediates unresolved) and its stacked
+    parameter symbol; None when they are not known (another kind of model, or one unpickled here)."""
+    from ..problem import PaddedNode
+
+    inner = model.model if isinstance(model, PaddedNode) else model
+    raw = node_expressions(inner)
+    if raw is None:
+        return None
+    p = stacked_symbol(inner.parameters)
+    return (inner, raw, p) if p.size1() == model.nparam else None
+
+
 def _first_order_through_intermediates(model: ActionModelAbstract, terminal: bool, name: str) -> ca.Function | None:
     """:func:`first_order` by the chain rule through the node's intermediates and their supplied (tangent)
     Jacobians — the solvers' own derivatives (:func:`~crocas.ocp.intermediates.jacobians`: ``∂E/∂x · ∂(x ⊕ δx)/∂δx
     + ∂E/∂z · Z``) — instead of AD through their resolved values; None for a model without declared expressions.
     ``model`` may be a problem's padded view of a model (its padding: zero columns of ``Fu``, zero ``Lu``)."""
-    inner = getattr(model, "model", model)
-    raw = node_expressions(inner)
-    if raw is None:
+    declared = _declared(model)
+    if declared is None:
         return None
-    x, u, xnext, cost = raw
-    p = stacked_symbol(inner.parameters)
-    if p.size1() != model.nparam:
-        return None
+    inner, (x, u, xnext, cost), p = declared
     T_map = integrate_jacobian(inner.state, x)
     X, U, P = ca.SX.sym("x", inner.nx), ca.SX.sym("u", model.nu), ca.SX.sym("p", p.size1())
     if terminal:
@@ -165,14 +175,10 @@ def _second_order_through_intermediates(model: ActionModelAbstract, pad: int, na
     dynamics' intermediates and their supplied curvature (:func:`~crocas.ocp.intermediates.lagrangian_hessian`: for
     ABA, the RNEA route — a fraction of the code of AD through ABA), or None where that rule does not apply (then
     plain AD). ``model`` may be a problem's padded view of a model (``pad`` inert controls)."""
-    inner = getattr(model, "model", model) if pad else model
-    raw = node_expressions(inner)
-    if raw is None:
+    declared = _declared(model)
+    if declared is None:
         return None
-    x, u, xnext, cost = raw
-    p = stacked_symbol(inner.parameters)
-    if p.size1() != model.nparam:
-        return None
+    inner, (x, u, xnext, cost), p = declared
     ndx, nu = inner.ndx, inner.nu
     lam, xref = ca.SX.sym("lam", ndx), ca.SX.sym("xref", inner.nx)
     phi = inner.state.difference(xref, xnext)
