@@ -230,10 +230,14 @@ def run_case(name: str, repeats: int) -> dict:
                    ipopt_gradient_over_adjoint=med(part / t["adjoint"]))
         G = S.gradient(gx, gu, per_node=True)
         ref = ip.parameter_gradient(gx, gu, s.xs, s.us)
-        mine = np.zeros(p.ps.size)
+        mine, keep = np.zeros(p.ps.size), np.ones(p.ps.size, bool)
         for pn in p.parameter_names:
+            if p._params[pn].allowed is not None:   # a switch: no derivative (not in G)
+                keep[p._index[pn]] = False
+                continue
             mine[p._index[pn]] = np.asarray(G[pn]).reshape(p._index[pn].shape)
-        out["adjoint_vs_ipopt_rel_error"] = rel(np.concatenate([G["x0"], mine]), ref)
+        keep = np.concatenate([np.ones(len(G["x0"]), bool), keep])
+        out["adjoint_vs_ipopt_rel_error"] = rel(np.concatenate([G["x0"], mine])[keep], np.asarray(ref)[keep])
     print(f"  FDDP {1e3 * t_iter:.3f} ms/iteration; adjoint {1e3 * out['adjoint_s']:.3f} ms (build {1e3 * t_build:.3f} + "
           f"gradient {1e3 * t_grad:.3f}) = {out['adjoint_in_fddp_iterations']:.1f} FDDP iterations"
           + (f"; IPOPT solve+gradient {1e3 * out['ipopt_solve_and_gradient_s']:.1f} ms ({out['ipopt_over_adjoint']:.0f}x the "

@@ -163,17 +163,18 @@ def lagrangian_hessian(expr: ca.SX, x: ca.SX, u: ca.SX, state) -> tuple[ca.SX, c
 
         ∇²E = E_yy + E_yz Z + Zᵀ E_zy + Zᵀ E_zz Z + Σ_groups curvature(E_z),      ∇E = E_y + Zᵀ E_z
 
-    (``E_z`` held constant in the curvature), the curvature's factors added to ``E``'s before the products with ``Z``. The outputs still contain the intermediates' symbols (:func:`resolve`
-    them); their derivatives in parameters are :func:`parameter_jacobian`'s. None when the rule does not apply — no
+    (``E_z`` held constant in the curvature), the curvature's factors added to ``E``'s before the products with
+    ``Z``. The outputs still contain the intermediates' symbols (:func:`resolve` them); their derivatives in parameters are :func:`parameter_jacobian`'s. None when the rule does not apply — no
     intermediate, one defined elsewhere, one without a curvature, nested ones — and plain AD through the values is
     the way."""
     at = (_hashes(x), _hashes(u))
     found = intermediates_in([expr])
     if not found or any(z.at != at or z.curvature is None for z in found):
         return None
-    own = [e for z in found for e in (z.value, z.jac_x, z.jac_u)]
-    if {id(w) for w in intermediates_in(own)} - {id(m) for z in found for m in z.curvature.members}:
-        return None   # Jacobians that read other intermediates than their own group's: nested, plain AD
+    for c in {id(z.curvature): z.curvature for z in found}.values():   # nested (a group reading another's): plain AD
+        read = intermediates_in([e for m in c.members for e in (m.value, m.jac_x, m.jac_u)])
+        if {id(w) for w in read} - {id(m) for m in c.members}:
+            return None
     ndx, nu = state.ndx, u.size1()
     dx, du = ca.SX.sym("dx", ndx), ca.SX.sym("du", nu)
     y = ca.vertcat(dx, du)

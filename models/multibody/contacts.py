@@ -258,10 +258,15 @@ def kkt_curvature(state, x, u, z, lam, residual, Jc, Minv, MinvJt, L) -> Curvatu
 
     R1n, R2n = ca.substitute([R1, R2], [y, zs, ls], [ca.DM.zeros(n), z.sym, lam.sym])
 
-    def jac_p(p):   # ∂w/∂p = −K_w⁻¹ ∂R/∂p, by the same factors as the state and control Jacobians
-        R1p, R2p = ca.jacobian(R1n, p), ca.jacobian(R2n, p)
-        dlam = cholesky_solve(L, ca.mtimes(MinvJt.T, R1p) - R2p)
-        return ca.mtimes(MinvJt, dlam) - ca.mtimes(Minv, R1p), dlam
+    last: dict = {}
+
+    def jac_p(p):   # ∂w/∂p = −K_w⁻¹ ∂R/∂p, by the same factors as the state and control Jacobians (once per p)
+        key = tuple(e.element_hash() for e in ca.vertsplit(p))
+        if last.get("key") != key:
+            R1p, R2p = ca.jacobian(R1n, p), ca.jacobian(R2n, p)
+            dlam = cholesky_solve(L, ca.mtimes(MinvJt.T, R1p) - R2p)
+            last.update(key=key, value=(ca.mtimes(MinvJt, dlam) - ca.mtimes(Minv, R1p), dlam))
+        return last["value"]
 
     z.jac_p, lam.jac_p = (lambda p: jac_p(p)[0]), (lambda p: jac_p(p)[1])
 

@@ -111,18 +111,16 @@ class FreeFwdDynamics(ocp.DynamicsAbstract):
         jac_x = ca.horzcat(da_dq, da_dv) + ca.mtimes(da_dtau, tau_x)
         jac_u = ca.mtimes(da_dtau, ca.jacobian(tau, u))
         z = Intermediate("a", a, x, u, jac_x, jac_u)
-        Curvature([z], lambda w: self._aba_curvature(x, u, tau, da_dtau, z.sym, w))
+        # (the closures hold what they need, not the dynamics: no reference cycle through the memo)
+        Curvature([z], _aba_curvature(self._rnea_hessian_fn, self.state, robot.nq, x, u, tau, da_dtau, z.sym))
         z.jac_p = lambda p: ca.mtimes(da_dtau, ca.jacobian(tau, p))   # a motor constant, say: M⁻¹ ∂τ/∂p
         return self._aba_memo.keep([z])[0]
 
-    def _rnea_hessian(self, q: ca.SX, v: ca.SX, a: ca.SX, mu: ca.SX) -> ca.SX:
-        """``∇²(μᵀ RNEA(q ⊕ δq, v, a))`` in ``(δq, v, a)`` at ``δq = 0`` (3nv × 3nv, the chart of the configuration: on a
-        vector space ``q + δq``), by AD of RNEA (~40 k instructions on a 7-joint arm, against ~100 k for the
-        Hessian of ``λᵀ ABA`` it replaces); ``mu`` is held constant."""
-        return self._rnea_hessian_fn(q, v, a, mu)
-
     @cached_property
     def _rnea_hessian_fn(self) -> ca.Function:
+        """``(q, v, a, mu) -> ∇²(μᵀ RNEA(q ⊕ δq, v, a))`` in ``(δq, v, a)`` at ``δq = 0`` (3nv × 3nv, the chart of the
+        configuration: on a vector space ``q + δq``), by AD of RNEA (~40 k instructions on a 7-joint arm, against ~100 k
+        for the Hessian of ``λᵀ ABA`` it replaces); ``mu`` is held constant."""
         robot, n = self.robot, self.robot.nv
         q, dq = ca.SX.sym("q", robot.nq), ca.SX.sym("dq", n)
         v, a, mu = (ca.SX.sym(s, n) for s in ("v", "a", "mu"))
@@ -132,25 +130,31 @@ class FreeFwdDynamics(ocp.DynamicsAbstract):
         H = ca.substitute(H, dq, ca.DM.zeros(n))
         return ca.Function("rnea_hessian", [q, v, a, mu], [H], ["q", "v", "a", "mu"], ["H"])
 
-    def _aba_curvature(self, x, u, tau, da_dtau, a_sym, w):
-        r"""The :class:`~crocas.ocp.intermediates.Curvature` factors of ``∇²_{(δx, δu)}(wᵀ a)`` for
-        ``a = ABA(q, v, τ(x, u))``, through RNEA: ``RNEA(q, v, a) = τ`` for every ``(q, v, τ)`` — in any chart of ``q``
-        — so differentiating ``μᵀRNEA`` twice along ``z = (q ⊕ δq, v, a(y))`` gives ``Σₖ (Mμ)ₖ ∇²aₖ =
-        −J_zᵀ ∇²_z(μᵀRNEA) J_z``; with ``μ = M⁻¹w`` (``∂a/∂τ = M⁻¹``), ``J_z = [I 0; Z]`` (``Z = ∂a/∂(δx, δu)``) and
-        ``H = ∇²_z(μᵀRNEA)`` in blocks of ``x = (q, v)`` and ``a``:
 
-            ∇²(wᵀa) = −H_xx − H_xa Z − (H_xa Z)ᵀ − Zᵀ H_aa Z + ∇²(μᵀτ(x ⊕ δx, u + δu))      (μ held constant)
+def _aba_curvature(rnea_hessian: ca.Function, state, nq: int, x, u, tau, da_dtau, a_sym):
+    r"""The :class:`~crocas.ocp.intermediates.Curvature` function of ``a = ABA(q, v, τ(x, u))``: ``w -> (Cyy, Cyz,
+    Czz)``, the factors of ``∇²_{(δx, δu)}(wᵀ a)``, through RNEA: ``RNEA(q, v, a) = τ`` for every ``(q, v, τ)`` — in
+    any chart of ``q`` — so differentiating ``μᵀRNEA`` twice along ``z = (q ⊕ δq, v, a(y))`` gives ``Σₖ (Mμ)ₖ ∇²aₖ =
+    −J_zᵀ ∇²_z(μᵀRNEA) J_z``; with ``μ = M⁻¹w`` (``∂a/∂τ = M⁻¹``), ``J_z = [I 0; Z]`` (``Z = ∂a/∂(δx, δu)``) and
+    ``H = ∇²_z(μᵀRNEA)`` (``rnea_hessian``) in blocks of ``x = (q, v)`` and ``a``:
 
-        (``H_aa = 0``: RNEA is linear in ``a``), returned as ``(Cyy, Cyz, Czz)``."""
-        robot, ndx, nu = self.robot, self.state.ndx, u.size1()
+        ∇²(wᵀa) = −H_xx − H_xa Z − (H_xa Z)ᵀ − Zᵀ H_aa Z + ∇²(μᵀτ(x ⊕ δx, u + δu))      (μ held constant)
+
+    (``H_aa = 0``: RNEA is linear in ``a``)."""
+    ndx, nu = state.ndx, u.size1()
+    Ht = None
+    if ca.depends_on(tau, ca.vertcat(x, u)):
+        m, dx, du = ca.SX.sym("m", tau.size1()), ca.SX.sym("dx", ndx), ca.SX.sym("du", nu)
+        chart = ca.substitute([ca.dot(m, tau)], [x, u], [state.integrate(x, dx), u + du])[0]
+        Ht, _ = ca.hessian(chart, ca.vertcat(dx, du))
+        Ht = ca.substitute([Ht], [dx, du], [ca.DM.zeros(ndx), ca.DM.zeros(nu)])[0] if Ht.nnz() else None
+
+    def fn(w):
         mu = ca.mtimes(da_dtau.T, w)
-        H = self._rnea_hessian(x[: robot.nq], x[robot.nq :], a_sym, mu)
+        H = rnea_hessian(x[:nq], x[nq:], a_sym, mu)
         Cyy = ca.diagcat(-H[:ndx, :ndx], ca.SX(nu, nu))
-        Cyz = ca.vertcat(-H[:ndx, ndx:], ca.SX(nu, robot.nv))
-        if ca.depends_on(tau, ca.vertcat(x, u)):
-            m, dx, du = ca.SX.sym("m", tau.size1()), ca.SX.sym("dx", ndx), ca.SX.sym("du", nu)
-            chart = ca.substitute([ca.dot(m, tau)], [x, u], [self.state.integrate(x, dx), u + du])[0]
-            Ht, _ = ca.hessian(chart, ca.vertcat(dx, du))
-            if Ht.nnz():
-                Cyy = Cyy + ca.substitute([Ht], [m, dx, du], [mu, ca.DM.zeros(ndx), ca.DM.zeros(nu)])[0]
-        return Cyy, Cyz, -H[ndx:, ndx:]
+        if Ht is not None:
+            Cyy = Cyy + ca.substitute(Ht, m, mu)
+        return Cyy, ca.vertcat(-H[:ndx, ndx:], ca.SX(nu, H.size1() - ndx)), -H[ndx:, ndx:]
+
+    return fn

@@ -106,10 +106,9 @@ def second_order(model: ActionModelAbstract, terminal: bool = False, pad: int = 
     of a terminal one (see the module docstring). ``pad``: the last ``pad`` controls are a problem's inert
     padding (:class:`~crocas.ocp.problem.PaddedNode`), fixed at zero: ``Huu`` gets an identity block there."""
     name = casadi_name(f"{model.name}_sens2{'_T' if terminal else ''}")
-    if not terminal:
-        fast = _second_order_through_intermediates(model, pad, name)
-        if fast is not None:
-            return fast
+    fast = _second_order_through_intermediates(model, pad, name, terminal)
+    if fast is not None:
+        return fast
     (x, u, p, xref, dx, du, lam), c, phi = _chart(model, terminal)
     cols = continuous_entries(model)
     pc = p[cols] if cols else ca.SX(0, 1)
@@ -170,8 +169,9 @@ def _first_order_through_intermediates(model: ActionModelAbstract, terminal: boo
     return ca.Function(name, [X, U, P, XREF], outs, ["x", "u", "p", "xref"], ["Fx", "Fu", "Lx", "Lu", "gap"])
 
 
-def _second_order_through_intermediates(model: ActionModelAbstract, pad: int, name: str) -> ca.Function | None:
-    """:func:`second_order` of a running node by the second-order chain rule through its
+def _second_order_through_intermediates(model: ActionModelAbstract, pad: int, name: str,
+                                        terminal: bool = False) -> ca.Function | None:
+    """:func:`second_order` of a node by the second-order chain rule through its
     dynamics' intermediates and their supplied curvature (:func:`~crocas.ocp.intermediates.lagrangian_hessian`: for
     ABA, the RNEA route — a fraction of the code of AD through ABA), or None where that rule does not apply (then
     plain AD). ``model`` may be a problem's padded view of a model (``pad`` inert controls)."""
@@ -180,14 +180,23 @@ def _second_order_through_intermediates(model: ActionModelAbstract, pad: int, na
         return None
     inner, (x, u, xnext, cost), p = declared
     ndx, nu = inner.ndx, inner.nu
+    cols = continuous_entries(inner)
+    pc = p[cols] if cols else ca.SX(0, 1)
+    if terminal:   # the cost alone, at u = 0
+        found = lagrangian_hessian(cost, x, u, inner.state)
+        if found is None:
+            return None
+        H, g = found
+        Hxx, Hxp = resolve([H[:ndx, :ndx], _columns(parameter_jacobian(g[:ndx], pc), cols, p.size1())])
+        inner_fn = ca.Function(name + "_inner", [x, u, p], [ca.densify(Hxx), ca.densify(Hxp)])
+        X, P = ca.SX.sym("x", inner.nx), ca.SX.sym("p", p.size1())
+        return ca.Function(name, [X, P], inner_fn(X, ca.DM.zeros(nu), P), ["x", "p"], ["Hxx", "Hxp"])
     lam, xref = ca.SX.sym("lam", ndx), ca.SX.sym("xref", inner.nx)
     phi = inner.state.difference(xref, xnext)
     found = lagrangian_hessian(cost + ca.dot(lam, phi), x, u, inner.state)
     if found is None:
         return None
     H, g = found
-    cols = continuous_entries(inner)
-    pc = p[cols] if cols else ca.SX(0, 1)
     Gp = _columns(parameter_jacobian(g, pc), cols, p.size1())
     Hxx, Hxu, Huu, Hxp, Hup, Fp = resolve([H[:ndx, :ndx], H[:ndx, ndx:], H[ndx:, ndx:], Gp[:ndx, :], Gp[ndx:, :],
                                           _columns(parameter_jacobian(phi, pc), cols, p.size1())])
@@ -313,13 +322,26 @@ def costate(ndx: int, nu: int, T: int) -> ca.Function:
                        ["Fx", "Fu", "Lx", "Lu", "Lx_T"], ["lam", "Qu"])
 
 
+def _cholesky_solve(L: ca.SX, b: ca.SX) -> ca.SX:
+    """``(L Lᵀ)⁻¹ b`` for a lower-triangular symbol ``L`` (n × n), by forward and back substitution, unrolled."""
+    n = L.size1()
+    y = [None] * n
+    for i in range(n):
+        y[i] = (b[i] - sum((L[i, j] * y[j] for j in range(i)), ca.SX(0))) / L[i, i]
+    x = [None] * n
+    for i in reversed(range(n)):
+        x[i] = (y[i] - sum((L[j, i] * x[j] for j in range(i + 1, n)), ca.SX(0))) / L[i, i]
+    return ca.vertcat(*x) if n else ca.SX(0, 1)
+
+
 def value_gradients(ndx: int, nu: int, T: int) -> ca.Function:
-    """``(Fx, Fu, K, Quu_inv, Vxx, fs, qx, qu, qT) -> (Vx, k)``: the vector half of a Riccati pass on the factors of a
-    previous one (``K``, ``Quu⁻¹``, ``Vxx``: they do not depend on the linear terms), for new linear terms ``qx (ndx,
-    T)``, ``qu (nu, T)``, ``qT (ndx,)`` and offsets ``fs (ndx, T+1)``: ``Vx_T = qT + Vxx_T fs_T``, then backwards
-    ``Qx = qxₜ + Fxₜᵀ Vxₜ₊₁``, ``Qu = quₜ + Fuₜᵀ Vxₜ₊₁``, ``kₜ = Quuₜ⁻¹ Qu``, ``Vxₜ = Qx − Kₜᵀ Qu + Vxxₜ fsₜ`` — what the
-    full pass computes for them (the backends' ``riccati``), at the cost of matrix–vector products (one reversed
-    ``mapaccum``). Layout as the solvers': ``K (nu, T·ndx)``, ``Quu_inv (nu, T·nu)``, ``Vxx (ndx, (T+1)·ndx)``."""
+    """``(Fx, Fu, K, Quu_chol, Vxx, fs, qx, qu, qT) -> (Vx, k)``: the vector half of a Riccati pass on the factors of a
+    previous one (``K``, the Cholesky factors ``L`` of ``Quu = L Lᵀ``, ``Vxx``: they do not depend on the linear terms),
+    for new linear terms ``qx (ndx, T)``, ``qu (nu, T)``, ``qT (ndx,)`` and offsets ``fs (ndx, T+1)``: ``Vx_T = qT +
+    Vxx_T fs_T``, then backwards ``Qx = qxₜ + Fxₜᵀ Vxₜ₊₁``, ``Qu = quₜ + Fuₜᵀ Vxₜ₊₁``, ``kₜ = Quuₜ⁻¹ Qu`` (two triangular
+    solves), ``Vxₜ = Qx − Kₜᵀ Qu + Vxxₜ fsₜ`` — what the full pass computes for them (the backends' ``riccati``), at the
+    cost of matrix–vector products (one reversed ``mapaccum``). Layout as the solvers': ``K (nu, T·ndx)``,
+    ``Quu_chol (nu, T·nu)`` (lower triangles), ``Vxx (ndx, (T+1)·ndx)``."""
     from ..backend.interpreted.riccati import _reverse_blocks
 
     S = ca.SX   # matrix-vector products only: ~4 ndx² scalar operations per node as straight-line code
@@ -328,11 +350,11 @@ def value_gradients(ndx: int, nu: int, T: int) -> ca.Function:
                                          S.sym("qu", nu))
     Qx, Qu = qx + ca.mtimes(Fx.T, Vn), qu + ca.mtimes(Fu.T, Vn)
     step = ca.Function("value_gradient_step", [Vn, Fx, Fu, K, Qi, Vxx, f, qx, qu],
-                       [Qx - ca.mtimes(K.T, Qu) + ca.mtimes(Vxx, f), ca.mtimes(Qi, Qu)])
+                       [Qx - ca.mtimes(K.T, Qu) + ca.mtimes(Vxx, f), _cholesky_solve(Qi, Qu)])
     fold = step.mapaccum("value_gradients", T, [0], [0])
     M = ca.MX.sym
     FX, FU, KK, QI, VXX, FS, QX, QU, QT = (M("Fx", ndx, T * ndx), M("Fu", ndx, T * nu), M("K", nu, T * ndx),
-                                           M("Quu_inv", nu, T * nu), M("Vxx", ndx, (T + 1) * ndx), M("fs", ndx, T + 1),
+                                           M("Quu_chol", nu, T * nu), M("Vxx", ndx, (T + 1) * ndx), M("fs", ndx, T + 1),
                                            M("qx", ndx, T), M("qu", nu, T), M("qT", ndx))
     rev = _reverse_blocks
     VT = QT + ca.mtimes(VXX[:, T * ndx :], FS[:, T])
@@ -340,4 +362,4 @@ def value_gradients(ndx: int, nu: int, T: int) -> ca.Function:
                    rev(FS[:, :T], T, 1), rev(QX, T, 1), rev(QU, T, 1))
     return ca.Function(f"value_gradients_{ndx}_{nu}_{T}", [FX, FU, KK, QI, VXX, FS, QX, QU, QT],
                        [ca.horzcat(rev(vxs, T, 1), VT), rev(ks, T, 1)],
-                       ["Fx", "Fu", "K", "Quu_inv", "Vxx", "fs", "qx", "qu", "qT"], ["Vx", "k"])
+                       ["Fx", "Fu", "K", "Quu_chol", "Vxx", "fs", "qx", "qu", "qT"], ["Vx", "k"])

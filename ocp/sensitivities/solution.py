@@ -13,7 +13,8 @@ terms: the exact Hessians of the nodes' Lagrangians, not Gauss-Newton, and their
 
 with ``q = Hxp·θ, Hup·θ``, ``c = Fp·θ``, ``e`` the direction of ``x0``. Its matrices are factorised once, when the
 object is built, by the solvers' own Riccati pass (:mod:`crocas.ocp.backend`, compiled or interpreted) with these
-Hessians and no regularisation; each solve is then the vector half of that pass on the kept ``K, Vxx, Quu⁻¹``
+Hessians and no regularisation; each solve is then the vector half of that pass on the kept ``K, Vxx`` and ``Quu``'s
+Cholesky factors
 (:func:`~crocas.ocp.sensitivities.kernels.value_gradients`: the linear terms as ``Lx, Lu``, the offsets as the gaps
 ``fs``), then one linear rollout
 ``δu = −k − Kδx``, ``δx′ = Fxδx + Fuδu + c``. It has a unique solution exactly when every ``Quu`` of that
@@ -437,8 +438,8 @@ class Sensitivities:
 
     # ---- the LQ solve ---------------------------------------------------------------------------
     def _full_riccati(self) -> dict:
-        """The Riccati pass of the sensitivities' LQ (its matrices: ``K``, ``Vxx``, and ``Quu⁻¹`` per node); raises
-        :class:`SensitivityError` where a ``Quu`` is not positive definite."""
+        """The Riccati pass of the sensitivities' LQ (its matrices: ``K``, ``Vxx``, and the Cholesky factor of each
+        ``Quu``); raises :class:`SensitivityError` where a ``Quu`` is not positive definite."""
         ev, m = self._kernels.riccati, self.terms
         T, nu = self.problem.T, self.problem.nu
         for name, key in (("Fx", "Fx"), ("Fu", "Fu"), ("Lxx", "Hxx"), ("Lxu", "Hxu"), ("Luu", "Huu"), ("Lxx_T", "Hxx_T")):
@@ -449,20 +450,26 @@ class Sensitivities:
         if out["ok"][0, 0] != 1.0:
             raise SensitivityError(self._not_positive_definite(out["Quu"]))
         Quu = out["Quu"].reshape(nu, nu, T, order="F").transpose(2, 0, 1)
-        inv = np.linalg.inv(Quu) if nu else Quu
+        try:
+            L = np.linalg.cholesky(0.5 * (Quu + Quu.transpose(0, 2, 1))) if nu else Quu
+        except np.linalg.LinAlgError:
+            raise SensitivityError(self._not_positive_definite(out["Quu"])) from None
         return {"K": out["K"].copy(order="F"), "Vxx": out["Vxx"].copy(order="F"),
-                "Quu_inv": np.asfortranarray(inv.transpose(1, 2, 0).reshape(nu, T * nu, order="F"))}
+                "Quu_chol": np.asfortranarray(L.transpose(1, 2, 0).reshape(nu, T * nu, order="F"))}
 
     def _riccati(self, qx: np.ndarray, qu: np.ndarray, qT: np.ndarray, fs: np.ndarray | None) -> dict:
         """The LQ's Riccati pass for linear terms ``qx (ndx, T)``, ``qu (nu, T)``, ``qT (ndx,)`` and offsets ``fs``
         (ndx, T+1): ``fs₀ = e``, ``fsₜ₊₁ = cₜ`` (None: zero) — the vector half on the kept factorisation."""
         ev, m, f = self._kernels.value_gradients, self.terms, self._factor
         ev.bind("Fx", m["Fx"]), ev.bind("Fu", m["Fu"])
-        for name in ("K", "Quu_inv", "Vxx"):
+        for name in ("K", "Quu_chol", "Vxx"):
             ev.bind(name, f[name])
         ev.inputs["qx"][:], ev.inputs["qu"][:], ev.inputs["qT"][:, 0] = qx, qu, qT
         ev.inputs["fs"][:] = 0.0 if fs is None else fs
         out = ev.call()
+        if not (np.all(np.isfinite(out["k"])) and np.all(np.isfinite(out["Vx"]))):
+            raise SensitivityError("the sensitivity LQ's solve gave non-finite values (its factorisation is too badly "
+                                   "conditioned for these linear terms)")
         return {"K": f["K"], "Vxx": f["Vxx"], "k": out["k"].copy(order="F"), "Vx": out["Vx"].copy(order="F")}
 
     def _not_positive_definite(self, Quu: np.ndarray) -> str:
