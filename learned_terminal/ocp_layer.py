@@ -39,7 +39,8 @@ _WORKER: dict = {}
 def _solve(solver, maxiter: int, ps: np.ndarray, x0: np.ndarray, warm) -> tuple:
     """One batch entry: set the parameters and x0, solve from ``warm = (xs, us, rollout)`` (``rollout``: start
     from the rollout of ``us`` instead, feasible), and return the solution with its (problem-less, picklable)
-    sensitivities."""
+    sensitivities — or ``(None, message)`` when the solve did not converge (the layer decides: another start, or the
+    error)."""
     problem = solver.problem
     problem.ps, problem.x0 = ps, x0
     xs, us, rollout = warm
@@ -47,9 +48,8 @@ def _solve(solver, maxiter: int, ps: np.ndarray, x0: np.ndarray, warm) -> tuple:
         xs = problem.rollout(us)
     res = solver.solve(xs, us, maxiter=maxiter, is_feasible=rollout)
     if not res.converged:
-        raise ocp.SensitivityError(f"OCPLayer: the solve ended {res.status.name} after {res.iterations} iterations "
-                                   f"(cost {res.cost:.6g}): its solution map has no derivative to return; raise maxiter "
-                                   "or improve the warm start")
+        return None, (f"OCPLayer: the solve ended {res.status.name} after {res.iterations} iterations (cost "
+                      f"{res.cost:.6g}): its solution map has no derivative to return; raise maxiter or improve the warm start")
     sens = solver.sensitivities()
     return np.asarray(res.xs), np.asarray(res.us), sens.__getstate__()
 
@@ -229,6 +229,14 @@ class OCPLayer(torch.nn.Module):
                     self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=mp.get_context("fork"),
                                                         initializer=_init_worker, initargs=(self.solver,))
                 out = list(self._pool.map(_solve_inherited, tasks))
+            for b, o in enumerate(out):
+                if o[0] is None and b in self._warm:
+                    # from the previous call's solution, FDDP may end REG_MAX at the round-off floor of a nearby
+                    # optimum (every step rejected): once more from the cold start, in this process
+                    del self._warm[b]
+                    out[b] = _solve(self.solver, self.maxiter, ps[b], X0[b], self._warm_start(b, X0[b]))
+                if out[b][0] is None:
+                    raise ocp.SensitivityError(out[b][1])
         finally:
             p.ps, p.x0 = saved_ps, saved_x0
         results = []

@@ -380,6 +380,13 @@ def test_ocp_layer_refuses_bad_inputs_and_unconverged_solves():
     stingy = OCPLayer(p, ["goal"], maxiter=1)
     with pytest.raises(SensitivityError, match="MAX_ITER"):
         stingy(torch.tensor([[3.0, 2.0, 1.0]], dtype=torch.float64))
+    # a solve from the previous call's solution that fails is retried once from the cold start (and only raises if
+    # that fails too): here a warm start whose cost overflows
+    goal = torch.tensor([[1.0, 0.5, 0.2]], dtype=torch.float64)
+    xs, us = layer(goal)
+    layer._warm[0] = ([np.full(3, 1e200)] * 6, [np.full(2, 1e200)] * 5)
+    xs2, us2 = layer(goal)
+    torch.testing.assert_close(xs2, xs, rtol=1e-9, atol=1e-9)
 
 
 def _unicycle_recipe():
