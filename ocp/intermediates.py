@@ -171,7 +171,8 @@ def lagrangian_hessian(expr: ca.SX, x: ca.SX, u: ca.SX, state) -> tuple[ca.SX, c
     found = intermediates_in([expr])
     if not found or any(z.at != at or z.curvature is None for z in found):
         return None
-    for c in {id(z.curvature): z.curvature for z in found}.values():   # nested (a group reading another's): plain AD
+    groups = list({id(z.curvature): z.curvature for z in found}.values())
+    for c in groups:   # nested (a group reading another's): plain AD
         read = intermediates_in([e for m in c.members for e in (m.value, m.jac_x, m.jac_u)])
         if {id(w) for w in read} - {id(m) for m in c.members}:
             return None
@@ -179,7 +180,6 @@ def lagrangian_hessian(expr: ca.SX, x: ca.SX, u: ca.SX, state) -> tuple[ca.SX, c
     dx, du = ca.SX.sym("dx", ndx), ca.SX.sym("du", nu)
     y = ca.vertcat(dx, du)
     chart = ca.substitute([expr], [x, u], [state.integrate(x, dx), u + du])[0]
-    groups = list({id(z.curvature): z.curvature for z in found}.values())
     every = [m for c in groups for m in c.members]   # the groups' members in order (those E does not read: weight 0)
     zs = ca.vertcat(*[z.sym for z in every])
     Z = ca.vertcat(*[ca.horzcat(z.jac_x, z.jac_u) for z in every])
@@ -189,16 +189,17 @@ def lagrangian_hessian(expr: ca.SX, x: ca.SX, u: ca.SX, state) -> tuple[ca.SX, c
     Hyy, Hyz, Hzz = H_all[:n, :n], H_all[:n, n:], H_all[n:, n:]
     Ey, Ez = g_all[:n], g_all[n:]
     k = 0
-    for c in groups:
-        sizes = [m.sym.size1() for m in c.members]
-        m = sum(sizes)
-        offsets = [k + sum(sizes[:i]) for i in range(len(sizes))]
-        Cyy, Cyz, Czz = c.fn(*[Ez[o : o + s_] for o, s_ in zip(offsets, sizes)])
+    for c in groups:   # each group's members are consecutive in zs
+        start, weights = k, []
+        for m in c.members:
+            weights.append(Ez[k : k + m.sym.size1()])
+            k += m.sym.size1()
+        Cyy, Cyz, Czz = c.fn(*weights)
+        rows = slice(start, k)
         Hyy = Hyy + Cyy
-        Hyz[:, k : k + m] = Hyz[:, k : k + m] + Cyz
+        Hyz[:, rows] = Hyz[:, rows] + Cyz
         if Czz.nnz():
-            Hzz[k : k + m, k : k + m] = Hzz[k : k + m, k : k + m] + Czz
-        k += m
+            Hzz[rows, rows] = Hzz[rows, rows] + Czz
     cross = ca.mtimes(Hyz, Z)
     H = Hyy + cross + cross.T
     if Hzz.nnz():

@@ -523,20 +523,31 @@ def test_kernels_above_the_compile_limit_run_interpreted_with_the_same_results(m
     np.testing.assert_allclose(S2.gradient(np.ones((21, 3)), np.ones((20, 2)))["goal"], G["goal"], rtol=1e-12)
 
 
-def _second_order_both_ways(model, pad=0):
+def _second_order_both_ways(model, pad=0, terminal=False):
     """The node's second-order sensitivity kernel as built (the chain rule through the dynamics' curvature where it
     applies) and by plain AD through the resolved values; and whether the first is the chain rule's."""
     from crocas.ocp.sensitivities import kernels
 
-    fast = kernels._second_order_through_intermediates(model, pad, "probe")
-    built = kernels.second_order(model, pad=pad)
+    fast = kernels._second_order_through_intermediates(model, pad, "probe", terminal)
+    built = kernels.second_order(model, terminal=terminal, pad=pad)
     original = kernels._second_order_through_intermediates
     try:
         kernels._second_order_through_intermediates = lambda *args: None
-        plain = kernels.second_order(model, pad=pad)
+        plain = kernels.second_order(model, terminal=terminal, pad=pad)
     finally:
         kernels._second_order_through_intermediates = original
     return built, plain, fast is not None
+
+
+def _random_states(robot, n, rng, center, spread):
+    """``n`` states with ``q = center + spread·N(0, 1)`` (a free-flyer's quaternion normalised) and ``v ~ N(0, 1)``."""
+    states = []
+    for _ in range(n):
+        q = np.asarray(center, dtype=float) + spread * rng.standard_normal(robot.nq)
+        if robot.has_free_flyer:
+            q[3:7] /= np.linalg.norm(q[3:7])
+        states.append(np.concatenate([q, rng.standard_normal(robot.nv)]))
+    return states
 
 
 def _first_order_both_ways(model):
@@ -608,12 +619,7 @@ def test_second_order_through_rnea_equals_ad_through_aba(integrator):
     costs = ocp.Costs().add("pose", models.FramePlacement(hector, hector.model.frames[-1].name, (np.eye(3), np.ones(3))), 1.0) \
         .add("u", ocp.ControlResidual(dyn.nu), 1e-2)
     m = ocp.IntegratedActionModel(dyn, costs, dt=0.02, integrator=integrator, name=f"rnea_probe_ff_{integrator}")
-    states = []
-    for _ in range(3):
-        q = rng.standard_normal(hector.nq)
-        q[3:7] /= np.linalg.norm(q[3:7])
-        states.append(np.concatenate([q, rng.standard_normal(hector.nv)]))
-    _assert_same_kernels(m, states, rng)
+    _assert_same_kernels(m, _random_states(hector, 3, rng, np.zeros(hector.nq), 1.0), rng)
     # a run-time parameter in τ (a motor constant): Hxp, Hup, Fp through a(p)
     k = ocp.Parameter("motor_k", 1, 2.0)
     dyn = models.FreeFwdDynamics(robot, actuation=models.ActuationExpression(robot, xs, us, k * us + 0.1 * k ** 2 * ca.sin(us)))
@@ -643,25 +649,12 @@ def test_second_order_through_the_contact_kkt_equals_ad_through_it(case):
         .add("u", ocp.ControlResidual(dyn.nu), 1e-2) \
         .add("f", models.ContactForce(dyn, contacts[0].name, np.array([0.0, 0.0, 10.0])), 1e-3)
     m = ocp.IntegratedActionModel(dyn, costs, dt=0.02, name=f"kkt_probe_{case}")
-    states = []
-    for _ in range(2):
-        q = np.asarray(robot.q0, dtype=float) + 0.1 * rng.standard_normal(robot.nq)
-        if robot.has_free_flyer:
-            q[3:7] /= np.linalg.norm(q[3:7])
-        states.append(np.concatenate([q, rng.standard_normal(robot.nv)]))
+    states = _random_states(robot, 2, rng, robot.q0, 0.1)
     _assert_same_kernels(m, states, rng)
     # a terminal node whose cost reads the contact force: its Hxx, Hxp through the curvature too
-    from crocas.ocp.sensitivities import kernels
-
     term = ocp.IntegratedActionModel(dyn, costs, dt=0.0, name=f"kkt_probe_{case}_T")
-    assert kernels._second_order_through_intermediates(term, 0, "probe", terminal=True) is not None
-    built = kernels.second_order(term, terminal=True)
-    original = kernels._second_order_through_intermediates
-    try:
-        kernels._second_order_through_intermediates = lambda *args: None
-        plain = kernels.second_order(term, terminal=True)
-    finally:
-        kernels._second_order_through_intermediates = original
+    built, plain, used = _second_order_both_ways(term, terminal=True)
+    assert used
     for x in states:
         for name, a, b in zip(built.name_out(), built(x, term.p_default), plain(x, term.p_default)):
             a, b = np.asarray(a), np.asarray(b)
@@ -723,12 +716,7 @@ def test_second_order_through_the_impulse_kkt_equals_ad_through_it(switchable):
     values = m.p_default.copy()
     if switchable:
         values[[i for i, q in enumerate(m.parameters) if q.name == f"{impulses[1].name}.active"]] = 0.0
-    states = []
-    for _ in range(2):
-        q = np.asarray(robot.q0, dtype=float) + 0.1 * rng.standard_normal(robot.nq)
-        q[3:7] /= np.linalg.norm(q[3:7])
-        states.append(np.concatenate([q, rng.standard_normal(robot.nv)]))
-    _assert_same_kernels(m, states, rng, values)
+    _assert_same_kernels(m, _random_states(robot, 2, rng, robot.q0, 0.1), rng, values)
 
 
 @BACKENDS

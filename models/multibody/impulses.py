@@ -25,8 +25,9 @@ from ...ocp.validation import positive
 from ...ocp.actions.lq import costs_lq, tangent_jacobian
 from ...ocp.actions.symbolic import SymbolicActionModel, check_costs_dims, check_residual_dynamics
 from ...ocp.intermediates import SymbolMemo
+from ...ocp.linalg import cholesky_solve
 from .contacts import (
-    ForceSource, RigidConstraint, check_constraints, cholesky_solve, kkt_curvature, kkt_intermediates,
+    ForceSource, RigidConstraint, check_constraints, kkt_curvature, kkt_intermediates,
 )
 from .robot import Robot, check_inertia
 from .state import StateMultibody

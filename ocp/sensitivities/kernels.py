@@ -35,6 +35,7 @@ from ..actions.base import ActionModelAbstract
 from ..actions.symbolic import node_expressions
 from ..actions.lq import integrate_jacobian
 from ..intermediates import jacobians, lagrangian_hessian, parameter_jacobian, resolve
+from ..linalg import cholesky_solve
 from ..parameters import stacked_symbol
 from ..validation import casadi_name
 
@@ -322,18 +323,6 @@ def costate(ndx: int, nu: int, T: int) -> ca.Function:
                        ["Fx", "Fu", "Lx", "Lu", "Lx_T"], ["lam", "Qu"])
 
 
-def _cholesky_solve(L: ca.SX, b: ca.SX) -> ca.SX:
-    """``(L Lᵀ)⁻¹ b`` for a lower-triangular symbol ``L`` (n × n), by forward and back substitution, unrolled."""
-    n = L.size1()
-    y = [None] * n
-    for i in range(n):
-        y[i] = (b[i] - sum((L[i, j] * y[j] for j in range(i)), ca.SX(0))) / L[i, i]
-    x = [None] * n
-    for i in reversed(range(n)):
-        x[i] = (y[i] - sum((L[j, i] * x[j] for j in range(i + 1, n)), ca.SX(0))) / L[i, i]
-    return ca.vertcat(*x) if n else ca.SX(0, 1)
-
-
 def value_gradients(ndx: int, nu: int, T: int) -> ca.Function:
     """``(Fx, Fu, K, Quu_chol, Vxx, fs, qx, qu, qT) -> (Vx, k)``: the vector half of a Riccati pass on the factors of a
     previous one (``K``, the Cholesky factors ``L`` of ``Quu = L Lᵀ``, ``Vxx``: they do not depend on the linear terms),
@@ -350,7 +339,8 @@ def value_gradients(ndx: int, nu: int, T: int) -> ca.Function:
                                          S.sym("qu", nu))
     Qx, Qu = qx + ca.mtimes(Fx.T, Vn), qu + ca.mtimes(Fu.T, Vn)
     step = ca.Function("value_gradient_step", [Vn, Fx, Fu, K, Qi, Vxx, f, qx, qu],
-                       [Qx - ca.mtimes(K.T, Qu) + ca.mtimes(Vxx, f), _cholesky_solve(Qi, Qu)])
+                       [Qx - ca.mtimes(K.T, Qu) + ca.mtimes(Vxx, f),
+                        cholesky_solve([[Qi[i, j] for j in range(nu)] for i in range(nu)], Qu)])
     fold = step.mapaccum("value_gradients", T, [0], [0])
     M = ca.MX.sym
     FX, FU, KK, QI, VXX, FS, QX, QU, QT = (M("Fx", ndx, T * ndx), M("Fu", ndx, T * nu), M("K", nu, T * ndx),

@@ -451,7 +451,7 @@ class Sensitivities:
             raise SensitivityError(self._not_positive_definite(out["Quu"]))
         Quu = out["Quu"].reshape(nu, nu, T, order="F").transpose(2, 0, 1)
         try:
-            L = np.linalg.cholesky(0.5 * (Quu + Quu.transpose(0, 2, 1))) if nu else Quu
+            L = np.linalg.cholesky(Quu) if nu else Quu   # (its lower triangle: the pass writes both)
         except np.linalg.LinAlgError:
             raise SensitivityError(self._not_positive_definite(out["Quu"])) from None
         return {"K": out["K"].copy(order="F"), "Vxx": out["Vxx"].copy(order="F"),
