@@ -122,12 +122,12 @@ def intermediates_in(exprs: Sequence[ca.SX]) -> list[Intermediate]:
     return list(seen.values())
 
 
-def resolve(exprs: Sequence[ca.SX]) -> list[ca.SX]:
+def resolve(exprs: Sequence[ca.SX], keep: Sequence[Intermediate] = ()) -> list[ca.SX]:
     """``exprs`` with every intermediate replaced by its value (in one substitution per level, so
-    the values are shared by all outputs)."""
-    exprs = list(exprs)
+    the values are shared by all outputs) — but those of ``keep``, whose symbols stay (a Function's inputs)."""
+    exprs, kept = list(exprs), {id(z) for z in keep}
     for _ in range(16):
-        found = intermediates_in(exprs)
+        found = [z for z in intermediates_in(exprs) if id(z) not in kept]
         if not found:
             return exprs
         exprs = ca.substitute(exprs, [z.sym for z in found], [z.value for z in found])
@@ -155,7 +155,29 @@ def jacobians(expr: ca.SX, x: ca.SX, u: ca.SX, tangent_map: ca.SX | None) -> tup
     return Ex, Eu
 
 
-def lagrangian_hessian(expr: ca.SX, x: ca.SX, u: ca.SX, state) -> tuple[ca.SX, ca.SX] | None:
+def curvature_groups(exprs: Sequence[ca.SX], x: ca.SX, u: ca.SX) -> list[Curvature] | None:
+    """The :class:`Curvature` groups of the intermediates in ``exprs``, in first-seen order (their members, in this
+    order, are the rows of :func:`lagrangian_hessian`'s ``Z``), when its chain rule applies to them: there are some,
+    all are defined at ``(x, u)``, all have a curvature and no group reads another's members. None otherwise."""
+    at = (_hashes(x), _hashes(u))
+    found = intermediates_in(list(exprs))
+    if not found or any(z.at != at or z.curvature is None for z in found):
+        return None
+    groups = list({id(z.curvature): z.curvature for z in found}.values())
+    for c in groups:   # nested (a group reading another's): plain AD
+        read = intermediates_in([e for m in c.members for e in (m.value, m.jac_x, m.jac_u)])
+        if {id(w) for w in read} - {id(m) for m in c.members}:
+            return None
+    return groups
+
+
+def curvature_jacobian(groups: Sequence[Curvature]) -> ca.SX:
+    """``Z = [Z₁; …; Zₖ]``: the tangent Jacobians ``[jac_x, jac_u]`` of the groups' members, stacked in order."""
+    return ca.vertcat(*[ca.horzcat(z.jac_x, z.jac_u) for c in groups for z in c.members])
+
+
+def lagrangian_hessian(expr: ca.SX, x: ca.SX, u: ca.SX, state, groups: Sequence[Curvature] | None = None,
+                       Z: ca.SX | None = None) -> tuple[ca.SX, ca.SX] | None:
     r"""``(H, g)``: the Hessian ((ndx + nu) × (ndx + nu)) and gradient of the scalar ``expr`` in the tangent chart
     ``y = (δx, δu)`` of ``(x ⊕ δx, u + δu)`` at ``δ = 0`` (``state`` gives ``⊕``), by the second-order chain rule
     through the intermediates defined at ``(x, u)``, with their supplied :class:`Curvature` instead of AD through
@@ -166,23 +188,26 @@ def lagrangian_hessian(expr: ca.SX, x: ca.SX, u: ca.SX, state) -> tuple[ca.SX, c
     (``E_z`` held constant in the curvature), the curvature's factors added to ``E``'s before the products with
     ``Z``. The outputs still contain the intermediates' symbols (:func:`resolve` them); their derivatives in parameters are :func:`parameter_jacobian`'s. None when the rule does not apply — no
     intermediate, one defined elsewhere, one without a curvature, nested ones — and plain AD through the values is
-    the way."""
-    at = (_hashes(x), _hashes(u))
-    found = intermediates_in([expr])
-    if not found or any(z.at != at or z.curvature is None for z in found):
+    the way.
+
+    ``groups``: the groups to use (:func:`curvature_groups` of ``expr`` by default; given, they must include every
+    group ``expr`` reads — members it does not read get weight 0); ``Z``: what stands for
+    :func:`curvature_jacobian` of them in the result (e.g. a symbol, when another Function computes it)."""
+    found = curvature_groups([expr], x, u)
+    if found is None:
         return None
-    groups = list({id(z.curvature): z.curvature for z in found}.values())
-    for c in groups:   # nested (a group reading another's): plain AD
-        read = intermediates_in([e for m in c.members for e in (m.value, m.jac_x, m.jac_u)])
-        if {id(w) for w in read} - {id(m) for m in c.members}:
-            return None
+    if groups is None:
+        groups = found
+    elif {id(c) for c in found} - {id(c) for c in groups}:
+        raise ValueError("groups: expected every curvature group the expression reads, got a subset")
     ndx, nu = state.ndx, u.size1()
     dx, du = ca.SX.sym("dx", ndx), ca.SX.sym("du", nu)
     y = ca.vertcat(dx, du)
     chart = ca.substitute([expr], [x, u], [state.integrate(x, dx), u + du])[0]
     every = [m for c in groups for m in c.members]   # the groups' members in order (those E does not read: weight 0)
     zs = ca.vertcat(*[z.sym for z in every])
-    Z = ca.vertcat(*[ca.horzcat(z.jac_x, z.jac_u) for z in every])
+    if Z is None:
+        Z = curvature_jacobian(groups)
     H_all, g_all = ca.hessian(chart, ca.vertcat(y, zs))
     H_all, g_all = (ca.substitute(e, y, ca.DM.zeros(ndx + nu)) for e in (H_all, g_all))
     n = ndx + nu

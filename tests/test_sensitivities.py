@@ -568,20 +568,26 @@ def _first_order_both_ways(model):
 
 def _assert_same_kernels(model, states, rng, values=None):
     """Both sensitivity kernels of ``model`` equal their plain-AD versions at ``states`` (random controls,
-    costates and reference states); the second-order one through the dynamics' curvature and smaller."""
+    costates and reference states); the second-order one through the dynamics' curvature and smaller, reading the
+    curvature members' values and Jacobians from the first-order one's outputs (``z, Z``: fed here as the horizon
+    feeds them) instead of computing them again."""
     from crocas.ocp.problem import PaddedNode
 
     pad = model.nu - model.model.nu if isinstance(model, PaddedNode) else 0
     built, plain, used = _second_order_both_ways(model, pad)
     assert used and built.n_instructions() < plain.n_instructions()
     first, first_plain = _first_order_both_ways(model)
+    assert "z" in built.name_in() and "Z" in first.name_out()
     for x in states:
         xref = np.asarray(model.state.integrate(x, 0.1 * rng.standard_normal(model.ndx))).ravel()
         u = 10 * rng.standard_normal(model.nu)
         pv = model.p_default if values is None else values
         args = (x, u, pv, rng.standard_normal(model.ndx), xref)
-        pairs = list(zip(built.name_out(), built(*args), plain(*args)))
-        pairs += list(zip(first.name_out(), first(x, u, pv, xref), first_plain(x, u, pv, xref)))
+        f1 = first(x, u, pv, xref)
+        from_first = dict(zip(first.name_out(), f1))
+        extra = tuple(from_first[n] for n in ("z", "Z") if n in built.name_in())
+        pairs = list(zip(built.name_out(), built(*args, *extra), plain(*args)))
+        pairs += [(n, a, b) for n, a, b in zip(first.name_out(), f1, first_plain(x, u, pv, xref)) if n not in ("z", "Z")]
         for name, a, b in pairs:
             a, b = np.asarray(a), np.asarray(b)
             assert np.abs(a - b).max(initial=0.0) <= 1e-10 * (1.0 + np.abs(b).max(initial=0.0)), name
@@ -624,7 +630,7 @@ def test_second_order_through_rnea_equals_ad_through_aba(integrator):
     k = ocp.Parameter("motor_k", 1, 2.0)
     dyn = models.FreeFwdDynamics(robot, actuation=models.ActuationExpression(robot, xs, us, k * us + 0.1 * k ** 2 * ca.sin(us)))
     m = ocp.IntegratedActionModel(dyn, models.reaching_costs(dyn, frame, [0.4, 0.2, 0.5], False), dt=0.02, name="rnea_probe_k")
-    _assert_same_kernels(m, [np.concatenate([robot.q0, np.ones(robot.nv)])], rng)
+    _assert_same_kernels(m, [np.concatenate([robot.q0, np.ones(robot.nv)])], rng)   # Z depends on p: ∂Z/∂p in Hxp, Hup
 
 
 @pytest.mark.parametrize("case", ["solo12", "panda"])

@@ -34,7 +34,8 @@ import casadi as ca
 from ..actions.base import ActionModelAbstract
 from ..actions.symbolic import node_expressions
 from ..actions.lq import integrate_jacobian
-from ..intermediates import jacobians, lagrangian_hessian, parameter_jacobian, resolve
+from ..intermediates import (curvature_groups, curvature_jacobian, jacobians, lagrangian_hessian,
+                             parameter_jacobian, resolve)
 from ..linalg import cholesky_solve
 from ..parameters import stacked_symbol
 from ..validation import casadi_name
@@ -143,11 +144,29 @@ def _declared(model: ActionModelAbstract):
     return (inner, raw, p) if p.size1() == model.nparam else None
 
 
+def shared_curvature(model: ActionModelAbstract):
+    """The :class:`~crocas.ocp.intermediates.Curvature` groups of a running node whose members' values ``z`` and
+    tangent Jacobians ``Z`` (:func:`~crocas.ocp.intermediates.curvature_jacobian`) :func:`first_order` outputs and
+    :func:`second_order` reads instead of computing them again (a legged robot's contact accelerations and forces
+    and their Jacobians: a third to a half of its second-order kernel), or None: the node has no declared
+    expressions, or the chain rule through its intermediates does not apply."""
+    declared = _declared(model)
+    if declared is None:
+        return None
+    _, (x, u, xnext, cost), _ = declared
+    return curvature_groups([cost, xnext], x, u)
+
+
+def _members(groups) -> list:
+    return [z for c in groups for z in c.members]
+
+
 def _first_order_through_intermediates(model: ActionModelAbstract, terminal: bool, name: str) -> ca.Function | None:
     """:func:`first_order` by the chain rule through the node's intermediates and their supplied (tangent)
     Jacobians — the solvers' own derivatives (:func:`~crocas.ocp.intermediates.jacobians`: ``∂E/∂x · ∂(x ⊕ δx)/∂δx
     + ∂E/∂z · Z``) — instead of AD through their resolved values; None for a model without declared expressions.
-    ``model`` may be a problem's padded view of a model (its padding: zero columns of ``Fu``, zero ``Lu``)."""
+    ``model`` may be a problem's padded view of a model (its padding: zero columns of ``Fu``, zero ``Lu``). With
+    :func:`shared_curvature` groups, also ``z`` (their members' values, stacked) and ``Z`` (their Jacobians)."""
     declared = _declared(model)
     if declared is None:
         return None
@@ -164,10 +183,14 @@ def _first_order_through_intermediates(model: ActionModelAbstract, terminal: boo
     Lx, Lu = jacobians(cost, x, u, T_map)
     pad = model.nu - inner.nu
     Fu, Lu = ca.horzcat(Fu, ca.SX(inner.ndx, pad)), ca.vertcat(Lu.T, ca.SX(pad, 1))
-    inner_fn = ca.Function(name + "_inner", [x, u, p, xref], [ca.densify(e) for e in resolve([Fx, Fu, Lx.T, Lu, phi])])
+    outs, names = [Fx, Fu, Lx.T, Lu, phi], ["Fx", "Fu", "Lx", "Lu", "gap"]
+    groups = shared_curvature(model)
+    if groups is not None:
+        outs += [ca.vertcat(*[z.sym for z in _members(groups)]), curvature_jacobian(groups)]
+        names += ["z", "Z"]
+    inner_fn = ca.Function(name + "_inner", [x, u, p, xref], [ca.densify(e) for e in resolve(outs)])
     XREF = ca.SX.sym("xref", inner.nx)
-    outs = inner_fn(X, U[: inner.nu], P, XREF)
-    return ca.Function(name, [X, U, P, XREF], outs, ["x", "u", "p", "xref"], ["Fx", "Fu", "Lx", "Lu", "gap"])
+    return ca.Function(name, [X, U, P, XREF], inner_fn(X, U[: inner.nu], P, XREF), ["x", "u", "p", "xref"], names)
 
 
 def _second_order_through_intermediates(model: ActionModelAbstract, pad: int, name: str,
@@ -194,23 +217,36 @@ def _second_order_through_intermediates(model: ActionModelAbstract, pad: int, na
         return ca.Function(name, [X, P], inner_fn(X, ca.DM.zeros(nu), P), ["x", "p"], ["Hxx", "Hxp"])
     lam, xref = ca.SX.sym("lam", ndx), ca.SX.sym("xref", inner.nx)
     phi = inner.state.difference(xref, xnext)
-    found = lagrangian_hessian(cost + ca.dot(lam, phi), x, u, inner.state)
+    groups = shared_curvature(model)
+    Zs = None if groups is None else ca.SX.sym("Z", curvature_jacobian(groups).size1(), ndx + nu)
+    found = lagrangian_hessian(cost + ca.dot(lam, phi), x, u, inner.state, groups=groups, Z=Zs)
     if found is None:
         return None
     H, g = found
+    if groups is not None and pc.numel():
+        Zexpr = curvature_jacobian(groups)
+        if ca.depends_on(resolve([Zexpr])[0], pc):   # ∂Z/∂p enters Hxp, Hup (a contact's Baumgarte target)
+            g = ca.substitute(g, Zs, Zexpr)
     Gp = _columns(parameter_jacobian(g, pc), cols, p.size1())
+    members = [] if groups is None else _members(groups)
     Hxx, Hxu, Huu, Hxp, Hup, Fp = resolve([H[:ndx, :ndx], H[:ndx, ndx:], H[ndx:, ndx:], Gp[:ndx, :], Gp[ndx:, :],
-                                          _columns(parameter_jacobian(phi, pc), cols, p.size1())])
+                                          _columns(parameter_jacobian(phi, pc), cols, p.size1())], keep=members)
     if pad:
         Hxu = ca.horzcat(Hxu, ca.SX(ndx, pad))
         Huu = ca.diagcat(Huu, ca.SX.eye(pad))
         Hup = ca.vertcat(Hup, ca.SX(pad, p.size1()))
-    inner_fn = ca.Function(name + "_inner", [x, u, p, lam, xref], [ca.densify(e) for e in (Hxx, Hxu, Huu, Hxp, Hup, Fp)])
+    outs = [ca.densify(e) for e in (Hxx, Hxu, Huu, Hxp, Hup, Fp)]
     # the node's own input symbols (the declaration's x, u may be expressions of others: a vertcat of symbols)
     X, U, P, LAM, XREF = (ca.SX.sym(n, k) for n, k in (("x", inner.nx), ("u", model.nu), ("p", p.size1()),
                                                       ("lam", ndx), ("xref", inner.nx)))
-    outs = inner_fn(X, U[:nu], P, LAM, XREF)
-    return ca.Function(name, [X, U, P, LAM, XREF], outs, ["x", "u", "p", "lam", "xref"],
+    names, ins, inner_ins = ["x", "u", "p", "lam", "xref"], [X, U, P, LAM, XREF], [x, u, p, lam, xref]
+    if groups is not None:   # the members' values and Jacobians: inputs (first_order's outputs)
+        zs = ca.vertcat(*[z.sym for z in members])
+        names += ["z", "Z"]
+        ins += [ca.SX.sym("z", zs.size1()), ca.SX.sym("Z", *Zs.shape)]
+        inner_ins += [zs, Zs]
+    inner_fn = ca.Function(name + "_inner", inner_ins, outs)
+    return ca.Function(name, ins, inner_fn(*ins[:1], ins[1][:nu], *ins[2:]), names,
                        ["Hxx", "Hxu", "Huu", "Hxp", "Hup", "Fp"])
 
 
@@ -353,3 +389,42 @@ def value_gradients(ndx: int, nu: int, T: int) -> ca.Function:
     return ca.Function(f"value_gradients_{ndx}_{nu}_{T}", [FX, FU, KK, QI, VXX, FS, QX, QU, QT],
                        [ca.horzcat(rev(vxs, T, 1), VT), rev(ks, T, 1)],
                        ["Fx", "Fu", "K", "Quu_chol", "Vxx", "fs", "qx", "qu", "qT"], ["Vx", "k"])
+
+
+def adjoint(ndx: int, nu: int, T: int, blocks: list[tuple[int, int, int]], n_terminal: int) -> ca.Function:
+    r"""``(Fx, Fu, K, Quu_chol, Vxx, gx, gu, Hxp, Hup, Fp, Hxp_T) -> (grad, mu0)``: the whole adjoint of a loss with
+    tangent gradients ``gx = ∂L/∂δxs`` (ndx, T+1) and ``gu = ∂L/∂us`` (nu, T), in one Function: the vector pass
+    (:func:`value_gradients`) with linear terms ``−gx, −gu`` and no offsets, the rollout of its solution ``w``
+    (:func:`linear_rollout` from ``w₀ = 0``), the multipliers ``μₜ = −(Vxxₜ wxₜ + Vxₜ)`` and
+
+        dL/dpₜ = −Hxpₜᵀ wxₜ − Hupₜᵀ wuₜ + Fpₜᵀ μₜ₊₁,      dL/dp_T = −Hxp_Tᵀ wx_T,      dL/dx0 = μ₀
+
+    for the stacked parameters of every node: ``blocks`` are the runs ``(start, stop, np)`` of consecutive nodes
+    with ``np`` parameters each (the problem's groups, in order), ``n_terminal`` the terminal node's; ``grad`` is
+    the stacked vector (running nodes in order, then the terminal). Layout of the rest as :func:`value_gradients`."""
+    M = ca.MX.sym
+    nP = sum((b - a) * n for a, b, n in blocks)
+    FX, FU, KK, QI, VXX = (M("Fx", ndx, T * ndx), M("Fu", ndx, T * nu), M("K", nu, T * ndx), M("Quu_chol", nu, T * nu),
+                           M("Vxx", ndx, (T + 1) * ndx))
+    GX, GU, HXP, HUP, FP, HXPT = (M("gx", ndx, T + 1), M("gu", nu, T), M("Hxp", ndx, nP), M("Hup", nu, nP), M("Fp", ndx, nP),
+                                  M("Hxp_T", ndx, n_terminal))
+    Vx, k = value_gradients(ndx, nu, T)(FX, FU, KK, QI, VXX, ca.MX(ndx, T + 1), -GX[:, :T], -GU, -GX[:, T])
+    wx, wu = linear_rollout(ndx, nu, T)(ca.MX(ndx, 1), FX, FU, KK, k, ca.MX(ndx, T))
+    S = ca.SX.sym
+    V, w, v = S("Vxx", ndx, ndx), S("w", ndx), S("Vx", ndx)
+    mu = ca.Function("adjoint_multiplier", [V, w, v], [-(ca.mtimes(V, w) + v)]).map(T + 1)(VXX, wx, Vx)
+    parts, col = [], 0
+    for a, b, n in blocks:
+        if n == 0:
+            continue
+        hx, hu, fp, x_, u_, m_ = S("Hxp", ndx, n), S("Hup", nu, n), S("Fp", ndx, n), S("wx", ndx), S("wu", nu), S("mu", ndx)
+        node = ca.Function("adjoint_node", [hx, hu, fp, x_, u_, m_],
+                           [-ca.mtimes(hx.T, x_) - ca.mtimes(hu.T, u_) + ca.mtimes(fp.T, m_)])
+        cols = slice(col, col + (b - a) * n)
+        parts.append(ca.vec(node.map(b - a)(HXP[:, cols], HUP[:, cols], FP[:, cols], wx[:, a:b], wu[:, a:b],
+                                            mu[:, a + 1 : b + 1])))
+        col += (b - a) * n
+    parts.append(-ca.mtimes(HXPT.T, wx[:, T]))
+    return ca.Function(f"adjoint_{ndx}_{nu}_{T}", [FX, FU, KK, QI, VXX, GX, GU, HXP, HUP, FP, HXPT],
+                       [ca.vertcat(*parts), mu[:, 0]],
+                       ["Fx", "Fu", "K", "Quu_chol", "Vxx", "gx", "gu", "Hxp", "Hup", "Fp", "Hxp_T"], ["grad", "mu0"])

@@ -104,12 +104,8 @@ class HorizonKernels:
         # the distinct (node, terminal, padding) kernels, built and compiled concurrently
         nodes = {(id(g.node), False): (g.node, False, p.nu - g.model.nu) for g in p.groups}
         nodes[(id(p.terminal_model), True)] = (p.terminal_model, True, 0)
-        # on a vector space the solvers' own derivative kernels are the first-order terms (the chart of φ is
-        # then a translation: its Jacobians do not depend on where it is centred); xnext gives the gaps
-        self._vector = p.state.is_vector
-        self._xnext = _F(p.nx, T)
         with ThreadPoolExecutor(max_workers=2) as pool:
-            built = dict(zip(nodes, pool.map(lambda args: _node_kernels(*args, backend, self._vector), nodes.values())))
+            built = dict(zip(nodes, pool.map(lambda args: _node_kernels(*args, backend), nodes.values())))
         self._first, self._second, self._margins = [], [], []
         for g in p.groups:
             k = built[(id(g.node), False)]
@@ -118,13 +114,12 @@ class HorizonKernels:
             first = BufferedFunction(_mapped(k["first"], g.size))
             for name in first.name_in:
                 first.bind(name, ins[name])
-            out = {n: self._block(n, a, b) for n in ("Fx", "Fu", "Lx", "Lu", "gap") if n in first.name_out}
-            if self._vector:
-                out.update(xnext=self._xnext[:, a:b], **{n: a_ for n, a_ in first.allocate_outputs().items()
-                                                          if n not in out and n != "xnext"})
-            first.bind_outputs(out)
+            out = {n: self._block(n, a, b) for n in ("Fx", "Fu", "Lx", "Lu", "gap")}
+            # the curvature's members and their Jacobians (kernels.shared_curvature): from first to second order
+            shared = {n: a_ for n, a_ in first.allocate_outputs().items() if n in ("z", "Z")}
+            first.bind_outputs({**out, **shared})
             second = BufferedFunction(_mapped(k["second"], g.size))
-            for name, arr in {**ins, "lam": self.lam[:, a + 1 : b + 1]}.items():
+            for name, arr in {**ins, "lam": self.lam[:, a + 1 : b + 1], **shared}.items():
                 second.bind(name, arr)
             out = {n: self._block(n, a, b) for n in ("Hxx", "Hxu", "Huu")}
             out.update({n: self.arrays[n][:, pa:pb] for n, _ in _PARAMETRIC})
@@ -164,11 +159,13 @@ class HorizonKernels:
         self.rollout = BufferedFunction(passes(kernels.linear_rollout(ndx, nu, T)))
         self._costate = BufferedFunction(passes(kernels.costate(ndx, nu, T)))
         self.value_gradients = BufferedFunction(passes(kernels.value_gradients(ndx, nu, T)))
+        blocks = [(g.start, g.stop, g.model.nparam) for g in p.groups]
+        self.adjoint = BufferedFunction(passes(kernels.adjoint(ndx, nu, T, blocks, int(off[-1] - off[T]))))
         for name in ("Fx", "Fu", "Lx", "Lu"):
             self._costate.bind(name, self.arrays[name])
         self._costate.bind("Lx_T", self.arrays["Lx_T"])
         # off a vector space: x0 ⊖ x̄₀, and the maps between tangent and coordinates (at every state; at x0)
-        if not self._vector:
+        if not p.state.is_vector:
             st, x = p.state, ca.SX.sym("x", p.nx)
             _, self.difference = state_functions(st)
             # in place on the stacked states (a DM round trip of the (nx, (T+1)·ndx) result costs milliseconds)
@@ -189,8 +186,6 @@ class HorizonKernels:
     def first_order(self) -> None:
         for f in self._first:
             f.call()
-        if self._vector:
-            np.subtract(self._xnext, self.X[:, 1:], out=self.arrays["gap"])
 
     def second_order(self, lam: np.ndarray) -> None:
         self.lam[:] = lam
@@ -233,15 +228,14 @@ class _Kernel:
     compiled: bool
 
 
-def _node_kernels(node, terminal: bool, pad: int, backend: str, vector: bool) -> dict:
+def _node_kernels(node, terminal: bool, pad: int, backend: str) -> dict:
     """The sensitivity Functions of one node model (see :mod:`crocas.ocp.sensitivities.kernels`), compiled if
-    ``backend`` is and they are below :data:`COMPILE_LIMIT`; on a vector space the first-order ones are the node's
-    own ``diff_fn`` (the solvers' kernel: compiled already)."""
-    key = (terminal, pad, backend, vector)
+    ``backend`` is and they are below :data:`COMPILE_LIMIT`."""
+    key = (terminal, pad, backend)
     per_model = _NODE_KERNELS.setdefault(node, {})
     if key not in per_model:
-        fns = {"first": node.diff_fn if vector else kernels.first_order(node, terminal),
-               "second": kernels.second_order(node, terminal, pad), "margins": kernels.kink_margins(node, terminal)}
+        fns = {"first": kernels.first_order(node, terminal), "second": kernels.second_order(node, terminal, pad),
+               "margins": kernels.kink_margins(node, terminal)}
         out: dict = {}
         for name, fn in fns.items():
             if fn is None:
@@ -253,10 +247,9 @@ def _node_kernels(node, terminal: bool, pad: int, backend: str, vector: bool) ->
                                  "evaluated by CasADi's virtual machine, not compiled\n")
                 out[name] = _Kernel(fn, False)
             else:
-                from ..backend.compiled.codegen import CFLAGS, CFLAGS_LIGHT, compile_batched
+                from ..backend.compiled.codegen import compile_batched
 
-                out[name] = _Kernel(compile_batched(fn, CFLAGS, or_flags=[CFLAGS_LIGHT]) if name == "first" and vector
-                                    else compile_batched(fn), True)
+                out[name] = _Kernel(compile_batched(fn), True)
         per_model[key] = out
     return per_model[key]
 
@@ -587,25 +580,23 @@ class Sensitivities:
         if coordinates and not p.state.is_vector:
             gx = np.einsum("tij,ti->tj", self._tangent_maps(), gx)
         gu = np.where(self._clamped.T, 0.0, gu)
-        g = self._riccati(np.asfortranarray(-gx[:T].T), np.asfortranarray(-gu), -gx[T], None)
-        w_x, w_u = self._rollout([g], np.zeros((ndx, T + 1, 1)))
-        wx, wu = w_x[:, :, 0], w_u[:, :, 0]
-        Vxx = g["Vxx"].reshape(ndx, T + 1, ndx).transpose(1, 0, 2)
-        mu = -(np.einsum("tij,tj->ti", Vxx, wx) + g["Vx"].T)
-        m, off = self.terms, p._p_offset
-        nT = int(off[T])
-        node = np.repeat(np.arange(T), np.diff(off[: T + 1]))   # the node of each running parameter entry
-        grad = np.zeros(self.ps.size)
-        grad[:nT] = (-np.einsum("ic,ci->c", m["Hxp"], wx[node]) - np.einsum("ic,ci->c", m["Hup"], wu[node])
-                     + np.einsum("ic,ci->c", m["Fp"], mu[node + 1]))
-        grad[nT:] = -m["Hxp_T"].T @ wx[T]
+        ev, m, f = self._kernels.adjoint, self.terms, self._factor
+        for name, arr in (("Fx", m["Fx"]), ("Fu", m["Fu"]), ("K", f["K"]), ("Quu_chol", f["Quu_chol"]), ("Vxx", f["Vxx"]),
+                          ("Hxp", m["Hxp"]), ("Hup", m["Hup"]), ("Fp", m["Fp"]), ("Hxp_T", m["Hxp_T"])):
+            ev.bind(name, arr)
+        ev.inputs["gx"][:], ev.inputs["gu"][:] = gx.T, gu
+        res = ev.call()
+        grad, mu0 = res["grad"][:, 0], res["mu0"][:, 0]
+        if not (np.all(np.isfinite(grad)) and np.all(np.isfinite(mu0))):
+            raise SensitivityError("the sensitivity LQ's solve gave non-finite values (its factorisation is too badly "
+                                   "conditioned for these linear terms)")
         out: dict[str, np.ndarray] = {}
         for name, q in p._params.items():
             if q.allowed is not None:
                 continue
             per = grad[p._index[name]]   # (nodes that hold it, size)
             out[name] = np.array([q.unflat(r) for r in per]) if per_node else q.unflat(per.sum(axis=0))
-        out["x0"] = mu[0].copy()
+        out["x0"] = mu0.copy()
         if coordinates and not p.state.is_vector:
-            out["x0"] = np.asarray(self._kernels.difference_map(self.x0)).T @ mu[0]
+            out["x0"] = np.asarray(self._kernels.difference_map(self.x0)).T @ mu0
         return out
