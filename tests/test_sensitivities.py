@@ -523,6 +523,24 @@ def test_kernels_above_the_compile_limit_run_interpreted_with_the_same_results(m
     np.testing.assert_allclose(S2.gradient(np.ones((21, 3)), np.ones((20, 2)))["goal"], G["goal"], rtol=1e-12)
 
 
+def test_sensitivities_of_one_problem_at_two_solutions_keep_their_own_terms():
+    """Objects built on the same problem share its kernels' arrays (each evaluation overwrites them; the newest
+    object's terms are views of them): an older object copies its terms out before a newer one is evaluated, so its
+    jacobian and gradient stay those of its own solution — against an object built alone at the same point."""
+    gx, gu = np.ones((21, 3)), np.ones((20, 2))
+    p = unicycle()
+    first = solve(p).sensitivities()
+    J, G = first.jacobian("w"), first.gradient(gx, gu)
+    p.set_parameter("goal", [0.5, -0.5, 0.3])
+    second = solve(p).sensitivities()    # overwrites the shared arrays
+    J2, G2 = second.jacobian("w"), second.gradient(gx, gu)
+    assert np.abs(J2.xs - J.xs).max() > 1e-3 and np.abs(G2["goal"] - G["goal"]).max() > 1e-3   # other solutions
+    close(first.jacobian("w").xs, J.xs, 1e-14)
+    np.testing.assert_allclose(first.gradient(gx, gu)["goal"], G["goal"], rtol=1e-14)
+    close(second.jacobian("w").xs, J2.xs, 1e-14)   # the newest keeps its views
+    np.testing.assert_allclose(second.gradient(gx, gu)["w"], G2["w"], rtol=1e-14)
+
+
 def _second_order_both_ways(model, pad=0, terminal=False):
     """The node's second-order sensitivity kernel as built (the chain rule through the dynamics' curvature where it
     applies) and by plain AD through the resolved values; and whether the first is the chain rule's."""

@@ -36,7 +36,7 @@ from ..actions.symbolic import node_expressions
 from ..actions.lq import integrate_jacobian
 from ..intermediates import (curvature_groups, curvature_jacobian, jacobians, lagrangian_hessian,
                              parameter_jacobian, resolve)
-from ..linalg import cholesky_solve
+from ..linalg import cholesky_factor, cholesky_solve
 from ..parameters import stacked_symbol
 from ..validation import casadi_name
 
@@ -325,10 +325,8 @@ def linear_rollout(ndx: int, nu: int, T: int) -> ca.Function:
     """``(dx0, Fx, Fu, K, k, c) -> (dx, du)``: the LQ's forward pass ``δuₜ = −kₜ − Kₜδxₜ``,
     ``δxₜ₊₁ = Fxₜδxₜ + Fuₜδuₜ + cₜ`` over ``T`` nodes from ``δx₀ = dx0`` (stacked layout: ``Fx (ndx, T·ndx)``,
     ``Fu (ndx, T·nu)``, ``K (nu, T·ndx)``, ``k (nu, T)``, ``c (ndx, T)``; ``dx (ndx, T+1)``, ``du (nu, T)``), one
-    CasADi ``mapaccum`` of a node step (dense MX products above ``DENSE_NDX`` states, as the Riccati step)."""
-    from ..backend.interpreted.riccati import DENSE_NDX
-
-    S = ca.MX if ndx > DENSE_NDX else ca.SX
+    CasADi ``mapaccum`` of a node step (matrix–vector products: ~2 ndx² scalar operations as straight-line code)."""
+    S = ca.SX
     dx, Fx, Fu, K, k, c = S.sym("dx", ndx), S.sym("Fx", ndx, ndx), S.sym("Fu", ndx, nu), S.sym("K", nu, ndx), \
         S.sym("k", nu), S.sym("c", ndx)
     du = -k - ca.mtimes(K, dx)
@@ -344,10 +342,11 @@ def linear_rollout(ndx: int, nu: int, T: int) -> ca.Function:
 
 def costate(ndx: int, nu: int, T: int) -> ca.Function:
     """``(Fx, Fu, Lx, Lu, Lx_T) -> (lam, Qu)``: the costates ``λ_T = Lx_T``, ``λₜ = Lxₜ + Fxₜᵀλₜ₊₁`` (ndx, T+1)
-    and the stationarity residuals ``Quₜ = Luₜ + Fuₜᵀλₜ₊₁`` (nu, T), one reversed ``mapaccum``."""
-    from ..backend.interpreted.riccati import DENSE_NDX, _reverse_blocks
+    and the stationarity residuals ``Quₜ = Luₜ + Fuₜᵀλₜ₊₁`` (nu, T), one reversed ``mapaccum`` (matrix–vector products
+    as straight-line code)."""
+    from ..backend.interpreted.riccati import _reverse_blocks
 
-    S = ca.MX if ndx > DENSE_NDX else ca.SX
+    S = ca.SX
     lam, Fx, Fu, Lx, Lu = S.sym("lam", ndx), S.sym("Fx", ndx, ndx), S.sym("Fu", ndx, nu), S.sym("Lx", ndx), S.sym("Lu", nu)
     step = ca.Function("costate_step", [lam, Fx, Fu, Lx, Lu], [Lx + ca.mtimes(Fx.T, lam), Lu + ca.mtimes(Fu.T, lam)])
     fold = step.mapaccum("costate", T, [0], [0])
@@ -391,7 +390,38 @@ def value_gradients(ndx: int, nu: int, T: int) -> ca.Function:
                        ["Fx", "Fu", "K", "Quu_chol", "Vxx", "fs", "qx", "qu", "qT"], ["Vx", "k"])
 
 
-def adjoint(ndx: int, nu: int, T: int, blocks: list[tuple[int, int, int]], n_terminal: int) -> ca.Function:
+def structural_nonzeros(fn: ca.Function, names: list[str]) -> dict[str, object]:
+    """For the outputs ``names`` of an SX Function: boolean masks (rows, cols) of their entries that are not
+    structurally zero (densified outputs keep their zeros as constants); None for another kind of Function."""
+    if not fn.is_a("SXFunction"):
+        return {n: None for n in names}
+    import numpy as np
+
+    outs = dict(zip(fn.name_out(), fn.call(fn.sx_in())))
+    masks = {}
+    for n in names:
+        e = outs[n]
+        mask = np.zeros(e.shape, bool, order="F")
+        for j in range(e.size2()):
+            for i in range(e.size1()):
+                mask[i, j] = not e[i, j].is_zero()
+        masks[n] = mask
+    return masks
+
+
+def _masked(sym: ca.SX, mask) -> ca.SX:
+    """``sym`` with its entries outside ``mask`` structurally zero (products skip them); all of it for None."""
+    if mask is None:
+        return sym
+    out = ca.SX(*sym.shape)
+    for j in range(sym.size2()):
+        for i in range(sym.size1()):
+            if mask[i, j]:
+                out[i, j] = sym[i, j]
+    return out
+
+
+def adjoint(ndx: int, nu: int, T: int, blocks: list[tuple], n_terminal: int) -> ca.Function:
     r"""``(Fx, Fu, K, Quu_chol, Vxx, gx, gu, Hxp, Hup, Fp, Hxp_T) -> (grad, mu0)``: the whole adjoint of a loss with
     tangent gradients ``gx = ∂L/∂δxs`` (ndx, T+1) and ``gu = ∂L/∂us`` (nu, T), in one Function: the vector pass
     (:func:`value_gradients`) with linear terms ``−gx, −gu`` and no offsets, the rollout of its solution ``w``
@@ -399,11 +429,13 @@ def adjoint(ndx: int, nu: int, T: int, blocks: list[tuple[int, int, int]], n_ter
 
         dL/dpₜ = −Hxpₜᵀ wxₜ − Hupₜᵀ wuₜ + Fpₜᵀ μₜ₊₁,      dL/dp_T = −Hxp_Tᵀ wx_T,      dL/dx0 = μ₀
 
-    for the stacked parameters of every node: ``blocks`` are the runs ``(start, stop, np)`` of consecutive nodes
-    with ``np`` parameters each (the problem's groups, in order), ``n_terminal`` the terminal node's; ``grad`` is
-    the stacked vector (running nodes in order, then the terminal). Layout of the rest as :func:`value_gradients`."""
+    for the stacked parameters of every node: ``blocks`` are the runs ``(start, stop, np, masks)`` of consecutive
+    nodes with ``np`` parameters each (the problem's groups, in order) and the :func:`structural_nonzeros` of their
+    ``Hxp, Hup, Fp`` (``{name: mask or None}``: the products skip the rest — a state-regularisation target's 37
+    entries reach ``Hxp`` on a diagonal and ``Fp`` nowhere), ``n_terminal`` the terminal node's parameters; ``grad``
+    is the stacked vector (running nodes in order, then the terminal). Layout of the rest as :func:`value_gradients`."""
     M = ca.MX.sym
-    nP = sum((b - a) * n for a, b, n in blocks)
+    nP = sum((b - a) * n for a, b, n, _ in blocks)
     FX, FU, KK, QI, VXX = (M("Fx", ndx, T * ndx), M("Fu", ndx, T * nu), M("K", nu, T * ndx), M("Quu_chol", nu, T * nu),
                            M("Vxx", ndx, (T + 1) * ndx))
     GX, GU, HXP, HUP, FP, HXPT = (M("gx", ndx, T + 1), M("gu", nu, T), M("Hxp", ndx, nP), M("Hup", nu, nP), M("Fp", ndx, nP),
@@ -414,12 +446,13 @@ def adjoint(ndx: int, nu: int, T: int, blocks: list[tuple[int, int, int]], n_ter
     V, w, v = S("Vxx", ndx, ndx), S("w", ndx), S("Vx", ndx)
     mu = ca.Function("adjoint_multiplier", [V, w, v], [-(ca.mtimes(V, w) + v)]).map(T + 1)(VXX, wx, Vx)
     parts, col = [], 0
-    for a, b, n in blocks:
+    for a, b, n, masks in blocks:
         if n == 0:
             continue
         hx, hu, fp, x_, u_, m_ = S("Hxp", ndx, n), S("Hup", nu, n), S("Fp", ndx, n), S("wx", ndx), S("wu", nu), S("mu", ndx)
+        hxm, hum, fpm = (_masked(e, masks.get(name)) for e, name in ((hx, "Hxp"), (hu, "Hup"), (fp, "Fp")))
         node = ca.Function("adjoint_node", [hx, hu, fp, x_, u_, m_],
-                           [-ca.mtimes(hx.T, x_) - ca.mtimes(hu.T, u_) + ca.mtimes(fp.T, m_)])
+                           [ca.densify(-ca.mtimes(hxm.T, x_) - ca.mtimes(hum.T, u_) + ca.mtimes(fpm.T, m_))])
         cols = slice(col, col + (b - a) * n)
         parts.append(ca.vec(node.map(b - a)(HXP[:, cols], HUP[:, cols], FP[:, cols], wx[:, a:b], wu[:, a:b],
                                             mu[:, a + 1 : b + 1])))
@@ -428,3 +461,14 @@ def adjoint(ndx: int, nu: int, T: int, blocks: list[tuple[int, int, int]], n_ter
     return ca.Function(f"adjoint_{ndx}_{nu}_{T}", [FX, FU, KK, QI, VXX, GX, GU, HXP, HUP, FP, HXPT],
                        [ca.vertcat(*parts), mu[:, 0]],
                        ["Fx", "Fu", "K", "Quu_chol", "Vxx", "gx", "gu", "Hxp", "Hup", "Fp", "Hxp_T"], ["grad", "mu0"])
+
+
+def cholesky_factors(nu: int, T: int) -> ca.Function:
+    """``Quu (nu, T·nu) -> L (nu, T·nu)``: the lower Cholesky factor of each of ``T`` symmetric positive-definite
+    blocks (NaN where one is not), one ``map``."""
+    Q = ca.SX.sym("Quu", nu, nu)
+    L = cholesky_factor(Q)
+    lower = ca.vertcat(*[ca.horzcat(*[L[i][j] if j <= i else ca.SX(0) for j in range(nu)]) for i in range(nu)])
+    step = ca.Function("cholesky_block", [Q], [ca.densify(lower)])
+    Qs = ca.MX.sym("Quu", nu, T * nu)
+    return ca.Function(f"cholesky_factors_{nu}_{T}", [Qs], [step.map(T)(Qs)], ["Quu"], ["L"])

@@ -107,6 +107,12 @@ class HorizonKernels:
         with ThreadPoolExecutor(max_workers=2) as pool:
             built = dict(zip(nodes, pool.map(lambda args: _node_kernels(*args, backend), nodes.values())))
         self._first, self._second, self._margins = [], [], []
+        #: the controls that are not a node's padding (T, nu)
+        self.unpadded = np.ones((T, nu), bool)
+        for t, n in enumerate(p.nus):
+            self.unpadded[t, n:] = False
+        #: the Sensitivities whose terms are views of :attr:`arrays` (weakly; :meth:`claim`)
+        self._owner = None
         for g in p.groups:
             k = built[(id(g.node), False)]
             a, b, pa, pb = g.start, g.stop, int(off[g.start]), int(off[g.stop])
@@ -115,9 +121,13 @@ class HorizonKernels:
             for name in first.name_in:
                 first.bind(name, ins[name])
             out = {n: self._block(n, a, b) for n in ("Fx", "Fu", "Lx", "Lu", "gap")}
-            # the curvature's members and their Jacobians (kernels.shared_curvature): from first to second order
-            shared = {n: a_ for n, a_ in first.allocate_outputs().items() if n in ("z", "Z")}
-            first.bind_outputs({**out, **shared})
+            # the curvature's members and their Jacobians (kernels.shared_curvature): from first to second order;
+            # the kink margins
+            extra = {n: a_ for n, a_ in first.allocate_outputs().items() if n in ("z", "Z", "m")}
+            shared = {n: a_ for n, a_ in extra.items() if n != "m"}
+            first.bind_outputs({**out, **extra})
+            if "m" in extra:
+                self._margins.append((g, extra["m"]))
             second = BufferedFunction(_mapped(k["second"], g.size))
             for name, arr in {**ins, "lam": self.lam[:, a + 1 : b + 1], **shared}.items():
                 second.bind(name, arr)
@@ -126,25 +136,18 @@ class HorizonKernels:
             second.bind_outputs(out)
             self._first.append(first)
             self._second.append(second)
-            if k["margins"] is not None:
-                margins = BufferedFunction(_mapped(k["margins"], g.size))
-                for name in ("x", "u", "p"):
-                    margins.bind(name, ins[name])
-                self._margins.append((g, margins))
         k = built[(id(p.terminal_model), True)]
         pT = self.ps[int(off[T]):]
         first = BufferedFunction(_mapped(k["first"], 1))
         first.bind("x", self.X[:, T:]), first.bind("p", pT)
-        first.bind_outputs({**first.allocate_outputs(), "Lx": self.arrays["Lx_T"]})
+        terminal_out = {**first.allocate_outputs(), "Lx": self.arrays["Lx_T"]}
+        first.bind_outputs(terminal_out)
+        self._terminal_margins = terminal_out.get("m")
         second = BufferedFunction(_mapped(k["second"], 1))
         second.bind("x", self.X[:, T:]), second.bind("p", pT)
         second.bind_outputs({"Hxx": self.arrays["Hxx_T"], "Hxp": self.arrays["Hxp_T"]})
         self._first.append(first)
         self._second.append(second)
-        self._terminal_margins = None
-        if k["margins"] is not None:
-            self._terminal_margins = BufferedFunction(_mapped(k["margins"], 1))
-            self._terminal_margins.bind("x", self.X[:, T:]), self._terminal_margins.bind("p", pT)
         # the LQ's passes: the solvers' Riccati pass, the costate recursion and the linear rollout
         if backend == "compiled":
             from ..backend.compiled.codegen import CFLAGS_LIGHT, compile_function
@@ -159,7 +162,8 @@ class HorizonKernels:
         self.rollout = BufferedFunction(passes(kernels.linear_rollout(ndx, nu, T)))
         self._costate = BufferedFunction(passes(kernels.costate(ndx, nu, T)))
         self.value_gradients = BufferedFunction(passes(kernels.value_gradients(ndx, nu, T)))
-        blocks = [(g.start, g.stop, g.model.nparam) for g in p.groups]
+        self.cholesky = BufferedFunction(passes(kernels.cholesky_factors(nu, T))) if nu else None
+        blocks = [(g.start, g.stop, g.model.nparam, built[(id(g.node), False)]["second"].nonzeros) for g in p.groups]
         self.adjoint = BufferedFunction(passes(kernels.adjoint(ndx, nu, T, blocks, int(off[-1] - off[T]))))
         for name in ("Fx", "Fu", "Lx", "Lu"):
             self._costate.bind(name, self.arrays[name])
@@ -172,7 +176,8 @@ class HorizonKernels:
             self.tangent_maps = BufferedFunction(ca.Function("tangent_map", [x], [ca.densify(integrate_jacobian(st, x))],
                                                              ["x"], ["J"]).map(T + 1))
             self.tangent_maps.bind("x", self.X)
-            self.difference_map = ca.Function("difference_map", [x], [ca.densify(difference_jacobian(st, x))])
+            self.difference_map = BufferedFunction(ca.Function("difference_map", [x], [ca.densify(difference_jacobian(st, x))],
+                                                               ["x"], ["J"]))
 
     def _block(self, name: str, a: int, b: int) -> np.ndarray:
         arr = self.arrays[name]
@@ -192,12 +197,22 @@ class HorizonKernels:
         for f in self._second:
             f.call()
 
+    def claim(self, owner) -> None:
+        """The next evaluations overwrite :attr:`arrays`: the object whose terms are views of them (if another)
+        copies them first (:meth:`Sensitivities._own_terms`), and ``owner`` is the one from now on."""
+        previous = None if self._owner is None else self._owner()
+        if previous is not None and previous is not owner:
+            previous._own_terms()
+        self._owner = weakref.ref(owner)
+
     def kinks(self, tol: float) -> list[int]:
-        """The nodes at which a switch of the cost or dynamics is within ``tol`` of its point."""
+        """The nodes at which a switch of the cost or dynamics is within ``tol`` of its point (from the margins of
+        the last :meth:`first_order`)."""
         found: set[int] = set()
-        for g, fn in self._margins:
-            found.update(g.start + int(j) for j in np.nonzero(fn.call()["m"] < tol)[1])
-        if self._terminal_margins is not None and np.any(self._terminal_margins.call()["m"] < tol):
+        for g, m in self._margins:
+            if (m < tol).any():
+                found.update(g.start + int(j) for j in np.nonzero(m < tol)[1])
+        if self._terminal_margins is not None and np.any(self._terminal_margins < tol):
             found.add(self.T)
         return sorted(found)
 
@@ -226,6 +241,9 @@ class _Kernel:
 
     fn: object
     compiled: bool
+    #: of a running node's second-order kernel: where its Hxp, Hup, Fp can be non-zero
+    #: (:func:`~crocas.ocp.sensitivities.kernels.structural_nonzeros`; the adjoint's parameter products skip the rest)
+    nonzeros: dict | None = None
 
 
 def _node_kernels(node, terminal: bool, pad: int, backend: str) -> dict:
@@ -234,8 +252,9 @@ def _node_kernels(node, terminal: bool, pad: int, backend: str) -> dict:
     key = (terminal, pad, backend)
     per_model = _NODE_KERNELS.setdefault(node, {})
     if key not in per_model:
-        fns = {"first": kernels.first_order(node, terminal), "second": kernels.second_order(node, terminal, pad),
-               "margins": kernels.kink_margins(node, terminal)}
+        # the kink margins (kernels.kink_margins) as outputs of the first-order kernel: one evaluation of the node
+        fns = {"first": _with_margins(kernels.first_order(node, terminal), kernels.kink_margins(node, terminal), node.nu),
+               "second": kernels.second_order(node, terminal, pad)}
         out: dict = {}
         for name, fn in fns.items():
             if fn is None:
@@ -250,8 +269,20 @@ def _node_kernels(node, terminal: bool, pad: int, backend: str) -> dict:
                 from ..backend.compiled.codegen import compile_batched
 
                 out[name] = _Kernel(compile_batched(fn), True)
+        if not terminal:
+            out["second"].nonzeros = kernels.structural_nonzeros(fns["second"], ["Hxp", "Hup", "Fp"])
         per_model[key] = out
     return per_model[key]
+
+
+def _with_margins(first: ca.Function, margins: ca.Function | None, nu: int) -> ca.Function:
+    """``first`` with the output ``m`` of ``margins(x, u, p)`` added (``u = 0`` for a terminal node's)."""
+    if margins is None:
+        return first
+    ins = first.sx_in()
+    args = dict(zip(first.name_in(), ins))
+    m = margins(x=args["x"], u=args.get("u", ca.DM.zeros(nu)), p=args["p"])["m"]
+    return ca.Function(first.name(), ins, first.call(ins) + [m], first.name_in(), first.name_out() + ["m"])
 
 
 def _mapped(kernel: _Kernel, n: int) -> ca.Function:
@@ -341,8 +372,12 @@ class Sensitivities:
 
     def __getstate__(self) -> dict:
         """Pickled without the problem and its kernels (a worker process sends its sensitivities back to a
-        driver that holds the same problem): :meth:`attach` them again after unpickling."""
-        return {k: v for k, v in self.__dict__.items() if k not in ("problem", "_kernels")}
+        driver that holds the same problem): :meth:`attach` them again after unpickling. The terms are copies (the
+        live ones may be views of the problem's kernel arrays, which the next evaluation overwrites)."""
+        state = {k: v for k, v in self.__dict__.items() if k not in ("problem", "_kernels")}
+        if "terms" in state:
+            state["terms"] = {k: v.copy(order="F") for k, v in state["terms"].items()}
+        return state
 
     def attach(self, problem: ShootingProblem) -> "Sensitivities":
         """Re-attach an unpickled object to ``problem`` (the one it was computed on, in another process)."""
@@ -370,20 +405,19 @@ class Sensitivities:
     def _evaluate(self, tol: float, kink_tol: float) -> None:
         p, hk = self.problem, self._kernels
         T, nu = p.T, p.nu
+        hk.claim(self)
         hk.load(self.X, self.U, self.ps)
+        hk.first_order()
         kinks = hk.kinks(kink_tol)
         if kinks:
             raise SensitivityError(f"xs, us: the solution sits on a kink of the cost or dynamics (a switch — fmax/fmin, "
                                    f"if_else, fabs — within {kink_tol:g} of its point) at node(s) {kinks[:10]}: it is not "
                                    "differentiable there")
-        hk.first_order()
         a = hk.arrays
         Lu = a["Lu"].T
         lam_F, Qu_F = hk.costate()   # λₜ = Lxₜ + Fxₜᵀλₜ₊₁ and Quₜ = Luₜ + Fuₜᵀλₜ₊₁
         lam, Qu = lam_F.T.copy(), Qu_F.T.copy()
-        free = np.ones((T, nu), bool)
-        for t, n in enumerate(p.nus):
-            free[t, n:] = False   # the padding of a node with fewer controls
+        free = hk.unpadded.copy()   # not the padding of a node with fewer controls
         scale = 1.0 + float(np.max(np.abs(Lu), initial=0.0))
         clamped = np.zeros((T, nu), bool)
         if self.control_limits:
@@ -413,7 +447,7 @@ class Sensitivities:
                                    "th_stop first")
         hk.second_order(lam_F)
         keep = ("Fx", "Fu", "Hxx", "Hxu", "Huu", "Hxp", "Hup", "Fp", "Hxx_T", "Hxp_T")
-        self.terms = {k: a[k].copy(order="F") for k in keep}
+        self.terms = {k: a[k] for k in keep}   # views, until another evaluation on the problem's kernels (claim)
         if clamped.any():   # fixed controls: inert, like a padding
             m = self.terms
             for t, i in zip(*np.nonzero(clamped)):
@@ -429,6 +463,11 @@ class Sensitivities:
         # each LQ solve after is the vector half of the pass (kernels.value_gradients)
         self._factor = self._full_riccati()
 
+    def _own_terms(self) -> None:
+        """Copy the terms out of the shared kernel arrays (another evaluation is about to overwrite them)."""
+        if "terms" in self.__dict__:
+            self.terms = {k: v.copy(order="F") for k, v in self.terms.items()}
+
     # ---- the LQ solve ---------------------------------------------------------------------------
     def _full_riccati(self) -> dict:
         """The Riccati pass of the sensitivities' LQ (its matrices: ``K``, ``Vxx``, and the Cholesky factor of each
@@ -442,13 +481,14 @@ class Sensitivities:
         out = ev.call()
         if out["ok"][0, 0] != 1.0:
             raise SensitivityError(self._not_positive_definite(out["Quu"]))
-        Quu = out["Quu"].reshape(nu, nu, T, order="F").transpose(2, 0, 1)
-        try:
-            L = np.linalg.cholesky(Quu) if nu else Quu   # (its lower triangle: the pass writes both)
-        except np.linalg.LinAlgError:
-            raise SensitivityError(self._not_positive_definite(out["Quu"])) from None
-        return {"K": out["K"].copy(order="F"), "Vxx": out["Vxx"].copy(order="F"),
-                "Quu_chol": np.asfortranarray(L.transpose(1, 2, 0).reshape(nu, T * nu, order="F"))}
+        L = np.zeros((nu, T * nu), order="F")
+        if nu:   # (from Quu's lower triangle: the pass writes both)
+            chol = self._kernels.cholesky
+            chol.bind("Quu", out["Quu"])
+            L = chol.call()["L"].copy(order="F")
+            if not np.all(np.isfinite(L)):
+                raise SensitivityError(self._not_positive_definite(out["Quu"]))
+        return {"K": out["K"].copy(order="F"), "Vxx": out["Vxx"].copy(order="F"), "Quu_chol": L}
 
     def _riccati(self, qx: np.ndarray, qu: np.ndarray, qT: np.ndarray, fs: np.ndarray | None) -> dict:
         """The LQ's Riccati pass for linear terms ``qx (ndx, T)``, ``qu (nu, T)``, ``qT (ndx,)`` and offsets ``fs``
@@ -578,7 +618,7 @@ class Sensitivities:
         if not (np.all(np.isfinite(gx)) and np.all(np.isfinite(gu))):
             raise ValueError("dxs, dus: expected finite values, got NaN or inf entries")
         if coordinates and not p.state.is_vector:
-            gx = np.einsum("tij,ti->tj", self._tangent_maps(), gx)
+            gx = np.matmul(gx[:, None, :], self._tangent_maps())[:, 0, :]
         gu = np.where(self._clamped.T, 0.0, gu)
         ev, m, f = self._kernels.adjoint, self.terms, self._factor
         for name, arr in (("Fx", m["Fx"]), ("Fu", m["Fu"]), ("K", f["K"]), ("Quu_chol", f["Quu_chol"]), ("Vxx", f["Vxx"]),
@@ -598,5 +638,7 @@ class Sensitivities:
             out[name] = np.array([q.unflat(r) for r in per]) if per_node else q.unflat(per.sum(axis=0))
         out["x0"] = mu0.copy()
         if coordinates and not p.state.is_vector:
-            out["x0"] = np.asarray(self._kernels.difference_map(self.x0)).T @ mu0
+            dmap = self._kernels.difference_map
+            dmap.inputs["x"][:, 0] = self.x0
+            out["x0"] = dmap.call()["J"].T @ mu0
         return out
