@@ -225,11 +225,28 @@ def lagrangian_hessian(expr: ca.SX, x: ca.SX, u: ca.SX, state, groups: Sequence[
         Hyz[:, rows] = Hyz[:, rows] + Cyz
         if Czz.nnz():
             Hzz[rows, rows] = Hzz[rows, rows] + Czz
+    return _symmetric_chain(Hyy, Hyz, Hzz, Z), Ey + ca.mtimes(Z.T, Ez)
+
+
+def _symmetric_chain(Hyy: ca.SX, Hyz: ca.SX, Hzz: ca.SX, Z: ca.SX) -> ca.SX:
+    """``Hyy + Hyz Z + (Hyz Z)ᵀ + Zᵀ Hzz Z`` (symmetric, n × n) from its lower triangle: each entry below the diagonal
+    computed once and stored on both sides (the products are most of a legged robot's exact-Hessian kernel)."""
+    n = Hyy.size1()
     cross = ca.mtimes(Hyz, Z)
-    H = Hyy + cross + cross.T
-    if Hzz.nnz():
-        H = H + ca.mtimes([Z.T, Hzz, Z])
-    return H, Ey + ca.mtimes(Z.T, Ez)
+    rows = [k for k in range(Hzz.size1()) if Hzz[k, :].nnz()]   # the rows of Hzz Z that can be non-zero
+    P = ca.mtimes(Hzz[rows, :], Z) if rows else None
+    H = ca.SX(n, n)
+    for j in range(n):
+        col = Hyy[j:, j] + cross[j:, j] + cross[j, j:].T
+        if P is not None:
+            col = col + ca.mtimes(Z[rows, j:].T, P[:, j])
+        for i in range(j, n):
+            e = col[i - j]
+            if e.nnz():
+                H[i, j] = e
+                if i != j:
+                    H[j, i] = e
+    return H
 
 
 def parameter_jacobian(expr: ca.SX, p: ca.SX) -> ca.SX:
