@@ -70,6 +70,11 @@ class SolutionJacobian:
     coordinates: bool = False
 
 
+def _max_abs(a: np.ndarray) -> float:
+    """``‖a‖∞`` (0 for an empty array)."""
+    return float(np.abs(a).max()) if a.size else 0.0
+
+
 def _F(rows: int, cols: int) -> np.ndarray:
     return np.zeros((rows, cols), order="F")
 
@@ -159,6 +164,8 @@ class HorizonKernels:
 
             riccati, passes = (backward_function(p), None), lambda fn: fn  # noqa: E731
         self.riccati = BufferedFunction(*riccati)
+        for name in ("Lx", "Lu", "Lx_T", "preg", "infeas", "fs"):   # the factorisation's: no linear terms, no regularisation
+            self.riccati.inputs[name][:] = 0.0
         self.rollout = BufferedFunction(passes(kernels.linear_rollout(ndx, nu, T)))
         self._costate = BufferedFunction(passes(kernels.costate(ndx, nu, T)))
         self.value_gradients = BufferedFunction(passes(kernels.value_gradients(ndx, nu, T)))
@@ -231,7 +238,7 @@ _HORIZONS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 #: Kernels above this many SX instructions are evaluated by CasADi's virtual machine even on the compiled backend:
 #: gcc's time grows faster than linearly with the size of straight-line code (a 160 k-instruction kernel takes
 #: ~30 s; a legged robot's contact dynamics' exact Hessian by plain AD through the KKT solve — 1.5–3 M — would take very
-#: long and a lot of memory; through the dynamics' supplied curvature it is 0.17–0.34 M).
+#: long and a lot of memory; through the dynamics' supplied curvature it is 0.10–0.22 M).
 COMPILE_LIMIT = 400_000
 
 
@@ -352,7 +359,7 @@ class Sensitivities:
         if problem.has_callbacks:
             raise SensitivityError("problem: it has numeric (callback) action models, whose second derivatives CasADi "
                                    "cannot form; sensitivities need symbolic models")
-        models = problem.running_models + [problem.terminal_model]
+        models = problem.distinct_models
         if any(m.ng for m in models):
             names = sorted({it.name for m in models for it in m.constraints.items})
             raise SensitivityError(f"problem: it has path constraints {names}; the sensitivities of a path-constrained "
@@ -375,8 +382,9 @@ class Sensitivities:
         driver that holds the same problem): :meth:`attach` them again after unpickling. The terms are copies (the
         live ones may be views of the problem's kernel arrays, which the next evaluation overwrites)."""
         state = {k: v for k, v in self.__dict__.items() if k not in ("problem", "_kernels")}
-        if "terms" in state:
-            state["terms"] = {k: v.copy(order="F") for k, v in state["terms"].items()}
+        for name in ("terms", "_factor"):
+            if name in state:
+                state[name] = {k: v.copy(order="F") for k, v in state[name].items()}
         return state
 
     def attach(self, problem: ShootingProblem) -> "Sensitivities":
@@ -418,7 +426,7 @@ class Sensitivities:
         lam_F, Qu_F = hk.costate()   # λₜ = Lxₜ + Fxₜᵀλₜ₊₁ and Quₜ = Luₜ + Fuₜᵀλₜ₊₁
         lam, Qu = lam_F.T.copy(), Qu_F.T.copy()
         free = hk.unpadded.copy()   # not the padding of a node with fewer controls
-        scale = 1.0 + float(np.max(np.abs(Lu), initial=0.0))
+        scale = 1.0 + _max_abs(Lu)
         clamped = np.zeros((T, nu), bool)
         if self.control_limits:
             lb = np.array([np.concatenate([m.u_lb, np.full(p.nu - m.nu, -np.inf)]) for m in p.running_models])
@@ -438,9 +446,9 @@ class Sensitivities:
             clamped = at_lb | at_ub
             free &= ~clamped
         self.free, self.lam = free, lam
-        self.residual = float(np.max(np.abs(Qu[free]), initial=0.0)) / scale
+        self.residual = _max_abs(Qu[free]) / scale
         g0 = self.x0 - self.X[:, 0] if p.state.is_vector else np.asarray(hk.difference(self.X[:, 0], self.x0)).reshape(-1)
-        self.gap = float(max(np.max(np.abs(a["gap"]), initial=0.0), np.max(np.abs(g0), initial=0.0)))
+        self.gap = max(_max_abs(a["gap"]), _max_abs(g0))
         if self.residual > tol or self.gap > tol:
             raise SensitivityError(f"xs, us: not a solution to tol = {tol:g}: stationarity residual ‖Lu + Fuᵀλ′‖∞ = "
                                    f"{self.residual:.3e} (relative), largest gap {self.gap:.3e}; solve to a tighter "
@@ -464,9 +472,11 @@ class Sensitivities:
         self._factor = self._full_riccati()
 
     def _own_terms(self) -> None:
-        """Copy the terms out of the shared kernel arrays (another evaluation is about to overwrite them)."""
-        if "terms" in self.__dict__:
-            self.terms = {k: v.copy(order="F") for k, v in self.terms.items()}
+        """Copy the terms and the factorisation out of the problem's shared kernel arrays (another evaluation is
+        about to overwrite them)."""
+        for name in ("terms", "_factor"):
+            if name in self.__dict__:
+                setattr(self, name, {k: v.copy(order="F") for k, v in getattr(self, name).items()})
 
     # ---- the LQ solve ---------------------------------------------------------------------------
     def _full_riccati(self) -> dict:
@@ -476,8 +486,6 @@ class Sensitivities:
         T, nu = self.problem.T, self.problem.nu
         for name, key in (("Fx", "Fx"), ("Fu", "Fu"), ("Lxx", "Hxx"), ("Lxu", "Hxu"), ("Luu", "Huu"), ("Lxx_T", "Hxx_T")):
             ev.bind(name, m[key])
-        ev.inputs["Lx"][:], ev.inputs["Lu"][:], ev.inputs["Lx_T"][:] = 0.0, 0.0, 0.0
-        ev.inputs["preg"][:], ev.inputs["infeas"][:], ev.inputs["fs"][:] = 0.0, 0.0, 0.0
         out = ev.call()
         if out["ok"][0, 0] != 1.0:
             raise SensitivityError(self._not_positive_definite(out["Quu"]))
@@ -485,10 +493,11 @@ class Sensitivities:
         if nu:   # (from Quu's lower triangle: the pass writes both)
             chol = self._kernels.cholesky
             chol.bind("Quu", out["Quu"])
-            L = chol.call()["L"].copy(order="F")
+            L = chol.call()["L"]
             if not np.all(np.isfinite(L)):
                 raise SensitivityError(self._not_positive_definite(out["Quu"]))
-        return {"K": out["K"].copy(order="F"), "Vxx": out["Vxx"].copy(order="F"), "Quu_chol": L}
+        # views of the passes' outputs, as the terms (HorizonKernels.claim)
+        return {"K": out["K"], "Vxx": out["Vxx"], "Quu_chol": L}
 
     def _riccati(self, qx: np.ndarray, qu: np.ndarray, qT: np.ndarray, fs: np.ndarray | None) -> dict:
         """The LQ's Riccati pass for linear terms ``qx (ndx, T)``, ``qu (nu, T)``, ``qT (ndx,)`` and offsets ``fs``
