@@ -192,7 +192,9 @@ def lagrangian_hessian(expr: ca.SX, x: ca.SX, u: ca.SX, state, groups: Sequence[
 
     ``groups``: the groups to use (:func:`curvature_groups` of ``expr`` by default; given, they must include every
     group ``expr`` reads — members it does not read get weight 0); ``Z``: what stands for
-    :func:`curvature_jacobian` of them in the result (e.g. a symbol, when another Function computes it)."""
+    :func:`curvature_jacobian` of them in the result (e.g. a symbol, when another Function computes it). With a
+    symbol ``Z``, :func:`parameter_jacobian` of ``g`` holds ``Z`` constant: exact only where the Jacobians do not
+    depend on the parameters — otherwise substitute :func:`curvature_jacobian` back into ``g`` first."""
     found = curvature_groups([expr], x, u)
     if found is None:
         return None

@@ -537,8 +537,14 @@ def test_sensitivities_of_one_problem_at_two_solutions_keep_their_own_terms():
     assert np.abs(J2.xs - J.xs).max() > 1e-3 and np.abs(G2["goal"] - G["goal"]).max() > 1e-3   # other solutions
     close(first.jacobian("w").xs, J.xs, 1e-14)
     np.testing.assert_allclose(first.gradient(gx, gu)["goal"], G["goal"], rtol=1e-14)
-    close(second.jacobian("w").xs, J2.xs, 1e-14)   # the newest keeps its views
+    # a third evaluation that fails half-way (not a solution: refused after its kernels ran) leaves both intact
+    xs = np.array(second.X.T)
+    xs[5] += 0.1
+    with pytest.raises(SensitivityError, match="not a solution"):
+        Sensitivities(p, xs, second.U.T)
+    close(second.jacobian("w").xs, J2.xs, 1e-14)
     np.testing.assert_allclose(second.gradient(gx, gu)["w"], G2["w"], rtol=1e-14)
+    close(first.jacobian("w").xs, J.xs, 1e-14)
 
 
 def _second_order_both_ways(model, pad=0, terminal=False):
@@ -717,6 +723,16 @@ def test_discrete_parameters_have_no_sensitivities():
     assert f"{contact.name}.active" not in G
     J = S.jacobian("hold")
     np.testing.assert_allclose(G["hold"], J.xs.sum(axis=(0, 1)) + J.us.sum(axis=(0, 1)), rtol=1e-9)
+    # the adjoint of a random loss for every continuous parameter (the contact's Jacobians depend on "hold": ∂Z/∂p;
+    # the state targets reach Hxp on a diagonal only: the adjoint's masks) against the forward sensitivities
+    rng = np.random.default_rng(12)
+    gx, gu = rng.standard_normal((7, p.ndx)), rng.standard_normal((6, p.nu))
+    G = S.gradient(gx, gu, coordinates=False)
+    assert set(G) == {"hold", "x.xref", "x0"}
+    for name in G:
+        Jn = S.jacobian(name)
+        ref = np.einsum("tim,ti->m", Jn.xs, gx) + np.einsum("tim,ti->m", Jn.us, gu)
+        np.testing.assert_allclose(np.ravel(G[name]), ref, rtol=1e-9, atol=1e-10 * max(1.0, np.abs(ref).max()))
     fx, fu = finite_differences(p, "hold", hold.copy(), None, compiled=False)
     close(J.xs, fx, 1e-5)
     close(J.us, fu, 1e-5)

@@ -19,7 +19,9 @@ constraint), the node's Lagrangian is ``𝓛ₜ = cₜ + λₜ₊₁ᵀ φₜ``,
   ``p``: ``Hxp = ∂²𝓛/∂δx∂p`` (ndx, np), ``Hup`` (nu, np), with ``Fp = ∂φ/∂p`` (ndx, np) (zero columns for the entries
   of discrete parameters, :func:`continuous_entries`: a switch has no derivative).
 
-The terminal node has ``c_T(δx, p) = ℓ_T(x̄_T ⊕ δx, p)`` only: ``Lx``, and ``Hxx, Hxp``.
+The terminal node has ``c_T(δx, p) = ℓ_T(x̄_T ⊕ δx, p)`` only: ``Lx``, and ``Hxx, Hxp``. Where the dynamics
+supply their curvature (:mod:`crocas.ocp.intermediates`), the first-order kernel also outputs the intermediates'
+values ``z`` and tangent Jacobians ``Z`` and the second-order one reads them (:func:`shared_curvature`).
 
 :func:`kink_margins` finds where a node is not twice differentiable: every ``fmin``/``fmax``, comparison
 (``if_else``), ``fabs`` and ``sign`` in its expressions, as the signed distance of its arguments from the
@@ -90,7 +92,8 @@ def _at_zero(exprs, *syms):
 
 def first_order(model: ActionModelAbstract, terminal: bool = False) -> ca.Function:
     """``(x, u, p, xref) -> (Fx, Fu, Lx, Lu, gap)`` of a running node, ``(x, p) -> Lx`` of a terminal one (see the
-    module docstring); ``xref`` is the next state of the solution (the chart of ``φ``), ``gap = φ(0, 0)``."""
+    module docstring); ``xref`` is the next state of the solution (the chart of ``φ``), ``gap = φ(0, 0)``. A running
+    node with :func:`shared_curvature` groups also outputs ``z`` and ``Z``, which :func:`second_order` reads."""
     name = casadi_name(f"{model.name}_sens1{'_T' if terminal else ''}")
     fast = _first_order_through_intermediates(model, terminal, name)
     if fast is not None:
@@ -106,7 +109,9 @@ def first_order(model: ActionModelAbstract, terminal: bool = False) -> ca.Functi
 def second_order(model: ActionModelAbstract, terminal: bool = False, pad: int = 0) -> ca.Function:
     """``(x, u, p, lam, xref) -> (Hxx, Hxu, Huu, Hxp, Hup, Fp)`` of a running node, ``(x, p) -> (Hxx, Hxp)``
     of a terminal one (see the module docstring). ``pad``: the last ``pad`` controls are a problem's inert
-    padding (:class:`~crocas.ocp.problem.PaddedNode`), fixed at zero: ``Huu`` gets an identity block there."""
+    padding (:class:`~crocas.ocp.problem.PaddedNode`), fixed at zero: ``Huu`` gets an identity block there. A running
+    node with :func:`shared_curvature` groups also takes ``z`` and ``Z`` (inputs after ``xref``: :func:`first_order`'s
+    outputs at the same point)."""
     name = casadi_name(f"{model.name}_sens2{'_T' if terminal else ''}")
     fast = _second_order_through_intermediates(model, pad, name, terminal)
     if fast is not None:

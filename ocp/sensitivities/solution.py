@@ -28,7 +28,7 @@ pass is positive definite — the second-order sufficient condition of a strict 
   ``dL/dpₜ = −Hxpₜᵀwxₜ − Hupₜᵀwuₜ + Fpₜᵀμₜ₊₁``, ``dL/dp_T = −Hxp_Tᵀwx_T``, ``dL/dx0 = μ₀``.
 
 A box solver's controls at their bounds stay there (strict complementarity): they are removed from the LQ
-(their ``Fu, Hxu, Hup`` columns zeroed, ``Huu`` the identity there, like a problem's padding).
+(their ``Fu, Hxu`` columns and ``Hup`` rows zeroed, ``Huu`` the identity there, like a problem's padding).
 
 When the sensitivities do not exist they are refused (:class:`SensitivityError`), never returned wrong: a
 solve that did not converge, a stationarity residual or gap above ``tol``, a ``Quu`` that is not positive
@@ -68,6 +68,12 @@ class SolutionJacobian:
     xs: np.ndarray
     us: np.ndarray
     coordinates: bool = False
+
+
+def _layout(problem: ShootingProblem) -> tuple:
+    """What the kernels' arrays and the adjoint's parameter blocks depend on: the runs of node models, their names
+    and parameter counts."""
+    return tuple((g.start, g.stop, g.node.name, g.model.nparam) for g in problem.groups) + (problem.terminal_model.name,)
 
 
 def _max_abs(a: np.ndarray) -> float:
@@ -134,8 +140,12 @@ class HorizonKernels:
             if "m" in extra:
                 self._margins.append((g, extra["m"]))
             second = BufferedFunction(_mapped(k["second"], g.size))
-            for name, arr in {**ins, "lam": self.lam[:, a + 1 : b + 1], **shared}.items():
-                second.bind(name, arr)
+            available = {**ins, "lam": self.lam[:, a + 1 : b + 1], **shared}
+            for name in second.name_in:   # z, Z exactly when the first-order kernel gives them (shared_curvature)
+                if name not in available:
+                    raise RuntimeError(f"{k['second'].fn.name()}: its input {name!r} has no source among the first-order "
+                                       f"kernel's outputs ({first.name_out})")
+                second.bind(name, available[name])
             out = {n: self._block(n, a, b) for n in ("Hxx", "Hxu", "Huu")}
             out.update({n: self.arrays[n][:, pa:pb] for n, _ in _PARAMETRIC})
             second.bind_outputs(out)
@@ -338,7 +348,9 @@ class Sensitivities:
         ``"compiled"`` or ``"interpreted"``; default as the solvers' (compiled unless ``CROCAS_CODEGEN=0``).
 
     Attributes: ``residual`` and ``gap`` (the optimality residuals measured), ``lam`` (T+1, ndx) the costates,
-    ``free`` (T, nu) the controls that move (False at an active bound and on a node's padding).
+    ``free`` (T, nu) the controls that move (False at an active bound and on a node's padding). The LQ's terms
+    (``terms``) of the newest object on a problem are views of the problem's kernel arrays; an older object copies its
+    own out before a newer one is evaluated, so hold a copy of an array of ``terms``, not the array itself.
     """
 
     def __init__(self, problem: ShootingProblem, xs, us, *, control_limits: bool = False, status=None,
@@ -375,6 +387,7 @@ class Sensitivities:
         self.control_limits = bool(control_limits)
         self._tangents = None   # ∂(x̄ ⊕ δx)/∂δx at the states, when first needed
         self._kernels = horizon_kernels(p, self.backend)
+        self._layout = _layout(p)
         self._evaluate(float(tol), float(kink_tol))
 
     def __getstate__(self) -> dict:
@@ -393,6 +406,9 @@ class Sensitivities:
                 (self.X.shape[1] - 1, self.X.shape[0], self.U.shape[0], self.ps.size):
             raise ValueError("problem: expected the problem these sensitivities were computed on (same T, nx, nu, "
                              f"parameters), got {problem!r}")
+        if _layout(problem) != self._layout:
+            raise ValueError("problem: expected the problem these sensitivities were computed on (the same node models in "
+                             f"the same order), got one whose nodes differ: {problem!r}")
         self.problem, self._kernels = problem, horizon_kernels(problem, self.backend)
         return self
 
