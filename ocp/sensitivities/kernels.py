@@ -223,13 +223,13 @@ def _second_order_through_intermediates(model: ActionModelAbstract, pad: int, na
     lam, xref = ca.SX.sym("lam", ndx), ca.SX.sym("xref", inner.nx)
     phi = inner.state.difference(xref, xnext)
     groups = shared_curvature(model)
-    Zs = None if groups is None else ca.SX.sym("Z", curvature_jacobian(groups).size1(), ndx + nu)
+    Zexpr = None if groups is None else curvature_jacobian(groups)
+    Zs = None if groups is None else ca.SX.sym("Z", Zexpr.size1(), ndx + nu)
     found = lagrangian_hessian(cost + ca.dot(lam, phi), x, u, inner.state, groups=groups, Z=Zs)
     if found is None:
         return None
     H, g = found
     if groups is not None and pc.numel():
-        Zexpr = curvature_jacobian(groups)
         if ca.depends_on(resolve([Zexpr])[0], pc):   # ∂Z/∂p enters Hxp, Hup (a contact's Baumgarte target)
             g = ca.substitute(g, Zs, Zexpr)
     Gp = _columns(parameter_jacobian(g, pc), cols, p.size1())

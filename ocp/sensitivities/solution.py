@@ -76,6 +76,12 @@ def _layout(problem: ShootingProblem) -> tuple:
     return tuple((g.start, g.stop, g.node.name, g.model.nparam) for g in problem.groups) + (problem.terminal_model.name,)
 
 
+def _shared_copies(state: dict) -> dict:
+    """Copies of the entries of ``state`` (an object's ``__dict__``) that may be views of a problem's kernel arrays:
+    its LQ terms and their factorisation (see :meth:`HorizonKernels.claim`)."""
+    return {name: {k: v.copy(order="F") for k, v in state[name].items()} for name in ("terms", "_factor") if name in state}
+
+
 def _max_abs(a: np.ndarray) -> float:
     """``‖a‖∞`` (0 for an empty array)."""
     return float(np.abs(a).max()) if a.size else 0.0
@@ -227,8 +233,9 @@ class HorizonKernels:
         the last :meth:`first_order`)."""
         found: set[int] = set()
         for g, m in self._margins:
-            if (m < tol).any():
-                found.update(g.start + int(j) for j in np.nonzero(m < tol)[1])
+            near = m < tol
+            if near.any():
+                found.update(g.start + int(j) for j in np.nonzero(near)[1])
         if self._terminal_margins is not None and np.any(self._terminal_margins < tol):
             found.add(self.T)
         return sorted(found)
@@ -395,10 +402,7 @@ class Sensitivities:
         driver that holds the same problem): :meth:`attach` them again after unpickling. The terms are copies (the
         live ones may be views of the problem's kernel arrays, which the next evaluation overwrites)."""
         state = {k: v for k, v in self.__dict__.items() if k not in ("problem", "_kernels")}
-        for name in ("terms", "_factor"):
-            if name in state:
-                state[name] = {k: v.copy(order="F") for k, v in state[name].items()}
-        return state
+        return {**state, **_shared_copies(state)}
 
     def attach(self, problem: ShootingProblem) -> "Sensitivities":
         """Re-attach an unpickled object to ``problem`` (the one it was computed on, in another process)."""
@@ -490,9 +494,7 @@ class Sensitivities:
     def _own_terms(self) -> None:
         """Copy the terms and the factorisation out of the problem's shared kernel arrays (another evaluation is
         about to overwrite them)."""
-        for name in ("terms", "_factor"):
-            if name in self.__dict__:
-                setattr(self, name, {k: v.copy(order="F") for k, v in getattr(self, name).items()})
+        self.__dict__.update(_shared_copies(self.__dict__))
 
     # ---- the LQ solve ---------------------------------------------------------------------------
     def _full_riccati(self) -> dict:
