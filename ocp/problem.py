@@ -418,11 +418,15 @@ class ShootingProblem:
         X = np.asarray(xs, dtype=float)
         if X.shape != (self.T + 1, self.nx):
             raise ValueError(f"xs: expected {self.T + 1} states of size {self.nx}, got an array of shape {X.shape}")
+        return X.T.copy(), self.stack_controls(us)
+
+    def stack_controls(self, us: Sequence[np.ndarray] | np.ndarray) -> np.ndarray:
+        """The controls of :meth:`stack` alone: ``(nu, T)``."""
         if self.uniform_nu:
             U = np.asarray(us, dtype=float).reshape(self.T, self.nu) if self.nu == 0 else np.asarray(us, dtype=float)
             if U.shape != (self.T, self.nu):
                 raise ValueError(f"us: expected {self.T} controls of size {self.nu}, got an array of shape {U.shape}")
-            return X.T.copy(), U.T.copy()
+            return U.T.copy()
         us = list(us)
         if len(us) != self.T:
             raise ValueError(f"us: expected {self.T} controls (sizes {list(self.nus)}), got {len(us)}")
@@ -432,7 +436,7 @@ class ShootingProblem:
             if u.size not in (n, self.nu):
                 raise ValueError(f"us[{t}]: expected a control of size {n} (node {t}'s), got size {u.size}")
             U[:n, t] = u[:n]
-        return X.T.copy(), U
+        return U
 
     def controls(self, U: np.ndarray) -> np.ndarray | list[np.ndarray]:
         """Stacked controls ``(nu, T)`` back to the user's layout: a ``(T, nu)`` array when every node

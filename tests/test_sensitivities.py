@@ -295,6 +295,40 @@ def test_refused_on_a_kink_and_on_a_degenerate_active_set():
         s.sensitivities()
 
 
+@pytest.mark.parametrize("backend", ["compiled", "interpreted"])
+def test_refused_at_non_finite_points_and_for_non_finite_losses(backend):
+    """The build's checks (one call: every term before any is used) and the adjoint's, on both backends: NaN or inf
+    in the trajectory, a cost that is NaN at the point (its derivatives too), NaN in a loss's gradient — with and
+    without controls fixed at a bound (the gradient's two paths)."""
+    p = unicycle(T=5)
+    s = solve(p)
+    xs, us = np.asarray(s.xs), np.asarray(s.us)
+    for bad_xs, bad_us, what in ((xs.copy(), us, "xs"), (xs, us.copy(), "us")):
+        (bad_xs if what == "xs" else bad_us)[2, 1] = np.nan if what == "xs" else np.inf
+        with pytest.raises(ValueError, match=f"{what}: expected finite values"):
+            Sensitivities(p, bad_xs, bad_us, backend=backend)
+    # √x₀ at x₀ < 0: the cost and its derivatives are NaN at the point; the residual alone would not say (NaN > tol is
+    # false)
+    x, u = ca.SX.sym("x", 1), ca.SX.sym("u", 1)
+    run = ocp.ActionModel(x, u, x + u, cost=ca.sqrt(x[0]) + u[0] ** 2, name="sqrt_cost")
+    term = ocp.ActionModel(x, ca.SX.sym("u", 0), x, cost=x[0] ** 2, name="sqrt_cost_T")
+    q = ocp.ShootingProblem([-1.0], [run] * 3, term)
+    with pytest.raises(SensitivityError, match="not finite"):
+        Sensitivities(q, np.full((4, 1), -1.0), np.zeros((3, 1)), backend=backend)
+    S = Sensitivities(p, xs, us, backend=backend)
+    box = unicycle(T=20, u_bounds=([-0.6, -0.6], [0.6, 0.6]))
+    B = Sensitivities.of(solve(box, box=True), backend=backend)
+    assert not B.free.all()
+    for sens, prob in ((S, p), (B, box)):
+        gx, gu = np.zeros((prob.T + 1, 3)), np.zeros((prob.T, 2))
+        assert np.isfinite(sens.gradient(gx, gu)["goal"]).all()
+        for arr in (gx, gu):
+            arr[1, 0] = np.nan
+            with pytest.raises(ValueError, match="dxs, dus: expected finite values"):
+                sens.gradient(gx, gu)
+            arr[1, 0] = 0.0
+
+
 def test_refused_for_callbacks_and_path_constraints_and_bad_arguments():
     p = unicycle()
     s = solve(p)

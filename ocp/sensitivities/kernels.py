@@ -427,7 +427,7 @@ def _masked(sym: ca.SX, mask) -> ca.SX:
 
 
 def adjoint(ndx: int, nu: int, T: int, blocks: list[tuple], n_terminal: int) -> ca.Function:
-    r"""``(Fx, Fu, K, Quu_chol, Vxx, gx, gu, Hxp, Hup, Fp, Hxp_T) -> (grad, mu0)``: the whole adjoint of a loss with
+    r"""``(Fx, Fu, K, Quu_chol, Vxx, gx, gu, Hxp, Hup, Fp, Hxp_T) -> (grad, mu0, finite)``: the whole adjoint of a loss with
     tangent gradients ``gx = ∂L/∂δxs`` (ndx, T+1) and ``gu = ∂L/∂us`` (nu, T), in one Function: the vector pass
     (:func:`value_gradients`) with linear terms ``−gx, −gu`` and no offsets, the rollout of its solution ``w``
     (:func:`linear_rollout` from ``w₀ = 0``), the multipliers ``μₜ = −(Vxxₜ wxₜ + Vxₜ)`` and
@@ -438,7 +438,8 @@ def adjoint(ndx: int, nu: int, T: int, blocks: list[tuple], n_terminal: int) -> 
     nodes with ``np`` parameters each (the problem's groups, in order) and the :func:`structural_nonzeros` of their
     ``Hxp, Hup, Fp`` (``{name: mask or None}``: the products skip the rest — a state-regularisation target's 37
     entries reach ``Hxp`` on a diagonal and ``Fp`` nowhere), ``n_terminal`` the terminal node's parameters; ``grad``
-    is the stacked vector (running nodes in order, then the terminal). Layout of the rest as :func:`value_gradients`."""
+    is the stacked vector (running nodes in order, then the terminal); ``finite`` (2,) whether ``gx, gu`` and whether
+    ``grad, mu0`` are finite (:func:`all_finite`). Layout of the rest as :func:`value_gradients`."""
     M = ca.MX.sym
     nP = sum((b - a) * n for a, b, n, _ in blocks)
     FX, FU, KK, QI, VXX = (M("Fx", ndx, T * ndx), M("Fu", ndx, T * nu), M("K", nu, T * ndx), M("Quu_chol", nu, T * nu),
@@ -463,9 +464,17 @@ def adjoint(ndx: int, nu: int, T: int, blocks: list[tuple], n_terminal: int) -> 
                                             mu[:, a + 1 : b + 1])))
         col += (b - a) * n
     parts.append(-ca.mtimes(HXPT.T, wx[:, T]))
+    grad, mu0 = ca.vertcat(*parts), mu[:, 0]
     return ca.Function(f"adjoint_{ndx}_{nu}_{T}", [FX, FU, KK, QI, VXX, GX, GU, HXP, HUP, FP, HXPT],
-                       [ca.vertcat(*parts), mu[:, 0]],
-                       ["Fx", "Fu", "K", "Quu_chol", "Vxx", "gx", "gu", "Hxp", "Hup", "Fp", "Hxp_T"], ["grad", "mu0"])
+                       [grad, mu0, ca.vertcat(all_finite(GX, GU), all_finite(grad, mu0))],
+                       ["Fx", "Fu", "K", "Quu_chol", "Vxx", "gx", "gu", "Hxp", "Hup", "Fp", "Hxp_T"], ["grad", "mu0", "finite"])
+
+
+def all_finite(*exprs) -> ca.MX:
+    """1 when every entry of ``exprs`` is finite, else 0 — NaN-aware (CasADi's ``fmin``/``fmax`` skip a NaN; a
+    comparison with one is false)."""
+    flags = [ca.vec(ca.fabs(e) < ca.inf) for e in exprs if e.numel()]
+    return ca.mmin(ca.vertcat(*flags)) if flags else ca.DM(1.0)
 
 
 def cholesky_factors(nu: int, T: int) -> ca.Function:

@@ -49,9 +49,11 @@ import casadi as ca
 import numpy as np
 
 from ..actions.lq import difference_jacobian, integrate_jacobian
+from ..backend import resolve_backend
 from ..backend.buffers import BufferedFunction
 from ..backend.steps import state_functions
 from ..problem import ShootingProblem
+from ..solvers.base import SolverStatus
 from . import kernels
 
 
@@ -96,6 +98,8 @@ def _F(rows: int, cols: int) -> np.ndarray:
 _RUNNING = (("Fx", "ndx", "ndx"), ("Fu", "ndx", "nu"), ("Lx", "ndx", 1), ("Lu", "nu", 1), ("gap", "ndx", 1),
             ("Hxx", "ndx", "ndx"), ("Hxu", "ndx", "nu"), ("Huu", "nu", "nu"))
 _PARAMETRIC = (("Hxp", "ndx"), ("Hup", "nu"), ("Fp", "ndx"))
+#: The LQ's terms a :class:`Sensitivities` keeps.
+_TERMS = ("Fx", "Fu", "Hxx", "Hxu", "Huu", "Hxp", "Hup", "Fp", "Hxx_T", "Hxp_T")
 
 
 class HorizonKernels:
@@ -113,62 +117,38 @@ class HorizonKernels:
         size = {"ndx": ndx, "nu": nu, 1: 1}
         off = p._p_offset
         self.X, self.U = _F(p.nx, T + 1), _F(nu, T)
-        self.ps = np.zeros(int(off[-1]))
-        self.lam = _F(ndx, T + 1)
+        self.ps, self.x0 = np.zeros(int(off[-1])), np.zeros(p.nx)
+        self.lam, self.Qu = _F(ndx, T + 1), _F(nu, T)
         self.arrays = {k: _F(size[r], T * size[c]) for k, r, c in _RUNNING}
         self.arrays.update({k: _F(size[r], int(off[T])) for k, r in _PARAMETRIC})
         self.arrays.update(Lx_T=_F(ndx, 1), Hxx_T=_F(ndx, ndx), Hxp_T=_F(ndx, int(off[-1] - off[T])))
+        #: the Riccati pass's matrices (K, Vxx, Quu, its ok flag) and Quu's Cholesky factors
+        self.factor = {"K": _F(nu, T * ndx), "Vxx": _F(ndx, (T + 1) * ndx), "Quu": _F(nu, T * nu), "ok": _F(1, 1),
+                       "Quu_chol": _F(nu, T * nu)}
         # the distinct (node, terminal, padding) kernels, built and compiled concurrently
         nodes = {(id(g.node), False): (g.node, False, p.nu - g.model.nu) for g in p.groups}
         nodes[(id(p.terminal_model), True)] = (p.terminal_model, True, 0)
         with ThreadPoolExecutor(max_workers=2) as pool:
             built = dict(zip(nodes, pool.map(lambda args: _node_kernels(*args, backend), nodes.values())))
-        self._first, self._second, self._margins = [], [], []
         #: the controls that are not a node's padding (T, nu)
         self.unpadded = np.ones((T, nu), bool)
         for t, n in enumerate(p.nus):
             self.unpadded[t, n:] = False
+        #: the adjoint's totals over the nodes: (the slot of every entry of ps — the last one for discrete parameters',
+        #: the number of slots, {continuous parameter: (its slice of the slots, the parameter)})
+        where, n = {}, 0
+        for name, q in p._params.items():
+            if q.allowed is None:
+                where[name], n = (slice(n, n + q.size), q), n + q.size
+        slot = np.full(self.ps.size, n)
+        for name, (s, q) in where.items():
+            slot[p._index[name]] = np.arange(s.start, s.stop)
+        self.parameter_totals = (slot, n, where)
+        #: no control fixed at a bound (T, nu), read-only
+        self.unclamped = np.zeros((T, nu), bool)
+        self.unpadded.setflags(write=False), self.unclamped.setflags(write=False)
         #: the Sensitivities whose terms are views of :attr:`arrays` (weakly; :meth:`claim`)
         self._owner = None
-        for g in p.groups:
-            k = built[(id(g.node), False)]
-            a, b, pa, pb = g.start, g.stop, int(off[g.start]), int(off[g.stop])
-            ins = {"x": self.X[:, a:b], "u": self.U[:, a:b], "p": self.ps[pa:pb], "xref": self.X[:, a + 1 : b + 1]}
-            first = BufferedFunction(_mapped(k["first"], g.size))
-            for name in first.name_in:
-                first.bind(name, ins[name])
-            out = {n: self._block(n, a, b) for n in ("Fx", "Fu", "Lx", "Lu", "gap")}
-            # the curvature's members and their Jacobians (kernels.shared_curvature): from first to second order;
-            # the kink margins
-            extra = {n: a_ for n, a_ in first.allocate_outputs().items() if n in ("z", "Z", "m")}
-            shared = {n: a_ for n, a_ in extra.items() if n != "m"}
-            first.bind_outputs({**out, **extra})
-            if "m" in extra:
-                self._margins.append((g, extra["m"]))
-            second = BufferedFunction(_mapped(k["second"], g.size))
-            available = {**ins, "lam": self.lam[:, a + 1 : b + 1], **shared}
-            for name in second.name_in:   # z, Z exactly when the first-order kernel gives them (shared_curvature)
-                if name not in available:
-                    raise RuntimeError(f"{k['second'].fn.name()}: its input {name!r} has no source among the first-order "
-                                       f"kernel's outputs ({first.name_out})")
-                second.bind(name, available[name])
-            out = {n: self._block(n, a, b) for n in ("Hxx", "Hxu", "Huu")}
-            out.update({n: self.arrays[n][:, pa:pb] for n, _ in _PARAMETRIC})
-            second.bind_outputs(out)
-            self._first.append(first)
-            self._second.append(second)
-        k = built[(id(p.terminal_model), True)]
-        pT = self.ps[int(off[T]):]
-        first = BufferedFunction(_mapped(k["first"], 1))
-        first.bind("x", self.X[:, T:]), first.bind("p", pT)
-        terminal_out = {**first.allocate_outputs(), "Lx": self.arrays["Lx_T"]}
-        first.bind_outputs(terminal_out)
-        self._terminal_margins = terminal_out.get("m")
-        second = BufferedFunction(_mapped(k["second"], 1))
-        second.bind("x", self.X[:, T:]), second.bind("p", pT)
-        second.bind_outputs({"Hxx": self.arrays["Hxx_T"], "Hxp": self.arrays["Hxp_T"]})
-        self._first.append(first)
-        self._second.append(second)
         # the LQ's passes: the solvers' Riccati pass, the costate recursion and the linear rollout
         if backend == "compiled":
             from ..backend.compiled.codegen import CFLAGS_LIGHT, compile_function
@@ -179,22 +159,28 @@ class HorizonKernels:
             from ..backend.interpreted.riccati import backward_function
 
             riccati, passes = (backward_function(p), None), lambda fn: fn  # noqa: E731
+        costate = passes(kernels.costate(ndx, nu, T))
+        cholesky = passes(kernels.cholesky_factors(nu, T)) if nu else None
+        if not p.state.is_vector:
+            _, self.difference = state_functions(p.state)
+        self._build = self._composed(p, built, riccati, costate, cholesky)
+        # the Riccati pass and the factors alone, for an LQ whose terms were changed after the build (fixed controls)
         self.riccati = BufferedFunction(*riccati)
         for name in ("Lx", "Lu", "Lx_T", "preg", "infeas", "fs"):   # the factorisation's: no linear terms, no regularisation
             self.riccati.inputs[name][:] = 0.0
+        self.riccati.bind_outputs({**self.riccati.allocate_outputs(), **{n: self.factor[n] for n in ("K", "Vxx", "Quu", "ok")}})
+        self.cholesky = None
+        if nu:
+            self.cholesky = BufferedFunction(cholesky)
+            self.cholesky.bind("Quu", self.factor["Quu"])
+            self.cholesky.bind_outputs({"L": self.factor["Quu_chol"]})
         self.rollout = BufferedFunction(passes(kernels.linear_rollout(ndx, nu, T)))
-        self._costate = BufferedFunction(passes(kernels.costate(ndx, nu, T)))
         self.value_gradients = BufferedFunction(passes(kernels.value_gradients(ndx, nu, T)))
-        self.cholesky = BufferedFunction(passes(kernels.cholesky_factors(nu, T))) if nu else None
         blocks = [(g.start, g.stop, g.model.nparam, built[(id(g.node), False)]["second"].nonzeros) for g in p.groups]
         self.adjoint = BufferedFunction(passes(kernels.adjoint(ndx, nu, T, blocks, int(off[-1] - off[T]))))
-        for name in ("Fx", "Fu", "Lx", "Lu"):
-            self._costate.bind(name, self.arrays[name])
-        self._costate.bind("Lx_T", self.arrays["Lx_T"])
         # off a vector space: x0 ⊖ x̄₀, and the maps between tangent and coordinates (at every state; at x0)
         if not p.state.is_vector:
             st, x = p.state, ca.SX.sym("x", p.nx)
-            _, self.difference = state_functions(st)
             # in place on the stacked states (a DM round trip of the (nx, (T+1)·ndx) result costs milliseconds)
             self.tangent_maps = BufferedFunction(ca.Function("tangent_map", [x], [ca.densify(integrate_jacobian(st, x))],
                                                              ["x"], ["J"]).map(T + 1))
@@ -202,23 +188,123 @@ class HorizonKernels:
             self.difference_map = BufferedFunction(ca.Function("difference_map", [x], [ca.densify(difference_jacobian(st, x))],
                                                                ["x"], ["J"]))
 
+    def _composed(self, p: ShootingProblem, built: dict, riccati: tuple, costate: ca.Function,
+                  cholesky: ca.Function | None) -> BufferedFunction:
+        """The whole evaluation at a point as one CasADi Function of ``(X, U, ps)``, evaluated in one call: each node
+        group's first-order kernel (with its kink margins and the curvature's ``z, Z``), the costate recursion
+        ``λ, Qu``, each group's second-order kernel at ``λ``, the Riccati pass of the LQ (``K, Vxx, Quu``, ``ok``) and
+        ``Quu``'s Cholesky factors. Its outputs are written straight into :attr:`arrays` (each group's column block),
+        :attr:`lam`, :attr:`Qu` and :attr:`factor`; ``z, Z`` stay inside. And :attr:`checks`, what the caller tests
+        before it uses any of them (NaN-aware: CasADi's max and min skip a NaN, its comparisons are false):
+        ``[X finite, U finite, ‖Lu‖∞, ‖Qu‖∞ (but the padding), ‖gaps, x0 ⊖ X₀‖∞, the smallest kink margin (inf: none;
+        a margin may be infinite — a switch against an infinite bound), the first-order terms, λ, Qu and the gaps finite,
+        the Cholesky factors finite]``."""
+        T, off = p.T, p._p_offset
+        X, U, P = ca.MX.sym("X", p.nx, T + 1), ca.MX.sym("U", p.nu, T), ca.MX.sym("ps", self.ps.size)
+        x0 = ca.MX.sym("x0", p.nx)
+        outs: dict[str, ca.MX] = {}      # output name -> expression
+        into: dict[str, np.ndarray] = {}  # output name -> the array it is written into
+        full: dict[str, list] = {n: [] for n, _, _ in _RUNNING}   # the groups' blocks, for the passes
+        self._margins = []
+
+        def emit(name: str, expr: ca.MX, array: np.ndarray | None = None) -> np.ndarray:
+            outs[name] = expr
+            into[name] = _F(*expr.shape) if array is None else array
+            return into[name]
+
+        def ins_of(g, a, b, pa, pb, fn):
+            return {"x": X[:, a:b], "u": U[:, a:b], "xref": X[:, a + 1 : b + 1],
+                    "p": ca.reshape(P[pa:pb], fn.size1_in("p") if "p" in fn.name_in() else 0, b - a)}
+
+        shared = []
+        for i, g in enumerate(p.groups):
+            k = built[(id(g.node), False)]
+            a, b, pa, pb = g.start, g.stop, int(off[g.start]), int(off[g.stop])
+            fn, fixed = _batch(k["first"], g.size)
+            res = fn.call({**{n: v for n, v in ins_of(g, a, b, pa, pb, fn).items() if n in fn.name_in()}, **fixed})
+            for n in ("Fx", "Fu", "Lx", "Lu", "gap"):
+                emit(f"{n}_{i}", res[n], self._block(n, a, b))
+                full[n].append(res[n])
+            if "m" in res:   # the kink margins
+                self._margins.append((g, emit(f"m_{i}", res["m"])))
+            shared.append({n: res[n] for n in ("z", "Z") if n in res})
+        k = built[(id(p.terminal_model), True)]
+        fn, fixed = _batch(k["first"], 1)
+        res = fn.call({"x": X[:, T], "p": P[int(off[T]):], **fixed})
+        emit("Lx_T", res["Lx"], self.arrays["Lx_T"])
+        self._terminal_margins = emit("m_T", res["m"]) if "m" in res else None
+        # λₜ = Lxₜ + Fxₜᵀλₜ₊₁ and Quₜ = Luₜ + Fuₜᵀλₜ₊₁
+        cat = {n: ca.horzcat(*v) for n, v in full.items() if v}
+        res = costate.call({"Fx": cat["Fx"], "Fu": cat["Fu"], "Lx": cat["Lx"], "Lu": cat["Lu"], "Lx_T": outs["Lx_T"]})
+        lam = res["lam"]
+        emit("lam", lam, self.lam), emit("Qu", res["Qu"], self.Qu)
+        for i, g in enumerate(p.groups):
+            k = built[(id(g.node), False)]
+            a, b, pa, pb = g.start, g.stop, int(off[g.start]), int(off[g.stop])
+            fn, fixed = _batch(k["second"], g.size)
+            available = {**ins_of(g, a, b, pa, pb, fn), "lam": lam[:, a + 1 : b + 1], **shared[i]}
+            for name in fn.name_in():   # z, Z exactly when the first-order kernel gives them (shared_curvature)
+                if name not in available and name not in fixed:
+                    raise RuntimeError(f"{k['second'].fn.name()}: its input {name!r} has no source among the first-order "
+                                       f"kernel's outputs ({sorted(shared[i]) + ['Fx', 'Fu', 'Lx', 'Lu', 'gap']})")
+            res = fn.call({**{n: available[n] for n in fn.name_in() if n not in fixed}, **fixed})
+            for n in ("Hxx", "Hxu", "Huu"):
+                emit(f"{n}_{i}", res[n], self._block(n, a, b))
+                full[n].append(res[n])
+            for n, _ in _PARAMETRIC:
+                emit(f"{n}_{i}", res[n], self.arrays[n][:, pa:pb])
+        k = built[(id(p.terminal_model), True)]
+        fn, fixed = _batch(k["second"], 1)
+        res = fn.call({"x": X[:, T], "p": P[int(off[T]):], **fixed})
+        emit("Hxx_T", res["Hxx"], self.arrays["Hxx_T"]), emit("Hxp_T", res["Hxp"], self.arrays["Hxp_T"])
+        # the LQ's factorisation: the Riccati pass with these Hessians, no linear terms, no regularisation
+        fn, fixed = riccati[0], riccati[1] or {}
+        given = {"Fx": ca.horzcat(*full["Fx"]), "Fu": ca.horzcat(*full["Fu"]), "Lxx": ca.horzcat(*full["Hxx"]),
+                 "Lxu": ca.horzcat(*full["Hxu"]), "Luu": ca.horzcat(*full["Huu"]), "Lxx_T": outs["Hxx_T"], **fixed}
+        res = fn.call({n: given.get(n, ca.DM.zeros(fn.sparsity_in(n).shape)) for n in fn.name_in()})
+        for n in ("K", "Vxx", "Quu", "ok"):
+            emit(n, res[n], self.factor[n])
+        if cholesky is not None:   # (from Quu's lower triangle: the pass writes both)
+            emit("Quu_chol", cholesky(res["Quu"]), self.factor["Quu_chol"])
+
+        finite = kernels.all_finite
+
+        def largest(e):
+            return ca.mmax(ca.fabs(e)) if e.numel() else ca.DM(0.0)
+
+        g0 = x0 - X[:, 0] if p.state.is_vector else self.difference(X[:, 0], x0)
+        gaps = ca.vertcat(ca.vec(ca.horzcat(*full["gap"])), g0)
+        margins = [ca.vec(outs[n]) for n in outs if n.startswith("m_")]
+        m = ca.vertcat(*margins) if margins else ca.DM.zeros(0, 1)
+        Lu, Qu = ca.horzcat(*full["Lu"]), outs["Qu"]
+        rest = [cat[n] for n in ("Fx", "Fu", "Lx", "Lu")] + [outs["Lx_T"], lam, Qu, gaps]
+        #: what the caller tests before it uses the outputs (see above)
+        self.checks = emit("checks", ca.vertcat(finite(X), finite(U), largest(Lu), largest(Qu * ca.DM(self.unpadded.T.astype(float))),
+                                                largest(gaps), ca.mmin(m) if m.numel() else ca.DM(np.inf), finite(*rest),
+                                                finite(outs["Quu_chol"]) if cholesky is not None else ca.DM(1.0)))
+        names = list(outs)
+        build = BufferedFunction(ca.Function("sensitivities_build", [X, U, P, x0], [outs[n] for n in names],
+                                             ["X", "U", "ps", "x0"], names))
+        build.bind("X", self.X), build.bind("U", self.U), build.bind("ps", self.ps), build.bind("x0", self.x0)
+        build.bind_outputs(into)
+        return build
+
     def _block(self, name: str, a: int, b: int) -> np.ndarray:
         arr = self.arrays[name]
         w = arr.shape[1] // self.T
         return arr[:, a * w : b * w]
 
-    def load(self, X: np.ndarray, U: np.ndarray, ps: np.ndarray) -> None:
-        """The point the next evaluations are at (copied into the kernels' bound inputs)."""
+    def load(self, X: np.ndarray, U: np.ndarray, ps: np.ndarray, x0: np.ndarray | None = None) -> None:
+        """The point the next evaluations are at (copied into the kernels' bound inputs), and the initial state the
+        gap ``x0 ⊖ X₀`` is measured from."""
         self.X[:], self.U[:], self.ps[:] = X, U, ps
+        if x0 is not None:
+            self.x0[:] = x0
 
-    def first_order(self) -> None:
-        for f in self._first:
-            f.call()
-
-    def second_order(self, lam: np.ndarray) -> None:
-        self.lam[:] = lam
-        for f in self._second:
-            f.call()
+    def evaluate(self) -> None:
+        """Every term of the sensitivity LQ and its factorisation at the loaded point, in one call (see
+        :meth:`_composed`)."""
+        self._build.call()
 
     def claim(self, owner) -> None:
         """The next evaluations overwrite :attr:`arrays`: the object whose terms are views of them (if another)
@@ -230,7 +316,7 @@ class HorizonKernels:
 
     def kinks(self, tol: float) -> list[int]:
         """The nodes at which a switch of the cost or dynamics is within ``tol`` of its point (from the margins of
-        the last :meth:`first_order`)."""
+        the last :meth:`evaluate`)."""
         found: set[int] = set()
         for g, m in self._margins:
             near = m < tol
@@ -239,11 +325,6 @@ class HorizonKernels:
         if self._terminal_margins is not None and np.any(self._terminal_margins < tol):
             found.add(self.T)
         return sorted(found)
-
-    def costate(self) -> tuple[np.ndarray, np.ndarray]:
-        """``λ`` (ndx, T+1) and ``Qu`` (nu, T) from the first-order terms (:func:`crocas.ocp.sensitivities.kernels.costate`)."""
-        out = self._costate.call()
-        return out["lam"], out["Qu"]
 
 
 #: Kernels per distinct node model (built once per model and process; compiled C is cached on disk too).
@@ -309,13 +390,15 @@ def _with_margins(first: ca.Function, margins: ca.Function | None, nu: int) -> c
     return ca.Function(first.name(), ins, first.call(ins) + [m], first.name_in(), first.name_out() + ["m"])
 
 
-def _mapped(kernel: _Kernel, n: int) -> ca.Function:
-    """``kernel`` over ``n`` column blocks: its compiled batch, or CasADi's ``map`` (dense outputs)."""
+def _batch(kernel: _Kernel, n: int) -> tuple[ca.Function, dict]:
+    """``kernel`` over ``n`` column blocks and the values of its fixed inputs: its compiled batch (the library's own
+    Function, no copies: :func:`~crocas.ocp.backend.compiled.codegen.compile_batched`), or CasADi's ``map`` (dense
+    outputs)."""
     if kernel.compiled:
-        return kernel.fn(n)
+        return kernel.fn(n, raw=True), {"n": n, "threads": 1}
     from ..backend.compiled.codegen import dense_outputs
 
-    return dense_outputs(kernel.fn if n == 1 else kernel.fn.map(n))
+    return dense_outputs(kernel.fn if n == 1 else kernel.fn.map(n)), {}
 
 
 def horizon_kernels(problem: ShootingProblem, backend: str) -> HorizonKernels:
@@ -364,9 +447,6 @@ class Sensitivities:
                  tol: float = 1e-6, kink_tol: float = 1e-9, backend: str | None = None):
         if not isinstance(problem, ShootingProblem):
             raise ValueError(f"problem: expected an ocp.ShootingProblem, got {type(problem).__name__}")
-        from ..backend import resolve_backend
-        from ..solvers.base import SolverStatus
-
         for name, v in (("tol", tol), ("kink_tol", kink_tol)):
             if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not 0 < v < 1:
                 raise ValueError(f"{name}: expected a number in (0, 1), got {v!r}")
@@ -386,10 +466,7 @@ class Sensitivities:
         backend = resolve_backend(backend, None, problem)
         self.problem = p = problem
         self.backend = "interpreted" if backend == "reference" else backend
-        X, U = p.stack(xs, us)
-        for what, arr in (("xs", X), ("us", U)):
-            if not np.all(np.isfinite(arr)):
-                raise ValueError(f"{what}: expected finite values, got NaN or inf entries")
+        X, U = p.stack(xs, us)   # (their finiteness: the build's first checks)
         self.X, self.U, self.x0, self.ps = X, U, p.x0.copy(), p.ps
         self.control_limits = bool(control_limits)
         self._tangents = None   # ∂(x̄ ⊕ δx)/∂δx at the states, when first needed
@@ -432,22 +509,26 @@ class Sensitivities:
     # ---- evaluation at the solution -------------------------------------------------------------
     def _evaluate(self, tol: float, kink_tol: float) -> None:
         p, hk = self.problem, self._kernels
-        T, nu = p.T, p.nu
+        nu = p.nu
         hk.claim(self)
-        hk.load(self.X, self.U, self.ps)
-        hk.first_order()
-        kinks = hk.kinks(kink_tol)
+        hk.load(self.X, self.U, self.ps, self.x0)
+        hk.evaluate()   # every term and the factorisation in one call: each is checked here before it is used
+        x_finite, u_finite, lu_max, qu_max, gap_max, margin_min, terms_finite, _ = hk.checks[:, 0].tolist()
+        for what, ok in (("xs", x_finite), ("us", u_finite)):
+            if ok != 1.0:
+                raise ValueError(f"{what}: expected finite values, got NaN or inf entries")
+        kinks = hk.kinks(kink_tol) if margin_min < kink_tol else []
         if kinks:
             raise SensitivityError(f"xs, us: the solution sits on a kink of the cost or dynamics (a switch — fmax/fmin, "
                                    f"if_else, fabs — within {kink_tol:g} of its point) at node(s) {kinks[:10]}: it is not "
                                    "differentiable there")
-        a = hk.arrays
-        Lu = a["Lu"].T
-        lam_F, Qu_F = hk.costate()   # λₜ = Lxₜ + Fxₜᵀλₜ₊₁ and Quₜ = Luₜ + Fuₜᵀλₜ₊₁
-        lam, Qu = lam_F.T.copy(), Qu_F.T.copy()
-        free = hk.unpadded.copy()   # not the padding of a node with fewer controls
-        scale = 1.0 + _max_abs(Lu)
-        clamped = np.zeros((T, nu), bool)
+        if terms_finite != 1.0:
+            raise SensitivityError("xs, us: the cost or dynamics, their first derivatives or the costates are not finite "
+                                   "(NaN or inf) at this point: it is not a solution")
+        lam, Qu = hk.lam.T.copy(), hk.Qu.T   # λₜ = Lxₜ + Fxₜᵀλₜ₊₁ and Quₜ = Luₜ + Fuₜᵀλₜ₊₁
+        free = hk.unpadded   # not the padding of a node with fewer controls
+        scale = 1.0 + lu_max
+        clamped = None
         if self.control_limits:
             lb = np.array([np.concatenate([m.u_lb, np.full(p.nu - m.nu, -np.inf)]) for m in p.running_models])
             ub = np.array([np.concatenate([m.u_ub, np.full(p.nu - m.nu, np.inf)]) for m in p.running_models])
@@ -464,19 +545,18 @@ class Sensitivities:
                     f"not above tol = {tol:g} (x (1 + ‖Lu‖∞)): the active set is degenerate there (or the bound is not "
                     "optimal) and the solution map has a kink: its sensitivities do not exist")
             clamped = at_lb | at_ub
-            free &= ~clamped
-        self.free, self.lam = free, lam
-        self.residual = _max_abs(Qu[free]) / scale
-        g0 = self.x0 - self.X[:, 0] if p.state.is_vector else np.asarray(hk.difference(self.X[:, 0], self.x0)).reshape(-1)
-        self.gap = max(_max_abs(a["gap"]), _max_abs(g0))
-        if self.residual > tol or self.gap > tol:
+            free = free & ~clamped
+            qu_max = _max_abs(Qu[free])
+        self.free, self.lam = free.copy(), lam
+        self.residual, self.gap = qu_max / scale, gap_max
+        if not (self.residual <= tol and self.gap <= tol):   # (NaN fails)
             raise SensitivityError(f"xs, us: not a solution to tol = {tol:g}: stationarity residual ‖Lu + Fuᵀλ′‖∞ = "
                                    f"{self.residual:.3e} (relative), largest gap {self.gap:.3e}; solve to a tighter "
                                    "th_stop first")
-        hk.second_order(lam_F)
-        keep = ("Fx", "Fu", "Hxx", "Hxu", "Huu", "Hxp", "Hup", "Fp", "Hxx_T", "Hxp_T")
-        self.terms = {k: a[k] for k in keep}   # views, until another evaluation on the problem's kernels (claim)
-        if clamped.any():   # fixed controls: inert, like a padding
+        a = hk.arrays
+        self.terms = {k: a[k] for k in _TERMS}   # views, until another evaluation on the problem's kernels (claim)
+        refactor = clamped is not None and bool(clamped.any())
+        if refactor:   # fixed controls: inert, like a padding
             m = self.terms
             for t, i in zip(*np.nonzero(clamped)):
                 c = t * nu + i
@@ -486,10 +566,10 @@ class Sensitivities:
                 m["Huu"][:, c] = 0.0
                 m["Huu"][i, c] = 1.0
                 m["Hup"][i, int(p._p_offset[t]) : int(p._p_offset[t + 1])] = 0.0
-        self._clamped = clamped
+        self._clamped = clamped if refactor else hk.unclamped
         # the factorisation exists (every Quu positive definite), or these sensitivities do not; its matrices are kept:
         # each LQ solve after is the vector half of the pass (kernels.value_gradients)
-        self._factor = self._full_riccati()
+        self._factor = self._factorisation(refactor)
 
     def _own_terms(self) -> None:
         """Copy the terms and the factorisation out of the problem's shared kernel arrays (another evaluation is
@@ -497,25 +577,24 @@ class Sensitivities:
         self.__dict__.update(_shared_copies(self.__dict__))
 
     # ---- the LQ solve ---------------------------------------------------------------------------
-    def _full_riccati(self) -> dict:
+    def _factorisation(self, refactor: bool) -> dict:
         """The Riccati pass of the sensitivities' LQ (its matrices: ``K``, ``Vxx``, and the Cholesky factor of each
-        ``Quu``); raises :class:`SensitivityError` where a ``Quu`` is not positive definite."""
-        ev, m = self._kernels.riccati, self.terms
-        T, nu = self.problem.T, self.problem.nu
-        for name, key in (("Fx", "Fx"), ("Fu", "Fu"), ("Lxx", "Hxx"), ("Lxu", "Hxu"), ("Luu", "Huu"), ("Lxx_T", "Hxx_T")):
-            ev.bind(name, m[key])
-        out = ev.call()
-        if out["ok"][0, 0] != 1.0:
-            raise SensitivityError(self._not_positive_definite(out["Quu"]))
-        L = np.zeros((nu, T * nu), order="F")
-        if nu:   # (from Quu's lower triangle: the pass writes both)
-            chol = self._kernels.cholesky
-            chol.bind("Quu", out["Quu"])
-            L = chol.call()["L"]
-            if not np.all(np.isfinite(L)):
-                raise SensitivityError(self._not_positive_definite(out["Quu"]))
+        ``Quu``): the build's, or run again on the terms (``refactor``: they were changed after the build); raises
+        :class:`SensitivityError` where a ``Quu`` is not positive definite."""
+        hk = self._kernels
+        f = hk.factor
+        if refactor:
+            ev, m = hk.riccati, self.terms
+            for name, key in (("Fx", "Fx"), ("Fu", "Fu"), ("Lxx", "Hxx"), ("Lxu", "Hxu"), ("Luu", "Huu"), ("Lxx_T", "Hxx_T")):
+                ev.bind(name, m[key])
+            ev.call()
+            if hk.cholesky is not None:
+                hk.cholesky.call()
+        finite = np.all(np.isfinite(f["Quu_chol"])) if refactor else hk.checks[-1, 0] == 1.0   # (the build's: its check)
+        if f["ok"][0, 0] != 1.0 or not finite:
+            raise SensitivityError(self._not_positive_definite(f["Quu"]))
         # views of the passes' outputs, as the terms (HorizonKernels.claim)
-        return {"K": out["K"], "Vxx": out["Vxx"], "Quu_chol": L}
+        return {n: f[n] for n in ("K", "Vxx", "Quu_chol")}
 
     def _riccati(self, qx: np.ndarray, qu: np.ndarray, qT: np.ndarray, fs: np.ndarray | None) -> dict:
         """The LQ's Riccati pass for linear terms ``qx (ndx, T)``, ``qu (nu, T)``, ``qT (ndx,)`` and offsets ``fs``
@@ -639,30 +718,39 @@ class Sensitivities:
             raise ValueError(f"dxs: expected shape {(T + 1, rows)} (∂L/∂xs{'' if coordinates else ' in the tangent'}), "
                              f"got {gx.shape}")
         try:
-            _, gu = p.stack(np.zeros((T + 1, p.nx)), dus)
+            gu = p.stack_controls(dus)
         except ValueError as e:
             raise ValueError(f"dus: {e}") from None
-        if not (np.all(np.isfinite(gx)) and np.all(np.isfinite(gu))):
+        hk = self._kernels
+        clamped = self._clamped is not hk.unclamped
+        if clamped and not (np.all(np.isfinite(gx)) and np.all(np.isfinite(gu))):   # (else checked by the kernel)
             raise ValueError("dxs, dus: expected finite values, got NaN or inf entries")
         if coordinates and not p.state.is_vector:
             gx = np.matmul(gx[:, None, :], self._tangent_maps())[:, 0, :]
-        gu = np.where(self._clamped.T, 0.0, gu)
-        ev, m, f = self._kernels.adjoint, self.terms, self._factor
+        if clamped:
+            gu = np.where(self._clamped.T, 0.0, gu)
+        ev, m, f = hk.adjoint, self.terms, self._factor
         for name, arr in (("Fx", m["Fx"]), ("Fu", m["Fu"]), ("K", f["K"]), ("Quu_chol", f["Quu_chol"]), ("Vxx", f["Vxx"]),
                           ("Hxp", m["Hxp"]), ("Hup", m["Hup"]), ("Fp", m["Fp"]), ("Hxp_T", m["Hxp_T"])):
             ev.bind(name, arr)
         ev.inputs["gx"][:], ev.inputs["gu"][:] = gx.T, gu
         res = ev.call()
-        grad, mu0 = res["grad"][:, 0], res["mu0"][:, 0]
-        if not (np.all(np.isfinite(grad)) and np.all(np.isfinite(mu0))):
+        inputs_finite, outputs_finite = res["finite"][:, 0].tolist()
+        if inputs_finite != 1.0:
+            raise ValueError("dxs, dus: expected finite values, got NaN or inf entries")
+        if outputs_finite != 1.0:
             raise SensitivityError("the sensitivity LQ's solve gave non-finite values (its factorisation is too badly "
                                    "conditioned for these linear terms)")
+        grad, mu0 = res["grad"][:, 0], res["mu0"][:, 0]
         out: dict[str, np.ndarray] = {}
-        for name, q in p._params.items():
-            if q.allowed is not None:
-                continue
-            per = grad[p._index[name]]   # (nodes that hold it, size)
-            out[name] = np.array([q.unflat(r) for r in per]) if per_node else q.unflat(per.sum(axis=0))
+        if per_node:
+            for name, q in p._params.items():
+                if q.allowed is None:
+                    out[name] = np.array([q.unflat(r) for r in grad[p._index[name]]])   # (nodes that hold it, size)
+        else:   # the totals over the nodes of every parameter at once
+            slot, n, where = hk.parameter_totals
+            totals = np.bincount(slot, weights=grad, minlength=n + 1)
+            out.update((name, q.unflat(totals[s])) for name, (s, q) in where.items())
         out["x0"] = mu0.copy()
         if coordinates and not p.state.is_vector:
             dmap = self._kernels.difference_map
