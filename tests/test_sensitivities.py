@@ -285,6 +285,11 @@ def test_refused_on_a_kink_and_on_a_degenerate_active_set():
     p = ocp.ShootingProblem([0.0], [run] * 2, term)
     with pytest.raises(SensitivityError, match="kink"):
         Sensitivities(p, np.zeros((3, 1)), np.full((2, 1), 0.3))
+    # the node is named when its model runs twice, apart (the two runs are evaluated in one batch of that model)
+    other = ocp.ActionModel(x, u, x, cost=u[0] ** 2 + 0.5 * x[0] ** 2, name="smooth")
+    p = ocp.ShootingProblem([0.0], [run, run, other, run, run], term)
+    with pytest.raises(SensitivityError, match=r"node\(s\) \[3\]"):
+        Sensitivities(p, np.zeros((6, 1)), np.array([[0.0], [0.1], [0.3], [0.3], [0.2]]))
     # the unconstrained optimum u = 0.5 exactly at the bound 0.5: an active bound with a zero multiplier
     run = ocp.ActionModel(x, u, x, cost=0.5 * (u[0] - 0.5) ** 2 + 0.5 * x[0] ** 2, name="tie", u_bounds=([-0.5], [0.5]))
     p = ocp.ShootingProblem([0.0], [run] * 2, term)

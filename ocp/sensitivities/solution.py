@@ -190,9 +190,9 @@ class HorizonKernels:
 
     def _composed(self, p: ShootingProblem, built: dict, riccati: tuple, costate: ca.Function,
                   cholesky: ca.Function | None) -> BufferedFunction:
-        """The whole evaluation at a point as one CasADi Function of ``(X, U, ps)``, evaluated in one call: each node
-        group's first-order kernel (with its kink margins and the curvature's ``z, Z``), the costate recursion
-        ``λ, Qu``, each group's second-order kernel at ``λ``, the Riccati pass of the LQ (``K, Vxx, Quu``, ``ok``) and
+        """The whole evaluation at a point as one CasADi Function of ``(X, U, ps, x0)``, evaluated in one call: each node
+        model's first-order kernel over all its nodes (with its kink margins and the curvature's ``z, Z``), the costate recursion
+        ``λ, Qu``, each model's second-order kernel at ``λ``, the Riccati pass of the LQ (``K, Vxx, Quu``, ``ok``) and
         ``Quu``'s Cholesky factors. Its outputs are written straight into :attr:`arrays` (each group's column block),
         :attr:`lam`, :attr:`Qu` and :attr:`factor`; ``z, Z`` stay inside. And :attr:`checks`, what the caller tests
         before it uses any of them (NaN-aware: CasADi's max and min skip a NaN, its comparisons are false):
@@ -204,7 +204,6 @@ class HorizonKernels:
         x0 = ca.MX.sym("x0", p.nx)
         outs: dict[str, ca.MX] = {}      # output name -> expression
         into: dict[str, np.ndarray] = {}  # output name -> the array it is written into
-        full: dict[str, list] = {n: [] for n, _, _ in _RUNNING}   # the groups' blocks, for the passes
         self._margins = []
 
         def emit(name: str, expr: ca.MX, array: np.ndarray | None = None) -> np.ndarray:
@@ -212,22 +211,47 @@ class HorizonKernels:
             into[name] = _F(*expr.shape) if array is None else array
             return into[name]
 
-        def ins_of(g, a, b, pa, pb, fn):
-            return {"x": X[:, a:b], "u": U[:, a:b], "xref": X[:, a + 1 : b + 1],
-                    "p": ca.reshape(P[pa:pb], fn.size1_in("p") if "p" in fn.name_in() else 0, b - a)}
-
-        shared = []
+        # the groups (runs of consecutive nodes) of each node model, in time order: one call of its kernels over all
+        # of them (each kernel's code — megabytes for a legged robot's contact dynamics — runs once per evaluation,
+        # not once per run: ~25 % faster on ANYmal's trot, whose phases repeat)
+        runs: dict[int, list] = {}
         for i, g in enumerate(p.groups):
-            k = built[(id(g.node), False)]
-            a, b, pa, pb = g.start, g.stop, int(off[g.start]), int(off[g.stop])
-            fn, fixed = _batch(k["first"], g.size)
-            res = fn.call({**{n: v for n, v in ins_of(g, a, b, pa, pb, fn).items() if n in fn.name_in()}, **fixed})
-            for n in ("Fx", "Fu", "Lx", "Lu", "gap"):
-                emit(f"{n}_{i}", res[n], self._block(n, a, b))
-                full[n].append(res[n])
-            if "m" in res:   # the kink margins
-                self._margins.append((g, emit(f"m_{i}", res["m"])))
-            shared.append({n: res[n] for n in ("z", "Z") if n in res})
+            runs.setdefault(id(g.node), []).append((i, g))
+        width = {"Fx": p.ndx, "Fu": p.nu, "Lx": 1, "Lu": 1, "gap": 1, "Hxx": p.ndx, "Hxu": p.nu, "Huu": p.nu}
+        blocks: dict[str, dict[int, ca.MX]] = {n: {} for n in width}   # name -> group -> its block, for the passes
+
+        def gathered(gs, take):
+            parts = [take(g) for _, g in gs]
+            return parts[0] if len(parts) == 1 else ca.horzcat(*parts)
+
+        def ins_of(gs, fn):
+            rows = fn.size1_in("p") if "p" in fn.name_in() else 0
+            return {"x": gathered(gs, lambda g: X[:, g.start : g.stop]), "u": gathered(gs, lambda g: U[:, g.start : g.stop]),
+                    "xref": gathered(gs, lambda g: X[:, g.start + 1 : g.stop + 1]),
+                    "p": gathered(gs, lambda g: ca.reshape(P[int(off[g.start]) : int(off[g.stop])], rows, g.size))}
+
+        def scatter(gs, name, expr, w, array_of):
+            """The batch output ``expr`` (``w`` columns per node) into each group's block."""
+            c = 0
+            for i, g in gs:
+                part = expr if len(gs) == 1 else expr[:, c * w : (c + g.size) * w]
+                emit(f"{name}_{i}", part, array_of(g))
+                if name in blocks:
+                    blocks[name][i] = part
+                c += g.size
+
+        shared = {}
+        for key, gs in runs.items():
+            k, n = built[(key, False)], sum(g.size for _, g in gs)
+            fn, fixed = _batch(k["first"], n)
+            res = fn.call({**{a: v for a, v in ins_of(gs, fn).items() if a in fn.name_in()}, **fixed})
+            for name in ("Fx", "Fu", "Lx", "Lu", "gap"):
+                scatter(gs, name, res[name], width[name], lambda g, name=name: self._block(name, g.start, g.stop))
+            if "m" in res:   # the kink margins, and the node of each column
+                nodes = np.concatenate([np.arange(g.start, g.stop) for _, g in gs])
+                self._margins.append((nodes, emit(f"m_{len(self._margins)}", res["m"])))
+            shared[key] = {a: res[a] for a in ("z", "Z") if a in res}
+        full = {name: [b[i] for i in sorted(b)] for name, b in blocks.items()}
         k = built[(id(p.terminal_model), True)]
         fn, fixed = _batch(k["first"], 1)
         res = fn.call({"x": X[:, T], "p": P[int(off[T]):], **fixed})
@@ -238,21 +262,21 @@ class HorizonKernels:
         res = costate.call({"Fx": cat["Fx"], "Fu": cat["Fu"], "Lx": cat["Lx"], "Lu": cat["Lu"], "Lx_T": outs["Lx_T"]})
         lam = res["lam"]
         emit("lam", lam, self.lam), emit("Qu", res["Qu"], self.Qu)
-        for i, g in enumerate(p.groups):
-            k = built[(id(g.node), False)]
-            a, b, pa, pb = g.start, g.stop, int(off[g.start]), int(off[g.stop])
-            fn, fixed = _batch(k["second"], g.size)
-            available = {**ins_of(g, a, b, pa, pb, fn), "lam": lam[:, a + 1 : b + 1], **shared[i]}
+        for key, gs in runs.items():
+            k, n, npar = built[(key, False)], sum(g.size for _, g in gs), gs[0][1].model.nparam
+            fn, fixed = _batch(k["second"], n)
+            available = {**ins_of(gs, fn), "lam": gathered(gs, lambda g: lam[:, g.start + 1 : g.stop + 1]), **shared[key]}
             for name in fn.name_in():   # z, Z exactly when the first-order kernel gives them (shared_curvature)
                 if name not in available and name not in fixed:
                     raise RuntimeError(f"{k['second'].fn.name()}: its input {name!r} has no source among the first-order "
-                                       f"kernel's outputs ({sorted(shared[i]) + ['Fx', 'Fu', 'Lx', 'Lu', 'gap']})")
-            res = fn.call({**{n: available[n] for n in fn.name_in() if n not in fixed}, **fixed})
-            for n in ("Hxx", "Hxu", "Huu"):
-                emit(f"{n}_{i}", res[n], self._block(n, a, b))
-                full[n].append(res[n])
-            for n, _ in _PARAMETRIC:
-                emit(f"{n}_{i}", res[n], self.arrays[n][:, pa:pb])
+                                       f"kernel's outputs ({sorted(shared[key]) + ['Fx', 'Fu', 'Lx', 'Lu', 'gap']})")
+            res = fn.call({**{a: available[a] for a in fn.name_in() if a not in fixed}, **fixed})
+            for name in ("Hxx", "Hxu", "Huu"):
+                scatter(gs, name, res[name], width[name], lambda g, name=name: self._block(name, g.start, g.stop))
+            for name, _ in _PARAMETRIC:
+                scatter(gs, name, res[name], npar,
+                        lambda g, name=name: self.arrays[name][:, int(off[g.start]) : int(off[g.stop])])
+        full.update({name: [blocks[name][i] for i in sorted(blocks[name])] for name in ("Hxx", "Hxu", "Huu")})
         k = built[(id(p.terminal_model), True)]
         fn, fixed = _batch(k["second"], 1)
         res = fn.call({"x": X[:, T], "p": P[int(off[T]):], **fixed})
@@ -318,10 +342,10 @@ class HorizonKernels:
         """The nodes at which a switch of the cost or dynamics is within ``tol`` of its point (from the margins of
         the last :meth:`evaluate`)."""
         found: set[int] = set()
-        for g, m in self._margins:
+        for nodes, m in self._margins:
             near = m < tol
             if near.any():
-                found.update(g.start + int(j) for j in np.nonzero(near)[1])
+                found.update(int(nodes[j]) for j in np.nonzero(near)[1])
         if self._terminal_margins is not None and np.any(self._terminal_margins < tol):
             found.add(self.T)
         return sorted(found)
