@@ -190,15 +190,15 @@ class HorizonKernels:
 
     def _composed(self, p: ShootingProblem, built: dict, riccati: tuple, costate: ca.Function,
                   cholesky: ca.Function | None) -> BufferedFunction:
-        """The whole evaluation at a point as one CasADi Function of ``(X, U, ps, x0)``, evaluated in one call: each node
-        model's first-order kernel over all its nodes (with its kink margins and the curvature's ``z, Z``), the costate recursion
-        ``λ, Qu``, each model's second-order kernel at ``λ``, the Riccati pass of the LQ (``K, Vxx, Quu``, ``ok``) and
+        """The whole evaluation at a point as one CasADi Function of ``(X, U, ps, x0)``, evaluated in one call: each
+        run's first-order kernel (with its kink margins and the curvature's ``z, Z``), the costate recursion
+        ``λ, Qu``, each run's second-order kernel at ``λ``, the Riccati pass of the LQ (``K, Vxx, Quu``, ``ok``) and
         ``Quu``'s Cholesky factors. Its outputs are written straight into :attr:`arrays` (each group's column block),
         :attr:`lam`, :attr:`Qu` and :attr:`factor`; ``z, Z`` stay inside. And :attr:`checks`, what the caller tests
         before it uses any of them (NaN-aware: CasADi's max and min skip a NaN, its comparisons are false):
         ``[X finite, U finite, ‖Lu‖∞, ‖Qu‖∞ (but the padding), ‖gaps, x0 ⊖ X₀‖∞, the smallest kink margin (inf: none;
-        a margin may be infinite — a switch against an infinite bound), the first-order terms, λ, Qu and the gaps finite,
-        the Cholesky factors finite]``."""
+        a margin may be infinite — a switch against an infinite bound), λ, Qu — through which every first-order term
+        propagates — and the gaps finite, the Cholesky factors finite]``."""
         T, off = p.T, p._p_offset
         X, U, P = ca.MX.sym("X", p.nx, T + 1), ca.MX.sym("U", p.nu, T), ca.MX.sym("ps", self.ps.size)
         x0 = ca.MX.sym("x0", p.nx)
@@ -211,46 +211,35 @@ class HorizonKernels:
             into[name] = _F(*expr.shape) if array is None else array
             return into[name]
 
-        # the groups (runs of consecutive nodes) of each node model, in time order: one call of its kernels over all
-        # of them (each kernel's code — megabytes for a legged robot's contact dynamics — runs once per evaluation,
-        # not once per run: ~25 % faster on ANYmal's trot, whose phases repeat)
+        # the runs (groups of consecutive nodes) of each node model one after the other, not in time order: a legged
+        # gait's phases repeat, and each kernel's code (megabytes for a robot's contact dynamics) then stays in cache
+        # from one run to the next (ANYmal trot build 0.88–0.92× in time order; one gathered batch per model is no
+        # faster, and costs copies)
         runs: dict[int, list] = {}
         for i, g in enumerate(p.groups):
             runs.setdefault(id(g.node), []).append((i, g))
-        width = {"Fx": p.ndx, "Fu": p.nu, "Lx": 1, "Lu": 1, "gap": 1, "Hxx": p.ndx, "Hxu": p.nu, "Huu": p.nu}
-        blocks: dict[str, dict[int, ca.MX]] = {n: {} for n in width}   # name -> group -> its block, for the passes
+        order = [(key, i, g) for key, gs in runs.items() for i, g in gs]
+        blocks: dict[str, dict[int, ca.MX]] = {n: {} for n, _, _ in _RUNNING}   # name -> group -> its block, for the passes
 
-        def gathered(gs, take):
-            parts = [take(g) for _, g in gs]
-            return parts[0] if len(parts) == 1 else ca.horzcat(*parts)
-
-        def ins_of(gs, fn):
+        def ins_of(g, fn):
             rows = fn.size1_in("p") if "p" in fn.name_in() else 0
-            return {"x": gathered(gs, lambda g: X[:, g.start : g.stop]), "u": gathered(gs, lambda g: U[:, g.start : g.stop]),
-                    "xref": gathered(gs, lambda g: X[:, g.start + 1 : g.stop + 1]),
-                    "p": gathered(gs, lambda g: ca.reshape(P[int(off[g.start]) : int(off[g.stop])], rows, g.size))}
+            return {"x": X[:, g.start : g.stop], "u": U[:, g.start : g.stop], "xref": X[:, g.start + 1 : g.stop + 1],
+                    "p": ca.reshape(P[int(off[g.start]) : int(off[g.stop])], rows, g.size)}
 
-        def scatter(gs, name, expr, w, array_of):
-            """The batch output ``expr`` (``w`` columns per node) into each group's block."""
-            c = 0
-            for i, g in gs:
-                part = expr if len(gs) == 1 else expr[:, c * w : (c + g.size) * w]
-                emit(f"{name}_{i}", part, array_of(g))
-                if name in blocks:
-                    blocks[name][i] = part
-                c += g.size
+        def block(i, g, name, expr, array):
+            emit(f"{name}_{i}", expr, array)
+            if name in blocks:
+                blocks[name][i] = expr
 
         shared = {}
-        for key, gs in runs.items():
-            k, n = built[(key, False)], sum(g.size for _, g in gs)
-            fn, fixed = _batch(k["first"], n)
-            res = fn.call({**{a: v for a, v in ins_of(gs, fn).items() if a in fn.name_in()}, **fixed})
+        for key, i, g in order:
+            fn, fixed = _batch(built[(key, False)]["first"], g.size)
+            res = fn.call({**{a: v for a, v in ins_of(g, fn).items() if a in fn.name_in()}, **fixed})
             for name in ("Fx", "Fu", "Lx", "Lu", "gap"):
-                scatter(gs, name, res[name], width[name], lambda g, name=name: self._block(name, g.start, g.stop))
+                block(i, g, name, res[name], self._block(name, g.start, g.stop))
             if "m" in res:   # the kink margins, and the node of each column
-                nodes = np.concatenate([np.arange(g.start, g.stop) for _, g in gs])
-                self._margins.append((nodes, emit(f"m_{len(self._margins)}", res["m"])))
-            shared[key] = {a: res[a] for a in ("z", "Z") if a in res}
+                self._margins.append((np.arange(g.start, g.stop), emit(f"m_{i}", res["m"])))
+            shared[i] = {a: res[a] for a in ("z", "Z") if a in res}
         full = {name: [b[i] for i in sorted(b)] for name, b in blocks.items()}
         k = built[(id(p.terminal_model), True)]
         fn, fixed = _batch(k["first"], 1)
@@ -262,20 +251,19 @@ class HorizonKernels:
         res = costate.call({"Fx": cat["Fx"], "Fu": cat["Fu"], "Lx": cat["Lx"], "Lu": cat["Lu"], "Lx_T": outs["Lx_T"]})
         lam = res["lam"]
         emit("lam", lam, self.lam), emit("Qu", res["Qu"], self.Qu)
-        for key, gs in runs.items():
-            k, n, npar = built[(key, False)], sum(g.size for _, g in gs), gs[0][1].model.nparam
-            fn, fixed = _batch(k["second"], n)
-            available = {**ins_of(gs, fn), "lam": gathered(gs, lambda g: lam[:, g.start + 1 : g.stop + 1]), **shared[key]}
+        for key, i, g in order:
+            k = built[(key, False)]
+            fn, fixed = _batch(k["second"], g.size)
+            available = {**ins_of(g, fn), "lam": lam[:, g.start + 1 : g.stop + 1], **shared[i]}
             for name in fn.name_in():   # z, Z exactly when the first-order kernel gives them (shared_curvature)
                 if name not in available and name not in fixed:
                     raise RuntimeError(f"{k['second'].fn.name()}: its input {name!r} has no source among the first-order "
-                                       f"kernel's outputs ({sorted(shared[key]) + ['Fx', 'Fu', 'Lx', 'Lu', 'gap']})")
+                                       f"kernel's outputs ({sorted(shared[i]) + ['Fx', 'Fu', 'Lx', 'Lu', 'gap']})")
             res = fn.call({**{a: available[a] for a in fn.name_in() if a not in fixed}, **fixed})
             for name in ("Hxx", "Hxu", "Huu"):
-                scatter(gs, name, res[name], width[name], lambda g, name=name: self._block(name, g.start, g.stop))
+                block(i, g, name, res[name], self._block(name, g.start, g.stop))
             for name, _ in _PARAMETRIC:
-                scatter(gs, name, res[name], npar,
-                        lambda g, name=name: self.arrays[name][:, int(off[g.start]) : int(off[g.stop])])
+                block(i, g, name, res[name], self.arrays[name][:, int(off[g.start]) : int(off[g.stop])])
         full.update({name: [blocks[name][i] for i in sorted(blocks[name])] for name in ("Hxx", "Hxu", "Huu")})
         k = built[(id(p.terminal_model), True)]
         fn, fixed = _batch(k["second"], 1)
@@ -301,7 +289,10 @@ class HorizonKernels:
         margins = [ca.vec(outs[n]) for n in outs if n.startswith("m_")]
         m = ca.vertcat(*margins) if margins else ca.DM.zeros(0, 1)
         Lu, Qu = ca.horzcat(*full["Lu"]), outs["Qu"]
-        rest = [cat[n] for n in ("Fx", "Fu", "Lx", "Lu")] + [outs["Lx_T"], lam, Qu, gaps]
+        # the first-order terms through what they make (a NaN propagates: 0·NaN is NaN): λₜ = Lxₜ + Fxₜᵀλₜ₊₁ holds
+        # every Lx, Fx; Qu = Lu + Fuᵀλ′ every Lu, Fu (padding columns too) — not the terms themselves, 100 k entries
+        # on a legged robot's horizon
+        rest = [lam, Qu, gaps]
         #: what the caller tests before it uses the outputs (see above)
         self.checks = emit("checks", ca.vertcat(finite(X), finite(U), largest(Lu), largest(Qu * ca.DM(self.unpadded.T.astype(float))),
                                                 largest(gaps), ca.mmin(m) if m.numel() else ca.DM(np.inf), finite(*rest),
