@@ -285,7 +285,7 @@ def test_refused_on_a_kink_and_on_a_degenerate_active_set():
     p = ocp.ShootingProblem([0.0], [run] * 2, term)
     with pytest.raises(SensitivityError, match="kink"):
         Sensitivities(p, np.zeros((3, 1)), np.full((2, 1), 0.3))
-    # the node is named when its model runs twice, apart (the two runs are evaluated in one batch of that model)
+    # the node is named when its model runs twice, apart (each run a call of its own, the two one after the other)
     other = ocp.ActionModel(x, u, x, cost=u[0] ** 2 + 0.5 * x[0] ** 2, name="smooth")
     p = ocp.ShootingProblem([0.0], [run, run, other, run, run], term)
     with pytest.raises(SensitivityError, match=r"node\(s\) \[3\]"):
@@ -332,6 +332,37 @@ def test_refused_at_non_finite_points_and_for_non_finite_losses(backend):
             with pytest.raises(ValueError, match="dxs, dus: expected finite values"):
                 sens.gradient(gx, gu)
             arr[1, 0] = 0.0
+
+
+def test_an_infinite_bound_is_never_active():
+    """With the control boxes as constraints (a box solver's, IPOPT's), a control without a bound (±inf) is free:
+    |u − (−∞)| ≤ 1e-9·∞ holds, and took it for one at its bound — the solution refused as a degenerate active set, or a
+    point that is not a solution accepted with that control fixed."""
+    p = unicycle()   # no bounds: u_lb = −∞, u_ub = +∞
+    s = solve(p)
+    free, fixed = Sensitivities(p, s.xs, s.us), Sensitivities(p, s.xs, s.us, control_limits=True)
+    assert fixed.free.all()
+    close(fixed.jacobian("goal").us, free.jacobian("goal").us, 1e-12)
+    us = np.asarray(s.us).copy()
+    us[3] += 0.05   # not stationary there
+    with pytest.raises(SensitivityError, match="not a solution"):
+        Sensitivities(p, s.xs, us, control_limits=True)
+    # one bounded control, one unbounded: only the bounded one can be fixed
+    q = unicycle(u_bounds=([-0.6, -np.inf], [0.6, np.inf]))
+    box = solve(q, box=True)
+    S = box.sensitivities()
+    U = np.asarray(box.us)
+    assert S.free[:, 1].all() and not S.free[:, 0].all()
+    np.testing.assert_array_equal(~S.free[:, 0], np.isclose(np.abs(U[:, 0]), 0.6, rtol=0, atol=1e-12))
+    fx, fu = finite_differences(q, "goal", GOAL, (box.xs, box.us), box=True)
+    J = S.jacobian("goal")
+    close(J.xs, fx, 1e-6)
+    close(J.us, fu, 1e-6)
+    # a newer object on the same problem: the older one's refactorised LQ (its fixed controls) is its own
+    q.set_parameter("goal", [0.8, -0.2, 0.1])
+    newer = solve(q, box=True).sensitivities()
+    assert not np.array_equal(newer.free, S.free)
+    np.testing.assert_array_equal(S.jacobian("goal").us, J.us)
 
 
 def test_refused_for_callbacks_and_path_constraints_and_bad_arguments():

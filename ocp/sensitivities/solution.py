@@ -103,11 +103,13 @@ _TERMS = ("Fx", "Fu", "Hxx", "Hxu", "Huu", "Hxp", "Hup", "Fp", "Hxx_T", "Hxp_T")
 
 
 class HorizonKernels:
-    """The sensitivity kernels of every node of ``problem`` (:mod:`crocas.ocp.sensitivities.kernels`), evaluated over the horizon in
-    one batched call per node group — compiled C (cached) or CasADi's virtual machine — writing straight into
-    stacked arrays in the solvers' layout (:mod:`crocas.ocp.backend.protocol`), and the backend's Riccati pass
-    bound to them. One per problem and backend (:func:`horizon_kernels`); each evaluation overwrites
-    :attr:`arrays`."""
+    """The sensitivity kernels of every node of ``problem`` (:mod:`crocas.ocp.sensitivities.kernels`), batched over each
+    run of nodes — compiled C (cached) or CasADi's virtual machine — and composed with the costate recursion, the
+    backend's Riccati pass and the Cholesky factors into one Function (:meth:`evaluate`, :meth:`_composed`) writing
+    straight into stacked arrays in the solvers' layout (:mod:`crocas.ocp.backend.protocol`); the LQ's vector passes
+    (:attr:`value_gradients`, :attr:`rollout`, :attr:`adjoint`) and the Riccati pass alone (:attr:`riccati`, for terms
+    changed after the build). One per problem and backend (:func:`horizon_kernels`); each evaluation overwrites
+    :attr:`arrays` and :attr:`factor`."""
 
     def __init__(self, problem: ShootingProblem, backend: str):
         p = problem   # not kept: this object is the value of a weak mapping keyed by the problem
@@ -149,7 +151,7 @@ class HorizonKernels:
         self.unpadded.setflags(write=False), self.unclamped.setflags(write=False)
         #: the Sensitivities whose terms are views of :attr:`arrays` (weakly; :meth:`claim`)
         self._owner = None
-        # the LQ's passes: the solvers' Riccati pass, the costate recursion and the linear rollout
+        # the LQ's passes: the solvers' Riccati pass, the costate recursion, the Cholesky factors, the vector passes
         if backend == "compiled":
             from ..backend.compiled.codegen import CFLAGS_LIGHT, compile_function
             from ..backend.compiled.riccati import backward_external
@@ -161,8 +163,6 @@ class HorizonKernels:
             riccati, passes = (backward_function(p), None), lambda fn: fn  # noqa: E731
         costate = passes(kernels.costate(ndx, nu, T))
         cholesky = passes(kernels.cholesky_factors(nu, T)) if nu else None
-        if not p.state.is_vector:
-            _, self.difference = state_functions(p.state)
         self._build = self._composed(p, built, riccati, costate, cholesky)
         # the Riccati pass and the factors alone, for an LQ whose terms were changed after the build (fixed controls)
         self.riccati = BufferedFunction(*riccati)
@@ -279,12 +279,12 @@ class HorizonKernels:
         if cholesky is not None:   # (from Quu's lower triangle: the pass writes both)
             emit("Quu_chol", cholesky(res["Quu"]), self.factor["Quu_chol"])
 
-        finite = kernels.all_finite
+        finite = kernels.finite_flag
 
         def largest(e):
             return ca.mmax(ca.fabs(e)) if e.numel() else ca.DM(0.0)
 
-        g0 = x0 - X[:, 0] if p.state.is_vector else self.difference(X[:, 0], x0)
+        g0 = x0 - X[:, 0] if p.state.is_vector else state_functions(p.state)[1](X[:, 0], x0)
         gaps = ca.vertcat(ca.vec(ca.horzcat(*full["gap"])), g0)
         margins = [ca.vec(outs[n]) for n in outs if n.startswith("m_")]
         m = ca.vertcat(*margins) if margins else ca.DM.zeros(0, 1)
@@ -538,8 +538,8 @@ class Sensitivities:
                                    f"if_else, fabs — within {kink_tol:g} of its point) at node(s) {kinks[:10]}: it is not "
                                    "differentiable there")
         if terms_finite != 1.0:
-            raise SensitivityError("xs, us: the cost or dynamics, their first derivatives or the costates are not finite "
-                                   "(NaN or inf) at this point: it is not a solution")
+            raise SensitivityError("xs, us: the first derivatives of the cost or the dynamics, or the costates, are not "
+                                   "finite (NaN or inf) at this point: it is not a solution")
         lam, Qu = hk.lam.T.copy(), hk.Qu.T   # λₜ = Lxₜ + Fxₜᵀλₜ₊₁ and Quₜ = Luₜ + Fuₜᵀλₜ₊₁
         free = hk.unpadded   # not the padding of a node with fewer controls
         scale = 1.0 + lu_max
@@ -548,7 +548,8 @@ class Sensitivities:
             lb = np.array([np.concatenate([m.u_lb, np.full(p.nu - m.nu, -np.inf)]) for m in p.running_models])
             ub = np.array([np.concatenate([m.u_ub, np.full(p.nu - m.nu, np.inf)]) for m in p.running_models])
             # at a bound: exactly (a box solver's clamped rollout) or within round-off (an interior point's solution)
-            near = lambda b: np.abs(self.U.T - b) <= 1e-9 * np.maximum(1.0, np.abs(b))  # noqa: E731
+            # (an infinite bound is never near: |u − ∞| ≤ 1e-9·∞ would hold)
+            near = lambda b: np.isfinite(b) & (np.abs(self.U.T - b) <= 1e-9 * np.maximum(1.0, np.abs(b)))  # noqa: E731
             at_lb = ((self.U.T <= lb) | (near(lb) & (Qu > 0))) & free
             at_ub = ((self.U.T >= ub) | (near(ub) & (Qu < 0))) & free
             # the multiplier of an active lower bound is Qu (≥ 0), of an upper one −Qu
@@ -582,6 +583,7 @@ class Sensitivities:
                 m["Huu"][i, c] = 1.0
                 m["Hup"][i, int(p._p_offset[t]) : int(p._p_offset[t + 1])] = 0.0
         self._clamped = clamped if refactor else hk.unclamped
+        self._any_clamped = refactor
         # the factorisation exists (every Quu positive definite), or these sensitivities do not; its matrices are kept:
         # each LQ solve after is the vector half of the pass (kernels.value_gradients)
         self._factor = self._factorisation(refactor)
@@ -737,7 +739,7 @@ class Sensitivities:
         except ValueError as e:
             raise ValueError(f"dus: {e}") from None
         hk = self._kernels
-        clamped = self._clamped is not hk.unclamped
+        clamped = self._any_clamped
         if clamped and not (np.all(np.isfinite(gx)) and np.all(np.isfinite(gu))):   # (else checked by the kernel)
             raise ValueError("dxs, dus: expected finite values, got NaN or inf entries")
         if coordinates and not p.state.is_vector:
@@ -752,6 +754,9 @@ class Sensitivities:
         res = ev.call()
         inputs_finite, outputs_finite = res["finite"][:, 0].tolist()
         if inputs_finite != 1.0:
+            if np.all(np.isfinite(dxs)) and np.all(np.isfinite(gu)):   # finite, but not once in the tangent
+                raise SensitivityError("dxs: its tangent components overflowed (∂L/∂xs times the tangent map is not "
+                                       "finite): scale the loss down")
             raise ValueError("dxs, dus: expected finite values, got NaN or inf entries")
         if outputs_finite != 1.0:
             raise SensitivityError("the sensitivity LQ's solve gave non-finite values (its factorisation is too badly "
