@@ -36,6 +36,7 @@ import casadi as ca
 from ..actions.base import ActionModelAbstract
 from ..actions.symbolic import node_expressions
 from ..actions.lq import integrate_jacobian
+from ..backend.steps import all_below
 from ..intermediates import (curvature_groups, curvature_jacobian, jacobians, lagrangian_hessian,
                              parameter_jacobian, resolve)
 from ..linalg import cholesky_factor, cholesky_solve
@@ -439,7 +440,7 @@ def adjoint(ndx: int, nu: int, T: int, blocks: list[tuple], n_terminal: int) -> 
     ``Hxp, Hup, Fp`` (``{name: mask or None}``: the products skip the rest — a state-regularisation target's 37
     entries reach ``Hxp`` on a diagonal and ``Fp`` nowhere), ``n_terminal`` the terminal node's parameters; ``grad``
     is the stacked vector (running nodes in order, then the terminal); ``finite`` (2,) whether ``gx, gu`` and whether
-    ``grad, mu0`` are finite (:func:`finite_flag`). Layout of the rest as :func:`value_gradients`."""
+    ``grad, mu0`` are finite (``all_below(inf, …)``: NaN-aware, exact for large finite values). Layout of the rest as :func:`value_gradients`."""
     M = ca.MX.sym
     nP = sum((b - a) * n for a, b, n, _ in blocks)
     FX, FU, KK, QI, VXX = (M("Fx", ndx, T * ndx), M("Fu", ndx, T * nu), M("K", nu, T * ndx), M("Quu_chol", nu, T * nu),
@@ -466,15 +467,8 @@ def adjoint(ndx: int, nu: int, T: int, blocks: list[tuple], n_terminal: int) -> 
     parts.append(-ca.mtimes(HXPT.T, wx[:, T]))
     grad, mu0 = ca.vertcat(*parts), mu[:, 0]
     return ca.Function(f"adjoint_{ndx}_{nu}_{T}", [FX, FU, KK, QI, VXX, GX, GU, HXP, HUP, FP, HXPT],
-                       [grad, mu0, ca.vertcat(finite_flag(GX, GU), finite_flag(grad, mu0))],
+                       [grad, mu0, ca.vertcat(all_below(ca.inf, GX, GU), all_below(ca.inf, grad, mu0))],
                        ["Fx", "Fu", "K", "Quu_chol", "Vxx", "gx", "gu", "Hxp", "Hup", "Fp", "Hxp_T"], ["grad", "mu0", "finite"])
-
-
-def finite_flag(*exprs) -> ca.MX:
-    """1 when every entry of ``exprs`` is finite, else 0 — NaN-aware (CasADi's ``fmin``/``fmax`` skip a NaN; a
-    comparison with one is false)."""
-    flags = [ca.vec(ca.fabs(e) < ca.inf) for e in exprs if e.numel()]
-    return ca.mmin(ca.vertcat(*flags)) if flags else ca.DM(1.0)
 
 
 def cholesky_factors(nu: int, T: int) -> ca.Function:

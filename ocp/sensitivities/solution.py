@@ -51,7 +51,7 @@ import numpy as np
 from ..actions.lq import difference_jacobian, integrate_jacobian
 from ..backend import resolve_backend
 from ..backend.buffers import BufferedFunction
-from ..backend.steps import state_functions
+from ..backend.steps import all_below, state_functions
 from ..problem import ShootingProblem
 from ..solvers.base import SolverStatus
 from . import kernels
@@ -240,15 +240,19 @@ class HorizonKernels:
             if "m" in res:   # the kink margins, and the node of each column
                 self._margins.append((np.arange(g.start, g.stop), emit(f"m_{i}", res["m"])))
             shared[i] = {a: res[a] for a in ("z", "Z") if a in res}
-        full = {name: [b[i] for i in sorted(b)] for name, b in blocks.items()}
+
+        def stacked(name: str) -> ca.MX:
+            """The runs' blocks of ``name`` side by side, in time order (what the horizon's passes read)."""
+            b = blocks[name]
+            return ca.horzcat(*[b[i] for i in sorted(b)])
+
         k = built[(id(p.terminal_model), True)]
         fn, fixed = _batch(k["first"], 1)
         res = fn.call({"x": X[:, T], "p": P[int(off[T]):], **fixed})
         emit("Lx_T", res["Lx"], self.arrays["Lx_T"])
         self._terminal_margins = emit("m_T", res["m"]) if "m" in res else None
         # λₜ = Lxₜ + Fxₜᵀλₜ₊₁ and Quₜ = Luₜ + Fuₜᵀλₜ₊₁
-        cat = {n: ca.horzcat(*v) for n, v in full.items() if v}
-        res = costate.call({"Fx": cat["Fx"], "Fu": cat["Fu"], "Lx": cat["Lx"], "Lu": cat["Lu"], "Lx_T": outs["Lx_T"]})
+        res = costate.call({**{n: stacked(n) for n in ("Fx", "Fu", "Lx", "Lu")}, "Lx_T": outs["Lx_T"]})
         lam = res["lam"]
         emit("lam", lam, self.lam), emit("Qu", res["Qu"], self.Qu)
         for key, i, g in order:
@@ -264,31 +268,31 @@ class HorizonKernels:
                 block(i, g, name, res[name], self._block(name, g.start, g.stop))
             for name, _ in _PARAMETRIC:
                 block(i, g, name, res[name], self.arrays[name][:, int(off[g.start]) : int(off[g.stop])])
-        full.update({name: [blocks[name][i] for i in sorted(blocks[name])] for name in ("Hxx", "Hxu", "Huu")})
         k = built[(id(p.terminal_model), True)]
         fn, fixed = _batch(k["second"], 1)
         res = fn.call({"x": X[:, T], "p": P[int(off[T]):], **fixed})
         emit("Hxx_T", res["Hxx"], self.arrays["Hxx_T"]), emit("Hxp_T", res["Hxp"], self.arrays["Hxp_T"])
         # the LQ's factorisation: the Riccati pass with these Hessians, no linear terms, no regularisation
         fn, fixed = riccati[0], riccati[1] or {}
-        given = {"Fx": ca.horzcat(*full["Fx"]), "Fu": ca.horzcat(*full["Fu"]), "Lxx": ca.horzcat(*full["Hxx"]),
-                 "Lxu": ca.horzcat(*full["Hxu"]), "Luu": ca.horzcat(*full["Huu"]), "Lxx_T": outs["Hxx_T"], **fixed}
+        given = {"Fx": stacked("Fx"), "Fu": stacked("Fu"), "Lxx": stacked("Hxx"), "Lxu": stacked("Hxu"),
+                 "Luu": stacked("Huu"), "Lxx_T": outs["Hxx_T"], **fixed}
         res = fn.call({n: given.get(n, ca.DM.zeros(fn.sparsity_in(n).shape)) for n in fn.name_in()})
         for n in ("K", "Vxx", "Quu", "ok"):
             emit(n, res[n], self.factor[n])
         if cholesky is not None:   # (from Quu's lower triangle: the pass writes both)
             emit("Quu_chol", cholesky(res["Quu"]), self.factor["Quu_chol"])
 
-        finite = kernels.finite_flag
+        def finite(*es):   # NaN-aware: CasADi's max and min skip a NaN, its comparisons are false
+            return all_below(ca.inf, *es)
 
         def largest(e):
             return ca.mmax(ca.fabs(e)) if e.numel() else ca.DM(0.0)
 
         g0 = x0 - X[:, 0] if p.state.is_vector else state_functions(p.state)[1](X[:, 0], x0)
-        gaps = ca.vertcat(ca.vec(ca.horzcat(*full["gap"])), g0)
+        gaps = ca.vertcat(ca.vec(stacked("gap")), g0)
         margins = [ca.vec(outs[n]) for n in outs if n.startswith("m_")]
         m = ca.vertcat(*margins) if margins else ca.DM.zeros(0, 1)
-        Lu, Qu = ca.horzcat(*full["Lu"]), outs["Qu"]
+        Lu, Qu = stacked("Lu"), outs["Qu"]
         # the first-order terms through what they make (a NaN propagates: 0·NaN is NaN): λₜ = Lxₜ + Fxₜᵀλₜ₊₁ holds
         # every Lx, Fx; Qu = Lu + Fuᵀλ′ every Lu, Fu (padding columns too) — not the terms themselves, 100 k entries
         # on a legged robot's horizon
