@@ -39,7 +39,9 @@ default's); ``--samples``, ``--th-stop`` (the MPC steps'); each in a
 checkpoint folder of its own.
 ``--augment f``: ∂PVP's data augmentation (``DPVP(augment=f)``: from iteration 2 on, a fraction f of each
 iteration's starts are states the previous OCPs reached; checkpointed in ``<system>_augment<f>_<from>``; the
-closed loops without the learned value are shared with the plain run's folder).
+closed loops without the learned value are shared with the plain run's folder); ``--augment-targets long``: their
+targets from the n·T-node OCPs without terminal instead of the T-node OCPs with Vⁿ⁻¹ (``…_long``); ``--refine R``:
+R on-policy refinement rounds per iteration (``DPVP(refine=R)``, ``…_refineR``); ``--seed s``: ``…_seed<s>``.
 
 Run:  python benchmarks/dpvp_horizon.py [--systems unicycle cartpole panda] [--starts 50] [--augment 0.5]
       python benchmarks/dpvp_horizon.py --merge a.json b.json --name dpvp_horizon   (one table and plot)
@@ -261,11 +263,15 @@ def study(name: str, args) -> dict:
     default = lt.TASKS[name](horizon=args.train_T, **cfg["task"]) if sampler else task
     value_net = _value_net(args.value_net)
     suffix = ("".join(f"_{k[0]}{v:g}" for k, v in sampler.items())
-              + ("" if not args.augment else f"_augment{args.augment:g}_{args.augment_from}")
+              + ("" if not args.augment else f"_augment{args.augment:g}_{args.augment_from}"
+                 + ("" if args.augment_targets == "bellman" else f"_{args.augment_targets}"))
               + "".join(f"_{k}{'x'.join(map(str, v)) if isinstance(v, tuple) else v}" for k, v in sorted(value_net.items()))
-              + ("" if args.samples in (None, cfg["samples"]) else f"_n{args.samples}"))
+              + ("" if args.samples in (None, cfg["samples"]) else f"_n{args.samples}")
+              + ("" if not args.refine else f"_refine{args.refine}")
+              + ("" if args.seed == 0 else f"_seed{args.seed}"))
     loop = task.loop(args.ckpt / (name + suffix), samples_per_iter=args.samples or cfg["samples"], seed=args.seed,
-                     augment=args.augment, augment_from=args.augment_from, **({"value_net": value_net} if value_net else {}))
+                     augment=args.augment, augment_from=args.augment_from, augment_targets=args.augment_targets,
+                     refine=args.refine, **({"value_net": value_net} if value_net else {}))
     t0 = time.perf_counter()
     history = loop.run(args.iterations or cfg["iterations"])
     train_wall = sum(h["solve_time"] + h["train_time"] for h in history)
@@ -332,6 +338,8 @@ def study(name: str, args) -> dict:
                      "failed_tails": int(sum(t is None for t in tails[key])), "excess": excess.tolist()})
     example = {kind: runs[(args.plot_T, kind)][0]["xs"].tolist() for kind in ("none", "learned") if (args.plot_T, kind) in runs}
     return {"system": name, "augment": args.augment, "augment_from": args.augment_from if args.augment else None,
+            "augment_targets": args.augment_targets if args.augment else None, "refine": args.refine,
+            "refinement_ratios": [h.get("refinement_ratios") or [] for h in history],
             "velocity": sampler.get("velocity"), "margin": sampler.get("margin"),
             "value_net": {k: list(v) if isinstance(v, tuple) else v for k, v in value_net.items()},
             "augmented_per_iteration": [h.get("augmented", 0) for h in history], "value_extension": extension,
@@ -454,6 +462,12 @@ def main(argv=None):
                         help="∂PVP data augmentation: the fraction of each iteration's starts taken from the states the "
                              "previous iteration's OCPs reached (DPVP(augment=...))")
     parser.add_argument("--augment-from", choices=("terminal", "trajectory"), default="terminal")
+    parser.add_argument("--augment-targets", choices=("bellman", "long"), default="bellman",
+                        help="the augmented starts' value targets: the T-node OCPs with the previous value as terminal, or "
+                             "the n·T-node OCPs without terminal (DPVP(augment_targets=...))")
+    parser.add_argument("--refine", type=int, default=0,
+                        help="on-policy refinement rounds per ∂PVP iteration (DPVP(refine=...)): long-horizon targets at "
+                             "the x_T the OCPs with Vⁿ itself reach, then Vⁿ refitted")
     parser.add_argument("--value-net", nargs="+", default=[], metavar="KEY=VALUE",
                         help="the value network (ResidualValueNet keywords), e.g. activation=elu residual_dim=14 hidden=64,64,64; "
                              "checkpointed in a folder named after them")

@@ -287,8 +287,9 @@ def sensitivities() -> str:
                      "IPOPT solve + gradient", "IPOPT / adjoint", "kernels"], cost))
 
 
-def _dpvp_flags(settings: dict) -> str:
-    """The ``dpvp_horizon.py`` flags of a run that differ from the defaults, from the settings its JSON records."""
+def _dpvp_flags(settings: dict, name: bool = True) -> str:
+    """The ``dpvp_horizon.py`` flags of a run that differ from the defaults, from the settings its JSON records
+    (``name``: with its ``--name``)."""
     flags = []
     if settings.get("horizons") not in (None, [5, 10, 20, 50, 100]):
         flags.append("--horizons " + " ".join(map(str, settings["horizons"])))
@@ -298,15 +299,29 @@ def _dpvp_flags(settings: dict) -> str:
     if settings.get("value_net"):
         flags.append("--value-net " + " ".join(settings["value_net"]))
     if settings.get("augment"):
-        flags.append(f"--augment {settings['augment']:g}" + (" --augment-from trajectory" if settings.get("augment_from") == "trajectory" else ""))
-    flags.append(f"--name {settings.get('name', 'dpvp_horizon')}")
+        flags.append(f"--augment {settings['augment']:g}" + (" --augment-from trajectory" if settings.get("augment_from") == "trajectory" else "")
+                     + (" --augment-targets long" if settings.get("augment_targets") == "long" else ""))
+    if settings.get("th_stop") is not None:
+        flags.append(f"--th-stop {settings['th_stop']:g}")
+    if settings.get("refine"):
+        flags.append(f"--refine {settings['refine']}")
+    if settings.get("seed"):
+        flags.append(f"--seed {settings['seed']}")
+    if name:
+        flags.append(f"--name {settings.get('name', 'dpvp_horizon')}")
     return " ".join(flags)
 
 
 #: the Panda runs of ``benchmarks/dpvp_horizon.py`` in the variants table (each ``--name``'s JSON)
 DPVP_PANDA_VARIANTS = ("dpvp_horizon_panda", "dpvp_horizon_panda_augment", "dpvp_horizon_panda_augment_trajectory",
                        "dpvp_horizon_panda_v2", "dpvp_horizon_panda_elu14", "dpvp_horizon_panda_elu14_n1000",
-                       "dpvp_horizon_panda_elu14_n1000_augment", "dpvp_horizon_panda_wide")
+                       "dpvp_horizon_panda_elu14_n1000_augment", "dpvp_horizon_panda_wide",
+                       "dpvp_horizon_panda_elu14_augment_long", "dpvp_horizon_panda_elu14_augment_long_s1",
+                       "dpvp_horizon_panda_elu14_augment_long_s2", "dpvp_horizon_panda_elu14_augment_long_n500_s1",
+                       "dpvp_horizon_panda_elu14_augment_long_n500_s2") + tuple(f"dpvp_horizon_panda_refine_s{s}" for s in range(5)) + (
+                       "dpvp_horizon_panda_refine_s0_th1e-5",)
+#: the runs of the Panda claim: one configuration, one JSON per seed
+DPVP_PANDA_CLAIM = tuple(f"dpvp_horizon_panda_refine_s{s}" for s in range(5))
 
 
 def dpvp() -> str:
@@ -336,11 +351,18 @@ def dpvp() -> str:
         rows = []
         for name, res, settings in variants:
             at = {(r["T"], r["terminal"]): r["excess_median"] for r in res["rows"]}
+            step = {r["terminal"]: r for r in res["rows"] if r["T"] == 10}
+            cost = ("—" if not {"learned", "none"} <= set(step) else
+                    f"{1e3 * step['learned']['step_time_median_s']:.2f} / {1e3 * step['none']['step_time_median_s']:.2f} ms, "
+                    f"{step['learned']['step_iterations_mean']:.1f} / {step['none']['step_iterations_mean']:.1f}")
             ext = {e["n"]: e["ratio_median"] for e in res["value_extension"]}
             net = res.get("value_net") or {}
             net = (f"{net.get('activation', 'tanh')}, residual {net.get('residual_dim', 3)}"
                    + (f", hidden {'×'.join(map(str, net['hidden']))}" if net.get("hidden") else ""))
-            aug = "—" if not res.get("augment") else f"{100 * res['augment']:.0f} % from {res['augment_from']} states"
+            aug = "—" if not res.get("augment") else (f"{100 * res['augment']:.0f} % from {res['augment_from']} states"
+                                                     + (", long-horizon targets" if res.get("augment_targets") == "long" else ""))
+            if res.get("refine"):
+                aug += f"; {res['refine']} refinement rounds"
             pct = lambda key: f"{100 * at[key]:.1f} %" if key in at else "—"  # noqa: E731
             xt = res.get("terminal_states")
             margin = 0.2 if res.get("margin") is None else res["margin"]
@@ -348,16 +370,18 @@ def dpvp() -> str:
             rows.append([net, res["samples_per_iteration"], starts, aug, pct((10, "none")),
                          pct((5, "learned")), pct((10, "learned")), pct((20, "learned")), f"{ext[2]:.2f}",
                          f"{ext[max(ext)]:.2f} (n = {max(ext)})",
-                         "—" if not xt else f"{xt['ratio_median']:.2g} (|v_T| {xt['v_max_median']:.1f} rad/s)",
+                         "—" if not xt else f"{xt['ratio_median']:.2g} (|v_T| {xt['v_max_median']:.1f} rad/s)", cost,
                          f"`{_dpvp_flags(settings)}`"])
-        out.append("The Panda, variants of the loop (`--value-net`, `--samples`, `--velocity`, `--margin`, `--augment`): the same study, "
+        out.append("The Panda, variants of the loop (`--value-net`, `--samples`, `--velocity`, `--margin`, `--augment`, `--augment-targets`, "
+                   "`--refine`, `--seed`; `--th-stop`: the MPC steps'): the same study, "
                    "the value extension measured directly — the median over held-out states of Vⁿ / V(x, n·T) (1 = the learned "
                    "value is the n·T-node value it stands for) — and where the learned value is used: at the final state x_T of "
                    "the learned-terminal OCP (T = 10) from the held-out rest starts, Vⁿ(x_T) / V(x_T, n·T) and the fastest joint "
                    "velocity there " + ", ".join(source(n) for n, _, _ in variants) + ".\n\n"
                    + table(["value network", "OCPs per iteration", "training starts", "augmentation",
                             "T = 10, no terminal", "T = 5, learned", "T = 10, learned", "T = 20, learned", "V² / V(x, 2T)",
-                            "Vⁿ / V(x, nT), last n", "Vⁿ(x_T) / V(x_T, nT)", "flags (with `--systems panda`)"], rows))
+                            "Vⁿ / V(x, nT), last n", "Vⁿ(x_T) / V(x_T, nT)",
+                            "T = 10 MPC step, learned / none: median time, mean FDDP iterations", "flags (with `--systems panda`)"], rows))
     d = load("dpvp_unicycle")
     if d:
         its = d["per_iteration"]
@@ -508,6 +532,44 @@ def moto_claims() -> str:
     return "\n".join(lines) + "\n"
 
 
+def _excess_at_10(res: dict) -> dict[str, float]:
+    """A ``dpvp_horizon.py`` result's median excess at T = 10, per terminal."""
+    return {r["terminal"]: r["excess_median"] for r in res["rows"] if r["T"] == 10}
+
+
+def dpvp_claims() -> str:
+    """The README's ∂PVP claim (between its ``dpvp`` markers): MPC at T = 10 with the learned value against no terminal,
+    the median excess over the long-horizon optimum, per system and, for the Panda, per seed of its claimed configuration."""
+    lines = []
+    d = load("dpvp_horizon")
+    if d:
+        parts = [f"{res['system']} {100 * e['learned']:.1f} % vs {100 * e['none']:.1f} %"
+                 for res in d["results"] if res["system"] != "panda" for e in [_excess_at_10(res)] if "learned" in e]
+        lines.append("- **The learned value as a longer horizon** (`python benchmarks/dpvp_horizon.py`; closed-loop MPC at T = 10, "
+                     "median over 50 held-out starts of the excess over the long-horizon optimum, learned terminal vs none): "
+                     + ", ".join(parts) + ".")
+    runs = [load(name) for name in DPVP_PANDA_CLAIM if (RESULTS / f"{name}.json").exists()]
+    if runs:
+        seeds = [r["settings"]["seed"] for r in runs]
+        e = [_excess_at_10(r["results"][0]) for r in runs]
+        met = sum(x["learned"] <= 0.05 and x["learned"] <= 0.5 * x["none"] for x in e)
+        res = runs[0]["results"][0]
+        others = []
+        for name, what in (("dpvp_horizon_panda_elu14_augment_long", "without the refinement rounds"),
+                           ("dpvp_horizon_panda", "with the paper's network and targets")):
+            o = load(name)
+            if o:
+                others.append(f"{what} {100 * _excess_at_10(o['results'][0])['learned']:.1f} % (seed 0)")
+        lines.append(f"- **The Panda** ({res['dpvp_iterations']} iterations × {res['samples_per_iteration']} OCPs of T = 10, the elu "
+                     f"network with a residual of dimension 14, half of each iteration's starts at the states the previous "
+                     f"OCPs reached with long-horizon targets, {res['refine']} on-policy refinement rounds: "
+                     f"`--systems panda {_dpvp_flags(dict(runs[0]['settings'], seed=0), name=False)} --seed s`): learned "
+                     + ", ".join(f"{100 * x['learned']:.1f} %" for x in e) + " vs none " + ", ".join(f"{100 * x['none']:.1f} %" for x in e)
+                     + f" (seeds {', '.join(map(str, seeds))}) — within 5 % and at most half of none on {met} of {len(e)} seeds"
+                     + ("; " + "; ".join(others) if others else "") + ".")
+    return "\n".join(lines) + "\n"
+
+
 def headline() -> str:
     """The README's short table of current numbers (between its ``numbers`` markers)."""
     rows = []
@@ -577,7 +639,8 @@ def _between(text: str, name: str, body: str) -> str:
 
 def readme(text: str) -> str:
     """``text`` (the README) with its numbers blocks rewritten."""
-    return _between(_between(_between(text, "numbers", headline()), "sensitivities", sensitivity_headline()), "moto", moto_claims())
+    text = _between(_between(_between(text, "numbers", headline()), "sensitivities", sensitivity_headline()), "moto", moto_claims())
+    return _between(text, "dpvp", dpvp_claims())
 
 
 HEAD = """# Benchmarks

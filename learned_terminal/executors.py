@@ -74,7 +74,9 @@ class SolveJob:
     rest is the recipe a worker that cannot inherit it rebuilds it from: ``make_problem(x0,
     terminal)``, the ``x0`` it is built from, the value network (``value_kwargs`` of
     :class:`~.networks.ResidualValueNet` and its ``weights`` state dict; ``None`` at iteration 1: no
-    terminal cost), the solver's name, options and ``maxiter``, and ``default_warm_start``.
+    terminal cost), the solver's name, options and ``maxiter``, and ``default_warm_start``; ``repeat``: the
+    problem solved is ``make_problem(x0, None)``'s running models that many times (:func:`repeated_problem`,
+    the long-horizon targets; only without a value network).
     """
 
     solver: ocp.SolverDDP
@@ -86,6 +88,11 @@ class SolveJob:
     solver_options: ocp.SolverOptions
     maxiter: int
     default_warm_start: Callable | None
+    repeat: int = 1
+
+    def __post_init__(self):
+        if self.repeat != 1 and self.value_kwargs is not None:
+            raise ValueError("SolveJob: repeat > 1 (the long-horizon OCP without terminal) takes no value network")
 
     def problem_recipe(self) -> bytes:
         """``make_problem`` and ``default_warm_start`` pickled (CasADi expressions included): what a worker
@@ -101,7 +108,20 @@ class SolveJob:
         from ray import cloudpickle
 
         return cloudpickle.dumps((problem_recipe, np.asarray(x0, dtype=float), self.value_kwargs, self.solver_name,
-                                  self.solver_options, self.maxiter))
+                                  self.solver_options, self.maxiter, self.repeat))
+
+
+def repeated_problem(make_problem: Callable, x0: np.ndarray, repeat: int) -> ocp.ShootingProblem:
+    """The OCP of ``repeat`` times the horizon of ``make_problem(x0, None)`` without terminal cost: its running models
+    ``repeat`` times, its terminal (none) once — the horizon ``n·T`` value ``Vⁿ`` stands for; the run-time parameter
+    values ``make_problem`` set are kept node by node."""
+    base = make_problem(x0, None)
+    if repeat == 1:
+        return base
+    long = ocp.ShootingProblem(base.x0, list(base.running_models) * repeat, base.terminal_model)
+    ps, running = base.ps, sum(m.nparam for m in base.running_models)
+    long.ps = np.concatenate([np.tile(ps[:running], repeat), ps[running:]])
+    return long
 
 
 def solve_task(solver: ocp.SolverDDP, maxiter: int, default_warm_start: Callable | None, task: Task) -> dict:
@@ -222,11 +242,11 @@ def _weights_digest(weights: dict | None) -> str | None:
 def _build(recipe: bytes, weights: dict | None, weights_digest: str | None) -> _Built:
     from ray import cloudpickle
 
-    heavy, x0, value_kwargs, solver_name, options, maxiter = cloudpickle.loads(recipe)
+    heavy, x0, value_kwargs, solver_name, options, maxiter, repeat = cloudpickle.loads(recipe)
     make_problem, default_ws = loads_casadi(heavy)
     terminal = None
     if value_kwargs is None:
-        problem = make_problem(x0, None)
+        problem = repeated_problem(make_problem, x0, repeat)
     else:
         state = make_problem(x0, None).state
         terminal = GaussNewtonTerminal(_value_net(state.nx, value_kwargs, weights), state, parametric=True)
@@ -249,7 +269,9 @@ def _ray_solve(recipe: bytes, recipe_digest: str, weights: dict | None, weights_
     torch.set_num_threads(1)
     built = _BUILT.get(recipe_digest)
     if built is None or (built.terminal is None and built.loaded != weights_digest):
-        _BUILT.clear()          # one problem per worker process at a time
+        _BUILT.pop(recipe_digest, None)
+        while len(_BUILT) >= 2:   # two problems per worker process at a time: an iteration's OCPs and its long ones
+            _BUILT.pop(next(iter(_BUILT)))
         built = _BUILT[recipe_digest] = _build(recipe, weights, weights_digest)
     if built.loaded != weights_digest:
         built.terminal.load_weights(built.solver.problem, _value_net(built.solver.problem.nx, built.value_kwargs, weights))

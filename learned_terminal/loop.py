@@ -35,7 +35,7 @@ import torch
 from .. import ocp
 from ..ocp.validation import as_vector, integer, real
 from . import checkpoint
-from .executors import SOLVERS, Executor, SolveJob, make_executor, run_tasks
+from .executors import SOLVERS, Executor, SolveJob, make_executor, repeated_problem, run_tasks
 from .networks import ResidualValueNet, TrajectoryNet
 from .terminal import GaussNewtonTerminal
 from .training import TrainOptions, fit_trajectory, sobolev_fit
@@ -119,6 +119,20 @@ class DPVP:
         terminal cost, so there the next one must be right. Default 0 (none).
     augment_from : "terminal" or "trajectory"
         Which reached states: the solutions' final states ``x_T`` (default), or states at any node ``1..T``.
+    augment_targets : "bellman" or "long"
+        The value targets at the augmented starts. ``"bellman"`` (default): as every other start's, the OCP of
+        horizon ``T`` with ``Vⁿ⁻¹`` as terminal, ``ℓ(T nodes) + Vⁿ⁻¹(x_T)`` — biased wherever ``Vⁿ⁻¹`` is, and the
+        OCPs steer ``x_T`` to where it underestimates. ``"long"``: the long-horizon solution from those states, the
+        OCP of horizon ``n·T`` without terminal cost (``make_problem(x, None)``'s running models ``n`` times), whose
+        cost and ``Vx[0]`` are ``V(x, n·T)`` itself, what ``Vⁿ`` stands for; the trajectory networks learn its
+        first ``T`` nodes.
+    refine : int
+        On-policy refinement rounds per iteration (default 0): after fitting ``Vⁿ``, solve the iteration's OCPs from
+        its sampler draws with ``Vⁿ`` itself as terminal, compute the long-horizon targets ``V(x_T, n·T)`` (as
+        ``augment_targets="long"``) at the final states ``x_T`` they reach, add them to the dataset and fit ``Vⁿ``
+        again from its weights; ``refine`` times. A network's errors are its own — each ``Vⁿ`` is a new network — and
+        an OCP with it as terminal steers ``x_T`` to where it underestimates: these rounds put the data there. The
+        history records, per round, the median of ``Vⁿ(x_T) / V(x_T, n·T)`` before the refit.
     """
 
     def __init__(
@@ -149,6 +163,8 @@ class DPVP:
         executor: str | Executor = "process",
         augment: float = 0.0,
         augment_from: str = "terminal",
+        augment_targets: str = "bellman",
+        refine: int = 0,
     ):
         horizon, samples_per_iter = integer(horizon, "horizon", 1), integer(samples_per_iter, "samples_per_iter", 2)
         maxiter, n_validation = integer(maxiter, "maxiter", 1), integer(n_validation, "n_validation", 1)
@@ -166,6 +182,11 @@ class DPVP:
         if augment_from not in ("terminal", "trajectory"):
             raise ValueError(f"augment_from: expected 'terminal' or 'trajectory', got {augment_from!r}")
         self.augment_from = augment_from
+        if augment_targets not in ("bellman", "long"):
+            raise ValueError(f"augment_targets: expected 'bellman' (the T-node OCPs with the previous value as terminal) or "
+                             f"'long' (the n·T-node OCPs without terminal), got {augment_targets!r}")
+        self.augment_targets = augment_targets
+        self.refine = integer(refine, "refine", 0)
         if not callable(make_problem) or not callable(sample_x0):
             raise ValueError("make_problem, sample_x0: expected callables")
         self.make_problem, self.sample_x0 = make_problem, sample_x0
@@ -207,6 +228,8 @@ class DPVP:
         self.iteration = 0
         #: (parametric learned terminal, solver) reused by every iteration from the second on
         self._learned: tuple[GaussNewtonTerminal, ocp.SolverDDP] | None = None
+        #: (n, solver of the n·T-node OCP without terminal) of the last iteration that needed one
+        self._long: tuple[int, ocp.SolverDDP] | None = None
         self._resume()
 
     # ---- public API ---------------------------------------------------------------------------
@@ -305,7 +328,9 @@ class DPVP:
             "value_training": repr(asdict(self.value_training)), "trajectory_training": repr(asdict(self.trajectory_training)),
             "retrain_trajectory": self.retrain_trajectory, "trajectory_data": self.trajectory_data,
             # recorded when used (so the checkpoints of loops without augmentation stay those of earlier versions)
-            **({"augment": f"{self.augment!r} from {self.augment_from}"} if self.augment else {}),
+            **({"augment": f"{self.augment!r} from {self.augment_from}"
+                           + ("" if self.augment_targets == "bellman" else f", {self.augment_targets} targets")} if self.augment else {}),
+            **({"refine": f"{self.refine} rounds"} if self.refine else {}),
         }
 
     def _resume(self) -> None:
@@ -349,15 +374,14 @@ class DPVP:
         t0 = time.perf_counter()  # solve time includes building (and code-generating) the solver
         solver = self._iteration_solver(x0s[0])
         build_time = time.perf_counter() - t0
-        if self.value_net is None:   # iteration 1: no terminal cost, the default warm start
-            tasks = [(i, x0, None, None) for i, x0 in enumerate(x0s)]
-        else:
-            XS, US = self._predict(x0s)
-            tasks = [(i, x0, XS[i], US[i]) for i, x0 in enumerate(x0s)]
+        k = self.long_targets(n)   # the last k starts: targets from the n·T-node OCPs without terminal
+        tasks = self._tasks(x0s[:self.N - k])
         job = SolveJob(solver, self.make_problem, x0s[0], None if self.value_net is None else self.value_kwargs,
                        None if self.value_net is None else self.value_net.state_dict(), self.solver_name,
                        self.solver_options, self.maxiter, self.default_warm_start)
-        results = run_tasks(self.executor, job, tasks, f"∂PVP iteration {n}: solving {self.N} OCPs", self.progress)
+        results = run_tasks(self.executor, job, tasks, f"∂PVP iteration {n}: solving {len(tasks)} OCPs", self.progress)
+        if k:
+            results += self._long_targets(n, x0s[self.N - k:], first=self.N - k)
         solve_time = time.perf_counter() - t0
         results.sort(key=lambda r: r["index"])
         data = {
@@ -375,9 +399,64 @@ class DPVP:
         checkpoint.save({**self._header, "iteration": n, "data": data}, path)
         return data
 
+    def _tasks(self, x0s: np.ndarray) -> list[tuple]:
+        """The executor's tasks ``(i, x0, xs0, us0)`` from ``x0s``: warm-started by the trajectory networks, or (iteration
+        1, none yet) by the default warm start."""
+        if self.state_net is None:
+            return [(i, x0, None, None) for i, x0 in enumerate(x0s)]
+        XS, US = self._predict(x0s)
+        return [(i, x0, XS[i], US[i]) for i, x0 in enumerate(x0s)]
+
     def augmented(self, n: int) -> int:
         """How many of iteration ``n``'s starts are states reached by iteration ``n − 1``'s solutions."""
         return 0 if n < 2 else int(round(self.augment * self.N))
+
+    def long_targets(self, n: int) -> int:
+        """How many of iteration ``n``'s starts (the last ones) get their targets from the ``n·T``-node OCP without
+        terminal (``augment_targets="long"``: the augmented starts)."""
+        return self.augmented(n) if self.augment_targets == "long" else 0
+
+    def _long_targets(self, n: int, X: np.ndarray, first: int = 0, what: str = "targets") -> list[dict]:
+        """The OCPs of horizon ``n·T`` without terminal cost (``make_problem(x, None)``'s running models ``n`` times)
+        from the states ``X``, solved by the executor (indices ``first, first + 1, …``): their cost and ``Vx[0]`` are
+        ``V(x, n·T)``; ``xs``, ``us`` cut to the first ``T`` nodes."""
+        if self._long is None or self._long[0] != n:
+            self._long = (n, SOLVERS[self.solver_name](repeated_problem(self.make_problem, X[0], n), options=self.solver_options))
+        job = SolveJob(self._long[1], self.make_problem, X[0], None, None, self.solver_name, self.solver_options,
+                       self.maxiter, self.default_warm_start, repeat=n)
+        tasks = [(first + i, x, None, None) for i, x in enumerate(X)]
+        out = run_tasks(self.executor, job, tasks, f"∂PVP iteration {n}: {len(X)} {what} over {n * self.T} nodes", self.progress)
+        return [{**r, "xs": r["xs"][:self.T + 1], "us": r["us"][:self.T]} for r in out]
+
+    def _refinement(self, n: int, r: int, value_net: ResidualValueNet, data: dict) -> dict:
+        """Round ``r`` of iteration ``n``'s refinement (:attr:`refine`): the final states ``x_T`` of the OCPs with
+        ``value_net`` as terminal from the iteration's sampler draws, ``value_net(x_T)`` and the long-horizon targets
+        there (checkpointed as ``refine_NNN_R.pt``; loaded if present)."""
+        path = self.folder / f"refine_{n:03d}_{r}.pt"
+        if path.exists():
+            try:
+                return checkpoint.load(path, self._header)["data"]
+            except checkpoint.DamagedCheckpoint as exc:
+                _set_aside(path, exc, "solving its OCPs again")
+        x0s = data["x0"][:self.N - self.augmented(n)].numpy()
+        solver = self._iteration_solver(x0s[0], value_net)
+        tasks = self._tasks(x0s)
+        job = SolveJob(solver, self.make_problem, x0s[0], self.value_kwargs, value_net.state_dict(), self.solver_name,
+                       self.solver_options, self.maxiter, self.default_warm_start)
+        reached = [res for res in run_tasks(self.executor, job, tasks, f"∂PVP iteration {n}, refinement {r}: solving "
+                                                                         f"{len(tasks)} OCPs with Vⁿ", self.progress) if res["ok"]]
+        reached.sort(key=lambda res: res["index"])
+        xT = np.array([res["xs"][-1] for res in reached]).reshape(-1, self.nx)
+        results = sorted(self._long_targets(n, xT, what=f"targets (refinement {r})") if len(xT) else [],
+                         key=lambda res: res["index"])
+        with torch.no_grad():
+            V_hat = value_net(torch.as_tensor(xT)).numpy() if len(xT) else np.zeros(0)
+        out = {"x0": torch.as_tensor(xT), "ok": torch.as_tensor([res["ok"] for res in results], dtype=torch.bool),
+               "cost": torch.as_tensor([res["cost"] for res in results], dtype=torch.float64),
+               "Vx0": torch.as_tensor(np.stack([res["Vx0"] for res in results]) if results else np.zeros((0, self.state.ndx))),
+               "V_hat": torch.as_tensor(V_hat, dtype=torch.float64)}
+        checkpoint.save({**self._header, "iteration": n, "round": r, "data": out}, path)
+        return out
 
     def _starts(self, n: int) -> np.ndarray:
         """Iteration ``n``'s initial states: ``sample_x0`` draws, the last :meth:`augmented` of them replaced by states
@@ -393,26 +472,28 @@ class DPVP:
             x0s[self.N - k:] = xs[which, nodes]
         return x0s
 
-    def _iteration_solver(self, x0: np.ndarray):
-        """The solver of this iteration's OCPs. Without a value network: a fresh one on
+    def _iteration_solver(self, x0: np.ndarray, value_net: ResidualValueNet | None = None):
+        """The solver of this iteration's OCPs, with ``value_net`` (default: the loop's) as terminal. Without a value
+        network: a fresh one on
         ``make_problem(x0, None)``. With one, the terminal is a *parametric* GaussNewtonTerminal
         (weights as run-time parameters): the problem and solver are built once and each later
         iteration only loads the new weights (no rebuild, no recompilation with ``codegen=True``) —
         unless ``make_problem`` does not use the given terminal as the problem's terminal model,
         in which case they are rebuilt every iteration."""
-        if self.value_net is None:
+        value_net = self.value_net if value_net is None else value_net
+        if value_net is None:
             problem = self.make_problem(x0, None)
             return SOLVERS[self.solver_name](problem, options=self.solver_options)
         cached = self._learned
         if cached is None:
-            terminal = GaussNewtonTerminal(self.value_net, self.state, parametric=True)
+            terminal = GaussNewtonTerminal(value_net, self.state, parametric=True)
             problem = self.make_problem(x0, terminal)
             cached = (terminal, SOLVERS[self.solver_name](problem, options=self.solver_options))
             if problem.terminal_model is terminal:
                 self._learned = cached
         terminal, solver = cached
         if solver.problem.terminal_model is terminal:   # otherwise built with these weights just now
-            terminal.load_weights(solver.problem, self.value_net)
+            terminal.load_weights(solver.problem, value_net)
         return solver
 
     def _trajectory_dataset(self, n: int, data: dict) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -442,6 +523,16 @@ class DPVP:
         value_net, state_net, control_net = self._make_nets()
         vopt = TrainOptions(**{**asdict(self.value_training), "seed": self.value_training.seed + n})
         vrep = sobolev_fit(value_net, X0, V, dV, vopt)
+        refined = []
+        for r in range(1, self.refine + 1):
+            extra = self._refinement(n, r, value_net, data)
+            good = extra["ok"].bool()
+            ratio = extra["V_hat"][good] / extra["cost"][good]
+            refined.append(float(np.median(ratio.numpy())) if len(ratio) else None)
+            if not bool(good.any()):
+                continue
+            X0, V, dV = torch.cat([X0, extra["x0"][good]]), torch.cat([V, extra["cost"][good]]), torch.cat([dV, extra["Vx0"][good]])
+            vrep = sobolev_fit(value_net, X0, V, dV, vopt, normalise=False)
         retrain = self.state_net is None or last or self.retrain_trajectory == "every"
         srep = crep = None
         if retrain:
@@ -464,6 +555,8 @@ class DPVP:
             "ddp_iterations_median": float(its.median()),
             "failed": int((~ok).sum()),
             "augmented": self.augmented(n),
+            "long_targets": self.long_targets(n),
+            "refinement_ratios": refined,   # per round: median Vⁿ(x_T) / V(x_T, n·T) before the refit
             "cost_mean": float(V.mean()),
             "bellman_residual": bellman,
             "value_train_loss": vrep.train_loss[vrep.best_epoch],

@@ -13,8 +13,9 @@ import torch
 from crocas import learned_terminal as lt
 
 #: two iterations of a small unicycle loop: iteration 2 runs with the learned terminal, whose
-#: weights the Ray workers swap into the solver they rebuilt
-LOOP = dict(samples_per_iter=16, n_validation=8, workers=2, progress=False,
+#: weights the Ray workers swap into the solver they rebuilt, and 4 of its starts over 2·T nodes without
+#: terminal (the long-horizon targets: another problem the workers build)
+LOOP = dict(samples_per_iter=16, n_validation=8, workers=2, progress=False, augment=0.25, augment_targets="long",
             value_net={"hidden": (16, 16)}, state_net={"hidden": (16, 16)}, control_net={"hidden": (16, 16)},
             value_training=lt.TrainOptions(epochs=30), trajectory_training=lt.TrainOptions(epochs=30))
 KEYS = ("x0", "ok", "iterations", "cost", "Vx0", "xs", "us")

@@ -315,6 +315,88 @@ def test_augmentation_starts_from_the_states_the_previous_ocps_reached(tmp_path,
         task.loop(tmp_path / "bad", **TINY, augment=0.1, augment_from="nodes")
 
 
+def test_long_horizon_targets_at_the_augmented_starts_are_the_values_they_stand_for(tmp_path):
+    """``augment_targets="long"``: iteration 2's augmented starts get the cost and ``Vx[0]`` of the 2·T-node OCP without
+    terminal — checked against FDDP solves of the task's own long problem (the cost) and central differences of those
+    optimal costs in x0 (the gradient, by the envelope theorem); their trajectory data are that solution's first T
+    nodes; the other starts keep the Bellman targets; the fingerprint records the option."""
+    task = lt.pendulum_task(horizon=3)
+    opts = {**TINY, "augment": 0.25, "solver_options": {"th_stop": 1e-14}}
+    loop = task.loop(tmp_path / "long", **opts, augment_targets="long")
+    loop.run(2)
+    bellman = task.loop(tmp_path / "bellman", **opts)
+    bellman.run(2)
+    d2 = torch.load(tmp_path / "long" / "data_002.pt", weights_only=True)["data"]
+    b2 = torch.load(tmp_path / "bellman" / "data_002.pt", weights_only=True)["data"]
+    assert bool(d2["ok"].all())
+    np.testing.assert_array_equal(d2["x0"].numpy(), b2["x0"].numpy())        # the same starts
+    np.testing.assert_allclose(d2["cost"][:15].numpy(), b2["cost"][:15].numpy(), rtol=1e-10)   # Bellman targets there
+    solver = ocp.SolverFDDP(task.reference_problem(d2["x0"][0].numpy(), 6, lt.zero_terminal(task.default_terminal.state)),
+                            th_stop=1e-14)
+
+    def V(x):
+        solver.problem.x0 = x
+        res = solver.solve(maxiter=500)
+        assert res.status == ocp.SolverStatus.CONVERGED
+        return res
+
+    for i in range(15, 20):
+        x = d2["x0"][i].numpy()
+        res = V(x)
+        assert abs(float(d2["cost"][i]) - res.cost) <= 1e-9 * abs(res.cost)
+        np.testing.assert_allclose(d2["Vx0"][i].numpy(), _fd_gradient(lambda y: V(y).cost, x), rtol=1e-5, atol=1e-7)
+        np.testing.assert_allclose(d2["xs"][i].numpy(), np.asarray(res.xs)[:4], atol=1e-8)
+        np.testing.assert_allclose(d2["us"][i].numpy(), np.asarray(res.us)[:3], atol=1e-8)
+        assert abs(float(d2["cost"][i]) - float(b2["cost"][i])) > 1e-6 * abs(res.cost)   # not the Bellman target
+    assert [h["long_targets"] for h in loop.history] == [0, 5]
+    with pytest.raises(lt.CheckpointMismatch, match="long targets"):
+        task.loop(tmp_path / "long", **opts)
+    with pytest.raises(ValueError, match="augment_targets: expected 'bellman'"):
+        task.loop(tmp_path / "bad", **TINY, augment=0.1, augment_targets="exact")
+
+
+def test_refinement_rounds_fit_the_value_where_its_own_ocps_end(tmp_path):
+    """``refine=1``: after fitting V¹, the OCPs with V¹ itself as terminal from the iteration's starts are solved (their
+    final states checked against OCPs solved here with the network the loop without refinement trains — the same
+    seed and data give the same network), the long-horizon targets there are V(x_T, T) (FDDP on the task's own
+    problem), V¹ is refitted and is closer to them than before; a resumed run reloads the round and trains the same
+    network; the fingerprint records the option."""
+    task = lt.pendulum_task(horizon=3)
+    opts = {**TINY, "value_training": lt.TrainOptions(epochs=300, lr=3e-3, patience=100), "solver_options": {"th_stop": 1e-14}}
+    plain = task.loop(tmp_path / "plain", **opts)
+    plain.run(1)
+    loop = task.loop(tmp_path / "refine", **opts, refine=1)
+    loop.run(1)
+    rd = torch.load(tmp_path / "refine" / "refine_001_1.pt", weights_only=True)["data"]
+    d1 = torch.load(tmp_path / "refine" / "data_001.pt", weights_only=True)["data"]
+    assert bool(rd["ok"].all()) and len(rd["x0"]) == 20
+    short = ocp.SolverFDDP(task.make_problem(d1["x0"][0].numpy(), lt.GaussNewtonTerminal(plain.value_net, task.default_terminal.state)),
+                           th_stop=1e-14)
+    long = ocp.SolverFDDP(task.reference_problem(d1["x0"][0].numpy(), 3, lt.zero_terminal(task.default_terminal.state)), th_stop=1e-14)
+    xT, V_ref = [], []
+    for x0 in d1["x0"].numpy():
+        short.problem.x0 = x0
+        xT.append(np.asarray(short.solve(maxiter=200).xs[-1]))
+        long.problem.x0 = xT[-1]
+        V_ref.append(long.solve(maxiter=200).cost)
+    np.testing.assert_allclose(rd["x0"].numpy(), np.array(xT), atol=1e-7)
+    np.testing.assert_allclose(rd["cost"].numpy(), V_ref, rtol=1e-8)
+    np.testing.assert_allclose(rd["V_hat"].numpy(), plain.value(np.array(xT)), rtol=1e-6, atol=1e-9)
+    before, after = np.abs(rd["V_hat"].numpy() - V_ref), np.abs(loop.value(rd["x0"].numpy()) - V_ref)
+    assert after.mean() < before.mean(), (after.mean(), before.mean())
+    assert loop.history[0]["refinement_ratios"] == [pytest.approx(float(np.median(rd["V_hat"].numpy() / np.array(V_ref))))]
+    weights = {k: v.clone() for k, v in loop.value_net.state_dict().items()}
+    (tmp_path / "refine" / "iter_001.pt").unlink()
+    again = task.loop(tmp_path / "refine", **opts, refine=1)
+    again.run(1)
+    for key, value in again.value_net.state_dict().items():
+        torch.testing.assert_close(value, weights[key], rtol=0, atol=0)
+    with pytest.raises(lt.CheckpointMismatch, match="refine"):
+        task.loop(tmp_path / "refine", **opts)
+    with pytest.raises(ValueError, match="refine"):
+        task.loop(tmp_path / "bad", **TINY, refine=-1)
+
+
 def test_damaged_latest_iteration_falls_back_to_the_previous_one(tmp_path):
     task = lt.pendulum_task(horizon=3)
     loop = task.loop(tmp_path, **TINY)
