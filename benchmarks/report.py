@@ -356,13 +356,7 @@ def dpvp() -> str:
                     f"{1e3 * step['learned']['step_time_median_s']:.2f} / {1e3 * step['none']['step_time_median_s']:.2f} ms, "
                     f"{step['learned']['step_iterations_mean']:.1f} / {step['none']['step_iterations_mean']:.1f}")
             ext = {e["n"]: e["ratio_median"] for e in res["value_extension"]}
-            net = res.get("value_net") or {}
-            net = (f"{net.get('activation', 'tanh')}, residual {net.get('residual_dim', 3)}"
-                   + (f", hidden {'×'.join(map(str, net['hidden']))}" if net.get("hidden") else ""))
-            aug = "—" if not res.get("augment") else (f"{100 * res['augment']:.0f} % from {res['augment_from']} states"
-                                                     + (", long-horizon targets" if res.get("augment_targets") == "long" else ""))
-            if res.get("refine"):
-                aug += f"; {res['refine']} refinement rounds"
+            net, aug = _dpvp_net(res), _dpvp_augmentation(res)
             pct = lambda key: f"{100 * at[key]:.1f} %" if key in at else "—"  # noqa: E731
             xt = res.get("terminal_states")
             margin = 0.2 if res.get("margin") is None else res["margin"]
@@ -532,6 +526,20 @@ def moto_claims() -> str:
     return "\n".join(lines) + "\n"
 
 
+def _dpvp_net(res: dict) -> str:
+    """A ``dpvp_horizon.py`` result's value network, in words."""
+    net = res.get("value_net") or {}
+    return (f"{net.get('activation', 'tanh')}, residual {net.get('residual_dim', 3)}"
+            + (f", hidden {'×'.join(map(str, net['hidden']))}" if net.get("hidden") else ""))
+
+
+def _dpvp_augmentation(res: dict) -> str:
+    """A ``dpvp_horizon.py`` result's augmentation and refinement, in words."""
+    aug = "—" if not res.get("augment") else (f"{100 * res['augment']:.0f} % from {res['augment_from']} states"
+                                             + (", long-horizon targets" if res.get("augment_targets") == "long" else ""))
+    return aug + (f"; {res['refine']} refinement rounds" if res.get("refine") else "")
+
+
 def _excess_at_10(res: dict) -> dict[str, float]:
     """A ``dpvp_horizon.py`` result's median excess at T = 10, per terminal."""
     return {r["terminal"]: r["excess_median"] for r in res["rows"] if r["T"] == 10}
@@ -554,15 +562,19 @@ def dpvp_claims() -> str:
         e = [_excess_at_10(r["results"][0]) for r in runs]
         met = sum(x["learned"] <= 0.05 and x["learned"] <= 0.5 * x["none"] for x in e)
         res = runs[0]["results"][0]
+        same = {k: v for k, v in runs[0]["settings"].items() if k not in ("seed", "name")}
+        for r in runs[1:]:
+            if {k: v for k, v in r["settings"].items() if k not in ("seed", "name")} != same:
+                raise ValueError(f"{r['settings']['name']}: the Panda claim's runs must differ only in --seed and --name")
         others = []
         for name, what in (("dpvp_horizon_panda_elu14_augment_long", "without the refinement rounds"),
                            ("dpvp_horizon_panda", "with the paper's network and targets")):
             o = load(name)
             if o:
                 others.append(f"{what} {100 * _excess_at_10(o['results'][0])['learned']:.1f} % (seed 0)")
-        lines.append(f"- **The Panda** ({res['dpvp_iterations']} iterations × {res['samples_per_iteration']} OCPs of T = 10, the elu "
-                     f"network with a residual of dimension 14, half of each iteration's starts at the states the previous "
-                     f"OCPs reached with long-horizon targets, {res['refine']} on-policy refinement rounds: "
+        lines.append(f"- **The Panda** ({res['dpvp_iterations']} iterations × {res['samples_per_iteration']} OCPs of T = {res['train_T']}, "
+                     f"value network {_dpvp_net(res)}, augmentation {_dpvp_augmentation(res)}; {len(runs[0]['results'][0]['rows'][0]['excess'])} "
+                     f"held-out starts: "
                      f"`--systems panda {_dpvp_flags(dict(runs[0]['settings'], seed=0), name=False)} --seed s`): learned "
                      + ", ".join(f"{100 * x['learned']:.1f} %" for x in e) + " vs none " + ", ".join(f"{100 * x['none']:.1f} %" for x in e)
                      + f" (seeds {', '.join(map(str, seeds))}) — within 5 % and at most half of none on {met} of {len(e)} seeds"

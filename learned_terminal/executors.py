@@ -91,8 +91,10 @@ class SolveJob:
     repeat: int = 1
 
     def __post_init__(self):
+        self.repeat = integer(self.repeat, "repeat", 1)
         if self.repeat != 1 and self.value_kwargs is not None:
-            raise ValueError("SolveJob: repeat > 1 (the long-horizon OCP without terminal) takes no value network")
+            raise ValueError(f"repeat: the long-horizon OCP without terminal (repeat > 1) takes no value network, got repeat = "
+                             f"{self.repeat} with value_kwargs {self.value_kwargs!r}")
 
     def problem_recipe(self) -> bytes:
         """``make_problem`` and ``default_warm_start`` pickled (CasADi expressions included): what a worker
@@ -115,6 +117,7 @@ def repeated_problem(make_problem: Callable, x0: np.ndarray, repeat: int) -> ocp
     """The OCP of ``repeat`` times the horizon of ``make_problem(x0, None)`` without terminal cost: its running models
     ``repeat`` times, its terminal (none) once — the horizon ``n·T`` value ``Vⁿ`` stands for; the run-time parameter
     values ``make_problem`` set are kept node by node."""
+    repeat = integer(repeat, "repeat", 1)
     base = make_problem(x0, None)
     if repeat == 1:
         return base
@@ -230,7 +233,8 @@ class _Built:
 _BUILT: dict[str, _Built] = {}
 
 
-def _weights_digest(weights: dict | None) -> str | None:
+def weights_digest(weights: dict | None) -> str | None:
+    """A digest of a state dict's tensors (``None`` for none): which network's weights a result was made with."""
     if weights is None:
         return None
     h = hashlib.sha256()
@@ -239,7 +243,7 @@ def _weights_digest(weights: dict | None) -> str | None:
     return h.hexdigest()
 
 
-def _build(recipe: bytes, weights: dict | None, weights_digest: str | None) -> _Built:
+def _build(recipe: bytes, weights: dict | None, wdigest: str | None) -> _Built:
     from ray import cloudpickle
 
     heavy, x0, value_kwargs, solver_name, options, maxiter, repeat = cloudpickle.loads(recipe)
@@ -251,7 +255,7 @@ def _build(recipe: bytes, weights: dict | None, weights_digest: str | None) -> _
         state = make_problem(x0, None).state
         terminal = GaussNewtonTerminal(_value_net(state.nx, value_kwargs, weights), state, parametric=True)
         problem = make_problem(x0, terminal)
-    built = _Built(SOLVERS[solver_name](problem, options=options), terminal, value_kwargs, maxiter, default_ws, weights_digest)
+    built = _Built(SOLVERS[solver_name](problem, options=options), terminal, value_kwargs, maxiter, default_ws, wdigest)
     if terminal is not None and problem.terminal_model is not terminal:
         built.terminal = None   # weights baked in at construction: rebuilt when they change
     return built
@@ -263,19 +267,20 @@ def _value_net(nx: int, value_kwargs: dict, weights: dict):
     return net
 
 
-def _ray_solve(recipe: bytes, recipe_digest: str, weights: dict | None, weights_digest: str | None, task: Task) -> dict:
+def _ray_solve(recipe: bytes, recipe_digest: str, weights: dict | None, wdigest: str | None, task: Task) -> dict:
     """A Ray task: the worker's cached solver for this recipe (built on first use), this iteration's
     weights swapped in as parameters (once per iteration), then :func:`solve_task`."""
     torch.set_num_threads(1)
     built = _BUILT.get(recipe_digest)
-    if built is None or (built.terminal is None and built.loaded != weights_digest):
+    if built is None or (built.terminal is None and built.loaded != wdigest):
         _BUILT.pop(recipe_digest, None)
-        while len(_BUILT) >= 2:   # two problems per worker process at a time: an iteration's OCPs and its long ones
-            _BUILT.pop(next(iter(_BUILT)))
-        built = _BUILT[recipe_digest] = _build(recipe, weights, weights_digest)
-    if built.loaded != weights_digest:
+        while len(_BUILT) >= 2:   # two problems per worker process at a time (an iteration's OCPs and its long ones):
+            _BUILT.pop(next(iter(_BUILT)))   # the least recently used goes
+        built = _build(recipe, weights, wdigest)
+    _BUILT[recipe_digest] = _BUILT.pop(recipe_digest, built)   # now the most recently used
+    if built.loaded != wdigest:
         built.terminal.load_weights(built.solver.problem, _value_net(built.solver.problem.nx, built.value_kwargs, weights))
-        built.loaded = weights_digest
+        built.loaded = wdigest
     return solve_task(built.solver, built.maxiter, built.default_warm_start, task)
 
 
@@ -351,7 +356,7 @@ class RayExecutor(Executor):
             self._refs[digest] = ray.put(recipe)
         recipe_ref, weights_ref = self._refs[digest], ray.put(weights)
         remote = ray.remote(num_cpus=1, max_retries=self.max_retries)(_ray_solve)
-        futures = [remote.remote(recipe_ref, digest, weights_ref, _weights_digest(weights), t) for t in tasks]
+        futures = [remote.remote(recipe_ref, digest, weights_ref, weights_digest(weights), t) for t in tasks]
         out = []
         try:
             while futures:

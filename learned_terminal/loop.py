@@ -35,7 +35,7 @@ import torch
 from .. import ocp
 from ..ocp.validation import as_vector, integer, real
 from . import checkpoint
-from .executors import SOLVERS, Executor, SolveJob, make_executor, repeated_problem, run_tasks
+from .executors import SOLVERS, Executor, SolveJob, make_executor, repeated_problem, run_tasks, weights_digest
 from .networks import ResidualValueNet, TrajectoryNet
 from .terminal import GaussNewtonTerminal
 from .training import TrainOptions, fit_trajectory, sobolev_fit
@@ -124,8 +124,9 @@ class DPVP:
         horizon ``T`` with ``Vⁿ⁻¹`` as terminal, ``ℓ(T nodes) + Vⁿ⁻¹(x_T)`` — biased wherever ``Vⁿ⁻¹`` is, and the
         OCPs steer ``x_T`` to where it underestimates. ``"long"``: the long-horizon solution from those states, the
         OCP of horizon ``n·T`` without terminal cost (``make_problem(x, None)``'s running models ``n`` times), whose
-        cost and ``Vx[0]`` are ``V(x, n·T)`` itself, what ``Vⁿ`` stands for; the trajectory networks learn its
-        first ``T`` nodes.
+        cost and ``Vx[0]`` are ``V(x, n·T)`` itself, what ``Vⁿ`` stands for (only converged solves count); the
+        trajectory networks learn its first ``T`` nodes, and the next iteration's augmented starts are drawn from
+        every solution of this one, these included (their node-``T`` states: states along long-horizon optima).
     refine : int
         On-policy refinement rounds per iteration (default 0): after fitting ``Vⁿ``, solve the iteration's OCPs from
         its sampler draws with ``Vⁿ`` itself as terminal, compute the long-horizon targets ``V(x_T, n·T)`` (as
@@ -185,12 +186,18 @@ class DPVP:
         if augment_targets not in ("bellman", "long"):
             raise ValueError(f"augment_targets: expected 'bellman' (the T-node OCPs with the previous value as terminal) or "
                              f"'long' (the n·T-node OCPs without terminal), got {augment_targets!r}")
+        if augment_targets == "long" and not self.augment:
+            raise ValueError(f"augment_targets: 'long' gives the augmented starts their targets, it needs augment > 0, "
+                             f"got augment={augment!r}")
         self.augment_targets = augment_targets
         self.refine = integer(refine, "refine", 0)
         if not callable(make_problem) or not callable(sample_x0):
             raise ValueError("make_problem, sample_x0: expected callables")
         self.make_problem, self.sample_x0 = make_problem, sample_x0
         self.T, self.N, self.seed = horizon, samples_per_iter, seed
+        if int(round(self.augment * self.N)) >= self.N:
+            raise ValueError(f"augment: expected a fraction that leaves at least one of the {self.N} starts to the sampler, "
+                             f"got {augment!r} (round({augment!r} · {self.N}) = {int(round(self.augment * self.N))})")
         self.task_name, self.solver_name, self.maxiter = task_name, solver, maxiter
         if task_version is not None and not isinstance(task_version, str):
             raise ValueError(f"task_version: expected a string (a version tag of the task's callables) or None, got {task_version!r}")
@@ -419,23 +426,30 @@ class DPVP:
     def _long_targets(self, n: int, X: np.ndarray, first: int = 0, what: str = "targets") -> list[dict]:
         """The OCPs of horizon ``n·T`` without terminal cost (``make_problem(x, None)``'s running models ``n`` times)
         from the states ``X``, solved by the executor (indices ``first, first + 1, …``): their cost and ``Vx[0]`` are
-        ``V(x, n·T)``; ``xs``, ``us`` cut to the first ``T`` nodes."""
+        ``V(x, n·T)`` (``ok`` only where FDDP converged); ``xs``, ``us`` cut to the first ``T`` nodes."""
         if self._long is None or self._long[0] != n:
             self._long = (n, SOLVERS[self.solver_name](repeated_problem(self.make_problem, X[0], n), options=self.solver_options))
         job = SolveJob(self._long[1], self.make_problem, X[0], None, None, self.solver_name, self.solver_options,
                        self.maxiter, self.default_warm_start, repeat=n)
         tasks = [(first + i, x, None, None) for i, x in enumerate(X)]
         out = run_tasks(self.executor, job, tasks, f"∂PVP iteration {n}: {len(X)} {what} over {n * self.T} nodes", self.progress)
-        return [{**r, "xs": r["xs"][:self.T + 1], "us": r["us"][:self.T]} for r in out]
+        # a value target is the optimum's: an iterate stopped at maxiter (gaps possibly open) is not one
+        return [{**r, "ok": r["ok"] and r["status"] == ocp.SolverStatus.CONVERGED.name,
+                 "xs": r["xs"][:self.T + 1], "us": r["us"][:self.T]} for r in out]
 
     def _refinement(self, n: int, r: int, value_net: ResidualValueNet, data: dict) -> dict:
         """Round ``r`` of iteration ``n``'s refinement (:attr:`refine`): the final states ``x_T`` of the OCPs with
         ``value_net`` as terminal from the iteration's sampler draws, ``value_net(x_T)`` and the long-horizon targets
-        there (checkpointed as ``refine_NNN_R.pt``; loaded if present)."""
+        there (checkpointed as ``refine_NNN_R.pt`` with the digest of ``value_net``'s weights; loaded if present and made
+        by the same weights, else solved again)."""
         path = self.folder / f"refine_{n:03d}_{r}.pt"
+        digest = weights_digest(value_net.state_dict())
         if path.exists():
             try:
-                return checkpoint.load(path, self._header)["data"]
+                saved = checkpoint.load(path, self._header)
+                if saved.get("weights") == digest:
+                    return saved["data"]
+                log.info("%s: made by other weights than this run's V%d (round %d); solving its OCPs again", path, n, r)
             except checkpoint.DamagedCheckpoint as exc:
                 _set_aside(path, exc, "solving its OCPs again")
         x0s = data["x0"][:self.N - self.augmented(n)].numpy()
@@ -443,8 +457,9 @@ class DPVP:
         tasks = self._tasks(x0s)
         job = SolveJob(solver, self.make_problem, x0s[0], self.value_kwargs, value_net.state_dict(), self.solver_name,
                        self.solver_options, self.maxiter, self.default_warm_start)
-        reached = [res for res in run_tasks(self.executor, job, tasks, f"∂PVP iteration {n}, refinement {r}: solving "
-                                                                         f"{len(tasks)} OCPs with Vⁿ", self.progress) if res["ok"]]
+        solved = run_tasks(self.executor, job, tasks, f"∂PVP iteration {n}, refinement {r}: solving {len(tasks)} OCPs with Vⁿ",
+                           self.progress)
+        reached = [res for res in solved if res["ok"]]
         reached.sort(key=lambda res: res["index"])
         xT = np.array([res["xs"][-1] for res in reached]).reshape(-1, self.nx)
         results = sorted(self._long_targets(n, xT, what=f"targets (refinement {r})") if len(xT) else [],
@@ -454,8 +469,8 @@ class DPVP:
         out = {"x0": torch.as_tensor(xT), "ok": torch.as_tensor([res["ok"] for res in results], dtype=torch.bool),
                "cost": torch.as_tensor([res["cost"] for res in results], dtype=torch.float64),
                "Vx0": torch.as_tensor(np.stack([res["Vx0"] for res in results]) if results else np.zeros((0, self.state.ndx))),
-               "V_hat": torch.as_tensor(V_hat, dtype=torch.float64)}
-        checkpoint.save({**self._header, "iteration": n, "round": r, "data": out}, path)
+               "V_hat": torch.as_tensor(V_hat, dtype=torch.float64), "failed_short": len(solved) - len(reached)}
+        checkpoint.save({**self._header, "iteration": n, "round": r, "weights": digest, "data": out}, path)
         return out
 
     def _starts(self, n: int) -> np.ndarray:
@@ -499,7 +514,8 @@ class DPVP:
     def _trajectory_dataset(self, n: int, data: dict) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """``(x0, xs, us)`` of the solved OCPs the trajectory networks learn from: this iteration's
         (``trajectory_data="last"``) or those of iterations 1..n (``"all"``, default: the warm start
-        generalises better from more solutions; all are near-optimal for horizon T)."""
+        generalises better from more solutions; all are near-optimal for horizon T — the long-horizon targets' the first
+        T nodes of a longer optimum)."""
         parts = [data] if self.trajectory_data == "last" else [
             data if m == n else checkpoint.load(self.folder / f"data_{m:03d}.pt", self._header)["data"] for m in range(1, n + 1)]
         sel = [p["ok"].bool() for p in parts]
@@ -523,13 +539,18 @@ class DPVP:
         value_net, state_net, control_net = self._make_nets()
         vopt = TrainOptions(**{**asdict(self.value_training), "seed": self.value_training.seed + n})
         vrep = sobolev_fit(value_net, X0, V, dV, vopt)
-        refined = []
+        cost_mean = float(V.mean())
+        refined, refine_failed = [], []
         for r in range(1, self.refine + 1):
             extra = self._refinement(n, r, value_net, data)
             good = extra["ok"].bool()
             ratio = extra["V_hat"][good] / extra["cost"][good]
             refined.append(float(np.median(ratio.numpy())) if len(ratio) else None)
+            refine_failed.append(int(extra["failed_short"]) + int((~good).sum()))
             if not bool(good.any()):
+                warnings.warn(f"∂PVP iteration {n}, refinement round {r}: no long-horizon target (of {self.N - self.augmented(n)} "
+                              f"OCPs with Vⁿ, {int(extra['failed_short'])} failed; of the rest none converged); Vⁿ not refitted",
+                              RuntimeWarning, stacklevel=3)
                 continue
             X0, V, dV = torch.cat([X0, extra["x0"][good]]), torch.cat([V, extra["cost"][good]]), torch.cat([dV, extra["Vx0"][good]])
             vrep = sobolev_fit(value_net, X0, V, dV, vopt, normalise=False)
@@ -557,7 +578,8 @@ class DPVP:
             "augmented": self.augmented(n),
             "long_targets": self.long_targets(n),
             "refinement_ratios": refined,   # per round: median Vⁿ(x_T) / V(x_T, n·T) before the refit
-            "cost_mean": float(V.mean()),
+            "refinement_failed": refine_failed,   # per round: OCPs with Vⁿ or long-horizon targets that failed
+            "cost_mean": cost_mean,
             "bellman_residual": bellman,
             "value_train_loss": vrep.train_loss[vrep.best_epoch],
             "value_val_loss": vrep.best_val,

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib
+
 import numpy as np
 import pytest
 import torch
@@ -353,9 +355,13 @@ def test_long_horizon_targets_at_the_augmented_starts_are_the_values_they_stand_
         task.loop(tmp_path / "long", **opts)
     with pytest.raises(ValueError, match="augment_targets: expected 'bellman'"):
         task.loop(tmp_path / "bad", **TINY, augment=0.1, augment_targets="exact")
+    with pytest.raises(ValueError, match="augment_targets: 'long' .* needs augment > 0, got augment=0"):
+        task.loop(tmp_path / "bad", **TINY, augment_targets="long")
+    with pytest.raises(ValueError, match=r"augment: expected a fraction that leaves at least one of the 2 starts"):
+        task.loop(tmp_path / "bad", **{**TINY, "samples_per_iter": 2}, augment=0.75)
 
 
-def test_refinement_rounds_fit_the_value_where_its_own_ocps_end(tmp_path):
+def test_refinement_rounds_fit_the_value_where_its_own_ocps_end(tmp_path, monkeypatch):
     """``refine=1``: after fitting V¹, the OCPs with V¹ itself as terminal from the iteration's starts are solved (their
     final states checked against OCPs solved here with the network the loop without refinement trains — the same
     seed and data give the same network), the long-horizon targets there are V(x_T, T) (FDDP on the task's own
@@ -385,12 +391,28 @@ def test_refinement_rounds_fit_the_value_where_its_own_ocps_end(tmp_path):
     before, after = np.abs(rd["V_hat"].numpy() - V_ref), np.abs(loop.value(rd["x0"].numpy()) - V_ref)
     assert after.mean() < before.mean(), (after.mean(), before.mean())
     assert loop.history[0]["refinement_ratios"] == [pytest.approx(float(np.median(rd["V_hat"].numpy() / np.array(V_ref))))]
+    assert loop.history[0]["refinement_failed"] == [0]
     weights = {k: v.clone() for k, v in loop.value_net.state_dict().items()}
-    (tmp_path / "refine" / "iter_001.pt").unlink()
-    again = task.loop(tmp_path / "refine", **opts, refine=1)
-    again.run(1)
-    for key, value in again.value_net.state_dict().items():
-        torch.testing.assert_close(value, weights[key], rtol=0, atol=0)
+    loop_module = importlib.import_module("crocas.learned_terminal.loop")
+    solves = []
+
+    def counted(*args, **kwargs):
+        solves.append(args[2][0][0] if args[2] else None)
+        return run_tasks(*args, **kwargs)
+
+    run_tasks = loop_module.run_tasks
+    monkeypatch.setattr(loop_module, "run_tasks", counted)
+    for tamper in (False, True):    # resumed: the round is reloaded — unless made by other weights, then solved again
+        if tamper:
+            saved = torch.load(tmp_path / "refine" / "refine_001_1.pt", weights_only=True)
+            torch.save({**saved, "weights": "another network"}, tmp_path / "refine" / "refine_001_1.pt")
+        (tmp_path / "refine" / "iter_001.pt").unlink()
+        solves.clear()
+        again = task.loop(tmp_path / "refine", **opts, refine=1)
+        again.run(1)
+        assert len(solves) == (2 if tamper else 0), solves   # the OCPs with V¹, then the long-horizon targets
+        for key, value in again.value_net.state_dict().items():
+            torch.testing.assert_close(value, weights[key], rtol=0, atol=0)
     with pytest.raises(lt.CheckpointMismatch, match="refine"):
         task.loop(tmp_path / "refine", **opts)
     with pytest.raises(ValueError, match="refine"):
