@@ -371,7 +371,9 @@ def dpvp() -> str:
                    "the value extension measured directly — the median over held-out states of Vⁿ / V(x, n·T) (1 = the learned "
                    "value is the n·T-node value it stands for) — and where the learned value is used: at the final state x_T of "
                    "the learned-terminal OCP (T = 10) from the held-out rest starts, Vⁿ(x_T) / V(x_T, n·T) and the fastest joint "
-                   "velocity there " + ", ".join(source(n) for n, _, _ in variants) + ".\n\n"
+                   "velocity there " + ", ".join(source(n) for n, _, _ in variants) + ". The step times are those of the run "
+                   "that made each row: the `--refine 2` rows with the learned terminal's derivatives compiled at -O3 (matrix "
+                   "loops, `compiled.compact`), the others at -O1, about 2× slower per FDDP iteration on this network.\n\n"
                    + table(["value network", "OCPs per iteration", "training starts", "augmentation",
                             "T = 10, no terminal", "T = 5, learned", "T = 10, learned", "T = 20, learned", "V² / V(x, 2T)",
                             "Vⁿ / V(x, nT), last n", "Vⁿ(x_T) / V(x_T, nT)",

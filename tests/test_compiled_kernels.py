@@ -183,6 +183,45 @@ def test_models_at_few_nodes_compile_with_light_flags(tmp_path, monkeypatch):
     assert {n.name: flags[f.name()] for f, n in zip(fns, distinct)} == {"pushed": "full", "coast_pad2": "light"}
     assert flags[fns[-1].name()] == "light"   # the terminal step
 
+def test_matrix_kernels_compile_with_loop_flags(tmp_path, monkeypatch):
+    """A kernel whose C is loops over matrices (a learned terminal: an MX graph of the network's layers) is compiled
+    with ``CFLAGS_LOOPS`` (-O3); the straight-line SX kernels — the running model's, every rollout step (the terminal's
+    is its value alone, scalar code) — keep theirs; the compiled solve is the interpreted one's."""
+    import subprocess
+
+    torch = pytest.importorskip("torch")
+    from crocas import learned_terminal as lt
+    from crocas.ocp.backend import compiled
+    from crocas.ocp.backend.compiled import codegen
+
+    monkeypatch.setenv("CROCAS_CODEGEN_CACHE", str(tmp_path))
+    real_run, flags = subprocess.run, {}
+
+    def run(cmd, **kwargs):
+        out = Path(next(c for c in cmd if c.endswith(".part"))).name
+        match = re.match(r"(.+)_[0-9a-f]{24}\.", out)
+        if match:
+            flags[match.group(1)] = "-O3" if "-O3" in cmd else "-O1"
+        return real_run(cmd, **kwargs)
+
+    monkeypatch.setattr(codegen.subprocess, "run", run)
+    task = lt.unicycle_task(horizon=20)
+    torch.manual_seed(0)
+    net = lt.ResidualValueNet(3, hidden=(16, 16))
+    net.fit_normalisation(torch.randn(30, 3, dtype=torch.float64), torch.rand(30, dtype=torch.float64))
+    terminal = lt.GaussNewtonTerminal(net, task.default_terminal.state)
+    problem = task.make_problem(np.array([1.0, -0.5, 0.3]), terminal)
+    running = problem.running_models[0]
+    assert compiled.compact(terminal.diff_fn) and not compiled.compact(running.diff_fn)
+    a = ocp.SolverFDDP(problem, codegen=True).solve(maxiter=100)
+    b = ocp.SolverFDDP(problem, codegen=False).solve(maxiter=100)
+    assert a.converged and a.iterations == b.iterations
+    np.testing.assert_allclose(a.xs, b.xs, rtol=0, atol=1e-10)
+    assert flags[f"{terminal.diff_fn.name()}_batch"] == "-O3" and flags[f"{running.diff_fn.name()}_batch"] == "-O1", flags
+    fns, distinct, _ = rollout_c.forward_steps(problem)   # the rollout steps are scalar (SX) code, the terminal's too
+    assert not compiled.compact(fns[-1]) and flags[fns[-1].name()] == flags[fns[0].name()] == "-O1", flags
+
+
 def test_code_generation_is_the_default(tmp_path, monkeypatch):
     monkeypatch.setenv("CROCAS_CODEGEN_CACHE", str(tmp_path))
     monkeypatch.delenv("CROCAS_CODEGEN", raising=False)

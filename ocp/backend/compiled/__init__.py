@@ -10,7 +10,9 @@ r"""The compiled backend (the default): every phase from C, generated from the n
 No library depends on the horizon or on the order of the nodes: another T, or the same models rearranged,
 compiles nothing. Missing libraries compile concurrently, one gcc per core, the longest first; a model at no
 more than :data:`RARE_NODES` of the nodes (a touch-down, the terminal node) is compiled with
-``codegen.CFLAGS_LIGHT`` (a library already cached with the other flags is used as it is). Models of one
+``codegen.CFLAGS_LIGHT`` (a library already cached with the other flags is used as it is); a kernel whose C is
+loops over matrices rather than straight-line scalar code (:func:`compact`: a learned terminal's layers) with
+``codegen.CFLAGS_LOOPS`` (-O3), as the hand-written kernels. Models of one
 structure (the same graph, other default parameters) share their libraries. The size-generic libraries (the
 passes, whose horizon is an input) are evaluated directly with their fixed inputs filled once
 (``BufferedFunction(fn, fixed)``), not through an MX wrapper, which would copy every input and output per call.
@@ -31,7 +33,7 @@ from ..protocol import DERIVATIVES
 from ..steps import state_functions
 from ..constraints import constraint_count
 from .box import box_backward_external
-from .codegen import CFLAGS, CFLAGS_LIGHT, compile_batched, compile_object
+from .codegen import CFLAGS, CFLAGS_LIGHT, CFLAGS_LOOPS, compile_batched, compile_object
 from .derivatives import CompiledDerivatives
 from .intro import METHODS, intro_backward_external
 from .riccati import backward_external
@@ -40,6 +42,17 @@ from .rollout import forward_external, forward_steps
 #: Share of a problem's nodes (running and terminal) at or below which a model's kernels are compiled
 #: with ``codegen.CFLAGS_LIGHT`` (e.g. the touch-down nodes of a gait: 1 node in 108 each).
 RARE_NODES = 0.05
+#: The most instructions a function called by an MX kernel may have for the kernel to count as :func:`compact`.
+COMPACT_CALLEE = 2000
+
+
+def compact(fn: ca.Function) -> bool:
+    """Whether ``fn``'s generated C is loops over matrices, not straight-line scalar code: an MX graph none of whose
+    called functions (at any depth) has more than :data:`COMPACT_CALLEE` instructions — e.g. a
+    :class:`~crocas.learned_terminal.GaussNewtonTerminal`'s matrix products. Such code is small, compiles at -O3 in
+    about a second and runs several times faster there than at -O1 (the Panda's 64-64-64 elu value network: its
+    derivative kernel 3.4× faster); straight-line SX code of 10⁴–10⁵ statements is what -O1 is kept for."""
+    return fn.is_a("MXFunction") and all(g.n_instructions() <= COMPACT_CALLEE for g in fn.find_functions())
 
 
 def compiled_kernels(problem: ShootingProblem, clamp: bool = False,
@@ -62,9 +75,13 @@ def compiled_kernels(problem: ShootingProblem, clamp: bool = False,
     step_uses[-1] += 1
     # (preferred flags, the other ones, whose cached library serves as well: a model compiled once is not
     # compiled again because another problem uses it at a larger or smaller share of its nodes)
-    flags = lambda n_uses: (CFLAGS_LIGHT, [CFLAGS]) if n_uses <= RARE_NODES * (problem.T + 1) else (CFLAGS, [CFLAGS_LIGHT])  # noqa: E731
-    jobs = [(n.diff_fn.n_instructions(), compile_batched, n.diff_fn, flags(uses[id(n)])) for n in same.values()]
-    jobs += [(f.n_instructions(), compile_object, f, flags(u)) for f, u in zip(steps, step_uses)]
+    def flags(fn: ca.Function, n_uses: int) -> tuple:
+        if compact(fn):
+            return CFLAGS_LOOPS, []
+        return (CFLAGS_LIGHT, [CFLAGS]) if n_uses <= RARE_NODES * (problem.T + 1) else (CFLAGS, [CFLAGS_LIGHT])
+
+    jobs = [(n.diff_fn.n_instructions(), compile_batched, n.diff_fn, flags(n.diff_fn, uses[id(n)])) for n in same.values()]
+    jobs += [(f.n_instructions(), compile_object, f, flags(f, u)) for f, u in zip(steps, step_uses)]
     jobs.sort(key=lambda job: -job[0])
     with ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2)) as pool:
         done = [pool.submit(fn, arg, *fl) for _, fn, arg, fl in jobs]
