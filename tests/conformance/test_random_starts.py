@@ -40,3 +40,55 @@ def test_random_starts_agree_with_crocoddyl(robot, solver):
     # the same optimum, stopped a few iterations apart by round-off in the convergence tail: allowed
     # for at most one start in ten (reported), never for a different status or optimum
     assert len(tails) <= len(rows) // 10, f"too many convergence-tail iteration differences (start, ours, theirs): {tails}"
+
+
+def test_sensitivities_from_random_starts_equal_central_differences_of_resolves():
+    """Solution sensitivities (compiled, the default) on starts drawn over kinova's whole joint range (continuous
+    joints: ``nx = 15``, ``ndx = 12``), T = 40: where FDDP converges, ``∂(xs, us)/∂target`` and ``∂(xs, us)/∂x0`` (the
+    tangent directions) equal central differences of re-solves warm-started at the solution (h = 1e-4, th_stop
+    1e-24; the difference's own truncation error is ~1e-8 relative here, ~1e-5 at h = 1e-3); where it stops at its
+    iteration limit, the sensitivities are refused, naming the status."""
+    import casadi as ca
+    import numpy as np
+    from arms import DT, robot_of
+
+    from crocas import models, ocp
+    from crocas.ocp.sensitivities import SensitivityError
+
+    arm, robot = ARMS["kinova"], robot_of("kinova")
+    problem = models.reaching_problem(robot, arm.frame, arm.target, T=40, dt=DT)
+    solver = ocp.SolverFDDP(problem, th_stop=1e-24)
+    state = problem.state
+    x, d = ca.SX.sym("x", state.nx), ca.SX.sym("d", state.ndx)
+    integrate = ca.Function("integrate", [x, d], [state.integrate(x, d)])
+    target, h, converged = np.array(arm.target), 1e-4, 0
+    for x0 in starts("kinova", 4, seed=11):
+        problem.x0 = x0
+        res = solver.solve(*models.gravity_compensation(problem), maxiter=500)
+        if res.status != ocp.SolverStatus.CONVERGED:
+            with pytest.raises(SensitivityError, match=f"status: the solve ended with {res.status.name}"):
+                solver.sensitivities()
+            continue
+        converged += 1
+        S = solver.sensitivities()
+        warm = (list(res.xs), list(res.us))
+
+        def resolve(x0_, target_):
+            problem.x0 = x0_
+            problem.set_parameter("reach.target", target_)
+            r = solver.solve(*warm, maxiter=500)
+            assert r.status == ocp.SolverStatus.CONVERGED
+            return np.array(r.xs), np.array(r.us)
+
+        for wrt, shifted in (("x0", lambda e: (np.asarray(integrate(x0, e)).ravel(), target)),
+                             ("reach.target", lambda e: (x0, target + e))):
+            J = S.jacobian(wrt, coordinates=True)
+            for j in range(J.xs.shape[-1]):
+                e = np.zeros(J.xs.shape[-1])
+                e[j] = h
+                (xp, up), (xm, um) = resolve(*shifted(e)), resolve(*shifted(-e))
+                scale = max(np.abs(J.xs[..., j]).max(), np.abs(J.us[..., j]).max())
+                np.testing.assert_allclose((xp - xm) / (2 * h), J.xs[..., j], rtol=0, atol=1e-6 * scale, err_msg=f"{wrt}[{j}]")
+                np.testing.assert_allclose((up - um) / (2 * h), J.us[..., j], rtol=0, atol=1e-6 * scale, err_msg=f"{wrt}[{j}]")
+        problem.set_parameter("reach.target", target)
+    assert converged >= 2, f"only {converged} of 4 starts converged"
