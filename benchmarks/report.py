@@ -312,16 +312,15 @@ def _dpvp_flags(settings: dict, name: bool = True) -> str:
     return " ".join(flags)
 
 
+#: the runs of the Panda claim: one configuration, one JSON per seed
+DPVP_PANDA_CLAIM = tuple(f"dpvp_horizon_panda_refine_s{s}" for s in range(5))
 #: the Panda runs of ``benchmarks/dpvp_horizon.py`` in the variants table (each ``--name``'s JSON)
 DPVP_PANDA_VARIANTS = ("dpvp_horizon_panda", "dpvp_horizon_panda_augment", "dpvp_horizon_panda_augment_trajectory",
                        "dpvp_horizon_panda_v2", "dpvp_horizon_panda_elu14", "dpvp_horizon_panda_elu14_n1000",
                        "dpvp_horizon_panda_elu14_n1000_augment", "dpvp_horizon_panda_wide",
                        "dpvp_horizon_panda_elu14_augment_long", "dpvp_horizon_panda_elu14_augment_long_s1",
                        "dpvp_horizon_panda_elu14_augment_long_s2", "dpvp_horizon_panda_elu14_augment_long_n500_s1",
-                       "dpvp_horizon_panda_elu14_augment_long_n500_s2") + tuple(f"dpvp_horizon_panda_refine_s{s}" for s in range(5)) + (
-                       "dpvp_horizon_panda_refine_s0_th1e-5",)
-#: the runs of the Panda claim: one configuration, one JSON per seed
-DPVP_PANDA_CLAIM = tuple(f"dpvp_horizon_panda_refine_s{s}" for s in range(5))
+                       "dpvp_horizon_panda_elu14_augment_long_n500_s2") + DPVP_PANDA_CLAIM + ("dpvp_horizon_panda_refine_s0_th1e-5",)
 
 
 def dpvp() -> str:
@@ -573,7 +572,7 @@ def dpvp_claims() -> str:
                            ("dpvp_horizon_panda", "with the paper's network and targets")):
             o = load(name)
             if o:
-                others.append(f"{what} {100 * _excess_at_10(o['results'][0])['learned']:.1f} % (seed 0)")
+                others.append(f"{what} {100 * _excess_at_10(o['results'][0])['learned']:.1f} % (seed {o['settings'].get('seed', 0)})")
         lines.append(f"- **The Panda** ({res['dpvp_iterations']} iterations × {res['samples_per_iteration']} OCPs of T = {res['train_T']}, "
                      f"value network {_dpvp_net(res)}, augmentation {_dpvp_augmentation(res)}; {len(runs[0]['results'][0]['rows'][0]['excess'])} "
                      f"held-out starts: "

@@ -426,7 +426,7 @@ class DPVP:
     def _long_targets(self, n: int, X: np.ndarray, first: int = 0, what: str = "targets") -> list[dict]:
         """The OCPs of horizon ``n·T`` without terminal cost (``make_problem(x, None)``'s running models ``n`` times)
         from the states ``X``, solved by the executor (indices ``first, first + 1, …``): their cost and ``Vx[0]`` are
-        ``V(x, n·T)`` (``ok`` only where FDDP converged); ``xs``, ``us`` cut to the first ``T`` nodes."""
+        ``V(x, n·T)`` (``ok`` only where FDDP converged); ``xs``, ``us`` cut to the first ``T`` nodes; in index order."""
         if self._long is None or self._long[0] != n:
             self._long = (n, SOLVERS[self.solver_name](repeated_problem(self.make_problem, X[0], n), options=self.solver_options))
         job = SolveJob(self._long[1], self.make_problem, X[0], None, None, self.solver_name, self.solver_options,
@@ -435,7 +435,7 @@ class DPVP:
         out = run_tasks(self.executor, job, tasks, f"∂PVP iteration {n}: {len(X)} {what} over {n * self.T} nodes", self.progress)
         # a value target is the optimum's: an iterate stopped at maxiter (gaps possibly open) is not one
         return [{**r, "ok": r["ok"] and r["status"] == ocp.SolverStatus.CONVERGED.name,
-                 "xs": r["xs"][:self.T + 1], "us": r["us"][:self.T]} for r in out]
+                 "xs": r["xs"][:self.T + 1], "us": r["us"][:self.T]} for r in sorted(out, key=lambda r: r["index"])]
 
     def _refinement(self, n: int, r: int, value_net: ResidualValueNet, data: dict) -> dict:
         """Round ``r`` of iteration ``n``'s refinement (:attr:`refine`): the final states ``x_T`` of the OCPs with
@@ -462,8 +462,7 @@ class DPVP:
         reached = [res for res in solved if res["ok"]]
         reached.sort(key=lambda res: res["index"])
         xT = np.array([res["xs"][-1] for res in reached]).reshape(-1, self.nx)
-        results = sorted(self._long_targets(n, xT, what=f"targets (refinement {r})") if len(xT) else [],
-                         key=lambda res: res["index"])
+        results = self._long_targets(n, xT, what=f"targets (refinement {r})") if len(xT) else []
         with torch.no_grad():
             V_hat = value_net(torch.as_tensor(xT)).numpy() if len(xT) else np.zeros(0)
         out = {"x0": torch.as_tensor(xT), "ok": torch.as_tensor([res["ok"] for res in results], dtype=torch.bool),
